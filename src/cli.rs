@@ -1,0 +1,35 @@
+//! The command line: one subcommand per job. Each subcommand's work lives in
+//! the library module that owns it; this file only parses and dispatches.
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+/// keepsight: keep a moving ground target in sight of fixed-wing UAVs.
+#[derive(Debug, Parser)]
+#[command(name = "keepsight", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Print the default controller parameters as TOML.
+    Params,
+}
+
+/// Parse `std::env::args` and run the chosen subcommand.
+///
+/// # Errors
+/// Whatever the subcommand reports; the binary prints it with `{:#}`.
+pub fn run() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Params => {
+            println!("{}", toml::to_string_pretty(&crate::config::Params::default())?);
+            Ok(())
+        }
+    }
+}

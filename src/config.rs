@@ -1,0 +1,496 @@
+//! Typed controller parameters, their defaults and their validation.
+//!
+//! Every default lives in `config/default.toml` as well, with the reason for
+//! its value; a test keeps the two in step. Parsing is strict
+//! (`deny_unknown_fields`), and [`Params::validate`] rejects bad values with
+//! an error that names the parameter by its TOML path.
+//!
+//! This module owns no I/O beyond reading a file the caller names.
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// A configuration problem, naming the parameter at fault.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ConfigError {
+    /// A value is out of its admissible range.
+    #[error("invalid parameter `{field}`: {reason}")]
+    Invalid {
+        /// TOML path of the parameter, e.g. `perception.desired_radius_m`.
+        field: String,
+        /// Why it is rejected, with the admissible range.
+        reason: String,
+    },
+    /// The text is not valid TOML for these parameters.
+    #[error("cannot parse {origin}: {message}")]
+    Parse {
+        /// Where the text came from (a path or "input").
+        origin: String,
+        /// The parser's message, which names the offending key.
+        message: String,
+    },
+    /// The file cannot be read.
+    #[error("cannot read {path}: {message}")]
+    Read {
+        /// The path given.
+        path: String,
+        /// The OS error.
+        message: String,
+    },
+}
+
+fn invalid(field: &str, reason: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid {
+        field: field.to_owned(),
+        reason: reason.into(),
+    }
+}
+
+/// Which reading of the switching rule (Eq. 40) to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum SwitchReading {
+    /// `docs/MODEL.md`'s reading: outside (`n1 = 0`) runs `J_g,soft`, freshly
+    /// back inside runs `J_2,soft`, settled inside (`n1 = n_max`) runs `J_1,soft`.
+    #[default]
+    Default,
+    /// Eq. 40 as printed: `n1 = 0` runs `J_1,soft`, `n1 = n_max` runs `J_g,soft`.
+    Literal,
+}
+
+/// Camera intrinsics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraParams {
+    /// Focal length `f`, pixels.
+    pub focal_px: f64,
+    /// Image width, pixels.
+    pub width_px: u32,
+    /// Image height, pixels.
+    pub height_px: u32,
+}
+
+/// The aircraft's nominal flight condition and turn limits (Eqs. 1, 12, 13).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UavParams {
+    /// Nominal airspeed `V_t`, m/s (the controller uses the measured one).
+    pub airspeed_mps: f64,
+    /// Nominal altitude above the target's ground `H`, metres.
+    pub altitude_m: f64,
+    /// `u_max`: the yaw-rate limit of Eq. 12, rad/s.
+    pub yaw_rate_max: f64,
+    /// `a_max`: the limit on the change of yaw rate between two consecutive
+    /// commands (Eq. 13), rad/s per control step.
+    pub yaw_rate_step_max: f64,
+}
+
+/// The perception constraint (Eqs. 16-20, 27) and the ideal state (Eq. 7).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PerceptionParams {
+    /// `R_M`: maximum horizontal distance for clear perception, metres.
+    pub range_limit_m: f64,
+    /// `dR`: margin of `g2` (Eq. 27), metres.
+    pub range_margin_m: f64,
+    /// `R_d`: desired circling radius, metres; `alpha = atan(H / R_d)`.
+    pub desired_radius_m: f64,
+}
+
+/// The MPC of Algorithm 1 (Eqs. 22-43).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MpcParams {
+    /// `N_p`: prediction horizon, steps.
+    pub horizon: usize,
+    /// `dt`: prediction step of Eq. 10, seconds.
+    pub dt_s: f64,
+    /// `Q_s = diag(q1, q2)`: weight on `s2` (Eq. 22), 1/px^2.
+    pub q_s: [f64; 2],
+    /// `Q_s,g = diag(q1g, q2g)`: weight on `s3` (Eq. 33), 1/px^2.
+    pub q_s_g: [f64; 2],
+    /// `Q_u`: weight on the yaw-rate change, 1/(rad/s)^2.
+    pub q_u: f64,
+    /// `beta_1`: weight of the soft perception constraint `max(g2, 0)` (Eq. 28).
+    pub beta_1: f64,
+    /// `beta_2`: weight of the soft contraction `max(CC_1, 0)` (Eq. 29), 1/px.
+    pub beta_2: f64,
+    /// `beta_g`: weight of the soft contraction `max(CC_g, 0)` (Eq. 36), 1/px.
+    pub beta_g: f64,
+    /// `a_2`: weight of the per-axis contractions `CC_2a`, `CC_2b` (Eq. 38), 1/px.
+    pub a_2: f64,
+    /// `delta` in (0, 1): the contraction factor of Eqs. 24, 35, 37.
+    pub delta: f64,
+    /// `n_max`: the switching counter's threshold (Eqs. 40-42).
+    pub n_max: u32,
+    /// Which reading of Eq. 40 runs.
+    pub switching: SwitchReading,
+    /// Smoothing width of the hinges `max(x, 0)` for the gradient solver,
+    /// relative to each term's natural scale (see `controller::costs`).
+    pub hinge_smoothing: f64,
+}
+
+/// The solver's budget.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SolverParams {
+    /// Stopping tolerance of the inner solver.
+    pub tolerance: f64,
+    /// Maximum inner iterations per solve.
+    pub max_iterations: usize,
+    /// Wall-clock deadline per solve, microseconds.
+    pub deadline_us: u64,
+    /// L-BFGS memory of PANOC.
+    pub lbfgs_memory: usize,
+}
+
+/// The pan-tilt law (Eq. 9) and the gimbal's limits (Eq. 2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GimbalParams {
+    /// Gain on the angular offset `atan(u1/f)`, `atan(v1/f)`, 1/s.
+    pub gain: f64,
+    /// Pan rate limit, rad/s.
+    pub pan_rate_max: f64,
+    /// Tilt rate limit, rad/s.
+    pub tilt_rate_max: f64,
+    /// `gamma_1`: lowest tilt, radians.
+    pub tilt_min: f64,
+    /// `gamma_2`: highest tilt, radians.
+    pub tilt_max: f64,
+}
+
+/// The LSM baseline ([7]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LsmParams {
+    /// `lambda`: imposed convergence rate of `s2_dot = -lambda s2`, 1/s.
+    pub lambda: f64,
+}
+
+/// The PBVS baseline ([4]): geolocation filter and Lyapunov vector field.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PbvsParams {
+    /// Vector-field convergence gain `k` (Frew et al. 2008), 1/m... scaled by R_d.
+    pub field_gain: f64,
+    /// Heading-loop gain of the guidance, 1/s.
+    pub heading_gain: f64,
+    /// Standard deviation of the filter's target acceleration, m/s^2.
+    pub target_accel_std: f64,
+    /// Standard deviation of a geolocated position, metres.
+    pub geolocation_std_m: f64,
+}
+
+/// Every controller parameter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Params {
+    /// Camera intrinsics.
+    pub camera: CameraParams,
+    /// Flight condition and turn limits.
+    pub uav: UavParams,
+    /// Perception range and ideal state.
+    pub perception: PerceptionParams,
+    /// The MPC.
+    pub mpc: MpcParams,
+    /// The solver's budget.
+    pub solver: SolverParams,
+    /// The pan-tilt law.
+    pub gimbal: GimbalParams,
+    /// The LSM baseline.
+    pub lsm: LsmParams,
+    /// The PBVS baseline.
+    pub pbvs: PbvsParams,
+}
+
+impl Default for CameraParams {
+    fn default() -> Self {
+        Self {
+            focal_px: 700.0,
+            width_px: 1280,
+            height_px: 720,
+        }
+    }
+}
+
+impl Default for UavParams {
+    fn default() -> Self {
+        Self {
+            airspeed_mps: 16.0,
+            altitude_m: 50.0,
+            yaw_rate_max: 0.5,
+            yaw_rate_step_max: 0.05,
+        }
+    }
+}
+
+impl Default for PerceptionParams {
+    fn default() -> Self {
+        Self {
+            range_limit_m: 100.0,
+            range_margin_m: 10.0,
+            desired_radius_m: 70.0,
+        }
+    }
+}
+
+impl Default for MpcParams {
+    fn default() -> Self {
+        Self {
+            horizon: 20,
+            dt_s: 0.0625,
+            q_s: [1.0, 1.0],
+            q_s_g: [1.0, 1.0],
+            q_u: 1.0e4,
+            beta_1: 1.0e5,
+            beta_2: 1.0e2,
+            beta_g: 1.0e2,
+            a_2: 1.0e2,
+            delta: 0.9,
+            n_max: 5,
+            switching: SwitchReading::Default,
+            hinge_smoothing: 0.05,
+        }
+    }
+}
+
+impl Default for SolverParams {
+    fn default() -> Self {
+        Self {
+            tolerance: 1e-4,
+            max_iterations: 200,
+            deadline_us: 5_000,
+            lbfgs_memory: 10,
+        }
+    }
+}
+
+impl Default for GimbalParams {
+    fn default() -> Self {
+        Self {
+            gain: 4.0,
+            pan_rate_max: 1.5,
+            tilt_rate_max: 1.5,
+            tilt_min: -1.55,
+            tilt_max: 0.17,
+        }
+    }
+}
+
+impl Default for LsmParams {
+    fn default() -> Self {
+        Self { lambda: 0.5 }
+    }
+}
+
+impl Default for PbvsParams {
+    fn default() -> Self {
+        Self {
+            field_gain: 1.0,
+            heading_gain: 1.0,
+            target_accel_std: 1.0,
+            geolocation_std_m: 3.0,
+        }
+    }
+}
+
+fn positive(field: &str, x: f64) -> Result<(), ConfigError> {
+    if x.is_finite() && x > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("must be a finite number > 0, got {x}")))
+    }
+}
+
+fn non_negative(field: &str, x: f64) -> Result<(), ConfigError> {
+    if x.is_finite() && x >= 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("must be a finite number >= 0, got {x}")))
+    }
+}
+
+impl Params {
+    /// Parse TOML text (strict: unknown keys are errors) and validate it.
+    /// Missing keys take their defaults.
+    ///
+    /// # Errors
+    /// [`ConfigError::Parse`] naming the key, or [`ConfigError::Invalid`]
+    /// naming the parameter.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let params: Params = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            origin: origin.to_owned(),
+            message: e.to_string(),
+        })?;
+        params.validate()?;
+        Ok(params)
+    }
+
+    /// Read, parse and validate a TOML file.
+    ///
+    /// # Errors
+    /// As [`Params::from_toml`], plus [`ConfigError::Read`].
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    /// The ideal-state tilt `alpha = atan(H / R_d)` at the nominal altitude, radians.
+    pub fn alpha(&self) -> f64 {
+        crate::geometry::ideal_tilt(self.uav.altitude_m, self.perception.desired_radius_m)
+    }
+
+    /// Check every value; the error names the first bad parameter.
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] naming the parameter and its admissible range.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let c = &self.camera;
+        positive("camera.focal_px", c.focal_px)?;
+        if c.width_px < 2 || c.width_px > 16384 {
+            return Err(invalid("camera.width_px", "must be in [2, 16384]"));
+        }
+        if c.height_px < 2 || c.height_px > 16384 {
+            return Err(invalid("camera.height_px", "must be in [2, 16384]"));
+        }
+        let u = &self.uav;
+        positive("uav.airspeed_mps", u.airspeed_mps)?;
+        positive("uav.altitude_m", u.altitude_m)?;
+        positive("uav.yaw_rate_max", u.yaw_rate_max)?;
+        positive("uav.yaw_rate_step_max", u.yaw_rate_step_max)?;
+        let p = &self.perception;
+        positive("perception.range_limit_m", p.range_limit_m)?;
+        non_negative("perception.range_margin_m", p.range_margin_m)?;
+        if p.range_margin_m >= p.range_limit_m {
+            return Err(invalid(
+                "perception.range_margin_m",
+                format!("must be below perception.range_limit_m ({})", p.range_limit_m),
+            ));
+        }
+        positive("perception.desired_radius_m", p.desired_radius_m)?;
+        let alpha = self.alpha();
+        let (lo, hi) = crate::geometry::alpha_bounds(u.altitude_m, p.range_limit_m, u.airspeed_mps, u.yaw_rate_max);
+        if alpha < lo - 1e-12 || alpha > hi + 1e-12 {
+            let r_min = u.airspeed_mps / u.yaw_rate_max;
+            return Err(invalid(
+                "perception.desired_radius_m",
+                format!(
+                    "alpha = atan(H / R_d) = {alpha:.4} rad lies outside [{lo:.4}, {hi:.4}] (Eqs. 17-18): \
+                     R_d must be in [{r_min:.1}, {:.1}] m (V_t / u_max .. R_M)",
+                    p.range_limit_m
+                ),
+            ));
+        }
+        let m = &self.mpc;
+        if m.horizon == 0 || m.horizon > 400 {
+            return Err(invalid(
+                "mpc.horizon",
+                format!("must be in [1, 400], got {}", m.horizon),
+            ));
+        }
+        positive("mpc.dt_s", m.dt_s)?;
+        if m.dt_s > 1.0 {
+            return Err(invalid("mpc.dt_s", "must be at most 1 s"));
+        }
+        for (i, q) in m.q_s.iter().enumerate() {
+            positive(&format!("mpc.q_s[{i}]"), *q)?;
+        }
+        for (i, q) in m.q_s_g.iter().enumerate() {
+            positive(&format!("mpc.q_s_g[{i}]"), *q)?;
+        }
+        positive("mpc.q_u", m.q_u)?;
+        non_negative("mpc.beta_1", m.beta_1)?;
+        non_negative("mpc.beta_2", m.beta_2)?;
+        non_negative("mpc.beta_g", m.beta_g)?;
+        non_negative("mpc.a_2", m.a_2)?;
+        if !(m.delta > 0.0 && m.delta < 1.0) {
+            return Err(invalid("mpc.delta", format!("must be in (0, 1), got {}", m.delta)));
+        }
+        if m.n_max == 0 || m.n_max > 10_000 {
+            return Err(invalid("mpc.n_max", "must be in [1, 10000]"));
+        }
+        positive("mpc.hinge_smoothing", m.hinge_smoothing)?;
+        let s = &self.solver;
+        positive("solver.tolerance", s.tolerance)?;
+        if s.max_iterations == 0 {
+            return Err(invalid("solver.max_iterations", "must be at least 1"));
+        }
+        if s.deadline_us == 0 || s.deadline_us > 1_000_000 {
+            return Err(invalid("solver.deadline_us", "must be in [1, 1000000] us"));
+        }
+        if s.lbfgs_memory == 0 || s.lbfgs_memory > 100 {
+            return Err(invalid("solver.lbfgs_memory", "must be in [1, 100]"));
+        }
+        let g = &self.gimbal;
+        positive("gimbal.gain", g.gain)?;
+        positive("gimbal.pan_rate_max", g.pan_rate_max)?;
+        positive("gimbal.tilt_rate_max", g.tilt_rate_max)?;
+        if !(g.tilt_min.is_finite() && g.tilt_min > -std::f64::consts::FRAC_PI_2) {
+            return Err(invalid("gimbal.tilt_min", "must be finite and > -pi/2 (Eq. 2)"));
+        }
+        if !(g.tilt_max.is_finite() && g.tilt_max > g.tilt_min && g.tilt_max < std::f64::consts::FRAC_PI_2) {
+            return Err(invalid("gimbal.tilt_max", "must be in (gimbal.tilt_min, pi/2)"));
+        }
+        if -alpha < g.tilt_min || -alpha > g.tilt_max {
+            return Err(invalid(
+                "perception.desired_radius_m",
+                format!(
+                    "the ideal tilt -alpha = {:.4} rad is outside the gimbal's tilt range",
+                    -alpha
+                ),
+            ));
+        }
+        positive("lsm.lambda", self.lsm.lambda)?;
+        let b = &self.pbvs;
+        positive("pbvs.field_gain", b.field_gain)?;
+        positive("pbvs.heading_gain", b.heading_gain)?;
+        positive("pbvs.target_accel_std", b.target_accel_std)?;
+        positive("pbvs.geolocation_std_m", b.geolocation_std_m)?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_toml_equals_the_built_in_defaults() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/default.toml");
+        assert_eq!(Params::from_file(&path).unwrap(), Params::default());
+    }
+
+    #[test]
+    fn defaults_are_valid() {
+        Params::default().validate().unwrap();
+    }
+
+    #[test]
+    fn alpha_outside_eqs_17_18_is_rejected_by_name() {
+        let mut p = Params::default();
+        p.perception.desired_radius_m = 20.0; // below V_t / u_max = 32 m
+        let e = p.validate().unwrap_err();
+        assert!(e.to_string().contains("perception.desired_radius_m"), "{e}");
+        p.perception.desired_radius_m = 120.0; // beyond R_M
+        assert!(
+            p.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("perception.desired_radius_m")
+        );
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_name_the_field() {
+        let e = Params::from_toml("[mpc]\nhorizn = 3\n", "input").unwrap_err();
+        assert!(e.to_string().contains("horizn"), "{e}");
+        let e = Params::from_toml("[mpc]\ndelta = 1.5\n", "input").unwrap_err();
+        assert!(e.to_string().contains("mpc.delta"), "{e}");
+        let e = Params::from_toml("[uav]\naltitude_m = -3.0\n", "input").unwrap_err();
+        assert!(e.to_string().contains("uav.altitude_m"), "{e}");
+    }
+}

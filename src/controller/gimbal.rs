@@ -1,0 +1,80 @@
+//! The pan-tilt law (Eq. 9): the gimbal re-centres the target.
+//!
+//! The angular offsets `atan(u1/f)` and `atan(v1/f)` of the measured pixel
+//! drive pan and tilt, signed so that the offset shrinks (a target right of
+//! centre needs a negative pan rate, one below centre a negative tilt rate),
+//! rate-limited, and kept inside the tilt range `[gamma_1, gamma_2]` (Eq. 2).
+//! The UAV's own yaw rate is fed forward into pan, since turning the airframe
+//! turns the camera with it.
+
+use crate::config::GimbalParams;
+use crate::geometry::{GimbalAngles, Pixel};
+
+/// Pan and tilt rates, rad/s, for a target seen at `pixel` (from the image
+/// centre, pixels), focal length `f` pixels, current gimbal angles, the yaw
+/// rate being commanded (rad/s) and the control period `dt` (seconds), which
+/// keeps the tilt inside its range at the end of the period.
+pub fn pan_tilt_rates(
+    pixel: Pixel,
+    f: f64,
+    gimbal: GimbalAngles,
+    yaw_rate: f64,
+    dt: f64,
+    p: &GimbalParams,
+) -> (f64, f64) {
+    let pan = -p.gain * (pixel.u / f).atan() - yaw_rate;
+    let tilt = -p.gain * (pixel.v / f).atan();
+    let pan = pan.clamp(-p.pan_rate_max, p.pan_rate_max);
+    let tilt = clamp_tilt_rate(tilt, gimbal.tilt, dt, p);
+    (finite_or_zero(pan), finite_or_zero(tilt))
+}
+
+/// Hold the gimbal still, except to bring the tilt back inside its range.
+pub fn hold(gimbal: GimbalAngles, dt: f64, p: &GimbalParams) -> (f64, f64) {
+    (0.0, clamp_tilt_rate(0.0, gimbal.tilt, dt, p))
+}
+
+/// Clamp a tilt rate to the rate limit and so that `tilt + dt * rate` stays
+/// in `[tilt_min, tilt_max]`.
+fn clamp_tilt_rate(rate: f64, tilt: f64, dt: f64, p: &GimbalParams) -> f64 {
+    let dt = dt.max(1e-3);
+    let lo = ((p.tilt_min - tilt) / dt).max(-p.tilt_rate_max);
+    let hi = ((p.tilt_max - tilt) / dt).min(p.tilt_rate_max);
+    if lo > hi {
+        // Outside the range already: move back at the rate limit.
+        return if tilt > p.tilt_max {
+            -p.tilt_rate_max
+        } else {
+            p.tilt_rate_max
+        };
+    }
+    rate.clamp(lo, hi)
+}
+
+fn finite_or_zero(x: f64) -> f64 {
+    if x.is_finite() { x } else { 0.0 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rates_shrink_the_offset_and_respect_limits() {
+        let p = GimbalParams::default();
+        let g = GimbalAngles { pan: -1.5, tilt: -0.6 };
+        let (pan, tilt) = pan_tilt_rates(Pixel::new(200.0, 100.0), 700.0, g, 0.0, 0.0625, &p);
+        assert!(pan < 0.0 && tilt < 0.0);
+        let (pan, tilt) = pan_tilt_rates(Pixel::new(-200.0, -100.0), 700.0, g, 0.0, 0.0625, &p);
+        assert!(pan > 0.0 && tilt > 0.0);
+        let (pan, _) = pan_tilt_rates(Pixel::new(600.0, 0.0), 1.0, g, 0.0, 0.0625, &p);
+        assert!(pan.abs() <= p.pan_rate_max);
+        // At the lower tilt stop, it cannot tilt further down.
+        let low = GimbalAngles {
+            pan: 0.0,
+            tilt: p.tilt_min,
+        };
+        let (_, tilt) = pan_tilt_rates(Pixel::new(0.0, 300.0), 700.0, low, 0.0, 0.0625, &p);
+        assert!(tilt >= 0.0);
+    }
+}

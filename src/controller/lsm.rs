@@ -1,0 +1,111 @@
+//! The LSM baseline of the authors' earlier work ([7]), as `docs/MODEL.md`
+//! reconstructs it: impose `s2_dot = -lambda s2` on Eq. 8 and solve for the
+//! scalar `u_psi` by least squares,
+//! `u_psi = -J^T (lambda s2 + b) / (J^T J)`, with `J` the `u_psi` column of
+//! Eq. 8 and `b = (f V_t / z_c, 0)`, then saturate (Eq. 12). The same law,
+//! propagated through Eq. 10, gives the MPC's first warm start (Eq. 31).
+
+use crate::config::Params;
+use crate::controller::{
+    Controller, Mode, Observation, ObservationError, SolveStatus, Step, enforce_yaw_limits, gimbal, lost_yaw_rate,
+    perceive,
+};
+use crate::geometry::Pixel;
+use crate::model::ModelParams;
+
+/// The LSM law, rad/s, saturated at `+-u_max`.
+pub fn lsm_yaw_rate(model: &ModelParams, s2: Pixel, lambda: f64, u_max: f64) -> f64 {
+    let j = model.yaw_column(s2);
+    let b = model.drift(s2);
+    let jj = j[0] * j[0] + j[1] * j[1];
+    if jj <= f64::EPSILON {
+        return 0.0;
+    }
+    let u = -(j[0] * (lambda * s2.u + b[0]) + j[1] * (lambda * s2.v + b[1])) / jj;
+    u.clamp(-u_max, u_max)
+}
+
+/// The LSM law applied along the prediction model over `out.len()` steps of
+/// `mpc.dt_s` seconds (Eq. 31), each element also kept within the rate limit
+/// `a_max` of the one before, starting from `previous` (rad/s). Writes the
+/// sequence into `out`.
+pub fn lsm_sequence(model: &ModelParams, s2: Pixel, previous: f64, params: &Params, out: &mut [f64]) {
+    let (dt, lambda) = (params.mpc.dt_s, params.lsm.lambda);
+    let (u_max, a_max) = (params.uav.yaw_rate_max, params.uav.yaw_rate_step_max);
+    let mut s = s2;
+    let mut prev = previous;
+    for u in out.iter_mut() {
+        let raw = lsm_yaw_rate(model, s, lambda, u_max);
+        *u = enforce_yaw_limits(raw, prev, u_max, a_max);
+        prev = *u;
+        s = model.step(s, *u, dt);
+    }
+}
+
+/// The LSM controller ([7]) with the pan-tilt law of Eq. 9.
+#[derive(Debug, Clone)]
+pub struct Lsm {
+    params: Params,
+    previous: f64,
+}
+
+impl Lsm {
+    /// A new LSM controller with validated parameters.
+    pub fn new(params: &Params) -> Self {
+        Self {
+            params: params.clone(),
+            previous: 0.0,
+        }
+    }
+}
+
+impl Controller for Lsm {
+    fn name(&self) -> &'static str {
+        "lsm"
+    }
+
+    fn step(&mut self, obs: &Observation) -> Result<Step, ObservationError> {
+        let p = &self.params;
+        obs.validate(p.camera.width_px, p.camera.height_px)?;
+        let started = std::time::Instant::now();
+        let seen = perceive(obs, p);
+        let (yaw_rate, mode) = match seen {
+            Some((s2, _)) => {
+                let m = crate::controller::model_for(obs, p);
+                let raw = lsm_yaw_rate(&m, s2, p.lsm.lambda, p.uav.yaw_rate_max);
+                (
+                    enforce_yaw_limits(raw, self.previous, p.uav.yaw_rate_max, p.uav.yaw_rate_step_max),
+                    Mode::Lsm,
+                )
+            }
+            None => (lost_yaw_rate(obs, p, self.previous), Mode::Lost),
+        };
+        let (pan_rate, tilt_rate) = match obs.pixel {
+            Some(px) if seen.is_some() => {
+                gimbal::pan_tilt_rates(px, p.camera.focal_px, obs.gimbal, yaw_rate, p.mpc.dt_s, &p.gimbal)
+            }
+            _ => gimbal::hold(obs.gimbal, p.mpc.dt_s, &p.gimbal),
+        };
+        self.previous = yaw_rate;
+        Ok(Step {
+            command: crate::controller::Command {
+                yaw_rate,
+                pan_rate,
+                tilt_rate,
+            },
+            mode,
+            ideal_pixel: seen.map(|s| s.0),
+            perception: seen.map(|s| s.1),
+            n1: None,
+            solve: SolveStatus::closed_form(started.elapsed().as_secs_f64() * 1e6),
+        })
+    }
+
+    fn reset(&mut self) {
+        self.previous = 0.0;
+    }
+
+    fn set_params(&mut self, params: &Params) {
+        self.params = params.clone();
+    }
+}

@@ -1,0 +1,390 @@
+//! The controllers: one interface, [`Controller`], from an [`Observation`]
+//! (one camera frame with the attitude at its time) to a [`Step`] (the
+//! command and what the controller saw and decided).
+//!
+//! The proposed switching MPC (Algorithm 1) and the three baselines (LSM,
+//! `P_1,soft`, PBVS) all sit behind it, so the simulator, the station and the
+//! benches drive the same code. This module and its children are the pure
+//! core: no tokio, no zenoh, no axum, no I/O.
+
+pub mod gimbal;
+pub mod lsm;
+pub mod switching;
+
+use crate::config::Params;
+use crate::geometry::{self, Attitude, GimbalAngles, Perception, Pixel};
+use crate::model::ModelParams;
+
+/// One camera frame and the vehicle state at the frame's capture time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation {
+    /// Capture time, seconds on the vehicle's clock.
+    pub t: f64,
+    /// The target's pixel `(u1, v1)` from the image centre, or `None` when it
+    /// was not detected in this frame.
+    pub pixel: Option<Pixel>,
+    /// UAV attitude at capture time.
+    pub attitude: Attitude,
+    /// Gimbal angles at capture time.
+    pub gimbal: GimbalAngles,
+    /// Airspeed `V_t`, m/s.
+    pub airspeed: f64,
+    /// Altitude above the target's ground `H`, metres.
+    pub altitude: f64,
+    /// The UAV's ENU position `(x, y)` in metres from GPS. Only
+    /// position-based methods (PBVS) may use it; the image-based controllers
+    /// must not.
+    pub gps_position: Option<[f64; 2]>,
+}
+
+/// Why an observation was refused. No command is produced for it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ObservationError {
+    /// A field is NaN or infinite.
+    #[error("`{0}` is not a finite number")]
+    NotFinite(&'static str),
+    /// The pixel lies outside the image.
+    #[error("pixel ({u}, {v}) lies outside the {width}x{height} image")]
+    OutsideImage {
+        /// Horizontal pixel.
+        u: f64,
+        /// Vertical pixel.
+        v: f64,
+        /// Image width, pixels.
+        width: u32,
+        /// Image height, pixels.
+        height: u32,
+    },
+    /// A physical quantity is out of range.
+    #[error("`{field}` = {value} is out of range: {reason}")]
+    OutOfRange {
+        /// The field.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// The admissible range.
+        reason: &'static str,
+    },
+}
+
+impl Observation {
+    /// Check that every number is finite and in range for a camera of
+    /// `width x height` pixels.
+    ///
+    /// # Errors
+    /// The first problem found, naming the field.
+    pub fn validate(&self, width: u32, height: u32) -> Result<(), ObservationError> {
+        let finite = [
+            ("t", self.t),
+            ("roll", self.attitude.roll),
+            ("pitch", self.attitude.pitch),
+            ("yaw", self.attitude.yaw),
+            ("pan", self.gimbal.pan),
+            ("tilt", self.gimbal.tilt),
+            ("airspeed", self.airspeed),
+            ("altitude", self.altitude),
+        ];
+        for (name, x) in finite {
+            if !x.is_finite() {
+                return Err(ObservationError::NotFinite(name));
+            }
+        }
+        if let Some(p) = self.pixel {
+            if !p.u.is_finite() {
+                return Err(ObservationError::NotFinite("u"));
+            }
+            if !p.v.is_finite() {
+                return Err(ObservationError::NotFinite("v"));
+            }
+            if p.u.abs() > f64::from(width) / 2.0 || p.v.abs() > f64::from(height) / 2.0 {
+                return Err(ObservationError::OutsideImage {
+                    u: p.u,
+                    v: p.v,
+                    width,
+                    height,
+                });
+            }
+        }
+        if let Some([x, y]) = self.gps_position {
+            if !x.is_finite() || !y.is_finite() {
+                return Err(ObservationError::NotFinite("gps_position"));
+            }
+        }
+        let range = |field, value: f64, lo: f64, hi: f64, reason| {
+            if value < lo || value > hi {
+                Err(ObservationError::OutOfRange { field, value, reason })
+            } else {
+                Ok(())
+            }
+        };
+        range("altitude", self.altitude, 1.0, 5_000.0, "must be in [1, 5000] m")?;
+        range("airspeed", self.airspeed, 1.0, 100.0, "must be in [1, 100] m/s")?;
+        range("roll", self.attitude.roll, -1.4, 1.4, "must be within +-1.4 rad")?;
+        range("pitch", self.attitude.pitch, -1.4, 1.4, "must be within +-1.4 rad")?;
+        range("tilt", self.gimbal.tilt, -1.6, 1.6, "must be within +-1.6 rad")?;
+        Ok(())
+    }
+}
+
+/// Which cost or law produced a command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+pub enum Mode {
+    /// `J_1,soft` (Eq. 29): circling with the target inside the range.
+    J1,
+    /// `J_2,soft` (Eq. 38): just back inside, per-axis contraction.
+    J2,
+    /// `J_g,soft` (Eq. 36): bringing the target back into range.
+    Jg,
+    /// The LSM baseline.
+    Lsm,
+    /// `P_1,soft` (Eq. 30), no switching.
+    P1Soft,
+    /// The PBVS baseline.
+    Pbvs,
+    /// No detection: a safe clockwise orbit at the equilibrium rate.
+    Lost,
+    /// The solver failed or ran out of time: the shifted warm start, clipped.
+    Fallback,
+}
+
+impl Mode {
+    /// The name used on the wire, in files and on the dashboard.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::J1 => "J1",
+            Mode::J2 => "J2",
+            Mode::Jg => "Jg",
+            Mode::Lsm => "lsm",
+            Mode::P1Soft => "p1soft",
+            Mode::Pbvs => "pbvs",
+            Mode::Lost => "lost",
+            Mode::Fallback => "fallback",
+        }
+    }
+}
+
+/// Why a solve stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SolveOutcome {
+    /// Converged to the tolerance.
+    Converged,
+    /// Hit the iteration limit.
+    MaxIterations,
+    /// Hit the wall-clock deadline.
+    OutOfTime,
+    /// The solver reported an error or a non-finite result.
+    Failed,
+    /// No numerical solve was needed (a closed-form law).
+    NotApplicable,
+}
+
+impl SolveOutcome {
+    /// The name used on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SolveOutcome::Converged => "converged",
+            SolveOutcome::MaxIterations => "max_iterations",
+            SolveOutcome::OutOfTime => "out_of_time",
+            SolveOutcome::Failed => "failed",
+            SolveOutcome::NotApplicable => "none",
+        }
+    }
+}
+
+/// What one solve did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolveStatus {
+    /// Why it stopped.
+    pub outcome: SolveOutcome,
+    /// Inner iterations.
+    pub iterations: usize,
+    /// Wall-clock time, microseconds.
+    pub time_us: f64,
+    /// Final cost (the smoothed cost the solver minimised).
+    pub cost: f64,
+    /// Whether the returned command is the fallback.
+    pub fallback: bool,
+}
+
+impl SolveStatus {
+    /// The status of a closed-form law.
+    pub fn closed_form(time_us: f64) -> Self {
+        Self {
+            outcome: SolveOutcome::NotApplicable,
+            iterations: 0,
+            time_us,
+            cost: 0.0,
+            fallback: false,
+        }
+    }
+}
+
+/// A command for the vehicle: yaw rate and gimbal rates.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Command {
+    /// `u_psi`, rad/s, positive counter-clockwise (left turn).
+    pub yaw_rate: f64,
+    /// Pan rate, rad/s, positive towards the left wing.
+    pub pan_rate: f64,
+    /// Tilt rate, rad/s, positive up.
+    pub tilt_rate: f64,
+}
+
+/// The result of one control step: the command and the quantities behind it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    /// The command to send.
+    pub command: Command,
+    /// The mode that produced it.
+    pub mode: Mode,
+    /// `(u2, v2)`: the target in the ideal-state camera, when detected.
+    pub ideal_pixel: Option<Pixel>,
+    /// Perception quantities (`u3, v3, R, g1, g2`), when detected.
+    pub perception: Option<Perception>,
+    /// The switching counter `n1` (Eqs. 41-43), for switching controllers.
+    pub n1: Option<u32>,
+    /// The solve, or a closed-form status.
+    pub solve: SolveStatus,
+}
+
+/// A controller: one camera frame in, one command out.
+pub trait Controller: Send {
+    /// A short name: `proposed`, `p1soft`, `lsm`, `pbvs`, ...
+    fn name(&self) -> &'static str;
+
+    /// Compute the command for one frame.
+    ///
+    /// # Errors
+    /// A non-finite or out-of-range observation is refused; no command is
+    /// produced and the controller's state is unchanged.
+    fn step(&mut self, obs: &Observation) -> Result<Step, ObservationError>;
+
+    /// Forget all state (the warm start, the switching counter, filters).
+    fn reset(&mut self);
+
+    /// Replace the parameters (already validated), keeping what state still
+    /// makes sense.
+    fn set_params(&mut self, params: &Params);
+}
+
+/// Enforce Eqs. 12 and 13 on a yaw-rate command: `|u| <= u_max` and
+/// `|u - previous| <= a_max`, where `previous` is the last command returned.
+/// A non-finite input yields the value nearest to `previous` that is
+/// admissible. The result is exactly inside both boxes whenever `previous`
+/// is inside `[-u_max, u_max]`.
+pub fn enforce_yaw_limits(u: f64, previous: f64, u_max: f64, a_max: f64) -> f64 {
+    let prev = previous.clamp(-u_max, u_max);
+    let u = if u.is_finite() { u } else { prev };
+    let lo = (prev - a_max).max(-u_max);
+    let hi = (prev + a_max).min(u_max);
+    u.clamp(lo, hi)
+}
+
+/// The ideal-state model constants for one observation: its altitude and
+/// airspeed, the configured focal length and `alpha = atan(H / R_d)`.
+pub fn model_for(obs: &Observation, params: &Params) -> ModelParams {
+    ModelParams {
+        focal_px: params.camera.focal_px,
+        alpha: geometry::ideal_tilt(obs.altitude, params.perception.desired_radius_m),
+        altitude: obs.altitude,
+        airspeed: obs.airspeed,
+    }
+}
+
+/// `(u2, v2)` and the perception quantities of a detected target, or `None`
+/// for no detection or a ray that misses the ground.
+pub fn perceive(obs: &Observation, params: &Params) -> Option<(Pixel, Perception)> {
+    let m = model_for(obs, params);
+    let s2 = geometry::ideal_state_pixel(obs.pixel?, obs.attitude, obs.gimbal, m.focal_px, m.alpha)?;
+    let p = geometry::perception(
+        s2,
+        m.focal_px,
+        m.alpha,
+        m.altitude,
+        params.perception.range_limit_m,
+        params.perception.range_margin_m,
+    )?;
+    Some((s2, p))
+}
+
+/// The safe orbit for a lost target: the equilibrium clockwise circle
+/// `u_psi = -V_t / R_d`, reached within the rate limits.
+pub fn lost_yaw_rate(obs: &Observation, params: &Params, previous: f64) -> f64 {
+    let target = -obs.airspeed / params.perception.desired_radius_m;
+    enforce_yaw_limits(target, previous, params.uav.yaw_rate_max, params.uav.yaw_rate_step_max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn yaw_limits_hold_for_any_input() {
+        for &(u, prev) in &[
+            (10.0, 0.0),
+            (-10.0, 0.49),
+            (f64::NAN, 0.3),
+            (0.2, 0.8),
+            (f64::INFINITY, -0.5),
+        ] {
+            let out = enforce_yaw_limits(u, prev, 0.5, 0.05);
+            assert!(out.abs() <= 0.5);
+            assert!((out - prev.clamp(-0.5, 0.5)).abs() <= 0.05 + 1e-15);
+        }
+    }
+}
+
+/// The methods keepsight can fly, by their command-line names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// The paper's switching soft-constrained MPC (Algorithm 1).
+    Proposed,
+    /// `P_1,soft` (Eq. 30): `J_1,soft` always, no switching.
+    P1soft,
+    /// The LSM baseline ([7]).
+    Lsm,
+    /// The PBVS baseline ([4]).
+    Pbvs,
+}
+
+impl Method {
+    /// Every method, in the order tables list them.
+    pub const ALL: [Method; 4] = [Method::Proposed, Method::P1soft, Method::Lsm, Method::Pbvs];
+
+    /// The command-line name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Method::Proposed => "proposed",
+            Method::P1soft => "p1soft",
+            Method::Lsm => "lsm",
+            Method::Pbvs => "pbvs",
+        }
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Method::ALL.into_iter().find(|m| m.as_str() == s).ok_or_else(|| {
+            let names: Vec<_> = Method::ALL.iter().map(|m| m.as_str()).collect();
+            format!("unknown method `{s}`; expected one of {}", names.join(", "))
+        })
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A controller for `method` with validated `params`.
+pub fn build(method: Method, params: &Params) -> Box<dyn Controller> {
+    match method {
+        // The MPC and PBVS controllers replace these arms as they land.
+        Method::Proposed | Method::P1soft | Method::Pbvs | Method::Lsm => Box::new(lsm::Lsm::new(params)),
+    }
+}

@@ -1,0 +1,313 @@
+//! The station's live view of the fleet: what the Zenoh edge writes after
+//! every control step and the dashboard reads.
+//!
+//! It is bounded everywhere: each vehicle keeps a ring of its most recent
+//! samples, and the live channel is a bounded broadcast that drops the oldest
+//! events for a slow reader rather than growing. It knows nothing of Zenoh or
+//! HTTP; operator actions reach the station through [`OperatorRequest`]s on
+//! a bounded channel that the station owns.
+
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::{Arc, Mutex, MutexGuard};
+use tokio::sync::{broadcast, oneshot};
+
+/// How the station hears a vehicle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LinkState {
+    /// Data arrives and the liveliness token is present.
+    Alive,
+    /// No data within the timeout, or the token vanished: no commands are sent.
+    Stale,
+}
+
+/// One control step of one vehicle, as the dashboard plots it. Angles in
+/// radians, distances in metres, pixels from the image centre, times in
+/// seconds on the vehicle's clock.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Sample {
+    /// Frame capture time, s.
+    pub t: f64,
+    /// `J1`, `J2`, `Jg`, a baseline's name, `lost`, `stale`, `paused` or `fallback`.
+    pub mode: String,
+    /// The switching counter `n1`, for switching controllers.
+    pub n1: Option<u32>,
+    /// `g1` (Eq. 20), when the target is seen.
+    pub g1: Option<f64>,
+    /// `R`, the estimated horizontal range to the target, when seen.
+    pub range_m: Option<f64>,
+    /// `R_M` in force.
+    pub range_limit_m: f64,
+    /// `R_d` in force.
+    pub desired_radius_m: f64,
+    /// Commanded yaw rate, rad/s.
+    pub yaw_rate: f64,
+    /// Commanded pan rate, rad/s.
+    pub pan_rate: f64,
+    /// Commanded tilt rate, rad/s.
+    pub tilt_rate: f64,
+    /// Solve time, microseconds.
+    pub solve_us: f64,
+    /// The solver's outcome (`converged`, `out_of_time`, ...).
+    pub solver: String,
+    /// `(u1, v1)`, the measured pixel.
+    pub pixel: Option<[f64; 2]>,
+    /// `(u2, v2)`, the ideal-state pixel.
+    pub ideal_pixel: Option<[f64; 2]>,
+    /// UAV ENU position `(x, y)`, for the map only.
+    pub uav_xy: Option<[f64; 2]>,
+    /// UAV heading, radians, for the map only.
+    pub uav_yaw: Option<f64>,
+    /// The simulator's truth target position `(x, y)`, for the map only.
+    pub target_xy: Option<[f64; 2]>,
+    /// Estimated target ground velocity `(v_east, v_north)`, m/s, when a
+    /// method estimates it.
+    pub target_velocity: Option<[f64; 2]>,
+    /// One-sigma uncertainty of that estimate, m/s.
+    pub target_velocity_std: Option<f64>,
+    /// Messages rejected from this vehicle so far.
+    pub rejected: u64,
+}
+
+/// One vehicle's row in the fleet table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VehicleSummary {
+    /// The vehicle id (one key-expression chunk).
+    pub id: String,
+    /// Link state.
+    pub link: LinkState,
+    /// Whether the operator paused its control.
+    pub paused: bool,
+    /// The controller method it runs.
+    pub method: String,
+    /// Frames accepted.
+    pub frames: u64,
+    /// Commands published.
+    pub commands: u64,
+    /// Messages rejected.
+    pub rejected: u64,
+    /// The last rejection's reason, if any.
+    pub last_rejection: Option<String>,
+    /// Mode switches seen (changes of `mode` between consecutive samples).
+    pub mode_switches: u64,
+    /// The most recent sample.
+    pub last: Option<Sample>,
+}
+
+/// A change to the fleet, pushed to live readers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum LiveEvent {
+    /// A new control step.
+    Sample {
+        /// Vehicle id.
+        id: String,
+        /// The step.
+        sample: Sample,
+    },
+    /// A vehicle's link, pause state or counters changed.
+    Vehicle {
+        /// The new summary (without history).
+        summary: VehicleSummary,
+    },
+}
+
+struct Track {
+    summary: VehicleSummary,
+    history: VecDeque<Sample>,
+}
+
+/// The fleet store, shared behind an [`Arc`].
+pub struct Fleet {
+    tracks: Mutex<BTreeMap<String, Track>>,
+    history_len: usize,
+    live: broadcast::Sender<LiveEvent>,
+}
+
+impl std::fmt::Debug for Fleet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Fleet")
+            .field("history_len", &self.history_len)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Fleet {
+    /// A fleet keeping at most `history_len` samples per vehicle, with a live
+    /// channel of `live_capacity` events.
+    pub fn new(history_len: usize, live_capacity: usize) -> Arc<Self> {
+        let (live, _) = broadcast::channel(live_capacity.max(1));
+        Arc::new(Self {
+            tracks: Mutex::new(BTreeMap::new()),
+            history_len: history_len.max(1),
+            live,
+        })
+    }
+
+    fn lock(&self) -> MutexGuard<'_, BTreeMap<String, Track>> {
+        // A panic while holding the lock cannot leave a track half-written in
+        // a way that matters to readers, so a poisoned lock is still usable.
+        self.tracks.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn track<'a>(map: &'a mut BTreeMap<String, Track>, id: &str, method: &str) -> &'a mut Track {
+        map.entry(id.to_owned()).or_insert_with(|| Track {
+            summary: VehicleSummary {
+                id: id.to_owned(),
+                link: LinkState::Alive,
+                paused: false,
+                method: method.to_owned(),
+                frames: 0,
+                commands: 0,
+                rejected: 0,
+                last_rejection: None,
+                mode_switches: 0,
+                last: None,
+            },
+            history: VecDeque::new(),
+        })
+    }
+
+    /// Register a vehicle (idempotent) running `method`.
+    pub fn register(&self, id: &str, method: &str) {
+        let summary = {
+            let mut map = self.lock();
+            let t = Self::track(&mut map, id, method);
+            t.summary.method = method.to_owned();
+            t.summary.clone()
+        };
+        let _ = self.live.send(LiveEvent::Vehicle { summary });
+    }
+
+    /// Record one control step; `commanded` says whether a command was published.
+    pub fn record(&self, id: &str, sample: Sample, commanded: bool) {
+        {
+            let mut map = self.lock();
+            let t = Self::track(&mut map, id, "");
+            let s = &mut t.summary;
+            s.frames += 1;
+            if commanded {
+                s.commands += 1;
+            }
+            if s.last.as_ref().is_some_and(|l| l.mode != sample.mode) {
+                s.mode_switches += 1;
+            }
+            s.last = Some(sample.clone());
+            if t.history.len() == self.history_len {
+                t.history.pop_front();
+            }
+            t.history.push_back(sample.clone());
+        }
+        let _ = self.live.send(LiveEvent::Sample {
+            id: id.to_owned(),
+            sample,
+        });
+    }
+
+    fn update(&self, id: &str, f: impl FnOnce(&mut VehicleSummary)) {
+        let summary = {
+            let mut map = self.lock();
+            let t = Self::track(&mut map, id, "");
+            f(&mut t.summary);
+            t.summary.clone()
+        };
+        let _ = self.live.send(LiveEvent::Vehicle { summary });
+    }
+
+    /// Set a vehicle's link state.
+    pub fn set_link(&self, id: &str, link: LinkState) {
+        self.update(id, |s| s.link = link);
+    }
+
+    /// Set a vehicle's paused flag.
+    pub fn set_paused(&self, id: &str, paused: bool) {
+        self.update(id, |s| s.paused = paused);
+    }
+
+    /// Count a rejected message with its reason.
+    pub fn reject(&self, id: &str, reason: &str) {
+        self.update(id, |s| {
+            s.rejected += 1;
+            s.last_rejection = Some(reason.to_owned());
+        });
+    }
+
+    /// Every vehicle's summary, ordered by id.
+    pub fn snapshot(&self) -> Vec<VehicleSummary> {
+        self.lock().values().map(|t| t.summary.clone()).collect()
+    }
+
+    /// One vehicle's summary.
+    pub fn summary(&self, id: &str) -> Option<VehicleSummary> {
+        self.lock().get(id).map(|t| t.summary.clone())
+    }
+
+    /// The samples of the last `seconds` (vehicle clock) of one vehicle, oldest first.
+    pub fn history(&self, id: &str, seconds: f64) -> Option<Vec<Sample>> {
+        let map = self.lock();
+        let t = map.get(id)?;
+        let newest = t.history.back().map_or(0.0, |s| s.t);
+        Some(t.history.iter().filter(|s| s.t >= newest - seconds).cloned().collect())
+    }
+
+    /// A receiver of live events from now on.
+    pub fn subscribe(&self) -> broadcast::Receiver<LiveEvent> {
+        self.live.subscribe()
+    }
+}
+
+/// An operator's action on one vehicle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "action", rename_all = "snake_case", deny_unknown_fields)]
+pub enum OperatorAction {
+    /// Change `R_d` and/or `R_M`, metres; validated by the station.
+    SetRanges {
+        /// New desired circling radius `R_d`.
+        desired_radius_m: Option<f64>,
+        /// New perception range limit `R_M`.
+        range_limit_m: Option<f64>,
+    },
+    /// Stop controlling: the vehicle is commanded to loiter.
+    Pause,
+    /// Resume control.
+    Resume,
+}
+
+/// An operator action on its way to the station, with the channel for the
+/// answer: the vehicle's new controller parameters as JSON, or an error that
+/// names the problem.
+#[derive(Debug)]
+pub struct OperatorRequest {
+    /// The vehicle.
+    pub id: String,
+    /// What to do.
+    pub action: OperatorAction,
+    /// Where the station answers.
+    pub reply: oneshot::Sender<Result<serde_json::Value, String>>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn history_is_bounded_and_switches_are_counted() {
+        let fleet = Fleet::new(3, 8);
+        fleet.register("a", "proposed");
+        for (i, mode) in ["J1", "J1", "Jg", "J2", "J1"].iter().enumerate() {
+            let s = Sample {
+                t: i as f64,
+                mode: (*mode).to_owned(),
+                ..Sample::default()
+            };
+            fleet.record("a", s, true);
+        }
+        let h = fleet.history("a", 100.0).unwrap();
+        assert_eq!(h.len(), 3);
+        assert_eq!(h[0].t, 2.0);
+        let s = fleet.summary("a").unwrap();
+        assert_eq!((s.frames, s.commands, s.mode_switches), (5, 5, 3));
+        assert!(fleet.history("zz", 1.0).is_none());
+    }
+}
