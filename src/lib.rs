@@ -9,4 +9,5 @@ pub mod config;
 pub mod controller;
 pub mod geometry;
 pub mod model;
+pub mod shutdown;
 pub mod telemetry;
