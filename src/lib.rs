@@ -10,4 +10,5 @@ pub mod controller;
 pub mod geometry;
 pub mod model;
 pub mod shutdown;
+pub mod sim;
 pub mod telemetry;

@@ -1,0 +1,26 @@
+//! The closed-loop simulator: truth models, scenarios, the runner that drives
+//! a controller with simulated frames, metrics and figures (issue 3).
+//!
+//! - [`scenario`]: scenario files, parsed strictly and validated.
+//! - [`world`]: the truth (UAV, gimbal, target, camera, sensor errors) that
+//!   `keepsight vehicle` also steps in real time.
+//! - [`runner`]: the closed loop, one control step per delivered frame.
+//! - [`metrics`]: the summary (range excursions, RMSE of s2, solve times).
+//! - [`plot`]: PNG figures like the paper's Figs. 4-6 and 14.
+//! - [`cli`]: `keepsight sim` and `keepsight compare`.
+//!
+//! The simulator is pure core: it imports no tokio, zenoh or axum, and it
+//! reads the controller only through `controller::build` and the
+//! `Controller` trait.
+
+pub mod cli;
+pub mod metrics;
+pub mod plot;
+pub mod runner;
+pub mod scenario;
+pub mod world;
+
+pub use metrics::Summary;
+pub use runner::{Record, Run, run};
+pub use scenario::{Scenario, ScenarioError, ScenarioSpec};
+pub use world::{Frame, Sensors, Truth, World, observation};

@@ -1,0 +1,160 @@
+//! The closed loop: a [`World`] delivers frames, a controller from
+//! `controller::build(method, params)` turns each into a command, and the
+//! command applies from its arrival (the frame's delivery time; the gimbal's
+//! own delay is the world's business). One control step per delivered
+//! frame. Deterministic for a seed (solve times aside, which are measured).
+//!
+//! The runner records one [`Record`] per frame; `metrics` and `plot` read
+//! them. It owns no I/O: writing files is `cli`'s job.
+
+use crate::controller::{self, Method, Step};
+use crate::geometry::{self, Attitude, Pixel};
+use crate::sim::scenario::Scenario;
+use crate::sim::world::{Frame, Truth, World, observation};
+use nalgebra::Vector3;
+
+/// One control step: the frame, the truth at its capture time and what the
+/// controller did with it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Record {
+    /// Capture time of the frame, seconds.
+    pub t: f64,
+    /// Truth at capture time.
+    pub truth: Truth,
+    /// The detected pixel `(u1, v1)`, pixels from the image centre.
+    pub pixel: Option<Pixel>,
+    /// Whether the target truly projected inside the image.
+    pub in_image: bool,
+    /// The truth ideal-state pixel `s2` (Eq. 7): the true direction to the
+    /// target seen from the ideal-state camera at the true heading, nominal
+    /// focal length and nominal `alpha`. `None` at or above its horizon.
+    pub truth_ideal_pixel: Option<Pixel>,
+    /// The controller's step, or `None` if it refused the observation.
+    pub step: Option<Step>,
+}
+
+/// A finished closed-loop run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Run {
+    /// Scenario name.
+    pub scenario: String,
+    /// The method flown.
+    pub method: Method,
+    /// The seed.
+    pub seed: u64,
+    /// Simulated duration, seconds.
+    pub duration_s: f64,
+    /// `R_M`, metres (from the scenario's params).
+    pub range_limit_m: f64,
+    /// Camera frame period, seconds.
+    pub frame_period_s: f64,
+    /// The scenario's controller parameters.
+    pub params: crate::config::Params,
+    /// One record per delivered frame, in time order.
+    pub records: Vec<Record>,
+}
+
+/// The truth ideal-state pixel of a frame (see [`Record::truth_ideal_pixel`]).
+pub fn truth_ideal_pixel(truth: &Truth, focal_px: f64, alpha: f64) -> Option<Pixel> {
+    let level = Attitude {
+        roll: 0.0,
+        pitch: 0.0,
+        yaw: truth.yaw,
+    };
+    let r = geometry::world_from_camera(level, geometry::ideal_gimbal(alpha));
+    let d = Vector3::new(
+        truth.target_xy[0] - truth.uav_xy[0],
+        truth.target_xy[1] - truth.uav_xy[1],
+        -truth.altitude,
+    );
+    geometry::project(r.transpose() * d, focal_px)
+}
+
+/// Run `method` on `scenario` with `seed`, to the scenario's duration.
+pub fn run(scenario: &Scenario, method: Method, seed: u64) -> Run {
+    run_with_progress(scenario, method, seed, &mut |_| {})
+}
+
+/// As [`run`], calling `progress` with the simulated time (seconds) about
+/// once per simulated second.
+pub fn run_with_progress(scenario: &Scenario, method: Method, seed: u64, progress: &mut dyn FnMut(f64)) -> Run {
+    let params = scenario.params().clone();
+    let spec = scenario.spec();
+    let mut world = World::new(scenario, seed);
+    let mut ctl = controller::build(method, &params);
+    let end = scenario.duration_s();
+    let alpha = params.alpha();
+    let focal = params.camera.focal_px;
+    let expected = (end * spec.camera.rate_hz).ceil() as usize + 2;
+    let mut records = Vec::with_capacity(expected);
+    // Bounded: every pass delivers at least one frame or reaches the end.
+    let max_passes = 4 * expected + 100;
+    let mut last_progress = -1.0;
+    for _ in 0..max_passes {
+        if world.time() >= end - 1e-9 {
+            break;
+        }
+        let due = world.next_delivery_t().min(end);
+        world.advance((due - world.time()).max(0.0));
+        for frame in world.take_frames() {
+            records.push(control_step(&mut *ctl, &mut world, &frame, focal, alpha));
+        }
+        if world.time() - last_progress >= 1.0 {
+            last_progress = world.time();
+            progress(world.time());
+        }
+    }
+    progress(world.time());
+    Run {
+        scenario: scenario.name().to_owned(),
+        method,
+        seed,
+        duration_s: end,
+        range_limit_m: params.perception.range_limit_m,
+        frame_period_s: 1.0 / spec.camera.rate_hz,
+        params,
+        records,
+    }
+}
+
+fn control_step(
+    ctl: &mut dyn controller::Controller,
+    world: &mut World,
+    frame: &Frame,
+    focal: f64,
+    alpha: f64,
+) -> Record {
+    let obs = observation(frame);
+    let step = ctl.step(&obs).ok();
+    if let Some(s) = &step {
+        world.apply(&s.command);
+    }
+    Record {
+        t: frame.capture_t,
+        truth: frame.truth,
+        pixel: frame.pixel,
+        in_image: frame.in_image,
+        truth_ideal_pixel: truth_ideal_pixel(&frame.truth, focal, alpha),
+        step,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn static_target_run_is_deterministic_and_stays_close() {
+        let s = Scenario::from_toml("duration_s = 20.0\n[target]\n", "input", "t").unwrap();
+        let a = run(&s, Method::Lsm, 5);
+        let b = run(&s, Method::Lsm, 5);
+        assert_eq!(a.records.len(), b.records.len());
+        assert!(a.records.len() >= 300, "{}", a.records.len());
+        for (x, y) in a.records.iter().zip(&b.records) {
+            assert_eq!(x.truth, y.truth);
+            assert_eq!(x.pixel, y.pixel);
+        }
+        let max_r = a.records.iter().map(|r| r.truth.range_m).fold(0.0, f64::max);
+        assert!(max_r < 100.0, "max range {max_r}");
+    }
+}
