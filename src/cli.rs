@@ -18,6 +18,10 @@ pub struct Cli {
 pub enum Command {
     /// Print the default controller parameters as TOML.
     Params,
+    /// Run one closed-loop simulation: CSV time series, summary.json, figures.
+    Sim(crate::sim::cli::SimArgs),
+    /// Run the methods the paper compares on a scenario (or all of them).
+    Compare(crate::sim::cli::CompareArgs),
 }
 
 /// Parse `std::env::args` and run the chosen subcommand.
@@ -31,5 +35,7 @@ pub fn run() -> Result<()> {
             println!("{}", toml::to_string_pretty(&crate::config::Params::default())?);
             Ok(())
         }
+        Command::Sim(args) => crate::sim::cli::sim(&args),
+        Command::Compare(args) => crate::sim::cli::compare(&args),
     }
 }

@@ -1,5 +1,375 @@
 //! `keepsight sim` and `keepsight compare`: argument structs and the work
-//! behind them (runs, CSV, `summary.json`, figures, the comparison table).
+//! behind them (runs, CSV time series, `summary.json`, figures, the
+//! side-by-side table).
 //!
 //! This is the simulator's edge to the terminal and the file system; it
-//! uses anyhow for errors, as the binary does, and no network.
+//! uses anyhow for errors, as the binary does, and no network. A progress
+//! bar appears only when stderr is a terminal.
+
+use crate::config::SwitchReading;
+use crate::controller::Method;
+use crate::sim::metrics::{Summary, summarize};
+use crate::sim::plot;
+use crate::sim::runner::{Run, run_with_progress};
+use crate::sim::scenario::{Scenario, shipped_names};
+use anyhow::{Context, Result};
+use clap::Args;
+use std::fmt::Write as _;
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+
+/// Which reading of Eq. 40 to run, overriding the scenario's params.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SwitchArg {
+    /// `docs/MODEL.md`'s reading.
+    Default,
+    /// Eq. 40 as printed.
+    Literal,
+}
+
+/// `keepsight sim`: one closed-loop run.
+#[derive(Debug, Clone, Args)]
+pub struct SimArgs {
+    /// Scenario name (a file in config/scenarios/) or path to a TOML file.
+    #[arg(long)]
+    pub scenario: String,
+    /// The method to fly.
+    #[arg(long, default_value = "proposed")]
+    pub method: Method,
+    /// Seed of every random draw.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output directory [default: runs/SCENARIO/METHOD].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print the summary as one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Override the reading of the switching rule (Eq. 40).
+    #[arg(long, value_enum)]
+    pub switching: Option<SwitchArg>,
+    /// Skip the figures.
+    #[arg(long)]
+    pub no_figures: bool,
+}
+
+/// `keepsight compare`: the methods the paper compares in an experiment.
+#[derive(Debug, Clone, Args)]
+pub struct CompareArgs {
+    /// Scenario name or path.
+    #[arg(long, conflicts_with = "all", required_unless_present = "all")]
+    pub scenario: Option<String>,
+    /// Every shipped scenario.
+    #[arg(long)]
+    pub all: bool,
+    /// Methods to run, comma-separated [default: those the paper compares].
+    #[arg(long, value_delimiter = ',')]
+    pub methods: Vec<Method>,
+    /// Seed of every random draw.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output directory [default: runs/compare].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print a JSON array of the summaries on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Override the reading of the switching rule (Eq. 40).
+    #[arg(long, value_enum)]
+    pub switching: Option<SwitchArg>,
+    /// Skip the figures and the time series.
+    #[arg(long)]
+    pub no_files: bool,
+}
+
+/// The methods the paper compares in the experiment a scenario reproduces:
+/// 4.1 proposed vs LSM, 4.2 proposed vs `P_1,soft`, 4.3 proposed vs LSM vs
+/// PBVS, 5.4 the proposed method alone; any other scenario runs all four.
+pub fn paper_methods(scenario: &str) -> Vec<Method> {
+    if scenario.starts_with("paper-4.1") {
+        vec![Method::Proposed, Method::Lsm]
+    } else if scenario.starts_with("paper-4.2") {
+        vec![Method::Proposed, Method::P1soft]
+    } else if scenario.starts_with("paper-4.3") {
+        vec![Method::Proposed, Method::Lsm, Method::Pbvs]
+    } else if scenario.starts_with("paper-5.4") {
+        vec![Method::Proposed]
+    } else {
+        Method::ALL.to_vec()
+    }
+}
+
+fn load(name: &str, switching: Option<SwitchArg>) -> Result<Scenario> {
+    let s = Scenario::load(name).with_context(|| format!("loading scenario `{name}`"))?;
+    let Some(sw) = switching else {
+        return Ok(s);
+    };
+    let mut spec = s.spec().clone();
+    spec.params.mpc.switching = match sw {
+        SwitchArg::Default => SwitchReading::Default,
+        SwitchArg::Literal => SwitchReading::Literal,
+    };
+    Ok(Scenario::from_spec(spec)?)
+}
+
+fn progress_bar(total_s: f64) -> Option<indicatif::ProgressBar> {
+    if !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let bar = indicatif::ProgressBar::new((total_s.max(0.0)) as u64);
+    if let Ok(style) = indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} simulated s ({eta})") {
+        bar.set_style(style);
+    }
+    Some(bar)
+}
+
+/// `keepsight sim`.
+///
+/// # Errors
+/// A scenario that does not load, or a file that cannot be written.
+pub fn sim(args: &SimArgs) -> Result<()> {
+    let scenario = load(&args.scenario, args.switching)?;
+    let bar = progress_bar(scenario.duration_s());
+    let mut done = 0u64;
+    let run = run_with_progress(&scenario, args.method, args.seed, &mut |t| {
+        if let Some(b) = &bar {
+            let now = t as u64;
+            b.inc(now.saturating_sub(done));
+            done = done.max(now);
+        }
+    });
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let summary = summarize(&run);
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| Path::new("runs").join(scenario.name()).join(args.method.as_str()));
+    write_run(&dir, &run, &summary, !args.no_figures)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        print!("{}", table(&[summary]));
+        eprintln!("wrote {}", dir.display());
+    }
+    Ok(())
+}
+
+/// Write `timeseries.csv`, `summary.json` and (if `figures`) the figures of
+/// one run into `dir`.
+///
+/// # Errors
+/// The file that could not be written.
+pub fn write_run(dir: &Path, run: &Run, summary: &Summary, figures: bool) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let csv = dir.join("timeseries.csv");
+    std::fs::write(&csv, timeseries_csv(run)).with_context(|| format!("writing {}", csv.display()))?;
+    let js = dir.join("summary.json");
+    std::fs::write(&js, serde_json::to_string_pretty(summary)?).with_context(|| format!("writing {}", js.display()))?;
+    if figures {
+        plot::figures(dir, &[run])?;
+    }
+    Ok(())
+}
+
+/// The CSV header of [`timeseries_csv`].
+pub const CSV_HEADER: &str = "t,uav_x,uav_y,uav_yaw,uav_roll,target_x,target_y,u1,v1,u2,v2,u3,v3,range_m,range_est_m,\
+g1,n1,mode,yaw_rate_cmd,pan_rate_cmd,tilt_rate_cmd,pan,tilt,solve_us,solve_status,iterations,in_image,u2_true,v2_true";
+
+/// The run's time series as CSV, one row per frame: times in seconds,
+/// positions in metres ENU, angles in radians, pixels from the image centre,
+/// rates in rad/s. `range_m` is the true horizontal range, `range_est_m` and
+/// `g1` the controller's (Eqs. 16, 20); empty cells where undefined.
+pub fn timeseries_csv(run: &Run) -> String {
+    let mut s = String::with_capacity(run.records.len() * 200 + 300);
+    s.push_str(CSV_HEADER);
+    s.push('\n');
+    let opt = |x: Option<f64>| x.map(|v| format!("{v:.6}")).unwrap_or_default();
+    for r in &run.records {
+        let st = r.step.as_ref();
+        let per = st.and_then(|x| x.perception);
+        let tr = &r.truth;
+        let _ = writeln!(
+            s,
+            "{:.4},{:.3},{:.3},{:.5},{:.5},{:.3},{:.3},{},{},{},{},{},{},{:.3},{},{},{},{},{},{},{},{:.5},{:.5},{},{},{},{},{},{}",
+            r.t,
+            tr.uav_xy[0],
+            tr.uav_xy[1],
+            tr.yaw,
+            tr.roll,
+            tr.target_xy[0],
+            tr.target_xy[1],
+            opt(r.pixel.map(|p| p.u)),
+            opt(r.pixel.map(|p| p.v)),
+            opt(st.and_then(|x| x.ideal_pixel).map(|p| p.u)),
+            opt(st.and_then(|x| x.ideal_pixel).map(|p| p.v)),
+            opt(per.map(|p| p.horizontal.u)),
+            opt(per.map(|p| p.horizontal.v)),
+            tr.range_m,
+            opt(per.map(|p| p.range)),
+            opt(per.map(|p| p.g1)),
+            st.and_then(|x| x.n1).map(|n| n.to_string()).unwrap_or_default(),
+            st.map(|x| x.mode.as_str()).unwrap_or("rejected"),
+            opt(st.map(|x| x.command.yaw_rate)),
+            opt(st.map(|x| x.command.pan_rate)),
+            opt(st.map(|x| x.command.tilt_rate)),
+            tr.gimbal.pan,
+            tr.gimbal.tilt,
+            opt(st.map(|x| x.solve.time_us)),
+            st.map(|x| x.solve.outcome.as_str()).unwrap_or(""),
+            st.map(|x| x.solve.iterations.to_string()).unwrap_or_default(),
+            u8::from(r.in_image),
+            opt(r.truth_ideal_pixel.map(|p| p.u)),
+            opt(r.truth_ideal_pixel.map(|p| p.v)),
+        );
+    }
+    s
+}
+
+/// A side-by-side table of summaries, one column per run.
+pub fn table(summaries: &[Summary]) -> String {
+    let mut out = String::new();
+    let mut by_scenario: Vec<(&str, Vec<&Summary>)> = Vec::new();
+    for s in summaries {
+        match by_scenario.iter_mut().find(|(n, _)| *n == s.scenario) {
+            Some((_, v)) => v.push(s),
+            None => by_scenario.push((&s.scenario, vec![s])),
+        }
+    }
+    type Row = (&'static str, fn(&Summary) -> String);
+    let rows: [Row; 13] = [
+        ("max R [m]", |s| format!("{:.1}", s.max_range_m)),
+        ("R_M [m]", |s| format!("{:.0}", s.range_limit_m)),
+        ("RMSE s2 truth [px]", |s| format!("{:.1}", s.rmse_s2_px)),
+        ("RMSE s2 measured [px]", |s| format!("{:.1}", s.rmse_s2_measured_px)),
+        ("frac outside", |s| format!("{:.3}", s.frac_outside)),
+        ("excursions", |s| s.excursions.to_string()),
+        ("longest exc. [s]", |s| format!("{:.2}", s.longest_excursion_s)),
+        ("mean exc. [s]", |s| format!("{:.2}", s.mean_excursion_s)),
+        ("frac in image", |s| format!("{:.3}", s.frac_target_in_image)),
+        ("solve p50 [us]", |s| format!("{:.0}", s.solve_us_p50)),
+        ("solve p99 [us]", |s| format!("{:.0}", s.solve_us_p99)),
+        ("solve max [us]", |s| format!("{:.0}", s.solve_us_max)),
+        ("fallbacks", |s| s.fallbacks.to_string()),
+    ];
+    for (name, runs) in by_scenario {
+        let _ = writeln!(
+            out,
+            "{name} ({:.0} s)",
+            runs.first().map(|s| s.duration_s).unwrap_or(0.0)
+        );
+        let _ = write!(out, "  {:<24}", "");
+        for s in &runs {
+            let _ = write!(out, "{:>12}", s.method);
+        }
+        out.push('\n');
+        for (label, f) in rows {
+            let _ = write!(out, "  {label:<24}");
+            for s in &runs {
+                let _ = write!(out, "{:>12}", f(s));
+            }
+            out.push('\n');
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// Run every `(scenario, method)` pair, the methods of a scenario in
+/// parallel threads, scenarios one after another. `progress` receives
+/// simulated seconds as they pass (from any thread).
+pub fn run_many(jobs: &[(Scenario, Vec<Method>)], seed: u64, progress: &(dyn Fn(f64) + Sync)) -> Vec<(usize, Run)> {
+    let mut out = Vec::new();
+    for (i, (scenario, methods)) in jobs.iter().enumerate() {
+        let runs: Vec<Run> = std::thread::scope(|scope| {
+            let handles: Vec<_> = methods
+                .iter()
+                .map(|m| {
+                    scope.spawn(move || {
+                        let mut last = 0.0;
+                        run_with_progress(scenario, *m, seed, &mut |t| {
+                            progress(t - last);
+                            last = t;
+                        })
+                    })
+                })
+                .collect();
+            handles.into_iter().filter_map(|h| h.join().ok()).collect()
+        });
+        out.extend(runs.into_iter().map(|r| (i, r)));
+    }
+    out
+}
+
+/// `keepsight compare`.
+///
+/// # Errors
+/// A scenario that does not load, a run that panicked, or a file that
+/// cannot be written.
+pub fn compare(args: &CompareArgs) -> Result<()> {
+    let names: Vec<String> = if args.all {
+        shipped_names()
+    } else {
+        args.scenario.iter().cloned().collect()
+    };
+    anyhow::ensure!(!names.is_empty(), "no scenario to compare");
+    let mut jobs = Vec::new();
+    for n in &names {
+        let s = load(n, args.switching)?;
+        let methods = if args.methods.is_empty() {
+            paper_methods(s.name())
+        } else {
+            args.methods.clone()
+        };
+        jobs.push((s, methods));
+    }
+    let total: f64 = jobs.iter().map(|(s, m)| s.duration_s() * m.len() as f64).sum();
+    let bar = progress_bar(total);
+    let acc = std::sync::Mutex::new(0.0f64);
+    let runs = run_many(&jobs, args.seed, &|dt| {
+        if let Some(b) = &bar {
+            if let Ok(mut a) = acc.lock() {
+                *a += dt;
+                let want = *a as u64;
+                if want > b.position() {
+                    b.set_position(want);
+                }
+            }
+        }
+    });
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let expected: usize = jobs.iter().map(|(_, m)| m.len()).sum();
+    anyhow::ensure!(
+        runs.len() == expected,
+        "{} of {expected} runs failed",
+        expected - runs.len()
+    );
+    let summaries: Vec<Summary> = runs.iter().map(|(_, r)| summarize(r)).collect();
+    if !args.no_files {
+        let base = args.out.clone().unwrap_or_else(|| PathBuf::from("runs/compare"));
+        for (i, (scenario, _)) in jobs.iter().enumerate() {
+            let dir = base.join(scenario.name());
+            let mine: Vec<&Run> = runs.iter().filter(|(j, _)| *j == i).map(|(_, r)| r).collect();
+            for r in &mine {
+                write_run(&dir.join(r.method.as_str()), r, &summarize(r), false)?;
+            }
+            std::fs::create_dir_all(&dir)?;
+            let sums: Vec<&Summary> = summaries.iter().filter(|s| s.scenario == scenario.name()).collect();
+            std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&sums)?)?;
+            plot::figures(&dir, &mine)?;
+        }
+        if !args.json {
+            eprintln!("wrote {}", base.display());
+        }
+    }
+    let mut stdout = std::io::stdout().lock();
+    if args.json {
+        writeln!(stdout, "{}", serde_json::to_string(&summaries)?)?;
+    } else {
+        write!(stdout, "{}", table(&summaries))?;
+    }
+    Ok(())
+}

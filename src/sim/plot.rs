@@ -1,4 +1,494 @@
 //! PNG figures of runs, like the paper's Figs. 4-6 and 14 (plotters, bitmap
-//! backend). Each figure overlays every run it is given on the same axes.
+//! backend). Each figure overlays every run it is given on the same axes, so
+//! `keepsight sim` (one run) and `keepsight compare` (several) share them:
+//!
+//! - `trajectory.png`: top-down UAV and target paths, metres ENU;
+//! - `range.png`: the true `R` against time, `R_M` dashed, excursions shaded;
+//! - `yaw_rate.png`: the commanded `u_psi`, rad/s;
+//! - `pixels.png`: `(u2, v2)` (controller's) and `(u1, v1)` (detected), px;
+//! - `gimbal.png`: true pan and tilt, radians;
+//! - `mode.png`: the mode timeline and the switching counter `n1`.
 //!
 //! It writes only the files the caller names; it must not run simulations.
+
+use crate::controller::Mode;
+use crate::sim::metrics::excursions;
+use crate::sim::runner::Run;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// A figure could not be drawn or written.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot draw {path}: {message}")]
+pub struct PlotError {
+    /// The figure's path.
+    pub path: String,
+    /// What plotters reported.
+    pub message: String,
+}
+
+/// The font family of every label (installed with fontconfig).
+const FONT: &str = "DejaVu Sans";
+
+/// The colour a method is drawn in, the same in every figure.
+pub fn method_color(method: &str) -> RGBColor {
+    match method {
+        "proposed" => RGBColor(214, 39, 40),
+        "p1soft" => RGBColor(31, 119, 180),
+        "lsm" => RGBColor(44, 160, 44),
+        "pbvs" => RGBColor(148, 103, 189),
+        _ => RGBColor(255, 127, 14),
+    }
+}
+
+struct Series {
+    label: String,
+    color: RGBColor,
+    dashed: bool,
+    points: Vec<Option<(f64, f64)>>,
+}
+
+#[derive(Default)]
+struct Panel {
+    title: String,
+    x_desc: String,
+    y_desc: String,
+    series: Vec<Series>,
+    /// Dashed horizontal lines: value, colour, label.
+    hlines: Vec<(f64, RGBColor, String)>,
+    /// Shaded x intervals.
+    shades: Vec<(f64, f64, RGBColor)>,
+    equal_aspect: bool,
+    /// Fixed y range, if any.
+    y_range: Option<(f64, f64)>,
+    /// Label the y axis with mode names.
+    mode_axis: bool,
+    /// Draw points instead of lines.
+    scatter: bool,
+}
+
+fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    if hi - lo < 1e-9 {
+        return (lo - 1.0, hi + 1.0);
+    }
+    let pad = 0.05 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+/// Runs of consecutive `Some` points.
+fn segments(points: &[Option<(f64, f64)>]) -> Vec<Vec<(f64, f64)>> {
+    let mut out = Vec::new();
+    let mut cur = Vec::new();
+    for p in points {
+        match p {
+            Some(p) if p.0.is_finite() && p.1.is_finite() => cur.push(*p),
+            _ => {
+                if !cur.is_empty() {
+                    out.push(std::mem::take(&mut cur));
+                }
+            }
+        }
+    }
+    if !cur.is_empty() {
+        out.push(cur);
+    }
+    out
+}
+
+const MODES: [Mode; 8] = [
+    Mode::J1,
+    Mode::J2,
+    Mode::Jg,
+    Mode::Lsm,
+    Mode::P1Soft,
+    Mode::Pbvs,
+    Mode::Lost,
+    Mode::Fallback,
+];
+
+fn mode_index(m: Mode) -> f64 {
+    MODES.iter().position(|x| *x == m).unwrap_or(0) as f64
+}
+
+fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let all = || p.series.iter().flat_map(|s| s.points.iter().flatten());
+    let (mut x0, mut x1) = bounds(all().map(|q| q.0));
+    let (mut y0, mut y1) = match p.y_range {
+        Some(r) => r,
+        None => bounds(all().map(|q| q.1).chain(p.hlines.iter().map(|h| h.0))),
+    };
+    if p.equal_aspect {
+        let (w, h) = area.dim_in_pixel();
+        let ratio = f64::from(w.saturating_sub(80).max(1)) / f64::from(h.saturating_sub(70).max(1));
+        let (xs, ys) = (x1 - x0, y1 - y0);
+        if xs / ys < ratio {
+            let extra = (ys * ratio - xs) / 2.0;
+            x0 -= extra;
+            x1 += extra;
+        } else {
+            let extra = (xs / ratio - ys) / 2.0;
+            y0 -= extra;
+            y1 += extra;
+        }
+    }
+    let e = |e: &dyn std::fmt::Display| e.to_string();
+    let mut chart = ChartBuilder::on(area)
+        .caption(&p.title, (FONT, 18))
+        .margin(8)
+        .x_label_area_size(35)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|x| e(&x))?;
+    let mut mesh = chart.configure_mesh();
+    mesh.x_desc(p.x_desc.as_str())
+        .y_desc(p.y_desc.as_str())
+        .label_style((FONT, 12))
+        .axis_desc_style((FONT, 14));
+    if p.mode_axis {
+        mesh.y_labels(MODES.len()).y_label_formatter(&|_| String::new());
+    }
+    mesh.draw().map_err(|x| e(&x))?;
+    if p.mode_axis {
+        // Mode names inside the plot, above each mode's row.
+        let x = x0 + 0.005 * (x1 - x0);
+        chart
+            .draw_series(
+                MODES
+                    .iter()
+                    .enumerate()
+                    .map(|(i, m)| Text::new(m.as_str(), (x, i as f64 + 0.4), (FONT, 13))),
+            )
+            .map_err(|x| e(&x))?;
+    }
+    for (a, b, c) in &p.shades {
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(*a, y0), (*b, y1)],
+                c.mix(0.15).filled(),
+            )))
+            .map_err(|x| e(&x))?;
+    }
+    for (y, c, label) in &p.hlines {
+        let style = ShapeStyle {
+            color: c.to_rgba(),
+            filled: false,
+            stroke_width: 2,
+        };
+        let anno = chart
+            .draw_series(DashedLineSeries::new(vec![(x0, *y), (x1, *y)], 8, 6, style))
+            .map_err(|x| e(&x))?;
+        if !label.is_empty() {
+            let c = *c;
+            anno.label(label.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+        }
+    }
+    for s in &p.series {
+        let mut first = true;
+        for seg in segments(&s.points) {
+            let color = s.color;
+            let anno = if p.scatter {
+                chart
+                    .draw_series(seg.into_iter().map(|q| Circle::new(q, 1, color.filled())))
+                    .map_err(|x| e(&x))?
+            } else if s.dashed {
+                let style = ShapeStyle {
+                    color: color.to_rgba(),
+                    filled: false,
+                    stroke_width: 1,
+                };
+                chart
+                    .draw_series(DashedLineSeries::new(seg, 4, 3, style))
+                    .map_err(|x| e(&x))?
+            } else {
+                chart
+                    .draw_series(LineSeries::new(seg, color.stroke_width(2)))
+                    .map_err(|x| e(&x))?
+            };
+            if first && !s.label.is_empty() {
+                anno.label(s.label.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            }
+            first = false;
+        }
+    }
+    let labelled =
+        p.series.iter().any(|s| s.points.iter().any(Option::is_some)) || p.hlines.iter().any(|h| !h.2.is_empty());
+    if !labelled {
+        return Ok(());
+    }
+    chart
+        .configure_series_labels()
+        .label_font((FONT, 12))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|x| e(&x))?;
+    Ok(())
+}
+
+fn write_png(path: &Path, size: (u32, u32), panels: &[Panel]) -> Result<(), PlotError> {
+    let fail = |message: String| PlotError {
+        path: path.display().to_string(),
+        message,
+    };
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| fail(x.to_string()))?;
+    let areas = root.split_evenly((panels.len().max(1), 1));
+    for (area, panel) in areas.iter().zip(panels) {
+        draw_panel(area, panel).map_err(fail)?;
+    }
+    root.present().map_err(|x| fail(x.to_string()))?;
+    Ok(())
+}
+
+fn time_series(run: &Run, f: impl Fn(&crate::sim::runner::Record) -> Option<f64>) -> Vec<Option<(f64, f64)>> {
+    run.records.iter().map(|r| f(r).map(|y| (r.t, y))).collect()
+}
+
+/// Draw every figure for `runs` (overlaid) into `dir`, returning the paths.
+///
+/// # Errors
+/// [`PlotError`] naming the figure that failed.
+pub fn figures(dir: &Path, runs: &[&Run]) -> Result<Vec<PathBuf>, PlotError> {
+    let mut out = Vec::new();
+    let Some(first) = runs.first() else {
+        return Ok(out);
+    };
+    let title = |what: &str| format!("{} - {}", first.scenario, what);
+    let label = |r: &Run| r.method.as_str().to_owned();
+    let color = |r: &Run| method_color(r.method.as_str());
+    let t_desc = "t [s]".to_owned();
+
+    // Trajectories.
+    let mut series: Vec<Series> = runs
+        .iter()
+        .map(|r| Series {
+            label: format!("UAV ({})", label(r)),
+            color: color(r),
+            dashed: false,
+            points: r
+                .records
+                .iter()
+                .map(|x| Some((x.truth.uav_xy[0], x.truth.uav_xy[1])))
+                .collect(),
+        })
+        .collect();
+    series.push(Series {
+        label: "target".to_owned(),
+        color: BLACK,
+        dashed: false,
+        points: first
+            .records
+            .iter()
+            .map(|x| Some((x.truth.target_xy[0], x.truth.target_xy[1])))
+            .collect(),
+    });
+    let path = dir.join("trajectory.png");
+    write_png(
+        &path,
+        (900, 800),
+        &[Panel {
+            title: title("trajectories"),
+            x_desc: "x (east) [m]".to_owned(),
+            y_desc: "y (north) [m]".to_owned(),
+            series,
+            equal_aspect: true,
+            ..Panel::default()
+        }],
+    )?;
+    out.push(path);
+
+    // Range with R_M and the excursions shaded.
+    let mut shades = Vec::new();
+    for r in runs {
+        for ex in excursions(&r.records, r.range_limit_m, r.frame_period_s) {
+            shades.push((ex.start_s, ex.start_s + ex.duration_s, color(r)));
+        }
+    }
+    let path = dir.join("range.png");
+    write_png(
+        &path,
+        (1000, 450),
+        &[Panel {
+            title: title("horizontal range R"),
+            x_desc: t_desc.clone(),
+            y_desc: "R [m]".to_owned(),
+            series: runs
+                .iter()
+                .map(|r| Series {
+                    label: label(r),
+                    color: color(r),
+                    dashed: false,
+                    points: time_series(r, |x| Some(x.truth.range_m)),
+                })
+                .collect(),
+            hlines: vec![(first.range_limit_m, BLACK, "R_M".to_owned())],
+            shades,
+            ..Panel::default()
+        }],
+    )?;
+    out.push(path);
+
+    // Yaw-rate command.
+    let path = dir.join("yaw_rate.png");
+    write_png(
+        &path,
+        (1000, 450),
+        &[Panel {
+            title: title("yaw-rate command u_psi"),
+            x_desc: t_desc.clone(),
+            y_desc: "u_psi [rad/s]".to_owned(),
+            series: runs
+                .iter()
+                .map(|r| Series {
+                    label: label(r),
+                    color: color(r),
+                    dashed: false,
+                    points: time_series(r, |x| x.step.map(|s| s.command.yaw_rate)),
+                })
+                .collect(),
+            ..Panel::default()
+        }],
+    )?;
+    out.push(path);
+
+    // Pixels: (u2, v2) and (u1, v1); u solid, v dashed.
+    let pix = |which: u8| -> Vec<Series> {
+        let mut v = Vec::new();
+        for r in runs {
+            let get = |x: &crate::sim::runner::Record| match which {
+                2 => x.step.and_then(|s| s.ideal_pixel),
+                _ => x.pixel,
+            };
+            v.push(Series {
+                label: format!("u{which} ({})", label(r)),
+                color: color(r),
+                dashed: false,
+                points: time_series(r, |x| get(x).map(|p| p.u)),
+            });
+            v.push(Series {
+                label: format!("v{which} ({})", label(r)),
+                color: color(r),
+                dashed: true,
+                points: time_series(r, |x| get(x).map(|p| p.v)),
+            });
+        }
+        v
+    };
+    let path = dir.join("pixels.png");
+    write_png(
+        &path,
+        (1000, 800),
+        &[
+            Panel {
+                title: title("ideal-state pixel (u2, v2), controller's"),
+                x_desc: t_desc.clone(),
+                y_desc: "[px]".to_owned(),
+                series: pix(2),
+                ..Panel::default()
+            },
+            Panel {
+                title: title("detected pixel (u1, v1)"),
+                x_desc: t_desc.clone(),
+                y_desc: "[px]".to_owned(),
+                series: pix(1),
+                ..Panel::default()
+            },
+        ],
+    )?;
+    out.push(path);
+
+    // Pan and tilt.
+    let angle = |pan: bool| -> Vec<Series> {
+        runs.iter()
+            .map(|r| Series {
+                label: label(r),
+                color: color(r),
+                dashed: false,
+                points: time_series(r, |x| Some(if pan { x.truth.gimbal.pan } else { x.truth.gimbal.tilt })),
+            })
+            .collect()
+    };
+    let path = dir.join("gimbal.png");
+    write_png(
+        &path,
+        (1000, 800),
+        &[
+            Panel {
+                title: title("pan theta_p"),
+                x_desc: t_desc.clone(),
+                y_desc: "[rad]".to_owned(),
+                series: angle(true),
+                ..Panel::default()
+            },
+            Panel {
+                title: title("tilt theta_t"),
+                x_desc: t_desc.clone(),
+                y_desc: "[rad]".to_owned(),
+                series: angle(false),
+                ..Panel::default()
+            },
+        ],
+    )?;
+    out.push(path);
+
+    // Mode timeline and n1.
+    let n = runs.len().max(1) as f64;
+    let path = dir.join("mode.png");
+    write_png(
+        &path,
+        (1000, 800),
+        &[
+            Panel {
+                title: title("mode"),
+                x_desc: t_desc.clone(),
+                y_desc: String::new(),
+                series: runs
+                    .iter()
+                    .enumerate()
+                    .map(|(i, r)| Series {
+                        label: label(r),
+                        color: color(r),
+                        dashed: false,
+                        points: time_series(r, |x| x.step.map(|s| mode_index(s.mode) + 0.3 * (i as f64 / n - 0.5))),
+                    })
+                    .collect(),
+                y_range: Some((-0.5, MODES.len() as f64 - 0.5)),
+                mode_axis: true,
+                scatter: true,
+                ..Panel::default()
+            },
+            Panel {
+                title: title("switching counter n1"),
+                x_desc: t_desc,
+                y_desc: "n1".to_owned(),
+                series: runs
+                    .iter()
+                    .map(|r| Series {
+                        label: label(r),
+                        color: color(r),
+                        dashed: false,
+                        points: time_series(r, |x| x.step.and_then(|s| s.n1).map(f64::from)),
+                    })
+                    .collect(),
+                ..Panel::default()
+            },
+        ],
+    )?;
+    out.push(path);
+    Ok(out)
+}
