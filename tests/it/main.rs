@@ -2,5 +2,6 @@
 //! linked once. Shared fixtures live in `util`.
 
 mod conformance;
+mod layering;
 mod sim;
 mod util;
