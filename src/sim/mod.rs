@@ -7,12 +7,14 @@
 //! - [`runner`]: the closed loop, one control step per delivered frame.
 //! - [`metrics`]: the summary (range excursions, RMSE of s2, solve times).
 //! - [`plot`]: PNG figures like the paper's Figs. 4-6 and 14.
+//! - [`claims`]: the paper's claims as checks, and their sensitivity.
 //! - [`cli`]: `keepsight sim` and `keepsight compare`.
 //!
 //! The simulator is pure core: it imports no tokio, zenoh or axum, and it
 //! reads the controller only through `controller::build` and the
 //! `Controller` trait.
 
+pub mod claims;
 pub mod cli;
 pub mod metrics;
 pub mod plot;

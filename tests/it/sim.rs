@@ -48,3 +48,70 @@ fn runs_are_deterministic_per_seed() {
     let c = sim::metrics::summarize(&sim::run(&s, Method::Lsm, 12));
     assert_ne!(a.rmse_s2_measured_px, c.rmse_s2_measured_px);
 }
+
+#[test]
+fn sim_command_writes_series_summary_and_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = keepsight::sim::cli::SimArgs {
+        scenario: "static".to_owned(),
+        method: Method::Lsm,
+        seed: 3,
+        out: Some(dir.path().to_path_buf()),
+        json: true,
+        switching: None,
+        no_figures: false,
+    };
+    keepsight::sim::cli::sim(&args).unwrap();
+    let csv = std::fs::read_to_string(dir.path().join("timeseries.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next().unwrap(), keepsight::sim::cli::CSV_HEADER);
+    let rows: Vec<&str> = lines.collect();
+    // 120 s at 16 Hz.
+    assert!((1915..=1921).contains(&rows.len()), "{} rows", rows.len());
+    let cols = keepsight::sim::cli::CSV_HEADER.split(',').count();
+    assert!(rows.iter().all(|r| r.split(',').count() == cols));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap()).unwrap();
+    for key in [
+        "scenario",
+        "method",
+        "duration_s",
+        "rmse_s2_px",
+        "max_range_m",
+        "range_limit_m",
+        "frac_outside",
+        "excursions",
+        "longest_excursion_s",
+        "mean_excursion_s",
+        "frac_target_in_image",
+        "solve_us_p50",
+        "solve_us_p99",
+        "solve_us_max",
+    ] {
+        assert!(summary.get(key).is_some(), "summary lacks {key}");
+    }
+    assert_eq!(summary["scenario"], "static");
+    assert_eq!(summary["method"], "lsm");
+    for fig in ["trajectory", "range", "yaw_rate", "pixels", "gimbal", "mode"] {
+        let len = std::fs::metadata(dir.path().join(format!("{fig}.png"))).unwrap().len();
+        assert!(len > 5_000, "{fig}.png is {len} bytes");
+    }
+}
+
+#[test]
+fn static_target_settles_near_the_desired_radius() {
+    let s = Scenario::load("static").unwrap();
+    let run = sim::run(&s, Method::Lsm, 1);
+    let rd = s.params().perception.desired_radius_m;
+    let late: Vec<f64> = run
+        .records
+        .iter()
+        .filter(|r| r.t > 80.0)
+        .map(|r| r.truth.range_m)
+        .collect();
+    let mean = late.iter().sum::<f64>() / late.len() as f64;
+    // Sensor and calibration errors bias the circle a little: within 15%.
+    assert!((mean - rd).abs() < 0.15 * rd, "mean range {mean} vs R_d {rd}");
+    let summary = sim::metrics::summarize(&run);
+    assert!(summary.frac_target_in_image > 0.99, "{summary:?}");
+}
