@@ -2,7 +2,14 @@
 //! `controller::build(method, params)` turns each into a command, and the
 //! command applies from its arrival (the frame's delivery time; the gimbal's
 //! own delay is the world's business). One control step per delivered
-//! frame. Deterministic for a seed (solve times aside, which are measured).
+//! frame.
+//!
+//! Deterministic for a seed: simulated time never waits for the solver, so
+//! the runner lifts the solver's wall-clock deadline to its maximum
+//! ([`SIM_DEADLINE_US`]) and the iteration limits alone bound each solve;
+//! otherwise a loaded machine would change the commands. Solve times are
+//! still measured and reported (and a real-time deadline is the vehicle's
+//! and the station's business).
 //!
 //! The runner records one [`Record`] per frame; `metrics` and `plot` read
 //! them. It owns no I/O: writing files is `cli`'s job.
@@ -12,6 +19,10 @@ use crate::geometry::{self, Attitude, Pixel};
 use crate::sim::scenario::Scenario;
 use crate::sim::world::{Frame, Truth, World, observation};
 use nalgebra::Vector3;
+
+/// The solver deadline used in simulation, microseconds (the largest
+/// `solver.deadline_us` admits): see the module docs.
+pub const SIM_DEADLINE_US: u64 = 1_000_000;
 
 /// One control step: the frame, the truth at its capture time and what the
 /// controller did with it.
@@ -78,7 +89,8 @@ pub fn run(scenario: &Scenario, method: Method, seed: u64) -> Run {
 /// As [`run`], calling `progress` with the simulated time (seconds) about
 /// once per simulated second.
 pub fn run_with_progress(scenario: &Scenario, method: Method, seed: u64, progress: &mut dyn FnMut(f64)) -> Run {
-    let params = scenario.params().clone();
+    let mut params = scenario.params().clone();
+    params.solver.deadline_us = SIM_DEADLINE_US;
     let spec = scenario.spec();
     let mut world = World::new(scenario, seed);
     let mut ctl = controller::build(method, &params);
