@@ -108,4 +108,13 @@ impl Controller for Lsm {
     fn set_params(&mut self, params: &Params) {
         self.params = params.clone();
     }
+
+    fn prime(&mut self, previous_yaw_rate: f64) {
+        let u_max = self.params.uav.yaw_rate_max;
+        self.previous = if previous_yaw_rate.is_finite() {
+            previous_yaw_rate.clamp(-u_max, u_max)
+        } else {
+            0.0
+        };
+    }
 }

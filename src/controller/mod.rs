@@ -7,8 +7,12 @@
 //! benches drive the same code. This module and its children are the pure
 //! core: no tokio, no zenoh, no axum, no I/O.
 
+pub mod costs;
 pub mod gimbal;
 pub mod lsm;
+pub mod mpc;
+pub mod pbvs;
+pub mod solver;
 pub mod switching;
 
 use crate::config::Params;
@@ -266,6 +270,14 @@ pub trait Controller: Send {
     /// Replace the parameters (already validated), keeping what state still
     /// makes sense.
     fn set_params(&mut self, params: &Params);
+
+    /// Take `previous_yaw_rate` (rad/s) as the command applied just before
+    /// the next frame (`u_psi(k-1)` of Eq. 13), for a controller taking over
+    /// mid-flight; the MPC also warm-starts from it held over the horizon.
+    /// The default ignores it.
+    fn prime(&mut self, previous_yaw_rate: f64) {
+        let _ = previous_yaw_rate;
+    }
 }
 
 /// Enforce Eqs. 12 and 13 on a yaw-rate command: `|u| <= u_max` and
@@ -384,7 +396,9 @@ impl std::fmt::Display for Method {
 /// A controller for `method` with validated `params`.
 pub fn build(method: Method, params: &Params) -> Box<dyn Controller> {
     match method {
-        // The MPC and PBVS controllers replace these arms as they land.
-        Method::Proposed | Method::P1soft | Method::Pbvs | Method::Lsm => Box::new(lsm::Lsm::new(params)),
+        Method::Proposed => Box::new(mpc::Mpc::new(params, mpc::Variant::Switching)),
+        Method::P1soft => Box::new(mpc::Mpc::new(params, mpc::Variant::P1Soft)),
+        Method::Lsm => Box::new(lsm::Lsm::new(params)),
+        Method::Pbvs => Box::new(pbvs::Pbvs::new(params)),
     }
 }

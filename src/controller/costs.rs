@@ -1,0 +1,572 @@
+//! The MPC's prediction over the horizon (Eq. 10 with Eq. 8) and its three
+//! costs, `J_1,soft` (Eq. 29), `J_g,soft` (Eq. 36) and `J_2,soft` (Eq. 38),
+//! in two forms: the paper's exact definition ([`exact_cost`], with
+//! `max{., 0}` and 2-norms) and the smoothed one the gradient solver
+//! minimises ([`smooth_cost`], [`smooth_cost_gradient`]), whose gradient is
+//! exact: a hand-written adjoint, a backward pass through the Euler steps
+//! with [`ModelParams::rate_jacobian`].
+//!
+//! This module owns the arithmetic of the costs only: it knows nothing of
+//! the solver, the switching counter or the vehicle, and it never allocates
+//! per evaluation (the predicted states live in a [`Workspace`]).
+//!
+//! # Smoothing, and how far it moves the cost
+//!
+//! PANOC needs a cost with a Lipschitz gradient. Three non-smooth pieces of
+//! the paper's cost are replaced:
+//!
+//! - `max(x, 0)` becomes the Huber-like hinge [`hinge`]: 0 for `x <= 0`,
+//!   `x^2 / (2 mu)` for `0 < x < mu`, `x - mu/2` beyond. It keeps the exact
+//!   penalty's linear growth (a squared hinge `max(x, 0)^2` would grow
+//!   quadratically, so a far excursion would weigh far more than the paper
+//!   says, and a small one far less), and it under-estimates `max(x, 0)` by
+//!   at most `mu / 2`. The width `mu` is `mpc.hinge_smoothing` times the
+//!   term's natural scale: `(R_M / H)^2` for `g2` (dimensionless) and the
+//!   focal length `f` for the contraction terms (pixels).
+//! - The 2-norms and absolute values of the contraction terms (Eqs. 24, 35,
+//!   37) become `sqrt(x^2 + eps^2)` with `eps` = [`NORM_EPS_PX`] (1 px): an
+//!   over-estimate by at most `eps`, which moves each contraction term by at
+//!   most `eps` (the hinge is 1-Lipschitz).
+//! - The horizontal-plane pixel `s3` (Eq. 54) divides by
+//!   `v2 cos(alpha) + f sin(alpha)`, which vanishes at the horizon. The
+//!   smoothed cost floors that denominator softly at
+//!   `d0 = 0.1 f sin(alpha)` (an exponential below `d0`, matching value and
+//!   slope), so the cost stays finite where a line search wanders; `d0`
+//!   corresponds to a range of about 1 km at the defaults, far outside any
+//!   tracked state, where the two costs agree exactly.
+//!
+//! So `|J_exact - J_smooth| <= sum_k w_k (mu_k / 2 + eps)` over the hinge
+//! terms of weight `w_k` (the test `smoothing_gap_is_bounded` checks it at
+//! random points); at the defaults that is 1e5 * 0.1 per predicted stage
+//! with the target beyond `R_M - dR`, and about 1.8e3 for a contraction
+//! term, both small against the stage costs of a state that activates them.
+//!
+//! Both forms also saturate each predicted pixel at [`PIXEL_LIMIT`] times
+//! `f` so that a line search that evaluates a huge yaw rate never overflows;
+//! real states never come near it.
+
+use crate::config::Params;
+use crate::geometry::Pixel;
+use crate::model::ModelParams;
+
+/// The smoothing `eps` of the norms `sqrt(x^2 + eps^2)`, pixels.
+pub const NORM_EPS_PX: f64 = 1.0;
+
+/// Predicted pixels are saturated at `PIXEL_LIMIT * f` (pixels) per axis.
+pub const PIXEL_LIMIT: f64 = 20.0;
+
+/// Which cost of Eq. 40 a solve minimises.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum CostKind {
+    /// `J_1,soft` (Eq. 29): `s2` tracking, `beta_1 max(g2, 0)` and `CC_1`.
+    J1,
+    /// `J_2,soft` (Eq. 38): `s3` tracking and the per-axis `CC_2a`, `CC_2b`.
+    J2,
+    /// `J_g,soft` (Eq. 36): `s3` tracking and `CC_g`.
+    Jg,
+}
+
+/// The weights and constants of the three costs, resolved from
+/// [`Params`] once.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CostParams {
+    /// `dt`, seconds per prediction step (Eq. 10).
+    pub dt: f64,
+    /// `Q_s = diag(q1, q2)` on `s2`, 1/px^2 (Eq. 22).
+    pub q_s: [f64; 2],
+    /// `Q_s,g = diag(q1g, q2g)` on `s3`, 1/px^2 (Eq. 33).
+    pub q_s_g: [f64; 2],
+    /// `Q_u` on the yaw-rate change, 1/(rad/s)^2 (Eq. 22).
+    pub q_u: f64,
+    /// `beta_1` on `max(g2, 0)` (Eq. 28), dimensionless weight.
+    pub beta_1: f64,
+    /// `beta_2` on `max(CC_1, 0)` (Eq. 29), 1/px.
+    pub beta_2: f64,
+    /// `beta_g` on `max(CC_g, 0)` (Eq. 36), 1/px.
+    pub beta_g: f64,
+    /// `a_2` on `max(CC_2a, 0) + max(CC_2b, 0)` (Eq. 38), 1/px.
+    pub a_2: f64,
+    /// `delta` in (0, 1) of Eqs. 24, 35, 37.
+    pub delta: f64,
+    /// `R_M`, metres (Eq. 20).
+    pub range_limit_m: f64,
+    /// `dR`, metres (Eq. 27).
+    pub range_margin_m: f64,
+    /// `mpc.hinge_smoothing`: hinge width relative to each term's scale.
+    pub hinge_smoothing: f64,
+}
+
+impl CostParams {
+    /// The cost constants of validated parameters.
+    pub fn from_params(p: &Params) -> Self {
+        let m = &p.mpc;
+        Self {
+            dt: m.dt_s,
+            q_s: m.q_s,
+            q_s_g: m.q_s_g,
+            q_u: m.q_u,
+            beta_1: m.beta_1,
+            beta_2: m.beta_2,
+            beta_g: m.beta_g,
+            a_2: m.a_2,
+            delta: m.delta,
+            range_limit_m: p.perception.range_limit_m,
+            range_margin_m: p.perception.range_margin_m,
+            hinge_smoothing: m.hinge_smoothing,
+        }
+    }
+}
+
+/// One solve's data: the model constants of this frame, the measured
+/// `s2(0|k)` (pixels, ideal-state camera), the previous applied command
+/// `u(-1)` (rad/s) and the cost.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Problem {
+    /// Eq. 8's constants for this frame.
+    pub model: ModelParams,
+    /// `s2(0|k) = (u2, v2)`, pixels.
+    pub start: Pixel,
+    /// `u_psi(k-1)`: the command applied at the previous step, rad/s.
+    pub previous: f64,
+    /// The cost to minimise.
+    pub kind: CostKind,
+}
+
+/// Preallocated buffers for the predicted states (pixels) and their
+/// saturation flags. One per solver; evaluations never allocate once it is
+/// sized for the horizon.
+#[derive(Debug, Clone, Default)]
+pub struct Workspace {
+    states: Vec<Pixel>,
+    clamped: Vec<[bool; 2]>,
+}
+
+impl Workspace {
+    /// Buffers for a horizon of `horizon` steps.
+    pub fn new(horizon: usize) -> Self {
+        let mut w = Self::default();
+        w.ensure(horizon);
+        w
+    }
+
+    fn ensure(&mut self, horizon: usize) {
+        if self.states.len() != horizon + 1 {
+            self.states.resize(horizon + 1, Pixel::default());
+            self.clamped.resize(horizon + 1, [false; 2]);
+        }
+    }
+
+    /// The states of the last prediction, `s2(0|k) .. s2(N_p|k)`, pixels.
+    pub fn states(&self) -> &[Pixel] {
+        &self.states
+    }
+}
+
+/// The Huber-like hinge, a C1 stand-in for `max(x, 0)` with a gradient of
+/// Lipschitz constant `1/mu`: 0 for `x <= 0`, `x^2 / (2 mu)` for
+/// `0 < x < mu`, `x - mu/2` beyond. Returns the value and the derivative.
+pub fn hinge(x: f64, mu: f64) -> (f64, f64) {
+    if x <= 0.0 {
+        (0.0, 0.0)
+    } else if x < mu {
+        (x * x / (2.0 * mu), x / mu)
+    } else {
+        (x - 0.5 * mu, 1.0)
+    }
+}
+
+/// Forward Euler prediction (Eq. 10 with Eq. 8): `out[0] = start`,
+/// `out[i+1] = out[i] + dt * rate(out[i], u[i])`, each axis saturated at
+/// `PIXEL_LIMIT * f`. `out` must hold `u.len() + 1` pixels.
+pub fn predict(model: &ModelParams, start: Pixel, u: &[f64], dt: f64, out: &mut [Pixel]) {
+    let mut flags = [[false; 2]; 1];
+    predict_inner(model, start, u, dt, out, &mut flags, false);
+}
+
+fn predict_inner(
+    model: &ModelParams,
+    start: Pixel,
+    u: &[f64],
+    dt: f64,
+    out: &mut [Pixel],
+    clamped: &mut [[bool; 2]],
+    record: bool,
+) {
+    let lim = PIXEL_LIMIT * model.focal_px;
+    if let Some(first) = out.first_mut() {
+        *first = start;
+    }
+    for i in 0..u.len().min(out.len().saturating_sub(1)) {
+        let s = out[i];
+        let r = model.rate(s, u[i]);
+        let next = [s.u + dt * r[0], s.v + dt * r[1]];
+        let cu = next[0].abs() > lim || !next[0].is_finite();
+        let cv = next[1].abs() > lim || !next[1].is_finite();
+        let sat = |x: f64| if x.is_nan() { lim } else { x.clamp(-lim, lim) };
+        out[i + 1] = Pixel::new(sat(next[0]), sat(next[1]));
+        if record {
+            if let Some(c) = clamped.get_mut(i + 1) {
+                *c = [cu, cv];
+            }
+        }
+    }
+}
+
+/// `(u3, v3)` of Eq. 54 and its Jacobian `d s3 / d s2` (`[[du3/du2,
+/// du3/dv2], [dv3/du2, dv3/dv2]]`), pixels. With `smooth`, the denominator
+/// is floored softly at `d0 = 0.1 f sin(alpha)`; without, `None` at or
+/// above the horizon.
+fn horizontal(s: Pixel, model: &ModelParams, smooth: bool) -> Option<(Pixel, [[f64; 2]; 2])> {
+    let f = model.focal_px;
+    let (sa, ca) = model.alpha.sin_cos();
+    let raw = s.v * ca + f * sa;
+    let (den, dden) = if smooth {
+        let d0 = 0.1 * f * sa;
+        if raw >= d0 {
+            (raw, ca)
+        } else {
+            let e = ((raw - d0) / d0).exp();
+            (d0 * e, e * ca)
+        }
+    } else {
+        if raw <= 1e-9 {
+            return None;
+        }
+        (raw, ca)
+    };
+    let num_v = f * (s.v * sa - f * ca);
+    let u3 = f * s.u / den;
+    let v3 = num_v / den;
+    let jac = [
+        [f / den, -f * s.u * dden / (den * den)],
+        [0.0, (f * sa * den - num_v * dden) / (den * den)],
+    ];
+    Some((Pixel::new(u3, v3), jac))
+}
+
+/// The 2-norm of `(a, b)`, exact or smoothed, with its gradient.
+fn norm2(a: f64, b: f64, smooth: bool) -> (f64, [f64; 2]) {
+    let n = if smooth {
+        (a * a + b * b + NORM_EPS_PX * NORM_EPS_PX).sqrt()
+    } else {
+        a.hypot(b)
+    };
+    if n > 0.0 {
+        (n, [a / n, b / n])
+    } else {
+        (0.0, [0.0, 0.0])
+    }
+}
+
+fn pos(x: f64, mu: f64, smooth: bool) -> (f64, f64) {
+    if smooth {
+        hinge(x, mu)
+    } else if x > 0.0 {
+        (x, 1.0)
+    } else {
+        (0.0, 0.0)
+    }
+}
+
+/// The per-stage cost at a predicted state and its gradient with respect
+/// to that state. `None` (exact form only) when `s3` is undefined.
+fn stage(s: Pixel, pb: &Problem, c: &CostParams, smooth: bool) -> Option<(f64, [f64; 2])> {
+    let m = &pb.model;
+    match pb.kind {
+        CostKind::J1 => {
+            let mut val = c.q_s[0] * s.u * s.u + c.q_s[1] * s.v * s.v;
+            let mut g = [2.0 * c.q_s[0] * s.u, 2.0 * c.q_s[1] * s.v];
+            if c.beta_1 > 0.0 {
+                let (s3, j) = horizontal(s, m, smooth)?;
+                let f2 = m.focal_px * m.focal_px;
+                let h2 = m.altitude * m.altitude;
+                let rm = c.range_limit_m - c.range_margin_m;
+                let g2 = (s3.u * s3.u + s3.v * s3.v) / f2 - rm * rm / h2;
+                let mu = c.hinge_smoothing * (c.range_limit_m * c.range_limit_m / h2);
+                let (hv, hd) = pos(g2, mu, smooth);
+                val += c.beta_1 * hv;
+                if hd != 0.0 {
+                    let dg = [2.0 * s3.u / f2, 2.0 * s3.v / f2];
+                    let k = c.beta_1 * hd;
+                    g[0] += k * (dg[0] * j[0][0] + dg[1] * j[1][0]);
+                    g[1] += k * (dg[0] * j[0][1] + dg[1] * j[1][1]);
+                }
+            }
+            Some((val, g))
+        }
+        CostKind::J2 | CostKind::Jg => {
+            let (s3, j) = horizontal(s, m, smooth)?;
+            let val = c.q_s_g[0] * s3.u * s3.u + c.q_s_g[1] * s3.v * s3.v;
+            let d = [2.0 * c.q_s_g[0] * s3.u, 2.0 * c.q_s_g[1] * s3.v];
+            Some((val, [d[0] * j[0][0] + d[1] * j[1][0], d[0] * j[0][1] + d[1] * j[1][1]]))
+        }
+    }
+}
+
+/// The contraction term on `s(1|k)` against `s(0|k)` (Eqs. 24, 35, 37) and
+/// its gradient with respect to `s(1|k)`.
+fn contraction(s1: Pixel, s0: Pixel, pb: &Problem, c: &CostParams, smooth: bool) -> Option<(f64, [f64; 2])> {
+    let m = &pb.model;
+    let mu = c.hinge_smoothing * m.focal_px;
+    match pb.kind {
+        CostKind::J1 => {
+            let (n1, dn) = norm2(s1.u, s1.v, smooth);
+            let (n0, _) = norm2(s0.u, s0.v, smooth);
+            let (hv, hd) = pos(n1 - c.delta * n0, mu, smooth);
+            let k = c.beta_2 * hd;
+            Some((c.beta_2 * hv, [k * dn[0], k * dn[1]]))
+        }
+        CostKind::Jg => {
+            let (a, j) = horizontal(s1, m, smooth)?;
+            let (b, _) = horizontal(s0, m, smooth)?;
+            let (n1, dn) = norm2(a.u, a.v, smooth);
+            let (n0, _) = norm2(b.u, b.v, smooth);
+            let (hv, hd) = pos(n1 - c.delta * n0, mu, smooth);
+            let k = c.beta_g * hd;
+            let d = [k * dn[0], k * dn[1]];
+            Some((
+                c.beta_g * hv,
+                [d[0] * j[0][0] + d[1] * j[1][0], d[0] * j[0][1] + d[1] * j[1][1]],
+            ))
+        }
+        CostKind::J2 => {
+            let (a, j) = horizontal(s1, m, smooth)?;
+            let (b, _) = horizontal(s0, m, smooth)?;
+            let abs = |x: f64| norm2(x, 0.0, smooth);
+            let (nu1, du) = abs(a.u);
+            let (nv1, dv) = abs(a.v);
+            let (hu, hdu) = pos(nu1 - c.delta * abs(b.u).0, mu, smooth);
+            let (hv, hdv) = pos(nv1 - c.delta * abs(b.v).0, mu, smooth);
+            let d = [c.a_2 * hdu * du[0], c.a_2 * hdv * dv[0]];
+            Some((
+                c.a_2 * (hu + hv),
+                [d[0] * j[0][0] + d[1] * j[1][0], d[0] * j[0][1] + d[1] * j[1][1]],
+            ))
+        }
+    }
+}
+
+fn input_cost(u: &[f64], previous: f64, q_u: f64) -> f64 {
+    let mut prev = previous;
+    let mut sum = 0.0;
+    for &x in u {
+        let d = x - prev;
+        sum += q_u * d * d;
+        prev = x;
+    }
+    sum
+}
+
+fn cost_inner(pb: &Problem, c: &CostParams, u: &[f64], ws: &mut Workspace, smooth: bool) -> f64 {
+    let n = u.len();
+    ws.ensure(n);
+    let Workspace { states, clamped } = ws;
+    predict_inner(&pb.model, pb.start, u, c.dt, states, clamped, false);
+    let mut total = input_cost(u, pb.previous, c.q_u);
+    for s in states.iter().skip(1) {
+        match stage(*s, pb, c, smooth) {
+            Some((v, _)) => total += v,
+            None => return f64::INFINITY,
+        }
+    }
+    if let Some(s1) = states.get(1) {
+        match contraction(*s1, pb.start, pb, c, smooth) {
+            Some((v, _)) => total += v,
+            None => return f64::INFINITY,
+        }
+    }
+    total
+}
+
+/// The paper's cost (Eqs. 29, 36 or 38, with `max{., 0}` and 2-norms) of the
+/// sequence `u` (rad/s), the reference definition. `+inf` when a predicted
+/// ray reaches the horizon, where `s3` is undefined.
+pub fn exact_cost(pb: &Problem, c: &CostParams, u: &[f64], ws: &mut Workspace) -> f64 {
+    cost_inner(pb, c, u, ws, false)
+}
+
+/// The smoothed cost the gradient solver minimises (see the module doc):
+/// finite for every finite `u`.
+pub fn smooth_cost(pb: &Problem, c: &CostParams, u: &[f64], ws: &mut Workspace) -> f64 {
+    cost_inner(pb, c, u, ws, true)
+}
+
+/// The smoothed cost and its exact gradient with respect to `u` (written
+/// into `grad`, same length as `u`), by the adjoint of the Euler recursion:
+/// `lambda(N) = dL/ds(N)`, `lambda(i) = dL/ds(i) + (I + dt A(i))^T
+/// lambda(i+1)`, `dJ/du(i) = dt b(i)^T lambda(i+1) + dJ_u/du(i)`, with `A`,
+/// `b` the state and input Jacobians of Eq. 8.
+pub fn smooth_cost_gradient(pb: &Problem, c: &CostParams, u: &[f64], ws: &mut Workspace, grad: &mut [f64]) -> f64 {
+    let n = u.len().min(grad.len());
+    ws.ensure(u.len());
+    let Workspace { states, clamped } = ws;
+    predict_inner(&pb.model, pb.start, u, c.dt, states, clamped, true);
+    // Input-change terms.
+    let mut total = input_cost(u, pb.previous, c.q_u);
+    for i in 0..n {
+        let prev = if i == 0 { pb.previous } else { u[i - 1] };
+        let mut g = 2.0 * c.q_u * (u[i] - prev);
+        if let Some(next) = u.get(i + 1) {
+            g -= 2.0 * c.q_u * (next - u[i]);
+        }
+        grad[i] = g;
+    }
+    // Backward pass.
+    let mut lam = [0.0_f64; 2];
+    for i in (1..=n).rev() {
+        let s = states[i];
+        let (v, mut g) = stage(s, pb, c, true).unwrap_or((f64::INFINITY, [0.0; 2]));
+        total += v;
+        if i == 1 {
+            let (cv, cg) = contraction(s, pb.start, pb, c, true).unwrap_or((f64::INFINITY, [0.0; 2]));
+            total += cv;
+            g[0] += cg[0];
+            g[1] += cg[1];
+        }
+        // lambda(i) = dL/ds(i) + (I + dt A(i))^T lambda(i+1), then zeroed on
+        // saturated axes (the saturation's derivative is 0 there).
+        if i < n {
+            let a = pb.model.rate_jacobian(s, u[i]);
+            let next = lam;
+            lam[0] = g[0] + next[0] + c.dt * (a.ds[0][0] * next[0] + a.ds[1][0] * next[1]);
+            lam[1] = g[1] + next[1] + c.dt * (a.ds[0][1] * next[0] + a.ds[1][1] * next[1]);
+        } else {
+            lam = g;
+        }
+        let flags = clamped[i];
+        if flags[0] {
+            lam[0] = 0.0;
+        }
+        if flags[1] {
+            lam[1] = 0.0;
+        }
+        // s(i) = s(i-1) + dt rate(s(i-1), u(i-1)).
+        let b = pb.model.rate_jacobian(states[i - 1], u[i - 1]).du;
+        grad[i - 1] += c.dt * (b[0] * lam[0] + b[1] * lam[1]);
+    }
+    total
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    fn problem(kind: CostKind, start: Pixel, previous: f64) -> (Problem, CostParams) {
+        let p = Params::default();
+        let model = ModelParams {
+            focal_px: p.camera.focal_px,
+            alpha: p.alpha(),
+            altitude: p.uav.altitude_m,
+            airspeed: p.uav.airspeed_mps,
+        };
+        (
+            Problem {
+                model,
+                start,
+                previous,
+                kind,
+            },
+            CostParams::from_params(&p),
+        )
+    }
+
+    #[test]
+    fn hinge_is_c1_and_close_to_max() {
+        let mu = 0.3;
+        for k in -100..100 {
+            let x = f64::from(k) * 0.01;
+            let (v, d) = hinge(x, mu);
+            assert!(v <= x.max(0.0) + 1e-15 && v >= x.max(0.0) - mu / 2.0 - 1e-15);
+            let h = 1e-7;
+            let fd = (hinge(x + h, mu).0 - hinge(x - h, mu).0) / (2.0 * h);
+            assert!((fd - d).abs() < 1e-5, "x {x}: {fd} vs {d}");
+        }
+    }
+
+    #[test]
+    fn adjoint_gradient_matches_central_differences() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut ws = Workspace::new(20);
+        for kind in [CostKind::J1, CostKind::J2, CostKind::Jg] {
+            for _ in 0..20 {
+                let start = Pixel::new(rng.random_range(-600.0..600.0), rng.random_range(-340.0..340.0));
+                let (pb, c) = problem(kind, start, rng.random_range(-0.5..0.5));
+                let u: Vec<f64> = (0..20).map(|_| rng.random_range(-0.6..0.6)).collect();
+                let mut g = vec![0.0; 20];
+                let j = smooth_cost_gradient(&pb, &c, &u, &mut ws, &mut g);
+                assert!((j - smooth_cost(&pb, &c, &u, &mut ws)).abs() <= 1e-9 * j.abs().max(1.0));
+                let mut up = u.clone();
+                let h = 1e-6;
+                for i in 0..20 {
+                    up[i] = u[i] + h;
+                    let a = smooth_cost(&pb, &c, &up, &mut ws);
+                    up[i] = u[i] - h;
+                    let b = smooth_cost(&pb, &c, &up, &mut ws);
+                    up[i] = u[i];
+                    let fd = (a - b) / (2.0 * h);
+                    // Central differences of a C1 cost with kinks in its second
+                    // derivative: relative 1e-4 of the gradient's scale.
+                    let scale = g.iter().fold(1.0_f64, |m, x| m.max(x.abs()));
+                    assert!(
+                        (fd - g[i]).abs() <= 1e-4 * scale,
+                        "{kind:?} start {start:?} i {i}: adjoint {} vs fd {fd}",
+                        g[i]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn smoothing_gap_is_bounded() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut ws = Workspace::new(20);
+        for kind in [CostKind::J1, CostKind::J2, CostKind::Jg] {
+            for _ in 0..50 {
+                let start = Pixel::new(rng.random_range(-600.0..600.0), rng.random_range(-300.0..340.0));
+                let (pb, c) = problem(kind, start, 0.0);
+                let u: Vec<f64> = (0..20).map(|_| rng.random_range(-0.5..0.5)).collect();
+                let exact = exact_cost(&pb, &c, &u, &mut ws);
+                let smooth = smooth_cost(&pb, &c, &u, &mut ws);
+                let h2 = pb.model.altitude.powi(2);
+                let mu_g = c.hinge_smoothing * c.range_limit_m.powi(2) / h2;
+                let mu_cc = c.hinge_smoothing * pb.model.focal_px;
+                let bound = match kind {
+                    CostKind::J1 => 20.0 * c.beta_1 * mu_g / 2.0 + c.beta_2 * (mu_cc / 2.0 + NORM_EPS_PX),
+                    CostKind::Jg => c.beta_g * (mu_cc / 2.0 + NORM_EPS_PX),
+                    CostKind::J2 => 2.0 * c.a_2 * (mu_cc / 2.0 + NORM_EPS_PX),
+                };
+                // Only where no predicted ray comes near the soft floor d0.
+                let floor = 0.1 * pb.model.focal_px * pb.model.alpha.sin();
+                let ca = pb.model.alpha.cos();
+                let near = ws
+                    .states()
+                    .iter()
+                    .any(|s| s.v * ca + pb.model.focal_px * pb.model.alpha.sin() < floor);
+                if near || !exact.is_finite() {
+                    continue;
+                }
+                assert!(
+                    (exact - smooth).abs() <= bound + 1e-9 * exact.abs(),
+                    "{kind:?}: exact {exact} smooth {smooth} bound {bound}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn equilibrium_sequence_costs_nothing_and_is_stationary() {
+        let (pb, c) = problem(CostKind::J1, Pixel::default(), 0.0);
+        let ueq = pb.model.equilibrium_yaw_rate();
+        let pb = Problem { previous: ueq, ..pb };
+        let u = vec![ueq; 20];
+        let mut g = vec![0.0; 20];
+        let mut ws = Workspace::new(20);
+        let j = smooth_cost_gradient(&pb, &c, &u, &mut ws, &mut g);
+        // Only the smoothed CC_1 hinge remains: beta_2 h(eps (1 - delta)).
+        assert!(j.abs() < c.beta_2 * NORM_EPS_PX * (1.0 - c.delta), "cost {j}");
+        assert!(g.iter().all(|x| x.abs() < 1e-3), "{g:?}");
+        assert!(exact_cost(&pb, &c, &u, &mut ws).abs() < 1e-9);
+    }
+}

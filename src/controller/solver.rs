@@ -1,0 +1,391 @@
+//! The MPC's numerical solver: a wrapper over `optimization_engine` (OpEn)
+//! 0.12, PANOC inside its augmented-Lagrangian method (ALM).
+//!
+//! The decision vector `U = (u_psi(0|k) .. u_psi(N_p-1|k))` (rad/s) lies in
+//! the box `[-u_max, u_max]^N_p` (Eq. 12, a `constraints::Rectangle` PANOC
+//! projects on), and the rate differences
+//! `F1(U) = (u0 - u_prev, u1 - u0, ...)` lie in `[-a_max, a_max]^N_p`
+//! (Eq. 13) through the ALM's `F1` mapping, whose Jacobian-transpose
+//! product is `r_i = d_i - d_(i+1)`.
+//!
+//! This module owns the solver cache (one [`MpcSolver`] per vehicle,
+//! allocated once and reused every step), the wall-clock deadline, the
+//! [`SolveStatus`] of every solve and the safe fallback: when OpEn fails,
+//! runs out of time or returns a non-finite or constraint-violating point
+//! (OpEn issue #309), the result is the warm start clipped into Eqs. 12-13,
+//! flagged `fallback`. Every returned sequence satisfies Eqs. 12-13 exactly
+//! (checked here, not trusted). It knows nothing of the switching counter,
+//! the vehicle or the network.
+
+use std::cell::RefCell;
+use std::time::{Duration, Instant};
+
+use optimization_engine::alm::{AlmCache, AlmFactory, AlmOptimizer, AlmProblem, NO_JACOBIAN_MAPPING, NO_MAPPING};
+use optimization_engine::constraints::{BallInf, Rectangle};
+use optimization_engine::core::ExitStatus;
+use optimization_engine::panoc::PANOCCache;
+use optimization_engine::{FunctionCallResult, SolverError};
+
+use crate::config::Params;
+use crate::controller::costs::{self, CostParams, Problem, Workspace};
+use crate::controller::{SolveOutcome, SolveStatus, enforce_yaw_limits};
+
+/// A returned point whose worst violation of Eqs. 12-13 exceeds this
+/// (rad/s) is refused and replaced by the fallback; smaller violations (the
+/// ALM's own tolerance) are clipped away.
+pub const ACCEPTED_VIOLATION: f64 = 1e-4;
+
+/// Radius of the box the ALM keeps its Lagrange multipliers in.
+const MULTIPLIER_BOUND: f64 = 1e9;
+
+/// The solver's budget, from `[solver]` of the parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolverSettings {
+    /// PANOC's stopping tolerance (fixed-point residual) and the ALM's
+    /// final inner tolerance.
+    pub tolerance: f64,
+    /// Inner (PANOC) iterations per ALM outer iteration.
+    pub max_iterations: usize,
+    /// Outer ALM iterations per solve.
+    pub max_outer_iterations: usize,
+    /// Wall-clock deadline of one solve.
+    pub deadline: Duration,
+    /// L-BFGS memory of PANOC.
+    pub lbfgs_memory: usize,
+}
+
+impl SolverSettings {
+    /// The settings of validated parameters.
+    pub fn from_params(p: &Params) -> Self {
+        Self {
+            tolerance: p.solver.tolerance,
+            max_iterations: p.solver.max_iterations,
+            max_outer_iterations: 10,
+            deadline: Duration::from_micros(p.solver.deadline_us),
+            lbfgs_memory: p.solver.lbfgs_memory,
+        }
+    }
+}
+
+/// One vehicle's solver: the OpEn cache, the bounds, the cost workspace and
+/// the scratch buffers, all allocated once.
+pub struct MpcSolver {
+    horizon: usize,
+    settings: SolverSettings,
+    costs: CostParams,
+    u_max: f64,
+    a_max: f64,
+    cache: AlmCache,
+    u_lo: Vec<f64>,
+    u_hi: Vec<f64>,
+    rate_lo: Vec<f64>,
+    rate_hi: Vec<f64>,
+    candidate: Vec<f64>,
+    workspace: RefCell<Workspace>,
+}
+
+impl std::fmt::Debug for MpcSolver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("MpcSolver")
+            .field("horizon", &self.horizon)
+            .field("settings", &self.settings)
+            .finish_non_exhaustive()
+    }
+}
+
+impl MpcSolver {
+    /// A solver for validated parameters (horizon `mpc.horizon`).
+    pub fn new(params: &Params) -> Self {
+        let n = params.mpc.horizon;
+        let settings = SolverSettings::from_params(params);
+        let (u_max, a_max) = (params.uav.yaw_rate_max, params.uav.yaw_rate_step_max);
+        Self {
+            horizon: n,
+            settings,
+            costs: CostParams::from_params(params),
+            u_max,
+            a_max,
+            cache: AlmCache::new(PANOCCache::new(n, settings.tolerance, settings.lbfgs_memory), n, 0),
+            u_lo: vec![-u_max; n],
+            u_hi: vec![u_max; n],
+            rate_lo: vec![-a_max; n],
+            rate_hi: vec![a_max; n],
+            candidate: vec![0.0; n],
+            workspace: RefCell::new(Workspace::new(n)),
+        }
+    }
+
+    /// Take new validated parameters. The cache is rebuilt (its size and
+    /// tolerance may change); this happens only on an operator's change.
+    pub fn set_params(&mut self, params: &Params) {
+        *self = Self::new(params);
+    }
+
+    /// The horizon `N_p`, steps.
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+
+    /// The cost constants in use.
+    pub fn cost_params(&self) -> &CostParams {
+        &self.costs
+    }
+
+    /// Overwrite the wall-clock deadline of later solves.
+    pub fn set_deadline(&mut self, deadline: Duration) {
+        self.settings.deadline = deadline;
+    }
+
+    /// Minimise the smoothed cost of `problem` from the initial guess in `u`
+    /// (rad/s, length `N_p`; the warm start of Eqs. 31-32). On return `u`
+    /// holds the sequence to apply, inside Eqs. 12-13 exactly: the optimum,
+    /// or the initial guess clipped into the constraints when the solve is
+    /// refused (`status.fallback`).
+    pub fn solve(&mut self, problem: &Problem, u: &mut [f64]) -> SolveStatus {
+        let started = Instant::now();
+        let n = self.horizon;
+        if u.len() != n {
+            // A caller bug, not a numerical event: keep the contract anyway.
+            clip_sequence(u, problem.previous, self.u_max, self.a_max);
+            return self.status(SolveOutcome::Failed, 0, started, problem, u, true);
+        }
+        for (c, x) in self.candidate.iter_mut().zip(u.iter()) {
+            *c = if x.is_finite() {
+                x.clamp(-self.u_max, self.u_max)
+            } else {
+                0.0
+            };
+        }
+        let (outcome, iterations) = self.run_alm(problem);
+        let violation = worst_violation(&self.candidate, problem.previous, self.u_max, self.a_max);
+        let usable =
+            matches!(outcome, SolveOutcome::Converged | SolveOutcome::MaxIterations) && violation <= ACCEPTED_VIOLATION;
+        let outcome = if matches!(outcome, SolveOutcome::Converged | SolveOutcome::MaxIterations) && !usable {
+            SolveOutcome::Failed
+        } else {
+            outcome
+        };
+        if usable {
+            u.copy_from_slice(&self.candidate);
+        }
+        clip_sequence(u, problem.previous, self.u_max, self.a_max);
+        self.status(outcome, iterations, started, problem, u, !usable)
+    }
+
+    fn status(
+        &self,
+        outcome: SolveOutcome,
+        iterations: usize,
+        started: Instant,
+        problem: &Problem,
+        u: &[f64],
+        fallback: bool,
+    ) -> SolveStatus {
+        let cost = if u.len() == self.horizon {
+            costs::smooth_cost(problem, &self.costs, u, &mut self.workspace.borrow_mut())
+        } else {
+            f64::NAN
+        };
+        SolveStatus {
+            outcome,
+            iterations,
+            time_us: started.elapsed().as_secs_f64() * 1e6,
+            cost,
+            fallback,
+        }
+    }
+
+    /// Run OpEn on `self.candidate` in place.
+    fn run_alm(&mut self, problem: &Problem) -> (SolveOutcome, usize) {
+        let Self {
+            settings,
+            costs: cost_params,
+            cache,
+            u_lo,
+            u_hi,
+            rate_lo,
+            rate_hi,
+            candidate,
+            workspace,
+            ..
+        } = self;
+        let n = candidate.len();
+        let previous = problem.previous;
+        let scale = cost_scale(problem, cost_params);
+        let f = |u: &[f64], out: &mut f64| -> FunctionCallResult {
+            let v = costs::smooth_cost(problem, cost_params, u, &mut workspace.borrow_mut());
+            if v.is_finite() {
+                *out = v * scale;
+                Ok(())
+            } else {
+                Err(SolverError::NotFiniteComputation("MPC cost"))
+            }
+        };
+        let df = |u: &[f64], grad: &mut [f64]| -> FunctionCallResult {
+            let v = costs::smooth_cost_gradient(problem, cost_params, u, &mut workspace.borrow_mut(), grad);
+            grad.iter_mut().for_each(|g| *g *= scale);
+            if v.is_finite() && grad.iter().all(|g| g.is_finite()) {
+                Ok(())
+            } else {
+                Err(SolverError::NotFiniteComputation("MPC gradient"))
+            }
+        };
+        let f1 = move |u: &[f64], out: &mut [f64]| -> FunctionCallResult {
+            rate_differences(u, previous, out);
+            Ok(())
+        };
+        let jf1t = |_u: &[f64], d: &[f64], out: &mut [f64]| -> FunctionCallResult {
+            for i in 0..out.len() {
+                out[i] = d[i] - d.get(i + 1).copied().unwrap_or(0.0);
+            }
+            Ok(())
+        };
+        let factory = AlmFactory::new(
+            f,
+            df,
+            Some(f1),
+            Some(jf1t),
+            NO_MAPPING,
+            NO_JACOBIAN_MAPPING,
+            Some(Rectangle::new(Some(rate_lo.as_slice()), Some(rate_hi.as_slice()))),
+            0,
+        );
+        let problem_alm = AlmProblem::new(
+            Rectangle::new(Some(u_lo.as_slice()), Some(u_hi.as_slice())),
+            Some(Rectangle::new(Some(rate_lo.as_slice()), Some(rate_hi.as_slice()))),
+            Some(BallInf::new(None, MULTIPLIER_BOUND)),
+            |u: &[f64], xi: &[f64], cost: &mut f64| -> FunctionCallResult { factory.psi(u, xi, cost) },
+            |u: &[f64], xi: &[f64], grad: &mut [f64]| -> FunctionCallResult { factory.d_psi(u, xi, grad) },
+            Some(f1),
+            NO_MAPPING,
+            n,
+            0,
+        );
+        let mut optimizer = AlmOptimizer::new(cache, problem_alm)
+            .with_max_outer_iterations(settings.max_outer_iterations)
+            .with_max_inner_iterations(settings.max_iterations)
+            .with_max_duration(settings.deadline)
+            .with_epsilon_tolerance(settings.tolerance)
+            .with_delta_tolerance(ACCEPTED_VIOLATION * 0.1)
+            .with_initial_inner_tolerance(settings.tolerance.max(1e-2))
+            .with_initial_penalty(INITIAL_PENALTY)
+            .with_penalty_update_factor(5.0);
+        match optimizer.solve(candidate) {
+            Ok(status) => {
+                let outcome = match status.exit_status() {
+                    ExitStatus::Converged => SolveOutcome::Converged,
+                    ExitStatus::NotConvergedIterations => SolveOutcome::MaxIterations,
+                    ExitStatus::NotConvergedOutOfTime => SolveOutcome::OutOfTime,
+                };
+                if candidate.iter().all(|x| x.is_finite()) {
+                    (outcome, status.num_inner_iterations())
+                } else {
+                    (SolveOutcome::Failed, status.num_inner_iterations())
+                }
+            }
+            Err(_) => (SolveOutcome::Failed, 0),
+        }
+    }
+}
+
+/// The ALM's initial penalty on the rate constraints (for the normalised
+/// cost of [`cost_scale`]).
+const INITIAL_PENALTY: f64 = 1e3;
+
+/// The factor the solver multiplies the cost by, so that its tolerances and
+/// penalties mean the same whatever the weights: one over the cost of a
+/// one-focal-length error held for one stage, `1 / (max(Q_s) f^2)`.
+pub fn cost_scale(problem: &Problem, c: &CostParams) -> f64 {
+    let f = problem.model.focal_px;
+    let q = c.q_s[0].max(c.q_s[1]).max(f64::MIN_POSITIVE);
+    1.0 / (q * f * f)
+}
+
+/// `F1(U) = (u0 - u_prev, u1 - u0, ...)`, rad/s: the rate differences of
+/// Eq. 13, into `out` (same length as `u`).
+pub fn rate_differences(u: &[f64], previous: f64, out: &mut [f64]) {
+    let mut prev = previous;
+    for (o, &x) in out.iter_mut().zip(u) {
+        *o = x - prev;
+        prev = x;
+    }
+}
+
+/// The worst violation of Eqs. 12-13 by the sequence `u` (rad/s) after the
+/// command `previous`: `max_i max(|u_i| - u_max, |u_i - u_(i-1)| - a_max, 0)`,
+/// `+inf` for a non-finite element.
+pub fn worst_violation(u: &[f64], previous: f64, u_max: f64, a_max: f64) -> f64 {
+    let mut prev = previous;
+    let mut worst = 0.0_f64;
+    for &x in u {
+        if !x.is_finite() {
+            return f64::INFINITY;
+        }
+        worst = worst.max(x.abs() - u_max).max((x - prev).abs() - a_max);
+        prev = x;
+    }
+    worst
+}
+
+/// Clip a sequence (rad/s) into Eqs. 12-13 in place, element by element
+/// from `previous` with [`enforce_yaw_limits`]: afterwards
+/// `|u_i| <= u_max` and `|u_i - u_(i-1)| <= a_max` hold exactly.
+pub fn clip_sequence(u: &mut [f64], previous: f64, u_max: f64, a_max: f64) {
+    let mut prev = previous.clamp(-u_max, u_max);
+    for x in u.iter_mut() {
+        *x = enforce_yaw_limits(*x, prev, u_max, a_max);
+        prev = *x;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controller::costs::CostKind;
+    use crate::geometry::Pixel;
+    use crate::model::ModelParams;
+
+    fn problem(start: Pixel, previous: f64) -> (Params, Problem) {
+        let p = Params::default();
+        let model = ModelParams {
+            focal_px: p.camera.focal_px,
+            alpha: p.alpha(),
+            altitude: p.uav.altitude_m,
+            airspeed: p.uav.airspeed_mps,
+        };
+        (
+            p,
+            Problem {
+                model,
+                start,
+                previous,
+                kind: CostKind::J1,
+            },
+        )
+    }
+
+    #[test]
+    fn jacobian_transpose_of_f1_is_consistent() {
+        // <F1 increment, d> = <du, JF1^T d> for a linear map.
+        let d = [0.3, -1.0, 2.0, 0.5];
+        let du = [0.1, 0.2, -0.4, 0.7];
+        let mut f = [0.0; 4];
+        rate_differences(&du, 0.0, &mut f);
+        let lhs: f64 = f.iter().zip(&d).map(|(a, b)| a * b).sum();
+        let r: Vec<f64> = (0..4).map(|i| d[i] - d.get(i + 1).copied().unwrap_or(0.0)).collect();
+        let rhs: f64 = du.iter().zip(&r).map(|(a, b)| a * b).sum();
+        assert!((lhs - rhs).abs() < 1e-12);
+    }
+
+    #[test]
+    fn solve_lowers_the_cost_and_keeps_the_constraints() {
+        let (p, pb) = problem(Pixel::new(200.0, -100.0), -0.2);
+        let mut solver = MpcSolver::new(&p);
+        let mut u = vec![-0.2; p.mpc.horizon];
+        let start_cost = costs::smooth_cost(&pb, solver.cost_params(), &u, &mut Workspace::new(20));
+        let status = solver.solve(&pb, &mut u);
+        assert!(!status.fallback, "{status:?}");
+        assert!(status.cost < start_cost, "{status:?} from {start_cost}");
+        assert!(worst_violation(&u, pb.previous, p.uav.yaw_rate_max, p.uav.yaw_rate_step_max) <= 0.0);
+    }
+}
