@@ -172,7 +172,9 @@ pub struct LsmParams {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PbvsParams {
-    /// Vector-field convergence gain `k` (Frew et al. 2008), 1/m... scaled by R_d.
+    /// Weight of the radial (convergence) part of the Lyapunov guidance
+    /// vector field against its circulation (Frew et al. 2008), dimensionless:
+    /// 1 is Frew's field, larger converges onto the circle more sharply.
     pub field_gain: f64,
     /// Heading-loop gain of the guidance, 1/s.
     pub heading_gain: f64,
@@ -240,7 +242,7 @@ impl Default for MpcParams {
         Self {
             horizon: 20,
             dt_s: 0.0625,
-            q_s: [1.0, 1.0],
+            q_s: [1.0, 8.0],
             q_s_g: [1.0, 1.0],
             q_u: 1.0e4,
             beta_1: 1.0e5,

@@ -269,7 +269,7 @@ impl MpcSolver {
             .with_delta_tolerance(ACCEPTED_VIOLATION * 0.1)
             .with_initial_inner_tolerance(settings.tolerance.max(1e-2))
             .with_initial_penalty(INITIAL_PENALTY)
-            .with_penalty_update_factor(5.0);
+            .with_penalty_update_factor(PENALTY_UPDATE_FACTOR);
         match optimizer.solve(candidate) {
             Ok(status) => {
                 let outcome = match status.exit_status() {
@@ -289,8 +289,14 @@ impl MpcSolver {
 }
 
 /// The ALM's initial penalty on the rate constraints (for the normalised
-/// cost of [`cost_scale`]).
-const INITIAL_PENALTY: f64 = 1e3;
+/// cost of [`cost_scale`]) and its growth per outer iteration. Chosen on
+/// closed-loop trajectories of the prediction model with a drifting target
+/// (`benches/step.rs`): from 1e3 to 1e5 and factors 1.5 to 10, 3e4 and 2
+/// gave the fewest unconverged solves (a strong initial penalty keeps the
+/// rate constraints nearly satisfied from the first outer iteration, and a
+/// gentle growth keeps the inner problems well conditioned).
+const INITIAL_PENALTY: f64 = 3e4;
+const PENALTY_UPDATE_FACTOR: f64 = 2.0;
 
 /// The factor the solver multiplies the cost by, so that its tolerances and
 /// penalties mean the same whatever the weights: one over the cost of a

@@ -216,6 +216,8 @@ proptest! {
                 let u = s.command.yaw_rate;
                 prop_assert!(u.abs() <= u_max + 1e-12, "{method}: |{u}| > u_max");
                 prop_assert!((u - last).abs() <= a_max + 1e-12, "{method}: {last} -> {u}");
+                prop_assert!(s.command.pan_rate.abs() <= p.gimbal.pan_rate_max);
+                prop_assert!(s.command.tilt_rate.abs() <= p.gimbal.tilt_rate_max);
                 last = u;
             }
         }

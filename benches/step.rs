@@ -1,0 +1,110 @@
+//! One control step of each method at the default parameters (`N_p` = 20),
+//! on a smooth trajectory of the prediction model with a slow drift that
+//! stands in for target motion. Before the criterion groups it prints the
+//! median, 99th percentile and worst solve time of the MPC over 2000 steps,
+//! and the outcomes met.
+//!
+//! `cargo bench --features nlopt --bench step` (release figures) or
+//! `cargo bench --profile dev --features nlopt --bench step` (the test
+//! profile, no dependency rebuild).
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group};
+use keepsight::config::Params;
+use keepsight::controller::{self, Method, Observation};
+use keepsight::geometry::{self, Attitude, Pixel};
+use keepsight::model::ModelParams;
+
+fn obs(p: &Params, s2: Pixel, t: f64) -> Observation {
+    Observation {
+        t,
+        pixel: Some(s2),
+        attitude: Attitude::default(),
+        gimbal: geometry::ideal_gimbal(p.alpha()),
+        airspeed: p.uav.airspeed_mps,
+        altitude: p.uav.altitude_m,
+        gps_position: Some([0.0, p.perception.desired_radius_m]),
+    }
+}
+
+/// A trajectory of `n` frames: the model under the method's own commands,
+/// plus a drift of (20, -12) px/s.
+fn trajectory(p: &Params, method: Method, n: usize) -> Vec<Observation> {
+    let m = ModelParams {
+        focal_px: p.camera.focal_px,
+        alpha: p.alpha(),
+        altitude: p.uav.altitude_m,
+        airspeed: p.uav.airspeed_mps,
+    };
+    let mut c = controller::build(method, p);
+    let mut s2 = Pixel::new(120.0, -60.0);
+    let dt = p.mpc.dt_s;
+    let mut out = Vec::with_capacity(n);
+    for k in 0..n {
+        let o = obs(p, s2, k as f64 * dt);
+        let u = c.step(&o).map(|s| s.command.yaw_rate).unwrap_or(0.0);
+        out.push(o);
+        s2 = m.step(s2, u, dt);
+        s2 = Pixel::new(
+            (s2.u + 20.0 * dt).clamp(-600.0, 600.0),
+            (s2.v - 12.0 * dt).clamp(-340.0, 340.0),
+        );
+    }
+    out
+}
+
+fn report_percentiles() {
+    let p = Params::default();
+    for method in [Method::Proposed, Method::P1soft] {
+        let frames = trajectory(&p, method, 2000);
+        let mut c = controller::build(method, &p);
+        let mut times = Vec::with_capacity(frames.len());
+        let mut outcomes = std::collections::BTreeMap::new();
+        let mut iterations = 0usize;
+        for o in &frames {
+            if let Ok(s) = c.step(o) {
+                times.push(s.solve.time_us);
+                iterations += s.solve.iterations;
+                *outcomes.entry(s.solve.outcome.as_str()).or_insert(0usize) += 1;
+            }
+        }
+        times.sort_by(f64::total_cmp);
+        let q = |f: f64| times[((times.len() - 1) as f64 * f).round() as usize];
+        println!(
+            "{method}: {} steps, solve time median {:.0} us, p99 {:.0} us, max {:.0} us, mean iterations {:.1}, outcomes {outcomes:?}",
+            times.len(),
+            q(0.5),
+            q(0.99),
+            q(1.0),
+            iterations as f64 / times.len() as f64,
+        );
+    }
+}
+
+fn bench_step(cr: &mut Criterion) {
+    let p = Params::default();
+    for method in Method::ALL {
+        let frames = trajectory(&p, method, 400);
+        let mut c = controller::build(method, &p);
+        let mut k = 0usize;
+        cr.bench_function(&format!("step/{method}"), |b| {
+            b.iter(|| {
+                let o = &frames[k % frames.len()];
+                k += 1;
+                if k % frames.len() == 0 {
+                    c.reset();
+                }
+                black_box(c.step(black_box(o)).ok())
+            })
+        });
+    }
+}
+
+criterion_group!(benches, bench_step);
+
+fn main() {
+    report_percentiles();
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}
