@@ -3,4 +3,5 @@
 
 mod conformance;
 mod controller;
+mod layering;
 mod util;
