@@ -4,4 +4,5 @@
 mod conformance;
 mod controller;
 mod layering;
+mod sim;
 mod util;
