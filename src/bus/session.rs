@@ -1,0 +1,208 @@
+//! How keepsight opens its Zenoh sessions: [`SessionParams`], a plain struct
+//! with a safe [`Default`] (an embedded peer on `tcp/127.0.0.1:7447`,
+//! multicast and gossip scouting off, so nothing leaks beyond the laptop).
+//!
+//! A Zenoh JSON5 config file (`config_file`, or the `ZENOH_CONFIG`
+//! environment variable) replaces the built-in settings entirely: that is how
+//! a deployment selects client mode against zenohd routers, other endpoints,
+//! TLS or access control (see `deploy/`). This module owns session opening
+//! only; it knows no keys and no messages.
+
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// The station's default listen endpoint.
+pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
+
+/// A problem opening a session.
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    /// A setting cannot be applied to the Zenoh config.
+    #[error("invalid zenoh setting `{key}`: {message}")]
+    Config {
+        /// The Zenoh config key, e.g. `listen/endpoints`.
+        key: String,
+        /// Zenoh's message.
+        message: String,
+    },
+    /// The config file cannot be loaded.
+    #[error("cannot load zenoh config {path}: {message}")]
+    File {
+        /// The file.
+        path: String,
+        /// Zenoh's message.
+        message: String,
+    },
+    /// Zenoh refused to open the session.
+    #[error("cannot open zenoh session: {0}")]
+    Open(String),
+}
+
+/// The Zenoh role of a session.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum SessionMode {
+    /// A peer: talks directly to the peers it connects to or that connect to it.
+    #[default]
+    Peer,
+    /// A client of routers (or of a peer that accepts it).
+    Client,
+    /// A router (used in tests as a stand-in for zenohd).
+    Router,
+}
+
+impl SessionMode {
+    fn as_str(self) -> &'static str {
+        match self {
+            SessionMode::Peer => "peer",
+            SessionMode::Client => "client",
+            SessionMode::Router => "router",
+        }
+    }
+}
+
+/// Session settings, as in the `[zenoh]` table of `config/station.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SessionParams {
+    /// Peer, client or router.
+    pub mode: SessionMode,
+    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447`.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to.
+    pub connect: Vec<String>,
+    /// Multicast scouting (224.0.0.224:7446): off by default.
+    pub multicast_scouting: bool,
+    /// Gossip scouting: off by default.
+    pub gossip_scouting: bool,
+    /// Link lease, milliseconds: how soon a hung peer's tokens vanish
+    /// (Zenoh's default is 10000).
+    pub lease_ms: Option<u64>,
+    /// A Zenoh JSON5 config file that replaces every setting above.
+    pub config_file: Option<PathBuf>,
+    /// Read `ZENOH_CONFIG` when `config_file` is unset (on by default;
+    /// tests turn it off so a developer's environment cannot leak in).
+    pub use_env: bool,
+}
+
+impl Default for SessionParams {
+    fn default() -> Self {
+        Self {
+            mode: SessionMode::Peer,
+            listen: vec![DEFAULT_ENDPOINT.to_owned()],
+            connect: Vec::new(),
+            multicast_scouting: false,
+            gossip_scouting: false,
+            lease_ms: None,
+            config_file: None,
+            use_env: true,
+        }
+    }
+}
+
+impl SessionParams {
+    /// A peer that listens nowhere and connects to `endpoint`: how a
+    /// simulated vehicle reaches the station.
+    pub fn connecting_to(endpoint: &str) -> Self {
+        Self {
+            listen: Vec::new(),
+            connect: vec![endpoint.to_owned()],
+            use_env: false,
+            ..Self::default()
+        }
+    }
+
+    /// A peer listening on `endpoint` only, ignoring `ZENOH_CONFIG`.
+    pub fn listening_on(endpoint: &str) -> Self {
+        Self {
+            listen: vec![endpoint.to_owned()],
+            use_env: false,
+            ..Self::default()
+        }
+    }
+
+    fn file(&self) -> Option<PathBuf> {
+        self.config_file.clone().or_else(|| {
+            if self.use_env {
+                std::env::var_os("ZENOH_CONFIG").map(PathBuf::from)
+            } else {
+                None
+            }
+        })
+    }
+
+    /// The Zenoh config these settings describe.
+    ///
+    /// # Errors
+    /// [`SessionError::File`] or [`SessionError::Config`], naming the key.
+    pub fn to_config(&self) -> Result<zenoh::Config, SessionError> {
+        if let Some(path) = self.file() {
+            return zenoh::Config::from_file(&path).map_err(|e| SessionError::File {
+                path: path.display().to_string(),
+                message: e.to_string(),
+            });
+        }
+        let mut c = zenoh::Config::default();
+        let json = |v: &Vec<String>| serde_json::to_string(v).unwrap_or_else(|_| "[]".to_owned());
+        let mut set = |key: &str, value: String| {
+            c.insert_json5(key, &value).map_err(|e| SessionError::Config {
+                key: key.to_owned(),
+                message: e.to_string(),
+            })
+        };
+        set("mode", format!("\"{}\"", self.mode.as_str()))?;
+        set("listen/endpoints", json(&self.listen))?;
+        set("connect/endpoints", json(&self.connect))?;
+        set("scouting/multicast/enabled", self.multicast_scouting.to_string())?;
+        set("scouting/gossip/enabled", self.gossip_scouting.to_string())?;
+        if let Some(ms) = self.lease_ms {
+            set("transport/link/tx/lease", ms.to_string())?;
+        }
+        Ok(c)
+    }
+
+    /// Open a session.
+    ///
+    /// # Errors
+    /// As [`SessionParams::to_config`], or [`SessionError::Open`].
+    pub async fn open(&self) -> Result<zenoh::Session, SessionError> {
+        let c = self.to_config()?;
+        zenoh::open(c).await.map_err(|e| SessionError::Open(e.to_string()))
+    }
+}
+
+/// A free TCP endpoint on loopback, `tcp/127.0.0.1:PORT`, for tests and the
+/// demo's `--listen auto`. The port is free when chosen; another process
+/// could take it before Zenoh binds it, so callers retry on failure.
+pub fn free_loopback_endpoint() -> std::io::Result<String> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0")?;
+    Ok(format!("tcp/127.0.0.1:{}", l.local_addr()?.port()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_config_is_a_loopback_peer_without_scouting() {
+        let p = SessionParams {
+            use_env: false,
+            ..SessionParams::default()
+        };
+        let c = p.to_config().unwrap();
+        assert_eq!(c.get_json("mode").unwrap(), "\"peer\"");
+        assert!(c.get_json("listen/endpoints").unwrap().contains("127.0.0.1:7447"));
+        assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
+        assert_eq!(c.get_json("scouting/gossip/enabled").unwrap(), "false");
+    }
+
+    #[test]
+    fn a_missing_config_file_is_named() {
+        let p = SessionParams {
+            config_file: Some("/nonexistent/zenoh.json5".into()),
+            ..SessionParams::default()
+        };
+        let e = p.to_config().unwrap_err().to_string();
+        assert!(e.contains("/nonexistent/zenoh.json5"), "{e}");
+    }
+}

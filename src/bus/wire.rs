@@ -1,0 +1,651 @@
+//! Every message on the wire (see `docs/PROTOCOL.md`): serde types carrying
+//! `"schema": 1`, encoded as JSON, decoded strictly.
+//!
+//! Decoding is the entry point for untrusted bytes: a payload above
+//! [`MAX_PAYLOAD_BYTES`] is refused unread, unknown or missing fields, a
+//! wrong schema, a NaN or infinite number and an out-of-range value are all
+//! rejected with a [`WireError`] that names the field. What passes is safe
+//! for the core. This module owns no sessions and no keys.
+
+use serde::{Deserialize, Serialize, de::DeserializeOwned};
+
+/// The schema version every message carries.
+pub const SCHEMA: u32 = 1;
+
+/// The largest payload accepted, bytes. Real messages are under 400 bytes;
+/// a config change under 4 KiB.
+pub const MAX_PAYLOAD_BYTES: usize = 8192;
+
+/// Why a payload was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WireError {
+    /// The payload exceeds [`MAX_PAYLOAD_BYTES`].
+    #[error("payload of {len} bytes exceeds the {max}-byte cap")]
+    TooLarge {
+        /// Its length, bytes.
+        len: usize,
+        /// The cap, bytes.
+        max: usize,
+    },
+    /// Not JSON, or JSON of the wrong shape; serde's message names the field
+    /// (unknown, missing, duplicated or mistyped).
+    #[error("malformed {message_kind} message: {reason}")]
+    Malformed {
+        /// Which message was expected (`pixels`, `state`, `cmd`, ...).
+        message_kind: &'static str,
+        /// The parser's reason.
+        reason: String,
+    },
+    /// `schema` is not [`SCHEMA`].
+    #[error("unsupported schema {0} (expected 1)")]
+    Schema(u32),
+    /// A number is NaN or infinite.
+    #[error("`{0}` is not a finite number")]
+    NotFinite(&'static str),
+    /// A value lies outside its admissible range.
+    #[error("`{field}` = {value} is out of range: {reason}")]
+    OutOfRange {
+        /// The field.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// The admissible range.
+        reason: &'static str,
+    },
+    /// A field required in this combination is absent.
+    #[error("`{0}` is required: {1}")]
+    Missing(&'static str, &'static str),
+}
+
+/// `PREFIX/uav/<id>/pixels`: one camera frame, vehicle to station.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pixels {
+    /// Always [`SCHEMA`].
+    pub schema: u32,
+    /// Capture time, seconds on the vehicle's clock.
+    pub t: f64,
+    /// Frame sequence number, increasing; echoed in the command.
+    pub seq: u64,
+    /// Whether the target was detected.
+    pub detected: bool,
+    /// Target pixel `u1`, from the image centre, positive right, pixels.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub u: Option<f64>,
+    /// Target pixel `v1`, from the image centre, positive down, pixels.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub v: Option<f64>,
+    /// Focal length `f`, pixels.
+    pub f: f64,
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+}
+
+/// `PREFIX/uav/<id>/state`: attitude, gimbal and flight condition, vehicle
+/// to station, at least 20 Hz. Angles in radians (MODEL.md's signs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct State {
+    /// Always [`SCHEMA`].
+    pub schema: u32,
+    /// Measurement time, seconds on the vehicle's clock.
+    pub t: f64,
+    /// Roll, positive right wing down, rad.
+    pub roll: f64,
+    /// Pitch, positive nose up, rad.
+    pub pitch: f64,
+    /// Heading from east, counter-clockwise, rad.
+    pub yaw: f64,
+    /// Pan, positive towards the left wing, rad.
+    pub pan: f64,
+    /// Tilt, positive up, rad.
+    pub tilt: f64,
+    /// Airspeed `V_t`, m/s.
+    pub airspeed: f64,
+    /// Altitude above the target's ground `H`, metres.
+    pub altitude: f64,
+    /// ENU east position, metres: for the map only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub x: Option<f64>,
+    /// ENU north position, metres: for the map only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub y: Option<f64>,
+    /// Simulator truth: target east, metres, for the dashboard only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target_x: Option<f64>,
+    /// Simulator truth: target north, metres, for the dashboard only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target_y: Option<f64>,
+    /// True while the vehicle flies its onboard failsafe loiter (no valid
+    /// command for `valid_ms`). Absent means false.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failsafe: Option<bool>,
+}
+
+/// `PREFIX/uav/<id>/cmd`: one command per control step, station to vehicle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cmd {
+    /// Always [`SCHEMA`].
+    pub schema: u32,
+    /// Capture time of the frame this answers, vehicle clock, s.
+    pub t: f64,
+    /// Sequence number of the frame this answers.
+    pub seq: u64,
+    /// `u_psi`, rad/s, positive counter-clockwise (left turn).
+    pub yaw_rate: f64,
+    /// Pan rate, rad/s, positive towards the left wing.
+    pub pan_rate: f64,
+    /// Tilt rate, rad/s, positive up.
+    pub tilt_rate: f64,
+    /// The mode that produced it (`J1`, `J2`, `Jg`, a baseline, `lost`,
+    /// `paused`, `fallback`).
+    pub mode: String,
+    /// How long the command stays valid after its arrival, milliseconds.
+    pub valid_ms: u32,
+}
+
+/// `PREFIX/uav/<id>/status`: the station's view after each step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Status {
+    /// Always [`SCHEMA`].
+    pub schema: u32,
+    /// Frame capture time, vehicle clock, s.
+    pub t: f64,
+    /// `J1`, `J2`, `Jg`, a baseline's name, `lost`, `stale`, `paused` or `fallback`.
+    pub mode: String,
+    /// The switching counter `n1` (Eqs. 41-43), for switching controllers.
+    pub n1: Option<u32>,
+    /// `g1` (Eq. 20), when the target is seen.
+    pub g1: Option<f64>,
+    /// Estimated horizontal range `R` (Eq. 16), m, when seen.
+    pub range_m: Option<f64>,
+    /// `R_M` in force, m.
+    pub range_limit_m: f64,
+    /// Commanded yaw rate, rad/s (0 when no command went out).
+    pub yaw_rate: f64,
+    /// Commanded pan rate, rad/s.
+    pub pan_rate: f64,
+    /// Commanded tilt rate, rad/s.
+    pub tilt_rate: f64,
+    /// Solve time, microseconds.
+    pub solve_us: f64,
+    /// The solver's outcome (`converged`, `out_of_time`, `none`, ...).
+    pub solver: String,
+    /// Messages rejected from this vehicle so far.
+    pub rejected: u64,
+}
+
+/// The reply of the `PREFIX/fleet` queryable.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FleetReply {
+    /// Always [`SCHEMA`].
+    pub schema: u32,
+    /// The station's name.
+    pub station: String,
+    /// Every known vehicle, ordered by id.
+    pub vehicles: Vec<crate::telemetry::VehicleSummary>,
+}
+
+/// The reply of a `PREFIX/uav/<id>/config` get.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConfigReply {
+    /// Always [`SCHEMA`].
+    pub schema: u32,
+    /// The vehicle id.
+    pub id: String,
+    /// The controller method.
+    pub method: String,
+    /// The controller parameters in force (as `config/default.toml`).
+    pub params: crate::config::Params,
+}
+
+/// Encode any message as JSON bytes.
+pub fn encode<T: Serialize>(msg: &T) -> Vec<u8> {
+    // Serialising these plain structs cannot fail: no maps with non-string
+    // keys, no custom serialisers. An empty payload would be refused by
+    // every decoder, so a failure could never pass as a message.
+    serde_json::to_vec(msg).unwrap_or_default()
+}
+
+fn parse<T: DeserializeOwned>(bytes: &[u8], kind: &'static str) -> Result<T, WireError> {
+    if bytes.len() > MAX_PAYLOAD_BYTES {
+        return Err(WireError::TooLarge {
+            len: bytes.len(),
+            max: MAX_PAYLOAD_BYTES,
+        });
+    }
+    serde_json::from_slice(bytes).map_err(|e| WireError::Malformed {
+        message_kind: kind,
+        reason: e.to_string(),
+    })
+}
+
+fn schema(s: u32) -> Result<(), WireError> {
+    if s == SCHEMA { Ok(()) } else { Err(WireError::Schema(s)) }
+}
+
+fn within(field: &'static str, x: f64, lo: f64, hi: f64, reason: &'static str) -> Result<(), WireError> {
+    if !x.is_finite() {
+        return Err(WireError::NotFinite(field));
+    }
+    if x < lo || x > hi {
+        return Err(WireError::OutOfRange {
+            field,
+            value: x,
+            reason,
+        });
+    }
+    Ok(())
+}
+
+fn within_opt(field: &'static str, x: Option<f64>, lo: f64, hi: f64, reason: &'static str) -> Result<(), WireError> {
+    x.map_or(Ok(()), |x| within(field, x, lo, hi, reason))
+}
+
+/// The largest |time| accepted, seconds (about 31 years).
+pub const MAX_TIME_S: f64 = 1.0e9;
+
+/// Largest |yaw| or |pan| accepted, radians: vehicles may send unwrapped
+/// angles, but not absurd ones.
+pub const MAX_WRAPPING_ANGLE: f64 = 1.0e4;
+
+impl Pixels {
+    /// Check ranges: `t` finite, `f` in (0, 1e5] px, an image of 2..=16384 px
+    /// per side, and when detected a pixel inside the image.
+    ///
+    /// # Errors
+    /// The first problem, naming the field.
+    pub fn validate(&self) -> Result<(), WireError> {
+        schema(self.schema)?;
+        within("t", self.t, -MAX_TIME_S, MAX_TIME_S, "must be within +-1e9 s")?;
+        within("f", self.f, 1.0, 1.0e5, "must be in [1, 1e5] px")?;
+        for (field, n) in [("width", self.width), ("height", self.height)] {
+            if !(2..=16384).contains(&n) {
+                return Err(WireError::OutOfRange {
+                    field,
+                    value: f64::from(n),
+                    reason: "must be in [2, 16384] px",
+                });
+            }
+        }
+        if self.detected {
+            let u = self.u.ok_or(WireError::Missing("u", "when detected is true"))?;
+            let v = self.v.ok_or(WireError::Missing("v", "when detected is true"))?;
+            let (hw, hh) = (f64::from(self.width) / 2.0, f64::from(self.height) / 2.0);
+            within("u", u, -hw, hw, "must lie inside the image (|u| <= width / 2)")?;
+            within("v", v, -hh, hh, "must lie inside the image (|v| <= height / 2)")?;
+        } else {
+            // Ignored when not detected, but never allowed to be garbage.
+            within_opt("u", self.u, -1e6, 1e6, "must be finite")?;
+            within_opt("v", self.v, -1e6, 1e6, "must be finite")?;
+        }
+        Ok(())
+    }
+
+    /// The detected pixel `(u1, v1)`, or `None`.
+    pub fn pixel(&self) -> Option<crate::geometry::Pixel> {
+        if !self.detected {
+            return None;
+        }
+        Some(crate::geometry::Pixel::new(self.u?, self.v?))
+    }
+}
+
+impl State {
+    /// Check ranges: roll and pitch within +-1.4 rad, tilt within +-1.6 rad,
+    /// yaw and pan finite (|.| <= 1e4 rad, unwrapped allowed), airspeed in
+    /// (0, 100] m/s, altitude in (0, 5000] m, positions within +-1e7 m.
+    ///
+    /// # Errors
+    /// The first problem, naming the field.
+    pub fn validate(&self) -> Result<(), WireError> {
+        schema(self.schema)?;
+        within("t", self.t, -MAX_TIME_S, MAX_TIME_S, "must be within +-1e9 s")?;
+        within("roll", self.roll, -1.4, 1.4, "must be within +-1.4 rad")?;
+        within("pitch", self.pitch, -1.4, 1.4, "must be within +-1.4 rad")?;
+        within(
+            "yaw",
+            self.yaw,
+            -MAX_WRAPPING_ANGLE,
+            MAX_WRAPPING_ANGLE,
+            "must be within +-1e4 rad",
+        )?;
+        within(
+            "pan",
+            self.pan,
+            -MAX_WRAPPING_ANGLE,
+            MAX_WRAPPING_ANGLE,
+            "must be within +-1e4 rad",
+        )?;
+        within("tilt", self.tilt, -1.6, 1.6, "must be within +-1.6 rad")?;
+        within("airspeed", self.airspeed, 1.0, 100.0, "must be in [1, 100] m/s")?;
+        within("altitude", self.altitude, 1.0, 5000.0, "must be in [1, 5000] m")?;
+        within_opt("x", self.x, -1e7, 1e7, "must be within +-1e7 m")?;
+        within_opt("y", self.y, -1e7, 1e7, "must be within +-1e7 m")?;
+        within_opt("target_x", self.target_x, -1e7, 1e7, "must be within +-1e7 m")?;
+        within_opt("target_y", self.target_y, -1e7, 1e7, "must be within +-1e7 m")?;
+        Ok(())
+    }
+}
+
+/// The largest |rate| a command may carry, rad/s.
+pub const MAX_CMD_RATE: f64 = 10.0;
+
+impl Cmd {
+    /// Check ranges: rates finite and within +-10 rad/s, `valid_ms` in
+    /// [1, 60000], a mode of 1 to 32 bytes.
+    ///
+    /// # Errors
+    /// The first problem, naming the field.
+    pub fn validate(&self) -> Result<(), WireError> {
+        schema(self.schema)?;
+        within("t", self.t, -MAX_TIME_S, MAX_TIME_S, "must be within +-1e9 s")?;
+        within(
+            "yaw_rate",
+            self.yaw_rate,
+            -MAX_CMD_RATE,
+            MAX_CMD_RATE,
+            "must be within +-10 rad/s",
+        )?;
+        within(
+            "pan_rate",
+            self.pan_rate,
+            -MAX_CMD_RATE,
+            MAX_CMD_RATE,
+            "must be within +-10 rad/s",
+        )?;
+        within(
+            "tilt_rate",
+            self.tilt_rate,
+            -MAX_CMD_RATE,
+            MAX_CMD_RATE,
+            "must be within +-10 rad/s",
+        )?;
+        if !(1..=60_000).contains(&self.valid_ms) {
+            return Err(WireError::OutOfRange {
+                field: "valid_ms",
+                value: f64::from(self.valid_ms),
+                reason: "must be in [1, 60000] ms",
+            });
+        }
+        if self.mode.is_empty() || self.mode.len() > 32 {
+            return Err(WireError::OutOfRange {
+                field: "mode",
+                value: self.mode.len() as f64,
+                reason: "length must be 1 to 32 bytes",
+            });
+        }
+        Ok(())
+    }
+}
+
+impl Status {
+    /// Check the numbers are finite.
+    ///
+    /// # Errors
+    /// The first non-finite field.
+    pub fn validate(&self) -> Result<(), WireError> {
+        schema(self.schema)?;
+        let big = 1e12;
+        within("t", self.t, -MAX_TIME_S, MAX_TIME_S, "must be within +-1e9 s")?;
+        within_opt("g1", self.g1, -big, big, "must be finite")?;
+        within_opt("range_m", self.range_m, 0.0, big, "must be finite and >= 0")?;
+        within("range_limit_m", self.range_limit_m, 0.0, big, "must be finite and >= 0")?;
+        within(
+            "yaw_rate",
+            self.yaw_rate,
+            -MAX_CMD_RATE,
+            MAX_CMD_RATE,
+            "must be within +-10 rad/s",
+        )?;
+        within(
+            "pan_rate",
+            self.pan_rate,
+            -MAX_CMD_RATE,
+            MAX_CMD_RATE,
+            "must be within +-10 rad/s",
+        )?;
+        within(
+            "tilt_rate",
+            self.tilt_rate,
+            -MAX_CMD_RATE,
+            MAX_CMD_RATE,
+            "must be within +-10 rad/s",
+        )?;
+        within("solve_us", self.solve_us, 0.0, big, "must be finite and >= 0")?;
+        Ok(())
+    }
+}
+
+/// Decode and validate a `pixels` payload.
+///
+/// # Errors
+/// See [`WireError`].
+pub fn decode_pixels(bytes: &[u8]) -> Result<Pixels, WireError> {
+    let m: Pixels = parse(bytes, "pixels")?;
+    m.validate()?;
+    Ok(m)
+}
+
+/// Decode and validate a `state` payload.
+///
+/// # Errors
+/// See [`WireError`].
+pub fn decode_state(bytes: &[u8]) -> Result<State, WireError> {
+    let m: State = parse(bytes, "state")?;
+    m.validate()?;
+    Ok(m)
+}
+
+/// Decode and validate a `cmd` payload.
+///
+/// # Errors
+/// See [`WireError`].
+pub fn decode_cmd(bytes: &[u8]) -> Result<Cmd, WireError> {
+    let m: Cmd = parse(bytes, "cmd")?;
+    m.validate()?;
+    Ok(m)
+}
+
+/// Decode and validate a `status` payload.
+///
+/// # Errors
+/// See [`WireError`].
+pub fn decode_status(bytes: &[u8]) -> Result<Status, WireError> {
+    let m: Status = parse(bytes, "status")?;
+    m.validate()?;
+    Ok(m)
+}
+
+/// Decode the payload of a config change: a JSON object holding any subset
+/// of the parameter tables of `config/default.toml`, e.g.
+/// `{"perception": {"desired_radius_m": 60.0}}`. The station merges it into
+/// the parameters in force and validates the result.
+///
+/// # Errors
+/// [`WireError::TooLarge`] or [`WireError::Malformed`] when it is not a JSON object.
+pub fn decode_config_patch(bytes: &[u8]) -> Result<serde_json::Map<String, serde_json::Value>, WireError> {
+    match parse::<serde_json::Value>(bytes, "config")? {
+        serde_json::Value::Object(m) => Ok(m),
+        _ => Err(WireError::Malformed {
+            message_kind: "config",
+            reason: "expected a JSON object of parameter tables".to_owned(),
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn pixels() -> Pixels {
+        Pixels {
+            schema: 1,
+            t: 1.5,
+            seq: 7,
+            detected: true,
+            u: Some(12.0),
+            v: Some(-40.0),
+            f: 700.0,
+            width: 1280,
+            height: 720,
+        }
+    }
+
+    fn state() -> State {
+        State {
+            schema: 1,
+            t: 1.5,
+            roll: 0.1,
+            pitch: 0.0,
+            yaw: 1.57,
+            pan: -1.5,
+            tilt: -0.6,
+            airspeed: 16.0,
+            altitude: 50.0,
+            x: Some(-85.0),
+            y: None,
+            target_x: None,
+            target_y: None,
+            failsafe: Some(false),
+        }
+    }
+
+    #[test]
+    fn bad_payloads_are_refused_naming_the_field() {
+        let ok = encode(&pixels());
+        assert_eq!(decode_pixels(&ok).unwrap(), pixels());
+        let cases: &[(&str, &str)] = &[
+            ("{", "malformed"),
+            (
+                r#"{"schema":2,"t":0,"seq":1,"detected":false,"f":700,"width":1280,"height":720}"#,
+                "schema",
+            ),
+            (
+                r#"{"t":0,"seq":1,"detected":false,"f":700,"width":1280,"height":720}"#,
+                "schema",
+            ),
+            (
+                r#"{"schema":1,"t":0,"seq":1,"detected":false,"f":700,"width":1280,"height":720,"zz":1}"#,
+                "zz",
+            ),
+            (
+                r#"{"schema":1,"t":0,"seq":1,"detected":true,"v":1,"f":700,"width":1280,"height":720}"#,
+                "`u`",
+            ),
+            (
+                r#"{"schema":1,"t":0,"seq":1,"detected":true,"u":900,"v":1,"f":700,"width":1280,"height":720}"#,
+                "`u`",
+            ),
+            (
+                r#"{"schema":1,"t":1e999,"seq":1,"detected":false,"f":700,"width":1280,"height":720}"#,
+                "malformed",
+            ),
+            (
+                r#"{"schema":1,"t":0,"seq":-1,"detected":false,"f":700,"width":1280,"height":720}"#,
+                "malformed",
+            ),
+            (
+                r#"{"schema":1,"t":0,"seq":1,"detected":false,"f":0,"width":1280,"height":720}"#,
+                "`f`",
+            ),
+        ];
+        for (text, needle) in cases {
+            let e = decode_pixels(text.as_bytes()).unwrap_err().to_string();
+            assert!(e.contains(needle), "{text}: {e}");
+        }
+        let big = vec![b' '; MAX_PAYLOAD_BYTES + 1];
+        assert!(matches!(decode_pixels(&big), Err(WireError::TooLarge { .. })));
+        let mut s = state();
+        s.altitude = 0.0;
+        assert!(decode_state(&encode(&s)).unwrap_err().to_string().contains("altitude"));
+        let mut s = state();
+        s.roll = f64::NAN; // serialises as null: a type error naming nothing but refused
+        assert!(decode_state(&encode(&s)).is_err());
+        assert!(s.validate().unwrap_err().to_string().contains("roll"));
+    }
+
+    #[test]
+    fn config_patch_must_be_an_object() {
+        assert!(decode_config_patch(b"[1]").is_err());
+        assert_eq!(decode_config_patch(br#"{"mpc":{"n_max":3}}"#).unwrap().len(), 1);
+    }
+
+    /// serde_json's default float parser is within one ulp, not exact: compare
+    /// two messages field by field with a relative tolerance of 1e-14.
+    fn same<T: Serialize>(a: &T, b: &T) -> bool {
+        fn eq(a: &serde_json::Value, b: &serde_json::Value) -> bool {
+            use serde_json::Value as V;
+            match (a, b) {
+                (V::Number(x), V::Number(y)) => match (x.as_f64(), y.as_f64()) {
+                    (Some(x), Some(y)) => (x - y).abs() <= 1e-14 * x.abs().max(y.abs()),
+                    _ => x == y,
+                },
+                (V::Object(x), V::Object(y)) => {
+                    x.len() == y.len() && x.iter().all(|(k, v)| y.get(k).is_some_and(|w| eq(v, w)))
+                }
+                (V::Array(x), V::Array(y)) => x.len() == y.len() && x.iter().zip(y).all(|(v, w)| eq(v, w)),
+                _ => a == b,
+            }
+        }
+        match (serde_json::to_value(a), serde_json::to_value(b)) {
+            (Ok(x), Ok(y)) => eq(&x, &y),
+            _ => false,
+        }
+    }
+
+    fn finite(lo: f64, hi: f64) -> impl Strategy<Value = f64> {
+        lo..hi
+    }
+
+    proptest! {
+        #[test]
+        fn pixels_round_trip(t in finite(-1e6, 1e6), seq in any::<u64>(), det in any::<bool>(),
+                             u in finite(-640.0, 640.0), v in finite(-360.0, 360.0)) {
+            let m = Pixels { schema: 1, t, seq, detected: det, u: det.then_some(u), v: det.then_some(v),
+                             f: 700.0, width: 1280, height: 720 };
+            let back = decode_pixels(&encode(&m)).unwrap();
+            prop_assert!(same(&back, &m), "{:?} vs {:?}", back, m);
+        }
+
+        #[test]
+        fn state_round_trip(t in finite(-1e6, 1e6), roll in finite(-1.4, 1.4), yaw in finite(-100.0, 100.0),
+                            tilt in finite(-1.6, 1.6), alt in finite(1.0, 5000.0), x in proptest::option::of(finite(-1e6, 1e6)),
+                            fs in proptest::option::of(any::<bool>())) {
+            let m = State { schema: 1, t, roll, pitch: roll / 2.0, yaw, pan: -yaw, tilt, airspeed: 16.0,
+                            altitude: alt, x, y: x, target_x: None, target_y: x, failsafe: fs };
+            let back = decode_state(&encode(&m)).unwrap();
+            prop_assert!(same(&back, &m), "{:?} vs {:?}", back, m);
+        }
+
+        #[test]
+        fn cmd_round_trip(t in finite(0.0, 1e6), seq in any::<u64>(), r in finite(-10.0, 10.0), ms in 1u32..60_000) {
+            let m = Cmd { schema: 1, t, seq, yaw_rate: r, pan_rate: -r, tilt_rate: r / 3.0, mode: "J1".into(), valid_ms: ms };
+            let back = decode_cmd(&encode(&m)).unwrap();
+            prop_assert!(same(&back, &m), "{:?} vs {:?}", back, m);
+        }
+
+        #[test]
+        fn status_round_trip(t in finite(0.0, 1e6), g1 in proptest::option::of(finite(-10.0, 10.0)), n1 in proptest::option::of(0u32..100)) {
+            let m = Status { schema: 1, t, mode: "Jg".into(), n1, g1, range_m: g1.map(f64::abs), range_limit_m: 100.0,
+                             yaw_rate: 0.1, pan_rate: 0.2, tilt_rate: -0.3, solve_us: 120.0, solver: "converged".into(), rejected: 3 };
+            let back = decode_status(&encode(&m)).unwrap();
+            prop_assert!(same(&back, &m), "{:?} vs {:?}", back, m);
+        }
+
+        #[test]
+        fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..600)) {
+            let _ = decode_pixels(&bytes);
+            let _ = decode_state(&bytes);
+            let _ = decode_cmd(&bytes);
+            let _ = decode_config_patch(&bytes);
+        }
+    }
+}
