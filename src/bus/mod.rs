@@ -8,4 +8,5 @@
 
 pub mod keys;
 pub mod session;
+pub mod station;
 pub mod wire;

@@ -1,0 +1,1067 @@
+//! The ground station (`keepsight serve`): discovers vehicles at run time,
+//! runs one controller task per vehicle, pairs each camera frame with the
+//! vehicle state interpolated at the frame's capture time, publishes `cmd`
+//! and `status` every step, serves the `config` and `fleet` queryables, and
+//! writes every step into [`Fleet`].
+//!
+//! Untrusted bytes enter through [`wire`]'s decoders; a rejected message is
+//! counted for its vehicle, logged once per kind, and never touches another
+//! vehicle. Zenoh callbacks only copy bytes into bounded channels; every
+//! Zenoh call happens in a task. This module owns the station's tasks; it
+//! does not touch the controllers' internals or the dashboard.
+
+use super::keys::{Keys, Topic};
+use super::session::SessionParams;
+use super::wire::{self, Cmd, Pixels, State, Status};
+use crate::config::Params;
+use crate::controller::{self, Method, Observation};
+use crate::geometry::{Attitude, GimbalAngles};
+use crate::telemetry::{Fleet, LinkState, OperatorAction, OperatorRequest, Sample};
+use serde::{Deserialize, Serialize};
+use std::collections::{HashMap, HashSet, VecDeque};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+use tokio::sync::{mpsc, oneshot, watch};
+use zenoh::bytes::Encoding;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::SampleKind;
+
+/// A problem starting the station.
+#[derive(Debug, thiserror::Error)]
+pub enum StationError {
+    /// The station config is invalid; the message names the field.
+    #[error("invalid station config: {0}")]
+    Config(String),
+    /// The controller parameters are invalid.
+    #[error(transparent)]
+    Params(#[from] crate::config::ConfigError),
+    /// A key is invalid.
+    #[error(transparent)]
+    Key(#[from] super::keys::KeyError),
+    /// The session could not be opened.
+    #[error(transparent)]
+    Session(#[from] super::session::SessionError),
+    /// A Zenoh declaration failed.
+    #[error("zenoh: cannot declare {what}: {message}")]
+    Declare {
+        /// What was being declared.
+        what: String,
+        /// Zenoh's message.
+        message: String,
+    },
+}
+
+fn declare_err(what: &str, e: impl std::fmt::Display) -> StationError {
+    StationError::Declare {
+        what: what.to_owned(),
+        message: e.to_string(),
+    }
+}
+
+/// The station's settings, as in `config/station.toml` (strict: unknown keys
+/// are errors; missing keys take the defaults shown there).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StationConfig {
+    /// The station's name: one key chunk, used in `PREFIX/station/<name>/alive`.
+    pub name: String,
+    /// The key prefix (one or more chunks).
+    pub prefix: String,
+    /// The controller each vehicle gets.
+    pub method: Method,
+    /// A controller parameter file (as `config/default.toml`); relative paths
+    /// are resolved against the station config's directory. None: defaults.
+    pub params_file: Option<PathBuf>,
+    /// The parameters in force (loaded from `params_file`, not read from TOML).
+    #[serde(skip)]
+    pub params: Params,
+    /// How long a command stays valid at the vehicle, milliseconds.
+    pub valid_ms: u32,
+    /// No data for this long marks a vehicle stale, milliseconds.
+    pub data_timeout_ms: u64,
+    /// A frame may lead the newest state by at most this, milliseconds
+    /// (the newest state is then held), else it is dropped.
+    pub max_state_lead_ms: u64,
+    /// States kept per vehicle for interpolation.
+    pub state_history: usize,
+    /// A timestamp jumping further than this ahead of the previous one is
+    /// refused as "far in the future", seconds.
+    pub max_time_jump_s: f64,
+    /// The most vehicles served at once; further ids are refused.
+    pub max_vehicles: usize,
+    /// The Zenoh session.
+    pub zenoh: SessionParams,
+}
+
+impl Default for StationConfig {
+    fn default() -> Self {
+        Self {
+            name: "ground".to_owned(),
+            prefix: super::keys::DEFAULT_PREFIX.to_owned(),
+            method: Method::Proposed,
+            params_file: None,
+            params: Params::default(),
+            valid_ms: 500,
+            data_timeout_ms: 1000,
+            max_state_lead_ms: 250,
+            state_history: 100,
+            max_time_jump_s: 5.0,
+            max_vehicles: 1000,
+            zenoh: SessionParams::default(),
+        }
+    }
+}
+
+impl StationConfig {
+    /// Parse TOML text, load the parameter file it names (relative to
+    /// `base_dir`) and validate.
+    ///
+    /// # Errors
+    /// [`StationError::Config`] naming the key, or [`StationError::Params`].
+    pub fn from_toml(text: &str, base_dir: &Path) -> Result<Self, StationError> {
+        let mut c: StationConfig = toml::from_str(text).map_err(|e| StationError::Config(e.to_string()))?;
+        if let Some(p) = &c.params_file {
+            let p = if p.is_relative() { base_dir.join(p) } else { p.clone() };
+            c.params = Params::from_file(&p)?;
+        }
+        if let Some(p) = &c.zenoh.config_file {
+            if p.is_relative() {
+                c.zenoh.config_file = Some(base_dir.join(p));
+            }
+        }
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Read a station config file.
+    ///
+    /// # Errors
+    /// As [`StationConfig::from_toml`], or a read error naming the path.
+    pub fn from_file(path: &Path) -> Result<Self, StationError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| StationError::Config(format!("cannot read {}: {e}", path.display())))?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        Self::from_toml(&text, base).map_err(|e| match e {
+            StationError::Config(m) => StationError::Config(format!("{}: {m}", path.display())),
+            other => other,
+        })
+    }
+
+    /// Check every value.
+    ///
+    /// # Errors
+    /// [`StationError::Config`] naming the field.
+    pub fn validate(&self) -> Result<(), StationError> {
+        let bad = |field: &str, why: &str| Err(StationError::Config(format!("`{field}` {why}")));
+        super::keys::validate_id(&self.name).map_err(|e| StationError::Config(format!("`name`: {e}")))?;
+        Keys::new(&self.prefix).map_err(|e| StationError::Config(format!("`prefix`: {e}")))?;
+        if !(1..=60_000).contains(&self.valid_ms) {
+            return bad("valid_ms", "must be in [1, 60000]");
+        }
+        if !(10..=60_000).contains(&self.data_timeout_ms) {
+            return bad("data_timeout_ms", "must be in [10, 60000]");
+        }
+        if self.max_state_lead_ms > 10_000 {
+            return bad("max_state_lead_ms", "must be at most 10000");
+        }
+        if !(2..=10_000).contains(&self.state_history) {
+            return bad("state_history", "must be in [2, 10000]");
+        }
+        if !(self.max_time_jump_s.is_finite() && self.max_time_jump_s > 0.0) {
+            return bad("max_time_jump_s", "must be a finite number > 0");
+        }
+        if !(1..=100_000).contains(&self.max_vehicles) {
+            return bad("max_vehicles", "must be in [1, 100000]");
+        }
+        self.params.validate()?;
+        Ok(())
+    }
+}
+
+/// What the Zenoh callbacks hand to the dispatcher: copied bytes only.
+enum Inbound {
+    Data { id: String, topic: Topic, payload: Vec<u8> },
+    Token { id: String, alive: bool },
+}
+
+/// What a vehicle task receives.
+enum VehicleMsg {
+    State(Vec<u8>),
+    Pixels(Vec<u8>),
+    Token(bool),
+    Request(ConfigRequest),
+}
+
+/// A change or a read of one vehicle's controller configuration: the one
+/// code path shared by the `config` queryable and the operator channel.
+struct ConfigRequest {
+    patch: Option<serde_json::Map<String, serde_json::Value>>,
+    paused: Option<bool>,
+    reply: oneshot::Sender<Result<serde_json::Value, String>>,
+}
+
+/// A running station.
+pub struct StationHandle {
+    operator: mpsc::Sender<OperatorRequest>,
+    shutdown: watch::Sender<bool>,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+    session: zenoh::Session,
+    dropped: Arc<AtomicU64>,
+}
+
+impl std::fmt::Debug for StationHandle {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("StationHandle").finish_non_exhaustive()
+    }
+}
+
+impl StationHandle {
+    /// The sender for operator actions (bounded; the station owns the receiver).
+    pub fn operator(&self) -> mpsc::Sender<OperatorRequest> {
+        self.operator.clone()
+    }
+
+    /// Messages dropped because the station's inbound queue was full.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// The station's Zenoh session (its id, for diagnostics).
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+
+    /// Stop every task, undeclare everything and close the session.
+    pub async fn shutdown(self) {
+        let _ = self.shutdown.send(true);
+        for t in self.tasks {
+            let _ = tokio::time::timeout(Duration::from_secs(2), t).await;
+        }
+        let _ = self.session.close().await;
+    }
+}
+
+/// The bounded queue between Zenoh's callbacks and the dispatcher.
+const INBOUND_CAPACITY: usize = 8192;
+/// The bounded queue of each vehicle task.
+const VEHICLE_CAPACITY: usize = 512;
+
+/// The station.
+#[derive(Debug)]
+pub struct Station;
+
+impl Station {
+    /// Open the session, declare the subscribers, queryables and the station's
+    /// liveliness token, and start the tasks. Returns once everything is
+    /// declared.
+    ///
+    /// # Errors
+    /// An invalid config, or a session or declaration failure.
+    pub async fn start(config: StationConfig, fleet: Arc<Fleet>) -> Result<StationHandle, StationError> {
+        config.validate()?;
+        let keys = Keys::new(&config.prefix)?;
+        let session = config.zenoh.open().await?;
+        let (tx, rx) = mpsc::channel::<Inbound>(INBOUND_CAPACITY);
+        let dropped = Arc::new(AtomicU64::new(0));
+        let bad_keys = Arc::new(AtomicU64::new(0));
+
+        let mut subs = Vec::new();
+        for topic in [Topic::Pixels, Topic::State] {
+            let (tx, k, dropped, bad_keys) = (tx.clone(), keys.clone(), dropped.clone(), bad_keys.clone());
+            let sub = session
+                .declare_subscriber(keys.all(topic))
+                .callback(move |sample| {
+                    let key = sample.key_expr().as_str();
+                    let Ok((id, _)) = k.parse_uav(key) else {
+                        if bad_keys.fetch_add(1, Ordering::Relaxed) == 0 {
+                            tracing::warn!(key, "ignoring a key that is not PREFIX/uav/<id>/<topic>");
+                        }
+                        return;
+                    };
+                    let msg = Inbound::Data {
+                        id: id.to_owned(),
+                        topic,
+                        payload: sample.payload().to_bytes().into_owned(),
+                    };
+                    if tx.try_send(msg).is_err() && dropped.fetch_add(1, Ordering::Relaxed) == 0 {
+                        tracing::warn!("station inbound queue full: dropping messages");
+                    }
+                })
+                .await
+                .map_err(|e| declare_err(&keys.all(topic), e))?;
+            subs.push(sub);
+        }
+        let alive = {
+            let (tx, k) = (tx.clone(), keys.clone());
+            session
+                .liveliness()
+                .declare_subscriber(keys.all(Topic::Alive))
+                .history(true)
+                .callback(move |sample| {
+                    if let Ok((id, Topic::Alive)) = k.parse_uav(sample.key_expr().as_str()) {
+                        let alive = sample.kind() == SampleKind::Put;
+                        // Token events are rare and matter: wait is not possible
+                        // here (no blocking in callbacks), so a full queue drops it
+                        // and the data timeout still catches the loss.
+                        let _ = tx.try_send(Inbound::Token {
+                            id: id.to_owned(),
+                            alive,
+                        });
+                    }
+                })
+                .await
+                .map_err(|e| declare_err(&keys.all(Topic::Alive), e))?
+        };
+        let token = session
+            .liveliness()
+            .declare_token(keys.station_alive(&config.name))
+            .await
+            .map_err(|e| declare_err(&keys.station_alive(&config.name), e))?;
+        let config_q = session
+            .declare_queryable(keys.all(Topic::Config))
+            .await
+            .map_err(|e| declare_err(&keys.all(Topic::Config), e))?;
+        let fleet_q = session
+            .declare_queryable(keys.fleet())
+            .await
+            .map_err(|e| declare_err(&keys.fleet(), e))?;
+
+        let (shutdown, shutdown_rx) = watch::channel(false);
+        let (op_tx, op_rx) = mpsc::channel::<OperatorRequest>(64);
+        let (req_tx, req_rx) = mpsc::channel::<(String, ConfigRequest)>(64);
+        let mut tasks = Vec::new();
+
+        // The config queryable: each query becomes a ConfigRequest.
+        {
+            let (keys, req_tx, mut stop) = (keys.clone(), req_tx.clone(), shutdown_rx.clone());
+            tasks.push(tokio::spawn(async move {
+                loop {
+                    let q = tokio::select! {
+                        q = config_q.recv_async() => match q { Ok(q) => q, Err(_) => break },
+                        _ = stop.changed() => break,
+                    };
+                    let (keys, req_tx) = (keys.clone(), req_tx.clone());
+                    tokio::spawn(async move { answer_config_query(q, &keys, &req_tx).await });
+                }
+            }));
+        }
+        // The fleet queryable: answered from the fleet store.
+        {
+            let (fleet, name, mut stop) = (fleet.clone(), config.name.clone(), shutdown_rx.clone());
+            tasks.push(tokio::spawn(async move {
+                loop {
+                    let q = tokio::select! {
+                        q = fleet_q.recv_async() => match q { Ok(q) => q, Err(_) => break },
+                        _ = stop.changed() => break,
+                    };
+                    let reply = wire::FleetReply {
+                        schema: wire::SCHEMA,
+                        station: name.clone(),
+                        vehicles: fleet.snapshot(),
+                    };
+                    let key = q.key_expr().clone();
+                    if let Err(e) = q
+                        .reply(key, wire::encode(&reply))
+                        .encoding(Encoding::APPLICATION_JSON)
+                        .await
+                    {
+                        tracing::debug!("fleet reply failed: {e}");
+                    }
+                }
+            }));
+        }
+        // The operator channel: each action becomes a ConfigRequest on the
+        // same path as the queryable.
+        {
+            let (req_tx, mut stop) = (req_tx.clone(), shutdown_rx.clone());
+            let mut op_rx = op_rx;
+            tasks.push(tokio::spawn(async move {
+                loop {
+                    let r = tokio::select! {
+                        r = op_rx.recv() => match r { Some(r) => r, None => break },
+                        _ = stop.changed() => break,
+                    };
+                    let (patch, paused) = operator_request(&r.action);
+                    let req = ConfigRequest {
+                        patch,
+                        paused,
+                        reply: r.reply,
+                    };
+                    if let Err(
+                        mpsc::error::TrySendError::Full((_, req)) | mpsc::error::TrySendError::Closed((_, req)),
+                    ) = req_tx.try_send((r.id, req))
+                    {
+                        let _ = req.reply.send(Err("station busy: try again".to_owned()));
+                    }
+                }
+            }));
+        }
+        // The dispatcher: routes inbound data to vehicle tasks, creating them.
+        {
+            let ctx = Arc::new(VehicleContext {
+                session: session.clone(),
+                keys: keys.clone(),
+                fleet: fleet.clone(),
+                config: config.clone(),
+            });
+            let stop = shutdown_rx.clone();
+            tasks.push(tokio::spawn(dispatch(ctx, rx, req_rx, stop)));
+        }
+        // Keep the declarations alive until shutdown.
+        {
+            let mut stop = shutdown_rx.clone();
+            tasks.push(tokio::spawn(async move {
+                let _ = stop.changed().await;
+                for s in subs {
+                    let _ = s.undeclare().await;
+                }
+                let _ = alive.undeclare().await;
+                let _ = token.undeclare().await;
+            }));
+        }
+        tracing::info!(station = %config.name, prefix = %config.prefix, method = %config.method, "station up");
+        Ok(StationHandle {
+            operator: op_tx,
+            shutdown,
+            tasks,
+            session,
+            dropped,
+        })
+    }
+}
+
+/// Turn an operator action into the shared request form.
+fn operator_request(action: &OperatorAction) -> (Option<serde_json::Map<String, serde_json::Value>>, Option<bool>) {
+    match action {
+        OperatorAction::SetRanges {
+            desired_radius_m,
+            range_limit_m,
+        } => {
+            let mut perception = serde_json::Map::new();
+            if let Some(r) = desired_radius_m {
+                perception.insert("desired_radius_m".into(), serde_json::json!(r));
+            }
+            if let Some(r) = range_limit_m {
+                perception.insert("range_limit_m".into(), serde_json::json!(r));
+            }
+            let mut patch = serde_json::Map::new();
+            patch.insert("perception".into(), serde_json::Value::Object(perception));
+            (Some(patch), None)
+        }
+        OperatorAction::Pause => (None, Some(true)),
+        OperatorAction::Resume => (None, Some(false)),
+    }
+}
+
+async fn answer_config_query(q: zenoh::query::Query, keys: &Keys, req_tx: &mpsc::Sender<(String, ConfigRequest)>) {
+    let key = q.key_expr().clone();
+    let result = async {
+        let (id, _) = keys.parse_uav(key.as_str()).map_err(|e| e.to_string())?;
+        let patch = match q.payload() {
+            Some(p) if !p.is_empty() => Some(wire::decode_config_patch(&p.to_bytes()).map_err(|e| e.to_string())?),
+            _ => None,
+        };
+        let (reply, rx) = oneshot::channel();
+        req_tx
+            .send_timeout(
+                (
+                    id.to_owned(),
+                    ConfigRequest {
+                        patch,
+                        paused: None,
+                        reply,
+                    },
+                ),
+                Duration::from_secs(1),
+            )
+            .await
+            .map_err(|_| "station busy: try again".to_owned())?;
+        match tokio::time::timeout(Duration::from_secs(2), rx).await {
+            Ok(Ok(r)) => r,
+            _ => Err("the vehicle task did not answer".to_owned()),
+        }
+    }
+    .await;
+    let sent = match result {
+        Ok(v) => q.reply(key, v.to_string()).encoding(Encoding::APPLICATION_JSON).await,
+        Err(e) => {
+            let body = serde_json::json!({"schema": wire::SCHEMA, "error": e});
+            q.reply_err(body.to_string()).encoding(Encoding::APPLICATION_JSON).await
+        }
+    };
+    if let Err(e) = sent {
+        tracing::debug!("config reply failed: {e}");
+    }
+}
+
+struct VehicleContext {
+    session: zenoh::Session,
+    keys: Keys,
+    fleet: Arc<Fleet>,
+    config: StationConfig,
+}
+
+async fn dispatch(
+    ctx: Arc<VehicleContext>,
+    mut rx: mpsc::Receiver<Inbound>,
+    mut req_rx: mpsc::Receiver<(String, ConfigRequest)>,
+    mut stop: watch::Receiver<bool>,
+) {
+    let mut vehicles: HashMap<String, mpsc::Sender<VehicleMsg>> = HashMap::new();
+    let mut tasks = Vec::new();
+    let mut refused_ids = 0u64;
+    loop {
+        tokio::select! {
+            m = rx.recv() => {
+                let Some(m) = m else { break };
+                let (id, msg) = match m {
+                    Inbound::Data { id, topic: Topic::Pixels, payload } => (id, VehicleMsg::Pixels(payload)),
+                    Inbound::Data { id, payload, .. } => (id, VehicleMsg::State(payload)),
+                    Inbound::Token { id, alive } => (id, VehicleMsg::Token(alive)),
+                };
+                let tx = match vehicles.get(&id) {
+                    Some(tx) => tx,
+                    None => {
+                        if vehicles.len() >= ctx.config.max_vehicles {
+                            if refused_ids == 0 {
+                                tracing::warn!(%id, max = ctx.config.max_vehicles, "refusing a vehicle beyond max_vehicles");
+                            }
+                            refused_ids += 1;
+                            continue;
+                        }
+                        let (vtx, vrx) = mpsc::channel(VEHICLE_CAPACITY);
+                        let stop = stop.clone();
+                        let ctx = ctx.clone();
+                        let vid = id.clone();
+                        tasks.push(tokio::spawn(async move { vehicle_task(ctx, vid, vrx, stop).await }));
+                        vehicles.entry(id.clone()).or_insert(vtx)
+                    }
+                };
+                if let Err(mpsc::error::TrySendError::Full(_)) = tx.try_send(msg) {
+                    ctx.fleet.reject(&id, "station queue for this vehicle full: message dropped");
+                }
+            }
+            r = req_rx.recv() => {
+                let Some((id, req)) = r else { continue };
+                match vehicles.get(&id) {
+                    Some(tx) => {
+                        if let Err(mpsc::error::TrySendError::Full(VehicleMsg::Request(req)) | mpsc::error::TrySendError::Closed(VehicleMsg::Request(req))) = tx.try_send(VehicleMsg::Request(req)) {
+                            let _ = req.reply.send(Err("station busy: try again".to_owned()));
+                        }
+                    }
+                    None => {
+                        let _ = req.reply.send(Err(format!("unknown vehicle `{id}`")));
+                    }
+                }
+            }
+            _ = stop.changed() => break,
+        }
+    }
+    drop(vehicles);
+    for t in tasks {
+        let _ = tokio::time::timeout(Duration::from_secs(1), t).await;
+    }
+}
+
+/// The angle `a + w (b - a)` along the shorter way round, radians.
+fn lerp_angle(a: f64, b: f64, w: f64) -> f64 {
+    let d = (b - a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    a + w * d
+}
+
+/// The vehicle state at time `t`, interpolated between the two states that
+/// bracket it (angles the shorter way round), or the newest one held when
+/// `t` leads it by at most `max_lead` seconds.
+///
+/// # Errors
+/// Why no state fits: `t` older than the history, or too far ahead of it.
+pub fn state_at(states: &VecDeque<State>, t: f64, max_lead: f64) -> Result<State, &'static str> {
+    let (Some(first), Some(last)) = (states.front(), states.back()) else {
+        return Err("no vehicle state received yet");
+    };
+    if t > last.t {
+        return if t - last.t <= max_lead {
+            Ok(last.clone())
+        } else {
+            Err("frame is newer than every state by more than max_state_lead_ms")
+        };
+    }
+    if t < first.t {
+        return Err("frame is older than the state history (stale frame)");
+    }
+    let i = states.partition_point(|s| s.t <= t);
+    let (Some(a), Some(b)) = (states.get(i.saturating_sub(1)), states.get(i)) else {
+        return Ok(last.clone());
+    };
+    let w = if b.t > a.t { (t - a.t) / (b.t - a.t) } else { 0.0 };
+    let lin = |x: f64, y: f64| x + w * (y - x);
+    let lin_opt = |x: Option<f64>, y: Option<f64>| match (x, y) {
+        (Some(x), Some(y)) => Some(lin(x, y)),
+        (x, y) => y.or(x),
+    };
+    Ok(State {
+        schema: wire::SCHEMA,
+        t,
+        roll: lin(a.roll, b.roll),
+        pitch: lin(a.pitch, b.pitch),
+        yaw: lerp_angle(a.yaw, b.yaw, w),
+        pan: lerp_angle(a.pan, b.pan, w),
+        tilt: lin(a.tilt, b.tilt),
+        airspeed: lin(a.airspeed, b.airspeed),
+        altitude: lin(a.altitude, b.altitude),
+        x: lin_opt(a.x, b.x),
+        y: lin_opt(a.y, b.y),
+        target_x: lin_opt(a.target_x, b.target_x),
+        target_y: lin_opt(a.target_y, b.target_y),
+        failsafe: b.failsafe,
+    })
+}
+
+/// Deep-merge `patch` into `base` (objects merge key by key; anything else replaces).
+fn merge(base: &mut serde_json::Value, patch: &serde_json::Map<String, serde_json::Value>) {
+    let serde_json::Value::Object(b) = base else {
+        *base = serde_json::Value::Object(patch.clone());
+        return;
+    };
+    for (k, v) in patch {
+        match (b.get_mut(k), v) {
+            (Some(bv @ serde_json::Value::Object(_)), serde_json::Value::Object(pv)) => merge(bv, pv),
+            _ => {
+                b.insert(k.clone(), v.clone());
+            }
+        }
+    }
+}
+
+/// Apply a JSON patch to `params`, strictly (unknown keys are errors) and
+/// validated.
+///
+/// # Errors
+/// A message naming the offending field.
+pub fn patched_params(params: &Params, patch: &serde_json::Map<String, serde_json::Value>) -> Result<Params, String> {
+    let mut v = serde_json::to_value(params).map_err(|e| e.to_string())?;
+    merge(&mut v, patch);
+    let p: Params = serde_json::from_value(v).map_err(|e| format!("invalid parameters: {e}"))?;
+    p.validate().map_err(|e| e.to_string())?;
+    Ok(p)
+}
+
+struct Vehicle {
+    id: String,
+    ctx: Arc<VehicleContext>,
+    params: Params,
+    controller: Box<dyn controller::Controller>,
+    states: VecDeque<State>,
+    last_frame: Option<(f64, u64)>,
+    last_data: Instant,
+    token: Option<bool>,
+    link: LinkState,
+    paused: bool,
+    rejected: u64,
+    logged: HashSet<String>,
+    previous_yaw_rate: f64,
+    cmd_pub: zenoh::pubsub::Publisher<'static>,
+    status_pub: zenoh::pubsub::Publisher<'static>,
+}
+
+async fn vehicle_task(
+    ctx: Arc<VehicleContext>,
+    id: String,
+    mut rx: mpsc::Receiver<VehicleMsg>,
+    mut stop: watch::Receiver<bool>,
+) {
+    let cmd_pub = ctx
+        .session
+        .declare_publisher(ctx.keys.cmd(&id))
+        .encoding(Encoding::APPLICATION_JSON)
+        .congestion_control(CongestionControl::Block)
+        .priority(Priority::RealTime)
+        .express(true)
+        .await;
+    let status_pub = ctx
+        .session
+        .declare_publisher(ctx.keys.status(&id))
+        .encoding(Encoding::APPLICATION_JSON)
+        .await;
+    let (cmd_pub, status_pub) = match (cmd_pub, status_pub) {
+        (Ok(c), Ok(s)) => (c, s),
+        (Err(e), _) | (_, Err(e)) => {
+            tracing::error!(%id, "cannot declare the vehicle's publishers: {e}");
+            return;
+        }
+    };
+    let params = ctx.config.params.clone();
+    ctx.fleet.register(&id, ctx.config.method.as_str());
+    tracing::info!(%id, "vehicle discovered");
+    let mut v = Vehicle {
+        controller: controller::build(ctx.config.method, &params),
+        id,
+        params,
+        states: VecDeque::with_capacity(ctx.config.state_history),
+        last_frame: None,
+        last_data: Instant::now(),
+        token: None,
+        link: LinkState::Alive,
+        paused: false,
+        rejected: 0,
+        logged: HashSet::new(),
+        previous_yaw_rate: 0.0,
+        cmd_pub,
+        status_pub,
+        ctx,
+    };
+    let mut tick = tokio::time::interval(Duration::from_millis(100));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    loop {
+        tokio::select! {
+            m = rx.recv() => match m {
+                Some(m) => v.handle(m).await,
+                None => break,
+            },
+            _ = tick.tick() => v.check_link().await,
+            _ = stop.changed() => break,
+        }
+    }
+    let _ = v.cmd_pub.undeclare().await;
+    let _ = v.status_pub.undeclare().await;
+}
+
+impl Vehicle {
+    fn reject(&mut self, kind: &str, reason: &str) {
+        self.rejected += 1;
+        self.ctx.fleet.reject(&self.id, reason);
+        if self.logged.len() < 64 && self.logged.insert(kind.to_owned()) {
+            tracing::warn!(id = %self.id, "rejected a message: {reason} (further `{kind}` rejections are counted, not logged)");
+        }
+    }
+
+    /// Fresh data from a stale vehicle: it is back. Its clock may have
+    /// restarted, so forget the ordering and the controller's state.
+    fn revive(&mut self) {
+        if self.link == LinkState::Stale && self.token != Some(false) {
+            self.link = LinkState::Alive;
+            self.states.clear();
+            self.last_frame = None;
+            self.controller.reset();
+            self.previous_yaw_rate = 0.0;
+            self.ctx.fleet.set_link(&self.id, LinkState::Alive);
+            tracing::info!(id = %self.id, "link back: control resumes");
+        }
+    }
+
+    async fn handle(&mut self, m: VehicleMsg) {
+        match m {
+            VehicleMsg::Token(alive) => {
+                self.token = Some(alive);
+                if !alive {
+                    self.check_link().await;
+                }
+            }
+            VehicleMsg::State(bytes) => match wire::decode_state(&bytes) {
+                Err(e) => self.reject(&format!("state:{}", kind_of(&e)), &format!("state: {e}")),
+                Ok(s) => {
+                    self.last_data = Instant::now();
+                    self.revive();
+                    if let Some(last) = self.states.back() {
+                        if s.t <= last.t {
+                            return self.reject("state:order", "state: timestamp out of order or repeated");
+                        }
+                        if s.t > last.t + self.ctx.config.max_time_jump_s {
+                            return self.reject("state:future", "state: timestamp far in the future");
+                        }
+                    }
+                    if self.states.len() >= self.ctx.config.state_history {
+                        self.states.pop_front();
+                    }
+                    self.states.push_back(s);
+                }
+            },
+            VehicleMsg::Pixels(bytes) => match wire::decode_pixels(&bytes) {
+                Err(e) => self.reject(&format!("pixels:{}", kind_of(&e)), &format!("pixels: {e}")),
+                Ok(p) => {
+                    self.last_data = Instant::now();
+                    self.revive();
+                    self.frame(p).await;
+                }
+            },
+            VehicleMsg::Request(r) => {
+                let out = self.configure(r.patch, r.paused);
+                let _ = r.reply.send(out);
+            }
+        }
+    }
+
+    fn configure(
+        &mut self,
+        patch: Option<serde_json::Map<String, serde_json::Value>>,
+        paused: Option<bool>,
+    ) -> Result<serde_json::Value, String> {
+        if let Some(patch) = patch {
+            let p = patched_params(&self.params, &patch)?;
+            self.controller.set_params(&p);
+            self.params = p;
+            tracing::info!(id = %self.id, "controller parameters changed");
+        }
+        if let Some(paused) = paused {
+            if paused != self.paused {
+                self.paused = paused;
+                self.ctx.fleet.set_paused(&self.id, paused);
+                tracing::info!(id = %self.id, paused, "operator pause state changed");
+            }
+        }
+        let reply = wire::ConfigReply {
+            schema: wire::SCHEMA,
+            id: self.id.clone(),
+            method: self.ctx.config.method.as_str().to_owned(),
+            params: self.params.clone(),
+        };
+        serde_json::to_value(reply).map_err(|e| e.to_string())
+    }
+
+    async fn check_link(&mut self) {
+        if self.link == LinkState::Stale {
+            return;
+        }
+        let timeout = Duration::from_millis(self.ctx.config.data_timeout_ms);
+        let why = if self.token == Some(false) {
+            "liveliness token gone"
+        } else if self.last_data.elapsed() > timeout {
+            "no data within data_timeout_ms"
+        } else {
+            return;
+        };
+        self.link = LinkState::Stale;
+        self.ctx.fleet.set_link(&self.id, LinkState::Stale);
+        tracing::warn!(id = %self.id, "link lost ({why}): vehicle stale, no further commands");
+        let t = self.last_frame.map_or(0.0, |(t, _)| t);
+        let status = Status {
+            schema: wire::SCHEMA,
+            t,
+            mode: "stale".to_owned(),
+            n1: None,
+            g1: None,
+            range_m: None,
+            range_limit_m: self.params.perception.range_limit_m,
+            yaw_rate: 0.0,
+            pan_rate: 0.0,
+            tilt_rate: 0.0,
+            solve_us: 0.0,
+            solver: "none".to_owned(),
+            rejected: self.rejected,
+        };
+        let _ = self.status_pub.put(wire::encode(&status)).await;
+        let sample = Sample {
+            t,
+            mode: "stale".to_owned(),
+            range_limit_m: self.params.perception.range_limit_m,
+            desired_radius_m: self.params.perception.desired_radius_m,
+            solver: "none".to_owned(),
+            rejected: self.rejected,
+            ..Sample::default()
+        };
+        self.ctx.fleet.record(&self.id, sample, false);
+    }
+
+    async fn frame(&mut self, p: Pixels) {
+        if let Some((t, seq)) = self.last_frame {
+            if p.seq <= seq || p.t <= t {
+                return self.reject(
+                    "pixels:order",
+                    "pixels: frame out of order or repeated (seq or t not increasing)",
+                );
+            }
+            if p.t > t + self.ctx.config.max_time_jump_s {
+                return self.reject("pixels:future", "pixels: timestamp far in the future");
+            }
+        }
+        let lead = self.ctx.config.max_state_lead_ms as f64 / 1000.0;
+        let s = match state_at(&self.states, p.t, lead) {
+            Ok(s) => s,
+            Err(why) => return self.reject("pixels:nostate", &format!("pixels: {why}")),
+        };
+        self.last_frame = Some((p.t, p.seq));
+        let obs = Observation {
+            t: p.t,
+            pixel: p.pixel(),
+            attitude: Attitude {
+                roll: s.roll,
+                pitch: s.pitch,
+                yaw: s.yaw,
+            },
+            gimbal: GimbalAngles {
+                pan: s.pan,
+                tilt: s.tilt,
+            },
+            airspeed: s.airspeed,
+            altitude: s.altitude,
+            gps_position: s.x.zip(s.y).map(|(x, y)| [x, y]),
+        };
+        if let Err(e) = obs.validate(p.width, p.height) {
+            return self.reject("pixels:observation", &format!("pixels: {e}"));
+        }
+        let step = match self.controller.step(&obs) {
+            Ok(step) => step,
+            Err(e) => return self.reject("pixels:observation", &format!("pixels: {e}")),
+        };
+        let pr = &self.params;
+        let (mut command, mut mode) = (step.command, step.mode.as_str().to_owned());
+        if self.paused {
+            // Operator pause: loiter on the safe clockwise orbit, gimbal held.
+            command.yaw_rate = controller::lost_yaw_rate(&obs, pr, self.previous_yaw_rate);
+            let (pan, tilt) = controller::gimbal::hold(obs.gimbal, pr.mpc.dt_s, &pr.gimbal);
+            command.pan_rate = pan;
+            command.tilt_rate = tilt;
+            mode = "paused".to_owned();
+        }
+        // Last line of defence: never publish a NaN or out-of-limit command.
+        let yaw = controller::enforce_yaw_limits(
+            command.yaw_rate,
+            self.previous_yaw_rate,
+            pr.uav.yaw_rate_max,
+            pr.uav.yaw_rate_step_max,
+        );
+        let clip = |x: f64, m: f64| if x.is_finite() { x.clamp(-m, m) } else { 0.0 };
+        command.yaw_rate = yaw;
+        command.pan_rate = clip(command.pan_rate, pr.gimbal.pan_rate_max);
+        command.tilt_rate = clip(command.tilt_rate, pr.gimbal.tilt_rate_max);
+        self.previous_yaw_rate = yaw;
+        let alive = self.link == LinkState::Alive;
+        if alive {
+            let cmd = Cmd {
+                schema: wire::SCHEMA,
+                t: p.t,
+                seq: p.seq,
+                yaw_rate: command.yaw_rate,
+                pan_rate: command.pan_rate,
+                tilt_rate: command.tilt_rate,
+                mode: mode.clone(),
+                valid_ms: self.ctx.config.valid_ms,
+            };
+            if let Err(e) = self.cmd_pub.put(wire::encode(&cmd)).await {
+                tracing::warn!(id = %self.id, "cannot publish cmd: {e}");
+            }
+        }
+        let status = Status {
+            schema: wire::SCHEMA,
+            t: p.t,
+            mode: mode.clone(),
+            n1: step.n1,
+            g1: step.perception.map(|q| q.g1),
+            range_m: step.perception.map(|q| q.range),
+            range_limit_m: pr.perception.range_limit_m,
+            yaw_rate: command.yaw_rate,
+            pan_rate: command.pan_rate,
+            tilt_rate: command.tilt_rate,
+            solve_us: step.solve.time_us.max(0.0),
+            solver: step.solve.outcome.as_str().to_owned(),
+            rejected: self.rejected,
+        };
+        if let Err(e) = self.status_pub.put(wire::encode(&status)).await {
+            tracing::debug!(id = %self.id, "cannot publish status: {e}");
+        }
+        let sample = Sample {
+            t: p.t,
+            mode,
+            n1: step.n1,
+            g1: status.g1,
+            range_m: status.range_m,
+            range_limit_m: pr.perception.range_limit_m,
+            desired_radius_m: pr.perception.desired_radius_m,
+            yaw_rate: command.yaw_rate,
+            pan_rate: command.pan_rate,
+            tilt_rate: command.tilt_rate,
+            solve_us: status.solve_us,
+            solver: status.solver,
+            pixel: obs.pixel.map(|q| [q.u, q.v]),
+            ideal_pixel: step.ideal_pixel.map(|q| [q.u, q.v]),
+            uav_xy: s.x.zip(s.y).map(|(x, y)| [x, y]),
+            uav_yaw: Some(s.yaw),
+            target_xy: s.target_x.zip(s.target_y).map(|(x, y)| [x, y]),
+            target_velocity: None,
+            target_velocity_std: None,
+            rejected: self.rejected,
+        };
+        self.ctx.fleet.record(&self.id, sample, alive);
+    }
+}
+
+/// A short, bounded name for a decoding error's kind (for log-once).
+fn kind_of(e: &wire::WireError) -> &'static str {
+    match e {
+        wire::WireError::TooLarge { .. } => "too_large",
+        wire::WireError::Malformed { .. } => "malformed",
+        wire::WireError::Schema(_) => "schema",
+        wire::WireError::NotFinite(f)
+        | wire::WireError::Missing(f, _)
+        | wire::WireError::OutOfRange { field: f, .. } => f,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn st(t: f64, yaw: f64) -> State {
+        State {
+            schema: 1,
+            t,
+            roll: t,
+            pitch: 0.0,
+            yaw,
+            pan: 0.0,
+            tilt: -0.5,
+            airspeed: 16.0,
+            altitude: 50.0,
+            x: Some(10.0 * t),
+            y: None,
+            target_x: None,
+            target_y: None,
+            failsafe: None,
+        }
+    }
+
+    #[test]
+    fn interpolation_brackets_wraps_and_refuses_outside() {
+        let h: VecDeque<_> = [st(0.0, 3.1), st(0.1, -3.1), st(0.2, -3.0)].into_iter().collect();
+        let s = state_at(&h, 0.05, 0.1).unwrap();
+        assert!((s.roll - 0.05).abs() < 1e-12);
+        assert!((s.x.unwrap() - 0.5).abs() < 1e-12);
+        // Halfway from 3.1 to -3.1 the short way is pi, not 0.
+        assert!((s.yaw.abs() - std::f64::consts::PI).abs() < 1e-9, "{}", s.yaw);
+        assert_eq!(state_at(&h, 0.25, 0.1).unwrap().t, 0.2);
+        assert!(state_at(&h, 0.5, 0.1).is_err());
+        assert!(state_at(&h, -0.1, 0.1).is_err());
+        assert!(state_at(&VecDeque::new(), 0.0, 0.1).is_err());
+    }
+
+    #[test]
+    fn config_patches_are_strict_and_validated() {
+        let p = Params::default();
+        let ok = wire::decode_config_patch(br#"{"perception":{"desired_radius_m":60.0}}"#).unwrap();
+        assert_eq!(patched_params(&p, &ok).unwrap().perception.desired_radius_m, 60.0);
+        let unknown = wire::decode_config_patch(br#"{"perception":{"radius":60.0}}"#).unwrap();
+        assert!(patched_params(&p, &unknown).unwrap_err().contains("radius"));
+        let bad = wire::decode_config_patch(br#"{"perception":{"desired_radius_m":5.0}}"#).unwrap();
+        assert!(
+            patched_params(&p, &bad)
+                .unwrap_err()
+                .contains("perception.desired_radius_m")
+        );
+    }
+
+    #[test]
+    fn shipped_station_config_loads_and_bad_fields_are_named() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        StationConfig::from_file(&root.join("config/station.toml")).unwrap();
+        let e = StationConfig::from_toml("valid_msx = 3\n", root)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("valid_msx"), "{e}");
+        let e = StationConfig::from_toml("valid_ms = 0\n", root)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("valid_ms"), "{e}");
+    }
+}
