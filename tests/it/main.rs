@@ -1,5 +1,6 @@
 //! keepsight's integration tests: one binary, so the heavy dependencies are
 //! linked once. Shared fixtures live in `util`.
 
+mod bus;
 mod conformance;
 mod util;

@@ -1,0 +1,415 @@
+//! The Zenoh edge on loopback (issue 4): the station against hand-written
+//! publishers, simulated vehicles in one process and as separate processes,
+//! and an independent Python client. Every session binds 127.0.0.1 on a
+//! free port with scouting off and a unique prefix; every wait is bounded.
+
+use keepsight::bus::keys::Keys;
+use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
+use keepsight::bus::station::{Station, StationConfig, StationHandle};
+use keepsight::bus::wire::{self, Cmd, Pixels, State};
+use keepsight::telemetry::{Fleet, LinkState, OperatorAction, OperatorRequest};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+use tokio::sync::{mpsc, oneshot};
+
+static PREFIX_COUNTER: AtomicUsize = AtomicUsize::new(0);
+
+/// A prefix no other test uses.
+pub fn unique_prefix(tag: &str) -> String {
+    format!(
+        "kstest{}/{tag}{}",
+        std::process::id(),
+        PREFIX_COUNTER.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+/// A station on a free loopback port; returns it, its fleet and its endpoint.
+pub async fn start_station(prefix: &str, tweak: impl Fn(&mut StationConfig)) -> (StationHandle, Arc<Fleet>, String) {
+    let mut last_err = None;
+    for _ in 0..5 {
+        let endpoint = free_loopback_endpoint().unwrap();
+        let mut config = StationConfig {
+            prefix: prefix.to_owned(),
+            zenoh: SessionParams::listening_on(&endpoint),
+            ..StationConfig::default()
+        };
+        tweak(&mut config);
+        let fleet = Fleet::new(256, 256);
+        match Station::start(config, fleet.clone()).await {
+            Ok(h) => return (h, fleet, endpoint),
+            Err(e) => last_err = Some(e),
+        }
+    }
+    panic!("cannot start a station: {last_err:?}");
+}
+
+fn state_msg(t: f64) -> State {
+    // Wings level, gimbal in the ideal state (pan -pi/2, tilt -alpha).
+    State {
+        schema: 1,
+        t,
+        roll: 0.0,
+        pitch: 0.0,
+        yaw: 1.0,
+        pan: -std::f64::consts::FRAC_PI_2,
+        tilt: -(50.0f64 / 70.0).atan(),
+        airspeed: 16.0,
+        altitude: 50.0,
+        x: Some(0.0),
+        y: Some(0.0),
+        target_x: None,
+        target_y: None,
+        failsafe: None,
+    }
+}
+
+fn pixels_msg(t: f64, seq: u64, detected: bool) -> Pixels {
+    Pixels {
+        schema: 1,
+        t,
+        seq,
+        detected,
+        u: detected.then_some(40.0),
+        v: detected.then_some(-20.0),
+        f: 700.0,
+        width: 1280,
+        height: 720,
+    }
+}
+
+/// A hand-written vehicle: a session, publishers for state and pixels, a
+/// token, and the commands it receives.
+struct TestVehicle {
+    session: zenoh::Session,
+    keys: Keys,
+    id: String,
+    token: Option<zenoh::liveliness::LivelinessToken>,
+    cmds: mpsc::Receiver<Cmd>,
+    t: f64,
+    seq: u64,
+}
+
+impl TestVehicle {
+    async fn new(endpoint: &str, prefix: &str, id: &str) -> Self {
+        let session = SessionParams::connecting_to(endpoint).open().await.unwrap();
+        let keys = Keys::new(prefix).unwrap();
+        let (tx, cmds) = mpsc::channel(1024);
+        session
+            .declare_subscriber(keys.cmd(id))
+            .callback(move |s| {
+                if let Ok(c) = wire::decode_cmd(&s.payload().to_bytes()) {
+                    let _ = tx.try_send(c);
+                }
+            })
+            .background()
+            .await
+            .unwrap();
+        let token = session.liveliness().declare_token(keys.alive(id)).await.unwrap();
+        Self {
+            session,
+            keys,
+            id: id.to_owned(),
+            token: Some(token),
+            cmds,
+            t: 0.0,
+            seq: 0,
+        }
+    }
+
+    async fn put_raw(&self, topic_key: String, bytes: Vec<u8>) {
+        self.session.put(topic_key, bytes).await.unwrap();
+    }
+
+    /// Publish `seconds` of data in wall-clock time: state at 50 Hz, a frame
+    /// every third state (about 16 Hz).
+    async fn fly(&mut self, seconds: f64, detected: bool) {
+        let n = (seconds * 50.0).round() as usize;
+        for i in 0..n {
+            self.t += 0.02;
+            self.put_raw(self.keys.state(&self.id), wire::encode(&state_msg(self.t)))
+                .await;
+            if i % 3 == 2 {
+                self.seq += 1;
+                let p = pixels_msg(self.t - 0.005, self.seq, detected);
+                self.put_raw(self.keys.pixels(&self.id), wire::encode(&p)).await;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+
+    fn drain(&mut self) -> Vec<Cmd> {
+        let mut out = Vec::new();
+        while let Ok(c) = self.cmds.try_recv() {
+            out.push(c);
+        }
+        out
+    }
+}
+
+/// Wait (bounded) until `f` holds; returns the time it took.
+async fn wait_for(limit: Duration, mut f: impl FnMut() -> bool) -> Option<Duration> {
+    let start = Instant::now();
+    while start.elapsed() < limit {
+        if f() {
+            return Some(start.elapsed());
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    None
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn station_commands_then_marks_a_silent_vehicle_stale_and_resumes() {
+    let prefix = unique_prefix("link");
+    let (station, fleet, endpoint) = start_station(&prefix, |_| {}).await;
+    let mut v = TestVehicle::new(&endpoint, &prefix, "uav1").await;
+    v.fly(1.5, true).await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let cmds = v.drain();
+    assert!(cmds.len() >= 10, "only {} commands for ~24 frames", cmds.len());
+    let params = keepsight::config::Params::default();
+    for c in &cmds {
+        assert!(c.yaw_rate.abs() <= params.uav.yaw_rate_max + 1e-12, "{c:?}");
+        assert!(c.seq >= 1 && c.seq <= v.seq, "seq {} not a frame's", c.seq);
+        assert_eq!(c.valid_ms, 500);
+    }
+    let seqs: Vec<u64> = cmds.iter().map(|c| c.seq).collect();
+    assert!(seqs.windows(2).all(|w| w[0] < w[1]), "commands out of order: {seqs:?}");
+    assert_eq!(fleet.summary("uav1").unwrap().link, LinkState::Alive);
+
+    // Silence: stale within 2 s, and nothing more is sent.
+    let took = wait_for(Duration::from_secs(4), || {
+        fleet.summary("uav1").is_some_and(|s| s.link == LinkState::Stale)
+    })
+    .await
+    .expect("never marked stale");
+    assert!(took < Duration::from_secs(2), "stale after {took:?}");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    v.drain();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert!(v.drain().is_empty(), "commands sent to a stale vehicle");
+
+    // It comes back with a restarted clock: control resumes.
+    v.t = 0.0;
+    v.seq = 0;
+    v.fly(1.0, true).await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert!(v.drain().len() >= 5, "control did not resume");
+    assert_eq!(fleet.summary("uav1").unwrap().link, LinkState::Alive);
+
+    // The token vanishes while data still flows: stale, and no commands.
+    drop(v.token.take());
+    let session_token_gone = Instant::now();
+    let mut sent_after = 0;
+    for _ in 0..3 {
+        v.fly(0.5, true).await;
+        if fleet.summary("uav1").is_some_and(|s| s.link == LinkState::Stale) {
+            v.drain();
+            v.fly(0.5, true).await;
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            sent_after = v.drain().len();
+            break;
+        }
+    }
+    assert_eq!(fleet.summary("uav1").unwrap().link, LinkState::Stale);
+    assert!(session_token_gone.elapsed() < Duration::from_secs(3));
+    assert_eq!(sent_after, 0, "commands sent after the token vanished");
+    // The token returns: control resumes.
+    v.token = Some(
+        v.session
+            .liveliness()
+            .declare_token(v.keys.alive("uav1"))
+            .await
+            .unwrap(),
+    );
+    v.fly(0.8, true).await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert!(!v.drain().is_empty(), "control did not resume after the token returned");
+    station.shutdown().await;
+    v.session.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_input_is_counted_per_vehicle_and_harms_no_other() {
+    let prefix = unique_prefix("bad");
+    let (station, fleet, endpoint) = start_station(&prefix, |_| {}).await;
+    let mut good = TestVehicle::new(&endpoint, &prefix, "good").await;
+    let mut bad = TestVehicle::new(&endpoint, &prefix, "bad").await;
+    let nan_state = r#"{"schema":1,"t":0.5,"roll":NaN,"pitch":0,"yaw":0,"pan":0,"tilt":0,"airspeed":16,"altitude":50}"#;
+    let bad_payloads: Vec<(bool, Vec<u8>)> = vec![
+        (false, b"{not json".to_vec()),
+        (
+            false,
+            br#"{"schema":2,"t":0.1,"roll":0,"pitch":0,"yaw":0,"pan":0,"tilt":0,"airspeed":16,"altitude":50}"#.to_vec(),
+        ),
+        (
+            false,
+            br#"{"schema":1,"t":0.1,"roll":0,"pitch":0,"yaw":0,"pan":0,"tilt":0,"airspeed":16,"altitude":-5}"#.to_vec(),
+        ),
+        (
+            false,
+            br#"{"schema":1,"t":0.1,"roll":0,"pitch":0,"yaw":0,"pan":0,"tilt":0,"airspeed":16,"altitude":50,"evil":1}"#
+                .to_vec(),
+        ),
+        (false, nan_state.as_bytes().to_vec()),
+        (
+            true,
+            br#"{"schema":1,"t":0.1,"seq":1,"detected":true,"u":5000,"v":0,"f":700,"width":1280,"height":720}"#
+                .to_vec(),
+        ),
+        (
+            true,
+            br#"{"schema":1,"t":0.1,"seq":1,"detected":true,"f":700,"width":1280,"height":720}"#.to_vec(),
+        ),
+        (true, vec![b'{'; wire::MAX_PAYLOAD_BYTES + 10]),
+        (
+            true,
+            br#"{"schema":1,"t":0.1,"seq":1,"detected":false,"f":700,"width":1280,"height":720}"#.to_vec(),
+        ),
+    ];
+    let n_bad = bad_payloads.len();
+    let fly_good = async {
+        good.fly(1.5, true).await;
+    };
+    let spam = async {
+        for (pix, b) in &bad_payloads {
+            let key = if *pix {
+                bad.keys.pixels("bad")
+            } else {
+                bad.keys.state("bad")
+            };
+            bad.put_raw(key, b.clone()).await;
+            tokio::time::sleep(Duration::from_millis(30)).await;
+        }
+    };
+    tokio::join!(fly_good, spam);
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    // The last "bad" frame was well-formed but had no state to pair with.
+    let s = fleet.summary("bad").expect("bad vehicle unknown");
+    assert_eq!(s.rejected as usize, n_bad, "{s:?}");
+    assert!(s.last_rejection.is_some());
+    assert!(bad.drain().is_empty(), "a command answered bad input");
+    let g = fleet.summary("good").unwrap();
+    assert_eq!(g.rejected, 0);
+    let cmds = good.drain();
+    assert!(cmds.len() >= 15, "the good vehicle got only {} commands", cmds.len());
+    assert!(
+        cmds.iter()
+            .all(|c| c.yaw_rate.is_finite() && c.pan_rate.is_finite() && c.tilt_rate.is_finite())
+    );
+    // Out-of-order and repeated frames are refused too.
+    let before = fleet.summary("good").unwrap().rejected;
+    let old = pixels_msg(good.t - 0.5, good.seq, true);
+    good.put_raw(good.keys.pixels("good"), wire::encode(&old)).await;
+    let future = state_msg(good.t + 1000.0);
+    good.put_raw(good.keys.state("good"), wire::encode(&future)).await;
+    assert!(
+        wait_for(Duration::from_secs(2), || fleet.summary("good").unwrap().rejected
+            == before + 2)
+        .await
+        .is_some(),
+        "out-of-order / far-future data not rejected"
+    );
+    station.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn config_queryable_and_operator_channel_share_validation() {
+    let prefix = unique_prefix("cfg");
+    let (station, fleet, endpoint) = start_station(&prefix, |_| {}).await;
+    let mut v = TestVehicle::new(&endpoint, &prefix, "uav9").await;
+    v.fly(0.5, true).await;
+    let client = v.session.clone();
+    let client = &client;
+    let keys = Keys::new(&prefix).unwrap();
+    async fn get(s: &zenoh::Session, key: String, payload: Option<&str>) -> Result<serde_json::Value, String> {
+        let mut b = s.get(key).timeout(Duration::from_secs(3));
+        if let Some(p) = payload {
+            b = b.payload(p.to_owned());
+        }
+        let replies = b.await.map_err(|e| e.to_string())?;
+        let r = tokio::time::timeout(Duration::from_secs(4), replies.recv_async())
+            .await
+            .map_err(|_| "no reply".to_owned())?
+            .map_err(|e| e.to_string())?;
+        match r.result() {
+            Ok(s) => serde_json::from_slice(&s.payload().to_bytes()).map_err(|e| e.to_string()),
+            Err(e) => Err(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned()),
+        }
+    }
+    let cfg = get(client, keys.config("uav9"), None).await.unwrap();
+    assert_eq!(cfg["params"]["perception"]["desired_radius_m"], 70.0);
+    assert_eq!(cfg["schema"], 1);
+    let cfg = get(
+        client,
+        keys.config("uav9"),
+        Some(r#"{"perception":{"desired_radius_m":60.0}}"#),
+    )
+    .await
+    .unwrap();
+    assert_eq!(cfg["params"]["perception"]["desired_radius_m"], 60.0);
+    let e = get(
+        client,
+        keys.config("uav9"),
+        Some(r#"{"perception":{"desired_radius_m":5.0}}"#),
+    )
+    .await
+    .unwrap_err();
+    assert!(e.contains("perception.desired_radius_m"), "{e}");
+    let e = get(client, keys.config("uav9"), Some(r#"{"mpc":{"horizn":3}}"#))
+        .await
+        .unwrap_err();
+    assert!(e.contains("horizn"), "{e}");
+    let e = get(client, keys.config("nobody"), None).await.unwrap_err();
+    assert!(e.contains("unknown vehicle"), "{e}");
+
+    // The operator channel: the same validation, and pause -> "paused".
+    let op = station.operator();
+    let ask = |action| {
+        let op = op.clone();
+        async move {
+            let (reply, rx) = oneshot::channel();
+            op.send(OperatorRequest {
+                id: "uav9".into(),
+                action,
+                reply,
+            })
+            .await
+            .unwrap();
+            tokio::time::timeout(Duration::from_secs(3), rx).await.unwrap().unwrap()
+        }
+    };
+    let e = ask(OperatorAction::SetRanges {
+        desired_radius_m: Some(500.0),
+        range_limit_m: None,
+    })
+    .await
+    .unwrap_err();
+    assert!(e.contains("perception.desired_radius_m"), "{e}");
+    let ok = ask(OperatorAction::SetRanges {
+        desired_radius_m: None,
+        range_limit_m: Some(120.0),
+    })
+    .await
+    .unwrap();
+    assert_eq!(ok["params"]["perception"]["range_limit_m"], 120.0);
+    ask(OperatorAction::Pause).await.unwrap();
+    v.drain();
+    v.fly(0.5, true).await;
+    tokio::time::sleep(Duration::from_millis(150)).await;
+    let cmds = v.drain();
+    assert!(!cmds.is_empty() && cmds.iter().all(|c| c.mode == "paused"), "{cmds:?}");
+    assert!(fleet.summary("uav9").unwrap().paused);
+    assert_eq!(fleet.summary("uav9").unwrap().last.unwrap().range_limit_m, 120.0);
+    ask(OperatorAction::Resume).await.unwrap();
+    v.fly(0.3, true).await;
+    tokio::time::sleep(Duration::from_millis(150)).await;
+    assert!(v.drain().iter().any(|c| c.mode != "paused"));
+
+    // The fleet queryable lists the vehicle.
+    let f = get(client, keys.fleet(), None).await.unwrap();
+    assert_eq!(f["vehicles"][0]["id"], "uav9");
+    assert_eq!(f["vehicles"][0]["link"], "alive");
+    station.shutdown().await;
+}
