@@ -18,6 +18,8 @@ pub struct Cli {
 pub enum Command {
     /// Print the default controller parameters as TOML.
     Params,
+    /// Serve a recorded session on the dashboard, with play, pause and seek.
+    Replay(crate::dashboard::replay::ReplayArgs),
 }
 
 /// Parse `std::env::args` and run the chosen subcommand.
@@ -31,5 +33,6 @@ pub fn run() -> Result<()> {
             println!("{}", toml::to_string_pretty(&crate::config::Params::default())?);
             Ok(())
         }
+        Command::Replay(args) => crate::dashboard::replay::run(&args),
     }
 }

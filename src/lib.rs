@@ -7,7 +7,9 @@
 pub mod cli;
 pub mod config;
 pub mod controller;
+pub mod dashboard;
 pub mod geometry;
 pub mod model;
+pub mod record;
 pub mod shutdown;
 pub mod telemetry;

@@ -2,4 +2,5 @@
 //! linked once. Shared fixtures live in `util`.
 
 mod conformance;
+mod dashboard;
 mod util;

@@ -1,0 +1,148 @@
+//! The live push channel: one Server-Sent-Events stream (`GET /api/live`)
+//! multiplexing every vehicle, batched every [`BATCH_PERIOD`] (10 Hz).
+//!
+//! It owns the stream's event names and shapes:
+//! - `snapshot`: `{"generation": n, "vehicles": [VehicleSummary...]}`, sent
+//!   first and again whenever the fleet shown is replaced (a replay seek), so
+//!   the page reloads its buffers;
+//! - `batch`: `{"events": [LiveEvent...], "dropped": n}`, where `dropped`
+//!   counts events lost to a slow reader since the last batch.
+//!
+//! It must not block the fleet's writers (the broadcast drops for a slow
+//! reader) and it ends every stream when the server stops.
+
+use axum::extract::State;
+use axum::http::StatusCode;
+use axum::response::sse::{Event, KeepAlive, Sse};
+use futures::Stream;
+use serde::Serialize;
+use std::convert::Infallible;
+use std::time::Duration;
+use tokio::sync::broadcast::error::RecvError;
+use tokio::sync::{OwnedSemaphorePermit, mpsc, watch};
+use tokio_stream::StreamExt;
+use tokio_stream::wrappers::ReceiverStream;
+
+use super::AppState;
+use super::routes::ApiError;
+use crate::telemetry::{LiveEvent, VehicleSummary};
+
+/// How often a batch is sent, at most.
+pub const BATCH_PERIOD: Duration = Duration::from_millis(100);
+
+/// Most events in one batch; more are counted as dropped.
+pub const MAX_BATCH_EVENTS: usize = 4096;
+
+/// The `snapshot` event's data.
+#[derive(Debug, Serialize)]
+struct Snapshot {
+    generation: u64,
+    vehicles: Vec<VehicleSummary>,
+}
+
+/// The `batch` event's data.
+#[derive(Debug, Serialize)]
+struct Batch<'a> {
+    events: &'a [LiveEvent],
+    dropped: u64,
+}
+
+/// `GET /api/live`: the SSE stream.
+///
+/// # Errors
+/// 503 when [`MAX_LIVE_CLIENTS`](super::MAX_LIVE_CLIENTS) streams are open.
+pub async fn live(
+    State(state): State<AppState>,
+) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
+    let permit = state
+        .live_slots
+        .clone()
+        .try_acquire_owned()
+        .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "too many live clients"))?;
+    let (tx, rx) = mpsc::channel::<Event>(8);
+    tokio::spawn(pump(state, tx, permit));
+    Ok(Sse::new(ReceiverStream::new(rx).map(Ok)).keep_alive(KeepAlive::default()))
+}
+
+/// Send `event` unless the client left or the server stops; `false` means stop.
+async fn send(tx: &mpsc::Sender<Event>, event: Event, stopping: &mut watch::Receiver<bool>) -> bool {
+    tokio::select! {
+        r = tx.send(event) => r.is_ok(),
+        _ = stopping.wait_for(|s| *s) => false,
+    }
+}
+
+fn event<T: Serialize>(name: &str, data: &T) -> Option<Event> {
+    match Event::default().event(name).json_data(data) {
+        Ok(e) => Some(e),
+        Err(e) => {
+            tracing::warn!(error = %e, "live event could not be encoded");
+            None
+        }
+    }
+}
+
+async fn pump(state: AppState, tx: mpsc::Sender<Event>, _permit: OwnedSemaphorePermit) {
+    let mut generations = state.fleet.generations();
+    let mut stopping = state.stopping.clone();
+    if *stopping.borrow() {
+        return;
+    }
+    loop {
+        let generation = *generations.borrow_and_update();
+        let fleet = state.fleet.get();
+        let mut sub = fleet.subscribe();
+        let snapshot = Snapshot {
+            generation,
+            vehicles: fleet.snapshot(),
+        };
+        drop(fleet);
+        if let Some(e) = event("snapshot", &snapshot)
+            && !send(&tx, e, &mut stopping).await
+        {
+            return;
+        }
+        let mut tick = tokio::time::interval(BATCH_PERIOD);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut events: Vec<LiveEvent> = Vec::new();
+        let mut dropped = 0u64;
+        let mut closed = false;
+        loop {
+            let due = tokio::select! {
+                _ = stopping.wait_for(|s| *s) => return,
+                () = tx.closed() => return,
+                r = generations.changed() => {
+                    if r.is_err() {
+                        return;
+                    }
+                    break;
+                }
+                r = sub.recv(), if !closed => {
+                    match r {
+                        Ok(e) if events.len() < MAX_BATCH_EVENTS => events.push(e),
+                        Ok(_) => dropped += 1,
+                        Err(RecvError::Lagged(n)) => dropped += n,
+                        // The fleet is gone (a replay replaced it): wait for
+                        // the generation change.
+                        Err(RecvError::Closed) => closed = true,
+                    }
+                    false
+                }
+                _ = tick.tick() => !events.is_empty() || dropped > 0,
+            };
+            if due {
+                let batch = Batch {
+                    events: &events,
+                    dropped,
+                };
+                if let Some(e) = event("batch", &batch)
+                    && !send(&tx, e, &mut stopping).await
+                {
+                    return;
+                }
+                events.clear();
+                dropped = 0;
+            }
+        }
+    }
+}

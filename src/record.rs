@@ -1,0 +1,640 @@
+//! The station's recording: an append-only log of every accepted message,
+//! every published command and every control step, one JSON object per line,
+//! read back by `keepsight replay`.
+//!
+//! It owns the on-disk format (documented in `docs/RECORDING.md`), file
+//! rotation, the size cap and the flush policy: a background thread flushes
+//! the buffer to the operating system at least once per
+//! [`RecordConfig::flush_interval`], so a crash (even `kill -9`) loses at most
+//! the last interval. It does not decide *what* is recorded (the station does)
+//! and knows nothing of Zenoh or HTTP.
+
+use serde::{Deserialize, Serialize};
+use std::fs::{File, OpenOptions};
+use std::io::{BufRead, BufReader, BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{self, RecvTimeoutError};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use crate::telemetry::Sample;
+
+/// The schema string of every recording file's first line.
+pub const SCHEMA: &str = "keepsight.record/1";
+
+/// At most this many lines are read from one file (bounded memory).
+pub const MAX_LINES: usize = 20_000_000;
+
+/// The file name extension of recording files.
+pub const EXTENSION: &str = "jsonl";
+
+/// Errors of the recorder and the reader.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// A file or folder could not be created, written or read.
+    #[error("recording {path}: {source}")]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// An entry could not be encoded as JSON.
+    #[error("recording entry could not be encoded: {0}")]
+    Encode(#[from] serde_json::Error),
+    /// A line (other than a torn last line) is not a valid entry.
+    #[error("recording {path} line {line}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// The first line is not a header with schema [`SCHEMA`].
+    #[error("recording {path}: first line is not a `{SCHEMA}` header ({message})")]
+    Header {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// A configuration value is out of range.
+    #[error("record config: {field} {message}")]
+    Config {
+        /// The offending field.
+        field: &'static str,
+        /// What is wrong.
+        message: &'static str,
+    },
+}
+
+/// What an [`Entry`] records.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EntryKind {
+    /// An accepted `pixels` message (payload: the wire message).
+    Pixels,
+    /// An accepted `state` message (payload: the wire message).
+    State,
+    /// A published command (payload: the wire message).
+    Command,
+    /// One control step as the dashboard shows it (payload: a
+    /// [`telemetry::Sample`](crate::telemetry::Sample)). Replay draws these.
+    Sample,
+    /// A vehicle appeared (payload: `{"method": "..."}`).
+    Vehicle,
+    /// A vehicle's link state changed (payload: `{"link": "alive"|"stale"}`).
+    Link,
+    /// The operator paused or resumed a vehicle (payload: `{"paused": bool}`).
+    Paused,
+    /// A message from the vehicle was rejected (payload: `{"reason": "..."}`).
+    Rejected,
+    /// An operator action and its answer (payload: free JSON).
+    Operator,
+    /// Any kind this reader does not know (written by a newer station).
+    #[serde(other)]
+    Other,
+}
+
+/// One line of a recording.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Entry {
+    /// Sequence number within the recording session, from 0, without gaps.
+    /// The recorder assigns it; the value given to [`Recorder::write`] is
+    /// ignored.
+    #[serde(default)]
+    pub seq: u64,
+    /// Station receive (or publish) time, seconds since the Unix epoch (UTC).
+    pub t_rx: f64,
+    /// Vehicle id (one key-expression chunk).
+    pub id: String,
+    /// What the payload is.
+    pub kind: EntryKind,
+    /// The payload, as JSON.
+    pub payload: serde_json::Value,
+}
+
+impl Entry {
+    /// An entry of `kind` for vehicle `id`, received at `t_rx` (Unix seconds).
+    pub fn new(id: &str, kind: EntryKind, t_rx: f64, payload: serde_json::Value) -> Self {
+        Self {
+            seq: 0,
+            t_rx,
+            id: id.to_owned(),
+            kind,
+            payload,
+        }
+    }
+
+    /// A [`EntryKind::Sample`] entry for one control step of `id`.
+    ///
+    /// # Errors
+    /// [`RecordError::Encode`] if the sample cannot be encoded (it always can).
+    pub fn sample(id: &str, t_rx: f64, sample: &Sample) -> Result<Self, RecordError> {
+        Ok(Self::new(id, EntryKind::Sample, t_rx, serde_json::to_value(sample)?))
+    }
+}
+
+/// The first line of every recording file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    /// Always [`SCHEMA`].
+    pub schema: String,
+    /// The session name, shared by all files of one recording.
+    pub session: String,
+    /// Index of this file within the session, from 1.
+    pub part: u32,
+    /// When the file was opened, Unix seconds.
+    pub opened: f64,
+}
+
+/// Limits and flush policy of a [`Recorder`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordConfig {
+    /// A file is closed and a new one started once it reaches this size, bytes.
+    /// Default 64 MiB.
+    pub max_file_bytes: u64,
+    /// The oldest recording files in the folder are deleted while all of them
+    /// together exceed this size, bytes. Default 1 GiB.
+    pub max_total_bytes: u64,
+    /// The buffer is flushed to the operating system at least this often.
+    /// Default 1 s; at most 1 s is accepted.
+    pub flush_interval: Duration,
+}
+
+impl Default for RecordConfig {
+    fn default() -> Self {
+        Self {
+            max_file_bytes: 64 << 20,
+            max_total_bytes: 1 << 30,
+            flush_interval: Duration::from_secs(1),
+        }
+    }
+}
+
+impl RecordConfig {
+    fn validate(&self) -> Result<(), RecordError> {
+        if self.max_file_bytes < 4096 {
+            return Err(RecordError::Config {
+                field: "max_file_bytes",
+                message: "must be at least 4096",
+            });
+        }
+        if self.max_total_bytes < self.max_file_bytes {
+            return Err(RecordError::Config {
+                field: "max_total_bytes",
+                message: "must be at least max_file_bytes",
+            });
+        }
+        if self.flush_interval.is_zero() || self.flush_interval > Duration::from_secs(1) {
+            return Err(RecordError::Config {
+                field: "flush_interval",
+                message: "must be more than 0 and at most 1 s",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Seconds since the Unix epoch, now.
+pub fn now_unix_s() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+struct Inner {
+    dir: PathBuf,
+    session: String,
+    config: RecordConfig,
+    part: u32,
+    path: PathBuf,
+    writer: BufWriter<File>,
+    file_bytes: u64,
+    seq: u64,
+    dirty: bool,
+    last_flush: Instant,
+}
+
+impl Inner {
+    fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RecordError + '_ {
+        move |source| RecordError::Io {
+            path: path.to_owned(),
+            source,
+        }
+    }
+
+    fn open_part(dir: &Path, session: &str, part: u32) -> Result<(PathBuf, BufWriter<File>, u64), RecordError> {
+        let path = dir.join(format!("{session}.{part:06}.{EXTENSION}"));
+        let file = OpenOptions::new()
+            .create_new(true)
+            .append(true)
+            .open(&path)
+            .map_err(Self::io(&path))?;
+        let mut writer = BufWriter::with_capacity(64 << 10, file);
+        let header = Header {
+            schema: SCHEMA.to_owned(),
+            session: session.to_owned(),
+            part,
+            opened: now_unix_s(),
+        };
+        let mut line = serde_json::to_vec(&header)?;
+        line.push(b'\n');
+        writer.write_all(&line).map_err(Self::io(&path))?;
+        writer.flush().map_err(Self::io(&path))?;
+        Ok((path, writer, line.len() as u64))
+    }
+
+    fn write(&mut self, entry: &Entry) -> Result<u64, RecordError> {
+        if self.file_bytes >= self.config.max_file_bytes {
+            self.rotate()?;
+        }
+        let mut e = entry.clone();
+        e.seq = self.seq;
+        let mut line = serde_json::to_vec(&e)?;
+        line.push(b'\n');
+        self.writer.write_all(&line).map_err(Self::io(&self.path))?;
+        self.file_bytes += line.len() as u64;
+        self.seq += 1;
+        self.dirty = true;
+        if self.last_flush.elapsed() >= self.config.flush_interval {
+            self.flush()?;
+        }
+        Ok(e.seq)
+    }
+
+    fn flush(&mut self) -> Result<(), RecordError> {
+        self.writer.flush().map_err(Self::io(&self.path))?;
+        self.dirty = false;
+        self.last_flush = Instant::now();
+        Ok(())
+    }
+
+    fn rotate(&mut self) -> Result<(), RecordError> {
+        self.flush()?;
+        self.writer.get_ref().sync_data().map_err(Self::io(&self.path))?;
+        let (path, writer, bytes) = Self::open_part(&self.dir, &self.session, self.part + 1)?;
+        self.part += 1;
+        self.path = path;
+        self.writer = writer;
+        self.file_bytes = bytes;
+        enforce_cap(&self.dir, self.config.max_total_bytes, &self.path)
+    }
+}
+
+/// Delete the oldest recording files in `dir` (never `keep`) while their total
+/// size exceeds `cap` bytes.
+fn enforce_cap(dir: &Path, cap: u64, keep: &Path) -> Result<(), RecordError> {
+    let mut files = recording_files(dir)?;
+    let mut sizes: Vec<u64> = files
+        .iter()
+        .map(|p| std::fs::metadata(p).map_or(0, |m| m.len()))
+        .collect();
+    let mut total: u64 = sizes.iter().sum();
+    // Names start with the session's start time, so name order is age order.
+    while total > cap && !files.is_empty() {
+        let oldest = files.remove(0);
+        let size = sizes.remove(0);
+        if oldest == keep {
+            break;
+        }
+        std::fs::remove_file(&oldest).map_err(Inner::io(&oldest))?;
+        tracing::info!(file = %oldest.display(), "recording size cap reached: oldest file deleted");
+        total -= size;
+    }
+    Ok(())
+}
+
+/// Recording files (`*.jsonl`) in `dir`, sorted by name (oldest first).
+///
+/// # Errors
+/// [`RecordError::Io`] if the folder cannot be listed.
+pub fn recording_files(dir: &Path) -> Result<Vec<PathBuf>, RecordError> {
+    let mut files = Vec::new();
+    for item in std::fs::read_dir(dir).map_err(Inner::io(dir))? {
+        let item = item.map_err(Inner::io(dir))?;
+        let path = item.path();
+        if path.is_file() && path.extension().is_some_and(|e| e == EXTENSION) {
+            files.push(path);
+        }
+    }
+    files.sort();
+    Ok(files)
+}
+
+/// An open recording session: append-only, rotated, size-capped, and flushed
+/// at least every [`RecordConfig::flush_interval`] by a background thread.
+/// Share it behind an [`Arc`]; [`Recorder::write`] takes `&self`.
+pub struct Recorder {
+    inner: Arc<Mutex<Inner>>,
+    stop: Option<mpsc::SyncSender<()>>,
+    flusher: Option<JoinHandle<()>>,
+}
+
+impl std::fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let inner = lock(&self.inner);
+        f.debug_struct("Recorder")
+            .field("path", &inner.path)
+            .field("seq", &inner.seq)
+            .finish_non_exhaustive()
+    }
+}
+
+fn lock(inner: &Mutex<Inner>) -> MutexGuard<'_, Inner> {
+    // A panic mid-write leaves at worst a torn line, which the reader
+    // tolerates at the end of a file; keep recording.
+    inner.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+impl Recorder {
+    /// Start a new session in `dir` (created if missing). Files are named
+    /// `keepsight-<unix ms>-<pid>.<part>.jsonl`.
+    ///
+    /// # Errors
+    /// [`RecordError::Config`] for a bad `config`, [`RecordError::Io`] if the
+    /// folder or the first file cannot be created.
+    pub fn open(dir: &Path, config: RecordConfig) -> Result<Self, RecordError> {
+        config.validate()?;
+        std::fs::create_dir_all(dir).map_err(Inner::io(dir))?;
+        let ms = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.as_millis());
+        let session = format!("keepsight-{ms:015}-{}", std::process::id());
+        let (path, writer, bytes) = Inner::open_part(dir, &session, 1)?;
+        enforce_cap(dir, config.max_total_bytes, &path)?;
+        let interval = config.flush_interval;
+        let inner = Arc::new(Mutex::new(Inner {
+            dir: dir.to_owned(),
+            session,
+            config,
+            part: 1,
+            path,
+            writer,
+            file_bytes: bytes,
+            seq: 0,
+            dirty: false,
+            last_flush: Instant::now(),
+        }));
+        let (stop, stopped) = mpsc::sync_channel::<()>(1);
+        let shared = Arc::clone(&inner);
+        let flusher = std::thread::Builder::new()
+            .name("keepsight-record-flush".to_owned())
+            .spawn(move || {
+                // Ends on the stop message or when the recorder is gone.
+                while let Err(RecvTimeoutError::Timeout) = stopped.recv_timeout(interval / 2) {
+                    let mut g = lock(&shared);
+                    if g.dirty {
+                        if let Err(e) = g.flush() {
+                            tracing::warn!(error = %e, "recording flush failed");
+                        } else if let Err(e) = g.writer.get_ref().sync_data() {
+                            tracing::warn!(error = %e, "recording sync failed");
+                        }
+                    }
+                }
+            })
+            .map_err(Inner::io(dir))?;
+        Ok(Self {
+            inner,
+            stop: Some(stop),
+            flusher: Some(flusher),
+        })
+    }
+
+    /// Append one entry; returns the sequence number it was given.
+    ///
+    /// # Errors
+    /// [`RecordError::Io`] if the file cannot be written or rotated.
+    pub fn write(&self, entry: &Entry) -> Result<u64, RecordError> {
+        lock(&self.inner).write(entry)
+    }
+
+    /// Flush the buffer to the operating system now.
+    ///
+    /// # Errors
+    /// [`RecordError::Io`] if the flush fails.
+    pub fn flush(&self) -> Result<(), RecordError> {
+        lock(&self.inner).flush()
+    }
+
+    /// The file being written now.
+    pub fn current_path(&self) -> PathBuf {
+        lock(&self.inner).path.clone()
+    }
+
+    /// The session name (the common prefix of its files).
+    pub fn session(&self) -> String {
+        lock(&self.inner).session.clone()
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        if let Some(stop) = self.stop.take() {
+            let _ = stop.try_send(());
+        }
+        if let Some(h) = self.flusher.take() {
+            let _ = h.join();
+        }
+        let mut g = lock(&self.inner);
+        if let Err(e) = g.flush() {
+            tracing::warn!(error = %e, "recording final flush failed");
+        }
+    }
+}
+
+/// What [`read_file`] found in one file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FileContents {
+    /// The header line.
+    pub header: Header,
+    /// The entries, in file order.
+    pub entries: Vec<Entry>,
+    /// Whether the last line was torn (cut short by a crash) and dropped.
+    pub torn_tail: bool,
+}
+
+/// Read one recording file. A torn last line (no newline, or not valid JSON)
+/// is dropped and reported in [`FileContents::torn_tail`]; a bad line
+/// elsewhere is an error.
+///
+/// # Errors
+/// [`RecordError::Io`], [`RecordError::Header`] or [`RecordError::Parse`].
+pub fn read_file(path: &Path) -> Result<FileContents, RecordError> {
+    let file = File::open(path).map_err(Inner::io(path))?;
+    let mut reader = BufReader::new(file);
+    let mut lines: Vec<(String, bool)> = Vec::new();
+    loop {
+        let mut buf = Vec::new();
+        let n = reader.read_until(b'\n', &mut buf).map_err(Inner::io(path))?;
+        if n == 0 {
+            break;
+        }
+        let complete = buf.last() == Some(&b'\n');
+        lines.push((String::from_utf8_lossy(&buf).trim_end().to_owned(), complete));
+        if lines.len() > MAX_LINES {
+            return Err(RecordError::Parse {
+                path: path.to_owned(),
+                line: lines.len(),
+                message: format!("more than {MAX_LINES} lines in one file"),
+            });
+        }
+    }
+    let Some((first, _)) = lines.first() else {
+        return Err(RecordError::Header {
+            path: path.to_owned(),
+            message: "the file is empty".to_owned(),
+        });
+    };
+    let header: Header = serde_json::from_str(first).map_err(|e| RecordError::Header {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
+    if header.schema != SCHEMA {
+        return Err(RecordError::Header {
+            path: path.to_owned(),
+            message: format!("schema is `{}`", header.schema),
+        });
+    }
+    let last = lines.len() - 1;
+    let mut entries = Vec::with_capacity(last);
+    let mut torn_tail = false;
+    for (i, (text, complete)) in lines.iter().enumerate().skip(1) {
+        if text.is_empty() && *complete {
+            continue;
+        }
+        match serde_json::from_str::<Entry>(text) {
+            Ok(e) => entries.push(e),
+            Err(_) if i == last => torn_tail = true,
+            Err(e) => {
+                return Err(RecordError::Parse {
+                    path: path.to_owned(),
+                    line: i + 1,
+                    message: e.to_string(),
+                });
+            }
+        }
+    }
+    Ok(FileContents {
+        header,
+        entries,
+        torn_tail,
+    })
+}
+
+/// Read a recording: one file, or every recording file in a folder (in name
+/// order, so the parts of a session follow each other). A torn last line of
+/// a file is dropped.
+///
+/// # Errors
+/// As [`read_file`], for the first file that fails.
+pub fn read_all(path: &Path) -> Result<Vec<Entry>, RecordError> {
+    let files = if path.is_dir() {
+        recording_files(path)?
+    } else {
+        vec![path.to_owned()]
+    };
+    let mut entries = Vec::new();
+    for f in &files {
+        entries.extend(read_file(f)?.entries);
+    }
+    Ok(entries)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn entry(i: u64) -> Entry {
+        Entry::new("uav1", EntryKind::Command, i as f64, serde_json::json!({ "i": i }))
+    }
+
+    #[test]
+    fn round_trip_rotation_and_torn_tail() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = RecordConfig {
+            max_file_bytes: 4096,
+            max_total_bytes: 1 << 20,
+            flush_interval: Duration::from_millis(200),
+        };
+        let rec = Recorder::open(dir.path(), config).unwrap();
+        for i in 0..300 {
+            assert_eq!(rec.write(&entry(i)).unwrap(), i);
+        }
+        let last = rec.current_path();
+        drop(rec);
+        let files = recording_files(dir.path()).unwrap();
+        assert!(files.len() > 2, "rotation should have made several files: {files:?}");
+        // Tear the last line of the last file.
+        let mut text = std::fs::read_to_string(&last).unwrap();
+        text.truncate(text.len() - 5);
+        std::fs::write(&last, text).unwrap();
+        let back = read_all(dir.path()).unwrap();
+        assert_eq!(back.len(), 299);
+        for (i, e) in back.iter().enumerate() {
+            assert_eq!(e.seq, i as u64);
+            assert_eq!(e.payload["i"], i as u64);
+        }
+        assert!(read_file(&last).unwrap().torn_tail);
+    }
+
+    #[test]
+    fn size_cap_deletes_oldest_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = RecordConfig {
+            max_file_bytes: 4096,
+            max_total_bytes: 3 * 4096,
+            flush_interval: Duration::from_millis(200),
+        };
+        let rec = Recorder::open(dir.path(), config).unwrap();
+        for i in 0..2000 {
+            rec.write(&entry(i)).unwrap();
+        }
+        drop(rec);
+        let files = recording_files(dir.path()).unwrap();
+        let total: u64 = files.iter().map(|p| std::fs::metadata(p).unwrap().len()).sum();
+        assert!(total <= 3 * 4096 + 4096, "total {total} over the cap");
+        let back = read_all(dir.path()).unwrap();
+        assert_eq!(back.last().unwrap().seq, 1999);
+        // What survives is contiguous.
+        for w in back.windows(2) {
+            assert_eq!(w[1].seq, w[0].seq + 1);
+        }
+    }
+
+    #[test]
+    fn bad_middle_line_and_bad_header_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("x.jsonl");
+        std::fs::write(&p, "{\"schema\":\"other\",\"session\":\"s\",\"part\":1,\"opened\":0}\n").unwrap();
+        assert!(matches!(read_file(&p), Err(RecordError::Header { .. })));
+        let h = serde_json::to_string(&Header {
+            schema: SCHEMA.into(),
+            session: "s".into(),
+            part: 1,
+            opened: 0.0,
+        })
+        .unwrap();
+        let good = serde_json::to_string(&entry(1)).unwrap();
+        std::fs::write(&p, format!("{h}\n{good}\nnot json\n{good}\n")).unwrap();
+        let err = read_file(&p).unwrap_err().to_string();
+        assert!(err.contains("line 3"), "{err}");
+        let bad = RecordConfig {
+            flush_interval: Duration::from_secs(5),
+            ..RecordConfig::default()
+        };
+        let err = Recorder::open(dir.path(), bad).unwrap_err().to_string();
+        assert!(err.contains("flush_interval"), "{err}");
+    }
+
+    #[test]
+    fn unknown_kinds_read_as_other() {
+        let e: Entry =
+            serde_json::from_str(r#"{"seq":3,"t_rx":1.5,"id":"a","kind":"future_kind","payload":null}"#).unwrap();
+        assert_eq!(e.kind, EntryKind::Other);
+    }
+}

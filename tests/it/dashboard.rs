@@ -1,0 +1,937 @@
+//! The dashboard (issue 5): router tests through `tower::ServiceExt::oneshot`,
+//! the live SSE stream and graceful shutdown on a real socket, the
+//! recording's kill -9 property, and end-to-end tests in a real headless
+//! Chromium driven through WebDriver.
+
+use axum::body::Body;
+use axum::http::{Request, StatusCode, header};
+use keepsight::dashboard::{self, AppState, DashboardConfig};
+use keepsight::record::{self, Entry, EntryKind, RecordConfig, Recorder};
+use keepsight::telemetry::{Fleet, LinkState, OperatorAction, OperatorRequest, Sample};
+use serde_json::{Value, json};
+use std::collections::HashMap;
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::sync::{mpsc, oneshot};
+use tower::ServiceExt;
+
+const TOKEN: &str = "op-s3cret-token-42";
+
+fn loopback(token: Option<&str>) -> DashboardConfig {
+    DashboardConfig {
+        bind: SocketAddr::from(([127, 0, 0, 1], 0)),
+        token: token.map(str::to_owned),
+    }
+}
+
+fn sample(t: f64, mode: &str, range: Option<f64>) -> Sample {
+    Sample {
+        t,
+        mode: mode.to_owned(),
+        n1: Some(1),
+        g1: Some(0.1),
+        range_m: range,
+        range_limit_m: 300.0,
+        desired_radius_m: 200.0,
+        yaw_rate: -0.1,
+        pan_rate: 0.01,
+        tilt_rate: -0.02,
+        solve_us: 120.0,
+        solver: "converged".to_owned(),
+        pixel: Some([10.0, -5.0]),
+        ideal_pixel: Some([0.0, 30.0]),
+        ..Sample::default()
+    }
+}
+
+fn small_fleet() -> Arc<Fleet> {
+    let fleet = Fleet::new(256, 256);
+    fleet.register("uav1", "proposed");
+    fleet.register("uav2", "lsm");
+    for i in 0..20 {
+        let t = f64::from(i) * 0.1;
+        fleet.record(
+            "uav1",
+            sample(t, if i < 10 { "J1" } else { "Jg" }, Some(200.0 + t)),
+            true,
+        );
+        fleet.record("uav2", sample(t, "J1", Some(320.0)), true);
+    }
+    fleet.set_link("uav2", LinkState::Stale);
+    fleet.reject("uav2", "pixel outside the image");
+    fleet
+}
+
+/// A station stand-in that answers operator requests like the real one:
+/// validates `R_d < R_M`, applies pause/resume to the fleet, and answers
+/// with the new parameters.
+fn spawn_station(fleet: Arc<Fleet>, ranges: Arc<Mutex<HashMap<String, (f64, f64)>>>) -> mpsc::Sender<OperatorRequest> {
+    let (tx, mut rx) = mpsc::channel::<OperatorRequest>(8);
+    tokio::spawn(async move {
+        while let Some(req) = rx.recv().await {
+            let answer = {
+                let mut map = ranges.lock().unwrap();
+                let cur = *map.get(&req.id).unwrap_or(&(200.0, 300.0));
+                match req.action {
+                    OperatorAction::SetRanges {
+                        desired_radius_m,
+                        range_limit_m,
+                    } => {
+                        let rd = desired_radius_m.unwrap_or(cur.0);
+                        let rm = range_limit_m.unwrap_or(cur.1);
+                        if rd >= rm {
+                            Err(format!(
+                                "perception.desired_radius_m ({rd}) must be below perception.range_limit_m ({rm})"
+                            ))
+                        } else {
+                            map.insert(req.id.clone(), (rd, rm));
+                            Ok(json!({"perception": {"desired_radius_m": rd, "range_limit_m": rm}}))
+                        }
+                    }
+                    OperatorAction::Pause => {
+                        fleet.set_paused(&req.id, true);
+                        Ok(json!({"paused": true}))
+                    }
+                    OperatorAction::Resume => {
+                        fleet.set_paused(&req.id, false);
+                        Ok(json!({"paused": false}))
+                    }
+                }
+            };
+            let _ = req.reply.send(answer);
+        }
+    });
+    tx
+}
+
+fn state_with(fleet: Arc<Fleet>, config: &DashboardConfig) -> AppState {
+    let op = spawn_station(Arc::clone(&fleet), Arc::default());
+    AppState::new(fleet, op, config)
+}
+
+async fn call(
+    app: axum::Router,
+    method: &str,
+    uri: &str,
+    token: Option<&str>,
+    body: Option<&str>,
+) -> (StatusCode, String) {
+    let mut req = Request::builder().method(method).uri(uri);
+    if let Some(t) = token {
+        req = req.header(header::AUTHORIZATION, format!("Bearer {t}"));
+    }
+    let req = match body {
+        Some(b) => req
+            .header(header::CONTENT_TYPE, "application/json")
+            .body(Body::from(b.to_owned())),
+        None => req.body(Body::empty()),
+    }
+    .unwrap();
+    let resp = app.oneshot(req).await.unwrap();
+    let status = resp.status();
+    let bytes = axum::body::to_bytes(resp.into_body(), 1 << 22).await.unwrap();
+    (status, String::from_utf8_lossy(&bytes).into_owned())
+}
+
+fn json_of(text: &str) -> Value {
+    serde_json::from_str(text).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
+}
+
+/// A log sink for one test (the handlers run on the test's thread).
+#[derive(Clone, Default)]
+struct LogSink(Arc<Mutex<Vec<u8>>>);
+
+impl std::io::Write for LogSink {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0.lock().unwrap().extend_from_slice(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl LogSink {
+    fn text(&self) -> String {
+        String::from_utf8_lossy(&self.0.lock().unwrap()).into_owned()
+    }
+}
+
+#[tokio::test]
+async fn fleet_and_history_have_their_shapes() {
+    let fleet = small_fleet();
+    let app = dashboard::app(state_with(fleet, &loopback(Some(TOKEN))));
+
+    let (status, body) = call(app.clone(), "GET", "/api/fleet", None, None).await;
+    assert_eq!(status, StatusCode::OK);
+    assert!(!body.contains(TOKEN), "the token leaked into /api/fleet");
+    let v = json_of(&body);
+    assert_eq!(v["mode"], "live");
+    assert_eq!(v["operator_enabled"], true);
+    let vehicles = v["vehicles"].as_array().unwrap();
+    assert_eq!(vehicles.len(), 2);
+    assert_eq!(vehicles[0]["id"], "uav1");
+    assert_eq!(vehicles[0]["link"], "alive");
+    assert_eq!(vehicles[0]["method"], "proposed");
+    assert_eq!(vehicles[0]["frames"], 20);
+    assert_eq!(vehicles[0]["mode_switches"], 1);
+    assert_eq!(vehicles[0]["last"]["mode"], "Jg");
+    assert_eq!(vehicles[1]["link"], "stale");
+    assert_eq!(vehicles[1]["rejected"], 1);
+    assert_eq!(vehicles[1]["last_rejection"], "pixel outside the image");
+
+    let (status, body) = call(app.clone(), "GET", "/api/uav/uav1/history?seconds=0.55", None, None).await;
+    assert_eq!(status, StatusCode::OK);
+    let h = json_of(&body);
+    assert_eq!(h["id"], "uav1");
+    let samples = h["samples"].as_array().unwrap();
+    // Newest t = 1.9: the window [1.35, 1.9] holds t = 1.4 .. 1.9.
+    assert_eq!(samples.len(), 6, "{body}");
+    let t0 = samples[0]["t"].as_f64().unwrap();
+    assert!((t0 - 1.4).abs() < 1e-9, "first sample at {t0}");
+    assert_eq!(
+        samples[5]["range_m"].as_f64().map(|r| (r - 201.9).abs() < 1e-9),
+        Some(true)
+    );
+
+    let (status, body) = call(app.clone(), "GET", "/api/uav/uav1/history", None, None).await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(json_of(&body)["samples"].as_array().unwrap().len(), 20);
+}
+
+#[tokio::test]
+async fn bad_requests_get_json_errors() {
+    let app = dashboard::app(state_with(small_fleet(), &loopback(Some(TOKEN))));
+    let (status, body) = call(app.clone(), "GET", "/api/uav/ghost/history?seconds=5", None, None).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+    assert!(json_of(&body)["error"].as_str().unwrap().contains("ghost"));
+    for bad in ["-1", "0", "NaN", "inf", "abc", "1e9", ""] {
+        let (status, body) = call(
+            app.clone(),
+            "GET",
+            &format!("/api/uav/uav1/history?seconds={bad}"),
+            None,
+            None,
+        )
+        .await;
+        assert_eq!(status, StatusCode::BAD_REQUEST, "seconds={bad}: {body}");
+        assert!(json_of(&body)["error"].as_str().unwrap().contains("seconds"));
+    }
+    let (status, body) = call(app.clone(), "GET", "/api/uav/a%24b/history", None, None).await;
+    assert_eq!(status, StatusCode::BAD_REQUEST, "{body}");
+    let (status, body) = call(app.clone(), "GET", "/api/nothing/here", None, None).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+    assert!(json_of(&body)["error"].is_string());
+    let (status, _) = call(app.clone(), "GET", "/api/replay", None, None).await;
+    assert_eq!(
+        status,
+        StatusCode::NOT_FOUND,
+        "replay endpoints exist only in replay mode"
+    );
+    let big = format!("{{\"desired_radius_m\": 100{}}}", " ".repeat(10_000));
+    let (status, _) = call(app, "POST", "/api/uav/uav1/ranges", Some(TOKEN), Some(&big)).await;
+    assert_eq!(status, StatusCode::PAYLOAD_TOO_LARGE);
+}
+
+#[tokio::test]
+async fn operator_actions_need_the_token_and_are_logged_without_it() {
+    let sink = LogSink::default();
+    let writer = sink.clone();
+    let subscriber = tracing_subscriber::fmt()
+        .with_writer(move || writer.clone())
+        .with_ansi(false)
+        .finish();
+    let _guard = tracing::subscriber::set_default(subscriber);
+
+    let fleet = small_fleet();
+    let app = dashboard::app(state_with(Arc::clone(&fleet), &loopback(Some(TOKEN))));
+    let body = r#"{"desired_radius_m": 150}"#;
+
+    let (status, text) = call(app.clone(), "POST", "/api/uav/uav1/ranges", None, Some(body)).await;
+    assert_eq!(status, StatusCode::UNAUTHORIZED, "{text}");
+    assert!(json_of(&text)["error"].as_str().unwrap().contains("missing"));
+    let (status, text) = call(
+        app.clone(),
+        "POST",
+        "/api/uav/uav1/ranges",
+        Some("not-the-token"),
+        Some(body),
+    )
+    .await;
+    assert_eq!(status, StatusCode::UNAUTHORIZED, "{text}");
+    let (status, _) = call(app.clone(), "POST", "/api/uav/uav1/pause", Some("not-the-token"), None).await;
+    assert_eq!(status, StatusCode::UNAUTHORIZED);
+    assert!(
+        !fleet.summary("uav1").unwrap().paused,
+        "a refused pause changed the vehicle"
+    );
+
+    let (status, text) = call(app.clone(), "POST", "/api/uav/uav1/ranges", Some(TOKEN), Some(body)).await;
+    assert_eq!(status, StatusCode::OK, "{text}");
+    let v = json_of(&text);
+    assert_eq!(v["id"], "uav1");
+    assert_eq!(v["params"]["perception"]["desired_radius_m"].as_f64(), Some(150.0));
+
+    // The station's refusal names the field.
+    let (status, text) = call(
+        app.clone(),
+        "POST",
+        "/api/uav/uav1/ranges",
+        Some(TOKEN),
+        Some(r#"{"desired_radius_m": 500}"#),
+    )
+    .await;
+    assert_eq!(status, StatusCode::BAD_REQUEST, "{text}");
+    assert!(json_of(&text)["error"].as_str().unwrap().contains("desired_radius_m"));
+    // Edge checks: unknown fields, NaN-like values, nothing given, bad JSON.
+    for (bad, what) in [
+        (r#"{"desired_radius": 100}"#, "desired_radius"),
+        (r#"{"desired_radius_m": -5}"#, "desired_radius_m"),
+        (r#"{"range_limit_m": 1e300}"#, "range_limit_m"),
+        (r#"{}"#, "desired_radius_m"),
+        ("{not json", "JSON"),
+    ] {
+        let (status, text) = call(app.clone(), "POST", "/api/uav/uav1/ranges", Some(TOKEN), Some(bad)).await;
+        assert_eq!(status, StatusCode::BAD_REQUEST, "{bad}: {text}");
+        assert!(
+            json_of(&text)["error"].as_str().unwrap().contains(what),
+            "{bad}: {text}"
+        );
+    }
+    let (status, _) = call(app.clone(), "POST", "/api/uav/ghost/pause", Some(TOKEN), None).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+
+    let (status, _) = call(app.clone(), "POST", "/api/uav/uav1/pause", Some(TOKEN), None).await;
+    assert_eq!(status, StatusCode::OK);
+    assert!(fleet.summary("uav1").unwrap().paused);
+    let (status, _) = call(app.clone(), "POST", "/api/uav/uav1/resume", Some(TOKEN), None).await;
+    assert_eq!(status, StatusCode::OK);
+    assert!(!fleet.summary("uav1").unwrap().paused);
+
+    let logs = sink.text();
+    assert!(logs.contains("request refused"), "refusals were not logged: {logs}");
+    assert!(logs.contains("operator token wrong"), "{logs}");
+    assert!(!logs.contains(TOKEN), "the configured token appeared in the logs");
+    assert!(
+        !logs.contains("not-the-token"),
+        "a presented token appeared in the logs"
+    );
+}
+
+#[tokio::test]
+async fn without_a_configured_token_operator_actions_are_disabled() {
+    let app = dashboard::app(state_with(small_fleet(), &loopback(None)));
+    let (status, text) = call(app.clone(), "POST", "/api/uav/uav1/pause", Some("anything"), None).await;
+    assert_eq!(status, StatusCode::UNAUTHORIZED);
+    assert!(json_of(&text)["error"].as_str().unwrap().contains("disabled"));
+    let (status, text) = call(app, "GET", "/api/fleet", None, None).await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(json_of(&text)["operator_enabled"], false);
+}
+
+#[tokio::test]
+async fn off_loopback_every_endpoint_needs_the_token() {
+    let config = DashboardConfig {
+        bind: SocketAddr::from(([0, 0, 0, 0], 8080)),
+        token: Some(TOKEN.to_owned()),
+    };
+    let app = dashboard::app(state_with(small_fleet(), &config));
+    for uri in ["/api/fleet", "/api/uav/uav1/history", "/api/live"] {
+        let (status, text) = call(app.clone(), "GET", uri, None, None).await;
+        assert_eq!(status, StatusCode::UNAUTHORIZED, "{uri}: {text}");
+        assert!(!text.contains(TOKEN));
+        let (status, _) = call(app.clone(), "GET", uri, Some("wrong"), None).await;
+        assert_eq!(status, StatusCode::UNAUTHORIZED, "{uri}");
+    }
+    let (status, page) = call(app.clone(), "GET", "/", None, None).await;
+    assert_eq!(status, StatusCode::UNAUTHORIZED);
+    assert!(page.contains("operator token") && !page.contains(TOKEN));
+    let (status, _) = call(app.clone(), "GET", "/api/fleet", Some(TOKEN), None).await;
+    assert_eq!(status, StatusCode::OK);
+    // The UI's cookie works for reading, never for acting.
+    let cookie = |method: &str, uri: &str| {
+        Request::builder()
+            .method(method)
+            .uri(uri)
+            .header(header::COOKIE, format!("keepsight_token={TOKEN}"))
+            .body(Body::empty())
+            .unwrap()
+    };
+    let resp = app.clone().oneshot(cookie("GET", "/")).await.unwrap();
+    assert_eq!(resp.status(), StatusCode::OK);
+    let resp = app.oneshot(cookie("POST", "/api/uav/uav1/pause")).await.unwrap();
+    assert_eq!(resp.status(), StatusCode::UNAUTHORIZED);
+    assert!(format!("{config:?}").contains("<set>") && !format!("{config:?}").contains(TOKEN));
+}
+
+#[tokio::test]
+async fn the_ui_and_upl_ot_are_embedded() {
+    let app = dashboard::app(state_with(small_fleet(), &loopback(None)));
+    for (uri, mime, needle) in [
+        ("/", "text/html", "keepsight"),
+        ("/app.js", "javascript", "EventSource"),
+        ("/style.css", "text/css", "st-out"),
+        ("/vendor/uplot/uPlot.iife.min.js", "javascript", "uPlot"),
+        ("/vendor/uplot/uPlot.min.css", "text/css", "uplot"),
+    ] {
+        let req = Request::builder().uri(uri).body(Body::empty()).unwrap();
+        let resp = app.clone().oneshot(req).await.unwrap();
+        assert_eq!(resp.status(), StatusCode::OK, "{uri}");
+        let ct = resp.headers()[header::CONTENT_TYPE].to_str().unwrap().to_owned();
+        assert!(ct.contains(mime), "{uri}: {ct}");
+        let bytes = axum::body::to_bytes(resp.into_body(), 1 << 22).await.unwrap();
+        assert!(String::from_utf8_lossy(&bytes).contains(needle), "{uri} lacks {needle}");
+    }
+    let (status, _) = call(app.clone(), "GET", "/../Cargo.toml", None, None).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+    let (status, _) = call(app, "GET", "/vendor/uplot/../../package.json", None, None).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+}
+
+fn recorded_session() -> Vec<Entry> {
+    let mut entries = vec![
+        Entry::new("uav1", EntryKind::Vehicle, 1000.0, json!({"method": "proposed"})),
+        Entry::new("uav2", EntryKind::Vehicle, 1000.0, json!({"method": "lsm"})),
+    ];
+    for i in 0..200 {
+        let t = f64::from(i) * 0.05;
+        let mode = if (i / 50) % 2 == 0 { "J1" } else { "Jg" };
+        entries.push(Entry::sample("uav1", 1000.0 + t, &sample(t, mode, Some(200.0 + t))).unwrap());
+        entries.push(Entry::sample("uav2", 1000.0 + t, &sample(t, "J1", Some(250.0))).unwrap());
+        entries.push(Entry::new(
+            "uav1",
+            EntryKind::Command,
+            1000.0 + t,
+            json!({"yaw_rate": -0.1}),
+        ));
+    }
+    entries.push(Entry::new("uav2", EntryKind::Link, 1010.0, json!({"link": "stale"})));
+    entries
+}
+
+#[tokio::test]
+async fn replay_endpoints_play_pause_and_seek() {
+    let (state, handle) = dashboard::replay::replay_state(recorded_session(), 1.0, true, &loopback(Some(TOKEN)));
+    let app = dashboard::app(state);
+    let (status, text) = call(app.clone(), "GET", "/api/replay", None, None).await;
+    assert_eq!(status, StatusCode::OK);
+    let st = json_of(&text);
+    assert_eq!(st["playing"], false);
+    assert!((st["duration_s"].as_f64().unwrap() - 10.0).abs() < 1e-9, "{text}");
+    assert_eq!(st["entries"], 2 + 600 + 1);
+
+    let (status, text) = call(app.clone(), "POST", "/api/replay/seek", None, Some(r#"{"t": 5.0}"#)).await;
+    assert_eq!(status, StatusCode::OK, "{text}");
+    assert!((json_of(&text)["position_s"].as_f64().unwrap() - 5.0).abs() < 1e-9);
+    let (_, text) = call(app.clone(), "GET", "/api/fleet", None, None).await;
+    let v = json_of(&text);
+    assert_eq!(v["mode"], "replay");
+    assert_eq!(v["operator_enabled"], false);
+    assert_eq!(v["vehicles"][0]["frames"], 101, "{text}");
+    assert_eq!(v["vehicles"][0]["mode_switches"], 2);
+
+    let (status, _) = call(app.clone(), "POST", "/api/replay/play", None, Some(r#"{"speed": 4}"#)).await;
+    assert_eq!(status, StatusCode::OK);
+    handle.advance(Duration::from_secs(2));
+    let (_, text) = call(app.clone(), "GET", "/api/replay", None, None).await;
+    let st = json_of(&text);
+    assert_eq!(st["playing"], false, "the end of the recording stops the clock: {text}");
+    assert!((st["position_s"].as_f64().unwrap() - 10.0).abs() < 1e-9);
+    let (_, text) = call(app.clone(), "GET", "/api/fleet", None, None).await;
+    assert_eq!(json_of(&text)["vehicles"][1]["link"], "stale");
+
+    let (status, _) = call(app.clone(), "POST", "/api/replay/pause", None, None).await;
+    assert_eq!(status, StatusCode::OK);
+    for bad in [r#"{"t": "x"}"#, r#"{"when": 1}"#, "nope"] {
+        let (status, _) = call(app.clone(), "POST", "/api/replay/seek", None, Some(bad)).await;
+        assert_eq!(status, StatusCode::BAD_REQUEST, "{bad}");
+    }
+    let (status, _) = call(app.clone(), "POST", "/api/replay/play", None, Some(r#"{"speed": -1}"#)).await;
+    assert_eq!(status, StatusCode::BAD_REQUEST);
+    let (status, _) = call(app, "POST", "/api/uav/uav1/pause", Some(TOKEN), None).await;
+    assert_eq!(status, StatusCode::CONFLICT, "a replay must not steer anything");
+}
+
+/// Read from `stream` until `done(text)` or the deadline; returns the text.
+async fn read_until(stream: &mut tokio::net::TcpStream, deadline: Duration, done: impl Fn(&str) -> bool) -> String {
+    let end = Instant::now() + deadline;
+    let mut text = String::new();
+    let mut buf = vec![0u8; 1 << 16];
+    while Instant::now() < end && !done(&text) {
+        match tokio::time::timeout(Duration::from_millis(200), stream.read(&mut buf)).await {
+            Ok(Ok(0)) => break,
+            Ok(Ok(n)) => text.push_str(&String::from_utf8_lossy(&buf[..n])),
+            Ok(Err(_)) => break,
+            Err(_) => {}
+        }
+    }
+    text
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn live_stream_batches_every_vehicle_and_stops_on_shutdown() {
+    let fleet = small_fleet();
+    let state = state_with(Arc::clone(&fleet), &loopback(None));
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (stop_tx, stop_rx) = oneshot::channel::<()>();
+    let server = tokio::spawn(dashboard::serve_listener(listener, state, async move {
+        let _ = stop_rx.await;
+    }));
+
+    let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
+    stream
+        .write_all(b"GET /api/live HTTP/1.1\r\nHost: localhost\r\nAccept: text/event-stream\r\n\r\n")
+        .await
+        .unwrap();
+    let head = read_until(&mut stream, Duration::from_secs(5), |t| t.contains("event: snapshot")).await;
+    assert!(head.contains("text/event-stream"), "{head}");
+    assert!(head.contains("\"uav2\""), "the snapshot lists every vehicle: {head}");
+
+    let writer = {
+        let fleet = Arc::clone(&fleet);
+        tokio::spawn(async move {
+            for i in 0..40 {
+                let t = 2.0 + f64::from(i) * 0.025;
+                fleet.record("uav1", sample(t, "J2", Some(210.0)), true);
+                fleet.record("uav2", sample(t, "J1", Some(330.0)), true);
+                tokio::time::sleep(Duration::from_millis(25)).await;
+            }
+        })
+    };
+    let text = read_until(&mut stream, Duration::from_secs(10), |t| {
+        t.matches("\"kind\":\"sample\"").count() >= 80
+    })
+    .await;
+    writer.await.unwrap();
+    let batches: Vec<Value> = text
+        .split("event: batch")
+        .skip(1)
+        .filter_map(|chunk| {
+            let line = chunk.lines().find(|l| l.starts_with("data:"))?;
+            serde_json::from_str(line.trim_start_matches("data:").trim()).ok()
+        })
+        .collect();
+    assert!(batches.len() >= 5, "expected several batches in 1 s of data: {text}");
+    let mut ids = std::collections::BTreeSet::new();
+    let mut samples = 0;
+    for b in &batches {
+        for e in b["events"].as_array().unwrap() {
+            if e["kind"] == "sample" {
+                ids.insert(e["id"].as_str().unwrap().to_owned());
+                samples += 1;
+            }
+        }
+    }
+    assert_eq!(ids.into_iter().collect::<Vec<_>>(), ["uav1", "uav2"]);
+    assert_eq!(samples, 80, "every sample of both vehicles arrives");
+    // Several samples per batch: batched, not one event per sample.
+    assert!(
+        batches.len() < samples,
+        "{} batches for {samples} samples",
+        batches.len()
+    );
+
+    // Graceful shutdown ends the open stream and the server.
+    stop_tx.send(()).unwrap();
+    let finished = tokio::time::timeout(Duration::from_secs(10), server).await;
+    assert!(
+        matches!(finished, Ok(Ok(Ok(())))),
+        "the server did not stop: {finished:?}"
+    );
+}
+
+/// The child side of the kill -9 test: writes numbered entries at about
+/// 200 per second for 3 s (progress on stdout), then stops writing and waits
+/// to be killed (at most 30 s). At that rate the 64 KiB write buffer alone
+/// would hold seconds of data: only the timed flush puts it on disk.
+#[test]
+#[ignore = "run by recording_survives_kill_9 as a child process"]
+fn record_child_writer() {
+    let Ok(dir) = std::env::var("KEEPSIGHT_RECORD_CHILD_DIR") else {
+        panic!("KEEPSIGHT_RECORD_CHILD_DIR is not set: this runs only as a child");
+    };
+    let rec = Recorder::open(Path::new(&dir), RecordConfig::default()).unwrap();
+    let start = Instant::now();
+    let mut n = 0u64;
+    while start.elapsed() < Duration::from_secs(3) {
+        let e = Entry::new("uav1", EntryKind::Command, record::now_unix_s(), json!({ "n": n }));
+        rec.write(&e).unwrap();
+        n += 1;
+        if n % 50 == 0 {
+            println!("wrote {n}");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    println!("idle {n}");
+    std::thread::sleep(Duration::from_secs(30));
+}
+
+#[test]
+fn recording_survives_kill_9() {
+    let dir = tempfile::tempdir().unwrap();
+    let exe = std::env::current_exe().unwrap();
+    let mut child = KillOnDrop(
+        Command::new(exe)
+            .args([
+                "--ignored",
+                "--exact",
+                "dashboard::record_child_writer",
+                "--nocapture",
+                "--test-threads=1",
+            ])
+            .env("KEEPSIGHT_RECORD_CHILD_DIR", dir.path())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let stdout = child.0.stdout.take().unwrap();
+    let mut progress: Vec<(Instant, u64)> = Vec::new();
+    let mut idle = None;
+    let deadline = Instant::now() + Duration::from_secs(25);
+    for line in BufReader::new(stdout).lines() {
+        let Ok(line) = line else { break };
+        if let Some(n) = line.strip_prefix("wrote ").and_then(|n| n.trim().parse::<u64>().ok()) {
+            progress.push((Instant::now(), n));
+        }
+        if let Some(n) = line.strip_prefix("idle ").and_then(|n| n.trim().parse::<u64>().ok()) {
+            idle = Some(n);
+            break;
+        }
+        if Instant::now() > deadline {
+            break;
+        }
+    }
+    let written = idle.expect("the child never finished writing");
+    assert!(progress.len() >= 5, "the child wrote too little: {progress:?}");
+    // Kill -9 a little more than a second after the last write.
+    std::thread::sleep(Duration::from_millis(1200));
+    child.0.kill().unwrap(); // SIGKILL on Unix
+    child.0.wait().unwrap();
+
+    let entries = record::read_all(dir.path()).unwrap();
+    for (i, e) in entries.iter().enumerate() {
+        assert_eq!(e.seq, i as u64, "a gap or a reorder at {i}");
+        assert_eq!(e.payload["n"], i as u64);
+    }
+    assert_eq!(
+        entries.len() as u64,
+        written,
+        "every entry written more than 1 s before kill -9 must read back"
+    );
+}
+
+// ---------- the browser ----------
+
+const CHROMIUM: &str = "/usr/bin/chromium";
+const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
+
+/// A free loopback port (bound, then released).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A child process killed when dropped.
+struct KillOnDrop(Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Start chromedriver and open a headless Chromium session.
+async fn browser() -> (KillOnDrop, fantoccini::Client, tempfile::TempDir) {
+    assert!(
+        Path::new(CHROMIUM).exists(),
+        "{CHROMIUM} is missing: apt-get install -y chromium"
+    );
+    assert!(
+        Path::new(CHROMEDRIVER).exists(),
+        "{CHROMEDRIVER} is missing: apt-get install -y chromium-driver"
+    );
+    let port = free_port();
+    let driver = KillOnDrop(
+        Command::new(CHROMEDRIVER)
+            .arg(format!("--port={port}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let end = Instant::now() + Duration::from_secs(15);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(Instant::now() < end, "chromedriver did not start on port {port}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let profile = tempfile::tempdir().unwrap();
+    let mut caps = serde_json::Map::new();
+    caps.insert(
+        "goog:chromeOptions".to_owned(),
+        json!({
+            "binary": CHROMIUM,
+            "args": [
+                "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                "--disable-dev-shm-usage", "--window-size=1600,1000", "--hide-scrollbars",
+                format!("--user-data-dir={}", profile.path().display()),
+            ],
+        }),
+    );
+    let client = fantoccini::ClientBuilder::native()
+        .capabilities(caps)
+        .connect(&format!("http://127.0.0.1:{port}"))
+        .await
+        .unwrap();
+    (driver, client, profile)
+}
+
+fn artifacts() -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/artifacts");
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Run `body` with a browser session, closing the session whatever happens.
+async fn with_browser<F, Fut>(body: F)
+where
+    F: FnOnce(fantoccini::Client) -> Fut,
+    Fut: std::future::Future<Output = ()>,
+{
+    use futures::FutureExt as _;
+    let (_driver, client, _profile) = browser().await;
+    let outcome = std::panic::AssertUnwindSafe(body(client.clone())).catch_unwind().await;
+    let _ = client.close().await;
+    if let Err(panic) = outcome {
+        std::panic::resume_unwind(panic);
+    }
+}
+
+/// Poll a JS expression until it is true (bounded).
+async fn wait_js(client: &fantoccini::Client, expr: &str, within: Duration) -> Value {
+    let end = Instant::now() + within;
+    let script = format!("return (function(){{ try {{ return {expr}; }} catch (e) {{ return null; }} }})();");
+    loop {
+        let v = client.execute(&script, vec![]).await.unwrap();
+        if v.as_bool() == Some(true) || (v.is_number() || v.is_string()) && v != json!(0) && v != json!("") {
+            return v;
+        }
+        if Instant::now() > end {
+            let page = client.source().await.unwrap_or_default();
+            let tail: String = page.chars().take(3000).collect();
+            panic!("timed out waiting for `{expr}` (last value {v}); page: {tail}");
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+/// Realistic samples for three vehicles at 20 Hz: `uav1` switches modes,
+/// `uav2` flies outside `R_M`, `uav3` goes stale after a while. `R_d`/`R_M`
+/// follow what the station stand-in accepted.
+fn spawn_feeder(fleet: Arc<Fleet>, ranges: Arc<Mutex<HashMap<String, (f64, f64)>>>) -> tokio::task::JoinHandle<()> {
+    fleet.register("uav1", "proposed");
+    fleet.register("uav2", "lsm");
+    fleet.register("uav3", "pbvs");
+    tokio::spawn(async move {
+        let mut t = 0.0f64;
+        // Bounded: at most 3 minutes of data.
+        for step in 0..3600u32 {
+            for (k, id) in ["uav1", "uav2", "uav3"].iter().enumerate() {
+                let (rd, rm) = *ranges.lock().unwrap().get(*id).unwrap_or(&(200.0, 300.0));
+                let kf = k as f64;
+                let range = match k {
+                    1 => rm + 20.0 + 15.0 * (0.3 * t).sin(),
+                    _ => rd + 40.0 * (0.25 * t + kf).sin(),
+                };
+                let phase = -18.0 / rd * t + kf;
+                let target = [3.0 * t, 1.5 * t * kf];
+                let mode = match k {
+                    0 => ["J1", "J1", "Jg", "J2"][((t / 2.0) as usize) % 4],
+                    1 => "J2",
+                    _ => "pbvs",
+                };
+                let s = Sample {
+                    t,
+                    mode: mode.to_owned(),
+                    n1: Some(((t * 2.0) as u32) % 5),
+                    g1: Some(0.2),
+                    range_m: Some(range),
+                    range_limit_m: rm,
+                    desired_radius_m: rd,
+                    yaw_rate: -18.0 / range + 0.02 * (t + kf).sin(),
+                    pan_rate: 0.05 * (0.7 * t).cos(),
+                    tilt_rate: 0.03 * (0.9 * t).sin(),
+                    solve_us: 110.0 + 40.0 * (t * 3.0 + kf).sin().abs(),
+                    solver: "converged".to_owned(),
+                    pixel: Some([220.0 * (0.4 * t + kf).sin(), 120.0 * (0.3 * t).cos()]),
+                    ideal_pixel: Some([60.0 * (0.4 * t).sin(), 40.0]),
+                    uav_xy: Some([target[0] + range * phase.cos(), target[1] + range * phase.sin()]),
+                    uav_yaw: Some(phase - std::f64::consts::FRAC_PI_2),
+                    target_xy: Some(target),
+                    target_velocity: (k == 0).then_some([3.0, 0.0]),
+                    target_velocity_std: (k == 0).then_some(0.4),
+                    rejected: 0,
+                };
+                if !(k == 2 && step > 200) {
+                    fleet.record(id, s, true);
+                }
+            }
+            if step == 201 {
+                fleet.set_link("uav3", LinkState::Stale);
+            }
+            t += 0.05;
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    })
+}
+
+/// The checks of issue 5 on an open dashboard at `url`; saves a screenshot
+/// to `shot`.
+async fn check_dashboard(client: &fantoccini::Client, url: &str, ids: &[&str], switching: &str, shot: &Path) {
+    client.goto(url).await.unwrap();
+    // Live data: every vehicle listed, with a mode.
+    let all = ids.iter().map(|id| format!("document.querySelector('tr[data-id=\"{id}\"] td.mode') && document.querySelector('tr[data-id=\"{id}\"] td.mode').textContent !== '—'")).collect::<Vec<_>>().join(" && ");
+    wait_js(client, &all, Duration::from_secs(30)).await;
+    let rows = client
+        .find_all(fantoccini::Locator::Css("#fleet tbody tr"))
+        .await
+        .unwrap();
+    assert!(rows.len() >= ids.len(), "{} rows for {ids:?}", rows.len());
+    // Select the switching vehicle, wait for R points and a mode switch.
+    client
+        .find(fantoccini::Locator::Css(&format!("tr[data-id=\"{switching}\"]")))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_js(
+        client,
+        &format!("document.getElementById('detail-title').textContent === '{switching}'"),
+        Duration::from_secs(5),
+    )
+    .await;
+    let points = wait_js(
+        client,
+        "Number(document.getElementById('plot-range').dataset.points) > 10",
+        Duration::from_secs(30),
+    )
+    .await;
+    assert_eq!(points, json!(true));
+    wait_js(
+        client,
+        "Number(document.getElementById('timeline').dataset.switches) >= 1",
+        Duration::from_secs(60),
+    )
+    .await;
+    // Change R_d through the UI and see it in the status.
+    let current: f64 = client
+        .execute(
+            &format!("return Number(document.querySelector('tr[data-id=\"{switching}\"] td.rd').textContent)"),
+            vec![],
+        )
+        .await
+        .unwrap()
+        .as_f64()
+        .unwrap_or(0.0);
+    let new_rd = if (current - 150.0).abs() < 1.0 { 160 } else { 150 };
+    let token = client.find(fantoccini::Locator::Id("token")).await.unwrap();
+    token.clear().await.unwrap();
+    token.send_keys(TOKEN).await.unwrap();
+    let rd = client.find(fantoccini::Locator::Id("rd-input")).await.unwrap();
+    rd.clear().await.unwrap();
+    rd.send_keys(&new_rd.to_string()).await.unwrap();
+    client
+        .find(fantoccini::Locator::Id("apply-ranges"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_js(
+        client,
+        "document.getElementById('op-result').className.includes('ok')",
+        Duration::from_secs(10),
+    )
+    .await;
+    wait_js(
+        client,
+        &format!("document.getElementById('detail-status').textContent.includes('R_d {new_rd} m') && document.querySelector('tr[data-id=\"{switching}\"] td.rd').textContent === '{new_rd}'"),
+        Duration::from_secs(15),
+    )
+    .await;
+    // A wrong token is refused in the UI too.
+    token.clear().await.unwrap();
+    token.send_keys("wrong").await.unwrap();
+    client
+        .find(fantoccini::Locator::Id("pause-btn"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_js(
+        client,
+        "document.getElementById('op-result').textContent.includes('wrong')",
+        Duration::from_secs(10),
+    )
+    .await;
+    token.clear().await.unwrap();
+    token.send_keys(TOKEN).await.unwrap();
+    // Let the plots fill a little more, then take the picture.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let png = client.screenshot().await.unwrap();
+    assert!(
+        png.len() > 10_000 && png.starts_with(b"\x89PNG"),
+        "not a real screenshot"
+    );
+    std::fs::write(shot, png).unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn browser_shows_a_fed_fleet() {
+    let fleet = Fleet::new(2048, 1024);
+    let ranges: Arc<Mutex<HashMap<String, (f64, f64)>>> = Arc::default();
+    let feeder = spawn_feeder(Arc::clone(&fleet), Arc::clone(&ranges));
+    let op = spawn_station(Arc::clone(&fleet), Arc::clone(&ranges));
+    let state = AppState::new(Arc::clone(&fleet), op, &loopback(Some(TOKEN)));
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (stop_tx, stop_rx) = oneshot::channel::<()>();
+    let server = tokio::spawn(dashboard::serve_listener(listener, state, async move {
+        let _ = stop_rx.await;
+    }));
+    let shot = artifacts().join("dashboard-fed.png");
+    with_browser(|client| async move {
+        check_dashboard(&client, &format!("http://{addr}/#uav1"), &["uav1", "uav2", "uav3"], "uav1", &shot).await;
+        // Out-of-range and stale vehicles carry a text label, not only a colour.
+        wait_js(&client, "document.querySelector('tr[data-id=\"uav2\"] td.state').textContent === 'OUT OF RANGE'", Duration::from_secs(10)).await;
+        wait_js(&client, "document.querySelector('tr[data-id=\"uav3\"] td.state').textContent === 'STALE'", Duration::from_secs(20)).await;
+        wait_js(&client, "!document.getElementById('target-velocity').hidden && document.getElementById('target-velocity').textContent.includes('east 3.00')", Duration::from_secs(5)).await;
+        let shot = artifacts().join("dashboard-fed-stale.png");
+        std::fs::write(shot, client.screenshot().await.unwrap()).unwrap();
+    })
+    .await;
+    assert_eq!(
+        ranges.lock().unwrap().get("uav1").map(|r| r.0 < 200.0),
+        Some(true),
+        "the UI's R_d never reached the station"
+    );
+    feeder.abort();
+    stop_tx.send(()).unwrap();
+    assert!(
+        tokio::time::timeout(Duration::from_secs(10), server).await.is_ok(),
+        "the server did not stop"
+    );
+}
