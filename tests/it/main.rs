@@ -3,4 +3,5 @@
 
 mod conformance;
 mod dashboard;
+mod layering;
 mod util;
