@@ -736,52 +736,79 @@ async fn wait_js(client: &fantoccini::Client, expr: &str, within: Duration) -> V
     }
 }
 
-/// Realistic samples for three vehicles at 20 Hz: `uav1` switches modes,
-/// `uav2` flies outside `R_M`, `uav3` goes stale after a while. `R_d`/`R_M`
-/// follow what the station stand-in accepted.
+/// The fed fleet: ten vehicles, so the layout is judged at its intended size.
+const FED: [(&str, &str); 10] = [
+    ("uav1", "proposed"),
+    ("uav2", "lsm"),
+    ("uav3", "pbvs"),
+    ("uav4", "proposed"),
+    ("uav5", "proposed"),
+    ("uav6", "proposed"),
+    ("uav7", "lsm"),
+    ("uav8", "pbvs"),
+    ("uav9", "proposed"),
+    ("uav10", "proposed"),
+];
+
+/// Realistic samples at 20 Hz: `uav1` switches modes and leaves `R_M` now
+/// and then, `uav2` flies outside `R_M`, `uav3` goes stale after 10 s,
+/// `uav4` is paused, `uav5` has lost the target, `uav6` runs out of solver
+/// time; the rest circle normally. `R_d`/`R_M` follow what the station
+/// stand-in accepted.
 fn spawn_feeder(fleet: Arc<Fleet>, ranges: Arc<Mutex<HashMap<String, (f64, f64)>>>) -> tokio::task::JoinHandle<()> {
-    fleet.register("uav1", "proposed");
-    fleet.register("uav2", "lsm");
-    fleet.register("uav3", "pbvs");
+    for (id, method) in FED {
+        fleet.register(id, method);
+    }
+    fleet.set_paused("uav4", true);
     tokio::spawn(async move {
         let mut t = 0.0f64;
         // Bounded: at most 3 minutes of data.
         for step in 0..3600u32 {
-            for (k, id) in ["uav1", "uav2", "uav3"].iter().enumerate() {
+            for (k, (id, _)) in FED.iter().enumerate() {
                 let (rd, rm) = *ranges.lock().unwrap().get(*id).unwrap_or(&(200.0, 300.0));
                 let kf = k as f64;
                 let range = match k {
+                    0 => rd + 110.0 * (0.25 * t).sin(),
                     1 => rm + 20.0 + 15.0 * (0.3 * t).sin(),
-                    _ => rd + 40.0 * (0.25 * t + kf).sin(),
+                    _ => rd + 30.0 * (0.25 * t + kf).sin(),
                 };
                 let phase = -18.0 / rd * t + kf;
-                let target = [3.0 * t, 1.5 * t * kf];
+                let target = [3.0 * t, 1.5 * t * (kf % 3.0)];
                 let mode = match k {
                     0 => ["J1", "J1", "Jg", "J2"][((t / 2.0) as usize) % 4],
                     1 => "J2",
-                    _ => "pbvs",
+                    2 | 7 => "pbvs",
+                    3 => "paused",
+                    4 => "lost",
+                    6 => "lsm",
+                    _ => "J1",
                 };
+                let seen = k != 4;
                 let s = Sample {
                     t,
                     mode: mode.to_owned(),
                     n1: Some(((t * 2.0) as u32) % 5),
-                    g1: Some(0.2),
-                    range_m: Some(range),
+                    g1: seen.then_some(0.2),
+                    range_m: seen.then_some(range),
                     range_limit_m: rm,
                     desired_radius_m: rd,
                     yaw_rate: -18.0 / range + 0.02 * (t + kf).sin(),
                     pan_rate: 0.05 * (0.7 * t).cos(),
                     tilt_rate: 0.03 * (0.9 * t).sin(),
-                    solve_us: 110.0 + 40.0 * (t * 3.0 + kf).sin().abs(),
-                    solver: "converged".to_owned(),
-                    pixel: Some([220.0 * (0.4 * t + kf).sin(), 120.0 * (0.3 * t).cos()]),
-                    ideal_pixel: Some([60.0 * (0.4 * t).sin(), 40.0]),
+                    solve_us: if k == 5 {
+                        5000.0
+                    } else {
+                        110.0 + 40.0 * (t * 3.0 + kf).sin().abs()
+                    },
+                    solver: if k == 5 { "out_of_time" } else { "converged" }.to_owned(),
+                    pixel: seen.then_some([220.0 * (0.4 * t + kf).sin(), 120.0 * (0.3 * t).cos()]),
+                    ideal_pixel: seen.then_some([60.0 * (0.4 * t).sin(), 40.0]),
                     uav_xy: Some([target[0] + range * phase.cos(), target[1] + range * phase.sin()]),
                     uav_yaw: Some(phase - std::f64::consts::FRAC_PI_2),
                     target_xy: Some(target),
                     target_velocity: (k == 0).then_some([3.0, 0.0]),
                     target_velocity_std: (k == 0).then_some(0.4),
-                    rejected: 0,
+                    rejected: if k == 6 { u64::from(step / 40) } else { 0 },
                 };
                 if !(k == 2 && step > 200) {
                     fleet.record(id, s, true);
@@ -789,6 +816,9 @@ fn spawn_feeder(fleet: Arc<Fleet>, ranges: Arc<Mutex<HashMap<String, (f64, f64)>
             }
             if step == 201 {
                 fleet.set_link("uav3", LinkState::Stale);
+            }
+            if step % 40 == 0 && step > 0 {
+                fleet.reject("uav7", "pixel u1 = 9000 is outside the 1280 px image");
             }
             t += 0.05;
             tokio::time::sleep(Duration::from_millis(50)).await;
@@ -914,10 +944,19 @@ async fn browser_shows_a_fed_fleet() {
     }));
     let shot = artifacts().join("dashboard-fed.png");
     with_browser(|client| async move {
-        check_dashboard(&client, &format!("http://{addr}/#uav1"), &["uav1", "uav2", "uav3"], "uav1", &shot).await;
-        // Out-of-range and stale vehicles carry a text label, not only a colour.
-        wait_js(&client, "document.querySelector('tr[data-id=\"uav2\"] td.state').textContent === 'OUT OF RANGE'", Duration::from_secs(10)).await;
-        wait_js(&client, "document.querySelector('tr[data-id=\"uav3\"] td.state').textContent === 'STALE'", Duration::from_secs(20)).await;
+        let ids: Vec<&str> = FED.iter().map(|(id, _)| *id).collect();
+        check_dashboard(&client, &format!("http://{addr}/#uav1"), &ids, "uav1", &shot).await;
+        // Vehicles in trouble carry a text label and a row colour of their own.
+        for (id, label) in [("uav2", "OUT OF RANGE"), ("uav4", "PAUSED"), ("uav5", "LOST"), ("uav6", "FALLBACK"), ("uav3", "STALE")] {
+            wait_js(&client, &format!("document.querySelector('tr[data-id=\"{id}\"] td.state').textContent === '{label}'"), Duration::from_secs(20)).await;
+        }
+        let ok_colour = client.execute("return getComputedStyle(document.querySelector('tr[data-id=\"uav9\"]')).backgroundColor", vec![]).await.unwrap();
+        for id in ["uav2", "uav3", "uav4", "uav5", "uav6"] {
+            let colour = client.execute(&format!("return getComputedStyle(document.querySelector('tr[data-id=\"{id}\"]')).backgroundColor"), vec![]).await.unwrap();
+            assert_ne!(colour, ok_colour, "{id}'s row is not coloured");
+        }
+        let rejected = client.execute("return Number(document.querySelector('tr[data-id=\"uav7\"] td.rej').textContent)", vec![]).await.unwrap();
+        assert!(rejected.as_f64().is_some_and(|n| n >= 1.0), "uav7's rejections are not shown: {rejected}");
         wait_js(&client, "!document.getElementById('target-velocity').hidden && document.getElementById('target-velocity').textContent.includes('east 3.00')", Duration::from_secs(5)).await;
         let shot = artifacts().join("dashboard-fed-stale.png");
         std::fs::write(shot, client.screenshot().await.unwrap()).unwrap();
@@ -934,4 +973,98 @@ async fn browser_shows_a_fed_fleet() {
         tokio::time::timeout(Duration::from_secs(10), server).await.is_ok(),
         "the server did not stop"
     );
+}
+
+/// `GET path` on `addr` over a fresh connection: (status, body).
+async fn http_get(addr: SocketAddr, path: &str) -> Option<(u16, String)> {
+    let mut s = tokio::time::timeout(Duration::from_secs(2), tokio::net::TcpStream::connect(addr))
+        .await
+        .ok()?
+        .ok()?;
+    let req = format!("GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n");
+    s.write_all(req.as_bytes()).await.ok()?;
+    let mut buf = Vec::new();
+    tokio::time::timeout(Duration::from_secs(5), s.read_to_end(&mut buf))
+        .await
+        .ok()?
+        .ok()?;
+    let text = String::from_utf8_lossy(&buf).into_owned();
+    let status = text.split(' ').nth(1)?.parse().ok()?;
+    let body = text.split_once("\r\n\r\n")?.1.to_owned();
+    Some((status, body))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn replay_command_serves_a_recording_and_stops_on_sigterm() {
+    let dir = tempfile::tempdir().unwrap();
+    {
+        let rec = Recorder::open(dir.path(), RecordConfig::default()).unwrap();
+        for e in recorded_session() {
+            rec.write(&e).unwrap();
+        }
+    }
+    let port = free_port();
+    let addr = SocketAddr::from(([127, 0, 0, 1], port));
+    let child = KillOnDrop(
+        Command::new(env!("CARGO_BIN_EXE_keepsight"))
+            .args([
+                "replay",
+                dir.path().to_str().unwrap(),
+                "--http",
+                &addr.to_string(),
+                "--speed",
+                "2",
+            ])
+            .env_remove(dashboard::TOKEN_ENV)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let end = Instant::now() + Duration::from_secs(15);
+    let fleet = loop {
+        if let Some((200, body)) = http_get(addr, "/api/fleet").await {
+            let v = json_of(&body);
+            if v["vehicles"].as_array().is_some_and(|a| a.len() == 2) {
+                break v;
+            }
+        }
+        assert!(Instant::now() < end, "keepsight replay never served both vehicles");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!(fleet["mode"], "replay");
+    let (status, body) = http_get(addr, "/api/replay").await.unwrap();
+    assert_eq!(status, 200);
+    let st = json_of(&body);
+    assert_eq!(st["playing"], true, "{body}");
+    assert!((st["speed"].as_f64().unwrap() - 2.0).abs() < 1e-9);
+
+    with_browser(|client| async move {
+        client.goto(&format!("http://{addr}/")).await.unwrap();
+        wait_js(&client, "document.getElementById('mode-badge').textContent === 'REPLAY' && !document.getElementById('replay-controls').hidden && getComputedStyle(document.getElementById('operator')).display === 'none'", Duration::from_secs(10)).await;
+        wait_js(&client, "document.querySelectorAll('#fleet tbody tr').length === 2", Duration::from_secs(10)).await;
+        client.find(fantoccini::Locator::Id("replay-pause")).await.unwrap().click().await.unwrap();
+        wait_js(&client, "document.getElementById('replay-pos').textContent.includes('❚❚')", Duration::from_secs(5)).await;
+        std::fs::write(artifacts().join("dashboard-replay.png"), client.screenshot().await.unwrap()).unwrap();
+    })
+    .await;
+    let (_, body) = http_get(addr, "/api/replay").await.unwrap();
+    assert_eq!(
+        json_of(&body)["playing"],
+        false,
+        "the UI's pause did not reach the replay"
+    );
+
+    let mut child = child;
+    let pid = child.0.id().to_string();
+    assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+    let end = Instant::now() + Duration::from_secs(10);
+    let status = loop {
+        if let Some(s) = child.0.try_wait().unwrap() {
+            break s;
+        }
+        assert!(Instant::now() < end, "keepsight replay did not stop on SIGTERM");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert!(status.success(), "keepsight replay exited with {status}");
 }

@@ -139,7 +139,7 @@
   // ---------- fleet table ----------
   function renderTable() {
     const tbody = document.querySelector('#fleet tbody');
-    const ids = Array.from(S.vehicles.keys()).sort();
+    const ids = Array.from(S.vehicles.keys()).sort((a, b) => a.localeCompare(b, undefined, { numeric: true }));
     $('fleet-empty').hidden = ids.length > 0;
     const rows = new Map(Array.from(tbody.rows).map((r) => [r.dataset.id, r]));
     ids.forEach((id, i) => {
@@ -246,21 +246,40 @@
     S.plots.solve.setData([t, w.map((s) => val(s.solve_us))]);
   }
 
+  // Size a canvas to its displayed width (sharp text at any zoom); returns
+  // the context and the drawing size in CSS pixels.
+  function fit(c, aspect, fixedHeight) {
+    const dpr = window.devicePixelRatio || 1;
+    const W = Math.max(200, c.clientWidth || 400), H = fixedHeight || Math.round(W * aspect);
+    if (c.width !== Math.round(W * dpr) || c.height !== Math.round(H * dpr)) {
+      c.width = Math.round(W * dpr); c.height = Math.round(H * dpr);
+    }
+    const ctx = c.getContext('2d');
+    ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+    return [ctx, W, H];
+  }
+
   function renderTimeline(all, w) {
-    const c = $('timeline'), ctx = c.getContext('2d');
-    ctx.clearRect(0, 0, c.width, c.height);
+    const c = $('timeline');
+    const [ctx, CW, CH] = fit(c, 0, 66);
+    ctx.clearRect(0, 0, CW, CH);
     let switches = 0;
     for (let i = 1; i < all.length; i++) if (all[i].mode !== all[i - 1].mode) switches++;
     c.dataset.switches = String(switches);
     if (!w.length) return;
     const t1 = w[w.length - 1].t, t0 = Math.min(w[0].t, t1 - 1);
-    const X = (t) => ((t - t0) / (t1 - t0)) * c.width;
+    const X = (t) => ((t - t0) / (t1 - t0)) * CW;
     const seen = new Set();
-    for (let i = 0; i < w.length; i++) {
-      const s = w[i], next = i + 1 < w.length ? w[i + 1].t : t1;
-      ctx.fillStyle = colourOf(s.mode);
-      ctx.fillRect(X(s.t), 18, Math.max(1, X(next) - X(s.t)), 26);
-      seen.add(s.mode);
+    // One bar per run of equal modes (no seams between samples).
+    for (let i = 0; i < w.length;) {
+      let j = i;
+      while (j + 1 < w.length && w[j + 1].mode === w[i].mode) j++;
+      const end = j + 1 < w.length ? w[j + 1].t : t1;
+      const x0 = Math.floor(X(w[i].t)), x1 = Math.ceil(X(end));
+      ctx.fillStyle = colourOf(w[i].mode);
+      ctx.fillRect(x0, 18, Math.max(1, x1 - x0), 26);
+      seen.add(w[i].mode);
+      i = j + 1;
     }
     ctx.fillStyle = '#1b1f24';
     ctx.font = '11px sans-serif';
@@ -288,12 +307,12 @@
   }
 
   function renderImage(w) {
-    const c = $('image-plane'), ctx = c.getContext('2d');
-    const k = c.width / IMG_W;
-    ctx.fillStyle = '#1b1f24'; ctx.fillRect(0, 0, c.width, c.height);
+    const [ctx, W, H] = fit($('image-plane'), IMG_H / IMG_W);
+    const k = W / IMG_W;
+    ctx.fillStyle = '#1b1f24'; ctx.fillRect(0, 0, W, H);
     ctx.strokeStyle = '#444c56'; ctx.lineWidth = 1;
-    ctx.beginPath(); ctx.moveTo(c.width / 2, 0); ctx.lineTo(c.width / 2, c.height);
-    ctx.moveTo(0, c.height / 2); ctx.lineTo(c.width, c.height / 2); ctx.stroke();
+    ctx.beginPath(); ctx.moveTo(W / 2, 0); ctx.lineTo(W / 2, H);
+    ctx.moveTo(0, H / 2); ctx.lineTo(W, H / 2); ctx.stroke();
     const P = (p) => [(p[0] + IMG_W / 2) * k, (p[1] + IMG_H / 2) * k];
     const trail = w.slice(-TRAIL);
     const draw = (key, colour, square) => {
@@ -317,8 +336,9 @@
   }
 
   function renderMap(all) {
-    const c = $('map'), ctx = c.getContext('2d');
-    ctx.fillStyle = '#fff'; ctx.fillRect(0, 0, c.width, c.height);
+    const [ctx, W, H] = fit($('map'), IMG_H / IMG_W);
+    const c = { width: W, height: H };
+    ctx.fillStyle = '#fff'; ctx.fillRect(0, 0, W, H);
     const track = all.slice(-1500);
     const uav = track.filter((s) => s.uav_xy).map((s) => s.uav_xy);
     const tgt = track.filter((s) => s.target_xy).map((s) => s.target_xy);
@@ -369,6 +389,7 @@
     const id = S.selected;
     const v = id ? S.vehicles.get(id) : null;
     $('detail-title').textContent = id || '—';
+    $('selected-name').textContent = id || '—';
     if (!v) return;
     const [cls, label] = stateOf(v);
     $('detail-state').className = 'chip ' + cls;
