@@ -68,8 +68,11 @@ pub enum DashboardError {
     Serve(#[source] std::io::Error),
 }
 
-/// Where the dashboard listens and which operator token it accepts.
-#[derive(Clone, PartialEq, Eq)]
+/// Where the dashboard listens and which operator token it accepts. It
+/// reads from a `[dashboard]` table of a config file (unknown fields are
+/// refused); call [`DashboardConfig::resolved`] to apply the environment.
+#[derive(Clone, PartialEq, Eq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct DashboardConfig {
     /// Listening address; default `127.0.0.1:8080`. On any address other than
     /// loopback, every endpoint requires the token.
@@ -102,10 +105,19 @@ impl DashboardConfig {
     /// The configuration for `bind`, with the token from `token` or, when that
     /// is `None`, from [`TOKEN_ENV`]. An empty token counts as none.
     pub fn new(bind: SocketAddr, token: Option<String>) -> Self {
+        let given = |t: &String| !t.trim().is_empty();
         let token = token
+            .filter(given)
             .or_else(|| std::env::var(TOKEN_ENV).ok())
-            .filter(|t| !t.trim().is_empty());
+            .filter(given);
         Self { bind, token }
+    }
+
+    /// This configuration with the token taken from [`TOKEN_ENV`] when the
+    /// file gave none.
+    #[must_use]
+    pub fn resolved(self) -> Self {
+        Self::new(self.bind, self.token)
     }
 
     /// Whether [`Self::bind`] is a loopback address.
@@ -301,4 +313,26 @@ pub async fn serve_listener(
         })
         .await
         .map_err(DashboardError::Serve)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_reads_from_toml_and_hides_the_token() {
+        let c: DashboardConfig = toml::from_str("bind = \"0.0.0.0:9000\"\ntoken = \"abc\"").unwrap();
+        assert_eq!(c.bind.port(), 9000);
+        assert!(!c.is_loopback());
+        assert!(!format!("{c:?}").contains("abc"));
+        let d: DashboardConfig = toml::from_str("").unwrap();
+        assert_eq!(d, DashboardConfig::default());
+        assert!(d.is_loopback());
+        let err = toml::from_str::<DashboardConfig>("bnd = \"127.0.0.1:1\"")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("bnd"), "{err}");
+        let empty = DashboardConfig::new(d.bind, Some("  ".to_owned()));
+        assert!(empty.token.is_none() || std::env::var(TOKEN_ENV).is_ok());
+    }
 }

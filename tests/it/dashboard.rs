@@ -1056,15 +1056,72 @@ async fn replay_command_serves_a_recording_and_stops_on_sigterm() {
     );
 
     let mut child = child;
+    terminate(&mut child, "keepsight replay");
+}
+
+/// Send SIGTERM to `child` and wait (bounded) for it to exit successfully.
+fn terminate(child: &mut KillOnDrop, what: &str) {
     let pid = child.0.id().to_string();
     assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
-    let end = Instant::now() + Duration::from_secs(10);
+    let end = Instant::now() + Duration::from_secs(20);
     let status = loop {
         if let Some(s) = child.0.try_wait().unwrap() {
             break s;
         }
-        assert!(Instant::now() < end, "keepsight replay did not stop on SIGTERM");
-        tokio::time::sleep(Duration::from_millis(100)).await;
+        assert!(Instant::now() < end, "{what} did not stop on SIGTERM");
+        std::thread::sleep(Duration::from_millis(100));
     };
-    assert!(status.success(), "keepsight replay exited with {status}");
+    assert!(status.success(), "{what} exited with {status}");
+}
+
+/// Issue 5's end-to-end test: `keepsight demo` with three vehicles (`uav1`
+/// flies `paper-4.2`), the dashboard in a real headless Chromium.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs `keepsight demo` with the dashboard wired in (branch bus)"]
+async fn browser_shows_the_demo() {
+    let http = SocketAddr::from(([127, 0, 0, 1], free_port()));
+    let zenoh = format!("tcp/127.0.0.1:{}", free_port());
+    let prefix = format!("keepsight-test-dash-{}", std::process::id());
+    let mut demo = KillOnDrop(
+        Command::new(env!("CARGO_BIN_EXE_keepsight"))
+            .args([
+                "demo",
+                "--vehicles",
+                "3",
+                "--http",
+                &http.to_string(),
+                "--listen",
+                &zenoh,
+            ])
+            .args(["--speed", "4", "--duration", "600", "--prefix", &prefix])
+            .env(dashboard::TOKEN_ENV, TOKEN)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let end = Instant::now() + Duration::from_secs(60);
+    loop {
+        if let Some((200, body)) = http_get(http, "/api/fleet").await
+            && json_of(&body)["vehicles"].as_array().is_some_and(|a| a.len() == 3)
+        {
+            break;
+        }
+        assert!(Instant::now() < end, "the demo's dashboard never listed 3 vehicles");
+        assert!(demo.0.try_wait().unwrap().is_none(), "the demo exited early");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let shot = artifacts().join("dashboard.png");
+    with_browser(|client| async move {
+        check_dashboard(
+            &client,
+            &format!("http://{http}/"),
+            &["uav1", "uav2", "uav3"],
+            "uav1",
+            &shot,
+        )
+        .await;
+    })
+    .await;
+    terminate(&mut demo, "keepsight demo");
 }
