@@ -4,6 +4,7 @@
 mod bus;
 mod conformance;
 mod controller;
+mod dashboard;
 mod layering;
 mod sim;
 mod util;
