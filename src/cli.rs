@@ -22,6 +22,8 @@ pub enum Command {
     Sim(crate::sim::cli::SimArgs),
     /// Run the methods the paper compares on a scenario (or all of them).
     Compare(crate::sim::cli::CompareArgs),
+    /// Serve a recorded session on the dashboard, with play, pause and seek.
+    Replay(crate::dashboard::replay::ReplayArgs),
 }
 
 /// Parse `std::env::args` and run the chosen subcommand.
@@ -37,5 +39,6 @@ pub fn run() -> Result<()> {
         }
         Command::Sim(args) => crate::sim::cli::sim(&args),
         Command::Compare(args) => crate::sim::cli::compare(&args),
+        Command::Replay(args) => crate::dashboard::replay::run(&args),
     }
 }
