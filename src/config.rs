@@ -231,7 +231,7 @@ impl Default for PerceptionParams {
     fn default() -> Self {
         Self {
             range_limit_m: 100.0,
-            range_margin_m: 10.0,
+            range_margin_m: 12.0,
             desired_radius_m: 70.0,
         }
     }
@@ -242,10 +242,10 @@ impl Default for MpcParams {
         Self {
             horizon: 20,
             dt_s: 0.0625,
-            q_s: [1.0, 8.0],
+            q_s: [1.0, 12.0],
             q_s_g: [1.0, 1.0],
             q_u: 1.0e4,
-            beta_1: 1.0e5,
+            beta_1: 3.0e5,
             beta_2: 1.0e2,
             beta_g: 1.0e2,
             a_2: 1.0e2,

@@ -115,3 +115,56 @@ fn static_target_settles_near_the_desired_radius() {
     let summary = sim::metrics::summarize(&run);
     assert!(summary.frac_target_in_image > 0.99, "{summary:?}");
 }
+
+/// Run a claim at the defaults and seed 1, print its figures, assert it.
+#[track_caller]
+fn assert_claim(claim: keepsight::sim::claims::Claim) {
+    let o = keepsight::sim::claims::evaluate(claim, &keepsight::sim::claims::Variant::default(), 1).unwrap();
+    eprintln!("{}: {}", claim.label(), o.detail);
+    assert_eq!(o.summaries.len(), claim.methods().len());
+    assert!(o.holds, "{}: {}", claim.label(), o.detail);
+}
+
+/// Issue 3, 4.1: proposed max R <= R_M while LSM's > R_M; RMSE(s2) lower.
+#[test]
+fn claim_4_1_proposed_stays_in_range_where_lsm_does_not() {
+    assert_claim(keepsight::sim::claims::Claim::S41);
+}
+
+/// Issue 3, 4.2: the proposed longest excursion is shorter than P_1,soft's.
+#[test]
+fn claim_4_2_switching_returns_sooner_than_p1soft() {
+    assert_claim(keepsight::sim::claims::Claim::S42);
+}
+
+/// Issue 3, 4.3: proposed max R below LSM's and at most 105 m; PBVS's max R
+/// is reported beside it (printed).
+#[test]
+fn claim_4_3_complex_motion_max_range() {
+    assert_claim(keepsight::sim::claims::Claim::S43);
+}
+
+/// Issue 3, 5.4: the circle never exceeds R_M.
+#[test]
+fn claim_5_4_circle_stays_in_range() {
+    assert_claim(keepsight::sim::claims::Claim::S54Circle);
+}
+
+/// Issue 3, 5.4: after the sharp turn the target is back inside within 6 s.
+#[test]
+fn claim_5_4_sharp_turn_recovers_within_6_s() {
+    assert_claim(keepsight::sim::claims::Claim::S54Sharp);
+}
+
+/// The excursion metric and the claim checks can fail: a target far faster
+/// than the UAV can follow leaves the range for good.
+#[test]
+fn claims_fail_when_the_target_outruns_the_uav() {
+    let v = keepsight::sim::claims::Variant {
+        speed_factor: Some(2.5),
+        ..Default::default()
+    };
+    let o = keepsight::sim::claims::evaluate(keepsight::sim::claims::Claim::S54Circle, &v, 1).unwrap();
+    assert!(!o.holds, "{}", o.detail);
+    assert!(o.summaries[0].max_range_m > 100.0);
+}
