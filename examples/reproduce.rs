@@ -10,7 +10,13 @@ use keepsight::config::SwitchReading;
 use keepsight::sim::claims::{Claim, Outcome, Variant, evaluate};
 
 fn mark(o: &Outcome) -> &'static str {
-    if o.holds { "holds" } else { "FAILS" }
+    if o.detail.starts_with("vacuous") {
+        "n/a"
+    } else if o.holds {
+        "holds"
+    } else {
+        "FAILS"
+    }
 }
 
 fn claims() {

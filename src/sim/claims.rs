@@ -17,7 +17,8 @@ use crate::sim::scenario::{Scenario, ScenarioError};
 pub enum Claim {
     /// 4.1: the proposed max R <= R_M while LSM's > R_M; RMSE(s2) proposed < LSM.
     S41,
-    /// 4.2: the proposed longest excursion beyond R_M is shorter than `P_1,soft`'s.
+    /// 4.2: the proposed longest excursion beyond R_M is shorter than `P_1,soft`'s
+    /// (vacuously true, and said so, when neither leaves the range).
     S42,
     /// 4.3: the proposed max R is below LSM's and at most 105 m.
     S43,
@@ -151,6 +152,13 @@ pub fn evaluate(claim: Claim, variant: &Variant, seed: u64) -> Result<Outcome, S
             format!(
                 "max R {:.1} vs LSM {:.1} m; RMSE(s2) {:.1} vs {:.1} px",
                 p.max_range_m, l.max_range_m, p.rmse_s2_px, l.rmse_s2_px
+            ),
+        ),
+        (Claim::S42, Some(p), Some(q)) if p.excursions == 0 && q.excursions == 0 => (
+            true,
+            format!(
+                "vacuous: neither leaves the range; RMSE(s2) {:.1} vs {:.1} px",
+                p.rmse_s2_px, q.rmse_s2_px
             ),
         ),
         (Claim::S42, Some(p), Some(q)) => (
