@@ -2,7 +2,8 @@
 //! on a smooth trajectory of the prediction model with a slow drift that
 //! stands in for target motion. Before the criterion groups it prints the
 //! median, 99th percentile and worst solve time of the MPC over 2000 steps,
-//! and the outcomes met.
+//! and the outcomes met. It also times one smoothed cost-and-gradient
+//! evaluation (the adjoint of `controller::costs`) per cost.
 //!
 //! `cargo bench --features nlopt --bench step` (release figures) or
 //! `cargo bench --profile dev --features nlopt --bench step` (the test
@@ -12,6 +13,7 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group};
 use keepsight::config::Params;
+use keepsight::controller::costs::{CostKind, CostParams, Problem, Workspace, smooth_cost_gradient};
 use keepsight::controller::{self, Method, Observation};
 use keepsight::geometry::{self, Attitude, Pixel};
 use keepsight::model::ModelParams;
@@ -101,7 +103,32 @@ fn bench_step(cr: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench_step);
+fn bench_gradient(cr: &mut Criterion) {
+    let p = Params::default();
+    let model = ModelParams {
+        focal_px: p.camera.focal_px,
+        alpha: p.alpha(),
+        altitude: p.uav.altitude_m,
+        airspeed: p.uav.airspeed_mps,
+    };
+    let c = CostParams::from_params(&p);
+    let mut ws = Workspace::new(p.mpc.horizon);
+    let u: Vec<f64> = (0..p.mpc.horizon).map(|i| -0.2 - 0.01 * i as f64).collect();
+    let mut g = vec![0.0; p.mpc.horizon];
+    for kind in [CostKind::J1, CostKind::J2, CostKind::Jg] {
+        let pb = Problem {
+            model,
+            start: Pixel::new(150.0, -90.0),
+            previous: -0.2,
+            kind,
+        };
+        cr.bench_function(&format!("cost_gradient/{kind:?}"), |b| {
+            b.iter(|| black_box(smooth_cost_gradient(&pb, &c, black_box(&u), &mut ws, &mut g)))
+        });
+    }
+}
+
+criterion_group!(benches, bench_gradient, bench_step);
 
 fn main() {
     report_percentiles();

@@ -39,7 +39,13 @@
 //! terms of weight `w_k` (the test `smoothing_gap_is_bounded` checks it at
 //! random points); at the defaults that is 1e5 * 0.1 per predicted stage
 //! with the target beyond `R_M - dR`, and about 1.8e3 for a contraction
-//! term, both small against the stage costs of a state that activates them.
+//! term. Measured on 50 random states and sequences per cost (that test,
+//! `--nocapture`): the largest gap is 2.0e5 (6.3 % of the cost) for
+//! `J_1,soft`, where many predicted stages sit beyond `R_M - dR`, and
+//! 3.5e3 and 1.8e3 (0.05 %) for `J_2,soft` and `J_g,soft`. The gap of
+//! `J_1,soft` is a constant per active stage, so it barely moves the
+//! minimiser; it shrinks linearly with `mpc.hinge_smoothing`, at the price
+//! of a stiffer gradient (Lipschitz constant `beta_1 / mu`) for PANOC.
 //!
 //! Both forms also saturate each predicted pixel at [`PIXEL_LIMIT`] times
 //! `f` so that a line search that evaluates a huge yaw rate never overflows;
@@ -441,7 +447,7 @@ pub fn smooth_cost_gradient(pb: &Problem, c: &CostParams, u: &[f64], ws: &mut Wo
             lam[1] = 0.0;
         }
         // s(i) = s(i-1) + dt rate(s(i-1), u(i-1)).
-        let b = pb.model.rate_jacobian(states[i - 1], u[i - 1]).du;
+        let b = pb.model.yaw_column(states[i - 1]);
         grad[i - 1] += c.dt * (b[0] * lam[0] + b[1] * lam[1]);
     }
     total
@@ -523,6 +529,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         let mut ws = Workspace::new(20);
         for kind in [CostKind::J1, CostKind::J2, CostKind::Jg] {
+            let (mut worst_rel, mut worst_abs) = (0.0_f64, 0.0_f64);
             for _ in 0..50 {
                 let start = Pixel::new(rng.random_range(-600.0..600.0), rng.random_range(-300.0..340.0));
                 let (pb, c) = problem(kind, start, 0.0);
@@ -551,7 +558,10 @@ mod tests {
                     (exact - smooth).abs() <= bound + 1e-9 * exact.abs(),
                     "{kind:?}: exact {exact} smooth {smooth} bound {bound}"
                 );
+                worst_rel = worst_rel.max((exact - smooth).abs() / exact.abs().max(1.0));
+                worst_abs = worst_abs.max((exact - smooth).abs());
             }
+            println!("{kind:?}: largest gap |exact - smooth| {worst_abs:.3e}, relative {worst_rel:.3e}");
         }
     }
 

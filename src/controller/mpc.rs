@@ -171,10 +171,7 @@ impl Controller for Mpc {
             ideal_pixel: Some(s2),
             perception: Some(perception),
             n1,
-            solve: SolveStatus {
-                time_us: started.elapsed().as_secs_f64() * 1e6,
-                ..solve
-            },
+            solve,
         })
     }
 
