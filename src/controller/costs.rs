@@ -6,6 +6,11 @@
 //! exact: a hand-written adjoint, a backward pass through the Euler steps
 //! with [`ModelParams::rate_jacobian`].
 //!
+//! `J_g,soft` and `J_2,soft` follow Eqs. 33, 36 and 38 as printed: their
+//! stage cost is `|s3|^2_Qs,g + |du|^2_Qu` with `s_d = 0` (so they pull the
+//! range down) and no `beta_1 max(g2, 0)` term, which only `J_1,soft`
+//! carries (Eq. 28).
+//!
 //! This module owns the arithmetic of the costs only: it knows nothing of
 //! the solver, the switching counter or the vehicle, and it never allocates
 //! per evaluation (the predicted states live in a [`Workspace`]).

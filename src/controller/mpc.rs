@@ -62,8 +62,8 @@ impl Mpc {
         }
     }
 
-    /// The warm start the next solve will start from, rad/s (empty meaning
-    /// is given by [`Mpc::has_warm_start`]).
+    /// The warm start the next solve will start from, rad/s (`N_p`
+    /// elements; meaningful only when [`Mpc::has_warm_start`] holds).
     pub fn warm_start(&self) -> &[f64] {
         &self.warm
     }

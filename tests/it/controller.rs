@@ -397,3 +397,37 @@ fn warm_starts_take_fewer_iterations_than_cold_starts() {
     println!("mean inner iterations over steps 2..40: warm {w:.1}, cold {co:.1}");
     assert!(w < co, "warm {w} vs cold {co}");
 }
+
+#[test]
+fn the_cost_follows_the_configured_reading_of_eq_40() {
+    let mut p = Params::default();
+    let ueq = -p.uav.airspeed_mps / p.perception.desired_radius_m;
+    // Inside the range at the first frame: n1 starts at n_max (Eq. 43).
+    let inside = ideal_obs(&p, Pixel::default(), 0.0);
+    // Far above the centre: beyond R_M.
+    let outside = ideal_obs(&p, Pixel::new(0.0, -200.0), 0.0);
+    let g1 = controller::perceive(&outside, &p).unwrap().1.g1;
+    assert!(g1 > 0.0, "the outside frame must be outside, g1 = {g1}");
+    let mode_of = |p: &Params, obs: &Observation, method: Method| {
+        let mut c = controller::build(method, p);
+        c.prime(ueq);
+        let s = c.step(obs).unwrap();
+        (s.mode, s.n1)
+    };
+    assert_eq!(mode_of(&p, &inside, Method::Proposed), (Mode::J1, Some(p.mpc.n_max)));
+    assert_eq!(mode_of(&p, &outside, Method::Proposed), (Mode::Jg, Some(0)));
+    assert_eq!(mode_of(&p, &inside, Method::P1soft), (Mode::P1Soft, None));
+    assert_eq!(mode_of(&p, &outside, Method::P1soft), (Mode::P1Soft, None));
+    p.mpc.switching = SwitchReading::Literal;
+    assert_eq!(mode_of(&p, &inside, Method::Proposed), (Mode::Jg, Some(p.mpc.n_max)));
+    assert_eq!(mode_of(&p, &outside, Method::Proposed), (Mode::J1, Some(0)));
+    // Back inside after one frame outside: J_2 in both readings.
+    for reading in [SwitchReading::Default, SwitchReading::Literal] {
+        p.mpc.switching = reading;
+        let mut c = controller::build(Method::Proposed, &p);
+        c.prime(ueq);
+        c.step(&outside).unwrap();
+        let back = c.step(&inside).unwrap();
+        assert_eq!((back.mode, back.n1), (Mode::J2, Some(1)), "{reading:?}");
+    }
+}
