@@ -186,16 +186,62 @@ pub fn hinge(x: f64, mu: f64) -> (f64, f64) {
     }
 }
 
+/// Eq. 8 with the trigonometry of `alpha` computed once per evaluation
+/// (the same arithmetic as [`ModelParams::rate`] and
+/// [`ModelParams::rate_jacobian`], which recompute `sin`/`cos` per call).
+#[derive(Debug, Clone, Copy)]
+struct Kin {
+    f: f64,
+    sa: f64,
+    ca: f64,
+    h: f64,
+    v: f64,
+}
+
+impl Kin {
+    fn new(m: &ModelParams) -> Self {
+        let (sa, ca) = m.alpha.sin_cos();
+        Self {
+            f: m.focal_px,
+            sa,
+            ca,
+            h: m.altitude,
+            v: m.airspeed,
+        }
+    }
+
+    fn yaw_column(&self, s: Pixel) -> [f64; 2] {
+        [
+            (self.f * self.f + s.u * s.u) / self.f * self.ca - s.v * self.sa,
+            s.u * s.v / self.f * self.ca + s.u * self.sa,
+        ]
+    }
+
+    fn rate(&self, s: Pixel, u_psi: f64) -> [f64; 2] {
+        let j = self.yaw_column(s);
+        let drift = (s.v * self.ca + self.f * self.sa) / self.h * self.v;
+        [j[0] * u_psi + drift, j[1] * u_psi]
+    }
+
+    fn state_jacobian(&self, s: Pixel, u_psi: f64) -> [[f64; 2]; 2] {
+        let (f, sa, ca) = (self.f, self.sa, self.ca);
+        [
+            [2.0 * s.u / f * ca * u_psi, -sa * u_psi + self.v * ca / self.h],
+            [(s.v / f * ca + sa) * u_psi, s.u / f * ca * u_psi],
+        ]
+    }
+}
+
 /// Forward Euler prediction (Eq. 10 with Eq. 8): `out[0] = start`,
 /// `out[i+1] = out[i] + dt * rate(out[i], u[i])`, each axis saturated at
 /// `PIXEL_LIMIT * f`. `out` must hold `u.len() + 1` pixels.
 pub fn predict(model: &ModelParams, start: Pixel, u: &[f64], dt: f64, out: &mut [Pixel]) {
     let mut flags = [[false; 2]; 1];
-    predict_inner(model, start, u, dt, out, &mut flags, false);
+    predict_inner(&Kin::new(model), start, u, dt, out, &mut flags, false);
 }
 
 fn predict_inner(
-    model: &ModelParams,
+    model: &Kin,
     start: Pixel,
     u: &[f64],
     dt: f64,
@@ -203,7 +249,7 @@ fn predict_inner(
     clamped: &mut [[bool; 2]],
     record: bool,
 ) {
-    let lim = PIXEL_LIMIT * model.focal_px;
+    let lim = PIXEL_LIMIT * model.f;
     if let Some(first) = out.first_mut() {
         *first = start;
     }
@@ -227,9 +273,8 @@ fn predict_inner(
 /// du3/dv2], [dv3/du2, dv3/dv2]]`), pixels. With `smooth`, the denominator
 /// is floored softly at `d0 = 0.1 f sin(alpha)`; without, `None` at or
 /// above the horizon.
-fn horizontal(s: Pixel, model: &ModelParams, smooth: bool) -> Option<(Pixel, [[f64; 2]; 2])> {
-    let f = model.focal_px;
-    let (sa, ca) = model.alpha.sin_cos();
+fn horizontal(s: Pixel, k: &Kin, smooth: bool) -> Option<(Pixel, [[f64; 2]; 2])> {
+    let (f, sa, ca) = (k.f, k.sa, k.ca);
     let raw = s.v * ca + f * sa;
     let (den, dden) = if smooth {
         let d0 = 0.1 * f * sa;
@@ -281,14 +326,14 @@ fn pos(x: f64, mu: f64, smooth: bool) -> (f64, f64) {
 
 /// The per-stage cost at a predicted state and its gradient with respect
 /// to that state. `None` (exact form only) when `s3` is undefined.
-fn stage(s: Pixel, pb: &Problem, c: &CostParams, smooth: bool) -> Option<(f64, [f64; 2])> {
+fn stage(s: Pixel, pb: &Problem, k: &Kin, c: &CostParams, smooth: bool) -> Option<(f64, [f64; 2])> {
     let m = &pb.model;
     match pb.kind {
         CostKind::J1 => {
             let mut val = c.q_s[0] * s.u * s.u + c.q_s[1] * s.v * s.v;
             let mut g = [2.0 * c.q_s[0] * s.u, 2.0 * c.q_s[1] * s.v];
             if c.beta_1 > 0.0 {
-                let (s3, j) = horizontal(s, m, smooth)?;
+                let (s3, j) = horizontal(s, k, smooth)?;
                 let f2 = m.focal_px * m.focal_px;
                 let h2 = m.altitude * m.altitude;
                 let rm = c.range_limit_m - c.range_margin_m;
@@ -306,7 +351,7 @@ fn stage(s: Pixel, pb: &Problem, c: &CostParams, smooth: bool) -> Option<(f64, [
             Some((val, g))
         }
         CostKind::J2 | CostKind::Jg => {
-            let (s3, j) = horizontal(s, m, smooth)?;
+            let (s3, j) = horizontal(s, k, smooth)?;
             let val = c.q_s_g[0] * s3.u * s3.u + c.q_s_g[1] * s3.v * s3.v;
             let d = [2.0 * c.q_s_g[0] * s3.u, 2.0 * c.q_s_g[1] * s3.v];
             Some((val, [d[0] * j[0][0] + d[1] * j[1][0], d[0] * j[0][1] + d[1] * j[1][1]]))
@@ -316,7 +361,7 @@ fn stage(s: Pixel, pb: &Problem, c: &CostParams, smooth: bool) -> Option<(f64, [
 
 /// The contraction term on `s(1|k)` against `s(0|k)` (Eqs. 24, 35, 37) and
 /// its gradient with respect to `s(1|k)`.
-fn contraction(s1: Pixel, s0: Pixel, pb: &Problem, c: &CostParams, smooth: bool) -> Option<(f64, [f64; 2])> {
+fn contraction(s1: Pixel, s0: Pixel, pb: &Problem, k: &Kin, c: &CostParams, smooth: bool) -> Option<(f64, [f64; 2])> {
     let m = &pb.model;
     let mu = c.hinge_smoothing * m.focal_px;
     match pb.kind {
@@ -328,8 +373,8 @@ fn contraction(s1: Pixel, s0: Pixel, pb: &Problem, c: &CostParams, smooth: bool)
             Some((c.beta_2 * hv, [k * dn[0], k * dn[1]]))
         }
         CostKind::Jg => {
-            let (a, j) = horizontal(s1, m, smooth)?;
-            let (b, _) = horizontal(s0, m, smooth)?;
+            let (a, j) = horizontal(s1, k, smooth)?;
+            let (b, _) = horizontal(s0, k, smooth)?;
             let (n1, dn) = norm2(a.u, a.v, smooth);
             let (n0, _) = norm2(b.u, b.v, smooth);
             let (hv, hd) = pos(n1 - c.delta * n0, mu, smooth);
@@ -341,8 +386,8 @@ fn contraction(s1: Pixel, s0: Pixel, pb: &Problem, c: &CostParams, smooth: bool)
             ))
         }
         CostKind::J2 => {
-            let (a, j) = horizontal(s1, m, smooth)?;
-            let (b, _) = horizontal(s0, m, smooth)?;
+            let (a, j) = horizontal(s1, k, smooth)?;
+            let (b, _) = horizontal(s0, k, smooth)?;
             let abs = |x: f64| norm2(x, 0.0, smooth);
             let (nu1, du) = abs(a.u);
             let (nv1, dv) = abs(a.v);
@@ -372,16 +417,17 @@ fn cost_inner(pb: &Problem, c: &CostParams, u: &[f64], ws: &mut Workspace, smoot
     let n = u.len();
     ws.ensure(n);
     let Workspace { states, clamped } = ws;
-    predict_inner(&pb.model, pb.start, u, c.dt, states, clamped, false);
+    let kin = Kin::new(&pb.model);
+    predict_inner(&kin, pb.start, u, c.dt, states, clamped, false);
     let mut total = input_cost(u, pb.previous, c.q_u);
     for s in states.iter().skip(1) {
-        match stage(*s, pb, c, smooth) {
+        match stage(*s, pb, &kin, c, smooth) {
             Some((v, _)) => total += v,
             None => return f64::INFINITY,
         }
     }
     if let Some(s1) = states.get(1) {
-        match contraction(*s1, pb.start, pb, c, smooth) {
+        match contraction(*s1, pb.start, pb, &kin, c, smooth) {
             Some((v, _)) => total += v,
             None => return f64::INFINITY,
         }
@@ -411,7 +457,8 @@ pub fn smooth_cost_gradient(pb: &Problem, c: &CostParams, u: &[f64], ws: &mut Wo
     let n = u.len().min(grad.len());
     ws.ensure(u.len());
     let Workspace { states, clamped } = ws;
-    predict_inner(&pb.model, pb.start, u, c.dt, states, clamped, true);
+    let kin = Kin::new(&pb.model);
+    predict_inner(&kin, pb.start, u, c.dt, states, clamped, true);
     // Input-change terms.
     let mut total = input_cost(u, pb.previous, c.q_u);
     for i in 0..n {
@@ -426,10 +473,10 @@ pub fn smooth_cost_gradient(pb: &Problem, c: &CostParams, u: &[f64], ws: &mut Wo
     let mut lam = [0.0_f64; 2];
     for i in (1..=n).rev() {
         let s = states[i];
-        let (v, mut g) = stage(s, pb, c, true).unwrap_or((f64::INFINITY, [0.0; 2]));
+        let (v, mut g) = stage(s, pb, &kin, c, true).unwrap_or((f64::INFINITY, [0.0; 2]));
         total += v;
         if i == 1 {
-            let (cv, cg) = contraction(s, pb.start, pb, c, true).unwrap_or((f64::INFINITY, [0.0; 2]));
+            let (cv, cg) = contraction(s, pb.start, pb, &kin, c, true).unwrap_or((f64::INFINITY, [0.0; 2]));
             total += cv;
             g[0] += cg[0];
             g[1] += cg[1];
@@ -437,10 +484,10 @@ pub fn smooth_cost_gradient(pb: &Problem, c: &CostParams, u: &[f64], ws: &mut Wo
         // lambda(i) = dL/ds(i) + (I + dt A(i))^T lambda(i+1), then zeroed on
         // saturated axes (the saturation's derivative is 0 there).
         if i < n {
-            let a = pb.model.rate_jacobian(s, u[i]);
+            let a = kin.state_jacobian(s, u[i]);
             let next = lam;
-            lam[0] = g[0] + next[0] + c.dt * (a.ds[0][0] * next[0] + a.ds[1][0] * next[1]);
-            lam[1] = g[1] + next[1] + c.dt * (a.ds[0][1] * next[0] + a.ds[1][1] * next[1]);
+            lam[0] = g[0] + next[0] + c.dt * (a[0][0] * next[0] + a[1][0] * next[1]);
+            lam[1] = g[1] + next[1] + c.dt * (a[0][1] * next[0] + a[1][1] * next[1]);
         } else {
             lam = g;
         }
@@ -452,7 +499,7 @@ pub fn smooth_cost_gradient(pb: &Problem, c: &CostParams, u: &[f64], ws: &mut Wo
             lam[1] = 0.0;
         }
         // s(i) = s(i-1) + dt rate(s(i-1), u(i-1)).
-        let b = pb.model.yaw_column(states[i - 1]);
+        let b = kin.yaw_column(states[i - 1]);
         grad[i - 1] += c.dt * (b[0] * lam[0] + b[1] * lam[1]);
     }
     total
@@ -480,6 +527,23 @@ mod tests {
             },
             CostParams::from_params(&p),
         )
+    }
+
+    #[test]
+    fn cached_trigonometry_matches_the_model() {
+        let (pb, _) = problem(CostKind::J1, Pixel::default(), 0.0);
+        let k = Kin::new(&pb.model);
+        for &(s, w) in &[(Pixel::new(120.0, -80.0), -0.3), (Pixel::new(-400.0, 250.0), 0.45)] {
+            let (a, b) = (k.rate(s, w), pb.model.rate(s, w));
+            let (ja, jb) = (k.state_jacobian(s, w), pb.model.rate_jacobian(s, w));
+            for i in 0..2 {
+                assert!((a[i] - b[i]).abs() <= 1e-12 * b[i].abs().max(1.0));
+                assert!((k.yaw_column(s)[i] - jb.du[i]).abs() <= 1e-12 * jb.du[i].abs().max(1.0));
+                for (x, y) in ja[i].iter().zip(jb.ds[i]) {
+                    assert!((x - y).abs() <= 1e-12 * y.abs().max(1.0));
+                }
+            }
+        }
     }
 
     #[test]
