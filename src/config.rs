@@ -262,7 +262,7 @@ impl Default for SolverParams {
         Self {
             tolerance: 1e-4,
             max_iterations: 200,
-            deadline_us: 5_000,
+            deadline_us: 20_000,
             lbfgs_memory: 10,
         }
     }
