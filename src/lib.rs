@@ -4,10 +4,14 @@
 //! The pure core ([`geometry`], [`model`], [`controller`], [`config`]) knows
 //! nothing of the network; the edges depend on it, never the reverse.
 
+pub mod bus;
 pub mod cli;
 pub mod config;
 pub mod controller;
+pub mod dashboard;
 pub mod geometry;
 pub mod model;
+pub mod record;
 pub mod shutdown;
+pub mod sim;
 pub mod telemetry;

@@ -1,7 +1,10 @@
 //! keepsight's integration tests: one binary, so the heavy dependencies are
 //! linked once. Shared fixtures live in `util`.
 
+mod bus;
 mod conformance;
 mod controller;
+mod dashboard;
 mod layering;
+mod sim;
 mod util;
