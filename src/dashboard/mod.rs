@@ -3,7 +3,7 @@
 //! It owns the HTTP API (`/api/fleet`, `/api/uav/{id}/history`, the live SSE
 //! stream `/api/live`, the operator actions and, in replay mode,
 //! `/api/replay/*`), the operator-token check and the embedded web assets.
-//! It reads [`Fleet`](crate::telemetry::Fleet) and sends
+//! It reads [`Fleet`] and sends
 //! [`OperatorRequest`]s to the station; it never touches the controller or
 //! Zenoh, and it never validates parameters beyond finiteness and sign (the
 //! station owns that and answers with an error naming the field).

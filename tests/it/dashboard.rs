@@ -1125,3 +1125,37 @@ async fn browser_shows_the_demo() {
     .await;
     terminate(&mut demo, "keepsight demo");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_replay_seek_tells_live_clients_to_reload() {
+    let (state, handle) = dashboard::replay::replay_state(recorded_session(), 1.0, true, &loopback(None));
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (stop_tx, stop_rx) = oneshot::channel::<()>();
+    let server = tokio::spawn(dashboard::serve_listener(listener, state, async move {
+        let _ = stop_rx.await;
+    }));
+    let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
+    stream
+        .write_all(b"GET /api/live HTTP/1.1\r\nHost: localhost\r\n\r\n")
+        .await
+        .unwrap();
+    let first = read_until(&mut stream, Duration::from_secs(5), |t| t.contains("\"generation\":0")).await;
+    assert!(first.contains("event: snapshot"), "{first}");
+    handle.seek(5.0);
+    let next = read_until(&mut stream, Duration::from_secs(5), |t| t.contains("\"generation\":1")).await;
+    assert!(
+        next.contains("\"generation\":1"),
+        "no new snapshot after a seek: {next}"
+    );
+    // The new snapshot carries the fleet as of t = 5 s.
+    assert!(next.contains("\"frames\":101"), "{next}");
+    // Playing on from there streams batches from the new fleet.
+    handle.play(Some(8.0));
+    let driver = tokio::spawn(handle.clone().run(tokio::time::sleep(Duration::from_secs(1))));
+    let more = read_until(&mut stream, Duration::from_secs(5), |t| t.contains("event: batch")).await;
+    assert!(more.contains("\"kind\":\"sample\""), "{more}");
+    driver.await.unwrap();
+    stop_tx.send(()).unwrap();
+    assert!(tokio::time::timeout(Duration::from_secs(10), server).await.is_ok());
+}
