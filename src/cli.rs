@@ -18,6 +18,10 @@ pub struct Cli {
 pub enum Command {
     /// Print the default controller parameters as TOML.
     Params,
+    /// Run one closed-loop simulation: CSV time series, summary.json, figures.
+    Sim(crate::sim::cli::SimArgs),
+    /// Run the methods the paper compares on a scenario (or all of them).
+    Compare(crate::sim::cli::CompareArgs),
     /// Serve a recorded session on the dashboard, with play, pause and seek.
     Replay(crate::dashboard::replay::ReplayArgs),
 }
@@ -33,6 +37,8 @@ pub fn run() -> Result<()> {
             println!("{}", toml::to_string_pretty(&crate::config::Params::default())?);
             Ok(())
         }
+        Command::Sim(args) => crate::sim::cli::sim(&args),
+        Command::Compare(args) => crate::sim::cli::compare(&args),
         Command::Replay(args) => crate::dashboard::replay::run(&args),
     }
 }

@@ -1,0 +1,117 @@
+//! The closed-loop simulator (issue 3): shipped scenarios load, bad ones name
+//! the field, runs are deterministic, and the paper's claims.
+
+use crate::util::root;
+use keepsight::controller::Method;
+use keepsight::sim::{self, Scenario, scenario};
+
+#[test]
+fn every_shipped_scenario_loads() {
+    let names = scenario::shipped_names();
+    for want in [
+        "paper-4.1",
+        "paper-4.2",
+        "paper-4.3",
+        "paper-5.4-circle",
+        "paper-5.4-sharp-turn",
+        "static",
+        "fast-11",
+    ] {
+        assert!(names.iter().any(|n| n == want), "missing scenario {want}: {names:?}");
+    }
+    for name in &names {
+        let s = Scenario::load(name).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(s.name(), name);
+        assert!(s.duration_s() > 0.0);
+        assert_eq!(s.spec().uav.position_m, [-85.0, 0.0], "{name}");
+        assert_eq!(s.spec().target.position_m, [0.0, 0.0], "{name}");
+    }
+}
+
+#[test]
+fn bad_scenario_fixture_names_the_field() {
+    let path = root().join("tests/data/bad-scenario.toml");
+    let e = Scenario::load(path.to_str().unwrap()).unwrap_err();
+    assert!(e.to_string().contains("target.segments[1].duration_s"), "{e}");
+    let e = Scenario::load("no-such-scenario").unwrap_err();
+    assert!(e.to_string().contains("no-such-scenario"), "{e}");
+}
+
+#[test]
+fn runs_are_deterministic_per_seed() {
+    let s = Scenario::load("paper-5.4-sharp-turn").unwrap();
+    let a = sim::metrics::summarize(&sim::run(&s, Method::Lsm, 11));
+    let b = sim::metrics::summarize(&sim::run(&s, Method::Lsm, 11));
+    assert_eq!(a.max_range_m, b.max_range_m);
+    assert_eq!(a.rmse_s2_px, b.rmse_s2_px);
+    assert_eq!(a.excursion_list, b.excursion_list);
+    let c = sim::metrics::summarize(&sim::run(&s, Method::Lsm, 12));
+    assert_ne!(a.rmse_s2_measured_px, c.rmse_s2_measured_px);
+}
+
+#[test]
+fn sim_command_writes_series_summary_and_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = keepsight::sim::cli::SimArgs {
+        scenario: "static".to_owned(),
+        method: Method::Lsm,
+        seed: 3,
+        out: Some(dir.path().to_path_buf()),
+        json: true,
+        switching: None,
+        no_figures: false,
+    };
+    keepsight::sim::cli::sim(&args).unwrap();
+    let csv = std::fs::read_to_string(dir.path().join("timeseries.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next().unwrap(), keepsight::sim::cli::CSV_HEADER);
+    let rows: Vec<&str> = lines.collect();
+    // 120 s at 16 Hz.
+    assert!((1915..=1921).contains(&rows.len()), "{} rows", rows.len());
+    let cols = keepsight::sim::cli::CSV_HEADER.split(',').count();
+    assert!(rows.iter().all(|r| r.split(',').count() == cols));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap()).unwrap();
+    for key in [
+        "scenario",
+        "method",
+        "duration_s",
+        "rmse_s2_px",
+        "max_range_m",
+        "range_limit_m",
+        "frac_outside",
+        "excursions",
+        "longest_excursion_s",
+        "mean_excursion_s",
+        "frac_target_in_image",
+        "solve_us_p50",
+        "solve_us_p99",
+        "solve_us_max",
+    ] {
+        assert!(summary.get(key).is_some(), "summary lacks {key}");
+    }
+    assert_eq!(summary["scenario"], "static");
+    assert_eq!(summary["method"], "lsm");
+    for fig in ["trajectory", "range", "yaw_rate", "pixels", "gimbal", "mode"] {
+        let len = std::fs::metadata(dir.path().join(format!("{fig}.png"))).unwrap().len();
+        assert!(len > 5_000, "{fig}.png is {len} bytes");
+    }
+}
+
+#[test]
+fn static_target_settles_near_the_desired_radius() {
+    let s = Scenario::load("static").unwrap();
+    let run = sim::run(&s, Method::Lsm, 1);
+    let rd = s.params().perception.desired_radius_m;
+    let late: Vec<f64> = run
+        .records
+        .iter()
+        .filter(|r| r.t > 80.0)
+        .map(|r| r.truth.range_m)
+        .collect();
+    let mean = late.iter().sum::<f64>() / late.len() as f64;
+    // Sensor and calibration errors bias the circle a little: within 15%.
+    assert!((mean - rd).abs() < 0.15 * rd, "mean range {mean} vs R_d {rd}");
+    let summary = sim::metrics::summarize(&run);
+    assert!(summary.frac_target_in_image > 0.99, "{summary:?}");
+}
