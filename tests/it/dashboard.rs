@@ -960,6 +960,24 @@ async fn browser_shows_a_fed_fleet() {
         wait_js(&client, "!document.getElementById('target-velocity').hidden && document.getElementById('target-velocity').textContent.includes('east 3.00')", Duration::from_secs(5)).await;
         let shot = artifacts().join("dashboard-fed-stale.png");
         std::fs::write(shot, client.screenshot().await.unwrap()).unwrap();
+        // A laptop screen: all ten rows visible without scrolling, no column cut off.
+        client.set_window_size(1366, 768).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        std::fs::write(artifacts().join("dashboard-laptop.png"), client.screenshot().await.unwrap()).unwrap();
+        let layout = client
+            .execute(
+                "const rows = Array.from(document.querySelectorAll('#fleet tbody tr')); \
+                 const panel = document.getElementById('fleet-panel'); \
+                 return {rows: rows.length, bottom: Math.max(...rows.map(r => r.getBoundingClientRect().bottom)), \
+                   height: window.innerHeight, scroll: panel.scrollWidth, width: panel.clientWidth};",
+                vec![],
+            )
+            .await
+            .unwrap();
+        let n = |k: &str| layout[k].as_f64().unwrap();
+        assert_eq!(n("rows"), 10.0, "{layout}");
+        assert!(n("bottom") <= n("height"), "rows below the fold on a laptop: {layout}");
+        assert!(n("scroll") <= n("width") + 1.0, "the fleet table is cut off on a laptop: {layout}");
     })
     .await;
     assert_eq!(

@@ -124,6 +124,7 @@
     });
     es.addEventListener('batch', (ev) => {
       const batch = JSON.parse(ev.data);
+      if (batch.dropped > 0 && S.selected) loadHistory(S.selected); // this reader fell behind
       for (const e of batch.events) {
         if (e.kind === 'sample') pushSample(e.id, e.sample);
         else if (e.kind === 'vehicle') {
@@ -148,7 +149,7 @@
       if (!tr) {
         tr = document.createElement('tr');
         tr.dataset.id = id;
-        for (const c of ['id', 'state', 'link', 'method', 'mode', 'r', 'rm', 'rd', 'cmd', 'solve', 'rej', 'sw']) {
+        for (const c of ['id', 'state', 'method', 'mode', 'r', 'rm', 'rd', 'cmd', 'solve', 'rej', 'sw']) {
           const td = document.createElement('td'); td.className = c; tr.appendChild(td);
         }
         tr.addEventListener('click', () => select(id));
@@ -162,17 +163,17 @@
       cells[1].innerHTML = '';
       const chip = document.createElement('span'); chip.className = 'chip ' + cls; chip.textContent = label;
       cells[1].appendChild(chip);
-      cells[2].textContent = v.link;
-      cells[3].textContent = v.method || '—';
-      cells[4].textContent = s.mode || '—';
-      cells[5].textContent = fmt(s.range_m, 1);
-      cells[6].textContent = fmt(s.range_limit_m, 0);
-      cells[7].textContent = fmt(s.desired_radius_m, 0);
-      cells[8].textContent = v.last ? fmt(s.yaw_rate * DEG, 1) + ' / ' + fmt(s.pan_rate * DEG, 1) + ' / ' + fmt(s.tilt_rate * DEG, 1) : '—';
-      cells[9].textContent = fmt(s.solve_us, 0);
-      cells[10].textContent = String(v.rejected);
-      cells[10].title = v.last_rejection || '';
-      cells[11].textContent = String(v.mode_switches);
+      cells[1].title = 'link ' + v.link + (v.paused ? ', paused by the operator' : '');
+      cells[2].textContent = v.method || '—';
+      cells[3].textContent = s.mode || '—';
+      cells[4].textContent = fmt(s.range_m, 1);
+      cells[5].textContent = fmt(s.range_limit_m, 0);
+      cells[6].textContent = fmt(s.desired_radius_m, 0);
+      cells[7].textContent = v.last ? fmt(s.yaw_rate * DEG, 1) + ' / ' + fmt(s.pan_rate * DEG, 1) + ' / ' + fmt(s.tilt_rate * DEG, 1) : '—';
+      cells[8].textContent = fmt(s.solve_us, 0);
+      cells[9].textContent = String(v.rejected);
+      cells[9].title = v.last_rejection || '';
+      cells[10].textContent = String(v.mode_switches);
     });
     for (const [id, tr] of rows) if (!S.vehicles.has(id)) tr.remove();
   }
@@ -395,7 +396,7 @@
     $('detail-state').className = 'chip ' + cls;
     $('detail-state').textContent = label;
     const s = v.last || {};
-    $('detail-status').textContent = 'mode ' + (s.mode || '—') + (s.n1 !== null && s.n1 !== undefined ? ' (n1=' + s.n1 + ')' : '') +
+    $('detail-status').textContent = 'link ' + v.link + ' · mode ' + (s.mode || '—') + (s.n1 !== null && s.n1 !== undefined ? ' (n1=' + s.n1 + ')' : '') +
       ' · R ' + fmt(s.range_m, 1) + ' m · R_d ' + fmt(s.desired_radius_m, 0) + ' m · R_M ' + fmt(s.range_limit_m, 0) + ' m' +
       ' · solver ' + (s.solver || '—') + ' ' + fmt(s.solve_us, 0) + ' µs · rejected ' + v.rejected +
       (v.last_rejection ? ' (last: ' + v.last_rejection + ')' : '');
