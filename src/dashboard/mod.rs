@@ -298,7 +298,9 @@ pub async fn serve_listener(
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), DashboardError> {
     let addr = listener.local_addr().map_err(DashboardError::Serve)?;
-    if state.token.is_none() {
+    if state.token.is_none() && state.token_everywhere {
+        tracing::warn!(%addr, "dashboard bound off loopback without an operator token: every request will be refused");
+    } else if state.token.is_none() {
         tracing::info!(%addr, "dashboard listening; no operator token set: operator actions are disabled");
     } else {
         tracing::info!(%addr, token_everywhere = state.token_everywhere, "dashboard listening");

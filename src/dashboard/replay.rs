@@ -370,6 +370,11 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .try_init();
+    anyhow::ensure!(
+        args.speed.is_finite() && args.speed > 0.0,
+        "--speed must be a positive number, got {}",
+        args.speed
+    );
     let entries = crate::record::read_all(&args.file)
         .with_context(|| format!("reading the recording {}", args.file.display()))?;
     anyhow::ensure!(

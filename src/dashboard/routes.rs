@@ -254,7 +254,7 @@ pub async fn set_ranges(
     headers: HeaderMap,
     body: Bytes,
 ) -> Result<Response, ApiError> {
-    auth::operator(&state, &headers, "/api/uav/{id}/ranges", peer.0)?;
+    auth::operator(&state, &headers, &format!("/api/uav/{}/ranges", shown(&id)), peer.0)?;
     check_id(&id)?;
     let ranges: RangesBody = parse_body(&body)?;
     ranges.check()?;
@@ -280,7 +280,7 @@ pub async fn pause(
     peer: Peer,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
-    auth::operator(&state, &headers, "/api/uav/{id}/pause", peer.0)?;
+    auth::operator(&state, &headers, &format!("/api/uav/{}/pause", shown(&id)), peer.0)?;
     check_id(&id)?;
     act(&state, &id, OperatorAction::Pause).await
 }
@@ -295,7 +295,7 @@ pub async fn resume(
     peer: Peer,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
-    auth::operator(&state, &headers, "/api/uav/{id}/resume", peer.0)?;
+    auth::operator(&state, &headers, &format!("/api/uav/{}/resume", shown(&id)), peer.0)?;
     check_id(&id)?;
     act(&state, &id, OperatorAction::Resume).await
 }

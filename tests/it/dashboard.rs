@@ -1177,3 +1177,35 @@ async fn a_replay_seek_tells_live_clients_to_reload() {
     stop_tx.send(()).unwrap();
     assert!(tokio::time::timeout(Duration::from_secs(10), server).await.is_ok());
 }
+
+#[test]
+fn replay_command_refuses_bad_input_with_a_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nothing.jsonl");
+    let torn = dir.path().join("torn.jsonl");
+    std::fs::write(
+        &torn,
+        "{\"schema\":\"keepsight.record/1\",\"session\":\"s\",\"part\":1,\"opened\":0}\nnot json\n{}\n",
+    )
+    .unwrap();
+    let cases: [(Vec<String>, &str); 3] = [
+        (vec![missing.display().to_string()], "nothing.jsonl"),
+        (vec![torn.display().to_string()], "line 2"),
+        (
+            vec![torn.display().to_string(), "--speed".into(), "0".into()],
+            "--speed",
+        ),
+    ];
+    for (args, needle) in cases {
+        let out = Command::new(env!("CARGO_BIN_EXE_keepsight"))
+            .arg("replay")
+            .args(&args)
+            .args(["--http", "127.0.0.1:0"])
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{args:?} was accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}
