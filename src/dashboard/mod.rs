@@ -3,7 +3,7 @@
 //! It owns the HTTP API (`/api/fleet`, `/api/uav/{id}/history`, the live SSE
 //! stream `/api/live`, the operator actions and, in replay mode,
 //! `/api/replay/*`), the operator-token check and the embedded web assets.
-//! It reads [`Fleet`](crate::telemetry::Fleet) and sends
+//! It reads [`Fleet`] and sends
 //! [`OperatorRequest`]s to the station; it never touches the controller or
 //! Zenoh, and it never validates parameters beyond finiteness and sign (the
 //! station owns that and answers with an error naming the field).
@@ -298,7 +298,9 @@ pub async fn serve_listener(
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), DashboardError> {
     let addr = listener.local_addr().map_err(DashboardError::Serve)?;
-    if state.token.is_none() {
+    if state.token.is_none() && state.token_everywhere {
+        tracing::warn!(%addr, "dashboard bound off loopback without an operator token: every request will be refused");
+    } else if state.token.is_none() {
         tracing::info!(%addr, "dashboard listening; no operator token set: operator actions are disabled");
     } else {
         tracing::info!(%addr, token_everywhere = state.token_everywhere, "dashboard listening");

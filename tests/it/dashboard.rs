@@ -960,6 +960,24 @@ async fn browser_shows_a_fed_fleet() {
         wait_js(&client, "!document.getElementById('target-velocity').hidden && document.getElementById('target-velocity').textContent.includes('east 3.00')", Duration::from_secs(5)).await;
         let shot = artifacts().join("dashboard-fed-stale.png");
         std::fs::write(shot, client.screenshot().await.unwrap()).unwrap();
+        // A laptop screen: all ten rows visible without scrolling, no column cut off.
+        client.set_window_size(1366, 768).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        std::fs::write(artifacts().join("dashboard-laptop.png"), client.screenshot().await.unwrap()).unwrap();
+        let layout = client
+            .execute(
+                "const rows = Array.from(document.querySelectorAll('#fleet tbody tr')); \
+                 const panel = document.getElementById('fleet-panel'); \
+                 return {rows: rows.length, bottom: Math.max(...rows.map(r => r.getBoundingClientRect().bottom)), \
+                   height: window.innerHeight, scroll: panel.scrollWidth, width: panel.clientWidth};",
+                vec![],
+            )
+            .await
+            .unwrap();
+        let n = |k: &str| layout[k].as_f64().unwrap();
+        assert_eq!(n("rows"), 10.0, "{layout}");
+        assert!(n("bottom") <= n("height"), "rows below the fold on a laptop: {layout}");
+        assert!(n("scroll") <= n("width") + 1.0, "the fleet table is cut off on a laptop: {layout}");
     })
     .await;
     assert_eq!(
@@ -1124,4 +1142,70 @@ async fn browser_shows_the_demo() {
     })
     .await;
     terminate(&mut demo, "keepsight demo");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_replay_seek_tells_live_clients_to_reload() {
+    let (state, handle) = dashboard::replay::replay_state(recorded_session(), 1.0, true, &loopback(None));
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (stop_tx, stop_rx) = oneshot::channel::<()>();
+    let server = tokio::spawn(dashboard::serve_listener(listener, state, async move {
+        let _ = stop_rx.await;
+    }));
+    let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
+    stream
+        .write_all(b"GET /api/live HTTP/1.1\r\nHost: localhost\r\n\r\n")
+        .await
+        .unwrap();
+    let first = read_until(&mut stream, Duration::from_secs(5), |t| t.contains("\"generation\":0")).await;
+    assert!(first.contains("event: snapshot"), "{first}");
+    handle.seek(5.0);
+    let next = read_until(&mut stream, Duration::from_secs(5), |t| t.contains("\"generation\":1")).await;
+    assert!(
+        next.contains("\"generation\":1"),
+        "no new snapshot after a seek: {next}"
+    );
+    // The new snapshot carries the fleet as of t = 5 s.
+    assert!(next.contains("\"frames\":101"), "{next}");
+    // Playing on from there streams batches from the new fleet.
+    handle.play(Some(8.0));
+    let driver = tokio::spawn(handle.clone().run(tokio::time::sleep(Duration::from_secs(1))));
+    let more = read_until(&mut stream, Duration::from_secs(5), |t| t.contains("event: batch")).await;
+    assert!(more.contains("\"kind\":\"sample\""), "{more}");
+    driver.await.unwrap();
+    stop_tx.send(()).unwrap();
+    assert!(tokio::time::timeout(Duration::from_secs(10), server).await.is_ok());
+}
+
+#[test]
+fn replay_command_refuses_bad_input_with_a_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nothing.jsonl");
+    let torn = dir.path().join("torn.jsonl");
+    std::fs::write(
+        &torn,
+        "{\"schema\":\"keepsight.record/1\",\"session\":\"s\",\"part\":1,\"opened\":0}\nnot json\n{}\n",
+    )
+    .unwrap();
+    let cases: [(Vec<String>, &str); 3] = [
+        (vec![missing.display().to_string()], "nothing.jsonl"),
+        (vec![torn.display().to_string()], "line 2"),
+        (
+            vec![torn.display().to_string(), "--speed".into(), "0".into()],
+            "--speed",
+        ),
+    ];
+    for (args, needle) in cases {
+        let out = Command::new(env!("CARGO_BIN_EXE_keepsight"))
+            .arg("replay")
+            .args(&args)
+            .args(["--http", "127.0.0.1:0"])
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{args:?} was accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
 }
