@@ -168,3 +168,37 @@ fn claims_fail_when_the_target_outruns_the_uav() {
     assert!(!o.holds, "{}", o.detail);
     assert!(o.summaries[0].max_range_m > 100.0);
 }
+
+/// `compare` runs methods in parallel threads: the same results as one at a
+/// time, and the paper's pairing of methods per experiment.
+#[test]
+fn parallel_runs_equal_sequential_ones() {
+    use keepsight::sim::cli::{paper_methods, run_many};
+    assert_eq!(paper_methods("paper-4.1"), vec![Method::Proposed, Method::Lsm]);
+    assert_eq!(paper_methods("paper-4.2"), vec![Method::Proposed, Method::P1soft]);
+    assert_eq!(
+        paper_methods("paper-4.3"),
+        vec![Method::Proposed, Method::Lsm, Method::Pbvs]
+    );
+    assert_eq!(paper_methods("paper-5.4-circle"), vec![Method::Proposed]);
+    let mut spec = Scenario::load("static").unwrap().spec().clone();
+    spec.duration_s = 30.0;
+    let s = Scenario::from_spec(spec).unwrap();
+    let methods = vec![Method::Proposed, Method::Pbvs];
+    let seen = std::sync::atomic::AtomicU64::new(0);
+    let runs = run_many(&[(s.clone(), methods.clone())], 4, &|dt| {
+        seen.fetch_add((dt * 1000.0) as u64, std::sync::atomic::Ordering::Relaxed);
+    });
+    assert_eq!(runs.len(), 2);
+    for ((_, par), m) in runs.iter().zip(&methods) {
+        let seq = sim::run(&s, *m, 4);
+        assert_eq!(par.method, *m);
+        assert_eq!(par.records.len(), seq.records.len());
+        let (a, b) = (par.records.last().unwrap(), seq.records.last().unwrap());
+        assert_eq!(a.truth, b.truth);
+        assert_eq!(a.step.map(|x| x.command), b.step.map(|x| x.command));
+    }
+    // Progress covered both runs' simulated time (ms, within rounding).
+    let ms = seen.load(std::sync::atomic::Ordering::Relaxed);
+    assert!((59_000..=60_100).contains(&ms), "{ms} ms of progress");
+}
