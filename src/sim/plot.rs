@@ -66,6 +66,10 @@ struct Panel {
     mode_axis: bool,
     /// Draw points instead of lines.
     scatter: bool,
+    /// One-pixel lines: plotters draws near-vertical wide lines with
+    /// artefacts that leave the plotting area, and step-like series (n1)
+    /// are all near-vertical jumps.
+    thin: bool,
 }
 
 fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
@@ -213,8 +217,9 @@ where
                     .draw_series(DashedLineSeries::new(seg, 4, 3, style))
                     .map_err(|x| e(&x))?
             } else {
+                let width = if p.thin { 1 } else { 2 };
                 chart
-                    .draw_series(LineSeries::new(seg, color.stroke_width(2)))
+                    .draw_series(LineSeries::new(seg, color.stroke_width(width)))
                     .map_err(|x| e(&x))?
             };
             if first && !s.label.is_empty() {
@@ -485,6 +490,7 @@ pub fn figures(dir: &Path, runs: &[&Run]) -> Result<Vec<PathBuf>, PlotError> {
                         points: time_series(r, |x| x.step.and_then(|s| s.n1).map(f64::from)),
                     })
                     .collect(),
+                thin: true,
                 ..Panel::default()
             },
         ],
