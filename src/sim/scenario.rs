@@ -460,12 +460,13 @@ pub struct Scenario {
 /// under the working directory, then under the source tree keepsight was
 /// built from.
 pub fn scenario_dirs() -> Vec<PathBuf> {
-    let mut dirs = vec![PathBuf::from("config/scenarios")];
+    let local = PathBuf::from("config/scenarios");
     let built = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenarios");
-    if !dirs.contains(&built) {
-        dirs.push(built);
-    }
-    dirs
+    let same = match (local.canonicalize(), built.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    };
+    if same { vec![local] } else { vec![local, built] }
 }
 
 /// The names of the shipped scenarios (file stems in the first directory
