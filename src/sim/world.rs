@@ -15,6 +15,20 @@
 //! - Sensors: attitude with noise and bias, gimbal encoders with bias,
 //!   airspeed, altitude, GPS with white noise and a Gauss-Markov drift.
 //!
+//! A real-time vehicle steps it like the closed-loop runner does:
+//!
+//! ```text
+//! let mut world = World::new(&scenario, seed);
+//! loop {
+//!     world.advance(elapsed_wall_seconds);      // or up to world.next_delivery_t()
+//!     for frame in world.take_frames() {        // oldest first
+//!         publish(observation(&frame));         // what the station's controller needs
+//!     }
+//!     publish_state(world.sensors(), world.truth());
+//!     if let Some(cmd) = received_command() { world.apply(&cmd); }
+//! }
+//! ```
+//!
 //! Everything is deterministic for a seed: each noise source draws from its
 //! own `ChaCha8Rng` stream, so frames do not depend on how often a caller
 //! reads [`World::sensors`]. This module is pure core: no clock, no I/O,
