@@ -160,7 +160,7 @@ pub struct GimbalParams {
     pub tilt_max: f64,
 }
 
-/// The LSM baseline ([7]).
+/// The LSM baseline (paper ref. \[7\]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LsmParams {
@@ -168,7 +168,7 @@ pub struct LsmParams {
     pub lambda: f64,
 }
 
-/// The PBVS baseline ([4]): geolocation filter and Lyapunov vector field.
+/// The PBVS baseline (paper ref. \[4\]): geolocation filter and Lyapunov vector field.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PbvsParams {

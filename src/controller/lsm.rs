@@ -1,4 +1,4 @@
-//! The LSM baseline of the authors' earlier work ([7]), as `docs/MODEL.md`
+//! The LSM baseline of the authors' earlier work (paper ref. \[7\]), as `docs/MODEL.md`
 //! reconstructs it: impose `s2_dot = -lambda s2` on Eq. 8 and solve for the
 //! scalar `u_psi` by least squares,
 //! `u_psi = -J^T (lambda s2 + b) / (J^T J)`, with `J` the `u_psi` column of
@@ -42,7 +42,7 @@ pub fn lsm_sequence(model: &ModelParams, s2: Pixel, previous: f64, params: &Para
     }
 }
 
-/// The LSM controller ([7]) with the pan-tilt law of Eq. 9.
+/// The LSM controller (paper ref. \[7\]) with the pan-tilt law of Eq. 9.
 #[derive(Debug, Clone)]
 pub struct Lsm {
     params: Params,

@@ -355,9 +355,9 @@ pub enum Method {
     Proposed,
     /// `P_1,soft` (Eq. 30): `J_1,soft` always, no switching.
     P1soft,
-    /// The LSM baseline ([7]).
+    /// The LSM baseline (paper ref. \[7\]).
     Lsm,
-    /// The PBVS baseline ([4]).
+    /// The PBVS baseline (paper ref. \[4\]).
     Pbvs,
 }
 

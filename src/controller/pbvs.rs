@@ -1,4 +1,4 @@
-//! The PBVS baseline ([4], `docs/MODEL.md`): position-based visual servoing.
+//! The PBVS baseline (paper ref. \[4\], `docs/MODEL.md`): position-based visual servoing.
 //!
 //! Each detection is geolocated on flat ground: the measured ray
 //! `(u1, v1, f)` is turned into the world ENU frame with the attitude and
