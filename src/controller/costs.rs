@@ -42,14 +42,15 @@
 //!
 //! So `|J_exact - J_smooth| <= sum_k w_k (mu_k / 2 + eps)` over the hinge
 //! terms of weight `w_k` (the test `smoothing_gap_is_bounded` checks it at
-//! random points); at the defaults that is 1e5 * 0.1 per predicted stage
+//! random points); for `J_1,soft` that is `0.1 beta_1` per predicted stage
 //! with the target beyond `R_M - dR`, and about 1.8e3 for a contraction
-//! term. Measured on 50 random states and sequences per cost (that test,
-//! `--nocapture`): the largest gap is 2.0e5 (6.3 % of the cost) for
-//! `J_1,soft`, where many predicted stages sit beyond `R_M - dR`, and
-//! 3.5e3 and 1.8e3 (0.05 %) for `J_2,soft` and `J_g,soft`. The gap of
-//! `J_1,soft` is a constant per active stage, so it barely moves the
-//! minimiser; it shrinks linearly with `mpc.hinge_smoothing`, at the price
+//! term at the defaults. Measured on 50 random states and sequences per
+//! cost (that test, `--nocapture`, `beta_1 = 3e5`): the largest gap is 6.0e5
+//! (15 % of that cost) for `J_1,soft`, where many predicted stages sit
+//! beyond `R_M - dR`, and 3.5e3 and 1.8e3 (0.05 %) for `J_2,soft` and
+//! `J_g,soft`. The gap of `J_1,soft` is nearly a constant per active stage
+//! (`beta_1 mu / 2` once `g2 > mu`), so it barely moves the minimiser; it
+//! shrinks linearly with `mpc.hinge_smoothing`, at the price
 //! of a stiffer gradient (Lipschitz constant `beta_1 / mu`) for PANOC.
 //!
 //! Both forms also saturate each predicted pixel at [`PIXEL_LIMIT`] times
