@@ -95,6 +95,9 @@ pub struct PerceptionParams {
     pub range_margin_m: f64,
     /// `R_d`: desired circling radius, metres; `alpha = atan(H / R_d)`.
     pub desired_radius_m: f64,
+    /// A detection dropout up to this long is coasted through on the last
+    /// plan; a longer one is a lost target (safe orbit), seconds.
+    pub coast_s: f64,
 }
 
 /// The MPC of Algorithm 1 (Eqs. 22-43).
@@ -233,6 +236,7 @@ impl Default for PerceptionParams {
             range_limit_m: 100.0,
             range_margin_m: 12.0,
             desired_radius_m: 70.0,
+            coast_s: 0.0,
         }
     }
 }
@@ -374,6 +378,10 @@ impl Params {
             ));
         }
         positive("perception.desired_radius_m", p.desired_radius_m)?;
+        non_negative("perception.coast_s", p.coast_s)?;
+        if p.coast_s > 10.0 {
+            return Err(invalid("perception.coast_s", "must be at most 10 s"));
+        }
         let alpha = self.alpha();
         let (lo, hi) = crate::geometry::alpha_bounds(u.altitude_m, p.range_limit_m, u.airspeed_mps, u.yaw_rate_max);
         if alpha < lo - 1e-12 || alpha > hi + 1e-12 {

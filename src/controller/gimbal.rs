@@ -34,6 +34,13 @@ pub fn hold(gimbal: GimbalAngles, dt: f64, p: &GimbalParams) -> (f64, f64) {
     (0.0, clamp_tilt_rate(0.0, gimbal.tilt, dt, p))
 }
 
+/// Through a short detection dropout: counter-rotate the pan against the
+/// commanded yaw rate (rad/s) so the camera keeps its bearing, and hold tilt.
+pub fn coast(gimbal: GimbalAngles, yaw_rate: f64, dt: f64, p: &GimbalParams) -> (f64, f64) {
+    let pan = finite_or_zero((-yaw_rate).clamp(-p.pan_rate_max, p.pan_rate_max));
+    (pan, clamp_tilt_rate(0.0, gimbal.tilt, dt, p))
+}
+
 /// Clamp a tilt rate to the rate limit and so that `tilt + dt * rate` stays
 /// in `[tilt_min, tilt_max]`.
 fn clamp_tilt_rate(rate: f64, tilt: f64, dt: f64, p: &GimbalParams) -> f64 {

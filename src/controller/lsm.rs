@@ -47,6 +47,8 @@ pub fn lsm_sequence(model: &ModelParams, s2: Pixel, previous: f64, params: &Para
 pub struct Lsm {
     params: Params,
     previous: f64,
+    /// Capture time of the last frame with the target seen, seconds.
+    last_seen: Option<f64>,
 }
 
 impl Lsm {
@@ -55,6 +57,7 @@ impl Lsm {
         Self {
             params: params.clone(),
             previous: 0.0,
+            last_seen: None,
         }
     }
 }
@@ -69,7 +72,22 @@ impl Controller for Lsm {
         obs.validate(p.camera.width_px, p.camera.height_px)?;
         let started = std::time::Instant::now();
         let seen = perceive(obs, p);
+        // A dropout up to `coast_s` holds the last command (the law has no
+        // plan to follow); a longer one is a lost target.
+        let coasting = seen.is_none()
+            && self
+                .last_seen
+                .is_some_and(|t| obs.t >= t && obs.t - t <= p.perception.coast_s);
         let (yaw_rate, mode) = match seen {
+            None if coasting => (
+                enforce_yaw_limits(
+                    self.previous,
+                    self.previous,
+                    p.uav.yaw_rate_max,
+                    p.uav.yaw_rate_step_max,
+                ),
+                Mode::Lsm,
+            ),
             Some((s2, _)) => {
                 let m = crate::controller::model_for(obs, p);
                 let raw = lsm_yaw_rate(&m, s2, p.lsm.lambda, p.uav.yaw_rate_max);
@@ -84,9 +102,15 @@ impl Controller for Lsm {
             Some(px) if seen.is_some() => {
                 gimbal::pan_tilt_rates(px, p.camera.focal_px, obs.gimbal, yaw_rate, p.mpc.dt_s, &p.gimbal)
             }
+            _ if coasting => gimbal::coast(obs.gimbal, yaw_rate, p.mpc.dt_s, &p.gimbal),
             _ => gimbal::hold(obs.gimbal, p.mpc.dt_s, &p.gimbal),
         };
         self.previous = yaw_rate;
+        if seen.is_some() {
+            self.last_seen = Some(obs.t);
+        } else if !coasting {
+            self.last_seen = None;
+        }
         Ok(Step {
             command: crate::controller::Command {
                 yaw_rate,
@@ -103,6 +127,7 @@ impl Controller for Lsm {
 
     fn reset(&mut self) {
         self.previous = 0.0;
+        self.last_seen = None;
     }
 
     fn set_params(&mut self, params: &Params) {

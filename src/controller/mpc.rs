@@ -9,7 +9,11 @@
 //! command (through [`enforce_yaw_limits`], so Eqs. 12-13 hold exactly) and
 //! the pan-tilt law (Eq. 9).
 //!
-//! A lost target (no detection, or a ray that misses the ground) flies the
+//! A detection dropout no longer than `perception.coast_s` follows the last
+//! solve's plan: each missed frame applies the next element of the shifted
+//! optimum (Eq. 32) with the pan counter-rotating against the turn, and keeps
+//! the mode and the switching counter. A longer gap is a lost target (no
+//! detection, or a ray that misses the ground), which flies the
 //! safe clockwise orbit ([`lost_yaw_rate`]) with the gimbal held; the warm
 //! start and the switching counter then restart from Eq. 31 and Eq. 43 when
 //! the target comes back. This module owns the per-vehicle controller state
@@ -46,6 +50,9 @@ pub struct Mpc {
     warm_valid: bool,
     /// `u_psi(k-1)`, the last command returned, rad/s.
     previous: f64,
+    /// Capture time of the last frame with the target seen, seconds, and
+    /// the mode it ran.
+    last_seen: Option<(f64, Mode)>,
 }
 
 impl Mpc {
@@ -59,6 +66,7 @@ impl Mpc {
             warm: vec![0.0; params.mpc.horizon],
             warm_valid: false,
             previous: 0.0,
+            last_seen: None,
         }
     }
 
@@ -84,12 +92,43 @@ impl Mpc {
         self.variant
     }
 
+    /// A frame without the target: coast on the plan if the last sighting
+    /// is recent enough, else the lost-target orbit.
+    fn unseen(&mut self, obs: &Observation, started: std::time::Instant) -> Step {
+        let p = &self.params;
+        let recent = self
+            .last_seen
+            .filter(|(t, _)| self.warm_valid && obs.t >= *t && obs.t - *t <= p.perception.coast_s);
+        let Some((_, mode)) = recent else {
+            return self.lost(obs, started);
+        };
+        let (u_max, a_max) = (p.uav.yaw_rate_max, p.uav.yaw_rate_step_max);
+        let planned = self.warm.first().copied().unwrap_or(self.previous);
+        let yaw_rate = enforce_yaw_limits(planned, self.previous, u_max, a_max);
+        let (pan_rate, tilt_rate) = gimbal::coast(obs.gimbal, yaw_rate, p.mpc.dt_s, &p.gimbal);
+        shift(&mut self.warm);
+        self.previous = yaw_rate;
+        Step {
+            command: Command {
+                yaw_rate,
+                pan_rate,
+                tilt_rate,
+            },
+            mode,
+            ideal_pixel: None,
+            perception: None,
+            n1: self.switch.count(),
+            solve: SolveStatus::closed_form(started.elapsed().as_secs_f64() * 1e6),
+        }
+    }
+
     fn lost(&mut self, obs: &Observation, started: std::time::Instant) -> Step {
         let p = &self.params;
         let yaw_rate = lost_yaw_rate(obs, p, self.previous);
         let (pan_rate, tilt_rate) = gimbal::hold(obs.gimbal, p.mpc.dt_s, &p.gimbal);
         self.previous = yaw_rate;
         self.warm_valid = false;
+        self.last_seen = None;
         self.switch.reset();
         Step {
             command: Command {
@@ -124,7 +163,7 @@ impl Controller for Mpc {
         obs.validate(self.params.camera.width_px, self.params.camera.height_px)?;
         let started = std::time::Instant::now();
         let (Some(pixel), Some((s2, perception))) = (obs.pixel, perceive(obs, &self.params)) else {
-            return Ok(self.lost(obs, started));
+            return Ok(self.unseen(obs, started));
         };
         let p = &self.params;
         let model = model_for(obs, p);
@@ -160,6 +199,7 @@ impl Controller for Mpc {
         shift(&mut self.warm);
         self.warm_valid = true;
         self.previous = yaw_rate;
+        self.last_seen = Some((obs.t, cost_mode));
         let mode = if solve.fallback { Mode::Fallback } else { cost_mode };
         Ok(Step {
             command: Command {
@@ -179,6 +219,7 @@ impl Controller for Mpc {
         self.switch.reset();
         self.warm_valid = false;
         self.previous = 0.0;
+        self.last_seen = None;
     }
 
     fn set_params(&mut self, params: &Params) {

@@ -431,3 +431,43 @@ fn the_cost_follows_the_configured_reading_of_eq_40() {
         assert_eq!((back.mode, back.n1), (Mode::J2, Some(1)), "{reading:?}");
     }
 }
+
+/// A short detection dropout (within `perception.coast_s`) follows the last
+/// plan and keeps the mode; a longer one is a lost target. With coasting
+/// off (the default), a single missed frame is already a lost target.
+#[test]
+fn dropouts_coast_on_the_plan_then_count_as_lost() {
+    for method in [Method::Proposed, Method::Lsm] {
+        let mut p = Params::default();
+        p.perception.coast_s = 0.5;
+        let mut c = controller::build(method, &p);
+        let dt = p.mpc.dt_s;
+        let mut t = 0.0;
+        let mut last = None;
+        for _ in 0..10 {
+            last = Some(c.step(&ideal_obs(&p, Pixel::new(40.0, -20.0), t)).unwrap());
+            t += dt;
+        }
+        let seen_mode = last.unwrap().mode;
+        let mut missing = ideal_obs(&p, Pixel::default(), t);
+        missing.pixel = None;
+        let coast = c.step(&missing).unwrap();
+        assert_eq!(coast.mode, seen_mode, "{method}: a short dropout keeps the mode");
+        assert!(coast.perception.is_none());
+        missing.t = t + 0.6;
+        let lost = c.step(&missing).unwrap();
+        assert_eq!(lost.mode, Mode::Lost, "{method}: a long dropout is a lost target");
+
+        let p0 = Params::default();
+        assert_eq!(p0.perception.coast_s, 0.0);
+        let mut c = controller::build(method, &p0);
+        c.step(&ideal_obs(&p0, Pixel::new(40.0, -20.0), 0.0)).unwrap();
+        let mut missing = ideal_obs(&p0, Pixel::default(), dt);
+        missing.pixel = None;
+        assert_eq!(
+            c.step(&missing).unwrap().mode,
+            Mode::Lost,
+            "{method}: no coasting by default"
+        );
+    }
+}
