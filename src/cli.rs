@@ -24,6 +24,18 @@ pub enum Command {
     Compare(crate::sim::cli::CompareArgs),
     /// Serve a recorded session on the dashboard, with play, pause and seek.
     Replay(crate::dashboard::replay::ReplayArgs),
+    /// Run the ground station on Zenoh: one controller per discovered vehicle.
+    Serve(crate::bus::commands::ServeArgs),
+    /// Fly one simulated vehicle over Zenoh.
+    Vehicle(crate::bus::commands::VehicleArgs),
+    /// One process: the station, N simulated vehicles and the dashboard.
+    Demo(crate::bus::demo::DemoArgs),
+    /// Benchmarks.
+    Bench {
+        /// Which benchmark.
+        #[command(subcommand)]
+        which: crate::bus::commands::BenchCommand,
+    },
 }
 
 /// Parse `std::env::args` and run the chosen subcommand.
@@ -40,5 +52,9 @@ pub fn run() -> Result<()> {
         Command::Sim(args) => crate::sim::cli::sim(&args),
         Command::Compare(args) => crate::sim::cli::compare(&args),
         Command::Replay(args) => crate::dashboard::replay::run(&args),
+        Command::Serve(args) => crate::bus::commands::serve(args),
+        Command::Vehicle(args) => crate::bus::commands::vehicle(args),
+        Command::Demo(args) => crate::bus::commands::demo(args),
+        Command::Bench { which } => crate::bus::commands::bench(which),
     }
 }

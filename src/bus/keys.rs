@@ -201,6 +201,11 @@ impl Keys {
         format!("{}/station/{name}/alive", self.prefix)
     }
 
+    /// `PREFIX/station/*/alive`: every station's liveliness token.
+    pub fn all_stations(&self) -> String {
+        format!("{}/station/*/alive", self.prefix)
+    }
+
     /// Split a received per-vehicle key into its id and topic.
     ///
     /// # Errors

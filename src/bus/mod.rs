@@ -6,7 +6,11 @@
 //! and on `telemetry`; the core never depends on it. Key strings live only in
 //! [`keys`], message types only in [`wire`].
 
+pub mod bench;
+pub mod commands;
+pub mod demo;
 pub mod keys;
 pub mod session;
 pub mod station;
+pub mod vehicle;
 pub mod wire;

@@ -851,17 +851,9 @@ impl Vehicle {
             solver: "none".to_owned(),
             rejected: self.rejected,
         };
+        // The fleet store learns it through `set_link` above; no sample is
+        // recorded, so `frames` keeps counting frames only.
         let _ = self.status_pub.put(wire::encode(&status)).await;
-        let sample = Sample {
-            t,
-            mode: "stale".to_owned(),
-            range_limit_m: self.params.perception.range_limit_m,
-            desired_radius_m: self.params.perception.desired_radius_m,
-            solver: "none".to_owned(),
-            rejected: self.rejected,
-            ..Sample::default()
-        };
-        self.ctx.fleet.record(&self.id, sample, false);
     }
 
     async fn frame(&mut self, p: Pixels) {

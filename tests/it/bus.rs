@@ -413,3 +413,364 @@ async fn config_queryable_and_operator_channel_share_validation() {
     assert_eq!(f["vehicles"][0]["link"], "alive");
     station.shutdown().await;
 }
+
+// ---------------------------------------------------------------------------
+// Simulated vehicles closing the loop.
+
+use keepsight::bus::vehicle::{self, VehicleConfig, VehicleReport};
+use keepsight::controller::Method;
+use keepsight::sim::Scenario;
+use tokio::sync::watch;
+
+/// The scenarios and seeds of the closed-loop tests, and their simulated span.
+const LOOP_SCENARIOS: [(&str, u64); 3] = [("paper-4.1", 11), ("paper-5.4-circle", 12), ("static", 13)];
+const LOOP_SECONDS: f64 = 60.0;
+const LOOP_SPEED: f64 = 4.0;
+/// Commands stay valid 2 s of simulated time (0.5 s of wall time at 4x),
+/// so a loaded test machine does not trip the failsafe.
+const LOOP_VALID_MS: u32 = 2000;
+
+/// The in-process simulation of the same scenario, seed and span.
+fn in_process(name: &str, seed: u64, seconds: f64) -> keepsight::sim::Summary {
+    let s = Scenario::load(name).unwrap();
+    let mut spec = s.spec().clone();
+    spec.duration_s = seconds;
+    let s = Scenario::from_spec(spec).unwrap();
+    keepsight::sim::metrics::summarize(&keepsight::sim::run(&s, Method::Proposed, seed))
+}
+
+/// Metrics over Zenoh match the in-process run within a loose tolerance:
+/// commands arrive a few milliseconds (tens of simulated milliseconds at
+/// 6x) later than in process and the state stream has its own sensor noise,
+/// so the paths are not bit-exact. Max range within 15 % + 5 m, RMSE(s2)
+/// within 25 % + 15 px, share outside R_M within 0.1.
+fn assert_matches_in_process(r: &VehicleReport, seed: u64) {
+    let reference = in_process(&r.scenario, seed, LOOP_SECONDS);
+    let what = format!("{} ({})", r.id, r.scenario);
+    eprintln!(
+        "{what}: max range {:.1} vs {:.1} m, RMSE(s2) {:.1} vs {:.1} px, outside {:.3} vs {:.3}, answered {}/{}",
+        r.max_range_m,
+        reference.max_range_m,
+        r.rmse_s2_px,
+        reference.rmse_s2_px,
+        r.frac_outside,
+        reference.frac_outside,
+        r.answered,
+        r.frames
+    );
+    assert!(
+        r.duration_s >= LOOP_SECONDS - 1e-6,
+        "{what}: flew only {} s",
+        r.duration_s
+    );
+    assert!(r.frames >= 950, "{what}: {} frames", r.frames);
+    assert!(
+        r.answered as f64 >= 0.97 * r.frames as f64,
+        "{what}: {} of {} frames answered",
+        r.answered,
+        r.frames
+    );
+    assert_eq!(r.failsafe_entries, 0, "{what}: failsafe entered");
+    crate::util::assert_close(
+        r.max_range_m,
+        reference.max_range_m,
+        0.15,
+        5.0,
+        &format!("{what} max range"),
+    );
+    crate::util::assert_close(
+        r.rmse_s2_px,
+        reference.rmse_s2_px,
+        0.25,
+        15.0,
+        &format!("{what} RMSE(s2)"),
+    );
+    assert!(
+        (r.frac_outside - reference.frac_outside).abs() <= 0.1,
+        "{what}: outside {} vs {}",
+        r.frac_outside,
+        reference.frac_outside
+    );
+}
+
+fn vehicle_config(id: &str, scenario: &str, seed: u64, endpoint: &str, prefix: &str) -> VehicleConfig {
+    let mut v = VehicleConfig::new(id, scenario, endpoint);
+    v.prefix = prefix.to_owned();
+    v.seed = seed;
+    v.speed = LOOP_SPEED;
+    v.duration_s = Some(LOOP_SECONDS);
+    v
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn three_vehicles_close_the_loop_over_zenoh_in_one_process() {
+    let prefix = unique_prefix("loop");
+    let (station, fleet, endpoint) = start_station(&prefix, |c| c.valid_ms = LOOP_VALID_MS).await;
+    let (_stop_tx, stop) = watch::channel(false);
+    let mut tasks = Vec::new();
+    for (i, (name, seed)) in LOOP_SCENARIOS.iter().enumerate() {
+        let v = vehicle_config(&format!("uav{}", i + 1), name, *seed, &endpoint, &prefix);
+        tasks.push(tokio::spawn(vehicle::run(v, stop.clone())));
+    }
+    let reports = tokio::time::timeout(Duration::from_secs(90), futures::future::join_all(tasks))
+        .await
+        .expect("vehicles did not finish in 60 s");
+    for (r, (_, seed)) in reports.into_iter().zip(LOOP_SCENARIOS) {
+        let r = r.unwrap().unwrap();
+        let s = fleet.summary(&r.id).unwrap();
+        assert!(
+            s.commands + 5 >= r.commands,
+            "{}: station sent {} vs {}",
+            r.id,
+            s.commands,
+            r.commands
+        );
+        assert_eq!(s.rejected, 0, "{}", r.id);
+        assert_matches_in_process(&r, seed);
+    }
+    station.shutdown().await;
+}
+
+/// Child processes killed when the guard drops, whatever happens.
+struct Children(Vec<std::process::Child>);
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Wait for a child with a bound; its stdout if it exited successfully.
+fn wait_output(child: &mut std::process::Child, limit: Duration) -> String {
+    let start = Instant::now();
+    loop {
+        match child.try_wait().unwrap() {
+            Some(status) => {
+                let mut out = String::new();
+                if let Some(s) = child.stdout.as_mut() {
+                    std::io::Read::read_to_string(s, &mut out).unwrap();
+                }
+                assert!(status.success(), "child failed: {status}; stdout {out}");
+                return out;
+            }
+            None if start.elapsed() > limit => panic!("child still running after {limit:?}"),
+            None => std::thread::sleep(Duration::from_millis(50)),
+        }
+    }
+}
+
+#[test]
+fn three_vehicle_processes_close_the_loop_against_keepsight_serve() {
+    use std::process::{Command, Stdio};
+    let exe = env!("CARGO_BIN_EXE_keepsight");
+    let prefix = unique_prefix("proc");
+    let endpoint = free_loopback_endpoint().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("station.toml");
+    std::fs::write(
+        &cfg,
+        format!("name = \"proc\"\nprefix = \"{prefix}\"\n[zenoh]\nlisten = [\"{endpoint}\"]\nuse_env = false\n"),
+    )
+    .unwrap();
+    let mut kids = Children(Vec::new());
+    kids.0.push(
+        Command::new(exe)
+            .args(["serve", "--config"])
+            .arg(&cfg)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    for (i, (name, seed)) in LOOP_SCENARIOS.iter().enumerate() {
+        kids.0.push(
+            Command::new(exe)
+                .args(["vehicle", "--id", &format!("p{}", i + 1), "--scenario", name, "--json"])
+                .args(["--seed", &seed.to_string(), "--speed", &LOOP_SPEED.to_string()])
+                .args([
+                    "--duration",
+                    &LOOP_SECONDS.to_string(),
+                    "--connect",
+                    &endpoint,
+                    "--prefix",
+                    &prefix,
+                ])
+                .env_remove("ZENOH_CONFIG")
+                .stdout(Stdio::piped())
+                .stderr(Stdio::null())
+                .spawn()
+                .unwrap(),
+        );
+    }
+    for (i, (_, seed)) in LOOP_SCENARIOS.iter().enumerate() {
+        let out = wait_output(&mut kids.0[i + 1], Duration::from_secs(90));
+        let r: VehicleReport = serde_json::from_str(out.trim()).unwrap();
+        assert_matches_in_process(&r, *seed);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_vehicle_whose_commands_stop_flies_its_failsafe_then_resumes() {
+    let prefix = unique_prefix("failsafe");
+    let (station, _fleet, endpoint) = start_station(&prefix, |_| {}).await;
+    // An observer the vehicle connects to directly, so it still hears the
+    // vehicle when the station is gone.
+    let observer = free_loopback_endpoint().unwrap();
+    let client = SessionParams::listening_on(&observer).open().await.unwrap();
+    let keys = Keys::new(&prefix).unwrap();
+    let (tx, mut states) = mpsc::channel::<State>(4096);
+    client
+        .declare_subscriber(keys.state("fs1"))
+        .callback(move |s| {
+            if let Ok(m) = wire::decode_state(&s.payload().to_bytes()) {
+                let _ = tx.try_send(m);
+            }
+        })
+        .background()
+        .await
+        .unwrap();
+    let (_stop_tx, stop) = watch::channel(false);
+    let mut v = VehicleConfig::new("fs1", "static", &endpoint);
+    v.zenoh.connect.push(observer.clone());
+    v.prefix = prefix.clone();
+    v.speed = 4.0;
+    v.duration_s = Some(40.0);
+    let task = tokio::spawn(vehicle::run(v, stop));
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    // The station dies: commands stop.
+    station.shutdown().await;
+    let mut saw_failsafe = None;
+    let deadline = Instant::now() + Duration::from_secs(4);
+    while Instant::now() < deadline {
+        match tokio::time::timeout(Duration::from_millis(500), states.recv()).await {
+            Ok(Some(s)) if s.failsafe == Some(true) => {
+                saw_failsafe = Some(s);
+                break;
+            }
+            Ok(Some(_)) | Err(_) => {}
+            Ok(None) => break,
+        }
+    }
+    let s = saw_failsafe.expect("the vehicle never reported its failsafe");
+    // The loiter is a right turn (clockwise, -V/R_d): positive roll once established.
+    tokio::time::sleep(Duration::from_millis(800)).await;
+    let mut last = s;
+    while let Ok(m) = states.try_recv() {
+        last = m;
+    }
+    assert_eq!(last.failsafe, Some(true));
+    assert!(
+        last.roll > 0.1,
+        "failsafe loiter not a clockwise turn: roll {}",
+        last.roll
+    );
+    // A station comes back on the same endpoint: control resumes.
+    let mut back = None;
+    for _ in 0..20 {
+        let c = StationConfig {
+            prefix: prefix.clone(),
+            zenoh: SessionParams::listening_on(&endpoint),
+            ..StationConfig::default()
+        };
+        match Station::start(c, Fleet::new(16, 16)).await {
+            Ok(h) => {
+                back = Some(h);
+                break;
+            }
+            Err(_) => tokio::time::sleep(Duration::from_millis(250)).await,
+        }
+    }
+    let back = back.expect("cannot restart the station on its endpoint");
+    let resumed = wait_for(Duration::from_secs(8), || {
+        while let Ok(m) = states.try_recv() {
+            last = m;
+        }
+        last.failsafe == Some(false)
+    })
+    .await;
+    assert!(resumed.is_some(), "control did not resume after the station returned");
+    let r = tokio::time::timeout(Duration::from_secs(20), task)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    assert!(r.failsafe_entries >= 1 && r.failsafe_s > 0.5, "{r:?}");
+    back.shutdown().await;
+    client.close().await.unwrap();
+}
+
+#[test]
+fn an_independent_python_client_is_commanded_over_the_documented_contract() {
+    use std::process::{Command, Stdio};
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let prefix = unique_prefix("py");
+    let (station, fleet, endpoint) = rt.block_on(start_station(&prefix, |_| {}));
+    let script = crate::util::root().join("tests/py/vehicle_client.py");
+    let child = Command::new("python3")
+        .arg(&script)
+        .args(["--endpoint", &endpoint, "--prefix", &prefix, "--id", "py1"])
+        .args(["--duration", "40", "--speed", "4"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("python3 not found");
+    let mut kids = Children(vec![child]);
+    let out = wait_output(&mut kids.0[0], Duration::from_secs(60));
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("{e}: {out}"));
+    let frames = v["frames"].as_u64().unwrap();
+    let commands = v["commands"].as_u64().unwrap();
+    assert!(frames >= 600, "{v}");
+    assert!(
+        commands as f64 >= 0.95 * frames as f64,
+        "{commands} commands for {frames} frames"
+    );
+    assert_eq!(v["bad_commands"], 0);
+    // Kept the still target in perception range after the approach.
+    assert!(v["max_range_m"].as_f64().unwrap() < 150.0, "{v}");
+    assert_eq!(v["config_radius_m"], 70.0);
+    assert!(v["fleet_ids"].as_array().unwrap().iter().any(|i| i == "py1"), "{v}");
+    let s = fleet.summary("py1").unwrap();
+    assert_eq!(s.rejected, 0, "{s:?}");
+    assert!(s.commands >= commands);
+    rt.block_on(station.shutdown());
+}
+
+#[test]
+fn deploy_configs_load() {
+    let dir = crate::util::root().join("deploy");
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let p = entry.unwrap().path();
+        match p.extension().and_then(|e| e.to_str()) {
+            Some("json5") => {
+                zenoh::Config::from_file(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+                n += 1;
+            }
+            Some("toml")
+                if p.file_name()
+                    .is_some_and(|f| f.to_string_lossy().starts_with("station")) =>
+            {
+                let c = StationConfig::from_file(&p).unwrap();
+                assert!(c.zenoh.config_file.as_ref().unwrap().is_file(), "{}", p.display());
+                c.zenoh.to_config().unwrap();
+                n += 1;
+            }
+            Some("toml") => {
+                let text = std::fs::read_to_string(&p).unwrap();
+                let v: toml::Value = toml::from_str(&text).unwrap();
+                let z: SessionParams = v["zenoh"].clone().try_into().unwrap();
+                assert!(dir.join(z.config_file.unwrap()).is_file());
+                n += 1;
+            }
+            _ => {}
+        }
+    }
+    assert_eq!(n, 6, "expected 4 JSON5 and 2 TOML files in deploy/");
+}

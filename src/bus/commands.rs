@@ -1,0 +1,222 @@
+//! The bus's subcommands (`serve`, `vehicle`, `demo`, `bench fleet`): their
+//! arguments and the work behind them, so `cli.rs` only dispatches. Each
+//! builds a tokio multi-thread runtime, logs with `tracing` to stderr, and
+//! stops on SIGINT/SIGTERM.
+
+use super::session::{DEFAULT_ENDPOINT, SessionParams};
+use super::station::{Station, StationConfig};
+use super::vehicle::{self, VehicleConfig};
+use crate::telemetry::Fleet;
+use anyhow::{Context, Result};
+use serde::Deserialize;
+use std::path::PathBuf;
+use tokio::sync::watch;
+
+/// `keepsight serve` arguments.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ServeArgs {
+    /// Station config (as `config/station.toml`); default: built-in defaults.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+/// `keepsight vehicle` arguments.
+#[derive(Debug, Clone, clap::Args)]
+pub struct VehicleArgs {
+    /// Vehicle id: one key chunk (letters, digits, '-', '_', '.').
+    #[arg(long)]
+    pub id: String,
+    /// Scenario name (config/scenarios/NAME.toml) or path.
+    #[arg(long)]
+    pub scenario: String,
+    /// Simulated seconds per wall-clock second.
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// Seed of the truth simulator.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Vehicle config: `prefix` and a `[zenoh]` table (as in
+    /// `config/station.toml`); default: a peer connecting to --connect.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The station's endpoint, when no --config is given.
+    #[arg(long, default_value = DEFAULT_ENDPOINT)]
+    pub connect: String,
+    /// Key prefix, when no --config is given.
+    #[arg(long, default_value = super::keys::DEFAULT_PREFIX)]
+    pub prefix: String,
+    /// Simulated seconds to fly (default: the scenario's duration).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Print the vehicle's report as one JSON object at the end.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The `--config` file of `keepsight vehicle`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct VehicleFile {
+    #[serde(default)]
+    prefix: Option<String>,
+    #[serde(default)]
+    zenoh: Option<SessionParams>,
+}
+
+/// `keepsight bench` subcommands.
+#[derive(Debug, Clone, clap::Subcommand)]
+pub enum BenchCommand {
+    /// N simulated vehicles at 16 Hz against one station: latency and share answered.
+    Fleet(super::bench::FleetArgs),
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")
+}
+
+/// Log to stderr with `RUST_LOG` (default `info`).
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=error"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
+/// `keepsight serve`: run the station until SIGINT/SIGTERM.
+///
+/// # Errors
+/// A bad config file or a failure to open the session.
+pub fn serve(args: ServeArgs) -> Result<()> {
+    init_tracing();
+    let config = match &args.config {
+        Some(p) => StationConfig::from_file(p)?,
+        None => StationConfig::default(),
+    };
+    runtime()?.block_on(async move {
+        let fleet = Fleet::new(1024, 1024);
+        let station = Station::start(config, fleet).await?;
+        crate::shutdown::signal().await;
+        tracing::info!("shutting down");
+        station.shutdown().await;
+        Ok(())
+    })
+}
+
+/// `keepsight vehicle`: fly one simulated vehicle.
+///
+/// # Errors
+/// Bad settings, a missing scenario or a Zenoh failure.
+pub fn vehicle(args: VehicleArgs) -> Result<()> {
+    init_tracing();
+    let mut v = VehicleConfig::new(&args.id, &args.scenario, &args.connect);
+    v.speed = args.speed;
+    v.seed = args.seed;
+    v.prefix = args.prefix.clone();
+    v.duration_s = args.duration;
+    if let Some(path) = &args.config {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let f: VehicleFile = toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+        if let Some(p) = f.prefix {
+            v.prefix = p;
+        }
+        if let Some(mut z) = f.zenoh {
+            if let Some(c) = &z.config_file {
+                if c.is_relative() {
+                    z.config_file = path.parent().map(|d| d.join(c));
+                }
+            }
+            v.zenoh = z;
+        }
+    }
+    let report = runtime()?.block_on(async move {
+        let (tx, rx) = watch::channel(false);
+        tokio::spawn(async move {
+            crate::shutdown::signal().await;
+            let _ = tx.send(true);
+        });
+        vehicle::run(v, rx).await
+    })?;
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        eprintln!(
+            "{}: {} frames, {} commands, {} answered, max range {:.1} m, RMSE(s2) {:.1} px, failsafe {} times",
+            report.id,
+            report.frames,
+            report.commands,
+            report.answered,
+            report.max_range_m,
+            report.rmse_s2_px,
+            report.failsafe_entries
+        );
+    }
+    Ok(())
+}
+
+/// `keepsight demo`.
+///
+/// # Errors
+/// The station or a vehicle failing to start.
+pub fn demo(args: super::demo::DemoArgs) -> Result<()> {
+    init_tracing();
+    let json = args.json;
+    let report = runtime()?.block_on(super::demo::run(args))?;
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        for (id, v) in &report.vehicles {
+            println!(
+                "{id:6} {:22} frames {:6} commands {:6} RMSE(s2) {:7.1} px  max R {:6.1} m  outside {:5.1} %  switches {}",
+                v.scenario,
+                v.frames,
+                v.commands,
+                v.rmse_s2_px,
+                v.max_range_m,
+                100.0 * v.frac_outside,
+                v.mode_switches
+            );
+        }
+        println!(
+            "latency frame -> command: p50 {:.0} us, p99 {:.0} us",
+            report.latency_us_p50, report.latency_us_p99
+        );
+    }
+    Ok(())
+}
+
+/// `keepsight bench ...`.
+///
+/// # Errors
+/// The benchmark failing to start.
+pub fn bench(cmd: BenchCommand) -> Result<()> {
+    init_tracing();
+    match cmd {
+        BenchCommand::Fleet(args) => {
+            let json = args.json;
+            let r = runtime()?.block_on(super::bench::run(args))?;
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!(
+                    "{} vehicles x {:.0} s ({} profile, {}): {} frames, {:.4} answered, latency p50 {:.0} us, p99 {:.0} us, max {:.0} us, station dropped {}",
+                    r.vehicles,
+                    r.duration_s,
+                    r.profile,
+                    r.method,
+                    r.frames,
+                    r.answered_frac,
+                    r.latency_us_p50,
+                    r.latency_us_p99,
+                    r.latency_us_max,
+                    r.station_dropped
+                );
+            }
+            Ok(())
+        }
+    }
+}

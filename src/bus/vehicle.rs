@@ -1,0 +1,456 @@
+//! The simulated vehicle (`keepsight vehicle`): runs the truth simulator
+//! ([`crate::sim::World`]) in real time or `speed` times faster, publishes
+//! `pixels` at the camera rate and `state` at 50 Hz (simulated time), applies
+//! the commands it receives, and flies its onboard failsafe when they stop.
+//!
+//! **Failsafe.** A valid command stays valid for its `valid_ms` (vehicle
+//! clock) from its arrival. With none valid, the vehicle holds a
+//! constant-rate loiter (yaw rate `-V_t / R_d`: the clockwise circle of
+//! radius `R_d`, gimbal held) and reports `"failsafe": true` in its state
+//! until a valid command arrives. At start it waits `startup_grace_s` for a
+//! first command, flying straight.
+//!
+//! It also measures, at the vehicle, the latency from a frame's publication
+//! to the arrival of the command that echoes its `seq`. This module owns the
+//! vehicle's loop; it does not touch the station or the simulator's inside.
+
+use super::keys::Keys;
+use super::session::SessionParams;
+use super::wire::{self, Pixels, State};
+use crate::controller::Command;
+use crate::sim::{Scenario, World};
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+use tokio::sync::{mpsc, watch};
+use zenoh::bytes::Encoding;
+
+/// A problem running a vehicle.
+#[derive(Debug, thiserror::Error)]
+pub enum VehicleError {
+    /// The settings are invalid; the message names the field.
+    #[error("invalid vehicle setting: {0}")]
+    Config(String),
+    /// The scenario cannot be loaded.
+    #[error(transparent)]
+    Scenario(#[from] crate::sim::ScenarioError),
+    /// The session could not be opened.
+    #[error(transparent)]
+    Session(#[from] super::session::SessionError),
+    /// A Zenoh declaration failed.
+    #[error("zenoh: cannot declare {what}: {message}")]
+    Declare {
+        /// What was being declared.
+        what: String,
+        /// Zenoh's message.
+        message: String,
+    },
+}
+
+/// A simulated vehicle's settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VehicleConfig {
+    /// The vehicle id: one key chunk.
+    pub id: String,
+    /// Scenario name (`config/scenarios/NAME.toml`) or path.
+    pub scenario: String,
+    /// Simulated seconds per wall-clock second (1 = real time).
+    pub speed: f64,
+    /// Seed of the truth simulator.
+    pub seed: u64,
+    /// Key prefix.
+    pub prefix: String,
+    /// The Zenoh session (a peer connecting to the station by default).
+    pub zenoh: SessionParams,
+    /// Simulated seconds to fly; `None`: the scenario's duration.
+    pub duration_s: Option<f64>,
+    /// State publication rate, Hz of simulated time.
+    pub state_rate_hz: f64,
+    /// Simulated seconds to wait for a first command before the failsafe.
+    pub startup_grace_s: f64,
+    /// Wall seconds to wait for a station's liveliness token before the
+    /// simulated clock starts (0: do not wait).
+    pub wait_for_station_s: f64,
+    /// Latencies of frames captured before this simulated time are not
+    /// recorded (a benchmark's warm-up), seconds.
+    pub latency_after_s: f64,
+}
+
+impl VehicleConfig {
+    /// Defaults for vehicle `id` on `scenario`, connecting to `endpoint`.
+    pub fn new(id: &str, scenario: &str, endpoint: &str) -> Self {
+        Self {
+            id: id.to_owned(),
+            scenario: scenario.to_owned(),
+            speed: 1.0,
+            seed: 1,
+            prefix: super::keys::DEFAULT_PREFIX.to_owned(),
+            zenoh: SessionParams::connecting_to(endpoint),
+            duration_s: None,
+            state_rate_hz: 50.0,
+            startup_grace_s: 1.0,
+            wait_for_station_s: 10.0,
+            latency_after_s: 0.0,
+        }
+    }
+
+    fn validate(&self) -> Result<(), VehicleError> {
+        let bad = |m: &str| Err(VehicleError::Config(m.to_owned()));
+        super::keys::validate_id(&self.id).map_err(|e| VehicleError::Config(format!("`id`: {e}")))?;
+        Keys::new(&self.prefix).map_err(|e| VehicleError::Config(format!("`prefix`: {e}")))?;
+        if !(self.speed.is_finite() && self.speed > 0.0 && self.speed <= 1000.0) {
+            return bad("`speed` must be in (0, 1000]");
+        }
+        if let Some(d) = self.duration_s {
+            if !(d.is_finite() && d > 0.0 && d <= 1.0e6) {
+                return bad("`duration_s` must be in (0, 1e6] s");
+            }
+        }
+        if !(self.state_rate_hz.is_finite() && (1.0..=1000.0).contains(&self.state_rate_hz)) {
+            return bad("`state_rate_hz` must be in [1, 1000]");
+        }
+        if !(self.startup_grace_s.is_finite() && self.startup_grace_s >= 0.0) {
+            return bad("`startup_grace_s` must be finite and >= 0");
+        }
+        if !(self.wait_for_station_s.is_finite() && self.wait_for_station_s >= 0.0) {
+            return bad("`wait_for_station_s` must be finite and >= 0");
+        }
+        Ok(())
+    }
+}
+
+/// What a vehicle saw, for `--json`, the demo and the tests.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VehicleReport {
+    /// Vehicle id.
+    pub id: String,
+    /// Scenario name.
+    pub scenario: String,
+    /// Simulated seconds flown.
+    pub duration_s: f64,
+    /// Frames published.
+    pub frames: u64,
+    /// Valid commands received and applied.
+    pub commands: u64,
+    /// Frames whose command came back (matched by `seq`).
+    pub answered: u64,
+    /// Commands refused by the decoder.
+    pub rejected_cmds: u64,
+    /// RMSE of the truth ideal-state pixel `s2` over every frame whose `s2`
+    /// exists (as `sim::metrics`), pixels.
+    pub rmse_s2_px: f64,
+    /// Largest true horizontal range to the target at a frame, metres.
+    pub max_range_m: f64,
+    /// `R_M` of the scenario, metres.
+    pub range_limit_m: f64,
+    /// Share of frames with the true range beyond `R_M`.
+    pub frac_outside: f64,
+    /// Changes of the commanded `mode` between consecutive commands.
+    pub mode_switches: u64,
+    /// Times the failsafe loiter was entered.
+    pub failsafe_entries: u64,
+    /// Simulated seconds spent in failsafe.
+    pub failsafe_s: f64,
+    /// Frame-to-command latencies, microseconds, in arrival order (at most
+    /// [`MAX_LATENCY_SAMPLES`]).
+    pub latency_us: Vec<f64>,
+}
+
+/// The most latency samples a report keeps.
+pub const MAX_LATENCY_SAMPLES: usize = 200_000;
+
+/// `q`-quantile (0..1) of `values` by nearest rank; 0 for none.
+pub fn quantile(values: &[f64], q: f64) -> f64 {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    let i = ((q.clamp(0.0, 1.0) * (v.len() - 1) as f64).round() as usize).min(v.len() - 1);
+    v[i]
+}
+
+fn declare_err(what: &str, e: impl std::fmt::Display) -> VehicleError {
+    VehicleError::Declare {
+        what: what.to_owned(),
+        message: e.to_string(),
+    }
+}
+
+/// Fly one simulated vehicle until its duration ends or `stop` turns true.
+///
+/// # Errors
+/// Invalid settings, a scenario that does not load, or a Zenoh failure at
+/// start. Once flying, network trouble never ends the run: the failsafe
+/// takes over.
+pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Result<VehicleReport, VehicleError> {
+    config.validate()?;
+    let scenario = Scenario::load(&config.scenario)?;
+    let keys = Keys::new(&config.prefix).map_err(|e| VehicleError::Config(e.to_string()))?;
+    let id = config.id.clone();
+    let session = config.zenoh.open().await?;
+
+    let (tx, mut cmd_rx) = mpsc::channel::<(Vec<u8>, Instant)>(256);
+    let cmd_sub = session
+        .declare_subscriber(keys.cmd(&id))
+        .callback(move |s| {
+            // Copy and hand over; never call zenoh here.
+            let _ = tx.try_send((s.payload().to_bytes().into_owned(), Instant::now()));
+        })
+        .await
+        .map_err(|e| declare_err(&keys.cmd(&id), e))?;
+    let pix_pub = session
+        .declare_publisher(keys.pixels(&id))
+        .encoding(Encoding::APPLICATION_JSON)
+        // A frame is the start of the control loop: no batching delay.
+        .express(true)
+        .await
+        .map_err(|e| declare_err(&keys.pixels(&id), e))?;
+    let state_pub = session
+        .declare_publisher(keys.state(&id))
+        .encoding(Encoding::APPLICATION_JSON)
+        .await
+        .map_err(|e| declare_err(&keys.state(&id), e))?;
+    let token = session
+        .liveliness()
+        .declare_token(keys.alive(&id))
+        .await
+        .map_err(|e| declare_err(&keys.alive(&id), e))?;
+
+    if config.wait_for_station_s > 0.0 {
+        wait_for_station(&session, &keys, config.wait_for_station_s, &id).await;
+    }
+
+    let params = scenario.params().clone();
+    let alpha = params.alpha();
+    let focal = params.camera.focal_px;
+    let end = config.duration_s.unwrap_or_else(|| scenario.duration_s());
+    let loiter = Command {
+        yaw_rate: -scenario.airspeed_mps() / params.perception.desired_radius_m,
+        pan_rate: 0.0,
+        tilt_rate: 0.0,
+    };
+    let mut world = World::new(&scenario, config.seed);
+    let state_period = 1.0 / config.state_rate_hz;
+    let mut next_state_t: f64 = 0.0;
+    let tick = Duration::from_secs_f64((0.01 / config.speed).clamp(0.001, 0.01));
+
+    let mut r = VehicleReport {
+        id: id.clone(),
+        scenario: scenario.name().to_owned(),
+        duration_s: 0.0,
+        frames: 0,
+        commands: 0,
+        answered: 0,
+        rejected_cmds: 0,
+        rmse_s2_px: 0.0,
+        max_range_m: 0.0,
+        range_limit_m: params.perception.range_limit_m,
+        frac_outside: 0.0,
+        mode_switches: 0,
+        failsafe_entries: 0,
+        failsafe_s: 0.0,
+        latency_us: Vec::new(),
+    };
+    let (mut sq, mut n_s2, mut outside) = (0.0, 0u64, 0u64);
+    // (seq, publication instant, whether its latency is recorded)
+    let mut sent: VecDeque<(u64, Instant, bool)> = VecDeque::with_capacity(256);
+    let mut seq = 0u64;
+    let mut last_cmd_seq: Option<u64> = None;
+    let mut last_mode: Option<String> = None;
+    let mut valid_until = config.startup_grace_s;
+    let mut failsafe = false;
+    let mut logged_bad_cmd = false;
+    let start = Instant::now();
+
+    loop {
+        // 1. Commands that arrived since the last pass.
+        while let Ok((bytes, arrived)) = cmd_rx.try_recv() {
+            let cmd = match wire::decode_cmd(&bytes) {
+                Ok(c) => c,
+                Err(e) => {
+                    r.rejected_cmds += 1;
+                    if !logged_bad_cmd {
+                        logged_bad_cmd = true;
+                        tracing::warn!(%id, "refused a command: {e}");
+                    }
+                    continue;
+                }
+            };
+            if last_cmd_seq.is_some_and(|s| cmd.seq <= s) {
+                continue; // out of order or repeated: a newer one already applies
+            }
+            last_cmd_seq = Some(cmd.seq);
+            if let Some(pos) = sent.iter().position(|(s, _, _)| *s == cmd.seq) {
+                if let Some((_, at, keep)) = sent.get(pos) {
+                    if *keep && r.latency_us.len() < MAX_LATENCY_SAMPLES {
+                        r.latency_us
+                            .push(arrived.saturating_duration_since(*at).as_secs_f64() * 1e6);
+                    }
+                    r.answered += 1;
+                }
+                sent.drain(..=pos);
+            }
+            world.apply(&Command {
+                yaw_rate: cmd.yaw_rate,
+                pan_rate: cmd.pan_rate,
+                tilt_rate: cmd.tilt_rate,
+            });
+            r.commands += 1;
+            valid_until = world.time() + f64::from(cmd.valid_ms) / 1000.0;
+            if failsafe {
+                failsafe = false;
+                tracing::info!(%id, t = world.time(), "valid command: failsafe ends");
+            }
+            if last_mode.as_ref().is_some_and(|m| *m != cmd.mode) {
+                r.mode_switches += 1;
+            }
+            last_mode = Some(cmd.mode);
+        }
+
+        // 2. Advance the truth to where the wall clock says, stopping at every
+        //    state publication and frame delivery.
+        let target = (start.elapsed().as_secs_f64() * config.speed).min(end);
+        for _ in 0..100_000 {
+            if world.time() >= target - 1e-12 {
+                break;
+            }
+            let t0 = world.time();
+            let next = next_state_t.min(world.next_delivery_t()).min(target).max(t0);
+            world.advance(next - t0);
+            if failsafe {
+                r.failsafe_s += world.time() - t0;
+            }
+            for frame in world.take_frames() {
+                seq += 1;
+                r.frames += 1;
+                if let Some(p) = crate::sim::runner::truth_ideal_pixel(&frame.truth, focal, alpha) {
+                    sq += p.u * p.u + p.v * p.v;
+                    n_s2 += 1;
+                }
+                r.max_range_m = r.max_range_m.max(frame.truth.range_m);
+                if frame.truth.range_m > r.range_limit_m {
+                    outside += 1;
+                }
+                let msg = Pixels {
+                    schema: wire::SCHEMA,
+                    t: frame.capture_t,
+                    seq,
+                    detected: frame.pixel.is_some(),
+                    u: frame.pixel.map(|p| p.u),
+                    v: frame.pixel.map(|p| p.v),
+                    f: frame.focal_px,
+                    width: frame.width,
+                    height: frame.height,
+                };
+                if sent.len() >= 256 {
+                    sent.pop_front();
+                }
+                sent.push_back((seq, Instant::now(), frame.capture_t >= config.latency_after_s));
+                if let Err(e) = pix_pub.put(wire::encode(&msg)).await {
+                    tracing::debug!(%id, "cannot publish pixels: {e}");
+                }
+            }
+            if world.time() >= next_state_t - 1e-9 {
+                next_state_t += state_period;
+                let s = world.sensors();
+                let msg = State {
+                    schema: wire::SCHEMA,
+                    t: world.time(),
+                    roll: s.attitude.roll,
+                    pitch: s.attitude.pitch,
+                    yaw: s.attitude.yaw,
+                    pan: s.gimbal.pan,
+                    tilt: s.gimbal.tilt,
+                    airspeed: s.airspeed,
+                    altitude: s.altitude,
+                    x: Some(s.gps_xy[0]),
+                    y: Some(s.gps_xy[1]),
+                    target_x: Some(s.truth_target_xy[0]),
+                    target_y: Some(s.truth_target_xy[1]),
+                    failsafe: Some(failsafe),
+                };
+                if let Err(e) = state_pub.put(wire::encode(&msg)).await {
+                    tracing::debug!(%id, "cannot publish state: {e}");
+                }
+            }
+        }
+
+        // 3. The onboard failsafe.
+        if !failsafe && world.time() > valid_until {
+            failsafe = true;
+            r.failsafe_entries += 1;
+            world.apply(&loiter);
+            tracing::warn!(%id, t = world.time(), "no valid command: failsafe loiter");
+        }
+
+        if world.time() >= end - 1e-9 {
+            break;
+        }
+        tokio::select! {
+            () = tokio::time::sleep(tick) => {}
+            _ = stop.changed() => break,
+        }
+    }
+
+    // Let the commands for the last frames arrive (bounded: 300 ms wall),
+    // counting them as answered without applying them.
+    let finished = world.time() >= end - 1e-9;
+    let drain_until = Instant::now() + Duration::from_millis(300);
+    while finished && !sent.is_empty() && Instant::now() < drain_until {
+        while let Ok((bytes, arrived)) = cmd_rx.try_recv() {
+            let Ok(cmd) = wire::decode_cmd(&bytes) else { continue };
+            if let Some(pos) = sent.iter().position(|(s, _, _)| *s == cmd.seq) {
+                if let Some((_, at, keep)) = sent.get(pos) {
+                    if *keep && r.latency_us.len() < MAX_LATENCY_SAMPLES {
+                        r.latency_us
+                            .push(arrived.saturating_duration_since(*at).as_secs_f64() * 1e6);
+                    }
+                    r.answered += 1;
+                }
+                sent.drain(..=pos);
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    tracing::debug!(%id, unanswered = ?sent.iter().map(|s| s.0).collect::<Vec<_>>(), "end of run");
+    r.duration_s = world.time();
+    r.rmse_s2_px = if n_s2 == 0 { 0.0 } else { (sq / n_s2 as f64).sqrt() };
+    r.frac_outside = if r.frames == 0 {
+        0.0
+    } else {
+        outside as f64 / r.frames as f64
+    };
+    let _ = token.undeclare().await;
+    let _ = cmd_sub.undeclare().await;
+    let _ = pix_pub.undeclare().await;
+    let _ = state_pub.undeclare().await;
+    let _ = session.close().await;
+    Ok(r)
+}
+
+/// Wait, at most `limit_s` wall seconds, for any station's liveliness token.
+async fn wait_for_station(session: &zenoh::Session, keys: &Keys, limit_s: f64, id: &str) {
+    let deadline = Instant::now() + Duration::from_secs_f64(limit_s);
+    let mut attempts = 0u32;
+    while Instant::now() < deadline && attempts < 10_000 {
+        attempts += 1;
+        let found = match session
+            .liveliness()
+            .get(keys.all_stations())
+            .timeout(Duration::from_millis(300))
+            .await
+        {
+            Ok(replies) => matches!(
+                tokio::time::timeout(Duration::from_millis(400), replies.recv_async()).await,
+                Ok(Ok(_))
+            ),
+            Err(_) => false,
+        };
+        if found {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    tracing::warn!(%id, "no station seen within {limit_s} s: starting anyway");
+}
