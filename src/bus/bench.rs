@@ -65,6 +65,10 @@ pub struct FleetReport {
     pub latency_us_max: f64,
     /// Messages the station dropped because its inbound queue was full.
     pub station_dropped: u64,
+    /// Messages the station rejected (all vehicles).
+    pub station_rejected: u64,
+    /// The distinct last rejection reasons.
+    pub rejection_reasons: Vec<String>,
     /// Times a vehicle entered its failsafe.
     pub failsafe_entries: u64,
 }
@@ -92,7 +96,9 @@ pub async fn run(args: FleetArgs) -> Result<FleetReport> {
         zenoh: SessionParams::listening_on(&endpoint),
         ..StationConfig::default()
     };
-    let station = Station::start(config, fleet).await.context("starting the station")?;
+    let station = Station::start(config, fleet.clone())
+        .await
+        .context("starting the station")?;
     let (stop_tx, stop_rx) = watch::channel(false);
     let mut tasks = Vec::new();
     for i in 0..args.vehicles {
@@ -102,11 +108,18 @@ pub async fn run(args: FleetArgs) -> Result<FleetReport> {
         v.seed = args.seed + i as u64;
         v.duration_s = Some(args.duration);
         v.latency_after_s = args.warmup;
+        // Real cameras are not synchronised: spread the vehicles' frame
+        // phases evenly over one 16 Hz period.
+        v.start_delay_s = 0.0625 * i as f64 / args.vehicles as f64;
         tasks.push(tokio::spawn(vehicle::run(v, stop_rx.clone())));
     }
     let results = futures::future::join_all(tasks).await;
     let _ = stop_tx.send(true);
     let dropped = station.dropped();
+    let snapshot = fleet.snapshot();
+    let rejected: u64 = snapshot.iter().map(|v| v.rejected).sum();
+    let reasons: std::collections::BTreeSet<String> =
+        snapshot.iter().filter_map(|v| v.last_rejection.clone()).collect();
     station.shutdown().await;
     let mut lat = Vec::new();
     let (mut frames, mut answered, mut failsafe) = (0, 0, 0);
@@ -134,6 +147,8 @@ pub async fn run(args: FleetArgs) -> Result<FleetReport> {
         latency_us_p99: vehicle::quantile(&lat, 0.99),
         latency_us_max: lat.iter().copied().fold(0.0, f64::max),
         station_dropped: dropped,
+        station_rejected: rejected,
+        rejection_reasons: reasons.into_iter().collect(),
         failsafe_entries: failsafe,
     })
 }

@@ -74,6 +74,9 @@ pub struct VehicleConfig {
     /// Latencies of frames captured before this simulated time are not
     /// recorded (a benchmark's warm-up), seconds.
     pub latency_after_s: f64,
+    /// Wall seconds to wait, after the station is seen, before the simulated
+    /// clock starts: de-phases the cameras of a simulated fleet.
+    pub start_delay_s: f64,
 }
 
 impl VehicleConfig {
@@ -91,6 +94,7 @@ impl VehicleConfig {
             startup_grace_s: 1.0,
             wait_for_station_s: 10.0,
             latency_after_s: 0.0,
+            start_delay_s: 0.0,
         }
     }
 
@@ -111,6 +115,9 @@ impl VehicleConfig {
         }
         if !(self.startup_grace_s.is_finite() && self.startup_grace_s >= 0.0) {
             return bad("`startup_grace_s` must be finite and >= 0");
+        }
+        if !(self.start_delay_s.is_finite() && (0.0..=3600.0).contains(&self.start_delay_s)) {
+            return bad("`start_delay_s` must be in [0, 3600]");
         }
         if !(self.wait_for_station_s.is_finite() && self.wait_for_station_s >= 0.0) {
             return bad("`wait_for_station_s` must be finite and >= 0");
@@ -220,6 +227,9 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
     if config.wait_for_station_s > 0.0 {
         wait_for_station(&session, &keys, config.wait_for_station_s, &id).await;
     }
+    if config.start_delay_s > 0.0 {
+        tokio::time::sleep(Duration::from_secs_f64(config.start_delay_s)).await;
+    }
 
     let params = scenario.params().clone();
     let alpha = params.alpha();
@@ -233,7 +243,8 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
     let mut world = World::new(&scenario, config.seed);
     let state_period = 1.0 / config.state_rate_hz;
     let mut next_state_t: f64 = 0.0;
-    let tick = Duration::from_secs_f64((0.01 / config.speed).clamp(0.001, 0.01));
+    // One pass per state period (20 ms at 50 Hz and 1x), at least 1 ms.
+    let tick = Duration::from_secs_f64((state_period / config.speed).clamp(0.001, 0.02));
 
     let mut r = VehicleReport {
         id: id.clone(),
