@@ -160,7 +160,7 @@ pub struct GimbalParams {
     pub tilt_max: f64,
 }
 
-/// The LSM baseline ([7]).
+/// The LSM baseline (paper ref. \[7\]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LsmParams {
@@ -168,7 +168,7 @@ pub struct LsmParams {
     pub lambda: f64,
 }
 
-/// The PBVS baseline ([4]): geolocation filter and Lyapunov vector field.
+/// The PBVS baseline (paper ref. \[4\]): geolocation filter and Lyapunov vector field.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PbvsParams {
@@ -231,7 +231,7 @@ impl Default for PerceptionParams {
     fn default() -> Self {
         Self {
             range_limit_m: 100.0,
-            range_margin_m: 10.0,
+            range_margin_m: 12.0,
             desired_radius_m: 70.0,
         }
     }
@@ -242,10 +242,10 @@ impl Default for MpcParams {
         Self {
             horizon: 20,
             dt_s: 0.0625,
-            q_s: [1.0, 8.0],
+            q_s: [1.0, 12.0],
             q_s_g: [1.0, 1.0],
             q_u: 1.0e4,
-            beta_1: 1.0e5,
+            beta_1: 3.0e5,
             beta_2: 1.0e2,
             beta_g: 1.0e2,
             a_2: 1.0e2,
@@ -262,7 +262,7 @@ impl Default for SolverParams {
         Self {
             tolerance: 1e-4,
             max_iterations: 200,
-            deadline_us: 5_000,
+            deadline_us: 20_000,
             lbfgs_memory: 10,
         }
     }
