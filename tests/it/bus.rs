@@ -407,6 +407,15 @@ async fn config_queryable_and_operator_channel_share_validation() {
     tokio::time::sleep(Duration::from_millis(150)).await;
     assert!(v.drain().iter().any(|c| c.mode != "paused"));
 
+    // A lost target: mode `lost`, turning towards the safe clockwise orbit.
+    v.fly(1.0, false).await;
+    tokio::time::sleep(Duration::from_millis(150)).await;
+    let cmds = v.drain();
+    assert!(cmds.len() >= 5 && cmds.iter().all(|c| c.mode == "lost"), "{cmds:?}");
+    let last = cmds.last().unwrap();
+    assert!(last.yaw_rate < 0.0, "lost orbit must turn right (clockwise): {last:?}");
+    assert_eq!(fleet.summary("uav9").unwrap().last.unwrap().mode, "lost");
+
     // The fleet queryable lists the vehicle.
     let f = get(client, keys.fleet(), None).await.unwrap();
     assert_eq!(f["vehicles"][0]["id"], "uav9");
