@@ -180,16 +180,25 @@ impl StationConfig {
     }
 }
 
-/// What the Zenoh callbacks hand to the dispatcher: copied bytes only.
+/// What the Zenoh callbacks hand to the dispatcher: copied bytes only, or
+/// the length of a payload too large to be worth copying.
 enum Inbound {
-    Data { id: String, topic: Topic, payload: Vec<u8> },
-    Token { id: String, alive: bool },
+    Data {
+        id: String,
+        topic: Topic,
+        payload: Result<Vec<u8>, usize>,
+    },
+    Token {
+        id: String,
+        alive: bool,
+    },
 }
 
 /// What a vehicle task receives.
 enum VehicleMsg {
     State(Vec<u8>),
     Pixels(Vec<u8>),
+    Oversized(Topic, usize),
     Token(bool),
     Request(ConfigRequest),
 }
@@ -280,10 +289,16 @@ impl Station {
                         }
                         return;
                     };
+                    let bytes = sample.payload();
+                    let payload = if bytes.len() > wire::MAX_PAYLOAD_BYTES {
+                        Err(bytes.len())
+                    } else {
+                        Ok(bytes.to_bytes().into_owned())
+                    };
                     let msg = Inbound::Data {
                         id: id.to_owned(),
                         topic,
-                        payload: sample.payload().to_bytes().into_owned(),
+                        payload,
                     };
                     if tx.try_send(msg).is_err() && dropped.fetch_add(1, Ordering::Relaxed) == 0 {
                         tracing::warn!("station inbound queue full: dropping messages");
@@ -517,8 +532,9 @@ async fn dispatch(
             m = rx.recv() => {
                 let Some(m) = m else { break };
                 let (id, msg) = match m {
-                    Inbound::Data { id, topic: Topic::Pixels, payload } => (id, VehicleMsg::Pixels(payload)),
-                    Inbound::Data { id, payload, .. } => (id, VehicleMsg::State(payload)),
+                    Inbound::Data { id, topic, payload: Err(len) } => (id, VehicleMsg::Oversized(topic, len)),
+                    Inbound::Data { id, topic: Topic::Pixels, payload: Ok(p) } => (id, VehicleMsg::Pixels(p)),
+                    Inbound::Data { id, payload: Ok(p), .. } => (id, VehicleMsg::State(p)),
                     Inbound::Token { id, alive } => (id, VehicleMsg::Token(alive)),
                 };
                 let tx = match vehicles.get(&id) {
@@ -786,6 +802,16 @@ impl Vehicle {
                     self.frame(p).await;
                 }
             },
+            VehicleMsg::Oversized(topic, len) => {
+                let e = wire::WireError::TooLarge {
+                    len,
+                    max: wire::MAX_PAYLOAD_BYTES,
+                };
+                self.reject(
+                    &format!("{}:too_large", topic.as_str()),
+                    &format!("{}: {e}", topic.as_str()),
+                );
+            }
             VehicleMsg::Request(r) => {
                 let out = self.configure(r.patch, r.paused);
                 let _ = r.reply.send(out);
