@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use std::fs::{File, OpenOptions};
 use std::io::{BufRead, BufReader, BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::mpsc::{self, RecvTimeoutError};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
@@ -353,7 +354,8 @@ fn lock(inner: &Mutex<Inner>) -> MutexGuard<'_, Inner> {
 
 impl Recorder {
     /// Start a new session in `dir` (created if missing). Files are named
-    /// `keepsight-<unix ms>-<pid>.<part>.jsonl`.
+    /// `keepsight-<unix ms>-<pid>-<n>.<part>.jsonl` (`n` counts the sessions
+    /// this process opened).
     ///
     /// # Errors
     /// [`RecordError::Config`] for a bad `config`, [`RecordError::Io`] if the
@@ -364,7 +366,9 @@ impl Recorder {
         let ms = SystemTime::now()
             .duration_since(UNIX_EPOCH)
             .map_or(0, |d| d.as_millis());
-        let session = format!("keepsight-{ms:015}-{}", std::process::id());
+        static OPENED: AtomicU32 = AtomicU32::new(0);
+        let n = OPENED.fetch_add(1, Ordering::Relaxed);
+        let session = format!("keepsight-{ms:015}-{}-{n}", std::process::id());
         let (path, writer, bytes) = Inner::open_part(dir, &session, 1)?;
         enforce_cap(dir, config.max_total_bytes, &path)?;
         let interval = config.flush_interval;
@@ -405,7 +409,9 @@ impl Recorder {
         })
     }
 
-    /// Append one entry; returns the sequence number it was given.
+    /// Append one entry; returns the sequence number it was given. This is a
+    /// buffered append (a flush at most once per interval), cheap enough to
+    /// call from async tasks.
     ///
     /// # Errors
     /// [`RecordError::Io`] if the file cannot be written or rotated.
@@ -629,6 +635,18 @@ mod tests {
         };
         let err = Recorder::open(dir.path(), bad).unwrap_err().to_string();
         assert!(err.contains("flush_interval"), "{err}");
+    }
+
+    #[test]
+    fn two_sessions_in_one_folder_do_not_collide() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = Recorder::open(dir.path(), RecordConfig::default()).unwrap();
+        let b = Recorder::open(dir.path(), RecordConfig::default()).unwrap();
+        assert_ne!(a.session(), b.session());
+        a.write(&entry(1)).unwrap();
+        b.write(&entry(2)).unwrap();
+        drop((a, b));
+        assert_eq!(read_all(dir.path()).unwrap().len(), 2);
     }
 
     #[test]
