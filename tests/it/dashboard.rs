@@ -875,7 +875,7 @@ async fn check_dashboard(client: &fantoccini::Client, url: &str, ids: &[&str], s
         .unwrap()
         .as_f64()
         .unwrap_or(0.0);
-    let new_rd = if (current - 150.0).abs() < 1.0 { 160 } else { 150 };
+    let new_rd = if (current - 70.0).abs() < 1.0 { 80 } else { 70 };
     let token = client.find(fantoccini::Locator::Id("token")).await.unwrap();
     token.clear().await.unwrap();
     token.send_keys(TOKEN).await.unwrap();
@@ -891,10 +891,21 @@ async fn check_dashboard(client: &fantoccini::Client, url: &str, ids: &[&str], s
         .unwrap();
     wait_js(
         client,
-        "document.getElementById('op-result').className.includes('ok')",
+        "document.getElementById('op-result').textContent !== ''",
         Duration::from_secs(10),
     )
     .await;
+    let answer = client
+        .execute(
+            "const e = document.getElementById('op-result'); return [e.className, e.textContent];",
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert!(
+        answer[0].as_str().is_some_and(|c| c.contains("ok")),
+        "the R_d change was refused: {answer}"
+    );
     wait_js(
         client,
         &format!("document.getElementById('detail-status').textContent.includes('R_d {new_rd} m') && document.querySelector('tr[data-id=\"{switching}\"] td.rd').textContent === '{new_rd}'"),
@@ -1095,7 +1106,6 @@ fn terminate(child: &mut KillOnDrop, what: &str) {
 /// Issue 5's end-to-end test: `keepsight demo` with three vehicles (`uav1`
 /// flies `paper-4.2`), the dashboard in a real headless Chromium.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "needs `keepsight demo` with the dashboard wired in (branch bus)"]
 async fn browser_shows_the_demo() {
     let http = SocketAddr::from(([127, 0, 0, 1], free_port()));
     let zenoh = format!("tcp/127.0.0.1:{}", free_port());

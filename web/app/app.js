@@ -184,7 +184,7 @@
     return new uPlot(Object.assign({
       width, height: 160,
       scales: { x: { time: false } },
-      axes: [{ label: 't (s)', size: 30 }, { size: 50 }],
+      axes: [{ label: 't (s)', size: 30 }, { size: 64 }],
       legend: { live: false },
       cursor: { drag: { x: false, y: false } },
       series: [{ label: 't' }].concat(series),
