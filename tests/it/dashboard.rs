@@ -1219,3 +1219,65 @@ fn replay_command_refuses_bad_input_with_a_reason() {
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
 }
+
+/// Fuzzed requests through the router.
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 64, ..Default::default() })]
+
+        /// Any id, query and body: a JSON 4xx or a 200, never a 5xx, a hang or a panic.
+        #[test]
+        fn arbitrary_api_input_is_answered_with_a_reason(
+            id in prop_oneof!["uav1", "uav2", "[ -~]{0,80}"],
+            query in "[ -~]{0,40}",
+            body in prop_oneof![
+                "[ -~]{0,200}",
+                any::<f64>().prop_map(|x| format!("{{\"desired_radius_m\": {x}}}")),
+                (any::<f64>(), any::<f64>())
+                    .prop_map(|(a, b)| format!("{{\"desired_radius_m\": {a}, \"range_limit_m\": {b}}}")),
+            ],
+            action in prop_oneof!["ranges", "pause", "resume", "history"],
+        ) {
+            let _ = &action;
+            let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+            rt.block_on(async {
+                let app = dashboard::app(state_with(small_fleet(), &loopback(Some(TOKEN))));
+                let enc: String = id
+                    .bytes()
+                    .map(|b| if b.is_ascii_alphanumeric() { (b as char).to_string() } else { format!("%{b:02X}") })
+                    .collect();
+                let (method, uri, body) = if action == "history" {
+                    ("GET", format!(
+                            "/api/uav/{enc}/history?{}",
+                            query
+                                .bytes()
+                                .map(|b| if b.is_ascii_alphanumeric() || b == b'=' || b == b'&' || b == b'.' || b == b'-' {
+                                    (b as char).to_string()
+                                } else {
+                                    format!("%{b:02X}")
+                                })
+                                .collect::<String>()
+                        ), None)
+                } else {
+                    ("POST", format!("/api/uav/{enc}/{action}"), Some(body.as_str()))
+                };
+                let Ok(req) = Request::builder().method(method).uri(&uri).header(header::AUTHORIZATION, format!("Bearer {TOKEN}")).body(Body::from(body.unwrap_or("").to_owned())) else {
+                    panic!("the test built an invalid request for {uri}");
+                };
+                let resp = tokio::time::timeout(Duration::from_secs(10), app.oneshot(req)).await.expect("a request hung").unwrap();
+                let status = resp.status();
+                let bytes = axum::body::to_bytes(resp.into_body(), 1 << 22).await.unwrap();
+                assert!(!status.is_server_error(), "{method} {uri} {body:?}: {status}");
+                let v: Value = serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("{uri}: not JSON ({e})"));
+                if status.is_success() {
+                    assert!(v.get("error").is_none());
+                } else {
+                    assert!(v["error"].as_str().is_some_and(|m| !m.is_empty()), "{uri}: {v}");
+                }
+            });
+        }
+    }
+}
