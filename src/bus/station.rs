@@ -180,20 +180,6 @@ impl StationConfig {
     }
 }
 
-/// What the Zenoh callbacks hand to the dispatcher: copied bytes only, or
-/// the length of a payload too large to be worth copying.
-enum Inbound {
-    Data {
-        id: String,
-        topic: Topic,
-        payload: Result<Vec<u8>, usize>,
-    },
-    Token {
-        id: String,
-        alive: bool,
-    },
-}
-
 /// What a vehicle task receives.
 enum VehicleMsg {
     State(Vec<u8>),
@@ -217,7 +203,7 @@ pub struct StationHandle {
     shutdown: watch::Sender<bool>,
     tasks: Vec<tokio::task::JoinHandle<()>>,
     session: zenoh::Session,
-    dropped: Arc<AtomicU64>,
+    router: Arc<Router>,
 }
 
 impl std::fmt::Debug for StationHandle {
@@ -234,7 +220,7 @@ impl StationHandle {
 
     /// Messages dropped because the station's inbound queue was full.
     pub fn dropped(&self) -> u64 {
-        self.dropped.load(Ordering::Relaxed)
+        self.router.dropped.load(Ordering::Relaxed)
     }
 
     /// The station's Zenoh session (its id, for diagnostics).
@@ -248,12 +234,15 @@ impl StationHandle {
         for t in self.tasks {
             let _ = tokio::time::timeout(Duration::from_secs(2), t).await;
         }
+        let vehicles = std::mem::take(&mut *self.router.tasks.lock().unwrap_or_else(|e| e.into_inner()));
+        for t in vehicles {
+            let _ = tokio::time::timeout(Duration::from_secs(1), t).await;
+        }
+        self.router.vehicles.write().unwrap_or_else(|e| e.into_inner()).clear();
         let _ = self.session.close().await;
     }
 }
 
-/// The bounded queue between Zenoh's callbacks and the dispatcher.
-const INBOUND_CAPACITY: usize = 8192;
 /// The bounded queue of each vehicle task.
 const VEHICLE_CAPACITY: usize = 512;
 
@@ -272,13 +261,26 @@ impl Station {
         config.validate()?;
         let keys = Keys::new(&config.prefix)?;
         let session = config.zenoh.open().await?;
-        let (tx, rx) = mpsc::channel::<Inbound>(INBOUND_CAPACITY);
-        let dropped = Arc::new(AtomicU64::new(0));
+        let (shutdown, shutdown_rx) = watch::channel(false);
+        let router = Arc::new(Router {
+            ctx: Arc::new(VehicleContext {
+                session: session.clone(),
+                keys: keys.clone(),
+                fleet: fleet.clone(),
+                config: config.clone(),
+            }),
+            runtime: tokio::runtime::Handle::current(),
+            stop: shutdown_rx.clone(),
+            vehicles: std::sync::RwLock::new(HashMap::new()),
+            tasks: std::sync::Mutex::new(Vec::new()),
+            dropped: AtomicU64::new(0),
+            refused: AtomicU64::new(0),
+        });
         let bad_keys = Arc::new(AtomicU64::new(0));
 
         let mut subs = Vec::new();
         for topic in [Topic::Pixels, Topic::State] {
-            let (tx, k, dropped, bad_keys) = (tx.clone(), keys.clone(), dropped.clone(), bad_keys.clone());
+            let (router, k, bad_keys) = (router.clone(), keys.clone(), bad_keys.clone());
             let sub = session
                 .declare_subscriber(keys.all(topic))
                 .callback(move |sample| {
@@ -290,40 +292,30 @@ impl Station {
                         return;
                     };
                     let bytes = sample.payload();
-                    let payload = if bytes.len() > wire::MAX_PAYLOAD_BYTES {
-                        Err(bytes.len())
+                    let msg = if bytes.len() > wire::MAX_PAYLOAD_BYTES {
+                        VehicleMsg::Oversized(topic, bytes.len())
+                    } else if topic == Topic::Pixels {
+                        VehicleMsg::Pixels(bytes.to_bytes().into_owned())
                     } else {
-                        Ok(bytes.to_bytes().into_owned())
+                        VehicleMsg::State(bytes.to_bytes().into_owned())
                     };
-                    let msg = Inbound::Data {
-                        id: id.to_owned(),
-                        topic,
-                        payload,
-                    };
-                    if tx.try_send(msg).is_err() && dropped.fetch_add(1, Ordering::Relaxed) == 0 {
-                        tracing::warn!("station inbound queue full: dropping messages");
-                    }
+                    router.route(id, msg);
                 })
                 .await
                 .map_err(|e| declare_err(&keys.all(topic), e))?;
             subs.push(sub);
         }
         let alive = {
-            let (tx, k) = (tx.clone(), keys.clone());
+            let (router, k) = (router.clone(), keys.clone());
             session
                 .liveliness()
                 .declare_subscriber(keys.all(Topic::Alive))
                 .history(true)
                 .callback(move |sample| {
                     if let Ok((id, Topic::Alive)) = k.parse_uav(sample.key_expr().as_str()) {
-                        let alive = sample.kind() == SampleKind::Put;
-                        // Token events are rare and matter: wait is not possible
-                        // here (no blocking in callbacks), so a full queue drops it
-                        // and the data timeout still catches the loss.
-                        let _ = tx.try_send(Inbound::Token {
-                            id: id.to_owned(),
-                            alive,
-                        });
+                        // A full vehicle queue drops the event; the data
+                        // timeout still catches a loss.
+                        router.route(id, VehicleMsg::Token(sample.kind() == SampleKind::Put));
                     }
                 })
                 .await
@@ -343,22 +335,20 @@ impl Station {
             .await
             .map_err(|e| declare_err(&keys.fleet(), e))?;
 
-        let (shutdown, shutdown_rx) = watch::channel(false);
         let (op_tx, op_rx) = mpsc::channel::<OperatorRequest>(64);
-        let (req_tx, req_rx) = mpsc::channel::<(String, ConfigRequest)>(64);
         let mut tasks = Vec::new();
 
         // The config queryable: each query becomes a ConfigRequest.
         {
-            let (keys, req_tx, mut stop) = (keys.clone(), req_tx.clone(), shutdown_rx.clone());
+            let (keys, router, mut stop) = (keys.clone(), router.clone(), shutdown_rx.clone());
             tasks.push(tokio::spawn(async move {
                 loop {
                     let q = tokio::select! {
                         q = config_q.recv_async() => match q { Ok(q) => q, Err(_) => break },
                         _ = stop.changed() => break,
                     };
-                    let (keys, req_tx) = (keys.clone(), req_tx.clone());
-                    tokio::spawn(async move { answer_config_query(q, &keys, &req_tx).await });
+                    let (keys, router) = (keys.clone(), router.clone());
+                    tokio::spawn(async move { answer_config_query(q, &keys, &router).await });
                 }
             }));
         }
@@ -390,7 +380,7 @@ impl Station {
         // The operator channel: each action becomes a ConfigRequest on the
         // same path as the queryable.
         {
-            let (req_tx, mut stop) = (req_tx.clone(), shutdown_rx.clone());
+            let (router, mut stop) = (router.clone(), shutdown_rx.clone());
             let mut op_rx = op_rx;
             tasks.push(tokio::spawn(async move {
                 loop {
@@ -404,25 +394,9 @@ impl Station {
                         paused,
                         reply: r.reply,
                     };
-                    if let Err(
-                        mpsc::error::TrySendError::Full((_, req)) | mpsc::error::TrySendError::Closed((_, req)),
-                    ) = req_tx.try_send((r.id, req))
-                    {
-                        let _ = req.reply.send(Err("station busy: try again".to_owned()));
-                    }
+                    router.request(&r.id, req);
                 }
             }));
-        }
-        // The dispatcher: routes inbound data to vehicle tasks, creating them.
-        {
-            let ctx = Arc::new(VehicleContext {
-                session: session.clone(),
-                keys: keys.clone(),
-                fleet: fleet.clone(),
-                config: config.clone(),
-            });
-            let stop = shutdown_rx.clone();
-            tasks.push(tokio::spawn(dispatch(ctx, rx, req_rx, stop)));
         }
         // Keep the declarations alive until shutdown.
         {
@@ -442,7 +416,7 @@ impl Station {
             shutdown,
             tasks,
             session,
-            dropped,
+            router,
         })
     }
 }
@@ -470,7 +444,7 @@ fn operator_request(action: &OperatorAction) -> (Option<serde_json::Map<String, 
     }
 }
 
-async fn answer_config_query(q: zenoh::query::Query, keys: &Keys, req_tx: &mpsc::Sender<(String, ConfigRequest)>) {
+async fn answer_config_query(q: zenoh::query::Query, keys: &Keys, router: &Router) {
     let key = q.key_expr().clone();
     let result = async {
         let (id, _) = keys.parse_uav(key.as_str()).map_err(|e| e.to_string())?;
@@ -479,20 +453,14 @@ async fn answer_config_query(q: zenoh::query::Query, keys: &Keys, req_tx: &mpsc:
             _ => None,
         };
         let (reply, rx) = oneshot::channel();
-        req_tx
-            .send_timeout(
-                (
-                    id.to_owned(),
-                    ConfigRequest {
-                        patch,
-                        paused: None,
-                        reply,
-                    },
-                ),
-                Duration::from_secs(1),
-            )
-            .await
-            .map_err(|_| "station busy: try again".to_owned())?;
+        router.request(
+            id,
+            ConfigRequest {
+                patch,
+                paused: None,
+                reply,
+            },
+        );
         match tokio::time::timeout(Duration::from_secs(2), rx).await {
             Ok(Ok(r)) => r,
             _ => Err("the vehicle task did not answer".to_owned()),
@@ -518,66 +486,77 @@ struct VehicleContext {
     config: StationConfig,
 }
 
-async fn dispatch(
+/// Routes messages straight from Zenoh's callbacks to the vehicle tasks
+/// (one bounded channel each), starting a task for a new id. It only takes a
+/// lock and calls `try_send` or `spawn`: no Zenoh call, no blocking, and the
+/// order of one vehicle's messages is kept from discovery on.
+struct Router {
     ctx: Arc<VehicleContext>,
-    mut rx: mpsc::Receiver<Inbound>,
-    mut req_rx: mpsc::Receiver<(String, ConfigRequest)>,
-    mut stop: watch::Receiver<bool>,
-) {
-    let mut vehicles: HashMap<String, mpsc::Sender<VehicleMsg>> = HashMap::new();
-    let mut tasks = Vec::new();
-    let mut refused_ids = 0u64;
-    loop {
-        tokio::select! {
-            m = rx.recv() => {
-                let Some(m) = m else { break };
-                let (id, msg) = match m {
-                    Inbound::Data { id, topic, payload: Err(len) } => (id, VehicleMsg::Oversized(topic, len)),
-                    Inbound::Data { id, topic: Topic::Pixels, payload: Ok(p) } => (id, VehicleMsg::Pixels(p)),
-                    Inbound::Data { id, payload: Ok(p), .. } => (id, VehicleMsg::State(p)),
-                    Inbound::Token { id, alive } => (id, VehicleMsg::Token(alive)),
-                };
-                let tx = match vehicles.get(&id) {
-                    Some(tx) => tx,
-                    None => {
-                        if vehicles.len() >= ctx.config.max_vehicles {
-                            if refused_ids == 0 {
-                                tracing::warn!(%id, max = ctx.config.max_vehicles, "refusing a vehicle beyond max_vehicles");
-                            }
-                            refused_ids += 1;
-                            continue;
-                        }
-                        let (vtx, vrx) = mpsc::channel(VEHICLE_CAPACITY);
-                        let stop = stop.clone();
-                        let ctx = ctx.clone();
-                        let vid = id.clone();
-                        tasks.push(tokio::spawn(async move { vehicle_task(ctx, vid, vrx, stop).await }));
-                        vehicles.entry(id.clone()).or_insert(vtx)
-                    }
-                };
-                if let Err(mpsc::error::TrySendError::Full(_)) = tx.try_send(msg) {
-                    ctx.fleet.reject(&id, "station queue for this vehicle full: message dropped");
-                }
+    runtime: tokio::runtime::Handle,
+    stop: watch::Receiver<bool>,
+    vehicles: std::sync::RwLock<HashMap<String, mpsc::Sender<VehicleMsg>>>,
+    tasks: std::sync::Mutex<Vec<tokio::task::JoinHandle<()>>>,
+    dropped: AtomicU64,
+    refused: AtomicU64,
+}
+
+impl Router {
+    /// Hand `msg` to vehicle `id`'s task, creating it if needed.
+    fn route(&self, id: &str, msg: VehicleMsg) {
+        let msg = {
+            let map = self.vehicles.read().unwrap_or_else(|e| e.into_inner());
+            match map.get(id) {
+                Some(tx) => return self.deliver(id, tx, msg),
+                None => msg,
             }
-            r = req_rx.recv() => {
-                let Some((id, req)) = r else { continue };
-                match vehicles.get(&id) {
-                    Some(tx) => {
-                        if let Err(mpsc::error::TrySendError::Full(VehicleMsg::Request(req)) | mpsc::error::TrySendError::Closed(VehicleMsg::Request(req))) = tx.try_send(VehicleMsg::Request(req)) {
-                            let _ = req.reply.send(Err("station busy: try again".to_owned()));
-                        }
-                    }
-                    None => {
-                        let _ = req.reply.send(Err(format!("unknown vehicle `{id}`")));
-                    }
+        };
+        let mut map = self.vehicles.write().unwrap_or_else(|e| e.into_inner());
+        if !map.contains_key(id) {
+            if map.len() >= self.ctx.config.max_vehicles {
+                if self.refused.fetch_add(1, Ordering::Relaxed) == 0 {
+                    tracing::warn!(%id, max = self.ctx.config.max_vehicles, "refusing a vehicle beyond max_vehicles");
                 }
+                return;
             }
-            _ = stop.changed() => break,
+            let (tx, rx) = mpsc::channel(VEHICLE_CAPACITY);
+            let task = self
+                .runtime
+                .spawn(vehicle_task(self.ctx.clone(), id.to_owned(), rx, self.stop.clone()));
+            self.tasks.lock().unwrap_or_else(|e| e.into_inner()).push(task);
+            map.insert(id.to_owned(), tx);
+        }
+        if let Some(tx) = map.get(id) {
+            self.deliver(id, tx, msg);
         }
     }
-    drop(vehicles);
-    for t in tasks {
-        let _ = tokio::time::timeout(Duration::from_secs(1), t).await;
+
+    /// Hand a config request to an existing vehicle's task.
+    fn request(&self, id: &str, req: ConfigRequest) {
+        let map = self.vehicles.read().unwrap_or_else(|e| e.into_inner());
+        match map.get(id) {
+            Some(tx) => self.deliver(id, tx, VehicleMsg::Request(req)),
+            None => {
+                let _ = req.reply.send(Err(format!("unknown vehicle `{id}`")));
+            }
+        }
+    }
+
+    fn deliver(&self, id: &str, tx: &mpsc::Sender<VehicleMsg>, msg: VehicleMsg) {
+        use mpsc::error::TrySendError::{Closed, Full};
+        match tx.try_send(msg) {
+            Ok(()) | Err(Closed(_)) => {}
+            Err(Full(VehicleMsg::Request(req))) => {
+                let _ = req.reply.send(Err("station busy: try again".to_owned()));
+            }
+            Err(Full(_)) => {
+                if self.dropped.fetch_add(1, Ordering::Relaxed) == 0 {
+                    tracing::warn!(%id, "a vehicle queue is full: dropping messages");
+                }
+                self.ctx
+                    .fleet
+                    .reject(id, "station queue for this vehicle full: message dropped");
+            }
+        }
     }
 }
 
