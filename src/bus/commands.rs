@@ -18,6 +18,19 @@ pub struct ServeArgs {
     /// Station config (as `config/station.toml`); default: built-in defaults.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Record into this folder (overrides the config's `record_dir`).
+    /// Without a config file the station records into `recordings/`.
+    #[arg(long, conflicts_with = "no_record")]
+    pub record: Option<PathBuf>,
+    /// Do not record.
+    #[arg(long)]
+    pub no_record: bool,
+    /// Dashboard address (overrides the config's `[dashboard] bind`).
+    #[arg(long)]
+    pub http: Option<std::net::SocketAddr>,
+    /// No dashboard.
+    #[arg(long)]
+    pub headless: bool,
 }
 
 /// `keepsight vehicle` arguments.
@@ -93,15 +106,44 @@ pub fn init_tracing() {
 /// A bad config file or a failure to open the session.
 pub fn serve(args: ServeArgs) -> Result<()> {
     init_tracing();
-    let config = match &args.config {
+    let mut config = match &args.config {
         Some(p) => StationConfig::from_file(p)?,
-        None => StationConfig::default(),
+        None => StationConfig {
+            record_dir: Some(PathBuf::from("recordings")),
+            ..StationConfig::default()
+        },
     };
+    if let Some(dir) = &args.record {
+        config.record_dir = Some(dir.clone());
+    }
+    if args.no_record {
+        config.record_dir = None;
+    }
+    let mut dashboard = config.dashboard.clone();
+    if let Some(bind) = args.http {
+        dashboard.bind = bind;
+    }
+    let dashboard = dashboard.resolved();
     runtime()?.block_on(async move {
         let fleet = Fleet::new(1024, 1024);
-        let station = Station::start(config, fleet).await?;
+        let station = Station::start(config, fleet.clone()).await?;
+        let (stop_tx, mut stop_rx) = watch::channel(false);
+        let http = (!args.headless).then(|| {
+            let shutdown = async move {
+                let _ = stop_rx.wait_for(|s| *s).await;
+            };
+            tokio::spawn(crate::dashboard::serve(dashboard, fleet, station.operator(), shutdown))
+        });
         crate::shutdown::signal().await;
         tracing::info!("shutting down");
+        let _ = stop_tx.send(true);
+        if let Some(h) = http {
+            match h.await {
+                Ok(Err(e)) => tracing::error!("dashboard: {e:#}"),
+                Err(e) => tracing::error!("dashboard task: {e}"),
+                Ok(Ok(())) => {}
+            }
+        }
         station.shutdown().await;
         Ok(())
     })

@@ -59,6 +59,9 @@ pub struct DemoArgs {
     /// Key prefix.
     #[arg(long, default_value = super::keys::DEFAULT_PREFIX)]
     pub prefix: String,
+    /// Record the session into this folder (`keepsight replay DIR` plays it back).
+    #[arg(long)]
+    pub record: Option<std::path::PathBuf>,
 }
 
 /// One vehicle's line in the demo summary.
@@ -129,6 +132,7 @@ pub async fn run(args: DemoArgs) -> Result<DemoReport> {
         prefix: args.prefix.clone(),
         method: args.method,
         zenoh: SessionParams::listening_on(&args.listen),
+        record_dir: args.record.clone(),
         ..StationConfig::default()
     };
     let station = Station::start(config, fleet.clone())

@@ -16,6 +16,7 @@ use super::wire::{self, Cmd, Pixels, State, Status};
 use crate::config::Params;
 use crate::controller::{self, Method, Observation};
 use crate::geometry::{Attitude, GimbalAngles};
+use crate::record::{Entry, EntryKind, RecordConfig, Recorder, now_unix_s};
 use crate::telemetry::{Fleet, LinkState, OperatorAction, OperatorRequest, Sample};
 use serde::{Deserialize, Serialize};
 use std::collections::{HashMap, HashSet, VecDeque};
@@ -93,6 +94,13 @@ pub struct StationConfig {
     pub max_vehicles: usize,
     /// The Zenoh session.
     pub zenoh: SessionParams,
+    /// Where to record every accepted message, every published command and
+    /// every control step (`docs/RECORDING.md`); `None`: no recording.
+    pub record_dir: Option<PathBuf>,
+    /// The dashboard of `keepsight serve` (`[dashboard]`: `bind`, `token`).
+    /// Never serialised: the token is a secret.
+    #[serde(skip_serializing)]
+    pub dashboard: crate::dashboard::DashboardConfig,
 }
 
 impl Default for StationConfig {
@@ -110,6 +118,8 @@ impl Default for StationConfig {
             max_time_jump_s: 5.0,
             max_vehicles: 1000,
             zenoh: SessionParams::default(),
+            record_dir: None,
+            dashboard: crate::dashboard::DashboardConfig::default(),
         }
     }
 }
@@ -129,6 +139,11 @@ impl StationConfig {
         if let Some(p) = &c.zenoh.config_file {
             if p.is_relative() {
                 c.zenoh.config_file = Some(base_dir.join(p));
+            }
+        }
+        if let Some(p) = &c.record_dir {
+            if p.is_relative() {
+                c.record_dir = Some(base_dir.join(p));
             }
         }
         c.validate()?;
@@ -260,6 +275,16 @@ impl Station {
     pub async fn start(config: StationConfig, fleet: Arc<Fleet>) -> Result<StationHandle, StationError> {
         config.validate()?;
         let keys = Keys::new(&config.prefix)?;
+        let recorder = match &config.record_dir {
+            Some(dir) => Some(
+                Recorder::open(dir, RecordConfig::default())
+                    .map_err(|e| StationError::Config(format!("`record_dir` {}: {e}", dir.display())))?,
+            ),
+            None => None,
+        };
+        if let Some(r) = &recorder {
+            tracing::info!(path = %r.current_path().display(), "recording");
+        }
         let session = config.zenoh.open().await?;
         let (shutdown, shutdown_rx) = watch::channel(false);
         let router = Arc::new(Router {
@@ -268,6 +293,7 @@ impl Station {
                 keys: keys.clone(),
                 fleet: fleet.clone(),
                 config: config.clone(),
+                recorder,
             }),
             runtime: tokio::runtime::Handle::current(),
             stop: shutdown_rx.clone(),
@@ -484,6 +510,21 @@ struct VehicleContext {
     keys: Keys,
     fleet: Arc<Fleet>,
     config: StationConfig,
+    recorder: Option<Recorder>,
+}
+
+impl VehicleContext {
+    /// Append one entry to the recording, if recording; `false` when the
+    /// write failed (never fatal: the caller logs it once).
+    fn record(&self, id: &str, kind: EntryKind, payload: impl serde::Serialize) -> bool {
+        let Some(r) = &self.recorder else {
+            return true;
+        };
+        let Ok(payload) = serde_json::to_value(payload) else {
+            return false;
+        };
+        r.write(&Entry::new(id, kind, now_unix_s(), payload)).is_ok()
+    }
 }
 
 /// Routes messages straight from Zenoh's callbacks to the vehicle tasks
@@ -656,6 +697,8 @@ struct Vehicle {
     paused: bool,
     rejected: u64,
     logged: HashSet<String>,
+    /// Whether a recording write failed (logged once).
+    record_failed: std::cell::Cell<bool>,
     previous_yaw_rate: f64,
     cmd_pub: zenoh::pubsub::Publisher<'static>,
     status_pub: zenoh::pubsub::Publisher<'static>,
@@ -689,6 +732,11 @@ async fn vehicle_task(
     };
     let params = ctx.config.params.clone();
     ctx.fleet.register(&id, ctx.config.method.as_str());
+    ctx.record(
+        &id,
+        EntryKind::Vehicle,
+        serde_json::json!({ "method": ctx.config.method.as_str() }),
+    );
     tracing::info!(%id, "vehicle discovered");
     let mut v = Vehicle {
         controller: controller::build(ctx.config.method, &params),
@@ -702,6 +750,7 @@ async fn vehicle_task(
         paused: false,
         rejected: 0,
         logged: HashSet::new(),
+        record_failed: std::cell::Cell::new(false),
         previous_yaw_rate: 0.0,
         cmd_pub,
         status_pub,
@@ -727,6 +776,7 @@ impl Vehicle {
     fn reject(&mut self, kind: &str, reason: &str) {
         self.rejected += 1;
         self.ctx.fleet.reject(&self.id, reason);
+        self.recorded(EntryKind::Rejected, serde_json::json!({ "reason": reason }));
         if self.logged.len() < 64 && self.logged.insert(kind.to_owned()) {
             tracing::warn!(id = %self.id, "rejected a message: {reason} (further `{kind}` rejections are counted, not logged)");
         }
@@ -742,6 +792,7 @@ impl Vehicle {
             self.controller.reset();
             self.previous_yaw_rate = 0.0;
             self.ctx.fleet.set_link(&self.id, LinkState::Alive);
+            self.recorded(EntryKind::Link, serde_json::json!({ "link": "alive" }));
             tracing::info!(id = %self.id, "link back: control resumes");
         }
     }
@@ -770,6 +821,7 @@ impl Vehicle {
                     if self.states.len() >= self.ctx.config.state_history {
                         self.states.pop_front();
                     }
+                    self.recorded(EntryKind::State, &s);
                     self.states.push_back(s);
                 }
             },
@@ -813,6 +865,7 @@ impl Vehicle {
             if paused != self.paused {
                 self.paused = paused;
                 self.ctx.fleet.set_paused(&self.id, paused);
+                self.recorded(EntryKind::Paused, serde_json::json!({ "paused": paused }));
                 tracing::info!(id = %self.id, paused, "operator pause state changed");
             }
         }
@@ -839,6 +892,7 @@ impl Vehicle {
         };
         self.link = LinkState::Stale;
         self.ctx.fleet.set_link(&self.id, LinkState::Stale);
+        self.recorded(EntryKind::Link, serde_json::json!({ "link": "stale" }));
         tracing::warn!(id = %self.id, "link lost ({why}): vehicle stale, no further commands");
         let t = self.last_frame.map_or(0.0, |(t, _)| t);
         let status = Status {
@@ -879,6 +933,7 @@ impl Vehicle {
             Err(why) => return self.reject("pixels:nostate", &format!("pixels: {why}")),
         };
         self.last_frame = Some((p.t, p.seq));
+        self.recorded(EntryKind::Pixels, &p);
         let obs = Observation {
             t: p.t,
             pixel: p.pixel(),
@@ -936,8 +991,9 @@ impl Vehicle {
                 mode: mode.clone(),
                 valid_ms: self.ctx.config.valid_ms,
             };
-            if let Err(e) = self.cmd_pub.put(wire::encode(&cmd)).await {
-                tracing::warn!(id = %self.id, "cannot publish cmd: {e}");
+            match self.cmd_pub.put(wire::encode(&cmd)).await {
+                Ok(()) => self.recorded(EntryKind::Command, &cmd),
+                Err(e) => tracing::warn!(id = %self.id, "cannot publish cmd: {e}"),
             }
         }
         let status = Status {
@@ -980,7 +1036,16 @@ impl Vehicle {
             target_velocity_std: None,
             rejected: self.rejected,
         };
+        self.recorded(EntryKind::Sample, &sample);
         self.ctx.fleet.record(&self.id, sample, alive);
+    }
+
+    /// Record an entry; the first failure of this vehicle's recording is
+    /// logged (once), and control goes on regardless.
+    fn recorded(&self, kind: EntryKind, payload: impl serde::Serialize) {
+        if !self.ctx.record(&self.id, kind, payload) && !self.record_failed.replace(true) {
+            tracing::error!(id = %self.id, "cannot write the recording: entries are being lost");
+        }
     }
 }
 

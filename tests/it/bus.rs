@@ -587,7 +587,7 @@ fn three_vehicle_processes_close_the_loop_against_keepsight_serve() {
     let mut kids = Children(Vec::new());
     kids.0.push(
         Command::new(exe)
-            .args(["serve", "--config"])
+            .args(["serve", "--headless", "--config"])
             .arg(&cfg)
             .stdout(Stdio::null())
             .stderr(Stdio::null())

@@ -7,4 +7,5 @@ mod controller;
 mod dashboard;
 mod layering;
 mod sim;
+mod station_record;
 mod util;
