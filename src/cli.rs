@@ -24,6 +24,9 @@ pub enum Command {
     Compare(crate::sim::cli::CompareArgs),
     /// Serve a recorded session on the dashboard, with play, pause and seek.
     Replay(crate::dashboard::replay::ReplayArgs),
+    /// Benchmarks: `bench solver` (the MPC solver against NLopt SLSQP).
+    #[command(subcommand)]
+    Bench(crate::bench::BenchCommand),
 }
 
 /// Parse `std::env::args` and run the chosen subcommand.
@@ -40,5 +43,6 @@ pub fn run() -> Result<()> {
         Command::Sim(args) => crate::sim::cli::sim(&args),
         Command::Compare(args) => crate::sim::cli::compare(&args),
         Command::Replay(args) => crate::dashboard::replay::run(&args),
+        Command::Bench(command) => crate::bench::run(&command),
     }
 }

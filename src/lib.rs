@@ -4,6 +4,7 @@
 //! The pure core ([`geometry`], [`model`], [`controller`], [`config`]) knows
 //! nothing of the network; the edges depend on it, never the reverse.
 
+pub mod bench;
 pub mod bus;
 pub mod cli;
 pub mod config;

@@ -9,6 +9,7 @@
 
 pub mod costs;
 pub mod gimbal;
+pub mod increments;
 pub mod lsm;
 pub mod mpc;
 pub mod pbvs;

@@ -46,6 +46,10 @@ pub struct Mpc {
     warm_valid: bool,
     /// `u_psi(k-1)`, the last command returned, rad/s.
     previous: f64,
+    /// The last solve's problem and the initial guess it started from
+    /// (rad/s), kept so benchmarks can replay the operational solves.
+    last: Option<Problem>,
+    last_initial: Vec<f64>,
 }
 
 impl Mpc {
@@ -59,7 +63,16 @@ impl Mpc {
             warm: vec![0.0; params.mpc.horizon],
             warm_valid: false,
             previous: 0.0,
+            last: None,
+            last_initial: vec![0.0; params.mpc.horizon],
         }
+    }
+
+    /// The problem of the last solve and the initial guess it started from
+    /// (rad/s, `N_p` elements: the warm start of Eq. 31 or Eq. 32), or
+    /// `None` when the last step needed no solve (lost target).
+    pub fn last_problem(&self) -> Option<(&Problem, &[f64])> {
+        self.last.as_ref().map(|p| (p, self.last_initial.as_slice()))
     }
 
     /// The warm start the next solve will start from, rad/s (`N_p`
@@ -91,6 +104,7 @@ impl Mpc {
         self.previous = yaw_rate;
         self.warm_valid = false;
         self.switch.reset();
+        self.last = None;
         Step {
             command: Command {
                 yaw_rate,
@@ -149,6 +163,9 @@ impl Controller for Mpc {
             previous: self.previous,
             kind,
         };
+        self.last = Some(problem);
+        self.last_initial.clear();
+        self.last_initial.extend_from_slice(&self.warm);
         let solve = self.solver.solve(&problem, &mut self.warm);
         let (u_max, a_max) = (p.uav.yaw_rate_max, p.uav.yaw_rate_step_max);
         let first = self.warm.first().copied().unwrap_or(self.previous);
@@ -188,6 +205,7 @@ impl Controller for Mpc {
         if self.warm.len() != params.mpc.horizon {
             self.warm = vec![0.0; params.mpc.horizon];
             self.warm_valid = false;
+            self.last = None;
         }
         self.previous = self.previous.clamp(-params.uav.yaw_rate_max, params.uav.yaw_rate_max);
     }

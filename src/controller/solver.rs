@@ -28,6 +28,7 @@ use optimization_engine::{FunctionCallResult, SolverError};
 
 use crate::config::Params;
 use crate::controller::costs::{self, CostParams, Problem, Workspace};
+use crate::controller::increments::{self, IncrementScratch};
 use crate::controller::{SolveOutcome, SolveStatus, enforce_yaw_limits};
 
 /// A returned point whose worst violation of Eqs. 12-13 exceeds this
@@ -36,7 +37,46 @@ use crate::controller::{SolveOutcome, SolveStatus, enforce_yaw_limits};
 pub const ACCEPTED_VIOLATION: f64 = 1e-4;
 
 /// Radius of the box the ALM keeps its Lagrange multipliers in.
-const MULTIPLIER_BOUND: f64 = 1e9;
+pub(crate) const MULTIPLIER_BOUND: f64 = 1e9;
+
+/// Which decision variables OpEn works on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Formulation {
+    /// The yaw rates `U` (rad/s) in the box of Eq. 12, the rate rows of
+    /// Eq. 13 through the ALM.
+    Rates,
+    /// The increments `d_i = u_i - u_(i-1)` (rad/s per step) in the box of
+    /// Eq. 13, the magnitudes of Eq. 12 through the ALM (`increments`).
+    Increments,
+}
+
+impl Formulation {
+    /// Both formulations, the default first.
+    pub const ALL: [Formulation; 2] = [Formulation::Increments, Formulation::Rates];
+
+    /// The name used on the command line and in reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Formulation::Rates => "rates",
+            Formulation::Increments => "increments",
+        }
+    }
+}
+
+impl std::str::FromStr for Formulation {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Formulation::ALL
+            .into_iter()
+            .find(|f| f.as_str() == s)
+            .ok_or_else(|| format!("unknown formulation `{s}`; expected `increments` or `rates`"))
+    }
+}
+
+/// The formulation every [`MpcSolver`] starts with, chosen by measurement
+/// (`docs/PERFORMANCE.md`).
+pub const DEFAULT_FORMULATION: Formulation = Formulation::Increments;
 
 /// The solver's budget, from `[solver]` of the parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -82,6 +122,8 @@ pub struct MpcSolver {
     rate_hi: Vec<f64>,
     candidate: Vec<f64>,
     workspace: RefCell<Workspace>,
+    formulation: Formulation,
+    increments: IncrementScratch,
 }
 
 impl std::fmt::Debug for MpcSolver {
@@ -112,13 +154,32 @@ impl MpcSolver {
             rate_hi: vec![a_max; n],
             candidate: vec![0.0; n],
             workspace: RefCell::new(Workspace::new(n)),
+            formulation: DEFAULT_FORMULATION,
+            increments: IncrementScratch::new(n, u_max, a_max),
         }
     }
 
     /// Take new validated parameters. The cache is rebuilt (its size and
     /// tolerance may change); this happens only on an operator's change.
     pub fn set_params(&mut self, params: &Params) {
+        let formulation = self.formulation;
         *self = Self::new(params);
+        self.formulation = formulation;
+    }
+
+    /// Choose the formulation of later solves.
+    pub fn set_formulation(&mut self, formulation: Formulation) {
+        self.formulation = formulation;
+    }
+
+    /// The formulation in use.
+    pub fn formulation(&self) -> Formulation {
+        self.formulation
+    }
+
+    /// The limits `(u_max, a_max)` of Eqs. 12-13, rad/s and rad/s per step.
+    pub fn limits(&self) -> (f64, f64) {
+        (self.u_max, self.a_max)
     }
 
     /// The horizon `N_p`, steps.
@@ -195,8 +256,24 @@ impl MpcSolver {
         }
     }
 
-    /// Run OpEn on `self.candidate` in place.
+    /// Run OpEn on `self.candidate` in place, in the chosen formulation.
     fn run_alm(&mut self, problem: &Problem) -> (SolveOutcome, usize) {
+        match self.formulation {
+            Formulation::Rates => self.run_alm_rates(problem),
+            Formulation::Increments => increments::solve(
+                &mut self.cache,
+                &self.settings,
+                &self.costs,
+                problem,
+                &mut self.increments,
+                &self.workspace,
+                &mut self.candidate,
+            ),
+        }
+    }
+
+    /// Run OpEn on the rates `self.candidate` in place.
+    fn run_alm_rates(&mut self, problem: &Problem) -> (SolveOutcome, usize) {
         let Self {
             settings,
             costs: cost_params,
@@ -295,8 +372,8 @@ impl MpcSolver {
 /// gave the fewest unconverged solves (a strong initial penalty keeps the
 /// rate constraints nearly satisfied from the first outer iteration, and a
 /// gentle growth keeps the inner problems well conditioned).
-const INITIAL_PENALTY: f64 = 3e4;
-const PENALTY_UPDATE_FACTOR: f64 = 2.0;
+pub(crate) const INITIAL_PENALTY: f64 = 3e4;
+pub(crate) const PENALTY_UPDATE_FACTOR: f64 = 2.0;
 
 /// The factor the solver multiplies the cost by, so that its tolerances and
 /// penalties mean the same whatever the weights: one over the cost of a
