@@ -123,6 +123,8 @@ pub struct SolverFigures {
     pub iterations_mean: f64,
     /// 99th percentile of the iterations.
     pub iterations_p99: f64,
+    /// Most iterations of one solve.
+    pub iterations_max: f64,
     /// Fraction of solves that converged to the tolerance.
     pub converged_frac: f64,
     /// Fraction of solves that fell back on the clipped warm start.
@@ -486,6 +488,7 @@ fn figures(name: &str, r: &[Solved], reference: Option<&[Solved]>) -> SolverFigu
         us_mean: t.iter().sum::<f64>() / n,
         iterations_mean: it.iter().sum::<f64>() / n,
         iterations_p99: quantile(&it, 0.99),
+        iterations_max: it.last().copied().unwrap_or(0.0),
         converged_frac: r.iter().filter(|s| s.converged).count() as f64 / n,
         fallback_frac: r.iter().filter(|s| s.fallback).count() as f64 / n,
         exact_cost_median: quantile(&cost, 0.5),

@@ -124,6 +124,7 @@ pub struct MpcSolver {
     workspace: RefCell<Workspace>,
     formulation: Formulation,
     increments: IncrementScratch,
+    guard: Vec<f64>,
 }
 
 impl std::fmt::Debug for MpcSolver {
@@ -156,6 +157,7 @@ impl MpcSolver {
             workspace: RefCell::new(Workspace::new(n)),
             formulation: DEFAULT_FORMULATION,
             increments: IncrementScratch::new(n, u_max, a_max),
+            guard: vec![0.0; n],
         }
     }
 
@@ -217,7 +219,10 @@ impl MpcSolver {
                 0.0
             };
         }
-        let (outcome, iterations) = self.run_alm(problem);
+        let (outcome, iterations) = match self.formulation {
+            Formulation::Rates => self.run_alm_rates(problem),
+            Formulation::Increments => self.run_increments_guarded(problem, started),
+        };
         let violation = worst_violation(&self.candidate, problem.previous, self.u_max, self.a_max);
         let usable =
             matches!(outcome, SolveOutcome::Converged | SolveOutcome::MaxIterations) && violation <= ACCEPTED_VIOLATION;
@@ -256,19 +261,65 @@ impl MpcSolver {
         }
     }
 
-    /// Run OpEn on `self.candidate` in place, in the chosen formulation.
-    fn run_alm(&mut self, problem: &Problem) -> (SolveOutcome, usize) {
-        match self.formulation {
-            Formulation::Rates => self.run_alm_rates(problem),
-            Formulation::Increments => increments::solve(
-                &mut self.cache,
-                &self.settings,
-                &self.costs,
-                problem,
-                &mut self.increments,
-                &self.workspace,
-                &mut self.candidate,
-            ),
+    /// The increments formulation on `self.candidate` in place, guarded:
+    /// its change of variables makes the first steps move every later rate
+    /// at once, and on a few problems PANOC then settles in a worse local
+    /// minimum (a hard turn into the magnitude limit) than the warm start's.
+    /// When the result is unusable or its smoothed cost exceeds the warm
+    /// start's, the rates formulation re-solves from the warm start within
+    /// the remaining time, and the better usable point is kept.
+    fn run_increments_guarded(&mut self, problem: &Problem, started: Instant) -> (SolveOutcome, usize) {
+        let initial = {
+            let mut ws = self.workspace.borrow_mut();
+            self.guard.copy_from_slice(&self.candidate);
+            clip_sequence(&mut self.guard, problem.previous, self.u_max, self.a_max);
+            costs::smooth_cost(problem, &self.costs, &self.guard, &mut ws)
+        };
+        self.guard.copy_from_slice(&self.candidate);
+        let (outcome, iterations) = increments::solve(
+            &mut self.cache,
+            &self.settings,
+            &self.costs,
+            problem,
+            &mut self.increments,
+            &self.workspace,
+            &mut self.candidate,
+        );
+        let usable = |o: SolveOutcome, u: &[f64], s: &Self| {
+            matches!(o, SolveOutcome::Converged | SolveOutcome::MaxIterations)
+                && worst_violation(u, problem.previous, s.u_max, s.a_max) <= ACCEPTED_VIOLATION
+        };
+        let cost_of = |u: &[f64], s: &Self| {
+            let v = costs::smooth_cost(problem, &s.costs, u, &mut s.workspace.borrow_mut());
+            if v.is_finite() { v } else { f64::INFINITY }
+        };
+        let first_ok = usable(outcome, &self.candidate, self);
+        let first_cost = if first_ok {
+            cost_of(&self.candidate, self)
+        } else {
+            f64::INFINITY
+        };
+        if first_ok && first_cost <= initial {
+            return (outcome, iterations);
+        }
+        // Re-solve in rates from the warm start; keep the increments result
+        // aside in `guard`.
+        std::mem::swap(&mut self.guard, &mut self.candidate);
+        let full = self.settings.deadline;
+        self.settings.deadline = full.saturating_sub(started.elapsed()).max(Duration::from_micros(1));
+        let (outcome2, iterations2) = self.run_alm_rates(problem);
+        self.settings.deadline = full;
+        let second_ok = usable(outcome2, &self.candidate, self);
+        let second_cost = if second_ok {
+            cost_of(&self.candidate, self)
+        } else {
+            f64::INFINITY
+        };
+        if second_ok && second_cost <= first_cost || !first_ok {
+            (outcome2, iterations + iterations2)
+        } else {
+            std::mem::swap(&mut self.guard, &mut self.candidate);
+            (outcome, iterations + iterations2)
         }
     }
 

@@ -1,6 +1,7 @@
 //! keepsight's integration tests: one binary, so the heavy dependencies are
 //! linked once. Shared fixtures live in `util`.
 
+mod bench;
 mod bus;
 mod conformance;
 mod controller;
