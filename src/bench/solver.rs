@@ -64,6 +64,12 @@ pub struct SolverArgs {
     /// [default: the whole scenario].
     #[arg(long)]
     pub sim_seconds: Option<f64>,
+    /// Override PANOC's iterations per ALM outer iteration (tuning).
+    #[arg(long)]
+    pub max_inner: Option<usize>,
+    /// Override the ALM's outer iterations (tuning).
+    #[arg(long)]
+    pub max_outer: Option<usize>,
     /// Scenarios to sample, comma-separated [default: every `paper-*`].
     #[arg(long, value_delimiter = ',')]
     pub scenarios: Vec<String>,
@@ -279,13 +285,25 @@ fn sample(args: &SolverArgs, names: &[String]) -> Result<(Vec<Group>, Vec<Sample
     Ok((groups, picked, captured))
 }
 
-fn solve_ours(groups: &[Group], samples: &[Sample], formulation: Formulation, deadline: Duration) -> Vec<Solved> {
+fn solve_ours(
+    groups: &[Group],
+    samples: &[Sample],
+    formulation: Formulation,
+    deadline: Duration,
+    limits: (Option<usize>, Option<usize>),
+) -> Vec<Solved> {
     let mut solvers: Vec<MpcSolver> = groups
         .iter()
         .map(|g| {
             let mut s = MpcSolver::new(&g.params);
             s.set_formulation(formulation);
             s.set_deadline(deadline);
+            if limits.0.is_some() || limits.1.is_some() {
+                s.set_iteration_limits(
+                    limits.0.unwrap_or(g.params.solver.max_iterations),
+                    limits.1.unwrap_or(crate::controller::solver::MAX_OUTER_ITERATIONS),
+                );
+            }
             s
         })
         .collect();
@@ -533,7 +551,7 @@ pub fn measure(args: &SolverArgs) -> Result<Report> {
     let mut ours = None;
     let mut alternatives = Vec::new();
     for f in Formulation::ALL {
-        let r = solve_ours(&groups, &samples, f, deadline);
+        let r = solve_ours(&groups, &samples, f, deadline, (args.max_inner, args.max_outer));
         let fig = figures(&format!("keepsight-{}", f.as_str()), &r, reference);
         if f == chosen {
             ours = Some((r, fig.clone()));

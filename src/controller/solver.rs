@@ -6,7 +6,13 @@
 //! projects on), and the rate differences
 //! `F1(U) = (u0 - u_prev, u1 - u0, ...)` lie in `[-a_max, a_max]^N_p`
 //! (Eq. 13) through the ALM's `F1` mapping, whose Jacobian-transpose
-//! product is `r_i = d_i - d_(i+1)`.
+//! product is `r_i = d_i - d_(i+1)` ([`Formulation::Rates`]). The default,
+//! [`Formulation::Increments`] (module `increments`), solves over the
+//! increments `d_i = u_i - u_(i-1)` instead, so Eq. 13 is the box and
+//! Eq. 12 goes through the ALM; when that ends above the warm start's cost
+//! (a worse local minimum) the rates formulation re-solves within the
+//! remaining time and the better point is kept. The choice was made by
+//! measurement (`keepsight bench solver`, `docs/PERFORMANCE.md`).
 //!
 //! This module owns the solver cache (one [`MpcSolver`] per vehicle,
 //! allocated once and reused every step), the wall-clock deadline, the
@@ -78,6 +84,9 @@ impl std::str::FromStr for Formulation {
 /// (`docs/PERFORMANCE.md`).
 pub const DEFAULT_FORMULATION: Formulation = Formulation::Increments;
 
+/// ALM outer iterations per solve.
+pub const MAX_OUTER_ITERATIONS: usize = 10;
+
 /// The solver's budget, from `[solver]` of the parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SolverSettings {
@@ -100,7 +109,7 @@ impl SolverSettings {
         Self {
             tolerance: p.solver.tolerance,
             max_iterations: p.solver.max_iterations,
-            max_outer_iterations: 10,
+            max_outer_iterations: MAX_OUTER_ITERATIONS,
             deadline: Duration::from_micros(p.solver.deadline_us),
             lbfgs_memory: p.solver.lbfgs_memory,
         }
@@ -167,6 +176,13 @@ impl MpcSolver {
         let formulation = self.formulation;
         *self = Self::new(params);
         self.formulation = formulation;
+    }
+
+    /// Overwrite the iteration limits of later solves: PANOC iterations per
+    /// ALM outer iteration, and outer iterations (each at least 1).
+    pub fn set_iteration_limits(&mut self, inner: usize, outer: usize) {
+        self.settings.max_iterations = inner.max(1);
+        self.settings.max_outer_iterations = outer.max(1);
     }
 
     /// Choose the formulation of later solves.
