@@ -875,7 +875,7 @@ async fn check_dashboard(client: &fantoccini::Client, url: &str, ids: &[&str], s
         .unwrap()
         .as_f64()
         .unwrap_or(0.0);
-    let new_rd = if (current - 150.0).abs() < 1.0 { 160 } else { 150 };
+    let new_rd = if (current - 70.0).abs() < 1.0 { 80 } else { 70 };
     let token = client.find(fantoccini::Locator::Id("token")).await.unwrap();
     token.clear().await.unwrap();
     token.send_keys(TOKEN).await.unwrap();
@@ -891,10 +891,21 @@ async fn check_dashboard(client: &fantoccini::Client, url: &str, ids: &[&str], s
         .unwrap();
     wait_js(
         client,
-        "document.getElementById('op-result').className.includes('ok')",
+        "document.getElementById('op-result').textContent !== ''",
         Duration::from_secs(10),
     )
     .await;
+    let answer = client
+        .execute(
+            "const e = document.getElementById('op-result'); return [e.className, e.textContent];",
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert!(
+        answer[0].as_str().is_some_and(|c| c.contains("ok")),
+        "the R_d change was refused: {answer}"
+    );
     wait_js(
         client,
         &format!("document.getElementById('detail-status').textContent.includes('R_d {new_rd} m') && document.querySelector('tr[data-id=\"{switching}\"] td.rd').textContent === '{new_rd}'"),
@@ -1095,7 +1106,6 @@ fn terminate(child: &mut KillOnDrop, what: &str) {
 /// Issue 5's end-to-end test: `keepsight demo` with three vehicles (`uav1`
 /// flies `paper-4.2`), the dashboard in a real headless Chromium.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "needs `keepsight demo` with the dashboard wired in (branch bus)"]
 async fn browser_shows_the_demo() {
     let http = SocketAddr::from(([127, 0, 0, 1], free_port()));
     let zenoh = format!("tcp/127.0.0.1:{}", free_port());
@@ -1207,5 +1217,67 @@ fn replay_command_refuses_bad_input_with_a_reason() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(needle), "{args:?}: {err}");
         assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}
+
+/// Fuzzed requests through the router.
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 64, ..Default::default() })]
+
+        /// Any id, query and body: a JSON 4xx or a 200, never a 5xx, a hang or a panic.
+        #[test]
+        fn arbitrary_api_input_is_answered_with_a_reason(
+            id in prop_oneof!["uav1", "uav2", "[ -~]{0,80}"],
+            query in "[ -~]{0,40}",
+            body in prop_oneof![
+                "[ -~]{0,200}",
+                any::<f64>().prop_map(|x| format!("{{\"desired_radius_m\": {x}}}")),
+                (any::<f64>(), any::<f64>())
+                    .prop_map(|(a, b)| format!("{{\"desired_radius_m\": {a}, \"range_limit_m\": {b}}}")),
+            ],
+            action in prop_oneof!["ranges", "pause", "resume", "history"],
+        ) {
+            let _ = &action;
+            let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+            rt.block_on(async {
+                let app = dashboard::app(state_with(small_fleet(), &loopback(Some(TOKEN))));
+                let enc: String = id
+                    .bytes()
+                    .map(|b| if b.is_ascii_alphanumeric() { (b as char).to_string() } else { format!("%{b:02X}") })
+                    .collect();
+                let (method, uri, body) = if action == "history" {
+                    ("GET", format!(
+                            "/api/uav/{enc}/history?{}",
+                            query
+                                .bytes()
+                                .map(|b| if b.is_ascii_alphanumeric() || b == b'=' || b == b'&' || b == b'.' || b == b'-' {
+                                    (b as char).to_string()
+                                } else {
+                                    format!("%{b:02X}")
+                                })
+                                .collect::<String>()
+                        ), None)
+                } else {
+                    ("POST", format!("/api/uav/{enc}/{action}"), Some(body.as_str()))
+                };
+                let Ok(req) = Request::builder().method(method).uri(&uri).header(header::AUTHORIZATION, format!("Bearer {TOKEN}")).body(Body::from(body.unwrap_or("").to_owned())) else {
+                    panic!("the test built an invalid request for {uri}");
+                };
+                let resp = tokio::time::timeout(Duration::from_secs(10), app.oneshot(req)).await.expect("a request hung").unwrap();
+                let status = resp.status();
+                let bytes = axum::body::to_bytes(resp.into_body(), 1 << 22).await.unwrap();
+                assert!(!status.is_server_error(), "{method} {uri} {body:?}: {status}");
+                let v: Value = serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("{uri}: not JSON ({e})"));
+                if status.is_success() {
+                    assert!(v.get("error").is_none());
+                } else {
+                    assert!(v["error"].as_str().is_some_and(|m| !m.is_empty()), "{uri}: {v}");
+                }
+            });
+        }
     }
 }
