@@ -34,7 +34,7 @@ pub enum Command {
     Bench {
         /// Which benchmark.
         #[command(subcommand)]
-        which: crate::bus::commands::BenchCommand,
+        which: crate::bench::BenchCommand,
     },
 }
 
@@ -55,6 +55,6 @@ pub fn run() -> Result<()> {
         Command::Serve(args) => crate::bus::commands::serve(args),
         Command::Vehicle(args) => crate::bus::commands::vehicle(args),
         Command::Demo(args) => crate::bus::commands::demo(args),
-        Command::Bench { which } => crate::bus::commands::bench(which),
+        Command::Bench { which } => crate::bench::run(which),
     }
 }

@@ -6,7 +6,13 @@
 //! projects on), and the rate differences
 //! `F1(U) = (u0 - u_prev, u1 - u0, ...)` lie in `[-a_max, a_max]^N_p`
 //! (Eq. 13) through the ALM's `F1` mapping, whose Jacobian-transpose
-//! product is `r_i = d_i - d_(i+1)`.
+//! product is `r_i = d_i - d_(i+1)` ([`Formulation::Rates`]). The default,
+//! [`Formulation::Increments`] (module `increments`), solves over the
+//! increments `d_i = u_i - u_(i-1)` instead, so Eq. 13 is the box and
+//! Eq. 12 goes through the ALM; when that ends above the warm start's cost
+//! (a worse local minimum) the rates formulation re-solves within the
+//! remaining time and the better point is kept. The choice was made by
+//! measurement (`keepsight bench solver`, `docs/PERFORMANCE.md`).
 //!
 //! This module owns the solver cache (one [`MpcSolver`] per vehicle,
 //! allocated once and reused every step), the wall-clock deadline, the
@@ -28,6 +34,7 @@ use optimization_engine::{FunctionCallResult, SolverError};
 
 use crate::config::Params;
 use crate::controller::costs::{self, CostParams, Problem, Workspace};
+use crate::controller::increments::{self, IncrementScratch};
 use crate::controller::{SolveOutcome, SolveStatus, enforce_yaw_limits};
 
 /// A returned point whose worst violation of Eqs. 12-13 exceeds this
@@ -36,7 +43,49 @@ use crate::controller::{SolveOutcome, SolveStatus, enforce_yaw_limits};
 pub const ACCEPTED_VIOLATION: f64 = 1e-4;
 
 /// Radius of the box the ALM keeps its Lagrange multipliers in.
-const MULTIPLIER_BOUND: f64 = 1e9;
+pub(crate) const MULTIPLIER_BOUND: f64 = 1e9;
+
+/// Which decision variables OpEn works on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Formulation {
+    /// The yaw rates `U` (rad/s) in the box of Eq. 12, the rate rows of
+    /// Eq. 13 through the ALM.
+    Rates,
+    /// The increments `d_i = u_i - u_(i-1)` (rad/s per step) in the box of
+    /// Eq. 13, the magnitudes of Eq. 12 through the ALM (`increments`).
+    Increments,
+}
+
+impl Formulation {
+    /// Both formulations, the default first.
+    pub const ALL: [Formulation; 2] = [Formulation::Increments, Formulation::Rates];
+
+    /// The name used on the command line and in reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Formulation::Rates => "rates",
+            Formulation::Increments => "increments",
+        }
+    }
+}
+
+impl std::str::FromStr for Formulation {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Formulation::ALL
+            .into_iter()
+            .find(|f| f.as_str() == s)
+            .ok_or_else(|| format!("unknown formulation `{s}`; expected `increments` or `rates`"))
+    }
+}
+
+/// The formulation every [`MpcSolver`] starts with, chosen by measurement
+/// (`docs/PERFORMANCE.md`).
+pub const DEFAULT_FORMULATION: Formulation = Formulation::Increments;
+
+/// ALM outer iterations per solve.
+pub const MAX_OUTER_ITERATIONS: usize = 10;
 
 /// The solver's budget, from `[solver]` of the parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -60,7 +109,7 @@ impl SolverSettings {
         Self {
             tolerance: p.solver.tolerance,
             max_iterations: p.solver.max_iterations,
-            max_outer_iterations: 10,
+            max_outer_iterations: MAX_OUTER_ITERATIONS,
             deadline: Duration::from_micros(p.solver.deadline_us),
             lbfgs_memory: p.solver.lbfgs_memory,
         }
@@ -82,6 +131,9 @@ pub struct MpcSolver {
     rate_hi: Vec<f64>,
     candidate: Vec<f64>,
     workspace: RefCell<Workspace>,
+    formulation: Formulation,
+    increments: IncrementScratch,
+    guard: Vec<f64>,
 }
 
 impl std::fmt::Debug for MpcSolver {
@@ -112,13 +164,40 @@ impl MpcSolver {
             rate_hi: vec![a_max; n],
             candidate: vec![0.0; n],
             workspace: RefCell::new(Workspace::new(n)),
+            formulation: DEFAULT_FORMULATION,
+            increments: IncrementScratch::new(n, u_max, a_max),
+            guard: vec![0.0; n],
         }
     }
 
     /// Take new validated parameters. The cache is rebuilt (its size and
     /// tolerance may change); this happens only on an operator's change.
     pub fn set_params(&mut self, params: &Params) {
+        let formulation = self.formulation;
         *self = Self::new(params);
+        self.formulation = formulation;
+    }
+
+    /// Overwrite the iteration limits of later solves: PANOC iterations per
+    /// ALM outer iteration, and outer iterations (each at least 1).
+    pub fn set_iteration_limits(&mut self, inner: usize, outer: usize) {
+        self.settings.max_iterations = inner.max(1);
+        self.settings.max_outer_iterations = outer.max(1);
+    }
+
+    /// Choose the formulation of later solves.
+    pub fn set_formulation(&mut self, formulation: Formulation) {
+        self.formulation = formulation;
+    }
+
+    /// The formulation in use.
+    pub fn formulation(&self) -> Formulation {
+        self.formulation
+    }
+
+    /// The limits `(u_max, a_max)` of Eqs. 12-13, rad/s and rad/s per step.
+    pub fn limits(&self) -> (f64, f64) {
+        (self.u_max, self.a_max)
     }
 
     /// The horizon `N_p`, steps.
@@ -156,7 +235,10 @@ impl MpcSolver {
                 0.0
             };
         }
-        let (outcome, iterations) = self.run_alm(problem);
+        let (outcome, iterations) = match self.formulation {
+            Formulation::Rates => self.run_alm_rates(problem),
+            Formulation::Increments => self.run_increments_guarded(problem, started),
+        };
         let violation = worst_violation(&self.candidate, problem.previous, self.u_max, self.a_max);
         let usable =
             matches!(outcome, SolveOutcome::Converged | SolveOutcome::MaxIterations) && violation <= ACCEPTED_VIOLATION;
@@ -195,8 +277,70 @@ impl MpcSolver {
         }
     }
 
-    /// Run OpEn on `self.candidate` in place.
-    fn run_alm(&mut self, problem: &Problem) -> (SolveOutcome, usize) {
+    /// The increments formulation on `self.candidate` in place, guarded:
+    /// its change of variables makes the first steps move every later rate
+    /// at once, and on a few problems PANOC then settles in a worse local
+    /// minimum (a hard turn into the magnitude limit) than the warm start's.
+    /// When the result is unusable or its smoothed cost exceeds the warm
+    /// start's, the rates formulation re-solves from the warm start within
+    /// the remaining time, and the better usable point is kept.
+    fn run_increments_guarded(&mut self, problem: &Problem, started: Instant) -> (SolveOutcome, usize) {
+        let initial = {
+            let mut ws = self.workspace.borrow_mut();
+            self.guard.copy_from_slice(&self.candidate);
+            clip_sequence(&mut self.guard, problem.previous, self.u_max, self.a_max);
+            costs::smooth_cost(problem, &self.costs, &self.guard, &mut ws)
+        };
+        self.guard.copy_from_slice(&self.candidate);
+        let (outcome, iterations) = increments::solve(
+            &mut self.cache,
+            &self.settings,
+            &self.costs,
+            problem,
+            &mut self.increments,
+            &self.workspace,
+            &mut self.candidate,
+        );
+        let usable = |o: SolveOutcome, u: &[f64], s: &Self| {
+            matches!(o, SolveOutcome::Converged | SolveOutcome::MaxIterations)
+                && worst_violation(u, problem.previous, s.u_max, s.a_max) <= ACCEPTED_VIOLATION
+        };
+        let cost_of = |u: &[f64], s: &Self| {
+            let v = costs::smooth_cost(problem, &s.costs, u, &mut s.workspace.borrow_mut());
+            if v.is_finite() { v } else { f64::INFINITY }
+        };
+        let first_ok = usable(outcome, &self.candidate, self);
+        let first_cost = if first_ok {
+            cost_of(&self.candidate, self)
+        } else {
+            f64::INFINITY
+        };
+        if first_ok && first_cost <= initial {
+            return (outcome, iterations);
+        }
+        // Re-solve in rates from the warm start; keep the increments result
+        // aside in `guard`.
+        std::mem::swap(&mut self.guard, &mut self.candidate);
+        let full = self.settings.deadline;
+        self.settings.deadline = full.saturating_sub(started.elapsed()).max(Duration::from_micros(1));
+        let (outcome2, iterations2) = self.run_alm_rates(problem);
+        self.settings.deadline = full;
+        let second_ok = usable(outcome2, &self.candidate, self);
+        let second_cost = if second_ok {
+            cost_of(&self.candidate, self)
+        } else {
+            f64::INFINITY
+        };
+        if second_ok && second_cost <= first_cost || !first_ok {
+            (outcome2, iterations + iterations2)
+        } else {
+            std::mem::swap(&mut self.guard, &mut self.candidate);
+            (outcome, iterations + iterations2)
+        }
+    }
+
+    /// Run OpEn on the rates `self.candidate` in place.
+    fn run_alm_rates(&mut self, problem: &Problem) -> (SolveOutcome, usize) {
         let Self {
             settings,
             costs: cost_params,
@@ -295,8 +439,8 @@ impl MpcSolver {
 /// gave the fewest unconverged solves (a strong initial penalty keeps the
 /// rate constraints nearly satisfied from the first outer iteration, and a
 /// gentle growth keeps the inner problems well conditioned).
-const INITIAL_PENALTY: f64 = 3e4;
-const PENALTY_UPDATE_FACTOR: f64 = 2.0;
+pub(crate) const INITIAL_PENALTY: f64 = 3e4;
+pub(crate) const PENALTY_UPDATE_FACTOR: f64 = 2.0;
 
 /// The factor the solver multiplies the cost by, so that its tolerances and
 /// penalties mean the same whatever the weights: one over the cost of a
