@@ -7,8 +7,7 @@
 
 use crate::config::Params;
 use crate::controller::{
-    Controller, Mode, Observation, ObservationError, SolveStatus, Step, enforce_yaw_limits, gimbal, lost_yaw_rate,
-    perceive,
+    Controller, Mode, Observation, ObservationError, Step, enforce_yaw_limits, gimbal, lost_yaw_rate, perceive,
 };
 use crate::geometry::Pixel;
 use crate::model::ModelParams;
@@ -111,18 +110,12 @@ impl Controller for Lsm {
         } else if !coasting {
             self.last_seen = None;
         }
-        Ok(Step {
-            command: crate::controller::Command {
-                yaw_rate,
-                pan_rate,
-                tilt_rate,
-            },
-            mode,
-            ideal_pixel: seen.map(|s| s.0),
-            perception: seen.map(|s| s.1),
-            n1: None,
-            solve: SolveStatus::closed_form(started.elapsed().as_secs_f64() * 1e6),
-        })
+        let command = crate::controller::Command {
+            yaw_rate,
+            pan_rate,
+            tilt_rate,
+        };
+        Ok(Step::closed_form(command, mode, seen, started))
     }
 
     fn reset(&mut self) {

@@ -253,6 +253,27 @@ pub struct Step {
     pub solve: SolveStatus,
 }
 
+impl Step {
+    /// The step of a closed-form law (no numerical solve): `seen` is the
+    /// ideal-state pixel and perception when the target was seen, `started`
+    /// when the step began (for its time).
+    pub fn closed_form(
+        command: Command,
+        mode: Mode,
+        seen: Option<(Pixel, Perception)>,
+        started: std::time::Instant,
+    ) -> Self {
+        Self {
+            command,
+            mode,
+            ideal_pixel: seen.map(|s| s.0),
+            perception: seen.map(|s| s.1),
+            n1: None,
+            solve: SolveStatus::closed_form(started.elapsed().as_secs_f64() * 1e6),
+        }
+    }
+}
+
 /// A controller: one camera frame in, one command out.
 pub trait Controller: Send {
     /// A short name: `proposed`, `p1soft`, `lsm`, `pbvs`, ...

@@ -25,8 +25,7 @@ use nalgebra::{Matrix2, Matrix2x4, Matrix4, Vector2, Vector3, Vector4};
 
 use crate::config::Params;
 use crate::controller::{
-    Command, Controller, Mode, Observation, ObservationError, SolveStatus, Step, enforce_yaw_limits, gimbal,
-    lost_yaw_rate,
+    Command, Controller, Mode, Observation, ObservationError, Step, enforce_yaw_limits, gimbal, lost_yaw_rate,
 };
 use crate::geometry::{self, Attitude, GimbalAngles, Pixel};
 
@@ -266,18 +265,12 @@ impl Controller for Pbvs {
             _ => gimbal::hold(obs.gimbal, p.mpc.dt_s, &p.gimbal),
         };
         self.previous = yaw_rate;
-        Ok(Step {
-            command: Command {
-                yaw_rate,
-                pan_rate,
-                tilt_rate,
-            },
-            mode,
-            ideal_pixel: seen.map(|s| s.0),
-            perception: seen.map(|s| s.1),
-            n1: None,
-            solve: SolveStatus::closed_form(started.elapsed().as_secs_f64() * 1e6),
-        })
+        let command = Command {
+            yaw_rate,
+            pan_rate,
+            tilt_rate,
+        };
+        Ok(Step::closed_form(command, mode, seen, started))
     }
 
     fn reset(&mut self) {
