@@ -159,7 +159,21 @@ pub async fn run(args: DemoArgs) -> Result<DemoReport> {
     let dashboard = if args.headless {
         None
     } else {
-        let config = crate::dashboard::DashboardConfig::new(args.http, None);
+        let mut config = crate::dashboard::DashboardConfig::new(args.http, None);
+        if config.token.is_none() {
+            // No operator token configured: make one for this demo and tell
+            // the person at the terminal (not the log), so the operator
+            // actions work out of the box and still need the token.
+            let token = format!("{:032x}", rand::random::<u128>());
+            eprintln!("dashboard: http://{}  operator token: {token}", args.http);
+            config.token = Some(token);
+        } else {
+            eprintln!(
+                "dashboard: http://{}  operator token: from {}",
+                args.http,
+                crate::dashboard::TOKEN_ENV
+            );
+        }
         let mut stop = stop_rx.clone();
         let shutdown = async move {
             let _ = stop.wait_for(|s| *s).await;
