@@ -42,6 +42,17 @@ pub struct RateJacobian {
 }
 
 impl ModelParams {
+    /// The model at the parameters' nominal flight condition: configured
+    /// focal length, `alpha = atan(H / R_d)`, nominal altitude and airspeed.
+    pub fn nominal(p: &crate::config::Params) -> Self {
+        Self {
+            focal_px: p.camera.focal_px,
+            alpha: p.alpha(),
+            altitude: p.uav.altitude_m,
+            airspeed: p.uav.airspeed_mps,
+        }
+    }
+
     /// `f / z_c = (v2 cos(alpha) + f sin(alpha)) / H`, 1/m: finite everywhere,
     /// so the model stays finite where a line search wanders past the horizon.
     fn inverse_depth_scaled(&self, v2: f64) -> f64 {

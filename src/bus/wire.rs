@@ -230,6 +230,14 @@ fn schema(s: u32) -> Result<(), WireError> {
     if s == SCHEMA { Ok(()) } else { Err(WireError::Schema(s)) }
 }
 
+/// The three commanded rates of `cmd` and `status`, rad/s.
+fn command_rates(yaw_rate: f64, pan_rate: f64, tilt_rate: f64) -> Result<(), WireError> {
+    for (field, x) in [("yaw_rate", yaw_rate), ("pan_rate", pan_rate), ("tilt_rate", tilt_rate)] {
+        within(field, x, -MAX_CMD_RATE, MAX_CMD_RATE, "must be within +-10 rad/s")?;
+    }
+    Ok(())
+}
+
 fn within(field: &'static str, x: f64, lo: f64, hi: f64, reason: &'static str) -> Result<(), WireError> {
     if !x.is_finite() {
         return Err(WireError::NotFinite(field));
@@ -346,27 +354,7 @@ impl Cmd {
     pub fn validate(&self) -> Result<(), WireError> {
         schema(self.schema)?;
         within("t", self.t, -MAX_TIME_S, MAX_TIME_S, "must be within +-1e9 s")?;
-        within(
-            "yaw_rate",
-            self.yaw_rate,
-            -MAX_CMD_RATE,
-            MAX_CMD_RATE,
-            "must be within +-10 rad/s",
-        )?;
-        within(
-            "pan_rate",
-            self.pan_rate,
-            -MAX_CMD_RATE,
-            MAX_CMD_RATE,
-            "must be within +-10 rad/s",
-        )?;
-        within(
-            "tilt_rate",
-            self.tilt_rate,
-            -MAX_CMD_RATE,
-            MAX_CMD_RATE,
-            "must be within +-10 rad/s",
-        )?;
+        command_rates(self.yaw_rate, self.pan_rate, self.tilt_rate)?;
         if !(1..=60_000).contains(&self.valid_ms) {
             return Err(WireError::OutOfRange {
                 field: "valid_ms",
@@ -397,27 +385,7 @@ impl Status {
         within_opt("g1", self.g1, -big, big, "must be finite")?;
         within_opt("range_m", self.range_m, 0.0, big, "must be finite and >= 0")?;
         within("range_limit_m", self.range_limit_m, 0.0, big, "must be finite and >= 0")?;
-        within(
-            "yaw_rate",
-            self.yaw_rate,
-            -MAX_CMD_RATE,
-            MAX_CMD_RATE,
-            "must be within +-10 rad/s",
-        )?;
-        within(
-            "pan_rate",
-            self.pan_rate,
-            -MAX_CMD_RATE,
-            MAX_CMD_RATE,
-            "must be within +-10 rad/s",
-        )?;
-        within(
-            "tilt_rate",
-            self.tilt_rate,
-            -MAX_CMD_RATE,
-            MAX_CMD_RATE,
-            "must be within +-10 rad/s",
-        )?;
+        command_rates(self.yaw_rate, self.pan_rate, self.tilt_rate)?;
         within("solve_us", self.solve_us, 0.0, big, "must be finite and >= 0")?;
         Ok(())
     }

@@ -513,12 +513,7 @@ mod tests {
 
     fn problem(kind: CostKind, start: Pixel, previous: f64) -> (Problem, CostParams) {
         let p = Params::default();
-        let model = ModelParams {
-            focal_px: p.camera.focal_px,
-            alpha: p.alpha(),
-            altitude: p.uav.altitude_m,
-            airspeed: p.uav.airspeed_mps,
-        };
+        let model = ModelParams::nominal(&p);
         (
             Problem {
                 model,

@@ -497,12 +497,7 @@ mod tests {
 
     fn problem(start: Pixel, previous: f64) -> (Params, Problem) {
         let p = Params::default();
-        let model = ModelParams {
-            focal_px: p.camera.focal_px,
-            alpha: p.alpha(),
-            altitude: p.uav.altitude_m,
-            airspeed: p.uav.airspeed_mps,
-        };
+        let model = ModelParams::nominal(&p);
         (
             p,
             Problem {

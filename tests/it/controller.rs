@@ -14,15 +14,6 @@ use keepsight::model::ModelParams;
 use nalgebra::Vector3;
 use proptest::prelude::*;
 
-fn nominal_model(p: &Params) -> ModelParams {
-    ModelParams {
-        focal_px: p.camera.focal_px,
-        alpha: p.alpha(),
-        altitude: p.uav.altitude_m,
-        airspeed: p.uav.airspeed_mps,
-    }
-}
-
 /// A frame taken in the ideal state (level, pan -pi/2, tilt -alpha), so
 /// that the measured pixel is `s2` itself; heading east at `(0, R_d)`
 /// north of a target at the origin.
@@ -72,7 +63,7 @@ fn unicycle(pos: [f64; 2], yaw: f64, v: f64, w: f64, dt: f64) -> ([f64; 2], f64)
 #[test]
 fn every_method_commands_the_equilibrium_at_the_ideal_state() {
     let p = Params::default();
-    let m = nominal_model(&p);
+    let m = ModelParams::nominal(&p);
     let ueq = -p.uav.airspeed_mps / p.perception.desired_radius_m;
     let dt = p.mpc.dt_s;
     for method in Method::ALL {
@@ -137,7 +128,7 @@ fn a_target_drifting_outward_turns_the_uav_towards_it() {
 fn eq8_matches_the_truth_geometry_near_the_ideal_state() {
     let p = Params::default();
     let (h, v) = (p.uav.altitude_m, p.uav.airspeed_mps);
-    let m = nominal_model(&p);
+    let m = ModelParams::nominal(&p);
     let ueq = m.equilibrium_yaw_rate();
     let dt = 1e-4;
     for &(pos, yaw) in &[
@@ -315,7 +306,7 @@ fn out_of_time_returns_the_clipped_shifted_warm_start() {
     let mut p = Params::default();
     p.solver.deadline_us = 1;
     p.validate().unwrap();
-    let m = nominal_model(&p);
+    let m = ModelParams::nominal(&p);
     let (u_max, a_max) = (p.uav.yaw_rate_max, p.uav.yaw_rate_step_max);
     let s2 = Pixel::new(180.0, -90.0);
     let mut c = Mpc::new(&p, Variant::Switching);
@@ -361,7 +352,7 @@ fn warm_starts_take_fewer_iterations_than_cold_starts() {
     let mut p = Params::default();
     // Generous deadline so that iteration counts, not the clock, decide.
     p.solver.deadline_us = 1_000_000;
-    let m = nominal_model(&p);
+    let m = ModelParams::nominal(&p);
     let dt = p.mpc.dt_s;
     let mut c = Mpc::new(&p, Variant::Switching);
     let mut cold = MpcSolver::new(&p);
