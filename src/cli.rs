@@ -28,6 +28,8 @@ pub enum Command {
     Serve(crate::bus::commands::ServeArgs),
     /// Fly one simulated vehicle over Zenoh.
     Vehicle(crate::bus::commands::VehicleArgs),
+    /// The onboard bridge: a MAVLink autopilot and a detector to the station.
+    Onboard(crate::onboard::OnboardArgs),
     /// One process: the station, N simulated vehicles and the dashboard.
     Demo(crate::bus::demo::DemoArgs),
     /// Benchmarks.
@@ -55,6 +57,7 @@ pub fn run() -> Result<()> {
         Command::Serve(args) => crate::bus::commands::serve(args),
         Command::Vehicle(args) => crate::bus::commands::vehicle(args),
         Command::Demo(args) => crate::bus::commands::demo(args),
+        Command::Onboard(args) => crate::onboard::command(&args),
         Command::Bench { which } => crate::bench::run(which),
     }
 }

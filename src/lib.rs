@@ -12,6 +12,7 @@ pub mod controller;
 pub mod dashboard;
 pub mod geometry;
 pub mod model;
+pub mod onboard;
 pub mod record;
 pub mod shutdown;
 pub mod sim;

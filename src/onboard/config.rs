@@ -1,0 +1,439 @@
+//! The settings of `keepsight onboard` (`config/onboard.toml`): the MAVLink
+//! address and autopilot kind, the mode required to command, the roll and
+//! rate limits, the camera, the detector input, the vehicle id, the Zenoh
+//! session and MAVLink 2 signing. Parsed strictly (an unknown key is an
+//! error naming it), then validated; a bad value is refused naming its field.
+//!
+//! This module owns the settings only: it opens nothing.
+
+use crate::bus::keys::{self, Keys};
+use crate::bus::session::SessionParams;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// A config that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file cannot be read.
+    #[error("cannot read {path}: {message}")]
+    Read {
+        /// The file.
+        path: String,
+        /// The OS message.
+        message: String,
+    },
+    /// The TOML is malformed or has an unknown or mistyped key (named).
+    #[error("cannot parse {path}: {message}")]
+    Parse {
+        /// The file.
+        path: String,
+        /// The parser's message, naming the key.
+        message: String,
+    },
+    /// A value is out of its range.
+    #[error("invalid onboard setting `{field}`: {reason}")]
+    Invalid {
+        /// The field, e.g. `limits.roll_max_rad`.
+        field: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+fn invalid(field: &'static str, reason: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid {
+        field,
+        reason: reason.into(),
+    }
+}
+
+/// Which autopilot firmware flies the aircraft: it decides the mode numbers
+/// and the loiter request (`docs/ONBOARD.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AutopilotKind {
+    /// PX4 (fixed wing): commands in OFFBOARD, loiter is AUTO.LOITER (Hold).
+    Px4,
+    /// ArduPilot Plane: commands in GUIDED, loiter is LOITER.
+    Ardupilot,
+}
+
+/// The roll and rate limits no setpoint ever exceeds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Limits {
+    /// Largest |roll| setpoint, rad (coordinated-turn bank).
+    pub roll_max_rad: f64,
+    /// Largest |yaw rate| accepted from `cmd` before the roll conversion, rad/s.
+    pub yaw_rate_max: f64,
+    /// Largest |pan rate| sent to the gimbal, rad/s.
+    pub pan_rate_max: f64,
+    /// Largest |tilt rate| sent to the gimbal, rad/s.
+    pub tilt_rate_max: f64,
+    /// Largest |pitch| setpoint of the altitude hold, rad.
+    pub pitch_max_rad: f64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            roll_max_rad: 0.7,
+            yaw_rate_max: 0.5,
+            pan_rate_max: 1.5,
+            tilt_rate_max: 1.5,
+            pitch_max_rad: 0.25,
+        }
+    }
+}
+
+/// The camera intrinsics published with every `pixels` message.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Camera {
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// Focal length, pixels.
+    pub focal_px: f64,
+}
+
+impl Default for Camera {
+    fn default() -> Self {
+        Self {
+            width: 1280,
+            height: 720,
+            focal_px: 700.0,
+        }
+    }
+}
+
+/// Which clock a detector's capture time `t` is on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DetectorClock {
+    /// Unix time, seconds (e.g. Python's `time.time()` at capture), on the
+    /// same host or a synchronised one.
+    Unix,
+    /// `t` is ignored: the capture is the arrival minus `latency_ms`.
+    Arrival,
+}
+
+/// The detector input: JSON lines over UDP (`docs/ONBOARD.md`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Detector {
+    /// UDP address the bridge binds for the detector's datagrams.
+    pub bind: String,
+    /// Boxes below this confidence are ignored; none left is "no detection".
+    pub min_confidence: f64,
+    /// The clock of the detector's `t`.
+    pub clock: DetectorClock,
+    /// With `clock = "arrival"`: capture-to-arrival latency, milliseconds.
+    pub latency_ms: f64,
+}
+
+impl Default for Detector {
+    fn default() -> Self {
+        Self {
+            bind: "127.0.0.1:14600".to_owned(),
+            min_confidence: 0.5,
+            clock: DetectorClock::Unix,
+            latency_ms: 0.0,
+        }
+    }
+}
+
+/// MAVLink 2 message signing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Signing {
+    /// The 32-byte secret key as 64 hex digits.
+    pub key_hex: Option<String>,
+    /// A file holding the key as 64 hex digits (relative to the config file).
+    pub key_file: Option<PathBuf>,
+    /// The link id stamped on signed messages (0-255).
+    pub link_id: u8,
+    /// Accept unsigned messages from the autopilot (off: only signed ones).
+    pub allow_unsigned: bool,
+}
+
+/// Everything `keepsight onboard --config FILE` needs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OnboardConfig {
+    /// The vehicle id on the bus: one key chunk.
+    pub id: String,
+    /// Key prefix.
+    pub prefix: String,
+    /// MAVLink address: `udpin:HOST:PORT`, `udpout:HOST:PORT` or
+    /// `serial:DEVICE:BAUD`.
+    pub mavlink: String,
+    /// PX4 or ArduPilot Plane.
+    pub autopilot: AutopilotKind,
+    /// The flight mode in which the bridge commands (`OFFBOARD` for PX4,
+    /// `GUIDED` for ArduPlane; see `docs/ONBOARD.md` for the names known).
+    pub command_mode: String,
+    /// Setpoint streaming rate, Hz (PX4 needs at least 2).
+    pub setpoint_rate_hz: f64,
+    /// Rate asked of the autopilot for ATTITUDE and the gimbal status, Hz.
+    pub attitude_rate_hz: f64,
+    /// Rate asked for VFR_HUD and the position messages, Hz.
+    pub position_rate_hz: f64,
+    /// Thrust of the attitude setpoint, 0..1 (the cruise throttle).
+    pub cruise_thrust: f64,
+    /// Altitude-hold gain: pitch setpoint per metre of altitude error, rad/m.
+    pub altitude_gain: f64,
+    /// Height of the target's ground above the home position, metres
+    /// (altitude above the target = relative altitude - this).
+    pub ground_above_home_m: f64,
+    /// Our MAVLink system id.
+    pub system_id: u8,
+    /// Our MAVLink component id (191: onboard computer).
+    pub component_id: u8,
+    /// Limits.
+    pub limits: Limits,
+    /// Camera intrinsics.
+    pub camera: Camera,
+    /// Detector input.
+    pub detector: Detector,
+    /// MAVLink 2 signing; absent: unsigned.
+    pub signing: Option<Signing>,
+    /// The Zenoh session (same shape as the station's `[zenoh]`).
+    pub zenoh: SessionParams,
+}
+
+impl Default for OnboardConfig {
+    fn default() -> Self {
+        Self {
+            id: "uav1".to_owned(),
+            prefix: keys::DEFAULT_PREFIX.to_owned(),
+            mavlink: "udpin:127.0.0.1:14550".to_owned(),
+            autopilot: AutopilotKind::Px4,
+            command_mode: "OFFBOARD".to_owned(),
+            setpoint_rate_hz: 20.0,
+            attitude_rate_hz: 50.0,
+            position_rate_hz: 10.0,
+            cruise_thrust: 0.5,
+            altitude_gain: 0.02,
+            ground_above_home_m: 0.0,
+            system_id: 1,
+            component_id: 191,
+            limits: Limits::default(),
+            camera: Camera::default(),
+            detector: Detector::default(),
+            signing: None,
+            zenoh: SessionParams::connecting_to(crate::bus::session::DEFAULT_ENDPOINT),
+        }
+    }
+}
+
+fn finite_in(field: &'static str, x: f64, lo: f64, hi: f64) -> Result<(), ConfigError> {
+    if x.is_finite() && (lo..=hi).contains(&x) {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("{x} is not in [{lo}, {hi}]")))
+    }
+}
+
+/// Parse 64 hex digits into a 32-byte key.
+///
+/// # Errors
+/// [`ConfigError::Invalid`] naming `field`.
+pub fn parse_key(field: &'static str, text: &str) -> Result<[u8; 32], ConfigError> {
+    let t = text.trim();
+    if t.len() != 64 || !t.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return Err(invalid(field, "must be 64 hex digits (a 32-byte key)"));
+    }
+    let mut key = [0u8; 32];
+    for (i, k) in key.iter_mut().enumerate() {
+        let byte = t.get(2 * i..2 * i + 2).unwrap_or("00");
+        *k = u8::from_str_radix(byte, 16).map_err(|_| invalid(field, "must be hex digits"))?;
+    }
+    Ok(key)
+}
+
+impl OnboardConfig {
+    /// Load, resolve paths relative to the file, and validate.
+    ///
+    /// # Errors
+    /// A [`ConfigError`] naming the file or the field.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let mut c = Self::from_toml(&text).map_err(|e| match e {
+            ConfigError::Parse { message, .. } => ConfigError::Parse {
+                path: path.display().to_string(),
+                message,
+            },
+            other => other,
+        })?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        if let Some(s) = c.signing.as_mut() {
+            if let Some(f) = s.key_file.as_mut() {
+                if f.is_relative() {
+                    *f = dir.join(&*f);
+                }
+            }
+        }
+        if let Some(f) = c.zenoh.config_file.as_mut() {
+            if f.is_relative() {
+                *f = dir.join(&*f);
+            }
+        }
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Parse TOML text (no path resolution, no validation).
+    ///
+    /// # Errors
+    /// [`ConfigError::Parse`] naming the key.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: "<text>".to_owned(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Check every value; the error names the field.
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`].
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        keys::validate_id(&self.id).map_err(|e| invalid("id", e.to_string()))?;
+        Keys::new(&self.prefix).map_err(|e| invalid("prefix", e.to_string()))?;
+        let addr_ok = ["udpin:", "udpout:", "serial:"]
+            .iter()
+            .any(|p| self.mavlink.strip_prefix(p).is_some_and(|rest| rest.contains(':')));
+        if !addr_ok {
+            return Err(invalid(
+                "mavlink",
+                format!(
+                    "`{}` is not udpin:HOST:PORT, udpout:HOST:PORT or serial:DEVICE:BAUD",
+                    self.mavlink
+                ),
+            ));
+        }
+        super::safety::custom_mode(self.autopilot, &self.command_mode).ok_or_else(|| {
+            invalid(
+                "command_mode",
+                format!(
+                    "`{}` is not a {:?} mode this bridge knows",
+                    self.command_mode, self.autopilot
+                ),
+            )
+        })?;
+        let min_rate = if self.autopilot == AutopilotKind::Px4 { 2.0 } else { 1.0 };
+        finite_in("setpoint_rate_hz", self.setpoint_rate_hz, min_rate, 100.0)?;
+        finite_in("attitude_rate_hz", self.attitude_rate_hz, 20.0, 200.0)?;
+        finite_in("position_rate_hz", self.position_rate_hz, 1.0, 100.0)?;
+        finite_in("cruise_thrust", self.cruise_thrust, 0.0, 1.0)?;
+        finite_in("altitude_gain", self.altitude_gain, 0.0, 1.0)?;
+        finite_in("ground_above_home_m", self.ground_above_home_m, -1e4, 1e4)?;
+        if self.system_id == 0 {
+            return Err(invalid("system_id", "must be 1-255"));
+        }
+        let l = &self.limits;
+        finite_in("limits.roll_max_rad", l.roll_max_rad, 0.0, 1.2)?;
+        finite_in("limits.yaw_rate_max", l.yaw_rate_max, 0.0, 5.0)?;
+        finite_in("limits.pan_rate_max", l.pan_rate_max, 0.0, 10.0)?;
+        finite_in("limits.tilt_rate_max", l.tilt_rate_max, 0.0, 10.0)?;
+        finite_in("limits.pitch_max_rad", l.pitch_max_rad, 0.0, 0.8)?;
+        let c = &self.camera;
+        for (field, n) in [("camera.width", c.width), ("camera.height", c.height)] {
+            if !(2..=16384).contains(&n) {
+                return Err(invalid(field, format!("{n} is not in [2, 16384] px")));
+            }
+        }
+        finite_in("camera.focal_px", c.focal_px, 1.0, 1e5)?;
+        let d = &self.detector;
+        d.bind
+            .parse::<std::net::SocketAddr>()
+            .map_err(|e| invalid("detector.bind", format!("`{}`: {e}", d.bind)))?;
+        finite_in("detector.min_confidence", d.min_confidence, 0.0, 1.0)?;
+        finite_in("detector.latency_ms", d.latency_ms, 0.0, 10_000.0)?;
+        if let Some(s) = &self.signing {
+            self.signing_key(s)?;
+        }
+        Ok(())
+    }
+
+    /// The signing key of `s`: `key_hex`, or the contents of `key_file`.
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] naming `signing.key_hex` or `signing.key_file`.
+    pub fn signing_key(&self, s: &Signing) -> Result<[u8; 32], ConfigError> {
+        match (&s.key_hex, &s.key_file) {
+            (Some(h), None) => parse_key("signing.key_hex", h),
+            (None, Some(f)) => {
+                let text = std::fs::read_to_string(f)
+                    .map_err(|e| invalid("signing.key_file", format!("{}: {e}", f.display())))?;
+                parse_key("signing.key_file", &text)
+            }
+            _ => Err(invalid("signing.key_hex", "give exactly one of key_hex and key_file")),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_config_loads_and_equals_the_defaults_where_it_says_so() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/onboard.toml");
+        let c = OnboardConfig::from_file(&path).unwrap();
+        assert_eq!(c.limits, Limits::default());
+        assert_eq!(c.camera, Camera::default());
+        assert_eq!(c.autopilot, AutopilotKind::Px4);
+    }
+
+    #[test]
+    fn bad_values_are_refused_naming_the_field() {
+        let cases = [
+            ("id = \"a/b\"", "`id`"),
+            ("mavlink = \"tcp:1.2.3.4\"", "`mavlink`"),
+            ("command_mode = \"BANANA\"", "`command_mode`"),
+            ("setpoint_rate_hz = 1.0", "`setpoint_rate_hz`"),
+            ("[limits]\nroll_max_rad = 2.0", "`limits.roll_max_rad`"),
+            ("[limits]\npan_rate_max = nan", "`limits.pan_rate_max`"),
+            ("[camera]\nwidth = 1", "`camera.width`"),
+            ("[detector]\nbind = \"nowhere\"", "`detector.bind`"),
+            ("[detector]\nmin_confidence = 1.5", "`detector.min_confidence`"),
+            ("[signing]\nkey_hex = \"abc\"", "`signing.key_hex`"),
+            ("[signing]\nlink_id = 1", "`signing.key_hex`"),
+        ];
+        for (text, needle) in cases {
+            let e = OnboardConfig::from_toml(text)
+                .and_then(|c| c.validate().map(|()| c))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(needle), "{text}: {e}");
+        }
+        let e = OnboardConfig::from_toml("rol_max = 1").unwrap_err().to_string();
+        assert!(e.contains("rol_max"), "{e}");
+        // ArduPlane knows GUIDED, not OFFBOARD.
+        let e = OnboardConfig::from_toml("autopilot = \"ardupilot\"")
+            .unwrap()
+            .validate()
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("command_mode"), "{e}");
+        assert!(
+            OnboardConfig::from_toml("autopilot = \"ardupilot\"\ncommand_mode = \"GUIDED\"\nsetpoint_rate_hz = 1.0")
+                .unwrap()
+                .validate()
+                .is_ok()
+        );
+    }
+
+    #[test]
+    fn keys_parse_from_hex() {
+        let k = parse_key("k", &"0f".repeat(32)).unwrap();
+        assert!(k.iter().all(|b| *b == 15));
+        assert!(parse_key("k", &"zz".repeat(32)).is_err());
+    }
+}

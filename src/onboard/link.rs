@@ -1,0 +1,367 @@
+//! The MAVLink 2 connection to the autopilot (the `mavlink` crate, common
+//! dialect, over UDP or serial): opening it with optional message signing,
+//! a receiving thread that turns the messages the bridge reads into
+//! [`Telemetry`], and the messages it sends (HEARTBEAT, stream requests,
+//! SET_ATTITUDE_TARGET, GIMBAL_MANAGER_SET_PITCHYAW, DO_SET_MODE).
+//!
+//! Angles stay in MAVLink's conventions here (NED, FRD, gimbal yaw positive
+//! right); [`super::frames`] converts them. This module knows no keys, no
+//! station and no safety rule.
+
+use super::setpoints::{AttitudeSetpoint, GimbalRates};
+use mavlink::dialects::common::{self as mav, MavMessage};
+use mavlink::{MavConnection, MavHeader};
+use std::sync::Arc;
+use std::time::Instant;
+use tokio::sync::mpsc;
+
+/// A problem opening the link.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    /// The address cannot be opened (bad form, busy port, missing device).
+    #[error("cannot open MAVLink address `{address}`: {message}")]
+    Open {
+        /// The address.
+        address: String,
+        /// The OS message.
+        message: String,
+    },
+    /// The receiving thread cannot be started.
+    #[error("cannot start the MAVLink receiver: {0}")]
+    Thread(String),
+}
+
+/// What the bridge reads from the autopilot, in MAVLink's conventions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Telemetry {
+    /// HEARTBEAT of an autopilot (not of a GCS or another onboard computer).
+    Heartbeat {
+        /// Its system id.
+        system: u8,
+        /// Its component id.
+        component: u8,
+        /// MAV_MODE_FLAG_SAFETY_ARMED.
+        armed: bool,
+        /// The firmware's `custom_mode`.
+        custom_mode: u32,
+    },
+    /// ATTITUDE: NED/FRD Euler angles, rad; time since boot, s.
+    Attitude {
+        /// `time_boot_ms` / 1000, s.
+        time_boot_s: f64,
+        /// Roll, positive right wing down, rad.
+        roll: f64,
+        /// Pitch, positive nose up, rad.
+        pitch: f64,
+        /// Yaw from north, clockwise, rad.
+        yaw: f64,
+    },
+    /// VFR_HUD airspeed, m/s.
+    Airspeed(f64),
+    /// GLOBAL_POSITION_INT: degrees and metres above home.
+    GlobalPosition {
+        /// Latitude, degrees.
+        lat_deg: f64,
+        /// Longitude, degrees.
+        lon_deg: f64,
+        /// Altitude above home, m.
+        relative_alt_m: f64,
+    },
+    /// LOCAL_POSITION_NED, metres.
+    LocalPosition {
+        /// North, m.
+        north: f64,
+        /// East, m.
+        east: f64,
+        /// Down, m.
+        down: f64,
+    },
+    /// GIMBAL_DEVICE_ATTITUDE_STATUS as FRD Euler angles, rad.
+    Gimbal {
+        /// Pitch, positive up, rad.
+        pitch: f64,
+        /// Yaw, positive right, rad: relative to the nose, or to north when
+        /// `yaw_in_earth_frame`.
+        yaw: f64,
+        /// The yaw is relative to north (GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME,
+        /// or YAW_LOCK without YAW_IN_VEHICLE_FRAME).
+        yaw_in_earth_frame: bool,
+    },
+}
+
+/// A telemetry item and the instant it arrived.
+#[derive(Debug, Clone, Copy)]
+pub struct Received {
+    /// What arrived.
+    pub telemetry: Telemetry,
+    /// When, on the bridge's monotonic clock.
+    pub at: Instant,
+}
+
+/// MAVLink 2 signing settings for [`Link::open`].
+#[derive(Debug, Clone)]
+pub struct SigningSettings {
+    /// The 32-byte secret.
+    pub key: [u8; 32],
+    /// The link id stamped on outgoing messages.
+    pub link_id: u8,
+    /// Accept unsigned incoming messages.
+    pub allow_unsigned: bool,
+}
+
+/// The autopilot's system and component ids, learned from its HEARTBEAT.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Target {
+    /// System id.
+    pub system: u8,
+    /// Component id.
+    pub component: u8,
+}
+
+/// An open MAVLink connection.
+pub struct Link {
+    conn: Arc<mavlink::Connection<MavMessage>>,
+    header: MavHeader,
+    started: Instant,
+}
+
+/// Items buffered between the receiving thread and the bridge.
+const QUEUE: usize = 1024;
+
+impl Link {
+    /// Open `address` (`udpin:`, `udpout:` or `serial:`) as system
+    /// `system_id`, component `component_id`, and start the receiving
+    /// thread; telemetry arrives on the returned channel.
+    ///
+    /// # Errors
+    /// [`LinkError`] naming the address.
+    pub fn open(
+        address: &str,
+        system_id: u8,
+        component_id: u8,
+        signing: Option<SigningSettings>,
+    ) -> Result<(Self, mpsc::Receiver<Received>), LinkError> {
+        let mut conn = mavlink::connect::<MavMessage>(address).map_err(|e| LinkError::Open {
+            address: address.to_owned(),
+            message: e.to_string(),
+        })?;
+        conn.set_protocol_version(mavlink::MavlinkVersion::V2);
+        if let Some(s) = signing {
+            conn.setup_signing(Some(mavlink::SigningConfig::new(
+                s.key,
+                s.link_id,
+                true,
+                s.allow_unsigned,
+            )));
+        }
+        let conn = Arc::new(conn);
+        let (tx, rx) = mpsc::channel(QUEUE);
+        let reader = conn.clone();
+        std::thread::Builder::new()
+            .name("mavlink-rx".to_owned())
+            .spawn(move || receive(&reader, &tx))
+            .map_err(|e| LinkError::Thread(e.to_string()))?;
+        Ok((
+            Self {
+                conn,
+                header: MavHeader {
+                    system_id: u32::from(system_id),
+                    component_id,
+                    sequence: 0,
+                },
+                started: Instant::now(),
+            },
+            rx,
+        ))
+    }
+
+    fn send(&self, msg: &MavMessage) {
+        if let Err(e) = self.conn.send(&self.header, msg) {
+            tracing::debug!("cannot send MAVLink message: {e}");
+        }
+    }
+
+    fn time_boot_ms(&self) -> u32 {
+        u32::try_from(self.started.elapsed().as_millis()).unwrap_or(u32::MAX)
+    }
+
+    /// Our HEARTBEAT: an onboard controller, no autopilot (1 Hz).
+    pub fn heartbeat(&self) {
+        self.send(&MavMessage::HEARTBEAT(mav::HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: mav::MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+            autopilot: mav::MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: mav::MavModeFlag::empty(),
+            system_status: mav::MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        }));
+    }
+
+    fn command_long(&self, target: Target, command: mav::MavCmd, p: [f32; 7]) {
+        self.send(&MavMessage::COMMAND_LONG(mav::COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: p[3],
+            param5: p[4],
+            param6: p[5],
+            param7: p[6],
+            command,
+            target_system: target.system,
+            target_component: target.component,
+            confirmation: 0,
+        }));
+    }
+
+    /// Ask for the streams the bridge reads (MAV_CMD_SET_MESSAGE_INTERVAL):
+    /// ATTITUDE and GIMBAL_DEVICE_ATTITUDE_STATUS at `attitude_hz`, VFR_HUD,
+    /// GLOBAL_POSITION_INT and LOCAL_POSITION_NED at `position_hz`.
+    pub fn request_streams(&self, target: Target, attitude_hz: f64, position_hz: f64) {
+        let us = |hz: f64| (1e6 / hz) as f32;
+        for (id, hz) in [
+            (30.0, attitude_hz),  // ATTITUDE
+            (285.0, attitude_hz), // GIMBAL_DEVICE_ATTITUDE_STATUS
+            (74.0, position_hz),  // VFR_HUD
+            (33.0, position_hz),  // GLOBAL_POSITION_INT
+            (32.0, position_hz),  // LOCAL_POSITION_NED
+        ] {
+            self.command_long(
+                target,
+                mav::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                [id, us(hz), 0.0, 0.0, 0.0, 0.0, 0.0],
+            );
+        }
+    }
+
+    /// SET_ATTITUDE_TARGET: the attitude `sp` (roll and pitch; yaw set to the
+    /// current NED heading `yaw_ned`, rad) with thrust; body rates ignored.
+    pub fn attitude_setpoint(&self, target: Target, sp: AttitudeSetpoint, yaw_ned: f64) {
+        let q = super::frames::quaternion_from_euler(sp.roll, sp.pitch, yaw_ned);
+        self.send(&MavMessage::SET_ATTITUDE_TARGET(mav::SET_ATTITUDE_TARGET_DATA {
+            time_boot_ms: self.time_boot_ms(),
+            q: q.map(|c| c as f32),
+            body_roll_rate: 0.0,
+            body_pitch_rate: 0.0,
+            body_yaw_rate: 0.0,
+            thrust: sp.thrust as f32,
+            target_system: target.system,
+            target_component: target.component,
+            type_mask: mav::AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                | mav::AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                | mav::AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+        }));
+    }
+
+    /// GIMBAL_MANAGER_SET_PITCHYAW with rates `g` (rad/s) and NaN angles,
+    /// yaw relative to the vehicle, to every gimbal of the manager.
+    pub fn gimbal_rates(&self, target: Target, g: GimbalRates) {
+        self.send(&MavMessage::GIMBAL_MANAGER_SET_PITCHYAW(
+            mav::GIMBAL_MANAGER_SET_PITCHYAW_DATA {
+                flags: mav::GimbalManagerFlags::GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME,
+                pitch: f32::NAN,
+                yaw: f32::NAN,
+                pitch_rate: g.pitch_rate as f32,
+                yaw_rate: g.yaw_rate as f32,
+                target_system: target.system,
+                target_component: target.component,
+                gimbal_device_id: 0,
+            },
+        ));
+    }
+
+    /// MAV_CMD_DO_SET_MODE with `(base mode flags, custom mode, custom sub-mode)`.
+    pub fn set_mode(&self, target: Target, (p1, p2, p3): (f32, f32, f32)) {
+        self.command_long(
+            target,
+            mav::MavCmd::MAV_CMD_DO_SET_MODE,
+            [p1, p2, p3, 0.0, 0.0, 0.0, 0.0],
+        );
+    }
+}
+
+/// GIMBAL_DEVICE_FLAGS_YAW_LOCK.
+const YAW_LOCK: u16 = 16;
+/// GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME.
+const YAW_IN_VEHICLE_FRAME: u16 = 2048;
+/// GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME.
+const YAW_IN_EARTH_FRAME: u16 = 4096;
+
+/// The telemetry in one message, if the bridge reads it.
+pub fn decode(header: &MavHeader, msg: &MavMessage) -> Option<Telemetry> {
+    let finite = |x: f32| x.is_finite().then_some(f64::from(x));
+    match msg {
+        MavMessage::HEARTBEAT(h) => {
+            if h.autopilot == mav::MavAutopilot::MAV_AUTOPILOT_INVALID {
+                return None; // a GCS, a camera or another companion
+            }
+            Some(Telemetry::Heartbeat {
+                system: u8::try_from(header.system_id).ok()?,
+                component: header.component_id,
+                armed: h.base_mode.contains(mav::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
+                custom_mode: h.custom_mode,
+            })
+        }
+        MavMessage::ATTITUDE(a) => Some(Telemetry::Attitude {
+            time_boot_s: f64::from(a.time_boot_ms) / 1000.0,
+            roll: finite(a.roll)?,
+            pitch: finite(a.pitch)?,
+            yaw: finite(a.yaw)?,
+        }),
+        MavMessage::VFR_HUD(v) => Some(Telemetry::Airspeed(finite(v.airspeed)?)),
+        MavMessage::GLOBAL_POSITION_INT(g) => Some(Telemetry::GlobalPosition {
+            lat_deg: f64::from(g.lat) * 1e-7,
+            lon_deg: f64::from(g.lon) * 1e-7,
+            relative_alt_m: f64::from(g.relative_alt) / 1000.0,
+        }),
+        MavMessage::LOCAL_POSITION_NED(l) => Some(Telemetry::LocalPosition {
+            north: finite(l.x)?,
+            east: finite(l.y)?,
+            down: finite(l.z)?,
+        }),
+        MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(g) => {
+            let q = [g.q[0], g.q[1], g.q[2], g.q[3]].map(f64::from);
+            let (_, pitch, yaw) = super::frames::euler_from_quaternion(q)?;
+            let flags = g.flags.bits();
+            let earth = flags & YAW_IN_EARTH_FRAME != 0 || (flags & YAW_LOCK != 0 && flags & YAW_IN_VEHICLE_FRAME == 0);
+            Some(Telemetry::Gimbal {
+                pitch,
+                yaw,
+                yaw_in_earth_frame: earth,
+            })
+        }
+        _ => None,
+    }
+}
+
+/// The receiving loop: runs until the bridge drops the channel (checked on
+/// every message) or the process ends; read errors are logged once, and
+/// I/O errors retried after 10 ms.
+fn receive(conn: &mavlink::Connection<MavMessage>, tx: &mpsc::Sender<Received>) {
+    let mut logged = false;
+    while !tx.is_closed() {
+        match conn.recv() {
+            Ok((header, msg)) => {
+                if let Some(telemetry) = decode(&header, &msg) {
+                    let item = Received {
+                        telemetry,
+                        at: Instant::now(),
+                    };
+                    if let Err(mpsc::error::TrySendError::Closed(_)) = tx.try_send(item) {
+                        return;
+                    }
+                }
+            }
+            Err(e) => {
+                if !logged {
+                    logged = true;
+                    tracing::warn!("MAVLink read error (retrying): {e}");
+                }
+                // A bad frame is skipped; an I/O error (a serial port gone)
+                // is retried without spinning.
+                if matches!(e, mavlink::error::MessageReadError::Io(_)) {
+                    std::thread::sleep(std::time::Duration::from_millis(10));
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,545 @@
+//! The onboard bridge, `keepsight onboard --config FILE` (issue 9): on the
+//! UAV's companion computer it connects a real autopilot (MAVLink 2: PX4 or
+//! ArduPilot Plane) and a target detector to the station, speaking
+//! `docs/PROTOCOL.md` on Zenoh exactly as the simulated vehicle does:
+//!
+//! - it reads the autopilot and the gimbal and publishes `state` (one per
+//!   ATTITUDE, stamped with the autopilot's boot time);
+//! - it takes the detector's boxes and publishes `pixels`, the capture time
+//!   mapped onto the autopilot's clock ([`clock`]);
+//! - it turns each `cmd` into a coordinated-turn roll setpoint and gimbal
+//!   rate setpoints ([`setpoints`]), streamed at `setpoint_rate_hz` only
+//!   while [`safety`] allows, and asks for a loiter when commands stop.
+//!
+//! `docs/ONBOARD.md` is the wiring guide. This module owns the bridge's
+//! loop; it reuses the bus's keys, wire types and session code and touches
+//! neither the station nor the controller.
+
+pub mod clock;
+pub mod config;
+pub mod detector;
+pub mod frames;
+pub mod link;
+pub mod safety;
+pub mod setpoints;
+
+use crate::bus::keys::Keys;
+use crate::bus::wire::{self, Pixels, State};
+use config::{DetectorClock, OnboardConfig};
+use link::{Link, Received, Target, Telemetry};
+use serde::{Deserialize, Serialize};
+use setpoints::{AttitudeSetpoint, Clips, GimbalRates, Shaper};
+use std::path::PathBuf;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use tokio::sync::{mpsc, watch};
+use zenoh::bytes::Encoding;
+
+/// A problem starting the bridge (once running, link trouble never ends it).
+#[derive(Debug, thiserror::Error)]
+pub enum OnboardError {
+    /// The config is invalid; the message names the field.
+    #[error(transparent)]
+    Config(#[from] config::ConfigError),
+    /// The MAVLink link cannot be opened.
+    #[error(transparent)]
+    Link(#[from] link::LinkError),
+    /// The Zenoh session cannot be opened.
+    #[error(transparent)]
+    Session(#[from] crate::bus::session::SessionError),
+    /// A Zenoh declaration failed.
+    #[error("zenoh: cannot declare {what}: {message}")]
+    Declare {
+        /// What was being declared.
+        what: String,
+        /// Zenoh's message.
+        message: String,
+    },
+    /// The detector's UDP address cannot be bound.
+    #[error("cannot bind the detector input `{address}`: {message}")]
+    Detector {
+        /// The address.
+        address: String,
+        /// The OS message.
+        message: String,
+    },
+}
+
+/// What the bridge did, printed as JSON by `keepsight onboard --json`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct OnboardReport {
+    /// Vehicle id.
+    pub id: String,
+    /// `state` messages published.
+    pub states: u64,
+    /// `pixels` messages published.
+    pub frames: u64,
+    /// Frames with a detection.
+    pub detections: u64,
+    /// Detector lines refused (malformed, out of range, not in time order,
+    /// or before the autopilot's clock was known).
+    pub bad_detector_lines: u64,
+    /// Valid station commands applied.
+    pub commands: u64,
+    /// Commands refused by the decoder.
+    pub rejected_cmds: u64,
+    /// SET_ATTITUDE_TARGET messages sent.
+    pub attitude_setpoints: u64,
+    /// GIMBAL_MANAGER_SET_PITCHYAW messages sent.
+    pub gimbal_setpoints: u64,
+    /// Loiter requests (one per timeout episode).
+    pub loiter_requests: u64,
+    /// Values clipped to the config's limits.
+    pub clips: Clips,
+    /// Restarts of the autopilot's clock seen.
+    pub clock_resets: u64,
+}
+
+/// `keepsight onboard` arguments.
+#[derive(Debug, Clone, clap::Args)]
+pub struct OnboardArgs {
+    /// The bridge's config (as `config/onboard.toml`).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Stop after this many seconds (default: run until SIGINT/SIGTERM).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Print the report as one JSON object at the end.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `keepsight onboard`: run the bridge until SIGINT/SIGTERM or `--duration`.
+///
+/// # Errors
+/// A bad config, or a link, detector port or session that cannot be opened.
+pub fn command(args: &OnboardArgs) -> anyhow::Result<()> {
+    use anyhow::Context;
+    crate::bus::commands::init_tracing();
+    let config = OnboardConfig::from_file(&args.config)?;
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d > 0.0 && d <= 1e7) {
+            anyhow::bail!("--duration must be in (0, 1e7] s, got {d}");
+        }
+    }
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+    let duration = args.duration.map(Duration::from_secs_f64);
+    let report = rt.block_on(async move {
+        let (tx, rx) = watch::channel(false);
+        tokio::spawn(async move {
+            crate::shutdown::signal().await;
+            let _ = tx.send(true);
+        });
+        run(config, rx, duration).await
+    })?;
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        eprintln!(
+            "{}: {} states, {} frames ({} detections), {} commands, {} attitude and {} gimbal setpoints, {} loiter requests, {} clips",
+            report.id,
+            report.states,
+            report.frames,
+            report.detections,
+            report.commands,
+            report.attitude_setpoints,
+            report.gimbal_setpoints,
+            report.loiter_requests,
+            report.clips.total()
+        );
+    }
+    // The MAVLink receiver blocks in recv(); the process exit ends it.
+    rt.shutdown_timeout(Duration::from_millis(200));
+    Ok(())
+}
+
+/// The latest readings of the autopilot and gimbal, MAVLink conventions.
+#[derive(Debug, Default)]
+struct Vehicle {
+    target: Option<Target>,
+    armed: bool,
+    custom_mode: Option<u32>,
+    last_heartbeat: Option<Instant>,
+    last_attitude: Option<Instant>,
+    attitude: Option<(f64, f64, f64, f64)>, // t, roll, pitch, yaw (NED)
+    airspeed: Option<f64>,
+    relative_alt: Option<f64>,
+    local: Option<(f64, f64, f64)>,
+    global_origin: Option<(f64, f64)>,
+    global_xy: Option<(f64, f64)>,
+    gimbal: Option<(f64, f64, bool)>, // pitch, yaw, yaw in earth frame
+}
+
+/// Heartbeats older than this mean the autopilot is gone: no setpoints.
+const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(3);
+/// Mean Earth radius for the map position from GLOBAL_POSITION_INT, m.
+const EARTH_RADIUS_M: f64 = 6_371_000.0;
+
+impl Vehicle {
+    fn apply(&mut self, t: Telemetry, at: Instant) {
+        match t {
+            Telemetry::Heartbeat {
+                system,
+                component,
+                armed,
+                custom_mode,
+            } => {
+                self.target = Some(Target { system, component });
+                self.armed = armed;
+                self.custom_mode = Some(custom_mode);
+                self.last_heartbeat = Some(at);
+            }
+            Telemetry::Attitude {
+                time_boot_s,
+                roll,
+                pitch,
+                yaw,
+            } => {
+                self.attitude = Some((time_boot_s, roll, pitch, yaw));
+                self.last_attitude = Some(at);
+            }
+            Telemetry::Airspeed(v) => self.airspeed = Some(v),
+            Telemetry::GlobalPosition {
+                lat_deg,
+                lon_deg,
+                relative_alt_m,
+            } => {
+                self.relative_alt = Some(relative_alt_m);
+                let (lat0, lon0) = *self.global_origin.get_or_insert((lat_deg, lon_deg));
+                let north = (lat_deg - lat0).to_radians() * EARTH_RADIUS_M;
+                let east = (lon_deg - lon0).to_radians() * EARTH_RADIUS_M * lat0.to_radians().cos();
+                self.global_xy = Some((east, north));
+            }
+            Telemetry::LocalPosition { north, east, down } => self.local = Some((north, east, down)),
+            Telemetry::Gimbal {
+                pitch,
+                yaw,
+                yaw_in_earth_frame,
+            } => self.gimbal = Some((pitch, yaw, yaw_in_earth_frame)),
+        }
+    }
+
+    /// Altitude above the target's ground, m.
+    fn altitude(&self, ground_above_home: f64) -> Option<f64> {
+        self.relative_alt
+            .or_else(|| self.local.map(|(_, _, d)| -d))
+            .map(|h| h - ground_above_home)
+    }
+
+    /// The `state` message, if every field is known and valid.
+    fn state(&self, ground_above_home: f64, failsafe: bool) -> Option<State> {
+        let (t, roll, pitch, yaw_ned) = self.attitude?;
+        let (gpitch, gyaw, earth) = self.gimbal?;
+        let gyaw_body = if earth { gyaw - yaw_ned } else { gyaw };
+        let (pan, tilt) = frames::pan_tilt_from_gimbal(gyaw_body, gpitch);
+        let xy = self
+            .local
+            .map(|(n, e, d)| {
+                let enu = frames::enu_from_ned([n, e, d]);
+                (enu[0], enu[1])
+            })
+            .or(self.global_xy);
+        let s = State {
+            schema: wire::SCHEMA,
+            t,
+            roll,
+            pitch,
+            yaw: frames::enu_yaw_from_ned(yaw_ned),
+            pan,
+            tilt,
+            airspeed: self.airspeed?,
+            altitude: self.altitude(ground_above_home)?,
+            x: xy.map(|p| p.0),
+            y: xy.map(|p| p.1),
+            target_x: None,
+            target_y: None,
+            failsafe: Some(failsafe),
+        };
+        s.validate().ok().map(|()| s)
+    }
+}
+
+fn declare_err(what: &str, e: impl std::fmt::Display) -> OnboardError {
+    OnboardError::Declare {
+        what: what.to_owned(),
+        message: e.to_string(),
+    }
+}
+
+fn unix_now() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// Run the bridge until `stop` turns true or `duration` passes.
+///
+/// # Errors
+/// See [`OnboardError`]: only at start.
+pub async fn run(
+    config: OnboardConfig,
+    mut stop: watch::Receiver<bool>,
+    duration: Option<Duration>,
+) -> Result<OnboardReport, OnboardError> {
+    config.validate()?;
+    let keys = Keys::new(&config.prefix).map_err(|e| config::ConfigError::Invalid {
+        field: "prefix",
+        reason: e.to_string(),
+    })?;
+    let id = config.id.clone();
+    let wanted_mode =
+        safety::custom_mode(config.autopilot, &config.command_mode).ok_or_else(|| config::ConfigError::Invalid {
+            field: "command_mode",
+            reason: "unknown mode".to_owned(),
+        })?;
+    let signing = match &config.signing {
+        Some(s) => Some(link::SigningSettings {
+            key: config.signing_key(s)?,
+            link_id: s.link_id,
+            allow_unsigned: s.allow_unsigned,
+        }),
+        None => None,
+    };
+    let detector_sock =
+        tokio::net::UdpSocket::bind(&config.detector.bind)
+            .await
+            .map_err(|e| OnboardError::Detector {
+                address: config.detector.bind.clone(),
+                message: e.to_string(),
+            })?;
+    let (link, mut telemetry) = Link::open(&config.mavlink, config.system_id, config.component_id, signing)?;
+
+    let session = config.zenoh.open().await?;
+    let (cmd_tx, mut cmd_rx) = mpsc::channel::<(Vec<u8>, Instant)>(256);
+    let cmd_sub = session
+        .declare_subscriber(keys.cmd(&id))
+        .callback(move |s| {
+            let _ = cmd_tx.try_send((s.payload().to_bytes().into_owned(), Instant::now()));
+        })
+        .await
+        .map_err(|e| declare_err(&keys.cmd(&id), e))?;
+    let pix_pub = session
+        .declare_publisher(keys.pixels(&id))
+        .encoding(Encoding::APPLICATION_JSON)
+        .express(true)
+        .await
+        .map_err(|e| declare_err(&keys.pixels(&id), e))?;
+    let state_pub = session
+        .declare_publisher(keys.state(&id))
+        .encoding(Encoding::APPLICATION_JSON)
+        .await
+        .map_err(|e| declare_err(&keys.state(&id), e))?;
+    let token = session
+        .liveliness()
+        .declare_token(keys.alive(&id))
+        .await
+        .map_err(|e| declare_err(&keys.alive(&id), e))?;
+    tracing::info!(%id, mavlink = %config.mavlink, detector = %config.detector.bind, "onboard bridge running");
+
+    let start = Instant::now();
+    let secs = |at: Instant| at.saturating_duration_since(start).as_secs_f64();
+    let end = duration.map(|d| start + d);
+    let mut r = OnboardReport {
+        id: id.clone(),
+        ..OnboardReport::default()
+    };
+    let mut vehicle = Vehicle::default();
+    let mut clock = clock::AutopilotClock::default();
+    let mut tracker = detector::Tracker::new(
+        config.camera.width,
+        config.camera.height,
+        config.detector.min_confidence,
+    );
+    let mut shaper = Shaper::new(config.limits.clone(), config.cruise_thrust, config.altitude_gain);
+    let mut guard = safety::Safety::default();
+    let mut roll_sp = 0.0;
+    let mut gimbal_sp = GimbalRates::default();
+    let mut altitude_hold: Option<f64> = None;
+    let mut last_cmd_seq: Option<u64> = None;
+    let mut last_state_t: Option<f64> = None;
+    let mut last_pixels_t: Option<f64> = None;
+    let mut seq = 0u64;
+    let mut streams_requested: Option<Instant> = None;
+    let mut last_heartbeat_sent: Option<Instant> = None;
+    let mut logged = (false, false);
+    let mut buf = vec![0u8; 65_536];
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / config.setpoint_rate_hz));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+
+    loop {
+        let deadline = async {
+            match end {
+                Some(e) => tokio::time::sleep_until(e.into()).await,
+                None => std::future::pending().await,
+            }
+        };
+        tokio::select! {
+            _ = stop.changed() => break,
+            () = deadline => break,
+            item = telemetry.recv() => {
+                let Some(Received { telemetry: t, at }) = item else { break };
+                vehicle.apply(t, at);
+                if let Telemetry::Attitude { time_boot_s, .. } = t {
+                    let resets = clock.resets();
+                    clock.observe(time_boot_s, secs(at));
+                    if clock.resets() != resets {
+                        last_state_t = None;
+                        last_pixels_t = None;
+                    }
+                    r.clock_resets = clock.resets();
+                    let failsafe = guard.failsafe(secs(Instant::now()));
+                    if let Some(s) = vehicle.state(config.ground_above_home_m, failsafe) {
+                        if last_state_t.is_none_or(|l| s.t > l) {
+                            last_state_t = Some(s.t);
+                            r.states += 1;
+                            if let Err(e) = state_pub.put(wire::encode(&s)).await {
+                                tracing::debug!(%id, "cannot publish state: {e}");
+                            }
+                        }
+                    }
+                }
+            }
+            got = detector_sock.recv_from(&mut buf) => {
+                let Ok((n, _from)) = got else { continue };
+                let now_local = secs(Instant::now());
+                let now_unix = unix_now();
+                for line in buf.get(..n).unwrap_or_default().split(|b| *b == b'\n') {
+                    if line.iter().all(u8::is_ascii_whitespace) {
+                        continue;
+                    }
+                    let det = match detector::parse_line(line) {
+                        Ok(d) => d,
+                        Err(e) => {
+                            r.bad_detector_lines += 1;
+                            if !logged.0 {
+                                logged.0 = true;
+                                tracing::warn!(%id, "refused a detector line: {e}");
+                            }
+                            continue;
+                        }
+                    };
+                    let capture_local = match (config.detector.clock, det.t) {
+                        (DetectorClock::Unix, Some(t)) => clock::local_from_unix(t, now_unix, now_local),
+                        (DetectorClock::Arrival, _) => now_local - config.detector.latency_ms / 1000.0,
+                        (DetectorClock::Unix, None) => {
+                            r.bad_detector_lines += 1;
+                            continue;
+                        }
+                    };
+                    // A capture from the future or older than 5 s is refused.
+                    let Some(t) = clock.to_autopilot(capture_local).filter(|_| {
+                        capture_local <= now_local + 0.05 && capture_local >= now_local - 5.0
+                    }) else {
+                        r.bad_detector_lines += 1;
+                        continue;
+                    };
+                    if last_pixels_t.is_some_and(|l| t <= l) {
+                        r.bad_detector_lines += 1;
+                        continue;
+                    }
+                    let pick = tracker.pick(&det.boxes);
+                    seq += 1;
+                    let msg = Pixels {
+                        schema: wire::SCHEMA,
+                        t,
+                        seq,
+                        detected: pick.is_some(),
+                        u: pick.map(|p| p.0),
+                        v: pick.map(|p| p.1),
+                        f: config.camera.focal_px,
+                        width: config.camera.width,
+                        height: config.camera.height,
+                    };
+                    if msg.validate().is_err() {
+                        r.bad_detector_lines += 1;
+                        continue;
+                    }
+                    last_pixels_t = Some(t);
+                    r.frames += 1;
+                    r.detections += u64::from(msg.detected);
+                    if let Err(e) = pix_pub.put(wire::encode(&msg)).await {
+                        tracing::debug!(%id, "cannot publish pixels: {e}");
+                    }
+                }
+            }
+            got = cmd_rx.recv() => {
+                let Some((bytes, at)) = got else { break };
+                let cmd = match wire::decode_cmd(&bytes) {
+                    Ok(c) => c,
+                    Err(e) => {
+                        r.rejected_cmds += 1;
+                        if !logged.1 {
+                            logged.1 = true;
+                            tracing::warn!(%id, "refused a command: {e}");
+                        }
+                        continue;
+                    }
+                };
+                if last_cmd_seq.is_some_and(|s| cmd.seq <= s) {
+                    continue;
+                }
+                last_cmd_seq = Some(cmd.seq);
+                let airspeed = vehicle.airspeed.unwrap_or(0.0);
+                roll_sp = shaper.roll(cmd.yaw_rate, airspeed);
+                gimbal_sp = shaper.gimbal(cmd.pan_rate, cmd.tilt_rate);
+                if guard.failsafe(secs(at)) {
+                    tracing::info!(%id, "fresh command: the timeout episode ends");
+                }
+                guard.on_command(secs(at), cmd.valid_ms);
+                r.commands += 1;
+            }
+            _ = tick.tick() => {
+                let now = Instant::now();
+                if last_heartbeat_sent.is_none_or(|t| now.duration_since(t) >= Duration::from_secs(1)) {
+                    last_heartbeat_sent = Some(now);
+                    link.heartbeat();
+                }
+                if let Some(target) = vehicle.target {
+                    let stale = vehicle.last_attitude.is_none_or(|t| now.duration_since(t) > Duration::from_secs(2));
+                    // Once on the first heartbeat, then every 5 s while ATTITUDE is missing.
+                    let again = streams_requested.is_none_or(|t| stale && now.duration_since(t) > Duration::from_secs(5));
+                    if again {
+                        streams_requested = Some(now);
+                        link.request_streams(target, config.attitude_rate_hz, config.position_rate_hz);
+                    }
+                }
+                let alive = vehicle.last_heartbeat.is_some_and(|t| now.duration_since(t) < HEARTBEAT_TIMEOUT);
+                let armed = alive && vehicle.armed;
+                let in_mode = alive
+                    && vehicle
+                        .custom_mode
+                        .is_some_and(|m| safety::mode_matches(config.autopilot, m, wanted_mode));
+                let (Some(target), Some(att)) = (vehicle.target, vehicle.attitude) else {
+                    continue;
+                };
+                match guard.decide(secs(now), armed, in_mode) {
+                    safety::Decision::Stream => {
+                        let alt = vehicle.altitude(config.ground_above_home_m);
+                        let hold = *altitude_hold.get_or_insert(alt.unwrap_or(0.0));
+                        let sp: AttitudeSetpoint = shaper.attitude(roll_sp, alt.map_or(0.0, |a| hold - a));
+                        link.attitude_setpoint(target, sp, att.3);
+                        link.gimbal_rates(target, gimbal_sp);
+                        r.attitude_setpoints += 1;
+                        r.gimbal_setpoints += 1;
+                    }
+                    safety::Decision::RequestLoiter => {
+                        altitude_hold = None;
+                        link.set_mode(target, safety::loiter_request(config.autopilot));
+                        r.loiter_requests += 1;
+                        tracing::warn!(%id, "no valid command: setpoints stop, loiter requested");
+                    }
+                    safety::Decision::Hold => altitude_hold = None,
+                }
+            }
+        }
+    }
+    r.clips = shaper.clips();
+    let _ = token.undeclare().await;
+    let _ = cmd_sub.undeclare().await;
+    let _ = pix_pub.undeclare().await;
+    let _ = state_pub.undeclare().await;
+    let _ = session.close().await;
+    Ok(r)
+}
