@@ -365,8 +365,11 @@ pub async fn run(
     let mut last_heartbeat_sent: Option<Instant> = None;
     let mut logged = (false, false);
     let mut buf = vec![0u8; 65_536];
-    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / config.setpoint_rate_hz));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let period = Duration::from_secs_f64(1.0 / config.setpoint_rate_hz);
+    let mut next_tick = Instant::now();
+    // The instant the last command expires: the loop wakes then, so streaming
+    // stops and the loiter request leaves at once, not at the next tick.
+    let mut expiry: Option<Instant> = None;
 
     loop {
         let deadline = async {
@@ -488,10 +491,22 @@ pub async fn run(
                     tracing::info!(%id, "fresh command: the timeout episode ends");
                 }
                 guard.on_command(secs(at), cmd.valid_ms);
+                // 1 ms after the end of validity, so the guard sees it expired.
+                expiry = Some(at + Duration::from_millis(u64::from(cmd.valid_ms) + 1));
                 r.commands += 1;
             }
-            _ = tick.tick() => {
+            () = tokio::time::sleep_until(expiry.filter(|e| *e < next_tick).unwrap_or(next_tick).into()) => {
                 let now = Instant::now();
+                let periodic = now >= next_tick;
+                if periodic {
+                    next_tick += period;
+                    if next_tick < now {
+                        next_tick = now + period; // late: skip, never burst
+                    }
+                }
+                if expiry.is_some_and(|e| now >= e) {
+                    expiry = None;
+                }
                 if last_heartbeat_sent.is_none_or(|t| now.duration_since(t) >= Duration::from_secs(1)) {
                     last_heartbeat_sent = Some(now);
                     link.heartbeat();
@@ -515,6 +530,8 @@ pub async fn run(
                     continue;
                 };
                 match guard.decide(secs(now), armed, in_mode) {
+                    // Setpoints at the configured rate only.
+                    safety::Decision::Stream if !periodic => {}
                     safety::Decision::Stream => {
                         let alt = vehicle.altitude(config.ground_above_home_m);
                         let hold = *altitude_hold.get_or_insert(alt.unwrap_or(0.0));

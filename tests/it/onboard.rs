@@ -150,7 +150,7 @@ async fn the_loop_closes_through_a_pymavlink_autopilot_the_bridge_and_keepsight_
     assert!(bridge.detections as f64 >= 0.9 * bridge.frames as f64, "{bridge:?}");
     // The UAV circled the target (clockwise), within R_M = 100 m throughout.
     let swept = fake["swept_rad"].as_f64().unwrap();
-    assert!(swept >= std::f64::consts::PI, "swept {swept} rad");
+    assert!(swept >= 2.0 * std::f64::consts::PI, "swept {swept} rad");
     let max_r = fake["range_max"].as_f64().unwrap();
     assert!(max_r < 100.0, "max range {max_r} m");
     assert!(fake["max_abs_roll_sp"].as_f64().unwrap() <= 0.7 + 1e-6, "{fake}");
@@ -302,7 +302,7 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
         "{px:?}"
     );
     let mut state_ts = vec![first.t];
-    while let Ok(s) = states.try_recv() {
+    while let Ok(Some(s)) = states.try_recv() {
         state_ts.push(wire::decode_state(&s.payload().to_bytes()).unwrap().t);
     }
     assert!(px.t > 1000.0, "{px:?}");
