@@ -850,6 +850,33 @@ impl Vehicle {
         }
     }
 
+    /// The camera a `pixels` message names (`f`, `width`, `height`) is the
+    /// vehicle's camera: when it differs from the controller's, the
+    /// controller takes it, after the same validation as any parameter
+    /// change (a focal length that makes `alpha` or the range inconsistent
+    /// is refused, naming the field).
+    fn adopt_camera(&mut self, p: &Pixels) -> Result<(), String> {
+        let cam = &self.params.camera;
+        if cam.focal_px == p.f && cam.width_px == p.width && cam.height_px == p.height {
+            return Ok(());
+        }
+        let mut params = self.params.clone();
+        params.camera.focal_px = p.f;
+        params.camera.width_px = p.width;
+        params.camera.height_px = p.height;
+        params.validate().map_err(|e| e.to_string())?;
+        tracing::info!(
+            id = %self.id,
+            f = p.f,
+            width = p.width,
+            height = p.height,
+            "the vehicle's camera differs from the configured one: the controller takes it"
+        );
+        self.controller.set_params(&params);
+        self.params = params;
+        Ok(())
+    }
+
     fn configure(
         &mut self,
         patch: Option<serde_json::Map<String, serde_json::Value>>,
@@ -952,6 +979,9 @@ impl Vehicle {
         };
         if let Err(e) = obs.validate(p.width, p.height) {
             return self.reject("pixels:observation", &format!("pixels: {e}"));
+        }
+        if let Err(why) = self.adopt_camera(&p) {
+            return self.reject("pixels:camera", &format!("pixels: {why}"));
         }
         let step = match self.controller.step(&obs) {
             Ok(step) => step,

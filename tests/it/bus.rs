@@ -416,6 +416,24 @@ async fn config_queryable_and_operator_channel_share_validation() {
     assert!(last.yaw_rate < 0.0, "lost orbit must turn right (clockwise): {last:?}");
     assert_eq!(fleet.summary("uav9").unwrap().last.unwrap().mode, "lost");
 
+    // The camera that the frames name becomes the controller's camera.
+    assert_eq!(cfg["params"]["camera"]["focal_px"], 700.0);
+    v.t += 0.02;
+    v.put_raw(v.keys.state(&v.id), wire::encode(&state_msg(v.t))).await;
+    v.seq += 1;
+    let mut frame = pixels_msg(v.t, v.seq, true);
+    frame.f = 650.0;
+    v.put_raw(v.keys.pixels(&v.id), wire::encode(&frame)).await;
+    let mut focal = serde_json::Value::Null;
+    for _ in 0..20 {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        focal = get(client, keys.config("uav9"), None).await.unwrap()["params"]["camera"]["focal_px"].clone();
+        if focal == 650.0 {
+            break;
+        }
+    }
+    assert_eq!(focal, 650.0, "the frame's focal length was not taken");
+
     // The fleet queryable lists the vehicle.
     let f = get(client, keys.fleet(), None).await.unwrap();
     assert_eq!(f["vehicles"][0]["id"], "uav9");

@@ -912,6 +912,15 @@ async fn check_dashboard(client: &fantoccini::Client, url: &str, ids: &[&str], s
         Duration::from_secs(15),
     )
     .await;
+    // Let the plots fill a little more, then take the picture, while the
+    // operator panel still shows the accepted change.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let png = client.screenshot().await.unwrap();
+    assert!(
+        png.len() > 10_000 && png.starts_with(b"\x89PNG"),
+        "not a real screenshot"
+    );
+    std::fs::write(shot, png).unwrap();
     // A wrong token is refused in the UI too.
     token.clear().await.unwrap();
     token.send_keys("wrong").await.unwrap();
@@ -928,16 +937,6 @@ async fn check_dashboard(client: &fantoccini::Client, url: &str, ids: &[&str], s
         Duration::from_secs(10),
     )
     .await;
-    token.clear().await.unwrap();
-    token.send_keys(TOKEN).await.unwrap();
-    // Let the plots fill a little more, then take the picture.
-    tokio::time::sleep(Duration::from_secs(2)).await;
-    let png = client.screenshot().await.unwrap();
-    assert!(
-        png.len() > 10_000 && png.starts_with(b"\x89PNG"),
-        "not a real screenshot"
-    );
-    std::fs::write(shot, png).unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
