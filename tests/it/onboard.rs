@@ -183,12 +183,12 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
         &format!("[signing]\nkey_hex = \"{key}\"\nlink_id = 4\n"),
     );
     let states = session
-        .declare_subscriber(keys.state("signed"))
+        .declare_subscriber(keys.state("disarmed"))
         .with(zenoh::handlers::FifoChannel::new(4096))
         .await
         .unwrap();
     let pixels = session
-        .declare_subscriber(keys.pixels("signed"))
+        .declare_subscriber(keys.pixels("disarmed"))
         .with(zenoh::handlers::FifoChannel::new(4096))
         .await
         .unwrap();
@@ -264,6 +264,7 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     assert_eq!(loiters.len(), 1, "{fake}");
     assert_eq!(rep.loiter_requests, 1);
     let after = loiters[0].as_f64().unwrap() - last_sent;
+    eprintln!("loiter request {after:.3} s after the last command");
     // valid_ms (0.5 s) plus one setpoint period (50 ms), plus 30 ms for the
     // loopback hops and the fake autopilot's 10 ms loop.
     assert!(
@@ -282,7 +283,8 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
         "{fake}"
     );
 
-    // The telemetry, in keepsight's frames: heading north is ENU yaw pi/2,
+    // The telemetry of the uncommanded (disarmed) aircraft, in keepsight's
+    // frames: heading north is ENU yaw pi/2,
     // the camera out of the right wing is pan -pi/2, at (-85, 0) m, 50 m up.
     let first = wire::decode_state(&states.recv_async().await.unwrap().payload().to_bytes()).unwrap();
     let near = |a: f64, b: f64, tol: f64| (a - b).abs() <= tol;
@@ -297,10 +299,11 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     // Frames are stamped on the autopilot's clock (its boot time, 1000 s and
     // more), within a state period or two of the states around them.
     let px = wire::decode_pixels(&pixels.recv_async().await.unwrap().payload().to_bytes()).unwrap();
-    assert!(
-        px.detected && px.u.unwrap().abs() < 150.0 && px.v.unwrap().abs() < 150.0,
-        "{px:?}"
-    );
+    // Its first frame, 0.5 s (8 m north) after the start, with the gimbal
+    // still aimed at the target's start: seen 8 m towards the tail, which is
+    // the image's right (u = 700 x 8 / 99 = 57 px), on the centre line.
+    let (u, v) = (px.u.unwrap(), px.v.unwrap());
+    assert!(px.detected && (40.0..75.0).contains(&u) && v.abs() < 5.0, "{px:?}");
     let mut state_ts = vec![first.t];
     while let Ok(Some(s)) = states.try_recv() {
         state_ts.push(wire::decode_state(&s.payload().to_bytes()).unwrap().t);
