@@ -157,6 +157,32 @@ async fn the_loop_closes_through_a_pymavlink_autopilot_the_bridge_and_keepsight_
     assert_eq!(fake["loiter_requests"].as_array().unwrap().len(), 0, "{fake}");
 }
 
+/// Setpoints reached the autopilot within the limits while commands came
+/// (half of them beyond the limits: clipped and counted), then exactly one
+/// loiter request, `valid_ms` after the last command and within one
+/// setpoint period more, and no setpoint after it.
+#[track_caller]
+fn commanded_then_loitering(fake: &serde_json::Value, rep: &OnboardReport, last_sent: f64, loiter_mode: &str) {
+    assert!(fake["attitude_setpoints"].as_u64().unwrap() >= 40, "{fake}");
+    assert!(fake["gimbal_setpoints"].as_u64().unwrap() >= 40, "{fake}");
+    assert!(fake["max_abs_roll_sp"].as_f64().unwrap() <= 0.7 + 1e-6, "{fake}");
+    assert!(fake["max_abs_gimbal_rate"].as_f64().unwrap() <= 1.5 + 1e-6, "{fake}");
+    assert!(rep.clips.yaw_rate >= 20 && rep.clips.pan_rate >= 20, "{rep:?}");
+    let loiters = fake["loiter_requests"].as_array().unwrap();
+    assert_eq!(loiters.len(), 1, "{fake}");
+    assert_eq!(rep.loiter_requests, 1);
+    assert_eq!(fake["final_mode"], loiter_mode, "{fake}");
+    let after = loiters[0].as_f64().unwrap() - last_sent;
+    eprintln!("{}: loiter request {after:.3} s after the last command", rep.id);
+    // valid_ms (0.5 s) plus one setpoint period (50 ms), plus 30 ms for the
+    // loopback hops and the fake autopilot's 10 ms loop.
+    assert!(
+        (0.5 - 0.02..=0.5 + 0.05 + 0.03).contains(&after),
+        "loiter {after} s after the last command"
+    );
+    assert_eq!(fake["setpoints_after_loiter"], 0, "{fake}");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() {
     let prefix = unique_prefix("onbs");
@@ -182,6 +208,13 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
         &endpoint,
         &format!("[signing]\nkey_hex = \"{key}\"\nlink_id = 4\n"),
     );
+    let ardu = bridge_config(
+        dir.path(),
+        "ardu",
+        &prefix,
+        &endpoint,
+        "autopilot = \"ardupilot\"\ncommand_mode = \"GUIDED\"\n",
+    );
     let states = session
         .declare_subscriber(keys.state("disarmed"))
         .with(zenoh::handlers::FifoChannel::new(4096))
@@ -193,7 +226,7 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
         .await
         .unwrap();
     let mut kids = Children(Vec::new());
-    for b in [&disarmed, &wrong_mode, &signed, &unsigned_peer] {
+    for b in [&disarmed, &wrong_mode, &signed, &unsigned_peer, &ardu] {
         kids.0.push(spawn_bridge(b, 12.0));
     }
     tokio::time::sleep(Duration::from_millis(1500)).await;
@@ -201,6 +234,7 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     kids.0.push(spawn_fake(&wrong_mode, 8.0, &["--mode", "POSCTL"]));
     kids.0.push(spawn_fake(&signed, 8.0, &["--signing-key", &key]));
     kids.0.push(spawn_fake(&unsigned_peer, 8.0, &[]));
+    kids.0.push(spawn_fake(&ardu, 8.0, &["--autopilot", "ardupilot"]));
 
     // Play the station: 3 s of commands at 16 Hz, every other one beyond
     // the bridge's limits, then silence.
@@ -218,7 +252,7 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
             mode: "J1".to_owned(),
             valid_ms: 500,
         };
-        for b in [&disarmed, &wrong_mode, &signed, &unsigned_peer] {
+        for b in [&disarmed, &wrong_mode, &signed, &unsigned_peer, &ardu] {
             session.put(keys.cmd(&b.id), wire::encode(&cmd)).await.unwrap();
         }
         last_sent = unix_now();
@@ -226,11 +260,11 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     }
 
     let mut out = Vec::new();
-    for i in 4..8 {
+    for i in 5..10 {
         out.push(json_output(&mut kids.0[i], Duration::from_secs(30)).await);
     }
     let mut reports = Vec::new();
-    for i in 0..4 {
+    for i in 0..5 {
         reports.push(report(json_output(&mut kids.0[i], Duration::from_secs(30)).await));
     }
     eprintln!("fakes: {out:?}\nbridges: {reports:?}");
@@ -256,22 +290,9 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     assert!(fake["signed_ok"].as_u64().unwrap() > 40, "{fake}");
     assert_eq!(fake["signature_rejects"], 0, "{fake}");
     assert!(rep.states > 100, "the bridge accepted the signed telemetry: {rep:?}");
-    assert!(fake["attitude_setpoints"].as_u64().unwrap() >= 40, "{fake}");
-    assert!(fake["max_abs_roll_sp"].as_f64().unwrap() <= 0.7 + 1e-6, "{fake}");
-    assert!(fake["max_abs_gimbal_rate"].as_f64().unwrap() <= 1.5 + 1e-6, "{fake}");
-    assert!(rep.clips.yaw_rate >= 20 && rep.clips.pan_rate >= 20, "{rep:?}");
-    let loiters = fake["loiter_requests"].as_array().unwrap();
-    assert_eq!(loiters.len(), 1, "{fake}");
-    assert_eq!(rep.loiter_requests, 1);
-    let after = loiters[0].as_f64().unwrap() - last_sent;
-    eprintln!("loiter request {after:.3} s after the last command");
-    // valid_ms (0.5 s) plus one setpoint period (50 ms), plus 30 ms for the
-    // loopback hops and the fake autopilot's 10 ms loop.
-    assert!(
-        (0.5 - 0.02..=0.5 + 0.05 + 0.03).contains(&after),
-        "loiter {after} s after the last command"
-    );
-    assert_eq!(fake["setpoints_after_loiter"], 0, "{fake}");
+    commanded_then_loitering(fake, rep, last_sent, "AUTO.LOITER");
+    // The same for ArduPlane in GUIDED, which is asked for LOITER.
+    commanded_then_loitering(&out[4], &reports[4], last_sent, "LOITER");
 
     // A signing bridge ignores an autopilot that does not sign: no state,
     // no setpoint, whatever the station says.
