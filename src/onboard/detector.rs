@@ -237,4 +237,18 @@ mod tests {
         // A centre outside the image is ignored.
         assert_eq!(t.pick(&[BoundingBox::new(1290.0, 10.0, 10.0, 10.0, 0.9)]), None);
     }
+
+    proptest::proptest! {
+        #[test]
+        fn arbitrary_bytes_never_panic_and_picks_stay_in_the_image(
+            bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..400),
+            x in -2e3f64..3e3, y in -2e3f64..3e3, c in 0.0f64..1.0,
+        ) {
+            let _ = parse_line(&bytes);
+            let mut t = Tracker::new(1280, 720, 0.5);
+            if let Some((u, v)) = t.pick(&[BoundingBox::new(x, y, 10.0, 10.0, c)]) {
+                proptest::prop_assert!(u.abs() <= 640.0 && v.abs() <= 360.0);
+            }
+        }
+    }
 }

@@ -560,3 +560,63 @@ pub async fn run(
     let _ = session.close().await;
     Ok(r)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::FRAC_PI_2;
+
+    fn vehicle(gimbal_yaw: f64, earth: bool, airspeed: f64) -> Vehicle {
+        let at = Instant::now();
+        let mut v = Vehicle::default();
+        for t in [
+            Telemetry::Attitude {
+                time_boot_s: 12.5,
+                roll: 0.2,
+                pitch: 0.05,
+                yaw: 0.3,
+            },
+            Telemetry::Airspeed(airspeed),
+            Telemetry::GlobalPosition {
+                lat_deg: 47.0,
+                lon_deg: 8.0,
+                relative_alt_m: 60.0,
+            },
+            Telemetry::LocalPosition {
+                north: 10.0,
+                east: -20.0,
+                down: -60.0,
+            },
+            Telemetry::Gimbal {
+                pitch: -0.6,
+                yaw: gimbal_yaw,
+                yaw_in_earth_frame: earth,
+            },
+        ] {
+            v.apply(t, at);
+        }
+        v
+    }
+
+    #[test]
+    fn state_is_in_keepsights_frames_whatever_the_gimbal_yaw_frame() {
+        // Gimbal 90 deg right of the nose, reported relative to the vehicle
+        // or to north (heading 0.3 rad east of north): both are pan -pi/2.
+        for v in [vehicle(FRAC_PI_2, false, 16.0), vehicle(0.3 + FRAC_PI_2, true, 16.0)] {
+            let s = v.state(10.0, false).unwrap();
+            assert!((s.pan + FRAC_PI_2).abs() < 1e-12, "{s:?}");
+            assert!((s.tilt + 0.6).abs() < 1e-12);
+            assert!((s.yaw - (FRAC_PI_2 - 0.3)).abs() < 1e-12);
+            assert!((s.roll - 0.2).abs() < 1e-12 && (s.pitch - 0.05).abs() < 1e-12);
+            assert!((s.altitude - 50.0).abs() < 1e-12, "60 m above home, ground 10 m up");
+            assert_eq!((s.x, s.y), (Some(-20.0), Some(10.0)));
+            assert_eq!(s.t, 12.5);
+        }
+        // On the ground (airspeed 0) the state would break the contract: none.
+        assert!(vehicle(0.0, false, 0.0).state(0.0, false).is_none());
+        // Without a gimbal reading, no state either.
+        let mut v = vehicle(0.0, false, 16.0);
+        v.gimbal = None;
+        assert!(v.state(0.0, false).is_none());
+    }
+}
