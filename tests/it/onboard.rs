@@ -163,8 +163,9 @@ async fn the_loop_closes_through_a_pymavlink_autopilot_the_bridge_and_keepsight_
 /// setpoint period more, and no setpoint after it.
 #[track_caller]
 fn commanded_then_loitering(fake: &serde_json::Value, rep: &OnboardReport, last_sent: f64, loiter_mode: &str) {
-    assert!(fake["attitude_setpoints"].as_u64().unwrap() >= 40, "{fake}");
-    assert!(fake["gimbal_setpoints"].as_u64().unwrap() >= 40, "{fake}");
+    // 3 s of commands at 10 Hz: about 30 setpoints of each kind.
+    assert!(fake["attitude_setpoints"].as_u64().unwrap() >= 20, "{fake}");
+    assert!(fake["gimbal_setpoints"].as_u64().unwrap() >= 20, "{fake}");
     assert!(fake["max_abs_roll_sp"].as_f64().unwrap() <= 0.7 + 1e-6, "{fake}");
     assert!(fake["max_abs_gimbal_rate"].as_f64().unwrap() <= 1.5 + 1e-6, "{fake}");
     assert!(rep.clips.yaw_rate >= 20 && rep.clips.pan_rate >= 20, "{rep:?}");
@@ -174,10 +175,10 @@ fn commanded_then_loitering(fake: &serde_json::Value, rep: &OnboardReport, last_
     assert_eq!(fake["final_mode"], loiter_mode, "{fake}");
     let after = loiters[0].as_f64().unwrap() - last_sent;
     eprintln!("{}: loiter request {after:.3} s after the last command", rep.id);
-    // valid_ms (0.5 s) plus one setpoint period (50 ms), plus 30 ms for the
+    // valid_ms (0.5 s) plus one setpoint period (100 ms), plus 30 ms for the
     // loopback hops and the fake autopilot's 10 ms loop.
     assert!(
-        (0.5 - 0.02..=0.5 + 0.05 + 0.03).contains(&after),
+        (0.5 - 0.02..=0.5 + 0.1 + 0.03).contains(&after),
         "loiter {after} s after the last command"
     );
     assert_eq!(fake["setpoints_after_loiter"], 0, "{fake}");
@@ -191,14 +192,16 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     let session = SessionParams::listening_on(&endpoint).open().await.unwrap();
     let dir = tempfile::tempdir().unwrap();
     let key = "5a".repeat(32);
-    let disarmed = bridge_config(dir.path(), "disarmed", &prefix, &endpoint, "");
-    let wrong_mode = bridge_config(dir.path(), "wrongmode", &prefix, &endpoint, "");
+    // 10 Hz setpoints: one period (100 ms) is the slack the loiter rule allows.
+    let rate = "setpoint_rate_hz = 10.0\n";
+    let disarmed = bridge_config(dir.path(), "disarmed", &prefix, &endpoint, rate);
+    let wrong_mode = bridge_config(dir.path(), "wrongmode", &prefix, &endpoint, rate);
     let signed = bridge_config(
         dir.path(),
         "signed",
         &prefix,
         &endpoint,
-        &format!("[signing]\nkey_hex = \"{key}\"\nlink_id = 3\n"),
+        &format!("{rate}[signing]\nkey_hex = \"{key}\"\nlink_id = 3\n"),
     );
     // A signing bridge and an autopilot that does not sign.
     let unsigned_peer = bridge_config(
@@ -206,14 +209,14 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
         "unsignedpeer",
         &prefix,
         &endpoint,
-        &format!("[signing]\nkey_hex = \"{key}\"\nlink_id = 4\n"),
+        &format!("{rate}[signing]\nkey_hex = \"{key}\"\nlink_id = 4\n"),
     );
     let ardu = bridge_config(
         dir.path(),
         "ardu",
         &prefix,
         &endpoint,
-        "autopilot = \"ardupilot\"\ncommand_mode = \"GUIDED\"\n",
+        &format!("{rate}autopilot = \"ardupilot\"\ncommand_mode = \"GUIDED\"\n"),
     );
     let states = session
         .declare_subscriber(keys.state("disarmed"))
