@@ -383,12 +383,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_shipped_config_loads_and_equals_the_defaults_where_it_says_so() {
+    fn the_shipped_config_loads_and_equals_the_built_in_defaults() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/onboard.toml");
         let c = OnboardConfig::from_file(&path).unwrap();
-        assert_eq!(c.limits, Limits::default());
-        assert_eq!(c.camera, Camera::default());
-        assert_eq!(c.autopilot, AutopilotKind::Px4);
+        assert_eq!(c, OnboardConfig::default());
+        OnboardConfig::default().validate().unwrap();
     }
 
     #[test]
