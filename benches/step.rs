@@ -121,6 +121,7 @@ fn bench_gradient(cr: &mut Criterion) {
             start: Pixel::new(150.0, -90.0),
             previous: -0.2,
             kind,
+            motion: Default::default(),
         };
         cr.bench_function(&format!("cost_gradient/{kind:?}"), |b| {
             b.iter(|| black_box(smooth_cost_gradient(&pb, &c, black_box(&u), &mut ws, &mut g)))

@@ -187,6 +187,34 @@ pub struct PbvsParams {
     pub geolocation_std_m: f64,
 }
 
+/// The target-velocity estimator of `proposed+est`
+/// (`controller::estimator`) and how the controller uses its estimate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimatorParams {
+    /// Standard deviation of the target's white acceleration (the
+    /// near-constant-velocity model), m/s^2.
+    pub accel_std: f64,
+    /// Standard deviation of a detected pixel, per axis, pixels.
+    pub pixel_std_px: f64,
+    /// Standard deviation of roll, pitch, pan and tilt readings, radians.
+    pub angle_std_rad: f64,
+    /// Standard deviation of the heading reading, radians.
+    pub yaw_std_rad: f64,
+    /// Standard deviation of the altitude reading, metres.
+    pub altitude_std_m: f64,
+    /// A floor on a fix's standard deviation per axis, metres.
+    pub min_fix_std_m: f64,
+    /// Standard deviation of the target's velocity when the filter starts, m/s.
+    pub initial_speed_std_mps: f64,
+    /// The longest gap between detections the filter predicts over, seconds;
+    /// a longer one restarts it.
+    pub max_gap_s: f64,
+    /// The prediction uses the estimated velocity only while both of its
+    /// 1-sigma components are below this, m/s (a still target otherwise).
+    pub trust_std_mps: f64,
+}
+
 /// Every controller parameter.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
@@ -207,6 +235,8 @@ pub struct Params {
     pub lsm: LsmParams,
     /// The PBVS baseline.
     pub pbvs: PbvsParams,
+    /// The target-velocity estimator of `proposed+est`.
+    pub estimator: EstimatorParams,
 }
 
 impl Default for CameraParams {
@@ -287,6 +317,22 @@ impl Default for GimbalParams {
 impl Default for LsmParams {
     fn default() -> Self {
         Self { lambda: 0.5 }
+    }
+}
+
+impl Default for EstimatorParams {
+    fn default() -> Self {
+        Self {
+            accel_std: 0.5,
+            pixel_std_px: 3.0,
+            angle_std_rad: 0.005,
+            yaw_std_rad: 0.01,
+            altitude_std_m: 0.5,
+            min_fix_std_m: 0.1,
+            initial_speed_std_mps: 8.0,
+            max_gap_s: 5.0,
+            trust_std_mps: 3.0,
+        }
     }
 }
 
@@ -460,6 +506,16 @@ impl Params {
         positive("pbvs.heading_gain", b.heading_gain)?;
         positive("pbvs.target_accel_std", b.target_accel_std)?;
         positive("pbvs.geolocation_std_m", b.geolocation_std_m)?;
+        let e = &self.estimator;
+        positive("estimator.accel_std", e.accel_std)?;
+        non_negative("estimator.pixel_std_px", e.pixel_std_px)?;
+        non_negative("estimator.angle_std_rad", e.angle_std_rad)?;
+        non_negative("estimator.yaw_std_rad", e.yaw_std_rad)?;
+        non_negative("estimator.altitude_std_m", e.altitude_std_m)?;
+        positive("estimator.min_fix_std_m", e.min_fix_std_m)?;
+        positive("estimator.initial_speed_std_mps", e.initial_speed_std_mps)?;
+        positive("estimator.max_gap_s", e.max_gap_s)?;
+        positive("estimator.trust_std_mps", e.trust_std_mps)?;
         Ok(())
     }
 }

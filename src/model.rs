@@ -32,6 +32,35 @@ pub struct TargetMotion {
     pub left: f64,
 }
 
+impl TargetMotion {
+    /// The target's ground velocity `v` (ENU, m/s) seen from a UAV heading
+    /// `yaw` (radians, counter-clockwise from east): the world vector
+    /// rotated by `-yaw`.
+    pub fn from_world(v: [f64; 2], yaw: f64) -> Self {
+        let (s, c) = yaw.sin_cos();
+        Self {
+            forward: c * v[0] + s * v[1],
+            left: -s * v[0] + c * v[1],
+        }
+    }
+
+    /// The same ground velocity seen after the UAV has turned by `dpsi`
+    /// radians (counter-clockwise): the heading-frame components rotated by
+    /// `-dpsi`. Its derivative in `dpsi` is `(left, -forward)`.
+    pub fn rotated(self, dpsi: f64) -> Self {
+        let (s, c) = dpsi.sin_cos();
+        Self {
+            forward: c * self.forward + s * self.left,
+            left: -s * self.forward + c * self.left,
+        }
+    }
+
+    /// Whether both components are exactly zero (the paper's still target).
+    pub fn is_still(&self) -> bool {
+        self.forward == 0.0 && self.left == 0.0
+    }
+}
+
 /// Partial derivatives of `s2_dot` (Eq. 8).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct RateJacobian {
@@ -97,6 +126,67 @@ impl ModelParams {
             ],
             du: self.yaw_column(s2),
         }
+    }
+
+    /// The target-motion term that extends Eq. 8 (`docs/MODEL.md`, "Target
+    /// motion"), pixels per second: the pixel rate the target's ground
+    /// velocity `m` (heading frame, m/s) causes in the ideal-state camera,
+    /// with `D = v2 cos(alpha) + f sin(alpha)`:
+    ///
+    /// `du2 = -(D/H) m.forward + u2 cos(alpha) D/(H f) m.left`,
+    /// `dv2 = D^2/(H f) m.left`.
+    pub fn motion_rate(&self, s2: Pixel, m: TargetMotion) -> [f64; 2] {
+        let f = self.focal_px;
+        let d = crate::geometry::below_horizon(s2.v, f, self.alpha);
+        let ca = self.alpha.cos();
+        let h = self.altitude;
+        [
+            -d / h * m.forward + s2.u * ca * d / (h * f) * m.left,
+            d * d / (h * f) * m.left,
+        ]
+    }
+
+    /// `s2_dot` of Eq. 8 plus [`ModelParams::motion_rate`], pixels per
+    /// second, for yaw rate `u_psi` (rad/s) and target motion `m` (m/s,
+    /// heading frame at this instant).
+    pub fn rate_moving(&self, s2: Pixel, u_psi: f64, m: TargetMotion) -> [f64; 2] {
+        let a = self.rate(s2, u_psi);
+        let b = self.motion_rate(s2, m);
+        [a[0] + b[0], a[1] + b[1]]
+    }
+
+    /// The partial derivatives of [`ModelParams::rate_moving`] with respect
+    /// to `s2` and `u_psi` (the motion held in the heading frame).
+    pub fn rate_jacobian_moving(&self, s2: Pixel, u_psi: f64, m: TargetMotion) -> RateJacobian {
+        let mut j = self.rate_jacobian(s2, u_psi);
+        let f = self.focal_px;
+        let (sa, ca) = self.alpha.sin_cos();
+        let h = self.altitude;
+        let d = s2.v * ca + f * sa;
+        j.ds[0][0] += ca * d / (h * f) * m.left;
+        j.ds[0][1] += -ca / h * m.forward + s2.u * ca * ca / (h * f) * m.left;
+        j.ds[1][1] += 2.0 * d * ca / (h * f) * m.left;
+        j
+    }
+
+    /// `d s2_dot / d psi` (pixels per second per radian): how the motion
+    /// term changes as the UAV turns by `psi` with the target's ground
+    /// velocity fixed (the heading-frame components rotate by `-psi`).
+    pub fn motion_heading_derivative(&self, s2: Pixel, m: TargetMotion) -> [f64; 2] {
+        self.motion_rate(
+            s2,
+            TargetMotion {
+                forward: m.left,
+                left: -m.forward,
+            },
+        )
+    }
+
+    /// One forward-Euler step of the extended model: `s2 + dt s2_dot` with
+    /// [`ModelParams::rate_moving`]. `dt` in seconds.
+    pub fn step_moving(&self, s2: Pixel, u_psi: f64, m: TargetMotion, dt: f64) -> Pixel {
+        let r = self.rate_moving(s2, u_psi, m);
+        Pixel::new(s2.u + dt * r[0], s2.v + dt * r[1])
     }
 
     /// One forward-Euler step (Eq. 10): `s2(k+1) = s2(k) + dt s2_dot(k)`.
@@ -198,5 +288,57 @@ mod tests {
             (got[1] - expect[1]).abs() < 1e-9 * expect[1].abs().max(1.0),
             "{got:?} {expect:?}"
         );
+    }
+    /// The motion term is Eq. 6 with the camera moving at minus the
+    /// target's velocity (the relative motion), in the ideal-state camera.
+    #[test]
+    fn motion_term_is_eq6_with_the_relative_velocity() {
+        let p = params();
+        let s = Pixel::new(-150.0, 90.0);
+        let m = TargetMotion {
+            forward: 6.0,
+            left: -4.0,
+        };
+        let z = crate::geometry::ideal_depth(s, p.focal_px, p.alpha, p.altitude).unwrap();
+        let r = crate::geometry::world_from_camera(
+            crate::geometry::Attitude::default(),
+            crate::geometry::ideal_gimbal(p.alpha),
+        );
+        let v_c = r.transpose() * nalgebra::Vector3::new(-m.forward, -m.left, 0.0);
+        let l = image_jacobian(s, z, p.focal_px);
+        let got = p.motion_rate(s, m);
+        for (row, g) in l.iter().zip(got) {
+            let e = row[0] * v_c.x + row[1] * v_c.y + row[2] * v_c.z;
+            assert!((g - e).abs() < 1e-9 * e.abs().max(1.0), "{g} vs {e}");
+        }
+    }
+
+    #[test]
+    fn moving_jacobian_matches_finite_differences() {
+        let p = params();
+        let m = TargetMotion {
+            forward: 7.0,
+            left: 3.0,
+        };
+        let (s, w, h) = (Pixel::new(-220.0, 130.0), 0.2, 1e-5);
+        let j = p.rate_jacobian_moving(s, w, m);
+        let at = |ds: Pixel| p.rate_moving(Pixel::new(s.u + ds.u, s.v + ds.v), w, m);
+        for (axis, d) in [(0, Pixel::new(h, 0.0)), (1, Pixel::new(0.0, h))] {
+            let (a, b) = (at(d), at(Pixel::new(-d.u, -d.v)));
+            for i in 0..2 {
+                let fd = (a[i] - b[i]) / (2.0 * h);
+                assert!(
+                    (j.ds[i][axis] - fd).abs() < 1e-6,
+                    "{i} {axis}: {} vs {fd}",
+                    j.ds[i][axis]
+                );
+            }
+        }
+        let dpsi = p.motion_heading_derivative(s, m);
+        let (a, b) = (p.motion_rate(s, m.rotated(h)), p.motion_rate(s, m.rotated(-h)));
+        for i in 0..2 {
+            let fd = (a[i] - b[i]) / (2.0 * h);
+            assert!((dpsi[i] - fd).abs() < 1e-6, "{} vs {fd}", dpsi[i]);
+        }
     }
 }

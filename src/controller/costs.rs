@@ -59,7 +59,7 @@
 
 use crate::config::Params;
 use crate::geometry::Pixel;
-use crate::model::ModelParams;
+use crate::model::{ModelParams, TargetMotion};
 
 /// The smoothing `eps` of the norms `sqrt(x^2 + eps^2)`, pixels.
 pub const NORM_EPS_PX: f64 = 1.0;
@@ -142,6 +142,11 @@ pub struct Problem {
     pub previous: f64,
     /// The cost to minimise.
     pub kind: CostKind,
+    /// The target's ground velocity in the heading frame at `s2(0|k)`, m/s:
+    /// zero for the paper's model (Eq. 8, a still target); `proposed+est`
+    /// sets it from its estimator, and the prediction then rotates it by the
+    /// yaw accumulated over the horizon (`docs/MODEL.md`, "Target motion").
+    pub motion: TargetMotion,
 }
 
 /// Preallocated buffers for the predicted states (pixels) and their
@@ -197,18 +202,70 @@ struct Kin {
     ca: f64,
     h: f64,
     v: f64,
+    /// The target motion at `psi = 0` (heading frame of `s2(0|k)`), m/s.
+    m: TargetMotion,
+    /// Whether `m` is non-zero (otherwise Eq. 8 exactly, no heading state).
+    moving: bool,
 }
 
 impl Kin {
     fn new(m: &ModelParams) -> Self {
+        Self::with_motion(m, TargetMotion::default())
+    }
+
+    fn with_motion(m: &ModelParams, motion: TargetMotion) -> Self {
         let (sa, ca) = m.alpha.sin_cos();
+        let finite = motion.forward.is_finite() && motion.left.is_finite();
+        let motion = if finite { motion } else { TargetMotion::default() };
         Self {
             f: m.focal_px,
             sa,
             ca,
             h: m.altitude,
             v: m.airspeed,
+            m: motion,
+            moving: !motion.is_still(),
         }
+    }
+
+    /// The motion term of the extended model at heading offset `psi`
+    /// (rad): `(du, dv)` of [`ModelParams::motion_rate`] with the motion
+    /// rotated by `-psi`, and its derivative in `psi`.
+    fn motion(&self, s: Pixel, psi: f64) -> ([f64; 2], [f64; 2]) {
+        let m = self.m.rotated(psi);
+        let d = s.v * self.ca + self.f * self.sa;
+        let term = |fw: f64, lf: f64| {
+            [
+                -d / self.h * fw + s.u * self.ca * d / (self.h * self.f) * lf,
+                d * d / (self.h * self.f) * lf,
+            ]
+        };
+        (term(m.forward, m.left), term(m.left, -m.forward))
+    }
+
+    /// The extended rate at heading offset `psi`.
+    fn rate_at(&self, s: Pixel, u_psi: f64, psi: f64) -> [f64; 2] {
+        let mut r = self.rate(s, u_psi);
+        if self.moving {
+            let (t, _) = self.motion(s, psi);
+            r[0] += t[0];
+            r[1] += t[1];
+        }
+        r
+    }
+
+    /// The state Jacobian of the extended rate at heading offset `psi`.
+    fn state_jacobian_at(&self, s: Pixel, u_psi: f64, psi: f64) -> [[f64; 2]; 2] {
+        let mut a = self.state_jacobian(s, u_psi);
+        if self.moving {
+            let m = self.m.rotated(psi);
+            let (f, ca, h) = (self.f, self.ca, self.h);
+            let d = s.v * ca + f * self.sa;
+            a[0][0] += ca * d / (h * f) * m.left;
+            a[0][1] += -ca / h * m.forward + s.u * ca * ca / (h * f) * m.left;
+            a[1][1] += 2.0 * d * ca / (h * f) * m.left;
+        }
+        a
     }
 
     fn yaw_column(&self, s: Pixel) -> [f64; 2] {
@@ -241,6 +298,14 @@ pub fn predict(model: &ModelParams, start: Pixel, u: &[f64], dt: f64, out: &mut 
     predict_inner(&Kin::new(model), start, u, dt, out, &mut flags, false);
 }
 
+/// As [`predict`], with the extended model: Eq. 8 plus the target motion
+/// `motion` (m/s, heading frame at `s2(0|k)`), rotated at each step by the
+/// heading accumulated so far, `psi(i) = dt (u(0) + .. + u(i-1))`.
+pub fn predict_moving(model: &ModelParams, motion: TargetMotion, start: Pixel, u: &[f64], dt: f64, out: &mut [Pixel]) {
+    let mut flags = [[false; 2]; 1];
+    predict_inner(&Kin::with_motion(model, motion), start, u, dt, out, &mut flags, false);
+}
+
 fn predict_inner(
     model: &Kin,
     start: Pixel,
@@ -254,9 +319,11 @@ fn predict_inner(
     if let Some(first) = out.first_mut() {
         *first = start;
     }
+    let mut psi = 0.0;
     for i in 0..u.len().min(out.len().saturating_sub(1)) {
         let s = out[i];
-        let r = model.rate(s, u[i]);
+        let r = model.rate_at(s, u[i], psi);
+        psi += dt * u[i];
         let next = [s.u + dt * r[0], s.v + dt * r[1]];
         let cu = next[0].abs() > lim || !next[0].is_finite();
         let cv = next[1].abs() > lim || !next[1].is_finite();
@@ -418,7 +485,7 @@ fn cost_inner(pb: &Problem, c: &CostParams, u: &[f64], ws: &mut Workspace, smoot
     let n = u.len();
     ws.ensure(n);
     let Workspace { states, clamped } = ws;
-    let kin = Kin::new(&pb.model);
+    let kin = Kin::with_motion(&pb.model, pb.motion);
     predict_inner(&kin, pb.start, u, c.dt, states, clamped, false);
     let mut total = input_cost(u, pb.previous, c.q_u);
     for s in states.iter().skip(1) {
@@ -458,7 +525,7 @@ pub fn smooth_cost_gradient(pb: &Problem, c: &CostParams, u: &[f64], ws: &mut Wo
     let n = u.len().min(grad.len());
     ws.ensure(u.len());
     let Workspace { states, clamped } = ws;
-    let kin = Kin::new(&pb.model);
+    let kin = Kin::with_motion(&pb.model, pb.motion);
     predict_inner(&kin, pb.start, u, c.dt, states, clamped, true);
     // Input-change terms.
     let mut total = input_cost(u, pb.previous, c.q_u);
@@ -470,8 +537,17 @@ pub fn smooth_cost_gradient(pb: &Problem, c: &CostParams, u: &[f64], ws: &mut Wo
         }
         grad[i] = g;
     }
-    // Backward pass.
+    // Backward pass. With target motion the heading offset `psi(i)` is a
+    // state too: `psi(i+1) = psi(i) + dt u(i)`, its costate
+    // `lambda_psi(i) = lambda_psi(i+1) + dt (d rate(i) / d psi)^T lambda(i+1)`,
+    // and `dJ/du(i)` gains `dt lambda_psi(i+1)`.
     let mut lam = [0.0_f64; 2];
+    let mut lam_psi = 0.0_f64;
+    let mut psi: f64 = if kin.moving {
+        c.dt * u[..n].iter().sum::<f64>()
+    } else {
+        0.0
+    };
     for i in (1..=n).rev() {
         let s = states[i];
         let (v, mut g) = stage(s, pb, &kin, c, true).unwrap_or((f64::INFINITY, [0.0; 2]));
@@ -485,10 +561,14 @@ pub fn smooth_cost_gradient(pb: &Problem, c: &CostParams, u: &[f64], ws: &mut Wo
         // lambda(i) = dL/ds(i) + (I + dt A(i))^T lambda(i+1), then zeroed on
         // saturated axes (the saturation's derivative is 0 there).
         if i < n {
-            let a = kin.state_jacobian(s, u[i]);
+            let a = kin.state_jacobian_at(s, u[i], psi);
             let next = lam;
             lam[0] = g[0] + next[0] + c.dt * (a[0][0] * next[0] + a[1][0] * next[1]);
             lam[1] = g[1] + next[1] + c.dt * (a[0][1] * next[0] + a[1][1] * next[1]);
+            if kin.moving {
+                let (_, dp) = kin.motion(s, psi);
+                lam_psi += c.dt * (dp[0] * next[0] + dp[1] * next[1]);
+            }
         } else {
             lam = g;
         }
@@ -499,9 +579,13 @@ pub fn smooth_cost_gradient(pb: &Problem, c: &CostParams, u: &[f64], ws: &mut Wo
         if flags[1] {
             lam[1] = 0.0;
         }
-        // s(i) = s(i-1) + dt rate(s(i-1), u(i-1)).
+        // s(i) = s(i-1) + dt rate(s(i-1), u(i-1)); psi(i) = psi(i-1) + dt u(i-1).
         let b = kin.yaw_column(states[i - 1]);
         grad[i - 1] += c.dt * (b[0] * lam[0] + b[1] * lam[1]);
+        if kin.moving {
+            grad[i - 1] += c.dt * lam_psi;
+            psi -= c.dt * u[i - 1];
+        }
     }
     total
 }
@@ -520,6 +604,7 @@ mod tests {
                 start,
                 previous,
                 kind,
+                motion: TargetMotion::default(),
             },
             CostParams::from_params(&p),
         )
@@ -587,6 +672,74 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The adjoint of the extended model (target motion, heading state)
+    /// against central differences, and the still target reproducing the
+    /// paper's model exactly.
+    #[test]
+    fn adjoint_gradient_with_target_motion_matches_central_differences() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+        let mut ws = Workspace::new(20);
+        for kind in [CostKind::J1, CostKind::J2, CostKind::Jg] {
+            for _ in 0..20 {
+                let start = Pixel::new(rng.random_range(-600.0..600.0), rng.random_range(-340.0..340.0));
+                let (pb, c) = problem(kind, start, rng.random_range(-0.5..0.5));
+                let pb = Problem {
+                    motion: TargetMotion {
+                        forward: rng.random_range(-12.0..12.0),
+                        left: rng.random_range(-12.0..12.0),
+                    },
+                    ..pb
+                };
+                let u: Vec<f64> = (0..20).map(|_| rng.random_range(-0.6..0.6)).collect();
+                let mut g = vec![0.0; 20];
+                let j = smooth_cost_gradient(&pb, &c, &u, &mut ws, &mut g);
+                assert!((j - smooth_cost(&pb, &c, &u, &mut ws)).abs() <= 1e-9 * j.abs().max(1.0));
+                let scale = g.iter().fold(1.0_f64, |m, x| m.max(x.abs()));
+                let mut up = u.clone();
+                let h = 1e-6;
+                for i in 0..20 {
+                    up[i] = u[i] + h;
+                    let a = smooth_cost(&pb, &c, &up, &mut ws);
+                    up[i] = u[i] - h;
+                    let b = smooth_cost(&pb, &c, &up, &mut ws);
+                    up[i] = u[i];
+                    let fd = (a - b) / (2.0 * h);
+                    assert!(
+                        (fd - g[i]).abs() <= 1e-4 * scale,
+                        "{kind:?} {:?} i {i}: adjoint {} vs fd {fd}",
+                        pb.motion,
+                        g[i]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn extended_prediction_rotates_the_motion_with_the_heading() {
+        let (pb, c) = problem(CostKind::J1, Pixel::new(40.0, -30.0), 0.0);
+        let m = TargetMotion {
+            forward: 5.0,
+            left: 2.0,
+        };
+        let u = vec![-0.3; 20];
+        let mut out = vec![Pixel::default(); 21];
+        predict_moving(&pb.model, m, pb.start, &u, c.dt, &mut out);
+        // The same recursion written with the model's public functions.
+        let mut s = pb.start;
+        for (i, x) in u.iter().enumerate() {
+            let psi = c.dt * (i as f64) * -0.3;
+            s = pb.model.step_moving(s, *x, m.rotated(psi), c.dt);
+            assert!((out[i + 1].u - s.u).abs() < 1e-9 && (out[i + 1].v - s.v).abs() < 1e-9);
+        }
+        // A still target reproduces Eq. 10 bit for bit.
+        let mut still = vec![Pixel::default(); 21];
+        let mut paper = vec![Pixel::default(); 21];
+        predict_moving(&pb.model, TargetMotion::default(), pb.start, &u, c.dt, &mut still);
+        predict(&pb.model, pb.start, &u, c.dt, &mut paper);
+        assert_eq!(still, paper);
     }
 
     #[test]

@@ -8,6 +8,8 @@
 //! core: no tokio, no zenoh, no axum, no I/O.
 
 pub mod costs;
+pub mod est;
+pub mod estimator;
 pub mod gimbal;
 pub mod increments;
 pub mod lsm;
@@ -300,6 +302,15 @@ pub trait Controller: Send {
     fn prime(&mut self, previous_yaw_rate: f64) {
         let _ = previous_yaw_rate;
     }
+
+    /// The controller's estimate of the target's motion relative to the UAV
+    /// after its last step (`estimator::TargetEstimate`: ENU metres and m/s,
+    /// with its covariance), for the status, the dashboard and the figures.
+    /// `None` for controllers without an image-based estimator (the
+    /// default).
+    fn target_estimate(&self) -> Option<estimator::TargetEstimate> {
+        None
+    }
 }
 
 /// Enforce Eqs. 12 and 13 on a yaw-rate command: `|u| <= u_max` and
@@ -381,11 +392,21 @@ pub enum Method {
     Lsm,
     /// The PBVS baseline (paper ref. \[4\]).
     Pbvs,
+    /// Beyond the paper: the proposed method predicting with the target's
+    /// velocity estimated from the image (`est`, `estimator`).
+    #[serde(rename = "proposed+est")]
+    ProposedEst,
 }
 
 impl Method {
     /// Every method, in the order tables list them.
-    pub const ALL: [Method; 4] = [Method::Proposed, Method::P1soft, Method::Lsm, Method::Pbvs];
+    pub const ALL: [Method; 5] = [
+        Method::Proposed,
+        Method::P1soft,
+        Method::Lsm,
+        Method::Pbvs,
+        Method::ProposedEst,
+    ];
 
     /// The command-line name.
     pub fn as_str(self) -> &'static str {
@@ -394,6 +415,7 @@ impl Method {
             Method::P1soft => "p1soft",
             Method::Lsm => "lsm",
             Method::Pbvs => "pbvs",
+            Method::ProposedEst => "proposed+est",
         }
     }
 }
@@ -422,5 +444,6 @@ pub fn build(method: Method, params: &Params) -> Box<dyn Controller> {
         Method::P1soft => Box::new(mpc::Mpc::new(params, mpc::Variant::P1Soft)),
         Method::Lsm => Box::new(lsm::Lsm::new(params)),
         Method::Pbvs => Box::new(pbvs::Pbvs::new(params)),
+        Method::ProposedEst => Box::new(est::ProposedEst::new(params)),
     }
 }

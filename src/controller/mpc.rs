@@ -27,6 +27,7 @@ use crate::controller::{
     Command, Controller, Mode, Observation, ObservationError, SolveStatus, Step, enforce_yaw_limits, gimbal,
     lost_yaw_rate, lsm, model_for, perceive,
 };
+use crate::model::TargetMotion;
 
 /// Which MPC variant runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -57,6 +58,10 @@ pub struct Mpc {
     /// (rad/s), kept so benchmarks can replay the operational solves.
     last: Option<Problem>,
     last_initial: Vec<f64>,
+    /// The target motion the next solve predicts with (heading frame, m/s);
+    /// zero, the paper's still target, unless [`Mpc::set_target_motion`]
+    /// sets it.
+    motion: TargetMotion,
 }
 
 impl Mpc {
@@ -73,7 +78,20 @@ impl Mpc {
             last_seen: None,
             last: None,
             last_initial: vec![0.0; params.mpc.horizon],
+            motion: TargetMotion::default(),
         }
+    }
+
+    /// Predict the next solves with the target moving at `motion` (m/s, in
+    /// the UAV's heading frame at the frame's capture time; see
+    /// `costs::Problem::motion`). A non-finite value reverts to the still
+    /// target of Eq. 8.
+    pub fn set_target_motion(&mut self, motion: TargetMotion) {
+        self.motion = if motion.forward.is_finite() && motion.left.is_finite() {
+            motion
+        } else {
+            TargetMotion::default()
+        };
     }
 
     /// The problem of the last solve and the initial guess it started from
@@ -201,6 +219,7 @@ impl Controller for Mpc {
             start: s2,
             previous: self.previous,
             kind,
+            motion: self.motion,
         };
         self.last = Some(problem);
         self.last_initial.clear();

@@ -113,6 +113,14 @@ impl TargetFilter {
     /// Propagate to time `t` (seconds) with white acceleration noise of
     /// standard deviation `accel_std` m/s^2.
     pub fn predict(&mut self, t: f64, accel_std: f64) {
+        self.predict_shifted(t, accel_std, [0.0, 0.0]);
+    }
+
+    /// As [`TargetFilter::predict`], with a known displacement `shift`
+    /// (metres) added to the position over the step: for a position relative
+    /// to a moving observer, minus the observer's own displacement
+    /// (`r_dot = v_target - v_observer`). The covariance is the same.
+    pub fn predict_shifted(&mut self, t: f64, accel_std: f64, shift: [f64; 2]) {
         let dt = t - self.t;
         if dt.is_nan() || dt <= 0.0 {
             return;
@@ -131,15 +139,27 @@ impl TargetFilter {
         qm[(3, 1)] = b;
         qm[(2, 2)] = c;
         qm[(3, 3)] = c;
-        self.state = f * self.state;
+        let shift = if shift[0].is_finite() && shift[1].is_finite() {
+            Vector4::new(shift[0], shift[1], 0.0, 0.0)
+        } else {
+            Vector4::zeros()
+        };
+        self.state = f * self.state + shift;
         self.covariance = f * self.covariance * f.transpose() + qm;
         self.t = t;
     }
 
     /// Fuse a geolocated position (metres) of standard deviation `std` m.
     pub fn update(&mut self, z: [f64; 2], std: f64) {
+        self.update_with_covariance(z, Matrix2::identity() * (std * std));
+    }
+
+    /// Fuse a position measurement (metres) with a full 2x2 covariance `r`
+    /// (m^2), e.g. the geolocation's error propagated from the pixel and
+    /// angle noise. A singular innovation or a non-finite result leaves the
+    /// filter unchanged.
+    pub fn update_with_covariance(&mut self, z: [f64; 2], r: Matrix2<f64>) {
         let h = Matrix2x4::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0);
-        let r = Matrix2::identity() * (std * std);
         let innovation = Vector2::new(z[0], z[1]) - h * self.state;
         let s = h * self.covariance * h.transpose() + r;
         let Some(s_inv) = s.try_inverse() else {

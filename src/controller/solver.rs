@@ -505,6 +505,7 @@ mod tests {
                 start,
                 previous,
                 kind: CostKind::J1,
+                motion: crate::model::TargetMotion::default(),
             },
         )
     }

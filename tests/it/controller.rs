@@ -95,10 +95,21 @@ fn every_method_commands_the_equilibrium_at_the_ideal_state() {
         }
         let mut s2 = Pixel::default();
         let mut u = step.command.yaw_rate;
+        let mut yaw = 0.0;
         for k in 1..=100 {
             s2 = m.step(s2, u, dt);
+            // The heading turns with the commands (the estimator of
+            // `proposed+est` reads it; the ideal-state pixel does not).
+            yaw += u * dt;
             assert!(s2.norm() < 1.0, "{method} step {k}: s2 {s2:?}");
-            let st = c.step(&ideal_obs(&p, s2, f64::from(k) * dt)).unwrap();
+            let obs = Observation {
+                attitude: Attitude {
+                    yaw,
+                    ..Attitude::default()
+                },
+                ..ideal_obs(&p, s2, f64::from(k) * dt)
+            };
+            let st = c.step(&obs).unwrap();
             u = st.command.yaw_rate;
             assert_close(u, ueq, 0.01, 0.0, method.as_str());
         }
@@ -373,6 +384,7 @@ fn warm_starts_take_fewer_iterations_than_cold_starts() {
             start: s2,
             previous,
             kind,
+            motion: Default::default(),
         };
         let mut u = vec![0.0; p.mpc.horizon];
         let cs = cold.solve(&problem, &mut u);
