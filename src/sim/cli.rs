@@ -238,7 +238,7 @@ pub fn table(summaries: &[Summary]) -> String {
         }
     }
     type Row = (&'static str, fn(&Summary) -> String);
-    let rows: [Row; 13] = [
+    let rows: [Row; 14] = [
         ("max R [m]", |s| format!("{:.1}", s.max_range_m)),
         ("R_M [m]", |s| format!("{:.0}", s.range_limit_m)),
         ("RMSE s2 truth [px]", |s| format!("{:.1}", s.rmse_s2_px)),
@@ -252,6 +252,10 @@ pub fn table(summaries: &[Summary]) -> String {
         ("solve p99 [us]", |s| format!("{:.0}", s.solve_us_p99)),
         ("solve max [us]", |s| format!("{:.0}", s.solve_us_max)),
         ("fallbacks", |s| s.fallbacks.to_string()),
+        ("est. vel. err [m/s]", |s| {
+            s.velocity_rms_error_settled_mps
+                .map_or_else(|| "-".to_owned(), |v| format!("{v:.2}"))
+        }),
     ];
     for (name, runs) in by_scenario {
         let _ = writeln!(

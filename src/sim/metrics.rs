@@ -58,6 +58,12 @@ pub struct Summary {
     pub frac_target_in_image: f64,
     /// Fraction of frames with a detection.
     pub frac_detected: f64,
+    /// RMS of the estimated minus the true target ground velocity (the
+    /// vector's norm), m/s, over the frames with an estimate; `None` for a
+    /// method without an image-based estimator.
+    pub velocity_rms_error_mps: Option<f64>,
+    /// The same over the frames after the first 10 s (the filter settled).
+    pub velocity_rms_error_settled_mps: Option<f64>,
     /// Median solve time, microseconds.
     pub solve_us_p50: f64,
     /// 99th-percentile solve time, microseconds.
@@ -118,6 +124,29 @@ fn rms(sum_sq: f64, n: usize) -> f64 {
     if n == 0 { 0.0 } else { (sum_sq / n as f64).sqrt() }
 }
 
+/// Time after which the estimator's error counts as settled, seconds.
+pub const SETTLE_S: f64 = 10.0;
+
+/// The true ground velocity of the target at a record, ENU m/s.
+pub fn true_target_velocity(r: &Record) -> [f64; 2] {
+    let (s, c) = r.truth.target_heading.sin_cos();
+    [r.truth.target_speed * c, r.truth.target_speed * s]
+}
+
+/// RMS norm of the velocity estimate's error (m/s) over the records from
+/// `from_s` seconds on that carry an estimate.
+fn velocity_error(recs: &[Record], from_s: f64) -> Option<f64> {
+    let (mut sq, mut n) = (0.0, 0usize);
+    for r in recs.iter().filter(|r| r.t >= from_s) {
+        if let Some(e) = &r.estimate {
+            let v = true_target_velocity(r);
+            sq += (e.velocity[0] - v[0]).powi(2) + (e.velocity[1] - v[1]).powi(2);
+            n += 1;
+        }
+    }
+    (n > 0).then(|| (sq / n as f64).sqrt())
+}
+
 /// Summarise a run.
 pub fn summarize(run: &Run) -> Summary {
     let recs = &run.records;
@@ -174,6 +203,8 @@ pub fn summarize(run: &Run) -> Summary {
         mean_excursion_s: mean,
         frac_target_in_image: frac(recs.iter().filter(|r| r.in_image).count()),
         frac_detected: frac(recs.iter().filter(|r| r.pixel.is_some()).count()),
+        velocity_rms_error_mps: velocity_error(recs, f64::NEG_INFINITY),
+        velocity_rms_error_settled_mps: velocity_error(recs, SETTLE_S),
         solve_us_p50: quantile(&solve, 0.5),
         solve_us_p99: quantile(&solve, 0.99),
         solve_us_max: solve.last().copied().unwrap_or(0.0),
@@ -210,6 +241,7 @@ mod tests {
             in_image: false,
             truth_ideal_pixel: None,
             step: None,
+            estimate: None,
         }
     }
 

@@ -14,6 +14,7 @@
 //! The runner records one [`Record`] per frame; `metrics` and `plot` read
 //! them. It owns no I/O: writing files is `cli`'s job.
 
+use crate::controller::estimator::TargetEstimate;
 use crate::controller::{self, Method, Step};
 use crate::geometry::{self, Attitude, Pixel};
 use crate::sim::scenario::Scenario;
@@ -42,6 +43,9 @@ pub struct Record {
     pub truth_ideal_pixel: Option<Pixel>,
     /// The controller's step, or `None` if it refused the observation.
     pub step: Option<Step>,
+    /// The controller's target estimate after the step (relative position,
+    /// velocity and covariance; `proposed+est` only).
+    pub estimate: Option<TargetEstimate>,
 }
 
 /// A finished closed-loop run.
@@ -148,6 +152,7 @@ fn control_step(
         in_image: frame.in_image,
         truth_ideal_pixel: truth_ideal_pixel(&frame.truth, focal, alpha),
         step,
+        estimate: ctl.target_estimate(),
     }
 }
 

@@ -6,6 +6,7 @@ mod bus;
 mod conformance;
 mod controller;
 mod dashboard;
+mod estimator;
 mod layering;
 mod sim;
 mod station_record;

@@ -1,0 +1,353 @@
+//! `proposed+est`: the extended prediction model (Eq. 8 plus the target's
+//! motion) against the truth geometry, the velocity estimator on synthetic
+//! and simulated flights (no GPS), and the closed-loop goals of issue 8 on
+//! `paper-4.2` and `paper-4.3` at the default seed.
+
+use crate::util::assert_close;
+use keepsight::config::Params;
+use keepsight::controller::costs::predict_moving;
+use keepsight::controller::estimator::{VelocityEstimator, relative_fix};
+use keepsight::controller::{self, Command, Method, Observation, enforce_yaw_limits};
+use keepsight::geometry::{self, Attitude, Pixel};
+use keepsight::model::{ModelParams, TargetMotion};
+use keepsight::sim::{Scenario, World, metrics::summarize, run};
+use nalgebra::Vector3;
+
+/// The truth ideal-state pixel of a ground target at `target` (ENU, z = 0)
+/// from a level UAV at `pos` (ENU, altitude `h`) heading `yaw`.
+fn truth_pixel(pos: [f64; 2], yaw: f64, h: f64, target: [f64; 2], f: f64, alpha: f64) -> Option<Pixel> {
+    let r = geometry::world_from_camera(
+        Attitude {
+            roll: 0.0,
+            pitch: 0.0,
+            yaw,
+        },
+        geometry::ideal_gimbal(alpha),
+    );
+    let d = Vector3::new(target[0] - pos[0], target[1] - pos[1], -h);
+    geometry::project(r.transpose() * d, f)
+}
+
+/// Exact unicycle kinematics over `dt` at yaw rate `w` and speed `v`.
+fn unicycle(pos: [f64; 2], yaw: f64, v: f64, w: f64, dt: f64) -> ([f64; 2], f64) {
+    if w.abs() < 1e-12 {
+        return ([pos[0] + v * dt * yaw.cos(), pos[1] + v * dt * yaw.sin()], yaw);
+    }
+    let y1 = yaw + w * dt;
+    (
+        [
+            pos[0] + v / w * (y1.sin() - yaw.sin()),
+            pos[1] - v / w * (y1.cos() - yaw.cos()),
+        ],
+        y1,
+    )
+}
+
+/// The extended rate equals the central difference of the truth pixel
+/// while the UAV flies and turns and the target drives, at several points
+/// of the image and several target velocities.
+#[test]
+fn extended_model_matches_the_truth_geometry() {
+    let p = Params::default();
+    let m = ModelParams::nominal(&p);
+    let (v, h) = (m.airspeed, m.altitude);
+    let dt = 1e-4;
+    let mut checked = 0;
+    for &(target, yaw, w) in &[
+        ([10.0, -60.0], 0.0, -0.2),
+        ([-25.0, -85.0], 0.7, 0.3),
+        ([30.0, -50.0], -1.2, -0.45),
+    ] {
+        for &vt in &[[9.0, 0.0], [-4.0, 7.0], [11.0, -3.0]] {
+            let at = |t: f64| {
+                let (pos, psi) = unicycle([0.0, 0.0], yaw, v, w, t);
+                let tg = [target[0] + vt[0] * t, target[1] + vt[1] * t];
+                truth_pixel(pos, psi, h, tg, m.focal_px, m.alpha)
+            };
+            let (Some(s), Some(a), Some(b)) = (at(0.0), at(dt), at(-dt)) else {
+                continue;
+            };
+            let fd = [(a.u - b.u) / (2.0 * dt), (a.v - b.v) / (2.0 * dt)];
+            let got = m.rate_moving(s, w, TargetMotion::from_world(vt, yaw));
+            for i in 0..2 {
+                // Central differences of a smooth function: 1e-5 relative
+                // plus 1e-3 px/s.
+                assert_close(got[i], fd[i], 1e-5, 1e-3, &format!("axis {i}, s2 {s:?}, v_t {vt:?}"));
+            }
+            // The paper's still-target model misses the motion term.
+            let still = m.rate(s, w);
+            let miss = (still[0] - fd[0]).hypot(still[1] - fd[1]);
+            assert!(miss > 1.0, "the motion term is not negligible here: {miss}");
+            checked += 1;
+        }
+    }
+    assert!(checked >= 8, "only {checked} configurations checked");
+}
+
+/// Over the horizon the extended prediction (heading state included)
+/// follows the truth geometry of a turning UAV and a driving target to the
+/// Euler error; holding the motion in the initial heading frame (no
+/// rotation) does measurably worse, which is why the heading is carried.
+#[test]
+fn horizon_prediction_with_the_heading_state_follows_the_truth() {
+    let p = Params::default();
+    let m = ModelParams::nominal(&p);
+    let dt = p.mpc.dt_s;
+    let n = p.mpc.horizon;
+    let vt = [9.0, 0.0];
+    let (pos0, yaw0) = ([-10.0, 65.0], 0.1);
+    let target0 = [0.0, 0.0];
+    let u: Vec<f64> = (0..n).map(|i| -0.45 + 0.01 * i as f64).collect();
+    let s0 = truth_pixel(pos0, yaw0, m.altitude, target0, m.focal_px, m.alpha).unwrap();
+    let mut pred = vec![Pixel::default(); n + 1];
+    predict_moving(&m, TargetMotion::from_world(vt, yaw0), s0, &u, dt, &mut pred);
+    // No rotation: the motion term held at the initial heading frame.
+    let mut fixed = vec![s0; n + 1];
+    for i in 0..n {
+        fixed[i + 1] = m.step_moving(fixed[i], u[i], TargetMotion::from_world(vt, yaw0), dt);
+    }
+    let (mut pos, mut yaw) = (pos0, yaw0);
+    let (mut worst, mut worst_fixed) = (0.0_f64, 0.0_f64);
+    for i in 0..n {
+        (pos, yaw) = unicycle(pos, yaw, m.airspeed, u[i], dt);
+        let t = dt * (i + 1) as f64;
+        let tg = [target0[0] + vt[0] * t, target0[1] + vt[1] * t];
+        let truth = truth_pixel(pos, yaw, m.altitude, tg, m.focal_px, m.alpha).unwrap();
+        let e = |s: Pixel| (s.u - truth.u).hypot(s.v - truth.v);
+        worst = worst.max(e(pred[i + 1]));
+        worst_fixed = worst_fixed.max(e(fixed[i + 1]));
+    }
+    println!("horizon prediction error: {worst:.2} px with the heading state, {worst_fixed:.2} px without");
+    // Forward Euler at 16 Hz over 1.25 s: within 10 px of the truth (the
+    // paper's Eq. 10 has the same discretisation error for a still
+    // target); measured 2.2 px, against 17 px without the rotation.
+    assert!(worst < 10.0, "extended prediction off the truth by {worst} px");
+    assert!(
+        worst_fixed > 3.0 * worst,
+        "rotation matters: {worst_fixed} (fixed) vs {worst} px"
+    );
+}
+
+/// A synthetic flight: the UAV circles, the target drives at constant
+/// velocity, exact pixels; the estimator recovers the velocity without
+/// GPS, its covariance grows through a dropout, and a long gap restarts it.
+#[test]
+fn estimator_recovers_a_constant_velocity_and_degrades_through_dropouts() {
+    let p = Params::default();
+    let f = p.camera.focal_px;
+    let alpha = p.alpha();
+    let dt = 1.0 / 16.0;
+    let vt = [6.0, -3.0];
+    let mut est = VelocityEstimator::new(&p.estimator, f);
+    let (mut pos, mut yaw) = ([0.0, 70.0], 0.0);
+    let mut target = [0.0, 0.0];
+    let obs_at = |t: f64, pos: [f64; 2], yaw: f64, target: [f64; 2], seen: bool| Observation {
+        t,
+        pixel: if seen {
+            truth_pixel(pos, yaw, p.uav.altitude_m, target, f, alpha)
+        } else {
+            None
+        },
+        attitude: Attitude {
+            yaw,
+            ..Attitude::default()
+        },
+        gimbal: geometry::ideal_gimbal(alpha),
+        airspeed: p.uav.airspeed_mps,
+        altitude: p.uav.altitude_m,
+        gps_position: None,
+    };
+    let mut last = None;
+    for k in 0..320 {
+        let t = f64::from(k) * dt;
+        let o = obs_at(t, pos, yaw, target, true);
+        assert!(o.pixel.is_some(), "target left the ideal-state image at {t}");
+        last = est.observe(&o);
+        (pos, yaw) = unicycle(pos, yaw, p.uav.airspeed_mps, -0.15, dt);
+        target = [target[0] + vt[0] * dt, target[1] + vt[1] * dt];
+    }
+    let e = last.unwrap();
+    assert_close(e.velocity[0], vt[0], 0.0, 0.2, "v_x");
+    assert_close(e.velocity[1], vt[1], 0.0, 0.2, "v_y");
+    let rel_truth = [target[0] - pos[0], target[1] - pos[1]];
+    // The estimate is at the last frame, one step behind the loop's state.
+    let rel_prev = [
+        rel_truth[0] - (vt[0] - p.uav.airspeed_mps * (yaw + 0.15 * dt).cos()) * dt,
+        rel_truth[1],
+    ];
+    assert_close(e.relative[0], rel_prev[0], 0.0, 1.0, "r_x");
+    let sigma0 = e.velocity_std();
+    assert!(sigma0.iter().all(|s| *s < 0.5), "settled 1-sigma {sigma0:?}");
+    // Dropout: predict only; the covariance grows, the velocity holds.
+    let mut t = 320.0 * dt;
+    let mut grown = sigma0;
+    for _ in 0..16 {
+        t += dt;
+        let d = est.observe(&obs_at(t, pos, yaw, target, false)).unwrap();
+        assert!(d.velocity_std()[0] > grown[0] && d.velocity_std()[1] > grown[1]);
+        grown = d.velocity_std();
+        assert!(d.since_fix_s > 0.0);
+        assert_close(
+            d.velocity[0],
+            e.velocity[0],
+            0.0,
+            1e-9,
+            "velocity held through the dropout",
+        );
+    }
+    // A gap longer than max_gap_s restarts at the next detection.
+    t += p.estimator.max_gap_s + 1.0;
+    let r = est.observe(&obs_at(t, pos, yaw, target, true)).unwrap();
+    assert_close(
+        r.velocity_std()[0],
+        p.estimator.initial_speed_std_mps,
+        1e-9,
+        0.0,
+        "restart",
+    );
+    assert!(r.velocity[0] == 0.0 && r.velocity[1] == 0.0);
+}
+
+/// The measurement covariance follows the geometry: a farther, more
+/// grazing ray has a larger one, and zero noise leaves only the floor.
+#[test]
+fn fix_covariance_grows_with_range_and_follows_the_noise() {
+    let p = Params::default();
+    let f = p.camera.focal_px;
+    let g = geometry::ideal_gimbal(p.alpha());
+    let near = relative_fix(Pixel::new(0.0, 200.0), f, Attitude::default(), g, 50.0, &p.estimator).unwrap();
+    let far = relative_fix(Pixel::new(0.0, -200.0), f, Attitude::default(), g, 50.0, &p.estimator).unwrap();
+    let range = |z: [f64; 2]| z[0].hypot(z[1]);
+    assert!(range(far.0) > range(near.0) + 20.0);
+    assert!(
+        far.1.trace() > 4.0 * near.1.trace(),
+        "{} vs {}",
+        far.1.trace(),
+        near.1.trace()
+    );
+    let mut quiet = p.estimator.clone();
+    quiet.pixel_std_px = 0.0;
+    quiet.angle_std_rad = 0.0;
+    quiet.yaw_std_rad = 0.0;
+    quiet.altitude_std_m = 0.0;
+    let q = relative_fix(Pixel::new(0.0, -200.0), f, Attitude::default(), g, 50.0, &quiet).unwrap();
+    assert_close(q.1[(0, 0)], quiet.min_fix_std_m.powi(2), 1e-9, 0.0, "floor");
+    // Geolocation is relative: the target 70 m to the right of a UAV heading east.
+    let c = relative_fix(Pixel::default(), f, Attitude::default(), g, 50.0, &p.estimator).unwrap();
+    assert_close(c.0[1], -p.perception.desired_radius_m, 1e-9, 1e-9, "ideal-state centre");
+}
+
+/// A refused observation leaves the estimator and the controller unchanged;
+/// `proposed+est` is a method by that name.
+#[test]
+fn proposed_est_refuses_bad_input_and_parses_by_name() {
+    let m: Method = "proposed+est".parse().unwrap();
+    assert_eq!(m, Method::ProposedEst);
+    assert_eq!(serde_json::to_string(&m).unwrap(), "\"proposed+est\"");
+    assert_eq!(Method::ALL.last(), Some(&Method::ProposedEst));
+    let p = Params::default();
+    let mut c = controller::build(m, &p);
+    assert_eq!(c.name(), "proposed+est");
+    assert!(c.target_estimate().is_none());
+    let good = Observation {
+        t: 0.0,
+        pixel: Some(Pixel::new(10.0, -5.0)),
+        attitude: Attitude::default(),
+        gimbal: geometry::ideal_gimbal(p.alpha()),
+        airspeed: p.uav.airspeed_mps,
+        altitude: p.uav.altitude_m,
+        gps_position: None,
+    };
+    let step = c.step(&good).unwrap();
+    assert!(step.command.yaw_rate.is_finite() && step.command.yaw_rate.abs() <= p.uav.yaw_rate_max);
+    let before = c.target_estimate().unwrap();
+    let bad = Observation {
+        t: 0.1,
+        pixel: Some(Pixel::new(f64::NAN, 0.0)),
+        ..good
+    };
+    assert!(c.step(&bad).is_err());
+    assert_eq!(c.target_estimate(), Some(before));
+}
+
+/// The hardest right turn Eqs. 12-13 allow, from `paper-4.2`'s initial
+/// condition: the smallest peak range any controller can reach in the
+/// first seconds, metres.
+fn hardest_turn_peak(name: &str) -> f64 {
+    let s = Scenario::load(name).unwrap();
+    let p = s.params();
+    let mut w = World::new(&s, 1);
+    let mut u = 0.0;
+    let mut peak = 0.0_f64;
+    for _ in 0..200 {
+        if w.time() > 4.0 {
+            break;
+        }
+        let due = w.next_delivery_t();
+        w.advance((due - w.time()).max(0.0));
+        for f in w.take_frames() {
+            u = enforce_yaw_limits(-p.uav.yaw_rate_max, u, p.uav.yaw_rate_max, p.uav.yaw_rate_step_max);
+            w.apply(&Command {
+                yaw_rate: u,
+                ..Command::default()
+            });
+            peak = peak.max(f.truth.range_m);
+        }
+    }
+    peak
+}
+
+/// `paper-4.2` at the default seed. No controller can avoid the first
+/// excursion: even the hardest right turn from the initial condition peaks
+/// beyond R_M (about 100.8 m). `proposed+est` stays within 1.5 m of that
+/// bound, is never beyond R_M after the turn-in (t > 6 s) and fewer
+/// excursions than the paper's method; its velocity estimate settles
+/// within 1 m/s RMS.
+#[test]
+fn paper_4_2_only_the_unavoidable_turn_in_excursion() {
+    let bound = hardest_turn_peak("paper-4.2");
+    let s = Scenario::load("paper-4.2").unwrap();
+    assert!(bound > s.params().perception.range_limit_m, "the bound {bound}");
+    let est = run(&s, Method::ProposedEst, 1);
+    let sum = summarize(&est);
+    let r_m = s.params().perception.range_limit_m;
+    let late = est
+        .records
+        .iter()
+        .filter(|r| r.t > 6.0)
+        .map(|r| r.truth.range_m)
+        .fold(0.0, f64::max);
+    assert!(late <= r_m, "beyond R_M after the turn-in: {late} m");
+    assert!(
+        sum.max_range_m <= bound + 1.5,
+        "peak {} vs bound {bound}",
+        sum.max_range_m
+    );
+    assert!(sum.excursions <= 1, "{:?}", sum.excursion_list);
+    let v = sum.velocity_rms_error_settled_mps.unwrap();
+    assert!(v < 1.0, "velocity RMS error {v} m/s");
+    let paper = summarize(&run(&s, Method::Proposed, 1));
+    assert!(
+        paper.excursions > sum.excursions,
+        "{} vs {}",
+        paper.excursions,
+        sum.excursions
+    );
+}
+
+/// `paper-4.3` at the default seed: never beyond R_M (the paper reports
+/// 109 m for its method).
+#[test]
+fn paper_4_3_never_beyond_the_range_limit() {
+    let s = Scenario::load("paper-4.3").unwrap();
+    let sum = summarize(&run(&s, Method::ProposedEst, 1));
+    assert!(
+        sum.max_range_m <= s.params().perception.range_limit_m,
+        "max R {} m, excursions {:?}",
+        sum.max_range_m,
+        sum.excursion_list
+    );
+    assert_eq!(sum.excursions, 0);
+    let v = sum.velocity_rms_error_settled_mps.unwrap();
+    assert!(v < 1.5, "velocity RMS error {v} m/s");
+}
