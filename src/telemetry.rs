@@ -64,8 +64,14 @@ pub struct Sample {
     /// Estimated target ground velocity `(v_east, v_north)`, m/s, when a
     /// method estimates it.
     pub target_velocity: Option<[f64; 2]>,
-    /// One-sigma uncertainty of that estimate, m/s.
+    /// One-sigma uncertainty of that estimate, m/s: the larger of its east
+    /// and north components' standard deviations.
     pub target_velocity_std: Option<f64>,
+    /// The estimated target position `(x, y)` for the map, ENU metres: the
+    /// UAV's reported position plus the estimator's relative position (the
+    /// estimator itself never uses the UAV's position).
+    #[serde(default)]
+    pub target_xy_estimate: Option<[f64; 2]>,
     /// Messages rejected from this vehicle so far.
     pub rejected: u64,
 }

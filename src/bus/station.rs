@@ -1014,6 +1014,9 @@ impl Vehicle {
         if let Err(e) = self.status_pub.put(wire::encode(&status)).await {
             tracing::debug!(id = %self.id, "cannot publish status: {e}");
         }
+        let estimate = self.controller.target_estimate();
+        let uav_xy = s.x.zip(s.y).map(|(x, y)| [x, y]);
+        let finite2 = |v: [f64; 2]| v.iter().all(|x| x.is_finite()).then_some(v);
         let sample = Sample {
             t: p.t,
             mode,
@@ -1029,11 +1032,14 @@ impl Vehicle {
             solver: status.solver,
             pixel: obs.pixel.map(|q| [q.u, q.v]),
             ideal_pixel: step.ideal_pixel.map(|q| [q.u, q.v]),
-            uav_xy: s.x.zip(s.y).map(|(x, y)| [x, y]),
+            uav_xy,
             uav_yaw: Some(s.yaw),
             target_xy: s.target_x.zip(s.target_y).map(|(x, y)| [x, y]),
-            target_velocity: None,
-            target_velocity_std: None,
+            target_velocity: estimate.and_then(|e| finite2(e.velocity)),
+            target_velocity_std: estimate
+                .map(|e| e.velocity_std()[0].max(e.velocity_std()[1]))
+                .filter(|x| x.is_finite()),
+            target_xy_estimate: estimate.zip(uav_xy).and_then(|(e, u)| finite2(e.target_position(u))),
             rejected: self.rejected,
         };
         self.recorded(EntryKind::Sample, &sample);

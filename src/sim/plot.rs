@@ -7,7 +7,9 @@
 //! - `yaw_rate.png`: the commanded `u_psi`, rad/s;
 //! - `pixels.png`: `(u2, v2)` (controller's) and `(u1, v1)` (detected), px;
 //! - `gimbal.png`: true pan and tilt, radians;
-//! - `mode.png`: the mode timeline and the switching counter `n1`.
+//! - `mode.png`: the mode timeline and the switching counter `n1`;
+//! - `velocity.png` (runs with an estimator only): the target's estimated
+//!   velocity and its 1-sigma band against the truth, m/s.
 //!
 //! It writes only the files the caller names; it must not run simulations.
 
@@ -38,6 +40,7 @@ pub fn method_color(method: &str) -> RGBColor {
         "p1soft" => RGBColor(31, 119, 180),
         "lsm" => RGBColor(44, 160, 44),
         "pbvs" => RGBColor(148, 103, 189),
+        "proposed+est" => RGBColor(23, 190, 207),
         _ => RGBColor(255, 127, 14),
     }
 }
@@ -479,7 +482,7 @@ pub fn figures(dir: &Path, runs: &[&Run]) -> Result<Vec<PathBuf>, PlotError> {
             },
             Panel {
                 title: title("switching counter n1"),
-                x_desc: t_desc,
+                x_desc: t_desc.clone(),
                 y_desc: "n1".to_owned(),
                 series: runs
                     .iter()
@@ -496,5 +499,51 @@ pub fn figures(dir: &Path, runs: &[&Run]) -> Result<Vec<PathBuf>, PlotError> {
         ],
     )?;
     out.push(path);
+
+    // The target's velocity: estimated (with its 1-sigma band, dashed)
+    // against the truth, for the runs with an estimator (proposed+est).
+    let with_est: Vec<&&Run> = runs
+        .iter()
+        .filter(|r| r.records.iter().any(|x| x.estimate.is_some()))
+        .collect();
+    if !with_est.is_empty() {
+        let axis = |k: usize, name: &str| -> Panel {
+            let mut series = vec![Series {
+                label: format!("true v_{name}"),
+                color: BLACK,
+                dashed: false,
+                points: time_series(first, |x| Some(crate::sim::metrics::true_target_velocity(x)[k])),
+            }];
+            for r in &with_est {
+                let est = |x: &crate::sim::runner::Record| x.estimate.map(|e| (e.velocity[k], e.velocity_std()[k]));
+                series.push(Series {
+                    label: format!("estimated v_{name} ({})", label(r)),
+                    color: color(r),
+                    dashed: false,
+                    points: time_series(r, |x| est(x).map(|e| e.0)),
+                });
+                for (sign, tag) in [(1.0, "+1 sigma"), (-1.0, "-1 sigma")] {
+                    series.push(Series {
+                        label: format!("{tag} ({})", label(r)),
+                        color: color(r),
+                        dashed: true,
+                        points: time_series(r, |x| est(x).map(|e| e.0 + sign * e.1)),
+                    });
+                }
+            }
+            Panel {
+                title: title(&format!("target velocity, {name} component: estimate vs truth")),
+                x_desc: t_desc.clone(),
+                y_desc: format!("v_{name} [m/s]"),
+                series,
+                // The filter's start (8 m/s sigma) would flatten the rest.
+                y_range: Some((-16.0, 16.0)),
+                ..Panel::default()
+            }
+        };
+        let path = dir.join("velocity.png");
+        write_png(&path, (1000, 800), &[axis(0, "east"), axis(1, "north")])?;
+        out.push(path);
+    }
     Ok(out)
 }

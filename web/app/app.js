@@ -343,7 +343,8 @@
     const track = all.slice(-1500);
     const uav = track.filter((s) => s.uav_xy).map((s) => s.uav_xy);
     const tgt = track.filter((s) => s.target_xy).map((s) => s.target_xy);
-    const pts = uav.concat(tgt);
+    const est = track.filter((s) => s.target_xy_estimate).map((s) => s.target_xy_estimate);
+    const pts = uav.concat(tgt, est);
     if (!pts.length) {
       ctx.fillStyle = '#667'; ctx.font = '12px sans-serif'; ctx.fillText('no position data', 10, 20); return;
     }
@@ -360,6 +361,10 @@
     };
     line(uav, '#0969da', 1.5);
     line(tgt, '#cf222e', 1.5);
+    // The estimator's target (proposed+est), dashed, beside the truth.
+    ctx.setLineDash([5, 4]);
+    line(est, '#bf8700', 1.5);
+    ctx.setLineDash([]);
     const last = track[track.length - 1];
     if (last.uav_xy) {
       const [x, y] = P(last.uav_xy), psi = last.uav_yaw || 0;
@@ -374,10 +379,26 @@
       const [x, y] = P(last.target_xy);
       ctx.strokeStyle = '#cf222e'; ctx.lineWidth = 2;
       ctx.beginPath(); ctx.moveTo(x - 5, y - 5); ctx.lineTo(x + 5, y + 5); ctx.moveTo(x + 5, y - 5); ctx.lineTo(x - 5, y + 5); ctx.stroke();
-      if (last.target_velocity) {
+      if (last.target_velocity && !last.target_xy_estimate) {
         const [ve, vn] = last.target_velocity;
         ctx.strokeStyle = '#bf8700';
         ctx.beginPath(); ctx.moveTo(x, y); ctx.lineTo(x + ve * 5 * k, y - vn * 5 * k); ctx.stroke();
+      }
+    }
+    if (last.target_xy_estimate) {
+      // Estimated position (circle) and velocity over 5 s (arrow), with the
+      // velocity's 1-sigma as a circle around the arrow's tip.
+      const [x, y] = P(last.target_xy_estimate);
+      ctx.strokeStyle = '#bf8700'; ctx.lineWidth = 2;
+      ctx.beginPath(); ctx.arc(x, y, 5, 0, 2 * Math.PI); ctx.stroke();
+      if (last.target_velocity) {
+        const [ve, vn] = last.target_velocity;
+        const [tx, ty] = [x + ve * 5 * k, y - vn * 5 * k];
+        ctx.beginPath(); ctx.moveTo(x, y); ctx.lineTo(tx, ty); ctx.stroke();
+        if (last.target_velocity_std) {
+          ctx.lineWidth = 1;
+          ctx.beginPath(); ctx.arc(tx, ty, Math.max(2, last.target_velocity_std * 5 * k), 0, 2 * Math.PI); ctx.stroke();
+        }
       }
     }
     ctx.fillStyle = '#667'; ctx.font = '11px sans-serif';
