@@ -1,10 +1,12 @@
 //! Prints the tables of `docs/REPRODUCTION.md` as Markdown: the claims at
 //! the default parameters, every method's metrics per experiment, the two
 //! readings of the switching rule (Eq. 40), the sensitivity of each claim to
-//! R_d, N_p, a_max and the target's speed, and the claims over seeds.
+//! R_d, N_p, a_max and the target's speed, the claims over seeds, and
+//! `proposed+est` against the paper's method (issue 8's goals).
 //!
 //! `cargo run --features nlopt --example reproduce [-- PART...]`, where PART
-//! is `claims`, `metrics`, `readings`, `sensitivity` or `seeds` (default: all).
+//! is `claims`, `metrics`, `readings`, `sensitivity`, `seeds` or `est`
+//! (default: all).
 
 use keepsight::config::SwitchReading;
 use keepsight::sim::claims::{Claim, Outcome, Variant, evaluate};
@@ -175,6 +177,51 @@ fn seeds() {
     println!();
 }
 
+/// `proposed+est` beside `proposed`: per scenario and seed, the range, the
+/// excursions, RMSE(s2) and its change, and the estimator's velocity error.
+fn est() {
+    use keepsight::controller::Method;
+    use keepsight::sim::{Scenario, metrics::summarize, run};
+    println!("## proposed+est against the paper's method (seeds 1-3)\n");
+    println!(
+        "| scenario | seed | method | max R [m] | excursions | longest [s] | RMSE s2 [px] | RMSE change | velocity error RMS, t > 10 s [m/s] |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    let names = [
+        "paper-4.1",
+        "paper-4.2",
+        "paper-4.3",
+        "fast-11",
+        "paper-5.4-circle",
+        "paper-5.4-sharp-turn",
+        "static",
+    ];
+    for name in names {
+        let Ok(sc) = Scenario::load(name) else {
+            continue;
+        };
+        for seed in 1..=3 {
+            let base = summarize(&run(&sc, Method::Proposed, seed));
+            let est = summarize(&run(&sc, Method::ProposedEst, seed));
+            for s in [&base, &est] {
+                let change = if s.method == base.method {
+                    "-".to_owned()
+                } else {
+                    format!("{:+.1} %", 100.0 * (s.rmse_s2_px / base.rmse_s2_px - 1.0))
+                };
+                let vel = s
+                    .velocity_rms_error_settled_mps
+                    .map_or_else(|| "-".to_owned(), |v| format!("{v:.2}"));
+                println!(
+                    "| {name} | {seed} | {} | {:.1} | {} | {:.2} | {:.1} | {change} | {vel} |",
+                    s.method, s.max_range_m, s.excursions, s.longest_excursion_s, s.rmse_s2_px
+                );
+            }
+        }
+    }
+    println!();
+}
+
 fn main() {
     let parts: Vec<String> = std::env::args().skip(1).collect();
     let want = |p: &str| parts.is_empty() || parts.iter().any(|x| x == p);
@@ -192,5 +239,8 @@ fn main() {
     }
     if want("seeds") {
         seeds();
+    }
+    if want("est") {
+        est();
     }
 }
