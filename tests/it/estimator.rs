@@ -351,3 +351,77 @@ fn paper_4_3_never_beyond_the_range_limit() {
     let v = sum.velocity_rms_error_settled_mps.unwrap();
     assert!(v < 1.5, "velocity RMS error {v} m/s");
 }
+
+/// The station fills the samples' estimated target velocity, its 1-sigma and
+/// the estimated target position from `proposed+est`: a real `keepsight
+/// demo` process (station and one simulated vehicle over Zenoh on
+/// loopback) records a short session, and the estimate in the recording
+/// follows the simulator's truth target.
+#[test]
+fn the_station_reports_the_estimate_of_proposed_est() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let prefix = format!("est{}", std::process::id());
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_keepsight"))
+        .args([
+            "demo",
+            "--headless",
+            "--vehicles",
+            "1",
+            "--duration",
+            "12",
+            "--speed",
+            "4",
+        ])
+        .args([
+            "--method",
+            "proposed+est",
+            "--listen",
+            &listen,
+            "--prefix",
+            &prefix,
+            "--record",
+        ])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "demo failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let samples: Vec<keepsight::telemetry::Sample> = keepsight::record::read_all(dir.path())
+        .unwrap()
+        .into_iter()
+        .filter(|e| e.kind == keepsight::record::EntryKind::Sample)
+        .filter_map(|e| serde_json::from_value(e.payload).ok())
+        .collect();
+    assert!(samples.len() >= 100, "{} samples", samples.len());
+    // After the filter settles (t > 6 s): every sample with a detection
+    // carries a finite estimate, near the truth.
+    let late: Vec<_> = samples.iter().filter(|s| s.t > 6.0 && s.pixel.is_some()).collect();
+    assert!(late.len() >= 40, "{} late samples", late.len());
+    for s in &late {
+        let v = s.target_velocity.expect("target_velocity");
+        let sd = s.target_velocity_std.expect("target_velocity_std");
+        assert!(
+            v.iter().all(|x| x.is_finite()) && sd.is_finite() && sd > 0.0 && sd < 3.0,
+            "{v:?} {sd}"
+        );
+        let (est, truth) = (s.target_xy_estimate.expect("estimate"), s.target_xy.expect("truth"));
+        let miss = (est[0] - truth[0]).hypot(est[1] - truth[1]);
+        assert!(miss < 10.0, "estimated target {miss} m from the truth at t = {}", s.t);
+    }
+    // The truth velocity from the truth track, against the estimate.
+    let (a, b) = (late[0], late[late.len() - 1]);
+    let (ta, tb) = (a.target_xy.unwrap(), b.target_xy.unwrap());
+    let truth_v = [(tb[0] - ta[0]) / (b.t - a.t), (tb[1] - ta[1]) / (b.t - a.t)];
+    let est_v = b.target_velocity.unwrap();
+    let err = (est_v[0] - truth_v[0]).hypot(est_v[1] - truth_v[1]);
+    assert!(err < 1.5, "estimate {est_v:?} vs truth {truth_v:?}");
+}
