@@ -1,5 +1,6 @@
 //! Closed-loop simulation speed: one run of each paper experiment with each
-//! method the paper compares there, in simulated seconds per wall second.
+//! method the paper compares there and `proposed+est`, in simulated seconds
+//! per wall second.
 //! `keepsight compare --all` is the sum of these runs (two or three methods
 //! in parallel threads per scenario).
 //!
@@ -17,7 +18,10 @@ fn closed_loop(c: &mut Criterion) {
         let Ok(scenario) = Scenario::load(name) else {
             continue;
         };
-        for method in paper_methods(name) {
+        // The paper's methods there, and proposed+est beside them.
+        let mut methods = paper_methods(name);
+        methods.push(keepsight::controller::Method::ProposedEst);
+        for method in methods {
             let id = format!("{name}/{method}/{:.0}s_simulated", scenario.duration_s());
             group.bench_function(id, |b| {
                 b.iter(|| black_box(sim::run(&scenario, method, 1)).records.len())
