@@ -30,6 +30,8 @@ pub enum Command {
     Vehicle(crate::bus::commands::VehicleArgs),
     /// One process: the station, N simulated vehicles and the dashboard.
     Demo(crate::bus::demo::DemoArgs),
+    /// A Zenoh router (as zenohd), e.g. with `deploy/secure/router.json5`.
+    Router(crate::bus::router::RouterArgs),
     /// Benchmarks.
     Bench {
         /// Which benchmark.
@@ -55,6 +57,7 @@ pub fn run() -> Result<()> {
         Command::Serve(args) => crate::bus::commands::serve(args),
         Command::Vehicle(args) => crate::bus::commands::vehicle(args),
         Command::Demo(args) => crate::bus::commands::demo(args),
+        Command::Router(args) => crate::bus::router::run(args),
         Command::Bench { which } => crate::bench::run(which),
     }
 }

@@ -10,6 +10,7 @@ pub mod bench;
 pub mod commands;
 pub mod demo;
 pub mod keys;
+pub mod router;
 pub mod session;
 pub mod station;
 pub mod vehicle;

@@ -1,0 +1,158 @@
+//! `keepsight router`: a Zenoh session in router mode, so a field team can
+//! run the hub of `deploy/` without installing zenohd, and so tests can start
+//! a router as a separate process (and kill it).
+//!
+//! It loads a Zenoh JSON5 config file (e.g. `deploy/secure/router.json5`,
+//! with `transport/auth/usrpwd` and `access_control`), forces `mode =
+//! "router"`, optionally replaces `listen/endpoints`, resolves a relative
+//! `dictionary_file` against the config file's folder, prints the endpoints
+//! it listens on (one `listening on ENDPOINT` line per endpoint, on stdout)
+//! and runs until SIGINT/SIGTERM, then exits 0. It owns no keys and no
+//! messages; routing and access control are Zenoh's.
+
+use super::session::DEFAULT_ENDPOINT;
+use anyhow::{Context, Result, bail};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// `keepsight router` arguments.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RouterArgs {
+    /// A Zenoh JSON5 config (e.g. `deploy/secure/router.json5`). Without
+    /// one: a router on loopback with scouting off.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Listen on this endpoint instead of the config's `listen/endpoints`
+    /// (e.g. `tcp/127.0.0.1:7447`).
+    #[arg(long)]
+    pub listen: Option<String>,
+}
+
+/// The key of the usrpwd dictionary in a Zenoh config.
+const DICTIONARY_KEY: &str = "transport/auth/usrpwd/dictionary_file";
+
+fn set(c: &mut zenoh::Config, key: &str, value: &str) -> Result<()> {
+    c.insert_json5(key, value)
+        .map_err(|e| anyhow::anyhow!("invalid zenoh setting `{key}` = {value}: {e}"))
+}
+
+/// The router's Zenoh config: the file (or loopback defaults), in router
+/// mode, with `listen` replacing its endpoints and a relative
+/// `dictionary_file` made relative to the file's folder.
+///
+/// # Errors
+/// The file cannot be loaded, or a setting is refused by Zenoh (the message
+/// names the key).
+pub fn router_config(config: Option<&Path>, listen: Option<&str>) -> Result<zenoh::Config> {
+    let mut c = match config {
+        Some(path) => {
+            let mut c = zenoh::Config::from_file(path)
+                .map_err(|e| anyhow::anyhow!("cannot load zenoh config {}: {e}", path.display()))?;
+            // A relative credentials file is relative to the config, not to
+            // the working directory.
+            if let Ok(json) = c.get_json(DICTIONARY_KEY) {
+                if let Ok(Some(file)) = serde_json::from_str::<Option<String>>(&json) {
+                    let p = PathBuf::from(&file);
+                    if p.is_relative() {
+                        let abs = path.parent().unwrap_or(Path::new(".")).join(p);
+                        set(&mut c, DICTIONARY_KEY, &serde_json::to_string(&abs)?)?;
+                    }
+                }
+            }
+            c
+        }
+        None => {
+            let mut c = zenoh::Config::default();
+            set(&mut c, "listen/endpoints", &serde_json::to_string(&[DEFAULT_ENDPOINT])?)?;
+            set(&mut c, "scouting/multicast/enabled", "false")?;
+            set(&mut c, "scouting/gossip/enabled", "false")?;
+            c
+        }
+    };
+    set(&mut c, "mode", "\"router\"")?;
+    if let Some(endpoint) = listen {
+        set(&mut c, "listen/endpoints", &serde_json::to_string(&[endpoint])?)?;
+    }
+    Ok(c)
+}
+
+/// The endpoints a config listens on.
+fn listen_endpoints(c: &zenoh::Config) -> Vec<String> {
+    let Ok(json) = c.get_json("listen/endpoints") else {
+        return Vec::new();
+    };
+    // Either a plain list or a per-role map ({router: [...], peer: [...]}).
+    match serde_json::from_str::<serde_json::Value>(&json) {
+        Ok(serde_json::Value::Array(v)) => v.iter().filter_map(|e| e.as_str().map(str::to_owned)).collect(),
+        Ok(serde_json::Value::Object(m)) => m
+            .get("router")
+            .and_then(|v| v.as_array())
+            .map(|v| v.iter().filter_map(|e| e.as_str().map(str::to_owned)).collect())
+            .unwrap_or_default(),
+        _ => Vec::new(),
+    }
+}
+
+/// `keepsight router`: open the router session, print `listening on
+/// ENDPOINT` per endpoint, run until SIGINT/SIGTERM, close.
+///
+/// # Errors
+/// A bad config or a failure to open the session (e.g. the port is taken).
+pub fn run(args: RouterArgs) -> Result<()> {
+    super::commands::init_tracing();
+    let config = router_config(args.config.as_deref(), args.listen.as_deref())?;
+    let endpoints = listen_endpoints(&config);
+    if endpoints.is_empty() {
+        bail!("the router listens nowhere: set `listen/endpoints` or pass --listen");
+    }
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+    rt.block_on(async move {
+        let session = zenoh::open(config)
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot open the router session: {e}"))?;
+        {
+            let mut out = std::io::stdout().lock();
+            for e in &endpoints {
+                writeln!(out, "listening on {e}")?;
+            }
+            out.flush()?;
+        }
+        tracing::info!(zid = %session.zid(), "router up");
+        crate::shutdown::signal().await;
+        tracing::info!("router shutting down");
+        session
+            .close()
+            .await
+            .map_err(|e| anyhow::anyhow!("closing the router session: {e}"))
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn listen_replaces_the_endpoints_and_mode_is_forced() {
+        let c = router_config(None, Some("tcp/127.0.0.1:17999")).unwrap();
+        assert_eq!(c.get_json("mode").unwrap(), "\"router\"");
+        assert_eq!(listen_endpoints(&c), vec!["tcp/127.0.0.1:17999".to_owned()]);
+    }
+
+    #[test]
+    fn a_relative_dictionary_is_resolved_against_the_config_folder() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("r.json5");
+        std::fs::write(
+            &f,
+            r#"{ mode: "peer", transport: { auth: { usrpwd: { dictionary_file: "creds.txt" } } } }"#,
+        )
+        .unwrap();
+        let c = router_config(Some(&f), None).unwrap();
+        let d: String = serde_json::from_str(&c.get_json(DICTIONARY_KEY).unwrap()).unwrap();
+        assert_eq!(PathBuf::from(d), dir.path().join("creds.txt"));
+        assert_eq!(c.get_json("mode").unwrap(), "\"router\"");
+    }
+}

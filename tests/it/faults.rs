@@ -1,0 +1,665 @@
+//! Faults on loopback (issue 7): a vehicle process killed and restarted,
+//! the station killed (SIGKILL) and restarted as a process, the router
+//! between them killed and restarted, the state stream stopping while frames
+//! go on, and detection dropping out in bursts. Each test prints its
+//! recovery figures (`--nocapture`): from the end of the fault to the first
+//! command accepted again.
+//!
+//! Every session binds 127.0.0.1 on a free port with scouting off and a
+//! unique prefix; every wait is bounded in count and time; child processes
+//! are killed when their guard drops. The fixtures here (`Kid`, `RawVehicle`,
+//! `spawn_router`) are shared with `security`.
+
+use crate::bus::{start_station, unique_prefix};
+use keepsight::bus::keys::Keys;
+use keepsight::bus::session::{SessionMode, SessionParams, free_loopback_endpoint};
+use keepsight::bus::station::{Station, StationConfig};
+use keepsight::bus::vehicle::{self, VehicleConfig};
+use keepsight::bus::wire::{self, Cmd, Pixels, State};
+use keepsight::telemetry::{Fleet, LinkState};
+use std::io::BufRead;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use tokio::sync::{mpsc, watch};
+
+/// A child process, killed (SIGKILL) and reaped when dropped.
+pub struct Kid(pub Option<Child>);
+
+impl Kid {
+    /// SIGKILL the process and reap it.
+    pub fn kill9(&mut self) {
+        if let Some(mut c) = self.0.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+impl Drop for Kid {
+    fn drop(&mut self) {
+        self.kill9();
+    }
+}
+
+/// The keepsight binary.
+pub fn exe() -> &'static str {
+    env!("CARGO_BIN_EXE_keepsight")
+}
+
+/// Start `keepsight router [--config FILE] --listen ENDPOINT` and wait (at
+/// most 20 s) for its `listening on` line.
+pub fn spawn_router(config: Option<&Path>, endpoint: &str) -> Kid {
+    let mut cmd = Command::new(exe());
+    cmd.arg("router");
+    if let Some(c) = config {
+        cmd.arg("--config").arg(c);
+    }
+    let mut child = cmd
+        .args(["--listen", endpoint])
+        .env_remove("ZENOH_CONFIG")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("cannot start keepsight router");
+    let stdout = child.stdout.take().expect("router stdout");
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout).lines().take(100) {
+            match line {
+                Ok(l) => {
+                    if tx.send(l).is_err() {
+                        break;
+                    }
+                }
+                Err(_) => break,
+            }
+        }
+    });
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut kid = Kid(Some(child));
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match rx.recv_timeout(left) {
+            Ok(l) if l.starts_with("listening on ") => {
+                assert!(l.contains(endpoint), "router listens elsewhere: {l}");
+                return kid;
+            }
+            Ok(_) => {}
+            Err(_) => {
+                kid.kill9();
+                panic!("the router did not report its endpoint within 20 s");
+            }
+        }
+    }
+}
+
+/// A state message: wings level, gimbal in the ideal state, at time `t`.
+pub fn state_msg(t: f64) -> State {
+    State {
+        schema: 1,
+        t,
+        roll: 0.0,
+        pitch: 0.0,
+        yaw: 1.0,
+        pan: -std::f64::consts::FRAC_PI_2,
+        tilt: -(50.0f64 / 70.0).atan(),
+        airspeed: 16.0,
+        altitude: 50.0,
+        x: Some(0.0),
+        y: Some(0.0),
+        target_x: None,
+        target_y: None,
+        failsafe: None,
+    }
+}
+
+/// A frame at `t`, detected at (40, -20) px or not.
+pub fn pixels_msg(t: f64, seq: u64, detected: bool) -> Pixels {
+    Pixels {
+        schema: 1,
+        t,
+        seq,
+        detected,
+        u: detected.then_some(40.0),
+        v: detected.then_some(-20.0),
+        f: 700.0,
+        width: 1280,
+        height: 720,
+    }
+}
+
+/// A hand-driven vehicle: its own session (any config), its token, state
+/// and frame publication, and every command it hears with its arrival time.
+pub struct RawVehicle {
+    pub session: zenoh::Session,
+    pub keys: Keys,
+    pub id: String,
+    _token: zenoh::liveliness::LivelinessToken,
+    pub cmds: mpsc::Receiver<(Cmd, Instant)>,
+    pub t: f64,
+    pub seq: u64,
+}
+
+impl RawVehicle {
+    /// Open `params`, subscribe to `PREFIX/uav/ID/cmd`, declare the token.
+    pub async fn new(params: &SessionParams, prefix: &str, id: &str) -> Self {
+        let session = params.open().await.expect("vehicle session");
+        let keys = Keys::new(prefix).unwrap();
+        let (tx, cmds) = mpsc::channel(4096);
+        session
+            .declare_subscriber(keys.cmd(id))
+            .callback(move |s| {
+                if let Ok(c) = wire::decode_cmd(&s.payload().to_bytes()) {
+                    let _ = tx.try_send((c, Instant::now()));
+                }
+            })
+            .background()
+            .await
+            .unwrap();
+        let token = session.liveliness().declare_token(keys.alive(id)).await.unwrap();
+        Self {
+            session,
+            keys,
+            id: id.to_owned(),
+            _token: token,
+            cmds,
+            t: 0.0,
+            seq: 0,
+        }
+    }
+
+    /// One 20 ms pass: a state (if `state`), and on every third pass a
+    /// frame with `detected(seq)`. Returns the frame's seq if one was sent.
+    pub async fn pass(&mut self, i: usize, state: bool, detected: impl Fn(u64) -> bool) -> Option<u64> {
+        self.t += 0.02;
+        if state {
+            let _ = self
+                .session
+                .put(self.keys.state(&self.id), wire::encode(&state_msg(self.t)))
+                .await;
+        }
+        let mut sent = None;
+        if i % 3 == 2 {
+            self.seq += 1;
+            let p = pixels_msg(self.t - 0.005, self.seq, detected(self.seq));
+            let _ = self.session.put(self.keys.pixels(&self.id), wire::encode(&p)).await;
+            sent = Some(self.seq);
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        sent
+    }
+
+    /// `seconds` of state at 50 Hz and frames at ~16 Hz.
+    pub async fn fly(&mut self, seconds: f64, detected: bool) {
+        let n = (seconds * 50.0).round() as usize;
+        for i in 0..n {
+            self.pass(i, true, |_| detected).await;
+        }
+    }
+
+    /// Every command received so far.
+    pub fn drain(&mut self) -> Vec<(Cmd, Instant)> {
+        let mut out = Vec::new();
+        while let Ok(c) = self.cmds.try_recv() {
+            out.push(c);
+        }
+        out
+    }
+}
+
+/// Poll `f` every 20 ms for at most `limit`; the time it took to hold.
+pub async fn wait_until(limit: Duration, mut f: impl FnMut() -> bool) -> Option<Duration> {
+    let start = Instant::now();
+    while start.elapsed() < limit {
+        if f() {
+            return Some(start.elapsed());
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    None
+}
+
+fn commands(fleet: &Fleet, id: &str) -> u64 {
+    fleet.summary(id).map_or(0, |s| s.commands)
+}
+
+fn link(fleet: &Fleet, id: &str) -> Option<LinkState> {
+    fleet.summary(id).map(|s| s.link)
+}
+
+fn spawn_vehicle(id: &str, endpoint: &str, prefix: &str) -> Kid {
+    let child = Command::new(exe())
+        .args(["vehicle", "--id", id, "--scenario", "static", "--speed", "2"])
+        .args(["--duration", "600", "--connect", endpoint, "--prefix", prefix])
+        .env_remove("ZENOH_CONFIG")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("cannot start keepsight vehicle");
+    Kid(Some(child))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_killed_vehicle_process_goes_stale_and_its_restart_is_commanded_again() {
+    let prefix = unique_prefix("vkill");
+    let (station, fleet, endpoint) = start_station(&prefix, |_| {}).await;
+    let mut kid = spawn_vehicle("vk1", &endpoint, &prefix);
+    let first = wait_until(Duration::from_secs(30), || commands(&fleet, "vk1") >= 20).await;
+    assert!(first.is_some(), "the vehicle process was never commanded");
+    assert_eq!(link(&fleet, "vk1"), Some(LinkState::Alive));
+
+    // SIGKILL: its liveliness token vanishes with its session.
+    let killed = Instant::now();
+    kid.kill9();
+    let stale = wait_until(Duration::from_secs(5), || link(&fleet, "vk1") == Some(LinkState::Stale))
+        .await
+        .expect("a killed vehicle was never marked stale");
+    let at_kill = commands(&fleet, "vk1");
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert_eq!(commands(&fleet, "vk1"), at_kill, "commands sent to a dead vehicle");
+    let silent = killed.elapsed();
+
+    // The same id restarts with a fresh clock and sequence numbers.
+    let _kid2 = spawn_vehicle("vk1", &endpoint, &prefix);
+    let recovery = wait_until(Duration::from_secs(30), || commands(&fleet, "vk1") > at_kill)
+        .await
+        .expect("the restarted vehicle was never commanded");
+    let more = wait_until(Duration::from_secs(10), || commands(&fleet, "vk1") > at_kill + 20).await;
+    assert!(more.is_some(), "control of the restarted vehicle did not go on");
+    let s = fleet.summary("vk1").unwrap();
+    assert_eq!(s.link, LinkState::Alive);
+    eprintln!(
+        "FAULT vehicle kill -9: stale after {:.0} ms; restart (process start included) to the first command: {:.0} ms; \
+         no command in {:.0} ms while dead; rejected during restart {}",
+        stale.as_secs_f64() * 1e3,
+        recovery.as_secs_f64() * 1e3,
+        silent.as_secs_f64() * 1e3,
+        s.rejected
+    );
+    station.shutdown().await;
+}
+
+/// Latest state heard by the observer, and how many were heard.
+fn drain_states(rx: &mut mpsc::Receiver<State>, last: &mut Option<State>) {
+    while let Ok(s) = rx.try_recv() {
+        *last = Some(s);
+    }
+}
+
+fn spawn_serve(dir: &Path, prefix: &str, endpoint: &str) -> Kid {
+    let cfg = dir.join("station.toml");
+    std::fs::write(
+        &cfg,
+        format!("name = \"ground\"\nprefix = \"{prefix}\"\n[zenoh]\nlisten = [\"{endpoint}\"]\nuse_env = false\n"),
+    )
+    .unwrap();
+    let child = Command::new(exe())
+        .args(["serve", "--headless", "--no-record", "--config"])
+        .arg(&cfg)
+        .env_remove("ZENOH_CONFIG")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("cannot start keepsight serve");
+    Kid(Some(child))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_station_process_killed_with_sigkill_and_restarted_resumes_control() {
+    let prefix = unique_prefix("skill");
+    let dir = tempfile::tempdir().unwrap();
+    let endpoint = free_loopback_endpoint().unwrap();
+    let mut station = spawn_serve(dir.path(), &prefix, &endpoint);
+    // An observer the vehicle also connects to, so it hears the vehicle
+    // while the station is dead.
+    let observer = free_loopback_endpoint().unwrap();
+    let client = SessionParams::listening_on(&observer).open().await.unwrap();
+    let keys = Keys::new(&prefix).unwrap();
+    let (tx, mut states) = mpsc::channel::<State>(8192);
+    client
+        .declare_subscriber(keys.state("sk1"))
+        .callback(move |s| {
+            if let Ok(m) = wire::decode_state(&s.payload().to_bytes()) {
+                let _ = tx.try_send(m);
+            }
+        })
+        .background()
+        .await
+        .unwrap();
+    let (stop_tx, stop) = watch::channel(false);
+    let mut v = VehicleConfig::new("sk1", "static", &endpoint);
+    v.zenoh.connect.push(observer.clone());
+    v.prefix = prefix.clone();
+    v.speed = 2.0;
+    v.duration_s = Some(600.0);
+    v.wait_for_station_s = 20.0;
+    let task = tokio::spawn(vehicle::run(v, stop));
+    let mut last = None;
+    let controlled = wait_until(Duration::from_secs(30), || {
+        drain_states(&mut states, &mut last);
+        last.as_ref().is_some_and(|s| s.failsafe == Some(false) && s.t > 2.0)
+    })
+    .await;
+    assert!(controlled.is_some(), "the vehicle was never under control");
+
+    let killed = Instant::now();
+    station.kill9();
+    let to_failsafe = wait_until(Duration::from_secs(5), || {
+        drain_states(&mut states, &mut last);
+        last.as_ref().is_some_and(|s| s.failsafe == Some(true))
+    })
+    .await
+    .expect("the vehicle never flew its failsafe after the station died");
+    tokio::time::sleep(Duration::from_millis(1000)).await;
+    drain_states(&mut states, &mut last);
+    assert_eq!(
+        last.as_ref().and_then(|s| s.failsafe),
+        Some(true),
+        "failsafe left without a station"
+    );
+    let down = killed.elapsed();
+
+    let _station2 = spawn_serve(dir.path(), &prefix, &endpoint);
+    let recovery = wait_until(Duration::from_secs(30), || {
+        drain_states(&mut states, &mut last);
+        last.as_ref().is_some_and(|s| s.failsafe == Some(false))
+    })
+    .await
+    .expect("control did not resume after the station process restarted");
+    eprintln!(
+        "FAULT station kill -9: failsafe {:.0} ms after the kill; down {:.0} ms; \
+         restart (process start included) to the first command accepted: {:.0} ms",
+        to_failsafe.as_secs_f64() * 1e3,
+        down.as_secs_f64() * 1e3,
+        recovery.as_secs_f64() * 1e3
+    );
+    let _ = stop_tx.send(true);
+    let r = tokio::time::timeout(Duration::from_secs(20), task)
+        .await
+        .expect("the vehicle did not stop")
+        .unwrap()
+        .unwrap();
+    assert!(r.failsafe_entries >= 1, "{r:?}");
+    assert!(r.commands > 0 && r.rejected_cmds == 0, "{r:?}");
+    client.close().await.unwrap();
+}
+
+/// A session in client mode of the router at `endpoint`.
+pub fn client_of(endpoint: &str) -> SessionParams {
+    SessionParams {
+        mode: SessionMode::Client,
+        listen: Vec::new(),
+        connect: vec![endpoint.to_owned()],
+        lease_ms: Some(2000),
+        use_env: false,
+        ..SessionParams::default()
+    }
+}
+
+/// The router between a client station and a client vehicle is killed
+/// (SIGKILL) and restarted on the same endpoint. `secure`: the shipped
+/// `deploy/secure/` router (auth + ACL) and credentials, else a plain
+/// loopback router. Returns (stale, down, recovery) in ms.
+async fn router_restart(secure: bool) -> (f64, f64, f64) {
+    let prefix = unique_prefix(if secure { "rsec" } else { "rkill" });
+    let endpoint = free_loopback_endpoint().unwrap();
+    let files = secure.then(|| crate::security::SecureFiles::new(&prefix, &endpoint));
+    let router_cfg = files.as_ref().map(|f| f.path("router.json5"));
+    let (station_zenoh, vehicle_zenoh, id) = match &files {
+        Some(f) => (
+            crate::security::with_file(&f.path("station.json5")),
+            crate::security::with_file(&f.path("vehicle-uav1.json5")),
+            "uav1",
+        ),
+        None => (client_of(&endpoint), client_of(&endpoint), "rk1"),
+    };
+    let mut router = spawn_router(router_cfg.as_deref(), &endpoint);
+    let fleet = Fleet::new(256, 256);
+    let config = StationConfig {
+        prefix: prefix.clone(),
+        zenoh: station_zenoh,
+        ..StationConfig::default()
+    };
+    let station = Station::start(config, fleet.clone())
+        .await
+        .expect("station as a client");
+    let (stop_tx, stop) = watch::channel(false);
+    let mut v = VehicleConfig::new(id, "static", &endpoint);
+    v.zenoh = vehicle_zenoh;
+    v.prefix = prefix.clone();
+    v.speed = 2.0;
+    v.duration_s = Some(600.0);
+    let task = tokio::spawn(vehicle::run(v, stop));
+    let first = wait_until(Duration::from_secs(30), || commands(&fleet, id) >= 20).await;
+    assert!(first.is_some(), "never commanded through the router");
+
+    let killed = Instant::now();
+    router.kill9();
+    let stale = wait_until(Duration::from_secs(6), || link(&fleet, id) == Some(LinkState::Stale))
+        .await
+        .expect("the station never noticed the vehicle was unreachable");
+    tokio::time::sleep(Duration::from_millis(1000)).await;
+    let at_restart = commands(&fleet, id);
+    let down = killed.elapsed();
+
+    let _router2 = spawn_router(router_cfg.as_deref(), &endpoint);
+    let recovery = wait_until(Duration::from_secs(40), || commands(&fleet, id) > at_restart)
+        .await
+        .expect("no command got through after the router restarted");
+    let more = wait_until(Duration::from_secs(10), || commands(&fleet, id) > at_restart + 20).await;
+    assert!(more.is_some(), "control did not go on after the router restarted");
+    assert_eq!(link(&fleet, id), Some(LinkState::Alive));
+    let _ = stop_tx.send(true);
+    let r = tokio::time::timeout(Duration::from_secs(20), task)
+        .await
+        .expect("the vehicle did not stop")
+        .unwrap()
+        .unwrap();
+    assert!(r.failsafe_entries >= 1, "no failsafe while the router was down: {r:?}");
+    assert_eq!(r.rejected_cmds, 0, "{r:?}");
+    station.shutdown().await;
+    let ms = |d: Duration| d.as_secs_f64() * 1e3;
+    (ms(stale), ms(down), ms(recovery))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_router_killed_and_restarted_between_clients_is_routed_through_again() {
+    let (stale, down, recovery) = router_restart(false).await;
+    eprintln!(
+        "FAULT router kill -9: stale {stale:.0} ms after the kill; down {down:.0} ms; \
+         router restart (process start included) to the first command accepted: {recovery:.0} ms"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_secure_router_killed_and_restarted_readmits_its_authenticated_clients() {
+    let (stale, down, recovery) = router_restart(true).await;
+    eprintln!(
+        "FAULT secure router (auth + ACL) kill -9: stale {stale:.0} ms after the kill; down {down:.0} ms; \
+         router restart (process start included) to the first command accepted: {recovery:.0} ms"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn frames_without_a_fresh_state_get_no_command_until_the_state_returns() {
+    let prefix = unique_prefix("nostate");
+    let (station, fleet, endpoint) = start_station(&prefix, |_| {}).await;
+    let lead_ms = StationConfig::default().max_state_lead_ms as f64;
+    let mut v = RawVehicle::new(&SessionParams::connecting_to(&endpoint), &prefix, "ns1").await;
+    v.fly(1.5, true).await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert!(v.drain().len() >= 10, "no control before the fault");
+    let before = fleet.summary("ns1").unwrap().rejected;
+
+    // The state stream stops; frames go on for 1.5 s.
+    let last_state_t = v.t;
+    let mut frames = Vec::new();
+    for i in 0..75 {
+        if let Some(seq) = v.pass(i, false, |_| true).await {
+            frames.push((seq, v.t - 0.005));
+        }
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let cmds = v.drain();
+    let frame_t = |seq: u64| frames.iter().find(|(s, _)| *s == seq).map(|(_, t)| *t);
+    for (c, _) in &cmds {
+        let t = frame_t(c.seq).expect("a command for a frame never sent");
+        assert!(
+            (t - last_state_t) * 1e3 <= lead_ms + 1e-6,
+            "a command on a state {:.0} ms old (limit {lead_ms} ms): {c:?}",
+            (t - last_state_t) * 1e3
+        );
+    }
+    let s = fleet.summary("ns1").unwrap();
+    let refused = s.rejected - before;
+    assert!(
+        refused as usize + cmds.len() >= frames.len() - 1 && refused >= 15,
+        "{} frames: {} commands, {refused} refused",
+        frames.len(),
+        cmds.len()
+    );
+    assert!(
+        s.last_rejection
+            .as_deref()
+            .is_some_and(|r| r.contains("max_state_lead_ms")),
+        "{s:?}"
+    );
+    assert_eq!(s.link, LinkState::Alive, "frames alone keep the link alive");
+
+    // The state returns: the next frame is answered.
+    let back = Instant::now();
+    let mut first_cmd = None;
+    for i in 0..50 {
+        v.pass(i, true, |_| true).await;
+        if let Some((_, at)) = v.drain().first() {
+            first_cmd = Some(at.saturating_duration_since(back));
+            break;
+        }
+    }
+    let recovery = first_cmd.expect("no command after the state stream returned");
+    eprintln!(
+        "FAULT state stream stopped 1.5 s: {} of {} frames answered (within the {lead_ms} ms lead), {refused} refused; \
+         first command {:.0} ms after the state returned",
+        cmds.len(),
+        frames.len(),
+        recovery.as_secs_f64() * 1e3
+    );
+    station.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn detection_bursts_give_lost_mode_finite_bounded_commands_and_recovery() {
+    let prefix = unique_prefix("burst");
+    let (station, fleet, endpoint) = start_station(&prefix, |_| {}).await;
+    let p = keepsight::config::Params::default();
+    let mut v = RawVehicle::new(&SessionParams::connecting_to(&endpoint), &prefix, "db1").await;
+    v.fly(1.0, true).await;
+    // Bursts of 1, 3, 8 and 20 missed frames, 16 detected frames between.
+    let bursts = [1u64, 3, 8, 20];
+    let mut plan: Vec<(u64, u64)> = Vec::new(); // (first missed seq, length)
+    let mut seq = v.seq + 16;
+    for b in bursts {
+        plan.push((seq + 1, b));
+        seq += b + 16;
+    }
+    let missed = move |s: u64| plan.iter().any(|(a, n)| s >= *a && s < a + n);
+    let last_seq = seq;
+    let mut all = Vec::new();
+    let mut i = 0usize;
+    while v.seq < last_seq && i < 5000 {
+        v.pass(i, true, |s| !missed(s)).await;
+        i += 1;
+        all.extend(v.drain());
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    all.extend(v.drain());
+    let mut prev_yaw: Option<f64> = None;
+    for (c, _) in &all {
+        assert!(
+            c.yaw_rate.is_finite() && c.pan_rate.is_finite() && c.tilt_rate.is_finite(),
+            "{c:?}"
+        );
+        assert!(c.yaw_rate.abs() <= p.uav.yaw_rate_max + 1e-9, "{c:?}");
+        assert!(c.pan_rate.abs() <= p.gimbal.pan_rate_max + 1e-9, "{c:?}");
+        assert!(c.tilt_rate.abs() <= p.gimbal.tilt_rate_max + 1e-9, "{c:?}");
+        if let Some(y) = prev_yaw {
+            assert!(
+                (c.yaw_rate - y).abs() <= p.uav.yaw_rate_step_max + 1e-9,
+                "yaw step: {y} -> {c:?}"
+            );
+        }
+        prev_yaw = Some(c.yaw_rate);
+    }
+    let mode_of = |s: u64| all.iter().find(|(c, _)| c.seq == s).map(|(c, _)| c.mode.clone());
+    let mut seq = last_seq - bursts.iter().map(|b| b + 16).sum::<u64>();
+    let mut report = Vec::new();
+    for b in bursts {
+        let (first, end) = (seq + 1, seq + 1 + b);
+        let lost = (first..end).filter(|s| mode_of(*s).as_deref() == Some("lost")).count();
+        let answered = (first..end).filter(|s| mode_of(*s).is_some()).count();
+        // Frames after the burst until a command leaves `lost`.
+        let back = (end..end + 16).find(|s| mode_of(*s).is_some_and(|m| m != "lost"));
+        let back = back.unwrap_or_else(|| panic!("control never left `lost` after a {b}-frame burst"));
+        assert_eq!(lost, answered, "a {b}-frame burst was answered in a tracking mode");
+        assert!(answered as u64 + 1 >= b, "frames of a {b}-frame burst unanswered");
+        report.push(format!(
+            "{b} missed -> lost {lost}/{b}, back after {} frame(s)",
+            back - end + 1
+        ));
+        seq += b + 16;
+    }
+    let s = fleet.summary("db1").unwrap();
+    assert_eq!(s.rejected, 0, "{s:?}");
+    eprintln!(
+        "FAULT detection bursts: {} commands, all finite and within limits; {}",
+        all.len(),
+        report.join("; ")
+    );
+    station.shutdown().await;
+}
+
+#[test]
+fn keepsight_router_prints_its_endpoint_routes_and_exits_0_on_sigterm() {
+    let endpoint = free_loopback_endpoint().unwrap();
+    let mut router = spawn_router(None, &endpoint);
+    // It routes: a client publishes, another client hears it.
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let prefix = unique_prefix("rtr");
+    let heard = rt.block_on(async {
+        let a = client_of(&endpoint).open().await.unwrap();
+        let b = client_of(&endpoint).open().await.unwrap();
+        let key = format!("{prefix}/ping");
+        let sub = b.declare_subscriber(&key).await.unwrap();
+        let mut heard = None;
+        for i in 0..50u32 {
+            a.put(&key, i.to_string()).await.unwrap();
+            if let Ok(Ok(s)) = tokio::time::timeout(Duration::from_millis(100), sub.recv_async()).await {
+                heard = Some(s.payload().try_to_string().map(|s| s.into_owned()).unwrap_or_default());
+                break;
+            }
+        }
+        a.close().await.unwrap();
+        b.close().await.unwrap();
+        heard
+    });
+    assert!(heard.is_some(), "nothing routed between two clients");
+    let child = router.0.as_mut().unwrap();
+    let pid = child.id().to_string();
+    let status = Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+    assert!(status.success());
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let code = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "the router ignored SIGTERM for 10 s");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(code.success(), "router exited with {code}");
+    router.0 = None;
+}

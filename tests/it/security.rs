@@ -1,0 +1,252 @@
+//! Zenoh access control (issue 7): the shipped `deploy/secure/` configs,
+//! with only the key prefix and the endpoint changed, on a `keepsight
+//! router` process. The station (user `station`) commands vehicle uav1 (user
+//! `uav1`) through the router, while every unauthorised attempt is made and
+//! counted: sessions without credentials or with a wrong password, uav2
+//! forging uav1's commands, a second uav1 session forging its own commands,
+//! uav2 eavesdropping on uav1's commands and spoofing uav1's frames.
+
+use crate::faults::{RawVehicle, spawn_router, wait_until};
+use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
+use keepsight::bus::station::{Station, StationConfig};
+use keepsight::bus::wire::{self, Cmd};
+use keepsight::telemetry::Fleet;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// The shipped secure configs, rewritten for one test: prefix and endpoint.
+pub struct SecureFiles {
+    dir: tempfile::TempDir,
+}
+
+impl SecureFiles {
+    /// Copy `deploy/secure/` into a temporary folder for `prefix` and `endpoint`.
+    pub fn new(prefix: &str, endpoint: &str) -> Self {
+        let src = crate::util::root().join("deploy/secure");
+        let dir = tempfile::tempdir().unwrap();
+        for entry in std::fs::read_dir(&src).unwrap() {
+            let p = entry.unwrap().path();
+            let name = p.file_name().unwrap().to_owned();
+            let text = std::fs::read_to_string(&p).unwrap();
+            let text = text
+                .replace("\"keepsight/", &format!("\"{prefix}/"))
+                .replace("tcp/127.0.0.1:7447", endpoint);
+            std::fs::write(dir.path().join(name), text).unwrap();
+        }
+        Self { dir }
+    }
+
+    /// A rewritten file.
+    pub fn path(&self, name: &str) -> PathBuf {
+        self.dir.path().join(name)
+    }
+
+    /// A client config derived from `base` with its `auth` block replaced
+    /// (or removed), failing to open when the router refuses it.
+    fn variant(&self, base: &str, name: &str, auth: Option<(&str, &str)>) -> PathBuf {
+        let text = std::fs::read_to_string(self.path(base)).unwrap();
+        let start = text.find("    auth:").expect("an auth line");
+        let end = start + text[start..].find('\n').unwrap() + 1;
+        let auth = auth.map_or(String::new(), |(u, p)| {
+            format!("    auth: {{ usrpwd: {{ user: \"{u}\", password: \"{p}\" }} }},\n")
+        });
+        let text = format!("{}{auth}{}", &text[..start], &text[end..])
+            .replace("exit_on_failure: false", "exit_on_failure: true, timeout_ms: 3000");
+        let out = self.path(name);
+        std::fs::write(&out, text).unwrap();
+        out
+    }
+}
+
+/// Session settings that load `path` only.
+pub fn with_file(path: &Path) -> SessionParams {
+    SessionParams {
+        config_file: Some(path.to_owned()),
+        use_env: false,
+        ..SessionParams::default()
+    }
+}
+
+fn forged(seq: u64) -> Vec<u8> {
+    wire::encode(&Cmd {
+        schema: 1,
+        t: 0.0,
+        seq: 1_000_000 + seq,
+        yaw_rate: 0.1,
+        pan_rate: 0.0,
+        tilt_rate: 0.0,
+        mode: "forged".to_owned(),
+        valid_ms: 60_000,
+    })
+}
+
+/// Unauthorised attempts and how many were refused, for the report.
+#[derive(Default)]
+struct Tally(Vec<(&'static str, usize, usize)>);
+
+impl Tally {
+    fn add(&mut self, what: &'static str, tried: usize, refused: usize) {
+        self.0.push((what, tried, refused));
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn only_the_station_user_gets_a_command_to_a_vehicle_through_the_secure_router() {
+    let prefix = crate::bus::unique_prefix("acl");
+    let endpoint = free_loopback_endpoint().unwrap();
+    let files = SecureFiles::new(&prefix, &endpoint);
+    let _router = spawn_router(Some(&files.path("router.json5")), &endpoint);
+    let mut tally = Tally::default();
+
+    // 1. Sessions that cannot log in cannot open at all.
+    let nocreds = files.variant("vehicle-uav2.json5", "nocreds.json5", None);
+    let wrong = files.variant("vehicle-uav2.json5", "wrong.json5", Some(("uav2", "guess")));
+    let stolen_name = files.variant(
+        "station.json5",
+        "stolen.json5",
+        Some(("station", "change-me-uav1-91ad")),
+    );
+    let unknown = files.variant(
+        "vehicle-uav2.json5",
+        "unknown.json5",
+        Some(("uav9", "change-me-uav2-c40e")),
+    );
+    let mut refused = 0;
+    let attempts = [&nocreds, &wrong, &stolen_name, &unknown];
+    for f in attempts {
+        match with_file(f).open().await {
+            Err(_) => refused += 1,
+            Ok(s) => {
+                eprintln!("{} opened a session", f.display());
+                let _ = s.close().await;
+            }
+        }
+    }
+    tally.add(
+        "open without credentials / wrong password / unknown user",
+        attempts.len(),
+        refused,
+    );
+    assert_eq!(refused, attempts.len(), "a session opened without valid credentials");
+
+    // 2. The legitimate parties.
+    let fleet = Fleet::new(256, 256);
+    let config = StationConfig {
+        prefix: prefix.clone(),
+        zenoh: with_file(&files.path("station.json5")),
+        ..StationConfig::default()
+    };
+    let station = Station::start(config, fleet.clone())
+        .await
+        .expect("the station logs in");
+    let mut uav1 = RawVehicle::new(&with_file(&files.path("vehicle-uav1.json5")), &prefix, "uav1").await;
+    // uav2 subscribes to uav1's commands (its RawVehicle subscribes to
+    // its own; this one is the eavesdropper).
+    let mut uav2 = RawVehicle::new(&with_file(&files.path("vehicle-uav2.json5")), &prefix, "uav1").await;
+    let uav2_own = RawVehicle::new(&with_file(&files.path("vehicle-uav2.json5")), &prefix, "uav2").await;
+    // A second session with uav1's credentials (a compromised onboard
+    // process) that tries to command uav1 itself.
+    let uav1_rogue = with_file(&files.path("vehicle-uav1.json5")).open().await.unwrap();
+    let keys = uav1.keys.clone();
+
+    let forge_n = 40;
+    let attack = async {
+        let (mut forged_cmd, mut self_cmd, mut spoof) = (0usize, 0usize, 0usize);
+        for i in 0..forge_n as u64 {
+            if uav2_own.session.put(keys.cmd("uav1"), forged(i)).await.is_ok() {
+                forged_cmd += 1;
+            }
+            if uav1_rogue.put(keys.cmd("uav1"), forged(1000 + i)).await.is_ok() {
+                self_cmd += 1;
+            }
+            // Spoofed frames: garbage on uav1's key, and a vehicle id with
+            // no user at all.
+            if uav2_own
+                .session
+                .put(keys.pixels("uav1"), b"{spoof".to_vec())
+                .await
+                .is_ok()
+            {
+                spoof += 1;
+            }
+            let _ = uav2_own
+                .session
+                .put(keys.state("uav3"), wire::encode(&crate::faults::state_msg(0.1)))
+                .await;
+            tokio::time::sleep(Duration::from_millis(35)).await;
+        }
+        (forged_cmd, self_cmd, spoof)
+    };
+    let (sent, _) = tokio::join!(attack, uav1.fly(3.0, true));
+    tokio::time::sleep(Duration::from_millis(300)).await;
+
+    let got = uav1.drain();
+    let legit = got.iter().filter(|(c, _)| c.mode != "forged").count();
+    let forged_seen = got.iter().filter(|(c, _)| c.mode == "forged").count();
+    let eavesdropped = uav2.drain().len();
+    let s1 = fleet.summary("uav1").expect("the station never discovered uav1");
+    eprintln!(
+        "uav1 heard {legit} station commands, {forged_seen} forged; uav2 overheard {eavesdropped}; \
+         station: uav1 frames {} rejected {}; uav3 known {}",
+        s1.frames,
+        s1.rejected,
+        fleet.summary("uav3").is_some()
+    );
+    // The legitimate loop works, so "nothing got through" means something.
+    assert!(legit >= 20, "uav1 got only {legit} commands from the station");
+    assert!(got.iter().all(|(c, _)| c.seq < 1_000_000 || c.mode == "forged"));
+    tally.add(
+        "uav2 puts uav1/cmd (uav1 hears none)",
+        sent.0,
+        sent.0 - forged_seen.min(sent.0),
+    );
+    let self_forged = got.iter().filter(|(c, _)| c.seq >= 1_001_000).count();
+    tally.add(
+        "a second uav1 session puts uav1/cmd",
+        sent.1,
+        sent.1 - self_forged.min(sent.1),
+    );
+    assert_eq!(forged_seen, 0, "a forged command reached uav1");
+    // uav2's subscription to uav1/cmd hears nothing while uav1 hears the station.
+    tally.add(
+        "uav2 subscribes to uav1/cmd (hears none)",
+        legit,
+        legit - eavesdropped.min(legit),
+    );
+    assert_eq!(eavesdropped, 0, "uav2 overheard uav1's commands");
+    // Spoofed data never reached the station.
+    tally.add(
+        "uav2 puts garbage on uav1/pixels",
+        sent.2,
+        sent.2 - (s1.rejected as usize).min(sent.2),
+    );
+    assert_eq!(s1.rejected, 0, "spoofed frames reached the station: {s1:?}");
+    let uav3 = fleet.summary("uav3").is_some();
+    tally.add(
+        "uav2 puts uav3/state (no such vehicle appears)",
+        forge_n,
+        if uav3 { 0 } else { forge_n },
+    );
+    assert!(!uav3, "a vehicle without a user was discovered");
+
+    let total: usize = tally.0.iter().map(|t| t.1).sum();
+    let rejected: usize = tally.0.iter().map(|t| t.2).sum();
+    for (what, tried, refused) in &tally.0 {
+        eprintln!("ACL {what}: {refused}/{tried} refused");
+    }
+    eprintln!("ACL total: {rejected}/{total} unauthorised attempts refused; {legit} legitimate commands delivered");
+    assert_eq!(rejected, total);
+
+    // The station's loop still works for the legitimate vehicle afterwards.
+    let before = legit;
+    let t0 = Instant::now();
+    uav1.fly(0.6, true).await;
+    let more = wait_until(Duration::from_secs(3), || !uav1.cmds.is_empty()).await;
+    assert!(
+        more.is_some(),
+        "control stopped after the attack ({before} before, {:?})",
+        t0.elapsed()
+    );
+    station.shutdown().await;
+    let _ = uav1_rogue.close().await;
+}
