@@ -14,6 +14,14 @@ use std::path::PathBuf;
 /// The station's default listen endpoint.
 pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
 
+/// First wait before trying a lost connection again, milliseconds
+/// (Zenoh's default is 1000).
+pub const CONNECT_RETRY_INIT_MS: u64 = 250;
+
+/// Longest wait between connection attempts, milliseconds (Zenoh's default
+/// is 4000): bounds how late a restarted station or router is found.
+pub const CONNECT_RETRY_MAX_MS: u64 = 1000;
+
 /// A problem opening a session.
 #[derive(Debug, thiserror::Error)]
 pub enum SessionError {
@@ -155,6 +163,15 @@ impl SessionParams {
         set("connect/endpoints", json(&self.connect))?;
         set("scouting/multicast/enabled", self.multicast_scouting.to_string())?;
         set("scouting/gossip/enabled", self.gossip_scouting.to_string())?;
+        // Reconnect soon after losing the station or the router: Zenoh's
+        // default backs off from 1 s to 4 s between attempts, so a
+        // restarted station or router was found up to 4 s late.
+        set(
+            "connect/retry",
+            format!(
+                "{{\"period_init_ms\": {CONNECT_RETRY_INIT_MS}, \"period_max_ms\": {CONNECT_RETRY_MAX_MS}, \"period_increase_factor\": 2}}"
+            ),
+        )?;
         if let Some(ms) = self.lease_ms {
             set("transport/link/tx/lease", ms.to_string())?;
         }
@@ -194,6 +211,8 @@ mod tests {
         assert!(c.get_json("listen/endpoints").unwrap().contains("127.0.0.1:7447"));
         assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
         assert_eq!(c.get_json("scouting/gossip/enabled").unwrap(), "false");
+        let retry: serde_json::Value = serde_json::from_str(&c.get_json("connect/retry").unwrap()).unwrap();
+        assert_eq!(retry["period_max_ms"], 1000, "{retry}");
     }
 
     #[test]
