@@ -250,3 +250,79 @@ async fn only_the_station_user_gets_a_command_to_a_vehicle_through_the_secure_ro
     station.shutdown().await;
     let _ = uav1_rogue.close().await;
 }
+
+#[test]
+fn the_secure_deploy_files_load_and_agree_on_users_and_passwords() {
+    let dir = crate::util::root().join("deploy/secure");
+    let creds = std::fs::read_to_string(dir.join("credentials.txt")).unwrap();
+    let users: Vec<(&str, &str)> = creds
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| l.split_once(':').expect("user:password"))
+        .collect();
+    assert!(users.len() >= 3, "{users:?}");
+    let router = zenoh::Config::from_file(dir.join("router.json5")).unwrap();
+    let acl: serde_json::Value = serde_json::from_str(&router.get_json("access_control").unwrap()).unwrap();
+    assert_eq!(acl["enabled"], true);
+    assert_eq!(acl["default_permission"], "deny");
+    let subjects: Vec<String> = acl["subjects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|s| s["usernames"].as_array().cloned().unwrap_or_default())
+        .filter_map(|u| u.as_str().map(str::to_owned))
+        .collect();
+    for (u, _) in &users {
+        assert!(subjects.iter().any(|s| s == u), "user {u} has no ACL subject");
+    }
+    // Every rule is used by a policy, and every policy names known rules.
+    let rules: Vec<&str> = acl["rules"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|r| r["id"].as_str())
+        .collect();
+    let used: Vec<&str> = acl["policies"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|p| p["rules"].as_array().unwrap().iter().filter_map(|r| r.as_str()))
+        .collect();
+    for r in &rules {
+        assert!(used.contains(r), "rule {r} is in no policy");
+    }
+    for r in &used {
+        assert!(rules.contains(r), "policy names unknown rule {r}");
+    }
+    let mut clients = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let p = entry.unwrap().path();
+        let name = p.file_name().unwrap().to_string_lossy().into_owned();
+        match p.extension().and_then(|e| e.to_str()) {
+            Some("json5") if name != "router.json5" => {
+                let c = zenoh::Config::from_file(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
+                assert_eq!(c.get_json("mode").unwrap(), "\"client\"", "{name}");
+                let user: String = serde_json::from_str(&c.get_json("transport/auth/usrpwd/user").unwrap()).unwrap();
+                let pass: String =
+                    serde_json::from_str(&c.get_json("transport/auth/usrpwd/password").unwrap()).unwrap();
+                assert!(
+                    users.contains(&(user.as_str(), pass.as_str())),
+                    "{name}: {user} not in credentials.txt"
+                );
+                clients += 1;
+            }
+            Some("toml") if name.starts_with("station") => {
+                let c = StationConfig::from_file(&p).unwrap();
+                assert!(c.zenoh.config_file.as_ref().unwrap().is_file(), "{name}");
+                c.zenoh.to_config().unwrap();
+            }
+            Some("toml") => {
+                let v: toml::Value = toml::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+                let z: SessionParams = v["zenoh"].clone().try_into().unwrap();
+                assert!(dir.join(z.config_file.unwrap()).is_file(), "{name}");
+            }
+            _ => {}
+        }
+    }
+    assert_eq!(clients, 3, "station, uav1 and uav2 client configs");
+}
