@@ -245,8 +245,13 @@ async fn a_killed_vehicle_process_goes_stale_and_its_restart_is_commanded_again(
     let prefix = unique_prefix("vkill");
     let (station, fleet, endpoint) = start_station(&prefix, |_| {}).await;
     let mut kid = spawn_vehicle("vk1", &endpoint, &prefix);
-    let first = wait_until(Duration::from_secs(30), || commands(&fleet, "vk1") >= 20).await;
-    assert!(first.is_some(), "the vehicle process was never commanded");
+    // A second vehicle that must not notice.
+    let _other = spawn_vehicle("vk2", &endpoint, &prefix);
+    let first = wait_until(Duration::from_secs(30), || {
+        commands(&fleet, "vk1") >= 20 && commands(&fleet, "vk2") >= 20
+    })
+    .await;
+    assert!(first.is_some(), "the vehicle processes were never commanded");
     assert_eq!(link(&fleet, "vk1"), Some(LinkState::Alive));
 
     // SIGKILL: its liveliness token vanishes with its session.
@@ -256,8 +261,15 @@ async fn a_killed_vehicle_process_goes_stale_and_its_restart_is_commanded_again(
         .await
         .expect("a killed vehicle was never marked stale");
     let at_kill = commands(&fleet, "vk1");
+    let other_at_kill = commands(&fleet, "vk2");
     tokio::time::sleep(Duration::from_millis(500)).await;
     assert_eq!(commands(&fleet, "vk1"), at_kill, "commands sent to a dead vehicle");
+    let other = fleet.summary("vk2").unwrap();
+    assert!(
+        other.commands > other_at_kill,
+        "the other vehicle stopped being commanded"
+    );
+    assert_eq!((other.link, other.rejected), (LinkState::Alive, 0), "{other:?}");
     let silent = killed.elapsed();
 
     // The same id restarts with a fresh clock and sequence numbers.
@@ -431,8 +443,17 @@ async fn router_restart(secure: bool) -> (f64, f64, f64) {
     v.speed = 2.0;
     v.duration_s = Some(600.0);
     let task = tokio::spawn(vehicle::run(v, stop));
-    let first = wait_until(Duration::from_secs(30), || commands(&fleet, id) >= 20).await;
+    let start = Instant::now();
+    let first = wait_until(Duration::from_secs(30), || commands(&fleet, id) >= 1).await;
     assert!(first.is_some(), "never commanded through the router");
+    // Well under the vehicle's 10 s wait for a station token: it found the
+    // token through the router (the ACL lets the query and its answer pass).
+    eprintln!(
+        "through the router: first command {:.0} ms after the vehicle started",
+        start.elapsed().as_secs_f64() * 1e3
+    );
+    let more = wait_until(Duration::from_secs(30), || commands(&fleet, id) >= 20).await;
+    assert!(more.is_some(), "control through the router did not go on");
 
     let killed = Instant::now();
     router.kill9();

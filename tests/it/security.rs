@@ -229,6 +229,40 @@ async fn only_the_station_user_gets_a_command_to_a_vehicle_through_the_secure_ro
     );
     assert!(!uav3, "a vehicle without a user was discovered");
 
+    // Liveliness: uav1 finds the station's token (how a vehicle waits for
+    // it); uav2 cannot enumerate the vehicles' tokens.
+    // A session's own tokens are answered locally: count the others only.
+    let tokens = |s: zenoh::Session, key: String, own: String| async move {
+        let replies = s.liveliness().get(key).timeout(Duration::from_secs(2)).await.unwrap();
+        let mut n = 0usize;
+        while let Ok(Ok(r)) = tokio::time::timeout(Duration::from_secs(3), replies.recv_async()).await {
+            n += usize::from(r.result().is_ok_and(|t| t.key_expr().as_str() != own));
+            if n > 100 {
+                break;
+            }
+        }
+        n
+    };
+    let found = tokens(
+        uav1.session.clone(),
+        format!("{prefix}/station/*/alive"),
+        keys.alive("uav1"),
+    )
+    .await;
+    assert_eq!(found, 1, "uav1 did not find the station's token");
+    let seen = tokens(
+        uav2_own.session.clone(),
+        format!("{prefix}/uav/*/alive"),
+        keys.alive("uav2"),
+    )
+    .await;
+    tally.add(
+        "uav2 lists the vehicles' tokens (liveliness query)",
+        1,
+        usize::from(seen == 0),
+    );
+    assert_eq!(seen, 0, "uav2 enumerated {seen} vehicle tokens");
+
     let total: usize = tally.0.iter().map(|t| t.1).sum();
     let rejected: usize = tally.0.iter().map(|t| t.2).sum();
     for (what, tried, refused) in &tally.0 {
