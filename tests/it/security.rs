@@ -360,3 +360,204 @@ fn the_secure_deploy_files_load_and_agree_on_users_and_passwords() {
     }
     assert_eq!(clients, 3, "station, uav1 and uav2 client configs");
 }
+
+/// `openssl` with `args` in `dir`; panics with its stderr on failure.
+fn openssl(dir: &Path, args: &[&str]) {
+    let out = std::process::Command::new("openssl")
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .expect("openssl not found");
+    assert!(
+        out.status.success(),
+        "openssl {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// A CA (`NAME-ca.pem`) and certificates it signs: `router` for
+/// 127.0.0.1, and one client certificate per common name in `clients`.
+fn make_pki(dir: &Path, name: &str, clients: &[&str]) {
+    let ca_key = format!("{name}-ca.key");
+    let ca = format!("{name}-ca.pem");
+    openssl(
+        dir,
+        &[
+            "req",
+            "-x509",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-keyout",
+            &ca_key,
+            "-out",
+            &ca,
+            "-days",
+            "2",
+            "-subj",
+            &format!("/CN={name}-ca"),
+            "-addext",
+            "basicConstraints=critical,CA:TRUE",
+            "-addext",
+            "keyUsage=critical,keyCertSign,cRLSign",
+        ],
+    );
+    let ext = dir.join("ext.cnf");
+    std::fs::write(
+        &ext,
+        "basicConstraints=CA:FALSE\nkeyUsage=digitalSignature,keyEncipherment\n\
+         extendedKeyUsage=serverAuth,clientAuth\nsubjectAltName=IP:127.0.0.1,DNS:localhost\n",
+    )
+    .unwrap();
+    for cn in std::iter::once("router").chain(clients.iter().copied()) {
+        let (key, csr, pem) = (
+            format!("{name}-{cn}.key"),
+            format!("{name}-{cn}.csr"),
+            format!("{name}-{cn}.pem"),
+        );
+        openssl(
+            dir,
+            &[
+                "req",
+                "-newkey",
+                "rsa:2048",
+                "-nodes",
+                "-keyout",
+                &key,
+                "-out",
+                &csr,
+                "-subj",
+                &format!("/CN={cn}"),
+            ],
+        );
+        openssl(
+            dir,
+            &[
+                "x509",
+                "-req",
+                "-in",
+                &csr,
+                "-CA",
+                &ca,
+                "-CAkey",
+                &ca_key,
+                "-CAcreateserial",
+                "-out",
+                &pem,
+                "-days",
+                "2",
+                "-extfile",
+                "ext.cnf",
+            ],
+        );
+    }
+}
+
+/// Add a `transport/link/tls` block to a rewritten secure config.
+fn add_tls(files: &SecureFiles, name: &str, out: &str, tls: &str) -> PathBuf {
+    let text = std::fs::read_to_string(files.path(name)).unwrap();
+    let from = "    link: { tx: { lease: 2000 } },";
+    assert!(text.contains(from), "{name} has no link line");
+    let text = text
+        .replace(
+            from,
+            &format!("    link: {{ tx: {{ lease: 2000 }}, tls: {{ {tls} }} }},"),
+        )
+        .replace("exit_on_failure: false", "exit_on_failure: true, timeout_ms: 3000");
+    let p = files.path(out);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn over_mutual_tls_only_clients_with_a_certificate_reach_the_router_and_only_the_true_router_is_trusted() {
+    let prefix = crate::bus::unique_prefix("mtls");
+    let port = free_loopback_endpoint().unwrap();
+    let endpoint = port.replace("tcp/", "tls/");
+    let files = SecureFiles::new(&prefix, &endpoint);
+    let d = files.dir.path();
+    make_pki(d, "good", &["station", "uav1"]);
+    make_pki(d, "rogue", &[]);
+    let p = |f: &str| d.join(f).display().to_string();
+    let router = add_tls(
+        &files,
+        "router.json5",
+        "router-tls.json5",
+        &format!(
+            "listen_private_key: \"{}\", listen_certificate: \"{}\", root_ca_certificate: \"{}\", enable_mtls: true",
+            p("good-router.key"),
+            p("good-router.pem"),
+            p("good-ca.pem")
+        ),
+    );
+    let client_tls = |ca: &str, cn: Option<&str>| {
+        let mut s = format!("root_ca_certificate: \"{}\", enable_mtls: true", p(ca));
+        if let Some(cn) = cn {
+            s += &format!(
+                ", connect_private_key: \"{}\", connect_certificate: \"{}\"",
+                p(&format!("good-{cn}.key")),
+                p(&format!("good-{cn}.pem"))
+            );
+        }
+        s
+    };
+    let station_cfg = add_tls(
+        &files,
+        "station.json5",
+        "station-tls.json5",
+        &client_tls("good-ca.pem", Some("station")),
+    );
+    let uav1_cfg = add_tls(
+        &files,
+        "vehicle-uav1.json5",
+        "uav1-tls.json5",
+        &client_tls("good-ca.pem", Some("uav1")),
+    );
+    // The right password, but: no client certificate; or a CA that did not
+    // sign the router's certificate (as a vehicle facing a rogue router).
+    let no_cert = add_tls(
+        &files,
+        "vehicle-uav1.json5",
+        "nocert-tls.json5",
+        &client_tls("good-ca.pem", None),
+    );
+    let wrong_ca = add_tls(
+        &files,
+        "vehicle-uav1.json5",
+        "rogueca-tls.json5",
+        &client_tls("rogue-ca.pem", Some("uav1")),
+    );
+    let _router = spawn_router(Some(&router), &endpoint);
+
+    let mut refused = 0;
+    for f in [&no_cert, &wrong_ca] {
+        match with_file(f).open().await {
+            Err(_) => refused += 1,
+            Ok(s) => {
+                eprintln!("{} opened a session", f.display());
+                let _ = s.close().await;
+            }
+        }
+    }
+    assert_eq!(
+        refused, 2,
+        "a session opened without a client certificate or trusting another CA"
+    );
+
+    let fleet = Fleet::new(64, 64);
+    let config = StationConfig {
+        prefix: prefix.clone(),
+        zenoh: with_file(&station_cfg),
+        ..StationConfig::default()
+    };
+    let station = Station::start(config, fleet.clone())
+        .await
+        .expect("the station over mTLS");
+    let mut uav1 = RawVehicle::new(&with_file(&uav1_cfg), &prefix, "uav1").await;
+    uav1.fly(2.0, true).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let n = uav1.drain().len();
+    eprintln!("mTLS: {refused}/2 sessions refused (no client certificate, untrusted router); uav1 heard {n} commands");
+    assert!(n >= 10, "uav1 got only {n} commands over mTLS");
+    station.shutdown().await;
+}
