@@ -693,3 +693,55 @@ fn keepsight_router_prints_its_endpoint_routes_and_exits_0_on_sigterm() {
     assert!(code.success(), "router exited with {code}");
     router.0 = None;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_station_and_a_vehicle_started_before_the_secure_router_join_when_it_comes_up() {
+    let prefix = unique_prefix("late");
+    let endpoint = free_loopback_endpoint().unwrap();
+    let files = crate::security::SecureFiles::new(&prefix, &endpoint);
+    let fleet = Fleet::new(64, 64);
+    let config = StationConfig {
+        prefix: prefix.clone(),
+        zenoh: crate::security::with_file(&files.path("station.json5")),
+        ..StationConfig::default()
+    };
+    // The shipped client configs (`timeout_ms: -1`) wait for the router.
+    let starting = tokio::spawn(Station::start(config, fleet.clone()));
+    let (stop_tx, stop) = watch::channel(false);
+    let mut v = VehicleConfig::new("uav1", "static", &endpoint);
+    v.zenoh = crate::security::with_file(&files.path("vehicle-uav1.json5"));
+    v.prefix = prefix.clone();
+    v.speed = 2.0;
+    v.duration_s = Some(600.0);
+    v.wait_for_station_s = 30.0;
+    let task = tokio::spawn(vehicle::run(v, stop));
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    assert_eq!(commands(&fleet, "uav1"), 0, "commanded with no router");
+
+    assert!(!starting.is_finished(), "the station started without its router");
+    let router_up = Instant::now();
+    let _router = spawn_router(Some(&files.path("router.json5")), &endpoint);
+    let station = tokio::time::timeout(Duration::from_secs(20), starting)
+        .await
+        .expect("the station still waits after the router came up")
+        .unwrap()
+        .expect("the station did not start once the router was up");
+    wait_until(Duration::from_secs(30), || commands(&fleet, "uav1") > 0)
+        .await
+        .expect("no command after the router came up");
+    let up = router_up.elapsed();
+    let more = wait_until(Duration::from_secs(10), || commands(&fleet, "uav1") > 20).await;
+    assert!(more.is_some(), "control did not go on");
+    eprintln!(
+        "FAULT router started last (secure configs): first command {:.0} ms after the router process was spawned",
+        up.as_secs_f64() * 1e3
+    );
+    let _ = stop_tx.send(true);
+    let r = tokio::time::timeout(Duration::from_secs(20), task)
+        .await
+        .expect("the vehicle did not stop")
+        .unwrap()
+        .unwrap();
+    assert!(r.commands > 0, "{r:?}");
+    station.shutdown().await;
+}

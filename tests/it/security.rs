@@ -50,8 +50,7 @@ impl SecureFiles {
         let auth = auth.map_or(String::new(), |(u, p)| {
             format!("    auth: {{ usrpwd: {{ user: \"{u}\", password: \"{p}\" }} }},\n")
         });
-        let text = format!("{}{auth}{}", &text[..start], &text[end..])
-            .replace("exit_on_failure: false", "exit_on_failure: true, timeout_ms: 3000");
+        let text = format!("{}{auth}{}", &text[..start], &text[end..]).replace("timeout_ms: -1", "timeout_ms: 3000");
         let out = self.path(name);
         std::fs::write(&out, text).unwrap();
         out
@@ -463,7 +462,7 @@ fn add_tls(files: &SecureFiles, name: &str, out: &str, tls: &str) -> PathBuf {
             from,
             &format!("    link: {{ tx: {{ lease: 2000 }}, tls: {{ {tls} }} }},"),
         )
-        .replace("exit_on_failure: false", "exit_on_failure: true, timeout_ms: 3000");
+        .replace("timeout_ms: -1", "timeout_ms: 3000");
     let p = files.path(out);
     std::fs::write(&p, text).unwrap();
     p
