@@ -8,6 +8,7 @@ mod controller;
 mod dashboard;
 mod faults;
 mod layering;
+mod onboard;
 mod security;
 mod sim;
 mod station_record;
