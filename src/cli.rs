@@ -32,6 +32,8 @@ pub enum Command {
     Onboard(crate::onboard::OnboardArgs),
     /// One process: the station, N simulated vehicles and the dashboard.
     Demo(crate::bus::demo::DemoArgs),
+    /// A Zenoh router (as zenohd), e.g. with `deploy/secure/router.json5`.
+    Router(crate::bus::router::RouterArgs),
     /// Benchmarks.
     Bench {
         /// Which benchmark.
@@ -57,6 +59,7 @@ pub fn run() -> Result<()> {
         Command::Serve(args) => crate::bus::commands::serve(args),
         Command::Vehicle(args) => crate::bus::commands::vehicle(args),
         Command::Demo(args) => crate::bus::commands::demo(args),
+        Command::Router(args) => crate::bus::router::run(args),
         Command::Onboard(args) => crate::onboard::command(&args),
         Command::Bench { which } => crate::bench::run(which),
     }
