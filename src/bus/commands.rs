@@ -257,6 +257,21 @@ pub fn bench(cmd: BenchCommand) -> Result<()> {
                     r.latency_us_max,
                     r.station_dropped
                 );
+                if let Some(s) = &r.soak {
+                    println!(
+                        "soak: RSS start {} KiB, warm {} KiB, peak {} KiB, end {} KiB, growth after warm-up {} KiB ({:.1} KiB/min); unanswered {} (at station {}, withheld {}, after publish {})",
+                        s.rss_start_kib,
+                        s.rss_warm_kib,
+                        s.rss_peak_kib,
+                        s.rss_end_kib,
+                        s.rss_growth_after_warmup_kib,
+                        s.rss_slope_kib_per_min,
+                        s.unanswered,
+                        s.lost_at_station,
+                        s.withheld,
+                        s.lost_after_publish
+                    );
+                }
             }
             Ok(())
         }

@@ -7,6 +7,7 @@ mod conformance;
 mod controller;
 mod dashboard;
 mod layering;
+mod reliability;
 mod sim;
 mod station_record;
 mod util;
