@@ -3,16 +3,24 @@
 //!
 //! The pure core ([`geometry`], [`model`], [`controller`], [`config`]) knows
 //! nothing of the network; the edges depend on it, never the reverse.
+//!
+//! The edges (Zenoh, the dashboard, the command line) sit behind the default
+//! feature `net`; without it only the core, [`telemetry`], [`record`] and
+//! the wire decoders ([`bus::wire`], [`bus::keys`]) build (what `fuzz/` uses).
 
+#[cfg(feature = "net")]
 pub mod bench;
 pub mod bus;
+#[cfg(feature = "net")]
 pub mod cli;
 pub mod config;
 pub mod controller;
+#[cfg(feature = "net")]
 pub mod dashboard;
 pub mod geometry;
 pub mod model;
 pub mod record;
+#[cfg(feature = "net")]
 pub mod shutdown;
 pub mod sim;
 pub mod telemetry;

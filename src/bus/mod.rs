@@ -5,12 +5,21 @@
 //! It depends on the pure core (`config`, `controller`, `geometry`, `sim`)
 //! and on `telemetry`; the core never depends on it. Key strings live only in
 //! [`keys`], message types only in [`wire`].
+//!
+//! Only [`keys`] and [`wire`] build without the default `net` feature (no
+//! zenoh, no tokio runtime): the decoders `fuzz/` exercises.
 
+#[cfg(feature = "net")]
 pub mod bench;
+#[cfg(feature = "net")]
 pub mod commands;
+#[cfg(feature = "net")]
 pub mod demo;
 pub mod keys;
+#[cfg(feature = "net")]
 pub mod session;
+#[cfg(feature = "net")]
 pub mod station;
+#[cfg(feature = "net")]
 pub mod vehicle;
 pub mod wire;
