@@ -447,12 +447,12 @@ fn reliability_timestamps_and_key_ids() {
 // Decoders feeding every controller.
 
 /// A frame and a state as the station pairs them, from generated payloads;
-/// then every method for three steps. Accepted: both decode and the
-/// observation validates. Good: every command finite and inside Eqs. 12-13
+/// then every method for three steps. Accepted: both decode, the frame's
+/// camera gives valid parameters and the observation validates. Good: every command finite and inside Eqs. 12-13
 /// and the gimbal limits.
 #[test]
 fn reliability_decoders_into_every_controller() {
-    let p = Params::default();
+    let nominal = Params::default();
     let strategy = (
         payload_with(Kind::Pixels, 2),
         payload_with(Kind::State, 2),
@@ -461,6 +461,13 @@ fn reliability_decoders_into_every_controller() {
     let t = tally_of(400, strategy, |(pix, st, prev)| {
         let px = wire::decode_pixels(&pix).ok()?;
         let s = wire::decode_state(&st).ok()?;
+        // As the station: the frame's camera becomes the controller's, if
+        // the parameters stay valid (`pixels:camera` otherwise).
+        let mut p = nominal.clone();
+        p.camera.focal_px = px.f;
+        p.camera.width_px = px.width;
+        p.camera.height_px = px.height;
+        p.validate().ok()?;
         let obs = Observation {
             t: px.t,
             pixel: px.pixel(),
@@ -909,16 +916,26 @@ async fn reliability_station_and_dashboard_under_bad_input() {
     let _good_token = session.liveliness().declare_token(keys.alive("good")).await.unwrap();
     let _bad_token = session.liveliness().declare_token(keys.alive("bad")).await.unwrap();
 
-    // Generate the bad payloads up front (deterministic runner).
-    let mut r = runner(1);
-    let mut bad_payloads = Vec::new();
-    let strategy = prop_oneof![payload(Kind::Pixels), payload(Kind::State)];
-    for i in 0..300 {
-        let tree = strategy.new_tree(&mut r).unwrap();
-        let bytes = tree.current();
-        let is_pixels = i % 2 == 0;
-        bad_payloads.push((is_pixels, bytes));
+    // Generate the bad inputs up front: mutations applied at send time to
+    // a frame (even cases) or a state (odd) carrying the current time and
+    // an increasing `seq`, so that what survives them reaches a controller
+    // (its camera too), or arbitrary bytes.
+    #[derive(Debug, Clone)]
+    enum Gen {
+        Mutated(Vec<Mutation>),
+        Bytes(Vec<u8>),
     }
+    let strategy = prop_oneof![
+        8 => proptest::collection::vec(mutation(), 0..3).prop_map(Gen::Mutated),
+        1 => proptest::collection::vec(any::<u8>(), 0..300).prop_map(Gen::Bytes),
+        1 => "[ -~]{0,200}".prop_map(|s| Gen::Bytes(s.into_bytes())),
+    ];
+    let mut r = runner(1);
+    let bad_inputs: Vec<Gen> = (0..300)
+        .map(|_| strategy.new_tree(&mut r).map(|t| t.current()))
+        .collect::<Result<_, _>>()
+        .unwrap();
+    let mut seq_bad = 0u64;
     // Keys that are not one vehicle: never a vehicle, never a command.
     let bad_keys = [
         format!("{prefix}/uav/a/b/pixels"),
@@ -936,7 +953,7 @@ async fn reliability_station_and_dashboard_under_bad_input() {
     let mut seq_good = 0u64;
     let start = Instant::now();
     let mut i = 0usize;
-    while start.elapsed() < Duration::from_secs(8) && (i < bad_payloads.len() || t_good < 3.0) {
+    while start.elapsed() < Duration::from_secs(8) && (i < bad_inputs.len() || t_good < 3.0) {
         t_good += 0.02;
         session.put(keys.state("good"), state_json(t_good)).await.unwrap();
         if (t_good * 50.0).round() as u64 % 3 == 0 {
@@ -947,19 +964,27 @@ async fn reliability_station_and_dashboard_under_bad_input() {
                 .unwrap();
         }
         session.put(keys.state("bad"), state_json(t_good)).await.unwrap();
-        if let Some((is_pixels, bytes)) = bad_payloads.get(i) {
-            let key = if *is_pixels {
-                keys.pixels("bad")
-            } else {
-                keys.state("bad")
+        if let Some(g) = bad_inputs.get(i) {
+            let is_pixels = i % 2 == 0;
+            let bytes = match g {
+                Gen::Bytes(b) => b.clone(),
+                Gen::Mutated(ms) => {
+                    let mut v = if is_pixels { valid_pixels() } else { valid_state() };
+                    seq_bad += 1;
+                    v["t"] = json!(if is_pixels { t_good - 0.005 } else { t_good + 0.01 });
+                    if is_pixels {
+                        v["seq"] = json!(seq_bad);
+                    }
+                    mutate(&v, ms)
+                }
             };
-            let refused = if *is_pixels {
-                wire::decode_pixels(bytes).is_err()
+            let (key, refused) = if is_pixels {
+                (keys.pixels("bad"), wire::decode_pixels(&bytes).is_err())
             } else {
-                wire::decode_state(bytes).is_err()
+                (keys.state("bad"), wire::decode_state(&bytes).is_err())
             };
             refused_locally += u64::from(refused);
-            session.put(key, bytes.clone()).await.unwrap();
+            session.put(key, bytes).await.unwrap();
         }
         if i < 50 {
             let k = &bad_keys[i % bad_keys.len()];
@@ -1006,6 +1031,7 @@ async fn reliability_station_and_dashboard_under_bad_input() {
     let mut r = runner(1);
     let mut http = Tally::default();
     let mut unauthorised_ok = 0u64;
+    let mut unauthorised_refused = 0u64;
     for _ in 0..300 {
         let (id, action, token, body) = req.new_tree(&mut r).unwrap().current();
         let (method, uri) = if action == "history" {
@@ -1046,6 +1072,9 @@ async fn reliability_station_and_dashboard_under_bad_input() {
             }
         } else {
             http.refused += 1;
+            if method == "POST" && token != Some("reliability-token") {
+                unauthorised_refused += u64::from(status == axum::http::StatusCode::UNAUTHORIZED);
+            }
             let has_reason = json
                 .as_ref()
                 .and_then(|v| v["error"].as_str())
@@ -1090,8 +1119,8 @@ async fn reliability_station_and_dashboard_under_bad_input() {
         }
     };
     let station_tally = Tally {
-        tried: bad_payloads.len() as u64 + 50,
-        accepted: bad_payloads.len() as u64 - refused_locally,
+        tried: bad_inputs.len() as u64 + 50,
+        accepted: bad_inputs.len() as u64 - refused_locally,
         refused: refused_locally + 50,
         crashes: 0,
         bad: w.bad,
@@ -1102,7 +1131,11 @@ async fn reliability_station_and_dashboard_under_bad_input() {
     );
     station_tally.report("station over zenoh (generated pixels/state + 50 bad keys)");
     http.report("dashboard HTTP API in front of the station");
+    println!(
+        "dashboard: operator actions without the right token: {unauthorised_refused} refused with 401, {unauthorised_ok} obeyed"
+    );
     assert_eq!(unauthorised_ok, 0, "an operator action without the token was obeyed");
+    assert!(unauthorised_refused > 0, "no unauthorised action was tried");
     // Every payload the decoders refuse is counted against its vehicle; the
     // good one is untouched and kept being commanded.
     assert!(badv.rejected >= refused_locally, "{badv:?}");
