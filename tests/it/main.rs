@@ -10,6 +10,7 @@ mod estimator;
 mod faults;
 mod layering;
 mod onboard;
+mod reliability;
 mod security;
 mod sim;
 mod station_record;
