@@ -5,7 +5,7 @@
 //!   here so both benchmarks sit under one subcommand).
 //! - [`solver`]: `keepsight bench solver`, the MPC's per-solve time,
 //!   iterations and cost on problems sampled from the paper's closed loops,
-//!   against NLopt SLSQP (issue 6).
+//!   against NLopt SLSQP.
 //!
 //! This module owns the benchmark commands only. It drives the pure core
 //! (controller, simulator) through its public API and never changes what

@@ -3,7 +3,7 @@
 //! against one station in the same process, reporting the frame-to-command
 //! latency measured at the vehicles and the share of frames answered.
 //!
-//! With `--soak` it is also the load test of issue 7 (`docs/RELIABILITY.md`):
+//! With `--soak` it is also the load test (`docs/RELIABILITY.md`):
 //! it samples the process's resident memory (`VmRSS` of `/proc/self/status`)
 //! every `--sample-every` seconds, reports its start, peak and end and its
 //! growth after a memory warm-up, and accounts for every frame that was not

@@ -90,10 +90,21 @@ fn runtime() -> Result<tokio::runtime::Runtime> {
         .context("starting the tokio runtime")
 }
 
+/// The most Zenoh's session module may log: its debug output holds the
+/// client's configuration, password included.
+const SESSION_LOG_CAP: &str = "zenoh::api::session=info";
+
 /// Log to stderr with `RUST_LOG` (default `info`).
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=error"));
+    // Zenoh's session logs its whole configuration at debug level, and a
+    // client's configuration holds its password: never below info there,
+    // whatever RUST_LOG asks for.
+    let filter = match SESSION_LOG_CAP.parse() {
+        Ok(cap) => filter.add_directive(cap),
+        Err(_) => filter,
+    };
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

@@ -1,4 +1,4 @@
-//! The onboard bridge, `keepsight onboard --config FILE` (issue 9): on the
+//! The onboard bridge, `keepsight onboard --config FILE`: on the
 //! UAV's companion computer it connects a real autopilot (MAVLink 2: PX4 or
 //! ArduPilot Plane) and a target detector to the station, speaking
 //! `docs/PROTOCOL.md` on Zenoh exactly as the simulated vehicle does:

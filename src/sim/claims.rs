@@ -1,5 +1,5 @@
-//! The paper's claims as checks on closed-loop runs (issue 3, "What it must
-//! show"), shared by the integration tests and `examples/reproduce.rs`,
+//! The paper's claims as checks on closed-loop runs, shared by the
+//! integration tests and `examples/reproduce.rs`,
 //! which prints the tables of `docs/REPRODUCTION.md`.
 //!
 //! A [`Variant`] moves one or more parameters away from the defaults (R_d,

@@ -1,5 +1,5 @@
 //! The closed-loop simulator: truth models, scenarios, the runner that drives
-//! a controller with simulated frames, metrics and figures (issue 3).
+//! a controller with simulated frames, metrics and figures.
 //!
 //! - [`scenario`]: scenario files, parsed strictly and validated.
 //! - [`world`]: the truth (UAV, gimbal, target, camera, sensor errors) that

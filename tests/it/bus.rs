@@ -1,4 +1,4 @@
-//! The Zenoh edge on loopback (issue 4): the station against hand-written
+//! The Zenoh edge on loopback: the station against hand-written
 //! publishers, simulated vehicles in one process and as separate processes,
 //! and an independent Python client. Every session binds 127.0.0.1 on a
 //! free port with scouting off and a unique prefix; every wait is bounded.

@@ -1,4 +1,4 @@
-//! The dashboard (issue 5): router tests through `tower::ServiceExt::oneshot`,
+//! The dashboard: router tests through `tower::ServiceExt::oneshot`,
 //! the live SSE stream and graceful shutdown on a real socket, the
 //! recording's kill -9 property, and end-to-end tests in a real headless
 //! Chromium driven through WebDriver.
@@ -827,7 +827,7 @@ fn spawn_feeder(fleet: Arc<Fleet>, ranges: Arc<Mutex<HashMap<String, (f64, f64)>
     })
 }
 
-/// The checks of issue 5 on an open dashboard at `url`; saves a screenshot
+/// The dashboard checks on an open dashboard at `url`; saves a screenshot
 /// to `shot`.
 async fn check_dashboard(client: &fantoccini::Client, url: &str, ids: &[&str], switching: &str, shot: &Path) {
     client.goto(url).await.unwrap();

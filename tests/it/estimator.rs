@@ -1,6 +1,6 @@
 //! `proposed+est`: the extended prediction model (Eq. 8 plus the target's
 //! motion) against the truth geometry, the velocity estimator on synthetic
-//! and simulated flights (no GPS), and the closed-loop goals of issue 8 on
+//! and simulated flights (no GPS), and the closed-loop goals of `proposed+est` on
 //! `paper-4.2` and `paper-4.3` at the default seed.
 
 use crate::util::assert_close;

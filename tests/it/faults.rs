@@ -1,4 +1,4 @@
-//! Faults on loopback (issue 7): a vehicle process killed and restarted,
+//! Faults on loopback: a vehicle process killed and restarted,
 //! the station killed (SIGKILL) and restarted as a process, the router
 //! between them killed and restarted, the state stream stopping while frames
 //! go on, and detection dropping out in bursts. Each test prints its

@@ -1,4 +1,4 @@
-//! The onboard bridge (issue 9) against a MAVLink peer keepsight did not
+//! The onboard bridge against a MAVLink peer keepsight did not
 //! write: `tests/py/fake_autopilot.py` (pymavlink) simulates the autopilot,
 //! the gimbal and the detector; `keepsight onboard` runs as a real process;
 //! the station is `keepsight serve` (the end-to-end test) or a Zenoh session

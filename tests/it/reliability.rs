@@ -1,4 +1,4 @@
-//! Reliability (issue 7): bad input at every entry point, tallied, and a
+//! Reliability: bad input at every entry point, tallied, and a
 //! short smoke run of the soak (`keepsight bench fleet --soak`).
 //!
 //! Each bad-input test drives generated cases (proptest strategies, run by a
@@ -129,7 +129,7 @@ fn valid_status() -> Value {
            "yaw_rate":0.1,"pan_rate":0.2,"tilt_rate":-0.3,"solve_us":120.0,"solver":"converged","rejected":0})
 }
 
-/// A replacement value for a field: the bad numbers of issue 7 (NaN,
+/// A replacement value for a field: the bad numbers (NaN,
 /// infinities as text, out of range, negative), wrong types, and sane values.
 #[derive(Debug, Clone)]
 enum Repl {

@@ -1,4 +1,4 @@
-//! Zenoh access control (issue 7): the shipped `deploy/secure/` configs,
+//! Zenoh access control: the shipped `deploy/secure/` configs,
 //! with only the key prefix and the endpoint changed, on a `keepsight
 //! router` process. The station (user `station`) commands vehicle uav1 (user
 //! `uav1`) through the router, while every unauthorised attempt is made and
@@ -6,6 +6,7 @@
 //! forging uav1's commands, a second uav1 session forging its own commands,
 //! uav2 eavesdropping on uav1's commands and spoofing uav1's frames.
 
+use crate::bus::unique_prefix;
 use crate::faults::{RawVehicle, spawn_router, wait_until};
 use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
 use keepsight::bus::station::{Station, StationConfig};
@@ -559,4 +560,49 @@ async fn over_mutual_tls_only_clients_with_a_certificate_reach_the_router_and_on
     eprintln!("mTLS: {refused}/2 sessions refused (no client certificate, untrusted router); uav1 heard {n} commands");
     assert!(n >= 10, "uav1 got only {n} commands over mTLS");
     station.shutdown().await;
+}
+
+/// Zenoh's session logs its whole configuration at debug level, and the
+/// station's holds its password: `keepsight serve` under `RUST_LOG=debug`
+/// logs Zenoh at debug, but never that line.
+#[test]
+fn a_debug_log_never_shows_the_station_password() {
+    use std::io::Read;
+    let endpoint = free_loopback_endpoint().unwrap();
+    let files = SecureFiles::new(&unique_prefix("seclog"), &endpoint);
+    let zenoh_cfg = std::fs::read_to_string(files.path("station.json5")).unwrap();
+    let password = "change-me-station-7f3c";
+    assert!(
+        zenoh_cfg.contains(password),
+        "the shipped station config changed its password"
+    );
+    let station = files.path("station-log.toml");
+    std::fs::write(
+        &station,
+        format!(
+            "name = \"ground\"\nprefix = \"seclog\"\n[zenoh]\nconfig_file = {:?}\n",
+            files.path("station.json5")
+        ),
+    )
+    .unwrap();
+    // No router listens: the station keeps trying to connect, logging as it goes.
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_keepsight"))
+        .args(["serve", "--headless", "--no-record", "--config"])
+        .arg(&station)
+        .env("RUST_LOG", "debug")
+        .env_remove("ZENOH_CONFIG")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(3));
+    let _ = child.kill();
+    let _ = child.wait();
+    let mut log = String::new();
+    child.stderr.take().unwrap().read_to_string(&mut log).unwrap();
+    assert!(
+        log.lines().any(|l| l.contains("DEBUG") && l.contains("zenoh")),
+        "Zenoh did not log at debug level, so the test shows nothing:\n{log}"
+    );
+    assert!(!log.contains(password), "the station's password is in its log");
 }

@@ -1,4 +1,4 @@
-//! The closed-loop simulator (issue 3): shipped scenarios load, bad ones name
+//! The closed-loop simulator: shipped scenarios load, bad ones name
 //! the field, runs are deterministic, and the paper's claims.
 
 use crate::util::root;
