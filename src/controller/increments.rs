@@ -28,9 +28,7 @@ use optimization_engine::{FunctionCallResult, SolverError};
 
 use crate::controller::SolveOutcome;
 use crate::controller::costs::{self, CostParams, Problem, Workspace};
-use crate::controller::solver::{
-    ACCEPTED_VIOLATION, INITIAL_PENALTY, MULTIPLIER_BOUND, PENALTY_UPDATE_FACTOR, SolverSettings, cost_scale,
-};
+use crate::controller::solver::{MULTIPLIER_BOUND, SolverSettings, cost_scale, tuned_alm};
 
 /// Preallocated buffers of the increment formulation (one per solver).
 #[derive(Debug, Clone)]
@@ -167,15 +165,7 @@ pub(crate) fn solve(
         n,
         0,
     );
-    let mut optimizer = AlmOptimizer::new(cache, problem_alm)
-        .with_max_outer_iterations(settings.max_outer_iterations)
-        .with_max_inner_iterations(settings.max_iterations)
-        .with_max_duration(settings.deadline)
-        .with_epsilon_tolerance(settings.tolerance)
-        .with_delta_tolerance(ACCEPTED_VIOLATION * 0.1)
-        .with_initial_inner_tolerance(settings.tolerance.max(1e-2))
-        .with_initial_penalty(INITIAL_PENALTY)
-        .with_penalty_update_factor(PENALTY_UPDATE_FACTOR);
+    let mut optimizer = tuned_alm!(AlmOptimizer::new(cache, problem_alm), settings);
     let result = optimizer.solve(d);
     rates_from_increments(d, previous, candidate);
     match result {

@@ -87,6 +87,25 @@ pub const DEFAULT_FORMULATION: Formulation = Formulation::Increments;
 /// ALM outer iterations per solve.
 pub const MAX_OUTER_ITERATIONS: usize = 10;
 
+/// The ALM settings both formulations share, applied to an `AlmOptimizer`
+/// builder: the iteration caps and the deadline of a [`SolverSettings`], its
+/// tolerance, the accepted constraint violation and the penalty schedule.
+macro_rules! tuned_alm {
+    ($optimizer:expr, $settings:expr) => {{
+        let s = &$settings;
+        $optimizer
+            .with_max_outer_iterations(s.max_outer_iterations)
+            .with_max_inner_iterations(s.max_iterations)
+            .with_max_duration(s.deadline)
+            .with_epsilon_tolerance(s.tolerance)
+            .with_delta_tolerance($crate::controller::solver::ACCEPTED_VIOLATION * 0.1)
+            .with_initial_inner_tolerance(s.tolerance.max(1e-2))
+            .with_initial_penalty($crate::controller::solver::INITIAL_PENALTY)
+            .with_penalty_update_factor($crate::controller::solver::PENALTY_UPDATE_FACTOR)
+    }};
+}
+pub(crate) use tuned_alm;
+
 /// The solver's budget, from `[solver]` of the parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SolverSettings {
@@ -405,15 +424,7 @@ impl MpcSolver {
             n,
             0,
         );
-        let mut optimizer = AlmOptimizer::new(cache, problem_alm)
-            .with_max_outer_iterations(settings.max_outer_iterations)
-            .with_max_inner_iterations(settings.max_iterations)
-            .with_max_duration(settings.deadline)
-            .with_epsilon_tolerance(settings.tolerance)
-            .with_delta_tolerance(ACCEPTED_VIOLATION * 0.1)
-            .with_initial_inner_tolerance(settings.tolerance.max(1e-2))
-            .with_initial_penalty(INITIAL_PENALTY)
-            .with_penalty_update_factor(PENALTY_UPDATE_FACTOR);
+        let mut optimizer = tuned_alm!(AlmOptimizer::new(cache, problem_alm), settings);
         match optimizer.solve(candidate) {
             Ok(status) => {
                 let outcome = match status.exit_status() {
