@@ -23,7 +23,10 @@ use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, watch};
+use zenoh::Session;
 use zenoh::bytes::Encoding;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::{Publisher, Subscriber};
 
 /// A problem running a vehicle.
 #[derive(Debug, thiserror::Error)]
@@ -184,6 +187,75 @@ fn declare_err(what: &str, e: impl std::fmt::Display) -> VehicleError {
     }
 }
 
+/// A vehicle's side of the wire contract on one session: the `cmd`
+/// subscriber, the `pixels` and `state` publishers and the liveliness
+/// token, declared under the vehicle's own keys. The simulated vehicle and
+/// the onboard bridge both fly through it.
+pub struct VehicleLink {
+    /// Raw `cmd` payloads with their arrival instants, for the caller to
+    /// decode (the subscriber's callback only copies: never zenoh there).
+    pub cmds: mpsc::Receiver<(Vec<u8>, Instant)>,
+    /// `PREFIX/uav/<id>/pixels`, express: a frame starts the control loop.
+    pub pixels: Publisher<'static>,
+    /// `PREFIX/uav/<id>/state`.
+    pub state: Publisher<'static>,
+    /// The `cmd` subscriber feeding [`VehicleLink::cmds`].
+    pub cmd_sub: Subscriber<()>,
+    /// `PREFIX/uav/<id>/alive`.
+    pub token: LivelinessToken,
+}
+
+impl VehicleLink {
+    /// Declare everything for vehicle `id` on `session`.
+    ///
+    /// # Errors
+    /// The first declaration Zenoh refuses, naming its key.
+    pub async fn declare(session: &Session, keys: &Keys, id: &str) -> Result<Self, VehicleError> {
+        let (tx, cmds) = mpsc::channel::<(Vec<u8>, Instant)>(256);
+        let cmd_sub = session
+            .declare_subscriber(keys.cmd(id))
+            .callback(move |s| {
+                // Copy and hand over; never call zenoh here.
+                let _ = tx.try_send((s.payload().to_bytes().into_owned(), Instant::now()));
+            })
+            .await
+            .map_err(|e| declare_err(&keys.cmd(id), e))?;
+        let pixels = session
+            .declare_publisher(keys.pixels(id))
+            .encoding(Encoding::APPLICATION_JSON)
+            // A frame is the start of the control loop: no batching delay.
+            .express(true)
+            .await
+            .map_err(|e| declare_err(&keys.pixels(id), e))?;
+        let state = session
+            .declare_publisher(keys.state(id))
+            .encoding(Encoding::APPLICATION_JSON)
+            .await
+            .map_err(|e| declare_err(&keys.state(id), e))?;
+        let token = session
+            .liveliness()
+            .declare_token(keys.alive(id))
+            .await
+            .map_err(|e| declare_err(&keys.alive(id), e))?;
+        Ok(Self {
+            cmds,
+            pixels,
+            state,
+            cmd_sub,
+            token,
+        })
+    }
+
+    /// Undeclare the token first (the station sees the vehicle leave), then
+    /// the rest. Errors are ignored: the session may already be gone.
+    pub async fn undeclare(self) {
+        let _ = self.token.undeclare().await;
+        let _ = self.cmd_sub.undeclare().await;
+        let _ = self.pixels.undeclare().await;
+        let _ = self.state.undeclare().await;
+    }
+}
+
 /// Fly one simulated vehicle until its duration ends or `stop` turns true.
 ///
 /// # Errors
@@ -197,32 +269,13 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
     let id = config.id.clone();
     let session = config.zenoh.open().await?;
 
-    let (tx, mut cmd_rx) = mpsc::channel::<(Vec<u8>, Instant)>(256);
-    let cmd_sub = session
-        .declare_subscriber(keys.cmd(&id))
-        .callback(move |s| {
-            // Copy and hand over; never call zenoh here.
-            let _ = tx.try_send((s.payload().to_bytes().into_owned(), Instant::now()));
-        })
-        .await
-        .map_err(|e| declare_err(&keys.cmd(&id), e))?;
-    let pix_pub = session
-        .declare_publisher(keys.pixels(&id))
-        .encoding(Encoding::APPLICATION_JSON)
-        // A frame is the start of the control loop: no batching delay.
-        .express(true)
-        .await
-        .map_err(|e| declare_err(&keys.pixels(&id), e))?;
-    let state_pub = session
-        .declare_publisher(keys.state(&id))
-        .encoding(Encoding::APPLICATION_JSON)
-        .await
-        .map_err(|e| declare_err(&keys.state(&id), e))?;
-    let token = session
-        .liveliness()
-        .declare_token(keys.alive(&id))
-        .await
-        .map_err(|e| declare_err(&keys.alive(&id), e))?;
+    let VehicleLink {
+        mut cmds,
+        pixels: pix_pub,
+        state: state_pub,
+        cmd_sub,
+        token,
+    } = VehicleLink::declare(&session, &keys, &id).await?;
 
     if config.wait_for_station_s > 0.0 {
         wait_for_station(&session, &keys, config.wait_for_station_s, &id).await;
@@ -276,7 +329,7 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
 
     loop {
         // 1. Commands that arrived since the last pass.
-        while let Ok((bytes, arrived)) = cmd_rx.try_recv() {
+        while let Ok((bytes, arrived)) = cmds.try_recv() {
             let cmd = match wire::decode_cmd(&bytes) {
                 Ok(c) => c,
                 Err(e) => {
@@ -409,7 +462,7 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
     let finished = world.time() >= end - 1e-9;
     let drain_until = Instant::now() + Duration::from_millis(300);
     while finished && !sent.is_empty() && Instant::now() < drain_until {
-        while let Ok((bytes, arrived)) = cmd_rx.try_recv() {
+        while let Ok((bytes, arrived)) = cmds.try_recv() {
             let Ok(cmd) = wire::decode_cmd(&bytes) else { continue };
             if let Some(pos) = sent.iter().position(|(s, _, _)| *s == cmd.seq) {
                 if let Some((_, at, keep)) = sent.get(pos) {
@@ -432,10 +485,15 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
     } else {
         outside as f64 / r.frames as f64
     };
-    let _ = token.undeclare().await;
-    let _ = cmd_sub.undeclare().await;
-    let _ = pix_pub.undeclare().await;
-    let _ = state_pub.undeclare().await;
+    VehicleLink {
+        cmds,
+        pixels: pix_pub,
+        state: state_pub,
+        cmd_sub,
+        token,
+    }
+    .undeclare()
+    .await;
     let _ = session.close().await;
     Ok(r)
 }

@@ -24,6 +24,7 @@ pub mod safety;
 pub mod setpoints;
 
 use crate::bus::keys::Keys;
+use crate::bus::vehicle::VehicleLink;
 use crate::bus::wire::{self, Pixels, State};
 use config::{DetectorClock, OnboardConfig};
 use link::{Link, Received, Target, Telemetry};
@@ -31,8 +32,7 @@ use serde::{Deserialize, Serialize};
 use setpoints::{AttitudeSetpoint, Clips, GimbalRates, Shaper};
 use std::path::PathBuf;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
-use tokio::sync::{mpsc, watch};
-use zenoh::bytes::Encoding;
+use tokio::sync::watch;
 
 /// A problem starting the bridge (once running, link trouble never ends it).
 #[derive(Debug, thiserror::Error)]
@@ -47,13 +47,8 @@ pub enum OnboardError {
     #[error(transparent)]
     Session(#[from] crate::bus::session::SessionError),
     /// A Zenoh declaration failed.
-    #[error("zenoh: cannot declare {what}: {message}")]
-    Declare {
-        /// What was being declared.
-        what: String,
-        /// Zenoh's message.
-        message: String,
-    },
+    #[error(transparent)]
+    Declare(#[from] crate::bus::vehicle::VehicleError),
     /// The detector's UDP address cannot be bound.
     #[error("cannot bind the detector input `{address}`: {message}")]
     Detector {
@@ -261,13 +256,6 @@ impl Vehicle {
     }
 }
 
-fn declare_err(what: &str, e: impl std::fmt::Display) -> OnboardError {
-    OnboardError::Declare {
-        what: what.to_owned(),
-        message: e.to_string(),
-    }
-}
-
 fn unix_now() -> f64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
@@ -312,30 +300,8 @@ pub async fn run(
     let (link, mut telemetry) = Link::open(&config.mavlink, config.system_id, config.component_id, signing)?;
 
     let session = config.zenoh.open().await?;
-    let (cmd_tx, mut cmd_rx) = mpsc::channel::<(Vec<u8>, Instant)>(256);
-    let cmd_sub = session
-        .declare_subscriber(keys.cmd(&id))
-        .callback(move |s| {
-            let _ = cmd_tx.try_send((s.payload().to_bytes().into_owned(), Instant::now()));
-        })
-        .await
-        .map_err(|e| declare_err(&keys.cmd(&id), e))?;
-    let pix_pub = session
-        .declare_publisher(keys.pixels(&id))
-        .encoding(Encoding::APPLICATION_JSON)
-        .express(true)
-        .await
-        .map_err(|e| declare_err(&keys.pixels(&id), e))?;
-    let state_pub = session
-        .declare_publisher(keys.state(&id))
-        .encoding(Encoding::APPLICATION_JSON)
-        .await
-        .map_err(|e| declare_err(&keys.state(&id), e))?;
-    let token = session
-        .liveliness()
-        .declare_token(keys.alive(&id))
-        .await
-        .map_err(|e| declare_err(&keys.alive(&id), e))?;
+    let mut to_station = VehicleLink::declare(&session, &keys, &id).await?;
+    let (pix_pub, state_pub) = (&to_station.pixels, &to_station.state);
     tracing::info!(%id, mavlink = %config.mavlink, detector = %config.detector.bind, "onboard bridge running");
 
     let start = Instant::now();
@@ -467,7 +433,7 @@ pub async fn run(
                     }
                 }
             }
-            got = cmd_rx.recv() => {
+            got = to_station.cmds.recv() => {
                 let Some((bytes, at)) = got else { break };
                 let cmd = match wire::decode_cmd(&bytes) {
                     Ok(c) => c,
@@ -553,10 +519,7 @@ pub async fn run(
         }
     }
     r.clips = shaper.clips();
-    let _ = token.undeclare().await;
-    let _ = cmd_sub.undeclare().await;
-    let _ = pix_pub.undeclare().await;
-    let _ = state_pub.undeclare().await;
+    to_station.undeclare().await;
     let _ = session.close().await;
     Ok(r)
 }
