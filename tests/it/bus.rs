@@ -3,10 +3,11 @@
 //! and an independent Python client. Every session binds 127.0.0.1 on a
 //! free port with scouting off and a unique prefix; every wait is bounded.
 
+use crate::faults::{pixels_msg, state_msg};
 use keepsight::bus::keys::Keys;
 use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
 use keepsight::bus::station::{Station, StationConfig, StationHandle};
-use keepsight::bus::wire::{self, Cmd, Pixels, State};
+use keepsight::bus::wire::{self, Cmd, State};
 use keepsight::telemetry::{Fleet, LinkState, OperatorAction, OperatorRequest};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -42,40 +43,6 @@ pub async fn start_station(prefix: &str, tweak: impl Fn(&mut StationConfig)) -> 
         }
     }
     panic!("cannot start a station: {last_err:?}");
-}
-
-fn state_msg(t: f64) -> State {
-    // Wings level, gimbal in the ideal state (pan -pi/2, tilt -alpha).
-    State {
-        schema: 1,
-        t,
-        roll: 0.0,
-        pitch: 0.0,
-        yaw: 1.0,
-        pan: -std::f64::consts::FRAC_PI_2,
-        tilt: -(50.0f64 / 70.0).atan(),
-        airspeed: 16.0,
-        altitude: 50.0,
-        x: Some(0.0),
-        y: Some(0.0),
-        target_x: None,
-        target_y: None,
-        failsafe: None,
-    }
-}
-
-fn pixels_msg(t: f64, seq: u64, detected: bool) -> Pixels {
-    Pixels {
-        schema: 1,
-        t,
-        seq,
-        detected,
-        u: detected.then_some(40.0),
-        v: detected.then_some(-20.0),
-        f: 700.0,
-        width: 1280,
-        height: 720,
-    }
 }
 
 /// A hand-written vehicle: a session, publishers for state and pixels, a
