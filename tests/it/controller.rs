@@ -32,7 +32,7 @@ fn ideal_obs(p: &Params, s2: Pixel, t: f64) -> Observation {
 /// The pixel of a ground target at `target` (ENU, z = 0) seen from a UAV at
 /// `pos` (ENU, altitude `h`), heading `yaw`, level, with the gimbal in the
 /// ideal state.
-fn truth_pixel(pos: [f64; 2], yaw: f64, h: f64, target: [f64; 2], f: f64, alpha: f64) -> Option<Pixel> {
+pub fn truth_pixel(pos: [f64; 2], yaw: f64, h: f64, target: [f64; 2], f: f64, alpha: f64) -> Option<Pixel> {
     let r = geometry::world_from_camera(
         Attitude {
             roll: 0.0,
@@ -46,7 +46,7 @@ fn truth_pixel(pos: [f64; 2], yaw: f64, h: f64, target: [f64; 2], f: f64, alpha:
 }
 
 /// Exact unicycle kinematics over `dt` at constant yaw rate `w` and speed `v`.
-fn unicycle(pos: [f64; 2], yaw: f64, v: f64, w: f64, dt: f64) -> ([f64; 2], f64) {
+pub fn unicycle(pos: [f64; 2], yaw: f64, v: f64, w: f64, dt: f64) -> ([f64; 2], f64) {
     if w.abs() < 1e-12 {
         return ([pos[0] + v * dt * yaw.cos(), pos[1] + v * dt * yaw.sin()], yaw);
     }

@@ -3,6 +3,7 @@
 //! and simulated flights (no GPS), and the closed-loop goals of `proposed+est` on
 //! `paper-4.2` and `paper-4.3` at the default seed.
 
+use crate::controller::{truth_pixel, unicycle};
 use crate::util::assert_close;
 use keepsight::config::Params;
 use keepsight::controller::costs::predict_moving;
@@ -11,37 +12,6 @@ use keepsight::controller::{self, Command, Method, Observation, enforce_yaw_limi
 use keepsight::geometry::{self, Attitude, Pixel};
 use keepsight::model::{ModelParams, TargetMotion};
 use keepsight::sim::{Scenario, World, metrics::summarize, run};
-use nalgebra::Vector3;
-
-/// The truth ideal-state pixel of a ground target at `target` (ENU, z = 0)
-/// from a level UAV at `pos` (ENU, altitude `h`) heading `yaw`.
-fn truth_pixel(pos: [f64; 2], yaw: f64, h: f64, target: [f64; 2], f: f64, alpha: f64) -> Option<Pixel> {
-    let r = geometry::world_from_camera(
-        Attitude {
-            roll: 0.0,
-            pitch: 0.0,
-            yaw,
-        },
-        geometry::ideal_gimbal(alpha),
-    );
-    let d = Vector3::new(target[0] - pos[0], target[1] - pos[1], -h);
-    geometry::project(r.transpose() * d, f)
-}
-
-/// Exact unicycle kinematics over `dt` at yaw rate `w` and speed `v`.
-fn unicycle(pos: [f64; 2], yaw: f64, v: f64, w: f64, dt: f64) -> ([f64; 2], f64) {
-    if w.abs() < 1e-12 {
-        return ([pos[0] + v * dt * yaw.cos(), pos[1] + v * dt * yaw.sin()], yaw);
-    }
-    let y1 = yaw + w * dt;
-    (
-        [
-            pos[0] + v / w * (y1.sin() - yaw.sin()),
-            pos[1] - v / w * (y1.cos() - yaw.cos()),
-        ],
-        y1,
-    )
-}
 
 /// The extended rate equals the central difference of the truth pixel
 /// while the UAV flies and turns and the target drives, at several points
