@@ -7,8 +7,11 @@
 //! The UAV's own yaw rate is fed forward into pan, since turning the airframe
 //! turns the camera with it.
 
+use nalgebra::Vector3;
+
 use crate::config::GimbalParams;
-use crate::geometry::{GimbalAngles, Pixel};
+use crate::controller::pbvs::wrap;
+use crate::geometry::{self, Attitude, GimbalAngles, Pixel};
 
 /// Pan and tilt rates, rad/s, for a target seen at `pixel` (from the image
 /// centre, pixels), focal length `f` pixels, current gimbal angles, the yaw
@@ -39,6 +42,35 @@ pub fn hold(gimbal: GimbalAngles, dt: f64, p: &GimbalParams) -> (f64, f64) {
 pub fn coast(gimbal: GimbalAngles, yaw_rate: f64, dt: f64, p: &GimbalParams) -> (f64, f64) {
     let pan = finite_or_zero((-yaw_rate).clamp(-p.pan_rate_max, p.pan_rate_max));
     (pan, clamp_tilt_rate(0.0, gimbal.tilt, dt, p))
+}
+
+/// The pan and tilt (radians) that put the optical axis along `los`, a
+/// line of sight in world ENU (e.g. to a predicted target position), for a
+/// UAV at attitude `att`; the tilt is not clamped to its range.
+pub fn angles_towards(los: [f64; 3], att: Attitude) -> GimbalAngles {
+    let b = geometry::world_from_body(att).transpose() * Vector3::new(los[0], los[1], los[2]);
+    GimbalAngles {
+        pan: b.y.atan2(b.x),
+        tilt: b.z.atan2(b.x.hypot(b.y)),
+    }
+}
+
+/// Without a detection, steer the gimbal towards a predicted line of sight
+/// `los` (world ENU, e.g. the estimator's relative position and `-H`): the
+/// angle errors times `gain`, the commanded yaw rate (rad/s) fed forward
+/// into pan, rate-limited and inside the tilt range, as [`pan_tilt_rates`].
+pub fn point(
+    los: [f64; 3],
+    att: Attitude,
+    gimbal: GimbalAngles,
+    yaw_rate: f64,
+    dt: f64,
+    p: &GimbalParams,
+) -> (f64, f64) {
+    let want = angles_towards(los, att);
+    let pan = (p.gain * wrap(want.pan - gimbal.pan) - yaw_rate).clamp(-p.pan_rate_max, p.pan_rate_max);
+    let tilt = clamp_tilt_rate(p.gain * (want.tilt - gimbal.tilt), gimbal.tilt, dt, p);
+    (finite_or_zero(pan), finite_or_zero(tilt))
 }
 
 /// Clamp a tilt rate to the rate limit and so that `tilt + dt * rate` stays
@@ -83,5 +115,53 @@ mod tests {
         };
         let (_, tilt) = pan_tilt_rates(Pixel::new(0.0, 300.0), 700.0, low, 0.0, 0.0625, &p);
         assert!(tilt >= 0.0);
+    }
+
+    #[test]
+    fn angles_towards_put_the_optical_axis_on_the_line_of_sight() {
+        let atts = [
+            Attitude {
+                roll: 0.0,
+                pitch: 0.0,
+                yaw: 0.0,
+            },
+            Attitude {
+                roll: -0.4,
+                pitch: 0.05,
+                yaw: 2.0,
+            },
+            Attitude {
+                roll: 0.3,
+                pitch: -0.1,
+                yaw: -1.2,
+            },
+        ];
+        for att in atts {
+            for los in [[40.0, -30.0, -50.0], [-60.0, 10.0, -50.0], [5.0, 80.0, -50.0]] {
+                let g = angles_towards(los, att);
+                let axis = geometry::world_from_camera(att, g) * Vector3::new(0.0, 0.0, 1.0);
+                let want = Vector3::new(los[0], los[1], los[2]).normalize();
+                assert!((axis - want).norm() < 1e-9, "{att:?} {los:?}: {axis:?} vs {want:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn pointing_turns_towards_the_line_of_sight_within_limits() {
+        let p = GimbalParams::default();
+        let att = Attitude {
+            roll: 0.0,
+            pitch: 0.0,
+            yaw: 0.0,
+        };
+        // Looking at the right wing; the target is ahead and below.
+        let g = GimbalAngles { pan: -1.2, tilt: -0.2 };
+        let (pan, tilt) = point([60.0, 0.0, -50.0], att, g, 0.0, 0.0625, &p);
+        assert!(pan > 0.0 && tilt < 0.0, "{pan} {tilt}");
+        assert!(pan <= p.pan_rate_max && tilt >= -p.tilt_rate_max);
+        // On target, only the turn is fed forward.
+        let on = angles_towards([60.0, 0.0, -50.0], att);
+        let (pan, tilt) = point([60.0, 0.0, -50.0], att, on, 0.3, 0.0625, &p);
+        assert!((pan + 0.3).abs() < 1e-9 && tilt.abs() < 1e-9, "{pan} {tilt}");
     }
 }

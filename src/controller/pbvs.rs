@@ -80,7 +80,8 @@ pub fn field_direction(rel: [f64; 2], radius: f64, gain: f64) -> [f64; 2] {
     if n < 1e-12 { [1.0, 0.0] } else { [vx / n, vy / n] }
 }
 
-fn wrap(a: f64) -> f64 {
+/// `a` wrapped into `[-pi, pi)` radians; 0 for a non-finite angle.
+pub(crate) fn wrap(a: f64) -> f64 {
     let two_pi = std::f64::consts::TAU;
     let x = (a + std::f64::consts::PI).rem_euclid(two_pi) - std::f64::consts::PI;
     if x.is_finite() { x } else { 0.0 }
