@@ -2,7 +2,7 @@
 //! the default parameters, every method's metrics per experiment, the two
 //! readings of the switching rule (Eq. 40), the sensitivity of each claim to
 //! R_d, N_p, a_max and the target's speed, the claims over seeds, and
-//! `proposed+est` against the paper's method (issue 8's goals).
+//! `proposed+est` against the paper's method.
 //!
 //! `cargo run --features nlopt --example reproduce [-- PART...]`, where PART
 //! is `claims`, `metrics`, `readings`, `sensitivity`, `seeds` or `est`
@@ -192,6 +192,7 @@ fn est() {
         "paper-4.2",
         "paper-4.3",
         "fast-11",
+        "fast-mixed",
         "paper-5.4-circle",
         "paper-5.4-sharp-turn",
         "static",

@@ -215,6 +215,37 @@ pub struct EstimatorParams {
     pub trust_std_mps: f64,
 }
 
+/// The escort law of `proposed+est` (`controller::escort`): a weaving
+/// standoff behind a target too fast to orbit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EscortParams {
+    /// Whether `proposed+est` may escort at all (off: it always orbits).
+    pub enabled: bool,
+    /// The escort starts when the estimated target speed reaches this share
+    /// of the airspeed.
+    pub enter_speed_ratio: f64,
+    /// ... and stops when it falls below this share (below the start).
+    pub exit_speed_ratio: f64,
+    /// The escort starts only once both 1-sigmas of the estimated velocity
+    /// are below this, m/s.
+    pub enter_std_mps: f64,
+    /// The station: this far from the target, metres ...
+    pub standoff_m: f64,
+    /// ... in this direction from the target's course, degrees,
+    /// counter-clockwise: 180 behind it, 90 on its left (the target on the
+    /// UAV's right wing, as in the ideal state).
+    pub station_bearing_deg: f64,
+    /// Ground-speed correction per metre off station, 1/s.
+    pub speed_gain: f64,
+    /// The largest ground-speed correction, m/s.
+    pub correction_max_mps: f64,
+    /// The weave turns back past this offset across the track, metres.
+    pub weave_half_width_m: f64,
+    /// Yaw rate per radian of heading error, 1/s.
+    pub heading_gain: f64,
+}
+
 /// Every controller parameter.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
@@ -237,6 +268,8 @@ pub struct Params {
     pub pbvs: PbvsParams,
     /// The target-velocity estimator of `proposed+est`.
     pub estimator: EstimatorParams,
+    /// The escort law of `proposed+est`.
+    pub escort: EscortParams,
 }
 
 impl Default for CameraParams {
@@ -332,6 +365,23 @@ impl Default for EstimatorParams {
             initial_speed_std_mps: 8.0,
             max_gap_s: 5.0,
             trust_std_mps: 3.0,
+        }
+    }
+}
+
+impl Default for EscortParams {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            enter_speed_ratio: 0.65,
+            exit_speed_ratio: 0.6,
+            enter_std_mps: 1.0,
+            standoff_m: 60.0,
+            station_bearing_deg: 160.0,
+            speed_gain: 0.15,
+            correction_max_mps: 6.0,
+            weave_half_width_m: 10.0,
+            heading_gain: 1.0,
         }
     }
 }
@@ -516,6 +566,36 @@ impl Params {
         positive("estimator.initial_speed_std_mps", e.initial_speed_std_mps)?;
         positive("estimator.max_gap_s", e.max_gap_s)?;
         positive("estimator.trust_std_mps", e.trust_std_mps)?;
+        let s = &self.escort;
+        positive("escort.enter_speed_ratio", s.enter_speed_ratio)?;
+        positive("escort.exit_speed_ratio", s.exit_speed_ratio)?;
+        if s.exit_speed_ratio >= s.enter_speed_ratio || s.enter_speed_ratio >= 1.0 {
+            return Err(invalid(
+                "escort.exit_speed_ratio",
+                format!(
+                    "must be below escort.enter_speed_ratio ({}), which must be below 1",
+                    s.enter_speed_ratio
+                ),
+            ));
+        }
+        positive("escort.enter_std_mps", s.enter_std_mps)?;
+        positive("escort.standoff_m", s.standoff_m)?;
+        if s.standoff_m >= p.range_limit_m {
+            return Err(invalid(
+                "escort.standoff_m",
+                format!("must be below perception.range_limit_m ({})", p.range_limit_m),
+            ));
+        }
+        if !s.station_bearing_deg.is_finite() || s.station_bearing_deg.abs() > 360.0 {
+            return Err(invalid(
+                "escort.station_bearing_deg",
+                format!("must be a finite angle within +-360 deg, got {}", s.station_bearing_deg),
+            ));
+        }
+        positive("escort.speed_gain", s.speed_gain)?;
+        positive("escort.correction_max_mps", s.correction_max_mps)?;
+        non_negative("escort.weave_half_width_m", s.weave_half_width_m)?;
+        positive("escort.heading_gain", s.heading_gain)?;
         Ok(())
     }
 }

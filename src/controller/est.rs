@@ -12,14 +12,31 @@
 //! switching counter, the warm start, the coasting through dropouts and the
 //! pan-tilt law, is the proposed method's own code ([`Mpc`]).
 //!
-//! This module owns only the coupling of the estimator to the MPC; it never
-//! changes the paper's costs.
+//! A target too fast to orbit (estimated speed at least
+//! `escort.enter_speed_ratio` of the airspeed) hands the yaw rate to the
+//! [`Escort`] law, a weaving standoff behind the target on the same
+//! estimate, until the speed falls below `escort.exit_speed_ratio`; the
+//! pan-tilt law (Eq. 9) and the limits of Eqs. 12-13 stay the same, and the
+//! MPC is primed with the escort's last command so that it takes over
+//! smoothly.
+//!
+//! This module owns only the coupling of the estimator to the MPC and the
+//! escort; it never changes the paper's costs.
 
 use crate::config::Params;
+use crate::controller::escort::Escort;
 use crate::controller::estimator::{TargetEstimate, VelocityEstimator};
 use crate::controller::mpc::{Mpc, Variant};
-use crate::controller::{Controller, Observation, ObservationError, Step};
+use crate::controller::{
+    Command, Controller, Mode, Observation, ObservationError, Step, enforce_yaw_limits, gimbal, perceive,
+};
 use crate::model::TargetMotion;
+
+/// A dropout longer than this (seconds: 4 frames at 16 Hz) points the
+/// gimbal at the estimate; a shorter one holds it, as the paper's method
+/// does, since the estimate's own bias would move a camera that still has
+/// the target in view.
+const POINT_AFTER_S: f64 = 0.2;
 
 /// The `proposed+est` controller of one vehicle.
 #[derive(Debug)]
@@ -28,6 +45,9 @@ pub struct ProposedEst {
     mpc: Mpc,
     estimator: VelocityEstimator,
     last: Option<TargetEstimate>,
+    escort: Escort,
+    /// `u_psi(k-1)`, the last command returned, rad/s.
+    previous: f64,
 }
 
 impl ProposedEst {
@@ -38,6 +58,8 @@ impl ProposedEst {
             mpc: Mpc::new(params, Variant::Switching),
             estimator: VelocityEstimator::new(&params.estimator, params.camera.focal_px),
             last: None,
+            escort: Escort::new(),
+            previous: 0.0,
         }
     }
 
@@ -57,6 +79,49 @@ impl ProposedEst {
     }
 }
 
+impl ProposedEst {
+    /// Gimbal rates towards the estimated target (`estimate.relative` on
+    /// the ground, `obs.altitude` below), for a frame without a detection.
+    fn point_at(obs: &Observation, estimate: &TargetEstimate, yaw_rate: f64, p: &Params) -> (f64, f64) {
+        let los = [estimate.relative[0], estimate.relative[1], -obs.altitude];
+        gimbal::point(los, obs.attitude, obs.gimbal, yaw_rate, p.mpc.dt_s, &p.gimbal)
+    }
+
+    /// One frame under the escort law: its yaw rate within Eqs. 12-13, the
+    /// pan-tilt law of Eq. 9 on a detection (the gimbal points at the
+    /// estimate without one), and the MPC primed with the command.
+    fn escort_step(&mut self, obs: &Observation, estimate: &TargetEstimate) -> Step {
+        let started = std::time::Instant::now();
+        let p = &self.params;
+        let wanted = self
+            .escort
+            .yaw_rate(estimate, obs.attitude.yaw, obs.airspeed, &p.escort);
+        let yaw_rate = enforce_yaw_limits(wanted, self.previous, p.uav.yaw_rate_max, p.uav.yaw_rate_step_max);
+        let (pan_rate, tilt_rate) = match obs.pixel {
+            Some(pixel) => {
+                gimbal::pan_tilt_rates(pixel, p.camera.focal_px, obs.gimbal, yaw_rate, p.mpc.dt_s, &p.gimbal)
+            }
+            None => Self::point_at(obs, estimate, yaw_rate, p),
+        };
+        let seen = obs.pixel.and_then(|_| perceive(obs, p));
+        // The MPC takes over from this command, with a fresh switching
+        // counter, when the escort stops.
+        self.mpc.reset();
+        self.mpc.prime(yaw_rate);
+        self.previous = yaw_rate;
+        Step::closed_form(
+            Command {
+                yaw_rate,
+                pan_rate,
+                tilt_rate,
+            },
+            Mode::Escort,
+            seen,
+            started,
+        )
+    }
+}
+
 impl Controller for ProposedEst {
     fn name(&self) -> &'static str {
         "proposed+est"
@@ -66,15 +131,31 @@ impl Controller for ProposedEst {
         // Refused observations change nothing, the estimator included.
         obs.validate(self.params.camera.width_px, self.params.camera.height_px)?;
         self.last = self.estimator.observe(obs);
+        let escorting = self.escort.update(self.last.as_ref(), obs.airspeed, &self.params);
+        if let (true, Some(estimate)) = (escorting, self.last) {
+            return Ok(self.escort_step(obs, &estimate));
+        }
         let motion = Self::motion_for(&self.params, self.last.as_ref());
         self.mpc.set_target_motion(motion);
-        self.mpc.step(obs)
+        let mut step = self.mpc.step(obs)?;
+        // Without a detection the MPC coasts or orbits with the gimbal held;
+        // past a few frames the estimate still knows where the target should
+        // be, so the camera looks there.
+        if let (None, Some(estimate)) = (obs.pixel, self.last.filter(|e| e.since_fix_s > POINT_AFTER_S)) {
+            let (pan_rate, tilt_rate) = Self::point_at(obs, &estimate, step.command.yaw_rate, &self.params);
+            step.command.pan_rate = pan_rate;
+            step.command.tilt_rate = tilt_rate;
+        }
+        self.previous = step.command.yaw_rate;
+        Ok(step)
     }
 
     fn reset(&mut self) {
         self.mpc.reset();
         self.estimator.reset();
         self.last = None;
+        self.escort.reset();
+        self.previous = 0.0;
     }
 
     fn set_params(&mut self, params: &Params) {
@@ -85,6 +166,12 @@ impl Controller for ProposedEst {
 
     fn prime(&mut self, previous_yaw_rate: f64) {
         self.mpc.prime(previous_yaw_rate);
+        let u_max = self.params.uav.yaw_rate_max;
+        self.previous = if previous_yaw_rate.is_finite() {
+            previous_yaw_rate.clamp(-u_max, u_max)
+        } else {
+            0.0
+        };
     }
 
     fn target_estimate(&self) -> Option<TargetEstimate> {

@@ -8,6 +8,7 @@
 //! core: no tokio, no zenoh, no axum, no I/O.
 
 pub mod costs;
+pub mod escort;
 pub mod est;
 pub mod estimator;
 pub mod gimbal;
@@ -148,6 +149,9 @@ pub enum Mode {
     P1Soft,
     /// The PBVS baseline.
     Pbvs,
+    /// `proposed+est`'s escort law: a weaving standoff behind a target too
+    /// fast to orbit (`escort`).
+    Escort,
     /// No detection: a safe clockwise orbit at the equilibrium rate.
     Lost,
     /// The solver failed or ran out of time: the shifted warm start, clipped.
@@ -164,6 +168,7 @@ impl Mode {
             Mode::Lsm => "lsm",
             Mode::P1Soft => "p1soft",
             Mode::Pbvs => "pbvs",
+            Mode::Escort => "escort",
             Mode::Lost => "lost",
             Mode::Fallback => "fallback",
         }

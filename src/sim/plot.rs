@@ -111,13 +111,14 @@ fn segments(points: &[Option<(f64, f64)>]) -> Vec<Vec<(f64, f64)>> {
     out
 }
 
-const MODES: [Mode; 8] = [
+const MODES: [Mode; 9] = [
     Mode::J1,
     Mode::J2,
     Mode::Jg,
     Mode::Lsm,
     Mode::P1Soft,
     Mode::Pbvs,
+    Mode::Escort,
     Mode::Lost,
     Mode::Fallback,
 ];

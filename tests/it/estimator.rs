@@ -240,17 +240,21 @@ fn proposed_est_refuses_bad_input_and_parses_by_name() {
     assert_eq!(c.target_estimate(), Some(before));
 }
 
-/// The hardest right turn Eqs. 12-13 allow, from `paper-4.2`'s initial
-/// condition: the smallest peak range any controller can reach in the
-/// first seconds, metres.
-fn hardest_turn_peak(name: &str) -> f64 {
+/// The hardest right turn Eqs. 12-13 allow, from scenario `name`'s initial
+/// condition (the paper's: the UAV 85 m west of the target, heading north):
+/// its peak range in the first seconds and how long its first excursion
+/// beyond R_M lasts (0 if none), metres and seconds. No controller flying
+/// these limits can peak lower.
+fn hardest_turn(name: &str) -> (f64, f64) {
     let s = Scenario::load(name).unwrap();
     let p = s.params();
+    let r_m = p.perception.range_limit_m;
     let mut w = World::new(&s, 1);
     let mut u = 0.0;
     let mut peak = 0.0_f64;
-    for _ in 0..200 {
-        if w.time() > 4.0 {
+    let (mut out_since, mut outside) = (None, 0.0);
+    for _ in 0..400 {
+        if w.time() > 8.0 {
             break;
         }
         let due = w.next_delivery_t();
@@ -261,10 +265,20 @@ fn hardest_turn_peak(name: &str) -> f64 {
                 yaw_rate: u,
                 ..Command::default()
             });
-            peak = peak.max(f.truth.range_m);
+            if f.truth.t <= 4.0 {
+                peak = peak.max(f.truth.range_m);
+            }
+            match (out_since, f.truth.range_m > r_m) {
+                (None, true) if outside == 0.0 => out_since = Some(f.truth.t),
+                (Some(t0), false) => {
+                    outside = f.truth.t - t0;
+                    out_since = None;
+                }
+                _ => {}
+            }
         }
     }
-    peak
+    (peak, outside)
 }
 
 /// `paper-4.2` at the default seed. No controller can avoid the first
@@ -275,7 +289,7 @@ fn hardest_turn_peak(name: &str) -> f64 {
 /// within 1 m/s RMS.
 #[test]
 fn paper_4_2_only_the_unavoidable_turn_in_excursion() {
-    let bound = hardest_turn_peak("paper-4.2");
+    let (bound, _) = hardest_turn("paper-4.2");
     let s = Scenario::load("paper-4.2").unwrap();
     assert!(bound > s.params().perception.range_limit_m, "the bound {bound}");
     let est = run(&s, Method::ProposedEst, 1);
@@ -303,6 +317,76 @@ fn paper_4_2_only_the_unavoidable_turn_in_excursion() {
         paper.excursions,
         sum.excursions
     );
+}
+
+/// `fast-11` (11 m/s, beyond anything the paper tried) at the default seed:
+/// after the turn-in, which no controller avoids (the hardest right turn
+/// peaks past R_M too), `proposed+est` escorts the target and never leaves
+/// the range again; the turn-in excursion lasts at most 0.5 s longer than
+/// the hardest turn's. The paper's method leaves the range on every lap.
+#[test]
+fn fast_11_only_the_unavoidable_turn_in_excursion() {
+    let (bound, bound_s) = hardest_turn("fast-11");
+    let s = Scenario::load("fast-11").unwrap();
+    let r_m = s.params().perception.range_limit_m;
+    assert!(bound > r_m, "the bound {bound}");
+    let est = run(&s, Method::ProposedEst, 1);
+    let sum = summarize(&est);
+    assert_eq!(sum.excursions, 1, "{:?}", sum.excursion_list);
+    let first = &sum.excursion_list[0];
+    println!("fast-11 turn-in: {first:?}; the hardest turn: peak {bound:.2} m, {bound_s:.3} s outside");
+    assert!(first.start_s < 3.0, "{first:?}");
+    assert!(
+        first.duration_s <= bound_s + 0.5,
+        "{first:?} vs the hardest turn's {bound_s} s"
+    );
+    assert!(
+        sum.max_range_m <= bound + 1.5,
+        "peak {} vs bound {bound}",
+        sum.max_range_m
+    );
+    let escort = sum.mode_fractions.get("escort").copied().unwrap_or(0.0);
+    assert!(escort > 0.9, "escort share {escort}: {:?}", sum.mode_fractions);
+    let paper = summarize(&run(&s, Method::Proposed, 1));
+    assert!(paper.excursions >= 5, "{:?}", paper.excursion_list);
+    assert!(paper.longest_excursion_s > 2.0 * first.duration_s);
+}
+
+/// `fast-mixed` at the default seed: a target at 11-12 m/s that curves,
+/// slows to 5 m/s and speeds up again. `proposed+est` escorts it while it is
+/// fast, hands over to the paper's orbit while it is slow and takes it back:
+/// after the turn-in it never leaves the range, and it keeps the target in
+/// the image through the hand-overs (the gimbal points at the estimate
+/// through dropouts).
+#[test]
+fn fast_mixed_hands_over_between_the_escort_and_the_orbit() {
+    let s = Scenario::load("fast-mixed").unwrap();
+    let r_m = s.params().perception.range_limit_m;
+    let est = run(&s, Method::ProposedEst, 1);
+    let sum = summarize(&est);
+    let late = est
+        .records
+        .iter()
+        .filter(|r| r.t > 6.0)
+        .map(|r| r.truth.range_m)
+        .fold(0.0, f64::max);
+    assert!(
+        late <= r_m,
+        "beyond R_M after the turn-in: {late} m, {:?}",
+        sum.excursion_list
+    );
+    let share = |m: &str| sum.mode_fractions.get(m).copied().unwrap_or(0.0);
+    assert!(share("escort") > 0.4, "{:?}", sum.mode_fractions);
+    assert!(share("J1") > 0.2, "{:?}", sum.mode_fractions);
+    assert!(share("lost") < 0.05, "{:?}", sum.mode_fractions);
+    // Escort, orbit, escort: at least two hand-overs each way.
+    let modes: Vec<_> = est.records.iter().filter_map(|r| r.step.map(|s| s.mode)).collect();
+    let into_escort = modes
+        .windows(2)
+        .filter(|w| w[0] != controller::Mode::Escort && w[1] == controller::Mode::Escort)
+        .count();
+    assert!(into_escort >= 2, "{into_escort} starts of the escort");
+    assert!(sum.frac_target_in_image > 0.95, "{}", sum.frac_target_in_image);
 }
 
 /// `paper-4.3` at the default seed: never beyond R_M (the paper reports

@@ -16,6 +16,7 @@ fn every_shipped_scenario_loads() {
         "paper-5.4-sharp-turn",
         "static",
         "fast-11",
+        "fast-mixed",
     ] {
         assert!(names.iter().any(|n| n == want), "missing scenario {want}: {names:?}");
     }

@@ -10,7 +10,7 @@
   const DEG = 180 / Math.PI;
   const MODE_COLOURS = {
     J1: '#1a7f37', J2: '#bf8700', Jg: '#0969da', lost: '#cf222e', stale: '#57606a',
-    paused: '#54aeff', fallback: '#8250df',
+    paused: '#54aeff', fallback: '#8250df', escort: '#bc4c00',
   };
   const $ = (id) => document.getElementById(id);
 
