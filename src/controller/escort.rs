@@ -279,6 +279,22 @@ mod tests {
         assert!((u - p.heading_gain * phi).abs() < 1e-9);
     }
 
+    proptest::proptest! {
+        /// Any finite estimate, heading and airspeed gives a finite yaw
+        /// rate, whatever the escort's state.
+        #[test]
+        fn any_finite_input_gives_a_finite_command(
+            rx in -1e4..1e4f64, ry in -1e4..1e4f64, vx in -60.0..60.0f64, vy in -60.0..60.0f64,
+            yaw in -10.0..10.0f64, airspeed in 1.0..100.0f64, side in 0..3u8,
+        ) {
+            let mut escort = Escort::new();
+            escort.side = f64::from(side) - 1.0;
+            let u = escort.yaw_rate(&estimate([rx, ry], [vx, vy]), yaw, airspeed, &EscortParams::default());
+            proptest::prop_assert!(u.is_finite());
+            proptest::prop_assert!(escort.side == 1.0 || escort.side == -1.0);
+        }
+    }
+
     #[test]
     fn non_finite_input_gives_a_finite_command() {
         let p = EscortParams::default();
