@@ -6,19 +6,20 @@
 //! (6.3 s at the defaults) while the relative speed reaches `V_t + v`, and
 //! at 11 m/s against 16 m/s that carries the range 10-20 m past `R_M` on
 //! every lap (`docs/REPRODUCTION.md`, fast-11). The escort keeps station
-//! instead: the UAV holds a point `escort.standoff_m` behind the target
-//! along its estimated course, and since it cannot fly slower than its
-//! airspeed it matches the target's speed by weaving, flying at
+//! instead: the UAV holds a station `d` = `escort.standoff_m` from the
+//! target at `escort.station_bearing_deg` from its estimated course (by
+//! default behind it, 20 deg to its left), and since it cannot fly slower
+//! than its airspeed it matches the target's speed by weaving, flying at
 //! `psi_d = theta + side * acos(|v_d| / V_t)` about the desired ground
 //! track `theta`, where
 //!
 //! ```text
-//! v_d = v + sat(k (r - d c), dv_max)      r = target - UAV, c = v / |v|
+//! v_d = v + sat(k (r + o), dv_max)      r = target - UAV, o = station - target
 //! ```
 //!
-//! (`k` = `escort.speed_gain`, `dv_max` = `escort.correction_max_mps`,
-//! `d` = `escort.standoff_m`) is the ground velocity that brings the UAV to
-//! its station, and `side` flips when the UAV's offset across `theta` passes
+//! (`k` = `escort.speed_gain`, `dv_max` = `escort.correction_max_mps`) is
+//! the ground velocity that brings the UAV to its station, and `side` flips
+//! when the UAV's offset across `theta` passes
 //! `escort.weave_half_width_m`. The heading error times
 //! `escort.heading_gain` is the yaw-rate command, which the caller limits
 //! with Eqs. 12-13. Every input is the estimator's (the relative position
@@ -65,11 +66,6 @@ impl Escort {
         *self = Self::new();
     }
 
-    /// Whether the escort runs.
-    pub fn active(&self) -> bool {
-        self.active
-    }
-
     /// Decide whether the escort runs for `estimate` at airspeed `airspeed`
     /// (m/s), with the start and stop thresholds of `params.escort` and the
     /// trust threshold `params.estimator.trust_std_mps`.
@@ -95,7 +91,7 @@ impl Escort {
     }
 
     /// The yaw-rate command (rad/s, before Eqs. 12-13) that keeps station
-    /// behind the target of `estimate`, for a UAV with heading `yaw`
+    /// by the target of `estimate`, for a UAV with heading `yaw`
     /// (radians, ENU) and airspeed `airspeed` (m/s).
     pub fn yaw_rate(&mut self, estimate: &TargetEstimate, yaw: f64, airspeed: f64, p: &EscortParams) -> f64 {
         let (theta, phi, offset) = self.track(estimate, airspeed, p);
@@ -129,9 +125,9 @@ impl Escort {
         } else {
             [1.0, 0.0]
         };
-        // The station, from the target: d (cos b c + sin b n), n = c's left
-        // normal; err = r - (target - station) is positive along c when the
-        // UAV lags its station.
+        // o = station - target = d (cos b c + sin b n), n = c's left normal;
+        // err = r + o = station - UAV is positive along c when the UAV lags
+        // its station.
         let (sb, cb) = p.station_bearing_deg.to_radians().sin_cos();
         let n = [-c[1], c[0]];
         let station = [

@@ -46,8 +46,6 @@ pub struct ProposedEst {
     estimator: VelocityEstimator,
     last: Option<TargetEstimate>,
     escort: Escort,
-    /// `u_psi(k-1)`, the last command returned, rad/s.
-    previous: f64,
 }
 
 impl ProposedEst {
@@ -59,7 +57,6 @@ impl ProposedEst {
             estimator: VelocityEstimator::new(&params.estimator, params.camera.focal_px),
             last: None,
             escort: Escort::new(),
-            previous: 0.0,
         }
     }
 
@@ -77,9 +74,7 @@ impl ProposedEst {
             _ => TargetMotion::default(),
         }
     }
-}
 
-impl ProposedEst {
     /// Gimbal rates towards the estimated target (`estimate.relative` on
     /// the ground, `obs.altitude` below), for a frame without a detection.
     fn point_at(obs: &Observation, estimate: &TargetEstimate, yaw_rate: f64, p: &Params) -> (f64, f64) {
@@ -96,7 +91,8 @@ impl ProposedEst {
         let wanted = self
             .escort
             .yaw_rate(estimate, obs.attitude.yaw, obs.airspeed, &p.escort);
-        let yaw_rate = enforce_yaw_limits(wanted, self.previous, p.uav.yaw_rate_max, p.uav.yaw_rate_step_max);
+        let previous = self.mpc.previous();
+        let yaw_rate = enforce_yaw_limits(wanted, previous, p.uav.yaw_rate_max, p.uav.yaw_rate_step_max);
         let (pan_rate, tilt_rate) = match obs.pixel {
             Some(pixel) => {
                 gimbal::pan_tilt_rates(pixel, p.camera.focal_px, obs.gimbal, yaw_rate, p.mpc.dt_s, &p.gimbal)
@@ -108,7 +104,6 @@ impl ProposedEst {
         // counter, when the escort stops.
         self.mpc.reset();
         self.mpc.prime(yaw_rate);
-        self.previous = yaw_rate;
         Step::closed_form(
             Command {
                 yaw_rate,
@@ -146,7 +141,6 @@ impl Controller for ProposedEst {
             step.command.pan_rate = pan_rate;
             step.command.tilt_rate = tilt_rate;
         }
-        self.previous = step.command.yaw_rate;
         Ok(step)
     }
 
@@ -155,7 +149,6 @@ impl Controller for ProposedEst {
         self.estimator.reset();
         self.last = None;
         self.escort.reset();
-        self.previous = 0.0;
     }
 
     fn set_params(&mut self, params: &Params) {
@@ -166,12 +159,6 @@ impl Controller for ProposedEst {
 
     fn prime(&mut self, previous_yaw_rate: f64) {
         self.mpc.prime(previous_yaw_rate);
-        let u_max = self.params.uav.yaw_rate_max;
-        self.previous = if previous_yaw_rate.is_finite() {
-            previous_yaw_rate.clamp(-u_max, u_max)
-        } else {
-            0.0
-        };
     }
 
     fn target_estimate(&self) -> Option<TargetEstimate> {

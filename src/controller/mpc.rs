@@ -118,6 +118,11 @@ impl Mpc {
         &mut self.solver
     }
 
+    /// `u_psi(k-1)`: the last command returned (or primed), rad/s.
+    pub fn previous(&self) -> f64 {
+        self.previous
+    }
+
     /// The variant.
     pub fn variant(&self) -> Variant {
         self.variant

@@ -281,6 +281,15 @@ fn hardest_turn(name: &str) -> (f64, f64) {
     (peak, outside)
 }
 
+/// The largest true range of a run after `t0` seconds, metres.
+fn max_range_after(run: &keepsight::sim::Run, t0: f64) -> f64 {
+    run.records
+        .iter()
+        .filter(|r| r.t > t0)
+        .map(|r| r.truth.range_m)
+        .fold(0.0, f64::max)
+}
+
 /// `paper-4.2` at the default seed. No controller can avoid the first
 /// excursion: even the hardest right turn from the initial condition peaks
 /// beyond R_M (about 100.8 m). `proposed+est` stays within 1.5 m of that
@@ -295,12 +304,7 @@ fn paper_4_2_only_the_unavoidable_turn_in_excursion() {
     let est = run(&s, Method::ProposedEst, 1);
     let sum = summarize(&est);
     let r_m = s.params().perception.range_limit_m;
-    let late = est
-        .records
-        .iter()
-        .filter(|r| r.t > 6.0)
-        .map(|r| r.truth.range_m)
-        .fold(0.0, f64::max);
+    let late = max_range_after(&est, 6.0);
     assert!(late <= r_m, "beyond R_M after the turn-in: {late} m");
     assert!(
         sum.max_range_m <= bound + 1.5,
@@ -364,12 +368,7 @@ fn fast_mixed_hands_over_between_the_escort_and_the_orbit() {
     let r_m = s.params().perception.range_limit_m;
     let est = run(&s, Method::ProposedEst, 1);
     let sum = summarize(&est);
-    let late = est
-        .records
-        .iter()
-        .filter(|r| r.t > 6.0)
-        .map(|r| r.truth.range_m)
-        .fold(0.0, f64::max);
+    let late = max_range_after(&est, 6.0);
     assert!(
         late <= r_m,
         "beyond R_M after the turn-in: {late} m, {:?}",
