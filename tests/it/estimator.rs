@@ -207,6 +207,70 @@ fn fix_covariance_grows_with_range_and_follows_the_noise() {
     assert_close(c.0[1], -p.perception.desired_radius_m, 1e-9, 1e-9, "ideal-state centre");
 }
 
+/// Through a dropout longer than a few frames `proposed+est` turns the
+/// camera towards where the estimate puts the target, while the paper's
+/// method holds the gimbal still: after 3 s of tracking a still target on
+/// the right wing, the gimbal is swung to look ahead and the detections
+/// stop.
+#[test]
+fn proposed_est_points_the_camera_at_the_estimate_through_a_dropout() {
+    let p = Params::default();
+    let f = p.camera.focal_px;
+    let alpha = p.alpha();
+    let dt = 1.0 / 16.0;
+    let target = [0.0, 0.0];
+    let ahead = geometry::GimbalAngles { pan: 0.0, tilt: -alpha };
+    for method in [Method::ProposedEst, Method::Proposed] {
+        let mut c = controller::build(method, &p);
+        let (mut pos, mut yaw) = ([0.0, p.perception.desired_radius_m], 0.0);
+        let (mut pan_rates, mut towards) = (Vec::new(), Vec::new());
+        for k in 0..64 {
+            let t = f64::from(k) * dt;
+            let seen = k < 48;
+            let obs = Observation {
+                t,
+                pixel: if seen {
+                    truth_pixel(pos, yaw, p.uav.altitude_m, target, f, alpha)
+                } else {
+                    None
+                },
+                attitude: Attitude {
+                    yaw,
+                    ..Attitude::default()
+                },
+                gimbal: if seen { geometry::ideal_gimbal(alpha) } else { ahead },
+                airspeed: p.uav.airspeed_mps,
+                altitude: p.uav.altitude_m,
+                gps_position: None,
+            };
+            let step = c.step(&obs).unwrap();
+            if !seen {
+                pan_rates.push(step.command.pan_rate);
+                // The pan that would look at the truth target.
+                let want = controller::gimbal::angles_towards(
+                    [target[0] - pos[0], target[1] - pos[1], -p.uav.altitude_m],
+                    obs.attitude,
+                );
+                towards.push(want.pan - ahead.pan);
+            }
+            (pos, yaw) = unicycle(pos, yaw, p.uav.airspeed_mps, step.command.yaw_rate, dt);
+        }
+        // The first three frames of the dropout (up to 0.2 s) hold the pan as the
+        // paper does; the yaw-rate feed-forward of the held gimbal is 0.
+        let (early, late) = pan_rates.split_at(3);
+        assert!(early.iter().all(|r| r.abs() < 1e-12), "{method}: {early:?}");
+        match method {
+            Method::ProposedEst => {
+                for (r, want) in late.iter().zip(&towards[3..]) {
+                    assert!(r.abs() > 0.1, "{method}: pan rate {r}");
+                    assert!(r.signum() == want.signum(), "{method}: pan rate {r} against {want}");
+                }
+            }
+            _ => assert!(late.iter().all(|r| r.abs() < 1e-12), "{method}: {late:?}"),
+        }
+    }
+}
+
 /// A refused observation leaves the estimator and the controller unchanged;
 /// `proposed+est` is a method by that name.
 #[test]
