@@ -98,6 +98,37 @@ fn horizon_prediction_with_the_heading_state_follows_the_truth() {
     );
 }
 
+/// A frame of a wings-level UAV at `pos` with heading `yaw` and the
+/// nominal airspeed and altitude, without GPS: the exact ideal-state pixel
+/// of `target` when `seen` (the gimbal reported as `gimbal`).
+fn level_obs(
+    p: &Params,
+    t: f64,
+    pos: [f64; 2],
+    yaw: f64,
+    target: [f64; 2],
+    seen: bool,
+    gimbal: geometry::GimbalAngles,
+) -> Observation {
+    let (f, alpha) = (p.camera.focal_px, p.alpha());
+    Observation {
+        t,
+        pixel: if seen {
+            truth_pixel(pos, yaw, p.uav.altitude_m, target, f, alpha)
+        } else {
+            None
+        },
+        attitude: Attitude {
+            yaw,
+            ..Attitude::default()
+        },
+        gimbal,
+        airspeed: p.uav.airspeed_mps,
+        altitude: p.uav.altitude_m,
+        gps_position: None,
+    }
+}
+
 /// A synthetic flight: the UAV circles, the target drives at constant
 /// velocity, exact pixels; the estimator recovers the velocity without
 /// GPS, its covariance grows through a dropout, and a long gap restarts it.
@@ -111,21 +142,8 @@ fn estimator_recovers_a_constant_velocity_and_degrades_through_dropouts() {
     let mut est = VelocityEstimator::new(&p.estimator, f);
     let (mut pos, mut yaw) = ([0.0, 70.0], 0.0);
     let mut target = [0.0, 0.0];
-    let obs_at = |t: f64, pos: [f64; 2], yaw: f64, target: [f64; 2], seen: bool| Observation {
-        t,
-        pixel: if seen {
-            truth_pixel(pos, yaw, p.uav.altitude_m, target, f, alpha)
-        } else {
-            None
-        },
-        attitude: Attitude {
-            yaw,
-            ..Attitude::default()
-        },
-        gimbal: geometry::ideal_gimbal(alpha),
-        airspeed: p.uav.airspeed_mps,
-        altitude: p.uav.altitude_m,
-        gps_position: None,
+    let obs_at = |t: f64, pos: [f64; 2], yaw: f64, target: [f64; 2], seen: bool| {
+        level_obs(&p, t, pos, yaw, target, seen, geometry::ideal_gimbal(alpha))
     };
     let mut last = None;
     for k in 0..320 {
@@ -215,7 +233,6 @@ fn fix_covariance_grows_with_range_and_follows_the_noise() {
 #[test]
 fn proposed_est_points_the_camera_at_the_estimate_through_a_dropout() {
     let p = Params::default();
-    let f = p.camera.focal_px;
     let alpha = p.alpha();
     let dt = 1.0 / 16.0;
     let target = [0.0, 0.0];
@@ -227,22 +244,8 @@ fn proposed_est_points_the_camera_at_the_estimate_through_a_dropout() {
         for k in 0..64 {
             let t = f64::from(k) * dt;
             let seen = k < 48;
-            let obs = Observation {
-                t,
-                pixel: if seen {
-                    truth_pixel(pos, yaw, p.uav.altitude_m, target, f, alpha)
-                } else {
-                    None
-                },
-                attitude: Attitude {
-                    yaw,
-                    ..Attitude::default()
-                },
-                gimbal: if seen { geometry::ideal_gimbal(alpha) } else { ahead },
-                airspeed: p.uav.airspeed_mps,
-                altitude: p.uav.altitude_m,
-                gps_position: None,
-            };
+            let gimbal = if seen { geometry::ideal_gimbal(alpha) } else { ahead };
+            let obs = level_obs(&p, t, pos, yaw, target, seen, gimbal);
             let step = c.step(&obs).unwrap();
             if !seen {
                 pan_rates.push(step.command.pan_rate);
