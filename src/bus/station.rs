@@ -652,6 +652,10 @@ pub fn state_at(states: &VecDeque<State>, t: f64, max_lead: f64) -> Result<State
         target_x: lin_opt(a.target_x, b.target_x),
         target_y: lin_opt(a.target_y, b.target_y),
         failsafe: b.failsafe,
+        ground_vx: lin_opt(a.ground_vx, b.ground_vx),
+        ground_vy: lin_opt(a.ground_vy, b.ground_vy),
+        wind_x: lin_opt(a.wind_x, b.wind_x),
+        wind_y: lin_opt(a.wind_y, b.wind_y),
     })
 }
 
@@ -1117,6 +1121,10 @@ mod tests {
             target_x: None,
             target_y: None,
             failsafe: None,
+ground_vx: None,
+ground_vy: None,
+wind_x: None,
+wind_y: None,
         }
     }
 

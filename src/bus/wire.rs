@@ -122,6 +122,21 @@ pub struct State {
     /// command for `valid_ms`). Absent means false.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub failsafe: Option<bool>,
+    /// Ground velocity east from the vehicle's GNSS/INS, m/s. Optional:
+    /// sent only by a vehicle that has the sensor; `ground_vy` comes with it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ground_vx: Option<f64>,
+    /// Ground velocity north, m/s (with `ground_vx`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ground_vy: Option<f64>,
+    /// The autopilot's own wind estimate: the air mass's velocity east,
+    /// m/s (the direction the wind blows towards). Optional; `wind_y` comes
+    /// with it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wind_x: Option<f64>,
+    /// The autopilot's wind estimate, north, m/s (with `wind_x`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wind_y: Option<f64>,
 }
 
 /// `PREFIX/uav/<id>/cmd`: one command per control step, station to vehicle.
@@ -256,6 +271,15 @@ fn within_opt(field: &'static str, x: Option<f64>, lo: f64, hi: f64, reason: &'s
     x.map_or(Ok(()), |x| within(field, x, lo, hi, reason))
 }
 
+/// Two optional fields that only mean something together: both or neither.
+fn pair(a: &'static str, x: Option<f64>, b: &'static str, y: Option<f64>) -> Result<(), WireError> {
+    match (x, y) {
+        (Some(_), None) => Err(WireError::Missing(b, "when its pair is present")),
+        (None, Some(_)) => Err(WireError::Missing(a, "when its pair is present")),
+        _ => Ok(()),
+    }
+}
+
 /// The largest |time| accepted, seconds (about 31 years).
 pub const MAX_TIME_S: f64 = 1.0e9;
 
@@ -338,6 +362,12 @@ impl State {
         within_opt("y", self.y, -1e7, 1e7, "must be within +-1e7 m")?;
         within_opt("target_x", self.target_x, -1e7, 1e7, "must be within +-1e7 m")?;
         within_opt("target_y", self.target_y, -1e7, 1e7, "must be within +-1e7 m")?;
+        within_opt("ground_vx", self.ground_vx, -150.0, 150.0, "must be within +-150 m/s")?;
+        within_opt("ground_vy", self.ground_vy, -150.0, 150.0, "must be within +-150 m/s")?;
+        within_opt("wind_x", self.wind_x, -60.0, 60.0, "must be within +-60 m/s")?;
+        within_opt("wind_y", self.wind_y, -60.0, 60.0, "must be within +-60 m/s")?;
+        pair("ground_vx", self.ground_vx, "ground_vy", self.ground_vy)?;
+        pair("wind_x", self.wind_x, "wind_y", self.wind_y)?;
         Ok(())
     }
 }
@@ -483,6 +513,10 @@ mod tests {
             target_x: None,
             target_y: None,
             failsafe: Some(false),
+            ground_vx: None,
+            ground_vy: None,
+            wind_x: None,
+            wind_y: None,
         }
     }
 
@@ -588,7 +622,8 @@ mod tests {
                             tilt in finite(-1.6, 1.6), alt in finite(1.0, 5000.0), x in proptest::option::of(finite(-1e6, 1e6)),
                             fs in proptest::option::of(any::<bool>())) {
             let m = State { schema: 1, t, roll, pitch: roll / 2.0, yaw, pan: -yaw, tilt, airspeed: 16.0,
-                            altitude: alt, x, y: x, target_x: None, target_y: x, failsafe: fs };
+                            altitude: alt, x, y: x, target_x: None, target_y: x, failsafe: fs,
+                            ground_vx: x.map(|v| v / 1e5), ground_vy: x.map(|v| -v / 1e5), wind_x: None, wind_y: None };
             let back = decode_state(&encode(&m)).unwrap();
             prop_assert!(same(&back, &m), "{:?} vs {:?}", back, m);
         }
