@@ -219,6 +219,8 @@ struct Inner {
     seq: u64,
     dirty: bool,
     last_flush: Instant,
+    /// The background flush is failing (logged once until it recovers).
+    flush_failing: bool,
 }
 
 impl Inner {
@@ -231,11 +233,12 @@ impl Inner {
 
     fn open_part(dir: &Path, session: &str, part: u32) -> Result<(PathBuf, BufWriter<File>, u64), RecordError> {
         let path = dir.join(format!("{session}.{part:06}.{EXTENSION}"));
-        let file = OpenOptions::new()
-            .create_new(true)
-            .append(true)
-            .open(&path)
-            .map_err(Self::io(&path))?;
+        let mut options = OpenOptions::new();
+        options.create_new(true).append(true);
+        // A recording holds the mission: readable by its owner only.
+        #[cfg(unix)]
+        std::os::unix::fs::OpenOptionsExt::mode(&mut options, 0o600);
+        let file = options.open(&path).map_err(Self::io(&path))?;
         let mut writer = BufWriter::with_capacity(64 << 10, file);
         let header = Header {
             schema: SCHEMA.to_owned(),
@@ -251,6 +254,12 @@ impl Inner {
     }
 
     fn write(&mut self, entry: &Entry) -> Result<u64, RecordError> {
+        if self.flush_failing {
+            // The background flush failed (a full disk): say so to the
+            // writer until the buffer reaches the disk again.
+            self.flush()?;
+            self.flush_failing = false;
+        }
         if self.file_bytes >= self.config.max_file_bytes {
             self.rotate()?;
         }
@@ -285,6 +294,16 @@ impl Inner {
         self.file_bytes = bytes;
         enforce_cap(&self.dir, self.config.max_total_bytes, &self.path)
     }
+}
+
+/// Create `dir` and its missing parents; a folder created here is
+/// accessible to its owner only (an existing one is left as it is).
+fn create_private_dir(dir: &Path) -> std::io::Result<()> {
+    let mut builder = std::fs::DirBuilder::new();
+    builder.recursive(true);
+    #[cfg(unix)]
+    std::os::unix::fs::DirBuilderExt::mode(&mut builder, 0o700);
+    builder.create(dir)
 }
 
 /// Delete the oldest recording files in `dir` (never `keep`) while their total
@@ -362,7 +381,7 @@ impl Recorder {
     /// folder or the first file cannot be created.
     pub fn open(dir: &Path, config: RecordConfig) -> Result<Self, RecordError> {
         config.validate()?;
-        std::fs::create_dir_all(dir).map_err(Inner::io(dir))?;
+        create_private_dir(dir).map_err(Inner::io(dir))?;
         let ms = SystemTime::now()
             .duration_since(UNIX_EPOCH)
             .map_or(0, |d| d.as_millis());
@@ -383,6 +402,7 @@ impl Recorder {
             seq: 0,
             dirty: false,
             last_flush: Instant::now(),
+            flush_failing: false,
         }));
         let (stop, stopped) = mpsc::sync_channel::<()>(1);
         let shared = Arc::clone(&inner);
@@ -393,10 +413,24 @@ impl Recorder {
                 while let Err(RecvTimeoutError::Timeout) = stopped.recv_timeout(interval / 2) {
                     let mut g = lock(&shared);
                     if g.dirty {
-                        if let Err(e) = g.flush() {
-                            tracing::warn!(error = %e, "recording flush failed");
-                        } else if let Err(e) = g.writer.get_ref().sync_data() {
-                            tracing::warn!(error = %e, "recording sync failed");
+                        let r = g.flush().and_then(|()| {
+                            g.writer.get_ref().sync_data().map_err(|source| RecordError::Io {
+                                path: g.path.clone(),
+                                source,
+                            })
+                        });
+                        // Logged when it starts failing and when it recovers,
+                        // not at every attempt (a full disk stays full).
+                        match (r, g.flush_failing) {
+                            (Err(e), false) => {
+                                tracing::warn!(error = %e, "recording flush failed; retrying quietly");
+                                g.flush_failing = true;
+                            }
+                            (Ok(()), true) => {
+                                tracing::info!("recording flushed again");
+                                g.flush_failing = false;
+                            }
+                            _ => {}
                         }
                     }
                 }
@@ -534,21 +568,39 @@ pub fn read_file(path: &Path) -> Result<FileContents, RecordError> {
 
 /// Read a recording: one file, or every recording file in a folder (in name
 /// order, so the parts of a session follow each other). A torn last line of
-/// a file is dropped.
+/// a file is dropped, and logged as a warning naming the file.
 ///
 /// # Errors
 /// As [`read_file`], for the first file that fails.
 pub fn read_all(path: &Path) -> Result<Vec<Entry>, RecordError> {
+    let (entries, torn) = read_all_noting_torn(path)?;
+    for f in torn {
+        tracing::warn!(file = %f.display(), "the last line of a recording file was torn (cut short by a crash): skipped");
+    }
+    Ok(entries)
+}
+
+/// As [`read_all`], returning also the files whose torn last line was
+/// dropped (so a reader can say so).
+///
+/// # Errors
+/// As [`read_file`], for the first file that fails.
+pub fn read_all_noting_torn(path: &Path) -> Result<(Vec<Entry>, Vec<PathBuf>), RecordError> {
     let files = if path.is_dir() {
         recording_files(path)?
     } else {
         vec![path.to_owned()]
     };
     let mut entries = Vec::new();
+    let mut torn = Vec::new();
     for f in &files {
-        entries.extend(read_file(f)?.entries);
+        let c = read_file(f)?;
+        if c.torn_tail {
+            torn.push(f.clone());
+        }
+        entries.extend(c.entries);
     }
-    Ok(entries)
+    Ok((entries, torn))
 }
 
 #[cfg(test)]
@@ -586,6 +638,8 @@ mod tests {
             assert_eq!(e.payload["i"], i as u64);
         }
         assert!(read_file(&last).unwrap().torn_tail);
+        let (_, torn) = read_all_noting_torn(dir.path()).unwrap();
+        assert_eq!(torn, vec![last.clone()], "the torn file is named");
     }
 
     #[test]
@@ -635,6 +689,19 @@ mod tests {
         };
         let err = Recorder::open(dir.path(), bad).unwrap_err().to_string();
         assert!(err.contains("flush_interval"), "{err}");
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn recordings_are_readable_by_their_owner_only() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let sub = dir.path().join("new");
+        let r = Recorder::open(&sub, RecordConfig::default()).unwrap();
+        r.write(&entry(0)).unwrap();
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&r.current_path()), 0o600);
+        assert_eq!(mode(&sub), 0o700);
     }
 
     #[test]

@@ -97,8 +97,33 @@ pub struct VehicleSummary {
     pub last_rejection: Option<String>,
     /// Mode switches seen (changes of `mode` between consecutive samples).
     pub mode_switches: u64,
+    /// Alive but not under this station's control: no command sent for
+    /// longer than `valid_ms`, or the vehicle reports its failsafe or
+    /// follows another station. The reason is in `uncommanded_reason`.
+    #[serde(default)]
+    pub uncommanded: bool,
+    /// Why the vehicle is uncommanded.
+    #[serde(default)]
+    pub uncommanded_reason: Option<String>,
+    /// Commands the vehicle reports it refused (`state.cmds_refused`).
+    #[serde(default)]
+    pub vehicle_refused_cmds: u64,
     /// The most recent sample.
     pub last: Option<Sample>,
+}
+
+/// What concerns the station as a whole, beside its vehicles.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct StationSummary {
+    /// Messages refused before any vehicle was known for them (invalid
+    /// messages for an unknown id, ids beyond `max_vehicles`).
+    pub refused_unknown: u64,
+    /// The last such refusal.
+    pub last_refused_unknown: Option<String>,
+    /// Vehicles forgotten after being stale for `forget_stale_s`.
+    pub forgotten: u64,
+    /// Set while the recording cannot be written: the error.
+    pub recording_error: Option<String>,
 }
 
 /// A change to the fleet, pushed to live readers.
@@ -127,6 +152,7 @@ struct Track {
 /// The fleet store, shared behind an [`Arc`].
 pub struct Fleet {
     tracks: Mutex<BTreeMap<String, Track>>,
+    station: Mutex<StationSummary>,
     history_len: usize,
     live: broadcast::Sender<LiveEvent>,
 }
@@ -146,6 +172,7 @@ impl Fleet {
         let (live, _) = broadcast::channel(live_capacity.max(1));
         Arc::new(Self {
             tracks: Mutex::new(BTreeMap::new()),
+            station: Mutex::new(StationSummary::default()),
             history_len: history_len.max(1),
             live,
         })
@@ -169,6 +196,9 @@ impl Fleet {
                 rejected: 0,
                 last_rejection: None,
                 mode_switches: 0,
+                uncommanded: false,
+                uncommanded_reason: None,
+                vehicle_refused_cmds: 0,
                 last: None,
             },
             history: VecDeque::new(),
@@ -233,10 +263,56 @@ impl Fleet {
 
     /// Count a rejected message with its reason.
     pub fn reject(&self, id: &str, reason: &str) {
+        self.reject_n(id, reason, 1);
+    }
+
+    /// Count `n` rejected messages, the last with `reason`.
+    pub fn reject_n(&self, id: &str, reason: &str, n: u64) {
         self.update(id, |s| {
-            s.rejected += 1;
+            s.rejected += n;
             s.last_rejection = Some(reason.to_owned());
         });
+    }
+
+    /// Set or clear why a vehicle is uncommanded.
+    pub fn set_uncommanded(&self, id: &str, reason: Option<String>) {
+        self.update(id, |s| {
+            s.uncommanded = reason.is_some();
+            s.uncommanded_reason = reason;
+        });
+    }
+
+    /// The vehicle's own count of refused commands.
+    pub fn set_vehicle_refused(&self, id: &str, refused: u64) {
+        self.update(id, |s| s.vehicle_refused_cmds = refused);
+    }
+
+    /// Forget a vehicle (stale for too long).
+    pub fn remove(&self, id: &str) {
+        self.lock().remove(id);
+        self.station_update(|s| s.forgotten += 1);
+    }
+
+    fn station_update(&self, f: impl FnOnce(&mut StationSummary)) {
+        f(&mut self.station.lock().unwrap_or_else(|e| e.into_inner()));
+    }
+
+    /// Count a message refused before any vehicle was known for it.
+    pub fn refuse_unknown(&self, n: u64, reason: &str) {
+        self.station_update(|s| {
+            s.refused_unknown += n;
+            s.last_refused_unknown = Some(reason.to_owned());
+        });
+    }
+
+    /// Set (or clear) the recording's error.
+    pub fn set_recording_error(&self, error: Option<String>) {
+        self.station_update(|s| s.recording_error = error);
+    }
+
+    /// The station's own summary.
+    pub fn station(&self) -> StationSummary {
+        self.station.lock().unwrap_or_else(|e| e.into_inner()).clone()
     }
 
     /// Every vehicle's summary, ordered by id.

@@ -52,6 +52,9 @@ pub fn validate_id(id: &str) -> Result<(), KeyError> {
     {
         return bad("only ASCII letters, digits, '-', '_' and '.' are allowed (one key chunk)");
     }
+    if id.bytes().all(|b| b == b'.') {
+        return bad("must not be made of dots only (`.` and `..` name folders in recordings and paths)");
+    }
     Ok(())
 }
 
@@ -230,6 +233,15 @@ impl Keys {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ids_of_dots_only_are_refused() {
+        for id in [".", "..", "..."] {
+            assert!(validate_id(id).is_err(), "{id}");
+        }
+        assert!(validate_id("uav.1").is_ok());
+        assert!(validate_id(".hidden").is_ok());
+    }
 
     #[test]
     fn keys_round_trip_through_parse() {

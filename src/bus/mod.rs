@@ -6,7 +6,7 @@
 //! and on `telemetry`; the core never depends on it. Key strings live only in
 //! [`keys`], message types only in [`wire`].
 //!
-//! Only [`keys`] and [`wire`] build without the default `net` feature (no
+//! Only [`keys`], [`wire`] and [`gate`] build without the default `net` feature (no
 //! zenoh, no tokio runtime): the decoders `fuzz/` exercises.
 
 #[cfg(feature = "net")]
@@ -15,6 +15,7 @@ pub mod bench;
 pub mod commands;
 #[cfg(feature = "net")]
 pub mod demo;
+pub mod gate;
 pub mod keys;
 #[cfg(feature = "net")]
 pub mod router;

@@ -52,11 +52,12 @@ pub fn router_config(config: Option<&Path>, listen: Option<&str>) -> Result<zeno
             // the working directory.
             if let Ok(json) = c.get_json(DICTIONARY_KEY) {
                 if let Ok(Some(file)) = serde_json::from_str::<Option<String>>(&json) {
-                    let p = PathBuf::from(&file);
+                    let mut p = PathBuf::from(&file);
                     if p.is_relative() {
-                        let abs = path.parent().unwrap_or(Path::new(".")).join(p);
-                        set(&mut c, DICTIONARY_KEY, &serde_json::to_string(&abs)?)?;
+                        p = path.parent().unwrap_or(Path::new(".")).join(p);
+                        set(&mut c, DICTIONARY_KEY, &serde_json::to_string(&p)?)?;
                     }
+                    warn_if_readable_by_others(&p);
                 }
             }
             c
@@ -66,6 +67,11 @@ pub fn router_config(config: Option<&Path>, listen: Option<&str>) -> Result<zeno
             set(&mut c, "listen/endpoints", &serde_json::to_string(&[DEFAULT_ENDPOINT])?)?;
             set(&mut c, "scouting/multicast/enabled", "false")?;
             set(&mut c, "scouting/gossip/enabled", "false")?;
+            set(
+                &mut c,
+                "transport/link/rx/max_message_size",
+                &super::session::MAX_MESSAGE_BYTES.to_string(),
+            )?;
             c
         }
     };
@@ -74,6 +80,23 @@ pub fn router_config(config: Option<&Path>, listen: Option<&str>) -> Result<zeno
         set(&mut c, "listen/endpoints", &serde_json::to_string(&[endpoint])?)?;
     }
     Ok(c)
+}
+
+/// Warn when the credentials file `path` can be read by other users.
+fn warn_if_readable_by_others(path: &Path) {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        if let Ok(m) = std::fs::metadata(path) {
+            if m.permissions().mode() & 0o077 != 0 {
+                tracing::warn!(
+                    file = %path.display(),
+                    mode = format!("{:o}", m.permissions().mode() & 0o777),
+                    "the router's credentials file is readable by other users: chmod 600 it"
+                );
+            }
+        }
+    }
 }
 
 /// The endpoints a config listens on.
@@ -102,6 +125,7 @@ pub fn run(args: RouterArgs) -> Result<()> {
     super::commands::init_tracing();
     let config = router_config(args.config.as_deref(), args.listen.as_deref())?;
     let endpoints = listen_endpoints(&config);
+    super::session::warn_exposed("the router", &endpoints);
     if endpoints.is_empty() {
         bail!("the router listens nowhere: set `listen/endpoints` or pass --listen");
     }

@@ -18,6 +18,12 @@ pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
 /// (Zenoh's default is 1000).
 pub const CONNECT_RETRY_INIT_MS: u64 = 250;
 
+/// The largest message a session reassembles, bytes
+/// (`transport/link/rx/max_message_size`): far above every keepsight
+/// message (8 KiB on the vehicle topics; a `fleet` reply of 1000 vehicles is
+/// under 1 MiB), far below Zenoh's default of 1 GiB.
+pub const MAX_MESSAGE_BYTES: usize = 2 << 20;
+
 /// Longest wait between connection attempts, milliseconds (Zenoh's default
 /// is 4000): bounds how late a restarted station or router is found.
 pub const CONNECT_RETRY_MAX_MS: u64 = 1000;
@@ -172,6 +178,10 @@ impl SessionParams {
                 "{{\"period_init_ms\": {CONNECT_RETRY_INIT_MS}, \"period_max_ms\": {CONNECT_RETRY_MAX_MS}, \"period_increase_factor\": 2}}"
             ),
         )?;
+        // Zenoh reassembles a fragmented message up to 1 GiB by default
+        // before any check of ours runs: bound it (a larger message is
+        // dropped by Zenoh, uncounted by keepsight; docs/RELIABILITY.md).
+        set("transport/link/rx/max_message_size", MAX_MESSAGE_BYTES.to_string())?;
         if let Some(ms) = self.lease_ms {
             set("transport/link/tx/lease", ms.to_string())?;
         }
@@ -183,8 +193,44 @@ impl SessionParams {
     /// # Errors
     /// As [`SessionParams::to_config`], or [`SessionError::Open`].
     pub async fn open(&self) -> Result<zenoh::Session, SessionError> {
+        if self.file().is_none() {
+            warn_exposed("this session", &self.listen);
+        }
         let c = self.to_config()?;
         zenoh::open(c).await.map_err(|e| SessionError::Open(e.to_string()))
+    }
+}
+
+/// Whether a Zenoh endpoint (`tcp/HOST:PORT`, `udp/...`, `tls/...`) listens
+/// beyond this machine: any host that is not a loopback address or
+/// `localhost` (`0.0.0.0` and `[::]` listen on every interface).
+pub fn endpoint_is_exposed(endpoint: &str) -> bool {
+    let Some((proto, rest)) = endpoint.split_once('/') else {
+        return false;
+    };
+    if !matches!(proto, "tcp" | "udp" | "tls" | "quic" | "ws") {
+        return false; // unix sockets, serial, shared memory: local
+    }
+    let addr = rest.split(['#', '?']).next().unwrap_or(rest);
+    let host = addr.rsplit_once(':').map_or(addr, |(h, _)| h);
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    if host.eq_ignore_ascii_case("localhost") {
+        return false;
+    }
+    host.parse::<std::net::IpAddr>().map_or(true, |ip| !ip.is_loopback())
+}
+
+/// Log a warning for each endpoint of `endpoints` that listens beyond this
+/// machine, naming `who` listens.
+pub fn warn_exposed<'a>(who: &str, endpoints: impl IntoIterator<Item = &'a String>) {
+    for e in endpoints {
+        if endpoint_is_exposed(e) {
+            tracing::warn!(
+                endpoint = %e,
+                "{who} listens beyond this machine: any host that reaches it can join the Zenoh network \
+                 (peer mode has no login: see docs/SECURITY.md and deploy/secure/)"
+            );
+        }
     }
 }
 
@@ -199,6 +245,29 @@ pub fn free_loopback_endpoint() -> std::io::Result<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn endpoints_beyond_loopback_are_told_apart() {
+        for exposed in [
+            "tcp/0.0.0.0:7447",
+            "tcp/[::]:7447",
+            "udp/192.168.1.5:7447",
+            "tls/example.org:7447",
+            "tcp/10.0.0.1:1",
+        ] {
+            assert!(endpoint_is_exposed(exposed), "{exposed}");
+        }
+        for local in [
+            "tcp/127.0.0.1:7447",
+            "tcp/[::1]:7447",
+            "tcp/localhost:7447",
+            "udp/127.0.0.2:9",
+            "unixsock-stream//tmp/z.sock",
+            "tcp/127.0.0.1:7447#iface=lo",
+        ] {
+            assert!(!endpoint_is_exposed(local), "{local}");
+        }
+    }
 
     #[test]
     fn default_config_is_a_loopback_peer_without_scouting() {

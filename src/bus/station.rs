@@ -92,6 +92,9 @@ pub struct StationConfig {
     pub max_time_jump_s: f64,
     /// The most vehicles served at once; further ids are refused.
     pub max_vehicles: usize,
+    /// A vehicle stale for this long is forgotten (its task, its row in the
+    /// fleet view), seconds.
+    pub forget_stale_s: f64,
     /// The Zenoh session.
     pub zenoh: SessionParams,
     /// Where to record every accepted message, every published command and
@@ -117,6 +120,7 @@ impl Default for StationConfig {
             state_history: 100,
             max_time_jump_s: 5.0,
             max_vehicles: 1000,
+            forget_stale_s: 60.0,
             zenoh: SessionParams::default(),
             record_dir: None,
             dashboard: crate::dashboard::DashboardConfig::default(),
@@ -190,6 +194,9 @@ impl StationConfig {
         if !(1..=100_000).contains(&self.max_vehicles) {
             return bad("max_vehicles", "must be in [1, 100000]");
         }
+        if !(self.forget_stale_s.is_finite() && (1.0..=86_400.0).contains(&self.forget_stale_s)) {
+            return bad("forget_stale_s", "must be in [1, 86400] s");
+        }
         self.params.validate()?;
         Ok(())
     }
@@ -254,9 +261,27 @@ impl StationHandle {
             let _ = tokio::time::timeout(Duration::from_secs(1), t).await;
         }
         self.router.vehicles.write().unwrap_or_else(|e| e.into_inner()).clear();
+        self.router.flush_pending();
+        if let Some(r) = &self.router.ctx.recorder {
+            if let Err(e) = r.flush() {
+                tracing::warn!("recording: final flush failed: {e}");
+            }
+        }
         let _ = self.session.close().await;
     }
 }
+
+/// The recording's id for entries about the station itself (no vehicle id
+/// is empty).
+pub const STATION_ENTRY_ID: &str = "";
+
+/// The furthest a frame's `seq` may leap ahead of the previous one.
+pub const MAX_SEQ_LEAP: u64 = 1000;
+
+/// Consecutive messages refused for their order, but consistent among
+/// themselves, after which the vehicle's clock or sequence is taken to have
+/// restarted (its ordering and history are reset).
+pub const RESTART_RUN: u32 = 3;
 
 /// The bounded queue of each vehicle task.
 const VEHICLE_CAPACITY: usize = 512;
@@ -294,6 +319,10 @@ impl Station {
                 fleet: fleet.clone(),
                 config: config.clone(),
                 recorder,
+                term: std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(1, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX)),
+                record_failing: std::sync::atomic::AtomicBool::new(false),
             }),
             runtime: tokio::runtime::Handle::current(),
             stop: shutdown_rx.clone(),
@@ -301,6 +330,7 @@ impl Station {
             tasks: std::sync::Mutex::new(Vec::new()),
             dropped: AtomicU64::new(0),
             refused: AtomicU64::new(0),
+            pending: std::sync::Mutex::new(std::collections::BTreeMap::new()),
         });
         let bad_keys = Arc::new(AtomicU64::new(0));
 
@@ -391,6 +421,7 @@ impl Station {
                         schema: wire::SCHEMA,
                         station: name.clone(),
                         vehicles: fleet.snapshot(),
+                        summary: fleet.station(),
                     };
                     let key = q.key_expr().clone();
                     if let Err(e) = q
@@ -421,6 +452,20 @@ impl Station {
                         reply: r.reply,
                     };
                     router.request(&r.id, req);
+                }
+            }));
+        }
+        // Refusals for unknown ids: one recording line per second at most.
+        {
+            let (router, mut stop) = (router.clone(), shutdown_rx.clone());
+            tasks.push(tokio::spawn(async move {
+                let mut tick = tokio::time::interval(Duration::from_secs(1));
+                loop {
+                    tokio::select! {
+                        _ = tick.tick() => {}
+                        _ = stop.changed() => break,
+                    }
+                    router.flush_pending();
                 }
             }));
         }
@@ -511,19 +556,38 @@ struct VehicleContext {
     fleet: Arc<Fleet>,
     config: StationConfig,
     recorder: Option<Recorder>,
+    /// This station's term (`Cmd::term`): its start, ms since the Unix epoch.
+    term: u64,
+    /// Whether the recording is failing now (its error is in the fleet view).
+    record_failing: std::sync::atomic::AtomicBool,
 }
 
 impl VehicleContext {
-    /// Append one entry to the recording, if recording; `false` when the
-    /// write failed (never fatal: the caller logs it once).
-    fn record(&self, id: &str, kind: EntryKind, payload: impl serde::Serialize) -> bool {
+    /// Append one entry to the recording, if recording. A failure is never
+    /// fatal: the fleet view (status, dashboard) carries the error while it
+    /// lasts, and the log says when it starts and when it ends.
+    fn record(&self, id: &str, kind: EntryKind, payload: impl serde::Serialize) {
         let Some(r) = &self.recorder else {
-            return true;
+            return;
         };
-        let Ok(payload) = serde_json::to_value(payload) else {
-            return false;
-        };
-        r.write(&Entry::new(id, kind, now_unix_s(), payload)).is_ok()
+        let result = serde_json::to_value(payload).map_err(|e| e.to_string()).and_then(|p| {
+            r.write(&Entry::new(id, kind, now_unix_s(), p))
+                .map_err(|e| e.to_string())
+        });
+        match result {
+            Ok(_) => {
+                if self.record_failing.swap(false, Ordering::Relaxed) {
+                    self.fleet.set_recording_error(None);
+                    tracing::info!("the recording is written again");
+                }
+            }
+            Err(e) => {
+                if !self.record_failing.swap(true, Ordering::Relaxed) {
+                    tracing::error!("cannot write the recording: entries are being lost: {e}");
+                }
+                self.fleet.set_recording_error(Some(e));
+            }
+        }
     }
 }
 
@@ -539,11 +603,81 @@ struct Router {
     tasks: std::sync::Mutex<Vec<tokio::task::JoinHandle<()>>>,
     dropped: AtomicU64,
     refused: AtomicU64,
+    /// Refusals counted here since the last write to the recording, by id
+    /// ([`STATION_ENTRY_ID`] for unknown ids; a vehicle's id for messages
+    /// dropped at its full queue).
+    pending: std::sync::Mutex<std::collections::BTreeMap<String, Tally>>,
+}
+
+/// Rejections counted by kind between two writes to the recording: the
+/// recording gets one line per second with the counts, never one per
+/// rejected message.
+#[derive(Debug, Default)]
+struct Tally {
+    counts: std::collections::BTreeMap<String, u64>,
+    last: Option<String>,
+    kinds_seen: HashSet<String>,
+}
+
+/// The most rejection kinds a tally names (the kinds are a fixed, small set;
+/// this only bounds memory if that ever changes).
+const MAX_TALLY_KINDS: usize = 64;
+
+impl Tally {
+    /// Count one rejection; true the first time this kind is seen (log it).
+    fn add(&mut self, kind: &str, reason: &str) -> bool {
+        let kind = if self.kinds_seen.contains(kind) || self.kinds_seen.len() < MAX_TALLY_KINDS {
+            kind
+        } else {
+            "other"
+        };
+        *self.counts.entry(kind.to_owned()).or_default() += 1;
+        self.last = Some(reason.to_owned());
+        self.kinds_seen.insert(kind.to_owned())
+    }
+
+    /// The recording payload of what was counted since the last call, if
+    /// anything: `{"reason": the last, "n": total, "counts": {kind: n}}`.
+    fn take(&mut self) -> Option<serde_json::Value> {
+        if self.counts.is_empty() {
+            return None;
+        }
+        let counts = std::mem::take(&mut self.counts);
+        let n: u64 = counts.values().sum();
+        Some(serde_json::json!({ "reason": self.last.take(), "n": n, "counts": counts }))
+    }
+}
+
+/// Whether `msg` may make an unknown id a vehicle: `Err((kind, reason))`
+/// when not (an empty kind: not worth counting).
+fn admissible(msg: &VehicleMsg) -> Result<(), (&'static str, String)> {
+    match msg {
+        VehicleMsg::Token(true) => Ok(()),
+        VehicleMsg::Token(false) | VehicleMsg::Request(_) => Err(("", String::new())),
+        VehicleMsg::State(b) => wire::decode_state(b)
+            .map(|_| ())
+            .map_err(|e| (kind_of(&e), format!("state: {e}"))),
+        VehicleMsg::Pixels(b) => wire::decode_pixels(b)
+            .map(|_| ())
+            .map_err(|e| (kind_of(&e), format!("pixels: {e}"))),
+        VehicleMsg::Oversized(topic, len) => Err((
+            "too_large",
+            format!(
+                "{}: {}",
+                topic.as_str(),
+                wire::WireError::TooLarge {
+                    len: *len,
+                    max: wire::MAX_PAYLOAD_BYTES
+                }
+            ),
+        )),
+    }
 }
 
 impl Router {
-    /// Hand `msg` to vehicle `id`'s task, creating it if needed.
-    fn route(&self, id: &str, msg: VehicleMsg) {
+    /// Hand `msg` to vehicle `id`'s task, creating it if needed: a vehicle
+    /// exists only after a valid message or its liveliness token.
+    fn route(self: &Arc<Self>, id: &str, msg: VehicleMsg) {
         let msg = {
             let map = self.vehicles.read().unwrap_or_else(|e| e.into_inner());
             match map.get(id) {
@@ -551,24 +685,75 @@ impl Router {
                 None => msg,
             }
         };
+        if let Err((kind, reason)) = admissible(&msg) {
+            if !kind.is_empty() {
+                self.refuse_unknown(id, kind, &reason);
+            }
+            return;
+        }
         let mut map = self.vehicles.write().unwrap_or_else(|e| e.into_inner());
         if !map.contains_key(id) {
             if map.len() >= self.ctx.config.max_vehicles {
                 if self.refused.fetch_add(1, Ordering::Relaxed) == 0 {
                     tracing::warn!(%id, max = self.ctx.config.max_vehicles, "refusing a vehicle beyond max_vehicles");
                 }
+                self.ctx.fleet.refuse_unknown(1, "a vehicle beyond max_vehicles");
                 return;
             }
             let (tx, rx) = mpsc::channel(VEHICLE_CAPACITY);
             let task = self
                 .runtime
-                .spawn(vehicle_task(self.ctx.clone(), id.to_owned(), rx, self.stop.clone()));
-            self.tasks.lock().unwrap_or_else(|e| e.into_inner()).push(task);
+                .spawn(vehicle_task(self.clone(), id.to_owned(), rx, self.stop.clone()));
+            let mut tasks = self.tasks.lock().unwrap_or_else(|e| e.into_inner());
+            tasks.retain(|t| !t.is_finished());
+            tasks.push(task);
             map.insert(id.to_owned(), tx);
         }
         if let Some(tx) = map.get(id) {
             self.deliver(id, tx, msg);
         }
+    }
+
+    /// A message for an unknown id that cannot create a vehicle: counted
+    /// for the station, aggregated in the recording, logged once per kind.
+    fn refuse_unknown(&self, id: &str, kind: &str, reason: &str) {
+        self.ctx.fleet.refuse_unknown(1, reason);
+        if self.count(STATION_ENTRY_ID, kind, reason) {
+            tracing::warn!(
+                id = %wire::printable(id),
+                "refused a message for an unknown vehicle: {reason} (further `{kind}` refusals are counted, not logged)"
+            );
+        }
+    }
+
+    /// Count a refusal for `id` in the pending tallies; true the first time
+    /// this kind is seen for it.
+    fn count(&self, id: &str, kind: &str, reason: &str) -> bool {
+        let mut pending = self.pending.lock().unwrap_or_else(|e| e.into_inner());
+        pending.entry(id.to_owned()).or_default().add(kind, reason)
+    }
+
+    /// Write the pending tallies to the recording (one entry per id).
+    fn flush_pending(&self) {
+        let taken: Vec<(String, serde_json::Value)> = {
+            let mut pending = self.pending.lock().unwrap_or_else(|e| e.into_inner());
+            let known = self.vehicles.read().unwrap_or_else(|e| e.into_inner());
+            // Tallies of forgotten vehicles go once they are written.
+            pending.retain(|id, t| id.is_empty() || known.contains_key(id) || !t.counts.is_empty());
+            pending
+                .iter_mut()
+                .filter_map(|(id, t)| t.take().map(|p| (id.clone(), p)))
+                .collect()
+        };
+        for (id, p) in taken {
+            self.ctx.record(&id, EntryKind::Rejected, p);
+        }
+    }
+
+    /// Forget vehicle `id` (its task is ending).
+    fn forget(&self, id: &str) {
+        self.vehicles.write().unwrap_or_else(|e| e.into_inner()).remove(id);
+        self.ctx.fleet.remove(id);
     }
 
     /// Hand a config request to an existing vehicle's task.
@@ -593,9 +778,9 @@ impl Router {
                 if self.dropped.fetch_add(1, Ordering::Relaxed) == 0 {
                     tracing::warn!(%id, "a vehicle queue is full: dropping messages");
                 }
-                self.ctx
-                    .fleet
-                    .reject(id, "station queue for this vehicle full: message dropped");
+                let reason = "station queue for this vehicle full: message dropped";
+                self.ctx.fleet.reject(id, reason);
+                self.count(id, "queue_full", reason);
             }
         }
     }
@@ -656,6 +841,10 @@ pub fn state_at(states: &VecDeque<State>, t: f64, max_lead: f64) -> Result<State
         ground_vy: lin_opt(a.ground_vy, b.ground_vy),
         wind_x: lin_opt(a.wind_x, b.wind_x),
         wind_y: lin_opt(a.wind_y, b.wind_y),
+        cmd_seq: b.cmd_seq,
+        cmd_station: b.cmd_station.clone(),
+        cmds_refused: b.cmds_refused,
+        cmd_refusal: b.cmd_refusal.clone(),
     })
 }
 
@@ -695,25 +884,116 @@ struct Vehicle {
     controller: Box<dyn controller::Controller>,
     states: VecDeque<State>,
     last_frame: Option<(f64, u64)>,
+    /// When the last message was accepted (rejected ones do not count).
     last_data: Instant,
     token: Option<bool>,
     link: LinkState,
+    /// Since when the vehicle has been stale.
+    stale_since: Option<Instant>,
     paused: bool,
     rejected: u64,
-    logged: HashSet<String>,
-    /// Whether a recording write failed (logged once).
-    record_failed: std::cell::Cell<bool>,
+    /// Rejections since the last write to the recording (also the log-once set).
+    tally: Tally,
+    last_tally_flush: Instant,
+    /// Runs of frames and states refused for their order (restart detection).
+    frame_restart: Restart,
+    state_restart: Restart,
+    /// When the task started and when it last published a command.
+    born: Instant,
+    last_cmd_at: Option<Instant>,
+    /// What the vehicle's newest state reports of its command acceptance.
+    reported: Reported,
+    /// Why the vehicle is uncommanded, as last published.
+    uncommanded: Option<Uncommanded>,
     previous_yaw_rate: f64,
     cmd_pub: zenoh::pubsub::Publisher<'static>,
     status_pub: zenoh::pubsub::Publisher<'static>,
 }
 
+/// What a vehicle's `state` reports of its command acceptance.
+#[derive(Debug, Default, Clone, PartialEq)]
+struct Reported {
+    failsafe: bool,
+    cmd_station: Option<String>,
+    cmds_refused: u64,
+    cmd_refusal: Option<String>,
+}
+
+/// Why an alive vehicle is not under this station's control.
+#[derive(Debug, Clone, PartialEq)]
+enum Uncommanded {
+    /// No command went out for longer than `valid_ms`.
+    NoCommand {
+        valid_ms: u32,
+        last_rejection: Option<String>,
+    },
+    /// The vehicle says it flies its failsafe.
+    Failsafe,
+    /// The vehicle applied another station's command last.
+    Follows(String),
+}
+
+impl Uncommanded {
+    fn reason(&self) -> String {
+        match self {
+            Uncommanded::NoCommand {
+                valid_ms,
+                last_rejection,
+            } => match last_rejection {
+                Some(r) => format!("no command sent within valid_ms ({valid_ms} ms); last rejection: {r}"),
+                None => format!("no command sent within valid_ms ({valid_ms} ms): no usable frame"),
+            },
+            Uncommanded::Failsafe => "the vehicle reports its failsafe loiter".to_owned(),
+            Uncommanded::Follows(s) => format!("the vehicle follows station `{s}`"),
+        }
+    }
+
+    fn same_kind(&self, other: &Self) -> bool {
+        std::mem::discriminant(self) == std::mem::discriminant(other)
+            && !matches!((self, other), (Uncommanded::Follows(a), Uncommanded::Follows(b)) if a != b)
+    }
+}
+
+/// Messages refused for their order in a row, consistent among
+/// themselves: after [`RESTART_RUN`] of them the sender restarted its clock
+/// or its sequence.
+#[derive(Debug, Default, Clone)]
+struct Restart {
+    last: Option<(f64, u64)>,
+    run: u32,
+}
+
+impl Restart {
+    /// A message at `(t, seq)` was refused for its order; true when the run
+    /// is long enough to take it as a restart.
+    /// States carry no `seq` (`None`).
+    fn refused(&mut self, t: f64, seq: Option<u64>, max_jump_s: f64) -> bool {
+        let seq = seq.unwrap_or(0);
+        let consistent = self.last.is_some_and(|(lt, ls)| {
+            t > lt && t <= lt + max_jump_s && (seq == 0 || (seq > ls && seq <= ls.saturating_add(MAX_SEQ_LEAP)))
+        });
+        self.run = if consistent { self.run + 1 } else { 1 };
+        self.last = Some((t, seq));
+        if self.run >= RESTART_RUN {
+            *self = Self::default();
+            return true;
+        }
+        false
+    }
+
+    fn clear(&mut self) {
+        self.run = 0;
+        self.last = None;
+    }
+}
+
 async fn vehicle_task(
-    ctx: Arc<VehicleContext>,
+    router: Arc<Router>,
     id: String,
     mut rx: mpsc::Receiver<VehicleMsg>,
     mut stop: watch::Receiver<bool>,
 ) {
+    let ctx = router.ctx.clone();
     let cmd_pub = ctx
         .session
         .declare_publisher(ctx.keys.cmd(&id))
@@ -731,6 +1011,7 @@ async fn vehicle_task(
         (Ok(c), Ok(s)) => (c, s),
         (Err(e), _) | (_, Err(e)) => {
             tracing::error!(%id, "cannot declare the vehicle's publishers: {e}");
+            router.forget(&id);
             return;
         }
     };
@@ -742,24 +1023,33 @@ async fn vehicle_task(
         serde_json::json!({ "method": ctx.config.method.as_str() }),
     );
     tracing::info!(%id, "vehicle discovered");
+    let now = Instant::now();
     let mut v = Vehicle {
         controller: controller::build(ctx.config.method, &params),
         id,
         params,
         states: VecDeque::with_capacity(ctx.config.state_history),
         last_frame: None,
-        last_data: Instant::now(),
+        last_data: now,
         token: None,
         link: LinkState::Alive,
+        stale_since: None,
         paused: false,
         rejected: 0,
-        logged: HashSet::new(),
-        record_failed: std::cell::Cell::new(false),
+        tally: Tally::default(),
+        last_tally_flush: now,
+        frame_restart: Restart::default(),
+        state_restart: Restart::default(),
+        born: now,
+        last_cmd_at: None,
+        reported: Reported::default(),
+        uncommanded: None,
         previous_yaw_rate: 0.0,
         cmd_pub,
         status_pub,
         ctx,
     };
+    let forget_after = Duration::from_secs_f64(v.ctx.config.forget_stale_s);
     let mut tick = tokio::time::interval(Duration::from_millis(100));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     loop {
@@ -768,10 +1058,19 @@ async fn vehicle_task(
                 Some(m) => v.handle(m).await,
                 None => break,
             },
-            _ = tick.tick() => v.check_link().await,
+            _ = tick.tick() => {
+                v.check_link().await;
+                if v.stale_since.is_some_and(|t| t.elapsed() > forget_after) {
+                    v.ctx.record(&v.id, EntryKind::Link, serde_json::json!({ "link": "forgotten" }));
+                    tracing::info!(id = %v.id, "stale for forget_stale_s: vehicle forgotten");
+                    router.forget(&v.id);
+                    break;
+                }
+            }
             _ = stop.changed() => break,
         }
     }
+    v.flush_tally();
     let _ = v.cmd_pub.undeclare().await;
     let _ = v.status_pub.undeclare().await;
 }
@@ -780,10 +1079,28 @@ impl Vehicle {
     fn reject(&mut self, kind: &str, reason: &str) {
         self.rejected += 1;
         self.ctx.fleet.reject(&self.id, reason);
-        self.recorded(EntryKind::Rejected, serde_json::json!({ "reason": reason }));
-        if self.logged.len() < 64 && self.logged.insert(kind.to_owned()) {
+        if self.tally.add(kind, reason) {
             tracing::warn!(id = %self.id, "rejected a message: {reason} (further `{kind}` rejections are counted, not logged)");
         }
+    }
+
+    /// Write the rejections counted since the last call as one recording entry.
+    fn flush_tally(&mut self) {
+        self.last_tally_flush = Instant::now();
+        if let Some(p) = self.tally.take() {
+            self.ctx.record(&self.id, EntryKind::Rejected, p);
+        }
+    }
+
+    /// Forget the vehicle's ordering, history and controller state: its
+    /// clock may have restarted.
+    fn reset(&mut self) {
+        self.states.clear();
+        self.last_frame = None;
+        self.controller.reset();
+        self.previous_yaw_rate = 0.0;
+        self.frame_restart.clear();
+        self.state_restart.clear();
     }
 
     /// Fresh data from a stale vehicle: it is back. Its clock may have
@@ -791,14 +1108,26 @@ impl Vehicle {
     fn revive(&mut self) {
         if self.link == LinkState::Stale && self.token != Some(false) {
             self.link = LinkState::Alive;
-            self.states.clear();
-            self.last_frame = None;
-            self.controller.reset();
-            self.previous_yaw_rate = 0.0;
+            self.stale_since = None;
+            self.reset();
             self.ctx.fleet.set_link(&self.id, LinkState::Alive);
-            self.recorded(EntryKind::Link, serde_json::json!({ "link": "alive" }));
+            self.ctx
+                .record(&self.id, EntryKind::Link, serde_json::json!({ "link": "alive" }));
             tracing::info!(id = %self.id, "link back: control resumes");
         }
+    }
+
+    /// A consistent run of `what` refused for its order: the vehicle
+    /// restarted its clock or sequence (an autopilot reboot behind the
+    /// bridge does). Start over from this message.
+    fn restarted(&mut self, what: &str) {
+        tracing::warn!(id = %self.id, "{what} restarted its clock or sequence: ordering and history reset");
+        self.ctx.record(
+            &self.id,
+            EntryKind::Link,
+            serde_json::json!({ "link": "alive", "restarted": what }),
+        );
+        self.reset();
     }
 
     async fn handle(&mut self, m: VehicleMsg) {
@@ -812,27 +1141,36 @@ impl Vehicle {
             VehicleMsg::State(bytes) => match wire::decode_state(&bytes) {
                 Err(e) => self.reject(&format!("state:{}", kind_of(&e)), &format!("state: {e}")),
                 Ok(s) => {
-                    self.last_data = Instant::now();
                     self.revive();
-                    if let Some(last) = self.states.back() {
+                    let jump = self.ctx.config.max_time_jump_s;
+                    let refusal = self.states.back().and_then(|last| {
                         if s.t <= last.t {
-                            return self.reject("state:order", "state: timestamp out of order or repeated");
+                            Some(("state:order", "state: timestamp out of order or repeated"))
+                        } else if s.t > last.t + jump {
+                            Some(("state:future", "state: timestamp far in the future"))
+                        } else {
+                            None
                         }
-                        if s.t > last.t + self.ctx.config.max_time_jump_s {
-                            return self.reject("state:future", "state: timestamp far in the future");
+                    });
+                    match refusal {
+                        Some(_) if self.state_restart.refused(s.t, None, jump) => {
+                            self.restarted("state");
                         }
+                        Some((kind, reason)) => return self.reject(kind, reason),
+                        None => self.state_restart.clear(),
                     }
                     if self.states.len() >= self.ctx.config.state_history {
                         self.states.pop_front();
                     }
-                    self.recorded(EntryKind::State, &s);
+                    self.last_data = Instant::now();
+                    self.ctx.record(&self.id, EntryKind::State, &s);
+                    self.report(&s);
                     self.states.push_back(s);
                 }
             },
             VehicleMsg::Pixels(bytes) => match wire::decode_pixels(&bytes) {
                 Err(e) => self.reject(&format!("pixels:{}", kind_of(&e)), &format!("pixels: {e}")),
                 Ok(p) => {
-                    self.last_data = Instant::now();
                     self.revive();
                     self.frame(p).await;
                 }
@@ -851,6 +1189,51 @@ impl Vehicle {
                 let out = self.configure(r.patch, r.paused);
                 let _ = r.reply.send(out);
             }
+        }
+    }
+
+    /// Take what the vehicle's state says of its command acceptance.
+    fn report(&mut self, s: &State) {
+        let r = Reported {
+            failsafe: s.failsafe == Some(true),
+            cmd_station: s.cmd_station.clone(),
+            cmds_refused: s.cmds_refused.unwrap_or(0),
+            cmd_refusal: s.cmd_refusal.clone(),
+        };
+        if r.cmds_refused != self.reported.cmds_refused {
+            if r.cmds_refused > self.reported.cmds_refused {
+                tracing::warn!(
+                    id = %self.id,
+                    refused = r.cmds_refused,
+                    last = r.cmd_refusal.as_deref().unwrap_or("?"),
+                    "the vehicle refused commands"
+                );
+            }
+            self.ctx.fleet.set_vehicle_refused(&self.id, r.cmds_refused);
+        }
+        self.reported = r;
+    }
+
+    /// Why the vehicle is alive but not under this station's control, if it is.
+    fn uncommanded_now(&self) -> Option<Uncommanded> {
+        if self.link != LinkState::Alive {
+            return None;
+        }
+        let valid_ms = self.ctx.config.valid_ms;
+        let since = self.last_cmd_at.unwrap_or(self.born);
+        if since.elapsed() > Duration::from_millis(u64::from(valid_ms)) {
+            let last_rejection = self.ctx.fleet.summary(&self.id).and_then(|s| s.last_rejection);
+            return Some(Uncommanded::NoCommand {
+                valid_ms,
+                last_rejection,
+            });
+        }
+        if self.reported.failsafe {
+            return Some(Uncommanded::Failsafe);
+        }
+        match &self.reported.cmd_station {
+            Some(s) if *s != self.ctx.config.name => Some(Uncommanded::Follows(s.clone())),
+            _ => None,
         }
     }
 
@@ -910,6 +1293,28 @@ impl Vehicle {
     }
 
     async fn check_link(&mut self) {
+        if self.last_tally_flush.elapsed() >= Duration::from_secs(1) {
+            self.flush_tally();
+        }
+        let now = self.uncommanded_now();
+        let changed = match (&now, &self.uncommanded) {
+            (Some(a), Some(b)) => !a.same_kind(b),
+            (a, b) => a.is_some() != b.is_some(),
+        };
+        if changed {
+            let reason = now.as_ref().map(Uncommanded::reason);
+            match &reason {
+                Some(r) => tracing::warn!(id = %self.id, "vehicle uncommanded: {r}"),
+                None => tracing::info!(id = %self.id, "vehicle commanded again"),
+            }
+            self.ctx.record(
+                &self.id,
+                EntryKind::Link,
+                serde_json::json!({ "link": self.link, "uncommanded": reason }),
+            );
+            self.ctx.fleet.set_uncommanded(&self.id, reason);
+            self.uncommanded = now;
+        }
         if self.link == LinkState::Stale {
             return;
         }
@@ -922,6 +1327,7 @@ impl Vehicle {
             return;
         };
         self.link = LinkState::Stale;
+        self.stale_since = Some(Instant::now());
         self.ctx.fleet.set_link(&self.id, LinkState::Stale);
         self.recorded(EntryKind::Link, serde_json::json!({ "link": "stale" }));
         tracing::warn!(id = %self.id, "link lost ({why}): vehicle stale, no further commands");
@@ -946,18 +1352,39 @@ impl Vehicle {
         let _ = self.status_pub.put(wire::encode(&status)).await;
     }
 
-    async fn frame(&mut self, p: Pixels) {
-        if let Some((t, seq)) = self.last_frame {
-            if p.seq <= seq || p.t <= t {
-                return self.reject(
-                    "pixels:order",
-                    "pixels: frame out of order or repeated (seq or t not increasing)",
-                );
-            }
-            if p.t > t + self.ctx.config.max_time_jump_s {
-                return self.reject("pixels:future", "pixels: timestamp far in the future");
-            }
+    /// Why frame `p` is out of order, if it is.
+    fn frame_order(&self, p: &Pixels) -> Option<(&'static str, &'static str)> {
+        let (t, seq) = self.last_frame?;
+        if p.seq <= seq || p.t <= t {
+            Some((
+                "pixels:order",
+                "pixels: frame out of order or repeated (seq or t not increasing)",
+            ))
+        } else if p.t > t + self.ctx.config.max_time_jump_s {
+            Some(("pixels:future", "pixels: timestamp far in the future"))
+        } else if p.seq > seq.saturating_add(MAX_SEQ_LEAP) {
+            Some(("pixels:leap", "pixels: seq leaps ahead by more than 1000"))
+        } else {
+            None
         }
+    }
+
+    async fn frame(&mut self, p: Pixels) {
+        match self.frame_order(&p) {
+            Some(_)
+                if self
+                    .frame_restart
+                    .refused(p.t, Some(p.seq), self.ctx.config.max_time_jump_s) =>
+            {
+                self.restarted("pixels");
+            }
+            Some((kind, reason)) => return self.reject(kind, reason),
+            None => self.frame_restart.clear(),
+        }
+        // A frame in order proves the vehicle is there (even if no command
+        // can answer it: that shows as `uncommanded`); one refused for its
+        // order proves nothing.
+        self.last_data = Instant::now();
         let lead = self.ctx.config.max_state_lead_ms as f64 / 1000.0;
         let s = match state_at(&self.states, p.t, lead) {
             Ok(s) => s,
@@ -1024,9 +1451,14 @@ impl Vehicle {
                 tilt_rate: command.tilt_rate,
                 mode: mode.clone(),
                 valid_ms: self.ctx.config.valid_ms,
+                station: self.ctx.config.name.clone(),
+                term: self.ctx.term,
             };
             match self.cmd_pub.put(wire::encode(&cmd)).await {
-                Ok(()) => self.recorded(EntryKind::Command, &cmd),
+                Ok(()) => {
+                    self.last_cmd_at = Some(Instant::now());
+                    self.recorded(EntryKind::Command, &cmd);
+                }
                 Err(e) => tracing::warn!(id = %self.id, "cannot publish cmd: {e}"),
             }
         }
@@ -1080,12 +1512,9 @@ impl Vehicle {
         self.ctx.fleet.record(&self.id, sample, alive);
     }
 
-    /// Record an entry; the first failure of this vehicle's recording is
-    /// logged (once), and control goes on regardless.
+    /// Record an entry (see [`VehicleContext::record`]).
     fn recorded(&self, kind: EntryKind, payload: impl serde::Serialize) {
-        if !self.ctx.record(&self.id, kind, payload) && !self.record_failed.replace(true) {
-            tracing::error!(id = %self.id, "cannot write the recording: entries are being lost");
-        }
+        self.ctx.record(&self.id, kind, payload);
     }
 }
 
@@ -1121,10 +1550,14 @@ mod tests {
             target_x: None,
             target_y: None,
             failsafe: None,
-ground_vx: None,
-ground_vy: None,
-wind_x: None,
-wind_y: None,
+            ground_vx: None,
+            ground_vy: None,
+            wind_x: None,
+            wind_y: None,
+            cmd_seq: None,
+            cmd_station: None,
+            cmds_refused: None,
+            cmd_refusal: None,
         }
     }
 

@@ -14,6 +14,7 @@
 //! to the arrival of the command that echoes its `seq`. This module owns the
 //! vehicle's loop; it does not touch the station or the simulator's inside.
 
+use super::gate::{CommandGate, GateConfig};
 use super::keys::Keys;
 use super::session::SessionParams;
 use super::wire::{self, Pixels, State};
@@ -80,6 +81,12 @@ pub struct VehicleConfig {
     /// Wall seconds to wait, after the station is seen, before the simulated
     /// clock starts: de-phases the cameras of a simulated fleet.
     pub start_delay_s: f64,
+    /// The longest validity a command may claim, milliseconds of simulated
+    /// time (`bus::gate`).
+    pub max_valid_ms: u32,
+    /// A command must answer a frame published at most this many wall
+    /// seconds ago (`bus::gate`).
+    pub cmd_window_s: f64,
 }
 
 impl VehicleConfig {
@@ -98,6 +105,8 @@ impl VehicleConfig {
             wait_for_station_s: 10.0,
             latency_after_s: 0.0,
             start_delay_s: 0.0,
+            max_valid_ms: 1000,
+            cmd_window_s: 1.0,
         }
     }
 
@@ -125,6 +134,12 @@ impl VehicleConfig {
         if !(self.wait_for_station_s.is_finite() && self.wait_for_station_s >= 0.0) {
             return bad("`wait_for_station_s` must be finite and >= 0");
         }
+        if !(1..=60_000).contains(&self.max_valid_ms) {
+            return bad("`max_valid_ms` must be in [1, 60000]");
+        }
+        if !(self.cmd_window_s.is_finite() && self.cmd_window_s > 0.0 && self.cmd_window_s <= 60.0) {
+            return bad("`cmd_window_s` must be in (0, 60] s");
+        }
         Ok(())
     }
 }
@@ -146,6 +161,10 @@ pub struct VehicleReport {
     pub answered: u64,
     /// Commands refused by the decoder.
     pub rejected_cmds: u64,
+    /// Valid commands refused by the command gate (`bus::gate`): not an
+    /// answer to a recent frame, repeated, or from a station not followed.
+    #[serde(default)]
+    pub refused_cmds: u64,
     /// RMSE of the truth ideal-state pixel `s2` over every frame whose `s2`
     /// exists (as `sim::metrics`), pixels.
     pub rmse_s2_px: f64,
@@ -307,6 +326,7 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
         commands: 0,
         answered: 0,
         rejected_cmds: 0,
+        refused_cmds: 0,
         rmse_s2_px: 0.0,
         max_range_m: 0.0,
         range_limit_m: params.perception.range_limit_m,
@@ -320,7 +340,13 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
     // (seq, publication instant, whether its latency is recorded)
     let mut sent: VecDeque<(u64, Instant, bool)> = VecDeque::with_capacity(256);
     let mut seq = 0u64;
-    let mut last_cmd_seq: Option<u64> = None;
+    // Who may command this vehicle, on its (simulated) clock.
+    let mut gate = CommandGate::new(GateConfig {
+        max_valid_ms: config.max_valid_ms,
+        window_s: config.cmd_window_s * config.speed,
+        ..GateConfig::default()
+    });
+    let mut logged_refusal = false;
     let mut last_mode: Option<String> = None;
     let mut valid_until = config.startup_grace_s;
     let mut failsafe = false;
@@ -341,10 +367,20 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
                     continue;
                 }
             };
-            if last_cmd_seq.is_some_and(|s| cmd.seq <= s) {
-                continue; // out of order or repeated: a newer one already applies
+            let accepted = match gate.check(&cmd, world.time()) {
+                Ok(a) => a,
+                Err(why) => {
+                    if !logged_refusal {
+                        logged_refusal = true;
+                        tracing::warn!(%id, station = %wire::printable(&cmd.station), seq = cmd.seq,
+                            "refused a command ({why}); further refusals are counted in `state`");
+                    }
+                    continue;
+                }
+            };
+            if accepted.new_station {
+                tracing::info!(%id, station = %cmd.station, term = cmd.term, "following station");
             }
-            last_cmd_seq = Some(cmd.seq);
             if let Some(pos) = sent.iter().position(|(s, _, _)| *s == cmd.seq) {
                 if let Some((_, at, keep)) = sent.get(pos) {
                     if *keep && r.latency_us.len() < MAX_LATENCY_SAMPLES {
@@ -361,7 +397,7 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
                 tilt_rate: cmd.tilt_rate,
             });
             r.commands += 1;
-            valid_until = world.time() + f64::from(cmd.valid_ms) / 1000.0;
+            valid_until = accepted.valid_until;
             if failsafe {
                 failsafe = false;
                 tracing::info!(%id, t = world.time(), "valid command: failsafe ends");
@@ -411,6 +447,7 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
                     sent.pop_front();
                 }
                 sent.push_back((seq, Instant::now(), frame.capture_t >= config.latency_after_s));
+                gate.sent(seq, frame.capture_t, world.time());
                 if let Err(e) = pix_pub.put(wire::encode(&msg)).await {
                     tracing::debug!(%id, "cannot publish pixels: {e}");
                 }
@@ -418,7 +455,7 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
             if world.time() >= next_state_t - 1e-9 {
                 next_state_t += state_period;
                 let s = world.sensors();
-                let msg = State {
+                let mut msg = State {
                     schema: wire::SCHEMA,
                     t: world.time(),
                     roll: s.attitude.roll,
@@ -437,7 +474,12 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
                     ground_vy: None,
                     wind_x: None,
                     wind_y: None,
+                    cmd_seq: None,
+                    cmd_station: None,
+                    cmds_refused: None,
+                    cmd_refusal: None,
                 };
+                gate.report(&mut msg);
                 if let Err(e) = state_pub.put(wire::encode(&msg)).await {
                     tracing::debug!(%id, "cannot publish state: {e}");
                 }
@@ -483,6 +525,7 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
     }
     tracing::debug!(%id, unanswered = ?sent.iter().map(|s| s.0).collect::<Vec<_>>(), "end of run");
     r.duration_s = world.time();
+    r.refused_cmds = gate.refused();
     r.rmse_s2_px = if n_s2 == 0 { 0.0 } else { (sq / n_s2 as f64).sqrt() };
     r.frac_outside = if r.frames == 0 {
         0.0

@@ -137,6 +137,20 @@ pub struct State {
     /// The autopilot's wind estimate, north, m/s (with `wind_x`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub wind_y: Option<f64>,
+    /// The `seq` of the frame whose command the vehicle applied last.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cmd_seq: Option<u64>,
+    /// The station whose command the vehicle applied last.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cmd_station: Option<String>,
+    /// Commands the vehicle has refused so far (`docs/PROTOCOL.md`, "Who
+    /// may command a vehicle").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cmds_refused: Option<u64>,
+    /// Why the vehicle refused its last refused command (a refusal kind:
+    /// `not_an_answer`, `too_old`, `repeated`, `superseded`, `conflict`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cmd_refusal: Option<String>,
 }
 
 /// `PREFIX/uav/<id>/cmd`: one command per control step, station to vehicle.
@@ -159,7 +173,19 @@ pub struct Cmd {
     /// `paused`, `fallback`).
     pub mode: String,
     /// How long the command stays valid after its arrival, milliseconds.
+    /// The vehicle caps it at its own `max_valid_ms`.
     pub valid_ms: u32,
+    /// The commanding station's name (one key chunk). Empty in commands of
+    /// stations that predate it.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub station: String,
+    /// The commanding station's term: it only grows for a station (its
+    /// start time in milliseconds since the Unix epoch). A vehicle that
+    /// follows a station refuses another station's command of a lower or
+    /// equal term while its current command is valid (`docs/PROTOCOL.md`,
+    /// "Who may command a vehicle").
+    #[serde(default)]
+    pub term: u64,
 }
 
 /// `PREFIX/uav/<id>/status`: the station's view after each step.
@@ -204,6 +230,9 @@ pub struct FleetReply {
     pub station: String,
     /// Every known vehicle, ordered by id.
     pub vehicles: Vec<crate::telemetry::VehicleSummary>,
+    /// The station's own counters and the recording's state.
+    #[serde(default)]
+    pub summary: crate::telemetry::StationSummary,
 }
 
 /// The reply of a `PREFIX/uav/<id>/config` get.
@@ -235,9 +264,42 @@ fn parse<T: DeserializeOwned>(bytes: &[u8], kind: &'static str) -> Result<T, Wir
             max: MAX_PAYLOAD_BYTES,
         });
     }
-    serde_json::from_slice(bytes).map_err(|e| WireError::Malformed {
+    let malformed = |reason: String| WireError::Malformed {
         message_kind: kind,
-        reason: e.to_string(),
+        reason,
+    };
+    // The contract says "one JSON object": serde would also take a struct
+    // from an array of its fields.
+    if bytes.iter().find(|b| !b.is_ascii_whitespace()) != Some(&b'{') {
+        return Err(malformed("expected one JSON object".to_owned()));
+    }
+    serde_json::from_slice(bytes).map_err(|e| malformed(printable(&e.to_string())))
+}
+
+/// `text` with control characters escaped, so that an error naming a field
+/// the sender chose cannot forge a log line.
+pub fn printable(text: &str) -> String {
+    if !text.chars().any(char::is_control) {
+        return text.to_owned();
+    }
+    text.chars()
+        .flat_map(|c| {
+            let escaped: Vec<char> = if c.is_control() {
+                c.escape_default().collect()
+            } else {
+                vec![c]
+            };
+            escaped
+        })
+        .collect()
+}
+
+/// A name carried in a message (a station, a refusal kind): one key chunk.
+fn short_name(field: &'static str, name: &str) -> Result<(), WireError> {
+    super::keys::validate_id(name).map_err(|_| WireError::OutOfRange {
+        field,
+        value: name.len() as f64,
+        reason: "must be one key chunk: 1 to 64 ASCII letters, digits, '-', '_' or '.'",
     })
 }
 
@@ -368,6 +430,11 @@ impl State {
         within_opt("wind_y", self.wind_y, -60.0, 60.0, "must be within +-60 m/s")?;
         pair("ground_vx", self.ground_vx, "ground_vy", self.ground_vy)?;
         pair("wind_x", self.wind_x, "wind_y", self.wind_y)?;
+        for (field, name) in [("cmd_station", &self.cmd_station), ("cmd_refusal", &self.cmd_refusal)] {
+            if let Some(n) = name {
+                short_name(field, n)?;
+            }
+        }
         Ok(())
     }
 }
@@ -398,6 +465,9 @@ impl Cmd {
                 value: self.mode.len() as f64,
                 reason: "length must be 1 to 32 bytes",
             });
+        }
+        if !self.station.is_empty() {
+            short_name("station", &self.station)?;
         }
         Ok(())
     }
@@ -517,7 +587,52 @@ mod tests {
             ground_vy: None,
             wind_x: None,
             wind_y: None,
+            cmd_seq: Some(3),
+            cmd_station: Some("ground".into()),
+            cmds_refused: Some(0),
+            cmd_refusal: None,
         }
+    }
+
+    #[test]
+    fn only_one_json_object_is_a_message() {
+        // serde alone would take a struct from an array of its fields.
+        let array = serde_json::to_vec(&serde_json::json!([1, 1.5, 7, true, 40.0, -20.0, 700.0, 1280, 720])).unwrap();
+        for bytes in [array.as_slice(), b" [1]", b"\"text\"", b"12", b""] {
+            let e = decode_pixels(bytes).unwrap_err();
+            assert!(e.to_string().contains("one JSON object"), "{e}");
+        }
+        assert!(decode_state(&encode(&state())).is_ok());
+    }
+
+    #[test]
+    fn an_error_naming_a_sent_field_cannot_forge_a_log_line() {
+        let bytes = br#"{"schema":1,"evil\nWARN station: forged":1}"#;
+        let e = decode_state(bytes).unwrap_err().to_string();
+        assert!(!e.contains('\n'), "{e:?}");
+        assert!(e.contains("evil\\nWARN"), "{e:?}");
+        assert_eq!(printable("a\u{1b}[31mb\r"), "a\\u{1b}[31mb\\r");
+        assert_eq!(printable("plain"), "plain");
+    }
+
+    #[test]
+    fn the_new_state_fields_come_in_pairs_and_old_states_still_decode() {
+        let old = br#"{"schema":1,"t":1.5,"roll":0.1,"pitch":0.0,"yaw":1.57,"pan":-1.5,"tilt":-0.6,"airspeed":16.0,"altitude":50.0}"#;
+        let s = decode_state(old).unwrap();
+        assert_eq!(
+            (s.ground_vx, s.wind_x, s.cmd_seq, s.cmds_refused),
+            (None, None, None, None)
+        );
+        let mut half = state();
+        half.wind_x = Some(3.0);
+        assert!(matches!(half.validate(), Err(WireError::Missing("wind_y", _))));
+        let mut bad = state();
+        bad.cmd_station = Some("../etc".into());
+        assert!(bad.validate().is_err());
+        let old_cmd =
+            br#"{"schema":1,"t":1.5,"seq":7,"yaw_rate":0.1,"pan_rate":0.0,"tilt_rate":0.0,"mode":"J1","valid_ms":500}"#;
+        let c = decode_cmd(old_cmd).unwrap();
+        assert_eq!((c.station.as_str(), c.term), ("", 0));
     }
 
     #[test]
@@ -623,14 +738,16 @@ mod tests {
                             fs in proptest::option::of(any::<bool>())) {
             let m = State { schema: 1, t, roll, pitch: roll / 2.0, yaw, pan: -yaw, tilt, airspeed: 16.0,
                             altitude: alt, x, y: x, target_x: None, target_y: x, failsafe: fs,
-                            ground_vx: x.map(|v| v / 1e5), ground_vy: x.map(|v| -v / 1e5), wind_x: None, wind_y: None };
+                            ground_vx: x.map(|v| v / 1e5), ground_vy: x.map(|v| -v / 1e5), wind_x: None, wind_y: None,
+                            cmd_seq: None, cmd_station: None, cmds_refused: fs.map(u64::from), cmd_refusal: None };
             let back = decode_state(&encode(&m)).unwrap();
             prop_assert!(same(&back, &m), "{:?} vs {:?}", back, m);
         }
 
         #[test]
         fn cmd_round_trip(t in finite(0.0, 1e6), seq in any::<u64>(), r in finite(-10.0, 10.0), ms in 1u32..60_000) {
-            let m = Cmd { schema: 1, t, seq, yaw_rate: r, pan_rate: -r, tilt_rate: r / 3.0, mode: "J1".into(), valid_ms: ms };
+            let m = Cmd { schema: 1, t, seq, yaw_rate: r, pan_rate: -r, tilt_rate: r / 3.0, mode: "J1".into(), valid_ms: ms,
+                           station: "ground".into(), term: seq / 2 };
             let back = decode_cmd(&encode(&m)).unwrap();
             prop_assert!(same(&back, &m), "{:?} vs {:?}", back, m);
         }

@@ -143,7 +143,17 @@ pub async fn require_token_everywhere(State(state): State<AppState>, request: Re
             if path.starts_with("/api") {
                 ApiError::new(StatusCode::UNAUTHORIZED, r.message()).into_response()
             } else {
-                (StatusCode::UNAUTHORIZED, Html(LOGIN_PAGE)).into_response()
+                // Its one inline script needs 'unsafe-inline'; nothing
+                // else is served under this policy.
+                (
+                    StatusCode::UNAUTHORIZED,
+                    [(
+                        axum::http::header::CONTENT_SECURITY_POLICY,
+                        "default-src 'none'; script-src 'unsafe-inline'; style-src 'unsafe-inline'; frame-ancestors 'none'",
+                    )],
+                    Html(LOGIN_PAGE),
+                )
+                    .into_response()
             }
         }
     }

@@ -14,6 +14,7 @@
 
 pub mod assets;
 pub mod auth;
+pub mod guard;
 pub mod live;
 pub mod replay;
 pub mod routes;
@@ -51,6 +52,17 @@ pub const MAX_LIVE_CLIENTS: usize = 32;
 /// Longest history a client may ask for, seconds.
 pub const MAX_HISTORY_S: f64 = 3600.0;
 
+/// Most simultaneous connections; further ones are closed at once, so the
+/// dashboard never holds more than this many file descriptors.
+pub const MAX_CONNECTIONS: usize = 256;
+
+/// A connection must send a request's headers within this time, and an idle
+/// keep-alive connection is closed after it.
+pub const HEADER_READ_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// How long a stopping dashboard waits for requests in flight.
+const SHUTDOWN_GRACE: Duration = Duration::from_secs(2);
+
 /// Errors of the dashboard server.
 #[derive(Debug, thiserror::Error)]
 pub enum DashboardError {
@@ -80,6 +92,10 @@ pub struct DashboardConfig {
     /// The operator token (`Authorization: Bearer TOKEN`). `None` disables the
     /// operator actions (and, off loopback, the whole dashboard).
     pub token: Option<String>,
+    /// Host names the dashboard answers to besides IP literals and
+    /// `localhost` (a browser sends the name it resolved in `Host`; any
+    /// other name is refused, so a DNS-rebinding page cannot read the fleet).
+    pub allowed_hosts: Vec<String>,
 }
 
 impl Default for DashboardConfig {
@@ -87,6 +103,7 @@ impl Default for DashboardConfig {
         Self {
             bind: SocketAddr::from((Ipv4Addr::LOCALHOST, 8080)),
             token: None,
+            allowed_hosts: Vec::new(),
         }
     }
 }
@@ -97,6 +114,7 @@ impl std::fmt::Debug for DashboardConfig {
         f.debug_struct("DashboardConfig")
             .field("bind", &self.bind)
             .field("token", &self.token.as_ref().map(|_| "<set>"))
+            .field("allowed_hosts", &self.allowed_hosts)
             .finish()
     }
 }
@@ -110,14 +128,21 @@ impl DashboardConfig {
             .filter(given)
             .or_else(|| std::env::var(TOKEN_ENV).ok())
             .filter(given);
-        Self { bind, token }
+        Self {
+            bind,
+            token,
+            allowed_hosts: Vec::new(),
+        }
     }
 
     /// This configuration with the token taken from [`TOKEN_ENV`] when the
     /// file gave none.
     #[must_use]
     pub fn resolved(self) -> Self {
-        Self::new(self.bind, self.token)
+        Self {
+            allowed_hosts: self.allowed_hosts,
+            ..Self::new(self.bind, self.token)
+        }
     }
 
     /// Whether [`Self::bind`] is a loopback address.
@@ -180,6 +205,8 @@ pub struct AppState {
     stop_tx: Arc<watch::Sender<bool>>,
     /// Bounds the number of live clients.
     pub(crate) live_slots: Arc<Semaphore>,
+    /// Host names accepted besides IP literals and `localhost`.
+    pub(crate) allowed_hosts: Arc<[String]>,
 }
 
 impl std::fmt::Debug for AppState {
@@ -206,6 +233,7 @@ impl AppState {
             stopping,
             stop_tx: Arc::new(stop_tx),
             live_slots: Arc::new(Semaphore::new(MAX_LIVE_CLIENTS)),
+            allowed_hosts: config.allowed_hosts.iter().map(|h| h.to_ascii_lowercase()).collect(),
         }
     }
 
@@ -250,6 +278,8 @@ pub fn app(state: AppState) -> Router {
             auth::require_token_everywhere,
         ))
         .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
+        .layer(axum::middleware::from_fn_with_state(state.clone(), guard::check_host))
+        .layer(axum::middleware::from_fn(guard::security_headers))
         .with_state(state)
 }
 
@@ -298,6 +328,12 @@ pub async fn serve_listener(
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), DashboardError> {
     let addr = listener.local_addr().map_err(DashboardError::Serve)?;
+    if !addr.ip().is_loopback() {
+        tracing::warn!(
+            %addr,
+            "the dashboard is reachable from other hosts: every request needs the operator token (docs/SECURITY.md)"
+        );
+    }
     if state.token.is_none() && state.token_everywhere {
         tracing::warn!(%addr, "dashboard bound off loopback without an operator token: every request will be refused");
     } else if state.token.is_none() {
@@ -307,14 +343,56 @@ pub async fn serve_listener(
     }
     let stopper = state.clone();
     let router = app(state);
-    axum::serve(listener, router.into_make_service_with_connect_info::<SocketAddr>())
-        .with_graceful_shutdown(async move {
-            shutdown.await;
-            stopper.stop_live();
-            tracing::info!("dashboard stopping");
-        })
-        .await
-        .map_err(DashboardError::Serve)
+    let connections = Arc::new(Semaphore::new(MAX_CONNECTIONS));
+    let graceful = hyper_util::server::graceful::GracefulShutdown::new();
+    let mut refused = guard::LogEvery::new(Duration::from_secs(10));
+    let mut accept_failed = guard::LogEvery::new(Duration::from_secs(10));
+    let mut shutdown = std::pin::pin!(shutdown);
+    loop {
+        let (stream, peer) = tokio::select! {
+            r = listener.accept() => match r {
+                Ok(c) => c,
+                Err(e) => {
+                    // Out of file descriptors (EMFILE) and the like: back
+                    // off instead of spinning, and say so now and then.
+                    if let Some(n) = accept_failed.tick() {
+                        tracing::warn!(%addr, "dashboard cannot accept connections ({n} times): {e}");
+                    }
+                    tokio::time::sleep(Duration::from_millis(100)).await;
+                    continue;
+                }
+            },
+            () = &mut shutdown => break,
+        };
+        let Ok(permit) = connections.clone().try_acquire_owned() else {
+            if let Some(n) = refused.tick() {
+                tracing::warn!(%addr, %peer, "dashboard at its {MAX_CONNECTIONS} connections: closed {n} new ones");
+            }
+            drop(stream);
+            continue;
+        };
+        let service = hyper_util::service::TowerToHyperService::new(
+            router.clone().layer(axum::Extension(axum::extract::ConnectInfo(peer))),
+        );
+        let conn = hyper::server::conn::http1::Builder::new()
+            .timer(hyper_util::rt::TokioTimer::new())
+            .header_read_timeout(HEADER_READ_TIMEOUT)
+            .serve_connection(hyper_util::rt::TokioIo::new(stream), service);
+        let conn = graceful.watch(conn);
+        tokio::spawn(async move {
+            if let Err(e) = conn.await {
+                tracing::debug!(%peer, "dashboard connection ended: {e}");
+            }
+            drop(permit);
+        });
+    }
+    stopper.stop_live();
+    tracing::info!("dashboard stopping");
+    drop(listener);
+    if tokio::time::timeout(SHUTDOWN_GRACE, graceful.shutdown()).await.is_err() {
+        tracing::debug!("dashboard: connections still open after the grace period");
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -124,8 +124,16 @@ fn apply(fleet: &Fleet, e: &Entry) {
             }
         }
         EntryKind::Rejected => {
+            // One entry per second and vehicle with the count `n` (older
+            // recordings: one entry per rejection, no `n`); the empty id is
+            // the station itself.
             let reason = e.payload.get("reason").and_then(|m| m.as_str()).unwrap_or("rejected");
-            fleet.reject(&e.id, reason);
+            let n = e.payload.get("n").and_then(serde_json::Value::as_u64).unwrap_or(1);
+            if e.id.is_empty() {
+                fleet.refuse_unknown(n, reason);
+            } else {
+                fleet.reject_n(&e.id, reason, n);
+            }
         }
         EntryKind::Pixels | EntryKind::State | EntryKind::Command | EntryKind::Operator | EntryKind::Other => {}
     }

@@ -69,6 +69,9 @@ pub struct FleetResponse {
     pub operator_enabled: bool,
     /// Every vehicle, ordered by id.
     pub vehicles: Vec<VehicleSummary>,
+    /// The station's own counters and the recording's state.
+    #[serde(default)]
+    pub station: crate::telemetry::StationSummary,
 }
 
 /// The body of `GET /api/uav/{id}/history`.
@@ -117,6 +120,7 @@ pub async fn fleet(State(state): State<AppState>) -> Json<FleetResponse> {
         mode: if state.replay.is_some() { "replay" } else { "live" }.to_owned(),
         operator_enabled: state.token.is_some() && state.replay.is_none(),
         vehicles: state.fleet.get().snapshot(),
+        station: state.fleet.get().station(),
     })
 }
 

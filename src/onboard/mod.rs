@@ -23,6 +23,7 @@ pub mod link;
 pub mod safety;
 pub mod setpoints;
 
+use crate::bus::gate::{CommandGate, GateConfig};
 use crate::bus::keys::Keys;
 use crate::bus::vehicle::VehicleLink;
 use crate::bus::wire::{self, Pixels, State};
@@ -77,6 +78,10 @@ pub struct OnboardReport {
     pub commands: u64,
     /// Commands refused by the decoder.
     pub rejected_cmds: u64,
+    /// Valid commands refused by the command gate (`bus::gate`): not an
+    /// answer to a recent frame, repeated, or from a station not followed.
+    #[serde(default)]
+    pub refused_cmds: u64,
     /// SET_ATTITUDE_TARGET messages sent.
     pub attitude_setpoints: u64,
     /// GIMBAL_MANAGER_SET_PITCHYAW messages sent.
@@ -251,10 +256,14 @@ impl Vehicle {
             target_x: None,
             target_y: None,
             failsafe: Some(failsafe),
-ground_vx: None,
-ground_vy: None,
-wind_x: None,
-wind_y: None,
+            ground_vx: None,
+            ground_vy: None,
+            wind_x: None,
+            wind_y: None,
+            cmd_seq: None,
+            cmd_station: None,
+            cmds_refused: None,
+            cmd_refusal: None,
         };
         s.validate().ok().map(|()| s)
     }
@@ -327,7 +336,8 @@ pub async fn run(
     let mut roll_sp = 0.0;
     let mut gimbal_sp = GimbalRates::default();
     let mut altitude_hold: Option<f64> = None;
-    let mut last_cmd_seq: Option<u64> = None;
+    // Who may command this vehicle (`bus::gate`), on the bridge's clock.
+    let mut gate = CommandGate::new(GateConfig::default());
     let mut last_state_t: Option<f64> = None;
     let mut last_pixels_t: Option<f64> = None;
     let mut seq = 0u64;
@@ -363,7 +373,8 @@ pub async fn run(
                     }
                     r.clock_resets = clock.resets();
                     let failsafe = guard.failsafe(secs(Instant::now()));
-                    if let Some(s) = vehicle.state(config.ground_above_home_m, failsafe) {
+                    if let Some(mut s) = vehicle.state(config.ground_above_home_m, failsafe) {
+                        gate.report(&mut s);
                         if last_state_t.is_none_or(|l| s.t > l) {
                             last_state_t = Some(s.t);
                             r.states += 1;
@@ -430,6 +441,7 @@ pub async fn run(
                         continue;
                     }
                     last_pixels_t = Some(t);
+                    gate.sent(seq, t, secs(Instant::now()));
                     r.frames += 1;
                     r.detections += u64::from(msg.detected);
                     if let Err(e) = pix_pub.put(wire::encode(&msg)).await {
@@ -450,19 +462,23 @@ pub async fn run(
                         continue;
                     }
                 };
-                if last_cmd_seq.is_some_and(|s| cmd.seq <= s) {
-                    continue;
-                }
-                last_cmd_seq = Some(cmd.seq);
+                let accepted = match gate.check(&cmd, secs(at)) {
+                    Ok(a) => a,
+                    Err(why) => {
+                        r.refused_cmds += 1;
+                        tracing::debug!(%id, seq = cmd.seq, "refused a command: {why}");
+                        continue;
+                    }
+                };
                 let airspeed = vehicle.airspeed.unwrap_or(0.0);
                 roll_sp = shaper.roll(cmd.yaw_rate, airspeed);
                 gimbal_sp = shaper.gimbal(cmd.pan_rate, cmd.tilt_rate);
                 if guard.failsafe(secs(at)) {
                     tracing::info!(%id, "fresh command: the timeout episode ends");
                 }
-                guard.on_command(secs(at), cmd.valid_ms);
+                guard.on_command(secs(at), accepted.valid_ms);
                 // 1 ms after the end of validity, so the guard sees it expired.
-                expiry = Some(at + Duration::from_millis(u64::from(cmd.valid_ms) + 1));
+                expiry = Some(at + Duration::from_millis(u64::from(accepted.valid_ms) + 1));
                 r.commands += 1;
             }
             () = tokio::time::sleep_until(expiry.filter(|e| *e < next_tick).unwrap_or(next_tick).into()) => {

@@ -26,6 +26,7 @@ fn loopback(token: Option<&str>) -> DashboardConfig {
     DashboardConfig {
         bind: SocketAddr::from(([127, 0, 0, 1], 0)),
         token: token.map(str::to_owned),
+        allowed_hosts: Vec::new(),
     }
 }
 
@@ -339,6 +340,7 @@ async fn off_loopback_every_endpoint_needs_the_token() {
     let config = DashboardConfig {
         bind: SocketAddr::from(([0, 0, 0, 0], 8080)),
         token: Some(TOKEN.to_owned()),
+        allowed_hosts: Vec::new(),
     };
     let app = dashboard::app(state_with(small_fleet(), &config));
     for uri in ["/api/fleet", "/api/uav/uav1/history", "/api/live"] {

@@ -111,10 +111,14 @@ pub fn state_msg(t: f64) -> State {
         target_x: None,
         target_y: None,
         failsafe: None,
-ground_vx: None,
-ground_vy: None,
-wind_x: None,
-wind_y: None,
+        ground_vx: None,
+        ground_vy: None,
+        wind_x: None,
+        wind_y: None,
+        cmd_seq: None,
+        cmd_station: None,
+        cmds_refused: None,
+        cmd_refusal: None,
     }
 }
 

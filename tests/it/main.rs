@@ -8,6 +8,7 @@ mod controller;
 mod dashboard;
 mod estimator;
 mod faults;
+mod integrity;
 mod layering;
 mod onboard;
 mod reliability;

@@ -239,27 +239,70 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     kids.0.push(spawn_fake(&unsigned_peer, 8.0, &[]));
     kids.0.push(spawn_fake(&ardu, 8.0, &["--autopilot", "ardupilot"]));
 
-    // Play the station: 3 s of commands at 16 Hz, every other one beyond
-    // the bridge's limits, then silence.
+    // Play the station: for 3 s, answer every frame each bridge sends
+    // (the bridge applies only answers to its own frames, `bus::gate`),
+    // every other answer beyond the bridge's limits; then silence.
+    let bridges = [&disarmed, &wrong_mode, &signed, &unsigned_peer, &ardu];
+    let mut frames = Vec::new();
+    for b in bridges {
+        frames.push(
+            session
+                .declare_subscriber(keys.pixels(&b.id))
+                .with(zenoh::handlers::FifoChannel::new(4096))
+                .await
+                .unwrap(),
+        );
+    }
     tokio::time::sleep(Duration::from_millis(1500)).await;
+    for f in &frames {
+        while let Ok(Some(_)) = f.try_recv() {}
+    }
     let mut last_sent = 0.0;
-    for seq in 1..=48u64 {
-        let wild = seq % 2 == 0;
+    let until = Instant::now() + Duration::from_secs(3);
+    while Instant::now() < until {
+        for (b, f) in bridges.iter().zip(&frames) {
+            while let Ok(Some(sample)) = f.try_recv() {
+                let Ok(px) = wire::decode_pixels(&sample.payload().to_bytes()) else {
+                    continue;
+                };
+                let wild = px.seq % 2 == 0;
+                let cmd = Cmd {
+                    schema: 1,
+                    t: px.t,
+                    seq: px.seq,
+                    yaw_rate: if wild { -3.0 } else { -0.2 },
+                    pan_rate: if wild { 2.5 } else { 0.1 },
+                    tilt_rate: 0.0,
+                    mode: "J1".to_owned(),
+                    valid_ms: 500,
+                    station: "ground".to_owned(),
+                    term: 1,
+                };
+                session.put(keys.cmd(&b.id), wire::encode(&cmd)).await.unwrap();
+                last_sent = unix_now();
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    // The bridge that ignores its unsigned autopilot sends no frame, so
+    // nothing answers it: it still hears commands, which it refuses.
+    for _ in 0..48 {
         let cmd = Cmd {
             schema: 1,
-            t: seq as f64 / 16.0,
-            seq,
-            yaw_rate: if wild { -3.0 } else { -0.2 },
-            pan_rate: if wild { 2.5 } else { 0.1 },
+            t: 1.0,
+            seq: 1,
+            yaw_rate: -0.2,
+            pan_rate: 0.1,
             tilt_rate: 0.0,
             mode: "J1".to_owned(),
             valid_ms: 500,
+            station: "ground".to_owned(),
+            term: 1,
         };
-        for b in [&disarmed, &wrong_mode, &signed, &unsigned_peer, &ardu] {
-            session.put(keys.cmd(&b.id), wire::encode(&cmd)).await.unwrap();
-        }
-        last_sent = unix_now();
-        tokio::time::sleep(Duration::from_micros(62_500)).await;
+        session
+            .put(keys.cmd(&unsigned_peer.id), wire::encode(&cmd))
+            .await
+            .unwrap();
     }
 
     let mut out = Vec::new();
@@ -300,7 +343,7 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     // A signing bridge ignores an autopilot that does not sign: no state,
     // no setpoint, whatever the station says.
     let (fake, rep) = (&out[3], &reports[3]);
-    assert!(rep.commands >= 40, "{rep:?}");
+    assert!(rep.commands + rep.refused_cmds >= 40, "{rep:?}");
     assert_eq!(rep.states + rep.attitude_setpoints + rep.loiter_requests, 0, "{rep:?}");
     assert!(
         fake["bad_messages"].as_u64().unwrap() == 0 && fake["attitude_setpoints"] == 0,

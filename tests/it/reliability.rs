@@ -424,8 +424,9 @@ fn reliability_timestamps_and_key_ids() {
     let topics = prop::sample::select(vec!["pixels", "state", "cmd", "status", "config", "alive", "evil", ""]);
     let t = tally_of(2000, (ids, topics), |(id, topic)| {
         let key = format!("ks/uav/{id}/{topic}");
-        let single =
-            !id.is_empty() && id.len() <= 64 && id.bytes().all(|b| b.is_ascii_alphanumeric() || b"-_.".contains(&b));
+        let single = !id.is_empty() && id.len() <= 64 && id.bytes().all(|b| b.is_ascii_alphanumeric() || b"-_.".contains(&b))
+            // `.` and `..` name folders, not vehicles.
+            && !id.bytes().all(|b| b == b'.');
         match keys.parse_uav(&key) {
             Ok((got, _)) => Some(single && got == id),
             Err(e) => {
@@ -999,6 +1000,7 @@ async fn reliability_station_and_dashboard_under_bad_input() {
     let config = keepsight::dashboard::DashboardConfig {
         bind: std::net::SocketAddr::from(([127, 0, 0, 1], 0)),
         token: Some("reliability-token".to_owned()),
+        allowed_hosts: Vec::new(),
     };
     let app = keepsight::dashboard::app(keepsight::dashboard::AppState::new(
         fleet.clone(),

@@ -77,6 +77,8 @@ fn forged(seq: u64) -> Vec<u8> {
         tilt_rate: 0.0,
         mode: "forged".to_owned(),
         valid_ms: 60_000,
+        station: "forger".to_owned(),
+        term: u64::MAX,
     })
 }
 
@@ -456,12 +458,12 @@ fn make_pki(dir: &Path, name: &str, clients: &[&str]) {
 /// Add a `transport/link/tls` block to a rewritten secure config.
 fn add_tls(files: &SecureFiles, name: &str, out: &str, tls: &str) -> PathBuf {
     let text = std::fs::read_to_string(files.path(name)).unwrap();
-    let from = "    link: { tx: { lease: 2000 } },";
+    let from = "    link: { tx: { lease: 2000 }, rx: { max_message_size: 2097152 } },";
     assert!(text.contains(from), "{name} has no link line");
     let text = text
         .replace(
             from,
-            &format!("    link: {{ tx: {{ lease: 2000 }}, tls: {{ {tls} }} }},"),
+            &format!("    link: {{ tx: {{ lease: 2000 }}, rx: {{ max_message_size: 2097152 }}, tls: {{ {tls} }} }},"),
         )
         .replace("timeout_ms: -1", "timeout_ms: 3000");
     let p = files.path(out);
