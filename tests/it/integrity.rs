@@ -40,6 +40,7 @@ async fn one_frame_with_the_largest_seq_does_not_lock_out_the_vehicle() {
     v.fly(1.5, true).await;
     tokio::time::sleep(Duration::from_millis(200)).await;
     let n = commands_after(&mut v, before);
+    println!("integrity: forged seq 2^64-1: {n} commands for the next 1.5 s of frames");
     // About 25 frames in 1.5 s: all but the first few are answered.
     assert!(n >= 20, "only {n} commands for ~25 frames after the forged frame");
     let s = fleet.summary("uav1").unwrap();
@@ -72,6 +73,10 @@ async fn a_clock_and_seq_restart_with_the_session_up_resets_the_ordering() {
         }
     }
     let first = first.expect("no command after the restart in 1.5 s");
+    println!(
+        "integrity: clock restart: first command {} ms after the restart",
+        first.as_millis()
+    );
     // Three refused frames (about 190 ms at 16 Hz), then control.
     assert!(
         first < Duration::from_millis(600),
@@ -106,6 +111,7 @@ async fn refused_messages_do_not_keep_a_vehicle_alive() {
         }
     }
     let stale = stale.expect("a vehicle sending only refused messages stayed alive");
+    println!("integrity: only refused states: stale after {} ms", stale.as_millis());
     assert!(stale < Duration::from_millis(1500), "stale after {stale:?}");
     station.shutdown().await;
 }
@@ -211,6 +217,10 @@ async fn a_forged_command_neither_locks_out_the_station_nor_goes_unnoticed() {
     );
     assert_eq!(report.failsafe_entries, 0, "the vehicle lost control: {report:?}");
     let answered = report.answered as f64 / report.frames as f64;
+    println!(
+        "integrity: forged cmd: refused {}, failsafe entries {}, answered {:.3}",
+        report.refused_cmds, report.failsafe_entries, answered
+    );
     assert!(answered > 0.9, "only {answered:.3} of frames answered");
     // The station heard of the refusal through the vehicle's state.
     let noticed = wait_until(Duration::from_secs(2), || {
@@ -267,6 +277,7 @@ async fn a_flood_of_rejections_is_aggregated_in_the_recording() {
     .await;
     let rejected = fleet.summary("uav1").unwrap().rejected;
     assert!(counted.is_some(), "rejected {rejected} of {sent}");
+    let flood_at = Instant::now();
     station.shutdown().await;
     let entries = read_all(&rec).unwrap();
     let rejections: Vec<_> = entries.iter().filter(|e| e.kind == EntryKind::Rejected).collect();
@@ -284,6 +295,11 @@ async fn a_flood_of_rejections_is_aggregated_in_the_recording() {
         .unwrap()
         .map(|e| e.unwrap().metadata().unwrap().len())
         .sum();
+    println!(
+        "integrity: flood: {rejected} rejections in {} lines, recording {bytes} bytes ({} ms after the flood)",
+        rejections.len(),
+        flood_at.elapsed().as_millis()
+    );
     assert!(bytes < 400_000, "the recording grew to {bytes} bytes");
 }
 
