@@ -329,6 +329,18 @@ fn serve_process(dir: &std::path::Path, prefix: &str, endpoint: &str, extra: &st
     Kid(Some(child))
 }
 
+/// Fly until the station process answers (it needs a moment to start),
+/// at most 10 s.
+async fn fly_until_commanded(v: &mut RawVehicle) {
+    for _ in 0..20 {
+        v.fly(0.5, true).await;
+        if !v.drain().is_empty() {
+            return;
+        }
+    }
+    panic!("the station process never commanded");
+}
+
 fn rss_kib(pid: u32) -> u64 {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
     keepsight::bus::bench::parse_vm_rss(&status).unwrap()
@@ -342,16 +354,7 @@ async fn a_hundred_megabyte_put_is_not_reassembled_by_the_station() {
     let station = serve_process(dir.path(), &prefix, &endpoint, "", None);
     let pid = station.0.as_ref().unwrap().id();
     let mut v = RawVehicle::new(&SessionParams::connecting_to(&endpoint), &prefix, "uav1").await;
-    // Fly until commanded (the process needs a moment to start).
-    let mut commanded = false;
-    for _ in 0..20 {
-        v.fly(0.5, true).await;
-        if !v.drain().is_empty() {
-            commanded = true;
-            break;
-        }
-    }
-    assert!(commanded, "the station process never commanded");
+    fly_until_commanded(&mut v).await;
     v.fly(0.5, true).await;
     let before = rss_kib(pid);
     let big = vec![b'{'; 100 << 20];
@@ -395,15 +398,7 @@ async fn idle_dashboard_connections_are_capped_and_timed_out_and_vehicles_stay_c
     let station = serve_process(dir.path(), &prefix, &endpoint, "", Some(port));
     let pid = station.0.as_ref().unwrap().id();
     let mut v = RawVehicle::new(&SessionParams::connecting_to(&endpoint), &prefix, "uav1").await;
-    let mut commanded = false;
-    for _ in 0..20 {
-        v.fly(0.5, true).await;
-        if !v.drain().is_empty() {
-            commanded = true;
-            break;
-        }
-    }
-    assert!(commanded, "the station process never commanded");
+    fly_until_commanded(&mut v).await;
     let base_fds = fds(pid);
     // 400 half-open connections that never send a byte.
     let mut idle = Vec::new();
