@@ -108,6 +108,10 @@ pub struct VehicleSummary {
     /// Commands the vehicle reports it refused (`state.cmds_refused`).
     #[serde(default)]
     pub vehicle_refused_cmds: u64,
+    /// The station that commands it by the ownership rule (`None` until its
+    /// first frame); the other stations stand by.
+    #[serde(default)]
+    pub owner: Option<String>,
     /// The most recent sample.
     pub last: Option<Sample>,
 }
@@ -199,6 +203,7 @@ impl Fleet {
                 uncommanded: false,
                 uncommanded_reason: None,
                 vehicle_refused_cmds: 0,
+                owner: None,
                 last: None,
             },
             history: VecDeque::new(),
@@ -285,6 +290,11 @@ impl Fleet {
     /// The vehicle's own count of refused commands.
     pub fn set_vehicle_refused(&self, id: &str, refused: u64) {
         self.update(id, |s| s.vehicle_refused_cmds = refused);
+    }
+
+    /// Set the station that owns a vehicle.
+    pub fn set_owner(&self, id: &str, owner: Option<String>) {
+        self.update(id, |s| s.owner = owner);
     }
 
     /// Forget a vehicle (stale for too long).

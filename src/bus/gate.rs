@@ -229,6 +229,7 @@ impl CommandGate {
     pub fn report(&self, state: &mut super::wire::State) {
         state.cmd_seq = self.applied_seq;
         state.cmd_station = self.station().filter(|s| !s.is_empty()).map(str::to_owned);
+        state.cmd_term = self.station.as_ref().map(|(_, term)| *term);
         state.cmds_refused = Some(self.refused());
         state.cmd_refusal = self.last_refusal.map(|r| r.as_str().to_owned());
     }

@@ -228,6 +228,16 @@ impl Keys {
         validate_id(id)?;
         Ok((id, topic))
     }
+
+    /// The station name of a `PREFIX/station/<name>/alive` key, if it is one
+    /// with a valid name.
+    pub fn parse_station<'k>(&self, key: &'k str) -> Option<&'k str> {
+        let name = key
+            .strip_prefix(self.prefix.as_str())?
+            .strip_prefix("/station/")?
+            .strip_suffix("/alive")?;
+        validate_id(name).ok().map(|()| name)
+    }
 }
 
 #[cfg(test)]
@@ -251,6 +261,9 @@ mod tests {
         assert_eq!(k.all(Topic::Alive), "site1/keepsight/uav/*/alive");
         assert_eq!(k.fleet(), "site1/keepsight/fleet");
         assert_eq!(k.station_alive("ground"), "site1/keepsight/station/ground/alive");
+        assert_eq!(k.parse_station("site1/keepsight/station/ground/alive"), Some("ground"));
+        assert_eq!(k.parse_station("site1/keepsight/station/a/b/alive"), None);
+        assert_eq!(k.parse_station("other/station/ground/alive"), None);
     }
 
     #[test]

@@ -6,7 +6,7 @@
 //! and on `telemetry`; the core never depends on it. Key strings live only in
 //! [`keys`], message types only in [`wire`].
 //!
-//! Only [`keys`], [`wire`] and [`gate`] build without the default `net` feature (no
+//! Only [`keys`], [`wire`], [`gate`] and [`ownership`] build without the default `net` feature (no
 //! zenoh, no tokio runtime): the decoders `fuzz/` exercises.
 
 #[cfg(feature = "net")]
@@ -17,6 +17,7 @@ pub mod commands;
 pub mod demo;
 pub mod gate;
 pub mod keys;
+pub mod ownership;
 #[cfg(feature = "net")]
 pub mod router;
 #[cfg(feature = "net")]

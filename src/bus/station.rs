@@ -11,6 +11,7 @@
 //! does not touch the controllers' internals or the dashboard.
 
 use super::keys::{Keys, Topic};
+use super::ownership;
 use super::session::SessionParams;
 use super::wire::{self, Cmd, Pixels, State, Status};
 use crate::config::Params;
@@ -312,6 +313,8 @@ impl Station {
         }
         let session = config.zenoh.open().await?;
         let (shutdown, shutdown_rx) = watch::channel(false);
+        let (members_tx, members_rx) =
+            watch::channel(Arc::new(std::collections::BTreeSet::from([config.name.clone()])));
         let router = Arc::new(Router {
             ctx: Arc::new(VehicleContext {
                 session: session.clone(),
@@ -319,9 +322,7 @@ impl Station {
                 fleet: fleet.clone(),
                 config: config.clone(),
                 recorder,
-                term: std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map_or(1, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX)),
+                members: members_rx,
                 record_failing: std::sync::atomic::AtomicBool::new(false),
             }),
             runtime: tokio::runtime::Handle::current(),
@@ -376,6 +377,41 @@ impl Station {
                 })
                 .await
                 .map_err(|e| declare_err(&keys.all(Topic::Alive), e))?
+        };
+        // The other stations: who owns which vehicle follows from this set
+        // (`bus::ownership`).
+        let stations = {
+            let (k, own) = (keys.clone(), config.name.clone());
+            session
+                .liveliness()
+                .declare_subscriber(keys.all_stations())
+                .history(true)
+                .callback(move |sample| {
+                    let Some(name) = k.parse_station(sample.key_expr().as_str()) else {
+                        return;
+                    };
+                    let alive = sample.kind() == SampleKind::Put;
+                    members_tx.send_if_modified(|m| {
+                        let changed = if alive {
+                            !m.contains(name)
+                        } else {
+                            name != own && m.contains(name)
+                        };
+                        if changed {
+                            let mut next = (**m).clone();
+                            if alive {
+                                next.insert(name.to_owned());
+                            } else {
+                                next.remove(name);
+                            }
+                            tracing::info!(station = name, alive, "station membership changed");
+                            *m = Arc::new(next);
+                        }
+                        changed
+                    });
+                })
+                .await
+                .map_err(|e| declare_err(&keys.all_stations(), e))?
         };
         let token = session
             .liveliness()
@@ -478,6 +514,7 @@ impl Station {
                     let _ = s.undeclare().await;
                 }
                 let _ = alive.undeclare().await;
+                let _ = stations.undeclare().await;
                 let _ = token.undeclare().await;
             }));
         }
@@ -556,8 +593,8 @@ struct VehicleContext {
     fleet: Arc<Fleet>,
     config: StationConfig,
     recorder: Option<Recorder>,
-    /// This station's term (`Cmd::term`): its start, ms since the Unix epoch.
-    term: u64,
+    /// The alive stations (their liveliness tokens), this one included.
+    members: watch::Receiver<Arc<std::collections::BTreeSet<String>>>,
     /// Whether the recording is failing now (its error is in the fleet view).
     record_failing: std::sync::atomic::AtomicBool,
 }
@@ -843,6 +880,7 @@ pub fn state_at(states: &VecDeque<State>, t: f64, max_lead: f64) -> Result<State
         wind_y: lin_opt(a.wind_y, b.wind_y),
         cmd_seq: b.cmd_seq,
         cmd_station: b.cmd_station.clone(),
+        cmd_term: b.cmd_term,
         cmds_refused: b.cmds_refused,
         cmd_refusal: b.cmd_refusal.clone(),
     })
@@ -905,6 +943,10 @@ struct Vehicle {
     reported: Reported,
     /// Why the vehicle is uncommanded, as last published.
     uncommanded: Option<Uncommanded>,
+    /// The station that owns the vehicle by the ownership rule, as last
+    /// computed, and this station's term while it is the owner.
+    owner: Option<String>,
+    term: u64,
     previous_yaw_rate: f64,
     cmd_pub: zenoh::pubsub::Publisher<'static>,
     status_pub: zenoh::pubsub::Publisher<'static>,
@@ -915,6 +957,7 @@ struct Vehicle {
 struct Reported {
     failsafe: bool,
     cmd_station: Option<String>,
+    cmd_term: Option<u64>,
     cmds_refused: u64,
     cmd_refusal: Option<String>,
 }
@@ -1044,6 +1087,8 @@ async fn vehicle_task(
         last_cmd_at: None,
         reported: Reported::default(),
         uncommanded: None,
+        owner: None,
+        term: 0,
         previous_yaw_rate: 0.0,
         cmd_pub,
         status_pub,
@@ -1197,6 +1242,7 @@ impl Vehicle {
         let r = Reported {
             failsafe: s.failsafe == Some(true),
             cmd_station: s.cmd_station.clone(),
+            cmd_term: s.cmd_term,
             cmds_refused: s.cmds_refused.unwrap_or(0),
             cmd_refusal: s.cmd_refusal.clone(),
         };
@@ -1221,7 +1267,7 @@ impl Vehicle {
         }
         let valid_ms = self.ctx.config.valid_ms;
         let since = self.last_cmd_at.unwrap_or(self.born);
-        if since.elapsed() > Duration::from_millis(u64::from(valid_ms)) {
+        if self.owns() && since.elapsed() > Duration::from_millis(u64::from(valid_ms)) {
             let last_rejection = self.ctx.fleet.summary(&self.id).and_then(|s| s.last_rejection);
             return Some(Uncommanded::NoCommand {
                 valid_ms,
@@ -1231,10 +1277,53 @@ impl Vehicle {
         if self.reported.failsafe {
             return Some(Uncommanded::Failsafe);
         }
+        let expected = self.owner.as_deref().unwrap_or(&self.ctx.config.name);
         match &self.reported.cmd_station {
-            Some(s) if *s != self.ctx.config.name => Some(Uncommanded::Follows(s.clone())),
+            Some(s) if s != expected => Some(Uncommanded::Follows(s.clone())),
             _ => None,
         }
+    }
+
+    /// Whether this station owns the vehicle (as last computed).
+    fn owns(&self) -> bool {
+        self.owner.as_deref().is_none_or(|o| o == self.ctx.config.name)
+    }
+
+    /// Recompute the owner from the alive stations; on becoming the owner,
+    /// take a term above every term seen (`ownership::claim_term`).
+    fn update_owner(&mut self) {
+        let owner = {
+            let members = self.ctx.members.borrow();
+            ownership::owner(&self.id, members.iter().map(String::as_str)).map(str::to_owned)
+        };
+        let name = &self.ctx.config.name;
+        if owner == self.owner {
+            // Owning, yet the vehicle follows another station of a term
+            // not below ours (both claimed while the membership settled):
+            // claim above it rather than wait for its command to lapse.
+            let overtaken = self.reported.cmd_station.as_ref().is_some_and(|s| s != name)
+                && self.reported.cmd_term.is_some_and(|t| t >= self.term);
+            if self.owns() && overtaken {
+                self.term = ownership::claim_term(self.term, self.term, self.reported.cmd_term);
+            }
+            return;
+        }
+        if owner.as_deref() == Some(name.as_str()) {
+            let now_ms = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX));
+            self.term = ownership::claim_term(now_ms, self.term, self.reported.cmd_term);
+            tracing::info!(id = %self.id, term = self.term, "this station owns the vehicle: commanding");
+        } else {
+            tracing::info!(id = %self.id, owner = ?owner, "another station owns the vehicle: standing by");
+        }
+        self.ctx.record(
+            &self.id,
+            EntryKind::Link,
+            serde_json::json!({ "link": self.link, "owner": owner }),
+        );
+        self.ctx.fleet.set_owner(&self.id, owner.clone());
+        self.owner = owner;
     }
 
     /// The camera a `pixels` message names (`f`, `width`, `height`) is the
@@ -1418,6 +1507,7 @@ impl Vehicle {
             Ok(step) => step,
             Err(e) => return self.reject("pixels:observation", &format!("pixels: {e}")),
         };
+        self.update_owner();
         let pr = &self.params;
         let (mut command, mut mode) = (step.command, step.mode.as_str().to_owned());
         if self.paused {
@@ -1440,7 +1530,7 @@ impl Vehicle {
         command.pan_rate = clip(command.pan_rate, pr.gimbal.pan_rate_max);
         command.tilt_rate = clip(command.tilt_rate, pr.gimbal.tilt_rate_max);
         self.previous_yaw_rate = yaw;
-        let alive = self.link == LinkState::Alive;
+        let alive = self.link == LinkState::Alive && self.owns();
         if alive {
             let cmd = Cmd {
                 schema: wire::SCHEMA,
@@ -1452,7 +1542,7 @@ impl Vehicle {
                 mode: mode.clone(),
                 valid_ms: self.ctx.config.valid_ms,
                 station: self.ctx.config.name.clone(),
-                term: self.ctx.term,
+                term: self.term,
             };
             match self.cmd_pub.put(wire::encode(&cmd)).await {
                 Ok(()) => {
@@ -1477,8 +1567,10 @@ impl Vehicle {
             solver: step.solve.outcome.as_str().to_owned(),
             rejected: self.rejected,
         };
-        if let Err(e) = self.status_pub.put(wire::encode(&status)).await {
-            tracing::debug!(id = %self.id, "cannot publish status: {e}");
+        if alive {
+            if let Err(e) = self.status_pub.put(wire::encode(&status)).await {
+                tracing::debug!(id = %self.id, "cannot publish status: {e}");
+            }
         }
         let estimate = self.controller.target_estimate();
         let uav_xy = s.x.zip(s.y).map(|(x, y)| [x, y]);
@@ -1550,14 +1642,7 @@ mod tests {
             target_x: None,
             target_y: None,
             failsafe: None,
-            ground_vx: None,
-            ground_vy: None,
-            wind_x: None,
-            wind_y: None,
-            cmd_seq: None,
-            cmd_station: None,
-            cmds_refused: None,
-            cmd_refusal: None,
+            ..State::default()
         }
     }
 

@@ -470,14 +470,7 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
                     target_x: Some(s.truth_target_xy[0]),
                     target_y: Some(s.truth_target_xy[1]),
                     failsafe: Some(failsafe),
-                    ground_vx: None,
-                    ground_vy: None,
-                    wind_x: None,
-                    wind_y: None,
-                    cmd_seq: None,
-                    cmd_station: None,
-                    cmds_refused: None,
-                    cmd_refusal: None,
+                    ..State::default()
                 };
                 gate.report(&mut msg);
                 if let Err(e) = state_pub.put(wire::encode(&msg)).await {

@@ -147,10 +147,45 @@ pub struct State {
     /// may command a vehicle").
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cmds_refused: Option<u64>,
+    /// The term of the command the vehicle applied last.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cmd_term: Option<u64>,
     /// Why the vehicle refused its last refused command (a refusal kind:
     /// `not_an_answer`, `too_old`, `repeated`, `superseded`, `conflict`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cmd_refusal: Option<String>,
+}
+
+impl Default for State {
+    /// A level, wings-level state at `t` = 0 with every optional field
+    /// absent: a base for `State { .., ..State::default() }`.
+    fn default() -> Self {
+        Self {
+            schema: SCHEMA,
+            t: 0.0,
+            roll: 0.0,
+            pitch: 0.0,
+            yaw: 0.0,
+            pan: 0.0,
+            tilt: 0.0,
+            airspeed: 16.0,
+            altitude: 50.0,
+            x: None,
+            y: None,
+            target_x: None,
+            target_y: None,
+            failsafe: None,
+            ground_vx: None,
+            ground_vy: None,
+            wind_x: None,
+            wind_y: None,
+            cmd_seq: None,
+            cmd_station: None,
+            cmd_term: None,
+            cmds_refused: None,
+            cmd_refusal: None,
+        }
+    }
 }
 
 /// `PREFIX/uav/<id>/cmd`: one command per control step, station to vehicle.
@@ -589,6 +624,7 @@ mod tests {
             wind_y: None,
             cmd_seq: Some(3),
             cmd_station: Some("ground".into()),
+            cmd_term: Some(9),
             cmds_refused: Some(0),
             cmd_refusal: None,
         }
@@ -739,7 +775,7 @@ mod tests {
             let m = State { schema: 1, t, roll, pitch: roll / 2.0, yaw, pan: -yaw, tilt, airspeed: 16.0,
                             altitude: alt, x, y: x, target_x: None, target_y: x, failsafe: fs,
                             ground_vx: x.map(|v| v / 1e5), ground_vy: x.map(|v| -v / 1e5), wind_x: None, wind_y: None,
-                            cmd_seq: None, cmd_station: None, cmds_refused: fs.map(u64::from), cmd_refusal: None };
+                            cmd_seq: None, cmd_station: None, cmd_term: None, cmds_refused: fs.map(u64::from), cmd_refusal: None };
             let back = decode_state(&encode(&m)).unwrap();
             prop_assert!(same(&back, &m), "{:?} vs {:?}", back, m);
         }

@@ -256,14 +256,7 @@ impl Vehicle {
             target_x: None,
             target_y: None,
             failsafe: Some(failsafe),
-            ground_vx: None,
-            ground_vy: None,
-            wind_x: None,
-            wind_y: None,
-            cmd_seq: None,
-            cmd_station: None,
-            cmds_refused: None,
-            cmd_refusal: None,
+            ..State::default()
         };
         s.validate().ok().map(|()| s)
     }

@@ -538,7 +538,7 @@ impl Drop for Children {
 }
 
 /// Wait for a child with a bound; its stdout if it exited successfully.
-fn wait_output(child: &mut std::process::Child, limit: Duration) -> String {
+pub fn wait_output(child: &mut std::process::Child, limit: Duration) -> String {
     let start = Instant::now();
     loop {
         match child.try_wait().unwrap() {

@@ -111,14 +111,7 @@ pub fn state_msg(t: f64) -> State {
         target_x: None,
         target_y: None,
         failsafe: None,
-        ground_vx: None,
-        ground_vy: None,
-        wind_x: None,
-        wind_y: None,
-        cmd_seq: None,
-        cmd_station: None,
-        cmds_refused: None,
-        cmd_refusal: None,
+        ..State::default()
     }
 }
 

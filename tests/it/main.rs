@@ -15,4 +15,5 @@ mod reliability;
 mod security;
 mod sim;
 mod station_record;
+mod stations;
 mod util;

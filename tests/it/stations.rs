@@ -1,0 +1,180 @@
+//! Several stations on one Zenoh network: exactly one commands each vehicle
+//! (`bus::ownership`), the others stand by, and a standby takes over when
+//! the owner dies, faster than the vehicle's failsafe. Loopback only,
+//! scouting off, free ports, every wait bounded.
+
+use crate::bus::{unique_prefix, wait_output};
+use crate::faults::{Kid, exe, spawn_router};
+use keepsight::bus::ownership;
+use keepsight::bus::session::{SessionMode, SessionParams, free_loopback_endpoint};
+use keepsight::bus::station::{Station, StationConfig};
+use keepsight::bus::vehicle::{self, VehicleConfig, VehicleReport};
+use keepsight::telemetry::Fleet;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+use tokio::sync::watch;
+
+fn client_of(router: &str) -> SessionParams {
+    SessionParams {
+        mode: SessionMode::Client,
+        listen: Vec::new(),
+        connect: vec![router.to_owned()],
+        use_env: false,
+        ..SessionParams::default()
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn of_two_stations_exactly_one_commands_the_vehicle_and_both_agree_which() {
+    let prefix = unique_prefix("twost");
+    let endpoint = free_loopback_endpoint().unwrap();
+    let router = SessionParams {
+        mode: SessionMode::Router,
+        ..SessionParams::listening_on(&endpoint)
+    }
+    .open()
+    .await
+    .unwrap();
+    let mut stations = Vec::new();
+    for name in ["alpha", "bravo"] {
+        let fleet = Fleet::new(64, 64);
+        let config = StationConfig {
+            name: name.to_owned(),
+            prefix: prefix.clone(),
+            zenoh: client_of(&endpoint),
+            ..StationConfig::default()
+        };
+        stations.push((name, Station::start(config, fleet.clone()).await.unwrap(), fleet));
+    }
+    let expected = ownership::owner("uav1", ["alpha", "bravo"]).unwrap();
+    let mut c = VehicleConfig::new("uav1", "static", &endpoint);
+    c.prefix = prefix.clone();
+    c.zenoh = client_of(&endpoint);
+    c.speed = 2.0;
+    c.duration_s = Some(12.0);
+    let (_stop_tx, stop) = watch::channel(false);
+    let report = tokio::time::timeout(Duration::from_secs(40), vehicle::run(c, stop))
+        .await
+        .expect("the vehicle run timed out")
+        .unwrap();
+    for (name, _, fleet) in &stations {
+        let s = fleet.summary("uav1").expect("every station sees the vehicle");
+        assert_eq!(s.owner.as_deref(), Some(expected), "{name}'s view of the owner");
+        if *name == expected {
+            assert!(s.commands as f64 >= 0.9 * report.frames as f64, "{name}: {s:?}");
+        } else {
+            assert_eq!(s.commands, 0, "the standby {name} published commands");
+            assert!(
+                s.frames as f64 >= 0.9 * report.frames as f64,
+                "the standby {name} runs the frames too"
+            );
+            assert!(!s.uncommanded, "the standby flags a commanded vehicle: {s:?}");
+        }
+    }
+    assert_eq!(report.failsafe_entries, 0, "{report:?}");
+    assert_eq!(
+        report.refused_cmds, 0,
+        "a second station's commands reached the vehicle: {report:?}"
+    );
+    for (_, h, _) in stations {
+        h.shutdown().await;
+    }
+    router.close().await.unwrap();
+}
+
+/// `keepsight serve` named `name`, a client of `router`.
+fn serve_client(dir: &std::path::Path, name: &str, prefix: &str, router: &str) -> Kid {
+    let cfg = dir.join(format!("{name}.toml"));
+    std::fs::write(
+        &cfg,
+        format!(
+            "name = \"{name}\"\nprefix = \"{prefix}\"\n[zenoh]\nmode = \"client\"\nlisten = []\nconnect = [\"{router}\"]\nuse_env = false\n"
+        ),
+    )
+    .unwrap();
+    let child = Command::new(exe())
+        .args(["serve", "--headless", "--no-record", "--config"])
+        .arg(&cfg)
+        .env_remove("ZENOH_CONFIG")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("cannot start keepsight serve");
+    Kid(Some(child))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn kill_9_of_the_owner_hands_the_vehicle_to_the_standby_before_its_failsafe() {
+    let prefix = unique_prefix("takeover");
+    let dir = tempfile::tempdir().unwrap();
+    let endpoint = free_loopback_endpoint().unwrap();
+    let _router = spawn_router(None, &endpoint);
+    let mut alpha = serve_client(dir.path(), "alpha", &prefix, &endpoint);
+    let mut bravo = serve_client(dir.path(), "bravo", &prefix, &endpoint);
+    // Both stations up (their tokens seen) before the vehicle starts.
+    let observer = client_of(&endpoint).open().await.unwrap();
+    let keys = keepsight::bus::keys::Keys::new(&prefix).unwrap();
+    let mut seen = false;
+    for _ in 0..100 {
+        if tokens(&observer, &keys.all_stations()).await >= 2 {
+            seen = true;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    assert!(seen, "the two stations never came up");
+    let vcfg = dir.path().join("vehicle.toml");
+    std::fs::write(
+        &vcfg,
+        format!("prefix = \"{prefix}\"\n[zenoh]\nmode = \"client\"\nlisten = []\nconnect = [\"{endpoint}\"]\nuse_env = false\n"),
+    )
+    .unwrap();
+    let mut vehicle = Command::new(exe())
+        .args([
+            "vehicle",
+            "--id",
+            "uav1",
+            "--scenario",
+            "static",
+            "--json",
+            "--duration",
+            "10",
+            "--config",
+        ])
+        .arg(&vcfg)
+        .env_remove("ZENOH_CONFIG")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    let owner = ownership::owner("uav1", ["alpha", "bravo"]).unwrap();
+    if owner == "alpha" {
+        alpha.kill9();
+    } else {
+        bravo.kill9();
+    }
+    let out = tokio::task::spawn_blocking(move || wait_output(&mut vehicle, Duration::from_secs(40)))
+        .await
+        .unwrap();
+    let r: VehicleReport = serde_json::from_str(out.trim()).unwrap();
+    println!(
+        "stations: owner {owner} killed at 4 s: failsafe entries {}, answered {}/{}, refused {}",
+        r.failsafe_entries, r.answered, r.frames, r.refused_cmds
+    );
+    assert_eq!(r.failsafe_entries, 0, "the vehicle flew its failsafe: {r:?}");
+    assert!(r.answered as f64 >= 0.95 * r.frames as f64, "{r:?}");
+    observer.close().await.unwrap();
+}
+
+/// How many liveliness tokens match `key` now (a get bounded to 1 s).
+async fn tokens(session: &zenoh::Session, key: &str) -> usize {
+    let Ok(replies) = session.liveliness().get(key).timeout(Duration::from_secs(1)).await else {
+        return 0;
+    };
+    let mut n = 0;
+    while let Ok(Ok(r)) = tokio::time::timeout(Duration::from_millis(1500), replies.recv_async()).await {
+        n += usize::from(r.result().is_ok());
+    }
+    n
+}
