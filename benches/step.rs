@@ -27,6 +27,8 @@ fn obs(p: &Params, s2: Pixel, t: f64) -> Observation {
         airspeed: p.uav.airspeed_mps,
         altitude: p.uav.altitude_m,
         gps_position: Some([0.0, p.perception.desired_radius_m]),
+        ground_velocity: None,
+        wind: None,
     }
 }
 

@@ -222,11 +222,12 @@ pub struct EstimatorParams {
 pub struct EscortParams {
     /// Whether `proposed+est` may escort at all (off: it always orbits).
     pub enabled: bool,
-    /// The escort starts when the estimated target speed reaches this share
-    /// of the airspeed.
-    pub enter_speed_ratio: f64,
-    /// ... and stops when it falls below this share (below the start).
-    pub exit_speed_ratio: f64,
+    /// The escort starts when the tightest orbit that keeps up with the
+    /// target through the air mass, `(V_t + |v_T - w|)^2 / (V_t u_max)`,
+    /// needs at least this share of `R_M`.
+    pub enter_orbit_share: f64,
+    /// ... and stops when it needs less than this share (below the start).
+    pub exit_orbit_share: f64,
     /// The escort starts only once both 1-sigmas of the estimated velocity
     /// are below this, m/s.
     pub enter_std_mps: f64,
@@ -270,6 +271,68 @@ pub struct Params {
     pub estimator: EstimatorParams,
     /// The escort law of `proposed+est`.
     pub escort: EscortParams,
+    /// The station's wind estimate (`controller::wind`).
+    pub wind: WindParams,
+    /// The no-runaway guard around every method (`controller::guard`).
+    pub guard: GuardParams,
+}
+
+/// The station's wind estimate (`controller::wind`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WindParams {
+    /// Time constant of the filter on wind samples (ground velocity minus
+    /// air velocity, or differenced GPS), seconds.
+    pub time_s: f64,
+    /// A gap between samples longer than this restarts the filter, seconds.
+    pub max_gap_s: f64,
+    /// The 1-sigma given to the autopilot's wind estimate, m/s per axis.
+    pub autopilot_std_mps: f64,
+    /// The 1-sigma of one ground-velocity wind sample, m/s per axis (gusts,
+    /// airspeed and heading errors).
+    pub ground_sample_std_mps: f64,
+    /// PBVS differences GPS positions over spans of at least this, seconds.
+    pub gps_span_s: f64,
+    /// The GPS position's white noise, metres (1 sigma per axis).
+    pub gps_position_std_m: f64,
+}
+
+impl Default for WindParams {
+    fn default() -> Self {
+        Self {
+            time_s: 10.0,
+            max_gap_s: 5.0,
+            autopilot_std_mps: 0.5,
+            ground_sample_std_mps: 1.5,
+            gps_span_s: 2.0,
+            gps_position_std_m: 0.5,
+        }
+    }
+}
+
+/// The no-runaway guard around every method (`controller::guard`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GuardParams {
+    /// Whether the guard may take over at all.
+    pub enabled: bool,
+    /// It takes over when the estimated range passes this share of `R_M` ...
+    pub range_share: f64,
+    /// ... and hands back below this share (or on a detection inside `R_M`).
+    pub release_share: f64,
+    /// Yaw rate per radian of heading error while it flies back, 1/s.
+    pub heading_gain: f64,
+}
+
+impl Default for GuardParams {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            range_share: 1.5,
+            release_share: 1.2,
+            heading_gain: 1.0,
+        }
+    }
 }
 
 impl Default for CameraParams {
@@ -373,8 +436,8 @@ impl Default for EscortParams {
     fn default() -> Self {
         Self {
             enabled: true,
-            enter_speed_ratio: 0.65,
-            exit_speed_ratio: 0.6,
+            enter_orbit_share: 0.87,
+            exit_orbit_share: 0.82,
             enter_std_mps: 1.0,
             standoff_m: 60.0,
             station_bearing_deg: 160.0,
@@ -567,14 +630,14 @@ impl Params {
         positive("estimator.max_gap_s", e.max_gap_s)?;
         positive("estimator.trust_std_mps", e.trust_std_mps)?;
         let s = &self.escort;
-        positive("escort.enter_speed_ratio", s.enter_speed_ratio)?;
-        positive("escort.exit_speed_ratio", s.exit_speed_ratio)?;
-        if s.exit_speed_ratio >= s.enter_speed_ratio || s.enter_speed_ratio >= 1.0 {
+        positive("escort.enter_orbit_share", s.enter_orbit_share)?;
+        positive("escort.exit_orbit_share", s.exit_orbit_share)?;
+        if s.exit_orbit_share >= s.enter_orbit_share || s.enter_orbit_share > 10.0 {
             return Err(invalid(
-                "escort.exit_speed_ratio",
+                "escort.exit_orbit_share",
                 format!(
-                    "must be below escort.enter_speed_ratio ({}), which must be below 1",
-                    s.enter_speed_ratio
+                    "must be below escort.enter_orbit_share ({}), which must be at most 10",
+                    s.enter_orbit_share
                 ),
             ));
         }
@@ -596,6 +659,25 @@ impl Params {
         positive("escort.correction_max_mps", s.correction_max_mps)?;
         non_negative("escort.weave_half_width_m", s.weave_half_width_m)?;
         positive("escort.heading_gain", s.heading_gain)?;
+        let w = &self.wind;
+        positive("wind.time_s", w.time_s)?;
+        positive("wind.max_gap_s", w.max_gap_s)?;
+        positive("wind.autopilot_std_mps", w.autopilot_std_mps)?;
+        positive("wind.ground_sample_std_mps", w.ground_sample_std_mps)?;
+        positive("wind.gps_span_s", w.gps_span_s)?;
+        positive("wind.gps_position_std_m", w.gps_position_std_m)?;
+        let g = &self.guard;
+        positive("guard.release_share", g.release_share)?;
+        if g.release_share < 1.0 || g.range_share <= g.release_share || g.range_share > 20.0 {
+            return Err(invalid(
+                "guard.range_share",
+                format!(
+                    "must be above guard.release_share ({}), which must be at least 1, and at most 20",
+                    g.release_share
+                ),
+            ));
+        }
+        positive("guard.heading_gain", g.heading_gain)?;
         Ok(())
     }
 }

@@ -44,6 +44,16 @@ impl TargetMotion {
         }
     }
 
+    /// The target's velocity RELATIVE TO THE AIR MASS, `v - w` (ground
+    /// velocity `v` and wind `w`, ENU m/s), seen from a UAV heading `yaw`:
+    /// the motion term in wind. The UAV moves at `V_t (cos psi, sin psi) + w`
+    /// over the ground, so the relative geometry of Eq. 8 moves at
+    /// `v - w - V_t (cos psi, sin psi)`: Eq. 8 with this motion is exact in
+    /// a steady wind (`docs/MODEL.md`, "Wind").
+    pub fn air_relative(v: [f64; 2], wind: [f64; 2], yaw: f64) -> Self {
+        Self::from_world([v[0] - wind[0], v[1] - wind[1]], yaw)
+    }
+
     /// The same ground velocity seen after the UAV has turned by `dpsi`
     /// radians (counter-clockwise): the heading-frame components rotated by
     /// `-dpsi`. Its derivative in `dpsi` is `(left, -forward)`.

@@ -980,6 +980,8 @@ impl Vehicle {
             airspeed: s.airspeed,
             altitude: s.altitude,
             gps_position: s.x.zip(s.y).map(|(x, y)| [x, y]),
+            ground_velocity: s.ground_vx.zip(s.ground_vy).map(|(x, y)| [x, y]),
+            wind: s.wind_x.zip(s.wind_y).map(|(x, y)| [x, y]),
         };
         if let Err(e) = obs.validate(p.width, p.height) {
             return self.reject("pixels:observation", &format!("pixels: {e}"));

@@ -26,16 +26,35 @@
 //! and the target velocity from the image, the UAV's heading and airspeed):
 //! no GPS.
 //!
-//! The escort runs while the estimated target speed is a large share of
-//! the airspeed: it starts when `|v| >= escort.enter_speed_ratio V_t` with a
-//! settled estimate (both velocity 1-sigmas below `escort.enter_std_mps`)
-//! and stops below `escort.exit_speed_ratio V_t`, when the
-//! estimate loses trust or when the filter restarts. This module owns that
-//! hysteresis and the law; it knows nothing of the costs or the solver.
+//! Everything here lives in the AIR MASS: `v` is the target's velocity
+//! relative to the air (`TargetEstimate::air_velocity`, `v_T - w`), since
+//! the UAV's own velocity through the air is `V_t (cos psi, sin psi)`
+//! whatever the wind; the weave then keeps station over the ground too,
+//! because station and target drift together.
+//!
+//! The escort runs while the orbit is infeasible: the tightest orbit that
+//! keeps up with the target through the air is
+//! `R_min = (V_t + |v|)^2 / (V_t u_max)` (a circle of radius `R` about a
+//! point moving at `|v|` through the air needs a turn rate up to
+//! `(V_t + |v|)^2 / (R V_t)`, flying against the relative motion). It starts
+//! when `R_min >= escort.enter_orbit_share R_M` with a settled estimate
+//! (both velocity 1-sigmas below `escort.enter_std_mps`) and stops below
+//! `escort.exit_orbit_share R_M`, when the estimate loses trust or when the
+//! filter restarts. This module owns that hysteresis and the law; it knows
+//! nothing of the costs or the solver.
 
 use crate::config::{EscortParams, Params};
 use crate::controller::estimator::TargetEstimate;
 use crate::controller::pbvs::wrap;
+
+/// The radius of the tightest orbit (metres) that keeps up with a target
+/// moving at `air_speed` (m/s) relative to the air mass, for a UAV at
+/// `airspeed` (m/s) turning at most `u_max` (rad/s):
+/// `(V_t + |v|)^2 / (V_t u_max)`.
+pub fn tightest_orbit_m(air_speed: f64, airspeed: f64, u_max: f64) -> f64 {
+    let v = airspeed.max(1e-6);
+    (v + air_speed.max(0.0)).powi(2) / (v * u_max.max(1e-6))
+}
 
 /// The escort's state: whether it runs and which way the weave heads.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -79,12 +98,14 @@ impl Escort {
             self.active = false;
             return false;
         };
-        let ratio = e.velocity[0].hypot(e.velocity[1]) / airspeed;
+        let [vx, vy] = e.air_velocity();
+        let share = tightest_orbit_m(vx.hypot(vy), airspeed, params.uav.yaw_rate_max)
+            / params.perception.range_limit_m;
         let settled = e.velocity_std().iter().all(|s| *s < p.enter_std_mps);
-        if !self.active && settled && ratio >= p.enter_speed_ratio {
+        if !self.active && settled && share >= p.enter_orbit_share {
             self.active = true;
             self.side = 0.0;
-        } else if self.active && ratio < p.exit_speed_ratio {
+        } else if self.active && share < p.exit_orbit_share {
             self.active = false;
         }
         self.active
@@ -118,7 +139,7 @@ impl Escort {
     /// its airspeed along it) and the UAV's offset to the left of its
     /// station across `theta` (metres).
     fn track(&self, e: &TargetEstimate, airspeed: f64, p: &EscortParams) -> (f64, f64, f64) {
-        let [vx, vy] = e.velocity;
+        let [vx, vy] = e.air_velocity();
         let speed = vx.hypot(vy);
         let c = if speed > 1e-6 {
             [vx / speed, vy / speed]
@@ -164,6 +185,7 @@ mod tests {
             t: 0.0,
             relative,
             velocity,
+            wind: None,
             covariance: [
                 [0.01, 0.0, 0.0, 0.0],
                 [0.0, 0.01, 0.0, 0.0],
@@ -176,11 +198,20 @@ mod tests {
     }
 
     #[test]
-    fn starts_and_stops_on_the_speed_ratio_with_hysteresis() {
+    fn starts_and_stops_on_the_orbit_share_with_hysteresis() {
         let params = Params::default();
-        let (enter, exit) = (params.escort.enter_speed_ratio, params.escort.exit_speed_ratio);
-        assert!(exit < enter);
         let v = 16.0;
+        // The air-relative speed whose tightest orbit needs `share` R_M.
+        let speed_for = |share: f64| {
+            ((share * params.perception.range_limit_m * v * params.uav.yaw_rate_max).sqrt() - v) / v
+        };
+        let (enter, exit) = (
+            speed_for(params.escort.enter_orbit_share),
+            speed_for(params.escort.exit_orbit_share),
+        );
+        assert!(exit < enter);
+        // The defaults are the earlier 65 % / 60 % speed ratios in still air.
+        assert!((enter - 0.65).abs() < 0.005 && (exit - 0.6).abs() < 0.005, "{enter} {exit}");
         let mut escort = Escort::new();
         let at = |ratio: f64| estimate([60.0, 0.0], [ratio * v, 0.0]);
         assert!(!escort.update(Some(&at(enter - 0.01)), v, &params));
@@ -196,6 +227,12 @@ mod tests {
         let mut vague = at(enter + 0.1);
         vague.covariance[2][2] = 100.0;
         assert!(!escort.update(Some(&vague), v, &params));
+        // In wind it is the speed through the air that counts: 7 m/s over
+        // the ground into an 8 m/s headwind is 15 m/s through the air.
+        let mut headwind = estimate([60.0, 0.0], [7.0, 0.0]);
+        assert!(!escort.update(Some(&headwind), v, &params));
+        headwind.wind = Some([-8.0, 0.0]);
+        assert!(escort.update(Some(&headwind), v, &params));
     }
 
     /// The station straight behind the target, so the geometry below is

@@ -12,10 +12,17 @@
 //! switching counter, the warm start, the coasting through dropouts and the
 //! pan-tilt law, is the proposed method's own code ([`Mpc`]).
 //!
-//! A target too fast to orbit (estimated speed at least
-//! `escort.enter_speed_ratio` of the airspeed) hands the yaw rate to the
-//! [`Escort`] law, a weaving standoff behind the target on the same
-//! estimate, until the speed falls below `escort.exit_speed_ratio`; the
+//! In wind the whole picture is the air mass's (`docs/MODEL.md`, "Wind"):
+//! the [`WindEstimator`] takes the autopilot's wind from `state` (case (a))
+//! or makes one from the ground velocity (case (b)); the estimator then
+//! tracks the target over the ground, and the prediction and the escort
+//! take its velocity relative to the air, `v_T - w`. With neither (case
+//! (c)) the estimator tracks `v_T - w` directly, which is what they need.
+//!
+//! A target too fast to orbit (the tightest orbit that keeps up with it
+//! through the air needs `escort.enter_orbit_share` of `R_M`) hands the yaw
+//! rate to the [`Escort`] law, a weaving standoff behind the target on the
+//! same estimate, until it falls below `escort.exit_orbit_share`; the
 //! pan-tilt law (Eq. 9) and the limits of Eqs. 12-13 stay the same, and the
 //! MPC is primed with the escort's last command so that it takes over
 //! smoothly.
@@ -27,6 +34,7 @@ use crate::config::Params;
 use crate::controller::escort::Escort;
 use crate::controller::estimator::{TargetEstimate, VelocityEstimator};
 use crate::controller::mpc::{Mpc, Variant};
+use crate::controller::wind::{WindEstimate, WindEstimator};
 use crate::controller::{
     Command, Controller, Mode, Observation, ObservationError, Step, enforce_yaw_limits, gimbal, perceive,
 };
@@ -46,6 +54,8 @@ pub struct ProposedEst {
     estimator: VelocityEstimator,
     last: Option<TargetEstimate>,
     escort: Escort,
+    wind: WindEstimator,
+    last_wind: Option<WindEstimate>,
 }
 
 impl ProposedEst {
@@ -57,6 +67,8 @@ impl ProposedEst {
             estimator: VelocityEstimator::new(&params.estimator, params.camera.focal_px),
             last: None,
             escort: Escort::new(),
+            wind: WindEstimator::new(&params.wind),
+            last_wind: None,
         }
     }
 
@@ -125,7 +137,8 @@ impl Controller for ProposedEst {
     fn step(&mut self, obs: &Observation) -> Result<Step, ObservationError> {
         // Refused observations change nothing, the estimator included.
         obs.validate(self.params.camera.width_px, self.params.camera.height_px)?;
-        self.last = self.estimator.observe(obs);
+        self.last_wind = self.wind.observe(obs);
+        self.last = self.estimator.observe_in_wind(obs, self.last_wind.map(|w| w.wind));
         let escorting = self.escort.update(self.last.as_ref(), obs.airspeed, &self.params);
         if let (true, Some(estimate)) = (escorting, self.last) {
             return Ok(self.escort_step(obs, &estimate));
@@ -149,12 +162,15 @@ impl Controller for ProposedEst {
         self.estimator.reset();
         self.last = None;
         self.escort.reset();
+        self.wind.reset();
+        self.last_wind = None;
     }
 
     fn set_params(&mut self, params: &Params) {
         self.params = params.clone();
         self.mpc.set_params(params);
         self.estimator.set_params(&params.estimator, params.camera.focal_px);
+        self.wind.set_params(&params.wind);
     }
 
     fn prime(&mut self, previous_yaw_rate: f64) {
@@ -163,5 +179,9 @@ impl Controller for ProposedEst {
 
     fn target_estimate(&self) -> Option<TargetEstimate> {
         self.last
+    }
+
+    fn wind_estimate(&self) -> Option<WindEstimate> {
+        self.last_wind
     }
 }

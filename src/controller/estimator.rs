@@ -7,9 +7,14 @@
 //! through the attitude and gimbal chain of `docs/MODEL.md`, intersected with
 //! the ground `H` metres below, gives `r = target - UAV` in ENU metres. The
 //! state is `[r_x, r_y, v_x, v_y]` (metres, m/s; `v` the target's ground
-//! velocity) and `r_dot = v - v_uav`, where the UAV's own velocity comes from
-//! the airspeed and the heading, `v_uav = V_t (cos psi, sin psi)` (no wind
-//! model): the prediction shifts `r` by minus the UAV's displacement
+//! velocity) and `r_dot = v - v_uav`. The UAV's own velocity is its ground
+//! velocity when the station knows the wind (`controller::wind`, cases (a)
+//! and (b)): the measured ground velocity, else `V_t (cos psi, sin psi) + w`;
+//! then `v` is the target's ground velocity. Without a wind (case (c)) it is
+//! the air velocity `V_t (cos psi, sin psi)`, and `v` is the target's
+//! velocity RELATIVE TO THE AIR MASS, `v_T - w`: exactly what the
+//! prediction needs, and in still air the ground velocity. The prediction
+//! shifts `r` by minus the UAV's displacement
 //! ([`TargetFilter::predict_shifted`], the same filter the PBVS baseline
 //! runs on absolute positions). The measurement covariance is not a
 //! constant: it is `J Sigma J^T`, with `J` the geolocation's Jacobian (by
@@ -38,8 +43,13 @@ pub struct TargetEstimate {
     pub t: f64,
     /// `r = target - UAV`, ENU metres, on flat ground.
     pub relative: [f64; 2],
-    /// The target's ground velocity, ENU m/s.
+    /// The target's velocity, ENU m/s: over the ground when `wind` is
+    /// known, relative to the air mass otherwise (the same in still air).
     pub velocity: [f64; 2],
+    /// The wind the estimate was made in (ENU m/s, blowing towards), when
+    /// the station knows it; `None` when only air-relative motion is
+    /// observable.
+    pub wind: Option<[f64; 2]>,
     /// The 4x4 covariance of `[r_x, r_y, v_x, v_y]` (m^2, m^2/s, m^2/s^2),
     /// row-major.
     pub covariance: [[f64; 4]; 4],
@@ -58,10 +68,17 @@ impl TargetEstimate {
         ]
     }
 
-    /// The velocity in the UAV's heading frame at [`TargetEstimate::yaw`]
-    /// (forward, left), m/s: what the extended prediction model takes.
+    /// The target's velocity relative to the air mass, `v_T - w`, ENU m/s.
+    pub fn air_velocity(&self) -> [f64; 2] {
+        let w = self.wind.unwrap_or([0.0, 0.0]);
+        [self.velocity[0] - w[0], self.velocity[1] - w[1]]
+    }
+
+    /// The air-relative velocity in the UAV's heading frame at
+    /// [`TargetEstimate::yaw`] (forward, left), m/s: what the extended
+    /// prediction model takes (`TargetMotion::air_relative`).
     pub fn motion(&self) -> TargetMotion {
-        TargetMotion::from_world(self.velocity, self.yaw)
+        TargetMotion::air_relative(self.velocity, self.wind.unwrap_or([0.0, 0.0]), self.yaw)
     }
 
     /// The estimated target position on the map, ENU metres, given the UAV's
@@ -150,9 +167,11 @@ pub struct VelocityEstimator {
     filter: Option<TargetFilter>,
     /// Time of the last detection fused, seconds.
     last_fix: f64,
-    /// The UAV's ground velocity at the filter's time, ENU m/s.
+    /// The UAV's velocity at the filter's time, ENU m/s.
     uav_velocity: [f64; 2],
     yaw: f64,
+    /// The wind of the last step, when known.
+    wind: Option<[f64; 2]>,
 }
 
 impl VelocityEstimator {
@@ -166,6 +185,7 @@ impl VelocityEstimator {
             last_fix: f64::NEG_INFINITY,
             uav_velocity: [0.0, 0.0],
             yaw: 0.0,
+            wind: None,
         }
     }
 
@@ -181,17 +201,29 @@ impl VelocityEstimator {
         self.last_fix = f64::NEG_INFINITY;
     }
 
-    /// Take one (validated) observation: predict to its capture time with
-    /// the UAV's own motion, then fuse its detection if there is one. Returns
-    /// the estimate at `obs.t`, or `None` before the first detection or
-    /// after a restart.
+    /// Take one (validated) observation in still air or unknown wind
+    /// (case (c)): [`VelocityEstimator::observe_in_wind`] without a wind.
     pub fn observe(&mut self, obs: &Observation) -> Option<TargetEstimate> {
+        self.observe_in_wind(obs, None)
+    }
+
+    /// Take one (validated) observation: predict to its capture time with
+    /// the UAV's own motion (over the ground with `wind`, ENU m/s, through
+    /// the air without), then fuse its detection if there is one. Returns
+    /// the estimate at `obs.t`, or `None` before the first detection or
+    /// after a restart. A wind appearing or vanishing restarts the filter,
+    /// since its velocity changes frame.
+    pub fn observe_in_wind(&mut self, obs: &Observation, wind: Option<[f64; 2]>) -> Option<TargetEstimate> {
         let p = &self.params;
         let (s, c) = obs.attitude.yaw.sin_cos();
-        let v_uav = [obs.airspeed * c, obs.airspeed * s];
+        let air = [obs.airspeed * c, obs.airspeed * s];
+        let v_uav = match wind {
+            Some(w) => obs.ground_velocity.unwrap_or([air[0] + w[0], air[1] + w[1]]),
+            None => air,
+        };
         if let Some(f) = &self.filter {
             let dt = obs.t - f.t;
-            if !(0.0..=p.max_gap_s).contains(&dt) {
+            if !(0.0..=p.max_gap_s).contains(&dt) || self.wind.is_some() != wind.is_some() {
                 self.filter = None;
             }
         }
@@ -207,6 +239,7 @@ impl VelocityEstimator {
         }
         self.uav_velocity = v_uav;
         self.yaw = obs.attitude.yaw;
+        self.wind = wind;
         let fix = obs
             .pixel
             .and_then(|px| relative_fix(px, self.focal_px, obs.attitude, obs.gimbal, obs.altitude, p));
@@ -245,6 +278,7 @@ impl VelocityEstimator {
             t: f.t,
             relative: f.position(),
             velocity: f.velocity(),
+            wind: self.wind,
             covariance,
             yaw: self.yaw,
             since_fix_s: (f.t - self.last_fix).max(0.0),

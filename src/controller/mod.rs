@@ -12,12 +12,14 @@ pub mod escort;
 pub mod est;
 pub mod estimator;
 pub mod gimbal;
+pub mod guard;
 pub mod increments;
 pub mod lsm;
 pub mod mpc;
 pub mod pbvs;
 pub mod solver;
 pub mod switching;
+pub mod wind;
 
 use crate::config::Params;
 use crate::geometry::{self, Attitude, GimbalAngles, Perception, Pixel};
@@ -43,6 +45,14 @@ pub struct Observation {
     /// position-based methods (PBVS) may use it; the image-based controllers
     /// must not.
     pub gps_position: Option<[f64; 2]>,
+    /// The UAV's ground velocity `[east, north]` (m/s) from its GNSS/INS,
+    /// when the vehicle reports it. With the heading and the airspeed it
+    /// gives the wind (`wind::WindEstimator`); it says nothing of where the
+    /// UAV is, so the image-based methods may use it.
+    pub ground_velocity: Option<[f64; 2]>,
+    /// The autopilot's wind estimate `[east, north]` (ENU m/s, the
+    /// direction the air mass moves towards), when it reports one.
+    pub wind: Option<[f64; 2]>,
 }
 
 /// Why an observation was refused. No command is produced for it.
@@ -118,6 +128,21 @@ impl Observation {
                 return Err(ObservationError::NotFinite("gps_position"));
             }
         }
+        for (name, pair) in [("ground_velocity", self.ground_velocity), ("wind", self.wind)] {
+            if let Some([x, y]) = pair {
+                if !x.is_finite() || !y.is_finite() {
+                    return Err(ObservationError::NotFinite(name));
+                }
+                let speed = x.hypot(y);
+                if speed > 100.0 {
+                    return Err(ObservationError::OutOfRange {
+                        field: name,
+                        value: speed,
+                        reason: "its norm must be at most 100 m/s",
+                    });
+                }
+            }
+        }
         let range = |field, value: f64, lo: f64, hi: f64, reason| {
             if value < lo || value > hi {
                 Err(ObservationError::OutOfRange { field, value, reason })
@@ -154,6 +179,9 @@ pub enum Mode {
     Escort,
     /// No detection: a safe clockwise orbit at the equilibrium rate.
     Lost,
+    /// The no-runaway guard flies back towards the target's estimate
+    /// (`guard`), whatever the method.
+    Return,
     /// The solver failed or ran out of time: the shifted warm start, clipped.
     Fallback,
 }
@@ -170,6 +198,7 @@ impl Mode {
             Mode::Pbvs => "pbvs",
             Mode::Escort => "escort",
             Mode::Lost => "lost",
+            Mode::Return => "return",
             Mode::Fallback => "fallback",
         }
     }
@@ -316,6 +345,13 @@ pub trait Controller: Send {
     fn target_estimate(&self) -> Option<estimator::TargetEstimate> {
         None
     }
+
+    /// The controller's wind estimate after its last step
+    /// (`wind::WindEstimate`), for the status and the dashboard. `None`
+    /// when it makes none (the default) or cannot (case (c)).
+    fn wind_estimate(&self) -> Option<wind::WindEstimate> {
+        None
+    }
 }
 
 /// Enforce Eqs. 12 and 13 on a yaw-rate command: `|u| <= u_max` and
@@ -397,6 +433,10 @@ pub enum Method {
     Lsm,
     /// The PBVS baseline (paper ref. \[4\]).
     Pbvs,
+    /// The PBVS baseline with the standard wind correction: the wind from
+    /// differenced GPS positions, the field flown through the air mass.
+    #[serde(rename = "pbvs+wind")]
+    PbvsWind,
     /// Beyond the paper: the proposed method predicting with the target's
     /// velocity estimated from the image (`est`, `estimator`).
     #[serde(rename = "proposed+est")]
@@ -405,11 +445,12 @@ pub enum Method {
 
 impl Method {
     /// Every method, in the order tables list them.
-    pub const ALL: [Method; 5] = [
+    pub const ALL: [Method; 6] = [
         Method::Proposed,
         Method::P1soft,
         Method::Lsm,
         Method::Pbvs,
+        Method::PbvsWind,
         Method::ProposedEst,
     ];
 
@@ -420,6 +461,7 @@ impl Method {
             Method::P1soft => "p1soft",
             Method::Lsm => "lsm",
             Method::Pbvs => "pbvs",
+            Method::PbvsWind => "pbvs+wind",
             Method::ProposedEst => "proposed+est",
         }
     }
@@ -442,13 +484,21 @@ impl std::fmt::Display for Method {
     }
 }
 
-/// A controller for `method` with validated `params`.
+/// A controller for `method` with validated `params`, behind the
+/// no-runaway guard (`guard`; `guard.enabled = false` leaves the method
+/// alone).
 pub fn build(method: Method, params: &Params) -> Box<dyn Controller> {
+    Box::new(guard::Guarded::new(build_unguarded(method, params), params))
+}
+
+/// The bare method, without the guard.
+pub fn build_unguarded(method: Method, params: &Params) -> Box<dyn Controller> {
     match method {
         Method::Proposed => Box::new(mpc::Mpc::new(params, mpc::Variant::Switching)),
         Method::P1soft => Box::new(mpc::Mpc::new(params, mpc::Variant::P1Soft)),
         Method::Lsm => Box::new(lsm::Lsm::new(params)),
         Method::Pbvs => Box::new(pbvs::Pbvs::new(params)),
+        Method::PbvsWind => Box::new(pbvs::Pbvs::wind_corrected(params)),
         Method::ProposedEst => Box::new(est::ProposedEst::new(params)),
     }
 }

@@ -16,6 +16,15 @@
 //! motion, limited by [`enforce_yaw_limits`] (Eqs. 12-13). The pan-tilt law
 //! is Eq. 9, as for every method.
 //!
+//! `pbvs+wind` adds the standard wind correction, since PBVS has GPS: the
+//! wind `w` from differenced GPS positions against the air displacement
+//! (`wind::WindEstimator::observe_gps`), and the field flown through the
+//! air mass, where the UAV moves at `V_t (cos psi, sin psi)` and the circle's
+//! centre at `v_T - w`: the desired heading is that of
+//! `V_t d + v_T - w` (the wind triangle), and the field's turn rate follows
+//! the relative motion `V_t e_psi + w - v_T`. `pbvs` is the paper's
+//! baseline as published (`w = 0`).
+//!
 //! Without a detection for up to [`COAST_S`] seconds the filter's
 //! prediction is still circled; after that, or with no GPS, the safe orbit
 //! of [`lost_yaw_rate`] flies. This module owns the filter and the field; it
@@ -24,6 +33,7 @@
 use nalgebra::{Matrix2, Matrix2x4, Matrix4, Vector2, Vector3, Vector4};
 
 use crate::config::Params;
+use crate::controller::wind::{WindEstimate, WindEstimator};
 use crate::controller::{
     Command, Controller, Mode, Observation, ObservationError, Step, enforce_yaw_limits, gimbal, lost_yaw_rate,
 };
@@ -194,6 +204,9 @@ pub struct Pbvs {
     filter: Option<TargetFilter>,
     last_fix: f64,
     previous: f64,
+    /// The wind estimator of `pbvs+wind`; `None` for the paper's PBVS.
+    wind: Option<WindEstimator>,
+    last_wind: Option<WindEstimate>,
 }
 
 impl Pbvs {
@@ -204,6 +217,16 @@ impl Pbvs {
             filter: None,
             last_fix: f64::NEG_INFINITY,
             previous: 0.0,
+            wind: None,
+            last_wind: None,
+        }
+    }
+
+    /// `pbvs+wind`: PBVS with the standard wind correction.
+    pub fn wind_corrected(params: &Params) -> Self {
+        Self {
+            wind: Some(WindEstimator::new(&params.wind)),
+            ..Self::new(params)
         }
     }
 
@@ -214,8 +237,25 @@ impl Pbvs {
 
     /// The guidance yaw rate (rad/s, before the rate limits) for a UAV at
     /// `position` (ENU metres) with heading `yaw` and airspeed `v` (m/s),
-    /// circling a target at `target` moving at `target_velocity`.
+    /// circling a target at `target` moving at `target_velocity` (over the
+    /// ground, m/s) in still air.
     pub fn guidance(&self, position: [f64; 2], yaw: f64, v: f64, target: [f64; 2], target_velocity: [f64; 2]) -> f64 {
+        self.guidance_in_wind(position, yaw, v, target, target_velocity, [0.0, 0.0])
+    }
+
+    /// As [`Pbvs::guidance`], in a wind `wind` (ENU m/s, blowing towards):
+    /// the field is flown through the air mass, where the circle's centre
+    /// moves at `target_velocity - wind`.
+    pub fn guidance_in_wind(
+        &self,
+        position: [f64; 2],
+        yaw: f64,
+        v: f64,
+        target: [f64; 2],
+        target_velocity: [f64; 2],
+        wind: [f64; 2],
+    ) -> f64 {
+        let target_velocity = [target_velocity[0] - wind[0], target_velocity[1] - wind[1]];
         let b = &self.params.pbvs;
         let radius = self.params.perception.desired_radius_m;
         let desired_heading = |rel: [f64; 2]| {
@@ -236,7 +276,11 @@ impl Pbvs {
 
 impl Controller for Pbvs {
     fn name(&self) -> &'static str {
-        "pbvs"
+        if self.wind.is_some() { "pbvs+wind" } else { "pbvs" }
+    }
+
+    fn wind_estimate(&self) -> Option<WindEstimate> {
+        self.last_wind
     }
 
     fn step(&mut self, obs: &Observation) -> Result<Step, ObservationError> {
@@ -268,11 +312,20 @@ impl Controller for Pbvs {
         } else if let Some(f) = &mut self.filter {
             f.predict(obs.t, p.pbvs.target_accel_std);
         }
+        if let Some(w) = &mut self.wind {
+            self.last_wind = w.observe_gps(obs);
+        }
+        let wind = self.last_wind.map_or([0.0, 0.0], |w| w.wind);
         let coasting = obs.t - self.last_fix <= COAST_S;
         let guided = match (&self.filter, obs.gps_position) {
-            (Some(f), Some(gps)) if coasting => {
-                Some(self.guidance(gps, obs.attitude.yaw, obs.airspeed, f.position(), f.velocity()))
-            }
+            (Some(f), Some(gps)) if coasting => Some(self.guidance_in_wind(
+                gps,
+                obs.attitude.yaw,
+                obs.airspeed,
+                f.position(),
+                f.velocity(),
+                wind,
+            )),
             _ => None,
         };
         let (yaw_rate, mode) = match guided {
@@ -298,10 +351,17 @@ impl Controller for Pbvs {
         self.filter = None;
         self.last_fix = f64::NEG_INFINITY;
         self.previous = 0.0;
+        if let Some(w) = &mut self.wind {
+            w.reset();
+        }
+        self.last_wind = None;
     }
 
     fn set_params(&mut self, params: &Params) {
         self.params = params.clone();
+        if let Some(w) = &mut self.wind {
+            w.set_params(&params.wind);
+        }
         self.previous = self.previous.clamp(-params.uav.yaw_rate_max, params.uav.yaw_rate_max);
     }
 

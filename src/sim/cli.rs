@@ -57,7 +57,7 @@ pub struct SimArgs {
 #[derive(Debug, Clone, Args)]
 pub struct CompareArgs {
     /// Scenario name or path.
-    #[arg(long, conflicts_with = "all", required_unless_present = "all")]
+    #[arg(long, conflicts_with = "all", required_unless_present_any = ["all", "wind_sweep"])]
     pub scenario: Option<String>,
     /// Every shipped scenario.
     #[arg(long)]
@@ -80,6 +80,159 @@ pub struct CompareArgs {
     /// Skip the figures and the time series.
     #[arg(long)]
     pub no_files: bool,
+    /// The wind sweep: the paper's scenarios and fast-11 (or `--scenario`),
+    /// winds of `--wind-speeds` m/s from `--wind-directions` bearings, calm
+    /// and moderate turbulence, `--sweep-seeds` seeds, every method (or
+    /// `--methods`); a summary table, `--json` rows, and heat maps in `--out`
+    /// [default: runs/wind-sweep].
+    #[arg(long)]
+    pub wind_sweep: bool,
+    /// Wind speeds of the sweep, m/s.
+    #[arg(long, value_delimiter = ',', default_values_t = crate::sim::sweep::SPEEDS)]
+    pub wind_speeds: Vec<f64>,
+    /// Wind directions of the sweep (evenly spaced bearings).
+    #[arg(long, default_value_t = 8)]
+    pub wind_directions: usize,
+    /// Seeds of the sweep: `--seed`, `--seed + 1`, ...
+    #[arg(long, default_value_t = 3)]
+    pub sweep_seeds: u64,
+    /// Cut each scenario of the sweep to at most this many seconds.
+    #[arg(long)]
+    pub max_duration: Option<f64>,
+    /// Worker threads of the sweep [default: the available cores].
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+/// The shipped scenarios of the wind sweep: the paper's and `fast-11`.
+pub fn sweep_scenarios() -> Vec<String> {
+    shipped_names()
+        .into_iter()
+        .filter(|n| n.starts_with("paper-") || n == "fast-11")
+        .collect()
+}
+
+/// `keepsight compare --wind-sweep`.
+///
+/// # Errors
+/// A scenario that does not load or cannot take a wind, a bad argument,
+/// or a file that cannot be written.
+pub fn wind_sweep(args: &CompareArgs) -> Result<()> {
+    use crate::sim::sweep;
+    use crate::sim::wind::Turbulence;
+    let names = match &args.scenario {
+        Some(n) => vec![n.clone()],
+        None => sweep_scenarios(),
+    };
+    anyhow::ensure!(!names.is_empty(), "no scenario to sweep");
+    anyhow::ensure!(
+        args.wind_speeds.iter().all(|v| v.is_finite() && (0.0..40.0).contains(v)),
+        "--wind-speeds must be in [0, 40) m/s"
+    );
+    anyhow::ensure!(
+        (1..=360).contains(&args.wind_directions),
+        "--wind-directions must be in [1, 360]"
+    );
+    anyhow::ensure!((1..=1000).contains(&args.sweep_seeds), "--sweep-seeds must be in [1, 1000]");
+    if let Some(d) = args.max_duration {
+        anyhow::ensure!(d.is_finite() && d > 0.0, "--max-duration must be a positive number of seconds");
+    }
+    let scenarios = names
+        .iter()
+        .map(|n| load(n, args.switching))
+        .collect::<Result<Vec<_>>>()?;
+    let methods = if args.methods.is_empty() {
+        Method::ALL.to_vec()
+    } else {
+        args.methods.clone()
+    };
+    let seeds: Vec<u64> = (0..args.sweep_seeds).map(|k| args.seed + k).collect();
+    let turbulence = [Turbulence::None, Turbulence::Moderate];
+    let cells = sweep::cells(
+        &scenarios,
+        &args.wind_speeds,
+        args.wind_directions,
+        &turbulence,
+        &seeds,
+        &methods,
+        args.max_duration,
+    )?;
+    let threads = args
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let bar = progress_bar(cells.len() as f64);
+    let started = std::time::Instant::now();
+    let cpu0 = cpu_seconds();
+    let rows = sweep::run_cells(&cells, threads, &|n| {
+        if let Some(b) = &bar {
+            b.set_position(n as u64);
+        }
+    });
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let wall = started.elapsed().as_secs_f64();
+    let cpu = cpu_seconds().map(|c| c - cpu0.unwrap_or(0.0));
+    anyhow::ensure!(rows.len() == cells.len(), "{} of {} runs failed", cells.len() - rows.len(), cells.len());
+    if !args.no_files {
+        let base = args.out.clone().unwrap_or_else(|| PathBuf::from("runs/wind-sweep"));
+        std::fs::create_dir_all(&base)?;
+        std::fs::write(base.join("rows.json"), serde_json::to_string(&rows)?)?;
+        for t in turbulence {
+            let mine: Vec<_> = rows.iter().filter(|r| r.turbulence == t).cloned().collect();
+            let title = format!(
+                "share of time outside R_M after {:.0} s, mean over scenarios and seeds, turbulence {}",
+                sweep::SETTLE_S,
+                t.as_str()
+            );
+            sweep::heatmap(&base.join(format!("heatmap-{}.png", t.as_str())), &mine, &methods, &title)?;
+        }
+        if !args.json {
+            eprintln!("wrote {}", base.display());
+        }
+    }
+    let cpu_text = cpu.map_or_else(|| "unknown".to_owned(), |c| format!("{c:.0} s"));
+    eprintln!(
+        "{} runs on {threads} threads: wall {wall:.0} s, CPU {cpu_text}",
+        cells.len()
+    );
+    let mut stdout = std::io::stdout().lock();
+    if args.json {
+        writeln!(stdout, "{}", serde_json::to_string(&rows)?)?;
+    } else {
+        writeln!(
+            stdout,
+            "{:<22} {:<13} {:>6} {:<9} {:>9} {:>13} {:>10} {:>6}",
+            "scenario", "method", "wind", "gusts", "maxR/R_M", "out>10s max", "in image", "cells"
+        )?;
+        for w in sweep::worst(&rows) {
+            writeln!(
+                stdout,
+                "{:<22} {:<13} {:>6.0} {:<9} {:>9.2} {:>13.3} {:>10.3} {:>6}",
+                w.0,
+                w.1,
+                w.2,
+                w.3.as_str(),
+                w.4,
+                w.5,
+                w.6,
+                w.7
+            )?;
+        }
+    }
+    Ok(())
+}
+
+/// This process's CPU time (user + system), seconds, from
+/// `/proc/self/stat` (Linux); `None` elsewhere.
+fn cpu_seconds() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // The fields after the command name, which is in parentheses.
+    let rest = text.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    // USER_HZ is 100 on every Linux platform Rust supports.
+    Some(ticks / 100.0)
 }
 
 /// The methods the paper compares in the experiment a scenario reproduces:
@@ -312,6 +465,9 @@ pub fn run_many(jobs: &[(Scenario, Vec<Method>)], seed: u64, progress: &(dyn Fn(
 /// A scenario that does not load, a run that panicked, or a file that
 /// cannot be written.
 pub fn compare(args: &CompareArgs) -> Result<()> {
+    if args.wind_sweep {
+        return wind_sweep(args);
+    }
     let names: Vec<String> = if args.all {
         shipped_names()
     } else {

@@ -134,12 +134,18 @@ pub fn true_target_velocity(r: &Record) -> [f64; 2] {
 }
 
 /// RMS norm of the velocity estimate's error (m/s) over the records from
-/// `from_s` seconds on that carry an estimate.
+/// `from_s` seconds on that carry an estimate. An estimate made without a
+/// wind is of the velocity relative to the air mass, so it is compared with
+/// `v_T - w` (the true wind at the record); one made in a known wind with
+/// the ground velocity `v_T`.
 fn velocity_error(recs: &[Record], from_s: f64) -> Option<f64> {
     let (mut sq, mut n) = (0.0, 0usize);
     for r in recs.iter().filter(|r| r.t >= from_s) {
         if let Some(e) = &r.estimate {
-            let v = true_target_velocity(r);
+            let mut v = true_target_velocity(r);
+            if e.wind.is_none() {
+                v = [v[0] - r.truth.wind[0], v[1] - r.truth.wind[1]];
+            }
             sq += (e.velocity[0] - v[0]).powi(2) + (e.velocity[1] - v[1]).powi(2);
             n += 1;
         }
@@ -236,11 +242,14 @@ mod tests {
                 target_speed: 0.0,
                 range_m: range,
                 altitude: 50.0,
+                wind: [0.0, 0.0],
+                ground_velocity: [0.0, 0.0],
             },
             pixel: None,
             in_image: false,
             truth_ideal_pixel: None,
             step: None,
+            wind_estimate: None,
             estimate: None,
         }
     }

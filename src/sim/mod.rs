@@ -2,6 +2,8 @@
 //! a controller with simulated frames, metrics and figures.
 //!
 //! - [`scenario`]: scenario files, parsed strictly and validated.
+//! - [`sweep`]: `compare --wind-sweep`, every method over winds, gusts and seeds.
+//! - [`wind`]: the mean wind, its veer and strengthening, Dryden gusts.
 //! - [`world`]: the truth (UAV, gimbal, target, camera, sensor errors) that
 //!   `keepsight vehicle` also steps in real time.
 //! - [`runner`]: the closed loop, one control step per delivered frame.
@@ -20,6 +22,8 @@ pub mod metrics;
 pub mod plot;
 pub mod runner;
 pub mod scenario;
+pub mod sweep;
+pub mod wind;
 pub mod world;
 
 pub use metrics::Summary;

@@ -40,6 +40,7 @@ pub fn method_color(method: &str) -> RGBColor {
         "p1soft" => RGBColor(31, 119, 180),
         "lsm" => RGBColor(44, 160, 44),
         "pbvs" => RGBColor(148, 103, 189),
+        "pbvs+wind" => RGBColor(140, 86, 75),
         "proposed+est" => RGBColor(23, 190, 207),
         _ => RGBColor(255, 127, 14),
     }
@@ -111,7 +112,7 @@ fn segments(points: &[Option<(f64, f64)>]) -> Vec<Vec<(f64, f64)>> {
     out
 }
 
-const MODES: [Mode; 9] = [
+const MODES: [Mode; 10] = [
     Mode::J1,
     Mode::J2,
     Mode::Jg,
@@ -121,6 +122,7 @@ const MODES: [Mode; 9] = [
     Mode::Escort,
     Mode::Lost,
     Mode::Fallback,
+    Mode::Return,
 ];
 
 fn mode_index(m: Mode) -> f64 {

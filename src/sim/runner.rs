@@ -15,6 +15,7 @@
 //! them. It owns no I/O: writing files is `cli`'s job.
 
 use crate::controller::estimator::TargetEstimate;
+use crate::controller::wind::WindEstimate;
 use crate::controller::{self, Method, Step};
 use crate::geometry::{self, Attitude, Pixel};
 use crate::sim::scenario::Scenario;
@@ -46,6 +47,8 @@ pub struct Record {
     /// The controller's target estimate after the step (relative position,
     /// velocity and covariance; `proposed+est` only).
     pub estimate: Option<TargetEstimate>,
+    /// The controller's wind estimate after the step, when it makes one.
+    pub wind_estimate: Option<WindEstimate>,
 }
 
 /// A finished closed-loop run.
@@ -153,6 +156,7 @@ fn control_step(
         truth_ideal_pixel: truth_ideal_pixel(&frame.truth, focal, alpha),
         step,
         estimate: ctl.target_estimate(),
+        wind_estimate: ctl.wind_estimate(),
     }
 }
 

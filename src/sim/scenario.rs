@@ -15,6 +15,7 @@
 //! controller's internals or any network.
 
 use crate::config::{ConfigError, Params};
+use crate::sim::wind::WindSpec;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -82,7 +83,11 @@ pub struct UavTruth {
     /// The airframe's physical yaw-rate limit, rad/s; `None` takes
     /// `params.uav.yaw_rate_max`.
     pub yaw_rate_limit: Option<f64>,
-    /// Steady wind `[east, north]`, m/s, added to the ground velocity.
+    /// Steady wind `[east, north]` (ENU m/s, the direction it blows
+    /// towards), added to the ground velocity. Kept for older scenario
+    /// files: the `[wind]` table says the same with a speed and a bearing
+    /// and adds a veer, a strengthening and gusts; a file may set one or the
+    /// other, not both.
     pub wind_mps: [f64; 2],
 }
 
@@ -181,6 +186,18 @@ pub struct SensorErrors {
     pub airspeed_noise_mps: f64,
     /// White noise on the altitude, metres (1 sigma).
     pub altitude_noise_m: f64,
+    /// Whether the vehicle reports its ground velocity (GNSS/INS) in its
+    /// state and observations.
+    pub ground_velocity: bool,
+    /// White noise on each ground-velocity axis, m/s (1 sigma).
+    pub ground_velocity_noise_mps: f64,
+    /// Whether the autopilot reports its own wind estimate.
+    pub wind_estimate: bool,
+    /// The autopilot's wind estimate lags the true air-mass velocity with
+    /// this time constant, seconds.
+    pub wind_estimate_lag_s: f64,
+    /// White noise on each axis of the autopilot's wind estimate, m/s (1 sigma).
+    pub wind_estimate_noise_mps: f64,
 }
 
 impl Default for SensorErrors {
@@ -194,6 +211,11 @@ impl Default for SensorErrors {
             gps_drift_time_s: 60.0,
             airspeed_noise_mps: 0.3,
             altitude_noise_m: 0.3,
+            ground_velocity: false,
+            ground_velocity_noise_mps: 0.1,
+            wind_estimate: false,
+            wind_estimate_lag_s: 5.0,
+            wind_estimate_noise_mps: 0.3,
         }
     }
 }
@@ -210,6 +232,9 @@ impl SensorErrors {
             gps_drift_time_s: 60.0,
             airspeed_noise_mps: 0.0,
             altitude_noise_m: 0.0,
+            ground_velocity_noise_mps: 0.0,
+            wind_estimate_noise_mps: 0.0,
+            ..Self::default()
         }
     }
 }
@@ -305,6 +330,9 @@ pub struct ScenarioSpec {
     /// Sensor and calibration errors.
     #[serde(default)]
     pub sensors: SensorErrors,
+    /// The wind: mean, veer, strengthening and gusts (`sim::wind`).
+    #[serde(default)]
+    pub wind: WindSpec,
     /// The target's scripted motion.
     pub target: TargetScript,
 }
@@ -369,6 +397,30 @@ impl ScenarioSpec {
         if u.wind_mps[0].hypot(u.wind_mps[1]) >= airspeed {
             return Err(invalid("uav.wind_mps", "the wind must be slower than the airspeed"));
         }
+        let w = &self.wind;
+        in_range("wind.speed_mps", w.speed_mps, 0.0, 40.0, "m/s")?;
+        in_range("wind.from_deg", w.from_deg, -360.0, 360.0, "deg")?;
+        in_range("wind.veer_deg", w.veer_deg, -360.0, 360.0, "deg")?;
+        in_range("wind.strengthen_mps", w.strengthen_mps, -40.0, 40.0, "m/s")?;
+        let end = w.speed_mps + w.strengthen_mps;
+        if end < 0.0 {
+            return Err(invalid(
+                "wind.strengthen_mps",
+                format!("the mean speed would end at {end} m/s, below zero"),
+            ));
+        }
+        if w.speed_mps.max(end) >= airspeed {
+            return Err(invalid(
+                "wind.speed_mps",
+                format!("the mean wind must stay slower than the airspeed ({airspeed} m/s)"),
+            ));
+        }
+        if !w.is_calm() && (u.wind_mps[0] != 0.0 || u.wind_mps[1] != 0.0) {
+            return Err(invalid(
+                "uav.wind_mps",
+                "set the wind in the [wind] table or in uav.wind_mps, not both",
+            ));
+        }
         let g = &self.gimbal;
         if let Some([pan, tilt]) = g.initial_rad {
             finite("gimbal.initial_rad[0]", pan)?;
@@ -413,6 +465,21 @@ impl ScenarioSpec {
         positive("sensors.gps_drift_time_s", s.gps_drift_time_s, 1e6, "s")?;
         in_range("sensors.airspeed_noise_mps", s.airspeed_noise_mps, 0.0, 10.0, "m/s")?;
         in_range("sensors.altitude_noise_m", s.altitude_noise_m, 0.0, 20.0, "m")?;
+        in_range(
+            "sensors.ground_velocity_noise_mps",
+            s.ground_velocity_noise_mps,
+            0.0,
+            10.0,
+            "m/s",
+        )?;
+        in_range("sensors.wind_estimate_lag_s", s.wind_estimate_lag_s, 0.0, 600.0, "s")?;
+        in_range(
+            "sensors.wind_estimate_noise_mps",
+            s.wind_estimate_noise_mps,
+            0.0,
+            10.0,
+            "m/s",
+        )?;
         let t = &self.target;
         for (i, x) in t.position_m.iter().enumerate() {
             in_range(&format!("target.position_m[{i}]"), *x, -1e6, 1e6, "m")?;
@@ -625,5 +692,26 @@ mod tests {
         let e =
             Scenario::from_toml("duration_s = 10.0\n[camera]\nrate_hz = 0.0\n[target]\n", "input", "x").unwrap_err();
         assert!(e.to_string().contains("camera.rate_hz"), "{e}");
+    }
+
+    #[test]
+    fn wind_errors_name_the_field() {
+        let bad = [
+            ("[wind]\nspeed_mps = -1.0\n", "wind.speed_mps"),
+            ("[wind]\nspeed_mps = 16.0\n", "wind.speed_mps"),
+            ("[wind]\nspeed_mps = 4.0\nstrengthen_mps = -5.0\n", "wind.strengthen_mps"),
+            ("[wind]\nfrom_deg = 400.0\n", "wind.from_deg"),
+            ("[wind]\nturbulence = \"gale\"\n", "turbulence"),
+            ("[wind]\ngusts = 1\n", "gusts"),
+            ("[wind]\nspeed_mps = 4.0\n[uav]\nwind_mps = [0.0, 4.0]\n", "uav.wind_mps"),
+            ("[sensors]\nwind_estimate_lag_s = -1.0\n", "sensors.wind_estimate_lag_s"),
+        ];
+        for (extra, field) in bad {
+            let text = format!("duration_s = 10.0\n{extra}[target]\n");
+            let e = Scenario::from_toml(&text, "input", "x").unwrap_err();
+            assert!(e.to_string().contains(field), "{extra}: {e}");
+        }
+        let ok = "duration_s = 10.0\n[wind]\nspeed_mps = 6.0\nfrom_deg = 180.0\nveer_deg = 30.0\nstrengthen_mps = 2.0\nturbulence = \"moderate\"\n[target]\n";
+        assert!(Scenario::from_toml(ok, "input", "x").is_ok());
     }
 }

@@ -3,8 +3,12 @@
 //!
 //! - UAV: a unicycle at constant airspeed and altitude (Eq. 1) whose yaw rate
 //!   follows the command through a first-order lag, banking in a coordinated
-//!   turn `roll = atan(-V_t psi_dot / g)` (a right turn rolls positive), with
-//!   an optional steady wind added to its ground velocity.
+//!   turn `roll = atan(-V_t psi_dot / g)` (a right turn rolls positive); its
+//!   ground velocity is `V_t (cos psi, sin psi) + w(t)`, with the air mass's
+//!   velocity `w(t)` from `sim::wind` (mean, veer, strengthening, Dryden
+//!   gusts) plus the older steady `uav.wind_mps`. Heading (where the body,
+//!   and the camera, points) and course (where it goes) differ by the crab
+//!   angle.
 //! - Gimbal: commanded rates act after a delay, rate-limited; tilt stops at
 //!   its mechanical range, pan is unlimited (wrapped to `(-pi, pi]`).
 //! - Camera: frames captured at a fixed rate; the target's pixel is the truth
@@ -13,7 +17,10 @@
 //!   Gaussian noise and random dropouts; nothing when it is behind the
 //!   camera or outside the image. Frames are delivered after a latency.
 //! - Sensors: attitude with noise and bias, gimbal encoders with bias,
-//!   airspeed, altitude, GPS with white noise and a Gauss-Markov drift.
+//!   airspeed, altitude, GPS with white noise and a Gauss-Markov drift; when
+//!   the scenario says they exist, the ground velocity (white noise) and the
+//!   autopilot's wind estimate (the true air-mass velocity through a
+//!   first-order lag, plus white noise).
 //!
 //! A real-time vehicle steps it like the closed-loop runner does:
 //!
@@ -37,6 +44,7 @@
 use crate::controller::{Command, Observation};
 use crate::geometry::{self, Attitude, GimbalAngles, Pixel};
 use crate::sim::scenario::{Scenario, ScenarioSpec};
+use crate::sim::wind::Wind;
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -81,6 +89,12 @@ pub struct Sensors {
     pub truth_xy: [f64; 2],
     /// True target position `[x, y]`, metres ENU (for the map, not the controller).
     pub truth_target_xy: [f64; 2],
+    /// Measured ground velocity `[east, north]`, m/s, when the vehicle has
+    /// the sensor (`sensors.ground_velocity`).
+    pub ground_velocity: Option<[f64; 2]>,
+    /// The autopilot's wind estimate `[east, north]` (ENU m/s, blowing
+    /// towards), when it makes one (`sensors.wind_estimate`).
+    pub wind: Option<[f64; 2]>,
 }
 
 /// The true state at one instant. World frame ENU, radians, metres.
@@ -108,6 +122,10 @@ pub struct Truth {
     pub range_m: f64,
     /// Altitude above the target's ground, metres.
     pub altitude: f64,
+    /// The air mass's velocity `w` `[east, north]`, m/s (blowing towards).
+    pub wind: [f64; 2],
+    /// The UAV's ground velocity `V_t (cos psi, sin psi) + w`, ENU m/s.
+    pub ground_velocity: [f64; 2],
 }
 
 /// One camera frame as the vehicle delivers it: the detection and the sensor
@@ -145,6 +163,8 @@ pub fn observation(frame: &Frame) -> Observation {
         airspeed: frame.sensors.airspeed,
         altitude: frame.sensors.altitude,
         gps_position: Some(frame.sensors.gps_xy),
+        ground_velocity: frame.sensors.ground_velocity,
+        wind: frame.sensors.wind,
     }
 }
 
@@ -182,6 +202,13 @@ pub struct World {
     rng_frame_sensors: ChaCha8Rng,
     rng_live: ChaCha8Rng,
     rng_gps: ChaCha8Rng,
+    wind: Wind,
+    /// The air-mass velocity at `t`, ENU m/s.
+    wind_now: [f64; 2],
+    /// The autopilot's lagged wind estimate (before its noise), ENU m/s.
+    wind_lagged: [f64; 2],
+    rng_air_frame: ChaCha8Rng,
+    rng_air_live: ChaCha8Rng,
 }
 
 fn rng_stream(seed: u64, stream: u64) -> ChaCha8Rng {
@@ -232,6 +259,9 @@ impl World {
             }
         };
         let target_heading = spec.target.heading_rad;
+        let mut wind = Wind::new(&spec.wind, spec.duration_s, altitude, airspeed, rng_stream(seed, 5));
+        let w0 = wind.at(0.0);
+        let wind_now = [w0[0] + spec.uav.wind_mps[0], w0[1] + spec.uav.wind_mps[1]];
         let mut world = World {
             spec,
             airspeed,
@@ -257,6 +287,11 @@ impl World {
             rng_frame_sensors: rng_stream(seed, 2),
             rng_live: rng_stream(seed, 3),
             rng_gps: rng_stream(seed, 4),
+            wind,
+            wind_now,
+            wind_lagged: wind_now,
+            rng_air_frame: rng_stream(seed, 6),
+            rng_air_live: rng_stream(seed, 7),
         };
         let sigma = world.spec.sensors.gps_drift_m;
         world.gps_drift = [gauss(&mut world.rng_gps, sigma), gauss(&mut world.rng_gps, sigma)];
@@ -377,7 +412,7 @@ impl World {
             (c + (r0 - c) * e, c * h + (r0 - c) * tau * (1.0 - e))
         };
         let psi_mid = self.yaw + 0.5 * dpsi;
-        let [wx, wy] = self.spec.uav.wind_mps;
+        let [wx, wy] = self.wind_now;
         self.x += (self.airspeed * psi_mid.cos() + wx) * h;
         self.y += (self.airspeed * psi_mid.sin() + wy) * h;
         self.yaw = wrap_angle(self.yaw + dpsi);
@@ -392,6 +427,22 @@ impl World {
         self.target[0] += v * mid.cos() * h;
         self.target[1] += v * mid.sin() * h;
         self.target_heading = wrap_angle(self.target_heading + w * h);
+        // Wind: the air mass at the step's end; the autopilot's estimate
+        // lags it.
+        let g = self.wind.at(self.t + h);
+        let steady = self.spec.uav.wind_mps;
+        self.wind_now = [g[0] + steady[0], g[1] + steady[1]];
+        let lag = self.spec.sensors.wind_estimate_lag_s;
+        let e = if lag <= 1e-9 { 0.0 } else { (-h / lag).exp() };
+        for i in 0..2 {
+            self.wind_lagged[i] = self.wind_now[i] + (self.wind_lagged[i] - self.wind_now[i]) * e;
+        }
+    }
+
+    /// The UAV's true ground velocity now, ENU m/s.
+    fn ground_velocity(&self) -> [f64; 2] {
+        let (s, c) = self.yaw.sin_cos();
+        [self.airspeed * c + self.wind_now[0], self.airspeed * s + self.wind_now[1]]
     }
 
     /// The true roll of a coordinated turn at the current yaw rate, radians.
@@ -422,6 +473,8 @@ impl World {
             target_speed: speed,
             range_m: (self.target[0] - self.x).hypot(self.target[1] - self.y),
             altitude: self.altitude,
+            wind: self.wind_now,
+            ground_velocity: self.ground_velocity(),
         }
     }
 
@@ -463,6 +516,22 @@ impl World {
             self.x + self.gps_drift[0] + gauss(rng, s.gps_noise_m),
             self.y + self.gps_drift[1] + gauss(rng, s.gps_noise_m),
         ];
+        // The air data draw from their own streams, so enabling them does
+        // not change any other reading.
+        let v = self.ground_velocity();
+        let air = if live {
+            &mut self.rng_air_live
+        } else {
+            &mut self.rng_air_frame
+        };
+        let ground_velocity = s.ground_velocity.then(|| {
+            let n = s.ground_velocity_noise_mps;
+            [v[0] + gauss(air, n), v[1] + gauss(air, n)]
+        });
+        let wind = s.wind_estimate.then(|| {
+            let n = s.wind_estimate_noise_mps;
+            [self.wind_lagged[0] + gauss(air, n), self.wind_lagged[1] + gauss(air, n)]
+        });
         Sensors {
             t: self.t,
             attitude,
@@ -472,6 +541,8 @@ impl World {
             gps_xy,
             truth_xy: [self.x, self.y],
             truth_target_xy: self.target,
+            ground_velocity,
+            wind,
         }
     }
 
@@ -638,5 +709,46 @@ mod tests {
         assert!(t.yaw_rate.abs() <= 0.5 + 1e-12);
         assert!(t.gimbal.tilt >= -1.55 - 1e-12);
         assert!(t.gimbal.pan.abs() <= PI);
+    }
+
+    #[test]
+    fn the_wind_carries_the_uav_and_heading_and_course_differ_by_the_crab() {
+        let s = scenario(
+            "[uav]\nyaw_rad = 0.0\nyaw_lag_s = 0.0\n[wind]\nspeed_mps = 8.0\nfrom_deg = 180.0\n[sensors]\nground_velocity = true\nwind_estimate = true\nwind_estimate_noise_mps = 0.0\nground_velocity_noise_mps = 0.0\nairspeed_noise_mps = 0.0",
+        );
+        let mut w = World::new(&s, 1);
+        let start = w.truth().uav_xy;
+        w.advance(10.0);
+        let t = w.truth();
+        // Heading east at 16 m/s through air that moves north at 8 m/s.
+        assert!((t.uav_xy[0] - start[0] - 160.0).abs() < 1e-6, "{:?}", t.uav_xy);
+        assert!((t.uav_xy[1] - start[1] - 80.0).abs() < 1e-6, "{:?}", t.uav_xy);
+        assert!(t.yaw.abs() < 1e-12);
+        let course = t.ground_velocity[1].atan2(t.ground_velocity[0]);
+        assert!((course - 0.5f64.atan()).abs() < 1e-12, "crab {course}");
+        let sensed = w.sensors();
+        assert_eq!(sensed.ground_velocity, Some(t.ground_velocity));
+        let est = sensed.wind.unwrap();
+        assert!(est[0].abs() < 1e-9 && (est[1] - 8.0).abs() < 1e-9, "{est:?}");
+        let obs = observation(&w.take_frames()[0]);
+        assert!(obs.ground_velocity.is_some() && obs.wind.is_some());
+    }
+
+    #[test]
+    fn the_air_data_sensors_do_not_change_the_frames() {
+        let base = "[wind]\nspeed_mps = 5.0\nturbulence = \"moderate\"\n";
+        let plain = scenario(base);
+        let sensed = scenario(&format!("{base}[sensors]\nground_velocity = true\nwind_estimate = true"));
+        let (mut a, mut b) = (World::new(&plain, 9), World::new(&sensed, 9));
+        a.advance(3.0);
+        b.advance(3.0);
+        let (fa, fb) = (a.take_frames(), b.take_frames());
+        assert_eq!(fa.len(), fb.len());
+        for (x, y) in fa.iter().zip(&fb) {
+            assert_eq!(x.pixel, y.pixel);
+            assert_eq!(x.truth, y.truth);
+            assert_eq!(x.sensors.gps_xy, y.sensors.gps_xy);
+            assert!(x.sensors.wind.is_none() && y.sensors.wind.is_some());
+        }
     }
 }

@@ -26,6 +26,8 @@ fn ideal_obs(p: &Params, s2: Pixel, t: f64) -> Observation {
         airspeed: p.uav.airspeed_mps,
         altitude: p.uav.altitude_m,
         gps_position: Some([0.0, p.perception.desired_radius_m]),
+        ground_velocity: None,
+        wind: None,
     }
 }
 
@@ -71,7 +73,7 @@ fn every_method_commands_the_equilibrium_at_the_ideal_state() {
         c.prime(ueq);
         let step = c.step(&ideal_obs(&p, Pixel::default(), 0.0)).unwrap();
         assert_close(step.command.yaw_rate, ueq, 0.01, 0.0, method.as_str());
-        if method == Method::Pbvs {
+        if matches!(method, Method::Pbvs | Method::PbvsWind) {
             // PBVS flies on positions: follow the truth geometry instead.
             let (mut pos, mut yaw) = ([0.0, p.perception.desired_radius_m], 0.0);
             let mut u = step.command.yaw_rate;
@@ -192,6 +194,8 @@ fn obs_strategy() -> impl Strategy<Value = (Observation, f64)> {
                         airspeed,
                         altitude,
                         gps_position: Some([x, y]),
+                        ground_velocity: None,
+                        wind: None,
                     },
                     prev,
                 )
@@ -272,6 +276,8 @@ proptest! {
             airspeed: vals[8].abs(),
             altitude: vals[9].abs(),
             gps_position: Some([vals[10], vals[1]]),
+            ground_velocity: None,
+            wind: None,
         };
         for method in Method::ALL {
             let mut c = controller::build(method, &p);

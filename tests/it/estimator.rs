@@ -126,6 +126,8 @@ fn level_obs(
         airspeed: p.uav.airspeed_mps,
         altitude: p.uav.altitude_m,
         gps_position: None,
+        ground_velocity: None,
+        wind: None,
     }
 }
 
@@ -294,6 +296,8 @@ fn proposed_est_refuses_bad_input_and_parses_by_name() {
         airspeed: p.uav.airspeed_mps,
         altitude: p.uav.altitude_m,
         gps_position: None,
+        ground_velocity: None,
+        wind: None,
     };
     let step = c.step(&good).unwrap();
     assert!(step.command.yaw_rate.is_finite() && step.command.yaw_rate.abs() <= p.uav.yaw_rate_max);

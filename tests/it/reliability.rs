@@ -483,6 +483,8 @@ fn reliability_decoders_into_every_controller() {
             airspeed: s.airspeed,
             altitude: s.altitude,
             gps_position: s.x.zip(s.y).map(|(x, y)| [x, y]),
+            ground_velocity: s.ground_vx.zip(s.ground_vy).map(|(x, y)| [x, y]),
+            wind: s.wind_x.zip(s.wind_y).map(|(x, y)| [x, y]),
         };
         obs.validate(px.width, px.height).ok()?;
         let mut good = true;

@@ -1,0 +1,311 @@
+//! The wind sweep (`keepsight compare --wind-sweep`): every method on the
+//! paper's scenarios and `fast-11`, in winds of 0, 4, 6 and 8 m/s from eight
+//! directions, calm and in moderate Dryden turbulence, over several seeds.
+//!
+//! A cell is one scenario, wind (speed, bearing, turbulence), seed and
+//! method; its row is the run's [`Summary`] plus the wind and the share of
+//! time outside `R_M` after the first [`SETTLE_S`] seconds. Cells run in
+//! parallel on `threads` worker threads (std scoped threads pulling from
+//! one atomic work index: a sweep is thousands of independent runs, no
+//! work-stealing needed). The heat map draws, per method, the mean share
+//! outside `R_M` per wind speed and direction.
+//!
+//! Pure simulation plus one PNG writer; the terminal edge is `cli`.
+
+use crate::controller::Method;
+use crate::sim::metrics::{Summary, summarize};
+use crate::sim::plot::PlotError;
+use crate::sim::runner::{Run, run};
+use crate::sim::scenario::Scenario;
+use crate::sim::wind::{Turbulence, WindSpec};
+use plotters::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Rows count the share outside `R_M` from this time on, seconds (the
+/// turn-in from the paper's initial condition comes first).
+pub const SETTLE_S: f64 = 10.0;
+
+/// The default wind speeds, m/s.
+pub const SPEEDS: [f64; 4] = [0.0, 4.0, 6.0, 8.0];
+
+/// One cell's result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Row {
+    /// The run's summary (the fields of `compare --json`).
+    #[serde(flatten)]
+    pub summary: Summary,
+    /// Mean wind speed, m/s.
+    pub wind_speed_mps: f64,
+    /// Where it blows from, compass degrees.
+    pub wind_from_deg: f64,
+    /// The gusts.
+    pub turbulence: Turbulence,
+    /// Share of frames with `R > R_M` from [`SETTLE_S`] on.
+    pub frac_outside_settled: f64,
+    /// RMS error of the controller's wind estimate against the true air-mass
+    /// velocity, m/s, after [`SETTLE_S`]; `None` without an estimate.
+    pub wind_rms_error_mps: Option<f64>,
+}
+
+/// One cell to run.
+#[derive(Debug, Clone)]
+pub struct Cell {
+    /// The scenario with the cell's wind.
+    pub scenario: Scenario,
+    /// The wind.
+    pub wind: WindSpec,
+    /// The seed.
+    pub seed: u64,
+    /// The method.
+    pub method: Method,
+}
+
+/// The sweep's cells: every scenario x speed x direction (one direction for
+/// calm air) x turbulence x seed x method, with each scenario cut to at
+/// most `max_duration_s` seconds when given.
+///
+/// # Errors
+/// A wind the scenario cannot take (faster than its airspeed).
+pub fn cells(
+    scenarios: &[Scenario],
+    speeds: &[f64],
+    directions: usize,
+    turbulence: &[Turbulence],
+    seeds: &[u64],
+    methods: &[Method],
+    max_duration_s: Option<f64>,
+) -> Result<Vec<Cell>, crate::sim::ScenarioError> {
+    let mut out = Vec::new();
+    for s in scenarios {
+        for &speed in speeds {
+            let dirs = if speed == 0.0 { 1 } else { directions.max(1) };
+            for d in 0..dirs {
+                let from = 360.0 * d as f64 / dirs as f64;
+                for &turb in turbulence {
+                    let wind = WindSpec {
+                        speed_mps: speed,
+                        from_deg: from,
+                        turbulence: turb,
+                        ..WindSpec::default()
+                    };
+                    let mut spec = s.spec().clone();
+                    spec.wind = wind.clone();
+                    if let Some(cap) = max_duration_s {
+                        spec.duration_s = spec.duration_s.min(cap);
+                    }
+                    let scenario = Scenario::from_spec(spec)?;
+                    for &seed in seeds {
+                        for &method in methods {
+                            out.push(Cell {
+                                scenario: scenario.clone(),
+                                wind: wind.clone(),
+                                seed,
+                                method,
+                            });
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The row of a finished run in `wind`.
+pub fn row(run: &Run, wind: &WindSpec) -> Row {
+    let settled: Vec<_> = run.records.iter().filter(|r| r.t >= SETTLE_S).collect();
+    let outside = settled.iter().filter(|r| r.truth.range_m > run.range_limit_m).count();
+    let (mut sq, mut n) = (0.0, 0usize);
+    for r in &settled {
+        if let Some(w) = &r.wind_estimate {
+            sq += (w.wind[0] - r.truth.wind[0]).powi(2) + (w.wind[1] - r.truth.wind[1]).powi(2);
+            n += 1;
+        }
+    }
+    Row {
+        summary: summarize(run),
+        wind_speed_mps: wind.speed_mps,
+        wind_from_deg: wind.from_deg,
+        turbulence: wind.turbulence,
+        frac_outside_settled: if settled.is_empty() {
+            0.0
+        } else {
+            outside as f64 / settled.len() as f64
+        },
+        wind_rms_error_mps: (n > 0).then(|| (sq / n as f64).sqrt()),
+    }
+}
+
+/// Run every cell on `threads` threads; `done` is called after each cell
+/// with the number finished. Rows come back in the cells' order.
+pub fn run_cells(cells: &[Cell], threads: usize, done: &(dyn Fn(usize) + Sync)) -> Vec<Row> {
+    let next = AtomicUsize::new(0);
+    let finished = AtomicUsize::new(0);
+    let rows: Mutex<Vec<(usize, Row)>> = Mutex::new(Vec::with_capacity(cells.len()));
+    std::thread::scope(|scope| {
+        for _ in 0..threads.max(1) {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(c) = cells.get(i) else {
+                        break;
+                    };
+                    let r = row(&run(&c.scenario, c.method, c.seed), &c.wind);
+                    if let Ok(mut v) = rows.lock() {
+                        v.push((i, r));
+                    }
+                    done(finished.fetch_add(1, Ordering::Relaxed) + 1);
+                }
+            });
+        }
+    });
+    let mut rows = rows.into_inner().unwrap_or_default();
+    rows.sort_by_key(|(i, _)| *i);
+    rows.into_iter().map(|(_, r)| r).collect()
+}
+
+/// The heat map: one panel per method (in `methods`' order), wind speed
+/// up, wind direction across, each cell the mean share of time outside
+/// `R_M` (after [`SETTLE_S`]) over the rows of that speed and direction
+/// (every scenario, seed and turbulence in `rows`), its value printed.
+///
+/// # Errors
+/// [`PlotError`] when the PNG cannot be drawn or written.
+pub fn heatmap(path: &Path, rows: &[Row], methods: &[Method], title: &str) -> Result<(), PlotError> {
+    let fail = |message: String| PlotError {
+        path: path.display().to_string(),
+        message,
+    };
+    let mut speeds: Vec<f64> = rows.iter().map(|r| r.wind_speed_mps).collect();
+    speeds.sort_by(f64::total_cmp);
+    speeds.dedup();
+    let mut dirs: Vec<f64> = rows
+        .iter()
+        .filter(|r| r.wind_speed_mps > 0.0)
+        .map(|r| r.wind_from_deg)
+        .collect();
+    dirs.sort_by(f64::total_cmp);
+    dirs.dedup();
+    if dirs.is_empty() {
+        dirs.push(0.0);
+    }
+    let cols = methods.len().clamp(1, 3);
+    let lines = methods.len().div_ceil(cols).max(1);
+    let size = (420 * cols as u32, 60 + 300 * lines as u32);
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| fail(x.to_string()))?;
+    let (head, body) = root.split_vertically(50);
+    head.draw(&Text::new(title.to_owned(), (10, 15), ("DejaVu Sans", 18)))
+        .map_err(|x| fail(x.to_string()))?;
+    let areas = body.split_evenly((lines, cols));
+    for (area, method) in areas.iter().zip(methods) {
+        let mine: Vec<&Row> = rows.iter().filter(|r| r.summary.method == method.as_str()).collect();
+        let mut chart = ChartBuilder::on(area)
+            .caption(method.as_str(), ("DejaVu Sans", 16))
+            .margin(8)
+            .x_label_area_size(30)
+            .y_label_area_size(45)
+            .build_cartesian_2d(0.0..dirs.len() as f64, 0.0..speeds.len() as f64)
+            .map_err(|x| fail(x.to_string()))?;
+        let dlabels = dirs.clone();
+        let slabels = speeds.clone();
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_labels(dirs.len() * 2 + 1)
+            .y_labels(speeds.len() * 2 + 1)
+            .x_label_formatter(&|x| {
+                let i = (x - 0.5).round();
+                if (x - 0.5 - i).abs() < 0.01 && i >= 0.0 {
+                    dlabels.get(i as usize).map(|d| format!("{d:.0}")).unwrap_or_default()
+                } else {
+                    String::new()
+                }
+            })
+            .y_label_formatter(&|y| {
+                let i = (y - 0.5).round();
+                if (y - 0.5 - i).abs() < 0.01 && i >= 0.0 {
+                    slabels.get(i as usize).map(|s| format!("{s:.0}")).unwrap_or_default()
+                } else {
+                    String::new()
+                }
+            })
+            .x_desc("wind from [deg]")
+            .y_desc("wind [m/s]")
+            .label_style(("DejaVu Sans", 11))
+            .draw()
+            .map_err(|x| fail(x.to_string()))?;
+        for (si, s) in speeds.iter().enumerate() {
+            for (di, d) in dirs.iter().enumerate() {
+                let vals: Vec<f64> = mine
+                    .iter()
+                    .filter(|r| r.wind_speed_mps == *s && (*s == 0.0 || r.wind_from_deg == *d))
+                    .map(|r| r.frac_outside_settled)
+                    .collect();
+                if vals.is_empty() {
+                    continue;
+                }
+                let mean = vals.iter().sum::<f64>() / vals.len() as f64;
+                // White at 0, red at 0.2 and above.
+                let k = (mean / 0.2).clamp(0.0, 1.0);
+                let color = RGBColor(255, (255.0 * (1.0 - k)) as u8, (255.0 * (1.0 - k)) as u8);
+                let (x, y) = (di as f64, si as f64);
+                chart
+                    .draw_series(std::iter::once(Rectangle::new(
+                        [(x, y), (x + 1.0, y + 1.0)],
+                        color.filled(),
+                    )))
+                    .map_err(|x| fail(x.to_string()))?;
+                chart
+                    .draw_series(std::iter::once(Text::new(
+                        format!("{:.1}%", 100.0 * mean),
+                        (x + 0.12, y + 0.6),
+                        ("DejaVu Sans", 11),
+                    )))
+                    .map_err(|x| fail(x.to_string()))?;
+            }
+        }
+    }
+    root.present().map_err(|x| fail(x.to_string()))?;
+    Ok(())
+}
+
+/// The worst of `rows` per scenario, method, wind speed and turbulence
+/// (over directions and seeds): `(scenario, method, speed, turbulence,
+/// max R / R_M, worst settled share outside, least share in image, cells)`.
+pub type Worst = (String, String, f64, Turbulence, f64, f64, f64, usize);
+
+/// Aggregate `rows` into [`Worst`] lines, in first-seen order.
+pub fn worst(rows: &[Row]) -> Vec<Worst> {
+    let mut out: Vec<Worst> = Vec::new();
+    for r in rows {
+        let s = &r.summary;
+        let key = (s.scenario.clone(), s.method.clone(), r.wind_speed_mps, r.turbulence);
+        let ratio = s.max_range_m / s.range_limit_m;
+        match out
+            .iter_mut()
+            .find(|w| (w.0.as_str(), w.1.as_str(), w.2, w.3) == (key.0.as_str(), key.1.as_str(), key.2, key.3))
+        {
+            Some(w) => {
+                w.4 = w.4.max(ratio);
+                w.5 = w.5.max(r.frac_outside_settled);
+                w.6 = w.6.min(s.frac_target_in_image);
+                w.7 += 1;
+            }
+            None => out.push((
+                key.0,
+                key.1,
+                key.2,
+                key.3,
+                ratio,
+                r.frac_outside_settled,
+                s.frac_target_in_image,
+                1,
+            )),
+        }
+    }
+    out
+}
