@@ -433,10 +433,13 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
                     target_x: Some(s.truth_target_xy[0]),
                     target_y: Some(s.truth_target_xy[1]),
                     failsafe: Some(failsafe),
-                    ground_vx: None,
-                    ground_vy: None,
-                    wind_x: None,
-                    wind_y: None,
+                    // The air data only when the scenario gives the
+                    // vehicle the sensor (`sensors.ground_velocity`,
+                    // `sensors.wind_estimate`).
+                    ground_vx: s.ground_velocity.map(|v| v[0]),
+                    ground_vy: s.ground_velocity.map(|v| v[1]),
+                    wind_x: s.wind.map(|w| w[0]),
+                    wind_y: s.wind.map(|w| w[1]),
                 };
                 if let Err(e) = state_pub.put(wire::encode(&msg)).await {
                     tracing::debug!(%id, "cannot publish state: {e}");

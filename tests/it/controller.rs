@@ -480,3 +480,41 @@ fn dropouts_coast_on_the_plan_then_count_as_lost() {
         );
     }
 }
+
+/// A `state` from before the air-data fields (the example of
+/// `docs/PROTOCOL.md`) still decodes, with no ground velocity and no wind;
+/// one with both pairs carries them; half a pair is refused by name. A
+/// controller given the autopilot's wind reports it as its estimate, and
+/// without it makes none (case (c)).
+#[test]
+fn an_old_state_without_air_data_is_accepted() {
+    use keepsight::bus::wire::decode_state;
+    let old = br#"{"schema": 1, "t": 12.32, "roll": 0.42, "pitch": 0.0, "yaw": 1.93, "pan": -1.61,
+ "tilt": -0.63, "airspeed": 16.0, "altitude": 50.0, "x": -31.0, "y": 62.5,
+ "target_x": 0.0, "target_y": 0.0, "failsafe": false}"#;
+    let s = decode_state(old).unwrap();
+    assert!(s.ground_vx.is_none() && s.ground_vy.is_none() && s.wind_x.is_none() && s.wind_y.is_none());
+    let new = br#"{"schema": 1, "t": 12.32, "roll": 0.0, "pitch": 0.0, "yaw": 0.0, "pan": 0.0,
+ "tilt": -0.6, "airspeed": 16.0, "altitude": 50.0, "ground_vx": 16.0, "ground_vy": 6.0,
+ "wind_x": 0.5, "wind_y": 5.5}"#;
+    let s = decode_state(new).unwrap();
+    assert_eq!((s.ground_vx, s.ground_vy, s.wind_x, s.wind_y), (Some(16.0), Some(6.0), Some(0.5), Some(5.5)));
+    let half = br#"{"schema": 1, "t": 1.0, "roll": 0.0, "pitch": 0.0, "yaw": 0.0, "pan": 0.0,
+ "tilt": -0.6, "airspeed": 16.0, "altitude": 50.0, "wind_x": 3.0}"#;
+    let e = decode_state(half).unwrap_err().to_string();
+    assert!(e.contains("wind_y") || e.contains("wind_x"), "{e}");
+    let p = Params::default();
+    let mut c = controller::build(Method::ProposedEst, &p);
+    let obs = ideal_obs(&p, Pixel::default(), 0.0);
+    c.step(&obs).unwrap();
+    assert!(c.wind_estimate().is_none());
+    c.step(&Observation {
+        t: 0.0625,
+        wind: Some([0.5, 5.5]),
+        ..obs
+    })
+    .unwrap();
+    let w = c.wind_estimate().unwrap();
+    assert_eq!(w.wind, [0.5, 5.5]);
+    assert_eq!(w.source, controller::wind::WindSource::Autopilot);
+}

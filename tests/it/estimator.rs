@@ -549,3 +549,94 @@ fn the_station_reports_the_estimate_of_proposed_est() {
     let err = (est_v[0] - truth_v[0]).hypot(est_v[1] - truth_v[1]);
     assert!(err < 1.5, "estimate {est_v:?} vs truth {truth_v:?}");
 }
+
+/// In a steady wind the UAV moves at `V_t e_psi + w` over the ground: the
+/// extended rate with the target's velocity RELATIVE TO THE AIR MASS
+/// (`TargetMotion::air_relative`) equals the central difference of the
+/// truth pixel, as Eq. 8 does in still air; the ground velocity alone
+/// (the wind ignored) misses it.
+#[test]
+fn wind_aware_model_matches_the_truth_geometry_in_steady_wind() {
+    let p = Params::default();
+    let m = ModelParams::nominal(&p);
+    let (v, h) = (m.airspeed, m.altitude);
+    let dt = 1e-4;
+    let mut checked = 0;
+    for &wind in &[[0.0, 8.0], [-5.0, -3.0], [6.0, -6.0]] {
+        for &(target, yaw, w) in &[([10.0, -60.0], 0.0, -0.2), ([-25.0, -85.0], 0.7, 0.3), ([30.0, -50.0], -1.2, -0.45)] {
+            for &vt in &[[9.0, 0.0], [-4.0, 7.0], [0.0, 0.0]] {
+                let at = |t: f64| {
+                    let (pos, psi) = unicycle([0.0, 0.0], yaw, v, w, t);
+                    let pos = [pos[0] + wind[0] * t, pos[1] + wind[1] * t];
+                    let tg = [target[0] + vt[0] * t, target[1] + vt[1] * t];
+                    truth_pixel(pos, psi, h, tg, m.focal_px, m.alpha)
+                };
+                let (Some(s), Some(a), Some(b)) = (at(0.0), at(dt), at(-dt)) else {
+                    continue;
+                };
+                let fd = [(a.u - b.u) / (2.0 * dt), (a.v - b.v) / (2.0 * dt)];
+                let got = m.rate_moving(s, w, TargetMotion::air_relative(vt, wind, yaw));
+                for i in 0..2 {
+                    assert_close(got[i], fd[i], 1e-5, 1e-3, &format!("axis {i}, s2 {s:?}, v_t {vt:?}, w {wind:?}"));
+                }
+                let ground = m.rate_moving(s, w, TargetMotion::from_world(vt, yaw));
+                let miss = (ground[0] - fd[0]).hypot(ground[1] - fd[1]);
+                assert!(miss > 1.0, "the wind is not negligible here: {miss}");
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked >= 20, "only {checked} configurations checked");
+}
+
+/// A 60 s closed loop of `proposed+est` in a steady 6 m/s wind from the
+/// south-west, with the default sensor errors, in the three cases of
+/// `controller::wind`. After 30 s the station's wind estimate is within
+/// these bounds of the true air-mass velocity: (a) with the autopilot's
+/// wind in the observation (0.3 m/s white noise per axis, 5 s lag) the
+/// mean error below 0.2 m/s and the RMS below 0.6 m/s; (b) with the ground
+/// velocity only, the mean below 0.45 m/s (the heading's 1 deg bias alone
+/// makes 0.28 m/s at 16 m/s) and the RMS below 0.5 m/s. (c) With neither
+/// there is no wind estimate, and the target estimate is of the velocity
+/// relative to the air mass, within 1 m/s RMS of `v_T - w` after 10 s.
+#[test]
+fn the_wind_estimate_converges_with_the_autopilot_wind_and_with_ground_velocity_only() {
+    let scenario = |sensors: &str| {
+        let text = format!(
+            "duration_s = 60.0\n[wind]\nspeed_mps = 6.0\nfrom_deg = 225.0\n[sensors]\n{sensors}\n[target]\n[[target.segments]]\nduration_s = 60.0\nspeed_mps = 5.0\nturn_rate_radps = 0.02\n"
+        );
+        Scenario::from_toml(&text, "input", "wind-cases").unwrap()
+    };
+    let errors = |sensors: &str| {
+        let r = run(&scenario(sensors), Method::ProposedEst, 4);
+        let late: Vec<_> = r.records.iter().filter(|x| x.t >= 30.0).collect();
+        assert!(late.len() > 400);
+        let errs: Vec<[f64; 2]> = late
+            .iter()
+            .map(|x| {
+                let w = x.wind_estimate.expect("a wind estimate").wind;
+                [w[0] - x.truth.wind[0], w[1] - x.truth.wind[1]]
+            })
+            .collect();
+        let n = errs.len() as f64;
+        let mean = [errs.iter().map(|e| e[0]).sum::<f64>() / n, errs.iter().map(|e| e[1]).sum::<f64>() / n];
+        let rms = (errs.iter().map(|e| e[0] * e[0] + e[1] * e[1]).sum::<f64>() / n).sqrt();
+        (mean[0].hypot(mean[1]), rms, r)
+    };
+    let (mean, rms, _) = errors("wind_estimate = true");
+    eprintln!("(a) autopilot wind: mean error {mean:.3} m/s, RMS {rms:.3} m/s");
+    assert!(mean < 0.2 && rms < 0.6, "autopilot wind: mean {mean} rms {rms}");
+    let (mean, rms, run_b) = errors("ground_velocity = true");
+    eprintln!("(b) ground velocity: mean error {mean:.3} m/s, RMS {rms:.3} m/s");
+    assert!(mean < 0.45 && rms < 0.5, "ground velocity: mean {mean} rms {rms}");
+    // (b) tracks the target over the ground.
+    let sum_b = summarize(&run_b);
+    let vel_b = sum_b.velocity_rms_error_settled_mps.unwrap();
+    assert!(vel_b < 1.0, "ground velocity of the target: {vel_b}");
+    let plain = run(&scenario(""), Method::ProposedEst, 4);
+    assert!(plain.records.iter().all(|x| x.wind_estimate.is_none()));
+    assert!(plain.records.iter().filter_map(|x| x.estimate).all(|e| e.wind.is_none()));
+    let vel_c = summarize(&plain).velocity_rms_error_settled_mps.unwrap();
+    eprintln!("target velocity RMS error: (b) {vel_b:.3} m/s over the ground, (c) {vel_c:.3} m/s through the air");
+    assert!(vel_c < 1.0, "air-relative velocity of the target: {vel_c}");
+}

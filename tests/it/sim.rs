@@ -203,3 +203,54 @@ fn parallel_runs_equal_sequential_ones() {
     let ms = seen.load(std::sync::atomic::Ordering::Relaxed);
     assert!((59_000..=60_100).contains(&ms), "{ms} ms of progress");
 }
+
+/// Never a runaway: on a reduced sweep (paper-4.1 for 120 s and paper-4.3
+/// for 250 s, where the target never outruns the UAV's 8 m/s upwind ground
+/// speed; 8 m/s of wind from four bearings; moderate Dryden turbulence;
+/// seed 1) every method stays within `1.5 R_M + 2 V_t / u_max + |w| pi /
+/// u_max` = 264 m: the guard takes over at 1.5 R_M, and its half-turn back
+/// (6.3 s at u_max) adds at most the turn's diameter and the wind's drift
+/// over it. Without the guard, proposed+est ran to 5.3 km on paper-4.3 in
+/// this wind.
+#[test]
+fn no_method_runs_away_on_a_reduced_wind_sweep() {
+    use keepsight::sim::sweep;
+    use keepsight::sim::wind::Turbulence;
+    let scenarios: Vec<Scenario> = ["paper-4.1", "paper-4.3"]
+        .iter()
+        .map(|n| Scenario::load(n).unwrap())
+        .collect();
+    let mut cells = Vec::new();
+    for (s, cap) in scenarios.iter().zip([120.0, 250.0]) {
+        cells.extend(
+            sweep::cells(
+                std::slice::from_ref(s),
+                &[8.0],
+                4,
+                &[Turbulence::Moderate],
+                &[1],
+                &Method::ALL,
+                Some(cap),
+            )
+            .unwrap(),
+        );
+    }
+    assert_eq!(cells.len(), 2 * 4 * Method::ALL.len());
+    let rows = sweep::run_cells(&cells, 2, &|_| {});
+    assert_eq!(rows.len(), cells.len());
+    let p = keepsight::config::Params::default();
+    let bound = 1.5 * p.perception.range_limit_m
+        + 2.0 * p.uav.airspeed_mps / p.uav.yaw_rate_max
+        + 8.0 * std::f64::consts::PI / p.uav.yaw_rate_max;
+    for r in &rows {
+        let s = &r.summary;
+        assert!(
+            s.max_range_m < bound,
+            "{} {} wind from {}: max R {:.1} m, bound {bound:.1} m",
+            s.scenario,
+            s.method,
+            r.wind_from_deg,
+            s.max_range_m
+        );
+    }
+}
