@@ -72,6 +72,14 @@ pub struct Sample {
     /// estimator itself never uses the UAV's position).
     #[serde(default)]
     pub target_xy_estimate: Option<[f64; 2]>,
+    /// The controller's wind estimate (the air mass's ENU velocity, m/s,
+    /// blowing towards), when it has one (`controller::wind`).
+    #[serde(default)]
+    pub wind: Option<[f64; 2]>,
+    /// Heading minus course (the crab angle), radians, when the ground
+    /// velocity or the wind is known.
+    #[serde(default)]
+    pub crab_rad: Option<f64>,
     /// Messages rejected from this vehicle so far.
     pub rejected: u64,
 }

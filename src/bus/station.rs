@@ -1076,6 +1076,13 @@ impl Vehicle {
                 .map(|e| e.velocity_std()[0].max(e.velocity_std()[1]))
                 .filter(|x| x.is_finite()),
             target_xy_estimate: estimate.zip(uav_xy).and_then(|(e, u)| finite2(e.target_position(u))),
+            wind: self.controller.wind_estimate().and_then(|w| finite2(w.wind)),
+            crab_rad: crate::controller::wind::crab_angle(
+                s.yaw,
+                s.airspeed,
+                obs.ground_velocity,
+                self.controller.wind_estimate().map(|w| w.wind),
+            ),
             rejected: self.rejected,
         };
         self.recorded(EntryKind::Sample, &sample);

@@ -73,6 +73,20 @@ pub fn air_velocity(obs: &Observation) -> [f64; 2] {
     [obs.airspeed * c, obs.airspeed * s]
 }
 
+/// Heading minus course (the crab angle, radians in `[-pi, pi)`) of a UAV
+/// heading `yaw` at `airspeed`: the course from the measured ground
+/// velocity, else from `V_t e + wind`; `None` with neither, or near zero
+/// ground speed.
+pub fn crab_angle(yaw: f64, airspeed: f64, ground_velocity: Option<[f64; 2]>, wind: Option<[f64; 2]>) -> Option<f64> {
+    let (s, c) = yaw.sin_cos();
+    let v = ground_velocity.or_else(|| wind.map(|w| [airspeed * c + w[0], airspeed * s + w[1]]))?;
+    if !(v[0].hypot(v[1]) > 0.1) {
+        return None;
+    }
+    let crab = crate::controller::pbvs::wrap(yaw - v[1].atan2(v[0]));
+    crab.is_finite().then_some(crab)
+}
+
 /// The wind estimator of one vehicle.
 #[derive(Debug, Clone)]
 pub struct WindEstimator {
@@ -242,6 +256,15 @@ mod tests {
         o.wind = Some([1.0, 2.0]);
         let w = e.observe(&o).unwrap();
         assert_eq!((w.source, w.wind), (WindSource::Autopilot, [1.0, 2.0]));
+    }
+
+    #[test]
+    fn the_crab_angle_is_heading_minus_course() {
+        // East at 16 m/s through air moving north at 8: course atan(0.5) left of the heading.
+        let c = crab_angle(0.0, 16.0, None, Some([0.0, 8.0])).unwrap();
+        assert!((c + 0.5f64.atan()).abs() < 1e-12, "{c}");
+        assert_eq!(crab_angle(0.0, 16.0, Some([16.0, 8.0]), None), Some(c));
+        assert!(crab_angle(0.0, 16.0, None, None).is_none());
     }
 
     #[test]

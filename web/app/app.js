@@ -401,10 +401,49 @@
         }
       }
     }
+    drawWind(ctx, c, last);
     ctx.fillStyle = '#667'; ctx.font = '11px sans-serif';
     const bar = Math.pow(10, Math.floor(Math.log10(span / 3)));
     ctx.fillRect(10, c.height - 12, bar * k, 3);
     ctx.fillText(bar + ' m', 12 + bar * k, c.height - 8);
+  }
+
+  // The wind estimate as an arrow in the map's top-right corner (where the
+  // air mass goes, 3 px per m/s), with its speed; nothing without one.
+  function drawWind(ctx, c, last) {
+    if (!last || !last.wind) return;
+    const [we, wn] = last.wind;
+    const speed = Math.hypot(we, wn);
+    const [x, y] = [c.width - 40, 40];
+    ctx.strokeStyle = '#57606a'; ctx.fillStyle = '#57606a'; ctx.lineWidth = 2;
+    ctx.beginPath(); ctx.arc(x, y, 30, 0, 2 * Math.PI); ctx.stroke();
+    if (speed > 0.05) {
+      const k = Math.min(3, 28 / speed);
+      const [tx, ty] = [x + we * k, y - wn * k];
+      const a = Math.atan2(-(wn), we);
+      ctx.beginPath(); ctx.moveTo(x - we * k, y + wn * k); ctx.lineTo(tx, ty); ctx.stroke();
+      ctx.beginPath(); ctx.moveTo(tx, ty);
+      ctx.lineTo(tx - 8 * Math.cos(a - 0.4), ty - 8 * Math.sin(a - 0.4));
+      ctx.lineTo(tx - 8 * Math.cos(a + 0.4), ty - 8 * Math.sin(a + 0.4));
+      ctx.closePath(); ctx.fill();
+    }
+    ctx.font = '11px sans-serif';
+    ctx.fillText('wind ' + fmt(speed, 1) + ' m/s', x - 38, y + 44);
+  }
+
+  // The status line's wind part: the estimate (speed and where it blows
+  // from, compass degrees) and the heading-course difference.
+  function windText(s) {
+    let out = '';
+    if (s.wind) {
+      const [we, wn] = s.wind;
+      const from = (Math.atan2(-we, -wn) * 180 / Math.PI + 360) % 360;
+      out += ' · wind ' + fmt(Math.hypot(we, wn), 1) + ' m/s from ' + fmt(from, 0) + '°';
+    }
+    if (s.crab_rad !== null && s.crab_rad !== undefined) {
+      out += ' · heading − course ' + fmt(s.crab_rad * 180 / Math.PI, 1) + '°';
+    }
+    return out;
   }
 
   function renderDetail() {
@@ -420,7 +459,7 @@
     $('detail-status').textContent = 'link ' + v.link + ' · mode ' + (s.mode || '—') + (s.n1 !== null && s.n1 !== undefined ? ' (n1=' + s.n1 + ')' : '') +
       ' · R ' + fmt(s.range_m, 1) + ' m · R_d ' + fmt(s.desired_radius_m, 0) + ' m · R_M ' + fmt(s.range_limit_m, 0) + ' m' +
       ' · solver ' + (s.solver || '—') + ' ' + fmt(s.solve_us, 0) + ' µs · rejected ' + v.rejected +
-      (v.last_rejection ? ' (last: ' + v.last_rejection + ')' : '');
+      (v.last_rejection ? ' (last: ' + v.last_rejection + ')' : '') + windText(s);
     const tv = $('target-velocity');
     if (s.target_velocity) {
       tv.hidden = false;
