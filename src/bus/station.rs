@@ -1130,10 +1130,10 @@ mod tests {
             target_x: None,
             target_y: None,
             failsafe: None,
-ground_vx: None,
-ground_vy: None,
-wind_x: None,
-wind_y: None,
+            ground_vx: None,
+            ground_vy: None,
+            wind_x: None,
+            wind_y: None,
         }
     }
 

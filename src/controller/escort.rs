@@ -99,8 +99,7 @@ impl Escort {
             return false;
         };
         let [vx, vy] = e.air_velocity();
-        let share = tightest_orbit_m(vx.hypot(vy), airspeed, params.uav.yaw_rate_max)
-            / params.perception.range_limit_m;
+        let share = tightest_orbit_m(vx.hypot(vy), airspeed, params.uav.yaw_rate_max) / params.perception.range_limit_m;
         let settled = e.velocity_std().iter().all(|s| *s < p.enter_std_mps);
         if !self.active && settled && share >= p.enter_orbit_share {
             self.active = true;
@@ -202,16 +201,18 @@ mod tests {
         let params = Params::default();
         let v = 16.0;
         // The air-relative speed whose tightest orbit needs `share` R_M.
-        let speed_for = |share: f64| {
-            ((share * params.perception.range_limit_m * v * params.uav.yaw_rate_max).sqrt() - v) / v
-        };
+        let speed_for =
+            |share: f64| ((share * params.perception.range_limit_m * v * params.uav.yaw_rate_max).sqrt() - v) / v;
         let (enter, exit) = (
             speed_for(params.escort.enter_orbit_share),
             speed_for(params.escort.exit_orbit_share),
         );
         assert!(exit < enter);
         // The defaults are the earlier 65 % / 60 % speed ratios in still air.
-        assert!((enter - 0.65).abs() < 0.005 && (exit - 0.6).abs() < 0.005, "{enter} {exit}");
+        assert!(
+            (enter - 0.65).abs() < 0.005 && (exit - 0.6).abs() < 0.005,
+            "{enter} {exit}"
+        );
         let mut escort = Escort::new();
         let at = |ratio: f64| estimate([60.0, 0.0], [ratio * v, 0.0]);
         assert!(!escort.update(Some(&at(enter - 0.01)), v, &params));

@@ -318,14 +318,9 @@ impl Controller for Pbvs {
         let wind = self.last_wind.map_or([0.0, 0.0], |w| w.wind);
         let coasting = obs.t - self.last_fix <= COAST_S;
         let guided = match (&self.filter, obs.gps_position) {
-            (Some(f), Some(gps)) if coasting => Some(self.guidance_in_wind(
-                gps,
-                obs.attitude.yaw,
-                obs.airspeed,
-                f.position(),
-                f.velocity(),
-                wind,
-            )),
+            (Some(f), Some(gps)) if coasting => {
+                Some(self.guidance_in_wind(gps, obs.attitude.yaw, obs.airspeed, f.position(), f.velocity(), wind))
+            }
             _ => None,
         };
         let (yaw_rate, mode) = match guided {

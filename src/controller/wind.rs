@@ -80,7 +80,8 @@ pub fn air_velocity(obs: &Observation) -> [f64; 2] {
 pub fn crab_angle(yaw: f64, airspeed: f64, ground_velocity: Option<[f64; 2]>, wind: Option<[f64; 2]>) -> Option<f64> {
     let (s, c) = yaw.sin_cos();
     let v = ground_velocity.or_else(|| wind.map(|w| [airspeed * c + w[0], airspeed * s + w[1]]))?;
-    if !(v[0].hypot(v[1]) > 0.1) {
+    let speed = v[0].hypot(v[1]);
+    if speed.is_nan() || speed <= 0.1 {
         return None;
     }
     let crab = crate::controller::pbvs::wrap(yaw - v[1].atan2(v[0]));
@@ -131,9 +132,16 @@ impl WindEstimator {
     /// first-order filter, with 1-sigma `sample_std` (m/s).
     fn fold(&mut self, t: f64, w: [f64; 2], sample_std: f64, source: WindSource) -> WindEstimate {
         let tau = self.params.time_s;
-        let est = match self.last.filter(|e| e.source == source && t >= e.t && t - e.t <= self.params.max_gap_s) {
+        let est = match self
+            .last
+            .filter(|e| e.source == source && t >= e.t && t - e.t <= self.params.max_gap_s)
+        {
             Some(e) => {
-                let k = if tau <= 0.0 { 1.0 } else { 1.0 - (-(t - e.t) / tau).exp() };
+                let k = if tau <= 0.0 {
+                    1.0
+                } else {
+                    1.0 - (-(t - e.t) / tau).exp()
+                };
                 let wind = [e.wind[0] + k * (w[0] - e.wind[0]), e.wind[1] + k * (w[1] - e.wind[1])];
                 // The filter's steady-state 1-sigma for white samples at
                 // this rate, never below what it was told.
@@ -210,10 +218,7 @@ impl WindEstimator {
             self.anchor = Some((t0, g0, air));
             return self.last.filter(|e| e.source == WindSource::Gps);
         }
-        let w = [
-            (gps[0] - g0[0] - air[0]) / span,
-            (gps[1] - g0[1] - air[1]) / span,
-        ];
+        let w = [(gps[0] - g0[0] - air[0]) / span, (gps[1] - g0[1] - air[1]) / span];
         self.anchor = Some((obs.t, gps, [0.0, 0.0]));
         // Two GPS fixes of white noise over the span.
         let std = p.gps_position_std_m * std::f64::consts::SQRT_2 / span;
@@ -230,7 +235,11 @@ mod tests {
         Observation {
             t,
             pixel: None,
-            attitude: Attitude { roll: 0.0, pitch: 0.0, yaw },
+            attitude: Attitude {
+                roll: 0.0,
+                pitch: 0.0,
+                yaw,
+            },
             gimbal: GimbalAngles::default(),
             airspeed: 16.0,
             altitude: 50.0,

@@ -251,10 +251,10 @@ impl Vehicle {
             target_x: None,
             target_y: None,
             failsafe: Some(failsafe),
-ground_vx: None,
-ground_vy: None,
-wind_x: None,
-wind_y: None,
+            ground_vx: None,
+            ground_vy: None,
+            wind_x: None,
+            wind_y: None,
         };
         s.validate().ok().map(|()| s)
     }

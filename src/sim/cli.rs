@@ -126,16 +126,24 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<()> {
     };
     anyhow::ensure!(!names.is_empty(), "no scenario to sweep");
     anyhow::ensure!(
-        args.wind_speeds.iter().all(|v| v.is_finite() && (0.0..40.0).contains(v)),
+        args.wind_speeds
+            .iter()
+            .all(|v| v.is_finite() && (0.0..40.0).contains(v)),
         "--wind-speeds must be in [0, 40) m/s"
     );
     anyhow::ensure!(
         (1..=360).contains(&args.wind_directions),
         "--wind-directions must be in [1, 360]"
     );
-    anyhow::ensure!((1..=1000).contains(&args.sweep_seeds), "--sweep-seeds must be in [1, 1000]");
+    anyhow::ensure!(
+        (1..=1000).contains(&args.sweep_seeds),
+        "--sweep-seeds must be in [1, 1000]"
+    );
     if let Some(d) = args.max_duration {
-        anyhow::ensure!(d.is_finite() && d > 0.0, "--max-duration must be a positive number of seconds");
+        anyhow::ensure!(
+            d.is_finite() && d > 0.0,
+            "--max-duration must be a positive number of seconds"
+        );
     }
     let scenarios = names
         .iter()
@@ -173,7 +181,12 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<()> {
     }
     let wall = started.elapsed().as_secs_f64();
     let cpu = cpu_seconds().map(|c| c - cpu0.unwrap_or(0.0));
-    anyhow::ensure!(rows.len() == cells.len(), "{} of {} runs failed", cells.len() - rows.len(), cells.len());
+    anyhow::ensure!(
+        rows.len() == cells.len(),
+        "{} of {} runs failed",
+        cells.len() - rows.len(),
+        cells.len()
+    );
     if !args.no_files {
         let base = args.out.clone().unwrap_or_else(|| PathBuf::from("runs/wind-sweep"));
         std::fs::create_dir_all(&base)?;
@@ -185,7 +198,12 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<()> {
                 sweep::SETTLE_S,
                 t.as_str()
             );
-            sweep::heatmap(&base.join(format!("heatmap-{}.png", t.as_str())), &mine, &methods, &title)?;
+            sweep::heatmap(
+                &base.join(format!("heatmap-{}.png", t.as_str())),
+                &mine,
+                &methods,
+                &title,
+            )?;
         }
         if !args.json {
             eprintln!("wrote {}", base.display());

@@ -699,11 +699,17 @@ mod tests {
         let bad = [
             ("[wind]\nspeed_mps = -1.0\n", "wind.speed_mps"),
             ("[wind]\nspeed_mps = 16.0\n", "wind.speed_mps"),
-            ("[wind]\nspeed_mps = 4.0\nstrengthen_mps = -5.0\n", "wind.strengthen_mps"),
+            (
+                "[wind]\nspeed_mps = 4.0\nstrengthen_mps = -5.0\n",
+                "wind.strengthen_mps",
+            ),
             ("[wind]\nfrom_deg = 400.0\n", "wind.from_deg"),
             ("[wind]\nturbulence = \"gale\"\n", "turbulence"),
             ("[wind]\ngusts = 1\n", "gusts"),
-            ("[wind]\nspeed_mps = 4.0\n[uav]\nwind_mps = [0.0, 4.0]\n", "uav.wind_mps"),
+            (
+                "[wind]\nspeed_mps = 4.0\n[uav]\nwind_mps = [0.0, 4.0]\n",
+                "uav.wind_mps",
+            ),
             ("[sensors]\nwind_estimate_lag_s = -1.0\n", "sensors.wind_estimate_lag_s"),
         ];
         for (extra, field) in bad {

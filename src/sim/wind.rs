@@ -122,7 +122,11 @@ impl WindSpec {
 
     /// The mean wind at time `t` of a run of `duration` seconds, ENU m/s.
     pub fn mean_at(&self, t: f64, duration: f64) -> [f64; 2] {
-        let frac = if duration > 0.0 { (t / duration).clamp(0.0, 1.0) } else { 0.0 };
+        let frac = if duration > 0.0 {
+            (t / duration).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         towards_enu(
             self.speed_mps + self.strengthen_mps * frac,
             self.from_deg + self.veer_deg * frac,

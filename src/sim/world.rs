@@ -442,7 +442,10 @@ impl World {
     /// The UAV's true ground velocity now, ENU m/s.
     fn ground_velocity(&self) -> [f64; 2] {
         let (s, c) = self.yaw.sin_cos();
-        [self.airspeed * c + self.wind_now[0], self.airspeed * s + self.wind_now[1]]
+        [
+            self.airspeed * c + self.wind_now[0],
+            self.airspeed * s + self.wind_now[1],
+        ]
     }
 
     /// The true roll of a coordinated turn at the current yaw rate, radians.
@@ -738,7 +741,9 @@ mod tests {
     fn the_air_data_sensors_do_not_change_the_frames() {
         let base = "[wind]\nspeed_mps = 5.0\nturbulence = \"moderate\"\n";
         let plain = scenario(base);
-        let sensed = scenario(&format!("{base}[sensors]\nground_velocity = true\nwind_estimate = true"));
+        let sensed = scenario(&format!(
+            "{base}[sensors]\nground_velocity = true\nwind_estimate = true"
+        ));
         let (mut a, mut b) = (World::new(&plain, 9), World::new(&sensed, 9));
         a.advance(3.0);
         b.advance(3.0);

@@ -498,7 +498,10 @@ fn an_old_state_without_air_data_is_accepted() {
  "tilt": -0.6, "airspeed": 16.0, "altitude": 50.0, "ground_vx": 16.0, "ground_vy": 6.0,
  "wind_x": 0.5, "wind_y": 5.5}"#;
     let s = decode_state(new).unwrap();
-    assert_eq!((s.ground_vx, s.ground_vy, s.wind_x, s.wind_y), (Some(16.0), Some(6.0), Some(0.5), Some(5.5)));
+    assert_eq!(
+        (s.ground_vx, s.ground_vy, s.wind_x, s.wind_y),
+        (Some(16.0), Some(6.0), Some(0.5), Some(5.5))
+    );
     let half = br#"{"schema": 1, "t": 1.0, "roll": 0.0, "pitch": 0.0, "yaw": 0.0, "pan": 0.0,
  "tilt": -0.6, "airspeed": 16.0, "altitude": 50.0, "wind_x": 3.0}"#;
     let e = decode_state(half).unwrap_err().to_string();

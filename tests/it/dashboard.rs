@@ -809,6 +809,8 @@ fn spawn_feeder(fleet: Arc<Fleet>, ranges: Arc<Mutex<HashMap<String, (f64, f64)>
                     target_velocity: (k == 0).then_some([3.0, 0.0]),
                     target_velocity_std: (k == 0).then_some(0.4),
                     target_xy_estimate: (k == 0).then_some([target[0] + 1.5, target[1] - 1.0]),
+                    wind: (k == 0).then_some([0.0, 6.0]),
+                    crab_rad: (k == 0).then_some(-0.36),
                     rejected: if k == 6 { u64::from(step / 40) } else { 0 },
                 };
                 if !(k == 2 && step > 200) {

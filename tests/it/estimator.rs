@@ -563,7 +563,11 @@ fn wind_aware_model_matches_the_truth_geometry_in_steady_wind() {
     let dt = 1e-4;
     let mut checked = 0;
     for &wind in &[[0.0, 8.0], [-5.0, -3.0], [6.0, -6.0]] {
-        for &(target, yaw, w) in &[([10.0, -60.0], 0.0, -0.2), ([-25.0, -85.0], 0.7, 0.3), ([30.0, -50.0], -1.2, -0.45)] {
+        for &(target, yaw, w) in &[
+            ([10.0, -60.0], 0.0, -0.2),
+            ([-25.0, -85.0], 0.7, 0.3),
+            ([30.0, -50.0], -1.2, -0.45),
+        ] {
             for &vt in &[[9.0, 0.0], [-4.0, 7.0], [0.0, 0.0]] {
                 let at = |t: f64| {
                     let (pos, psi) = unicycle([0.0, 0.0], yaw, v, w, t);
@@ -577,7 +581,13 @@ fn wind_aware_model_matches_the_truth_geometry_in_steady_wind() {
                 let fd = [(a.u - b.u) / (2.0 * dt), (a.v - b.v) / (2.0 * dt)];
                 let got = m.rate_moving(s, w, TargetMotion::air_relative(vt, wind, yaw));
                 for i in 0..2 {
-                    assert_close(got[i], fd[i], 1e-5, 1e-3, &format!("axis {i}, s2 {s:?}, v_t {vt:?}, w {wind:?}"));
+                    assert_close(
+                        got[i],
+                        fd[i],
+                        1e-5,
+                        1e-3,
+                        &format!("axis {i}, s2 {s:?}, v_t {vt:?}, w {wind:?}"),
+                    );
                 }
                 let ground = m.rate_moving(s, w, TargetMotion::from_world(vt, yaw));
                 let miss = (ground[0] - fd[0]).hypot(ground[1] - fd[1]);
@@ -619,7 +629,10 @@ fn the_wind_estimate_converges_with_the_autopilot_wind_and_with_ground_velocity_
             })
             .collect();
         let n = errs.len() as f64;
-        let mean = [errs.iter().map(|e| e[0]).sum::<f64>() / n, errs.iter().map(|e| e[1]).sum::<f64>() / n];
+        let mean = [
+            errs.iter().map(|e| e[0]).sum::<f64>() / n,
+            errs.iter().map(|e| e[1]).sum::<f64>() / n,
+        ];
         let rms = (errs.iter().map(|e| e[0] * e[0] + e[1] * e[1]).sum::<f64>() / n).sqrt();
         (mean[0].hypot(mean[1]), rms, r)
     };
@@ -635,7 +648,13 @@ fn the_wind_estimate_converges_with_the_autopilot_wind_and_with_ground_velocity_
     assert!(vel_b < 1.0, "ground velocity of the target: {vel_b}");
     let plain = run(&scenario(""), Method::ProposedEst, 4);
     assert!(plain.records.iter().all(|x| x.wind_estimate.is_none()));
-    assert!(plain.records.iter().filter_map(|x| x.estimate).all(|e| e.wind.is_none()));
+    assert!(
+        plain
+            .records
+            .iter()
+            .filter_map(|x| x.estimate)
+            .all(|e| e.wind.is_none())
+    );
     let vel_c = summarize(&plain).velocity_rms_error_settled_mps.unwrap();
     eprintln!("target velocity RMS error: (b) {vel_b:.3} m/s over the ground, (c) {vel_c:.3} m/s through the air");
     assert!(vel_c < 1.0, "air-relative velocity of the target: {vel_c}");

@@ -111,10 +111,10 @@ pub fn state_msg(t: f64) -> State {
         target_x: None,
         target_y: None,
         failsafe: None,
-ground_vx: None,
-ground_vy: None,
-wind_x: None,
-wind_y: None,
+        ground_vx: None,
+        ground_vy: None,
+        wind_x: None,
+        wind_y: None,
     }
 }
 
