@@ -74,6 +74,10 @@ pub struct Sample {
     pub target_xy_estimate: Option<[f64; 2]>,
     /// Messages rejected from this vehicle so far.
     pub rejected: u64,
+    /// Who holds the gimbal, as the vehicle's `state.gimbal_control` says
+    /// (`held`, `yielded`, ...), when it says.
+    #[serde(default)]
+    pub gimbal_control: Option<String>,
 }
 
 /// One vehicle's row in the fleet table.

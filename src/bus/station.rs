@@ -656,6 +656,7 @@ pub fn state_at(states: &VecDeque<State>, t: f64, max_lead: f64) -> Result<State
         ground_vy: lin_opt(a.ground_vy, b.ground_vy),
         wind_x: lin_opt(a.wind_x, b.wind_x),
         wind_y: lin_opt(a.wind_y, b.wind_y),
+        gimbal_control: b.gimbal_control.clone(),
     })
 }
 
@@ -1075,6 +1076,7 @@ impl Vehicle {
                 .filter(|x| x.is_finite()),
             target_xy_estimate: estimate.zip(uav_xy).and_then(|(e, u)| finite2(e.target_position(u))),
             rejected: self.rejected,
+            gimbal_control: s.gimbal_control.clone(),
         };
         self.recorded(EntryKind::Sample, &sample);
         self.ctx.fleet.record(&self.id, sample, alive);
@@ -1125,6 +1127,7 @@ ground_vx: None,
 ground_vy: None,
 wind_x: None,
 wind_y: None,
+gimbal_control: None,
         }
     }
 

@@ -437,6 +437,7 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
                     ground_vy: None,
                     wind_x: None,
                     wind_y: None,
+                    gimbal_control: None,
                 };
                 if let Err(e) = state_pub.put(wire::encode(&msg)).await {
                     tracing::debug!(%id, "cannot publish state: {e}");

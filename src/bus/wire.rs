@@ -137,7 +137,15 @@ pub struct State {
     /// The autopilot's wind estimate, north, m/s (with `wind_x`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub wind_y: Option<f64>,
+    /// Who holds the gimbal (gimbal protocol v2): one of
+    /// [`GIMBAL_CONTROL_VALUES`]; `yielded` while a ground operator has
+    /// taken it. Optional: sent by the onboard bridge only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gimbal_control: Option<String>,
 }
+
+/// The values `state.gimbal_control` may take (docs/PROTOCOL.md).
+pub const GIMBAL_CONTROL_VALUES: [&str; 5] = ["unmanaged", "requested", "held", "yielded", "released"];
 
 /// `PREFIX/uav/<id>/cmd`: one command per control step, station to vehicle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -368,6 +376,14 @@ impl State {
         within_opt("wind_y", self.wind_y, -60.0, 60.0, "must be within +-60 m/s")?;
         pair("ground_vx", self.ground_vx, "ground_vy", self.ground_vy)?;
         pair("wind_x", self.wind_x, "wind_y", self.wind_y)?;
+        if let Some(g) = &self.gimbal_control {
+            if !GIMBAL_CONTROL_VALUES.contains(&g.as_str()) {
+                return Err(WireError::Malformed {
+                    message_kind: "state",
+                    reason: "`gimbal_control` must be one of unmanaged, requested, held, yielded, released".to_owned(),
+                });
+            }
+        }
         Ok(())
     }
 }
@@ -517,6 +533,7 @@ mod tests {
             ground_vy: None,
             wind_x: None,
             wind_y: None,
+            gimbal_control: None,
         }
     }
 
@@ -572,6 +589,19 @@ mod tests {
         s.roll = f64::NAN; // serialises as null: a type error naming nothing but refused
         assert!(decode_state(&encode(&s)).is_err());
         assert!(s.validate().unwrap_err().to_string().contains("roll"));
+        let mut s = state();
+        s.gimbal_control = Some("yielded".to_owned());
+        assert_eq!(
+            decode_state(&encode(&s)).unwrap().gimbal_control.as_deref(),
+            Some("yielded")
+        );
+        s.gimbal_control = Some("mine".to_owned());
+        assert!(
+            decode_state(&encode(&s))
+                .unwrap_err()
+                .to_string()
+                .contains("gimbal_control")
+        );
     }
 
     #[test]
@@ -623,7 +653,8 @@ mod tests {
                             fs in proptest::option::of(any::<bool>())) {
             let m = State { schema: 1, t, roll, pitch: roll / 2.0, yaw, pan: -yaw, tilt, airspeed: 16.0,
                             altitude: alt, x, y: x, target_x: None, target_y: x, failsafe: fs,
-                            ground_vx: x.map(|v| v / 1e5), ground_vy: x.map(|v| -v / 1e5), wind_x: None, wind_y: None };
+                            ground_vx: x.map(|v| v / 1e5), ground_vy: x.map(|v| -v / 1e5), wind_x: None, wind_y: None,
+                            gimbal_control: fs.map(|f| if f { "yielded" } else { "held" }.to_owned()) };
             let back = decode_state(&encode(&m)).unwrap();
             prop_assert!(same(&back, &m), "{:?} vs {:?}", back, m);
         }

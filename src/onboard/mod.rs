@@ -255,6 +255,7 @@ ground_vx: None,
 ground_vy: None,
 wind_x: None,
 wind_y: None,
+gimbal_control: None,
         };
         s.validate().ok().map(|()| s)
     }

@@ -810,6 +810,7 @@ fn spawn_feeder(fleet: Arc<Fleet>, ranges: Arc<Mutex<HashMap<String, (f64, f64)>
                     target_velocity_std: (k == 0).then_some(0.4),
                     target_xy_estimate: (k == 0).then_some([target[0] + 1.5, target[1] - 1.0]),
                     rejected: if k == 6 { u64::from(step / 40) } else { 0 },
+                    gimbal_control: None,
                 };
                 if !(k == 2 && step > 200) {
                     fleet.record(id, s, true);

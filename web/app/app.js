@@ -420,6 +420,7 @@
     $('detail-status').textContent = 'link ' + v.link + ' · mode ' + (s.mode || '—') + (s.n1 !== null && s.n1 !== undefined ? ' (n1=' + s.n1 + ')' : '') +
       ' · R ' + fmt(s.range_m, 1) + ' m · R_d ' + fmt(s.desired_radius_m, 0) + ' m · R_M ' + fmt(s.range_limit_m, 0) + ' m' +
       ' · solver ' + (s.solver || '—') + ' ' + fmt(s.solve_us, 0) + ' µs · rejected ' + v.rejected +
+      (s.gimbal_control ? ' · gimbal ' + s.gimbal_control : '') +
       (v.last_rejection ? ' (last: ' + v.last_rejection + ')' : '');
     const tv = $('target-velocity');
     if (s.target_velocity) {
