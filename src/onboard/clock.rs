@@ -8,8 +8,12 @@
 //! arrival of timestamped messages: `offset = min(local_rx - t_autopilot)`
 //! over the last [`WINDOW`] samples (the least-delayed message bounds the
 //! offset best); a jump backwards of the autopilot's time (a reboot) starts
-//! afresh. A capture time on the bridge's clock then maps to autopilot time
-//! as `local - offset`.
+//! afresh. Where the autopilot answers TIMESYNC (PX4 and ArduPilot both
+//! do: `tc1` is their boot time in ns), the answer of the fastest recent
+//! round trip sets the offset instead: `offset = (sent + received) / 2 -
+//! tc1`, which removes the one-way delay the ATTITUDE bound keeps (half the
+//! round trip at most). A capture time on the bridge's clock then maps to
+//! autopilot time as `local - offset`.
 //!
 //! Pure arithmetic over seconds: no clock of its own, no I/O.
 
@@ -18,10 +22,15 @@ use std::collections::VecDeque;
 /// Samples kept for the offset estimate (4 s at 50 Hz).
 pub const WINDOW: usize = 200;
 
+/// TIMESYNC answers kept (16 s at 1 Hz).
+pub const TIMESYNC_WINDOW: usize = 16;
+
 /// The bridge-to-autopilot clock offset.
 #[derive(Debug, Clone, Default)]
 pub struct AutopilotClock {
     offsets: VecDeque<f64>,
+    /// `(round trip, offset)` of the recent TIMESYNC answers, s.
+    timesync: VecDeque<(f64, f64)>,
     last_autopilot_s: Option<f64>,
     resets: u64,
 }
@@ -35,6 +44,7 @@ impl AutopilotClock {
         }
         if self.last_autopilot_s.is_some_and(|last| autopilot_s < last - 1.0) {
             self.offsets.clear();
+            self.timesync.clear();
             self.resets += 1;
         }
         self.last_autopilot_s = Some(autopilot_s);
@@ -44,9 +54,43 @@ impl AutopilotClock {
         self.offsets.push_back(local_s - autopilot_s);
     }
 
-    /// The offset `local - autopilot`, seconds, or `None` before any sample.
+    /// A TIMESYNC answer: our request stamped `request_local_s` (bridge
+    /// clock) came back at `now_local_s` with the autopilot's time
+    /// `autopilot_s`. Answers older than 1 s, or from a different boot than
+    /// the ATTITUDE stream's, are ignored.
+    pub fn observe_timesync(&mut self, request_local_s: f64, autopilot_s: f64, now_local_s: f64) {
+        let rtt = now_local_s - request_local_s;
+        if !(request_local_s.is_finite() && autopilot_s.is_finite() && (0.0..1.0).contains(&rtt)) {
+            return;
+        }
+        if self
+            .last_autopilot_s
+            .is_some_and(|last| (autopilot_s - last).abs() > 5.0)
+        {
+            return;
+        }
+        if self.timesync.len() >= TIMESYNC_WINDOW {
+            self.timesync.pop_front();
+        }
+        self.timesync
+            .push_back((rtt, (request_local_s + now_local_s) / 2.0 - autopilot_s));
+    }
+
+    /// The TIMESYNC offset `local - autopilot` of the fastest recent round
+    /// trip, seconds.
+    pub fn timesync_offset(&self) -> Option<f64> {
+        self.timesync
+            .iter()
+            .copied()
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, o)| o)
+    }
+
+    /// The offset `local - autopilot`, seconds, or `None` before any sample:
+    /// TIMESYNC's where it answers, else the least-delayed ATTITUDE's.
     pub fn offset(&self) -> Option<f64> {
-        self.offsets.iter().copied().reduce(f64::min)
+        self.timesync_offset()
+            .or_else(|| self.offsets.iter().copied().reduce(f64::min))
     }
 
     /// Autopilot time of the bridge-clock instant `local_s`, seconds.
@@ -90,6 +134,29 @@ mod tests {
         assert!((c.to_autopilot(1.6).unwrap() - 0.1).abs() < 1e-12);
         c.observe(f64::NAN, 1.7);
         assert!((c.offset().unwrap() - 1.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn timesync_removes_the_one_way_delay() {
+        let mut c = AutopilotClock::default();
+        // Autopilot time = local + 100; every ATTITUDE arrives 4 ms late.
+        for k in 0..50 {
+            let ap = 100.0 + f64::from(k) * 0.02;
+            c.observe(ap, ap - 100.0 + 0.004);
+        }
+        assert!((c.offset().unwrap() + 99.996).abs() < 1e-9);
+        // Round trips of 10 ms and 2 ms, symmetric: the 2 ms one wins and
+        // gives the true offset.
+        c.observe_timesync(1.000, 101.005, 1.010);
+        c.observe_timesync(2.000, 102.001, 2.002);
+        assert!((c.offset().unwrap() + 100.0).abs() < 1e-9, "{:?}", c.offset());
+        // Garbage and stale answers change nothing.
+        c.observe_timesync(3.0, f64::NAN, 3.001);
+        c.observe_timesync(1.0, 104.0, 4.0);
+        assert!((c.offset().unwrap() + 100.0).abs() < 1e-9);
+        // A reboot forgets the TIMESYNC answers too.
+        c.observe(0.0, 5.0);
+        assert!((c.offset().unwrap() - 5.0).abs() < 1e-12);
     }
 
     #[test]

@@ -144,6 +144,182 @@ impl Default for Detector {
     }
 }
 
+/// Which gimbal-manager message carries the pan-tilt rates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GimbalSetpoint {
+    /// By autopilot: PX4 `set_attitude`, ArduPilot `set_pitchyaw`.
+    Auto,
+    /// GIMBAL_MANAGER_SET_ATTITUDE (282): NaN quaternion and angular rates
+    /// (PX4's MAVLink receiver forwards this one, not SET_PITCHYAW, to its
+    /// gimbal module).
+    SetAttitude,
+    /// GIMBAL_MANAGER_SET_PITCHYAW (287): NaN angles, pitch and yaw rates.
+    SetPitchyaw,
+}
+
+/// The gimbal protocol v2 settings (`docs/ONBOARD.md`, Gimbal).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Gimbal {
+    /// Take primary control with MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE and send
+    /// rates only while GIMBAL_MANAGER_STATUS names this bridge; yield while
+    /// another component holds it. Off: stream without asking (a gimbal
+    /// manager that does not arbitrate).
+    pub handshake: bool,
+    /// The setpoint message.
+    pub setpoint: GimbalSetpoint,
+    /// Ask again once nobody holds primary control (a GCS released it).
+    pub reclaim: bool,
+    /// The gimbal device addressed (0: the manager's primary gimbal).
+    pub device_id: u8,
+}
+
+impl Default for Gimbal {
+    fn default() -> Self {
+        Self {
+            handshake: true,
+            setpoint: GimbalSetpoint::Auto,
+            reclaim: true,
+            device_id: 0,
+        }
+    }
+}
+
+/// Where the loss-of-command loiter circles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LoiterCentre {
+    /// Around the last estimate of the target at `radius_m` (PX4:
+    /// MAV_CMD_DO_ORBIT, ArduPlane: MAV_CMD_DO_REPOSITION), or where the
+    /// aircraft is when there is no recent estimate.
+    Target,
+    /// Where the aircraft is: MAV_CMD_DO_SET_MODE to the loiter mode.
+    Here,
+}
+
+/// The loss-of-command loiter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Loiter {
+    /// Around the target or where the aircraft is.
+    pub centre: LoiterCentre,
+    /// Loiter radius, m: the station's `R_d` (config/default.toml).
+    pub radius_m: f64,
+    /// Circle clockwise seen from above, as keepsight's guidance does.
+    pub clockwise: bool,
+    /// A target estimate older than this is not used, s.
+    pub max_estimate_age_s: f64,
+}
+
+impl Default for Loiter {
+    fn default() -> Self {
+        Self {
+            centre: LoiterCentre::Target,
+            radius_m: 70.0,
+            clockwise: true,
+            max_estimate_age_s: 10.0,
+        }
+    }
+}
+
+/// Who holds altitude and airspeed while the bridge steers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Longitudinal {
+    /// By autopilot: ArduPlane `autopilot`, PX4 `bridge`.
+    Auto,
+    /// The autopilot's own speed and height controller (TECS): a roll-only
+    /// attitude target plus MAV_CMD_GUIDED_CHANGE_ALTITUDE and
+    /// MAV_CMD_GUIDED_CHANGE_SPEED (ArduPlane GUIDED only).
+    Autopilot,
+    /// The bridge's proportional pitch hold and `cruise_thrust` in the
+    /// attitude target.
+    Bridge,
+}
+
+/// How the bridge guides the aircraft.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Guidance {
+    /// Altitude and airspeed hold.
+    pub longitudinal: Longitudinal,
+    /// Airspeed held by the autopilot, m/s; absent: the airspeed when
+    /// commanding began.
+    pub airspeed_m_s: Option<f64>,
+    /// GUIDED_CHANGE_* are repeated this often while commanding, s (ArduPlane
+    /// ignores a repeat of the same value).
+    pub resend_s: f64,
+}
+
+impl Default for Guidance {
+    fn default() -> Self {
+        Self {
+            longitudinal: Longitudinal::Auto,
+            airspeed_m_s: None,
+            resend_s: 1.0,
+        }
+    }
+}
+
+/// Where `pixels` come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PixelSource {
+    /// The JSON-lines detector (`[detector]`).
+    Detector,
+    /// CAMERA_TRACKING_IMAGE_STATUS of a tracking camera (MAVLink camera
+    /// protocol).
+    Camera,
+    /// Both: whichever frame arrives (frames kept in time order).
+    Both,
+}
+
+/// The MAVLink camera tracking input.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Tracking {
+    /// The pixel source.
+    pub source: PixelSource,
+    /// The camera's MAVLink component id (100: MAV_COMP_ID_CAMERA).
+    pub camera_component: u8,
+    /// CAMERA_TRACKING_IMAGE_STATUS rate asked of the camera, Hz.
+    pub rate_hz: f64,
+    /// Capture-to-arrival latency of a tracking message (it carries no
+    /// capture time), milliseconds.
+    pub latency_ms: f64,
+}
+
+impl Default for Tracking {
+    fn default() -> Self {
+        Self {
+            source: PixelSource::Detector,
+            camera_component: 100,
+            rate_hz: 20.0,
+            latency_ms: 0.0,
+        }
+    }
+}
+
+/// TIMESYNC with the autopilot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Timesync {
+    /// Send TIMESYNC requests; the answers set the clock offset.
+    pub enabled: bool,
+    /// Request rate, Hz.
+    pub rate_hz: f64,
+}
+
+impl Default for Timesync {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            rate_hz: 1.0,
+        }
+    }
+}
+
 /// MAVLink 2 message signing.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
@@ -197,6 +373,16 @@ pub struct OnboardConfig {
     pub camera: Camera,
     /// Detector input.
     pub detector: Detector,
+    /// Gimbal protocol v2.
+    pub gimbal: Gimbal,
+    /// The loss-of-command loiter.
+    pub loiter: Loiter,
+    /// Altitude and airspeed.
+    pub guidance: Guidance,
+    /// The camera tracking input.
+    pub tracking: Tracking,
+    /// TIMESYNC.
+    pub timesync: Timesync,
     /// MAVLink 2 signing; absent: unsigned.
     pub signing: Option<Signing>,
     /// The Zenoh session (same shape as the station's `[zenoh]`).
@@ -222,6 +408,11 @@ impl Default for OnboardConfig {
             limits: Limits::default(),
             camera: Camera::default(),
             detector: Detector::default(),
+            gimbal: Gimbal::default(),
+            loiter: Loiter::default(),
+            guidance: Guidance::default(),
+            tracking: Tracking::default(),
+            timesync: Timesync::default(),
             signing: None,
             zenoh: SessionParams::connecting_to(crate::bus::session::DEFAULT_ENDPOINT),
         }
@@ -355,10 +546,50 @@ impl OnboardConfig {
             .map_err(|e| invalid("detector.bind", format!("`{}`: {e}", d.bind)))?;
         finite_in("detector.min_confidence", d.min_confidence, 0.0, 1.0)?;
         finite_in("detector.latency_ms", d.latency_ms, 0.0, 10_000.0)?;
+        let lo = &self.loiter;
+        finite_in("loiter.radius_m", lo.radius_m, 10.0, 5000.0)?;
+        finite_in("loiter.max_estimate_age_s", lo.max_estimate_age_s, 0.0, 600.0)?;
+        let g = &self.guidance;
+        if let Some(v) = g.airspeed_m_s {
+            finite_in("guidance.airspeed_m_s", v, 3.0, 100.0)?;
+        }
+        finite_in("guidance.resend_s", g.resend_s, 0.1, 60.0)?;
+        if self.autopilot == AutopilotKind::Px4 && g.longitudinal == Longitudinal::Autopilot {
+            return Err(invalid(
+                "guidance.longitudinal",
+                "PX4 takes no altitude or airspeed target with a MAVLink attitude setpoint \
+                 (its fixed-wing lateral/longitudinal setpoints are uORB/ROS 2 only): use \"bridge\"",
+            ));
+        }
+        let t = &self.tracking;
+        finite_in("tracking.rate_hz", t.rate_hz, 1.0, 100.0)?;
+        finite_in("tracking.latency_ms", t.latency_ms, 0.0, 10_000.0)?;
+        if t.camera_component == 0 {
+            return Err(invalid("tracking.camera_component", "must be 1-255"));
+        }
+        finite_in("timesync.rate_hz", self.timesync.rate_hz, 0.1, 10.0)?;
         if let Some(s) = &self.signing {
             self.signing_key(s)?;
         }
         Ok(())
+    }
+
+    /// The gimbal setpoint message for this autopilot.
+    pub fn gimbal_setpoint(&self) -> GimbalSetpoint {
+        match (self.gimbal.setpoint, self.autopilot) {
+            (GimbalSetpoint::Auto, AutopilotKind::Px4) => GimbalSetpoint::SetAttitude,
+            (GimbalSetpoint::Auto, AutopilotKind::Ardupilot) => GimbalSetpoint::SetPitchyaw,
+            (s, _) => s,
+        }
+    }
+
+    /// Who holds altitude and airspeed for this autopilot.
+    pub fn longitudinal(&self) -> Longitudinal {
+        match (self.guidance.longitudinal, self.autopilot) {
+            (Longitudinal::Auto, AutopilotKind::Px4) => Longitudinal::Bridge,
+            (Longitudinal::Auto, AutopilotKind::Ardupilot) => Longitudinal::Autopilot,
+            (l, _) => l,
+        }
     }
 
     /// The signing key of `s`: `key_hex`, or the contents of `key_file`.
@@ -404,6 +635,11 @@ mod tests {
             ("[detector]\nmin_confidence = 1.5", "`detector.min_confidence`"),
             ("[signing]\nkey_hex = \"abc\"", "`signing.key_hex`"),
             ("[signing]\nlink_id = 1", "`signing.key_hex`"),
+            ("[loiter]\nradius_m = 2.0", "`loiter.radius_m`"),
+            ("[guidance]\nlongitudinal = \"autopilot\"", "`guidance.longitudinal`"),
+            ("[guidance]\nairspeed_m_s = nan", "`guidance.airspeed_m_s`"),
+            ("[tracking]\nrate_hz = 0.0", "`tracking.rate_hz`"),
+            ("[timesync]\nrate_hz = 100.0", "`timesync.rate_hz`"),
         ];
         for (text, needle) in cases {
             let e = OnboardConfig::from_toml(text)

@@ -186,6 +186,14 @@ impl Tracker {
     }
 }
 
+/// A tracking camera's normalised point (`x`, `y` in 0..1 from the image's
+/// top-left, as CAMERA_TRACKING_IMAGE_STATUS gives it) in pixels from the
+/// image centre, for a `width` x `height` image; `None` outside 0..1.
+pub fn pixel_from_normalised(x: f64, y: f64, width: u32, height: u32) -> Option<(f64, f64)> {
+    let inside = |a: f64| a.is_finite() && (0.0..=1.0).contains(&a);
+    (inside(x) && inside(y)).then(|| ((x - 0.5) * f64::from(width), (y - 0.5) * f64::from(height)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -236,6 +244,14 @@ mod tests {
         assert_eq!(t.pick(&[]), None);
         // A centre outside the image is ignored.
         assert_eq!(t.pick(&[BoundingBox::new(1290.0, 10.0, 10.0, 10.0, 0.9)]), None);
+    }
+
+    #[test]
+    fn normalised_tracking_points_become_centred_pixels() {
+        assert_eq!(pixel_from_normalised(0.5, 0.5, 1280, 720), Some((0.0, 0.0)));
+        assert_eq!(pixel_from_normalised(0.75, 0.0, 1280, 720), Some((320.0, -360.0)));
+        assert_eq!(pixel_from_normalised(1.2, 0.5, 1280, 720), None);
+        assert_eq!(pixel_from_normalised(f64::NAN, 0.5, 1280, 720), None);
     }
 
     proptest::proptest! {

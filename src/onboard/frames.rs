@@ -41,6 +41,34 @@ pub fn enu_from_ned(v: [f64; 3]) -> [f64; 3] {
     [v[1], v[0], -v[2]]
 }
 
+/// The air mass's NED velocity `[north, east]`, m/s, from a wind given as
+/// the direction it comes FROM (degrees clockwise from north, ArduPilot's
+/// WIND.direction) and its speed, m/s: it blows towards `direction + 180`.
+pub fn wind_ned_from_direction(from_deg: f64, speed: f64) -> [f64; 2] {
+    let (s, c) = from_deg.to_radians().sin_cos();
+    [-speed * c, -speed * s]
+}
+
+/// Mean Earth radius for the local flat-Earth offsets, m.
+pub const EARTH_RADIUS_M: f64 = 6_371_000.0;
+
+/// The ENU offset `(east, north)`, m, of `(lat, lon)` from `(lat0, lon0)`,
+/// degrees, on a flat Earth tangent at the origin (metres-scale accuracy
+/// over a few kilometres).
+pub fn enu_offset(lat0: f64, lon0: f64, lat: f64, lon: f64) -> (f64, f64) {
+    let north = (lat - lat0).to_radians() * EARTH_RADIUS_M;
+    let east = (lon - lon0).to_radians() * EARTH_RADIUS_M * lat0.to_radians().cos();
+    (east, north)
+}
+
+/// The point `(lat, lon)`, degrees, `(east, north)` m from `(lat0, lon0)`:
+/// the inverse of [`enu_offset`].
+pub fn offset_latlon(lat0: f64, lon0: f64, east: f64, north: f64) -> (f64, f64) {
+    let lat = lat0 + (north / EARTH_RADIUS_M).to_degrees();
+    let lon = lon0 + (east / (EARTH_RADIUS_M * lat0.to_radians().cos())).to_degrees();
+    (lat, lon)
+}
+
 /// Tait-Bryan angles of a unit quaternion `(w, x, y, z)` in the FRD (or NED)
 /// convention, yaw-pitch-roll order (MAVLink's `ATTITUDE` and gimbal
 /// quaternions): `(roll, pitch, yaw)`, radians. A non-unit quaternion is
@@ -158,6 +186,19 @@ mod tests {
         assert!(close(r * Vector3::z(), axis_enu_from_mavlink, 1e-12));
         // It points east (right of north) and down.
         assert!(axis_enu_from_mavlink.x > 0.5 && axis_enu_from_mavlink.z < -0.3);
+    }
+
+    #[test]
+    fn wind_from_the_west_blows_east_and_offsets_round_trip() {
+        // ArduPilot WIND.direction 270: from the west, so towards the east.
+        let [n, e] = wind_ned_from_direction(270.0, 5.0);
+        assert!(n.abs() < 1e-9 && (e - 5.0).abs() < 1e-9, "{n} {e}");
+        // From the north-east: towards the south-west.
+        let [n, e] = wind_ned_from_direction(45.0, 2.0_f64.sqrt());
+        assert!((n + 1.0).abs() < 1e-9 && (e + 1.0).abs() < 1e-9);
+        let (lat, lon) = offset_latlon(47.0, 8.0, 120.0, -80.0);
+        let (e, n) = enu_offset(47.0, 8.0, lat, lon);
+        assert!((e - 120.0).abs() < 1e-6 && (n + 80.0).abs() < 1e-6, "{e} {n}");
     }
 
     #[test]

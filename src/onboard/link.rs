@@ -1,15 +1,18 @@
-//! The MAVLink 2 connection to the autopilot (the `mavlink` crate, common
-//! dialect, over UDP or serial): opening it with optional message signing,
-//! a receiving thread that turns the messages the bridge reads into
-//! [`Telemetry`], and the messages it sends (HEARTBEAT, stream requests,
-//! SET_ATTITUDE_TARGET, GIMBAL_MANAGER_SET_PITCHYAW, DO_SET_MODE).
+//! The MAVLink 2 connection to the autopilot (the `mavlink` crate,
+//! ardupilotmega dialect, which includes common: ArduPilot's WIND is only
+//! there; over UDP or serial): opening it with optional message signing, a
+//! receiving thread that turns the messages the bridge reads into
+//! [`Telemetry`], and the messages it sends (HEARTBEAT, TIMESYNC, stream
+//! requests, SET_ATTITUDE_TARGET, the gimbal manager's configure and rate
+//! setpoints, the loiter commands, GUIDED_CHANGE_*).
 //!
 //! Angles stay in MAVLink's conventions here (NED, FRD, gimbal yaw positive
 //! right); [`super::frames`] converts them. This module knows no keys, no
 //! station and no safety rule.
 
+use super::config::GimbalSetpoint;
 use super::setpoints::{AttitudeSetpoint, GimbalRates};
-use mavlink::dialects::common::{self as mav, MavMessage};
+use mavlink::dialects::ardupilotmega::{self as mav, MavMessage};
 use mavlink::{MavConnection, MavHeader};
 use std::sync::Arc;
 use std::time::Instant;
@@ -58,14 +61,20 @@ pub enum Telemetry {
     },
     /// VFR_HUD airspeed, m/s.
     Airspeed(f64),
-    /// GLOBAL_POSITION_INT: degrees and metres above home.
+    /// GLOBAL_POSITION_INT: degrees, metres, ground velocity NED.
     GlobalPosition {
         /// Latitude, degrees.
         lat_deg: f64,
         /// Longitude, degrees.
         lon_deg: f64,
+        /// Altitude above mean sea level, m.
+        alt_msl_m: f64,
         /// Altitude above home, m.
         relative_alt_m: f64,
+        /// Ground velocity north, m/s.
+        v_north: f64,
+        /// Ground velocity east, m/s.
+        v_east: f64,
     },
     /// LOCAL_POSITION_NED, metres.
     LocalPosition {
@@ -87,6 +96,80 @@ pub enum Telemetry {
         /// or YAW_LOCK without YAW_IN_VEHICLE_FRAME).
         yaw_in_earth_frame: bool,
     },
+    /// GIMBAL_MANAGER_STATUS: who holds primary control of the gimbal.
+    GimbalManager {
+        /// Primary control, system id (0: nobody).
+        primary_system: u8,
+        /// Primary control, component id (0: nobody).
+        primary_component: u8,
+    },
+    /// The autopilot's wind estimate: the air mass's velocity (towards),
+    /// NED, m/s (PX4 WIND_COV; ArduPilot WIND converted from its
+    /// from-direction).
+    Wind {
+        /// North, m/s.
+        north: f64,
+        /// East, m/s.
+        east: f64,
+    },
+    /// COMMAND_ACK of a command the bridge sent.
+    Ack {
+        /// The MAV_CMD number.
+        command: u32,
+        /// MAV_RESULT_ACCEPTED (or IN_PROGRESS).
+        accepted: bool,
+        /// The MAV_RESULT number.
+        result: u8,
+    },
+    /// TIMESYNC answer (`tc1 != 0`): the autopilot's time and our request's stamp.
+    Timesync {
+        /// The autopilot's time when it answered, s.
+        autopilot_s: f64,
+        /// Our request's `ts1`, s on the bridge clock.
+        request_s: f64,
+    },
+    /// TIMESYNC request from the autopilot (`tc1 == 0`), to be answered.
+    TimesyncRequest {
+        /// Its `ts1`, ns.
+        ts1: i64,
+    },
+    /// CAMERA_TRACKING_IMAGE_STATUS of the tracking camera.
+    CameraTracking {
+        /// The camera's component id.
+        component: u8,
+        /// CAMERA_TRACKING_STATUS_FLAGS_ACTIVE.
+        active: bool,
+        /// The tracked point or rectangle centre, normalised (0..1 from the
+        /// image's top-left), if given.
+        point: Option<(f64, f64)>,
+    },
+}
+
+/// Which attitude-target fields the autopilot is to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AttitudeUse {
+    /// The whole attitude and the thrust (type_mask 7: body rates ignored).
+    Full,
+    /// The roll only: ArduPlane's convention (GCS_Mavlink.cpp,
+    /// handle_set_attitude_target): ATTITUDE_IGNORE set and the body roll
+    /// rate bit clear takes the roll from the quaternion; pitch, yaw and
+    /// throttle ignored, so TECS keeps altitude and airspeed.
+    RollOnly,
+}
+
+/// A loiter around a point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Orbit {
+    /// Centre latitude, degrees.
+    pub lat_deg: f64,
+    /// Centre longitude, degrees.
+    pub lon_deg: f64,
+    /// Altitude: MSL for DO_ORBIT, above home for DO_REPOSITION, m.
+    pub alt_m: f64,
+    /// Radius, m.
+    pub radius_m: f64,
+    /// Clockwise seen from above.
+    pub clockwise: bool,
 }
 
 /// A telemetry item and the instant it arrived.
@@ -213,17 +296,45 @@ impl Link {
         }));
     }
 
+    fn command_int(
+        &self,
+        target: Target,
+        command: mav::MavCmd,
+        frame: mav::MavFrame,
+        p: [f32; 4],
+        xyz: (i32, i32, f32),
+    ) {
+        self.send(&MavMessage::COMMAND_INT(mav::COMMAND_INT_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: p[3],
+            x: xyz.0,
+            y: xyz.1,
+            z: xyz.2,
+            command,
+            target_system: target.system,
+            target_component: target.component,
+            frame,
+            current: 0,
+            autocontinue: 0,
+        }));
+    }
+
     /// Ask for the streams the bridge reads (MAV_CMD_SET_MESSAGE_INTERVAL):
     /// ATTITUDE and GIMBAL_DEVICE_ATTITUDE_STATUS at `attitude_hz`, VFR_HUD,
-    /// GLOBAL_POSITION_INT and LOCAL_POSITION_NED at `position_hz`.
-    pub fn request_streams(&self, target: Target, attitude_hz: f64, position_hz: f64) {
+    /// GLOBAL_POSITION_INT, LOCAL_POSITION_NED, GIMBAL_MANAGER_STATUS and the
+    /// wind message `wind_id` (WIND_COV 231 or WIND 168) at `position_hz`.
+    pub fn request_streams(&self, target: Target, attitude_hz: f64, position_hz: f64, wind_id: u16) {
         let us = |hz: f64| (1e6 / hz) as f32;
         for (id, hz) in [
-            (30.0, attitude_hz),  // ATTITUDE
-            (285.0, attitude_hz), // GIMBAL_DEVICE_ATTITUDE_STATUS
-            (74.0, position_hz),  // VFR_HUD
-            (33.0, position_hz),  // GLOBAL_POSITION_INT
-            (32.0, position_hz),  // LOCAL_POSITION_NED
+            (30.0, attitude_hz),           // ATTITUDE
+            (285.0, attitude_hz),          // GIMBAL_DEVICE_ATTITUDE_STATUS
+            (74.0, position_hz),           // VFR_HUD
+            (33.0, position_hz),           // GLOBAL_POSITION_INT
+            (32.0, position_hz),           // LOCAL_POSITION_NED
+            (281.0, position_hz),          // GIMBAL_MANAGER_STATUS
+            (wind_id as f32, position_hz), // WIND_COV or WIND
         ] {
             self.command_long(
                 target,
@@ -233,10 +344,120 @@ impl Link {
         }
     }
 
+    /// CAMERA_TRACKING_IMAGE_STATUS from the camera component at `hz`.
+    pub fn request_tracking(&self, target: Target, hz: f64) {
+        self.command_long(
+            target,
+            mav::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [275.0, (1e6 / hz) as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
+    }
+
+    /// TIMESYNC request: `tc1 = 0`, `ts1` our time, ns.
+    pub fn timesync_request(&self, ts1_ns: i64) {
+        self.send(&MavMessage::TIMESYNC(mav::TIMESYNC_DATA {
+            tc1: 0,
+            ts1: ts1_ns,
+        }));
+    }
+
+    /// Answer the autopilot's TIMESYNC request `ts1` with our time `tc1`, ns.
+    pub fn timesync_answer(&self, tc1_ns: i64, ts1: i64) {
+        self.send(&MavMessage::TIMESYNC(mav::TIMESYNC_DATA {
+            tc1: tc1_ns,
+            ts1,
+        }));
+    }
+
+    /// MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE: primary control for
+    /// `(system, component)`, secondary unchanged (-1), gimbal `device_id`.
+    pub fn gimbal_configure(&self, target: Target, (system, component): (u8, u8), device_id: u8) {
+        self.command_long(
+            target,
+            mav::MavCmd::MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
+            [
+                f32::from(system),
+                f32::from(component),
+                -1.0,
+                -1.0,
+                0.0,
+                0.0,
+                f32::from(device_id),
+            ],
+        );
+    }
+
+    /// MAV_CMD_DO_ORBIT (COMMAND_INT, MAV_FRAME_GLOBAL): radius signed
+    /// (positive clockwise), centre, MSL altitude (PX4 fixed wing: Hold
+    /// around the centre; navigator_main.cpp).
+    pub fn orbit(&self, target: Target, o: Orbit) {
+        let r = if o.clockwise { o.radius_m } else { -o.radius_m };
+        self.command_int(
+            target,
+            mav::MavCmd::MAV_CMD_DO_ORBIT,
+            mav::MavFrame::MAV_FRAME_GLOBAL,
+            [r as f32, f32::NAN, f32::NAN, 0.0],
+            latlon_e7(o),
+        );
+    }
+
+    /// MAV_CMD_DO_REPOSITION (COMMAND_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT):
+    /// param2 CHANGE_MODE, param3 the loiter radius, param4 0 clockwise or 1
+    /// counter-clockwise (ArduPlane GCS_Mavlink.cpp,
+    /// handle_command_int_do_reposition: GUIDED, loiter at the point).
+    pub fn reposition(&self, target: Target, o: Orbit) {
+        self.command_int(
+            target,
+            mav::MavCmd::MAV_CMD_DO_REPOSITION,
+            mav::MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            [-1.0, 1.0, o.radius_m as f32, if o.clockwise { 0.0 } else { 1.0 }],
+            latlon_e7(o),
+        );
+    }
+
+    /// MAV_CMD_GUIDED_CHANGE_SPEED: airspeed (SPEED_TYPE_AIRSPEED) `v` m/s,
+    /// largest acceleration (0).
+    pub fn guided_change_speed(&self, target: Target, v: f64) {
+        self.command_int(
+            target,
+            mav::MavCmd::MAV_CMD_GUIDED_CHANGE_SPEED,
+            mav::MavFrame::MAV_FRAME_GLOBAL,
+            [0.0, v as f32, 0.0, 0.0],
+            (0, 0, 0.0),
+        );
+    }
+
+    /// MAV_CMD_GUIDED_CHANGE_ALTITUDE: `alt_above_home` m
+    /// (MAV_FRAME_GLOBAL_RELATIVE_ALT), largest rate (0).
+    pub fn guided_change_altitude(&self, target: Target, alt_above_home: f64) {
+        self.command_int(
+            target,
+            mav::MavCmd::MAV_CMD_GUIDED_CHANGE_ALTITUDE,
+            mav::MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            [0.0, 0.0, 0.0, 0.0],
+            (0, 0, alt_above_home as f32),
+        );
+    }
+
     /// SET_ATTITUDE_TARGET: the attitude `sp` (roll and pitch; yaw set to the
-    /// current NED heading `yaw_ned`, rad) with thrust; body rates ignored.
-    pub fn attitude_setpoint(&self, target: Target, sp: AttitudeSetpoint, yaw_ned: f64) {
+    /// current NED heading `yaw_ned`, rad) with thrust, the fields used as
+    /// `use_`; body rates ignored.
+    pub fn attitude_setpoint(&self, target: Target, sp: AttitudeSetpoint, yaw_ned: f64, use_: AttitudeUse) {
         let q = super::frames::quaternion_from_euler(sp.roll, sp.pitch, yaw_ned);
+        type M = mav::AttitudeTargetTypemask;
+        let type_mask = match use_ {
+            AttitudeUse::Full => {
+                M::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                    | M::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                    | M::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+            }
+            AttitudeUse::RollOnly => {
+                M::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+                    | M::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                    | M::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+                    | M::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+            }
+        };
         self.send(&MavMessage::SET_ATTITUDE_TARGET(mav::SET_ATTITUDE_TARGET_DATA {
             time_boot_ms: self.time_boot_ms(),
             q: q.map(|c| c as f32),
@@ -246,27 +467,43 @@ impl Link {
             thrust: sp.thrust as f32,
             target_system: target.system,
             target_component: target.component,
-            type_mask: mav::AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
-                | mav::AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
-                | mav::AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+            type_mask,
         }));
     }
 
-    /// GIMBAL_MANAGER_SET_PITCHYAW with rates `g` (rad/s) and NaN angles,
-    /// yaw relative to the vehicle, to every gimbal of the manager.
-    pub fn gimbal_rates(&self, target: Target, g: GimbalRates) {
-        self.send(&MavMessage::GIMBAL_MANAGER_SET_PITCHYAW(
-            mav::GIMBAL_MANAGER_SET_PITCHYAW_DATA {
-                flags: mav::GimbalManagerFlags::GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME,
-                pitch: f32::NAN,
-                yaw: f32::NAN,
-                pitch_rate: g.pitch_rate as f32,
-                yaw_rate: g.yaw_rate as f32,
-                target_system: target.system,
-                target_component: target.component,
-                gimbal_device_id: 0,
-            },
-        ));
+    /// The gimbal rates `g` (rad/s), yaw relative to the vehicle, to gimbal
+    /// `device_id` of the manager, as `kind`: GIMBAL_MANAGER_SET_ATTITUDE
+    /// (NaN quaternion, NaN roll rate) or GIMBAL_MANAGER_SET_PITCHYAW (NaN
+    /// angles).
+    pub fn gimbal_rates(&self, target: Target, g: GimbalRates, kind: GimbalSetpoint, device_id: u8) {
+        let flags = mav::GimbalManagerFlags::GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME;
+        if kind == GimbalSetpoint::SetAttitude {
+            self.send(&MavMessage::GIMBAL_MANAGER_SET_ATTITUDE(
+                mav::GIMBAL_MANAGER_SET_ATTITUDE_DATA {
+                    flags,
+                    q: [f32::NAN; 4],
+                    angular_velocity_x: f32::NAN,
+                    angular_velocity_y: g.pitch_rate as f32,
+                    angular_velocity_z: g.yaw_rate as f32,
+                    target_system: target.system,
+                    target_component: target.component,
+                    gimbal_device_id: device_id,
+                },
+            ));
+        } else {
+            self.send(&MavMessage::GIMBAL_MANAGER_SET_PITCHYAW(
+                mav::GIMBAL_MANAGER_SET_PITCHYAW_DATA {
+                    flags,
+                    pitch: f32::NAN,
+                    yaw: f32::NAN,
+                    pitch_rate: g.pitch_rate as f32,
+                    yaw_rate: g.yaw_rate as f32,
+                    target_system: target.system,
+                    target_component: target.component,
+                    gimbal_device_id: device_id,
+                },
+            ));
+        }
     }
 
     /// MAV_CMD_DO_SET_MODE with `(base mode flags, custom mode, custom sub-mode)`.
@@ -277,6 +514,11 @@ impl Link {
             [p1, p2, p3, 0.0, 0.0, 0.0, 0.0],
         );
     }
+}
+
+fn latlon_e7(o: Orbit) -> (i32, i32, f32) {
+    let e7 = |deg: f64| (deg * 1e7).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
+    (e7(o.lat_deg), e7(o.lon_deg), o.alt_m as f32)
 }
 
 /// GIMBAL_DEVICE_FLAGS_YAW_LOCK.
@@ -311,8 +553,53 @@ pub fn decode(header: &MavHeader, msg: &MavMessage) -> Option<Telemetry> {
         MavMessage::GLOBAL_POSITION_INT(g) => Some(Telemetry::GlobalPosition {
             lat_deg: f64::from(g.lat) * 1e-7,
             lon_deg: f64::from(g.lon) * 1e-7,
+            alt_msl_m: f64::from(g.alt) / 1000.0,
             relative_alt_m: f64::from(g.relative_alt) / 1000.0,
+            v_north: f64::from(g.vx) / 100.0,
+            v_east: f64::from(g.vy) / 100.0,
         }),
+        MavMessage::GIMBAL_MANAGER_STATUS(g) => Some(Telemetry::GimbalManager {
+            primary_system: g.primary_control_sysid,
+            primary_component: g.primary_control_compid,
+        }),
+        MavMessage::WIND_COV(w) => Some(Telemetry::Wind {
+            north: finite(w.wind_x)?,
+            east: finite(w.wind_y)?,
+        }),
+        MavMessage::WIND(w) => {
+            let [north, east] = super::frames::wind_ned_from_direction(finite(w.direction)?, finite(w.speed)?);
+            Some(Telemetry::Wind { north, east })
+        }
+        MavMessage::COMMAND_ACK(a) => Some(Telemetry::Ack {
+            command: a.command as u32,
+            accepted: matches!(
+                a.result,
+                mav::MavResult::MAV_RESULT_ACCEPTED | mav::MavResult::MAV_RESULT_IN_PROGRESS
+            ),
+            result: a.result as u8,
+        }),
+        MavMessage::TIMESYNC(t) if t.tc1 == 0 => Some(Telemetry::TimesyncRequest { ts1: t.ts1 }),
+        MavMessage::TIMESYNC(t) => Some(Telemetry::Timesync {
+            autopilot_s: t.tc1 as f64 * 1e-9,
+            request_s: t.ts1 as f64 * 1e-9,
+        }),
+        MavMessage::CAMERA_TRACKING_IMAGE_STATUS(c) => {
+            let active = c
+                .tracking_status
+                .contains(mav::CameraTrackingStatusFlags::CAMERA_TRACKING_STATUS_FLAGS_ACTIVE);
+            let point = match c.tracking_mode {
+                mav::CameraTrackingMode::CAMERA_TRACKING_MODE_RECTANGLE => finite(c.rec_top_x)
+                    .zip(finite(c.rec_bottom_x))
+                    .zip(finite(c.rec_top_y).zip(finite(c.rec_bottom_y)))
+                    .map(|((x0, x1), (y0, y1))| ((x0 + x1) / 2.0, (y0 + y1) / 2.0)),
+                _ => finite(c.point_x).zip(finite(c.point_y)),
+            };
+            Some(Telemetry::CameraTracking {
+                component: header.component_id,
+                active,
+                point,
+            })
+        }
         MavMessage::LOCAL_POSITION_NED(l) => Some(Telemetry::LocalPosition {
             north: finite(l.x)?,
             east: finite(l.y)?,

@@ -9,7 +9,16 @@
 //!   mapped onto the autopilot's clock ([`clock`]);
 //! - it turns each `cmd` into a coordinated-turn roll setpoint and gimbal
 //!   rate setpoints ([`setpoints`]), streamed at `setpoint_rate_hz` only
-//!   while [`safety`] allows, and asks for a loiter when commands stop.
+//!   while [`safety`] allows, the gimbal's only while the gimbal manager
+//!   names the bridge its primary controller ([`gimbal`]); altitude and
+//!   airspeed stay with the autopilot's own controller where it offers one
+//!   (ArduPlane: GUIDED_CHANGE_*);
+//! - when commands stop it asks the autopilot to circle the last target
+//!   estimate at `R_d` ([`loiter`]);
+//! - pixels come from the JSON-lines detector, a tracking camera's
+//!   CAMERA_TRACKING_IMAGE_STATUS, or both; TIMESYNC sets the clock offset
+//!   where the autopilot answers it; the ground velocity and the
+//!   autopilot's wind go into `state`.
 //!
 //! `docs/ONBOARD.md` is the wiring guide. This module owns the bridge's
 //! loop; it reuses the bus's keys, wire types and session code and touches
@@ -19,15 +28,17 @@ pub mod clock;
 pub mod config;
 pub mod detector;
 pub mod frames;
+pub mod gimbal;
 pub mod link;
+pub mod loiter;
 pub mod safety;
 pub mod setpoints;
 
 use crate::bus::keys::Keys;
 use crate::bus::vehicle::VehicleLink;
 use crate::bus::wire::{self, Pixels, State};
-use config::{DetectorClock, OnboardConfig};
-use link::{Link, Received, Target, Telemetry};
+use config::{AutopilotKind, DetectorClock, Longitudinal, OnboardConfig, PixelSource};
+use link::{AttitudeUse, Link, Received, Target, Telemetry};
 use serde::{Deserialize, Serialize};
 use setpoints::{AttitudeSetpoint, Clips, GimbalRates, Shaper};
 use std::path::PathBuf;
@@ -83,6 +94,31 @@ pub struct OnboardReport {
     pub gimbal_setpoints: u64,
     /// Loiter requests (one per timeout episode).
     pub loiter_requests: u64,
+    /// Of those, loiters centred on the target estimate (DO_ORBIT or
+    /// DO_REPOSITION).
+    #[serde(default)]
+    pub loiter_centred: u64,
+    /// Centred loiters the autopilot refused (a DO_SET_MODE loiter followed).
+    #[serde(default)]
+    pub loiter_refused: u64,
+    /// MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE requests sent.
+    #[serde(default)]
+    pub gimbal_requests: u64,
+    /// Times another controller took the gimbal (the bridge yielded).
+    #[serde(default)]
+    pub gimbal_yields: u64,
+    /// MAV_CMD_GUIDED_CHANGE_ALTITUDE and _SPEED commands sent.
+    #[serde(default)]
+    pub guided_changes: u64,
+    /// GUIDED_CHANGE_* refused: the bridge's own altitude hold took over.
+    #[serde(default)]
+    pub guided_refused: u64,
+    /// `pixels` published from CAMERA_TRACKING_IMAGE_STATUS.
+    #[serde(default)]
+    pub camera_frames: u64,
+    /// TIMESYNC answers used for the clock offset.
+    #[serde(default)]
+    pub timesync_answers: u64,
     /// Values clipped to the config's limits.
     pub clips: Clips,
     /// Restarts of the autopilot's clock seen.
@@ -161,6 +197,10 @@ struct Vehicle {
     attitude: Option<(f64, f64, f64, f64)>, // t, roll, pitch, yaw (NED)
     airspeed: Option<f64>,
     relative_alt: Option<f64>,
+    alt_msl: Option<f64>,
+    latlon: Option<(f64, f64)>,
+    ground_velocity: Option<(f64, f64)>, // north, east
+    wind: Option<(f64, f64)>,            // north, east
     local: Option<(f64, f64, f64)>,
     global_origin: Option<(f64, f64)>,
     global_xy: Option<(f64, f64)>,
@@ -169,8 +209,6 @@ struct Vehicle {
 
 /// Heartbeats older than this mean the autopilot is gone: no setpoints.
 const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(3);
-/// Mean Earth radius for the map position from GLOBAL_POSITION_INT, m.
-const EARTH_RADIUS_M: f64 = 6_371_000.0;
 
 impl Vehicle {
     fn apply(&mut self, t: Telemetry, at: Instant) {
@@ -199,20 +237,30 @@ impl Vehicle {
             Telemetry::GlobalPosition {
                 lat_deg,
                 lon_deg,
+                alt_msl_m,
                 relative_alt_m,
+                v_north,
+                v_east,
             } => {
                 self.relative_alt = Some(relative_alt_m);
+                self.alt_msl = Some(alt_msl_m);
+                self.latlon = Some((lat_deg, lon_deg));
+                self.ground_velocity = Some((v_north, v_east));
                 let (lat0, lon0) = *self.global_origin.get_or_insert((lat_deg, lon_deg));
-                let north = (lat_deg - lat0).to_radians() * EARTH_RADIUS_M;
-                let east = (lon_deg - lon0).to_radians() * EARTH_RADIUS_M * lat0.to_radians().cos();
-                self.global_xy = Some((east, north));
+                self.global_xy = Some(frames::enu_offset(lat0, lon0, lat_deg, lon_deg));
             }
+            Telemetry::Wind { north, east } => self.wind = Some((north, east)),
             Telemetry::LocalPosition { north, east, down } => self.local = Some((north, east, down)),
             Telemetry::Gimbal {
                 pitch,
                 yaw,
                 yaw_in_earth_frame,
             } => self.gimbal = Some((pitch, yaw, yaw_in_earth_frame)),
+            Telemetry::GimbalManager { .. }
+            | Telemetry::Ack { .. }
+            | Telemetry::Timesync { .. }
+            | Telemetry::TimesyncRequest { .. }
+            | Telemetry::CameraTracking { .. } => {}
         }
     }
 
@@ -223,8 +271,10 @@ impl Vehicle {
             .map(|h| h - ground_above_home)
     }
 
-    /// The `state` message, if every field is known and valid.
-    fn state(&self, ground_above_home: f64, failsafe: bool) -> Option<State> {
+    /// The `state` message, if every field is known and valid; the ground
+    /// velocity and the wind (NED) become ENU, and a wind or velocity beyond
+    /// the contract is left out rather than the whole state.
+    fn state(&self, ground_above_home: f64, failsafe: bool, gimbal_control: Option<&str>) -> Option<State> {
         let (t, roll, pitch, yaw_ned) = self.attitude?;
         let (gpitch, gyaw, earth) = self.gimbal?;
         let gyaw_body = if earth { gyaw - yaw_ned } else { gyaw };
@@ -236,6 +286,12 @@ impl Vehicle {
                 (enu[0], enu[1])
             })
             .or(self.global_xy);
+        let enu = |v: Option<(f64, f64)>, max: f64| {
+            v.map(|(n, e)| frames::enu_from_ned([n, e, 0.0]))
+                .filter(|v| v[0].abs() <= max && v[1].abs() <= max)
+        };
+        let ground = enu(self.ground_velocity, 150.0);
+        let wind = enu(self.wind, 60.0);
         let s = State {
             schema: wire::SCHEMA,
             t,
@@ -251,14 +307,78 @@ impl Vehicle {
             target_x: None,
             target_y: None,
             failsafe: Some(failsafe),
-ground_vx: None,
-ground_vy: None,
-wind_x: None,
-wind_y: None,
-gimbal_control: None,
+            ground_vx: ground.map(|v| v[0]),
+            ground_vy: ground.map(|v| v[1]),
+            wind_x: wind.map(|v| v[0]),
+            wind_y: wind.map(|v| v[1]),
+            gimbal_control: gimbal_control.map(str::to_owned),
         };
         s.validate().ok().map(|()| s)
     }
+}
+
+/// Turns picks into `pixels` messages, numbered and in time order, whichever
+/// source they come from.
+#[derive(Debug, Default)]
+struct Frames {
+    seq: u64,
+    last_t: Option<f64>,
+}
+
+impl Frames {
+    /// The frame captured at `t` (autopilot clock) with the pick `pick`, or
+    /// `None` when it is not newer than the last one or breaks the contract.
+    fn frame(&mut self, t: f64, pick: Option<(f64, f64)>, camera: &config::Camera) -> Option<Pixels> {
+        if self.last_t.is_some_and(|l| t <= l) {
+            return None;
+        }
+        let msg = Pixels {
+            schema: wire::SCHEMA,
+            t,
+            seq: self.seq + 1,
+            detected: pick.is_some(),
+            u: pick.map(|p| p.0),
+            v: pick.map(|p| p.1),
+            f: camera.focal_px,
+            width: camera.width,
+            height: camera.height,
+        };
+        msg.validate().ok()?;
+        self.seq += 1;
+        self.last_t = Some(t);
+        Some(msg)
+    }
+}
+
+/// A capture at `capture_local` (bridge clock, s) on the autopilot's clock,
+/// if the offset is known and the capture is neither from the future nor
+/// older than 5 s (`now_local`).
+fn capture_time(clock: &clock::AutopilotClock, capture_local: f64, now_local: f64) -> Option<f64> {
+    clock
+        .to_autopilot(capture_local)
+        .filter(|_| capture_local <= now_local + 0.05 && capture_local >= now_local - 5.0)
+}
+
+/// The target's ground point for the frame just published: the pick
+/// geolocated from the latest attitude, gimbal, altitude and position.
+fn fix_of(vehicle: &Vehicle, config: &OnboardConfig, pick: (f64, f64), at_s: f64) -> Option<loiter::TargetFix> {
+    let s = vehicle.state(config.ground_above_home_m, false, None)?;
+    loiter::geolocate_fix(
+        pick,
+        config.camera.focal_px,
+        crate::geometry::Attitude {
+            roll: s.roll,
+            pitch: s.pitch,
+            yaw: s.yaw,
+        },
+        crate::geometry::GimbalAngles {
+            pan: s.pan,
+            tilt: s.tilt,
+        },
+        s.altitude,
+        vehicle.latlon?,
+        at_s,
+    )
 }
 
 fn unix_now() -> f64 {
@@ -328,10 +448,27 @@ pub async fn run(
     let mut roll_sp = 0.0;
     let mut gimbal_sp = GimbalRates::default();
     let mut altitude_hold: Option<f64> = None;
+    let mut airspeed_hold: Option<f64> = None;
+    let mut last_guided: Option<Instant> = None;
+    let mut native_longitudinal = config.longitudinal() == Longitudinal::Autopilot;
+    let gimbal_kind = config.gimbal_setpoint();
+    let mut arbiter = gimbal::Arbiter::new(
+        config.gimbal.handshake,
+        config.gimbal.reclaim,
+        (config.system_id, config.component_id),
+    );
+    let mut target_fix: Option<loiter::TargetFix> = None;
+    let detector_on = config.tracking.source != PixelSource::Camera;
+    let camera_on = config.tracking.source != PixelSource::Detector;
+    let wind_id = match config.autopilot {
+        AutopilotKind::Px4 => 231,       // WIND_COV
+        AutopilotKind::Ardupilot => 168, // WIND
+    };
+    let mut last_timesync: Option<Instant> = None;
+    let timesync_period = Duration::from_secs_f64(1.0 / config.timesync.rate_hz);
     let mut last_cmd_seq: Option<u64> = None;
     let mut last_state_t: Option<f64> = None;
-    let mut last_pixels_t: Option<f64> = None;
-    let mut seq = 0u64;
+    let mut frames_out = Frames::default();
     let mut streams_requested: Option<Instant> = None;
     let mut last_heartbeat_sent: Option<Instant> = None;
     let mut logged = (false, false);
@@ -355,16 +492,67 @@ pub async fn run(
             item = telemetry.recv() => {
                 let Some(Received { telemetry: t, at }) = item else { break };
                 vehicle.apply(t, at);
+                match t {
+                    Telemetry::GimbalManager { primary_system, primary_component } => {
+                        if let Some(c) = arbiter.on_status((primary_system, primary_component)) {
+                            tracing::info!(%id, "gimbal control: {} ({primary_system}/{primary_component})", c.label());
+                        }
+                        r.gimbal_yields = arbiter.yields();
+                    }
+                    Telemetry::Timesync { autopilot_s, request_s } => {
+                        clock.observe_timesync(request_s, autopilot_s, secs(at));
+                        r.timesync_answers += 1;
+                    }
+                    Telemetry::TimesyncRequest { ts1 } => link.timesync_answer((secs(at) * 1e9) as i64, ts1),
+                    Telemetry::Ack { command, accepted: false, result } => {
+                        if let Some(target) = vehicle.target {
+                            match command {
+                                34 | 192 => {
+                                    // DO_ORBIT or DO_REPOSITION refused: loiter where it is.
+                                    link.set_mode(target, safety::loiter_request(config.autopilot));
+                                    r.loiter_refused += 1;
+                                    tracing::warn!(%id, "centred loiter refused (MAV_RESULT {result}): mode loiter requested");
+                                }
+                                43000 | 43001 if native_longitudinal => {
+                                    native_longitudinal = false;
+                                    r.guided_refused += 1;
+                                    tracing::warn!(%id, "GUIDED_CHANGE_* refused (MAV_RESULT {result}): the bridge holds altitude itself");
+                                }
+                                _ => {}
+                            }
+                        }
+                    }
+                    Telemetry::CameraTracking { component, active, point } if camera_on && component == config.tracking.camera_component => {
+                        let now_local = secs(Instant::now());
+                        let capture = secs(at) - config.tracking.latency_ms / 1000.0;
+                        let Some(t) = capture_time(&clock, capture, now_local) else { continue };
+                        let pick = point
+                            .filter(|_| active)
+                            .and_then(|(x, y)| detector::pixel_from_normalised(x, y, config.camera.width, config.camera.height));
+                        if let Some(msg) = frames_out.frame(t, pick, &config.camera) {
+                            r.frames += 1;
+                            r.camera_frames += 1;
+                            r.detections += u64::from(msg.detected);
+                            if let Some(p) = pick {
+                                target_fix = fix_of(&vehicle, &config, p, now_local).or(target_fix);
+                            }
+                            if let Err(e) = pix_pub.put(wire::encode(&msg)).await {
+                                tracing::debug!(%id, "cannot publish pixels: {e}");
+                            }
+                        }
+                    }
+                    _ => {}
+                }
                 if let Telemetry::Attitude { time_boot_s, .. } = t {
                     let resets = clock.resets();
                     clock.observe(time_boot_s, secs(at));
                     if clock.resets() != resets {
                         last_state_t = None;
-                        last_pixels_t = None;
+                        frames_out.last_t = None;
                     }
                     r.clock_resets = clock.resets();
                     let failsafe = guard.failsafe(secs(Instant::now()));
-                    if let Some(s) = vehicle.state(config.ground_above_home_m, failsafe) {
+                    if let Some(s) = vehicle.state(config.ground_above_home_m, failsafe, Some(arbiter.control().label())) {
                         if last_state_t.is_none_or(|l| s.t > l) {
                             last_state_t = Some(s.t);
                             r.states += 1;
@@ -377,6 +565,9 @@ pub async fn run(
             }
             got = detector_sock.recv_from(&mut buf) => {
                 let Ok((n, _from)) = got else { continue };
+                if !detector_on {
+                    continue;
+                }
                 let now_local = secs(Instant::now());
                 let now_unix = unix_now();
                 for line in buf.get(..n).unwrap_or_default().split(|b| *b == b'\n') {
@@ -403,36 +594,24 @@ pub async fn run(
                         }
                     };
                     // A capture from the future or older than 5 s is refused.
-                    let Some(t) = clock.to_autopilot(capture_local).filter(|_| {
-                        capture_local <= now_local + 0.05 && capture_local >= now_local - 5.0
-                    }) else {
+                    let Some(t) = capture_time(&clock, capture_local, now_local) else {
                         r.bad_detector_lines += 1;
                         continue;
                     };
-                    if last_pixels_t.is_some_and(|l| t <= l) {
+                    if frames_out.last_t.is_some_and(|l| t <= l) {
                         r.bad_detector_lines += 1;
                         continue;
                     }
                     let pick = tracker.pick(&det.boxes);
-                    seq += 1;
-                    let msg = Pixels {
-                        schema: wire::SCHEMA,
-                        t,
-                        seq,
-                        detected: pick.is_some(),
-                        u: pick.map(|p| p.0),
-                        v: pick.map(|p| p.1),
-                        f: config.camera.focal_px,
-                        width: config.camera.width,
-                        height: config.camera.height,
-                    };
-                    if msg.validate().is_err() {
+                    let Some(msg) = frames_out.frame(t, pick, &config.camera) else {
                         r.bad_detector_lines += 1;
                         continue;
-                    }
-                    last_pixels_t = Some(t);
+                    };
                     r.frames += 1;
                     r.detections += u64::from(msg.detected);
+                    if let Some(p) = pick {
+                        target_fix = fix_of(&vehicle, &config, p, now_local).or(target_fix);
+                    }
                     if let Err(e) = pix_pub.put(wire::encode(&msg)).await {
                         tracing::debug!(%id, "cannot publish pixels: {e}");
                     }
@@ -482,13 +661,21 @@ pub async fn run(
                     last_heartbeat_sent = Some(now);
                     link.heartbeat();
                 }
+                if config.timesync.enabled && vehicle.target.is_some() && last_timesync.is_none_or(|t| now.duration_since(t) >= timesync_period) {
+                    last_timesync = Some(now);
+                    link.timesync_request((secs(now) * 1e9) as i64);
+                }
                 if let Some(target) = vehicle.target {
                     let stale = vehicle.last_attitude.is_none_or(|t| now.duration_since(t) > Duration::from_secs(2));
                     // Once on the first heartbeat, then every 5 s while ATTITUDE is missing.
                     let again = streams_requested.is_none_or(|t| stale && now.duration_since(t) > Duration::from_secs(5));
                     if again {
                         streams_requested = Some(now);
-                        link.request_streams(target, config.attitude_rate_hz, config.position_rate_hz);
+                        link.request_streams(target, config.attitude_rate_hz, config.position_rate_hz, wind_id);
+                        if camera_on {
+                            let camera = Target { system: target.system, component: config.tracking.camera_component };
+                            link.request_tracking(camera, config.tracking.rate_hz);
+                        }
                     }
                 }
                 let alive = vehicle.last_heartbeat.is_some_and(|t| now.duration_since(t) < HEARTBEAT_TIMEOUT);
@@ -506,19 +693,58 @@ pub async fn run(
                     safety::Decision::Stream => {
                         let alt = vehicle.altitude(config.ground_above_home_m);
                         let hold = *altitude_hold.get_or_insert(alt.unwrap_or(0.0));
-                        let sp: AttitudeSetpoint = shaper.attitude(roll_sp, alt.map_or(0.0, |a| hold - a));
-                        link.attitude_setpoint(target, sp, att.3);
-                        link.gimbal_rates(target, gimbal_sp);
+                        if native_longitudinal {
+                            // Roll only; TECS holds the altitude and the airspeed
+                            // given by GUIDED_CHANGE_* (repeated: idempotent).
+                            let speed = *airspeed_hold.get_or_insert(
+                                config.guidance.airspeed_m_s.or(vehicle.airspeed).unwrap_or(0.0),
+                            );
+                            let resend = Duration::from_secs_f64(config.guidance.resend_s);
+                            if alt.is_some() && last_guided.is_none_or(|t| now.duration_since(t) >= resend) {
+                                last_guided = Some(now);
+                                link.guided_change_altitude(target, hold + config.ground_above_home_m);
+                                r.guided_changes += 1;
+                                if speed > 0.0 {
+                                    link.guided_change_speed(target, speed);
+                                    r.guided_changes += 1;
+                                }
+                            }
+                            let sp: AttitudeSetpoint = shaper.attitude(roll_sp, 0.0);
+                            link.attitude_setpoint(target, sp, att.3, AttitudeUse::RollOnly);
+                        } else {
+                            let sp: AttitudeSetpoint = shaper.attitude(roll_sp, alt.map_or(0.0, |a| hold - a));
+                            link.attitude_setpoint(target, sp, att.3, AttitudeUse::Full);
+                        }
                         r.attitude_setpoints += 1;
-                        r.gimbal_setpoints += 1;
+                        if arbiter.request_due(secs(now)) {
+                            link.gimbal_configure(target, (config.system_id, config.component_id), config.gimbal.device_id);
+                            r.gimbal_requests = arbiter.requests();
+                        }
+                        if arbiter.may_stream() {
+                            link.gimbal_rates(target, gimbal_sp, gimbal_kind, config.gimbal.device_id);
+                            r.gimbal_setpoints += 1;
+                        }
                     }
                     safety::Decision::RequestLoiter => {
-                        altitude_hold = None;
-                        link.set_mode(target, safety::loiter_request(config.autopilot));
+                        (altitude_hold, airspeed_hold, last_guided) = (None, None, None);
+                        let request = loiter::request(
+                            config.autopilot,
+                            &config.loiter,
+                            target_fix,
+                            secs(now),
+                            vehicle.alt_msl,
+                            vehicle.relative_alt,
+                        );
+                        match request {
+                            loiter::Request::Orbit(o) => link.orbit(target, o),
+                            loiter::Request::Reposition(o) => link.reposition(target, o),
+                            loiter::Request::Mode => link.set_mode(target, safety::loiter_request(config.autopilot)),
+                        }
                         r.loiter_requests += 1;
-                        tracing::warn!(%id, "no valid command: setpoints stop, loiter requested");
+                        r.loiter_centred += u64::from(request != loiter::Request::Mode);
+                        tracing::warn!(%id, "no valid command: setpoints stop, loiter requested ({request:?})");
                     }
-                    safety::Decision::Hold => altitude_hold = None,
+                    safety::Decision::Hold => (altitude_hold, airspeed_hold, last_guided) = (None, None, None),
                 }
             }
         }
@@ -548,8 +774,12 @@ mod tests {
             Telemetry::GlobalPosition {
                 lat_deg: 47.0,
                 lon_deg: 8.0,
+                alt_msl_m: 460.0,
                 relative_alt_m: 60.0,
+                v_north: 3.0,
+                v_east: 4.0,
             },
+            Telemetry::Wind { north: -2.0, east: 0.0 },
             Telemetry::LocalPosition {
                 north: 10.0,
                 east: -20.0,
@@ -571,7 +801,7 @@ mod tests {
         // Gimbal 90 deg right of the nose, reported relative to the vehicle
         // or to north (heading 0.3 rad east of north): both are pan -pi/2.
         for v in [vehicle(FRAC_PI_2, false, 16.0), vehicle(0.3 + FRAC_PI_2, true, 16.0)] {
-            let s = v.state(10.0, false).unwrap();
+            let s = v.state(10.0, false, Some("held")).unwrap();
             assert!((s.pan + FRAC_PI_2).abs() < 1e-12, "{s:?}");
             assert!((s.tilt + 0.6).abs() < 1e-12);
             assert!((s.yaw - (FRAC_PI_2 - 0.3)).abs() < 1e-12);
@@ -579,12 +809,22 @@ mod tests {
             assert!((s.altitude - 50.0).abs() < 1e-12, "60 m above home, ground 10 m up");
             assert_eq!((s.x, s.y), (Some(-20.0), Some(10.0)));
             assert_eq!(s.t, 12.5);
+            // Ground velocity 3 m/s north, 4 m/s east; the air mass moving
+            // 2 m/s south (a wind from the north): ENU (4, 3) and (0, -2).
+            assert_eq!((s.ground_vx, s.ground_vy), (Some(4.0), Some(3.0)));
+            assert_eq!((s.wind_x, s.wind_y), (Some(0.0), Some(-2.0)));
+            assert_eq!(s.gimbal_control.as_deref(), Some("held"));
         }
         // On the ground (airspeed 0) the state would break the contract: none.
-        assert!(vehicle(0.0, false, 0.0).state(0.0, false).is_none());
+        assert!(vehicle(0.0, false, 0.0).state(0.0, false, None).is_none());
         // Without a gimbal reading, no state either.
         let mut v = vehicle(0.0, false, 16.0);
         v.gimbal = None;
-        assert!(v.state(0.0, false).is_none());
+        assert!(v.state(0.0, false, None).is_none());
+        // A wind beyond the contract is left out, not the state.
+        let mut v = vehicle(0.0, false, 16.0);
+        v.wind = Some((90.0, 0.0));
+        let s = v.state(0.0, false, None).unwrap();
+        assert_eq!((s.wind_x, s.wind_y), (None, None));
     }
 }

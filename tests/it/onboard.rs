@@ -1,9 +1,15 @@
 //! The onboard bridge against a MAVLink peer keepsight did not
 //! write: `tests/py/fake_autopilot.py` (pymavlink) simulates the autopilot,
-//! the gimbal and the detector; `keepsight onboard` runs as a real process;
-//! the station is `keepsight serve` (the end-to-end test) or a Zenoh session
-//! of the test that plays it (the safety tests). Loopback only, free ports,
-//! multicast scouting off, a unique prefix per test, every wait bounded.
+//! the gimbal, a tracking camera and the detector; `keepsight onboard` runs
+//! as a real process; the station is `keepsight serve` (the end-to-end
+//! tests) or a Zenoh session of the test that plays it. With `--strict` the
+//! double enforces what PX4's and ArduPilot's sources say (its docstring
+//! names the rule and the source file of each: G1-G3 gimbal, L1-L2 loiter,
+//! A1-A3 guidance, T1 TIMESYNC); what it checks that keepsight's own code
+//! could not is that the bridge speaks the firmware's protocol as the
+//! firmware reads it (pymavlink packs and parses every message). Loopback
+//! only, free ports, multicast scouting off, a unique prefix per test, every
+//! wait bounded.
 
 use crate::bus::unique_prefix;
 use keepsight::bus::keys::Keys;
@@ -44,6 +50,16 @@ struct Bridge {
 }
 
 fn bridge_config(dir: &Path, id: &str, prefix: &str, endpoint: &str, extra: &str) -> Bridge {
+    bridge_config_to(dir, id, prefix, &[endpoint], extra)
+}
+
+/// A bridge config connecting to every one of `endpoints`.
+fn bridge_config_to(dir: &Path, id: &str, prefix: &str, endpoints: &[&str], extra: &str) -> Bridge {
+    let connect = endpoints
+        .iter()
+        .map(|e| format!("\"{e}\""))
+        .collect::<Vec<_>>()
+        .join(", ");
     let (mav_port, det_port) = (free_udp_port(), free_udp_port());
     let config = dir.join(format!("{id}.toml"));
     std::fs::write(
@@ -51,7 +67,7 @@ fn bridge_config(dir: &Path, id: &str, prefix: &str, endpoint: &str, extra: &str
         format!(
             "id = \"{id}\"\nprefix = \"{prefix}\"\nmavlink = \"udpin:127.0.0.1:{mav_port}\"\n{extra}\n\
              [detector]\nbind = \"127.0.0.1:{det_port}\"\n\
-             [zenoh]\nlisten = []\nconnect = [\"{endpoint}\"]\nuse_env = false\n"
+             [zenoh]\nlisten = []\nconnect = [{connect}]\nuse_env = false\n"
         ),
     )
     .unwrap();
@@ -87,6 +103,77 @@ fn spawn_fake(b: &Bridge, seconds: f64, args: &[&str]) -> Child {
         .expect("python3 with pymavlink (tests/requirements.txt)")
 }
 
+/// A `keepsight serve` station on `endpoint` with its dashboard on `http`
+/// (headless when `None`).
+fn spawn_station(dir: &Path, prefix: &str, endpoint: &str, http: Option<&str>) -> Child {
+    let station = dir.join("station.toml");
+    let dashboard = http.map_or(String::new(), |h| format!("[dashboard]\nbind = \"{h}\"\n"));
+    std::fs::write(
+        &station,
+        format!(
+            "name = \"onb\"\nprefix = \"{prefix}\"\n{dashboard}[zenoh]\nlisten = [\"{endpoint}\"]\nuse_env = false\n"
+        ),
+    )
+    .unwrap();
+    let mut c = Command::new(env!("CARGO_BIN_EXE_keepsight"));
+    c.args(["serve", "--no-record"]);
+    if http.is_none() {
+        c.arg("--headless");
+    }
+    c.arg("--config")
+        .arg(&station)
+        .env_remove("ZENOH_CONFIG")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+/// `GET path` on `addr` (HTTP/1.0), the body; `None` when not reachable.
+fn http_get(addr: &str, path: &str) -> Option<String> {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect_timeout(&addr.parse().ok()?, Duration::from_millis(300)).ok()?;
+    s.set_read_timeout(Some(Duration::from_secs(2))).ok()?;
+    write!(s, "GET {path} HTTP/1.0\r\nHost: {addr}\r\n\r\n").ok()?;
+    let mut out = String::new();
+    s.read_to_string(&mut out).ok()?;
+    out.split_once("\r\n\r\n").map(|(_, b)| b.to_owned())
+}
+
+fn free_tcp_addr() -> String {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    l.local_addr().unwrap().to_string()
+}
+
+/// Play the station: `n` commands at 16 Hz to each bridge; returns the Unix
+/// time of the last.
+async fn command_for(session: &zenoh::Session, keys: &Keys, ids: &[&str], n: u64, cmd: impl Fn(u64) -> Cmd) -> f64 {
+    let mut last = 0.0;
+    for seq in 1..=n {
+        let c = cmd(seq);
+        for id in ids {
+            session.put(keys.cmd(id), wire::encode(&c)).await.unwrap();
+        }
+        last = unix_now();
+        tokio::time::sleep(Duration::from_micros(62_500)).await;
+    }
+    last
+}
+
+/// A command answering frame `seq`, valid 500 ms.
+fn turn(seq: u64, yaw_rate: f64, pan_rate: f64) -> Cmd {
+    Cmd {
+        schema: 1,
+        t: seq as f64 / 16.0,
+        seq,
+        yaw_rate,
+        pan_rate,
+        tilt_rate: 0.0,
+        mode: "J1".to_owned(),
+        valid_ms: 500,
+    }
+}
+
 /// Wait, at most `limit`, for a child; its stdout parsed as one JSON object.
 async fn json_output(child: &mut Child, limit: Duration) -> serde_json::Value {
     let start = Instant::now();
@@ -113,26 +200,13 @@ async fn the_loop_closes_through_a_pymavlink_autopilot_the_bridge_and_keepsight_
     let prefix = unique_prefix("onb");
     let endpoint = free_loopback_endpoint().unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let station = dir.path().join("station.toml");
-    std::fs::write(
-        &station,
-        format!("name = \"onb\"\nprefix = \"{prefix}\"\n[zenoh]\nlisten = [\"{endpoint}\"]\nuse_env = false\n"),
-    )
-    .unwrap();
     let b = bridge_config(dir.path(), "real1", &prefix, &endpoint, "");
-    let mut kids = Children(vec![
-        Command::new(env!("CARGO_BIN_EXE_keepsight"))
-            .args(["serve", "--headless", "--no-record", "--config"])
-            .arg(&station)
-            .env_remove("ZENOH_CONFIG")
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    ]);
+    let mut kids = Children(vec![spawn_station(dir.path(), &prefix, &endpoint, None)]);
     kids.0.push(spawn_bridge(&b, 48.0));
     tokio::time::sleep(Duration::from_millis(1500)).await;
-    kids.0.push(spawn_fake(&b, 42.0, &["--target-velocity", "1.0", "0.5"]));
+    // The strict PX4: the gimbal moves only for its primary controller.
+    kids.0
+        .push(spawn_fake(&b, 42.0, &["--strict", "--target-velocity", "1.0", "0.5"]));
     let fake = json_output(&mut kids.0[2], Duration::from_secs(60)).await;
     let bridge = report(json_output(&mut kids.0[1], Duration::from_secs(20)).await);
     eprintln!("fake autopilot: {fake}\nbridge: {bridge:?}");
@@ -145,6 +219,7 @@ async fn the_loop_closes_through_a_pymavlink_autopilot_the_bridge_and_keepsight_
     assert_eq!(bridge.rejected_cmds, 0);
     assert!(fake["attitude_setpoints"].as_u64().unwrap() >= 500, "{fake}");
     assert!(fake["gimbal_setpoints"].as_u64().unwrap() >= 500, "{fake}");
+    assert_eq!(fake["gimbal_ignored"], 0, "{fake}");
     assert!(fake["interval_requests"].as_u64().unwrap() >= 5, "{fake}");
     // Detections kept coming though a second, more distant box was in view.
     assert!(bridge.detections as f64 >= 0.9 * bridge.frames as f64, "{bridge:?}");
@@ -294,8 +369,9 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     assert_eq!(fake["signature_rejects"], 0, "{fake}");
     assert!(rep.states > 100, "the bridge accepted the signed telemetry: {rep:?}");
     commanded_then_loitering(fake, rep, last_sent, "AUTO.LOITER");
-    // The same for ArduPlane in GUIDED, which is asked for LOITER.
-    commanded_then_loitering(&out[4], &reports[4], last_sent, "LOITER");
+    // The same for ArduPlane in GUIDED, whose loiter around the target
+    // (DO_REPOSITION) keeps it in GUIDED.
+    commanded_then_loitering(&out[4], &reports[4], last_sent, "GUIDED");
 
     // A signing bridge ignores an autopilot that does not sign: no state,
     // no setpoint, whatever the station says.
@@ -336,4 +412,410 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     let gap = state_ts.iter().map(|t| (t - px.t).abs()).fold(f64::INFINITY, f64::min);
     assert!(gap < 0.05, "frame at {} s, nearest state {gap} s away", px.t);
     session.close().await.unwrap();
+}
+
+/// A bridge's `state` messages as they arrive: subscribe before the bridge starts.
+async fn state_sub(
+    session: &zenoh::Session,
+    keys: &Keys,
+    id: &str,
+) -> zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>> {
+    session
+        .declare_subscriber(keys.state(id))
+        .with(zenoh::handlers::FifoChannel::new(16384))
+        .await
+        .unwrap()
+}
+
+fn drain_states(
+    sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+) -> Vec<wire::State> {
+    let mut out = Vec::new();
+    while let Ok(Some(s)) = sub.try_recv() {
+        out.push(wire::decode_state(&s.payload().to_bytes()).unwrap());
+    }
+    out
+}
+
+/// G1/G2 (PX4 src/modules/gimbal/input_mavlink.cpp, mavlink_receiver.cpp):
+/// the strict PX4 applies gimbal rates only from its primary controller and
+/// only as GIMBAL_MANAGER_SET_ATTITUDE. The bridge takes primary control
+/// first and the gimbal moves; a bridge that streams without the handshake
+/// (as keepsight did) is ignored, every setpoint of it. The same run checks
+/// TIMESYNC (T1) and the wind and ground velocity in `state`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_gimbal_moves_only_after_the_gimbal_manager_handshake() {
+    let prefix = unique_prefix("onbg");
+    let keys = Keys::new(&prefix).unwrap();
+    let endpoint = free_loopback_endpoint().unwrap();
+    let session = SessionParams::listening_on(&endpoint).open().await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let rate = "setpoint_rate_hz = 10.0\n";
+    let shaking = bridge_config(dir.path(), "shake", &prefix, &endpoint, rate);
+    let blind = bridge_config(
+        dir.path(),
+        "blind",
+        &prefix,
+        &endpoint,
+        &format!("{rate}[gimbal]\nhandshake = false\nsetpoint = \"set_pitchyaw\"\n"),
+    );
+    let states = state_sub(&session, &keys, "shake").await;
+    let mut kids = Children(vec![spawn_bridge(&shaking, 11.0), spawn_bridge(&blind, 11.0)]);
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    // Wind 3 m/s towards the east, 1 m/s towards the south (ENU (3, -1)).
+    let wind = ["--strict", "--wind", "3.0", "-1.0"];
+    kids.0.push(spawn_fake(&shaking, 8.0, &wind));
+    kids.0.push(spawn_fake(&blind, 8.0, &wind));
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    command_for(&session, &keys, &["shake", "blind"], 64, |seq| turn(seq, -0.2, 0.3)).await;
+    let fakes = [
+        json_output(&mut kids.0[2], Duration::from_secs(30)).await,
+        json_output(&mut kids.0[3], Duration::from_secs(30)).await,
+    ];
+    let reps = [
+        report(json_output(&mut kids.0[0], Duration::from_secs(30)).await),
+        report(json_output(&mut kids.0[1], Duration::from_secs(30)).await),
+    ];
+    eprintln!("fakes: {fakes:?}\nbridges: {reps:?}");
+    let (fake, rep) = (&fakes[0], &reps[0]);
+    // The handshake: configure from the bridge (1/191), then the manager
+    // named it primary, then the gimbal moved; nothing was ignored.
+    let configure = fake["configure_requests"].as_array().unwrap();
+    assert!(
+        !configure.is_empty() && configure[0][1] == serde_json::json!([1, 191]),
+        "{fake}"
+    );
+    assert_eq!(fake["primary_history"][0][1], serde_json::json!([1, 191]), "{fake}");
+    assert!(fake["gimbal_applied"].as_u64().unwrap() >= 30, "{fake}");
+    assert_eq!(fake["gimbal_ignored"], 0, "{fake}");
+    assert!(rep.gimbal_requests >= 1 && rep.gimbal_setpoints >= 30, "{rep:?}");
+    // Without the handshake every setpoint was ignored: the gimbal never moved.
+    let (fake, rep) = (&fakes[1], &reps[1]);
+    assert!(rep.gimbal_setpoints >= 30, "{rep:?}");
+    assert_eq!(fake["gimbal_applied"], 0, "{fake}");
+    assert_eq!(fake["gimbal_ignored"], fake["gimbal_setpoints"], "{fake}");
+    assert!(fake["first_gimbal_move_unix"].is_null(), "{fake}");
+    // T1: the strict autopilot answered TIMESYNC and the bridge used it.
+    assert!(
+        reps[0].timesync_answers >= 3 && fakes[0]["timesync_answers"].as_u64().unwrap() >= 3,
+        "{reps:?}"
+    );
+    // `state`: held once the manager said so; the wind ENU (3, -1) within the
+    // pymavlink float round trip; the ground velocity is the air velocity
+    // (16 m/s along the heading) plus the wind, within the 1 cm/s of
+    // GLOBAL_POSITION_INT's integers.
+    let all = drain_states(&states);
+    assert!(all.len() > 200, "{} states", all.len());
+    assert!(all.iter().any(|s| s.gimbal_control.as_deref() == Some("requested")));
+    let last = all.last().unwrap();
+    assert_eq!(last.gimbal_control.as_deref(), Some("held"), "{last:?}");
+    let (wx, wy) = (last.wind_x.unwrap(), last.wind_y.unwrap());
+    assert!((wx - 3.0).abs() < 1e-3 && (wy + 1.0).abs() < 1e-3, "{last:?}");
+    let (gx, gy) = (last.ground_vx.unwrap(), last.ground_vy.unwrap());
+    let air = ((gx - wx).powi(2) + (gy - wy).powi(2)).sqrt();
+    assert!(
+        (air - 16.0).abs() < 0.1,
+        "air speed from ground - wind: {air} ({last:?})"
+    );
+    session.close().await.unwrap();
+}
+
+/// G1/G3: a ground operator takes primary control mid-flight (as
+/// QGroundControl does with DO_GIMBAL_MANAGER_CONFIGURE). The bridge stops
+/// every gimbal setpoint, says `yielded` in `state` and the station's
+/// dashboard API shows it; once the operator releases, the bridge asks again
+/// and holds it. Against the strict ArduPlane, whose rate handlers do not
+/// arbitrate (AP_Mount.cpp): a bridge that kept streaming would fight.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_bridge_yields_when_a_gcs_takes_the_gimbal_and_says_so() {
+    let prefix = unique_prefix("onby");
+    let keys = Keys::new(&prefix).unwrap();
+    let endpoint = free_loopback_endpoint().unwrap();
+    let http = free_tcp_addr();
+    let dir = tempfile::tempdir().unwrap();
+    // The test watches `state` on its own endpoint, which the bridge also
+    // connects to (peers do not forward for each other).
+    let watch = free_loopback_endpoint().unwrap();
+    let watcher = SessionParams::listening_on(&watch).open().await.unwrap();
+    let states = state_sub(&watcher, &keys, "yield1").await;
+    let b = bridge_config_to(
+        dir.path(),
+        "yield1",
+        &prefix,
+        &[&endpoint, &watch],
+        "autopilot = \"ardupilot\"\ncommand_mode = \"GUIDED\"\n",
+    );
+    let mut kids = Children(vec![spawn_station(dir.path(), &prefix, &endpoint, Some(&http))]);
+    tokio::time::sleep(Duration::from_millis(1000)).await;
+    kids.0.push(spawn_bridge(&b, 24.0));
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let fake_args = [
+        "--strict",
+        "--autopilot",
+        "ardupilot",
+        "--gcs-takes-gimbal",
+        "8",
+        "--gcs-releases-gimbal",
+        "14",
+    ];
+    kids.0.push(spawn_fake(&b, 19.0, &fake_args));
+    // Watch the dashboard's fleet API while the flight goes on.
+    let mut seen = Vec::new();
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(20) {
+        if let Some(body) = http_get(&http, "/api/fleet") {
+            if let Ok(v) = serde_json::from_str::<serde_json::Value>(&body) {
+                let g = v["vehicles"][0]["last"]["gimbal_control"].as_str().map(str::to_owned);
+                if let Some(g) = g {
+                    if seen.last() != Some(&g) {
+                        seen.push(g);
+                    }
+                }
+            }
+        }
+        if kids.0[2].try_wait().unwrap().is_some() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let fake = json_output(&mut kids.0[2], Duration::from_secs(30)).await;
+    let rep = report(json_output(&mut kids.0[1], Duration::from_secs(30)).await);
+    eprintln!("fake: {fake}\nbridge: {rep:?}\ndashboard saw: {seen:?}");
+    // The loop ran and the gimbal was the bridge's before and after.
+    assert!(
+        rep.commands >= 100 && fake["gimbal_applied"].as_u64().unwrap() >= 50,
+        "{rep:?} {fake}"
+    );
+    // While the GCS held it (after a 0.3 s grace), not one bridge setpoint.
+    assert_eq!(fake["gimbal_setpoints_after_gcs"], 0, "{fake}");
+    assert_eq!(rep.gimbal_yields, 1, "{rep:?}");
+    // The GCS took it, released it, and the bridge asked again and got it.
+    let history: Vec<_> = fake["primary_history"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|h| h[1].clone())
+        .collect();
+    let expect = [[1, 191], [255, 190], [0, 0], [1, 191]].map(|p| serde_json::json!(p));
+    assert_eq!(history, expect, "{fake}");
+    // `state` said so, in order.
+    let mut labels: Vec<String> = Vec::new();
+    for s in drain_states(&states) {
+        let g = s.gimbal_control.unwrap();
+        if labels.last() != Some(&g) {
+            labels.push(g);
+        }
+    }
+    assert_eq!(
+        labels,
+        ["requested", "held", "yielded", "requested", "held"],
+        "{labels:?}"
+    );
+    // And the station's dashboard showed the yield.
+    assert!(
+        seen.contains(&"yielded".to_owned()) && seen.contains(&"held".to_owned()),
+        "{seen:?}"
+    );
+    watcher.close().await.unwrap();
+}
+
+/// L1/L2 (PX4 navigator_main.cpp DO_ORBIT; ArduPlane GCS_Mavlink.cpp
+/// DO_REPOSITION): when commands stop, each autopilot is told to circle the
+/// bridge's own estimate of the (still) target at R_d = 70 m, clockwise.
+/// Tolerance: the centre within 6 m of the truth (the pixel is exact; the
+/// error is the capture-to-attitude skew of up to one 20 ms ATTITUDE period
+/// at 16 m/s and 0.4 rad/s of gimbal and turn, a few metres at 90 m range),
+/// the radius exactly 70 m; 12 s later the aircraft flies within 15 m of
+/// that circle on average.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_lost_command_loiter_circles_the_target_estimate_at_r_d() {
+    let prefix = unique_prefix("onbl");
+    let keys = Keys::new(&prefix).unwrap();
+    let endpoint = free_loopback_endpoint().unwrap();
+    let session = SessionParams::listening_on(&endpoint).open().await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let px4 = bridge_config(dir.path(), "lpx4", &prefix, &endpoint, "");
+    let ardu = bridge_config(
+        dir.path(),
+        "lardu",
+        &prefix,
+        &endpoint,
+        "autopilot = \"ardupilot\"\ncommand_mode = \"GUIDED\"\n",
+    );
+    let mut kids = Children(vec![spawn_bridge(&px4, 30.0), spawn_bridge(&ardu, 30.0)]);
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    kids.0.push(spawn_fake(&px4, 26.0, &["--strict", "--no-distractor"]));
+    kids.0.push(spawn_fake(
+        &ardu,
+        26.0,
+        &["--strict", "--autopilot", "ardupilot", "--no-distractor"],
+    ));
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    // Fly the equilibrium turn for 4 s, the gimbal still: the target stays in view.
+    command_for(&session, &keys, &["lpx4", "lardu"], 64, |seq| {
+        turn(seq, -16.0 / 85.0, 0.0)
+    })
+    .await;
+    let fakes = [
+        json_output(&mut kids.0[2], Duration::from_secs(40)).await,
+        json_output(&mut kids.0[3], Duration::from_secs(40)).await,
+    ];
+    let reps = [
+        report(json_output(&mut kids.0[0], Duration::from_secs(30)).await),
+        report(json_output(&mut kids.0[1], Duration::from_secs(30)).await),
+    ];
+    eprintln!("fakes: {fakes:?}\nbridges: {reps:?}");
+    for ((fake, rep), (command, mode)) in fakes
+        .iter()
+        .zip(&reps)
+        .zip([("DO_ORBIT", "AUTO.LOITER"), ("DO_REPOSITION", "GUIDED")])
+    {
+        assert!(rep.detections >= 40, "{rep:?}");
+        assert_eq!(
+            (rep.loiter_requests, rep.loiter_centred, rep.loiter_refused),
+            (1, 1, 0),
+            "{rep:?}"
+        );
+        let loiters = fake["loiters"].as_array().unwrap();
+        assert_eq!(loiters.len(), 1, "{fake}");
+        let l = &loiters[0];
+        let err = l["centre_error_m"].as_f64().unwrap();
+        eprintln!("{}: {command} centred {err:.2} m from the target", rep.id);
+        assert_eq!(l["command"], command, "{fake}");
+        assert!(err < 6.0, "centre {err} m from the target: {fake}");
+        assert!(
+            (l["radius"].as_f64().unwrap() - 70.0).abs() < 1e-3 && l["clockwise"] == true,
+            "{l}"
+        );
+        assert_eq!(fake["final_mode"], mode, "{fake}");
+        assert_eq!(fake["setpoints_after_loiter"], 0, "{fake}");
+        // The aircraft circles the target at R_d.
+        let r = fake["loiter_range_mean"].as_f64().unwrap();
+        assert!(
+            fake["loiter_range_n"].as_u64().unwrap() > 100 && (r - 70.0).abs() < 15.0,
+            "{fake}"
+        );
+    }
+    session.close().await.unwrap();
+}
+
+/// A2/A3 (ArduPlane GCS_Mavlink.cpp, mode_guided.cpp): in GUIDED the bridge
+/// forces only the roll and gives TECS the altitude and airspeed
+/// (GUIDED_CHANGE_ALTITUDE, GUIDED_CHANGE_SPEED). A 1 m/s downdraft and a
+/// heavier airframe (0.5 m/s^2 more drag at the trim throttle) do not move
+/// the aircraft off 50 m and 16 m/s: within 1.5 m and 0.5 m/s while the
+/// bridge steers. A bridge forcing pitch and a fixed throttle (as keepsight
+/// did) sinks and slows.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn arduplane_holds_altitude_and_airspeed_through_its_own_controller() {
+    let prefix = unique_prefix("onbt");
+    let keys = Keys::new(&prefix).unwrap();
+    let endpoint = free_loopback_endpoint().unwrap();
+    let session = SessionParams::listening_on(&endpoint).open().await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let ardu = "autopilot = \"ardupilot\"\ncommand_mode = \"GUIDED\"\n";
+    let tecs = bridge_config(dir.path(), "tecs", &prefix, &endpoint, ardu);
+    let own = bridge_config(
+        dir.path(),
+        "own",
+        &prefix,
+        &endpoint,
+        &format!("{ardu}[guidance]\nlongitudinal = \"bridge\"\n"),
+    );
+    let mut kids = Children(vec![spawn_bridge(&tecs, 16.0), spawn_bridge(&own, 16.0)]);
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let args = [
+        "--strict",
+        "--autopilot",
+        "ardupilot",
+        "--downdraft",
+        "1.0",
+        "--drag-deficit",
+        "0.5",
+    ];
+    kids.0.push(spawn_fake(&tecs, 12.0, &args));
+    kids.0.push(spawn_fake(&own, 12.0, &args));
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    command_for(&session, &keys, &["tecs", "own"], 128, |seq| turn(seq, -0.15, 0.0)).await;
+    let fakes = [
+        json_output(&mut kids.0[2], Duration::from_secs(30)).await,
+        json_output(&mut kids.0[3], Duration::from_secs(30)).await,
+    ];
+    let reps = [
+        report(json_output(&mut kids.0[0], Duration::from_secs(30)).await),
+        report(json_output(&mut kids.0[1], Duration::from_secs(30)).await),
+    ];
+    eprintln!("fakes: {fakes:?}\nbridges: {reps:?}");
+    let (fake, rep) = (&fakes[0], &reps[0]);
+    assert!(
+        rep.attitude_setpoints >= 100 && rep.guided_changes >= 10 && rep.guided_refused == 0,
+        "{rep:?}"
+    );
+    assert_eq!(fake["forced_pitch_or_thrust"], 0, "{fake}");
+    let changes = fake["guided_changes"].as_array().unwrap();
+    let alt = changes.iter().find(|c| c[1] == "altitude").unwrap()[2]
+        .as_f64()
+        .unwrap();
+    let speed = changes.iter().find(|c| c[1] == "speed").unwrap()[2].as_f64().unwrap();
+    // The targets are the altitude and airspeed at engagement: the double
+    // starts at 50 m and 16 m/s, and its TECS holds them within the bounds
+    // below while the downdraft sets in.
+    assert!((alt - 50.0).abs() < 1.5 && (speed - 16.0).abs() < 0.5, "{fake}");
+    assert!(fake["hold_samples"].as_u64().unwrap() > 200, "{fake}");
+    let (h_err, v_err) = (
+        fake["alt_err_max"].as_f64().unwrap(),
+        fake["airspeed_err_max"].as_f64().unwrap(),
+    );
+    eprintln!("TECS: altitude within {h_err:.2} m, airspeed within {v_err:.2} m/s");
+    assert!(h_err < 1.5 && v_err < 0.5, "{fake}");
+    // The bridge's own pitch loop and fixed throttle: off by more.
+    let fake = &fakes[1];
+    assert!(fake["forced_pitch_or_thrust"].as_u64().unwrap() >= 100, "{fake}");
+    let (h_err, v_err) = (
+        fake["alt_err_max"].as_f64().unwrap(),
+        fake["airspeed_err_max"].as_f64().unwrap(),
+    );
+    eprintln!("bridge pitch hold: altitude within {h_err:.2} m, airspeed within {v_err:.2} m/s");
+    assert!(h_err > 1.5 || v_err > 0.5, "{fake}");
+    session.close().await.unwrap();
+}
+
+/// The tracking input of the MAVLink camera protocol: a camera component
+/// (100) reports CAMERA_TRACKING_IMAGE_STATUS (normalised point, ACTIVE or
+/// IDLE), no detector runs, and the loop closes through `keepsight serve`:
+/// the UAV circles the moving target within R_M.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pixels_from_camera_tracking_close_the_loop_with_keepsight_serve() {
+    let prefix = unique_prefix("onbc");
+    let endpoint = free_loopback_endpoint().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let b = bridge_config(
+        dir.path(),
+        "cam1",
+        &prefix,
+        &endpoint,
+        "[tracking]\nsource = \"camera\"\n",
+    );
+    let mut kids = Children(vec![spawn_station(dir.path(), &prefix, &endpoint, None)]);
+    kids.0.push(spawn_bridge(&b, 44.0));
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    kids.0.push(spawn_fake(
+        &b,
+        40.0,
+        &["--strict", "--camera", "--target-velocity", "1.0", "0.5"],
+    ));
+    let fake = json_output(&mut kids.0[2], Duration::from_secs(60)).await;
+    let bridge = report(json_output(&mut kids.0[1], Duration::from_secs(20)).await);
+    eprintln!("fake autopilot: {fake}\nbridge: {bridge:?}");
+    assert!(
+        bridge.camera_frames >= 500 && bridge.frames == bridge.camera_frames,
+        "{bridge:?}"
+    );
+    assert_eq!(bridge.bad_detector_lines, 0);
+    assert!(bridge.detections as f64 >= 0.9 * bridge.frames as f64, "{bridge:?}");
+    assert!(bridge.commands as f64 >= 0.8 * bridge.frames as f64, "{bridge:?}");
+    let swept = fake["swept_rad"].as_f64().unwrap();
+    assert!(swept >= 2.0 * std::f64::consts::PI, "swept {swept} rad");
+    let max_r = fake["range_max"].as_f64().unwrap();
+    assert!(max_r < 100.0, "max range {max_r} m");
 }
