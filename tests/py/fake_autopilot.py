@@ -29,8 +29,9 @@ component 100 (MAV_COMP_ID_CAMERA) instead, as a tracking gimbal-camera
 source; the tests check the bridge against these rules):
 
   PX4 (PX4-Autopilot):
-  G1 src/modules/gimbal/input_mavlink.cpp, InputMavlinkGimbalV2: the gimbal
-     manager starts with no primary controller and applies
+  G1 src/modules/gimbal/common.h: ControlData starts with primary control
+     0/0 ("no one"); src/modules/gimbal/input_mavlink.cpp,
+     InputMavlinkGimbalV2, applies
      GIMBAL_MANAGER_SET_ATTITUDE (_process_set_attitude) and
      MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW only from the primary control
      sysid/compid; MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE sets it (param1/2:
