@@ -355,18 +355,12 @@ impl Link {
 
     /// TIMESYNC request: `tc1 = 0`, `ts1` our time, ns.
     pub fn timesync_request(&self, ts1_ns: i64) {
-        self.send(&MavMessage::TIMESYNC(mav::TIMESYNC_DATA {
-            tc1: 0,
-            ts1: ts1_ns,
-        }));
+        self.send(&MavMessage::TIMESYNC(mav::TIMESYNC_DATA { tc1: 0, ts1: ts1_ns }));
     }
 
     /// Answer the autopilot's TIMESYNC request `ts1` with our time `tc1`, ns.
     pub fn timesync_answer(&self, tc1_ns: i64, ts1: i64) {
-        self.send(&MavMessage::TIMESYNC(mav::TIMESYNC_DATA {
-            tc1: tc1_ns,
-            ts1,
-        }));
+        self.send(&MavMessage::TIMESYNC(mav::TIMESYNC_DATA { tc1: tc1_ns, ts1 }));
     }
 
     /// MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE: primary control for

@@ -704,7 +704,7 @@ fn artifacts() -> PathBuf {
 }
 
 /// Run `body` with a browser session, closing the session whatever happens.
-async fn with_browser<F, Fut>(body: F)
+pub(crate) async fn with_browser<F, Fut>(body: F)
 where
     F: FnOnce(fantoccini::Client) -> Fut,
     Fut: std::future::Future<Output = ()>,
@@ -719,7 +719,7 @@ where
 }
 
 /// Poll a JS expression until it is true (bounded).
-async fn wait_js(client: &fantoccini::Client, expr: &str, within: Duration) -> Value {
+pub(crate) async fn wait_js(client: &fantoccini::Client, expr: &str, within: Duration) -> Value {
     let end = Instant::now() + within;
     let script = format!("return (function(){{ try {{ return {expr}; }} catch (e) {{ return null; }} }})();");
     loop {

@@ -522,9 +522,9 @@ async fn the_gimbal_moves_only_after_the_gimbal_manager_handshake() {
 
 /// G1/G3: a ground operator takes primary control mid-flight (as
 /// QGroundControl does with DO_GIMBAL_MANAGER_CONFIGURE). The bridge stops
-/// every gimbal setpoint, says `yielded` in `state` and the station's
-/// dashboard API shows it; once the operator releases, the bridge asks again
-/// and holds it. Against the strict ArduPlane, whose rate handlers do not
+/// every gimbal setpoint, says `yielded` in `state`, and the station's
+/// dashboard shows it (its fleet API, and its status line in Chromium); once
+/// the operator releases, the bridge asks again and holds it. Against the strict ArduPlane, whose rate handlers do not
 /// arbitrate (AP_Mount.cpp): a bridge that kept streaming would fight.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_bridge_yields_when_a_gcs_takes_the_gimbal_and_says_so() {
@@ -559,25 +559,40 @@ async fn the_bridge_yields_when_a_gcs_takes_the_gimbal_and_says_so() {
         "14",
     ];
     kids.0.push(spawn_fake(&b, 19.0, &fake_args));
-    // Watch the dashboard's fleet API while the flight goes on.
-    let mut seen = Vec::new();
-    let start = Instant::now();
-    while start.elapsed() < Duration::from_secs(20) {
-        if let Some(body) = http_get(&http, "/api/fleet") {
-            if let Ok(v) = serde_json::from_str::<serde_json::Value>(&body) {
-                let g = v["vehicles"][0]["last"]["gimbal_control"].as_str().map(str::to_owned);
-                if let Some(g) = g {
-                    if seen.last() != Some(&g) {
-                        seen.push(g);
+    // Chromium on the station's dashboard: the vehicle's status line says
+    // the gimbal is yielded, then held again. Meanwhile the fleet API is
+    // polled for the same field.
+    let page = format!("http://{http}/#yield1");
+    let browser = crate::dashboard::with_browser(|client| async move {
+        client.goto(&page).await.unwrap();
+        let status = "document.getElementById('detail-status').textContent";
+        let yielded = format!("{status}.includes('gimbal yielded')");
+        crate::dashboard::wait_js(&client, &yielded, Duration::from_secs(25)).await;
+        let held = format!("{status}.includes('gimbal held')");
+        crate::dashboard::wait_js(&client, &held, Duration::from_secs(15)).await;
+    });
+    let api = async {
+        let mut seen = Vec::new();
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_secs(20) {
+            if let Some(body) = http_get(&http, "/api/fleet") {
+                if let Ok(v) = serde_json::from_str::<serde_json::Value>(&body) {
+                    let g = v["vehicles"][0]["last"]["gimbal_control"].as_str().map(str::to_owned);
+                    if let Some(g) = g {
+                        if seen.last() != Some(&g) {
+                            seen.push(g);
+                        }
                     }
                 }
             }
+            if kids.0[2].try_wait().unwrap().is_some() {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
         }
-        if kids.0[2].try_wait().unwrap().is_some() {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
+        seen
+    };
+    let ((), seen) = tokio::join!(browser, api);
     let fake = json_output(&mut kids.0[2], Duration::from_secs(30)).await;
     let rep = report(json_output(&mut kids.0[1], Duration::from_secs(30)).await);
     eprintln!("fake: {fake}\nbridge: {rep:?}\ndashboard saw: {seen:?}");
