@@ -34,6 +34,7 @@ pub mod loiter;
 pub mod safety;
 pub mod setpoints;
 
+use crate::bus::gate::{CommandGate, GateConfig};
 use crate::bus::keys::Keys;
 use crate::bus::vehicle::VehicleLink;
 use crate::bus::wire::{self, Pixels, State};
@@ -88,6 +89,10 @@ pub struct OnboardReport {
     pub commands: u64,
     /// Commands refused by the decoder.
     pub rejected_cmds: u64,
+    /// Valid commands refused by the command gate (`bus::gate`): not an
+    /// answer to a recent frame, repeated, or from a station not followed.
+    #[serde(default)]
+    pub refused_cmds: u64,
     /// SET_ATTITUDE_TARGET messages sent.
     pub attitude_setpoints: u64,
     /// GIMBAL_MANAGER_SET_PITCHYAW messages sent.
@@ -311,6 +316,10 @@ impl Vehicle {
             ground_vy: ground.map(|v| v[1]),
             wind_x: wind.map(|v| v[0]),
             wind_y: wind.map(|v| v[1]),
+            cmd_seq: None,
+            cmd_station: None,
+            cmds_refused: None,
+            cmd_refusal: None,
             gimbal_control: gimbal_control.map(str::to_owned),
         };
         s.validate().ok().map(|()| s)
@@ -466,7 +475,8 @@ pub async fn run(
     };
     let mut last_timesync: Option<Instant> = None;
     let timesync_period = Duration::from_secs_f64(1.0 / config.timesync.rate_hz);
-    let mut last_cmd_seq: Option<u64> = None;
+    // Who may command this vehicle (`bus::gate`), on the bridge's clock.
+    let mut gate = CommandGate::new(GateConfig::default());
     let mut last_state_t: Option<f64> = None;
     let mut frames_out = Frames::default();
     let mut streams_requested: Option<Instant> = None;
@@ -530,6 +540,7 @@ pub async fn run(
                             .filter(|_| active)
                             .and_then(|(x, y)| detector::pixel_from_normalised(x, y, config.camera.width, config.camera.height));
                         if let Some(msg) = frames_out.frame(t, pick, &config.camera) {
+                            gate.sent(msg.seq, t, now_local);
                             r.frames += 1;
                             r.camera_frames += 1;
                             r.detections += u64::from(msg.detected);
@@ -552,7 +563,8 @@ pub async fn run(
                     }
                     r.clock_resets = clock.resets();
                     let failsafe = guard.failsafe(secs(Instant::now()));
-                    if let Some(s) = vehicle.state(config.ground_above_home_m, failsafe, Some(arbiter.control().label())) {
+                    if let Some(mut s) = vehicle.state(config.ground_above_home_m, failsafe, Some(arbiter.control().label())) {
+                        gate.report(&mut s);
                         if last_state_t.is_none_or(|l| s.t > l) {
                             last_state_t = Some(s.t);
                             r.states += 1;
@@ -607,6 +619,7 @@ pub async fn run(
                         r.bad_detector_lines += 1;
                         continue;
                     };
+                    gate.sent(msg.seq, t, secs(Instant::now()));
                     r.frames += 1;
                     r.detections += u64::from(msg.detected);
                     if let Some(p) = pick {
@@ -630,19 +643,23 @@ pub async fn run(
                         continue;
                     }
                 };
-                if last_cmd_seq.is_some_and(|s| cmd.seq <= s) {
-                    continue;
-                }
-                last_cmd_seq = Some(cmd.seq);
+                let accepted = match gate.check(&cmd, secs(at)) {
+                    Ok(a) => a,
+                    Err(why) => {
+                        r.refused_cmds += 1;
+                        tracing::debug!(%id, seq = cmd.seq, "refused a command: {why}");
+                        continue;
+                    }
+                };
                 let airspeed = vehicle.airspeed.unwrap_or(0.0);
                 roll_sp = shaper.roll(cmd.yaw_rate, airspeed);
                 gimbal_sp = shaper.gimbal(cmd.pan_rate, cmd.tilt_rate);
                 if guard.failsafe(secs(at)) {
                     tracing::info!(%id, "fresh command: the timeout episode ends");
                 }
-                guard.on_command(secs(at), cmd.valid_ms);
+                guard.on_command(secs(at), accepted.valid_ms);
                 // 1 ms after the end of validity, so the guard sees it expired.
-                expiry = Some(at + Duration::from_millis(u64::from(cmd.valid_ms) + 1));
+                expiry = Some(at + Duration::from_millis(u64::from(accepted.valid_ms) + 1));
                 r.commands += 1;
             }
             () = tokio::time::sleep_until(expiry.filter(|e| *e < next_tick).unwrap_or(next_tick).into()) => {

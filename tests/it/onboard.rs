@@ -145,32 +145,43 @@ fn free_tcp_addr() -> String {
     l.local_addr().unwrap().to_string()
 }
 
-/// Play the station: `n` commands at 16 Hz to each bridge; returns the Unix
-/// time of the last.
-async fn command_for(session: &zenoh::Session, keys: &Keys, ids: &[&str], n: u64, cmd: impl Fn(u64) -> Cmd) -> f64 {
-    let mut last = 0.0;
-    for seq in 1..=n {
-        let c = cmd(seq);
-        for id in ids {
-            session.put(keys.cmd(id), wire::encode(&c)).await.unwrap();
-        }
-        last = unix_now();
-        tokio::time::sleep(Duration::from_micros(62_500)).await;
+/// Play the station for `seconds`: answer every frame each bridge sends
+/// (the bridge applies only answers to its own frames, `bus::gate`) with a
+/// turn at `yaw_rate` and a pan at `pan_rate`, valid 500 ms.
+async fn command_for(session: &zenoh::Session, keys: &Keys, ids: &[&str], seconds: f64, yaw_rate: f64, pan_rate: f64) {
+    let mut frames = Vec::new();
+    for id in ids {
+        frames.push(
+            session
+                .declare_subscriber(keys.pixels(id))
+                .with(zenoh::handlers::FifoChannel::new(4096))
+                .await
+                .unwrap(),
+        );
     }
-    last
-}
-
-/// A command answering frame `seq`, valid 500 ms.
-fn turn(seq: u64, yaw_rate: f64, pan_rate: f64) -> Cmd {
-    Cmd {
-        schema: 1,
-        t: seq as f64 / 16.0,
-        seq,
-        yaw_rate,
-        pan_rate,
-        tilt_rate: 0.0,
-        mode: "J1".to_owned(),
-        valid_ms: 500,
+    let until = Instant::now() + Duration::from_secs_f64(seconds);
+    while Instant::now() < until {
+        for (id, f) in ids.iter().zip(&frames) {
+            while let Ok(Some(sample)) = f.try_recv() {
+                let Ok(px) = wire::decode_pixels(&sample.payload().to_bytes()) else {
+                    continue;
+                };
+                let cmd = Cmd {
+                    schema: 1,
+                    t: px.t,
+                    seq: px.seq,
+                    yaw_rate,
+                    pan_rate,
+                    tilt_rate: 0.0,
+                    mode: "J1".to_owned(),
+                    valid_ms: 500,
+                    station: "ground".to_owned(),
+                    term: 1,
+                };
+                session.put(keys.cmd(id), wire::encode(&cmd)).await.unwrap();
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
     }
 }
 
@@ -314,27 +325,70 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     kids.0.push(spawn_fake(&unsigned_peer, 8.0, &[]));
     kids.0.push(spawn_fake(&ardu, 8.0, &["--autopilot", "ardupilot"]));
 
-    // Play the station: 3 s of commands at 16 Hz, every other one beyond
-    // the bridge's limits, then silence.
+    // Play the station: for 3 s, answer every frame each bridge sends
+    // (the bridge applies only answers to its own frames, `bus::gate`),
+    // every other answer beyond the bridge's limits; then silence.
+    let bridges = [&disarmed, &wrong_mode, &signed, &unsigned_peer, &ardu];
+    let mut frames = Vec::new();
+    for b in bridges {
+        frames.push(
+            session
+                .declare_subscriber(keys.pixels(&b.id))
+                .with(zenoh::handlers::FifoChannel::new(4096))
+                .await
+                .unwrap(),
+        );
+    }
     tokio::time::sleep(Duration::from_millis(1500)).await;
+    for f in &frames {
+        while let Ok(Some(_)) = f.try_recv() {}
+    }
     let mut last_sent = 0.0;
-    for seq in 1..=48u64 {
-        let wild = seq % 2 == 0;
+    let until = Instant::now() + Duration::from_secs(3);
+    while Instant::now() < until {
+        for (b, f) in bridges.iter().zip(&frames) {
+            while let Ok(Some(sample)) = f.try_recv() {
+                let Ok(px) = wire::decode_pixels(&sample.payload().to_bytes()) else {
+                    continue;
+                };
+                let wild = px.seq % 2 == 0;
+                let cmd = Cmd {
+                    schema: 1,
+                    t: px.t,
+                    seq: px.seq,
+                    yaw_rate: if wild { -3.0 } else { -0.2 },
+                    pan_rate: if wild { 2.5 } else { 0.1 },
+                    tilt_rate: 0.0,
+                    mode: "J1".to_owned(),
+                    valid_ms: 500,
+                    station: "ground".to_owned(),
+                    term: 1,
+                };
+                session.put(keys.cmd(&b.id), wire::encode(&cmd)).await.unwrap();
+                last_sent = unix_now();
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    // The bridge that ignores its unsigned autopilot sends no frame, so
+    // nothing answers it: it still hears commands, which it refuses.
+    for _ in 0..48 {
         let cmd = Cmd {
             schema: 1,
-            t: seq as f64 / 16.0,
-            seq,
-            yaw_rate: if wild { -3.0 } else { -0.2 },
-            pan_rate: if wild { 2.5 } else { 0.1 },
+            t: 1.0,
+            seq: 1,
+            yaw_rate: -0.2,
+            pan_rate: 0.1,
             tilt_rate: 0.0,
             mode: "J1".to_owned(),
             valid_ms: 500,
+            station: "ground".to_owned(),
+            term: 1,
         };
-        for b in [&disarmed, &wrong_mode, &signed, &unsigned_peer, &ardu] {
-            session.put(keys.cmd(&b.id), wire::encode(&cmd)).await.unwrap();
-        }
-        last_sent = unix_now();
-        tokio::time::sleep(Duration::from_micros(62_500)).await;
+        session
+            .put(keys.cmd(&unsigned_peer.id), wire::encode(&cmd))
+            .await
+            .unwrap();
     }
 
     let mut out = Vec::new();
@@ -376,7 +430,7 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     // A signing bridge ignores an autopilot that does not sign: no state,
     // no setpoint, whatever the station says.
     let (fake, rep) = (&out[3], &reports[3]);
-    assert!(rep.commands >= 40, "{rep:?}");
+    assert!(rep.commands + rep.refused_cmds >= 40, "{rep:?}");
     assert_eq!(rep.states + rep.attitude_setpoints + rep.loiter_requests, 0, "{rep:?}");
     assert!(
         fake["bad_messages"].as_u64().unwrap() == 0 && fake["attitude_setpoints"] == 0,
@@ -467,7 +521,7 @@ async fn the_gimbal_moves_only_after_the_gimbal_manager_handshake() {
     kids.0.push(spawn_fake(&shaking, 8.0, &wind));
     kids.0.push(spawn_fake(&blind, 8.0, &wind));
     tokio::time::sleep(Duration::from_millis(1500)).await;
-    command_for(&session, &keys, &["shake", "blind"], 64, |seq| turn(seq, -0.2, 0.3)).await;
+    command_for(&session, &keys, &["shake", "blind"], 4.0, -0.2, 0.3).await;
     let fakes = [
         json_output(&mut kids.0[2], Duration::from_secs(30)).await,
         json_output(&mut kids.0[3], Duration::from_secs(30)).await,
@@ -667,10 +721,7 @@ async fn the_lost_command_loiter_circles_the_target_estimate_at_r_d() {
     ));
     tokio::time::sleep(Duration::from_millis(1500)).await;
     // Fly the equilibrium turn for 4 s, the gimbal still: the target stays in view.
-    command_for(&session, &keys, &["lpx4", "lardu"], 64, |seq| {
-        turn(seq, -16.0 / 85.0, 0.0)
-    })
-    .await;
+    command_for(&session, &keys, &["lpx4", "lardu"], 4.0, -16.0 / 85.0, 0.0).await;
     let fakes = [
         json_output(&mut kids.0[2], Duration::from_secs(40)).await,
         json_output(&mut kids.0[3], Duration::from_secs(40)).await,
@@ -751,7 +802,7 @@ async fn arduplane_holds_altitude_and_airspeed_through_its_own_controller() {
     kids.0.push(spawn_fake(&tecs, 12.0, &args));
     kids.0.push(spawn_fake(&own, 12.0, &args));
     tokio::time::sleep(Duration::from_millis(1500)).await;
-    command_for(&session, &keys, &["tecs", "own"], 128, |seq| turn(seq, -0.15, 0.0)).await;
+    command_for(&session, &keys, &["tecs", "own"], 8.0, -0.15, 0.0).await;
     let fakes = [
         json_output(&mut kids.0[2], Duration::from_secs(30)).await,
         json_output(&mut kids.0[3], Duration::from_secs(30)).await,
