@@ -82,6 +82,10 @@ pub struct Sample {
     pub crab_rad: Option<f64>,
     /// Messages rejected from this vehicle so far.
     pub rejected: u64,
+    /// Who holds the gimbal, as the vehicle's `state.gimbal_control` says
+    /// (`held`, `yielded`, ...), when it says.
+    #[serde(default)]
+    pub gimbal_control: Option<String>,
 }
 
 /// One vehicle's row in the fleet table.

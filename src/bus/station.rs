@@ -883,6 +883,7 @@ pub fn state_at(states: &VecDeque<State>, t: f64, max_lead: f64) -> Result<State
         cmd_term: b.cmd_term,
         cmds_refused: b.cmds_refused,
         cmd_refusal: b.cmd_refusal.clone(),
+        gimbal_control: b.gimbal_control.clone(),
     })
 }
 
@@ -1608,6 +1609,7 @@ impl Vehicle {
                 self.controller.wind_estimate().map(|w| w.wind),
             ),
             rejected: self.rejected,
+            gimbal_control: s.gimbal_control.clone(),
         };
         self.recorded(EntryKind::Sample, &sample);
         self.ctx.fleet.record(&self.id, sample, alive);

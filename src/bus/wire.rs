@@ -154,7 +154,15 @@ pub struct State {
     /// `not_an_answer`, `too_old`, `repeated`, `superseded`, `conflict`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cmd_refusal: Option<String>,
+    /// Who holds the gimbal (gimbal protocol v2): one of
+    /// [`GIMBAL_CONTROL_VALUES`]; `yielded` while a ground operator has
+    /// taken it. Optional: sent by the onboard bridge only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gimbal_control: Option<String>,
 }
+
+/// The values `state.gimbal_control` may take (docs/PROTOCOL.md).
+pub const GIMBAL_CONTROL_VALUES: [&str; 5] = ["unmanaged", "requested", "held", "yielded", "released"];
 
 impl Default for State {
     /// A level, wings-level state at `t` = 0 with every optional field
@@ -184,6 +192,7 @@ impl Default for State {
             cmd_term: None,
             cmds_refused: None,
             cmd_refusal: None,
+            gimbal_control: None,
         }
     }
 }
@@ -470,6 +479,14 @@ impl State {
                 short_name(field, n)?;
             }
         }
+        if let Some(g) = &self.gimbal_control {
+            if !GIMBAL_CONTROL_VALUES.contains(&g.as_str()) {
+                return Err(WireError::Malformed {
+                    message_kind: "state",
+                    reason: "`gimbal_control` must be one of unmanaged, requested, held, yielded, released".to_owned(),
+                });
+            }
+        }
         Ok(())
     }
 }
@@ -627,6 +644,7 @@ mod tests {
             cmd_term: Some(9),
             cmds_refused: Some(0),
             cmd_refusal: None,
+            gimbal_control: None,
         }
     }
 
@@ -723,6 +741,19 @@ mod tests {
         s.roll = f64::NAN; // serialises as null: a type error naming nothing but refused
         assert!(decode_state(&encode(&s)).is_err());
         assert!(s.validate().unwrap_err().to_string().contains("roll"));
+        let mut s = state();
+        s.gimbal_control = Some("yielded".to_owned());
+        assert_eq!(
+            decode_state(&encode(&s)).unwrap().gimbal_control.as_deref(),
+            Some("yielded")
+        );
+        s.gimbal_control = Some("mine".to_owned());
+        assert!(
+            decode_state(&encode(&s))
+                .unwrap_err()
+                .to_string()
+                .contains("gimbal_control")
+        );
     }
 
     #[test]
@@ -775,7 +806,8 @@ mod tests {
             let m = State { schema: 1, t, roll, pitch: roll / 2.0, yaw, pan: -yaw, tilt, airspeed: 16.0,
                             altitude: alt, x, y: x, target_x: None, target_y: x, failsafe: fs,
                             ground_vx: x.map(|v| v / 1e5), ground_vy: x.map(|v| -v / 1e5), wind_x: None, wind_y: None,
-                            cmd_seq: None, cmd_station: None, cmd_term: None, cmds_refused: fs.map(u64::from), cmd_refusal: None };
+                            cmd_seq: None, cmd_station: None, cmd_term: None, cmds_refused: fs.map(u64::from), cmd_refusal: None,
+                            gimbal_control: fs.map(|f| if f { "yielded" } else { "held" }.to_owned()) };
             let back = decode_state(&encode(&m)).unwrap();
             prop_assert!(same(&back, &m), "{:?} vs {:?}", back, m);
         }

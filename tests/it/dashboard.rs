@@ -706,7 +706,7 @@ fn artifacts() -> PathBuf {
 }
 
 /// Run `body` with a browser session, closing the session whatever happens.
-async fn with_browser<F, Fut>(body: F)
+pub(crate) async fn with_browser<F, Fut>(body: F)
 where
     F: FnOnce(fantoccini::Client) -> Fut,
     Fut: std::future::Future<Output = ()>,
@@ -721,7 +721,7 @@ where
 }
 
 /// Poll a JS expression until it is true (bounded).
-async fn wait_js(client: &fantoccini::Client, expr: &str, within: Duration) -> Value {
+pub(crate) async fn wait_js(client: &fantoccini::Client, expr: &str, within: Duration) -> Value {
     let end = Instant::now() + within;
     let script = format!("return (function(){{ try {{ return {expr}; }} catch (e) {{ return null; }} }})();");
     loop {
@@ -814,6 +814,7 @@ fn spawn_feeder(fleet: Arc<Fleet>, ranges: Arc<Mutex<HashMap<String, (f64, f64)>
                     wind: (k == 0).then_some([0.0, 6.0]),
                     crab_rad: (k == 0).then_some(-0.36),
                     rejected: if k == 6 { u64::from(step / 40) } else { 0 },
+                    gimbal_control: None,
                 };
                 if !(k == 2 && step > 200) {
                     fleet.record(id, s, true);
