@@ -767,4 +767,18 @@ fn deploy_configs_load() {
         }
     }
     assert_eq!(n, 6, "expected 4 JSON5 and 2 TOML files in deploy/");
+    // The two-station layout: both station files load and name different
+    // stations.
+    let two = dir.join("two-stations");
+    zenoh::Config::from_file(two.join("station-bravo.json5")).unwrap();
+    let names: Vec<String> = ["station-alpha.toml", "station-bravo.toml"]
+        .iter()
+        .map(|f| {
+            let c = StationConfig::from_file(&two.join(f)).unwrap();
+            assert!(c.zenoh.config_file.as_ref().unwrap().is_file(), "{f}");
+            c.zenoh.to_config().unwrap();
+            c.name
+        })
+        .collect();
+    assert_eq!(names, ["alpha", "bravo"]);
 }

@@ -343,10 +343,11 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     for f in &frames {
         while let Ok(Some(_)) = f.try_recv() {}
     }
-    let mut last_sent = 0.0;
+    // When each bridge got its last command (its loiter is timed from it).
+    let mut last_sent = [0.0; 5];
     let until = Instant::now() + Duration::from_secs(3);
     while Instant::now() < until {
-        for (b, f) in bridges.iter().zip(&frames) {
+        for (i, (b, f)) in bridges.iter().zip(&frames).enumerate() {
             while let Ok(Some(sample)) = f.try_recv() {
                 let Ok(px) = wire::decode_pixels(&sample.payload().to_bytes()) else {
                     continue;
@@ -365,7 +366,7 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
                     term: 1,
                 };
                 session.put(keys.cmd(&b.id), wire::encode(&cmd)).await.unwrap();
-                last_sent = unix_now();
+                last_sent[i] = unix_now();
             }
         }
         tokio::time::sleep(Duration::from_millis(10)).await;
@@ -422,10 +423,10 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     assert!(fake["signed_ok"].as_u64().unwrap() > 40, "{fake}");
     assert_eq!(fake["signature_rejects"], 0, "{fake}");
     assert!(rep.states > 100, "the bridge accepted the signed telemetry: {rep:?}");
-    commanded_then_loitering(fake, rep, last_sent, "AUTO.LOITER");
+    commanded_then_loitering(fake, rep, last_sent[2], "AUTO.LOITER");
     // The same for ArduPlane in GUIDED, whose loiter around the target
     // (DO_REPOSITION) keeps it in GUIDED.
-    commanded_then_loitering(&out[4], &reports[4], last_sent, "GUIDED");
+    commanded_then_loitering(&out[4], &reports[4], last_sent[4], "GUIDED");
 
     // A signing bridge ignores an autopilot that does not sign: no state,
     // no setpoint, whatever the station says.
