@@ -7,13 +7,16 @@
 //! HTTP; operator actions reach the station through [`OperatorRequest`]s on
 //! a bounded channel that the station owns.
 
+use prometheus_client::metrics::histogram::Histogram;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, VecDeque};
+use std::path::PathBuf;
 use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Instant;
 use tokio::sync::{broadcast, oneshot};
 
 /// How the station hears a vehicle.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum LinkState {
     /// Data arrives and the liveliness token is present.
@@ -25,7 +28,7 @@ pub enum LinkState {
 /// One control step of one vehicle, as the dashboard plots it. Angles in
 /// radians, distances in metres, pixels from the image centre, times in
 /// seconds on the vehicle's clock.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default, schemars::JsonSchema)]
 pub struct Sample {
     /// Frame capture time, s.
     pub t: f64,
@@ -77,7 +80,7 @@ pub struct Sample {
 }
 
 /// One vehicle's row in the fleet table.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct VehicleSummary {
     /// The vehicle id (one key-expression chunk).
     pub id: String,
@@ -101,6 +104,181 @@ pub struct VehicleSummary {
     pub last: Option<Sample>,
 }
 
+/// The one-word state of a vehicle, worst first: the dashboard's label
+/// (`web/app/app.js` `stateOf` applies the same order) and the `state` label
+/// of the `keepsight_vehicles` gauge.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VehicleState {
+    /// No data within the timeout, or its liveliness token vanished.
+    Stale,
+    /// Paused by the operator.
+    Paused,
+    /// The target is not seen.
+    Lost,
+    /// `R > R_M`.
+    OutOfRange,
+    /// The solver ran out of time or the fallback command was used.
+    Fallback,
+    /// Registered, no control step yet.
+    NoData,
+    /// Tracking inside `R_M`.
+    Ok,
+}
+
+impl VehicleState {
+    /// Every state, worst first.
+    pub const ALL: [Self; 7] = [
+        Self::Stale,
+        Self::Paused,
+        Self::Lost,
+        Self::OutOfRange,
+        Self::Fallback,
+        Self::NoData,
+        Self::Ok,
+    ];
+
+    /// The snake-case name (`out_of_range`, ...).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Stale => "stale",
+            Self::Paused => "paused",
+            Self::Lost => "lost",
+            Self::OutOfRange => "out_of_range",
+            Self::Fallback => "fallback",
+            Self::NoData => "no_data",
+            Self::Ok => "ok",
+        }
+    }
+}
+
+impl VehicleSummary {
+    /// This vehicle's state, worst first.
+    pub fn state(&self) -> VehicleState {
+        let s = self.last.as_ref();
+        if self.link == LinkState::Stale {
+            VehicleState::Stale
+        } else if self.paused || s.is_some_and(|s| s.mode == "paused") {
+            VehicleState::Paused
+        } else if let Some(s) = s {
+            match s.range_m {
+                _ if s.mode == "lost" => VehicleState::Lost,
+                None => VehicleState::Lost,
+                Some(r) if r > s.range_limit_m => VehicleState::OutOfRange,
+                Some(_) if s.is_fallback() => VehicleState::Fallback,
+                Some(_) => VehicleState::Ok,
+            }
+        } else {
+            VehicleState::NoData
+        }
+    }
+}
+
+impl Sample {
+    /// Whether this step used the fallback command or the solver ran out of
+    /// time.
+    pub fn is_fallback(&self) -> bool {
+        self.mode == "fallback" || self.solver == "out_of_time"
+    }
+}
+
+/// Upper bounds of the solve-time and frame-latency histogram buckets,
+/// seconds: 50 us to 250 ms (a frame period at 16 Hz is 62.5 ms).
+pub const LATENCY_BUCKETS_S: [f64; 13] = [
+    5e-5, 1e-4, 2.5e-4, 5e-4, 1e-3, 2.5e-3, 5e-3, 1e-2, 2.5e-2, 5e-2, 0.0625, 0.1, 0.25,
+];
+
+/// Most distinct rejection kinds counted per vehicle; further kinds are
+/// counted as [`OTHER_REJECTION`] (so a metric's label set stays bounded).
+pub const MAX_REJECTION_KINDS: usize = 32;
+
+/// The rejection kind of a rejection given without one, or beyond
+/// [`MAX_REJECTION_KINDS`].
+pub const OTHER_REJECTION: &str = "other";
+
+/// A gap between two control steps longer than this (a stale link, a
+/// pause in the data) counts at most this much towards the time outside
+/// `R_M`, seconds.
+pub const MAX_STEP_GAP_S: f64 = 1.0;
+
+/// One vehicle's operational counters, kept by the [`Fleet`] beside its
+/// summary (for `/metrics`): everything the summary does not count.
+#[derive(Debug, Clone)]
+pub struct VehicleOps {
+    /// Vehicle-clock seconds with `R > R_M` (each step's interval up to the
+    /// previous step, at most [`MAX_STEP_GAP_S`]).
+    pub seconds_outside: f64,
+    /// Control steps that used the fallback command or ran out of time.
+    pub fallbacks: u64,
+    /// Entries into the vehicle's onboard failsafe (its `state` says
+    /// `failsafe: true` after `false` or nothing).
+    pub failsafes: u64,
+    /// Rejected messages by kind (`pixels:order`, `state:malformed`, ...).
+    pub rejections: BTreeMap<String, u64>,
+    /// Solve time of every control step, seconds.
+    pub solve_time: Histogram,
+    /// From a frame reaching the vehicle's control task to its control step
+    /// being recorded (command and status published), seconds.
+    pub frame_latency: Histogram,
+    in_failsafe: bool,
+    frame_started: Option<Instant>,
+}
+
+impl Default for VehicleOps {
+    fn default() -> Self {
+        Self {
+            seconds_outside: 0.0,
+            fallbacks: 0,
+            failsafes: 0,
+            rejections: BTreeMap::new(),
+            solve_time: Histogram::new(LATENCY_BUCKETS_S),
+            frame_latency: Histogram::new(LATENCY_BUCKETS_S),
+            in_failsafe: false,
+            frame_started: None,
+        }
+    }
+}
+
+/// The state of a station's recording, as its probe sees it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RecordingHealth {
+    /// The recording folder.
+    pub dir: PathBuf,
+    /// Whether the file being written can still be written.
+    pub writable: bool,
+    /// Why not, when it cannot.
+    pub error: Option<String>,
+    /// Bytes of recording files in the folder.
+    pub bytes: u64,
+}
+
+/// What a running station says about itself, for `/readyz` and `/metrics`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StationHealth {
+    /// Whether its Zenoh session is open.
+    pub session_up: bool,
+    /// Its recording, when it records.
+    pub recording: Option<RecordingHealth>,
+    /// Messages dropped because a vehicle's inbound queue was full.
+    pub queue_dropped: u64,
+    /// Messages from vehicles refused beyond the vehicle cap.
+    pub vehicles_refused: u64,
+    /// The fullest vehicle queue's fill, 0 to 1 (the station's saturation).
+    pub queue_fill: f64,
+    /// The vehicle cap (`max_vehicles`): the bound of every per-vehicle label.
+    pub max_vehicles: usize,
+}
+
+impl StationHealth {
+    /// Ready: the session is up and the recording, if any, writable.
+    pub fn ready(&self) -> bool {
+        self.session_up && self.recording.as_ref().is_none_or(|r| r.writable)
+    }
+}
+
+/// A station's health, read on demand (installed with [`Fleet::set_probe`]).
+pub type StationProbe = Arc<dyn Fn() -> StationHealth + Send + Sync>;
+
 /// A change to the fleet, pushed to live readers.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -122,6 +300,7 @@ pub enum LiveEvent {
 struct Track {
     summary: VehicleSummary,
     history: VecDeque<Sample>,
+    ops: VehicleOps,
 }
 
 /// The fleet store, shared behind an [`Arc`].
@@ -129,6 +308,7 @@ pub struct Fleet {
     tracks: Mutex<BTreeMap<String, Track>>,
     history_len: usize,
     live: broadcast::Sender<LiveEvent>,
+    probe: Mutex<Option<StationProbe>>,
 }
 
 impl std::fmt::Debug for Fleet {
@@ -148,6 +328,7 @@ impl Fleet {
             tracks: Mutex::new(BTreeMap::new()),
             history_len: history_len.max(1),
             live,
+            probe: Mutex::new(None),
         })
     }
 
@@ -172,6 +353,7 @@ impl Fleet {
                 last: None,
             },
             history: VecDeque::new(),
+            ops: VehicleOps::default(),
         })
     }
 
@@ -191,6 +373,7 @@ impl Fleet {
         {
             let mut map = self.lock();
             let t = Self::track(&mut map, id, "");
+            t.ops.step(t.summary.last.as_ref(), &sample);
             let s = &mut t.summary;
             s.frames += 1;
             if commanded {
@@ -231,12 +414,70 @@ impl Fleet {
         self.update(id, |s| s.paused = paused);
     }
 
-    /// Count a rejected message with its reason.
+    /// Count a rejected message with its reason (kind [`OTHER_REJECTION`]).
     pub fn reject(&self, id: &str, reason: &str) {
-        self.update(id, |s| {
-            s.rejected += 1;
-            s.last_rejection = Some(reason.to_owned());
-        });
+        self.reject_kind(id, OTHER_REJECTION, reason);
+    }
+
+    /// Count a rejected message of `kind` (a short bounded name such as
+    /// `pixels:order`) with its reason.
+    pub fn reject_kind(&self, id: &str, kind: &str, reason: &str) {
+        let summary = {
+            let mut map = self.lock();
+            let t = Self::track(&mut map, id, "");
+            let kinds = &mut t.ops.rejections;
+            let kind = if kinds.contains_key(kind) || kinds.len() < MAX_REJECTION_KINDS - 1 {
+                kind
+            } else {
+                OTHER_REJECTION
+            };
+            *kinds.entry(kind.to_owned()).or_insert(0) += 1;
+            t.summary.rejected += 1;
+            t.summary.last_rejection = Some(reason.to_owned());
+            t.summary.clone()
+        };
+        let _ = self.live.send(LiveEvent::Vehicle { summary });
+    }
+
+    /// A frame of `id` reached its control task: the frame latency runs from
+    /// here to the [`Fleet::record`] of its control step.
+    pub fn frame_started(&self, id: &str) {
+        if let Some(t) = self.lock().get_mut(id) {
+            t.ops.frame_started = Some(Instant::now());
+        }
+    }
+
+    /// Whether vehicle `id` says it flies its onboard failsafe loiter (the
+    /// `failsafe` of the state its frame is paired with): an entry is
+    /// counted on each change to `true`.
+    pub fn set_failsafe(&self, id: &str, failsafe: bool) {
+        if let Some(t) = self.lock().get_mut(id) {
+            if failsafe && !t.ops.in_failsafe {
+                t.ops.failsafes += 1;
+            }
+            t.ops.in_failsafe = failsafe;
+        }
+    }
+
+    /// Every vehicle's summary with its operational counters, ordered by id.
+    /// The counters are copies; the histograms are shared handles, so they
+    /// may hold a few steps more by the time they are read.
+    pub fn ops(&self) -> Vec<(VehicleSummary, VehicleOps)> {
+        self.lock()
+            .values()
+            .map(|t| (t.summary.clone(), t.ops.clone()))
+            .collect()
+    }
+
+    /// Attach the station's health probe (the station does, once started).
+    pub fn set_probe(&self, probe: StationProbe) {
+        *self.probe.lock().unwrap_or_else(|e| e.into_inner()) = Some(probe);
+    }
+
+    /// The station's health, when a station attached its probe.
+    pub fn station_health(&self) -> Option<StationHealth> {
+        let probe = self.probe.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        probe.map(|p| p())
     }
 
     /// Every vehicle's summary, ordered by id.
@@ -260,6 +501,29 @@ impl Fleet {
     /// A receiver of live events from now on.
     pub fn subscribe(&self) -> broadcast::Receiver<LiveEvent> {
         self.live.subscribe()
+    }
+}
+
+impl VehicleOps {
+    /// Count one control step `now` that follows `previous`.
+    fn step(&mut self, previous: Option<&Sample>, now: &Sample) {
+        if let (Some(prev), Some(r)) = (previous, now.range_m)
+            && r > now.range_limit_m
+        {
+            let dt = now.t - prev.t;
+            if dt.is_finite() && dt > 0.0 {
+                self.seconds_outside += dt.min(MAX_STEP_GAP_S);
+            }
+        }
+        if now.is_fallback() {
+            self.fallbacks += 1;
+        }
+        if now.solve_us.is_finite() && now.solve_us >= 0.0 {
+            self.solve_time.observe(now.solve_us * 1e-6);
+        }
+        if let Some(t0) = self.frame_started.take() {
+            self.frame_latency.observe(t0.elapsed().as_secs_f64());
+        }
     }
 }
 

@@ -29,6 +29,8 @@ use zenoh::bytes::Encoding;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::SampleKind;
 
+mod health;
+
 /// A problem starting the station.
 #[derive(Debug, thiserror::Error)]
 pub enum StationError {
@@ -302,6 +304,7 @@ impl Station {
             dropped: AtomicU64::new(0),
             refused: AtomicU64::new(0),
         });
+        fleet.set_probe(health::probe(&router));
         let bad_keys = Arc::new(AtomicU64::new(0));
 
         let mut subs = Vec::new();
@@ -593,9 +596,11 @@ impl Router {
                 if self.dropped.fetch_add(1, Ordering::Relaxed) == 0 {
                     tracing::warn!(%id, "a vehicle queue is full: dropping messages");
                 }
-                self.ctx
-                    .fleet
-                    .reject(id, "station queue for this vehicle full: message dropped");
+                self.ctx.fleet.reject_kind(
+                    id,
+                    "station:queue_full",
+                    "station queue for this vehicle full: message dropped",
+                );
             }
         }
     }
@@ -779,7 +784,7 @@ async fn vehicle_task(
 impl Vehicle {
     fn reject(&mut self, kind: &str, reason: &str) {
         self.rejected += 1;
-        self.ctx.fleet.reject(&self.id, reason);
+        self.ctx.fleet.reject_kind(&self.id, kind, reason);
         self.recorded(EntryKind::Rejected, serde_json::json!({ "reason": reason }));
         if self.logged.len() < 64 && self.logged.insert(kind.to_owned()) {
             tracing::warn!(id = %self.id, "rejected a message: {reason} (further `{kind}` rejections are counted, not logged)");
@@ -947,6 +952,7 @@ impl Vehicle {
     }
 
     async fn frame(&mut self, p: Pixels) {
+        self.ctx.fleet.frame_started(&self.id);
         if let Some((t, seq)) = self.last_frame {
             if p.seq <= seq || p.t <= t {
                 return self.reject(
@@ -964,6 +970,7 @@ impl Vehicle {
             Err(why) => return self.reject("pixels:nostate", &format!("pixels: {why}")),
         };
         self.last_frame = Some((p.t, p.seq));
+        self.ctx.fleet.set_failsafe(&self.id, s.failsafe == Some(true));
         self.recorded(EntryKind::Pixels, &p);
         let obs = Observation {
             t: p.t,

@@ -15,6 +15,7 @@
 pub mod assets;
 pub mod auth;
 pub mod live;
+pub mod metrics;
 pub mod replay;
 pub mod routes;
 
@@ -235,6 +236,9 @@ pub fn app(state: AppState) -> Router {
         .route("/api/replay/play", post(replay::play))
         .route("/api/replay/pause", post(replay::pause))
         .route("/api/replay/seek", post(replay::seek))
+        .route("/metrics", get(metrics::metrics))
+        .route("/healthz", get(metrics::healthz))
+        .route("/readyz", get(metrics::readyz))
         .route("/api", any(routes::api_not_found))
         .route("/api/{*rest}", any(routes::api_not_found))
         .fallback(assets::asset)

@@ -1281,3 +1281,185 @@ mod fuzz {
         }
     }
 }
+
+/// The value of the one sample `series` (name and labels exactly as
+/// rendered) in a Prometheus text exposition.
+fn series(text: &str, series: &str) -> Option<f64> {
+    text.lines()
+        .filter(|l| !l.starts_with('#'))
+        .find_map(|l| l.strip_prefix(series)?.strip_prefix(' ')?.trim().parse().ok())
+}
+
+/// `/metrics` is derived from the fleet store: the counters the fleet
+/// table shows, the time outside `R_M`, rejections by kind, histograms
+/// with buckets and the vehicles by state. Before `/metrics` existed the
+/// path fell through to the UI's 404.
+#[tokio::test]
+async fn metrics_are_derived_from_the_fleet() {
+    let fleet = small_fleet();
+    fleet.reject_kind("uav1", "pixels:order", "pixels: frame out of order");
+    fleet.reject_kind("uav1", "pixels:order", "pixels: frame out of order");
+    for failsafe in [true, true, false, true] {
+        fleet.set_failsafe("uav1", failsafe);
+    }
+    let app = dashboard::app(state_with(fleet, &loopback(None)));
+    let (status, text) = call(app.clone(), "GET", "/metrics", None, None).await;
+    assert_eq!(status, StatusCode::OK, "{text}");
+    let v = |s: &str| series(&text, s).unwrap_or_else(|| panic!("no series `{s}` in:\n{text}"));
+    assert_eq!(v(r#"keepsight_frames_total{vehicle="uav1"}"#), 20.0);
+    assert_eq!(v(r#"keepsight_commands_total{vehicle="uav2"}"#), 20.0);
+    assert_eq!(v(r#"keepsight_mode_switches_total{vehicle="uav1"}"#), 1.0);
+    assert_eq!(
+        v(r#"keepsight_rejections_total{vehicle="uav1",kind="pixels:order"}"#),
+        2.0
+    );
+    assert_eq!(v(r#"keepsight_rejections_total{vehicle="uav2",kind="other"}"#), 1.0);
+    // uav2 is beyond R_M (320 m > 300 m) from its first step: 19 intervals of 0.1 s.
+    let outside = v(r#"keepsight_outside_range_seconds_total{vehicle="uav2"}"#);
+    assert!((outside - 1.9).abs() < 1e-9, "{outside}");
+    assert_eq!(v(r#"keepsight_outside_range_seconds_total{vehicle="uav1"}"#), 0.0);
+    assert_eq!(v(r#"keepsight_failsafes_total{vehicle="uav1"}"#), 2.0);
+    assert_eq!(v(r#"keepsight_failsafes_total{vehicle="uav2"}"#), 0.0);
+    // Solve time 120 us every step: all in the 250 us bucket, none in 100 us.
+    assert_eq!(v(r#"keepsight_solve_time_seconds_count{vehicle="uav1"}"#), 20.0);
+    assert_eq!(
+        v(r#"keepsight_solve_time_seconds_bucket{vehicle="uav1",le="0.0001"}"#),
+        0.0
+    );
+    assert_eq!(
+        v(r#"keepsight_solve_time_seconds_bucket{vehicle="uav1",le="0.00025"}"#),
+        20.0
+    );
+    let sum = v(r#"keepsight_solve_time_seconds_sum{vehicle="uav1"}"#);
+    assert!((sum - 20.0 * 120e-6).abs() < 1e-12, "{sum}");
+    assert_eq!(v(r#"keepsight_vehicles{state="stale"}"#), 1.0);
+    assert_eq!(v(r#"keepsight_vehicles{state="ok"}"#), 1.0);
+    assert_eq!(v(r#"keepsight_vehicles{state="out_of_range"}"#), 0.0);
+    assert!(
+        text.contains("# TYPE keepsight_frame_latency_seconds histogram"),
+        "{text}"
+    );
+    // No station attached: alive, not ready.
+    let (status, body) = call(app.clone(), "GET", "/healthz", None, None).await;
+    assert_eq!(status, StatusCode::OK, "{body}");
+    let (status, body) = call(app, "GET", "/readyz", None, None).await;
+    assert_eq!(status, StatusCode::SERVICE_UNAVAILABLE, "{body}");
+    assert!(
+        json_of(&body)["error"].as_str().unwrap().contains("no station"),
+        "{body}"
+    );
+}
+
+/// Off loopback, `/metrics` needs the token like every other endpoint.
+#[tokio::test]
+async fn off_loopback_metrics_need_the_token() {
+    let config = DashboardConfig {
+        bind: SocketAddr::from(([0, 0, 0, 0], 0)),
+        token: Some(TOKEN.to_owned()),
+    };
+    let app = dashboard::app(state_with(small_fleet(), &config));
+    let (status, _) = call(app.clone(), "GET", "/metrics", None, None).await;
+    assert_eq!(status, StatusCode::UNAUTHORIZED);
+    let (status, text) = call(app, "GET", "/metrics", Some(TOKEN), None).await;
+    assert_eq!(status, StatusCode::OK);
+    assert!(text.contains("keepsight_frames_total"), "{text}");
+}
+
+/// Issue 18: a live `keepsight demo --record` scraped by the Prometheus
+/// project's own text parser (`tests/py/metrics_check.py`) agrees with the
+/// `fleet` queryable, asked over Zenoh by an independent client, which no
+/// in-process double could show (the real station, its real counters, a
+/// parser we did not write). Then `/readyz` turns 503, naming the
+/// recording, once the recording folder is deleted under the station.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_live_demo_serves_metrics_that_match_the_fleet_queryable() {
+    let http = SocketAddr::from(([127, 0, 0, 1], free_port()));
+    let zenoh = format!("tcp/127.0.0.1:{}", free_port());
+    let prefix = format!("keepsight-test-metrics-{}", std::process::id());
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let mut demo = KillOnDrop(
+        Command::new(env!("CARGO_BIN_EXE_keepsight"))
+            .args([
+                "demo",
+                "--vehicles",
+                "3",
+                "--http",
+                &http.to_string(),
+                "--listen",
+                &zenoh,
+            ])
+            .args(["--speed", "4", "--duration", "600", "--prefix", &prefix])
+            .args(["--record", rec.to_str().unwrap()])
+            .env(dashboard::TOKEN_ENV, TOKEN)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let end = Instant::now() + Duration::from_secs(60);
+    loop {
+        if let Some((200, body)) = http_get(http, "/readyz").await
+            && json_of(&body)["ready"] == true
+            && let Some((200, body)) = http_get(http, "/api/fleet").await
+            && json_of(&body)["vehicles"]
+                .as_array()
+                .is_some_and(|a| a.len() == 3 && a.iter().all(|v| v["frames"].as_u64() > Some(20)))
+        {
+            break;
+        }
+        assert!(Instant::now() < end, "the demo never got ready with 3 flying vehicles");
+        assert!(demo.0.try_wait().unwrap().is_none(), "the demo exited early");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let out = Command::new("python3")
+        .arg(crate::util::root().join("tests/py/metrics_check.py"))
+        .args(["--metrics", &format!("http://{http}/metrics")])
+        .args(["--endpoint", &zenoh, "--prefix", &prefix])
+        .stderr(Stdio::inherit())
+        .output()
+        .expect("python3 not found");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "metrics_check.py: {stdout}");
+    let report = json_of(stdout.trim());
+    assert_eq!(report["vehicles"], json!(["uav1", "uav2", "uav3"]), "{report}");
+    assert!(report["recording_bytes"].as_f64().unwrap() > 0.0, "{report}");
+
+    // Every series the shipped Grafana dashboard queries is served.
+    let (_, text) = http_get(http, "/metrics").await.unwrap();
+    let grafana = std::fs::read_to_string(crate::util::root().join("deploy/grafana/keepsight-station.json")).unwrap();
+    let grafana: Value = serde_json::from_str(&grafana).unwrap();
+    let mut queried = Vec::new();
+    for panel in grafana["panels"].as_array().unwrap() {
+        for target in panel["targets"].as_array().unwrap() {
+            let expr = target["expr"].as_str().unwrap();
+            for (i, _) in expr.match_indices("keepsight_") {
+                let name: String = expr[i..]
+                    .chars()
+                    .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                    .collect();
+                queried.push(name);
+            }
+        }
+    }
+    assert!(queried.len() >= 15, "{queried:?}");
+    for name in &queried {
+        assert!(
+            text.lines()
+                .any(|l| l.starts_with(&format!("{name}{{")) || l.starts_with(&format!("{name} "))),
+            "the Grafana dashboard queries `{name}`, which /metrics does not serve:\n{text}"
+        );
+    }
+
+    std::fs::remove_dir_all(&rec).unwrap();
+    let (status, body) = http_get(http, "/readyz").await.unwrap();
+    assert_eq!(status, 503, "{body}");
+    let v = json_of(&body);
+    assert_eq!(v["ready"], false, "{body}");
+    assert!(v["error"].as_str().unwrap().contains("recording"), "{body}");
+    let (status, _) = http_get(http, "/healthz").await.unwrap();
+    assert_eq!(status, 200);
+    let (_, text) = http_get(http, "/metrics").await.unwrap();
+    assert_eq!(series(&text, "keepsight_recording_writable"), Some(0.0), "{text}");
+    terminate(&mut demo, "keepsight demo");
+}
