@@ -24,6 +24,8 @@ pub enum Command {
     Compare(crate::sim::cli::CompareArgs),
     /// Serve a recorded session on the dashboard, with play, pause and seek.
     Replay(crate::dashboard::replay::ReplayArgs),
+    /// Export a recording for other tools: `--mcap OUT.mcap` (Foxglove, ...).
+    Export(crate::export::ExportArgs),
     /// Run the ground station on Zenoh: one controller per discovered vehicle.
     Serve(crate::bus::commands::ServeArgs),
     /// Fly one simulated vehicle over Zenoh.
@@ -56,6 +58,7 @@ pub fn run() -> Result<()> {
         Command::Sim(args) => crate::sim::cli::sim(&args),
         Command::Compare(args) => crate::sim::cli::compare(&args),
         Command::Replay(args) => crate::dashboard::replay::run(&args),
+        Command::Export(args) => crate::export::run(&args),
         Command::Serve(args) => crate::bus::commands::serve(args),
         Command::Vehicle(args) => crate::bus::commands::vehicle(args),
         Command::Demo(args) => crate::bus::commands::demo(args),

@@ -17,6 +17,8 @@ pub mod config;
 pub mod controller;
 #[cfg(feature = "net")]
 pub mod dashboard;
+#[cfg(feature = "net")]
+pub mod export;
 pub mod geometry;
 pub mod model;
 #[cfg(feature = "net")]

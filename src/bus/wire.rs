@@ -58,7 +58,7 @@ pub enum WireError {
 }
 
 /// `PREFIX/uav/<id>/pixels`: one camera frame, vehicle to station.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Pixels {
     /// Always [`SCHEMA`].
@@ -85,7 +85,7 @@ pub struct Pixels {
 
 /// `PREFIX/uav/<id>/state`: attitude, gimbal and flight condition, vehicle
 /// to station, at least 20 Hz. Angles in radians (MODEL.md's signs).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct State {
     /// Always [`SCHEMA`].
@@ -140,7 +140,7 @@ pub struct State {
 }
 
 /// `PREFIX/uav/<id>/cmd`: one command per control step, station to vehicle.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Cmd {
     /// Always [`SCHEMA`].
@@ -163,7 +163,7 @@ pub struct Cmd {
 }
 
 /// `PREFIX/uav/<id>/status`: the station's view after each step.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Status {
     /// Always [`SCHEMA`].
@@ -195,7 +195,7 @@ pub struct Status {
 }
 
 /// The reply of the `PREFIX/fleet` queryable.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FleetReply {
     /// Always [`SCHEMA`].
@@ -207,7 +207,7 @@ pub struct FleetReply {
 }
 
 /// The reply of a `PREFIX/uav/<id>/config` get.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ConfigReply {
     /// Always [`SCHEMA`].
@@ -217,6 +217,7 @@ pub struct ConfigReply {
     /// The controller method.
     pub method: String,
     /// The controller parameters in force (as `config/default.toml`).
+    #[schemars(with = "serde_json::Map<String, serde_json::Value>")]
     pub params: crate::config::Params,
 }
 

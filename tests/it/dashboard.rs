@@ -1463,3 +1463,86 @@ async fn a_live_demo_serves_metrics_that_match_the_fleet_queryable() {
     assert_eq!(series(&text, "keepsight_recording_writable"), Some(0.0), "{text}");
     terminate(&mut demo, "keepsight demo");
 }
+
+/// Issue 18: a real `keepsight demo --record` session exported with
+/// `keepsight export --mcap` and read back by the `mcap` package from PyPI
+/// (`tests/py/mcap_check.py`), which also reads the recording itself: an
+/// independent reader of the format, so a file our own reader would accept
+/// but Foxglove's would not fails here.
+#[test]
+fn a_demo_recording_exports_to_mcap() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let out = Command::new(env!("CARGO_BIN_EXE_keepsight"))
+        .args([
+            "demo",
+            "--vehicles",
+            "2",
+            "--headless",
+            "--speed",
+            "8",
+            "--duration",
+            "20",
+        ])
+        .args(["--listen", &format!("tcp/127.0.0.1:{}", free_port())])
+        .args(["--prefix", &format!("keepsight-test-mcap-{}", std::process::id())])
+        .args(["--record", rec.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "keepsight demo failed: {log}");
+    let mcap = dir.path().join("out.mcap");
+    let out = Command::new(env!("CARGO_BIN_EXE_keepsight"))
+        .args(["export", "--mcap", mcap.to_str().unwrap(), rec.to_str().unwrap()])
+        .stderr(Stdio::inherit())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "keepsight export failed");
+    let report = json_of(String::from_utf8_lossy(&out.stdout).trim());
+    let channels = report["channels"].as_object().unwrap();
+    for id in ["uav1", "uav2"] {
+        for kind in ["pixels", "state", "cmd", "sample", "vehicle", "tf"] {
+            let topic = format!("/{id}/{kind}");
+            assert!(
+                channels.get(&topic).and_then(Value::as_u64) > Some(0),
+                "no {topic}: {report}"
+            );
+        }
+    }
+    let check = Command::new("python3")
+        .arg(crate::util::root().join("tests/py/mcap_check.py"))
+        .args(["--mcap", mcap.to_str().unwrap(), "--recording", rec.to_str().unwrap()])
+        .stderr(Stdio::inherit())
+        .output()
+        .expect("python3 not found");
+    let stdout = String::from_utf8_lossy(&check.stdout);
+    assert!(check.status.success(), "mcap_check.py: {stdout}");
+    let v = json_of(stdout.trim());
+    assert_eq!(v["messages"], report["messages"], "{v} vs {report}");
+    assert_eq!(v["entries"], report["entries"], "{v} vs {report}");
+}
+
+/// Bad input to `keepsight export` gets an error naming the problem.
+#[test]
+fn export_refuses_a_missing_or_empty_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let mcap = dir.path().join("out.mcap");
+    let missing = dir.path().join("nope");
+    let out = Command::new(env!("CARGO_BIN_EXE_keepsight"))
+        .args(["export", "--mcap", mcap.to_str().unwrap(), missing.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("nope"), "{err}");
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_keepsight"))
+        .args(["export", "--mcap", mcap.to_str().unwrap(), empty.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no entries"), "{err}");
+}
