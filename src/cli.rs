@@ -8,6 +8,10 @@ use clap::{Parser, Subcommand};
 #[derive(Debug, Parser)]
 #[command(name = "keepsight", version, about)]
 pub struct Cli {
+    /// Log format on stderr: `text` or `json` (one object per line); default
+    /// from `KEEPSIGHT_LOG_FORMAT`, else text.
+    #[arg(long, global = true, value_enum)]
+    pub log_format: Option<crate::bus::commands::LogFormat>,
     /// What to do.
     #[command(subcommand)]
     pub command: Command,
@@ -50,6 +54,9 @@ pub enum Command {
 /// Whatever the subcommand reports; the binary prints it with `{:#}`.
 pub fn run() -> Result<()> {
     let cli = Cli::parse();
+    if let Some(format) = cli.log_format {
+        crate::bus::commands::set_log_format(format);
+    }
     match cli.command {
         Command::Params => {
             println!("{}", toml::to_string_pretty(&crate::config::Params::default())?);

@@ -94,7 +94,57 @@ fn runtime() -> Result<tokio::runtime::Runtime> {
 /// client's configuration, password included.
 const SESSION_LOG_CAP: &str = "zenoh::api::session=info";
 
-/// Log to stderr with `RUST_LOG` (default `info`).
+/// The environment variable that selects the log format (`text` or `json`)
+/// when `--log-format` is not given.
+pub const LOG_FORMAT_ENV: &str = "KEEPSIGHT_LOG_FORMAT";
+
+/// How log lines are written to stderr.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum LogFormat {
+    /// Human-readable lines (the default).
+    #[default]
+    Text,
+    /// One JSON object per line (`timestamp`, `level`, `target`, `fields`,
+    /// `span`s), for journald, Loki or any log shipper.
+    Json,
+}
+
+impl std::str::FromStr for LogFormat {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "text" | "" => Ok(Self::Text),
+            "json" => Ok(Self::Json),
+            other => Err(format!("{LOG_FORMAT_ENV} must be `text` or `json`, not `{other}`")),
+        }
+    }
+}
+
+static LOG_FORMAT: std::sync::OnceLock<LogFormat> = std::sync::OnceLock::new();
+
+/// Choose the log format for this process (the `--log-format` flag); call
+/// before [`init_tracing`]. The first call wins.
+pub fn set_log_format(format: LogFormat) {
+    let _ = LOG_FORMAT.set(format);
+}
+
+/// The log format: the flag, else [`LOG_FORMAT_ENV`], else text. A bad
+/// value of the variable is named on stderr and text is used.
+pub fn log_format() -> LogFormat {
+    if let Some(f) = LOG_FORMAT.get() {
+        return *f;
+    }
+    match std::env::var(LOG_FORMAT_ENV) {
+        Err(_) => LogFormat::Text,
+        Ok(v) => v.parse().unwrap_or_else(|e| {
+            eprintln!("keepsight: {e}; logging as text");
+            LogFormat::Text
+        }),
+    }
+}
+
+/// Log to stderr with `RUST_LOG` (default `info`), as text or JSON lines
+/// ([`log_format`]).
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=error"));
@@ -105,10 +155,13 @@ pub fn init_tracing() {
         Ok(cap) => filter.add_directive(cap),
         Err(_) => filter,
     };
-    let _ = tracing_subscriber::fmt()
+    let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .try_init();
+        .with_writer(std::io::stderr);
+    let _ = match log_format() {
+        LogFormat::Text => builder.try_init(),
+        LogFormat::Json => builder.json().try_init(),
+    };
 }
 
 /// `keepsight serve`: run the station until SIGINT/SIGTERM.

@@ -364,12 +364,7 @@ pub fn replay_state(
 /// # Errors
 /// An unreadable recording, a bad address, or a server failure.
 pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .try_init();
+    crate::bus::commands::init_tracing();
     anyhow::ensure!(
         args.speed.is_finite() && args.speed > 0.0,
         "--speed must be a positive number, got {}",

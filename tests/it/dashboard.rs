@@ -1487,11 +1487,21 @@ fn a_demo_recording_exports_to_mcap() {
         .args(["--listen", &format!("tcp/127.0.0.1:{}", free_port())])
         .args(["--prefix", &format!("keepsight-test-mcap-{}", std::process::id())])
         .args(["--record", rec.to_str().unwrap()])
+        .args(["--log-format", "json"])
         .stdout(Stdio::null())
         .output()
         .unwrap();
     let log = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "keepsight demo failed: {log}");
+    // `--log-format json`: every log line is one JSON object with a level
+    // and a message (the demo's own banner goes to stdout).
+    let lines: Vec<&str> = log.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert!(lines.len() >= 2, "{log}");
+    for line in &lines {
+        let v: Value = serde_json::from_str(line).unwrap_or_else(|e| panic!("not a JSON log line ({e}): {line}"));
+        assert!(v["level"].is_string() && v["fields"]["message"].is_string(), "{line}");
+    }
+    assert!(lines.iter().any(|l| l.contains("station up")), "{log}");
     let mcap = dir.path().join("out.mcap");
     let out = Command::new(env!("CARGO_BIN_EXE_keepsight"))
         .args(["export", "--mcap", mcap.to_str().unwrap(), rec.to_str().unwrap()])
@@ -1545,4 +1555,49 @@ fn export_refuses_a_missing_or_empty_recording() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("no entries"), "{err}");
+}
+
+/// The shipped systemd unit passes `systemd-analyze verify` (which also
+/// checks that the binaries it runs exist: the test installs the built
+/// binary's path in a copy) with no warning, and keeps its state
+/// directory, hardening and readiness check. Skips, naming what is
+/// missing, where systemd-analyze or curl is not installed.
+#[test]
+fn the_systemd_unit_verifies() {
+    let unit = std::fs::read_to_string(crate::util::root().join("deploy/keepsight-station.service")).unwrap();
+    for needed in [
+        "StateDirectory=keepsight",
+        "--record /var/lib/keepsight/recordings",
+        "NoNewPrivileges=yes",
+        "ProtectSystem=strict",
+        "CapabilityBoundingSet=\n",
+        "LimitNOFILE=",
+        "http://127.0.0.1:8080/readyz",
+        "KEEPSIGHT_LOG_FORMAT=json",
+    ] {
+        assert!(unit.contains(needed), "the unit lacks `{needed}`");
+    }
+    for tool in ["/usr/bin/systemd-analyze", "/usr/bin/curl"] {
+        if !Path::new(tool).exists() {
+            eprintln!("skipped: {tool} is not installed (apt-get install systemd curl)");
+            return;
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let copy = dir.path().join("keepsight-station.service");
+    std::fs::write(&copy, unit.replace("/usr/local/bin/keepsight", env!("CARGO_BIN_EXE_keepsight"))).unwrap();
+    let out = Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(&copy)
+        .output()
+        .unwrap();
+    let said = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "systemd-analyze verify failed:\n{said}");
+    // Unknown keys and bad values are only warnings: none may appear.
+    let unit_lines: Vec<&str> = said.lines().filter(|l| l.contains("keepsight-station.service")).collect();
+    assert!(unit_lines.is_empty(), "systemd-analyze verify warned:\n{said}");
 }
