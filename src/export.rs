@@ -22,7 +22,7 @@
 
 use crate::bus::wire;
 use crate::record::{self, Entry, EntryKind};
-use crate::telemetry::{LinkState, Sample};
+use crate::telemetry::LinkState;
 use nalgebra::{UnitQuaternion, Vector3};
 use schemars::JsonSchema;
 use serde::Serialize;
@@ -185,19 +185,16 @@ pub const WORLD_FRAME: &str = "enu";
 /// The MCAP schema name and JSON Schema of an entry kind's payload, and
 /// its topic suffix.
 fn kind_schema(kind: EntryKind) -> (&'static str, &'static str, schemars::Schema) {
+    let wire = |stem: &str| crate::schemas::named(stem).unwrap_or_else(|| schemars::schema_for!(FreeEvent));
     match kind {
-        EntryKind::Pixels => ("pixels", "keepsight.Pixels", schemars::schema_for!(wire::Pixels)),
-        EntryKind::State => ("state", "keepsight.State", schemars::schema_for!(wire::State)),
-        EntryKind::Command => ("cmd", "keepsight.Cmd", schemars::schema_for!(wire::Cmd)),
-        EntryKind::Sample => ("sample", "keepsight.Sample", schemars::schema_for!(Sample)),
+        EntryKind::Pixels => ("pixels", "keepsight.Pixels", wire("pixels")),
+        EntryKind::State => ("state", "keepsight.State", wire("state")),
+        EntryKind::Command => ("cmd", "keepsight.Cmd", wire("cmd")),
+        EntryKind::Sample => ("sample", "keepsight.Sample", wire("sample")),
         EntryKind::Vehicle => ("vehicle", "keepsight.VehicleEvent", schemars::schema_for!(VehicleEvent)),
         EntryKind::Link => ("link", "keepsight.LinkEvent", schemars::schema_for!(LinkEvent)),
         EntryKind::Paused => ("paused", "keepsight.PausedEvent", schemars::schema_for!(PausedEvent)),
-        EntryKind::Rejected => (
-            "rejected",
-            "keepsight.RejectedEvent",
-            schemars::schema_for!(RejectedEvent),
-        ),
+        EntryKind::Rejected => ("rejected", "keepsight.RejectedEvent", schemars::schema_for!(RejectedEvent)),
         EntryKind::Operator => ("operator", "keepsight.FreeEvent", schemars::schema_for!(FreeEvent)),
         EntryKind::Other => ("other", "keepsight.FreeEvent", schemars::schema_for!(FreeEvent)),
     }

@@ -24,6 +24,7 @@ pub mod model;
 #[cfg(feature = "net")]
 pub mod onboard;
 pub mod record;
+pub mod schemas;
 #[cfg(feature = "net")]
 pub mod shutdown;
 pub mod sim;

@@ -236,6 +236,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/replay/play", post(replay::play))
         .route("/api/replay/pause", post(replay::pause))
         .route("/api/replay/seek", post(replay::seek))
+        .route("/api/schema/{name}", get(routes::schema))
         .route("/metrics", get(metrics::metrics))
         .route("/healthz", get(metrics::healthz))
         .route("/readyz", get(metrics::readyz))

@@ -15,18 +15,27 @@ mismatch.
 
 import argparse
 import json
+import os
 import sys
 import time
 import urllib.request
 
+import jsonschema
 import zenoh
 from prometheus_client.parser import text_string_to_metric_families
 
+with open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "docs", "schemas",
+                       "fleet.schema.json"), encoding="utf-8") as _f:
+    FLEET_SCHEMA = json.load(_f)
+
 
 def fleet(session, prefix):
+    """The fleet queryable's answer, validated against docs/schemas/fleet.schema.json."""
     for reply in session.get(f"{prefix}/fleet", timeout=5.0):
         if reply.ok is not None:
-            return {v["id"]: v for v in json.loads(reply.ok.payload.to_string())["vehicles"]}
+            msg = json.loads(reply.ok.payload.to_string())
+            jsonschema.validate(msg, FLEET_SCHEMA)
+            return {v["id"]: v for v in msg["vehicles"]}
     raise SystemExit("no answer from the fleet queryable")
 
 

@@ -10,15 +10,23 @@ and sign conventions of docs/MODEL.md. It publishes `state` at 50 Hz and
 `pixels` at 16 Hz (simulated time, `--speed` times faster than real time),
 declares its liveliness token, applies every `cmd` it receives, queries the
 `config` and `fleet` queryables once, and prints one JSON summary line.
+
+Every message it receives (each `cmd`, the `config` and `fleet` replies)
+and the first `state` and `pixels` it sends are validated against the
+published JSON Schemas (docs/schemas/, generated from the Rust types) with
+the standard `jsonschema` validator: a command that fails counts as a bad
+command, a reply that fails is dropped, and `schema_errors` counts them all.
 """
 
 import argparse
 import json
 import math
+import os
 import sys
 import threading
 import time
 
+import jsonschema
 import zenoh
 
 G = 9.81
@@ -56,6 +64,17 @@ def pixel(roll, pitch, yaw, pan, tilt, d, f):
     return f * pc[0] / pc[2], f * pc[1] / pc[2]
 
 
+SCHEMAS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "docs", "schemas")
+
+
+def validator(stem):
+    with open(os.path.join(SCHEMAS, f"{stem}.schema.json"), encoding="utf-8") as f:
+        doc = json.load(f)
+    cls = jsonschema.validators.validator_for(doc)
+    cls.check_schema(doc)
+    return cls(doc)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--endpoint", required=True)
@@ -81,6 +100,14 @@ def main():
     sub = session.declare_subscriber(f"{base}/cmd", on_cmd)
     token = session.liveliness().declare_token(f"{base}/alive")
     enc = zenoh.Encoding.APPLICATION_JSON
+    check = {stem: validator(stem) for stem in ["cmd", "config", "fleet", "state", "pixels"]}
+    schema_errors = []
+
+    def valid(stem, msg):
+        err = next(iter(check[stem].iter_errors(msg)), None)
+        if err is not None:
+            schema_errors.append(f"{stem}: {err.message}")
+        return err is None
 
     V, H, F, W, HH = 16.0, 50.0, 700.0, 1280, 720
     x, y, yaw = -85.0, 0.0, math.pi / 2
@@ -98,7 +125,7 @@ def main():
             try:
                 c = json.loads(text)
                 rates = [c["yaw_rate"], c["pan_rate"], c["tilt_rate"]]
-                ok = c["schema"] == 1 and all(isinstance(r, (int, float)) and math.isfinite(r) for r in rates)
+                ok = valid("cmd", c) and c["schema"] == 1 and all(isinstance(r, (int, float)) and math.isfinite(r) for r in rates)
             except (ValueError, KeyError, TypeError):
                 ok = False
             if not ok:
@@ -119,6 +146,8 @@ def main():
         max_range = max(max_range, math.hypot(x, y))
         state = {"schema": 1, "t": t, "roll": roll, "pitch": 0.0, "yaw": yaw, "pan": pan, "tilt": tilt,
                  "airspeed": V, "altitude": H, "x": x, "y": y, "target_x": 0.0, "target_y": 0.0}
+        if step == 1:
+            valid("state", state)
         session.put(f"{base}/state", json.dumps(state), encoding=enc)
         if t >= next_frame:
             next_frame += 1.0 / 16.0
@@ -128,6 +157,8 @@ def main():
             msg = {"schema": 1, "t": t, "seq": seq, "detected": False, "f": F, "width": W, "height": HH}
             if p is not None and abs(p[0]) <= W / 2 and abs(p[1]) <= HH / 2:
                 msg.update(detected=True, u=p[0], v=p[1])
+            if seq == 1:
+                valid("pixels", msg)
             session.put(f"{base}/pixels", json.dumps(msg), encoding=enc)
         # Real time divided by --speed.
         delay = start + step * dt / a.speed - time.monotonic()
@@ -138,9 +169,11 @@ def main():
     for reply in session.get(f"{base}/config", timeout=3.0):
         if reply.ok is not None:
             config = json.loads(reply.ok.payload.to_string())
+            config = config if valid("config", config) else None
     for reply in session.get(f"{a.prefix}/fleet", timeout=3.0):
         if reply.ok is not None:
             fleet = json.loads(reply.ok.payload.to_string())
+            fleet = fleet if valid("fleet", fleet) else None
     out = {
         "frames": frames,
         "commands": answered,
@@ -149,6 +182,8 @@ def main():
         "modes": sorted(modes),
         "config_radius_m": (config or {}).get("params", {}).get("perception", {}).get("desired_radius_m"),
         "fleet_ids": [v["id"] for v in (fleet or {}).get("vehicles", [])],
+        "schema_errors": len(schema_errors),
+        "first_schema_errors": schema_errors[:5],
     }
     print(json.dumps(out))
     token.undeclare()
