@@ -169,15 +169,11 @@ pub struct VehicleReport {
 /// The most latency samples a report keeps.
 pub const MAX_LATENCY_SAMPLES: usize = 200_000;
 
-/// `q`-quantile (0..1) of `values` by nearest rank; 0 for none.
+/// `q`-quantile (0..1) of `values` by nearest rank, non-finite values
+/// ignored; 0 for none. The crate's one definition:
+/// [`crate::sim::metrics::quantile`].
 pub fn quantile(values: &[f64], q: f64) -> f64 {
-    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    let i = ((q.clamp(0.0, 1.0) * (v.len() - 1) as f64).round() as usize).min(v.len() - 1);
-    v[i]
+    crate::sim::metrics::quantile_of(values, q)
 }
 
 fn declare_err(what: &str, e: impl std::fmt::Display) -> VehicleError {

@@ -111,13 +111,23 @@ pub fn excursions(records: &[Record], limit: f64, period: f64) -> Vec<Excursion>
     out
 }
 
-/// The `q`-quantile (0..1) of `sorted` by the nearest-rank method; 0 when empty.
+/// The `q`-quantile (0..1) of `sorted` by the nearest-rank method (the
+/// smallest value with at least `q` of the values at or below it); 0 when
+/// empty. The crate's one percentile: [`quantile_of`] sorts first, and the
+/// bus's reports (`bus::vehicle::quantile`) call that.
 pub fn quantile(sorted: &[f64], q: f64) -> f64 {
     if sorted.is_empty() {
         return 0.0;
     }
-    let rank = (q * sorted.len() as f64).ceil() as usize;
+    let rank = (q.clamp(0.0, 1.0) * sorted.len() as f64).ceil() as usize;
     sorted[rank.clamp(1, sorted.len()) - 1]
+}
+
+/// [`quantile`] of unsorted `values`, ignoring non-finite ones.
+pub fn quantile_of(values: &[f64], q: f64) -> f64 {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    v.sort_by(f64::total_cmp);
+    quantile(&v, q)
 }
 
 fn rms(sum_sq: f64, n: usize) -> f64 {
@@ -263,5 +273,11 @@ mod tests {
         assert_eq!(quantile(&v, 0.99), 99.0);
         assert_eq!(quantile(&v, 1.0), 100.0);
         assert_eq!(quantile(&[], 0.5), 0.0);
+        // Unsorted, with a NaN: the same nearest rank over the finite values.
+        let mut shuffled: Vec<f64> = v.iter().rev().copied().collect();
+        shuffled.push(f64::NAN);
+        assert_eq!(quantile_of(&shuffled, 0.99), 99.0);
+        assert_eq!(quantile_of(&shuffled, 0.5), 50.0);
+        assert_eq!(quantile_of(&[f64::NAN], 0.5), 0.0);
     }
 }
