@@ -100,6 +100,10 @@ pub struct VehicleSummary {
     pub last_rejection: Option<String>,
     /// Mode switches seen (changes of `mode` between consecutive samples).
     pub mode_switches: u64,
+    /// Whether the vehicle says it flies its onboard failsafe loiter (the
+    /// `failsafe` of its latest state paired with a frame).
+    #[serde(default)]
+    pub failsafe: bool,
     /// The most recent sample.
     pub last: Option<Sample>,
 }
@@ -220,7 +224,6 @@ pub struct VehicleOps {
     /// From a frame reaching the vehicle's control task to its control step
     /// being recorded (command and status published), seconds.
     pub frame_latency: Histogram,
-    in_failsafe: bool,
     frame_started: Option<Instant>,
 }
 
@@ -233,7 +236,6 @@ impl Default for VehicleOps {
             rejections: BTreeMap::new(),
             solve_time: Histogram::new(LATENCY_BUCKETS_S),
             frame_latency: Histogram::new(LATENCY_BUCKETS_S),
-            in_failsafe: false,
             frame_started: None,
         }
     }
@@ -350,6 +352,7 @@ impl Fleet {
                 rejected: 0,
                 last_rejection: None,
                 mode_switches: 0,
+                failsafe: false,
                 last: None,
             },
             history: VecDeque::new(),
@@ -451,11 +454,20 @@ impl Fleet {
     /// `failsafe` of the state its frame is paired with): an entry is
     /// counted on each change to `true`.
     pub fn set_failsafe(&self, id: &str, failsafe: bool) {
-        if let Some(t) = self.lock().get_mut(id) {
-            if failsafe && !t.ops.in_failsafe {
+        let changed = {
+            let mut map = self.lock();
+            let Some(t) = map.get_mut(id) else {
+                return;
+            };
+            if failsafe && !t.summary.failsafe {
                 t.ops.failsafes += 1;
             }
-            t.ops.in_failsafe = failsafe;
+            let changed = t.summary.failsafe != failsafe;
+            t.summary.failsafe = failsafe;
+            changed.then(|| t.summary.clone())
+        };
+        if let Some(summary) = changed {
+            let _ = self.live.send(LiveEvent::Vehicle { summary });
         }
     }
 

@@ -1601,3 +1601,147 @@ fn the_systemd_unit_verifies() {
     let unit_lines: Vec<&str> = said.lines().filter(|l| l.contains("keepsight-station.service")).collect();
     assert!(unit_lines.is_empty(), "systemd-analyze verify warned:\n{said}");
 }
+
+/// The fleet view (`web/app/fleet.js`) on the fed ten-vehicle fleet at
+/// 1366x768: the map draws every vehicle with its target and `R_M`, the
+/// alarm list shows `uav3` stale (it stops after 10 s) before `uav2` out of
+/// range before `uav6`'s fallback, and a click on an alarm or on a UAV on
+/// the map selects that vehicle's detail. Real Chromium: the canvas, the
+/// layout and the click handlers are the page's own.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn browser_shows_the_fleet_map_and_alarms() {
+    let fleet = Fleet::new(2048, 1024);
+    let ranges: Arc<Mutex<HashMap<String, (f64, f64)>>> = Arc::default();
+    let feeder = spawn_feeder(Arc::clone(&fleet), Arc::clone(&ranges));
+    let op = spawn_station(Arc::clone(&fleet), Arc::clone(&ranges));
+    let state = AppState::new(Arc::clone(&fleet), op, &loopback(Some(TOKEN)));
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (stop_tx, stop_rx) = oneshot::channel::<()>();
+    let server = tokio::spawn(dashboard::serve_listener(listener, state, async move {
+        let _ = stop_rx.await;
+    }));
+    with_browser(|client| async move {
+        client.set_window_size(1366, 768).await.unwrap();
+        client.goto(&format!("http://{addr}/")).await.unwrap();
+        wait_js(&client, "document.getElementById('fleet-map').dataset.vehicles === '10'", Duration::from_secs(20)).await;
+        let alarm = |id: &str, kind: &str| format!("document.querySelector('#alarms li[data-id=\"{id}\"][data-kind=\"{kind}\"]')");
+        wait_js(&client, &format!("{} !== null && {} !== null", alarm("uav3", "stale"), alarm("uav2", "out_of_range")), Duration::from_secs(30)).await;
+        let order = client
+            .execute(
+                "return Array.from(document.querySelectorAll('#alarms li')).map(li => li.dataset.id + ':' + li.dataset.kind);",
+                vec![],
+            )
+            .await
+            .unwrap();
+        let order: Vec<String> = serde_json::from_value(order).unwrap();
+        let at = |x: &str| order.iter().position(|o| o == x).unwrap_or_else(|| panic!("no alarm {x} in {order:?}"));
+        assert!(at("uav3:stale") < at("uav2:out_of_range"), "{order:?}");
+        assert!(at("uav2:out_of_range") < at("uav6:fallback"), "{order:?}");
+        assert!(!order.iter().any(|o| o.starts_with("uav9:")), "uav9 flies normally: {order:?}");
+        // Readable on a laptop: the map and the alarm list are on screen.
+        let layout = client
+            .execute(
+                "const m = document.getElementById('fleet-map').getBoundingClientRect(); \
+                 const a = document.getElementById('alarms').getBoundingClientRect(); \
+                 return {map_bottom: m.bottom, map_width: m.width, alarms_top: a.top, height: window.innerHeight};",
+                vec![],
+            )
+            .await
+            .unwrap();
+        let n = |k: &str| layout[k].as_f64().unwrap();
+        assert!(n("map_bottom") <= n("height") && n("alarms_top") < n("height"), "{layout}");
+        assert!(n("map_width") >= 300.0, "{layout}");
+        std::fs::write(artifacts().join("dashboard-fleet-10.png"), client.screenshot().await.unwrap()).unwrap();
+        // An alarm selects its vehicle.
+        client
+            .find(fantoccini::Locator::Css("#alarms li[data-id=\"uav2\"]"))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
+        wait_js(&client, "document.getElementById('detail-title').textContent === 'uav2'", Duration::from_secs(5)).await;
+        // A click on uav9's arrow on the map selects uav9.
+        let clicked = client
+            .execute(
+                "const c = document.getElementById('fleet-map'); const r = c.getBoundingClientRect(); \
+                 const p = JSON.parse(c.dataset.positions).find(q => q[0] === 'uav9'); \
+                 c.dispatchEvent(new MouseEvent('click', {clientX: r.left + p[1], clientY: r.top + p[2], bubbles: true})); \
+                 return p[0];",
+                vec![],
+            )
+            .await
+            .unwrap();
+        assert_eq!(clicked, json!("uav9"));
+        wait_js(&client, "document.getElementById('detail-title').textContent === 'uav9'", Duration::from_secs(5)).await;
+    })
+    .await;
+    feeder.abort();
+    stop_tx.send(()).unwrap();
+    assert!(tokio::time::timeout(Duration::from_secs(10), server).await.is_ok());
+}
+
+/// Fifty vehicles on 1366x768: the map draws all fifty, the alarm list
+/// stays within its box (it scrolls) and names every vehicle beyond `R_M`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn browser_fleet_view_holds_fifty_vehicles() {
+    let fleet = Fleet::new(64, 1024);
+    let mut outside = Vec::new();
+    for i in 0..50u32 {
+        let id = format!("uav{}", i + 1);
+        fleet.register(&id, "proposed");
+        let target = [f64::from(i % 10) * 900.0, f64::from(i / 10) * 900.0];
+        let range = if i % 7 == 3 { 330.0 } else { 200.0 };
+        if range > 300.0 {
+            outside.push(id.clone());
+        }
+        for step in 0..5u32 {
+            let t = f64::from(step) * 0.1;
+            let phase = f64::from(i) + t;
+            let s = Sample {
+                uav_xy: Some([target[0] + range * phase.cos(), target[1] + range * phase.sin()]),
+                uav_yaw: Some(phase + std::f64::consts::FRAC_PI_2),
+                target_xy: Some(target),
+                ..sample(t, "J1", Some(range))
+            };
+            fleet.record(&id, s, true);
+        }
+    }
+    let op = spawn_station(Arc::clone(&fleet), Arc::default());
+    let state = AppState::new(Arc::clone(&fleet), op, &loopback(None));
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (stop_tx, stop_rx) = oneshot::channel::<()>();
+    let server = tokio::spawn(dashboard::serve_listener(listener, state, async move {
+        let _ = stop_rx.await;
+    }));
+    with_browser(|client| async move {
+        client.set_window_size(1366, 768).await.unwrap();
+        client.goto(&format!("http://{addr}/")).await.unwrap();
+        wait_js(&client, "document.getElementById('fleet-map').dataset.vehicles === '50'", Duration::from_secs(20)).await;
+        let got = client
+            .execute(
+                "document.getElementById('fleet-map').scrollIntoView(); \
+                 const a = document.getElementById('alarms'); \
+                 return {ids: Array.from(a.querySelectorAll('li[data-kind=\"out_of_range\"]')).map(li => li.dataset.id), \
+                   box: a.clientHeight, max: parseFloat(getComputedStyle(a).maxHeight), \
+                   font: parseFloat(getComputedStyle(a).fontSize)};",
+                vec![],
+            )
+            .await
+            .unwrap();
+        let mut ids: Vec<String> = serde_json::from_value(got["ids"].clone()).unwrap();
+        ids.sort();
+        let mut want = outside.clone();
+        want.sort();
+        assert_eq!(ids, want, "{got}");
+        assert!(got["box"].as_f64().unwrap() <= got["max"].as_f64().unwrap() + 1.0, "{got}");
+        assert!(got["font"].as_f64().unwrap() >= 11.0, "{got}");
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        std::fs::write(artifacts().join("dashboard-fleet-50.png"), client.screenshot().await.unwrap()).unwrap();
+    })
+    .await;
+    stop_tx.send(()).unwrap();
+    assert!(tokio::time::timeout(Duration::from_secs(10), server).await.is_ok());
+}
