@@ -194,7 +194,11 @@ fn kind_schema(kind: EntryKind) -> (&'static str, &'static str, schemars::Schema
         EntryKind::Vehicle => ("vehicle", "keepsight.VehicleEvent", schemars::schema_for!(VehicleEvent)),
         EntryKind::Link => ("link", "keepsight.LinkEvent", schemars::schema_for!(LinkEvent)),
         EntryKind::Paused => ("paused", "keepsight.PausedEvent", schemars::schema_for!(PausedEvent)),
-        EntryKind::Rejected => ("rejected", "keepsight.RejectedEvent", schemars::schema_for!(RejectedEvent)),
+        EntryKind::Rejected => (
+            "rejected",
+            "keepsight.RejectedEvent",
+            schemars::schema_for!(RejectedEvent),
+        ),
         EntryKind::Operator => ("operator", "keepsight.FreeEvent", schemars::schema_for!(FreeEvent)),
         EntryKind::Other => ("other", "keepsight.FreeEvent", schemars::schema_for!(FreeEvent)),
     }

@@ -89,7 +89,16 @@ mod tests {
         let v = cmd.as_value();
         assert_eq!(v["additionalProperties"], false, "{v}");
         let required = v["required"].as_array().unwrap();
-        for f in ["schema", "t", "seq", "yaw_rate", "pan_rate", "tilt_rate", "mode", "valid_ms"] {
+        for f in [
+            "schema",
+            "t",
+            "seq",
+            "yaw_rate",
+            "pan_rate",
+            "tilt_rate",
+            "mode",
+            "valid_ms",
+        ] {
             assert!(required.iter().any(|r| r == f), "cmd schema lacks required `{f}`: {v}");
         }
         assert!(named("nope").is_none());

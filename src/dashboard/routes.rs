@@ -307,15 +307,13 @@ pub async fn resume(
 /// # Errors
 /// 404 naming the known schemas for any other name.
 pub async fn schema(Path(name): Path<String>) -> Result<Json<serde_json::Value>, ApiError> {
-    crate::schemas::named(&name)
-        .map(|s| Json(s.to_value()))
-        .ok_or_else(|| {
-            let known: Vec<&str> = crate::schemas::all().iter().map(|(n, _)| *n).collect();
-            ApiError::new(
-                StatusCode::NOT_FOUND,
-                format!("no schema `{}`; known: {}", shown(&name), known.join(", ")),
-            )
-        })
+    crate::schemas::named(&name).map(|s| Json(s.to_value())).ok_or_else(|| {
+        let known: Vec<&str> = crate::schemas::all().iter().map(|(n, _)| *n).collect();
+        ApiError::new(
+            StatusCode::NOT_FOUND,
+            format!("no schema `{}`; known: {}", shown(&name), known.join(", ")),
+        )
+    })
 }
 
 /// Any other `/api` path: a JSON 404.

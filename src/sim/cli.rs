@@ -483,6 +483,9 @@ mod tests {
         assert_eq!(lines.next().unwrap(), CSV_HEADER);
         let cells: Vec<&str> = lines.next().unwrap().split(',').collect();
         assert_eq!(cells.len(), CSV_HEADER.split(',').count());
-        assert_eq!((cells[0], cells[13], cells[16], cells[18]), ("1.0000", "100.000", "2", "0.100000"));
+        assert_eq!(
+            (cells[0], cells[13], cells[16], cells[18]),
+            ("1.0000", "100.000", "2", "0.100000")
+        );
     }
 }

@@ -1585,7 +1585,11 @@ fn the_systemd_unit_verifies() {
     }
     let dir = tempfile::tempdir().unwrap();
     let copy = dir.path().join("keepsight-station.service");
-    std::fs::write(&copy, unit.replace("/usr/local/bin/keepsight", env!("CARGO_BIN_EXE_keepsight"))).unwrap();
+    std::fs::write(
+        &copy,
+        unit.replace("/usr/local/bin/keepsight", env!("CARGO_BIN_EXE_keepsight")),
+    )
+    .unwrap();
     let out = Command::new("systemd-analyze")
         .arg("verify")
         .arg(&copy)
@@ -1598,7 +1602,10 @@ fn the_systemd_unit_verifies() {
     );
     assert!(out.status.success(), "systemd-analyze verify failed:\n{said}");
     // Unknown keys and bad values are only warnings: none may appear.
-    let unit_lines: Vec<&str> = said.lines().filter(|l| l.contains("keepsight-station.service")).collect();
+    let unit_lines: Vec<&str> = said
+        .lines()
+        .filter(|l| l.contains("keepsight-station.service"))
+        .collect();
     assert!(unit_lines.is_empty(), "systemd-analyze verify warned:\n{said}");
 }
 
