@@ -8,6 +8,10 @@ use clap::{Parser, Subcommand};
 #[derive(Debug, Parser)]
 #[command(name = "keepsight", version, about)]
 pub struct Cli {
+    /// Log format on stderr: `text` or `json` (one object per line); default
+    /// from `KEEPSIGHT_LOG_FORMAT`, else text.
+    #[arg(long, global = true, value_enum)]
+    pub log_format: Option<crate::bus::commands::LogFormat>,
     /// What to do.
     #[command(subcommand)]
     pub command: Command,
@@ -24,6 +28,8 @@ pub enum Command {
     Compare(crate::sim::cli::CompareArgs),
     /// Serve a recorded session on the dashboard, with play, pause and seek.
     Replay(crate::dashboard::replay::ReplayArgs),
+    /// Export a recording for other tools: `--mcap OUT.mcap` (Foxglove, ...).
+    Export(crate::export::ExportArgs),
     /// Run the ground station on Zenoh: one controller per discovered vehicle.
     Serve(crate::bus::commands::ServeArgs),
     /// Fly one simulated vehicle over Zenoh.
@@ -48,6 +54,9 @@ pub enum Command {
 /// Whatever the subcommand reports; the binary prints it with `{:#}`.
 pub fn run() -> Result<()> {
     let cli = Cli::parse();
+    if let Some(format) = cli.log_format {
+        crate::bus::commands::set_log_format(format);
+    }
     match cli.command {
         Command::Params => {
             println!("{}", toml::to_string_pretty(&crate::config::Params::default())?);
@@ -56,6 +65,7 @@ pub fn run() -> Result<()> {
         Command::Sim(args) => crate::sim::cli::sim(&args),
         Command::Compare(args) => crate::sim::cli::compare(&args),
         Command::Replay(args) => crate::dashboard::replay::run(&args),
+        Command::Export(args) => crate::export::run(&args),
         Command::Serve(args) => crate::bus::commands::serve(args),
         Command::Vehicle(args) => crate::bus::commands::vehicle(args),
         Command::Demo(args) => crate::bus::commands::demo(args),

@@ -17,11 +17,14 @@ pub mod config;
 pub mod controller;
 #[cfg(feature = "net")]
 pub mod dashboard;
+#[cfg(feature = "net")]
+pub mod export;
 pub mod geometry;
 pub mod model;
 #[cfg(feature = "net")]
 pub mod onboard;
 pub mod record;
+pub mod schemas;
 #[cfg(feature = "net")]
 pub mod shutdown;
 pub mod sim;

@@ -30,6 +30,8 @@ use zenoh::bytes::Encoding;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::SampleKind;
 
+mod health;
+
 /// A problem starting the station.
 #[derive(Debug, thiserror::Error)]
 pub enum StationError {
@@ -333,6 +335,7 @@ impl Station {
             refused: AtomicU64::new(0),
             pending: std::sync::Mutex::new(std::collections::BTreeMap::new()),
         });
+        fleet.set_probe(health::probe(&router));
         let bad_keys = Arc::new(AtomicU64::new(0));
 
         let mut subs = Vec::new();
@@ -816,7 +819,7 @@ impl Router {
                     tracing::warn!(%id, "a vehicle queue is full: dropping messages");
                 }
                 let reason = "station queue for this vehicle full: message dropped";
-                self.ctx.fleet.reject(id, reason);
+                self.ctx.fleet.reject_kind(id, "station:queue_full", reason);
                 self.count(id, "queue_full", reason);
             }
         }
@@ -1124,7 +1127,7 @@ async fn vehicle_task(
 impl Vehicle {
     fn reject(&mut self, kind: &str, reason: &str) {
         self.rejected += 1;
-        self.ctx.fleet.reject(&self.id, reason);
+        self.ctx.fleet.reject_kind(&self.id, kind, reason);
         if self.tally.add(kind, reason) {
             tracing::warn!(id = %self.id, "rejected a message: {reason} (further `{kind}` rejections are counted, not logged)");
         }
@@ -1481,6 +1484,7 @@ impl Vehicle {
             Err(why) => return self.reject("pixels:nostate", &format!("pixels: {why}")),
         };
         self.last_frame = Some((p.t, p.seq));
+        self.ctx.fleet.set_failsafe(&self.id, s.failsafe == Some(true));
         self.recorded(EntryKind::Pixels, &p);
         let obs = Observation {
             t: p.t,

@@ -16,6 +16,7 @@ pub mod assets;
 pub mod auth;
 pub mod guard;
 pub mod live;
+pub mod metrics;
 pub mod replay;
 pub mod routes;
 
@@ -263,6 +264,10 @@ pub fn app(state: AppState) -> Router {
         .route("/api/replay/play", post(replay::play))
         .route("/api/replay/pause", post(replay::pause))
         .route("/api/replay/seek", post(replay::seek))
+        .route("/api/schema/{name}", get(routes::schema))
+        .route("/metrics", get(metrics::metrics))
+        .route("/healthz", get(metrics::healthz))
+        .route("/readyz", get(metrics::readyz))
         .route("/api", any(routes::api_not_found))
         .route("/api/{*rest}", any(routes::api_not_found))
         .fallback(assets::asset)

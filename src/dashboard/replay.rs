@@ -131,8 +131,12 @@ fn apply(fleet: &Fleet, e: &Entry) {
             let n = e.payload.get("n").and_then(serde_json::Value::as_u64).unwrap_or(1);
             if e.id.is_empty() {
                 fleet.refuse_unknown(n, reason);
+            } else if let Some(counts) = e.payload.get("counts").and_then(serde_json::Value::as_object) {
+                for (kind, k) in counts {
+                    fleet.reject_n(&e.id, kind, reason, k.as_u64().unwrap_or(0));
+                }
             } else {
-                fleet.reject_n(&e.id, reason, n);
+                fleet.reject_n(&e.id, crate::telemetry::OTHER_REJECTION, reason, n);
             }
         }
         EntryKind::Pixels | EntryKind::State | EntryKind::Command | EntryKind::Operator | EntryKind::Other => {}
@@ -372,12 +376,7 @@ pub fn replay_state(
 /// # Errors
 /// An unreadable recording, a bad address, or a server failure.
 pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .try_init();
+    crate::bus::commands::init_tracing();
     anyhow::ensure!(
         args.speed.is_finite() && args.speed > 0.0,
         "--speed must be a positive number, got {}",

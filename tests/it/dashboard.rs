@@ -1286,3 +1286,475 @@ mod fuzz {
         }
     }
 }
+
+/// The value of the one sample `series` (name and labels exactly as
+/// rendered) in a Prometheus text exposition.
+fn series(text: &str, series: &str) -> Option<f64> {
+    text.lines()
+        .filter(|l| !l.starts_with('#'))
+        .find_map(|l| l.strip_prefix(series)?.strip_prefix(' ')?.trim().parse().ok())
+}
+
+/// `/metrics` is derived from the fleet store: the counters the fleet
+/// table shows, the time outside `R_M`, rejections by kind, histograms
+/// with buckets and the vehicles by state. Before `/metrics` existed the
+/// path fell through to the UI's 404.
+#[tokio::test]
+async fn metrics_are_derived_from_the_fleet() {
+    let fleet = small_fleet();
+    fleet.reject_kind("uav1", "pixels:order", "pixels: frame out of order");
+    fleet.reject_kind("uav1", "pixels:order", "pixels: frame out of order");
+    for failsafe in [true, true, false, true] {
+        fleet.set_failsafe("uav1", failsafe);
+    }
+    let app = dashboard::app(state_with(fleet, &loopback(None)));
+    let (status, text) = call(app.clone(), "GET", "/metrics", None, None).await;
+    assert_eq!(status, StatusCode::OK, "{text}");
+    let v = |s: &str| series(&text, s).unwrap_or_else(|| panic!("no series `{s}` in:\n{text}"));
+    assert_eq!(v(r#"keepsight_frames_total{vehicle="uav1"}"#), 20.0);
+    assert_eq!(v(r#"keepsight_commands_total{vehicle="uav2"}"#), 20.0);
+    assert_eq!(v(r#"keepsight_mode_switches_total{vehicle="uav1"}"#), 1.0);
+    assert_eq!(
+        v(r#"keepsight_rejections_total{vehicle="uav1",kind="pixels:order"}"#),
+        2.0
+    );
+    assert_eq!(v(r#"keepsight_rejections_total{vehicle="uav2",kind="other"}"#), 1.0);
+    // uav2 is beyond R_M (320 m > 300 m) from its first step: 19 intervals of 0.1 s.
+    let outside = v(r#"keepsight_outside_range_seconds_total{vehicle="uav2"}"#);
+    assert!((outside - 1.9).abs() < 1e-9, "{outside}");
+    assert_eq!(v(r#"keepsight_outside_range_seconds_total{vehicle="uav1"}"#), 0.0);
+    assert_eq!(v(r#"keepsight_failsafes_total{vehicle="uav1"}"#), 2.0);
+    assert_eq!(v(r#"keepsight_failsafes_total{vehicle="uav2"}"#), 0.0);
+    // Solve time 120 us every step: all in the 250 us bucket, none in 100 us.
+    assert_eq!(v(r#"keepsight_solve_time_seconds_count{vehicle="uav1"}"#), 20.0);
+    assert_eq!(
+        v(r#"keepsight_solve_time_seconds_bucket{vehicle="uav1",le="0.0001"}"#),
+        0.0
+    );
+    assert_eq!(
+        v(r#"keepsight_solve_time_seconds_bucket{vehicle="uav1",le="0.00025"}"#),
+        20.0
+    );
+    let sum = v(r#"keepsight_solve_time_seconds_sum{vehicle="uav1"}"#);
+    assert!((sum - 20.0 * 120e-6).abs() < 1e-12, "{sum}");
+    assert_eq!(v(r#"keepsight_vehicles{state="stale"}"#), 1.0);
+    assert_eq!(v(r#"keepsight_vehicles{state="ok"}"#), 1.0);
+    assert_eq!(v(r#"keepsight_vehicles{state="out_of_range"}"#), 0.0);
+    assert!(
+        text.contains("# TYPE keepsight_frame_latency_seconds histogram"),
+        "{text}"
+    );
+    // No station attached: alive, not ready.
+    let (status, body) = call(app.clone(), "GET", "/healthz", None, None).await;
+    assert_eq!(status, StatusCode::OK, "{body}");
+    let (status, body) = call(app, "GET", "/readyz", None, None).await;
+    assert_eq!(status, StatusCode::SERVICE_UNAVAILABLE, "{body}");
+    assert!(
+        json_of(&body)["error"].as_str().unwrap().contains("no station"),
+        "{body}"
+    );
+}
+
+/// Off loopback, `/metrics` needs the token like every other endpoint.
+#[tokio::test]
+async fn off_loopback_metrics_need_the_token() {
+    let config = DashboardConfig {
+        bind: SocketAddr::from(([0, 0, 0, 0], 0)),
+        token: Some(TOKEN.to_owned()),
+        allowed_hosts: Vec::new(),
+    };
+    let app = dashboard::app(state_with(small_fleet(), &config));
+    let (status, _) = call(app.clone(), "GET", "/metrics", None, None).await;
+    assert_eq!(status, StatusCode::UNAUTHORIZED);
+    let (status, text) = call(app, "GET", "/metrics", Some(TOKEN), None).await;
+    assert_eq!(status, StatusCode::OK);
+    assert!(text.contains("keepsight_frames_total"), "{text}");
+}
+
+/// Issue 18: a live `keepsight demo --record` scraped by the Prometheus
+/// project's own text parser (`tests/py/metrics_check.py`) agrees with the
+/// `fleet` queryable, asked over Zenoh by an independent client, which no
+/// in-process double could show (the real station, its real counters, a
+/// parser we did not write). Then `/readyz` turns 503, naming the
+/// recording, once the recording folder is deleted under the station.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_live_demo_serves_metrics_that_match_the_fleet_queryable() {
+    let http = SocketAddr::from(([127, 0, 0, 1], free_port()));
+    let zenoh = format!("tcp/127.0.0.1:{}", free_port());
+    let prefix = format!("keepsight-test-metrics-{}", std::process::id());
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let mut demo = KillOnDrop(
+        Command::new(env!("CARGO_BIN_EXE_keepsight"))
+            .args([
+                "demo",
+                "--vehicles",
+                "3",
+                "--http",
+                &http.to_string(),
+                "--listen",
+                &zenoh,
+            ])
+            .args(["--speed", "4", "--duration", "600", "--prefix", &prefix])
+            .args(["--record", rec.to_str().unwrap()])
+            .env(dashboard::TOKEN_ENV, TOKEN)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let end = Instant::now() + Duration::from_secs(60);
+    loop {
+        if let Some((200, body)) = http_get(http, "/readyz").await
+            && json_of(&body)["ready"] == true
+            && let Some((200, body)) = http_get(http, "/api/fleet").await
+            && json_of(&body)["vehicles"]
+                .as_array()
+                .is_some_and(|a| a.len() == 3 && a.iter().all(|v| v["frames"].as_u64() > Some(20)))
+        {
+            break;
+        }
+        assert!(Instant::now() < end, "the demo never got ready with 3 flying vehicles");
+        assert!(demo.0.try_wait().unwrap().is_none(), "the demo exited early");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let out = Command::new("python3")
+        .arg(crate::util::root().join("tests/py/metrics_check.py"))
+        .args(["--metrics", &format!("http://{http}/metrics")])
+        .args(["--endpoint", &zenoh, "--prefix", &prefix])
+        .stderr(Stdio::inherit())
+        .output()
+        .expect("python3 not found");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "metrics_check.py: {stdout}");
+    let report = json_of(stdout.trim());
+    assert_eq!(report["vehicles"], json!(["uav1", "uav2", "uav3"]), "{report}");
+    assert!(report["recording_bytes"].as_f64().unwrap() > 0.0, "{report}");
+
+    // Every series the shipped Grafana dashboard queries is served.
+    let (_, text) = http_get(http, "/metrics").await.unwrap();
+    let grafana = std::fs::read_to_string(crate::util::root().join("deploy/grafana/keepsight-station.json")).unwrap();
+    let grafana: Value = serde_json::from_str(&grafana).unwrap();
+    let mut queried = Vec::new();
+    for panel in grafana["panels"].as_array().unwrap() {
+        for target in panel["targets"].as_array().unwrap() {
+            let expr = target["expr"].as_str().unwrap();
+            for (i, _) in expr.match_indices("keepsight_") {
+                let name: String = expr[i..]
+                    .chars()
+                    .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                    .collect();
+                queried.push(name);
+            }
+        }
+    }
+    assert!(queried.len() >= 15, "{queried:?}");
+    for name in &queried {
+        assert!(
+            text.lines()
+                .any(|l| l.starts_with(&format!("{name}{{")) || l.starts_with(&format!("{name} "))),
+            "the Grafana dashboard queries `{name}`, which /metrics does not serve:\n{text}"
+        );
+    }
+
+    std::fs::remove_dir_all(&rec).unwrap();
+    let (status, body) = http_get(http, "/readyz").await.unwrap();
+    assert_eq!(status, 503, "{body}");
+    let v = json_of(&body);
+    assert_eq!(v["ready"], false, "{body}");
+    assert!(v["error"].as_str().unwrap().contains("recording"), "{body}");
+    let (status, _) = http_get(http, "/healthz").await.unwrap();
+    assert_eq!(status, 200);
+    let (_, text) = http_get(http, "/metrics").await.unwrap();
+    assert_eq!(series(&text, "keepsight_recording_writable"), Some(0.0), "{text}");
+    terminate(&mut demo, "keepsight demo");
+}
+
+/// Issue 18: a real `keepsight demo --record` session exported with
+/// `keepsight export --mcap` and read back by the `mcap` package from PyPI
+/// (`tests/py/mcap_check.py`), which also reads the recording itself: an
+/// independent reader of the format, so a file our own reader would accept
+/// but Foxglove's would not fails here.
+#[test]
+fn a_demo_recording_exports_to_mcap() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let out = Command::new(env!("CARGO_BIN_EXE_keepsight"))
+        .args([
+            "demo",
+            "--vehicles",
+            "2",
+            "--headless",
+            "--speed",
+            "8",
+            "--duration",
+            "20",
+        ])
+        .args(["--listen", &format!("tcp/127.0.0.1:{}", free_port())])
+        .args(["--prefix", &format!("keepsight-test-mcap-{}", std::process::id())])
+        .args(["--record", rec.to_str().unwrap()])
+        .args(["--log-format", "json"])
+        .stdout(Stdio::null())
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "keepsight demo failed: {log}");
+    // `--log-format json`: every log line is one JSON object with a level
+    // and a message (the demo's own banner goes to stdout).
+    let lines: Vec<&str> = log.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert!(lines.len() >= 2, "{log}");
+    for line in &lines {
+        let v: Value = serde_json::from_str(line).unwrap_or_else(|e| panic!("not a JSON log line ({e}): {line}"));
+        assert!(v["level"].is_string() && v["fields"]["message"].is_string(), "{line}");
+    }
+    assert!(lines.iter().any(|l| l.contains("station up")), "{log}");
+    let mcap = dir.path().join("out.mcap");
+    let out = Command::new(env!("CARGO_BIN_EXE_keepsight"))
+        .args(["export", "--mcap", mcap.to_str().unwrap(), rec.to_str().unwrap()])
+        .stderr(Stdio::inherit())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "keepsight export failed");
+    let report = json_of(String::from_utf8_lossy(&out.stdout).trim());
+    let channels = report["channels"].as_object().unwrap();
+    for id in ["uav1", "uav2"] {
+        for kind in ["pixels", "state", "cmd", "sample", "vehicle", "tf"] {
+            let topic = format!("/{id}/{kind}");
+            assert!(
+                channels.get(&topic).and_then(Value::as_u64) > Some(0),
+                "no {topic}: {report}"
+            );
+        }
+    }
+    let check = Command::new("python3")
+        .arg(crate::util::root().join("tests/py/mcap_check.py"))
+        .args(["--mcap", mcap.to_str().unwrap(), "--recording", rec.to_str().unwrap()])
+        .stderr(Stdio::inherit())
+        .output()
+        .expect("python3 not found");
+    let stdout = String::from_utf8_lossy(&check.stdout);
+    assert!(check.status.success(), "mcap_check.py: {stdout}");
+    let v = json_of(stdout.trim());
+    assert_eq!(v["messages"], report["messages"], "{v} vs {report}");
+    assert_eq!(v["entries"], report["entries"], "{v} vs {report}");
+}
+
+/// Bad input to `keepsight export` gets an error naming the problem.
+#[test]
+fn export_refuses_a_missing_or_empty_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let mcap = dir.path().join("out.mcap");
+    let missing = dir.path().join("nope");
+    let out = Command::new(env!("CARGO_BIN_EXE_keepsight"))
+        .args(["export", "--mcap", mcap.to_str().unwrap(), missing.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("nope"), "{err}");
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_keepsight"))
+        .args(["export", "--mcap", mcap.to_str().unwrap(), empty.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no entries"), "{err}");
+}
+
+/// The shipped systemd unit passes `systemd-analyze verify` (which also
+/// checks that the binaries it runs exist: the test installs the built
+/// binary's path in a copy) with no warning, and keeps its state
+/// directory, hardening and readiness check. Skips, naming what is
+/// missing, where systemd-analyze or curl is not installed.
+#[test]
+fn the_systemd_unit_verifies() {
+    let unit = std::fs::read_to_string(crate::util::root().join("deploy/keepsight-station.service")).unwrap();
+    for needed in [
+        "StateDirectory=keepsight",
+        "--record /var/lib/keepsight/recordings",
+        "NoNewPrivileges=yes",
+        "ProtectSystem=strict",
+        "CapabilityBoundingSet=\n",
+        "LimitNOFILE=",
+        "http://127.0.0.1:8080/readyz",
+        "KEEPSIGHT_LOG_FORMAT=json",
+    ] {
+        assert!(unit.contains(needed), "the unit lacks `{needed}`");
+    }
+    for tool in ["/usr/bin/systemd-analyze", "/usr/bin/curl"] {
+        if !Path::new(tool).exists() {
+            eprintln!("skipped: {tool} is not installed (apt-get install systemd curl)");
+            return;
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let copy = dir.path().join("keepsight-station.service");
+    std::fs::write(
+        &copy,
+        unit.replace("/usr/local/bin/keepsight", env!("CARGO_BIN_EXE_keepsight")),
+    )
+    .unwrap();
+    let out = Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(&copy)
+        .output()
+        .unwrap();
+    let said = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "systemd-analyze verify failed:\n{said}");
+    // Unknown keys and bad values are only warnings: none may appear.
+    let unit_lines: Vec<&str> = said
+        .lines()
+        .filter(|l| l.contains("keepsight-station.service"))
+        .collect();
+    assert!(unit_lines.is_empty(), "systemd-analyze verify warned:\n{said}");
+}
+
+/// The fleet view (`web/app/fleet.js`) on the fed ten-vehicle fleet at
+/// 1366x768: the map draws every vehicle with its target and `R_M`, the
+/// alarm list shows `uav3` stale (it stops after 10 s) before `uav2` out of
+/// range before `uav6`'s fallback, and a click on an alarm or on a UAV on
+/// the map selects that vehicle's detail. Real Chromium: the canvas, the
+/// layout and the click handlers are the page's own.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn browser_shows_the_fleet_map_and_alarms() {
+    let fleet = Fleet::new(2048, 1024);
+    let ranges: Arc<Mutex<HashMap<String, (f64, f64)>>> = Arc::default();
+    let feeder = spawn_feeder(Arc::clone(&fleet), Arc::clone(&ranges));
+    let op = spawn_station(Arc::clone(&fleet), Arc::clone(&ranges));
+    let state = AppState::new(Arc::clone(&fleet), op, &loopback(Some(TOKEN)));
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (stop_tx, stop_rx) = oneshot::channel::<()>();
+    let server = tokio::spawn(dashboard::serve_listener(listener, state, async move {
+        let _ = stop_rx.await;
+    }));
+    with_browser(|client| async move {
+        client.set_window_size(1366, 768).await.unwrap();
+        client.goto(&format!("http://{addr}/")).await.unwrap();
+        wait_js(&client, "document.getElementById('fleet-map').dataset.vehicles === '10'", Duration::from_secs(20)).await;
+        let alarm = |id: &str, kind: &str| format!("document.querySelector('#alarms li[data-id=\"{id}\"][data-kind=\"{kind}\"]')");
+        wait_js(&client, &format!("{} !== null && {} !== null", alarm("uav3", "stale"), alarm("uav2", "out_of_range")), Duration::from_secs(30)).await;
+        let order = client
+            .execute(
+                "return Array.from(document.querySelectorAll('#alarms li')).map(li => li.dataset.id + ':' + li.dataset.kind);",
+                vec![],
+            )
+            .await
+            .unwrap();
+        let order: Vec<String> = serde_json::from_value(order).unwrap();
+        let at = |x: &str| order.iter().position(|o| o == x).unwrap_or_else(|| panic!("no alarm {x} in {order:?}"));
+        assert!(at("uav3:stale") < at("uav2:out_of_range"), "{order:?}");
+        assert!(at("uav2:out_of_range") < at("uav6:fallback"), "{order:?}");
+        assert!(!order.iter().any(|o| o.starts_with("uav9:")), "uav9 flies normally: {order:?}");
+        // Readable on a laptop: the map and the alarm list are on screen.
+        let layout = client
+            .execute(
+                "const m = document.getElementById('fleet-map').getBoundingClientRect(); \
+                 const a = document.getElementById('alarms').getBoundingClientRect(); \
+                 return {map_bottom: m.bottom, map_width: m.width, alarms_top: a.top, height: window.innerHeight};",
+                vec![],
+            )
+            .await
+            .unwrap();
+        let n = |k: &str| layout[k].as_f64().unwrap();
+        assert!(n("map_bottom") <= n("height") && n("alarms_top") < n("height"), "{layout}");
+        assert!(n("map_width") >= 300.0, "{layout}");
+        std::fs::write(artifacts().join("dashboard-fleet-10.png"), client.screenshot().await.unwrap()).unwrap();
+        // An alarm selects its vehicle.
+        client
+            .find(fantoccini::Locator::Css("#alarms li[data-id=\"uav2\"]"))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
+        wait_js(&client, "document.getElementById('detail-title').textContent === 'uav2'", Duration::from_secs(5)).await;
+        // A click on uav9's arrow on the map selects uav9.
+        let clicked = client
+            .execute(
+                "const c = document.getElementById('fleet-map'); const r = c.getBoundingClientRect(); \
+                 const p = JSON.parse(c.dataset.positions).find(q => q[0] === 'uav9'); \
+                 c.dispatchEvent(new MouseEvent('click', {clientX: r.left + p[1], clientY: r.top + p[2], bubbles: true})); \
+                 return p[0];",
+                vec![],
+            )
+            .await
+            .unwrap();
+        assert_eq!(clicked, json!("uav9"));
+        wait_js(&client, "document.getElementById('detail-title').textContent === 'uav9'", Duration::from_secs(5)).await;
+    })
+    .await;
+    feeder.abort();
+    stop_tx.send(()).unwrap();
+    assert!(tokio::time::timeout(Duration::from_secs(10), server).await.is_ok());
+}
+
+/// Fifty vehicles on 1366x768: the map draws all fifty, the alarm list
+/// stays within its box (it scrolls) and names every vehicle beyond `R_M`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn browser_fleet_view_holds_fifty_vehicles() {
+    let fleet = Fleet::new(64, 1024);
+    let mut outside = Vec::new();
+    for i in 0..50u32 {
+        let id = format!("uav{}", i + 1);
+        fleet.register(&id, "proposed");
+        let target = [f64::from(i % 10) * 900.0, f64::from(i / 10) * 900.0];
+        let range = if i % 7 == 3 { 330.0 } else { 200.0 };
+        if range > 300.0 {
+            outside.push(id.clone());
+        }
+        for step in 0..5u32 {
+            let t = f64::from(step) * 0.1;
+            let phase = f64::from(i) + t;
+            let s = Sample {
+                uav_xy: Some([target[0] + range * phase.cos(), target[1] + range * phase.sin()]),
+                uav_yaw: Some(phase + std::f64::consts::FRAC_PI_2),
+                target_xy: Some(target),
+                ..sample(t, "J1", Some(range))
+            };
+            fleet.record(&id, s, true);
+        }
+    }
+    let op = spawn_station(Arc::clone(&fleet), Arc::default());
+    let state = AppState::new(Arc::clone(&fleet), op, &loopback(None));
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (stop_tx, stop_rx) = oneshot::channel::<()>();
+    let server = tokio::spawn(dashboard::serve_listener(listener, state, async move {
+        let _ = stop_rx.await;
+    }));
+    with_browser(|client| async move {
+        client.set_window_size(1366, 768).await.unwrap();
+        client.goto(&format!("http://{addr}/")).await.unwrap();
+        wait_js(&client, "document.getElementById('fleet-map').dataset.vehicles === '50'", Duration::from_secs(20)).await;
+        let got = client
+            .execute(
+                "document.getElementById('fleet-map').scrollIntoView(); \
+                 const a = document.getElementById('alarms'); \
+                 return {ids: Array.from(a.querySelectorAll('li[data-kind=\"out_of_range\"]')).map(li => li.dataset.id), \
+                   box: a.clientHeight, max: parseFloat(getComputedStyle(a).maxHeight), \
+                   font: parseFloat(getComputedStyle(a).fontSize)};",
+                vec![],
+            )
+            .await
+            .unwrap();
+        let mut ids: Vec<String> = serde_json::from_value(got["ids"].clone()).unwrap();
+        ids.sort();
+        let mut want = outside.clone();
+        want.sort();
+        assert_eq!(ids, want, "{got}");
+        assert!(got["box"].as_f64().unwrap() <= got["max"].as_f64().unwrap() + 1.0, "{got}");
+        assert!(got["font"].as_f64().unwrap() >= 11.0, "{got}");
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        std::fs::write(artifacts().join("dashboard-fleet-50.png"), client.screenshot().await.unwrap()).unwrap();
+    })
+    .await;
+    stop_tx.send(()).unwrap();
+    assert!(tokio::time::timeout(Duration::from_secs(10), server).await.is_ok());
+}
