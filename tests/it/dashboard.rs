@@ -1733,7 +1733,9 @@ async fn browser_fleet_view_holds_fifty_vehicles() {
                  const a = document.getElementById('alarms'); \
                  return {ids: Array.from(a.querySelectorAll('li[data-kind=\"out_of_range\"]')).map(li => li.dataset.id), \
                    box: a.clientHeight, max: parseFloat(getComputedStyle(a).maxHeight), \
-                   font: parseFloat(getComputedStyle(a).fontSize)};",
+                   font: parseFloat(getComputedStyle(a).fontSize), \
+                   map: document.getElementById('fleet-map').getBoundingClientRect().width, \
+                   panel: document.getElementById('fleet-panel').clientWidth};",
                 vec![],
             )
             .await
@@ -1745,6 +1747,8 @@ async fn browser_fleet_view_holds_fifty_vehicles() {
         assert_eq!(ids, want, "{got}");
         assert!(got["box"].as_f64().unwrap() <= got["max"].as_f64().unwrap() + 1.0, "{got}");
         assert!(got["font"].as_f64().unwrap() >= 11.0, "{got}");
+        // Fifty vehicles get the panel's full width for the map.
+        assert!(got["map"].as_f64().unwrap() >= 0.9 * (got["panel"].as_f64().unwrap() - 16.0), "{got}");
         tokio::time::sleep(Duration::from_millis(300)).await;
         std::fs::write(artifacts().join("dashboard-fleet-50.png"), client.screenshot().await.unwrap()).unwrap();
     })

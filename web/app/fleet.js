@@ -90,8 +90,13 @@
     return ['#cf222e', '#b35900', '#8250df'][a.sev];
   }
 
+  // Above this many vehicles the map takes the panel's full width and the
+  // alarm list goes below it.
+  const MANY = 20;
+
   function renderMap(fleet, alarms) {
     const canvas = $('fleet-map');
+    document.querySelector('.fleet-view').classList.toggle('many', fleet.vehicles.length > MANY);
     const dpr = window.devicePixelRatio || 1;
     const W = canvas.clientWidth || 600;
     const H = Math.round(W * 0.5);
@@ -132,7 +137,7 @@
       ctx.strokeStyle = '#cf222e'; ctx.lineWidth = 1.5;
       ctx.beginPath(); ctx.moveTo(x - 4, y - 4); ctx.lineTo(x + 4, y + 4); ctx.moveTo(x + 4, y - 4); ctx.lineTo(x - 4, y + 4); ctx.stroke();
     }
-    ctx.font = (placed.length > 20 ? 10 : 11) + 'px sans-serif';
+    ctx.font = (placed.length > MANY ? 10 : 11) + 'px sans-serif';
     for (const v of placed) {
       const s = v.last;
       if (!s.uav_xy) continue;
