@@ -94,7 +94,7 @@ pub struct CompareArgs {
     #[arg(long, default_value_t = 8)]
     pub wind_directions: usize,
     /// Seeds of the sweep: `--seed`, `--seed + 1`, ...
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 2)]
     pub sweep_seeds: u64,
     /// Cut each scenario of the sweep to at most this many seconds.
     #[arg(long)]
@@ -105,11 +105,14 @@ pub struct CompareArgs {
 }
 
 /// The shipped scenarios of the wind sweep: the paper's and `fast-11`.
+/// The goal scenarios (4.1, 4.3, 5.4) come first, then 4.2 and fast-11.
 pub fn sweep_scenarios() -> Vec<String> {
-    shipped_names()
+    let mut names: Vec<String> = shipped_names()
         .into_iter()
         .filter(|n| n.starts_with("paper-") || n == "fast-11")
-        .collect()
+        .collect();
+    names.sort_by_key(|n| (n == "paper-4.2" || n == "fast-11", n.clone()));
+    names
 }
 
 /// `keepsight compare --wind-sweep`.
@@ -171,7 +174,20 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<()> {
     let bar = progress_bar(cells.len() as f64);
     let started = std::time::Instant::now();
     let cpu0 = cpu_seconds();
-    let rows = sweep::run_cells(&cells, threads, &|n| {
+    // Rows stream to DIR/rows.jsonl as they finish.
+    let base = args.out.clone().unwrap_or_else(|| PathBuf::from("runs/wind-sweep"));
+    let stream = if args.no_files {
+        None
+    } else {
+        std::fs::create_dir_all(&base)?;
+        Some(std::sync::Mutex::new(std::fs::File::create(base.join("rows.jsonl"))?))
+    };
+    let rows = sweep::run_cells(&cells, threads, &|row, n| {
+        if let (Some(f), Ok(line)) = (&stream, serde_json::to_string(row)) {
+            if let Ok(mut f) = f.lock() {
+                let _ = writeln!(f, "{line}");
+            }
+        }
         if let Some(b) = &bar {
             b.set_position(n as u64);
         }
@@ -188,8 +204,6 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<()> {
         cells.len()
     );
     if !args.no_files {
-        let base = args.out.clone().unwrap_or_else(|| PathBuf::from("runs/wind-sweep"));
-        std::fs::create_dir_all(&base)?;
         std::fs::write(base.join("rows.json"), serde_json::to_string(&rows)?)?;
         for t in turbulence {
             let mine: Vec<_> = rows.iter().filter(|r| r.turbulence == t).cloned().collect();

@@ -140,8 +140,10 @@ pub fn row(run: &Run, wind: &WindSpec) -> Row {
 }
 
 /// Run every cell on `threads` threads; `done` is called after each cell
-/// with the number finished. Rows come back in the cells' order.
-pub fn run_cells(cells: &[Cell], threads: usize, done: &(dyn Fn(usize) + Sync)) -> Vec<Row> {
+/// with its row and the number finished (e.g. to stream rows to a file, so
+/// a sweep stopped early keeps what it ran). Rows come back in the cells'
+/// order.
+pub fn run_cells(cells: &[Cell], threads: usize, done: &(dyn Fn(&Row, usize) + Sync)) -> Vec<Row> {
     let next = AtomicUsize::new(0);
     let finished = AtomicUsize::new(0);
     let rows: Mutex<Vec<(usize, Row)>> = Mutex::new(Vec::with_capacity(cells.len()));
@@ -154,10 +156,10 @@ pub fn run_cells(cells: &[Cell], threads: usize, done: &(dyn Fn(usize) + Sync)) 
                         break;
                     };
                     let r = row(&run(&c.scenario, c.method, c.seed), &c.wind);
+                    done(&r, finished.fetch_add(1, Ordering::Relaxed) + 1);
                     if let Ok(mut v) = rows.lock() {
                         v.push((i, r));
                     }
-                    done(finished.fetch_add(1, Ordering::Relaxed) + 1);
                 }
             });
         }

@@ -236,7 +236,7 @@ fn no_method_runs_away_on_a_reduced_wind_sweep() {
         );
     }
     assert_eq!(cells.len(), 2 * 4 * Method::ALL.len());
-    let rows = sweep::run_cells(&cells, 2, &|_| {});
+    let rows = sweep::run_cells(&cells, 2, &|_, _| {});
     assert_eq!(rows.len(), cells.len());
     let p = keepsight::config::Params::default();
     let bound = 1.5 * p.perception.range_limit_m
