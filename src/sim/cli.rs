@@ -223,6 +223,30 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<()> {
             eprintln!("wrote {}", base.display());
         }
     }
+    let goal_scenarios = ["paper-4.1", "paper-4.3", "paper-5.4-circle", "paper-5.4-sharp-turn"];
+    let g = sweep::goals(&rows, "proposed+est", &["proposed", "pbvs+wind"], &goal_scenarios);
+    if g.cells > 0 {
+        eprintln!(
+            "goals, proposed+est on paper-4.1, 4.3, 5.4: {} cells ({} windy); beyond 1.3 R_M {}, in image < 99 % {}, \
+             outside > 2 % after {:.0} s {}, calm cells outside {}; lower share outside than {}; \
+             worst max R {:.2} R_M, least in image {:.3}, most outside {:.3}",
+            g.cells,
+            g.windy,
+            g.beyond_1_3_rm,
+            g.in_image_below_99,
+            sweep::SETTLE_S,
+            g.outside_above_2pct,
+            g.calm_outside,
+            g.better_than
+                .iter()
+                .map(|(m, n)| format!("{m} in {n}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            g.worst.0,
+            g.worst.1,
+            g.worst.2
+        );
+    }
     let cpu_text = cpu.map_or_else(|| "unknown".to_owned(), |c| format!("{c:.0} s"));
     eprintln!(
         "{} runs on {threads} threads: wall {wall:.0} s, CPU {cpu_text}",

@@ -311,3 +311,106 @@ pub fn worst(rows: &[Row]) -> Vec<Worst> {
     }
     out
 }
+
+/// The goals for one method over the cells of `scenarios` in
+/// `rows` (`docs/REPRODUCTION.md`, "The wind sweep").
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Goals {
+    /// Cells of the method in the goal scenarios.
+    pub cells: usize,
+    /// Of them, with a mean wind.
+    pub windy: usize,
+    /// Cells with max R beyond 1.3 R_M.
+    pub beyond_1_3_rm: usize,
+    /// Cells with the target in the image in under 99 % of frames.
+    pub in_image_below_99: usize,
+    /// Cells with more than 2 % of frames outside R_M after [`SETTLE_S`].
+    pub outside_above_2pct: usize,
+    /// Calm, still-air cells with any frame outside R_M after [`SETTLE_S`].
+    pub calm_outside: usize,
+    /// Windy cells where the method's share outside is lower than each
+    /// baseline's in the same scenario, wind, turbulence and seed (a tie
+    /// at zero counts).
+    pub better_than: Vec<(String, usize)>,
+    /// The largest max R / R_M, the least share in the image and the
+    /// largest share outside after [`SETTLE_S`].
+    pub worst: (f64, f64, f64),
+}
+
+/// Evaluate [`Goals`] for `method` against `baselines` on `scenarios`.
+pub fn goals(rows: &[Row], method: &str, baselines: &[&str], scenarios: &[&str]) -> Goals {
+    let same = |a: &Row, b: &Row| {
+        a.summary.scenario == b.summary.scenario
+            && a.wind_speed_mps == b.wind_speed_mps
+            && a.wind_from_deg == b.wind_from_deg
+            && a.turbulence == b.turbulence
+            && a.summary.seed == b.summary.seed
+    };
+    let mut g = Goals {
+        better_than: baselines.iter().map(|b| ((*b).to_owned(), 0)).collect(),
+        worst: (0.0, 1.0, 0.0),
+        ..Goals::default()
+    };
+    for r in rows
+        .iter()
+        .filter(|r| r.summary.method == method && scenarios.contains(&r.summary.scenario.as_str()))
+    {
+        let s = &r.summary;
+        g.cells += 1;
+        let ratio = s.max_range_m / s.range_limit_m;
+        g.worst = (
+            g.worst.0.max(ratio),
+            g.worst.1.min(s.frac_target_in_image),
+            g.worst.2.max(r.frac_outside_settled),
+        );
+        g.beyond_1_3_rm += usize::from(ratio > 1.3);
+        g.in_image_below_99 += usize::from(s.frac_target_in_image < 0.99);
+        g.outside_above_2pct += usize::from(r.frac_outside_settled > 0.02);
+        let calm = r.wind_speed_mps == 0.0 && r.turbulence == Turbulence::None;
+        g.calm_outside += usize::from(calm && r.frac_outside_settled > 0.0);
+        if r.wind_speed_mps > 0.0 {
+            g.windy += 1;
+            for (name, n) in &mut g.better_than {
+                let mine = r.frac_outside_settled;
+                if let Some(b) = rows.iter().find(|b| b.summary.method == *name && same(r, b)) {
+                    let theirs = b.frac_outside_settled;
+                    *n += usize::from(mine < theirs || (mine == 0.0 && theirs == 0.0));
+                }
+            }
+        }
+    }
+    g
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(method: &str, wind: f64, outside: f64, max_r: f64) -> Row {
+        let text = "duration_s = 1.0\n[target]\n";
+        let s = Scenario::from_toml(text, "input", "paper-4.1").unwrap();
+        let mut r = super::row(&run(&s, Method::Lsm, 1), &WindSpec::default());
+        r.summary.method = method.to_owned();
+        r.summary.max_range_m = max_r;
+        r.wind_speed_mps = wind;
+        r.frac_outside_settled = outside;
+        r
+    }
+
+    #[test]
+    fn goals_count_each_cell_against_the_same_cell_of_each_baseline() {
+        let rows = vec![
+            row("proposed+est", 0.0, 0.0, 90.0),
+            row("proposed+est", 8.0, 0.01, 140.0),
+            row("proposed", 8.0, 0.2, 150.0),
+            row("pbvs+wind", 8.0, 0.005, 120.0),
+        ];
+        let g = goals(&rows, "proposed+est", &["proposed", "pbvs+wind"], &["paper-4.1"]);
+        assert_eq!((g.cells, g.windy, g.beyond_1_3_rm, g.calm_outside), (2, 1, 1, 0));
+        assert_eq!(
+            g.better_than,
+            vec![("proposed".to_owned(), 1), ("pbvs+wind".to_owned(), 0)]
+        );
+        assert!((g.worst.0 - 1.4).abs() < 1e-12);
+    }
+}
