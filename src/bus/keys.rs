@@ -199,6 +199,16 @@ impl Keys {
         format!("{}/fleet", self.prefix)
     }
 
+    /// `PREFIX/schema/<name>`: the JSON Schema of wire message `name`.
+    pub fn schema(&self, name: &str) -> String {
+        format!("{}/schema/{name}", self.prefix)
+    }
+
+    /// `PREFIX/schema/*`: every wire message's JSON Schema (a queryable).
+    pub fn all_schemas(&self) -> String {
+        format!("{}/schema/*", self.prefix)
+    }
+
     /// `PREFIX/station/<name>/alive`: a station's liveliness token.
     pub fn station_alive(&self, name: &str) -> String {
         format!("{}/station/{name}/alive", self.prefix)

@@ -430,6 +430,11 @@ impl Station {
             .await
             .map_err(|e| declare_err(&keys.fleet(), e))?;
 
+        let schema_q = session
+            .declare_queryable(keys.all_schemas())
+            .await
+            .map_err(|e| declare_err(&keys.all_schemas(), e))?;
+
         let (op_tx, op_rx) = mpsc::channel::<OperatorRequest>(64);
         let mut tasks = Vec::new();
 
@@ -470,6 +475,20 @@ impl Station {
                     {
                         tracing::debug!("fleet reply failed: {e}");
                     }
+                }
+            }));
+        }
+        // The schema queryable: the JSON Schema of each wire message, as
+        // committed in docs/schemas/.
+        {
+            let mut stop = shutdown_rx.clone();
+            tasks.push(tokio::spawn(async move {
+                loop {
+                    let q = tokio::select! {
+                        q = schema_q.recv_async() => match q { Ok(q) => q, Err(_) => break },
+                        _ = stop.changed() => break,
+                    };
+                    answer_schema_query(&q).await;
                 }
             }));
         }
@@ -552,6 +571,31 @@ fn operator_request(action: &OperatorAction) -> (Option<serde_json::Map<String, 
         }
         OperatorAction::Pause => (None, Some(true)),
         OperatorAction::Resume => (None, Some(false)),
+    }
+}
+
+/// Answer a `PREFIX/schema/<name>` get with that schema, or an error
+/// naming the known ones.
+async fn answer_schema_query(q: &zenoh::query::Query) {
+    let key = q.key_expr().clone();
+    let name = key.as_str().rsplit('/').next().unwrap_or("");
+    let sent = match crate::schemas::named(name) {
+        Some(schema) => {
+            q.reply(key.clone(), crate::schemas::text(&schema))
+                .encoding(Encoding::APPLICATION_JSON)
+                .await
+        }
+        None => {
+            let known: Vec<&str> = crate::schemas::all().iter().map(|(n, _)| *n).collect();
+            let body = serde_json::json!({
+                "schema": wire::SCHEMA,
+                "error": format!("no schema `{}`; known: {}", wire::printable(name), known.join(", ")),
+            });
+            q.reply_err(body.to_string()).encoding(Encoding::APPLICATION_JSON).await
+        }
+    };
+    if let Err(e) = sent {
+        tracing::debug!("schema reply failed: {e}");
     }
 }
 
@@ -1463,6 +1507,7 @@ impl Vehicle {
     }
 
     async fn frame(&mut self, p: Pixels) {
+        self.ctx.fleet.frame_started(&self.id);
         match self.frame_order(&p) {
             Some(_)
                 if self

@@ -782,3 +782,47 @@ fn deploy_configs_load() {
         .collect();
     assert_eq!(names, ["alpha", "bravo"]);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_schema_queryable_returns_the_committed_schemas() {
+    let prefix = unique_prefix("schemaq");
+    let (station, _fleet, endpoint) = start_station(&prefix, |_| {}).await;
+    let client = SessionParams::connecting_to(&endpoint).open().await.unwrap();
+    let keys = Keys::new(&prefix).unwrap();
+    for name in ["pixels", "state", "cmd", "status", "fleet", "config", "sample"] {
+        let replies = client
+            .get(keys.schema(name))
+            .timeout(Duration::from_secs(3))
+            .await
+            .unwrap();
+        let reply = tokio::time::timeout(Duration::from_secs(4), replies.recv_async())
+            .await
+            .expect("no schema reply")
+            .unwrap();
+        let body = reply.result().expect("an error reply").payload().to_bytes();
+        let got: serde_json::Value = serde_json::from_slice(&body).unwrap();
+        // The same text as the committed file, which a test keeps current.
+        let file = crate::util::root().join(format!("docs/schemas/{name}.schema.json"));
+        let committed: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+        assert_eq!(got, committed, "{name}");
+    }
+    let replies = client
+        .get(keys.schema("nothing"))
+        .timeout(Duration::from_secs(3))
+        .await
+        .unwrap();
+    let reply = tokio::time::timeout(Duration::from_secs(4), replies.recv_async())
+        .await
+        .expect("no reply for an unknown schema")
+        .unwrap();
+    let err = reply
+        .result()
+        .err()
+        .expect("an unknown schema is an error")
+        .payload()
+        .to_bytes();
+    let text = String::from_utf8_lossy(&err);
+    assert!(text.contains("known: ") && text.contains("cmd"), "{text}");
+    client.close().await.unwrap();
+    station.shutdown().await;
+}
