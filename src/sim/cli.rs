@@ -431,7 +431,7 @@ struct CsvRow<'a> {
     v2_true: Option<Fixed<6>>,
 }
 
-/// The run's time series as CSV (through the `csv` crate, one [`CsvRow`]
+/// The run's time series as CSV (through the `csv` crate, one `CsvRow`
 /// per frame): times in seconds, positions in metres ENU, angles in
 /// radians, pixels from the image centre, rates in rad/s. `range_m` is the
 /// true horizontal range, `range_est_m` and `g1` the controller's

@@ -817,8 +817,7 @@ async fn the_schema_queryable_returns_the_committed_schemas() {
         .unwrap();
     let err = reply
         .result()
-        .err()
-        .expect("an unknown schema is an error")
+        .expect_err("an unknown schema is an error")
         .payload()
         .to_bytes();
     let text = String::from_utf8_lossy(&err);
