@@ -300,22 +300,35 @@ fn drain_states(rx: &mut mpsc::Receiver<State>, last: &mut Option<State>) {
     }
 }
 
-fn spawn_serve(dir: &Path, prefix: &str, endpoint: &str) -> Kid {
-    let cfg = dir.join("station.toml");
-    std::fs::write(
-        &cfg,
-        format!("name = \"ground\"\nprefix = \"{prefix}\"\n[zenoh]\nlisten = [\"{endpoint}\"]\nuse_env = false\n"),
-    )
-    .unwrap();
-    let child = Command::new(exe())
-        .args(["serve", "--headless", "--no-record", "--config"])
-        .arg(&cfg)
+/// `keepsight serve --no-record` on the station file `dir/NAME.toml` written
+/// from `toml`, headless or with its dashboard on `http` (token
+/// `integrity-test-token`); stdout and stderr discarded.
+pub fn spawn_station_process(dir: &Path, name: &str, toml: &str, http: Option<u16>) -> Kid {
+    let cfg = dir.join(format!("{name}.toml"));
+    std::fs::write(&cfg, toml).unwrap();
+    let mut cmd = Command::new(exe());
+    cmd.args(["serve", "--no-record", "--config"]).arg(&cfg);
+    match http {
+        Some(port) => cmd.arg("--http").arg(format!("127.0.0.1:{port}")),
+        None => cmd.arg("--headless"),
+    };
+    let child = cmd
         .env_remove("ZENOH_CONFIG")
+        .env("KEEPSIGHT_TOKEN", "integrity-test-token")
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
         .expect("cannot start keepsight serve");
     Kid(Some(child))
+}
+
+/// The station file of a peer station `ground` listening on `endpoint`.
+pub fn peer_station_toml(prefix: &str, endpoint: &str) -> String {
+    format!("name = \"ground\"\nprefix = \"{prefix}\"\n[zenoh]\nlisten = [\"{endpoint}\"]\nuse_env = false\n")
+}
+
+fn spawn_serve(dir: &Path, prefix: &str, endpoint: &str) -> Kid {
+    spawn_station_process(dir, "station", &peer_station_toml(prefix, endpoint), None)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

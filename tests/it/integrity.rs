@@ -6,7 +6,7 @@
 //! ports, unique prefixes, every wait bounded.
 
 use crate::bus::{start_station, unique_prefix};
-use crate::faults::{Kid, RawVehicle, exe, pixels_msg, state_msg, wait_until};
+use crate::faults::{RawVehicle, peer_station_toml, pixels_msg, spawn_station_process, state_msg, wait_until};
 use keepsight::bus::gate::Refusal;
 use keepsight::bus::keys::Keys;
 use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
@@ -303,32 +303,6 @@ async fn a_flood_of_rejections_is_aggregated_in_the_recording() {
     assert!(bytes < 400_000, "the recording grew to {bytes} bytes");
 }
 
-/// `keepsight serve` as its own process on `endpoint`, with stderr captured.
-fn serve_process(dir: &std::path::Path, prefix: &str, endpoint: &str, extra: &str, http: Option<u16>) -> Kid {
-    let cfg = dir.join("station.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "name = \"ground\"\nprefix = \"{prefix}\"\n{extra}\n[zenoh]\nlisten = [\"{endpoint}\"]\nuse_env = false\n"
-        ),
-    )
-    .unwrap();
-    let mut cmd = Command::new(exe());
-    cmd.args(["serve", "--no-record", "--config"]).arg(&cfg);
-    match http {
-        Some(port) => cmd.arg("--http").arg(format!("127.0.0.1:{port}")),
-        None => cmd.arg("--headless"),
-    };
-    let child = cmd
-        .env_remove("ZENOH_CONFIG")
-        .env("KEEPSIGHT_TOKEN", "integrity-test-token")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("cannot start keepsight serve");
-    Kid(Some(child))
-}
-
 /// Fly until the station process answers (it needs a moment to start),
 /// at most 10 s.
 async fn fly_until_commanded(v: &mut RawVehicle) {
@@ -351,7 +325,7 @@ async fn a_hundred_megabyte_put_is_not_reassembled_by_the_station() {
     let prefix = unique_prefix("bigput");
     let dir = tempfile::tempdir().unwrap();
     let endpoint = free_loopback_endpoint().unwrap();
-    let station = serve_process(dir.path(), &prefix, &endpoint, "", None);
+    let station = spawn_station_process(dir.path(), "station", &peer_station_toml(&prefix, &endpoint), None);
     let pid = station.0.as_ref().unwrap().id();
     let mut v = RawVehicle::new(&SessionParams::connecting_to(&endpoint), &prefix, "uav1").await;
     fly_until_commanded(&mut v).await;
@@ -395,7 +369,12 @@ async fn idle_dashboard_connections_are_capped_and_timed_out_and_vehicles_stay_c
         let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
         l.local_addr().unwrap().port()
     };
-    let station = serve_process(dir.path(), &prefix, &endpoint, "", Some(port));
+    let station = spawn_station_process(
+        dir.path(),
+        "station",
+        &peer_station_toml(&prefix, &endpoint),
+        Some(port),
+    );
     let pid = station.0.as_ref().unwrap().id();
     let mut v = RawVehicle::new(&SessionParams::connecting_to(&endpoint), &prefix, "uav1").await;
     fly_until_commanded(&mut v).await;

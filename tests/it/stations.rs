@@ -4,7 +4,7 @@
 //! scouting off, free ports, every wait bounded.
 
 use crate::bus::{unique_prefix, wait_output};
-use crate::faults::{Kid, exe, spawn_router};
+use crate::faults::{Kid, exe, spawn_router, spawn_station_process};
 use keepsight::bus::ownership;
 use keepsight::bus::session::{SessionMode, SessionParams, free_loopback_endpoint};
 use keepsight::bus::station::{Station, StationConfig};
@@ -84,23 +84,10 @@ async fn of_two_stations_exactly_one_commands_the_vehicle_and_both_agree_which()
 
 /// `keepsight serve` named `name`, a client of `router`.
 fn serve_client(dir: &std::path::Path, name: &str, prefix: &str, router: &str) -> Kid {
-    let cfg = dir.join(format!("{name}.toml"));
-    std::fs::write(
-        &cfg,
-        format!(
-            "name = \"{name}\"\nprefix = \"{prefix}\"\n[zenoh]\nmode = \"client\"\nlisten = []\nconnect = [\"{router}\"]\nuse_env = false\n"
-        ),
-    )
-    .unwrap();
-    let child = Command::new(exe())
-        .args(["serve", "--headless", "--no-record", "--config"])
-        .arg(&cfg)
-        .env_remove("ZENOH_CONFIG")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("cannot start keepsight serve");
-    Kid(Some(child))
+    let toml = format!(
+        "name = \"{name}\"\nprefix = \"{prefix}\"\n[zenoh]\nmode = \"client\"\nlisten = []\nconnect = [\"{router}\"]\nuse_env = false\n"
+    );
+    spawn_station_process(dir, name, &toml, None)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
