@@ -155,8 +155,10 @@ impl Controller for Guarded {
             if !self.returning && range > g.range_share * limit {
                 self.returning = true;
             } else if self.returning && (range < g.release_share * limit || seen_inside) {
+                // The inner controller has just stepped from the last
+                // return command (primed below on every return step), so
+                // its own state is already the one in force.
                 self.returning = false;
-                self.inner.prime(self.previous);
             }
             if self.returning {
                 let started = std::time::Instant::now();
