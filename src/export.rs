@@ -94,6 +94,19 @@ pub enum ExportError {
 pub struct VehicleEvent {
     /// The controller method the vehicle runs.
     pub method: String,
+    /// The controller parameters it starts with (as `config/default.toml`).
+    pub params: Option<serde_json::Map<String, serde_json::Value>>,
+    /// The per-vehicle loop's settings (`control::LoopConfig`).
+    #[serde(rename = "loop")]
+    pub loop_config: Option<serde_json::Map<String, serde_json::Value>>,
+}
+
+/// The payload of a `params` entry.
+#[derive(Debug, Serialize, JsonSchema)]
+#[schemars(title = "keepsight.ParamsEvent")]
+pub struct ParamsEvent {
+    /// The controller parameters now in force.
+    pub params: serde_json::Map<String, serde_json::Value>,
 }
 
 /// The payload of a `link` entry.
@@ -192,6 +205,7 @@ fn kind_schema(kind: EntryKind) -> (&'static str, &'static str, schemars::Schema
         EntryKind::Command => ("cmd", "keepsight.Cmd", wire("cmd")),
         EntryKind::Sample => ("sample", "keepsight.Sample", wire("sample")),
         EntryKind::Vehicle => ("vehicle", "keepsight.VehicleEvent", schemars::schema_for!(VehicleEvent)),
+        EntryKind::Params => ("params", "keepsight.ParamsEvent", schemars::schema_for!(ParamsEvent)),
         EntryKind::Link => ("link", "keepsight.LinkEvent", schemars::schema_for!(LinkEvent)),
         EntryKind::Paused => ("paused", "keepsight.PausedEvent", schemars::schema_for!(PausedEvent)),
         EntryKind::Rejected => (

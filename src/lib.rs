@@ -14,12 +14,14 @@ pub mod bus;
 #[cfg(feature = "net")]
 pub mod cli;
 pub mod config;
+pub mod control;
 pub mod controller;
 #[cfg(feature = "net")]
 pub mod dashboard;
 #[cfg(feature = "net")]
 pub mod export;
 pub mod geometry;
+pub mod limits;
 pub mod model;
 #[cfg(feature = "net")]
 pub mod onboard;

@@ -86,8 +86,13 @@ pub enum EntryKind {
     /// One control step as the dashboard shows it (payload: a
     /// [`telemetry::Sample`](crate::telemetry::Sample)). Replay draws these.
     Sample,
-    /// A vehicle appeared (payload: `{"method": "..."}`).
+    /// A vehicle appeared (payload: `{"method": "...", "params": {...},
+    /// "loop": {...}}`: the controller, its parameters and the loop's
+    /// settings, so the recording replays through the loop).
     Vehicle,
+    /// The controller parameters changed (payload: `{"params": {...}}`,
+    /// those now in force).
+    Params,
     /// A vehicle's link state changed (payload: `{"link": "alive"|"stale"}`).
     Link,
     /// The operator paused or resumed a vehicle (payload: `{"paused": bool}`).

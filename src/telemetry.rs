@@ -15,139 +15,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Instant;
 use tokio::sync::{broadcast, oneshot};
 
-/// How the station hears a vehicle.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum LinkState {
-    /// Data arrives and the liveliness token is present.
-    Alive,
-    /// No data within the timeout, or the token vanished: no commands are sent.
-    Stale,
-}
-
-/// One control step of one vehicle, as the dashboard plots it. Angles in
-/// radians, distances in metres, pixels from the image centre, times in
-/// seconds on the vehicle's clock.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default, schemars::JsonSchema)]
-pub struct Sample {
-    /// Frame capture time, s.
-    pub t: f64,
-    /// `J1`, `J2`, `Jg`, a baseline's name, `lost`, `stale`, `paused` or `fallback`.
-    pub mode: String,
-    /// The switching counter `n1`, for switching controllers.
-    pub n1: Option<u32>,
-    /// `g1` (Eq. 20), when the target is seen.
-    pub g1: Option<f64>,
-    /// `R`, the estimated horizontal range to the target, when seen.
-    pub range_m: Option<f64>,
-    /// `R_M` in force.
-    pub range_limit_m: f64,
-    /// `R_d` in force.
-    pub desired_radius_m: f64,
-    /// Commanded yaw rate, rad/s.
-    pub yaw_rate: f64,
-    /// Commanded pan rate, rad/s.
-    pub pan_rate: f64,
-    /// Commanded tilt rate, rad/s.
-    pub tilt_rate: f64,
-    /// Solve time, microseconds.
-    pub solve_us: f64,
-    /// The solver's outcome (`converged`, `out_of_time`, ...).
-    pub solver: String,
-    /// `(u1, v1)`, the measured pixel.
-    pub pixel: Option<[f64; 2]>,
-    /// `(u2, v2)`, the ideal-state pixel.
-    pub ideal_pixel: Option<[f64; 2]>,
-    /// UAV ENU position `(x, y)`, for the map only.
-    pub uav_xy: Option<[f64; 2]>,
-    /// UAV heading, radians, for the map only.
-    pub uav_yaw: Option<f64>,
-    /// The simulator's truth target position `(x, y)`, for the map only.
-    pub target_xy: Option<[f64; 2]>,
-    /// Estimated target ground velocity `(v_east, v_north)`, m/s, when a
-    /// method estimates it.
-    pub target_velocity: Option<[f64; 2]>,
-    /// One-sigma uncertainty of that estimate, m/s: the larger of its east
-    /// and north components' standard deviations.
-    pub target_velocity_std: Option<f64>,
-    /// The estimated target position `(x, y)` for the map, ENU metres: the
-    /// UAV's reported position plus the estimator's relative position (the
-    /// estimator itself never uses the UAV's position).
-    #[serde(default)]
-    pub target_xy_estimate: Option<[f64; 2]>,
-    /// The controller's wind estimate (the air mass's ENU velocity, m/s,
-    /// blowing towards), when it has one (`controller::wind`).
-    #[serde(default)]
-    pub wind: Option<[f64; 2]>,
-    /// Heading minus course (the crab angle), radians, when the ground
-    /// velocity or the wind is known.
-    #[serde(default)]
-    pub crab_rad: Option<f64>,
-    /// Messages rejected from this vehicle so far.
-    pub rejected: u64,
-    /// Who holds the gimbal, as the vehicle's `state.gimbal_control` says
-    /// (`held`, `yielded`, ...), when it says.
-    #[serde(default)]
-    pub gimbal_control: Option<String>,
-}
-
-/// One vehicle's row in the fleet table.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
-pub struct VehicleSummary {
-    /// The vehicle id (one key-expression chunk).
-    pub id: String,
-    /// Link state.
-    pub link: LinkState,
-    /// Whether the operator paused its control.
-    pub paused: bool,
-    /// The controller method it runs.
-    pub method: String,
-    /// Frames accepted.
-    pub frames: u64,
-    /// Commands published.
-    pub commands: u64,
-    /// Messages rejected.
-    pub rejected: u64,
-    /// The last rejection's reason, if any.
-    pub last_rejection: Option<String>,
-    /// Mode switches seen (changes of `mode` between consecutive samples).
-    pub mode_switches: u64,
-    /// Alive but not under this station's control: no command sent for
-    /// longer than `valid_ms`, or the vehicle reports its failsafe or
-    /// follows another station. The reason is in `uncommanded_reason`.
-    #[serde(default)]
-    pub uncommanded: bool,
-    /// Why the vehicle is uncommanded.
-    #[serde(default)]
-    pub uncommanded_reason: Option<String>,
-    /// Commands the vehicle reports it refused (`state.cmds_refused`).
-    #[serde(default)]
-    pub vehicle_refused_cmds: u64,
-    /// The station that commands it by the ownership rule (`None` until its
-    /// first frame); the other stations stand by.
-    #[serde(default)]
-    pub owner: Option<String>,
-    /// Whether the vehicle says it flies its onboard failsafe loiter (the
-    /// `failsafe` of its latest state paired with a frame).
-    #[serde(default)]
-    pub failsafe: bool,
-    /// The most recent sample.
-    pub last: Option<Sample>,
-}
-
-/// What concerns the station as a whole, beside its vehicles.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
-pub struct StationSummary {
-    /// Messages refused before any vehicle was known for them (invalid
-    /// messages for an unknown id, ids beyond `max_vehicles`).
-    pub refused_unknown: u64,
-    /// The last such refusal.
-    pub last_refused_unknown: Option<String>,
-    /// Vehicles forgotten after being stale for `forget_stale_s`.
-    pub forgotten: u64,
-    /// Set while the recording cannot be written: the error.
-    pub recording_error: Option<String>,
-}
+pub use crate::bus::wire::{LinkState, Sample, StationSummary, VehicleSummary};
 
 /// The one-word state of a vehicle, worst first: the dashboard's label
 /// (`web/app/app.js` `stateOf` applies the same order) and the `state` label
@@ -676,8 +544,11 @@ mod tests {
         fleet.register("a", "proposed");
         for (i, mode) in ["J1", "J1", "Jg", "J2", "J1"].iter().enumerate() {
             let s = Sample {
-                t: i as f64,
-                mode: (*mode).to_owned(),
+                status: crate::bus::wire::Status {
+                    t: i as f64,
+                    mode: mode.parse().unwrap(),
+                    ..Default::default()
+                },
                 ..Sample::default()
             };
             fleet.record("a", s, true);

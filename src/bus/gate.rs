@@ -247,7 +247,7 @@ mod tests {
             yaw_rate: 0.1,
             pan_rate: 0.0,
             tilt_rate: 0.0,
-            mode: "J1".into(),
+            mode: crate::controller::Mode::J1,
             valid_ms: 60_000,
             station: station.into(),
             term,

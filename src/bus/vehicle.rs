@@ -17,7 +17,7 @@
 use super::gate::{CommandGate, GateConfig};
 use super::keys::Keys;
 use super::session::SessionParams;
-use super::wire::{self, Pixels, State};
+use super::wire;
 use crate::controller::Command;
 use crate::sim::{Scenario, World};
 use serde::{Deserialize, Serialize};
@@ -343,7 +343,7 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
         ..GateConfig::default()
     });
     let mut logged_refusal = false;
-    let mut last_mode: Option<String> = None;
+    let mut last_mode: Option<wire::Mode> = None;
     let mut valid_until = config.startup_grace_s;
     let mut failsafe = false;
     let mut logged_bad_cmd = false;
@@ -398,7 +398,7 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
                 failsafe = false;
                 tracing::info!(%id, t = world.time(), "valid command: failsafe ends");
             }
-            if last_mode.as_ref().is_some_and(|m| *m != cmd.mode) {
+            if last_mode.is_some_and(|m| m != cmd.mode) {
                 r.mode_switches += 1;
             }
             last_mode = Some(cmd.mode);
@@ -428,17 +428,7 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
                 if frame.truth.range_m > r.range_limit_m {
                     outside += 1;
                 }
-                let msg = Pixels {
-                    schema: wire::SCHEMA,
-                    t: frame.capture_t,
-                    seq,
-                    detected: frame.pixel.is_some(),
-                    u: frame.pixel.map(|p| p.u),
-                    v: frame.pixel.map(|p| p.v),
-                    f: frame.focal_px,
-                    width: frame.width,
-                    height: frame.height,
-                };
+                let msg = frame.wire_pixels(seq);
                 if sent.len() >= 256 {
                     sent.pop_front();
                 }
@@ -451,30 +441,7 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
             if world.time() >= next_state_t - 1e-9 {
                 next_state_t += state_period;
                 let s = world.sensors();
-                let mut msg = State {
-                    schema: wire::SCHEMA,
-                    t: world.time(),
-                    roll: s.attitude.roll,
-                    pitch: s.attitude.pitch,
-                    yaw: s.attitude.yaw,
-                    pan: s.gimbal.pan,
-                    tilt: s.gimbal.tilt,
-                    airspeed: s.airspeed,
-                    altitude: s.altitude,
-                    x: Some(s.gps_xy[0]),
-                    y: Some(s.gps_xy[1]),
-                    target_x: Some(s.truth_target_xy[0]),
-                    target_y: Some(s.truth_target_xy[1]),
-                    failsafe: Some(failsafe),
-                    // The air data only when the scenario gives the
-                    // vehicle the sensor (`sensors.ground_velocity`,
-                    // `sensors.wind_estimate`).
-                    ground_vx: s.ground_velocity.map(|v| v[0]),
-                    ground_vy: s.ground_velocity.map(|v| v[1]),
-                    wind_x: s.wind.map(|w| w[0]),
-                    wind_y: s.wind.map(|w| w[1]),
-                    ..State::default()
-                };
+                let mut msg = s.wire_state(world.time(), failsafe);
                 gate.report(&mut msg);
                 if let Err(e) = state_pub.put(wire::encode(&msg)).await {
                     tracing::debug!(%id, "cannot publish state: {e}");

@@ -7,6 +7,8 @@
 //! rejected with a [`WireError`] that names the field. What passes is safe
 //! for the core. This module owns no sessions and no keys.
 
+pub use crate::controller::Mode;
+use crate::limits;
 use serde::{Deserialize, Serialize, de::DeserializeOwned};
 
 /// The schema version every message carries.
@@ -214,8 +216,8 @@ pub struct Cmd {
     /// Tilt rate, rad/s, positive up.
     pub tilt_rate: f64,
     /// The mode that produced it (`J1`, `J2`, `Jg`, a baseline, `lost`,
-    /// `paused`, `fallback`).
-    pub mode: String,
+    /// `paused`, `fallback`, ...: [`Mode`]).
+    pub mode: Mode,
     /// How long the command stays valid after its arrival, milliseconds.
     /// The vehicle caps it at its own `max_valid_ms`.
     pub valid_ms: u32,
@@ -236,12 +238,14 @@ pub struct Cmd {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Status {
-    /// Always [`SCHEMA`].
+    /// Always [`SCHEMA`] (absent in samples recorded before it was there).
+    #[serde(default = "current_schema")]
     pub schema: u32,
     /// Frame capture time, vehicle clock, s.
     pub t: f64,
-    /// `J1`, `J2`, `Jg`, a baseline's name, `lost`, `stale`, `paused` or `fallback`.
-    pub mode: String,
+    /// `J1`, `J2`, `Jg`, a baseline's name, `lost`, `stale`, `paused` or
+    /// `fallback` ([`Mode`]).
+    pub mode: Mode,
     /// The switching counter `n1` (Eqs. 41-43), for switching controllers.
     pub n1: Option<u32>,
     /// `g1` (Eq. 20), when the target is seen.
@@ -264,6 +268,155 @@ pub struct Status {
     pub rejected: u64,
 }
 
+/// How the station hears a vehicle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum LinkState {
+    /// Data arrives and the liveliness token is present.
+    Alive,
+    /// No data within the timeout, or the token vanished: no commands are sent.
+    Stale,
+}
+
+/// One control step of one vehicle, as the dashboard plots it and the
+/// recording keeps it: the step's [`Status`] (flattened: its fields sit at
+/// the top level of the JSON) plus what only the dashboard and the
+/// recording need. Angles in radians, distances in metres, pixels from the
+/// image centre, times in seconds on the vehicle's clock.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default, schemars::JsonSchema)]
+pub struct Sample {
+    /// The status published for this step.
+    #[serde(flatten)]
+    pub status: Status,
+    /// `R_d` in force.
+    pub desired_radius_m: f64,
+    /// `(u1, v1)`, the measured pixel.
+    pub pixel: Option<[f64; 2]>,
+    /// `(u2, v2)`, the ideal-state pixel.
+    pub ideal_pixel: Option<[f64; 2]>,
+    /// UAV ENU position `(x, y)`, for the map only.
+    pub uav_xy: Option<[f64; 2]>,
+    /// UAV heading, radians, for the map only.
+    pub uav_yaw: Option<f64>,
+    /// The simulator's truth target position `(x, y)`, for the map only.
+    pub target_xy: Option<[f64; 2]>,
+    /// Estimated target ground velocity `(v_east, v_north)`, m/s, when a
+    /// method estimates it.
+    pub target_velocity: Option<[f64; 2]>,
+    /// One-sigma uncertainty of that estimate, m/s: the larger of its east
+    /// and north components' standard deviations.
+    pub target_velocity_std: Option<f64>,
+    /// The estimated target position `(x, y)` for the map, ENU metres: the
+    /// UAV's reported position plus the estimator's relative position (the
+    /// estimator itself never uses the UAV's position).
+    #[serde(default)]
+    pub target_xy_estimate: Option<[f64; 2]>,
+    /// The controller's wind estimate (the air mass's ENU velocity, m/s,
+    /// blowing towards), when it has one (`controller::wind`).
+    #[serde(default)]
+    pub wind: Option<[f64; 2]>,
+    /// Heading minus course (the crab angle), radians, when the ground
+    /// velocity or the wind is known.
+    #[serde(default)]
+    pub crab_rad: Option<f64>,
+    /// Who holds the gimbal, as the vehicle's `state.gimbal_control` says
+    /// (`held`, `yielded`, ...), when it says.
+    #[serde(default)]
+    pub gimbal_control: Option<String>,
+}
+
+impl std::ops::Deref for Sample {
+    type Target = Status;
+
+    /// A sample reads as its status (`sample.mode`, `sample.range_m`).
+    fn deref(&self) -> &Status {
+        &self.status
+    }
+}
+
+/// One vehicle's row in the fleet table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct VehicleSummary {
+    /// The vehicle id (one key-expression chunk).
+    pub id: String,
+    /// Link state.
+    pub link: LinkState,
+    /// Whether the operator paused its control.
+    pub paused: bool,
+    /// The controller method it runs.
+    pub method: String,
+    /// Frames accepted.
+    pub frames: u64,
+    /// Commands published.
+    pub commands: u64,
+    /// Messages rejected.
+    pub rejected: u64,
+    /// The last rejection's reason, if any.
+    pub last_rejection: Option<String>,
+    /// Mode switches seen (changes of `mode` between consecutive samples).
+    pub mode_switches: u64,
+    /// Alive but not under this station's control: no command sent for
+    /// longer than `valid_ms`, or the vehicle reports its failsafe or
+    /// follows another station. The reason is in `uncommanded_reason`.
+    #[serde(default)]
+    pub uncommanded: bool,
+    /// Why the vehicle is uncommanded.
+    #[serde(default)]
+    pub uncommanded_reason: Option<String>,
+    /// Commands the vehicle reports it refused (`state.cmds_refused`).
+    #[serde(default)]
+    pub vehicle_refused_cmds: u64,
+    /// The station that commands it by the ownership rule (`None` until its
+    /// first frame); the other stations stand by.
+    #[serde(default)]
+    pub owner: Option<String>,
+    /// Whether the vehicle says it flies its onboard failsafe loiter (the
+    /// `failsafe` of its latest state paired with a frame).
+    #[serde(default)]
+    pub failsafe: bool,
+    /// The most recent sample.
+    pub last: Option<Sample>,
+}
+
+/// What concerns the station as a whole, beside its vehicles.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct StationSummary {
+    /// Messages refused before any vehicle was known for them (invalid
+    /// messages for an unknown id, ids beyond `max_vehicles`).
+    pub refused_unknown: u64,
+    /// The last such refusal.
+    pub last_refused_unknown: Option<String>,
+    /// Vehicles forgotten after being stale for `forget_stale_s`.
+    pub forgotten: u64,
+    /// Set while the recording cannot be written: the error.
+    pub recording_error: Option<String>,
+}
+
+fn current_schema() -> u32 {
+    SCHEMA
+}
+
+impl Default for Status {
+    /// The status of no step: `stale`, no command, no solve.
+    fn default() -> Self {
+        Self {
+            schema: SCHEMA,
+            t: 0.0,
+            mode: Mode::Stale,
+            n1: None,
+            g1: None,
+            range_m: None,
+            range_limit_m: 0.0,
+            yaw_rate: 0.0,
+            pan_rate: 0.0,
+            tilt_rate: 0.0,
+            solve_us: 0.0,
+            solver: "none".to_owned(),
+            rejected: 0,
+        }
+    }
+}
+
 /// The reply of the `PREFIX/fleet` queryable.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -273,10 +426,10 @@ pub struct FleetReply {
     /// The station's name.
     pub station: String,
     /// Every known vehicle, ordered by id.
-    pub vehicles: Vec<crate::telemetry::VehicleSummary>,
+    pub vehicles: Vec<VehicleSummary>,
     /// The station's own counters and the recording's state.
     #[serde(default)]
-    pub summary: crate::telemetry::StationSummary,
+    pub summary: StationSummary,
 }
 
 /// The reply of a `PREFIX/uav/<id>/config` get.
@@ -358,6 +511,10 @@ fn command_rates(yaw_rate: f64, pan_rate: f64, tilt_rate: f64) -> Result<(), Wir
         within(field, x, -MAX_CMD_RATE, MAX_CMD_RATE, "must be within +-10 rad/s")?;
     }
     Ok(())
+}
+
+fn within_limit(l: limits::Limit, x: f64) -> Result<(), WireError> {
+    within(l.field, x, l.lo, l.hi, l.reason)
 }
 
 fn within(field: &'static str, x: f64, lo: f64, hi: f64, reason: &'static str) -> Result<(), WireError> {
@@ -446,8 +603,8 @@ impl State {
     pub fn validate(&self) -> Result<(), WireError> {
         schema(self.schema)?;
         within("t", self.t, -MAX_TIME_S, MAX_TIME_S, "must be within +-1e9 s")?;
-        within("roll", self.roll, -1.4, 1.4, "must be within +-1.4 rad")?;
-        within("pitch", self.pitch, -1.4, 1.4, "must be within +-1.4 rad")?;
+        within_limit(limits::ROLL, self.roll)?;
+        within_limit(limits::PITCH, self.pitch)?;
         within(
             "yaw",
             self.yaw,
@@ -462,9 +619,9 @@ impl State {
             MAX_WRAPPING_ANGLE,
             "must be within +-1e4 rad",
         )?;
-        within("tilt", self.tilt, -1.6, 1.6, "must be within +-1.6 rad")?;
-        within("airspeed", self.airspeed, 1.0, 100.0, "must be in [1, 100] m/s")?;
-        within("altitude", self.altitude, 1.0, 5000.0, "must be in [1, 5000] m")?;
+        within_limit(limits::TILT, self.tilt)?;
+        within_limit(limits::AIRSPEED, self.airspeed)?;
+        within_limit(limits::ALTITUDE, self.altitude)?;
         within_opt("x", self.x, -1e7, 1e7, "must be within +-1e7 m")?;
         within_opt("y", self.y, -1e7, 1e7, "must be within +-1e7 m")?;
         within_opt("target_x", self.target_x, -1e7, 1e7, "must be within +-1e7 m")?;
@@ -497,7 +654,7 @@ pub const MAX_CMD_RATE: f64 = 10.0;
 
 impl Cmd {
     /// Check ranges: rates finite and within +-10 rad/s, `valid_ms` in
-    /// [1, 60000], a mode of 1 to 32 bytes.
+    /// [1, 60000] (the mode is one of [`Mode`]'s names: serde checks it).
     ///
     /// # Errors
     /// The first problem, naming the field.
@@ -510,13 +667,6 @@ impl Cmd {
                 field: "valid_ms",
                 value: f64::from(self.valid_ms),
                 reason: "must be in [1, 60000] ms",
-            });
-        }
-        if self.mode.is_empty() || self.mode.len() > 32 {
-            return Err(WireError::OutOfRange {
-                field: "mode",
-                value: self.mode.len() as f64,
-                reason: "length must be 1 to 32 bytes",
             });
         }
         if !self.station.is_empty() {
@@ -815,7 +965,7 @@ mod tests {
 
         #[test]
         fn cmd_round_trip(t in finite(0.0, 1e6), seq in any::<u64>(), r in finite(-10.0, 10.0), ms in 1u32..60_000) {
-            let m = Cmd { schema: 1, t, seq, yaw_rate: r, pan_rate: -r, tilt_rate: r / 3.0, mode: "J1".into(), valid_ms: ms,
+            let m = Cmd { schema: 1, t, seq, yaw_rate: r, pan_rate: -r, tilt_rate: r / 3.0, mode: Mode::J1, valid_ms: ms,
                            station: "ground".into(), term: seq / 2 };
             let back = decode_cmd(&encode(&m)).unwrap();
             prop_assert!(same(&back, &m), "{:?} vs {:?}", back, m);
@@ -823,7 +973,7 @@ mod tests {
 
         #[test]
         fn status_round_trip(t in finite(0.0, 1e6), g1 in proptest::option::of(finite(-10.0, 10.0)), n1 in proptest::option::of(0u32..100)) {
-            let m = Status { schema: 1, t, mode: "Jg".into(), n1, g1, range_m: g1.map(f64::abs), range_limit_m: 100.0,
+            let m = Status { schema: 1, t, mode: Mode::Jg, n1, g1, range_m: g1.map(f64::abs), range_limit_m: 100.0,
                              yaw_rate: 0.1, pan_rate: 0.2, tilt_rate: -0.3, solve_us: 120.0, solver: "converged".into(), rejected: 3 };
             let back = decode_status(&encode(&m)).unwrap();
             prop_assert!(same(&back, &m), "{:?} vs {:?}", back, m);

@@ -134,7 +134,7 @@ impl Observation {
                     return Err(ObservationError::NotFinite(name));
                 }
                 let speed = x.hypot(y);
-                if speed > 100.0 {
+                if speed > crate::limits::AIR_DATA_SPEED_MAX_MPS {
                     return Err(ObservationError::OutOfRange {
                         field: name,
                         value: speed,
@@ -143,24 +143,33 @@ impl Observation {
                 }
             }
         }
-        let range = |field, value: f64, lo: f64, hi: f64, reason| {
-            if value < lo || value > hi {
-                Err(ObservationError::OutOfRange { field, value, reason })
-            } else {
+        use crate::limits::{AIRSPEED, ALTITUDE, Limit, PITCH, ROLL, TILT};
+        let range = |l: Limit, value: f64| {
+            if l.admits(value) {
                 Ok(())
+            } else {
+                Err(ObservationError::OutOfRange {
+                    field: l.field,
+                    value,
+                    reason: l.reason,
+                })
             }
         };
-        range("altitude", self.altitude, 1.0, 5_000.0, "must be in [1, 5000] m")?;
-        range("airspeed", self.airspeed, 1.0, 100.0, "must be in [1, 100] m/s")?;
-        range("roll", self.attitude.roll, -1.4, 1.4, "must be within +-1.4 rad")?;
-        range("pitch", self.attitude.pitch, -1.4, 1.4, "must be within +-1.4 rad")?;
-        range("tilt", self.gimbal.tilt, -1.6, 1.6, "must be within +-1.6 rad")?;
+        range(ALTITUDE, self.altitude)?;
+        range(AIRSPEED, self.airspeed)?;
+        range(ROLL, self.attitude.roll)?;
+        range(PITCH, self.attitude.pitch)?;
+        range(TILT, self.gimbal.tilt)?;
         Ok(())
     }
 }
 
-/// Which cost or law produced a command.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+/// What produced a command, or why none did: every mode that goes on the
+/// wire (`cmd.mode`, `status.mode`, the recorded samples), with one
+/// spelling ([`Mode::as_str`] is the serde name). The controllers produce
+/// the first ten; the per-vehicle loop (`control`) adds `paused` and
+/// `stale`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub enum Mode {
     /// `J_1,soft` (Eq. 29): circling with the target inside the range.
     J1,
@@ -169,25 +178,55 @@ pub enum Mode {
     /// `J_g,soft` (Eq. 36): bringing the target back into range.
     Jg,
     /// The LSM baseline.
+    #[serde(rename = "lsm")]
     Lsm,
     /// `P_1,soft` (Eq. 30), no switching.
+    #[serde(rename = "p1soft")]
     P1Soft,
     /// The PBVS baseline.
+    #[serde(rename = "pbvs")]
     Pbvs,
     /// `proposed+est`'s escort law: a weaving standoff behind a target too
     /// fast to orbit (`escort`).
+    #[serde(rename = "escort")]
     Escort,
     /// No detection: a safe clockwise orbit at the equilibrium rate.
+    #[serde(rename = "lost")]
     Lost,
     /// The no-runaway guard flies back towards the target's estimate
     /// (`guard`), whatever the method.
+    #[serde(rename = "return")]
     Return,
     /// The solver failed or ran out of time: the shifted warm start, clipped.
+    #[serde(rename = "fallback")]
     Fallback,
+    /// The operator paused the vehicle: the safe orbit, gimbal held.
+    #[serde(rename = "paused")]
+    Paused,
+    /// The vehicle's link is lost: no command goes out (`status` only).
+    #[serde(rename = "stale")]
+    Stale,
 }
 
 impl Mode {
-    /// The name used on the wire, in files and on the dashboard.
+    /// Every mode, in the order the plots stack them.
+    pub const ALL: [Mode; 12] = [
+        Mode::J1,
+        Mode::J2,
+        Mode::Jg,
+        Mode::Lsm,
+        Mode::P1Soft,
+        Mode::Pbvs,
+        Mode::Escort,
+        Mode::Lost,
+        Mode::Return,
+        Mode::Fallback,
+        Mode::Paused,
+        Mode::Stale,
+    ];
+
+    /// The name used on the wire, in files and on the dashboard (the serde
+    /// name).
     pub fn as_str(self) -> &'static str {
         match self {
             Mode::J1 => "J1",
@@ -200,7 +239,38 @@ impl Mode {
             Mode::Lost => "lost",
             Mode::Return => "return",
             Mode::Fallback => "fallback",
+            Mode::Paused => "paused",
+            Mode::Stale => "stale",
         }
+    }
+}
+
+impl std::fmt::Display for Mode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Mode {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Mode::ALL
+            .into_iter()
+            .find(|m| m.as_str() == s)
+            .ok_or_else(|| format!("unknown mode `{s}`"))
+    }
+}
+
+impl PartialEq<str> for Mode {
+    fn eq(&self, other: &str) -> bool {
+        self.as_str() == other
+    }
+}
+
+impl PartialEq<&str> for Mode {
+    fn eq(&self, other: &&str) -> bool {
+        self.as_str() == *other
     }
 }
 

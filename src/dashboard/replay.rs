@@ -139,7 +139,12 @@ fn apply(fleet: &Fleet, e: &Entry) {
                 fleet.reject_n(&e.id, crate::telemetry::OTHER_REJECTION, reason, n);
             }
         }
-        EntryKind::Pixels | EntryKind::State | EntryKind::Command | EntryKind::Operator | EntryKind::Other => {}
+        EntryKind::Pixels
+        | EntryKind::State
+        | EntryKind::Command
+        | EntryKind::Params
+        | EntryKind::Operator
+        | EntryKind::Other => {}
     }
 }
 
@@ -416,9 +421,12 @@ mod tests {
 
     fn sample_entry(t: f64, mode: &str) -> Entry {
         let s = Sample {
-            t,
-            mode: mode.to_owned(),
-            range_limit_m: 300.0,
+            status: crate::bus::wire::Status {
+                t,
+                mode: mode.parse().unwrap(),
+                range_limit_m: 300.0,
+                ..Default::default()
+            },
             ..Sample::default()
         };
         Entry::sample("uav1", 1000.0 + t, &s).unwrap()

@@ -1,8 +1,11 @@
-//! The closed loop: a [`World`] delivers frames, a controller from
-//! `controller::build(method, params)` turns each into a command, and the
-//! command applies from its arrival (the frame's delivery time; the gimbal's
-//! own delay is the world's business). One control step per delivered
-//! frame.
+//! The closed loop: a [`World`] delivers frames, the station's own
+//! per-vehicle loop ([`control::VehicleLoop`], with the scenario's method
+//! and parameters) turns each into a command, and the command applies from
+//! its arrival (the frame's delivery time; the gimbal's own delay is the
+//! world's business). One control step per delivered frame: the frame's
+//! `state` and `pixels` messages go in exactly as a vehicle sends them, so
+//! every simulation runs the station's ordering, history, clamps and
+//! rules, not a copy of them.
 //!
 //! Deterministic for a seed: simulated time never waits for the solver, so
 //! the runner lifts the solver's wall-clock deadline to its maximum
@@ -14,13 +17,15 @@
 //! The runner records one [`Record`] per frame; `metrics` and `plot` read
 //! them. It owns no I/O: writing files is `cli`'s job.
 
+use crate::control::{Effect, LoopConfig, Membership, VehicleLoop};
 use crate::controller::estimator::TargetEstimate;
 use crate::controller::wind::WindEstimate;
-use crate::controller::{self, Method, Step};
+use crate::controller::{Command, Method, Step};
 use crate::geometry::{self, Attitude, Pixel};
 use crate::sim::scenario::Scenario;
-use crate::sim::world::{Frame, Truth, World, observation};
+use crate::sim::world::{Frame, Truth, World};
 use nalgebra::Vector3;
+use std::collections::BTreeSet;
 
 /// The solver deadline used in simulation, microseconds (the largest
 /// `solver.deadline_us` admits): see the module docs.
@@ -100,7 +105,7 @@ pub fn run_with_progress(scenario: &Scenario, method: Method, seed: u64, progres
     params.solver.deadline_us = SIM_DEADLINE_US;
     let spec = scenario.spec();
     let mut world = World::new(scenario, seed);
-    let mut ctl = controller::build(method, &params);
+    let mut closed = ClosedLoop::new(method, &params);
     let end = scenario.duration_s();
     let alpha = params.alpha();
     let focal = params.camera.focal_px;
@@ -116,7 +121,18 @@ pub fn run_with_progress(scenario: &Scenario, method: Method, seed: u64, progres
         let due = world.next_delivery_t().min(end);
         world.advance((due - world.time()).max(0.0));
         for frame in world.take_frames() {
-            records.push(control_step(&mut *ctl, &mut world, &frame, focal, alpha));
+            let step = closed.step(&mut world, &frame);
+            let lp = &closed.lp;
+            records.push(Record {
+                t: frame.capture_t,
+                truth: frame.truth,
+                pixel: frame.pixel,
+                in_image: frame.in_image,
+                truth_ideal_pixel: truth_ideal_pixel(&frame.truth, focal, alpha),
+                step,
+                estimate: lp.controller().target_estimate(),
+                wind_estimate: lp.controller().wind_estimate(),
+            });
         }
         if world.time() - last_progress >= 1.0 {
             last_progress = world.time();
@@ -136,27 +152,57 @@ pub fn run_with_progress(scenario: &Scenario, method: Method, seed: u64, progres
     }
 }
 
-fn control_step(
-    ctl: &mut dyn controller::Controller,
-    world: &mut World,
-    frame: &Frame,
-    focal: f64,
-    alpha: f64,
-) -> Record {
-    let obs = observation(frame);
-    let step = ctl.step(&obs).ok();
-    if let Some(s) = &step {
-        world.apply(&s.command);
+/// The station's loop around one simulated vehicle: its frames go in as
+/// the vehicle's `state` and `pixels`, and the command it publishes applies
+/// to the world.
+struct ClosedLoop {
+    lp: VehicleLoop,
+    stations: BTreeSet<String>,
+    seq: u64,
+    effects: Vec<Effect>,
+}
+
+impl ClosedLoop {
+    fn new(method: Method, params: &crate::config::Params) -> Self {
+        let config = LoopConfig {
+            method,
+            ..LoopConfig::default()
+        };
+        let stations = BTreeSet::from([config.station.clone()]);
+        let mut effects = Vec::new();
+        let lp = VehicleLoop::new("sim", config, params.clone(), 0.0, &mut effects);
+        Self {
+            lp,
+            stations,
+            seq: 0,
+            effects,
+        }
     }
-    Record {
-        t: frame.capture_t,
-        truth: frame.truth,
-        pixel: frame.pixel,
-        in_image: frame.in_image,
-        truth_ideal_pixel: truth_ideal_pixel(&frame.truth, focal, alpha),
-        step,
-        estimate: ctl.target_estimate(),
-        wind_estimate: ctl.wind_estimate(),
+
+    /// One frame through the loop; its command, if one went out, applies.
+    fn step(&mut self, world: &mut World, frame: &Frame) -> Option<Step> {
+        self.seq += 1;
+        let now = world.time();
+        self.effects.clear();
+        self.lp.on_state(now, frame.wire_state(), &mut self.effects);
+        let members = Membership {
+            stations: &self.stations,
+            unix_ms: 0,
+        };
+        let step = self
+            .lp
+            .on_pixels(now, frame.wire_pixels(self.seq), members, &mut self.effects);
+        for fx in &self.effects {
+            if let Effect::Command(c) = fx {
+                world.apply(&Command {
+                    yaw_rate: c.yaw_rate,
+                    pan_rate: c.pan_rate,
+                    tilt_rate: c.tilt_rate,
+                });
+                self.lp.command_sent(now);
+            }
+        }
+        step
     }
 }
 

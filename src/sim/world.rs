@@ -41,6 +41,7 @@
 //! reads [`World::sensors`]. This module is pure core: no clock, no I/O,
 //! no tokio, zenoh or axum. It must not reach into the controller.
 
+use crate::bus::wire::{self, Pixels, State};
 use crate::controller::{Command, Observation};
 use crate::geometry::{self, Attitude, GimbalAngles, Pixel};
 use crate::sim::scenario::{Scenario, ScenarioSpec};
@@ -151,21 +152,64 @@ pub struct Frame {
     pub in_image: bool,
 }
 
+impl Sensors {
+    /// The `state` message of a vehicle with these readings, stamped `t`
+    /// (its map position from GPS, the truth target for the dashboard, and
+    /// the air data only when the scenario gives the vehicle the sensor:
+    /// `sensors.ground_velocity`, `sensors.wind_estimate`).
+    pub fn wire_state(&self, t: f64, failsafe: bool) -> State {
+        State {
+            schema: wire::SCHEMA,
+            t,
+            roll: self.attitude.roll,
+            pitch: self.attitude.pitch,
+            yaw: self.attitude.yaw,
+            pan: self.gimbal.pan,
+            tilt: self.gimbal.tilt,
+            airspeed: self.airspeed,
+            altitude: self.altitude,
+            x: Some(self.gps_xy[0]),
+            y: Some(self.gps_xy[1]),
+            target_x: Some(self.truth_target_xy[0]),
+            target_y: Some(self.truth_target_xy[1]),
+            failsafe: Some(failsafe),
+            ground_vx: self.ground_velocity.map(|v| v[0]),
+            ground_vy: self.ground_velocity.map(|v| v[1]),
+            wind_x: self.wind.map(|w| w[0]),
+            wind_y: self.wind.map(|w| w[1]),
+            ..State::default()
+        }
+    }
+}
+
+impl Frame {
+    /// The `pixels` message of this frame, numbered `seq`.
+    pub fn wire_pixels(&self, seq: u64) -> Pixels {
+        Pixels {
+            schema: wire::SCHEMA,
+            t: self.capture_t,
+            seq,
+            detected: self.pixel.is_some(),
+            u: self.pixel.map(|p| p.u),
+            v: self.pixel.map(|p| p.v),
+            f: self.focal_px,
+            width: self.width,
+            height: self.height,
+        }
+    }
+
+    /// The `state` message that goes with this frame: the readings at its
+    /// capture time.
+    pub fn wire_state(&self) -> State {
+        self.sensors.wire_state(self.capture_t, false)
+    }
+}
+
 /// The controller's input from a frame: the detection, the measured attitude
 /// and gimbal angles, airspeed and altitude at capture time, and the GPS
 /// position (which only PBVS uses).
 pub fn observation(frame: &Frame) -> Observation {
-    Observation {
-        t: frame.capture_t,
-        pixel: frame.pixel,
-        attitude: frame.sensors.attitude,
-        gimbal: frame.sensors.gimbal,
-        airspeed: frame.sensors.airspeed,
-        altitude: frame.sensors.altitude,
-        gps_position: Some(frame.sensors.gps_xy),
-        ground_velocity: frame.sensors.ground_velocity,
-        wind: frame.sensors.wind,
-    }
+    Observation::from_wire(&frame.wire_state(), &frame.wire_pixels(0))
 }
 
 #[derive(Debug, Clone, Copy)]

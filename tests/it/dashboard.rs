@@ -5,6 +5,7 @@
 
 use axum::body::Body;
 use axum::http::{Request, StatusCode, header};
+use keepsight::bus::wire::Status;
 use keepsight::dashboard::{self, AppState, DashboardConfig};
 use keepsight::record::{self, Entry, EntryKind, RecordConfig, Recorder};
 use keepsight::telemetry::{Fleet, LinkState, OperatorAction, OperatorRequest, Sample};
@@ -32,18 +33,21 @@ fn loopback(token: Option<&str>) -> DashboardConfig {
 
 fn sample(t: f64, mode: &str, range: Option<f64>) -> Sample {
     Sample {
-        t,
-        mode: mode.to_owned(),
-        n1: Some(1),
-        g1: Some(0.1),
-        range_m: range,
-        range_limit_m: 300.0,
+        status: Status {
+            t,
+            mode: mode.parse().unwrap(),
+            n1: Some(1),
+            g1: Some(0.1),
+            range_m: range,
+            range_limit_m: 300.0,
+            yaw_rate: -0.1,
+            pan_rate: 0.01,
+            tilt_rate: -0.02,
+            solve_us: 120.0,
+            solver: "converged".to_owned(),
+            ..Status::default()
+        },
         desired_radius_m: 200.0,
-        yaw_rate: -0.1,
-        pan_rate: 0.01,
-        tilt_rate: -0.02,
-        solve_us: 120.0,
-        solver: "converged".to_owned(),
         pixel: Some([10.0, -5.0]),
         ideal_pixel: Some([0.0, 30.0]),
         ..Sample::default()
@@ -787,22 +791,26 @@ fn spawn_feeder(fleet: Arc<Fleet>, ranges: Arc<Mutex<HashMap<String, (f64, f64)>
                 };
                 let seen = k != 4;
                 let s = Sample {
-                    t,
-                    mode: mode.to_owned(),
-                    n1: Some(((t * 2.0) as u32) % 5),
-                    g1: seen.then_some(0.2),
-                    range_m: seen.then_some(range),
-                    range_limit_m: rm,
-                    desired_radius_m: rd,
-                    yaw_rate: -18.0 / range + 0.02 * (t + kf).sin(),
-                    pan_rate: 0.05 * (0.7 * t).cos(),
-                    tilt_rate: 0.03 * (0.9 * t).sin(),
-                    solve_us: if k == 5 {
-                        5000.0
-                    } else {
-                        110.0 + 40.0 * (t * 3.0 + kf).sin().abs()
+                    status: Status {
+                        t,
+                        mode: mode.parse().unwrap(),
+                        n1: Some(((t * 2.0) as u32) % 5),
+                        g1: seen.then_some(0.2),
+                        range_m: seen.then_some(range),
+                        range_limit_m: rm,
+                        yaw_rate: -18.0 / range + 0.02 * (t + kf).sin(),
+                        pan_rate: 0.05 * (0.7 * t).cos(),
+                        tilt_rate: 0.03 * (0.9 * t).sin(),
+                        solve_us: if k == 5 {
+                            5000.0
+                        } else {
+                            110.0 + 40.0 * (t * 3.0 + kf).sin().abs()
+                        },
+                        solver: if k == 5 { "out_of_time" } else { "converged" }.to_owned(),
+                        rejected: if k == 6 { u64::from(step / 40) } else { 0 },
+                        ..Status::default()
                     },
-                    solver: if k == 5 { "out_of_time" } else { "converged" }.to_owned(),
+                    desired_radius_m: rd,
                     pixel: seen.then_some([220.0 * (0.4 * t + kf).sin(), 120.0 * (0.3 * t).cos()]),
                     ideal_pixel: seen.then_some([60.0 * (0.4 * t).sin(), 40.0]),
                     uav_xy: Some([target[0] + range * phase.cos(), target[1] + range * phase.sin()]),
@@ -813,7 +821,6 @@ fn spawn_feeder(fleet: Arc<Fleet>, ranges: Arc<Mutex<HashMap<String, (f64, f64)>
                     target_xy_estimate: (k == 0).then_some([target[0] + 1.5, target[1] - 1.0]),
                     wind: (k == 0).then_some([0.0, 6.0]),
                     crab_rad: (k == 0).then_some(-0.36),
-                    rejected: if k == 6 { u64::from(step / 40) } else { 0 },
                     gimbal_control: None,
                 };
                 if !(k == 2 && step > 200) {

@@ -628,13 +628,15 @@ async fn detection_bursts_give_lost_mode_finite_bounded_commands_and_recovery() 
         }
         prev_yaw = Some(c.yaw_rate);
     }
-    let mode_of = |s: u64| all.iter().find(|(c, _)| c.seq == s).map(|(c, _)| c.mode.clone());
+    let mode_of = |s: u64| all.iter().find(|(c, _)| c.seq == s).map(|(c, _)| c.mode);
     let mut seq = last_seq - bursts.iter().map(|b| b + 16).sum::<u64>();
     let mut report = Vec::new();
     let mut answered_in_bursts = 0u64;
     for b in bursts {
         let (first, end) = (seq + 1, seq + 1 + b);
-        let lost = (first..end).filter(|s| mode_of(*s).as_deref() == Some("lost")).count();
+        let lost = (first..end)
+            .filter(|s| mode_of(*s).is_some_and(|m| m == "lost"))
+            .count();
         let answered = (first..end).filter(|s| mode_of(*s).is_some()).count();
         // Frames after the burst until a command leaves `lost`.
         let back = (end..end + 16).find(|s| mode_of(*s).is_some_and(|m| m != "lost"));

@@ -200,7 +200,7 @@ async fn a_forged_command_neither_locks_out_the_station_nor_goes_unnoticed() {
         yaw_rate: 0.3,
         pan_rate: 0.0,
         tilt_rate: 0.0,
-        mode: "J1".into(),
+        mode: keepsight::bus::wire::Mode::J1,
         valid_ms: 60_000,
         station: "ground".into(),
         term: u64::MAX,

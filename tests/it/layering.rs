@@ -1,16 +1,19 @@
 //! The wall between the pure core and the edges: `geometry`, `model`,
-//! `config`, `controller` and `sim` never name tokio, zenoh or axum
+//! `config`, `limits`, `controller`, the per-vehicle loop `control` and `sim`
+//! never name tokio, zenoh or axum
 //! (ARCHITECTURE.md). A source scan, so a violation fails here before it
 //! can spread.
 
 use crate::util::root;
 use std::path::Path;
 
-const CORE: [&str; 5] = [
+const CORE: [&str; 7] = [
     "src/geometry.rs",
     "src/model.rs",
     "src/config.rs",
+    "src/limits.rs",
     "src/controller",
+    "src/control",
     "src/sim",
 ];
 const EDGE_CRATES: [&str; 5] = ["tokio", "zenoh", "axum", "tower", "rust_embed"];

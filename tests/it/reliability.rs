@@ -350,7 +350,7 @@ fn cmd_ok(m: &wire::Cmd) -> bool {
         && m.t.is_finite()
         && rates_ok([m.yaw_rate, m.pan_rate, m.tilt_rate])
         && (1..=60_000).contains(&m.valid_ms)
-        && (1..=32).contains(&m.mode.len())
+        && !m.mode.as_str().is_empty()
 }
 
 fn status_ok(m: &wire::Status) -> bool {

@@ -75,7 +75,7 @@ fn forged(seq: u64) -> Vec<u8> {
         yaw_rate: 0.1,
         pan_rate: 0.0,
         tilt_rate: 0.0,
-        mode: "forged".to_owned(),
+        mode: keepsight::bus::wire::Mode::J1,
         valid_ms: 60_000,
         station: "forger".to_owned(),
         term: u64::MAX,
@@ -183,8 +183,8 @@ async fn only_the_station_user_gets_a_command_to_a_vehicle_through_the_secure_ro
     tokio::time::sleep(Duration::from_millis(300)).await;
 
     let got = uav1.drain();
-    let legit = got.iter().filter(|(c, _)| c.mode != "forged").count();
-    let forged_seen = got.iter().filter(|(c, _)| c.mode == "forged").count();
+    let legit = got.iter().filter(|(c, _)| c.station != "forger").count();
+    let forged_seen = got.iter().filter(|(c, _)| c.station == "forger").count();
     let eavesdropped = uav2.drain().len();
     let s1 = fleet.summary("uav1").expect("the station never discovered uav1");
     eprintln!(
@@ -196,7 +196,7 @@ async fn only_the_station_user_gets_a_command_to_a_vehicle_through_the_secure_ro
     );
     // The legitimate loop works, so "nothing got through" means something.
     assert!(legit >= 20, "uav1 got only {legit} commands from the station");
-    assert!(got.iter().all(|(c, _)| c.seq < 1_000_000 || c.mode == "forged"));
+    assert!(got.iter().all(|(c, _)| c.seq < 1_000_000 || c.station == "forger"));
     tally.add(
         "uav2 puts uav1/cmd (uav1 hears none)",
         sent.0,

@@ -82,3 +82,135 @@ fn a_demo_session_is_recorded_and_reads_back() {
         "sequence numbers have gaps"
     );
 }
+
+/// The proof that the station and the simulator run one loop: a live
+/// `keepsight serve` process on loopback records a session (two vehicles,
+/// a parameter change mid-flight through the `config` queryable), and the
+/// recording, fed entry by entry into `control::replay` (the
+/// [`control::VehicleLoop`](keepsight::control::VehicleLoop) the simulator
+/// drives), gives the recorded commands again. It also proves the
+/// recording holds every input: a missing state, frame, pause or
+/// parameter change would change the commands that follow it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recorded_serve_session_replays_through_the_loop_to_the_same_commands() {
+    use crate::bus::unique_prefix;
+    use crate::faults::exe;
+    use keepsight::bus::keys::Keys;
+    use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
+    use keepsight::bus::vehicle::{self, VehicleConfig};
+    use std::time::Duration;
+
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let prefix = unique_prefix("replay");
+    let endpoint = free_loopback_endpoint().unwrap();
+    // The solver stops on its iteration limits only (as in the simulator):
+    // a wall-clock deadline would make choices no recording can show.
+    std::fs::write(dir.path().join("params.toml"), "[solver]\ndeadline_us = 1000000\n").unwrap();
+    let toml = format!(
+        "name = \"ground\"\nprefix = \"{prefix}\"\nmethod = \"proposed+est\"\nparams_file = \"params.toml\"\n\
+         [zenoh]\nlisten = [\"{endpoint}\"]\nuse_env = false\n"
+    );
+    let cfg = dir.path().join("station.toml");
+    std::fs::write(&cfg, &toml).unwrap();
+    let mut station = std::process::Command::new(exe())
+        .args(["serve", "--headless", "--config"])
+        .arg(&cfg)
+        .arg("--record")
+        .arg(&rec)
+        .env_remove("ZENOH_CONFIG")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+
+    let client = SessionParams {
+        connect: vec![endpoint.clone()],
+        listen: Vec::new(),
+        use_env: false,
+        ..SessionParams::default()
+    };
+    let (_stop_tx, stop) = tokio::sync::watch::channel(false);
+    let mut runs = Vec::new();
+    for (id, scenario) in [("uav1", "paper-4.1"), ("uav2", "fast-11")] {
+        let mut c = VehicleConfig::new(id, scenario, &endpoint);
+        c.prefix = prefix.clone();
+        c.zenoh = client.clone();
+        c.speed = 2.0;
+        c.duration_s = Some(14.0);
+        runs.push(tokio::spawn(vehicle::run(c, stop.clone())));
+    }
+    // Mid-flight, an operator changes uav1's desired radius.
+    let session = client.open().await.unwrap();
+    let keys = Keys::new(&prefix).unwrap();
+    let mut patched = false;
+    for _ in 0..40 {
+        tokio::time::sleep(Duration::from_millis(250)).await;
+        let Ok(replies) = session
+            .get(keys.config("uav1"))
+            .payload(r#"{"perception":{"desired_radius_m":75.0}}"#)
+            .timeout(Duration::from_secs(2))
+            .await
+        else {
+            continue;
+        };
+        if let Ok(Ok(r)) = tokio::time::timeout(Duration::from_secs(3), replies.recv_async()).await {
+            if r.result().is_ok() {
+                patched = true;
+                break;
+            }
+        }
+    }
+    assert!(patched, "the config patch was never accepted");
+    for r in runs {
+        let report = tokio::time::timeout(Duration::from_secs(60), r)
+            .await
+            .expect("a vehicle run timed out")
+            .unwrap()
+            .unwrap();
+        assert!(report.commands >= 100, "{report:?}");
+    }
+    session.close().await.unwrap();
+    // A graceful stop flushes the recording.
+    let _ = std::process::Command::new("kill")
+        .args(["-TERM", &station.id().to_string()])
+        .status();
+    let stderr = crate::bus::wait_output(&mut station, Duration::from_secs(20));
+
+    let entries = record::read_all(&rec).unwrap();
+    assert!(
+        entries.iter().any(|e| e.kind == EntryKind::Params),
+        "the parameter change is not recorded:\n{stderr}"
+    );
+    let replayed = keepsight::control::replay::commands(&entries).unwrap();
+    assert_eq!(replayed.len(), 2, "{stderr}");
+    for v in &replayed {
+        assert!(
+            v.recorded.len() >= 100,
+            "{}: {} commands recorded",
+            v.id,
+            v.recorded.len()
+        );
+        let worst = v.max_rate_difference().unwrap();
+        // The same arithmetic in the same order: equal to the last bit in
+        // practice; the tolerance only allows a different libm.
+        assert!(worst <= 1e-9, "{}: rates differ by up to {worst} rad/s", v.id);
+        eprintln!(
+            "{}: {} commands replayed, max difference {worst:e} rad/s",
+            v.id,
+            v.recorded.len()
+        );
+    }
+    // The replay can tell: a recording without the parameter change gives
+    // other commands.
+    let without: Vec<_> = entries
+        .iter()
+        .filter(|e| e.kind != EntryKind::Params)
+        .cloned()
+        .collect();
+    let other = keepsight::control::replay::commands(&without).unwrap();
+    let uav1 = other.iter().find(|v| v.id == "uav1").unwrap();
+    if let Ok(worst) = uav1.max_rate_difference() {
+        assert!(worst > 1e-6, "dropping the parameter change changed nothing");
+    }
+}

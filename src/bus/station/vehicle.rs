@@ -1,0 +1,172 @@
+//! One vehicle's task: the control loop (`control::VehicleLoop`) between
+//! its queue and its publishers. It decodes nothing itself and decides
+//! nothing: it hands each message to the loop and carries out the effects.
+
+use super::router::{Router, VehicleContext, VehicleMsg};
+use crate::bus::keys::Topic;
+use crate::bus::wire;
+use crate::control::{Effect, Membership, Source, VehicleLoop};
+use crate::record::EntryKind;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::sync::{mpsc, watch};
+use zenoh::bytes::Encoding;
+use zenoh::qos::{CongestionControl, Priority};
+
+/// A vehicle task's state: the loop, and the I/O around it.
+struct Vehicle {
+    ctx: Arc<VehicleContext>,
+    router: Arc<Router>,
+    lp: VehicleLoop,
+    effects: Vec<Effect>,
+    cmd_pub: zenoh::pubsub::Publisher<'static>,
+    status_pub: zenoh::pubsub::Publisher<'static>,
+    forget: bool,
+}
+
+pub(super) async fn vehicle_task(
+    router: Arc<Router>,
+    id: String,
+    mut rx: mpsc::Receiver<VehicleMsg>,
+    mut stop: watch::Receiver<bool>,
+) {
+    let ctx = router.ctx.clone();
+    let cmd_pub = ctx
+        .session
+        .declare_publisher(ctx.keys.cmd(&id))
+        .encoding(Encoding::APPLICATION_JSON)
+        .congestion_control(CongestionControl::Block)
+        .priority(Priority::RealTime)
+        .express(true)
+        .await;
+    let status_pub = ctx
+        .session
+        .declare_publisher(ctx.keys.status(&id))
+        .encoding(Encoding::APPLICATION_JSON)
+        .await;
+    let (cmd_pub, status_pub) = match (cmd_pub, status_pub) {
+        (Ok(c), Ok(s)) => (c, s),
+        (Err(e), _) | (_, Err(e)) => {
+            tracing::error!(%id, "cannot declare the vehicle's publishers: {e}");
+            router.forget(&id);
+            return;
+        }
+    };
+    ctx.fleet.register(&id, ctx.config.method.as_str());
+    tracing::info!(%id, "vehicle discovered");
+    let mut effects = Vec::new();
+    let lp = VehicleLoop::new(
+        &id,
+        ctx.config.loop_config(),
+        ctx.config.params.clone(),
+        ctx.now(),
+        &mut effects,
+    );
+    let mut v = Vehicle {
+        ctx,
+        router,
+        lp,
+        effects,
+        cmd_pub,
+        status_pub,
+        forget: false,
+    };
+    v.apply().await;
+    let mut tick = tokio::time::interval(Duration::from_millis(100));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    while !v.forget {
+        tokio::select! {
+            m = rx.recv() => match m {
+                Some(m) => v.handle(m).await,
+                None => break,
+            },
+            _ = tick.tick() => {
+                let now = v.ctx.now();
+                v.lp.tick(now, &mut v.effects);
+                v.apply().await;
+            }
+            _ = stop.changed() => break,
+        }
+    }
+    if !v.forget {
+        let now = v.ctx.now();
+        v.lp.flush_tally(now, &mut v.effects);
+        v.apply().await;
+    }
+    let _ = v.cmd_pub.undeclare().await;
+    let _ = v.status_pub.undeclare().await;
+}
+
+impl Vehicle {
+    async fn handle(&mut self, m: VehicleMsg) {
+        let now = self.ctx.now();
+        let out = &mut self.effects;
+        match m {
+            VehicleMsg::Token(alive) => self.lp.on_token(now, alive, out),
+            VehicleMsg::State(bytes) => self.lp.on_state_bytes(now, &bytes, out),
+            VehicleMsg::Pixels(bytes) => {
+                self.ctx.fleet.frame_started(self.lp.id());
+                let stations = self.ctx.members.borrow().clone();
+                let members = Membership {
+                    stations: &stations,
+                    unix_ms: unix_ms(),
+                };
+                self.lp.on_pixels_bytes(now, &bytes, members, out);
+            }
+            VehicleMsg::Oversized(topic, len) => {
+                let source = if topic == Topic::Pixels {
+                    Source::Pixels
+                } else {
+                    Source::State
+                };
+                self.lp.on_oversized(source, len, out);
+            }
+            VehicleMsg::Request(r) => {
+                let reply = self
+                    .lp
+                    .configure(r.patch.as_ref(), r.paused, out)
+                    .and_then(|c| serde_json::to_value(c).map_err(|e| e.to_string()));
+                let _ = r.reply.send(reply);
+            }
+        }
+        self.apply().await;
+    }
+
+    /// Carry out the loop's effects, in order.
+    async fn apply(&mut self) {
+        let id = self.lp.id().to_owned();
+        for fx in std::mem::take(&mut self.effects) {
+            match fx {
+                Effect::Command(cmd) => match self.cmd_pub.put(wire::encode(&cmd)).await {
+                    Ok(()) => {
+                        self.lp.command_sent(self.ctx.now());
+                        self.ctx.record(&id, EntryKind::Command, &cmd);
+                    }
+                    Err(e) => tracing::warn!(%id, "cannot publish cmd: {e}"),
+                },
+                Effect::Status(status) => {
+                    if let Err(e) = self.status_pub.put(wire::encode(&status)).await {
+                        tracing::debug!(%id, "cannot publish status: {e}");
+                    }
+                }
+                Effect::Record(kind, payload) => self.ctx.record(&id, kind, &payload),
+                Effect::Sample { sample, commanded } => {
+                    self.ctx.record(&id, EntryKind::Sample, &sample);
+                    self.ctx.fleet.record(&id, *sample, commanded);
+                }
+                Effect::Fleet(update) => self.ctx.fleet_update(&id, update),
+                Effect::Forget => {
+                    self.router.forget(&id);
+                    self.forget = true;
+                }
+            }
+        }
+    }
+}
+
+/// Milliseconds since the Unix epoch (a claimed term starts here).
+fn unix_ms() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX))
+}

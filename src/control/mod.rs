@@ -1,0 +1,890 @@
+//! The per-vehicle control loop, without I/O: one [`VehicleLoop`] per
+//! vehicle takes what the vehicle sent (its `state`s and `pixels`, its
+//! liveliness token, operator requests, the passing of time) and says what
+//! to do about it as [`Effect`]s: a command and a status to publish,
+//! entries to record, updates to the fleet view.
+//!
+//! Everything that decides is here: message ordering and restart
+//! detection, the state history and its interpolation at a frame's capture
+//! time, the observation, the controller step, operator pause, the last
+//! clamps on the command (Eqs. 12-13 and the gimbal rate limits), the
+//! ownership of the vehicle among several stations, the link's liveness,
+//! the "uncommanded" rule and the counting of rejections. The station's
+//! Zenoh task (`bus::station`) only decodes, calls it and publishes; the
+//! simulator's runner (`sim::runner`) drives the very same loop, so every
+//! simulation, claim test and sweep exercises the station's logic, and a
+//! recording replays through it ([`replay`]).
+//!
+//! Time comes in as `now`: seconds on a monotonic clock of the caller's
+//! choosing (the station's uptime, the simulator's time). Nothing here
+//! reads a clock, touches a socket or spawns a task: it builds and is
+//! tested without the `net` feature.
+
+pub mod history;
+pub mod reject;
+pub mod replay;
+
+use crate::bus::ownership;
+use crate::bus::wire::{self, Cmd, LinkState, Mode, Pixels, Sample, State, Status};
+use crate::config::Params;
+use crate::controller::{self, Controller, Method, Observation, Step};
+use crate::geometry::{Attitude, GimbalAngles};
+use crate::record::EntryKind;
+pub use history::{MAX_SEQ_LEAP, RESTART_RUN};
+use history::{Restart, state_at};
+pub use reject::{RejectKind, Rejection, Source, Tally};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeSet, VecDeque};
+
+/// The loop's settings: the per-vehicle part of the station's config.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LoopConfig {
+    /// The station's name (in every command it sends).
+    pub station: String,
+    /// The controller the vehicle gets.
+    pub method: Method,
+    /// How long a command stays valid at the vehicle, milliseconds.
+    pub valid_ms: u32,
+    /// No accepted data for this long marks the vehicle stale, seconds.
+    pub data_timeout_s: f64,
+    /// A frame may lead the newest state by at most this, seconds.
+    pub max_state_lead_s: f64,
+    /// States kept for interpolation.
+    pub state_history: usize,
+    /// A timestamp leaping further than this ahead is refused, seconds.
+    pub max_time_jump_s: f64,
+    /// A vehicle stale for this long is forgotten, seconds.
+    pub forget_stale_s: f64,
+}
+
+impl Default for LoopConfig {
+    /// The station's defaults (`config/station.toml`).
+    fn default() -> Self {
+        Self {
+            station: "ground".to_owned(),
+            method: Method::Proposed,
+            valid_ms: 500,
+            data_timeout_s: 1.0,
+            max_state_lead_s: 0.25,
+            state_history: 100,
+            max_time_jump_s: 5.0,
+            forget_stale_s: 60.0,
+        }
+    }
+}
+
+/// The stations alive now (this one included), from their liveliness
+/// tokens, and the wall clock a new owner's term starts from.
+#[derive(Debug, Clone, Copy)]
+pub struct Membership<'a> {
+    /// The alive stations' names.
+    pub stations: &'a BTreeSet<String>,
+    /// Milliseconds since the Unix epoch (a claimed term starts here).
+    pub unix_ms: u64,
+}
+
+/// What the loop asks its host to do, in order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Effect {
+    /// Publish this command; once it is out, record it
+    /// ([`EntryKind::Command`]) and call [`VehicleLoop::command_sent`].
+    Command(Cmd),
+    /// Publish this status.
+    Status(Status),
+    /// Record this entry.
+    Record(EntryKind, Payload),
+    /// One control step as the dashboard shows it: record it
+    /// ([`EntryKind::Sample`]) and give it to the fleet view; `commanded`
+    /// when a command went out for it.
+    Sample {
+        /// The step.
+        sample: Box<Sample>,
+        /// Whether a command went out for it.
+        commanded: bool,
+    },
+    /// Update the fleet view.
+    Fleet(FleetUpdate),
+    /// The vehicle was stale for `forget_stale_s`: forget it (its task,
+    /// its row).
+    Forget,
+}
+
+/// A recording entry's payload.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Payload {
+    /// An accepted state.
+    State(Box<State>),
+    /// An accepted frame.
+    Pixels(Pixels),
+    /// Anything else, as JSON.
+    Json(serde_json::Value),
+}
+
+impl Serialize for Payload {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Payload::State(x) => x.serialize(s),
+            Payload::Pixels(x) => x.serialize(s),
+            Payload::Json(x) => x.serialize(s),
+        }
+    }
+}
+
+/// A change to the vehicle's row in the fleet view.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FleetUpdate {
+    /// A message was rejected: its label and reason.
+    Rejected {
+        /// `source:kind`.
+        label: String,
+        /// In words.
+        reason: String,
+    },
+    /// The link state changed.
+    Link(LinkState),
+    /// The operator's pause changed.
+    Paused(bool),
+    /// Whether the vehicle reports its failsafe (per frame).
+    Failsafe(bool),
+    /// The owning station, by the ownership rule.
+    Owner(Option<String>),
+    /// Why the vehicle is uncommanded, or `None` when it is commanded again.
+    Uncommanded(Option<String>),
+    /// Commands the vehicle says it refused.
+    VehicleRefused(u64),
+}
+
+/// What a vehicle's `state` reports of its command acceptance.
+#[derive(Debug, Default, Clone, PartialEq)]
+struct Reported {
+    failsafe: bool,
+    cmd_station: Option<String>,
+    cmd_term: Option<u64>,
+    cmds_refused: u64,
+    cmd_refusal: Option<String>,
+}
+
+/// Why an alive vehicle is not under this station's control.
+#[derive(Debug, Clone, PartialEq)]
+enum Uncommanded {
+    /// No command went out for longer than `valid_ms`.
+    NoCommand {
+        valid_ms: u32,
+        last_rejection: Option<String>,
+    },
+    /// The vehicle says it flies its failsafe.
+    Failsafe,
+    /// The vehicle applied another station's command last.
+    Follows(String),
+}
+
+impl Uncommanded {
+    fn reason(&self) -> String {
+        match self {
+            Uncommanded::NoCommand {
+                valid_ms,
+                last_rejection,
+            } => match last_rejection {
+                Some(r) => format!("no command sent within valid_ms ({valid_ms} ms); last rejection: {r}"),
+                None => format!("no command sent within valid_ms ({valid_ms} ms): no usable frame"),
+            },
+            Uncommanded::Failsafe => "the vehicle reports its failsafe loiter".to_owned(),
+            Uncommanded::Follows(s) => format!("the vehicle follows station `{s}`"),
+        }
+    }
+
+    fn same_kind(&self, other: &Self) -> bool {
+        std::mem::discriminant(self) == std::mem::discriminant(other)
+            && !matches!((self, other), (Uncommanded::Follows(a), Uncommanded::Follows(b)) if a != b)
+    }
+}
+
+/// One vehicle's control loop (see the module docs).
+pub struct VehicleLoop {
+    id: String,
+    config: LoopConfig,
+    params: Params,
+    controller: Box<dyn Controller>,
+    states: VecDeque<State>,
+    last_frame: Option<(f64, u64)>,
+    /// When the last message was accepted (rejected ones do not count).
+    last_data: f64,
+    token: Option<bool>,
+    link: LinkState,
+    stale_since: Option<f64>,
+    paused: bool,
+    rejected: u64,
+    last_rejection: Option<String>,
+    /// Rejections since the last write to the recording (also the log-once set).
+    tally: Tally,
+    last_tally_flush: f64,
+    frame_restart: Restart,
+    state_restart: Restart,
+    born: f64,
+    last_cmd_at: Option<f64>,
+    reported: Reported,
+    uncommanded: Option<Uncommanded>,
+    /// The owner by the ownership rule, as last computed, and this
+    /// station's term while it owns the vehicle.
+    owner: Option<String>,
+    term: u64,
+    previous_yaw_rate: f64,
+}
+
+impl std::fmt::Debug for VehicleLoop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("VehicleLoop")
+            .field("id", &self.id)
+            .field("link", &self.link)
+            .field("paused", &self.paused)
+            .finish_non_exhaustive()
+    }
+}
+
+impl VehicleLoop {
+    /// The loop of a vehicle discovered at `now`, with `params` (already
+    /// validated). Its first effect records the vehicle, its method and
+    /// what the loop runs with (so a recording replays: [`replay`]).
+    pub fn new(id: &str, config: LoopConfig, params: Params, now: f64, out: &mut Vec<Effect>) -> Self {
+        let vehicle = serde_json::json!({
+            "method": config.method.as_str(),
+            "params": params,
+            "loop": config,
+        });
+        out.push(Effect::Record(EntryKind::Vehicle, Payload::Json(vehicle)));
+        Self {
+            controller: controller::build(config.method, &params),
+            id: id.to_owned(),
+            states: VecDeque::with_capacity(config.state_history),
+            config,
+            params,
+            last_frame: None,
+            last_data: now,
+            token: None,
+            link: LinkState::Alive,
+            stale_since: None,
+            paused: false,
+            rejected: 0,
+            last_rejection: None,
+            tally: Tally::default(),
+            last_tally_flush: now,
+            frame_restart: Restart::default(),
+            state_restart: Restart::default(),
+            born: now,
+            last_cmd_at: None,
+            reported: Reported::default(),
+            uncommanded: None,
+            owner: None,
+            term: 0,
+            previous_yaw_rate: 0.0,
+        }
+    }
+
+    /// The vehicle's id.
+    pub fn id(&self) -> &str {
+        &self.id
+    }
+
+    /// The loop's settings.
+    pub fn config(&self) -> &LoopConfig {
+        &self.config
+    }
+
+    /// The controller parameters in force.
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    /// The controller (for its estimates).
+    pub fn controller(&self) -> &dyn Controller {
+        &*self.controller
+    }
+
+    /// The link state.
+    pub fn link(&self) -> LinkState {
+        self.link
+    }
+
+    /// Messages rejected so far.
+    pub fn rejected(&self) -> u64 {
+        self.rejected
+    }
+
+    /// Refuse a message: counted, shown in the fleet view, logged the
+    /// first time its kind is seen, tallied for the recording.
+    pub fn reject(&mut self, r: Rejection, out: &mut Vec<Effect>) {
+        self.rejected += 1;
+        let label = r.label();
+        if self.tally.add(&label, &r.reason) {
+            tracing::warn!(
+                id = %self.id,
+                "rejected a message: {} (further `{label}` rejections are counted, not logged)",
+                r.reason
+            );
+        }
+        self.last_rejection = Some(r.reason.clone());
+        out.push(Effect::Fleet(FleetUpdate::Rejected {
+            label,
+            reason: r.reason,
+        }));
+    }
+
+    /// Write the rejections counted since the last call as one entry.
+    pub fn flush_tally(&mut self, now: f64, out: &mut Vec<Effect>) {
+        self.last_tally_flush = now;
+        if let Some(p) = self.tally.take() {
+            out.push(Effect::Record(EntryKind::Rejected, Payload::Json(p)));
+        }
+    }
+
+    /// Forget the ordering, the history and the controller's state: the
+    /// vehicle's clock may have restarted.
+    pub fn reset(&mut self) {
+        self.states.clear();
+        self.last_frame = None;
+        self.controller.reset();
+        self.previous_yaw_rate = 0.0;
+        self.frame_restart.clear();
+        self.state_restart.clear();
+    }
+
+    /// Fresh data from a stale vehicle: it is back, and its clock may have
+    /// restarted, so the ordering and the controller start over.
+    fn revive(&mut self, out: &mut Vec<Effect>) {
+        if self.link == LinkState::Stale && self.token != Some(false) {
+            self.link = LinkState::Alive;
+            self.stale_since = None;
+            self.reset();
+            out.push(Effect::Fleet(FleetUpdate::Link(LinkState::Alive)));
+            out.push(link_entry(serde_json::json!({ "link": "alive" })));
+            tracing::info!(id = %self.id, "link back: control resumes");
+        }
+    }
+
+    /// A consistent run of `what` refused for its order: the vehicle
+    /// restarted its clock or sequence. Start over from this message.
+    fn restarted(&mut self, what: &str, out: &mut Vec<Effect>) {
+        tracing::warn!(id = %self.id, "{what} restarted its clock or sequence: ordering and history reset");
+        out.push(link_entry(serde_json::json!({ "link": "alive", "restarted": what })));
+        self.reset();
+    }
+
+    /// The vehicle's liveliness token appeared (`true`) or vanished.
+    pub fn on_token(&mut self, now: f64, alive: bool, out: &mut Vec<Effect>) {
+        self.token = Some(alive);
+        if !alive {
+            self.tick(now, out);
+        }
+    }
+
+    /// A message over the wire's size limit, refused unread.
+    pub fn on_oversized(&mut self, source: Source, len: usize, out: &mut Vec<Effect>) {
+        let e = wire::WireError::TooLarge {
+            len,
+            max: wire::MAX_PAYLOAD_BYTES,
+        };
+        self.reject(Rejection::decoding(source, &e), out);
+    }
+
+    /// A `state` payload, still encoded.
+    pub fn on_state_bytes(&mut self, now: f64, bytes: &[u8], out: &mut Vec<Effect>) {
+        match wire::decode_state(bytes) {
+            Ok(s) => self.on_state(now, s, out),
+            Err(e) => self.reject(Rejection::decoding(Source::State, &e), out),
+        }
+    }
+
+    /// A decoded `state`: kept for interpolation when in order.
+    pub fn on_state(&mut self, now: f64, s: State, out: &mut Vec<Effect>) {
+        self.revive(out);
+        let jump = self.config.max_time_jump_s;
+        let refusal = self.states.back().and_then(|last| {
+            if s.t <= last.t {
+                Some((RejectKind::Order, "state: timestamp out of order or repeated"))
+            } else if s.t > last.t + jump {
+                Some((RejectKind::Future, "state: timestamp far in the future"))
+            } else {
+                None
+            }
+        });
+        match refusal {
+            Some(_) if self.state_restart.refused(s.t, None, jump) => self.restarted("state", out),
+            Some((kind, reason)) => return self.reject(Rejection::new(Source::State, kind, reason), out),
+            None => self.state_restart.clear(),
+        }
+        if self.states.len() >= self.config.state_history {
+            self.states.pop_front();
+        }
+        self.last_data = now;
+        out.push(Effect::Record(EntryKind::State, Payload::State(Box::new(s.clone()))));
+        self.report(&s, out);
+        self.states.push_back(s);
+    }
+
+    /// Take what the vehicle's state says of its command acceptance.
+    fn report(&mut self, s: &State, out: &mut Vec<Effect>) {
+        let r = Reported {
+            failsafe: s.failsafe == Some(true),
+            cmd_station: s.cmd_station.clone(),
+            cmd_term: s.cmd_term,
+            cmds_refused: s.cmds_refused.unwrap_or(0),
+            cmd_refusal: s.cmd_refusal.clone(),
+        };
+        if r.cmds_refused != self.reported.cmds_refused {
+            if r.cmds_refused > self.reported.cmds_refused {
+                tracing::warn!(
+                    id = %self.id,
+                    refused = r.cmds_refused,
+                    last = r.cmd_refusal.as_deref().unwrap_or("?"),
+                    "the vehicle refused commands"
+                );
+            }
+            out.push(Effect::Fleet(FleetUpdate::VehicleRefused(r.cmds_refused)));
+        }
+        self.reported = r;
+    }
+
+    /// Why the vehicle is alive but not under this station's control.
+    fn uncommanded_now(&self, now: f64) -> Option<Uncommanded> {
+        if self.link != LinkState::Alive {
+            return None;
+        }
+        let valid_ms = self.config.valid_ms;
+        let since = self.last_cmd_at.unwrap_or(self.born);
+        if self.owns() && now - since > f64::from(valid_ms) / 1000.0 {
+            return Some(Uncommanded::NoCommand {
+                valid_ms,
+                last_rejection: self.last_rejection.clone(),
+            });
+        }
+        if self.reported.failsafe {
+            return Some(Uncommanded::Failsafe);
+        }
+        let expected = self.owner.as_deref().unwrap_or(&self.config.station);
+        match &self.reported.cmd_station {
+            Some(s) if s != expected => Some(Uncommanded::Follows(s.clone())),
+            _ => None,
+        }
+    }
+
+    /// Whether this station owns the vehicle (as last computed).
+    pub fn owns(&self) -> bool {
+        self.owner.as_deref().is_none_or(|o| o == self.config.station)
+    }
+
+    /// Recompute the owner from the alive stations; on becoming the owner,
+    /// take a term above every term seen (`ownership::claim_term`).
+    fn update_owner(&mut self, members: Membership<'_>, out: &mut Vec<Effect>) {
+        let owner = ownership::owner(&self.id, members.stations.iter().map(String::as_str)).map(str::to_owned);
+        let name = &self.config.station;
+        if owner == self.owner {
+            // Owning, yet the vehicle follows another station of a term
+            // not below ours (both claimed while the membership settled):
+            // claim above it rather than wait for its command to lapse.
+            let overtaken = self.reported.cmd_station.as_ref().is_some_and(|s| s != name)
+                && self.reported.cmd_term.is_some_and(|t| t >= self.term);
+            if self.owns() && overtaken {
+                self.term = ownership::claim_term(self.term, self.term, self.reported.cmd_term);
+            }
+            return;
+        }
+        if owner.as_deref() == Some(name.as_str()) {
+            self.term = ownership::claim_term(members.unix_ms, self.term, self.reported.cmd_term);
+            tracing::info!(id = %self.id, term = self.term, "this station owns the vehicle: commanding");
+        } else {
+            tracing::info!(id = %self.id, owner = ?owner, "another station owns the vehicle: standing by");
+        }
+        out.push(link_entry(serde_json::json!({ "link": self.link, "owner": owner })));
+        out.push(Effect::Fleet(FleetUpdate::Owner(owner.clone())));
+        self.owner = owner;
+    }
+
+    /// The camera a frame names is the vehicle's camera: when it differs
+    /// from the controller's, the controller takes it, after the same
+    /// validation as any parameter change.
+    fn adopt_camera(&mut self, p: &Pixels) -> Result<(), String> {
+        let cam = &self.params.camera;
+        if cam.focal_px == p.f && cam.width_px == p.width && cam.height_px == p.height {
+            return Ok(());
+        }
+        let mut params = self.params.clone();
+        params.camera.focal_px = p.f;
+        params.camera.width_px = p.width;
+        params.camera.height_px = p.height;
+        params.validate().map_err(|e| e.to_string())?;
+        tracing::info!(
+            id = %self.id,
+            f = p.f,
+            width = p.width,
+            height = p.height,
+            "the vehicle's camera differs from the configured one: the controller takes it"
+        );
+        self.controller.set_params(&params);
+        self.params = params;
+        Ok(())
+    }
+
+    /// An operator's or a queryable's request: a parameter patch (strict,
+    /// validated) and/or a pause. Returns the `config` reply.
+    ///
+    /// # Errors
+    /// A message naming the offending field; nothing changes then.
+    pub fn configure(
+        &mut self,
+        patch: Option<&serde_json::Map<String, serde_json::Value>>,
+        paused: Option<bool>,
+        out: &mut Vec<Effect>,
+    ) -> Result<wire::ConfigReply, String> {
+        if let Some(patch) = patch {
+            let p = patched_params(&self.params, patch)?;
+            self.set_params(p, out);
+            tracing::info!(id = %self.id, "controller parameters changed");
+        }
+        if let Some(paused) = paused {
+            self.set_paused(paused, out);
+        }
+        Ok(wire::ConfigReply {
+            schema: wire::SCHEMA,
+            id: self.id.clone(),
+            method: self.config.method.as_str().to_owned(),
+            params: self.params.clone(),
+        })
+    }
+
+    /// Put `params` (validated) in force, and record them.
+    pub fn set_params(&mut self, params: Params, out: &mut Vec<Effect>) {
+        self.controller.set_params(&params);
+        out.push(Effect::Record(
+            EntryKind::Params,
+            Payload::Json(serde_json::json!({ "params": params })),
+        ));
+        self.params = params;
+    }
+
+    /// Pause (loiter, gimbal held) or resume control.
+    pub fn set_paused(&mut self, paused: bool, out: &mut Vec<Effect>) {
+        if paused != self.paused {
+            self.paused = paused;
+            out.push(Effect::Fleet(FleetUpdate::Paused(paused)));
+            out.push(Effect::Record(
+                EntryKind::Paused,
+                Payload::Json(serde_json::json!({ "paused": paused })),
+            ));
+            tracing::info!(id = %self.id, paused, "operator pause state changed");
+        }
+    }
+
+    /// The command of the latest frame went out at `now`.
+    pub fn command_sent(&mut self, now: f64) {
+        self.last_cmd_at = Some(now);
+    }
+
+    /// The passing of time (the station calls it every 100 ms): the tally
+    /// goes to the recording each second, the "uncommanded" rule is
+    /// checked, a vehicle without data for `data_timeout_s` (or whose token
+    /// vanished) turns stale, and one stale for `forget_stale_s` is
+    /// forgotten.
+    pub fn tick(&mut self, now: f64, out: &mut Vec<Effect>) {
+        if now - self.last_tally_flush >= 1.0 {
+            self.flush_tally(now, out);
+        }
+        let current = self.uncommanded_now(now);
+        let changed = match (&current, &self.uncommanded) {
+            (Some(a), Some(b)) => !a.same_kind(b),
+            (a, b) => a.is_some() != b.is_some(),
+        };
+        if changed {
+            let reason = current.as_ref().map(Uncommanded::reason);
+            match &reason {
+                Some(r) => tracing::warn!(id = %self.id, "vehicle uncommanded: {r}"),
+                None => tracing::info!(id = %self.id, "vehicle commanded again"),
+            }
+            out.push(link_entry(
+                serde_json::json!({ "link": self.link, "uncommanded": reason }),
+            ));
+            out.push(Effect::Fleet(FleetUpdate::Uncommanded(reason)));
+            self.uncommanded = current;
+        }
+        if self.link == LinkState::Stale {
+            if self.stale_since.is_some_and(|t| now - t > self.config.forget_stale_s) {
+                out.push(link_entry(serde_json::json!({ "link": "forgotten" })));
+                tracing::info!(id = %self.id, "stale for forget_stale_s: vehicle forgotten");
+                self.flush_tally(now, out);
+                out.push(Effect::Forget);
+            }
+            return;
+        }
+        let why = if self.token == Some(false) {
+            "liveliness token gone"
+        } else if now - self.last_data > self.config.data_timeout_s {
+            "no data within data_timeout_ms"
+        } else {
+            return;
+        };
+        self.mark_stale(now, out);
+        tracing::warn!(id = %self.id, "link lost ({why}): vehicle stale, no further commands");
+    }
+
+    /// The link is lost: no further commands until fresh data revives it.
+    pub fn mark_stale(&mut self, now: f64, out: &mut Vec<Effect>) {
+        self.link = LinkState::Stale;
+        self.stale_since = Some(now);
+        out.push(Effect::Fleet(FleetUpdate::Link(LinkState::Stale)));
+        out.push(link_entry(serde_json::json!({ "link": "stale" })));
+        // The fleet view learns it from the link update; no sample is
+        // recorded, so `frames` keeps counting frames only.
+        out.push(Effect::Status(Status {
+            t: self.last_frame.map_or(0.0, |(t, _)| t),
+            mode: Mode::Stale,
+            range_limit_m: self.params.perception.range_limit_m,
+            rejected: self.rejected,
+            ..Status::default()
+        }));
+    }
+
+    /// Why frame `p` is out of order, if it is.
+    fn frame_order(&self, p: &Pixels) -> Option<(RejectKind, &'static str)> {
+        let (t, seq) = self.last_frame?;
+        if p.seq <= seq || p.t <= t {
+            Some((
+                RejectKind::Order,
+                "pixels: frame out of order or repeated (seq or t not increasing)",
+            ))
+        } else if p.t > t + self.config.max_time_jump_s {
+            Some((RejectKind::Future, "pixels: timestamp far in the future"))
+        } else if p.seq > seq.saturating_add(MAX_SEQ_LEAP) {
+            Some((RejectKind::Leap, "pixels: seq leaps ahead by more than 1000"))
+        } else {
+            None
+        }
+    }
+
+    /// A `pixels` payload, still encoded (see [`VehicleLoop::on_pixels`]).
+    pub fn on_pixels_bytes(
+        &mut self,
+        now: f64,
+        bytes: &[u8],
+        members: Membership<'_>,
+        out: &mut Vec<Effect>,
+    ) -> Option<Step> {
+        match wire::decode_pixels(bytes) {
+            Ok(p) => self.on_pixels(now, p, members, out),
+            Err(e) => {
+                self.reject(Rejection::decoding(Source::Pixels, &e), out);
+                None
+            }
+        }
+    }
+
+    /// A decoded camera frame: one control step. Returns the step as
+    /// commanded (after pause and the last clamps), or `None` when the
+    /// frame was refused. The command goes out (an [`Effect::Command`])
+    /// only while the link is alive and this station owns the vehicle.
+    pub fn on_pixels(&mut self, now: f64, p: Pixels, members: Membership<'_>, out: &mut Vec<Effect>) -> Option<Step> {
+        self.revive(out);
+        match self.frame_order(&p) {
+            Some(_)
+                if self
+                    .frame_restart
+                    .refused(p.t, Some(p.seq), self.config.max_time_jump_s) =>
+            {
+                self.restarted("pixels", out);
+            }
+            Some((kind, reason)) => {
+                self.reject(Rejection::new(Source::Pixels, kind, reason), out);
+                return None;
+            }
+            None => self.frame_restart.clear(),
+        }
+        // A frame in order proves the vehicle is there (even if no command
+        // can answer it: that shows as `uncommanded`); one refused for its
+        // order proves nothing.
+        self.last_data = now;
+        let s = match state_at(&self.states, p.t, self.config.max_state_lead_s) {
+            Ok(s) => s,
+            Err(why) => {
+                self.reject(
+                    Rejection::new(Source::Pixels, RejectKind::NoState, format!("pixels: {why}")),
+                    out,
+                );
+                return None;
+            }
+        };
+        self.last_frame = Some((p.t, p.seq));
+        out.push(Effect::Fleet(FleetUpdate::Failsafe(s.failsafe == Some(true))));
+        out.push(Effect::Record(EntryKind::Pixels, Payload::Pixels(p.clone())));
+        let obs = Observation::from_wire(&s, &p);
+        if let Err(e) = obs.validate(p.width, p.height) {
+            self.reject(
+                Rejection::new(Source::Pixels, RejectKind::Observation, format!("pixels: {e}")),
+                out,
+            );
+            return None;
+        }
+        if let Err(why) = self.adopt_camera(&p) {
+            self.reject(
+                Rejection::new(Source::Pixels, RejectKind::Camera, format!("pixels: {why}")),
+                out,
+            );
+            return None;
+        }
+        let mut step = match self.controller.step(&obs) {
+            Ok(step) => step,
+            Err(e) => {
+                self.reject(
+                    Rejection::new(Source::Pixels, RejectKind::Observation, format!("pixels: {e}")),
+                    out,
+                );
+                return None;
+            }
+        };
+        self.update_owner(members, out);
+        let pr = &self.params;
+        if self.paused {
+            // Operator pause: loiter on the safe clockwise orbit, gimbal held.
+            step.command.yaw_rate = controller::lost_yaw_rate(&obs, pr, self.previous_yaw_rate);
+            let (pan, tilt) = controller::gimbal::hold(obs.gimbal, pr.mpc.dt_s, &pr.gimbal);
+            step.command.pan_rate = pan;
+            step.command.tilt_rate = tilt;
+            step.mode = Mode::Paused;
+        }
+        // Last line of defence: never a NaN or out-of-limit command.
+        let command = &mut step.command;
+        command.yaw_rate = controller::enforce_yaw_limits(
+            command.yaw_rate,
+            self.previous_yaw_rate,
+            pr.uav.yaw_rate_max,
+            pr.uav.yaw_rate_step_max,
+        );
+        let clip = |x: f64, m: f64| if x.is_finite() { x.clamp(-m, m) } else { 0.0 };
+        command.pan_rate = clip(command.pan_rate, pr.gimbal.pan_rate_max);
+        command.tilt_rate = clip(command.tilt_rate, pr.gimbal.tilt_rate_max);
+        self.previous_yaw_rate = command.yaw_rate;
+        let commanded = self.link == LinkState::Alive && self.owns();
+        if commanded {
+            out.push(Effect::Command(Cmd {
+                schema: wire::SCHEMA,
+                t: p.t,
+                seq: p.seq,
+                yaw_rate: command.yaw_rate,
+                pan_rate: command.pan_rate,
+                tilt_rate: command.tilt_rate,
+                mode: step.mode,
+                valid_ms: self.config.valid_ms,
+                station: self.config.station.clone(),
+                term: self.term,
+            }));
+        }
+        let status = Status {
+            schema: wire::SCHEMA,
+            t: p.t,
+            mode: step.mode,
+            n1: step.n1,
+            g1: step.perception.map(|q| q.g1),
+            range_m: step.perception.map(|q| q.range),
+            range_limit_m: pr.perception.range_limit_m,
+            yaw_rate: command.yaw_rate,
+            pan_rate: command.pan_rate,
+            tilt_rate: command.tilt_rate,
+            solve_us: step.solve.time_us.max(0.0),
+            solver: step.solve.outcome.as_str().to_owned(),
+            rejected: self.rejected,
+        };
+        if commanded {
+            out.push(Effect::Status(status.clone()));
+        }
+        let sample = self.sample(status, &step, &s, &obs);
+        out.push(Effect::Sample {
+            sample: Box::new(sample),
+            commanded,
+        });
+        Some(step)
+    }
+
+    /// The step as the dashboard shows it: the status and the picture
+    /// around it (pixels, map, estimates).
+    fn sample(&self, status: Status, step: &Step, s: &State, obs: &Observation) -> Sample {
+        let estimate = self.controller.target_estimate();
+        let wind = self.controller.wind_estimate();
+        let uav_xy = s.x.zip(s.y).map(|(x, y)| [x, y]);
+        let finite2 = |v: [f64; 2]| v.iter().all(|x| x.is_finite()).then_some(v);
+        Sample {
+            status,
+            desired_radius_m: self.params.perception.desired_radius_m,
+            pixel: obs.pixel.map(|q| [q.u, q.v]),
+            ideal_pixel: step.ideal_pixel.map(|q| [q.u, q.v]),
+            uav_xy,
+            uav_yaw: Some(s.yaw),
+            target_xy: s.target_x.zip(s.target_y).map(|(x, y)| [x, y]),
+            target_velocity: estimate.and_then(|e| finite2(e.velocity)),
+            target_velocity_std: estimate
+                .map(|e| e.velocity_std()[0].max(e.velocity_std()[1]))
+                .filter(|x| x.is_finite()),
+            target_xy_estimate: estimate.zip(uav_xy).and_then(|(e, u)| finite2(e.target_position(u))),
+            wind: wind.and_then(|w| finite2(w.wind)),
+            crab_rad: controller::wind::crab_angle(s.yaw, s.airspeed, obs.ground_velocity, wind.map(|w| w.wind)),
+            gimbal_control: s.gimbal_control.clone(),
+        }
+    }
+}
+
+fn link_entry(payload: serde_json::Value) -> Effect {
+    Effect::Record(EntryKind::Link, Payload::Json(payload))
+}
+
+impl Observation {
+    /// The controller's input from a frame and the vehicle state at its
+    /// capture time: the one path from the wire to the controller.
+    pub fn from_wire(s: &State, p: &Pixels) -> Observation {
+        Observation {
+            t: p.t,
+            pixel: p.pixel(),
+            attitude: Attitude {
+                roll: s.roll,
+                pitch: s.pitch,
+                yaw: s.yaw,
+            },
+            gimbal: GimbalAngles {
+                pan: s.pan,
+                tilt: s.tilt,
+            },
+            airspeed: s.airspeed,
+            altitude: s.altitude,
+            gps_position: s.x.zip(s.y).map(|(x, y)| [x, y]),
+            ground_velocity: s.ground_vx.zip(s.ground_vy).map(|(x, y)| [x, y]),
+            wind: s.wind_x.zip(s.wind_y).map(|(x, y)| [x, y]),
+        }
+    }
+}
+
+/// Deep-merge `patch` into `base` (objects merge key by key; anything else replaces).
+fn merge(base: &mut serde_json::Value, patch: &serde_json::Map<String, serde_json::Value>) {
+    let serde_json::Value::Object(b) = base else {
+        *base = serde_json::Value::Object(patch.clone());
+        return;
+    };
+    for (k, v) in patch {
+        match (b.get_mut(k), v) {
+            (Some(bv @ serde_json::Value::Object(_)), serde_json::Value::Object(pv)) => merge(bv, pv),
+            _ => {
+                b.insert(k.clone(), v.clone());
+            }
+        }
+    }
+}
+
+/// Apply a JSON patch to `params`, strictly (unknown keys are errors) and
+/// validated.
+///
+/// # Errors
+/// A message naming the offending field.
+pub fn patched_params(params: &Params, patch: &serde_json::Map<String, serde_json::Value>) -> Result<Params, String> {
+    let mut v = serde_json::to_value(params).map_err(|e| e.to_string())?;
+    merge(&mut v, patch);
+    let p: Params = serde_json::from_value(v).map_err(|e| format!("invalid parameters: {e}"))?;
+    p.validate().map_err(|e| e.to_string())?;
+    Ok(p)
+}
+
+#[cfg(test)]
+mod tests;

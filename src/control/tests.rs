@@ -1,0 +1,324 @@
+//! The loop alone: no session, no clock, no task. Each test feeds messages
+//! with chosen times and reads the effects.
+
+use super::*;
+
+const DT: f64 = 1.0 / 16.0;
+
+fn state(t: f64) -> State {
+    State {
+        t,
+        tilt: -0.6,
+        x: Some(0.0),
+        y: Some(0.0),
+        ..State::default()
+    }
+}
+
+fn pixels(t: f64, seq: u64) -> Pixels {
+    Pixels {
+        schema: wire::SCHEMA,
+        t,
+        seq,
+        detected: true,
+        u: Some(40.0),
+        v: Some(-30.0),
+        f: Params::default().camera.focal_px,
+        width: Params::default().camera.width_px,
+        height: Params::default().camera.height_px,
+    }
+}
+
+fn new_loop(config: LoopConfig) -> VehicleLoop {
+    let mut out = Vec::new();
+    let lp = VehicleLoop::new("uav1", config, Params::default(), 0.0, &mut out);
+    assert!(
+        matches!(&out[..], [Effect::Record(EntryKind::Vehicle, Payload::Json(v))] if v["params"].is_object() && v["loop"]["station"] == "ground"),
+        "{out:?}"
+    );
+    lp
+}
+
+fn alone() -> BTreeSet<String> {
+    BTreeSet::from(["ground".to_owned()])
+}
+
+/// One state and one frame at `t`; the effects.
+fn frame(lp: &mut VehicleLoop, t: f64, seq: u64, stations: &BTreeSet<String>) -> (Option<Step>, Vec<Effect>) {
+    let mut out = Vec::new();
+    lp.on_state(t, state(t), &mut out);
+    let members = Membership { stations, unix_ms: 5 };
+    let step = lp.on_pixels(t, pixels(t, seq), members, &mut out);
+    (step, out)
+}
+
+fn commands(out: &[Effect]) -> Vec<&Cmd> {
+    out.iter()
+        .filter_map(|e| match e {
+            Effect::Command(c) => Some(c),
+            _ => None,
+        })
+        .collect()
+}
+
+fn rejections(out: &[Effect]) -> Vec<String> {
+    out.iter()
+        .filter_map(|e| match e {
+            Effect::Fleet(FleetUpdate::Rejected { label, .. }) => Some(label.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_frame_in_order_is_answered_in_the_order_of_its_effects() {
+    let mut lp = new_loop(LoopConfig::default());
+    let (step, out) = frame(&mut lp, 1.0, 1, &alone());
+    let step = step.expect("a valid frame makes a step");
+    let kinds: Vec<&str> = out
+        .iter()
+        .map(|e| match e {
+            Effect::Record(EntryKind::State, _) => "state",
+            Effect::Record(EntryKind::Pixels, _) => "pixels",
+            Effect::Record(EntryKind::Link, _) => "link",
+            Effect::Command(_) => "cmd",
+            Effect::Status(_) => "status",
+            Effect::Sample { commanded: true, .. } => "sample",
+            _ => "other",
+        })
+        .filter(|k| *k != "other")
+        .collect();
+    assert_eq!(kinds, ["state", "pixels", "link", "cmd", "status", "sample"]);
+    let c = commands(&out)[0];
+    assert_eq!((c.t, c.seq, c.station.as_str(), c.term), (1.0, 1, "ground", 5));
+    assert_eq!(c.yaw_rate, step.command.yaw_rate);
+    assert_eq!(c.mode, step.mode);
+}
+
+#[test]
+fn frames_out_of_order_are_refused_and_a_consistent_run_is_a_restart() {
+    let mut lp = new_loop(LoopConfig::default());
+    let s = alone();
+    for k in 1..=5u64 {
+        frame(&mut lp, 10.0 + k as f64 * DT, k, &s);
+    }
+    // Repeated and older frames: refused, no command.
+    let (step, out) = frame(&mut lp, 10.0 + 5.0 * DT, 5, &s);
+    assert!(step.is_none() && commands(&out).is_empty());
+    assert!(rejections(&out).contains(&"pixels:order".to_owned()), "{out:?}");
+    // The vehicle rebooted: its clock starts again near 0. Two refusals,
+    // then the third consistent one is taken as a restart.
+    let mut answered = Vec::new();
+    for k in 1..=3u64 {
+        let (step, out) = frame(&mut lp, k as f64 * DT, k, &s);
+        answered.push(step.is_some());
+        if k == 3 {
+            assert!(
+                out.iter().any(
+                    |e| matches!(e, Effect::Record(EntryKind::Link, Payload::Json(v)) if v["restarted"].is_string())
+                ),
+                "{out:?}"
+            );
+        }
+    }
+    assert_eq!(answered, [false, false, true]);
+    assert!(lp.rejected() >= 3);
+}
+
+#[test]
+fn a_frame_far_in_the_future_or_leaping_is_refused() {
+    let mut lp = new_loop(LoopConfig::default());
+    let s = alone();
+    frame(&mut lp, 1.0, 1, &s);
+    let mut out = Vec::new();
+    let members = Membership {
+        stations: &s,
+        unix_ms: 0,
+    };
+    assert!(lp.on_pixels(1.1, pixels(20.0, 2), members, &mut out).is_none());
+    assert!(lp.on_pixels(1.1, pixels(1.1, 5000), members, &mut out).is_none());
+    assert_eq!(rejections(&out), ["pixels:future", "pixels:leap"]);
+    // No state near the frame's time.
+    assert!(lp.on_pixels(1.2, pixels(1.9, 3), members, &mut out).is_none());
+    assert_eq!(rejections(&out).last().unwrap(), "pixels:nostate");
+}
+
+#[test]
+fn pause_loiters_with_the_gimbal_held_and_commands_stay_within_limits() {
+    let mut lp = new_loop(LoopConfig::default());
+    let s = alone();
+    let mut out = Vec::new();
+    lp.configure(None, Some(true), &mut out).unwrap();
+    assert!(out.contains(&Effect::Fleet(FleetUpdate::Paused(true))));
+    let p = Params::default();
+    let mut previous = 0.0_f64;
+    for k in 1..=40u64 {
+        let (step, out) = frame(&mut lp, k as f64 * DT, k, &s);
+        let step = step.unwrap();
+        assert_eq!(step.mode, Mode::Paused);
+        let c = commands(&out)[0];
+        assert_eq!(c.mode, Mode::Paused);
+        assert!(c.yaw_rate.abs() <= p.uav.yaw_rate_max + 1e-12);
+        assert!(
+            (c.yaw_rate - previous).abs() <= p.uav.yaw_rate_step_max + 1e-12,
+            "{c:?}"
+        );
+        assert!(c.pan_rate.abs() <= p.gimbal.pan_rate_max && c.tilt_rate.abs() <= p.gimbal.tilt_rate_max);
+        previous = c.yaw_rate;
+    }
+    // The safe orbit is clockwise: the yaw rate settled negative.
+    assert!(previous < 0.0, "{previous}");
+}
+
+#[test]
+fn the_link_turns_stale_without_data_and_no_command_goes_out_without_the_token() {
+    let mut lp = new_loop(LoopConfig::default());
+    let s = alone();
+    frame(&mut lp, 1.0, 1, &s);
+    let mut out = Vec::new();
+    lp.tick(1.5, &mut out);
+    assert_eq!(lp.link(), LinkState::Alive);
+    lp.tick(2.1, &mut out);
+    assert_eq!(lp.link(), LinkState::Stale);
+    assert!(out.contains(&Effect::Fleet(FleetUpdate::Link(LinkState::Stale))));
+    assert!(
+        out.iter()
+            .any(|e| matches!(e, Effect::Status(st) if st.mode == Mode::Stale))
+    );
+    // Fresh data revives it.
+    let (_, out) = frame(&mut lp, 2.2, 2, &s);
+    assert_eq!(lp.link(), LinkState::Alive);
+    assert_eq!(commands(&out).len(), 1);
+    // The token vanishes: stale at once, and frames are not answered.
+    let mut out = Vec::new();
+    lp.on_token(2.3, false, &mut out);
+    assert_eq!(lp.link(), LinkState::Stale);
+    let (step, out) = frame(&mut lp, 2.4, 3, &s);
+    assert!(step.is_some() && commands(&out).is_empty(), "{out:?}");
+    // Forgotten after forget_stale_s.
+    let mut out = Vec::new();
+    lp.tick(2.3 + 61.0, &mut out);
+    assert_eq!(out.last(), Some(&Effect::Forget));
+}
+
+#[test]
+fn a_vehicle_without_usable_frames_is_uncommanded_with_the_last_rejection() {
+    let mut lp = new_loop(LoopConfig::default());
+    let mut out = Vec::new();
+    // States only, no frame: no command for longer than valid_ms.
+    for k in 0..10 {
+        lp.on_state(f64::from(k) * 0.1, state(f64::from(k) * 0.1), &mut out);
+    }
+    lp.reject(
+        Rejection::new(Source::Pixels, RejectKind::Observation, "pixels: a reason"),
+        &mut out,
+    );
+    out.clear();
+    lp.tick(0.9, &mut out);
+    let reason = out.iter().find_map(|e| match e {
+        Effect::Fleet(FleetUpdate::Uncommanded(r)) => Some(r.clone()),
+        _ => None,
+    });
+    let reason = reason.flatten().expect("uncommanded after valid_ms");
+    assert!(
+        reason.contains("valid_ms (500 ms)") && reason.contains("a reason"),
+        "{reason}"
+    );
+}
+
+#[test]
+fn another_owner_means_standing_by_and_the_owner_claims_a_term_above_the_vehicle() {
+    let id = "uav1";
+    let both = BTreeSet::from(["ground".to_owned(), "other".to_owned()]);
+    let owner = ownership::owner(id, both.iter().map(String::as_str))
+        .unwrap()
+        .to_owned();
+    let config = LoopConfig {
+        station: if owner == "ground" { "other" } else { "ground" }.to_owned(),
+        ..LoopConfig::default()
+    };
+    let mut out = Vec::new();
+    let mut lp = VehicleLoop::new(id, config.clone(), Params::default(), 0.0, &mut out);
+    let mut out = Vec::new();
+    lp.on_state(1.0, state(1.0), &mut out);
+    let step = lp.on_pixels(
+        1.0,
+        pixels(1.0, 1),
+        Membership {
+            stations: &both,
+            unix_ms: 7,
+        },
+        &mut out,
+    );
+    assert!(
+        step.is_some() && commands(&out).is_empty(),
+        "the standby commands: {out:?}"
+    );
+    assert!(out.contains(&Effect::Fleet(FleetUpdate::Owner(Some(owner.clone())))));
+    // The owner's station vanishes: this one takes over, above the term the
+    // vehicle reports.
+    let alone = BTreeSet::from([config.station.clone()]);
+    let mut out = Vec::new();
+    let reported = State {
+        cmd_station: Some(owner),
+        cmd_term: Some(1_000),
+        ..state(1.1)
+    };
+    lp.on_state(1.1, reported, &mut out);
+    lp.on_pixels(
+        1.1,
+        pixels(1.1, 2),
+        Membership {
+            stations: &alone,
+            unix_ms: 7,
+        },
+        &mut out,
+    );
+    let c = commands(&out);
+    assert_eq!(c.len(), 1);
+    assert!(c[0].term > 1_000, "{c:?}");
+}
+
+#[test]
+fn config_patches_are_strict_and_validated() {
+    let p = Params::default();
+    let ok = wire::decode_config_patch(br#"{"perception":{"desired_radius_m":60.0}}"#).unwrap();
+    assert_eq!(patched_params(&p, &ok).unwrap().perception.desired_radius_m, 60.0);
+    let unknown = wire::decode_config_patch(br#"{"perception":{"radius":60.0}}"#).unwrap();
+    assert!(patched_params(&p, &unknown).unwrap_err().contains("radius"));
+    let bad = wire::decode_config_patch(br#"{"perception":{"desired_radius_m":5.0}}"#).unwrap();
+    assert!(
+        patched_params(&p, &bad)
+            .unwrap_err()
+            .contains("perception.desired_radius_m")
+    );
+    // Through the loop: a change is recorded, a bad one changes nothing.
+    let mut lp = new_loop(LoopConfig::default());
+    let mut out = Vec::new();
+    let reply = lp.configure(Some(&ok), None, &mut out).unwrap();
+    assert_eq!(reply.params.perception.desired_radius_m, 60.0);
+    assert!(matches!(&out[..], [Effect::Record(EntryKind::Params, _)]), "{out:?}");
+    assert!(lp.configure(Some(&bad), None, &mut out).is_err());
+    assert_eq!(lp.params().perception.desired_radius_m, 60.0);
+}
+
+#[test]
+fn the_vehicles_camera_is_taken_when_it_differs() {
+    let mut lp = new_loop(LoopConfig::default());
+    let s = alone();
+    let mut out = Vec::new();
+    lp.on_state(1.0, state(1.0), &mut out);
+    let other = Pixels {
+        f: 900.0,
+        width: 1920,
+        height: 1080,
+        ..pixels(1.0, 1)
+    };
+    let members = Membership {
+        stations: &s,
+        unix_ms: 0,
+    };
+    assert!(lp.on_pixels(1.0, other, members, &mut out).is_some());
+    let cam = &lp.params().camera;
+    assert_eq!((cam.focal_px, cam.width_px, cam.height_px), (900.0, 1920, 1080));
+}
