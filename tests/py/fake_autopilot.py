@@ -79,6 +79,17 @@ source; the tests check the bridge against these rules):
 
 Without --strict the autopilot accepts every setpoint and command (and
 still reports the gimbal manager and answers configure), as before.
+
+With --fdm jsbsim the truth is not the kinematic model above but a JSBSim
+aircraft (tests/py/jsbsim_flight.py, the J3Cub by default, the same inner
+loop as the JSBSim vehicle of the Zenoh tests): the roll setpoint, the
+loiter's roll and wings-level go to its bank loop (aileron and rudder), and
+its own TECS-like loops hold --altitude and --airspeed (the bridge's pitch
+and thrust are not flown: the airframe's autopilot owns the longitudinal
+axis, as ArduPlane's TECS does in GUIDED); attitude, airspeed, height,
+ground velocity and wind come from JSBSim, in its atmosphere with the
+steady --wind and, with --turbulence-w20, its MIL-F-8785C turbulence.
+
 At exit it prints one JSON summary on stdout.
 """
 
@@ -187,6 +198,16 @@ def main():
     p.add_argument("--downdraft", type=float, default=0.0, help="sink of the air mass, m/s")
     p.add_argument("--drag-deficit", type=float, default=0.0,
                    help="extra deceleration at the trim throttle, m/s^2 (a heavier airframe)")
+    p.add_argument("--fdm", choices=["kinematic", "jsbsim"], default="kinematic",
+                   help="the truth: the kinematic model, or a JSBSim aircraft (see the docstring)")
+    p.add_argument("--model", default="J3Cub", help="the JSBSim aircraft (--fdm jsbsim)")
+    p.add_argument("--airspeed", type=float, default=None, help="cruise airspeed, m/s (default 16)")
+    p.add_argument("--altitude", type=float, default=None, help="height above the target's ground, m (default 50)")
+    p.add_argument("--turbulence-w20", type=float, default=0.0,
+                   help="--fdm jsbsim: MIL-F-8785C wind at 20 ft, m/s (15.4 moderate)")
+    p.add_argument("--seed", type=int, default=1, help="--fdm jsbsim: the turbulence's seed")
+    p.add_argument("--range-limit", type=float, default=100.0, help="R_M for the summary's share outside, m")
+    p.add_argument("--settle-s", type=float, default=30.0, help="the summary's shares count after this, s")
     a = p.parse_args()
 
     cmd_mode = "OFFBOARD" if a.autopilot == PX4 else "GUIDED"
@@ -205,9 +226,18 @@ def main():
     dhost, dport = a.detector.rsplit(":", 1)
     det_addr = (dhost, int(dport))
 
-    H0, F, W, HH = 50.0, 700.0, 1280, 720
-    uav = {"x": -85.0, "y": 0.0, "h": H0, "v": TECS_CRUISE, "yaw": math.pi / 2, "roll": 0.0, "pitch": 0.0,
+    H0 = a.altitude if a.altitude is not None else 50.0
+    cruise = a.airspeed if a.airspeed is not None else TECS_CRUISE
+    F, W, HH = 700.0, 1280, 720
+    uav = {"x": -85.0, "y": 0.0, "h": H0, "v": cruise, "yaw": math.pi / 2, "roll": 0.0, "pitch": 0.0,
            "pan": -math.pi / 2, "tilt": -math.atan2(H0, 85.0)}
+    fdm = None
+    if a.fdm == "jsbsim":
+        sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+        from jsbsim_flight import Aircraft
+        # One JSBSim step per 10 ms loop.
+        fdm = Aircraft(cruise, H0, uav["x"], uav["y"], uav["yaw"], wind=a.wind, turbulence_w20=a.turbulence_w20,
+                       turbulence_seed=a.seed, model=a.model, dt=0.01)
     home_msl = 400.0
     target = [0.0, 0.0]
     lat0, lon0 = 47.0, 8.0
@@ -229,7 +259,9 @@ def main():
          "configure_requests": [], "primary_history": [], "gimbal_setpoints_after_gcs": 0,
          "loiters": [], "forced_pitch_or_thrust": 0, "guided_changes": [], "acks": {},
          "timesync_answers": 0, "camera_frames": 0, "alt_err_max": 0.0, "airspeed_err_max": 0.0,
-         "hold_samples": 0, "loiter_range_sum": 0.0, "loiter_range_n": 0}
+         "hold_samples": 0, "loiter_range_sum": 0.0, "loiter_range_n": 0, "fdm": a.fdm,
+         "frames_after": 0, "detections_after": 0, "samples_after": 0, "outside_after": 0,
+         "range_max_after": 0.0, "max_abs_roll": 0.0, "max_alt_err": 0.0}
     gcs_took_at = None
 
     start = time.time()
@@ -440,17 +472,25 @@ def main():
             want = math.atan(-uav["v"] * (ff + 2.0 * err) / G)
             want = max(-0.7, min(0.7, want))
         elif mode == LOITER[a.autopilot] and loiter is None:
-            want = math.atan(uav["v"] ** 2 / (G * 80.0))
+            want = math.atan(uav["v"] ** 2 / (G * NAV_LOITER_RAD))
         elif now - roll_sp_at < (3.0 if (a.strict and not px4) else 0.5):
             want = roll_sp
         else:
             want = 0.0
-        uav["roll"] += (want - uav["roll"]) * dt / 0.3
+        if fdm is not None:
+            # JSBSim: its bank loop flies the roll, its TECS-like loops the
+            # height and airspeed (see the docstring); nothing below applies.
+            fdm.step(dt, roll=max(-fdm.bank_max, min(fdm.bank_max, want)))
+            uav.update(roll=fdm.roll, pitch=fdm.pitch, yaw=fdm.yaw, v=fdm.airspeed, h=fdm.altitude)
+        else:
+            uav["roll"] += (want - uav["roll"]) * dt / 0.3
         # Longitudinal: a forced pitch/thrust flies as given (within its
         # validity), else the autopilot's TECS holds its altitude and airspeed.
         forced_valid = 3.0 if (a.strict and not px4) else 0.5
         tecs = a.strict and not px4 and mode == "GUIDED"
-        if tecs and now - pitch_sp_at >= forced_valid:
+        if fdm is not None:
+            pass
+        elif tecs and now - pitch_sp_at >= forced_valid:
             # TECS, as two PI loops on the measured errors (no knowledge of
             # the disturbances): pitch for the height, throttle for the speed.
             h_t = guided["alt"] if guided["alt"] is not None else H0
@@ -460,10 +500,10 @@ def main():
             uav["pitch"] = math.asin(max(-0.3, min(0.3, climb / max(uav["v"], 1.0))))
         elif now - pitch_sp_at < forced_valid:
             uav["pitch"] += (pitch_sp - uav["pitch"]) * dt / 0.3
-        if a.strict and not px4:
+        if a.strict and not px4 and fdm is None:
             uav["h"] += (uav["v"] * math.sin(uav["pitch"]) - a.downdraft) * dt
             if tecs and now - thrust_sp_at >= forced_valid:
-                v_t = guided["airspeed"] if guided["airspeed"] is not None else TECS_CRUISE
+                v_t = guided["airspeed"] if guided["airspeed"] is not None else cruise
                 ev = v_t - uav["v"]
                 tecs_iv = max(-10.0, min(10.0, tecs_iv + ev * dt))
                 thr = max(0.0, min(1.0, 0.5 + (4.0 * ev + 2.0 * tecs_iv) / 8.0))
@@ -480,14 +520,18 @@ def main():
             if s["attitude_setpoints"] > 0 and mode == cmd_mode and now - roll_sp_at < 0.5 and rel > 4.0:
                 s["hold_samples"] += 1
                 s["alt_err_max"] = max(s["alt_err_max"], abs(uav["h"] - h_ref))
-                v_ref = guided["airspeed"] if guided["airspeed"] is not None else TECS_CRUISE
+                v_ref = guided["airspeed"] if guided["airspeed"] is not None else cruise
                 s["airspeed_err_max"] = max(s["airspeed_err_max"], abs(uav["v"] - v_ref))
         V = uav["v"]
-        uav["yaw"] = wrap(uav["yaw"] - G * math.tan(uav["roll"]) / V * dt)
-        gvx = V * math.cos(uav["yaw"]) + a.wind[0]
-        gvy = V * math.sin(uav["yaw"]) + a.wind[1]
-        uav["x"] += gvx * dt
-        uav["y"] += gvy * dt
+        if fdm is not None:
+            gvx, gvy = fdm.ground_velocity
+            uav["x"], uav["y"] = fdm.x, fdm.y
+        else:
+            uav["yaw"] = wrap(uav["yaw"] - G * math.tan(uav["roll"]) / V * dt)
+            gvx = V * math.cos(uav["yaw"]) + a.wind[0]
+            gvy = V * math.sin(uav["yaw"]) + a.wind[1]
+            uav["x"] += gvx * dt
+            uav["y"] += gvy * dt
         if gcs_took_at is not None and primary == GCS:
             # The ground operator pans slowly right (GIMBAL_MANAGER_SET_MANUAL_CONTROL).
             uav["pan"] = wrap(uav["pan"] - 0.2 * dt)
@@ -500,6 +544,12 @@ def main():
         s["range_max"] = max(s["range_max"], rng)
         s["range_sum"] += rng
         s["range_n"] += 1
+        s["max_abs_roll"] = max(s["max_abs_roll"], abs(uav["roll"]))
+        if rel >= a.settle_s:
+            s["samples_after"] += 1
+            s["outside_after"] += int(rng > a.range_limit)
+            s["range_max_after"] = max(s["range_max_after"], rng)
+            s["max_alt_err"] = max(s["max_alt_err"], abs(uav["h"] - H0))
         if loiter is not None and s["loiters"] and now - s["loiters"][-1]["t"] > 12.0:
             s["loiter_range_sum"] += rng
             s["loiter_range_n"] += 1
@@ -551,6 +601,9 @@ def main():
             next_frame += 1.0 / 16.0
             px = project(uav, target, F)
             seen = px is not None and abs(px[0]) < W / 2 and abs(px[1]) < HH / 2
+            if rel >= a.settle_s:
+                s["frames_after"] += 1
+                s["detections_after"] += int(seen)
             if a.camera:
                 conn.mav.srcComponent = CAMERA_COMPONENT
                 if seen:
@@ -584,6 +637,8 @@ def main():
 
     s["range_mean"] = s["range_sum"] / max(1, s["range_n"])
     s["loiter_range_mean"] = s["loiter_range_sum"] / max(1, s["loiter_range_n"])
+    s["share_outside_after"] = s["outside_after"] / max(1, s["samples_after"])
+    s["share_in_image_after"] = s["detections_after"] / max(1, s["frames_after"])
     s["final_mode"] = mode
     s["final_h"] = uav["h"]
     s["final_v"] = uav["v"]
