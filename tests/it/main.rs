@@ -9,6 +9,7 @@ mod dashboard;
 mod estimator;
 mod faults;
 mod integrity;
+mod jsbsim;
 mod layering;
 mod onboard;
 mod reliability;

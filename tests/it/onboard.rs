@@ -21,7 +21,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 /// Child processes killed when the guard drops, whatever happens.
-struct Children(Vec<Child>);
+pub struct Children(pub Vec<Child>);
 
 impl Drop for Children {
     fn drop(&mut self) {
@@ -42,14 +42,14 @@ fn unix_now() -> f64 {
 }
 
 /// One bridge's ports and config file.
-struct Bridge {
+pub struct Bridge {
     id: String,
     mav_port: u16,
     det_port: u16,
     config: PathBuf,
 }
 
-fn bridge_config(dir: &Path, id: &str, prefix: &str, endpoint: &str, extra: &str) -> Bridge {
+pub fn bridge_config(dir: &Path, id: &str, prefix: &str, endpoint: &str, extra: &str) -> Bridge {
     bridge_config_to(dir, id, prefix, &[endpoint], extra)
 }
 
@@ -79,7 +79,7 @@ fn bridge_config_to(dir: &Path, id: &str, prefix: &str, endpoints: &[&str], extr
     }
 }
 
-fn spawn_bridge(b: &Bridge, seconds: f64) -> Child {
+pub fn spawn_bridge(b: &Bridge, seconds: f64) -> Child {
     Command::new(env!("CARGO_BIN_EXE_keepsight"))
         .args(["onboard", "--json", "--duration", &seconds.to_string(), "--config"])
         .arg(&b.config)
@@ -90,7 +90,7 @@ fn spawn_bridge(b: &Bridge, seconds: f64) -> Child {
         .unwrap()
 }
 
-fn spawn_fake(b: &Bridge, seconds: f64, args: &[&str]) -> Child {
+pub fn spawn_fake(b: &Bridge, seconds: f64, args: &[&str]) -> Child {
     Command::new("python3")
         .arg(crate::util::root().join("tests/py/fake_autopilot.py"))
         .args(["--bridge", &format!("127.0.0.1:{}", b.mav_port)])
@@ -186,7 +186,7 @@ async fn command_for(session: &zenoh::Session, keys: &Keys, ids: &[&str], second
 }
 
 /// Wait, at most `limit`, for a child; its stdout parsed as one JSON object.
-async fn json_output(child: &mut Child, limit: Duration) -> serde_json::Value {
+pub async fn json_output(child: &mut Child, limit: Duration) -> serde_json::Value {
     let start = Instant::now();
     loop {
         if let Some(status) = child.try_wait().unwrap() {
@@ -202,7 +202,7 @@ async fn json_output(child: &mut Child, limit: Duration) -> serde_json::Value {
     }
 }
 
-fn report(v: serde_json::Value) -> OnboardReport {
+pub fn report(v: serde_json::Value) -> OnboardReport {
     serde_json::from_value(v.clone()).unwrap_or_else(|e| panic!("{e}: {v}"))
 }
 

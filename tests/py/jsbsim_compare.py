@@ -14,6 +14,10 @@ target in the image after the turn-in (the first 30 s), max R and
 RMSE(s2) over the whole run (truth ideal-state pixel).
 
   python3 tests/py/jsbsim_compare.py --keepsight target/debug/keepsight > rows.json
+
+With --lag-sweep it runs keepsight's simulator only, at the Cub's params,
+over several truth yaw lags (what a prediction model that carried the
+identified lag could at most win back is what the lag costs there).
 """
 
 import argparse
@@ -136,9 +140,26 @@ def main():
     ap.add_argument("--methods", nargs="+", default=["proposed", "proposed+est"])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--settle-s", type=float, default=30.0)
+    ap.add_argument("--lag-sweep", type=float, nargs="*", default=None,
+                    help="keepsight's simulator only, at these truth yaw lags, s")
     a = ap.parse_args()
     params = os.path.abspath(a.params)
     rows = []
+    if a.lag_sweep is not None:
+        with tempfile.TemporaryDirectory() as work:
+            for scenario in a.scenarios:
+                for turbulent in (False, True):
+                    for method in a.methods:
+                        for lag in a.lag_sweep:
+                            for seed in a.seeds:
+                                sim = sim_row(a.keepsight, scenario, params, lag, turbulent, method, seed,
+                                              a.settle_s, work)
+                                row = {"scenario": scenario, "air": "wind+moderate" if turbulent else "calm",
+                                       "method": method, "yaw_lag_s": lag, "seed": seed, "sim": sim}
+                                print(json.dumps(row), file=sys.stderr)
+                                rows.append(row)
+        print(json.dumps(rows))
+        return 0
     with tempfile.TemporaryDirectory() as work:
         for scenario in a.scenarios:
             for turbulent in (False, True):
