@@ -13,7 +13,8 @@ keepsight's ENU world of docs/MODEL.md: x east, y north, yaw from east
 counter-clockwise, a positive yaw rate turns left, roll positive right wing
 down, pitch positive nose up. So yaw = pi/2 - psi and yaw_rate = -psi_dot.
 
-The inner loop (at JSBSim's 120 Hz):
+The inner loop (at every JSBSim step: 160 Hz in the vehicle, 100 Hz behind
+the MAVLink autopilot):
   - lateral: the commanded ENU yaw rate u becomes the coordinated-turn bank
     phi_c = atan(-V u / g) (or a roll setpoint is given directly, as a
     MAVLink attitude setpoint does), plus a proportional-integral correction
@@ -110,6 +111,7 @@ class Aircraft:
 
     # --- state in keepsight's frames -------------------------------------
     def __getitem__(self, prop):
+        """Any JSBSim property, in JSBSim's units."""
         return self.fdm[prop]
 
     @property
@@ -145,10 +147,6 @@ class Aircraft:
     def wind(self):
         """The air mass's total ENU velocity (steady wind plus gusts), m/s."""
         return self.fdm["atmosphere/total-wind-east-fps"] * FT, self.fdm["atmosphere/total-wind-north-fps"] * FT
-
-    @property
-    def mean_wind(self):
-        return self.fdm["atmosphere/wind-east-fps"] * FT, self.fdm["atmosphere/wind-north-fps"] * FT
 
     # --- the inner loop ------------------------------------------------------
     def step(self, duration, yaw_rate=None, roll=None):
