@@ -211,40 +211,6 @@ class Gimbal:
         self.tilt = _clamp(self.tilt + _clamp(tilt_rate, -m, m) * dt, *self.tilt_range)
 
 
-def _rx(a):
-    c, s = math.cos(a), math.sin(a)
-    return [[1, 0, 0], [0, c, -s], [0, s, c]]
-
-
-def _ry(a):
-    c, s = math.cos(a), math.sin(a)
-    return [[c, 0, s], [0, 1, 0], [-s, 0, c]]
-
-
-def _rz(a):
-    c, s = math.cos(a), math.sin(a)
-    return [[c, -s, 0], [s, c, 0], [0, 0, 1]]
-
-
-def _mul(a, b):
-    return [[sum(a[i][k] * b[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
-
-
-# Columns are the camera axes in the gimbal's FLU frame: x_c = -y_g, y_c = -z_g, z_c = x_g.
-R_GC = [[0, 0, 1], [-1, 0, 0], [0, -1, 0]]
-
-
-def project(roll, pitch, yaw, pan, tilt, d, f):
-    """Pinhole projection (Eq. 4) of the world vector d (camera to target)
-    through R_wc = Rz(yaw) Ry(-pitch) Rx(roll) Rz(pan) Ry(-tilt) R_gc
-    (docs/MODEL.md); None behind the camera."""
-    r = _mul(_mul(_mul(_mul(_mul(_rz(yaw), _ry(-pitch)), _rx(roll)), _rz(pan)), _ry(-tilt)), R_GC)
-    pc = [sum(r[k][i] * d[k] for k in range(3)) for i in range(3)]
-    if pc[2] <= 1e-6:
-        return None
-    return f * pc[0] / pc[2], f * pc[1] / pc[2]
-
-
 class Target:
     """A scenario's ground target (`[target]` of config/scenarios/*.toml):
     segments of linearly changing speed at a constant turn rate, integrated

@@ -38,7 +38,10 @@ import jsonschema
 import zenoh
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from jsbsim_flight import Aircraft, Gimbal, Target, project  # noqa: E402
+from jsbsim_flight import Aircraft, Gimbal, Target  # noqa: E402
+# The pinhole projection of docs/MODEL.md (Eq. 4), as the contract's first
+# Python vehicle has it.
+from vehicle_client import pixel as project  # noqa: E402
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")
 SCHEMAS = os.path.join(ROOT, "docs", "schemas")
