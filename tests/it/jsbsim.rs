@@ -15,7 +15,7 @@
 //! multicast scouting off, a unique prefix per test, every wait bounded.
 
 use crate::bus::{unique_prefix, wait_output};
-use crate::faults::spawn_station_process;
+use crate::faults::{Kid, spawn_station_process};
 use keepsight::bus::session::free_loopback_endpoint;
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -40,7 +40,7 @@ fn fly(tag: &str, scenario: &str, extra: &[&str]) -> serde_json::Value {
         params.display().to_string()
     );
     let _station = spawn_station_process(dir.path(), "station", &toml, None);
-    let mut vehicle = Command::new("python3")
+    let vehicle = Command::new("python3")
         .arg(root.join("tests/py/jsbsim_vehicle.py"))
         .args(["--endpoint", &endpoint, "--prefix", &prefix, "--id", "cub1"])
         .arg("--scenario")
@@ -52,7 +52,9 @@ fn fly(tag: &str, scenario: &str, extra: &[&str]) -> serde_json::Value {
         .stderr(Stdio::null())
         .spawn()
         .expect("python3 with jsbsim and eclipse-zenoh (tests/requirements.txt)");
-    let out = wait_output(&mut vehicle, Duration::from_secs(300));
+    // Killed when dropped, should the test fail first.
+    let mut vehicle = Kid(Some(vehicle));
+    let out = wait_output(vehicle.0.as_mut().unwrap(), Duration::from_secs(300));
     let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("{e}: {out}"));
     eprintln!("{tag} {scenario}: {v}");
     v
