@@ -115,7 +115,7 @@ fn the_jsbsim_cub_keeps_a_manoeuvring_target_in_range_in_calm_air() {
 /// Paper-4.1's motion in a steady 5 m/s wind and JSBSim's moderate
 /// turbulence, the autopilot's wind and the ground velocity in `state`.
 /// The goal (98 % in range after the turn-in) is met in some runs and
-/// missed narrowly in others: 0.0-2.8 % outside over six runs of seeds 1
+/// missed narrowly in others: 0.0-2.8 % outside over seven runs of seeds 1
 /// and 2 (docs/REPRODUCTION.md, "Sim against FDM"; the closed loop is not
 /// bit-reproducible, as the station's solver runs against a wall-clock
 /// deadline). The test holds what is achieved: at most 5 %.
@@ -138,7 +138,7 @@ fn the_jsbsim_cub_keeps_a_7_mps_target_mostly_in_range_in_wind_and_moderate_turb
 }
 
 /// Paper-4.3's motion in the same wind and turbulence. The goal (98 % in
-/// range) is missed: 1.5-4.3 % outside over five runs of seeds 1 and 2;
+/// range) is missed: 1.5-4.3 % outside over seven runs of seeds 1 and 2;
 /// keepsight's own simulator with the same wind, turbulence and params
 /// does worse (4.7-6.6 %). The test holds what is achieved, with a margin:
 /// at most 8 % outside, the target in the image in 98 % of frames.
