@@ -16,6 +16,20 @@
 //! It is pure arithmetic: no I/O, no allocation, no network.
 
 use nalgebra::{Matrix3, Vector3};
+use std::f64::consts::{PI, TAU};
+
+/// `a` wrapped into `(-pi, pi]` radians, the range of `atan2`: `pi` stays
+/// `pi`, `-pi` becomes `pi`, and every result differs from `a` by a whole
+/// number of turns. A non-finite angle gives 0, so a bad reading can never
+/// turn into a NaN heading error or rate. Every angle wrap in keepsight
+/// (headings, pan, heading errors) goes through this one function.
+pub fn wrap_pi(a: f64) -> f64 {
+    if !a.is_finite() {
+        return 0.0;
+    }
+    let x = (a + PI).rem_euclid(TAU) - PI;
+    if x <= -PI { x + TAU } else { x }
+}
 
 /// Right-handed rotation about the x axis by `a` radians.
 pub fn rot_x(a: f64) -> Matrix3<f64> {
@@ -201,6 +215,39 @@ pub fn ideal_depth(s2: Pixel, f: f64, alpha: f64, altitude: f64) -> Option<f64> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The ends of [`wrap_pi`]: `(-pi, pi]`, odd multiples of pi land on
+    /// `+pi`, non-finite angles on 0.
+    #[test]
+    fn wrap_pi_keeps_pi_and_moves_minus_pi_to_pi() {
+        assert_eq!(wrap_pi(PI), PI);
+        assert_eq!(wrap_pi(-PI), PI);
+        assert_eq!(wrap_pi(3.0 * PI), PI);
+        assert_eq!(wrap_pi(-3.0 * PI), PI);
+        assert_eq!(wrap_pi(0.0), 0.0);
+        assert_eq!(wrap_pi(TAU), 0.0);
+        assert!((wrap_pi(-PI + 1e-9) - (-PI + 1e-9)).abs() < 1e-12);
+        assert!((wrap_pi(PI + 1e-9) - (-PI + 1e-9)).abs() < 1e-12);
+        assert!((wrap_pi(1.5 * PI) + 0.5 * PI).abs() < 1e-12);
+        assert!((wrap_pi(-1.5 * PI) - 0.5 * PI).abs() < 1e-12);
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            assert_eq!(wrap_pi(bad), 0.0);
+        }
+        // Tiny negative angles stay negative; tiny positive ones positive.
+        assert!(wrap_pi(-1e-300) <= 0.0 && wrap_pi(1e-300) >= 0.0);
+    }
+
+    proptest::proptest! {
+        /// Every finite angle lands in `(-pi, pi]` a whole number of turns
+        /// away (within rounding of the turn count times `TAU`).
+        #[test]
+        fn wrap_pi_is_in_range_and_congruent(a in -1e4f64..1e4) {
+            let w = wrap_pi(a);
+            proptest::prop_assert!(w > -PI && w <= PI, "{a} -> {w}");
+            let turns = (a - w) / TAU;
+            proptest::prop_assert!((turns - turns.round()).abs() < 1e-9, "{a} -> {w}");
+        }
+    }
 
     #[test]
     fn ideal_state_looks_out_of_the_right_wing_below_the_horizon() {

@@ -45,7 +45,7 @@
 
 use crate::config::{EscortParams, Params};
 use crate::controller::estimator::TargetEstimate;
-use crate::controller::pbvs::wrap;
+use crate::geometry::wrap_pi;
 
 /// The radius of the tightest orbit (metres) that keeps up with a target
 /// moving at `air_speed` (m/s) relative to the air mass, for a UAV at
@@ -117,7 +117,7 @@ impl Escort {
         let (theta, phi, offset) = self.track(estimate, airspeed, p);
         if self.side == 0.0 {
             // Start on the side nearer the current heading.
-            self.side = if wrap(theta + phi - yaw).abs() <= wrap(theta - phi - yaw).abs() {
+            self.side = if wrap_pi(theta + phi - yaw).abs() <= wrap_pi(theta - phi - yaw).abs() {
                 1.0
             } else {
                 -1.0
@@ -129,7 +129,7 @@ impl Escort {
             self.side = 1.0;
         }
         let psi_d = theta + self.side * phi;
-        let u = p.heading_gain * wrap(psi_d - yaw);
+        let u = p.heading_gain * wrap_pi(psi_d - yaw);
         if u.is_finite() { u } else { 0.0 }
     }
 

@@ -10,7 +10,7 @@
 use nalgebra::Vector3;
 
 use crate::config::GimbalParams;
-use crate::controller::pbvs::wrap;
+use crate::geometry::wrap_pi;
 use crate::geometry::{self, Attitude, GimbalAngles, Pixel};
 
 /// Pan and tilt rates, rad/s, for a target seen at `pixel` (from the image
@@ -68,7 +68,7 @@ pub fn point(
     p: &GimbalParams,
 ) -> (f64, f64) {
     let want = angles_towards(los, att);
-    let pan = (p.gain * wrap(want.pan - gimbal.pan) - yaw_rate).clamp(-p.pan_rate_max, p.pan_rate_max);
+    let pan = (p.gain * wrap_pi(want.pan - gimbal.pan) - yaw_rate).clamp(-p.pan_rate_max, p.pan_rate_max);
     let tilt = clamp_tilt_rate(p.gain * (want.tilt - gimbal.tilt), gimbal.tilt, dt, p);
     (finite_or_zero(pan), finite_or_zero(tilt))
 }

@@ -24,7 +24,7 @@
 
 use crate::config::Params;
 use crate::controller::estimator::{TargetEstimate, VelocityEstimator};
-use crate::controller::pbvs::wrap;
+use crate::geometry::wrap_pi;
 use crate::controller::wind::{WindEstimate, WindEstimator, air_velocity};
 use crate::controller::{Command, Controller, Mode, Observation, ObservationError, Step, enforce_yaw_limits, gimbal};
 
@@ -162,7 +162,7 @@ impl Controller for Guarded {
                 let started = std::time::Instant::now();
                 let pr = &self.params;
                 let psi_d = collision_heading(k.relative, k.air_velocity, obs.airspeed);
-                let wanted = g.heading_gain * wrap(psi_d - obs.attitude.yaw);
+                let wanted = g.heading_gain * wrap_pi(psi_d - obs.attitude.yaw);
                 let yaw_rate = enforce_yaw_limits(wanted, self.previous, pr.uav.yaw_rate_max, pr.uav.yaw_rate_step_max);
                 let (pan_rate, tilt_rate) = match obs.pixel {
                     Some(px) => {

@@ -90,13 +90,6 @@ pub fn field_direction(rel: [f64; 2], radius: f64, gain: f64) -> [f64; 2] {
     if n < 1e-12 { [1.0, 0.0] } else { [vx / n, vy / n] }
 }
 
-/// `a` wrapped into `[-pi, pi)` radians; 0 for a non-finite angle.
-pub(crate) fn wrap(a: f64) -> f64 {
-    let two_pi = std::f64::consts::TAU;
-    let x = (a + std::f64::consts::PI).rem_euclid(two_pi) - std::f64::consts::PI;
-    if x.is_finite() { x } else { 0.0 }
-}
-
 /// The near-constant-velocity Kalman filter on the target's ENU position
 /// (metres) and velocity (m/s).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -269,8 +262,8 @@ impl Pbvs {
         let h = 1e-3;
         let ahead = desired_heading([rel[0] + h * rel_dot[0], rel[1] + h * rel_dot[1]]);
         let behind = desired_heading([rel[0] - h * rel_dot[0], rel[1] - h * rel_dot[1]]);
-        let turn = wrap(ahead - behind) / (2.0 * h);
-        b.heading_gain * wrap(psi_d - yaw) + turn
+        let turn = geometry::wrap_pi(ahead - behind) / (2.0 * h);
+        b.heading_gain * geometry::wrap_pi(psi_d - yaw) + turn
     }
 }
 

@@ -84,7 +84,7 @@ pub fn crab_angle(yaw: f64, airspeed: f64, ground_velocity: Option<[f64; 2]>, wi
     if speed.is_nan() || speed <= 0.1 {
         return None;
     }
-    let crab = crate::controller::pbvs::wrap(yaw - v[1].atan2(v[0]));
+    let crab = crate::geometry::wrap_pi(yaw - v[1].atan2(v[0]));
     crab.is_finite().then_some(crab)
 }
 

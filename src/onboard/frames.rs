@@ -14,16 +14,8 @@
 //!
 //! Pure arithmetic: no I/O, no MAVLink types, no network.
 
-use std::f64::consts::{FRAC_PI_2, PI};
-
-/// Wrap an angle into `(-pi, pi]`, radians.
-pub fn wrap_pi(a: f64) -> f64 {
-    let mut x = a.rem_euclid(2.0 * PI);
-    if x > PI {
-        x -= 2.0 * PI;
-    }
-    x
-}
+use crate::geometry::wrap_pi;
+use std::f64::consts::FRAC_PI_2;
 
 /// ENU heading (from east, counter-clockwise), radians, from MAVLink's NED
 /// yaw (from north, clockwise), radians; wrapped into `(-pi, pi]`.
@@ -115,6 +107,7 @@ pub fn gimbal_rates_from_pan_tilt(pan_rate: f64, tilt_rate: f64) -> (f64, f64) {
 mod tests {
     use super::*;
     use crate::geometry::{Attitude, GimbalAngles, rot_x, rot_y, rot_z, world_from_camera};
+    use std::f64::consts::PI;
     use nalgebra::{Matrix3, Vector3};
 
     const TOL: f64 = 1e-12;

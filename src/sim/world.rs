@@ -51,7 +51,6 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::Serialize;
 use std::collections::VecDeque;
-use std::f64::consts::PI;
 
 /// Standard gravity, m/s^2, for the coordinated-turn bank.
 pub const GRAVITY: f64 = 9.80665;
@@ -225,12 +224,6 @@ fn gauss(rng: &mut ChaCha8Rng, sigma: f64) -> f64 {
     sigma * z
 }
 
-/// Wrap an angle to `(-pi, pi]`, radians.
-pub fn wrap_angle(a: f64) -> f64 {
-    let w = (a + PI).rem_euclid(2.0 * PI) - PI;
-    if w <= -PI { w + 2.0 * PI } else { w }
-}
-
 impl World {
     /// The world at time 0 of `scenario`, with every random draw seeded from
     /// `seed`.
@@ -241,19 +234,19 @@ impl World {
         let yaw_limit = spec.uav.yaw_rate_limit.unwrap_or(spec.params.uav.yaw_rate_max);
         let focal_true = spec.params.camera.focal_px * (1.0 + spec.camera.focal_error);
         let [x, y] = spec.uav.position_m;
-        let yaw = wrap_angle(spec.uav.yaw_rad);
+        let yaw = geometry::wrap_pi(spec.uav.yaw_rad);
         let target = spec.target.position_m;
         let [tlo, thi] = spec.gimbal.tilt_range_rad;
         let gimbal = match spec.gimbal.initial_rad {
             Some([pan, tilt]) => GimbalAngles {
-                pan: wrap_angle(pan),
+                pan: geometry::wrap_pi(pan),
                 tilt: tilt.clamp(tlo, thi),
             },
             None => {
                 let (dx, dy) = (target[0] - x, target[1] - y);
                 let ground = dx.hypot(dy);
                 GimbalAngles {
-                    pan: wrap_angle(dy.atan2(dx) - yaw),
+                    pan: geometry::wrap_pi(dy.atan2(dx) - yaw),
                     tilt: (-(altitude.atan2(ground))).clamp(tlo, thi),
                 }
             }
@@ -415,18 +408,18 @@ impl World {
         let [wx, wy] = self.wind_now;
         self.x += (self.airspeed * psi_mid.cos() + wx) * h;
         self.y += (self.airspeed * psi_mid.sin() + wy) * h;
-        self.yaw = wrap_angle(self.yaw + dpsi);
+        self.yaw = geometry::wrap_pi(self.yaw + dpsi);
         self.yaw_rate = r1;
         // Gimbal: the active rates, with tilt held at its stops.
         let [tlo, thi] = self.spec.gimbal.tilt_range_rad;
-        self.gimbal.pan = wrap_angle(self.gimbal.pan + self.gimbal_rate.0 * h);
+        self.gimbal.pan = geometry::wrap_pi(self.gimbal.pan + self.gimbal_rate.0 * h);
         self.gimbal.tilt = (self.gimbal.tilt + self.gimbal_rate.1 * h).clamp(tlo, thi);
         // Target: midpoint rule on its scripted speed and turn rate.
         let (v, w) = self.spec.target.motion_at(self.t + 0.5 * h);
         let mid = self.target_heading + 0.5 * w * h;
         self.target[0] += v * mid.cos() * h;
         self.target[1] += v * mid.sin() * h;
-        self.target_heading = wrap_angle(self.target_heading + w * h);
+        self.target_heading = geometry::wrap_pi(self.target_heading + w * h);
         // Wind: the air mass at the step's end; the autopilot's estimate
         // lags it.
         let g = self.wind.at(self.t + h);
@@ -507,10 +500,10 @@ impl World {
         let attitude = Attitude {
             roll: truth_att.roll + s.attitude_bias_rad[0] + gauss(rng, s.attitude_noise_rad[0]),
             pitch: truth_att.pitch + s.attitude_bias_rad[1] + gauss(rng, s.attitude_noise_rad[1]),
-            yaw: wrap_angle(truth_att.yaw + s.attitude_bias_rad[2] + gauss(rng, s.attitude_noise_rad[2])),
+            yaw: geometry::wrap_pi(truth_att.yaw + s.attitude_bias_rad[2] + gauss(rng, s.attitude_noise_rad[2])),
         };
         let gimbal = GimbalAngles {
-            pan: wrap_angle(self.gimbal.pan + s.gimbal_bias_rad[0]),
+            pan: geometry::wrap_pi(self.gimbal.pan + s.gimbal_bias_rad[0]),
             tilt: self.gimbal.tilt + s.gimbal_bias_rad[1],
         };
         let airspeed = (self.airspeed + gauss(rng, s.airspeed_noise_mps)).max(1.0);
@@ -616,6 +609,7 @@ impl World {
 mod tests {
     use super::*;
     use crate::sim::scenario::Scenario;
+    use std::f64::consts::PI;
 
     fn scenario(extra: &str) -> Scenario {
         let text = format!("duration_s = 30.0\n{extra}\n[target]\n");
