@@ -10,8 +10,7 @@
 use nalgebra::Vector3;
 
 use crate::config::GimbalParams;
-use crate::geometry::wrap_pi;
-use crate::geometry::{self, Attitude, GimbalAngles, Pixel};
+use crate::geometry::{self, Attitude, GimbalAngles, Pixel, wrap_pi};
 
 /// Pan and tilt rates, rad/s, for a target seen at `pixel` (from the image
 /// centre, pixels), focal length `f` pixels, current gimbal angles, the yaw

@@ -23,12 +23,11 @@ use std::cell::RefCell;
 
 use optimization_engine::alm::{AlmCache, AlmFactory, AlmOptimizer, AlmProblem, NO_JACOBIAN_MAPPING, NO_MAPPING};
 use optimization_engine::constraints::{BallInf, Rectangle};
-use optimization_engine::core::ExitStatus;
 use optimization_engine::{FunctionCallResult, SolverError};
 
 use crate::controller::SolveOutcome;
 use crate::controller::costs::{self, CostParams, Problem, Workspace};
-use crate::controller::solver::{MULTIPLIER_BOUND, SolverSettings, cost_scale, tuned_alm};
+use crate::controller::solver::alm::{self, MULTIPLIER_BOUND, SolverSettings, cost_scale, tuned_alm};
 
 /// Preallocated buffers of the increment formulation (one per solver).
 #[derive(Debug, Clone)]
@@ -69,7 +68,7 @@ pub fn rates_from_increments(d: &[f64], previous: f64, u: &mut [f64]) {
 
 /// `d_i = u_i - u_(i-1)` with `u_(-1) = previous`, into `d`.
 pub fn increments_from_rates(u: &[f64], previous: f64, d: &mut [f64]) {
-    crate::controller::solver::rate_differences(u, previous, d);
+    alm::rate_differences(u, previous, d);
 }
 
 /// The transpose of the Jacobian of `rates_from_increments` applied to `y`:
@@ -168,21 +167,7 @@ pub(crate) fn solve(
     let mut optimizer = tuned_alm!(AlmOptimizer::new(cache, problem_alm), settings);
     let result = optimizer.solve(d);
     rates_from_increments(d, previous, candidate);
-    match result {
-        Ok(status) => {
-            let outcome = match status.exit_status() {
-                ExitStatus::Converged => SolveOutcome::Converged,
-                ExitStatus::NotConvergedIterations => SolveOutcome::MaxIterations,
-                ExitStatus::NotConvergedOutOfTime => SolveOutcome::OutOfTime,
-            };
-            if candidate.iter().all(|x| x.is_finite()) {
-                (outcome, status.num_inner_iterations())
-            } else {
-                (SolveOutcome::Failed, status.num_inner_iterations())
-            }
-        }
-        Err(_) => (SolveOutcome::Failed, 0),
-    }
+    alm::outcome(&result, candidate)
 }
 
 #[cfg(test)]

@@ -28,22 +28,18 @@ use std::time::{Duration, Instant};
 
 use optimization_engine::alm::{AlmCache, AlmFactory, AlmOptimizer, AlmProblem, NO_JACOBIAN_MAPPING, NO_MAPPING};
 use optimization_engine::constraints::{BallInf, Rectangle};
-use optimization_engine::core::ExitStatus;
 use optimization_engine::panoc::PANOCCache;
 use optimization_engine::{FunctionCallResult, SolverError};
 
 use crate::config::Params;
 use crate::controller::costs::{self, CostParams, Problem, Workspace};
 use crate::controller::increments::{self, IncrementScratch};
+
+pub mod alm;
+
+use alm::{MULTIPLIER_BOUND, tuned_alm};
+pub use alm::{ACCEPTED_VIOLATION, MAX_OUTER_ITERATIONS, SolverSettings, cost_scale, rate_differences};
 use crate::controller::{SolveOutcome, SolveStatus, enforce_yaw_limits};
-
-/// A returned point whose worst violation of Eqs. 12-13 exceeds this
-/// (rad/s) is refused and replaced by the fallback; smaller violations (the
-/// ALM's own tolerance) are clipped away.
-pub const ACCEPTED_VIOLATION: f64 = 1e-4;
-
-/// Radius of the box the ALM keeps its Lagrange multipliers in.
-pub(crate) const MULTIPLIER_BOUND: f64 = 1e9;
 
 /// Which decision variables OpEn works on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -83,57 +79,6 @@ impl std::str::FromStr for Formulation {
 /// The formulation every [`MpcSolver`] starts with, chosen by measurement
 /// (`docs/PERFORMANCE.md`).
 pub const DEFAULT_FORMULATION: Formulation = Formulation::Increments;
-
-/// ALM outer iterations per solve.
-pub const MAX_OUTER_ITERATIONS: usize = 10;
-
-/// The ALM settings both formulations share, applied to an `AlmOptimizer`
-/// builder: the iteration caps and the deadline of a [`SolverSettings`], its
-/// tolerance, the accepted constraint violation and the penalty schedule.
-macro_rules! tuned_alm {
-    ($optimizer:expr, $settings:expr) => {{
-        let s = &$settings;
-        $optimizer
-            .with_max_outer_iterations(s.max_outer_iterations)
-            .with_max_inner_iterations(s.max_iterations)
-            .with_max_duration(s.deadline)
-            .with_epsilon_tolerance(s.tolerance)
-            .with_delta_tolerance($crate::controller::solver::ACCEPTED_VIOLATION * 0.1)
-            .with_initial_inner_tolerance(s.tolerance.max(1e-2))
-            .with_initial_penalty($crate::controller::solver::INITIAL_PENALTY)
-            .with_penalty_update_factor($crate::controller::solver::PENALTY_UPDATE_FACTOR)
-    }};
-}
-pub(crate) use tuned_alm;
-
-/// The solver's budget, from `[solver]` of the parameters.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SolverSettings {
-    /// PANOC's stopping tolerance (fixed-point residual) and the ALM's
-    /// final inner tolerance.
-    pub tolerance: f64,
-    /// Inner (PANOC) iterations per ALM outer iteration.
-    pub max_iterations: usize,
-    /// Outer ALM iterations per solve.
-    pub max_outer_iterations: usize,
-    /// Wall-clock deadline of one solve.
-    pub deadline: Duration,
-    /// L-BFGS memory of PANOC.
-    pub lbfgs_memory: usize,
-}
-
-impl SolverSettings {
-    /// The settings of validated parameters.
-    pub fn from_params(p: &Params) -> Self {
-        Self {
-            tolerance: p.solver.tolerance,
-            max_iterations: p.solver.max_iterations,
-            max_outer_iterations: MAX_OUTER_ITERATIONS,
-            deadline: Duration::from_micros(p.solver.deadline_us),
-            lbfgs_memory: p.solver.lbfgs_memory,
-        }
-    }
-}
 
 /// One vehicle's solver: the OpEn cache, the bounds, the cost workspace and
 /// the scratch buffers, all allocated once.
@@ -425,50 +370,8 @@ impl MpcSolver {
             0,
         );
         let mut optimizer = tuned_alm!(AlmOptimizer::new(cache, problem_alm), settings);
-        match optimizer.solve(candidate) {
-            Ok(status) => {
-                let outcome = match status.exit_status() {
-                    ExitStatus::Converged => SolveOutcome::Converged,
-                    ExitStatus::NotConvergedIterations => SolveOutcome::MaxIterations,
-                    ExitStatus::NotConvergedOutOfTime => SolveOutcome::OutOfTime,
-                };
-                if candidate.iter().all(|x| x.is_finite()) {
-                    (outcome, status.num_inner_iterations())
-                } else {
-                    (SolveOutcome::Failed, status.num_inner_iterations())
-                }
-            }
-            Err(_) => (SolveOutcome::Failed, 0),
-        }
-    }
-}
-
-/// The ALM's initial penalty on the rate constraints (for the normalised
-/// cost of [`cost_scale`]) and its growth per outer iteration. Chosen on
-/// closed-loop trajectories of the prediction model with a drifting target
-/// (`benches/step.rs`): from 1e3 to 1e5 and factors 1.5 to 10, 3e4 and 2
-/// gave the fewest unconverged solves (a strong initial penalty keeps the
-/// rate constraints nearly satisfied from the first outer iteration, and a
-/// gentle growth keeps the inner problems well conditioned).
-pub(crate) const INITIAL_PENALTY: f64 = 3e4;
-pub(crate) const PENALTY_UPDATE_FACTOR: f64 = 2.0;
-
-/// The factor the solver multiplies the cost by, so that its tolerances and
-/// penalties mean the same whatever the weights: one over the cost of a
-/// one-focal-length error held for one stage, `1 / (max(Q_s) f^2)`.
-pub fn cost_scale(problem: &Problem, c: &CostParams) -> f64 {
-    let f = problem.model.focal_px;
-    let q = c.q_s[0].max(c.q_s[1]).max(f64::MIN_POSITIVE);
-    1.0 / (q * f * f)
-}
-
-/// `F1(U) = (u0 - u_prev, u1 - u0, ...)`, rad/s: the rate differences of
-/// Eq. 13, into `out` (same length as `u`).
-pub fn rate_differences(u: &[f64], previous: f64, out: &mut [f64]) {
-    let mut prev = previous;
-    for (o, &x) in out.iter_mut().zip(u) {
-        *o = x - prev;
-        prev = x;
+        let result = optimizer.solve(candidate);
+        alm::outcome(&result, candidate)
     }
 }
 
