@@ -8,6 +8,7 @@
 
 use crate::bus::keys::{self, Keys};
 use crate::bus::session::SessionParams;
+use super::autopilot::AutopilotKind;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -45,17 +46,6 @@ fn invalid(field: &'static str, reason: impl Into<String>) -> ConfigError {
         field,
         reason: reason.into(),
     }
-}
-
-/// Which autopilot firmware flies the aircraft: it decides the mode numbers
-/// and the loiter request (`docs/ONBOARD.md`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum AutopilotKind {
-    /// PX4 (fixed wing): commands in OFFBOARD, loiter is AUTO.LOITER (Hold).
-    Px4,
-    /// ArduPilot Plane: commands in GUIDED, loiter is LOITER.
-    Ardupilot,
 }
 
 /// The roll and rate limits no setpoint ever exceeds.
@@ -508,7 +498,7 @@ impl OnboardConfig {
                 ),
             ));
         }
-        super::safety::custom_mode(self.autopilot, &self.command_mode).ok_or_else(|| {
+        super::autopilot::custom_mode(self.autopilot, &self.command_mode).ok_or_else(|| {
             invalid(
                 "command_mode",
                 format!(

@@ -12,11 +12,12 @@
 //!   param4 the direction (0 clockwise; GCS_Mavlink.cpp,
 //!   handle_command_int_do_reposition): GUIDED, loitering at the point;
 //! - without a recent estimate, or when the autopilot refuses, the mode
-//!   loiter where the aircraft is (DO_SET_MODE, `safety::loiter_request`).
+//!   loiter where the aircraft is (DO_SET_MODE, `autopilot::loiter_request`).
 //!
 //! Pure arithmetic: no I/O.
 
-use super::config::{AutopilotKind, Loiter, LoiterCentre};
+use super::autopilot::AutopilotKind;
+use super::config::{Loiter, LoiterCentre};
 use super::frames::offset_latlon;
 use super::link::Orbit;
 use crate::controller::pbvs::geolocate;

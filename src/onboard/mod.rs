@@ -24,6 +24,7 @@
 //! loop; it reuses the bus's keys, wire types and session code and touches
 //! neither the station nor the controller.
 
+pub mod autopilot;
 pub mod clock;
 pub mod config;
 pub mod detector;
@@ -38,7 +39,8 @@ use crate::bus::gate::{CommandGate, GateConfig};
 use crate::bus::keys::Keys;
 use crate::bus::vehicle::VehicleLink;
 use crate::bus::wire::{self, Pixels, State};
-use config::{AutopilotKind, DetectorClock, Longitudinal, OnboardConfig, PixelSource};
+use autopilot::AutopilotKind;
+use config::{DetectorClock, Longitudinal, OnboardConfig, PixelSource};
 use link::{AttitudeUse, Link, Received, Target, Telemetry};
 use serde::{Deserialize, Serialize};
 use setpoints::{AttitudeSetpoint, Clips, GimbalRates, Shaper};
@@ -409,7 +411,7 @@ pub async fn run(
     })?;
     let id = config.id.clone();
     let wanted_mode =
-        safety::custom_mode(config.autopilot, &config.command_mode).ok_or_else(|| config::ConfigError::Invalid {
+        autopilot::custom_mode(config.autopilot, &config.command_mode).ok_or_else(|| config::ConfigError::Invalid {
             field: "command_mode",
             reason: "unknown mode".to_owned(),
         })?;
@@ -516,7 +518,7 @@ pub async fn run(
                             match command {
                                 34 | 192 => {
                                     // DO_ORBIT or DO_REPOSITION refused: loiter where it is.
-                                    link.set_mode(target, safety::loiter_request(config.autopilot));
+                                    link.set_mode(target, autopilot::loiter_request(config.autopilot));
                                     r.loiter_refused += 1;
                                     tracing::warn!(%id, "centred loiter refused (MAV_RESULT {result}): mode loiter requested");
                                 }
@@ -697,7 +699,7 @@ pub async fn run(
                 let in_mode = alive
                     && vehicle
                         .custom_mode
-                        .is_some_and(|m| safety::mode_matches(config.autopilot, m, wanted_mode));
+                        .is_some_and(|m| autopilot::mode_matches(config.autopilot, m, wanted_mode));
                 let (Some(target), Some(att)) = (vehicle.target, vehicle.attitude) else {
                     continue;
                 };
@@ -752,7 +754,7 @@ pub async fn run(
                         match request {
                             loiter::Request::Orbit(o) => link.orbit(target, o),
                             loiter::Request::Reposition(o) => link.reposition(target, o),
-                            loiter::Request::Mode => link.set_mode(target, safety::loiter_request(config.autopilot)),
+                            loiter::Request::Mode => link.set_mode(target, autopilot::loiter_request(config.autopilot)),
                         }
                         r.loiter_requests += 1;
                         r.loiter_centred += u64::from(request != loiter::Request::Mode);

@@ -9,81 +9,8 @@
 //! - disarmed or in another mode, nothing is sent: the pilot or the
 //!   autopilot has the aircraft.
 //!
-//! It also knows the autopilots' mode numbers (HEARTBEAT `custom_mode`).
+//! The autopilots' mode numbers live in [`super::autopilot`].
 //! Pure logic: no clock of its own, no I/O.
-
-use super::config::AutopilotKind;
-
-/// PX4 main modes (`custom_mode` bits 16-23) and AUTO sub-modes (bits
-/// 24-31) by name.
-const PX4_MODES: &[(&str, u32, u32)] = &[
-    ("MANUAL", 1, 0),
-    ("ALTCTL", 2, 0),
-    ("POSCTL", 3, 0),
-    ("AUTO.TAKEOFF", 4, 2),
-    ("AUTO.LOITER", 4, 3),
-    ("AUTO.MISSION", 4, 4),
-    ("AUTO.RTL", 4, 5),
-    ("AUTO.LAND", 4, 6),
-    ("ACRO", 5, 0),
-    ("OFFBOARD", 6, 0),
-    ("STABILIZED", 7, 0),
-];
-
-/// ArduPilot Plane modes (`custom_mode`) by name.
-const PLANE_MODES: &[(&str, u32)] = &[
-    ("MANUAL", 0),
-    ("CIRCLE", 1),
-    ("STABILIZE", 2),
-    ("TRAINING", 3),
-    ("ACRO", 4),
-    ("FBWA", 5),
-    ("FBWB", 6),
-    ("CRUISE", 7),
-    ("AUTOTUNE", 8),
-    ("AUTO", 10),
-    ("RTL", 11),
-    ("LOITER", 12),
-    ("TAKEOFF", 13),
-    ("GUIDED", 15),
-];
-
-/// The HEARTBEAT `custom_mode` of mode `name` (case-insensitive) for this
-/// autopilot, or `None` if the name is unknown.
-pub fn custom_mode(kind: AutopilotKind, name: &str) -> Option<u32> {
-    let name = name.to_ascii_uppercase();
-    match kind {
-        AutopilotKind::Px4 => PX4_MODES
-            .iter()
-            .find(|(n, _, _)| *n == name)
-            .map(|(_, main, sub)| (main << 16) | (sub << 24)),
-        AutopilotKind::Ardupilot => PLANE_MODES.iter().find(|(n, _)| *n == name).map(|(_, m)| *m),
-    }
-}
-
-/// Whether a HEARTBEAT's `custom_mode` is the wanted one (PX4: the main
-/// mode, and the sub-mode for AUTO; ArduPlane: the number).
-pub fn mode_matches(kind: AutopilotKind, heartbeat_custom_mode: u32, wanted: u32) -> bool {
-    match kind {
-        AutopilotKind::Px4 => {
-            let main = |m: u32| (m >> 16) & 0xff;
-            let sub = |m: u32| (m >> 24) & 0xff;
-            main(heartbeat_custom_mode) == main(wanted)
-                && (main(wanted) != 4 || sub(heartbeat_custom_mode) == sub(wanted))
-        }
-        AutopilotKind::Ardupilot => heartbeat_custom_mode == wanted,
-    }
-}
-
-/// The parameters of MAV_CMD_DO_SET_MODE that ask for a loiter: `(param1,
-/// param2, param3)` = (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom mode,
-/// custom sub-mode). PX4: AUTO.LOITER (Hold); ArduPlane: LOITER.
-pub fn loiter_request(kind: AutopilotKind) -> (f32, f32, f32) {
-    match kind {
-        AutopilotKind::Px4 => (1.0, 4.0, 3.0),
-        AutopilotKind::Ardupilot => (1.0, 12.0, 0.0),
-    }
-}
 
 /// What the bridge does on this tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -148,24 +75,6 @@ impl Safety {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn mode_numbers_follow_each_autopilot() {
-        assert_eq!(custom_mode(AutopilotKind::Px4, "offboard"), Some(6 << 16));
-        assert_eq!(
-            custom_mode(AutopilotKind::Px4, "AUTO.LOITER"),
-            Some((4 << 16) | (3 << 24))
-        );
-        assert_eq!(custom_mode(AutopilotKind::Ardupilot, "GUIDED"), Some(15));
-        assert_eq!(custom_mode(AutopilotKind::Ardupilot, "OFFBOARD"), None);
-        let off = 6 << 16;
-        assert!(mode_matches(AutopilotKind::Px4, off, off));
-        assert!(!mode_matches(AutopilotKind::Px4, (4 << 16) | (3 << 24), off));
-        let loiter = (4 << 16) | (3 << 24);
-        assert!(!mode_matches(AutopilotKind::Px4, (4 << 16) | (4 << 24), loiter));
-        assert!(mode_matches(AutopilotKind::Ardupilot, 15, 15));
-        assert!(!mode_matches(AutopilotKind::Ardupilot, 12, 15));
-    }
 
     #[test]
     fn no_setpoint_unless_armed_in_mode_and_commanded() {
