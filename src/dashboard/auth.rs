@@ -14,7 +14,7 @@ use axum::response::{Html, IntoResponse, Response};
 use std::net::SocketAddr;
 
 use super::AppState;
-use super::routes::ApiError;
+use super::error::ApiError;
 
 /// The cookie the web UI sets from its token field, accepted for `GET` only
 /// (operator actions always need the `Authorization` header).

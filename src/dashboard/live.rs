@@ -24,7 +24,7 @@ use tokio_stream::StreamExt;
 use tokio_stream::wrappers::ReceiverStream;
 
 use super::AppState;
-use super::routes::ApiError;
+use super::error::ApiError;
 use crate::telemetry::{LiveEvent, VehicleSummary};
 
 /// How often a batch is sent, at most.

@@ -14,6 +14,7 @@
 
 pub mod assets;
 pub mod auth;
+pub mod error;
 pub mod guard;
 pub mod live;
 pub mod metrics;

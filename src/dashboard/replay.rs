@@ -24,7 +24,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
 
-use super::routes::ApiError;
+use super::error::ApiError;
 use super::{AppState, DashboardConfig, FleetSource};
 use crate::record::{Entry, EntryKind};
 use crate::telemetry::{Fleet, LinkState, Sample};

@@ -17,6 +17,7 @@ use serde_json::json;
 use tokio::sync::oneshot;
 
 use super::auth::{self, Peer};
+pub use super::error::ApiError;
 use super::{AppState, MAX_HISTORY_S, OPERATOR_TIMEOUT};
 use crate::telemetry::{OperatorAction, OperatorRequest, Sample, VehicleSummary};
 
@@ -29,35 +30,6 @@ pub const MAX_RANGE_M: f64 = 100_000.0;
 
 /// History length when `seconds` is not given, s.
 pub const DEFAULT_HISTORY_S: f64 = 60.0;
-
-/// An API error: a status and a JSON body `{"error": "..."}`.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ApiError {
-    /// HTTP status.
-    pub status: StatusCode,
-    /// What went wrong, naming the field or the vehicle.
-    pub message: String,
-}
-
-impl ApiError {
-    /// An error with `status` and `message`.
-    pub fn new(status: StatusCode, message: impl Into<String>) -> Self {
-        Self {
-            status,
-            message: message.into(),
-        }
-    }
-
-    fn bad_request(message: impl Into<String>) -> Self {
-        Self::new(StatusCode::BAD_REQUEST, message)
-    }
-}
-
-impl IntoResponse for ApiError {
-    fn into_response(self) -> Response {
-        (self.status, Json(json!({ "error": self.message }))).into_response()
-    }
-}
 
 /// The body of `GET /api/fleet`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
