@@ -8,7 +8,7 @@
 //! the time per run, and the simulated duration is in the benchmark's name.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use keepsight::sim::{self, Scenario, cli::paper_methods};
+use keepsight::sim::{self, Scenario, batch::paper_methods};
 use std::hint::black_box;
 
 fn closed_loop(c: &mut Criterion) {

@@ -421,17 +421,15 @@ pub fn export_mcap(recording: &Path, out: &Path) -> Result<ExportReport, ExportE
 ///
 /// # Errors
 /// As [`export_mcap`].
-pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
+pub fn run(args: &ExportArgs) -> anyhow::Result<crate::shell::Report> {
     let report = export_mcap(&args.recording, &args.mcap)?;
-    eprintln!(
+    Ok(crate::shell::Report::json(&report)?.and_note(format_args!(
         "{}: {} messages on {} channels from {} recording entries",
         args.mcap.display(),
         report.messages,
         report.channels.len(),
         report.entries
-    );
-    println!("{}", serde_json::to_string(&report)?);
-    Ok(())
+    )))
 }
 
 #[cfg(test)]

@@ -26,6 +26,8 @@ pub mod onboard;
 pub mod record;
 pub mod schemas;
 #[cfg(feature = "net")]
+pub mod shell;
+#[cfg(feature = "net")]
 pub mod shutdown;
 pub mod sim;
 pub mod telemetry;

@@ -1,13 +1,6 @@
-//! The `keepsight` binary: parse the command line, run, print errors.
+//! The `keepsight` binary: the command line (`keepsight::cli`) and its
+//! process shell (`keepsight::shell`).
 
-use std::process::ExitCode;
-
-fn main() -> ExitCode {
-    match keepsight::cli::run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+fn main() -> std::process::ExitCode {
+    keepsight::cli::main()
 }

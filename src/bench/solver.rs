@@ -652,19 +652,20 @@ pub fn table(r: &Report) -> String {
     s
 }
 
-/// `keepsight bench solver`: measure and print.
+/// `keepsight bench solver`: measure; the table (or one JSON object) to
+/// print, and the note, if any, on stderr.
 ///
 /// # Errors
 /// As [`measure`], or a report that does not serialise.
-pub fn run(args: &SolverArgs) -> Result<()> {
+pub fn run(args: &SolverArgs) -> Result<crate::shell::Report> {
     let report = measure(args)?;
-    if args.json {
-        println!("{}", serde_json::to_string(&report)?);
+    let mut out = if args.json {
+        crate::shell::Report::json(&report)?
     } else {
-        print!("{}", table(&report));
-    }
+        crate::shell::Report::none().and_text(table(&report))
+    };
     if let Some(n) = &report.note {
-        eprintln!("{n}");
+        out = out.and_note(n);
     }
-    Ok(())
+    Ok(out)
 }

@@ -9,6 +9,7 @@ use super::session::{DEFAULT_ENDPOINT, SessionParams};
 use super::station::{Station, StationConfig};
 use super::vehicle::{self, VehicleConfig, VehicleReport};
 use crate::controller::Method;
+use crate::shutdown::Shutdown;
 use crate::telemetry::Fleet;
 use anyhow::{Context, Result};
 use serde::Serialize;
@@ -120,12 +121,12 @@ pub fn summarize(reports: &[VehicleReport]) -> DemoReport {
     }
 }
 
-/// Run the demo until the vehicles finish or a shutdown signal (SIGINT,
+/// Run the demo until the vehicles finish or `shutdown` is set (SIGINT,
 /// SIGTERM), then stop the dashboard, the vehicles and the station.
 ///
 /// # Errors
 /// The station or a vehicle failing to start.
-pub async fn run(args: DemoArgs) -> Result<DemoReport> {
+pub async fn run(args: DemoArgs, mut shutdown: Shutdown) -> Result<DemoReport> {
     anyhow::ensure!((1..=1000).contains(&args.vehicles), "--vehicles must be in [1, 1000]");
     let fleet = Fleet::new(2048, 1024);
     let config = StationConfig {
@@ -186,7 +187,7 @@ pub async fn run(args: DemoArgs) -> Result<DemoReport> {
     tokio::pin!(all);
     let results = tokio::select! {
         r = &mut all => r,
-        () = crate::shutdown::signal() => {
+        () = shutdown.wait() => {
             let _ = stop_tx.send(true);
             all.await
         }

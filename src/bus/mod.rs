@@ -1,6 +1,7 @@
 //! The Zenoh edge: the wire contract (`docs/PROTOCOL.md`), the ground
 //! station that hosts one controller per vehicle, the simulated vehicle,
-//! the one-process demo and the fleet benchmark.
+//! the one-process demo and the router (the fleet benchmark that drives
+//! them is `bench::fleet`).
 //!
 //! It depends on the pure core (`config`, `controller`, `geometry`, `sim`)
 //! and on `telemetry`; the core never depends on it. Key strings live only in
@@ -9,8 +10,6 @@
 //! Only [`keys`], [`wire`], [`gate`] and [`ownership`] build without the default `net` feature (no
 //! zenoh, no tokio runtime): the decoders `fuzz/` exercises.
 
-#[cfg(feature = "net")]
-pub mod bench;
 #[cfg(feature = "net")]
 pub mod commands;
 #[cfg(feature = "net")]

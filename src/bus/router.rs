@@ -11,7 +11,9 @@
 //! messages; routing and access control are Zenoh's.
 
 use super::session::DEFAULT_ENDPOINT;
-use anyhow::{Context, Result, bail};
+use crate::shell::Report;
+use crate::shutdown::Shutdown;
+use anyhow::{Result, bail};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -117,41 +119,37 @@ fn listen_endpoints(c: &zenoh::Config) -> Vec<String> {
 }
 
 /// `keepsight router`: open the router session, print `listening on
-/// ENDPOINT` per endpoint, run until SIGINT/SIGTERM, close.
+/// ENDPOINT` per endpoint, run until `shutdown` (SIGINT/SIGTERM), close.
 ///
 /// # Errors
 /// A bad config or a failure to open the session (e.g. the port is taken).
-pub fn run(args: RouterArgs) -> Result<()> {
-    super::commands::init_tracing();
+pub async fn run(args: RouterArgs, mut shutdown: Shutdown) -> Result<Report> {
     let config = router_config(args.config.as_deref(), args.listen.as_deref())?;
     let endpoints = listen_endpoints(&config);
     super::session::warn_exposed("the router", &endpoints);
     if endpoints.is_empty() {
         bail!("the router listens nowhere: set `listen/endpoints` or pass --listen");
     }
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .context("starting the tokio runtime")?;
-    rt.block_on(async move {
-        let session = zenoh::open(config)
-            .await
-            .map_err(|e| anyhow::anyhow!("cannot open the router session: {e}"))?;
-        {
-            let mut out = std::io::stdout().lock();
-            for e in &endpoints {
-                writeln!(out, "listening on {e}")?;
-            }
-            out.flush()?;
+    let session = zenoh::open(config)
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot open the router session: {e}"))?;
+    {
+        // Printed at once, not in the final report: a supervisor (or a
+        // test) waits for these lines to know the router is up.
+        let mut out = std::io::stdout().lock();
+        for e in &endpoints {
+            writeln!(out, "listening on {e}")?;
         }
-        tracing::info!(zid = %session.zid(), "router up");
-        crate::shutdown::signal().await;
-        tracing::info!("router shutting down");
-        session
-            .close()
-            .await
-            .map_err(|e| anyhow::anyhow!("closing the router session: {e}"))
-    })
+        out.flush()?;
+    }
+    tracing::info!(zid = %session.zid(), "router up");
+    shutdown.wait().await;
+    tracing::info!("router shutting down");
+    session
+        .close()
+        .await
+        .map_err(|e| anyhow::anyhow!("closing the router session: {e}"))?;
+    Ok(Report::none())
 }
 
 #[cfg(test)]

@@ -27,6 +27,8 @@ use tokio::sync::mpsc;
 use super::error::ApiError;
 use super::{AppState, DashboardConfig, FleetSource};
 use crate::record::{Entry, EntryKind};
+use crate::shell::Report;
+use crate::shutdown::Shutdown;
 use crate::telemetry::{Fleet, LinkState, Sample};
 
 /// Samples kept per vehicle in a replay's fleet.
@@ -371,12 +373,12 @@ pub fn replay_state(
     (state, handle)
 }
 
-/// Run `keepsight replay`: read the recording, serve it until SIGINT/SIGTERM.
+/// Run `keepsight replay`: read the recording, serve it until `shutdown`
+/// (SIGINT/SIGTERM).
 ///
 /// # Errors
 /// An unreadable recording, a bad address, or a server failure.
-pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
-    crate::bus::commands::init_tracing();
+pub async fn run(args: ReplayArgs, shutdown: Shutdown) -> anyhow::Result<Report> {
     anyhow::ensure!(
         args.speed.is_finite() && args.speed > 0.0,
         "--speed must be a positive number, got {}",
@@ -390,24 +392,19 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         args.file.display()
     );
     let config = DashboardConfig::new(args.http, None);
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .context("starting the async runtime")?;
-    runtime.block_on(async {
-        let (state, handle) = replay_state(entries, args.speed, args.paused, &config);
-        let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
-        let driver = tokio::spawn(handle.run(async move {
-            let mut rx = stop_rx;
-            let _ = rx.wait_for(|s| *s).await;
-        }));
-        tracing::info!(url = %format!("http://{}/", config.bind), "replay served");
-        let served = super::serve_state(&config, state, crate::shutdown::signal()).await;
-        let _ = stop_tx.send(true);
-        let _ = driver.await;
-        served.map_err(anyhow::Error::from)
-    })
+    let (state, handle) = replay_state(entries, args.speed, args.paused, &config);
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let driver = tokio::spawn(handle.run(async move {
+        let mut rx = stop_rx;
+        let _ = rx.wait_for(|s| *s).await;
+    }));
+    tracing::info!(url = %format!("http://{}/", config.bind), "replay served");
+    let mut shutdown = shutdown;
+    let served = super::serve_state(&config, state, async move { shutdown.wait().await }).await;
+    let _ = stop_tx.send(true);
+    let _ = driver.await;
+    served.map_err(anyhow::Error::from)?;
+    Ok(Report::none())
 }
 
 #[cfg(test)]

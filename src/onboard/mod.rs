@@ -39,6 +39,8 @@ use crate::bus::gate::{CommandGate, GateConfig};
 use crate::bus::keys::Keys;
 use crate::bus::vehicle::VehicleLink;
 use crate::bus::wire::{self, Pixels, State};
+use crate::shell::Report;
+use crate::shutdown::Shutdown;
 use autopilot::AutopilotKind;
 use config::{DetectorClock, Longitudinal, OnboardConfig, PixelSource};
 use link::{AttitudeUse, Link, Received, Target, Telemetry};
@@ -146,36 +148,24 @@ pub struct OnboardArgs {
     pub json: bool,
 }
 
-/// `keepsight onboard`: run the bridge until SIGINT/SIGTERM or `--duration`.
+/// `keepsight onboard`: run the bridge until `shutdown` (SIGINT/SIGTERM)
+/// or `--duration`.
 ///
 /// # Errors
 /// A bad config, or a link, detector port or session that cannot be opened.
-pub fn command(args: &OnboardArgs) -> anyhow::Result<()> {
-    use anyhow::Context;
-    crate::bus::commands::init_tracing();
+pub async fn command(args: OnboardArgs, shutdown: Shutdown) -> anyhow::Result<Report> {
     let config = OnboardConfig::from_file(&args.config)?;
     if let Some(d) = args.duration {
         if !(d.is_finite() && d > 0.0 && d <= 1e7) {
             anyhow::bail!("--duration must be in (0, 1e7] s, got {d}");
         }
     }
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .context("starting the tokio runtime")?;
     let duration = args.duration.map(Duration::from_secs_f64);
-    let report = rt.block_on(async move {
-        let (tx, rx) = watch::channel(false);
-        tokio::spawn(async move {
-            crate::shutdown::signal().await;
-            let _ = tx.send(true);
-        });
-        run(config, rx, duration).await
-    })?;
+    let report = run(config, shutdown.receiver(), duration).await?;
     if args.json {
-        println!("{}", serde_json::to_string(&report)?);
+        Report::json(&report)
     } else {
-        eprintln!(
+        Ok(Report::none().and_note(format_args!(
             "{}: {} states, {} frames ({} detections), {} commands, {} attitude and {} gimbal setpoints, {} loiter requests, {} clips",
             report.id,
             report.states,
@@ -186,11 +176,8 @@ pub fn command(args: &OnboardArgs) -> anyhow::Result<()> {
             report.gimbal_setpoints,
             report.loiter_requests,
             report.clips.total()
-        );
+        )))
     }
-    // The MAVLink receiver blocks in recv(); the process exit ends it.
-    rt.shutdown_timeout(Duration::from_millis(200));
-    Ok(())
 }
 
 /// The latest readings of the autopilot and gimbal, MAVLink conventions.

@@ -10,16 +10,21 @@
 //! - [`metrics`]: the summary (range excursions, RMSE of s2, solve times).
 //! - [`plot`]: PNG figures like the paper's Figs. 4-6 and 14.
 //! - [`claims`]: the paper's claims as checks, and their sensitivity.
-//! - [`cli`]: `keepsight sim` and `keepsight compare`.
+//! - [`batch`]: many runs: the methods each paper experiment compares, a
+//!   comparison's runs on threads.
+//! - [`report`]: a run's `timeseries.csv`, `summary.json`, figures, and
+//!   the side-by-side table.
 //!
-//! The simulator is pure core: it imports no tokio, zenoh or axum, and it
-//! reads the controller only through `controller::build` and the
-//! `Controller` trait.
+//! The simulator is pure core: it imports no tokio, zenoh or axum, no clap
+//! and no indicatif (its commands, `keepsight sim` and `compare`, are
+//! `cli::sim`; progress comes out as a plain callback), and it reads the
+//! controller only through `controller::build` and the `Controller` trait.
 
+pub mod batch;
 pub mod claims;
-pub mod cli;
 pub mod metrics;
 pub mod plot;
+pub mod report;
 pub mod runner;
 pub mod scenario;
 pub mod sweep;

@@ -382,6 +382,17 @@ pub fn goals(rows: &[Row], method: &str, baselines: &[&str], scenarios: &[&str])
     g
 }
 
+/// The shipped scenarios of the wind sweep: the paper's and `fast-11`.
+/// The goal scenarios (4.1, 4.3, 5.4) come first, then 4.2 and fast-11.
+pub fn sweep_scenarios() -> Vec<String> {
+    let mut names: Vec<String> = crate::sim::scenario::shipped_names()
+        .into_iter()
+        .filter(|n| n.starts_with("paper-") || n == "fast-11")
+        .collect();
+    names.sort_by_key(|n| (n == "paper-4.2" || n == "fast-11", n.clone()));
+    names
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -317,7 +317,7 @@ async fn fly_until_commanded(v: &mut RawVehicle) {
 
 fn rss_kib(pid: u32) -> u64 {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
-    keepsight::bus::bench::parse_vm_rss(&status).unwrap()
+    keepsight::bench::fleet::parse_vm_rss(&status).unwrap()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

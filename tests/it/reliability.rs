@@ -12,7 +12,7 @@
 //! `tally` line per entry point: `cargo test --features nlopt reliability --
 //! --nocapture` gives the figures of `docs/RELIABILITY.md`.
 
-use keepsight::bus::bench::{self, FleetArgs};
+use keepsight::bench::fleet::{self as bench, FleetArgs};
 use keepsight::bus::keys::Keys;
 use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
 use keepsight::bus::station::{Station, StationConfig};

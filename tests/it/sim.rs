@@ -53,7 +53,7 @@ fn runs_are_deterministic_per_seed() {
 #[test]
 fn sim_command_writes_series_summary_and_figures() {
     let dir = tempfile::tempdir().unwrap();
-    let args = keepsight::sim::cli::SimArgs {
+    let args = keepsight::cli::sim::SimArgs {
         scenario: "static".to_owned(),
         method: Method::Lsm,
         seed: 3,
@@ -62,14 +62,14 @@ fn sim_command_writes_series_summary_and_figures() {
         switching: None,
         no_figures: false,
     };
-    keepsight::sim::cli::sim(&args).unwrap();
+    let _report = keepsight::cli::sim::sim(&args).unwrap();
     let csv = std::fs::read_to_string(dir.path().join("timeseries.csv")).unwrap();
     let mut lines = csv.lines();
-    assert_eq!(lines.next().unwrap(), keepsight::sim::cli::CSV_HEADER);
+    assert_eq!(lines.next().unwrap(), keepsight::sim::report::CSV_HEADER);
     let rows: Vec<&str> = lines.collect();
     // 120 s at 16 Hz.
     assert!((1915..=1921).contains(&rows.len()), "{} rows", rows.len());
-    let cols = keepsight::sim::cli::CSV_HEADER.split(',').count();
+    let cols = keepsight::sim::report::CSV_HEADER.split(',').count();
     assert!(rows.iter().all(|r| r.split(',').count() == cols));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap()).unwrap();
@@ -174,7 +174,7 @@ fn claims_fail_when_the_target_outruns_the_uav() {
 /// time, and the paper's pairing of methods per experiment.
 #[test]
 fn parallel_runs_equal_sequential_ones() {
-    use keepsight::sim::cli::{paper_methods, run_many};
+    use keepsight::sim::batch::{paper_methods, run_many};
     assert_eq!(paper_methods("paper-4.1"), vec![Method::Proposed, Method::Lsm]);
     assert_eq!(paper_methods("paper-4.2"), vec![Method::Proposed, Method::P1soft]);
     assert_eq!(

@@ -11,9 +11,9 @@
 //!
 //! A benchmark, not a test: it asserts nothing. It owns no protocol logic.
 
-use super::session::{SessionParams, free_loopback_endpoint};
-use super::station::{Station, StationConfig};
-use super::vehicle::{self, VehicleConfig};
+use crate::bus::session::{SessionParams, free_loopback_endpoint};
+use crate::bus::station::{Station, StationConfig};
+use crate::bus::vehicle::{self, VehicleConfig};
 use crate::controller::Method;
 use crate::telemetry::Fleet;
 use anyhow::{Context, Result};
@@ -282,7 +282,7 @@ pub async fn run(args: FleetArgs) -> Result<FleetReport> {
         .then(|| tokio::spawn(sample_rss(args.sample_every, rss_stop_rx)));
     let mut tasks = Vec::new();
     for i in 0..args.vehicles {
-        let scenario = super::demo::DEMO_SCENARIOS[i % super::demo::DEMO_SCENARIOS.len()];
+        let scenario = crate::bus::demo::DEMO_SCENARIOS[i % crate::bus::demo::DEMO_SCENARIOS.len()];
         let mut v = VehicleConfig::new(&format!("b{i}"), scenario, &endpoint);
         v.prefix = prefix.clone();
         v.seed = args.seed + i as u64;
@@ -371,6 +371,48 @@ pub async fn run(args: FleetArgs) -> Result<FleetReport> {
         failsafe_entries: failsafe,
         soak,
     })
+}
+
+/// `keepsight bench fleet`: run the benchmark; one JSON object or the
+/// summary lines to print.
+///
+/// # Errors
+/// As [`run`].
+pub async fn command(args: FleetArgs) -> Result<crate::shell::Report> {
+    let json = args.json;
+    let r = run(args).await?;
+    if json {
+        return crate::shell::Report::json(&r);
+    }
+    let mut out = crate::shell::Report::line(format_args!(
+        "{} vehicles x {:.0} s ({} profile, {}): {} frames, {:.4} answered, latency p50 {:.0} us, p99 {:.0} us, max {:.0} us, station dropped {}",
+        r.vehicles,
+        r.duration_s,
+        r.profile,
+        r.method,
+        r.frames,
+        r.answered_frac,
+        r.latency_us_p50,
+        r.latency_us_p99,
+        r.latency_us_max,
+        r.station_dropped
+    ));
+    if let Some(s) = &r.soak {
+        out = out.and_line(format_args!(
+            "soak: RSS start {} KiB, warm {} KiB, peak {} KiB, end {} KiB, growth after warm-up {} KiB ({:.1} KiB/min); unanswered {} (at station {}, withheld {}, after publish {})",
+            s.rss_start_kib,
+            s.rss_warm_kib,
+            s.rss_peak_kib,
+            s.rss_end_kib,
+            s.rss_growth_after_warmup_kib,
+            s.rss_slope_kib_per_min,
+            s.unanswered,
+            s.lost_at_station,
+            s.withheld,
+            s.lost_after_publish
+        ));
+    }
+    Ok(out)
 }
 
 #[cfg(test)]

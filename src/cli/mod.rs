@@ -1,0 +1,97 @@
+//! The command line: one subcommand per job. This module parses and
+//! dispatches; each subcommand's work lives in the library module that owns
+//! it, and [`crate::shell`] runs it (runtime, logging, signals, printing).
+//!
+//! - [`sim`]: `keepsight sim` and `keepsight compare` (the simulator's
+//!   terminal side: arguments, progress bar, reports).
+
+pub mod sim;
+
+use crate::bench::BenchCommand;
+use crate::shell::{self, Report};
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// keepsight: keep a moving ground target in sight of fixed-wing UAVs.
+#[derive(Debug, Parser)]
+#[command(name = "keepsight", version, about)]
+pub struct Cli {
+    /// Log format on stderr: `text` or `json` (one object per line); default
+    /// from `KEEPSIGHT_LOG_FORMAT`, else text.
+    #[arg(long, global = true, value_enum)]
+    pub log_format: Option<shell::LogFormat>,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Print the default controller parameters as TOML.
+    Params,
+    /// Run one closed-loop simulation: CSV time series, summary.json, figures.
+    Sim(sim::SimArgs),
+    /// Run the methods the paper compares on a scenario (or all of them).
+    Compare(sim::CompareArgs),
+    /// Serve a recorded session on the dashboard, with play, pause and seek.
+    Replay(crate::dashboard::replay::ReplayArgs),
+    /// Export a recording for other tools: `--mcap OUT.mcap` (Foxglove, ...).
+    Export(crate::export::ExportArgs),
+    /// Run the ground station on Zenoh: one controller per discovered vehicle.
+    Serve(crate::bus::commands::ServeArgs),
+    /// Fly one simulated vehicle over Zenoh.
+    Vehicle(crate::bus::commands::VehicleArgs),
+    /// The onboard bridge: a MAVLink autopilot and a detector to the station.
+    Onboard(crate::onboard::OnboardArgs),
+    /// One process: the station, N simulated vehicles and the dashboard.
+    Demo(crate::bus::demo::DemoArgs),
+    /// A Zenoh router (as zenohd), e.g. with `deploy/secure/router.json5`.
+    Router(crate::bus::router::RouterArgs),
+    /// Benchmarks.
+    Bench {
+        /// Which benchmark.
+        #[command(subcommand)]
+        which: BenchCommand,
+    },
+}
+
+/// The binary's whole life: parse `std::env::args`, set up logging, run the
+/// chosen subcommand, print its report (or `error: ...`) and choose the exit
+/// code.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    if let Some(format) = cli.log_format {
+        shell::set_log_format(format);
+    }
+    shell::init_tracing();
+    shell::finish(run(cli.command))
+}
+
+/// Run one subcommand: the network ones on the shell's runtime with its
+/// shutdown, the computing ones on this thread.
+///
+/// # Errors
+/// Whatever the subcommand reports.
+pub fn run(command: Command) -> Result<Report> {
+    use crate::bus::{commands, router};
+    match command {
+        Command::Params => Ok(Report::line(toml::to_string_pretty(&crate::config::Params::default())?)),
+        Command::Sim(args) => sim::sim(&args),
+        Command::Compare(args) => sim::compare(&args),
+        Command::Export(args) => crate::export::run(&args),
+        Command::Bench {
+            which: BenchCommand::Solver(args),
+        } => crate::bench::solver::run(&args),
+        Command::Bench {
+            which: BenchCommand::Fleet(args),
+        } => shell::block_on(|_| crate::bench::fleet::command(args)),
+        Command::Replay(args) => shell::block_on(|stop| crate::dashboard::replay::run(args, stop)),
+        Command::Serve(args) => shell::block_on(|stop| commands::serve(args, stop)),
+        Command::Vehicle(args) => shell::block_on(|stop| commands::vehicle(args, stop)),
+        Command::Demo(args) => shell::block_on(|stop| commands::demo(args, stop)),
+        Command::Router(args) => shell::block_on(|stop| router::run(args, stop)),
+        Command::Onboard(args) => shell::block_on(|stop| crate::onboard::command(args, stop)),
+    }
+}

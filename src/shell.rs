@@ -1,0 +1,195 @@
+//! The process shell: the one place that builds the tokio runtime, sets up
+//! logging (`tracing` on stderr, text or JSON lines), turns SIGINT/SIGTERM
+//! into a [`Shutdown`] and prints what a command reports or the error that
+//! stopped it. Commands are plain functions of their arguments: the ones on
+//! the network are `async fn run(args, shutdown) -> Result<Report>` driven
+//! by [`block_on`]; the computing ones (`sim`, `compare`, `export`, `bench
+//! solver`, `params`) are `fn run(args) -> Result<Report>` and need no
+//! runtime. `cli` parses the command line and hands each command here.
+
+use crate::shutdown::Shutdown;
+use anyhow::{Context, Result};
+use std::future::Future;
+use std::io::Write;
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// What a command leaves to print when it ends: text for stdout (the
+/// result, e.g. one JSON object) and for stderr (notes for the person at
+/// the terminal). The shell prints stderr first, then stdout.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[must_use]
+pub struct Report {
+    /// Written to stdout as is.
+    pub stdout: String,
+    /// Written to stderr as is.
+    pub stderr: String,
+}
+
+impl Report {
+    /// Nothing to print.
+    pub fn none() -> Self {
+        Self::default()
+    }
+
+    /// `line` and a newline on stdout.
+    pub fn line(line: impl std::fmt::Display) -> Self {
+        Self::default().and_line(line)
+    }
+
+    /// `value` as one JSON line on stdout.
+    ///
+    /// # Errors
+    /// A value that does not serialise.
+    pub fn json<T: serde::Serialize>(value: &T) -> Result<Self> {
+        Ok(Self::line(serde_json::to_string(value)?))
+    }
+
+    /// This report with `text` appended to stdout (no newline added).
+    pub fn and_text(mut self, text: impl AsRef<str>) -> Self {
+        self.stdout.push_str(text.as_ref());
+        self
+    }
+
+    /// This report with `line` and a newline appended to stdout.
+    pub fn and_line(mut self, line: impl std::fmt::Display) -> Self {
+        self.stdout.push_str(&format!("{line}\n"));
+        self
+    }
+
+    /// This report with `line` and a newline appended to stderr.
+    pub fn and_note(mut self, line: impl std::fmt::Display) -> Self {
+        self.stderr.push_str(&format!("{line}\n"));
+        self
+    }
+
+    /// Write the report: stderr, then stdout.
+    ///
+    /// # Errors
+    /// A closed stdout or stderr.
+    pub fn print(&self) -> std::io::Result<()> {
+        if !self.stderr.is_empty() {
+            let mut e = std::io::stderr().lock();
+            e.write_all(self.stderr.as_bytes())?;
+            e.flush()?;
+        }
+        if !self.stdout.is_empty() {
+            let mut o = std::io::stdout().lock();
+            o.write_all(self.stdout.as_bytes())?;
+            o.flush()?;
+        }
+        Ok(())
+    }
+}
+
+/// How long the runtime waits for blocking tasks once a command returned
+/// (the onboard bridge's MAVLink receiver blocks in `recv()`; the process
+/// exit ends it).
+const RUNTIME_SHUTDOWN: Duration = Duration::from_millis(200);
+
+/// Run an async command on a fresh multi-thread tokio runtime: `command`
+/// gets the [`Shutdown`] that SIGINT or SIGTERM sets.
+///
+/// # Errors
+/// The runtime failing to start, or whatever the command returns.
+pub fn block_on<F, Fut>(command: F) -> Result<Report>
+where
+    F: FnOnce(Shutdown) -> Fut,
+    Fut: Future<Output = Result<Report>>,
+{
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+    let result = runtime.block_on(async move { command(Shutdown::on_signal()).await });
+    runtime.shutdown_timeout(RUNTIME_SHUTDOWN);
+    result
+}
+
+/// Print a command's outcome and choose the exit code: the report and 0,
+/// or `error: ...` (the whole chain of causes) on stderr and 1.
+pub fn finish(outcome: Result<Report>) -> ExitCode {
+    let printed = outcome.and_then(|r| r.print().context("writing the report"));
+    match printed {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The most Zenoh's session module may log: its debug output holds the
+/// client's configuration, password included.
+const SESSION_LOG_CAP: &str = "zenoh::api::session=info";
+
+/// The environment variable that selects the log format (`text` or `json`)
+/// when `--log-format` is not given.
+pub const LOG_FORMAT_ENV: &str = "KEEPSIGHT_LOG_FORMAT";
+
+/// How log lines are written to stderr.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum LogFormat {
+    /// Human-readable lines (the default).
+    #[default]
+    Text,
+    /// One JSON object per line (`timestamp`, `level`, `target`, `fields`,
+    /// `span`s), for journald, Loki or any log shipper.
+    Json,
+}
+
+impl std::str::FromStr for LogFormat {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "text" | "" => Ok(Self::Text),
+            "json" => Ok(Self::Json),
+            other => Err(format!("{LOG_FORMAT_ENV} must be `text` or `json`, not `{other}`")),
+        }
+    }
+}
+
+static LOG_FORMAT: std::sync::OnceLock<LogFormat> = std::sync::OnceLock::new();
+
+/// Choose the log format for this process (the `--log-format` flag); call
+/// before [`init_tracing`]. The first call wins.
+pub fn set_log_format(format: LogFormat) {
+    let _ = LOG_FORMAT.set(format);
+}
+
+/// The log format: the flag, else [`LOG_FORMAT_ENV`], else text. A bad
+/// value of the variable is named on stderr and text is used.
+pub fn log_format() -> LogFormat {
+    if let Some(f) = LOG_FORMAT.get() {
+        return *f;
+    }
+    match std::env::var(LOG_FORMAT_ENV) {
+        Err(_) => LogFormat::Text,
+        Ok(v) => v.parse().unwrap_or_else(|e| {
+            eprintln!("keepsight: {e}; logging as text");
+            LogFormat::Text
+        }),
+    }
+}
+
+/// Log to stderr with `RUST_LOG` (default `info`), as text or JSON lines
+/// ([`log_format`]).
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=error"));
+    // Zenoh's session logs its whole configuration at debug level, and a
+    // client's configuration holds its password: never below info there,
+    // whatever RUST_LOG asks for.
+    let filter = match SESSION_LOG_CAP.parse() {
+        Ok(cap) => filter.add_directive(cap),
+        Err(_) => filter,
+    };
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    let _ = match log_format() {
+        LogFormat::Text => builder.try_init(),
+        LogFormat::Json => builder.json().try_init(),
+    };
+}
+
