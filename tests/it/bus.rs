@@ -3,137 +3,27 @@
 //! and an independent Python client. Every session binds 127.0.0.1 on a
 //! free port with scouting off and a unique prefix; every wait is bounded.
 
-use crate::faults::{pixels_msg, state_msg};
+use crate::util::net::unique_prefix;
+use crate::util::process::{Children, wait_output};
+use crate::util::skip;
+use crate::util::station::{RawVehicle, pixels_msg, start_station, state_msg};
+use crate::util::wait::wait_until;
 use keepsight::bus::keys::Keys;
 use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
-use keepsight::bus::station::{Station, StationConfig, StationHandle};
-use keepsight::bus::wire::{self, Cmd, State};
+use keepsight::bus::station::{Station, StationConfig};
+use keepsight::bus::wire::{self, State};
 use keepsight::telemetry::{Fleet, LinkState, OperatorAction, OperatorRequest};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, oneshot};
-
-static PREFIX_COUNTER: AtomicUsize = AtomicUsize::new(0);
-
-/// A prefix no other test uses.
-pub fn unique_prefix(tag: &str) -> String {
-    format!(
-        "kstest{}/{tag}{}",
-        std::process::id(),
-        PREFIX_COUNTER.fetch_add(1, Ordering::Relaxed)
-    )
-}
-
-/// A station on a free loopback port; returns it, its fleet and its endpoint.
-pub async fn start_station(prefix: &str, tweak: impl Fn(&mut StationConfig)) -> (StationHandle, Arc<Fleet>, String) {
-    let mut last_err = None;
-    for _ in 0..5 {
-        let endpoint = free_loopback_endpoint().unwrap();
-        let mut config = StationConfig {
-            prefix: prefix.to_owned(),
-            zenoh: SessionParams::listening_on(&endpoint),
-            ..StationConfig::default()
-        };
-        tweak(&mut config);
-        let fleet = Fleet::new(256, 256);
-        match Station::start(config, fleet.clone()).await {
-            Ok(h) => return (h, fleet, endpoint),
-            Err(e) => last_err = Some(e),
-        }
-    }
-    panic!("cannot start a station: {last_err:?}");
-}
-
-/// A hand-written vehicle: a session, publishers for state and pixels, a
-/// token, and the commands it receives.
-struct TestVehicle {
-    session: zenoh::Session,
-    keys: Keys,
-    id: String,
-    token: Option<zenoh::liveliness::LivelinessToken>,
-    cmds: mpsc::Receiver<Cmd>,
-    t: f64,
-    seq: u64,
-}
-
-impl TestVehicle {
-    async fn new(endpoint: &str, prefix: &str, id: &str) -> Self {
-        let session = SessionParams::connecting_to(endpoint).open().await.unwrap();
-        let keys = Keys::new(prefix).unwrap();
-        let (tx, cmds) = mpsc::channel(1024);
-        session
-            .declare_subscriber(keys.cmd(id))
-            .callback(move |s| {
-                if let Ok(c) = wire::decode_cmd(&s.payload().to_bytes()) {
-                    let _ = tx.try_send(c);
-                }
-            })
-            .background()
-            .await
-            .unwrap();
-        let token = session.liveliness().declare_token(keys.alive(id)).await.unwrap();
-        Self {
-            session,
-            keys,
-            id: id.to_owned(),
-            token: Some(token),
-            cmds,
-            t: 0.0,
-            seq: 0,
-        }
-    }
-
-    async fn put_raw(&self, topic_key: String, bytes: Vec<u8>) {
-        self.session.put(topic_key, bytes).await.unwrap();
-    }
-
-    /// Publish `seconds` of data in wall-clock time: state at 50 Hz, a frame
-    /// every third state (about 16 Hz).
-    async fn fly(&mut self, seconds: f64, detected: bool) {
-        let n = (seconds * 50.0).round() as usize;
-        for i in 0..n {
-            self.t += 0.02;
-            self.put_raw(self.keys.state(&self.id), wire::encode(&state_msg(self.t)))
-                .await;
-            if i % 3 == 2 {
-                self.seq += 1;
-                let p = pixels_msg(self.t - 0.005, self.seq, detected);
-                self.put_raw(self.keys.pixels(&self.id), wire::encode(&p)).await;
-            }
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-    }
-
-    fn drain(&mut self) -> Vec<Cmd> {
-        let mut out = Vec::new();
-        while let Ok(c) = self.cmds.try_recv() {
-            out.push(c);
-        }
-        out
-    }
-}
-
-/// Wait (bounded) until `f` holds; returns the time it took.
-async fn wait_for(limit: Duration, mut f: impl FnMut() -> bool) -> Option<Duration> {
-    let start = Instant::now();
-    while start.elapsed() < limit {
-        if f() {
-            return Some(start.elapsed());
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    None
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn station_commands_then_marks_a_silent_vehicle_stale_and_resumes() {
     let prefix = unique_prefix("link");
     let (station, fleet, endpoint) = start_station(&prefix, |_| {}).await;
-    let mut v = TestVehicle::new(&endpoint, &prefix, "uav1").await;
+    let mut v = RawVehicle::new(&SessionParams::connecting_to(&endpoint), &prefix, "uav1").await;
     v.fly(1.5, true).await;
     tokio::time::sleep(Duration::from_millis(200)).await;
-    let cmds = v.drain();
+    let cmds = v.drain_cmds();
     assert!(cmds.len() >= 10, "only {} commands for ~24 frames", cmds.len());
     let params = keepsight::config::Params::default();
     for c in &cmds {
@@ -146,23 +36,23 @@ async fn station_commands_then_marks_a_silent_vehicle_stale_and_resumes() {
     assert_eq!(fleet.summary("uav1").unwrap().link, LinkState::Alive);
 
     // Silence: stale within 2 s, and nothing more is sent.
-    let took = wait_for(Duration::from_secs(4), || {
+    let took = wait_until(Duration::from_secs(4), || {
         fleet.summary("uav1").is_some_and(|s| s.link == LinkState::Stale)
     })
     .await
     .expect("never marked stale");
     assert!(took < Duration::from_secs(2), "stale after {took:?}");
     tokio::time::sleep(Duration::from_millis(300)).await;
-    v.drain();
+    v.drain_cmds();
     tokio::time::sleep(Duration::from_millis(500)).await;
-    assert!(v.drain().is_empty(), "commands sent to a stale vehicle");
+    assert!(v.drain_cmds().is_empty(), "commands sent to a stale vehicle");
 
     // It comes back with a restarted clock: control resumes.
     v.t = 0.0;
     v.seq = 0;
     v.fly(1.0, true).await;
     tokio::time::sleep(Duration::from_millis(200)).await;
-    assert!(v.drain().len() >= 5, "control did not resume");
+    assert!(v.drain_cmds().len() >= 5, "control did not resume");
     assert_eq!(fleet.summary("uav1").unwrap().link, LinkState::Alive);
 
     // The token vanishes while data still flows: stale, and no commands.
@@ -172,10 +62,10 @@ async fn station_commands_then_marks_a_silent_vehicle_stale_and_resumes() {
     for _ in 0..3 {
         v.fly(0.5, true).await;
         if fleet.summary("uav1").is_some_and(|s| s.link == LinkState::Stale) {
-            v.drain();
+            v.drain_cmds();
             v.fly(0.5, true).await;
             tokio::time::sleep(Duration::from_millis(100)).await;
-            sent_after = v.drain().len();
+            sent_after = v.drain_cmds().len();
             break;
         }
     }
@@ -192,7 +82,7 @@ async fn station_commands_then_marks_a_silent_vehicle_stale_and_resumes() {
     );
     v.fly(0.8, true).await;
     tokio::time::sleep(Duration::from_millis(200)).await;
-    assert!(!v.drain().is_empty(), "control did not resume after the token returned");
+    assert!(!v.drain_cmds().is_empty(), "control did not resume after the token returned");
     station.shutdown().await;
     v.session.close().await.unwrap();
 }
@@ -201,8 +91,8 @@ async fn station_commands_then_marks_a_silent_vehicle_stale_and_resumes() {
 async fn bad_input_is_counted_per_vehicle_and_harms_no_other() {
     let prefix = unique_prefix("bad");
     let (station, fleet, endpoint) = start_station(&prefix, |_| {}).await;
-    let mut good = TestVehicle::new(&endpoint, &prefix, "good").await;
-    let mut bad = TestVehicle::new(&endpoint, &prefix, "bad").await;
+    let mut good = RawVehicle::new(&SessionParams::connecting_to(&endpoint), &prefix, "good").await;
+    let mut bad = RawVehicle::new(&SessionParams::connecting_to(&endpoint), &prefix, "bad").await;
     let nan_state = r#"{"schema":1,"t":0.5,"roll":NaN,"pitch":0,"yaw":0,"pan":0,"tilt":0,"airspeed":16,"altitude":50}"#;
     let bad_payloads: Vec<(bool, Vec<u8>)> = vec![
         (false, b"{not json".to_vec()),
@@ -256,10 +146,10 @@ async fn bad_input_is_counted_per_vehicle_and_harms_no_other() {
     let s = fleet.summary("bad").expect("bad vehicle unknown");
     assert_eq!(s.rejected as usize, n_bad, "{s:?}");
     assert!(s.last_rejection.is_some());
-    assert!(bad.drain().is_empty(), "a command answered bad input");
+    assert!(bad.drain_cmds().is_empty(), "a command answered bad input");
     let g = fleet.summary("good").unwrap();
     assert_eq!(g.rejected, 0);
-    let cmds = good.drain();
+    let cmds = good.drain_cmds();
     assert!(cmds.len() >= 15, "the good vehicle got only {} commands", cmds.len());
     assert!(
         cmds.iter()
@@ -272,7 +162,7 @@ async fn bad_input_is_counted_per_vehicle_and_harms_no_other() {
     let future = state_msg(good.t + 1000.0);
     good.put_raw(good.keys.state("good"), wire::encode(&future)).await;
     assert!(
-        wait_for(Duration::from_secs(2), || fleet.summary("good").unwrap().rejected
+        wait_until(Duration::from_secs(2), || fleet.summary("good").unwrap().rejected
             == before + 2)
         .await
         .is_some(),
@@ -285,7 +175,7 @@ async fn bad_input_is_counted_per_vehicle_and_harms_no_other() {
 async fn config_queryable_and_operator_channel_share_validation() {
     let prefix = unique_prefix("cfg");
     let (station, fleet, endpoint) = start_station(&prefix, |_| {}).await;
-    let mut v = TestVehicle::new(&endpoint, &prefix, "uav9").await;
+    let mut v = RawVehicle::new(&SessionParams::connecting_to(&endpoint), &prefix, "uav9").await;
     v.fly(0.5, true).await;
     let client = v.session.clone();
     let client = &client;
@@ -362,22 +252,22 @@ async fn config_queryable_and_operator_channel_share_validation() {
     .unwrap();
     assert_eq!(ok["params"]["perception"]["range_limit_m"], 120.0);
     ask(OperatorAction::Pause).await.unwrap();
-    v.drain();
+    v.drain_cmds();
     v.fly(0.5, true).await;
     tokio::time::sleep(Duration::from_millis(150)).await;
-    let cmds = v.drain();
+    let cmds = v.drain_cmds();
     assert!(!cmds.is_empty() && cmds.iter().all(|c| c.mode == "paused"), "{cmds:?}");
     assert!(fleet.summary("uav9").unwrap().paused);
     assert_eq!(fleet.summary("uav9").unwrap().last.unwrap().range_limit_m, 120.0);
     ask(OperatorAction::Resume).await.unwrap();
     v.fly(0.3, true).await;
     tokio::time::sleep(Duration::from_millis(150)).await;
-    assert!(v.drain().iter().any(|c| c.mode != "paused"));
+    assert!(v.drain_cmds().iter().any(|c| c.mode != "paused"));
 
     // A lost target: mode `lost`, turning towards the safe clockwise orbit.
     v.fly(1.0, false).await;
     tokio::time::sleep(Duration::from_millis(150)).await;
-    let cmds = v.drain();
+    let cmds = v.drain_cmds();
     assert!(cmds.len() >= 5 && cmds.iter().all(|c| c.mode == "lost"), "{cmds:?}");
     let last = cmds.last().unwrap();
     assert!(last.yaw_rate < 0.0, "lost orbit must turn right (clockwise): {last:?}");
@@ -525,37 +415,6 @@ async fn three_vehicles_close_the_loop_over_zenoh_in_one_process() {
     station.shutdown().await;
 }
 
-/// Child processes killed when the guard drops, whatever happens.
-struct Children(Vec<std::process::Child>);
-
-impl Drop for Children {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-/// Wait for a child with a bound; its stdout if it exited successfully.
-pub fn wait_output(child: &mut std::process::Child, limit: Duration) -> String {
-    let start = Instant::now();
-    loop {
-        match child.try_wait().unwrap() {
-            Some(status) => {
-                let mut out = String::new();
-                if let Some(s) = child.stdout.as_mut() {
-                    std::io::Read::read_to_string(s, &mut out).unwrap();
-                }
-                assert!(status.success(), "child failed: {status}; stdout {out}");
-                return out;
-            }
-            None if start.elapsed() > limit => panic!("child still running after {limit:?}"),
-            None => std::thread::sleep(Duration::from_millis(50)),
-        }
-    }
-}
-
 #[test]
 fn three_vehicle_processes_close_the_loop_against_keepsight_serve() {
     use std::process::{Command, Stdio};
@@ -678,7 +537,7 @@ async fn a_vehicle_whose_commands_stop_flies_its_failsafe_then_resumes() {
         }
     }
     let back = back.expect("cannot restart the station on its endpoint");
-    let resumed = wait_for(Duration::from_secs(8), || {
+    let resumed = wait_until(Duration::from_secs(8), || {
         while let Ok(m) = states.try_recv() {
             last = m;
         }
@@ -698,6 +557,9 @@ async fn a_vehicle_whose_commands_stop_flies_its_failsafe_then_resumes() {
 
 #[test]
 fn an_independent_python_client_is_commanded_over_the_documented_contract() {
+    if skip::without_python("bus::an_independent_python_client_is_commanded_over_the_documented_contract", &["zenoh", "jsonschema"]) {
+        return;
+    }
     use std::process::{Command, Stdio};
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -1,7 +1,7 @@
 //! The dashboard: router tests through `tower::ServiceExt::oneshot`,
 //! the live SSE stream and graceful shutdown on a real socket, the
-//! recording's kill -9 property, and end-to-end tests in a real headless
-//! Chromium driven through WebDriver.
+//! recording's kill -9 property, metrics and export checked by independent
+//! Python readers. The tests in a real headless Chromium are `browser`.
 
 use axum::body::Body;
 use axum::http::{Request, StatusCode, header};
@@ -12,17 +12,21 @@ use serde_json::{Value, json};
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::sync::{mpsc, oneshot};
+use tokio::sync::mpsc;
 use tower::ServiceExt;
 
-const TOKEN: &str = "op-s3cret-token-42";
+use crate::util::net::{Served, free_tcp_port, http_get, serve_dashboard};
+use crate::util::process::{Kid, spawn_demo, terminate};
+use crate::util::skip;
 
-fn loopback(token: Option<&str>) -> DashboardConfig {
+pub(crate) const TOKEN: &str = "op-s3cret-token-42";
+
+pub(crate) fn loopback(token: Option<&str>) -> DashboardConfig {
     DashboardConfig {
         bind: SocketAddr::from(([127, 0, 0, 1], 0)),
         token: token.map(str::to_owned),
@@ -30,7 +34,7 @@ fn loopback(token: Option<&str>) -> DashboardConfig {
     }
 }
 
-fn sample(t: f64, mode: &str, range: Option<f64>) -> Sample {
+pub(crate) fn sample(t: f64, mode: &str, range: Option<f64>) -> Sample {
     Sample {
         t,
         mode: mode.to_owned(),
@@ -50,7 +54,7 @@ fn sample(t: f64, mode: &str, range: Option<f64>) -> Sample {
     }
 }
 
-fn small_fleet() -> Arc<Fleet> {
+pub(crate) fn small_fleet() -> Arc<Fleet> {
     let fleet = Fleet::new(256, 256);
     fleet.register("uav1", "proposed");
     fleet.register("uav2", "lsm");
@@ -71,7 +75,7 @@ fn small_fleet() -> Arc<Fleet> {
 /// A station stand-in that answers operator requests like the real one:
 /// validates `R_d < R_M`, applies pause/resume to the fleet, and answers
 /// with the new parameters.
-fn spawn_station(fleet: Arc<Fleet>, ranges: Arc<Mutex<HashMap<String, (f64, f64)>>>) -> mpsc::Sender<OperatorRequest> {
+pub(crate) fn spawn_station(fleet: Arc<Fleet>, ranges: Arc<Mutex<HashMap<String, (f64, f64)>>>) -> mpsc::Sender<OperatorRequest> {
     let (tx, mut rx) = mpsc::channel::<OperatorRequest>(8);
     tokio::spawn(async move {
         while let Some(req) = rx.recv().await {
@@ -110,7 +114,7 @@ fn spawn_station(fleet: Arc<Fleet>, ranges: Arc<Mutex<HashMap<String, (f64, f64)
     tx
 }
 
-fn state_with(fleet: Arc<Fleet>, config: &DashboardConfig) -> AppState {
+pub(crate) fn state_with(fleet: Arc<Fleet>, config: &DashboardConfig) -> AppState {
     let op = spawn_station(Arc::clone(&fleet), Arc::default());
     AppState::new(fleet, op, config)
 }
@@ -139,7 +143,7 @@ async fn call(
     (status, String::from_utf8_lossy(&bytes).into_owned())
 }
 
-fn json_of(text: &str) -> Value {
+pub(crate) fn json_of(text: &str) -> Value {
     serde_json::from_str(text).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
 }
 
@@ -395,7 +399,7 @@ async fn the_ui_and_upl_ot_are_embedded() {
     assert_eq!(status, StatusCode::NOT_FOUND);
 }
 
-fn recorded_session() -> Vec<Entry> {
+pub(crate) fn recorded_session() -> Vec<Entry> {
     let mut entries = vec![
         Entry::new("uav1", EntryKind::Vehicle, 1000.0, json!({"method": "proposed"})),
         Entry::new("uav2", EntryKind::Vehicle, 1000.0, json!({"method": "lsm"})),
@@ -479,12 +483,11 @@ async fn read_until(stream: &mut tokio::net::TcpStream, deadline: Duration, done
 async fn live_stream_batches_every_vehicle_and_stops_on_shutdown() {
     let fleet = small_fleet();
     let state = state_with(Arc::clone(&fleet), &loopback(None));
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let (stop_tx, stop_rx) = oneshot::channel::<()>();
-    let server = tokio::spawn(dashboard::serve_listener(listener, state, async move {
-        let _ = stop_rx.await;
-    }));
+    let Served {
+        addr,
+        stop: stop_tx,
+        task: server,
+    } = serve_dashboard(state).await;
 
     let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
     stream
@@ -578,7 +581,7 @@ fn record_child_writer() {
 fn recording_survives_kill_9() {
     let dir = tempfile::tempdir().unwrap();
     let exe = std::env::current_exe().unwrap();
-    let mut child = KillOnDrop(
+    let mut child = Kid::new(
         Command::new(exe)
             .args([
                 "--ignored",
@@ -593,7 +596,7 @@ fn recording_survives_kill_9() {
             .spawn()
             .unwrap(),
     );
-    let stdout = child.0.stdout.take().unwrap();
+    let stdout = child.child().stdout.take().unwrap();
     let mut progress: Vec<(Instant, u64)> = Vec::new();
     let mut idle = None;
     let deadline = Instant::now() + Duration::from_secs(25);
@@ -614,8 +617,8 @@ fn recording_survives_kill_9() {
     assert!(progress.len() >= 5, "the child wrote too little: {progress:?}");
     // Kill -9 a little more than a second after the last write.
     std::thread::sleep(Duration::from_millis(1200));
-    child.0.kill().unwrap(); // SIGKILL on Unix
-    child.0.wait().unwrap();
+    child.child().kill().unwrap(); // SIGKILL on Unix
+    child.child().wait().unwrap();
 
     let entries = record::read_all(dir.path()).unwrap();
     for (i, e) in entries.iter().enumerate() {
@@ -629,545 +632,14 @@ fn recording_survives_kill_9() {
     );
 }
 
-// ---------- the browser ----------
-
-const CHROMIUM: &str = "/usr/bin/chromium";
-const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
-
-/// A free loopback port (bound, then released).
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-/// A child process killed when dropped.
-struct KillOnDrop(Child);
-
-impl Drop for KillOnDrop {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// Start chromedriver and open a headless Chromium session.
-async fn browser() -> (KillOnDrop, fantoccini::Client, tempfile::TempDir) {
-    assert!(
-        Path::new(CHROMIUM).exists(),
-        "{CHROMIUM} is missing: apt-get install -y chromium"
-    );
-    assert!(
-        Path::new(CHROMEDRIVER).exists(),
-        "{CHROMEDRIVER} is missing: apt-get install -y chromium-driver"
-    );
-    let port = free_port();
-    let driver = KillOnDrop(
-        Command::new(CHROMEDRIVER)
-            .arg(format!("--port={port}"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    let end = Instant::now() + Duration::from_secs(15);
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(Instant::now() < end, "chromedriver did not start on port {port}");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    let profile = tempfile::tempdir().unwrap();
-    let mut caps = serde_json::Map::new();
-    caps.insert(
-        "goog:chromeOptions".to_owned(),
-        json!({
-            "binary": CHROMIUM,
-            "args": [
-                "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                "--disable-dev-shm-usage", "--window-size=1600,1000", "--hide-scrollbars",
-                format!("--user-data-dir={}", profile.path().display()),
-            ],
-        }),
-    );
-    let client = fantoccini::ClientBuilder::native()
-        .capabilities(caps)
-        .connect(&format!("http://127.0.0.1:{port}"))
-        .await
-        .unwrap();
-    (driver, client, profile)
-}
-
-fn artifacts() -> PathBuf {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/artifacts");
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-/// Run `body` with a browser session, closing the session whatever happens.
-pub(crate) async fn with_browser<F, Fut>(body: F)
-where
-    F: FnOnce(fantoccini::Client) -> Fut,
-    Fut: std::future::Future<Output = ()>,
-{
-    use futures::FutureExt as _;
-    let (_driver, client, _profile) = browser().await;
-    let outcome = std::panic::AssertUnwindSafe(body(client.clone())).catch_unwind().await;
-    let _ = client.close().await;
-    if let Err(panic) = outcome {
-        std::panic::resume_unwind(panic);
-    }
-}
-
-/// Poll a JS expression until it is true (bounded).
-pub(crate) async fn wait_js(client: &fantoccini::Client, expr: &str, within: Duration) -> Value {
-    let end = Instant::now() + within;
-    let script = format!("return (function(){{ try {{ return {expr}; }} catch (e) {{ return null; }} }})();");
-    loop {
-        let v = client.execute(&script, vec![]).await.unwrap();
-        if v.as_bool() == Some(true) || (v.is_number() || v.is_string()) && v != json!(0) && v != json!("") {
-            return v;
-        }
-        if Instant::now() > end {
-            let page = client.source().await.unwrap_or_default();
-            let tail: String = page.chars().take(3000).collect();
-            panic!("timed out waiting for `{expr}` (last value {v}); page: {tail}");
-        }
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
-}
-
-/// The fed fleet: ten vehicles, so the layout is judged at its intended size.
-const FED: [(&str, &str); 10] = [
-    ("uav1", "proposed"),
-    ("uav2", "lsm"),
-    ("uav3", "pbvs"),
-    ("uav4", "proposed"),
-    ("uav5", "proposed"),
-    ("uav6", "proposed"),
-    ("uav7", "lsm"),
-    ("uav8", "pbvs"),
-    ("uav9", "proposed"),
-    ("uav10", "proposed"),
-];
-
-/// Realistic samples at 20 Hz: `uav1` switches modes and leaves `R_M` now
-/// and then, `uav2` flies outside `R_M`, `uav3` goes stale after 10 s,
-/// `uav4` is paused, `uav5` has lost the target, `uav6` runs out of solver
-/// time; the rest circle normally. `R_d`/`R_M` follow what the station
-/// stand-in accepted.
-fn spawn_feeder(fleet: Arc<Fleet>, ranges: Arc<Mutex<HashMap<String, (f64, f64)>>>) -> tokio::task::JoinHandle<()> {
-    for (id, method) in FED {
-        fleet.register(id, method);
-    }
-    fleet.set_paused("uav4", true);
-    tokio::spawn(async move {
-        let mut t = 0.0f64;
-        // Bounded: at most 3 minutes of data.
-        for step in 0..3600u32 {
-            for (k, (id, _)) in FED.iter().enumerate() {
-                let (rd, rm) = *ranges.lock().unwrap().get(*id).unwrap_or(&(200.0, 300.0));
-                let kf = k as f64;
-                let range = match k {
-                    0 => rd + 110.0 * (0.25 * t).sin(),
-                    1 => rm + 20.0 + 15.0 * (0.3 * t).sin(),
-                    _ => rd + 30.0 * (0.25 * t + kf).sin(),
-                };
-                let phase = -18.0 / rd * t + kf;
-                let target = [3.0 * t, 1.5 * t * (kf % 3.0)];
-                let mode = match k {
-                    0 => ["J1", "J1", "Jg", "J2"][((t / 2.0) as usize) % 4],
-                    1 => "J2",
-                    2 | 7 => "pbvs",
-                    3 => "paused",
-                    4 => "lost",
-                    6 => "lsm",
-                    _ => "J1",
-                };
-                let seen = k != 4;
-                let s = Sample {
-                    t,
-                    mode: mode.to_owned(),
-                    n1: Some(((t * 2.0) as u32) % 5),
-                    g1: seen.then_some(0.2),
-                    range_m: seen.then_some(range),
-                    range_limit_m: rm,
-                    desired_radius_m: rd,
-                    yaw_rate: -18.0 / range + 0.02 * (t + kf).sin(),
-                    pan_rate: 0.05 * (0.7 * t).cos(),
-                    tilt_rate: 0.03 * (0.9 * t).sin(),
-                    solve_us: if k == 5 {
-                        5000.0
-                    } else {
-                        110.0 + 40.0 * (t * 3.0 + kf).sin().abs()
-                    },
-                    solver: if k == 5 { "out_of_time" } else { "converged" }.to_owned(),
-                    pixel: seen.then_some([220.0 * (0.4 * t + kf).sin(), 120.0 * (0.3 * t).cos()]),
-                    ideal_pixel: seen.then_some([60.0 * (0.4 * t).sin(), 40.0]),
-                    uav_xy: Some([target[0] + range * phase.cos(), target[1] + range * phase.sin()]),
-                    uav_yaw: Some(phase - std::f64::consts::FRAC_PI_2),
-                    target_xy: Some(target),
-                    target_velocity: (k == 0).then_some([3.0, 0.0]),
-                    target_velocity_std: (k == 0).then_some(0.4),
-                    target_xy_estimate: (k == 0).then_some([target[0] + 1.5, target[1] - 1.0]),
-                    wind: (k == 0).then_some([0.0, 6.0]),
-                    crab_rad: (k == 0).then_some(-0.36),
-                    rejected: if k == 6 { u64::from(step / 40) } else { 0 },
-                    gimbal_control: None,
-                };
-                if !(k == 2 && step > 200) {
-                    fleet.record(id, s, true);
-                }
-            }
-            if step == 201 {
-                fleet.set_link("uav3", LinkState::Stale);
-            }
-            if step % 40 == 0 && step > 0 {
-                fleet.reject("uav7", "pixel u1 = 9000 is outside the 1280 px image");
-            }
-            t += 0.05;
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-    })
-}
-
-/// The dashboard checks on an open dashboard at `url`; saves a screenshot
-/// to `shot`.
-async fn check_dashboard(client: &fantoccini::Client, url: &str, ids: &[&str], switching: &str, shot: &Path) {
-    client.goto(url).await.unwrap();
-    // Live data: every vehicle listed, with a mode.
-    let all = ids.iter().map(|id| format!("document.querySelector('tr[data-id=\"{id}\"] td.mode') && document.querySelector('tr[data-id=\"{id}\"] td.mode').textContent !== '—'")).collect::<Vec<_>>().join(" && ");
-    wait_js(client, &all, Duration::from_secs(30)).await;
-    let rows = client
-        .find_all(fantoccini::Locator::Css("#fleet tbody tr"))
-        .await
-        .unwrap();
-    assert!(rows.len() >= ids.len(), "{} rows for {ids:?}", rows.len());
-    // Select the switching vehicle, wait for R points and a mode switch.
-    client
-        .find(fantoccini::Locator::Css(&format!("tr[data-id=\"{switching}\"]")))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
-    wait_js(
-        client,
-        &format!("document.getElementById('detail-title').textContent === '{switching}'"),
-        Duration::from_secs(5),
-    )
-    .await;
-    let points = wait_js(
-        client,
-        "Number(document.getElementById('plot-range').dataset.points) > 10",
-        Duration::from_secs(30),
-    )
-    .await;
-    assert_eq!(points, json!(true));
-    wait_js(
-        client,
-        "Number(document.getElementById('timeline').dataset.switches) >= 1",
-        Duration::from_secs(60),
-    )
-    .await;
-    // Change R_d through the UI and see it in the status.
-    let current: f64 = client
-        .execute(
-            &format!("return Number(document.querySelector('tr[data-id=\"{switching}\"] td.rd').textContent)"),
-            vec![],
-        )
-        .await
-        .unwrap()
-        .as_f64()
-        .unwrap_or(0.0);
-    let new_rd = if (current - 70.0).abs() < 1.0 { 80 } else { 70 };
-    let token = client.find(fantoccini::Locator::Id("token")).await.unwrap();
-    token.clear().await.unwrap();
-    token.send_keys(TOKEN).await.unwrap();
-    let rd = client.find(fantoccini::Locator::Id("rd-input")).await.unwrap();
-    rd.clear().await.unwrap();
-    rd.send_keys(&new_rd.to_string()).await.unwrap();
-    client
-        .find(fantoccini::Locator::Id("apply-ranges"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
-    wait_js(
-        client,
-        "document.getElementById('op-result').textContent !== ''",
-        Duration::from_secs(10),
-    )
-    .await;
-    let answer = client
-        .execute(
-            "const e = document.getElementById('op-result'); return [e.className, e.textContent];",
-            vec![],
-        )
-        .await
-        .unwrap();
-    assert!(
-        answer[0].as_str().is_some_and(|c| c.contains("ok")),
-        "the R_d change was refused: {answer}"
-    );
-    wait_js(
-        client,
-        &format!("document.getElementById('detail-status').textContent.includes('R_d {new_rd} m') && document.querySelector('tr[data-id=\"{switching}\"] td.rd').textContent === '{new_rd}'"),
-        Duration::from_secs(15),
-    )
-    .await;
-    // Let the plots fill a little more, then take the picture, while the
-    // operator panel still shows the accepted change.
-    tokio::time::sleep(Duration::from_secs(2)).await;
-    let png = client.screenshot().await.unwrap();
-    assert!(
-        png.len() > 10_000 && png.starts_with(b"\x89PNG"),
-        "not a real screenshot"
-    );
-    std::fs::write(shot, png).unwrap();
-    // A wrong token is refused in the UI too.
-    token.clear().await.unwrap();
-    token.send_keys("wrong").await.unwrap();
-    client
-        .find(fantoccini::Locator::Id("pause-btn"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
-    wait_js(
-        client,
-        "document.getElementById('op-result').textContent.includes('wrong')",
-        Duration::from_secs(10),
-    )
-    .await;
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn browser_shows_a_fed_fleet() {
-    let fleet = Fleet::new(2048, 1024);
-    let ranges: Arc<Mutex<HashMap<String, (f64, f64)>>> = Arc::default();
-    let feeder = spawn_feeder(Arc::clone(&fleet), Arc::clone(&ranges));
-    let op = spawn_station(Arc::clone(&fleet), Arc::clone(&ranges));
-    let state = AppState::new(Arc::clone(&fleet), op, &loopback(Some(TOKEN)));
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let (stop_tx, stop_rx) = oneshot::channel::<()>();
-    let server = tokio::spawn(dashboard::serve_listener(listener, state, async move {
-        let _ = stop_rx.await;
-    }));
-    let shot = artifacts().join("dashboard-fed.png");
-    with_browser(|client| async move {
-        let ids: Vec<&str> = FED.iter().map(|(id, _)| *id).collect();
-        check_dashboard(&client, &format!("http://{addr}/#uav1"), &ids, "uav1", &shot).await;
-        // Vehicles in trouble carry a text label and a row colour of their own.
-        for (id, label) in [("uav2", "OUT OF RANGE"), ("uav4", "PAUSED"), ("uav5", "LOST"), ("uav6", "FALLBACK"), ("uav3", "STALE")] {
-            wait_js(&client, &format!("document.querySelector('tr[data-id=\"{id}\"] td.state').textContent === '{label}'"), Duration::from_secs(20)).await;
-        }
-        let ok_colour = client.execute("return getComputedStyle(document.querySelector('tr[data-id=\"uav9\"]')).backgroundColor", vec![]).await.unwrap();
-        for id in ["uav2", "uav3", "uav4", "uav5", "uav6"] {
-            let colour = client.execute(&format!("return getComputedStyle(document.querySelector('tr[data-id=\"{id}\"]')).backgroundColor"), vec![]).await.unwrap();
-            assert_ne!(colour, ok_colour, "{id}'s row is not coloured");
-        }
-        let rejected = client.execute("return Number(document.querySelector('tr[data-id=\"uav7\"] td.rej').textContent)", vec![]).await.unwrap();
-        assert!(rejected.as_f64().is_some_and(|n| n >= 1.0), "uav7's rejections are not shown: {rejected}");
-        wait_js(&client, "!document.getElementById('target-velocity').hidden && document.getElementById('target-velocity').textContent.includes('east 3.00')", Duration::from_secs(5)).await;
-        let shot = artifacts().join("dashboard-fed-stale.png");
-        std::fs::write(shot, client.screenshot().await.unwrap()).unwrap();
-        // A laptop screen: all ten rows visible without scrolling, no column cut off.
-        client.set_window_size(1366, 768).await.unwrap();
-        tokio::time::sleep(Duration::from_millis(500)).await;
-        std::fs::write(artifacts().join("dashboard-laptop.png"), client.screenshot().await.unwrap()).unwrap();
-        let layout = client
-            .execute(
-                "const rows = Array.from(document.querySelectorAll('#fleet tbody tr')); \
-                 const panel = document.getElementById('fleet-panel'); \
-                 return {rows: rows.length, bottom: Math.max(...rows.map(r => r.getBoundingClientRect().bottom)), \
-                   height: window.innerHeight, scroll: panel.scrollWidth, width: panel.clientWidth};",
-                vec![],
-            )
-            .await
-            .unwrap();
-        let n = |k: &str| layout[k].as_f64().unwrap();
-        assert_eq!(n("rows"), 10.0, "{layout}");
-        assert!(n("bottom") <= n("height"), "rows below the fold on a laptop: {layout}");
-        assert!(n("scroll") <= n("width") + 1.0, "the fleet table is cut off on a laptop: {layout}");
-    })
-    .await;
-    assert_eq!(
-        ranges.lock().unwrap().get("uav1").map(|r| r.0 < 200.0),
-        Some(true),
-        "the UI's R_d never reached the station"
-    );
-    feeder.abort();
-    stop_tx.send(()).unwrap();
-    assert!(
-        tokio::time::timeout(Duration::from_secs(10), server).await.is_ok(),
-        "the server did not stop"
-    );
-}
-
-/// `GET path` on `addr` over a fresh connection: (status, body).
-async fn http_get(addr: SocketAddr, path: &str) -> Option<(u16, String)> {
-    let mut s = tokio::time::timeout(Duration::from_secs(2), tokio::net::TcpStream::connect(addr))
-        .await
-        .ok()?
-        .ok()?;
-    let req = format!("GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n");
-    s.write_all(req.as_bytes()).await.ok()?;
-    let mut buf = Vec::new();
-    tokio::time::timeout(Duration::from_secs(5), s.read_to_end(&mut buf))
-        .await
-        .ok()?
-        .ok()?;
-    let text = String::from_utf8_lossy(&buf).into_owned();
-    let status = text.split(' ').nth(1)?.parse().ok()?;
-    let body = text.split_once("\r\n\r\n")?.1.to_owned();
-    Some((status, body))
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn replay_command_serves_a_recording_and_stops_on_sigterm() {
-    let dir = tempfile::tempdir().unwrap();
-    {
-        let rec = Recorder::open(dir.path(), RecordConfig::default()).unwrap();
-        for e in recorded_session() {
-            rec.write(&e).unwrap();
-        }
-    }
-    let port = free_port();
-    let addr = SocketAddr::from(([127, 0, 0, 1], port));
-    let child = KillOnDrop(
-        Command::new(env!("CARGO_BIN_EXE_keepsight"))
-            .args([
-                "replay",
-                dir.path().to_str().unwrap(),
-                "--http",
-                &addr.to_string(),
-                "--speed",
-                "2",
-            ])
-            .env_remove(dashboard::TOKEN_ENV)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    let end = Instant::now() + Duration::from_secs(15);
-    let fleet = loop {
-        if let Some((200, body)) = http_get(addr, "/api/fleet").await {
-            let v = json_of(&body);
-            if v["vehicles"].as_array().is_some_and(|a| a.len() == 2) {
-                break v;
-            }
-        }
-        assert!(Instant::now() < end, "keepsight replay never served both vehicles");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    };
-    assert_eq!(fleet["mode"], "replay");
-    let (status, body) = http_get(addr, "/api/replay").await.unwrap();
-    assert_eq!(status, 200);
-    let st = json_of(&body);
-    assert_eq!(st["playing"], true, "{body}");
-    assert!((st["speed"].as_f64().unwrap() - 2.0).abs() < 1e-9);
-
-    with_browser(|client| async move {
-        client.goto(&format!("http://{addr}/")).await.unwrap();
-        wait_js(&client, "document.getElementById('mode-badge').textContent === 'REPLAY' && !document.getElementById('replay-controls').hidden && getComputedStyle(document.getElementById('operator')).display === 'none'", Duration::from_secs(10)).await;
-        wait_js(&client, "document.querySelectorAll('#fleet tbody tr').length === 2", Duration::from_secs(10)).await;
-        client.find(fantoccini::Locator::Id("replay-pause")).await.unwrap().click().await.unwrap();
-        wait_js(&client, "document.getElementById('replay-pos').textContent.includes('❚❚')", Duration::from_secs(5)).await;
-        std::fs::write(artifacts().join("dashboard-replay.png"), client.screenshot().await.unwrap()).unwrap();
-    })
-    .await;
-    let (_, body) = http_get(addr, "/api/replay").await.unwrap();
-    assert_eq!(
-        json_of(&body)["playing"],
-        false,
-        "the UI's pause did not reach the replay"
-    );
-
-    let mut child = child;
-    terminate(&mut child, "keepsight replay");
-}
-
-/// Send SIGTERM to `child` and wait (bounded) for it to exit successfully.
-fn terminate(child: &mut KillOnDrop, what: &str) {
-    let pid = child.0.id().to_string();
-    assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
-    let end = Instant::now() + Duration::from_secs(20);
-    let status = loop {
-        if let Some(s) = child.0.try_wait().unwrap() {
-            break s;
-        }
-        assert!(Instant::now() < end, "{what} did not stop on SIGTERM");
-        std::thread::sleep(Duration::from_millis(100));
-    };
-    assert!(status.success(), "{what} exited with {status}");
-}
-
-/// Issue 5's end-to-end test: `keepsight demo` with three vehicles (`uav1`
-/// flies `paper-4.2`), the dashboard in a real headless Chromium.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn browser_shows_the_demo() {
-    let http = SocketAddr::from(([127, 0, 0, 1], free_port()));
-    let zenoh = format!("tcp/127.0.0.1:{}", free_port());
-    let prefix = format!("keepsight-test-dash-{}", std::process::id());
-    let mut demo = KillOnDrop(
-        Command::new(env!("CARGO_BIN_EXE_keepsight"))
-            .args([
-                "demo",
-                "--vehicles",
-                "3",
-                "--http",
-                &http.to_string(),
-                "--listen",
-                &zenoh,
-            ])
-            .args(["--speed", "4", "--duration", "600", "--prefix", &prefix])
-            .env(dashboard::TOKEN_ENV, TOKEN)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    let end = Instant::now() + Duration::from_secs(60);
-    loop {
-        if let Some((200, body)) = http_get(http, "/api/fleet").await
-            && json_of(&body)["vehicles"].as_array().is_some_and(|a| a.len() == 3)
-        {
-            break;
-        }
-        assert!(Instant::now() < end, "the demo's dashboard never listed 3 vehicles");
-        assert!(demo.0.try_wait().unwrap().is_none(), "the demo exited early");
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
-    let shot = artifacts().join("dashboard.png");
-    with_browser(|client| async move {
-        check_dashboard(
-            &client,
-            &format!("http://{http}/"),
-            &["uav1", "uav2", "uav3"],
-            "uav1",
-            &shot,
-        )
-        .await;
-    })
-    .await;
-    terminate(&mut demo, "keepsight demo");
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_replay_seek_tells_live_clients_to_reload() {
     let (state, handle) = dashboard::replay::replay_state(recorded_session(), 1.0, true, &loopback(None));
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let (stop_tx, stop_rx) = oneshot::channel::<()>();
-    let server = tokio::spawn(dashboard::serve_listener(listener, state, async move {
-        let _ = stop_rx.await;
-    }));
+    let Served {
+        addr,
+        stop: stop_tx,
+        task: server,
+    } = serve_dashboard(state).await;
     let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
     stream
         .write_all(b"GET /api/live HTTP/1.1\r\nHost: localhost\r\n\r\n")
@@ -1379,30 +851,15 @@ async fn off_loopback_metrics_need_the_token() {
 /// recording, once the recording folder is deleted under the station.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_live_demo_serves_metrics_that_match_the_fleet_queryable() {
-    let http = SocketAddr::from(([127, 0, 0, 1], free_port()));
-    let zenoh = format!("tcp/127.0.0.1:{}", free_port());
+    if skip::without_python("dashboard::a_live_demo_serves_metrics_that_match_the_fleet_queryable", &["zenoh", "jsonschema", "prometheus_client"]) {
+        return;
+    }
+    let http = SocketAddr::from(([127, 0, 0, 1], free_tcp_port()));
+    let zenoh = format!("tcp/127.0.0.1:{}", free_tcp_port());
     let prefix = format!("keepsight-test-metrics-{}", std::process::id());
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("rec");
-    let mut demo = KillOnDrop(
-        Command::new(env!("CARGO_BIN_EXE_keepsight"))
-            .args([
-                "demo",
-                "--vehicles",
-                "3",
-                "--http",
-                &http.to_string(),
-                "--listen",
-                &zenoh,
-            ])
-            .args(["--speed", "4", "--duration", "600", "--prefix", &prefix])
-            .args(["--record", rec.to_str().unwrap()])
-            .env(dashboard::TOKEN_ENV, TOKEN)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
+    let mut demo = spawn_demo(http, &zenoh, &prefix, TOKEN, &["--record", rec.to_str().unwrap()]);
     let end = Instant::now() + Duration::from_secs(60);
     loop {
         if let Some((200, body)) = http_get(http, "/readyz").await
@@ -1415,7 +872,7 @@ async fn a_live_demo_serves_metrics_that_match_the_fleet_queryable() {
             break;
         }
         assert!(Instant::now() < end, "the demo never got ready with 3 flying vehicles");
-        assert!(demo.0.try_wait().unwrap().is_none(), "the demo exited early");
+        assert!(demo.child().try_wait().unwrap().is_none(), "the demo exited early");
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
     let out = Command::new("python3")
@@ -1467,7 +924,7 @@ async fn a_live_demo_serves_metrics_that_match_the_fleet_queryable() {
     assert_eq!(status, 200);
     let (_, text) = http_get(http, "/metrics").await.unwrap();
     assert_eq!(series(&text, "keepsight_recording_writable"), Some(0.0), "{text}");
-    terminate(&mut demo, "keepsight demo");
+    terminate(&mut demo, "keepsight demo", Duration::from_secs(20));
 }
 
 /// Issue 18: a real `keepsight demo --record` session exported with
@@ -1477,6 +934,9 @@ async fn a_live_demo_serves_metrics_that_match_the_fleet_queryable() {
 /// but Foxglove's would not fails here.
 #[test]
 fn a_demo_recording_exports_to_mcap() {
+    if skip::without_python("dashboard::a_demo_recording_exports_to_mcap", &["mcap", "jsonschema"]) {
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("rec");
     let out = Command::new(env!("CARGO_BIN_EXE_keepsight"))
@@ -1490,7 +950,7 @@ fn a_demo_recording_exports_to_mcap() {
             "--duration",
             "20",
         ])
-        .args(["--listen", &format!("tcp/127.0.0.1:{}", free_port())])
+        .args(["--listen", &format!("tcp/127.0.0.1:{}", free_tcp_port())])
         .args(["--prefix", &format!("keepsight-test-mcap-{}", std::process::id())])
         .args(["--record", rec.to_str().unwrap()])
         .args(["--log-format", "json"])
@@ -1615,150 +1075,3 @@ fn the_systemd_unit_verifies() {
     assert!(unit_lines.is_empty(), "systemd-analyze verify warned:\n{said}");
 }
 
-/// The fleet view (`web/app/fleet.js`) on the fed ten-vehicle fleet at
-/// 1366x768: the map draws every vehicle with its target and `R_M`, the
-/// alarm list shows `uav3` stale (it stops after 10 s) before `uav2` out of
-/// range before `uav6`'s fallback, and a click on an alarm or on a UAV on
-/// the map selects that vehicle's detail. Real Chromium: the canvas, the
-/// layout and the click handlers are the page's own.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn browser_shows_the_fleet_map_and_alarms() {
-    let fleet = Fleet::new(2048, 1024);
-    let ranges: Arc<Mutex<HashMap<String, (f64, f64)>>> = Arc::default();
-    let feeder = spawn_feeder(Arc::clone(&fleet), Arc::clone(&ranges));
-    let op = spawn_station(Arc::clone(&fleet), Arc::clone(&ranges));
-    let state = AppState::new(Arc::clone(&fleet), op, &loopback(Some(TOKEN)));
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let (stop_tx, stop_rx) = oneshot::channel::<()>();
-    let server = tokio::spawn(dashboard::serve_listener(listener, state, async move {
-        let _ = stop_rx.await;
-    }));
-    with_browser(|client| async move {
-        client.set_window_size(1366, 768).await.unwrap();
-        client.goto(&format!("http://{addr}/")).await.unwrap();
-        wait_js(&client, "document.getElementById('fleet-map').dataset.vehicles === '10'", Duration::from_secs(20)).await;
-        let alarm = |id: &str, kind: &str| format!("document.querySelector('#alarms li[data-id=\"{id}\"][data-kind=\"{kind}\"]')");
-        wait_js(&client, &format!("{} !== null && {} !== null", alarm("uav3", "stale"), alarm("uav2", "out_of_range")), Duration::from_secs(30)).await;
-        let order = client
-            .execute(
-                "return Array.from(document.querySelectorAll('#alarms li')).map(li => li.dataset.id + ':' + li.dataset.kind);",
-                vec![],
-            )
-            .await
-            .unwrap();
-        let order: Vec<String> = serde_json::from_value(order).unwrap();
-        let at = |x: &str| order.iter().position(|o| o == x).unwrap_or_else(|| panic!("no alarm {x} in {order:?}"));
-        assert!(at("uav3:stale") < at("uav2:out_of_range"), "{order:?}");
-        assert!(at("uav2:out_of_range") < at("uav6:fallback"), "{order:?}");
-        assert!(!order.iter().any(|o| o.starts_with("uav9:")), "uav9 flies normally: {order:?}");
-        // Readable on a laptop: the map and the alarm list are on screen.
-        let layout = client
-            .execute(
-                "const m = document.getElementById('fleet-map').getBoundingClientRect(); \
-                 const a = document.getElementById('alarms').getBoundingClientRect(); \
-                 return {map_bottom: m.bottom, map_width: m.width, alarms_top: a.top, height: window.innerHeight};",
-                vec![],
-            )
-            .await
-            .unwrap();
-        let n = |k: &str| layout[k].as_f64().unwrap();
-        assert!(n("map_bottom") <= n("height") && n("alarms_top") < n("height"), "{layout}");
-        assert!(n("map_width") >= 300.0, "{layout}");
-        std::fs::write(artifacts().join("dashboard-fleet-10.png"), client.screenshot().await.unwrap()).unwrap();
-        // An alarm selects its vehicle.
-        client
-            .find(fantoccini::Locator::Css("#alarms li[data-id=\"uav2\"]"))
-            .await
-            .unwrap()
-            .click()
-            .await
-            .unwrap();
-        wait_js(&client, "document.getElementById('detail-title').textContent === 'uav2'", Duration::from_secs(5)).await;
-        // A click on uav9's arrow on the map selects uav9.
-        let clicked = client
-            .execute(
-                "const c = document.getElementById('fleet-map'); const r = c.getBoundingClientRect(); \
-                 const p = JSON.parse(c.dataset.positions).find(q => q[0] === 'uav9'); \
-                 c.dispatchEvent(new MouseEvent('click', {clientX: r.left + p[1], clientY: r.top + p[2], bubbles: true})); \
-                 return p[0];",
-                vec![],
-            )
-            .await
-            .unwrap();
-        assert_eq!(clicked, json!("uav9"));
-        wait_js(&client, "document.getElementById('detail-title').textContent === 'uav9'", Duration::from_secs(5)).await;
-    })
-    .await;
-    feeder.abort();
-    stop_tx.send(()).unwrap();
-    assert!(tokio::time::timeout(Duration::from_secs(10), server).await.is_ok());
-}
-
-/// Fifty vehicles on 1366x768: the map draws all fifty, the alarm list
-/// stays within its box (it scrolls) and names every vehicle beyond `R_M`.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn browser_fleet_view_holds_fifty_vehicles() {
-    let fleet = Fleet::new(64, 1024);
-    let mut outside = Vec::new();
-    for i in 0..50u32 {
-        let id = format!("uav{}", i + 1);
-        fleet.register(&id, "proposed");
-        let target = [f64::from(i % 10) * 900.0, f64::from(i / 10) * 900.0];
-        let range = if i % 7 == 3 { 330.0 } else { 200.0 };
-        if range > 300.0 {
-            outside.push(id.clone());
-        }
-        for step in 0..5u32 {
-            let t = f64::from(step) * 0.1;
-            let phase = f64::from(i) + t;
-            let s = Sample {
-                uav_xy: Some([target[0] + range * phase.cos(), target[1] + range * phase.sin()]),
-                uav_yaw: Some(phase + std::f64::consts::FRAC_PI_2),
-                target_xy: Some(target),
-                ..sample(t, "J1", Some(range))
-            };
-            fleet.record(&id, s, true);
-        }
-    }
-    let op = spawn_station(Arc::clone(&fleet), Arc::default());
-    let state = AppState::new(Arc::clone(&fleet), op, &loopback(None));
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let (stop_tx, stop_rx) = oneshot::channel::<()>();
-    let server = tokio::spawn(dashboard::serve_listener(listener, state, async move {
-        let _ = stop_rx.await;
-    }));
-    with_browser(|client| async move {
-        client.set_window_size(1366, 768).await.unwrap();
-        client.goto(&format!("http://{addr}/")).await.unwrap();
-        wait_js(&client, "document.getElementById('fleet-map').dataset.vehicles === '50'", Duration::from_secs(20)).await;
-        let got = client
-            .execute(
-                "document.getElementById('fleet-map').scrollIntoView(); \
-                 const a = document.getElementById('alarms'); \
-                 return {ids: Array.from(a.querySelectorAll('li[data-kind=\"out_of_range\"]')).map(li => li.dataset.id), \
-                   box: a.clientHeight, max: parseFloat(getComputedStyle(a).maxHeight), \
-                   font: parseFloat(getComputedStyle(a).fontSize), \
-                   map: document.getElementById('fleet-map').getBoundingClientRect().width, \
-                   panel: document.getElementById('fleet-panel').clientWidth};",
-                vec![],
-            )
-            .await
-            .unwrap();
-        let mut ids: Vec<String> = serde_json::from_value(got["ids"].clone()).unwrap();
-        ids.sort();
-        let mut want = outside.clone();
-        want.sort();
-        assert_eq!(ids, want, "{got}");
-        assert!(got["box"].as_f64().unwrap() <= got["max"].as_f64().unwrap() + 1.0, "{got}");
-        assert!(got["font"].as_f64().unwrap() >= 11.0, "{got}");
-        // Fifty vehicles get the panel's full width for the map.
-        assert!(got["map"].as_f64().unwrap() >= 0.9 * (got["panel"].as_f64().unwrap() - 16.0), "{got}");
-        tokio::time::sleep(Duration::from_millis(300)).await;
-        std::fs::write(artifacts().join("dashboard-fleet-50.png"), client.screenshot().await.unwrap()).unwrap();
-    })
-    .await;
-    stop_tx.send(()).unwrap();
-    assert!(tokio::time::timeout(Duration::from_secs(10), server).await.is_ok());
-}

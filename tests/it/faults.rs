@@ -10,216 +10,20 @@
 //! are killed when their guard drops. The fixtures here (`Kid`, `RawVehicle`,
 //! `spawn_router`) are shared with `security`.
 
-use crate::bus::{start_station, unique_prefix};
+use crate::util::net::{client_of, unique_prefix};
+use crate::util::process::{Kid, exe, peer_station_toml, spawn_router, spawn_station_process, terminate};
+use crate::util::station::{RawVehicle, start_station};
+use crate::util::wait::wait_until;
 use keepsight::bus::keys::Keys;
-use keepsight::bus::session::{SessionMode, SessionParams, free_loopback_endpoint};
+use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
 use keepsight::bus::station::{Station, StationConfig};
 use keepsight::bus::vehicle::{self, VehicleConfig};
-use keepsight::bus::wire::{self, Cmd, Pixels, State};
+use keepsight::bus::wire::{self, State};
 use keepsight::telemetry::{Fleet, LinkState};
-use std::io::BufRead;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, watch};
-
-/// A child process, killed (SIGKILL) and reaped when dropped.
-pub struct Kid(pub Option<Child>);
-
-impl Kid {
-    /// SIGKILL the process and reap it.
-    pub fn kill9(&mut self) {
-        if let Some(mut c) = self.0.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-impl Drop for Kid {
-    fn drop(&mut self) {
-        self.kill9();
-    }
-}
-
-/// The keepsight binary.
-pub fn exe() -> &'static str {
-    env!("CARGO_BIN_EXE_keepsight")
-}
-
-/// Start `keepsight router [--config FILE] --listen ENDPOINT` and wait (at
-/// most 20 s) for its `listening on` line.
-pub fn spawn_router(config: Option<&Path>, endpoint: &str) -> Kid {
-    let mut cmd = Command::new(exe());
-    cmd.arg("router");
-    if let Some(c) = config {
-        cmd.arg("--config").arg(c);
-    }
-    let mut child = cmd
-        .args(["--listen", endpoint])
-        .env_remove("ZENOH_CONFIG")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("cannot start keepsight router");
-    let stdout = child.stdout.take().expect("router stdout");
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for line in std::io::BufReader::new(stdout).lines().take(100) {
-            match line {
-                Ok(l) => {
-                    if tx.send(l).is_err() {
-                        break;
-                    }
-                }
-                Err(_) => break,
-            }
-        }
-    });
-    let deadline = Instant::now() + Duration::from_secs(20);
-    let mut kid = Kid(Some(child));
-    loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        match rx.recv_timeout(left) {
-            Ok(l) if l.starts_with("listening on ") => {
-                assert!(l.contains(endpoint), "router listens elsewhere: {l}");
-                return kid;
-            }
-            Ok(_) => {}
-            Err(_) => {
-                kid.kill9();
-                panic!("the router did not report its endpoint within 20 s");
-            }
-        }
-    }
-}
-
-/// A state message: wings level, gimbal in the ideal state, at time `t`.
-pub fn state_msg(t: f64) -> State {
-    State {
-        schema: 1,
-        t,
-        roll: 0.0,
-        pitch: 0.0,
-        yaw: 1.0,
-        pan: -std::f64::consts::FRAC_PI_2,
-        tilt: -(50.0f64 / 70.0).atan(),
-        airspeed: 16.0,
-        altitude: 50.0,
-        x: Some(0.0),
-        y: Some(0.0),
-        target_x: None,
-        target_y: None,
-        failsafe: None,
-        ..State::default()
-    }
-}
-
-/// A frame at `t`, detected at (40, -20) px or not.
-pub fn pixels_msg(t: f64, seq: u64, detected: bool) -> Pixels {
-    Pixels {
-        schema: 1,
-        t,
-        seq,
-        detected,
-        u: detected.then_some(40.0),
-        v: detected.then_some(-20.0),
-        f: 700.0,
-        width: 1280,
-        height: 720,
-    }
-}
-
-/// A hand-driven vehicle: its own session (any config), its token, state
-/// and frame publication, and every command it hears with its arrival time.
-pub struct RawVehicle {
-    pub session: zenoh::Session,
-    pub keys: Keys,
-    pub id: String,
-    _token: zenoh::liveliness::LivelinessToken,
-    pub cmds: mpsc::Receiver<(Cmd, Instant)>,
-    pub t: f64,
-    pub seq: u64,
-}
-
-impl RawVehicle {
-    /// Open `params`, subscribe to `PREFIX/uav/ID/cmd`, declare the token.
-    pub async fn new(params: &SessionParams, prefix: &str, id: &str) -> Self {
-        let session = params.open().await.expect("vehicle session");
-        let keys = Keys::new(prefix).unwrap();
-        let (tx, cmds) = mpsc::channel(4096);
-        session
-            .declare_subscriber(keys.cmd(id))
-            .callback(move |s| {
-                if let Ok(c) = wire::decode_cmd(&s.payload().to_bytes()) {
-                    let _ = tx.try_send((c, Instant::now()));
-                }
-            })
-            .background()
-            .await
-            .unwrap();
-        let token = session.liveliness().declare_token(keys.alive(id)).await.unwrap();
-        Self {
-            session,
-            keys,
-            id: id.to_owned(),
-            _token: token,
-            cmds,
-            t: 0.0,
-            seq: 0,
-        }
-    }
-
-    /// One 20 ms pass: a state (if `state`), and on every third pass a
-    /// frame with `detected(seq)`. Returns the frame's seq if one was sent.
-    pub async fn pass(&mut self, i: usize, state: bool, detected: impl Fn(u64) -> bool) -> Option<u64> {
-        self.t += 0.02;
-        if state {
-            let _ = self
-                .session
-                .put(self.keys.state(&self.id), wire::encode(&state_msg(self.t)))
-                .await;
-        }
-        let mut sent = None;
-        if i % 3 == 2 {
-            self.seq += 1;
-            let p = pixels_msg(self.t - 0.005, self.seq, detected(self.seq));
-            let _ = self.session.put(self.keys.pixels(&self.id), wire::encode(&p)).await;
-            sent = Some(self.seq);
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-        sent
-    }
-
-    /// `seconds` of state at 50 Hz and frames at ~16 Hz.
-    pub async fn fly(&mut self, seconds: f64, detected: bool) {
-        let n = (seconds * 50.0).round() as usize;
-        for i in 0..n {
-            self.pass(i, true, |_| detected).await;
-        }
-    }
-
-    /// Every command received so far.
-    pub fn drain(&mut self) -> Vec<(Cmd, Instant)> {
-        let mut out = Vec::new();
-        while let Ok(c) = self.cmds.try_recv() {
-            out.push(c);
-        }
-        out
-    }
-}
-
-/// Poll `f` every 20 ms for at most `limit`; the time it took to hold.
-pub async fn wait_until(limit: Duration, mut f: impl FnMut() -> bool) -> Option<Duration> {
-    let start = Instant::now();
-    while start.elapsed() < limit {
-        if f() {
-            return Some(start.elapsed());
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    None
-}
 
 fn commands(fleet: &Fleet, id: &str) -> u64 {
     fleet.summary(id).map_or(0, |s| s.commands)
@@ -298,33 +102,6 @@ fn drain_states(rx: &mut mpsc::Receiver<State>, last: &mut Option<State>) {
     while let Ok(s) = rx.try_recv() {
         *last = Some(s);
     }
-}
-
-/// `keepsight serve --no-record` on the station file `dir/NAME.toml` written
-/// from `toml`, headless or with its dashboard on `http` (token
-/// `integrity-test-token`); stdout and stderr discarded.
-pub fn spawn_station_process(dir: &Path, name: &str, toml: &str, http: Option<u16>) -> Kid {
-    let cfg = dir.join(format!("{name}.toml"));
-    std::fs::write(&cfg, toml).unwrap();
-    let mut cmd = Command::new(exe());
-    cmd.args(["serve", "--no-record", "--config"]).arg(&cfg);
-    match http {
-        Some(port) => cmd.arg("--http").arg(format!("127.0.0.1:{port}")),
-        None => cmd.arg("--headless"),
-    };
-    let child = cmd
-        .env_remove("ZENOH_CONFIG")
-        .env("KEEPSIGHT_TOKEN", "integrity-test-token")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("cannot start keepsight serve");
-    Kid(Some(child))
-}
-
-/// The station file of a peer station `ground` listening on `endpoint`.
-pub fn peer_station_toml(prefix: &str, endpoint: &str) -> String {
-    format!("name = \"ground\"\nprefix = \"{prefix}\"\n[zenoh]\nlisten = [\"{endpoint}\"]\nuse_env = false\n")
 }
 
 fn spawn_serve(dir: &Path, prefix: &str, endpoint: &str) -> Kid {
@@ -409,18 +186,6 @@ async fn a_station_process_killed_with_sigkill_and_restarted_resumes_control() {
     assert!(r.failsafe_entries >= 1, "{r:?}");
     assert!(r.commands > 0 && r.rejected_cmds == 0, "{r:?}");
     client.close().await.unwrap();
-}
-
-/// A session in client mode of the router at `endpoint`.
-pub fn client_of(endpoint: &str) -> SessionParams {
-    SessionParams {
-        mode: SessionMode::Client,
-        listen: Vec::new(),
-        connect: vec![endpoint.to_owned()],
-        lease_ms: Some(2000),
-        use_env: false,
-        ..SessionParams::default()
-    }
 }
 
 /// The router between a client station and a client vehicle is killed
@@ -692,19 +457,7 @@ fn keepsight_router_prints_its_endpoint_routes_and_exits_0_on_sigterm() {
         heard
     });
     assert!(heard.is_some(), "nothing routed between two clients");
-    let child = router.0.as_mut().unwrap();
-    let pid = child.id().to_string();
-    let status = Command::new("kill").args(["-TERM", &pid]).status().unwrap();
-    assert!(status.success());
-    let deadline = Instant::now() + Duration::from_secs(10);
-    let code = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        assert!(Instant::now() < deadline, "the router ignored SIGTERM for 10 s");
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    assert!(code.success(), "router exited with {code}");
+    terminate(&mut router, "keepsight router", Duration::from_secs(10));
     router.0 = None;
 }
 

@@ -5,8 +5,10 @@
 //! the attempt is refused and counted). All on loopback, scouting off, free
 //! ports, unique prefixes, every wait bounded.
 
-use crate::bus::{start_station, unique_prefix};
-use crate::faults::{RawVehicle, peer_station_toml, pixels_msg, spawn_station_process, state_msg, wait_until};
+use crate::util::net::unique_prefix;
+use crate::util::process::{peer_station_toml, spawn_station_process};
+use crate::util::station::{RawVehicle, pixels_msg, start_station, state_msg};
+use crate::util::wait::wait_until;
 use keepsight::bus::gate::Refusal;
 use keepsight::bus::keys::Keys;
 use keepsight::bus::session::{SessionParams, free_loopback_endpoint};

@@ -1,7 +1,7 @@
-//! The wall between the pure core and the edges: `geometry`, `model`,
-//! `config`, `controller` and `sim` never name tokio, zenoh or axum
-//! (ARCHITECTURE.md). A source scan, so a violation fails here before it
-//! can spread.
+//! The two walls of `docs/ARCHITECTURE.md`: the pure core (`geometry`,
+//! `model`, `config`, `controller`, `sim`) never names tokio, zenoh or
+//! axum, and imports run one way (no two files of `src/` import each
+//! other). Source scans, so a violation fails here before it can spread.
 
 use crate::util::root;
 use std::path::Path;
@@ -13,7 +13,10 @@ const CORE: [&str; 5] = [
     "src/controller",
     "src/sim",
 ];
-const EDGE_CRATES: [&str; 5] = ["tokio", "zenoh", "axum", "tower", "rust_embed"];
+/// The network edges, and the terminal's (`clap`, `indicatif`): the
+/// command line lives in `cli/`, and progress leaves the simulator as a
+/// plain callback.
+const EDGE_CRATES: [&str; 7] = ["tokio", "zenoh", "axum", "tower", "rust_embed", "clap", "indicatif"];
 
 fn rust_files(path: &Path, out: &mut Vec<std::path::PathBuf>) {
     if path.is_dir() {
@@ -64,6 +67,7 @@ fn the_scan_catches_an_import() {
         1
     );
     assert_eq!(offending_lines("let s = zenoh::open(c);").len(), 1);
+    assert_eq!(offending_lines("#[derive(Debug, clap::Args)]").len(), 1);
     assert!(offending_lines("// axum:: in a comment").is_empty());
 }
 

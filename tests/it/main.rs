@@ -1,7 +1,9 @@
 //! keepsight's integration tests: one binary, so the heavy dependencies are
-//! linked once. Shared fixtures live in `util`.
+//! linked once. Shared fixtures live in `util/`; the heavy tests (browser,
+//! Python peers) skip with a message naming what is missing (`util::skip`).
 
 mod bench;
+mod browser;
 mod bus;
 mod conformance;
 mod controller;

@@ -11,7 +11,10 @@
 //! only, free ports, multicast scouting off, a unique prefix per test, every
 //! wait bounded.
 
-use crate::bus::unique_prefix;
+use crate::util::browser::{wait_js, with_browser};
+use crate::util::net::{free_tcp_addr, free_udp_port, http_get, unique_prefix};
+use crate::util::process::Children;
+use crate::util::skip;
 use keepsight::bus::keys::Keys;
 use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
 use keepsight::bus::wire::{self, Cmd};
@@ -19,23 +22,6 @@ use keepsight::onboard::OnboardReport;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
-
-/// Child processes killed when the guard drops, whatever happens.
-struct Children(Vec<Child>);
-
-impl Drop for Children {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-fn free_udp_port() -> u16 {
-    let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    s.local_addr().unwrap().port()
-}
 
 fn unix_now() -> f64 {
     SystemTime::now().duration_since(UNIX_EPOCH).unwrap().as_secs_f64()
@@ -129,21 +115,7 @@ fn spawn_station(dir: &Path, prefix: &str, endpoint: &str, http: Option<&str>) -
         .unwrap()
 }
 
-/// `GET path` on `addr` (HTTP/1.0), the body; `None` when not reachable.
-fn http_get(addr: &str, path: &str) -> Option<String> {
-    use std::io::{Read, Write};
-    let mut s = std::net::TcpStream::connect_timeout(&addr.parse().ok()?, Duration::from_millis(300)).ok()?;
-    s.set_read_timeout(Some(Duration::from_secs(2))).ok()?;
-    write!(s, "GET {path} HTTP/1.0\r\nHost: {addr}\r\n\r\n").ok()?;
-    let mut out = String::new();
-    s.read_to_string(&mut out).ok()?;
-    out.split_once("\r\n\r\n").map(|(_, b)| b.to_owned())
-}
 
-fn free_tcp_addr() -> String {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    l.local_addr().unwrap().to_string()
-}
 
 /// Play the station for `seconds`: answer every frame each bridge sends
 /// (the bridge applies only answers to its own frames, `bus::gate`) with a
@@ -208,6 +180,9 @@ fn report(v: serde_json::Value) -> OnboardReport {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_loop_closes_through_a_pymavlink_autopilot_the_bridge_and_keepsight_serve() {
+    if skip::without_python("onboard::the_loop_closes_through_a_pymavlink_autopilot_the_bridge_and_keepsight_serve", &["pymavlink"]) {
+        return;
+    }
     let prefix = unique_prefix("onb");
     let endpoint = free_loopback_endpoint().unwrap();
     let dir = tempfile::tempdir().unwrap();
@@ -272,6 +247,9 @@ fn commanded_then_loitering(fake: &serde_json::Value, rep: &OnboardReport, last_
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() {
+    if skip::without_python("onboard::setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands", &["pymavlink"]) {
+        return;
+    }
     let prefix = unique_prefix("onbs");
     let keys = Keys::new(&prefix).unwrap();
     let endpoint = free_loopback_endpoint().unwrap();
@@ -500,6 +478,9 @@ fn drain_states(
 /// TIMESYNC (T1) and the wind and ground velocity in `state`.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_gimbal_moves_only_after_the_gimbal_manager_handshake() {
+    if skip::without_python("onboard::the_gimbal_moves_only_after_the_gimbal_manager_handshake", &["pymavlink"]) {
+        return;
+    }
     let prefix = unique_prefix("onbg");
     let keys = Keys::new(&prefix).unwrap();
     let endpoint = free_loopback_endpoint().unwrap();
@@ -583,6 +564,10 @@ async fn the_gimbal_moves_only_after_the_gimbal_manager_handshake() {
 /// arbitrate (AP_Mount.cpp): a bridge that kept streaming would fight.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_bridge_yields_when_a_gcs_takes_the_gimbal_and_says_so() {
+    if skip::without_python("onboard::the_bridge_yields_when_a_gcs_takes_the_gimbal_and_says_so", &["pymavlink"])
+        || skip::without_browser("onboard::the_bridge_yields_when_a_gcs_takes_the_gimbal_and_says_so") {
+        return;
+    }
     let prefix = unique_prefix("onby");
     let keys = Keys::new(&prefix).unwrap();
     let endpoint = free_loopback_endpoint().unwrap();
@@ -618,19 +603,19 @@ async fn the_bridge_yields_when_a_gcs_takes_the_gimbal_and_says_so() {
     // the gimbal is yielded, then held again. Meanwhile the fleet API is
     // polled for the same field.
     let page = format!("http://{http}/#yield1");
-    let browser = crate::dashboard::with_browser(|client| async move {
+    let browser = with_browser(|client| async move {
         client.goto(&page).await.unwrap();
         let status = "document.getElementById('detail-status').textContent";
         let yielded = format!("{status}.includes('gimbal yielded')");
-        crate::dashboard::wait_js(&client, &yielded, Duration::from_secs(25)).await;
+        wait_js(&client, &yielded, Duration::from_secs(25)).await;
         let held = format!("{status}.includes('gimbal held')");
-        crate::dashboard::wait_js(&client, &held, Duration::from_secs(15)).await;
+        wait_js(&client, &held, Duration::from_secs(15)).await;
     });
     let api = async {
         let mut seen = Vec::new();
         let start = Instant::now();
         while start.elapsed() < Duration::from_secs(20) {
-            if let Some(body) = http_get(&http, "/api/fleet") {
+            if let Some((_, body)) = http_get(http.parse().unwrap(), "/api/fleet").await {
                 if let Ok(v) = serde_json::from_str::<serde_json::Value>(&body) {
                     let g = v["vehicles"][0]["last"]["gimbal_control"].as_str().map(str::to_owned);
                     if let Some(g) = g {
@@ -699,6 +684,9 @@ async fn the_bridge_yields_when_a_gcs_takes_the_gimbal_and_says_so() {
 /// that circle on average.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_lost_command_loiter_circles_the_target_estimate_at_r_d() {
+    if skip::without_python("onboard::the_lost_command_loiter_circles_the_target_estimate_at_r_d", &["pymavlink"]) {
+        return;
+    }
     let prefix = unique_prefix("onbl");
     let keys = Keys::new(&prefix).unwrap();
     let endpoint = free_loopback_endpoint().unwrap();
@@ -775,6 +763,9 @@ async fn the_lost_command_loiter_circles_the_target_estimate_at_r_d() {
 /// did) sinks and slows.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn arduplane_holds_altitude_and_airspeed_through_its_own_controller() {
+    if skip::without_python("onboard::arduplane_holds_altitude_and_airspeed_through_its_own_controller", &["pymavlink"]) {
+        return;
+    }
     let prefix = unique_prefix("onbt");
     let keys = Keys::new(&prefix).unwrap();
     let endpoint = free_loopback_endpoint().unwrap();
@@ -853,6 +844,9 @@ async fn arduplane_holds_altitude_and_airspeed_through_its_own_controller() {
 /// the UAV circles the moving target within R_M.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pixels_from_camera_tracking_close_the_loop_with_keepsight_serve() {
+    if skip::without_python("onboard::pixels_from_camera_tracking_close_the_loop_with_keepsight_serve", &["pymavlink"]) {
+        return;
+    }
     let prefix = unique_prefix("onbc");
     let endpoint = free_loopback_endpoint().unwrap();
     let dir = tempfile::tempdir().unwrap();

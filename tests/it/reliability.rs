@@ -12,6 +12,7 @@
 //! `tally` line per entry point: `cargo test --features nlopt reliability --
 //! --nocapture` gives the figures of `docs/RELIABILITY.md`.
 
+use crate::util::net::unique_prefix;
 use keepsight::bench::fleet::{self as bench, FleetArgs};
 use keepsight::bus::keys::Keys;
 use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
@@ -26,7 +27,6 @@ use proptest::strategy::ValueTree;
 use proptest::test_runner::{Config, TestRunner};
 use serde_json::{Value, json};
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -822,16 +822,6 @@ fn reliability_command_line_values_on_the_binary() {
 // ---------------------------------------------------------------------------
 // A real station on loopback Zenoh, and the real dashboard in front of it.
 
-static PREFIX: AtomicUsize = AtomicUsize::new(0);
-
-fn prefix(tag: &str) -> String {
-    format!(
-        "ksrel{}/{tag}{}",
-        std::process::id(),
-        PREFIX.fetch_add(1, Ordering::Relaxed)
-    )
-}
-
 fn state_json(t: f64) -> Vec<u8> {
     let mut v = valid_state();
     v["t"] = json!(t);
@@ -873,7 +863,7 @@ fn check_published(bytes: &[u8], p: &Params) -> bool {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn reliability_station_and_dashboard_under_bad_input() {
     use tower::ServiceExt;
-    let prefix = prefix("st");
+    let prefix = unique_prefix("st");
     let keys = Keys::new(&prefix).unwrap();
     let params = Params::default();
     let fleet = Fleet::new(64, 64);

@@ -6,8 +6,10 @@
 //! forging uav1's commands, a second uav1 session forging its own commands,
 //! uav2 eavesdropping on uav1's commands and spoofing uav1's frames.
 
-use crate::bus::unique_prefix;
-use crate::faults::{RawVehicle, spawn_router, wait_until};
+use crate::util::net::unique_prefix;
+use crate::util::process::spawn_router;
+use crate::util::station::{RawVehicle, state_msg};
+use crate::util::wait::wait_until;
 use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
 use keepsight::bus::station::{Station, StationConfig};
 use keepsight::bus::wire::{self, Cmd};
@@ -94,7 +96,7 @@ impl Tally {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn only_the_station_user_gets_a_command_to_a_vehicle_through_the_secure_router() {
-    let prefix = crate::bus::unique_prefix("acl");
+    let prefix = unique_prefix("acl");
     let endpoint = free_loopback_endpoint().unwrap();
     let files = SecureFiles::new(&prefix, &endpoint);
     let _router = spawn_router(Some(&files.path("router.json5")), &endpoint);
@@ -173,7 +175,7 @@ async fn only_the_station_user_gets_a_command_to_a_vehicle_through_the_secure_ro
             }
             let _ = uav2_own
                 .session
-                .put(keys.state("uav3"), wire::encode(&crate::faults::state_msg(0.1)))
+                .put(keys.state("uav3"), wire::encode(&state_msg(0.1)))
                 .await;
             tokio::time::sleep(Duration::from_millis(35)).await;
         }
@@ -473,7 +475,7 @@ fn add_tls(files: &SecureFiles, name: &str, out: &str, tls: &str) -> PathBuf {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn over_mutual_tls_only_clients_with_a_certificate_reach_the_router_and_only_the_true_router_is_trusted() {
-    let prefix = crate::bus::unique_prefix("mtls");
+    let prefix = unique_prefix("mtls");
     let port = free_loopback_endpoint().unwrap();
     let endpoint = port.replace("tcp/", "tls/");
     let files = SecureFiles::new(&prefix, &endpoint);

@@ -2,22 +2,16 @@
 //! every control step: a real `keepsight demo` process records a session,
 //! and the recording reads back whole.
 
+use crate::util::net::free_tcp_port;
 use keepsight::record::{self, EntryKind};
 use std::collections::BTreeMap;
 use std::process::Command;
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 #[test]
 fn a_demo_session_is_recorded_and_reads_back() {
     let dir = tempfile::tempdir().unwrap();
-    let listen = format!("tcp/127.0.0.1:{}", free_port());
+    let listen = format!("tcp/127.0.0.1:{}", free_tcp_port());
     let prefix = format!("rec{}", std::process::id());
     let out = Command::new(env!("CARGO_BIN_EXE_keepsight"))
         .args([

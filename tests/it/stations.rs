@@ -3,8 +3,8 @@
 //! the owner dies, faster than the vehicle's failsafe. Loopback only,
 //! scouting off, free ports, every wait bounded.
 
-use crate::bus::{unique_prefix, wait_output};
-use crate::faults::{Kid, exe, spawn_router, spawn_station_process};
+use crate::util::net::{self, unique_prefix};
+use crate::util::process::{Kid, exe, spawn_router, spawn_station_process, wait_output};
 use keepsight::bus::ownership;
 use keepsight::bus::session::{SessionMode, SessionParams, free_loopback_endpoint};
 use keepsight::bus::station::{Station, StationConfig};
@@ -14,13 +14,11 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 use tokio::sync::watch;
 
+/// A client of `router` with Zenoh's default lease.
 fn client_of(router: &str) -> SessionParams {
     SessionParams {
-        mode: SessionMode::Client,
-        listen: Vec::new(),
-        connect: vec![router.to_owned()],
-        use_env: false,
-        ..SessionParams::default()
+        lease_ms: None,
+        ..net::client_of(router)
     }
 }
 
