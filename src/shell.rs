@@ -192,4 +192,3 @@ pub fn init_tracing() {
         LogFormat::Json => builder.json().try_init(),
     };
 }
-

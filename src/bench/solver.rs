@@ -425,7 +425,9 @@ mod slsqp {
             let converged = finite
                 && matches!(
                     result,
-                    Ok(nlopt::SuccessState::Success | nlopt::SuccessState::FtolReached | nlopt::SuccessState::XtolReached)
+                    Ok(nlopt::SuccessState::Success
+                        | nlopt::SuccessState::FtolReached
+                        | nlopt::SuccessState::XtolReached)
                 );
             if !finite {
                 x.clone_from(&s.initial);

@@ -408,4 +408,3 @@ pub fn compare(args: &CompareArgs) -> Result<Report> {
         Ok(out.and_text(table(&summaries)))
     }
 }
-

@@ -24,9 +24,9 @@
 
 use crate::config::Params;
 use crate::controller::estimator::{TargetEstimate, VelocityEstimator};
-use crate::geometry::wrap_pi;
 use crate::controller::wind::{WindEstimate, WindEstimator, air_velocity};
 use crate::controller::{Command, Controller, Mode, Observation, ObservationError, Step, enforce_yaw_limits, gimbal};
+use crate::geometry::wrap_pi;
 
 /// The dead-reckoned target: where it is relative to the UAV and how it
 /// moves through the air.

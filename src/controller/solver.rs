@@ -37,9 +37,9 @@ use crate::controller::increments::{self, IncrementScratch};
 
 pub mod alm;
 
-use alm::{MULTIPLIER_BOUND, tuned_alm};
-pub use alm::{ACCEPTED_VIOLATION, MAX_OUTER_ITERATIONS, SolverSettings, cost_scale, rate_differences};
 use crate::controller::{SolveOutcome, SolveStatus, enforce_yaw_limits};
+pub use alm::{ACCEPTED_VIOLATION, MAX_OUTER_ITERATIONS, SolverSettings, cost_scale, rate_differences};
+use alm::{MULTIPLIER_BOUND, tuned_alm};
 
 /// Which decision variables OpEn works on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

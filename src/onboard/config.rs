@@ -6,9 +6,9 @@
 //!
 //! This module owns the settings only: it opens nothing.
 
+use super::autopilot::AutopilotKind;
 use crate::bus::keys::{self, Keys};
 use crate::bus::session::SessionParams;
-use super::autopilot::AutopilotKind;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 

@@ -107,8 +107,8 @@ pub fn gimbal_rates_from_pan_tilt(pan_rate: f64, tilt_rate: f64) -> (f64, f64) {
 mod tests {
     use super::*;
     use crate::geometry::{Attitude, GimbalAngles, rot_x, rot_y, rot_z, world_from_camera};
-    use std::f64::consts::PI;
     use nalgebra::{Matrix3, Vector3};
+    use std::f64::consts::PI;
 
     const TOL: f64 = 1e-12;
 

@@ -82,7 +82,10 @@ async fn station_commands_then_marks_a_silent_vehicle_stale_and_resumes() {
     );
     v.fly(0.8, true).await;
     tokio::time::sleep(Duration::from_millis(200)).await;
-    assert!(!v.drain_cmds().is_empty(), "control did not resume after the token returned");
+    assert!(
+        !v.drain_cmds().is_empty(),
+        "control did not resume after the token returned"
+    );
     station.shutdown().await;
     v.session.close().await.unwrap();
 }
@@ -557,7 +560,10 @@ async fn a_vehicle_whose_commands_stop_flies_its_failsafe_then_resumes() {
 
 #[test]
 fn an_independent_python_client_is_commanded_over_the_documented_contract() {
-    if skip::without_python("bus::an_independent_python_client_is_commanded_over_the_documented_contract", &["zenoh", "jsonschema"]) {
+    if skip::without_python(
+        "bus::an_independent_python_client_is_commanded_over_the_documented_contract",
+        &["zenoh", "jsonschema"],
+    ) {
         return;
     }
     use std::process::{Command, Stdio};

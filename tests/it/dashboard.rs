@@ -75,7 +75,10 @@ pub(crate) fn small_fleet() -> Arc<Fleet> {
 /// A station stand-in that answers operator requests like the real one:
 /// validates `R_d < R_M`, applies pause/resume to the fleet, and answers
 /// with the new parameters.
-pub(crate) fn spawn_station(fleet: Arc<Fleet>, ranges: Arc<Mutex<HashMap<String, (f64, f64)>>>) -> mpsc::Sender<OperatorRequest> {
+pub(crate) fn spawn_station(
+    fleet: Arc<Fleet>,
+    ranges: Arc<Mutex<HashMap<String, (f64, f64)>>>,
+) -> mpsc::Sender<OperatorRequest> {
     let (tx, mut rx) = mpsc::channel::<OperatorRequest>(8);
     tokio::spawn(async move {
         while let Some(req) = rx.recv().await {
@@ -851,7 +854,10 @@ async fn off_loopback_metrics_need_the_token() {
 /// recording, once the recording folder is deleted under the station.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_live_demo_serves_metrics_that_match_the_fleet_queryable() {
-    if skip::without_python("dashboard::a_live_demo_serves_metrics_that_match_the_fleet_queryable", &["zenoh", "jsonschema", "prometheus_client"]) {
+    if skip::without_python(
+        "dashboard::a_live_demo_serves_metrics_that_match_the_fleet_queryable",
+        &["zenoh", "jsonschema", "prometheus_client"],
+    ) {
         return;
     }
     let http = SocketAddr::from(([127, 0, 0, 1], free_tcp_port()));
@@ -1074,4 +1080,3 @@ fn the_systemd_unit_verifies() {
         .collect();
     assert!(unit_lines.is_empty(), "systemd-analyze verify warned:\n{said}");
 }
-

@@ -151,7 +151,11 @@ fn imported_files(text: &str, own: &[String], modules: &[Vec<String>]) -> std::c
         let (paths, _) = paths_at(&code[at + 2..]);
         for p in paths {
             let full = [base.clone(), p].concat();
-            if let Some(m) = (0..=full.len()).rev().map(|k| full[..k].to_vec()).find(|m| modules.contains(m)) {
+            if let Some(m) = (0..=full.len())
+                .rev()
+                .map(|k| full[..k].to_vec())
+                .find(|m| modules.contains(m))
+            {
                 if m != own {
                     out.insert(m);
                 }
@@ -192,7 +196,11 @@ fn no_two_files_import_each_other() {
         imports.iter().map(|s| s.len()).sum::<usize>() > 50,
         "the scan found almost no imports"
     );
-    assert!(circles.is_empty(), "files that import each other:\n{}", circles.join("\n"));
+    assert!(
+        circles.is_empty(),
+        "files that import each other:\n{}",
+        circles.join("\n")
+    );
 }
 
 #[test]

@@ -115,8 +115,6 @@ fn spawn_station(dir: &Path, prefix: &str, endpoint: &str, http: Option<&str>) -
         .unwrap()
 }
 
-
-
 /// Play the station for `seconds`: answer every frame each bridge sends
 /// (the bridge applies only answers to its own frames, `bus::gate`) with a
 /// turn at `yaw_rate` and a pan at `pan_rate`, valid 500 ms.
@@ -180,7 +178,10 @@ fn report(v: serde_json::Value) -> OnboardReport {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_loop_closes_through_a_pymavlink_autopilot_the_bridge_and_keepsight_serve() {
-    if skip::without_python("onboard::the_loop_closes_through_a_pymavlink_autopilot_the_bridge_and_keepsight_serve", &["pymavlink"]) {
+    if skip::without_python(
+        "onboard::the_loop_closes_through_a_pymavlink_autopilot_the_bridge_and_keepsight_serve",
+        &["pymavlink"],
+    ) {
         return;
     }
     let prefix = unique_prefix("onb");
@@ -247,7 +248,10 @@ fn commanded_then_loitering(fake: &serde_json::Value, rep: &OnboardReport, last_
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() {
-    if skip::without_python("onboard::setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands", &["pymavlink"]) {
+    if skip::without_python(
+        "onboard::setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands",
+        &["pymavlink"],
+    ) {
         return;
     }
     let prefix = unique_prefix("onbs");
@@ -478,7 +482,10 @@ fn drain_states(
 /// TIMESYNC (T1) and the wind and ground velocity in `state`.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_gimbal_moves_only_after_the_gimbal_manager_handshake() {
-    if skip::without_python("onboard::the_gimbal_moves_only_after_the_gimbal_manager_handshake", &["pymavlink"]) {
+    if skip::without_python(
+        "onboard::the_gimbal_moves_only_after_the_gimbal_manager_handshake",
+        &["pymavlink"],
+    ) {
         return;
     }
     let prefix = unique_prefix("onbg");
@@ -564,8 +571,11 @@ async fn the_gimbal_moves_only_after_the_gimbal_manager_handshake() {
 /// arbitrate (AP_Mount.cpp): a bridge that kept streaming would fight.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_bridge_yields_when_a_gcs_takes_the_gimbal_and_says_so() {
-    if skip::without_python("onboard::the_bridge_yields_when_a_gcs_takes_the_gimbal_and_says_so", &["pymavlink"])
-        || skip::without_browser("onboard::the_bridge_yields_when_a_gcs_takes_the_gimbal_and_says_so") {
+    if skip::without_python(
+        "onboard::the_bridge_yields_when_a_gcs_takes_the_gimbal_and_says_so",
+        &["pymavlink"],
+    ) || skip::without_browser("onboard::the_bridge_yields_when_a_gcs_takes_the_gimbal_and_says_so")
+    {
         return;
     }
     let prefix = unique_prefix("onby");
@@ -684,7 +694,10 @@ async fn the_bridge_yields_when_a_gcs_takes_the_gimbal_and_says_so() {
 /// that circle on average.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_lost_command_loiter_circles_the_target_estimate_at_r_d() {
-    if skip::without_python("onboard::the_lost_command_loiter_circles_the_target_estimate_at_r_d", &["pymavlink"]) {
+    if skip::without_python(
+        "onboard::the_lost_command_loiter_circles_the_target_estimate_at_r_d",
+        &["pymavlink"],
+    ) {
         return;
     }
     let prefix = unique_prefix("onbl");
@@ -763,7 +776,10 @@ async fn the_lost_command_loiter_circles_the_target_estimate_at_r_d() {
 /// did) sinks and slows.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn arduplane_holds_altitude_and_airspeed_through_its_own_controller() {
-    if skip::without_python("onboard::arduplane_holds_altitude_and_airspeed_through_its_own_controller", &["pymavlink"]) {
+    if skip::without_python(
+        "onboard::arduplane_holds_altitude_and_airspeed_through_its_own_controller",
+        &["pymavlink"],
+    ) {
         return;
     }
     let prefix = unique_prefix("onbt");
@@ -844,7 +860,10 @@ async fn arduplane_holds_altitude_and_airspeed_through_its_own_controller() {
 /// the UAV circles the moving target within R_M.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pixels_from_camera_tracking_close_the_loop_with_keepsight_serve() {
-    if skip::without_python("onboard::pixels_from_camera_tracking_close_the_loop_with_keepsight_serve", &["pymavlink"]) {
+    if skip::without_python(
+        "onboard::pixels_from_camera_tracking_close_the_loop_with_keepsight_serve",
+        &["pymavlink"],
+    ) {
         return;
     }
     let prefix = unique_prefix("onbc");

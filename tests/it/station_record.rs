@@ -7,7 +7,6 @@ use keepsight::record::{self, EntryKind};
 use std::collections::BTreeMap;
 use std::process::Command;
 
-
 #[test]
 fn a_demo_session_is_recorded_and_reads_back() {
     let dir = tempfile::tempdir().unwrap();

@@ -88,4 +88,3 @@ pub async fn wait_js(client: &fantoccini::Client, expr: &str, within: Duration) 
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
 }
-

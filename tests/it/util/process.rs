@@ -172,7 +172,15 @@ pub fn terminate(child: &mut Kid, what: &str, limit: Duration) {
 pub fn spawn_demo(http: SocketAddr, zenoh: &str, prefix: &str, token: &str, extra: &[&str]) -> Kid {
     Kid::new(
         Command::new(exe())
-            .args(["demo", "--vehicles", "3", "--http", &http.to_string(), "--listen", zenoh])
+            .args([
+                "demo",
+                "--vehicles",
+                "3",
+                "--http",
+                &http.to_string(),
+                "--listen",
+                zenoh,
+            ])
             .args(["--speed", "4", "--duration", "600", "--prefix", prefix])
             .args(extra)
             .env(keepsight::dashboard::TOKEN_ENV, token)

@@ -21,7 +21,10 @@ pub const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
 
 /// What is missing to run Python with `modules` (import names), or `None`.
 pub fn missing_python(modules: &[&str]) -> Option<String> {
-    let code = format!("import sys{}", modules.iter().map(|m| format!(", {m}")).collect::<String>());
+    let code = format!(
+        "import sys{}",
+        modules.iter().map(|m| format!(", {m}")).collect::<String>()
+    );
     match Command::new("python3")
         .args(["-c", &code])
         .stdout(Stdio::null())
@@ -76,7 +79,10 @@ fn a_missing_module_is_named_and_a_present_one_is_not() {
     // `sys` is always there when python3 is; a module that cannot exist is
     // named in the reason.
     match missing_python(&["keepsight_no_such_module"]) {
-        Some(why) => assert!(why.contains("python3") || why.contains("keepsight_no_such_module"), "{why}"),
+        Some(why) => assert!(
+            why.contains("python3") || why.contains("keepsight_no_such_module"),
+            "{why}"
+        ),
         None => panic!("a module that does not exist was found"),
     }
     if Command::new("python3").arg("--version").output().is_ok() {

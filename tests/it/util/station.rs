@@ -156,4 +156,3 @@ impl RawVehicle {
         out
     }
 }
-

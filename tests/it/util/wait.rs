@@ -13,4 +13,3 @@ pub async fn wait_until(limit: Duration, mut f: impl FnMut() -> bool) -> Option<
     }
     None
 }
-
