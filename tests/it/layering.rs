@@ -1,16 +1,20 @@
 //! The two walls of `docs/ARCHITECTURE.md`: the pure core (`geometry`,
-//! `model`, `config`, `controller`, `sim`) never names tokio, zenoh or
-//! axum, and imports run one way (no two files of `src/` import each
-//! other). Source scans, so a violation fails here before it can spread.
+//! `model`, `config`, `controller`, `control`, `sim`) never names tokio,
+//! zenoh or axum (nor clap or indicatif), and imports run one way (no two
+//! files of `src/` import each other). Source scans, so a violation fails
+//! here before it can spread.
 
 use crate::util::root;
 use std::path::Path;
 
-const CORE: [&str; 5] = [
+/// The pure core. `src/control` (the per-vehicle loop) is scanned as soon
+/// as it exists.
+const CORE: [&str; 6] = [
     "src/geometry.rs",
     "src/model.rs",
     "src/config.rs",
     "src/controller",
+    "src/control",
     "src/sim",
 ];
 /// The network edges, and the terminal's (`clap`, `indicatif`): the
