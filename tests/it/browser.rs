@@ -6,7 +6,7 @@
 //! requires them.
 
 use crate::dashboard::{TOKEN, json_of, loopback, recorded_session, sample, spawn_station};
-use crate::util::browser::{artifacts, wait_js, with_browser};
+use crate::util::browser::{artifacts, click, wait_js, with_browser};
 use crate::util::net::{Served, free_tcp_port, http_get, serve_dashboard};
 use crate::util::process::{Kid, spawn_demo, terminate};
 use crate::util::skip;
@@ -186,13 +186,7 @@ async fn check_dashboard(client: &fantoccini::Client, url: &str, ids: &[&str], s
     let rd = client.find(fantoccini::Locator::Id("rd-input")).await.unwrap();
     rd.clear().await.unwrap();
     rd.send_keys(&new_rd.to_string()).await.unwrap();
-    client
-        .find(fantoccini::Locator::Id("apply-ranges"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(&client, "apply-ranges").await;
     wait_js(
         client,
         "document.getElementById('op-result').textContent !== ''",
@@ -228,13 +222,7 @@ async fn check_dashboard(client: &fantoccini::Client, url: &str, ids: &[&str], s
     // A wrong token is refused in the UI too.
     token.clear().await.unwrap();
     token.send_keys("wrong").await.unwrap();
-    client
-        .find(fantoccini::Locator::Id("pause-btn"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(&client, "pause-btn").await;
     wait_js(
         client,
         "document.getElementById('op-result').textContent.includes('wrong')",
@@ -248,15 +236,8 @@ async fn browser_shows_a_fed_fleet() {
     if skip::without_browser("browser::browser_shows_a_fed_fleet") {
         return;
     }
-    let (
-        Served {
-            addr,
-            stop: stop_tx,
-            task: server,
-        },
-        feeder,
-        ranges,
-    ) = serve_fed().await;
+    let (served, feeder, ranges) = serve_fed().await;
+    let addr = served.addr;
     let shot = artifacts().join("dashboard-fed.png");
     with_browser(|client| async move {
         let ids: Vec<&str> = FED.iter().map(|(id, _)| *id).collect();
@@ -301,9 +282,8 @@ async fn browser_shows_a_fed_fleet() {
         "the UI's R_d never reached the station"
     );
     feeder.abort();
-    stop_tx.send(()).unwrap();
     assert!(
-        tokio::time::timeout(Duration::from_secs(10), server).await.is_ok(),
+        served.shut_down(Duration::from_secs(10)).await.is_ok(),
         "the server did not stop"
     );
 }
@@ -360,7 +340,7 @@ async fn replay_command_serves_a_recording_and_stops_on_sigterm() {
         client.goto(&format!("http://{addr}/")).await.unwrap();
         wait_js(&client, "document.getElementById('mode-badge').textContent === 'REPLAY' && !document.getElementById('replay-controls').hidden && getComputedStyle(document.getElementById('operator')).display === 'none'", Duration::from_secs(10)).await;
         wait_js(&client, "document.querySelectorAll('#fleet tbody tr').length === 2", Duration::from_secs(10)).await;
-        client.find(fantoccini::Locator::Id("replay-pause")).await.unwrap().click().await.unwrap();
+        click(&client, "replay-pause").await;
         wait_js(&client, "document.getElementById('replay-pos').textContent.includes('❚❚')", Duration::from_secs(5)).await;
         std::fs::write(artifacts().join("dashboard-replay.png"), client.screenshot().await.unwrap()).unwrap();
     })
@@ -424,15 +404,8 @@ async fn browser_shows_the_fleet_map_and_alarms() {
     if skip::without_browser("browser::browser_shows_the_fleet_map_and_alarms") {
         return;
     }
-    let (
-        Served {
-            addr,
-            stop: stop_tx,
-            task: server,
-        },
-        feeder,
-        _ranges,
-    ) = serve_fed().await;
+    let (served, feeder, _ranges) = serve_fed().await;
+    let addr = served.addr;
     with_browser(|client| async move {
         client.set_window_size(1366, 768).await.unwrap();
         client.goto(&format!("http://{addr}/")).await.unwrap();
@@ -490,8 +463,7 @@ async fn browser_shows_the_fleet_map_and_alarms() {
     })
     .await;
     feeder.abort();
-    stop_tx.send(()).unwrap();
-    assert!(tokio::time::timeout(Duration::from_secs(10), server).await.is_ok());
+    assert!(served.shut_down(Duration::from_secs(10)).await.is_ok());
 }
 
 /// Fifty vehicles on 1366x768: the map draws all fifty, the alarm list
@@ -525,11 +497,8 @@ async fn browser_fleet_view_holds_fifty_vehicles() {
     }
     let op = spawn_station(Arc::clone(&fleet), Arc::default());
     let state = AppState::new(Arc::clone(&fleet), op, &loopback(None));
-    let Served {
-        addr,
-        stop: stop_tx,
-        task: server,
-    } = serve_dashboard(state).await;
+    let served = serve_dashboard(state).await;
+    let addr = served.addr;
     with_browser(|client| async move {
         client.set_window_size(1366, 768).await.unwrap();
         client.goto(&format!("http://{addr}/")).await.unwrap();
@@ -560,6 +529,5 @@ async fn browser_fleet_view_holds_fifty_vehicles() {
         std::fs::write(artifacts().join("dashboard-fleet-50.png"), client.screenshot().await.unwrap()).unwrap();
     })
     .await;
-    stop_tx.send(()).unwrap();
-    assert!(tokio::time::timeout(Duration::from_secs(10), server).await.is_ok());
+    assert!(served.shut_down(Duration::from_secs(10)).await.is_ok());
 }

@@ -20,7 +20,7 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::sync::mpsc;
 use tower::ServiceExt;
 
-use crate::util::net::{Served, free_tcp_port, http_get, serve_dashboard};
+use crate::util::net::{free_tcp_port, http_get, serve_dashboard};
 use crate::util::process::{Kid, spawn_demo, terminate};
 use crate::util::skip;
 
@@ -486,11 +486,8 @@ async fn read_until(stream: &mut tokio::net::TcpStream, deadline: Duration, done
 async fn live_stream_batches_every_vehicle_and_stops_on_shutdown() {
     let fleet = small_fleet();
     let state = state_with(Arc::clone(&fleet), &loopback(None));
-    let Served {
-        addr,
-        stop: stop_tx,
-        task: server,
-    } = serve_dashboard(state).await;
+    let served = serve_dashboard(state).await;
+    let addr = served.addr;
 
     let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
     stream
@@ -546,8 +543,7 @@ async fn live_stream_batches_every_vehicle_and_stops_on_shutdown() {
     );
 
     // Graceful shutdown ends the open stream and the server.
-    stop_tx.send(()).unwrap();
-    let finished = tokio::time::timeout(Duration::from_secs(10), server).await;
+    let finished = served.shut_down(Duration::from_secs(10)).await;
     assert!(
         matches!(finished, Ok(Ok(Ok(())))),
         "the server did not stop: {finished:?}"
@@ -638,11 +634,8 @@ fn recording_survives_kill_9() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_replay_seek_tells_live_clients_to_reload() {
     let (state, handle) = dashboard::replay::replay_state(recorded_session(), 1.0, true, &loopback(None));
-    let Served {
-        addr,
-        stop: stop_tx,
-        task: server,
-    } = serve_dashboard(state).await;
+    let served = serve_dashboard(state).await;
+    let addr = served.addr;
     let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
     stream
         .write_all(b"GET /api/live HTTP/1.1\r\nHost: localhost\r\n\r\n")
@@ -664,8 +657,7 @@ async fn a_replay_seek_tells_live_clients_to_reload() {
     let more = read_until(&mut stream, Duration::from_secs(5), |t| t.contains("event: batch")).await;
     assert!(more.contains("\"kind\":\"sample\""), "{more}");
     driver.await.unwrap();
-    stop_tx.send(()).unwrap();
-    assert!(tokio::time::timeout(Duration::from_secs(10), server).await.is_ok());
+    assert!(served.shut_down(Duration::from_secs(10)).await.is_ok());
 }
 
 #[test]

@@ -88,3 +88,14 @@ pub async fn wait_js(client: &fantoccini::Client, expr: &str, within: Duration) 
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
 }
+
+/// Click the element with id `id` (it must exist).
+pub async fn click(client: &fantoccini::Client, id: &str) {
+    client
+        .find(fantoccini::Locator::Id(id))
+        .await
+        .unwrap_or_else(|e| panic!("no element #{id}: {e}"))
+        .click()
+        .await
+        .unwrap_or_else(|e| panic!("cannot click #{id}: {e}"));
+}

@@ -82,6 +82,24 @@ pub struct Served {
     pub task: tokio::task::JoinHandle<Result<(), keepsight::dashboard::DashboardError>>,
 }
 
+/// What stopping a [`Served`] gave: the server's own result, unless its
+/// task failed or it did not stop within the limit.
+pub type Stopped = Result<
+    Result<Result<(), keepsight::dashboard::DashboardError>, tokio::task::JoinError>,
+    tokio::time::error::Elapsed,
+>;
+
+impl Served {
+    /// Ask the server to stop gracefully and wait for it, at most `limit`.
+    /// Panics if the server was already gone.
+    pub async fn shut_down(self, limit: Duration) -> Stopped {
+        self.stop
+            .send(())
+            .expect("the dashboard server ended before it was asked to stop");
+        tokio::time::timeout(limit, self.task).await
+    }
+}
+
 /// Serve the dashboard of `state` on a free loopback port until
 /// [`Served::stop`] fires.
 pub async fn serve_dashboard(state: keepsight::dashboard::AppState) -> Served {
