@@ -186,7 +186,7 @@ async fn check_dashboard(client: &fantoccini::Client, url: &str, ids: &[&str], s
     let rd = client.find(fantoccini::Locator::Id("rd-input")).await.unwrap();
     rd.clear().await.unwrap();
     rd.send_keys(&new_rd.to_string()).await.unwrap();
-    click(&client, "apply-ranges").await;
+    click(client, "apply-ranges").await;
     wait_js(
         client,
         "document.getElementById('op-result').textContent !== ''",
@@ -222,7 +222,7 @@ async fn check_dashboard(client: &fantoccini::Client, url: &str, ids: &[&str], s
     // A wrong token is refused in the UI too.
     token.clear().await.unwrap();
     token.send_keys("wrong").await.unwrap();
-    click(&client, "pause-btn").await;
+    click(client, "pause-btn").await;
     wait_js(
         client,
         "document.getElementById('op-result').textContent.includes('wrong')",
