@@ -15,8 +15,7 @@ pub const RESTART_RUN: u32 = 3;
 
 /// The angle `a + w (b - a)` along the shorter way round, radians.
 fn lerp_angle(a: f64, b: f64, w: f64) -> f64 {
-    let d = (b - a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-    a + w * d
+    a + w * crate::geometry::wrap_pi(b - a)
 }
 
 /// The vehicle state at time `t`, interpolated between the two states that

@@ -24,6 +24,7 @@
 //! loop; it reuses the bus's keys, wire types and session code and touches
 //! neither the station nor the controller.
 
+pub mod autopilot;
 pub mod clock;
 pub mod config;
 pub mod detector;
@@ -38,7 +39,10 @@ use crate::bus::gate::{CommandGate, GateConfig};
 use crate::bus::keys::Keys;
 use crate::bus::vehicle::VehicleLink;
 use crate::bus::wire::{self, Pixels, State};
-use config::{AutopilotKind, DetectorClock, Longitudinal, OnboardConfig, PixelSource};
+use crate::shell::Report;
+use crate::shutdown::Shutdown;
+use autopilot::AutopilotKind;
+use config::{DetectorClock, Longitudinal, OnboardConfig, PixelSource};
 use link::{AttitudeUse, Link, Received, Target, Telemetry};
 use serde::{Deserialize, Serialize};
 use setpoints::{AttitudeSetpoint, Clips, GimbalRates, Shaper};
@@ -144,36 +148,24 @@ pub struct OnboardArgs {
     pub json: bool,
 }
 
-/// `keepsight onboard`: run the bridge until SIGINT/SIGTERM or `--duration`.
+/// `keepsight onboard`: run the bridge until `shutdown` (SIGINT/SIGTERM)
+/// or `--duration`.
 ///
 /// # Errors
 /// A bad config, or a link, detector port or session that cannot be opened.
-pub fn command(args: &OnboardArgs) -> anyhow::Result<()> {
-    use anyhow::Context;
-    crate::bus::commands::init_tracing();
+pub async fn command(args: OnboardArgs, shutdown: Shutdown) -> anyhow::Result<Report> {
     let config = OnboardConfig::from_file(&args.config)?;
     if let Some(d) = args.duration {
         if !(d.is_finite() && d > 0.0 && d <= 1e7) {
             anyhow::bail!("--duration must be in (0, 1e7] s, got {d}");
         }
     }
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .context("starting the tokio runtime")?;
     let duration = args.duration.map(Duration::from_secs_f64);
-    let report = rt.block_on(async move {
-        let (tx, rx) = watch::channel(false);
-        tokio::spawn(async move {
-            crate::shutdown::signal().await;
-            let _ = tx.send(true);
-        });
-        run(config, rx, duration).await
-    })?;
+    let report = run(config, shutdown.receiver(), duration).await?;
     if args.json {
-        println!("{}", serde_json::to_string(&report)?);
+        Report::json(&report)
     } else {
-        eprintln!(
+        Ok(Report::none().and_note(format_args!(
             "{}: {} states, {} frames ({} detections), {} commands, {} attitude and {} gimbal setpoints, {} loiter requests, {} clips",
             report.id,
             report.states,
@@ -184,11 +176,8 @@ pub fn command(args: &OnboardArgs) -> anyhow::Result<()> {
             report.gimbal_setpoints,
             report.loiter_requests,
             report.clips.total()
-        );
+        )))
     }
-    // The MAVLink receiver blocks in recv(); the process exit ends it.
-    rt.shutdown_timeout(Duration::from_millis(200));
-    Ok(())
 }
 
 /// The latest readings of the autopilot and gimbal, MAVLink conventions.
@@ -409,7 +398,7 @@ pub async fn run(
     })?;
     let id = config.id.clone();
     let wanted_mode =
-        safety::custom_mode(config.autopilot, &config.command_mode).ok_or_else(|| config::ConfigError::Invalid {
+        autopilot::custom_mode(config.autopilot, &config.command_mode).ok_or_else(|| config::ConfigError::Invalid {
             field: "command_mode",
             reason: "unknown mode".to_owned(),
         })?;
@@ -516,7 +505,7 @@ pub async fn run(
                             match command {
                                 34 | 192 => {
                                     // DO_ORBIT or DO_REPOSITION refused: loiter where it is.
-                                    link.set_mode(target, safety::loiter_request(config.autopilot));
+                                    link.set_mode(target, autopilot::loiter_request(config.autopilot));
                                     r.loiter_refused += 1;
                                     tracing::warn!(%id, "centred loiter refused (MAV_RESULT {result}): mode loiter requested");
                                 }
@@ -697,7 +686,7 @@ pub async fn run(
                 let in_mode = alive
                     && vehicle
                         .custom_mode
-                        .is_some_and(|m| safety::mode_matches(config.autopilot, m, wanted_mode));
+                        .is_some_and(|m| autopilot::mode_matches(config.autopilot, m, wanted_mode));
                 let (Some(target), Some(att)) = (vehicle.target, vehicle.attitude) else {
                     continue;
                 };
@@ -752,7 +741,7 @@ pub async fn run(
                         match request {
                             loiter::Request::Orbit(o) => link.orbit(target, o),
                             loiter::Request::Reposition(o) => link.reposition(target, o),
-                            loiter::Request::Mode => link.set_mode(target, safety::loiter_request(config.autopilot)),
+                            loiter::Request::Mode => link.set_mode(target, autopilot::loiter_request(config.autopilot)),
                         }
                         r.loiter_requests += 1;
                         r.loiter_centred += u64::from(request != loiter::Request::Mode);

@@ -14,8 +14,9 @@
 //! so a 500 s scenario takes about 15 s. Loopback only, free ports,
 //! multicast scouting off, a unique prefix per test, every wait bounded.
 
-use crate::bus::{unique_prefix, wait_output};
-use crate::faults::{Kid, spawn_station_process};
+use crate::util::net::unique_prefix;
+use crate::util::process::{Children, Kid, spawn_station_process, wait_output};
+use crate::util::skip;
 use keepsight::bus::session::free_loopback_endpoint;
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -93,6 +94,12 @@ fn commanded_within_limits(v: &serde_json::Value, min_in_image: f64) {
 /// stays within R_M for at least 98 % of the time after the 30 s turn-in.
 #[test]
 fn the_jsbsim_cub_keeps_a_7_mps_target_in_range_in_calm_air() {
+    if skip::without_python(
+        "jsbsim::the_jsbsim_cub_keeps_a_7_mps_target_in_range_in_calm_air",
+        &["jsbsim", "numpy", "zenoh", "jsonschema"],
+    ) {
+        return;
+    }
     let v = fly("jsb41", "paper-4.1", &[]);
     commanded_within_limits(&v, 0.99);
     assert!(f(&v, "share_outside_after") <= 0.02, "{v}");
@@ -107,6 +114,12 @@ fn the_jsbsim_cub_keeps_a_7_mps_target_in_range_in_calm_air() {
 /// over 500 s in calm air.
 #[test]
 fn the_jsbsim_cub_keeps_a_manoeuvring_target_in_range_in_calm_air() {
+    if skip::without_python(
+        "jsbsim::the_jsbsim_cub_keeps_a_manoeuvring_target_in_range_in_calm_air",
+        &["jsbsim", "numpy", "zenoh", "jsonschema"],
+    ) {
+        return;
+    }
     let v = fly("jsb43", "paper-4.3", &[]);
     commanded_within_limits(&v, 0.99);
     assert!(f(&v, "share_outside_after") <= 0.02, "{v}");
@@ -121,6 +134,12 @@ fn the_jsbsim_cub_keeps_a_manoeuvring_target_in_range_in_calm_air() {
 /// deadline). The test holds what is achieved: at most 5 %.
 #[test]
 fn the_jsbsim_cub_keeps_a_7_mps_target_mostly_in_range_in_wind_and_moderate_turbulence() {
+    if skip::without_python(
+        "jsbsim::the_jsbsim_cub_keeps_a_7_mps_target_mostly_in_range_in_wind_and_moderate_turbulence",
+        &["jsbsim", "numpy", "zenoh", "jsonschema"],
+    ) {
+        return;
+    }
     let args = [
         "--wind",
         WIND[0],
@@ -144,6 +163,12 @@ fn the_jsbsim_cub_keeps_a_7_mps_target_mostly_in_range_in_wind_and_moderate_turb
 /// at most 8 % outside, the target in the image in 98 % of frames.
 #[test]
 fn the_jsbsim_cub_keeps_a_manoeuvring_target_mostly_in_range_in_wind_and_moderate_turbulence() {
+    if skip::without_python(
+        "jsbsim::the_jsbsim_cub_keeps_a_manoeuvring_target_mostly_in_range_in_wind_and_moderate_turbulence",
+        &["jsbsim", "numpy", "zenoh", "jsonschema"],
+    ) {
+        return;
+    }
     let args = [
         "--wind",
         WIND[0],
@@ -166,7 +191,13 @@ fn the_jsbsim_cub_keeps_a_manoeuvring_target_mostly_in_range_in_wind_and_moderat
 /// wall clock here, so this is the one JSBSim test that does not run faster.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_jsbsim_cub_behind_the_mavlink_bridge_keeps_a_7_mps_target_in_range() {
-    use crate::onboard::{Children, bridge_config, json_output, report, spawn_bridge, spawn_fake};
+    if skip::without_python(
+        "jsbsim::the_jsbsim_cub_behind_the_mavlink_bridge_keeps_a_7_mps_target_in_range",
+        &["jsbsim", "numpy", "pymavlink"],
+    ) {
+        return;
+    }
+    use crate::onboard::{bridge_config, json_output, report, spawn_bridge, spawn_fake};
     let root = crate::util::root();
     let prefix = unique_prefix("jsbonb");
     let endpoint = free_loopback_endpoint().unwrap();

@@ -2,22 +2,15 @@
 //! every control step: a real `keepsight demo` process records a session,
 //! and the recording reads back whole.
 
+use crate::util::net::free_tcp_port;
 use keepsight::record::{self, EntryKind};
 use std::collections::BTreeMap;
 use std::process::Command;
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 #[test]
 fn a_demo_session_is_recorded_and_reads_back() {
     let dir = tempfile::tempdir().unwrap();
-    let listen = format!("tcp/127.0.0.1:{}", free_port());
+    let listen = format!("tcp/127.0.0.1:{}", free_tcp_port());
     let prefix = format!("rec{}", std::process::id());
     let out = Command::new(env!("CARGO_BIN_EXE_keepsight"))
         .args([
@@ -93,8 +86,8 @@ fn a_demo_session_is_recorded_and_reads_back() {
 /// parameter change would change the commands that follow it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_recorded_serve_session_replays_through_the_loop_to_the_same_commands() {
-    use crate::bus::unique_prefix;
-    use crate::faults::exe;
+    use crate::util::net::unique_prefix;
+    use crate::util::process::{exe, wait_output};
     use keepsight::bus::keys::Keys;
     use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
     use keepsight::bus::vehicle::{self, VehicleConfig};
@@ -175,7 +168,7 @@ async fn a_recorded_serve_session_replays_through_the_loop_to_the_same_commands(
     let _ = std::process::Command::new("kill")
         .args(["-TERM", &station.id().to_string()])
         .status();
-    let stderr = crate::bus::wait_output(&mut station, Duration::from_secs(20));
+    let stderr = wait_output(&mut station, Duration::from_secs(20));
 
     let entries = record::read_all(&rec).unwrap();
     assert!(
