@@ -96,7 +96,8 @@ pub async fn serve(args: ServeArgs, mut shutdown: Shutdown) -> Result<Report> {
     if args.no_record {
         config.record_dir = None;
     }
-    let mut dashboard = config.dashboard.clone();
+    let mut dashboard = crate::dashboard::DashboardConfig::from_table(config.dashboard.as_ref())
+        .map_err(|e| anyhow::anyhow!("station config: {e}"))?;
     if let Some(bind) = args.http {
         dashboard.bind = bind;
     }

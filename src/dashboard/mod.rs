@@ -100,6 +100,23 @@ pub struct DashboardConfig {
     pub allowed_hosts: Vec<String>,
 }
 
+impl DashboardConfig {
+    /// The dashboard of a config file's `[dashboard]` table (strict:
+    /// unknown keys are errors), or the defaults without one.
+    ///
+    /// # Errors
+    /// A message naming the offending key.
+    pub fn from_table(table: Option<&toml::Table>) -> Result<Self, String> {
+        match table {
+            None => Ok(Self::default()),
+            Some(t) => t
+                .clone()
+                .try_into()
+                .map_err(|e| format!("invalid `[dashboard]` table: {e}")),
+        }
+    }
+}
+
 impl Default for DashboardConfig {
     fn default() -> Self {
         Self {

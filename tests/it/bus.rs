@@ -620,6 +620,7 @@ fn deploy_configs_load() {
                     .is_some_and(|f| f.to_string_lossy().starts_with("station")) =>
             {
                 let c = StationConfig::from_file(&p).unwrap();
+                keepsight::dashboard::DashboardConfig::from_table(c.dashboard.as_ref()).unwrap();
                 assert!(c.zenoh.config_file.as_ref().unwrap().is_file(), "{}", p.display());
                 c.zenoh.to_config().unwrap();
                 n += 1;

@@ -26,6 +26,21 @@ use std::time::Duration;
 const WIND: [&str; 2] = ["4", "3"];
 const MODERATE_W20: &str = "15.4";
 
+/// The vehicle's arguments for the steady wind, moderate turbulence and
+/// the air data in `state`, then `extra`.
+fn turbulent<'a>(extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec![
+        "--wind",
+        WIND[0],
+        WIND[1],
+        "--turbulence-w20",
+        MODERATE_W20,
+        "--air-data",
+    ];
+    args.extend_from_slice(extra);
+    args
+}
+
 /// Fly `scenario` (a file in config/scenarios/) with the JSBSim vehicle
 /// against `keepsight serve` (`proposed+est`, the J3Cub's params); the
 /// vehicle's JSON summary.
@@ -140,17 +155,7 @@ fn the_jsbsim_cub_keeps_a_7_mps_target_mostly_in_range_in_wind_and_moderate_turb
     ) {
         return;
     }
-    let args = [
-        "--wind",
-        WIND[0],
-        WIND[1],
-        "--turbulence-w20",
-        MODERATE_W20,
-        "--air-data",
-        "--seed",
-        "2",
-    ];
-    let v = fly("jsb41t", "paper-4.1", &args);
+    let v = fly("jsb41t", "paper-4.1", &turbulent(&["--seed", "2"]));
     commanded_within_limits(&v, 0.99);
     assert!(f(&v, "share_outside_after") <= 0.05, "{v}");
     assert!(f(&v, "max_range_m") <= 1.25 * 160.0, "{v}");
@@ -169,15 +174,7 @@ fn the_jsbsim_cub_keeps_a_manoeuvring_target_mostly_in_range_in_wind_and_moderat
     ) {
         return;
     }
-    let args = [
-        "--wind",
-        WIND[0],
-        WIND[1],
-        "--turbulence-w20",
-        MODERATE_W20,
-        "--air-data",
-    ];
-    let v = fly("jsb43t", "paper-4.3", &args);
+    let v = fly("jsb43t", "paper-4.3", &turbulent(&[]));
     commanded_within_limits(&v, 0.98);
     assert!(f(&v, "share_outside_after") <= 0.08, "{v}");
     assert!(f(&v, "max_range_m") <= 1.5 * 160.0, "{v}");

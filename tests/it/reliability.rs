@@ -20,7 +20,6 @@ use keepsight::bus::station::{Station, StationConfig};
 use keepsight::bus::wire::{self, WireError};
 use keepsight::config::Params;
 use keepsight::controller::{self, Method, Observation};
-use keepsight::geometry::{Attitude, GimbalAngles};
 use keepsight::telemetry::Fleet;
 use proptest::prelude::*;
 use proptest::strategy::ValueTree;
@@ -469,24 +468,7 @@ fn reliability_decoders_into_every_controller() {
         p.camera.width_px = px.width;
         p.camera.height_px = px.height;
         p.validate().ok()?;
-        let obs = Observation {
-            t: px.t,
-            pixel: px.pixel(),
-            attitude: Attitude {
-                roll: s.roll,
-                pitch: s.pitch,
-                yaw: s.yaw,
-            },
-            gimbal: GimbalAngles {
-                pan: s.pan,
-                tilt: s.tilt,
-            },
-            airspeed: s.airspeed,
-            altitude: s.altitude,
-            gps_position: s.x.zip(s.y).map(|(x, y)| [x, y]),
-            ground_velocity: s.ground_vx.zip(s.ground_vy).map(|(x, y)| [x, y]),
-            wind: s.wind_x.zip(s.wind_y).map(|(x, y)| [x, y]),
-        };
+        let obs = Observation::from_wire(&s, &px);
         obs.validate(px.width, px.height).ok()?;
         let mut good = true;
         for method in Method::ALL {

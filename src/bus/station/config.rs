@@ -49,10 +49,12 @@ pub struct StationConfig {
     /// Where to record every accepted message, every published command and
     /// every control step (`docs/RECORDING.md`); `None`: no recording.
     pub record_dir: Option<PathBuf>,
-    /// The dashboard of `keepsight serve` (`[dashboard]`: `bind`, `token`).
+    /// The `[dashboard]` table of the same file (`bind`, `token`, ...):
+    /// the serve command's dashboard reads it
+    /// (`dashboard::DashboardConfig::from_table`); the station does not.
     /// Never serialised: the token is a secret.
     #[serde(skip_serializing)]
-    pub dashboard: crate::dashboard::DashboardConfig,
+    pub dashboard: Option<toml::Table>,
 }
 
 impl Default for StationConfig {
@@ -72,7 +74,7 @@ impl Default for StationConfig {
             forget_stale_s: 60.0,
             zenoh: SessionParams::default(),
             record_dir: None,
-            dashboard: crate::dashboard::DashboardConfig::default(),
+            dashboard: None,
         }
     }
 }
@@ -177,6 +179,11 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("valid_msx"), "{e}");
+        // The `[dashboard]` table is the serve command's: the station keeps
+        // it unread, and the dashboard's own parser names a bad key.
+        let c = StationConfig::from_toml("[dashboard]\nbindx = \"127.0.0.1:1\"\n", root).unwrap();
+        let e = crate::dashboard::DashboardConfig::from_table(c.dashboard.as_ref()).unwrap_err();
+        assert!(e.contains("bindx"), "{e}");
         let e = StationConfig::from_toml("valid_ms = 0\n", root)
             .unwrap_err()
             .to_string();

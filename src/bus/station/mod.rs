@@ -23,13 +23,15 @@ use zenoh::bytes::Encoding;
 use zenoh::sample::SampleKind;
 
 mod config;
+mod context;
 mod health;
 mod router;
 mod vehicle;
 
 pub use config::StationConfig;
+use context::{ConfigRequest, VehicleContext, VehicleMsg};
+use router::Router;
 pub use router::STATION_ENTRY_ID;
-use router::{ConfigRequest, Router, VehicleContext, VehicleMsg};
 
 /// A problem starting the station.
 #[derive(Debug, thiserror::Error)]

@@ -1,19 +1,16 @@
 //! Routing: from Zenoh's callbacks to one bounded queue and task per
-//! vehicle, and what the vehicle tasks share (the session, the fleet view,
-//! the recording, the membership of the stations).
+//! vehicle, and the counting of what no vehicle task can take.
 
-use super::StationConfig;
+use super::context::{ConfigRequest, VehicleContext, VehicleMsg};
 use super::vehicle::vehicle_task;
-use crate::bus::keys::{Keys, Topic};
+use crate::bus::keys::Topic;
 use crate::bus::wire;
-use crate::control::{FleetUpdate, RejectKind, Rejection, Source, Tally};
-use crate::record::{Entry, EntryKind, Recorder, now_unix_s};
-use crate::telemetry::Fleet;
+use crate::control::{RejectKind, Rejection, Source, Tally};
+use crate::record::EntryKind;
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::Instant;
-use tokio::sync::{mpsc, oneshot, watch};
+use tokio::sync::{mpsc, watch};
 
 /// The recording's id for entries about the station itself (no vehicle id
 /// is empty).
@@ -21,85 +18,6 @@ pub const STATION_ENTRY_ID: &str = "";
 
 /// The bounded queue of each vehicle task.
 const VEHICLE_CAPACITY: usize = 512;
-
-/// What a vehicle task receives.
-pub(super) enum VehicleMsg {
-    State(Vec<u8>),
-    Pixels(Vec<u8>),
-    Oversized(Topic, usize),
-    Token(bool),
-    Request(ConfigRequest),
-}
-
-/// A change or a read of one vehicle's controller configuration: the one
-/// code path shared by the `config` queryable and the operator channel.
-pub(super) struct ConfigRequest {
-    pub(super) patch: Option<serde_json::Map<String, serde_json::Value>>,
-    pub(super) paused: Option<bool>,
-    pub(super) reply: oneshot::Sender<Result<serde_json::Value, String>>,
-}
-
-pub(super) struct VehicleContext {
-    pub(super) session: zenoh::Session,
-    pub(super) keys: Keys,
-    pub(super) fleet: Arc<Fleet>,
-    pub(super) config: StationConfig,
-    pub(super) recorder: Option<Recorder>,
-    /// The alive stations (their liveliness tokens), this one included.
-    pub(super) members: watch::Receiver<Arc<std::collections::BTreeSet<String>>>,
-    /// Whether the recording is failing now (its error is in the fleet view).
-    pub(super) record_failing: std::sync::atomic::AtomicBool,
-    /// The station's monotonic clock starts here ([`VehicleContext::now`]).
-    pub(super) started: Instant,
-}
-
-impl VehicleContext {
-    /// Seconds since the station started: the loops' `now`.
-    pub(super) fn now(&self) -> f64 {
-        self.started.elapsed().as_secs_f64()
-    }
-
-    /// Carry a loop's fleet-view update into the fleet store.
-    pub(super) fn fleet_update(&self, id: &str, update: FleetUpdate) {
-        let fleet = &self.fleet;
-        match update {
-            FleetUpdate::Rejected { label, reason } => fleet.reject_kind(id, &label, &reason),
-            FleetUpdate::Link(link) => fleet.set_link(id, link),
-            FleetUpdate::Paused(paused) => fleet.set_paused(id, paused),
-            FleetUpdate::Failsafe(failsafe) => fleet.set_failsafe(id, failsafe),
-            FleetUpdate::Owner(owner) => fleet.set_owner(id, owner),
-            FleetUpdate::Uncommanded(reason) => fleet.set_uncommanded(id, reason),
-            FleetUpdate::VehicleRefused(n) => fleet.set_vehicle_refused(id, n),
-        }
-    }
-
-    /// Append one entry to the recording, if recording. A failure is never
-    /// fatal: the fleet view (status, dashboard) carries the error while it
-    /// lasts, and the log says when it starts and when it ends.
-    pub(super) fn record(&self, id: &str, kind: EntryKind, payload: impl serde::Serialize) {
-        let Some(r) = &self.recorder else {
-            return;
-        };
-        let result = serde_json::to_value(payload).map_err(|e| e.to_string()).and_then(|p| {
-            r.write(&Entry::new(id, kind, now_unix_s(), p))
-                .map_err(|e| e.to_string())
-        });
-        match result {
-            Ok(_) => {
-                if self.record_failing.swap(false, Ordering::Relaxed) {
-                    self.fleet.set_recording_error(None);
-                    tracing::info!("the recording is written again");
-                }
-            }
-            Err(e) => {
-                if !self.record_failing.swap(true, Ordering::Relaxed) {
-                    tracing::error!("cannot write the recording: entries are being lost: {e}");
-                }
-                self.fleet.set_recording_error(Some(e));
-            }
-        }
-    }
-}
 
 /// Routes messages straight from Zenoh's callbacks to the vehicle tasks
 /// (one bounded channel each), starting a task for a new id. It only takes a
@@ -173,9 +91,15 @@ impl Router {
                 return;
             }
             let (tx, rx) = mpsc::channel(VEHICLE_CAPACITY);
-            let task = self
-                .runtime
-                .spawn(vehicle_task(self.clone(), id.to_owned(), rx, self.stop.clone()));
+            let task = self.runtime.spawn({
+                let (router, id) = (self.clone(), id.to_owned());
+                let task = vehicle_task(self.ctx.clone(), id.clone(), rx, self.stop.clone());
+                async move {
+                    if task.await {
+                        router.forget(&id);
+                    }
+                }
+            });
             let mut tasks = self.tasks.lock().unwrap_or_else(|e| e.into_inner());
             tasks.retain(|t| !t.is_finished());
             tasks.push(task);

@@ -2,7 +2,7 @@
 //! its queue and its publishers. It decodes nothing itself and decides
 //! nothing: it hands each message to the loop and carries out the effects.
 
-use super::router::{Router, VehicleContext, VehicleMsg};
+use super::context::{VehicleContext, VehicleMsg};
 use crate::bus::keys::Topic;
 use crate::bus::wire;
 use crate::control::{Effect, Membership, Source, VehicleLoop};
@@ -16,7 +16,6 @@ use zenoh::qos::{CongestionControl, Priority};
 /// A vehicle task's state: the loop, and the I/O around it.
 struct Vehicle {
     ctx: Arc<VehicleContext>,
-    router: Arc<Router>,
     lp: VehicleLoop,
     effects: Vec<Effect>,
     cmd_pub: zenoh::pubsub::Publisher<'static>,
@@ -24,13 +23,15 @@ struct Vehicle {
     forget: bool,
 }
 
+/// Run vehicle `id`'s loop until the station stops or the loop forgets
+/// the vehicle; true when the vehicle is to be forgotten (the router then
+/// drops its queue and its row).
 pub(super) async fn vehicle_task(
-    router: Arc<Router>,
+    ctx: Arc<VehicleContext>,
     id: String,
     mut rx: mpsc::Receiver<VehicleMsg>,
     mut stop: watch::Receiver<bool>,
-) {
-    let ctx = router.ctx.clone();
+) -> bool {
     let cmd_pub = ctx
         .session
         .declare_publisher(ctx.keys.cmd(&id))
@@ -48,8 +49,7 @@ pub(super) async fn vehicle_task(
         (Ok(c), Ok(s)) => (c, s),
         (Err(e), _) | (_, Err(e)) => {
             tracing::error!(%id, "cannot declare the vehicle's publishers: {e}");
-            router.forget(&id);
-            return;
+            return true;
         }
     };
     ctx.fleet.register(&id, ctx.config.method.as_str());
@@ -64,7 +64,6 @@ pub(super) async fn vehicle_task(
     );
     let mut v = Vehicle {
         ctx,
-        router,
         lp,
         effects,
         cmd_pub,
@@ -95,6 +94,7 @@ pub(super) async fn vehicle_task(
     }
     let _ = v.cmd_pub.undeclare().await;
     let _ = v.status_pub.undeclare().await;
+    v.forget
 }
 
 impl Vehicle {
@@ -155,10 +155,7 @@ impl Vehicle {
                     self.ctx.fleet.record(&id, *sample, commanded);
                 }
                 Effect::Fleet(update) => self.ctx.fleet_update(&id, update),
-                Effect::Forget => {
-                    self.router.forget(&id);
-                    self.forget = true;
-                }
+                Effect::Forget => self.forget = true,
             }
         }
     }

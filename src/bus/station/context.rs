@@ -1,0 +1,92 @@
+//! What the station's tasks share: the messages a vehicle task receives,
+//! and the context every vehicle task holds (the session, the fleet view,
+//! the recording, the membership of the stations).
+
+use super::StationConfig;
+use crate::bus::keys::{Keys, Topic};
+use crate::control::FleetUpdate;
+use crate::record::{Entry, EntryKind, Recorder, now_unix_s};
+use crate::telemetry::Fleet;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Instant;
+use tokio::sync::{oneshot, watch};
+
+/// What a vehicle task receives.
+pub(super) enum VehicleMsg {
+    State(Vec<u8>),
+    Pixels(Vec<u8>),
+    Oversized(Topic, usize),
+    Token(bool),
+    Request(ConfigRequest),
+}
+
+/// A change or a read of one vehicle's controller configuration: the one
+/// code path shared by the `config` queryable and the operator channel.
+pub(super) struct ConfigRequest {
+    pub(super) patch: Option<serde_json::Map<String, serde_json::Value>>,
+    pub(super) paused: Option<bool>,
+    pub(super) reply: oneshot::Sender<Result<serde_json::Value, String>>,
+}
+
+pub(super) struct VehicleContext {
+    pub(super) session: zenoh::Session,
+    pub(super) keys: Keys,
+    pub(super) fleet: Arc<Fleet>,
+    pub(super) config: StationConfig,
+    pub(super) recorder: Option<Recorder>,
+    /// The alive stations (their liveliness tokens), this one included.
+    pub(super) members: watch::Receiver<Arc<std::collections::BTreeSet<String>>>,
+    /// Whether the recording is failing now (its error is in the fleet view).
+    pub(super) record_failing: std::sync::atomic::AtomicBool,
+    /// The station's monotonic clock starts here ([`VehicleContext::now`]).
+    pub(super) started: Instant,
+}
+
+impl VehicleContext {
+    /// Seconds since the station started: the loops' `now`.
+    pub(super) fn now(&self) -> f64 {
+        self.started.elapsed().as_secs_f64()
+    }
+
+    /// Carry a loop's fleet-view update into the fleet store.
+    pub(super) fn fleet_update(&self, id: &str, update: FleetUpdate) {
+        let fleet = &self.fleet;
+        match update {
+            FleetUpdate::Rejected { label, reason } => fleet.reject_kind(id, &label, &reason),
+            FleetUpdate::Link(link) => fleet.set_link(id, link),
+            FleetUpdate::Paused(paused) => fleet.set_paused(id, paused),
+            FleetUpdate::Failsafe(failsafe) => fleet.set_failsafe(id, failsafe),
+            FleetUpdate::Owner(owner) => fleet.set_owner(id, owner),
+            FleetUpdate::Uncommanded(reason) => fleet.set_uncommanded(id, reason),
+            FleetUpdate::VehicleRefused(n) => fleet.set_vehicle_refused(id, n),
+        }
+    }
+
+    /// Append one entry to the recording, if recording. A failure is never
+    /// fatal: the fleet view (status, dashboard) carries the error while it
+    /// lasts, and the log says when it starts and when it ends.
+    pub(super) fn record(&self, id: &str, kind: EntryKind, payload: impl serde::Serialize) {
+        let Some(r) = &self.recorder else {
+            return;
+        };
+        let result = serde_json::to_value(payload).map_err(|e| e.to_string()).and_then(|p| {
+            r.write(&Entry::new(id, kind, now_unix_s(), p))
+                .map_err(|e| e.to_string())
+        });
+        match result {
+            Ok(_) => {
+                if self.record_failing.swap(false, Ordering::Relaxed) {
+                    self.fleet.set_recording_error(None);
+                    tracing::info!("the recording is written again");
+                }
+            }
+            Err(e) => {
+                if !self.record_failing.swap(true, Ordering::Relaxed) {
+                    tracing::error!("cannot write the recording: entries are being lost: {e}");
+                }
+                self.fleet.set_recording_error(Some(e));
+            }
+        }
+    }
+}
