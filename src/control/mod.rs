@@ -225,9 +225,17 @@ pub struct VehicleLoop {
     reported: Reported,
     uncommanded: Option<Uncommanded>,
     /// The owner by the ownership rule, as last computed, and this
-    /// station's term while it owns the vehicle.
+    /// station's term while it commands the vehicle.
     owner: Option<String>,
     term: u64,
+    /// Whether this station commands the vehicle: as its owner, or as a
+    /// standby that took over from a silent owner ([`VehicleLoop::update_owner`]).
+    commanding: bool,
+    /// The vehicle-clock time of the state that first reported the
+    /// vehicle's latest applied command (`state.cmd_seq` changing), if any
+    /// state ever reported one.
+    applied_at: Option<f64>,
+    reported_seq: Option<u64>,
     previous_yaw_rate: f64,
 }
 
@@ -276,6 +284,9 @@ impl VehicleLoop {
             uncommanded: None,
             owner: None,
             term: 0,
+            commanding: false,
+            applied_at: None,
+            reported_seq: None,
             previous_yaw_rate: 0.0,
         }
     }
@@ -423,6 +434,10 @@ impl VehicleLoop {
 
     /// Take what the vehicle's state says of its command acceptance.
     fn report(&mut self, s: &State, out: &mut Vec<Effect>) {
+        if s.cmd_seq.is_some() && (s.cmd_seq != self.reported_seq || s.cmd_station != self.reported.cmd_station) {
+            self.applied_at = Some(s.t);
+        }
+        self.reported_seq = s.cmd_seq;
         let r = Reported {
             failsafe: s.failsafe == Some(true),
             cmd_station: s.cmd_station.clone(),
@@ -460,43 +475,92 @@ impl VehicleLoop {
         if self.reported.failsafe {
             return Some(Uncommanded::Failsafe);
         }
-        let expected = self.owner.as_deref().unwrap_or(&self.config.station);
+        let expected = if self.owns() {
+            &self.config.station
+        } else {
+            self.owner.as_deref().unwrap_or(&self.config.station)
+        };
         match &self.reported.cmd_station {
             Some(s) if s != expected => Some(Uncommanded::Follows(s.clone())),
             _ => None,
         }
     }
 
-    /// Whether this station owns the vehicle (as last computed).
+    /// Whether this station commands the vehicle: as its owner by the
+    /// ownership rule, or as a standby that took over from a silent owner
+    /// (and, before the vehicle's first frame, by default).
     pub fn owns(&self) -> bool {
-        self.owner.as_deref().is_none_or(|o| o == self.config.station)
+        self.owner.is_none() || self.commanding
     }
 
-    /// Recompute the owner from the alive stations; on becoming the owner,
-    /// take a term above every term seen (`ownership::claim_term`).
+    /// Whether the vehicle has applied no command for longer than half of
+    /// `valid_ms` of its own clock, though it reported one before: its
+    /// commanding station is silent (frozen, cut off) while its liveliness
+    /// token may stay for a whole Zenoh lease. The vehicle's failsafe
+    /// comes at `valid_ms`, so a standby that takes over now is in time.
+    fn owner_silent(&self) -> bool {
+        let half = f64::from(self.config.valid_ms) / 2000.0;
+        match (self.applied_at, self.states.back()) {
+            (Some(at), Some(newest)) => newest.t - at > half,
+            _ => false,
+        }
+    }
+
+    /// Who commands the vehicle, recomputed on every frame.
+    ///
+    /// - The owner by the ownership rule (`bus::ownership`, from the alive
+    ///   stations) commands it. On taking it, or when the vehicle follows
+    ///   another station of a term not below its own (both claimed while
+    ///   the membership settled), it claims a term above every term seen
+    ///   (`ownership::claim_term`).
+    /// - A standby takes over when the owner is silent
+    ///   ([`VehicleLoop::owner_silent`]), with a term above the vehicle's,
+    ///   and hands back as soon as the vehicle applies another station's
+    ///   command of a higher term (the owner is back and claimed above).
     fn update_owner(&mut self, members: Membership<'_>, out: &mut Vec<Effect>) {
         let owner = ownership::owner(&self.id, members.stations.iter().map(String::as_str)).map(str::to_owned);
-        let name = &self.config.station;
-        if owner == self.owner {
-            // Owning, yet the vehicle follows another station of a term
-            // not below ours (both claimed while the membership settled):
-            // claim above it rather than wait for its command to lapse.
-            let overtaken = self.reported.cmd_station.as_ref().is_some_and(|s| s != name)
-                && self.reported.cmd_term.is_some_and(|t| t >= self.term);
-            if self.owns() && overtaken {
-                self.term = ownership::claim_term(self.term, self.term, self.reported.cmd_term);
+        if owner != self.owner {
+            let name = self.config.station.as_str();
+            if owner.as_deref() == Some(name) {
+                tracing::info!(id = %self.id, "this station owns the vehicle: commanding");
+            } else {
+                tracing::info!(id = %self.id, owner = ?owner, "another station owns the vehicle: standing by");
             }
-            return;
+            out.push(link_entry(serde_json::json!({ "link": self.link, "owner": owner })));
+            out.push(Effect::Fleet(FleetUpdate::Owner(owner.clone())));
+            self.owner = owner;
         }
-        if owner.as_deref() == Some(name.as_str()) {
-            self.term = ownership::claim_term(members.unix_ms, self.term, self.reported.cmd_term);
-            tracing::info!(id = %self.id, term = self.term, "this station owns the vehicle: commanding");
+        let name = self.config.station.as_str();
+        let is_owner = self.owner.as_deref().is_none_or(|o| o == name);
+        let follows_other = self.reported.cmd_station.as_deref().is_some_and(|s| s != name);
+        let other_term_not_below = follows_other && self.reported.cmd_term.is_some_and(|t| t >= self.term);
+        let silent = self.owner_silent();
+        let commanding = if is_owner {
+            true
+        } else if self.commanding {
+            // A standby in command hands back once another station's
+            // command of a term not below its own is applied again.
+            !other_term_not_below || silent
         } else {
-            tracing::info!(id = %self.id, owner = ?owner, "another station owns the vehicle: standing by");
+            silent
+        };
+        if commanding && !self.commanding {
+            self.term = ownership::claim_term(members.unix_ms, self.term, self.reported.cmd_term);
+            if !is_owner {
+                tracing::warn!(id = %self.id, term = self.term, "the owner is silent: this standby takes over");
+                out.push(link_entry(
+                    serde_json::json!({ "link": self.link, "commanding": true, "term": self.term }),
+                ));
+            }
+        } else if commanding && is_owner && other_term_not_below {
+            self.term = ownership::claim_term(self.term, self.term, self.reported.cmd_term);
+        } else if !commanding && self.commanding {
+            tracing::info!(id = %self.id, "another station commands the vehicle again: standing by");
+            out.push(link_entry(
+                serde_json::json!({ "link": self.link, "commanding": false }),
+            ));
         }
-        out.push(link_entry(serde_json::json!({ "link": self.link, "owner": owner })));
-        out.push(Effect::Fleet(FleetUpdate::Owner(owner.clone())));
-        self.owner = owner;
+        self.commanding = commanding;
     }
 
     /// The camera a frame names is the vehicle's camera: when it differs

@@ -139,6 +139,7 @@ pub fn commands(entries: &[Entry]) -> Result<Vec<Replayed>, String> {
                 if e.payload.get("link").and_then(|l| l.as_str()) == Some("stale")
                     && e.payload.get("uncommanded").is_none()
                     && e.payload.get("owner").is_none()
+                    && e.payload.get("commanding").is_none()
                 {
                     v.lp.mark_stale(e.t_rx, &mut scratch);
                 }

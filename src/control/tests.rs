@@ -322,3 +322,80 @@ fn the_vehicles_camera_is_taken_when_it_differs() {
     let cam = &lp.params().camera;
     assert_eq!((cam.focal_px, cam.width_px, cam.height_px), (900.0, 1920, 1080));
 }
+
+#[test]
+fn a_standby_takes_over_from_a_silent_owner_and_hands_back_when_it_returns() {
+    let id = "uav1";
+    let both = BTreeSet::from(["ground".to_owned(), "other".to_owned()]);
+    let owner = ownership::owner(id, both.iter().map(String::as_str))
+        .unwrap()
+        .to_owned();
+    let me = if owner == "ground" { "other" } else { "ground" };
+    let config = LoopConfig {
+        station: me.to_owned(),
+        ..LoopConfig::default()
+    };
+    let mut out = Vec::new();
+    let mut lp = VehicleLoop::new(id, config, Params::default(), 0.0, &mut out);
+    let members = Membership {
+        stations: &both,
+        unix_ms: 10,
+    };
+    // The vehicle applies the owner's command of each frame (term 5).
+    let applied = |t: f64, seq: u64, station: &str, term: u64| State {
+        cmd_seq: Some(seq),
+        cmd_station: Some(station.to_owned()),
+        cmd_term: Some(term),
+        ..state(t)
+    };
+    let mut sent = Vec::new();
+    let mut k = 0u64;
+    let mut step = |lp: &mut VehicleLoop, s: State| {
+        k += 1;
+        let t = s.t;
+        let mut out = Vec::new();
+        lp.on_state(t, s, &mut out);
+        lp.on_pixels(t, pixels(t, k), members, &mut out);
+        commands(&out).into_iter().cloned().collect::<Vec<_>>()
+    };
+    for i in 1..=16u64 {
+        let t = i as f64 * DT;
+        sent.extend(step(&mut lp, applied(t, i.saturating_sub(1), &owner, 5)));
+    }
+    assert!(
+        sent.is_empty(),
+        "the standby commanded while the owner answered: {sent:?}"
+    );
+    // The owner freezes: the vehicle's last applied command stays at seq 15.
+    let mut first_taken = None;
+    for i in 17..=40u64 {
+        let t = i as f64 * DT;
+        let c = step(&mut lp, applied(t, 15, &owner, 5));
+        if first_taken.is_none() && !c.is_empty() {
+            first_taken = Some(t);
+        }
+        sent.extend(c);
+    }
+    let taken = first_taken.expect("the standby never took over");
+    // Silent for more than valid_ms / 2 after the last applied command
+    // (seen at t = 16 DT), and long before the vehicle's failsafe.
+    assert!(
+        taken - 16.0 * DT > 0.25 && taken - 16.0 * DT <= 0.25 + 2.0 * DT,
+        "took over at {taken}"
+    );
+    assert!(sent.iter().all(|c| c.station == me && c.term > 5), "{sent:?}");
+    // The vehicle follows the standby now; then the owner is back and
+    // claims above: the standby stands by again.
+    let term = sent[0].term;
+    for i in 41..=44u64 {
+        let t = i as f64 * DT;
+        assert!(!step(&mut lp, applied(t, i - 1, me, term)).is_empty());
+    }
+    for i in 45..=50u64 {
+        let t = i as f64 * DT;
+        assert!(
+            step(&mut lp, applied(t, i - 1, &owner, term + 1)).is_empty(),
+            "the standby fought the returning owner"
+        );
+    }
+}

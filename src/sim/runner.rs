@@ -1,5 +1,5 @@
 //! The closed loop: a [`World`] delivers frames, the station's own
-//! per-vehicle loop ([`control::VehicleLoop`], with the scenario's method
+//! per-vehicle loop ([`crate::control::VehicleLoop`], with the scenario's method
 //! and parameters) turns each into a command, and the command applies from
 //! its arrival (the frame's delivery time; the gimbal's own delay is the
 //! world's business). One control step per delivered frame: the frame's

@@ -88,68 +88,134 @@ fn serve_client(dir: &std::path::Path, name: &str, prefix: &str, router: &str) -
     spawn_station_process(dir, name, &toml, None)
 }
 
+/// Two `keepsight serve` processes (`alpha`, `bravo`) as clients of a
+/// router, both seen alive, and a `keepsight vehicle` process `uav1` flying
+/// `static` for `seconds`.
+struct TwoStations {
+    _router: Kid,
+    alpha: Kid,
+    bravo: Kid,
+    vehicle: std::process::Child,
+    observer: zenoh::Session,
+    _dir: tempfile::TempDir,
+}
+
+impl TwoStations {
+    async fn start(tag: &str, seconds: u32) -> Self {
+        let prefix = unique_prefix(tag);
+        let dir = tempfile::tempdir().unwrap();
+        let endpoint = free_loopback_endpoint().unwrap();
+        let router = spawn_router(None, &endpoint);
+        let alpha = serve_client(dir.path(), "alpha", &prefix, &endpoint);
+        let bravo = serve_client(dir.path(), "bravo", &prefix, &endpoint);
+        // Both stations up (their tokens seen) before the vehicle starts.
+        let observer = client_of(&endpoint).open().await.unwrap();
+        let keys = keepsight::bus::keys::Keys::new(&prefix).unwrap();
+        let mut seen = false;
+        for _ in 0..100 {
+            if tokens(&observer, &keys.all_stations()).await >= 2 {
+                seen = true;
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+        assert!(seen, "the two stations never came up");
+        let vcfg = dir.path().join("vehicle.toml");
+        std::fs::write(
+            &vcfg,
+            format!("prefix = \"{prefix}\"\n[zenoh]\nmode = \"client\"\nlisten = []\nconnect = [\"{endpoint}\"]\nuse_env = false\n"),
+        )
+        .unwrap();
+        let vehicle = Command::new(exe())
+            .args([
+                "vehicle",
+                "--id",
+                "uav1",
+                "--scenario",
+                "static",
+                "--json",
+                "--duration",
+            ])
+            .arg(seconds.to_string())
+            .arg("--config")
+            .arg(&vcfg)
+            .env_remove("ZENOH_CONFIG")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        Self {
+            _router: router,
+            alpha,
+            bravo,
+            vehicle,
+            observer,
+            _dir: dir,
+        }
+    }
+
+    /// The station process that owns `uav1` by the ownership rule.
+    fn owner(&mut self) -> (&'static str, &mut Kid) {
+        match ownership::owner("uav1", ["alpha", "bravo"]).unwrap() {
+            "alpha" => ("alpha", &mut self.alpha),
+            _ => ("bravo", &mut self.bravo),
+        }
+    }
+
+    /// The vehicle's report at the end of its flight.
+    async fn report(self) -> VehicleReport {
+        let mut vehicle = self.vehicle;
+        let out = tokio::task::spawn_blocking(move || wait_output(&mut vehicle, Duration::from_secs(40)))
+            .await
+            .unwrap();
+        self.observer.close().await.unwrap();
+        serde_json::from_str(out.trim()).unwrap()
+    }
+}
+
+/// Send `signal` (`-STOP`, `-CONT`) to a child process.
+fn signal(kid: &mut Kid, signal: &str) {
+    let pid = kid.child().id().to_string();
+    let ok = Command::new("kill").args([signal, &pid]).status().unwrap().success();
+    assert!(ok, "kill {signal} {pid} failed");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn kill_9_of_the_owner_hands_the_vehicle_to_the_standby_before_its_failsafe() {
-    let prefix = unique_prefix("takeover");
-    let dir = tempfile::tempdir().unwrap();
-    let endpoint = free_loopback_endpoint().unwrap();
-    let _router = spawn_router(None, &endpoint);
-    let mut alpha = serve_client(dir.path(), "alpha", &prefix, &endpoint);
-    let mut bravo = serve_client(dir.path(), "bravo", &prefix, &endpoint);
-    // Both stations up (their tokens seen) before the vehicle starts.
-    let observer = client_of(&endpoint).open().await.unwrap();
-    let keys = keepsight::bus::keys::Keys::new(&prefix).unwrap();
-    let mut seen = false;
-    for _ in 0..100 {
-        if tokens(&observer, &keys.all_stations()).await >= 2 {
-            seen = true;
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
-    assert!(seen, "the two stations never came up");
-    let vcfg = dir.path().join("vehicle.toml");
-    std::fs::write(
-        &vcfg,
-        format!("prefix = \"{prefix}\"\n[zenoh]\nmode = \"client\"\nlisten = []\nconnect = [\"{endpoint}\"]\nuse_env = false\n"),
-    )
-    .unwrap();
-    let mut vehicle = Command::new(exe())
-        .args([
-            "vehicle",
-            "--id",
-            "uav1",
-            "--scenario",
-            "static",
-            "--json",
-            "--duration",
-            "10",
-            "--config",
-        ])
-        .arg(&vcfg)
-        .env_remove("ZENOH_CONFIG")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut two = TwoStations::start("takeover", 10).await;
     tokio::time::sleep(Duration::from_secs(4)).await;
-    let owner = ownership::owner("uav1", ["alpha", "bravo"]).unwrap();
-    if owner == "alpha" {
-        alpha.kill9();
-    } else {
-        bravo.kill9();
-    }
-    let out = tokio::task::spawn_blocking(move || wait_output(&mut vehicle, Duration::from_secs(40)))
-        .await
-        .unwrap();
-    let r: VehicleReport = serde_json::from_str(out.trim()).unwrap();
+    let (owner, kid) = two.owner();
+    kid.kill9();
+    let r = two.report().await;
     println!(
         "stations: owner {owner} killed at 4 s: failsafe entries {}, answered {}/{}, refused {}",
         r.failsafe_entries, r.answered, r.frames, r.refused_cmds
     );
     assert_eq!(r.failsafe_entries, 0, "the vehicle flew its failsafe: {r:?}");
     assert!(r.answered as f64 >= 0.95 * r.frames as f64, "{r:?}");
-    observer.close().await.unwrap();
+}
+
+/// A frozen owner (a laptop suspended, a process stopped): its TCP link
+/// and its liveliness token stay up for a whole Zenoh lease (10 s), far
+/// beyond the vehicle's `valid_ms`. The standby sees the vehicle apply no
+/// command for `valid_ms / 2` and takes over before the failsafe; when the
+/// owner resumes it claims above and the standby hands back, without a
+/// fight (the vehicle keeps being answered).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_frozen_owner_is_replaced_before_the_failsafe_and_takes_back_when_it_resumes() {
+    let mut two = TwoStations::start("freeze", 12).await;
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let (owner, kid) = two.owner();
+    signal(kid, "-STOP");
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    signal(kid, "-CONT");
+    let r = two.report().await;
+    println!(
+        "stations: owner {owner} stopped for 4 s at 3 s: failsafe entries {} ({:.2} s), answered {}/{}, refused {}",
+        r.failsafe_entries, r.failsafe_s, r.answered, r.frames, r.refused_cmds
+    );
+    assert_eq!(r.failsafe_entries, 0, "the vehicle flew its failsafe: {r:?}");
+    assert!(r.answered as f64 >= 0.9 * r.frames as f64, "{r:?}");
 }
 
 /// How many liveliness tokens match `key` now (a get bounded to 1 s).
