@@ -41,7 +41,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from jsbsim_flight import Aircraft, Gimbal, Target  # noqa: E402
 # The pinhole projection of docs/MODEL.md (Eq. 4), as the contract's first
 # Python vehicle has it.
-from vehicle_client import pixel as project  # noqa: E402
+from vehicle_client import open_client, pixel as project  # noqa: E402
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")
 SCHEMAS = os.path.join(ROOT, "docs", "schemas")
@@ -125,11 +125,7 @@ def main():
     gim = Gimbal(math.atan2(dy, dx) - yaw0, -math.atan2(H, math.hypot(dx, dy)),
                  rate_max=min(g["pan_rate_max"], g["tilt_rate_max"]), tilt_range=(g["tilt_min"], g["tilt_max"]))
 
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([a.endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    session = zenoh.open(conf)
+    session = open_client(a.endpoint)
     base = f"{a.prefix}/uav/{a.id}"
     cv = threading.Condition()
     inbox = []

@@ -75,6 +75,15 @@ def validator(stem):
     return cls(doc)
 
 
+def open_client(endpoint):
+    """A Zenoh client session to `endpoint`, multicast scouting off."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(conf)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--endpoint", required=True)
@@ -84,11 +93,7 @@ def main():
     ap.add_argument("--speed", type=float, default=4.0)
     a = ap.parse_args()
 
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([a.endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    session = zenoh.open(conf)
+    session = open_client(a.endpoint)
     base = f"{a.prefix}/uav/{a.id}"
     lock = threading.Lock()
     inbox = []
