@@ -327,8 +327,14 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     }
     // When each bridge got its last command (its loiter is timed from it).
     let mut last_sent = [0.0; 5];
-    let until = Instant::now() + Duration::from_secs(3);
-    while Instant::now() < until {
+    // Until each bridge with frames has 45 answers (3 s at 16 Hz on an idle
+    // machine): a count, not a wall-clock window, since a loaded machine
+    // slows the autopilots' frames. At most 4.5 s, so the autopilots (8 s)
+    // still see the loiter after the last command.
+    let mut answered = [0u32; 5];
+    let until = Instant::now() + Duration::from_millis(4500);
+    let enough = |a: &[u32; 5]| [0, 1, 2, 4].iter().all(|&i| a[i] >= 45);
+    while Instant::now() < until && !enough(&answered) {
         for (i, (b, f)) in bridges.iter().zip(&frames).enumerate() {
             while let Ok(Some(sample)) = f.try_recv() {
                 let Ok(px) = wire::decode_pixels(&sample.payload().to_bytes()) else {
@@ -349,6 +355,7 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
                 };
                 session.put(keys.cmd(&b.id), wire::encode(&cmd)).await.unwrap();
                 last_sent[i] = unix_now();
+                answered[i] += 1;
             }
         }
         tokio::time::sleep(Duration::from_millis(10)).await;
