@@ -15,6 +15,7 @@ use zenoh::qos::{CongestionControl, Priority};
 
 /// A vehicle task's state: the loop, and the I/O around it.
 struct Vehicle {
+    id: String,
     ctx: Arc<VehicleContext>,
     lp: VehicleLoop,
     effects: Vec<Effect>,
@@ -63,6 +64,7 @@ pub(super) async fn vehicle_task(
         &mut effects,
     );
     let mut v = Vehicle {
+        id: id.clone(),
         ctx,
         lp,
         effects,
@@ -134,13 +136,15 @@ impl Vehicle {
 
     /// Carry out the loop's effects, in order.
     async fn apply(&mut self) {
-        let id = self.lp.id().to_owned();
-        for fx in std::mem::take(&mut self.effects) {
+        // The buffer goes back afterwards: no allocation per message.
+        let mut effects = std::mem::take(&mut self.effects);
+        let id = self.id.as_str();
+        for fx in effects.drain(..) {
             match fx {
                 Effect::Command(cmd) => match self.cmd_pub.put(wire::encode(&cmd)).await {
                     Ok(()) => {
                         self.lp.command_sent(self.ctx.now());
-                        self.ctx.record(&id, EntryKind::Command, &cmd);
+                        self.ctx.record(id, EntryKind::Command, &cmd);
                     }
                     Err(e) => tracing::warn!(%id, "cannot publish cmd: {e}"),
                 },
@@ -149,15 +153,16 @@ impl Vehicle {
                         tracing::debug!(%id, "cannot publish status: {e}");
                     }
                 }
-                Effect::Record(kind, payload) => self.ctx.record(&id, kind, &payload),
+                Effect::Record(kind, payload) => self.ctx.record(id, kind, &payload),
                 Effect::Sample { sample, commanded } => {
-                    self.ctx.record(&id, EntryKind::Sample, &sample);
-                    self.ctx.fleet.record(&id, *sample, commanded);
+                    self.ctx.record(id, EntryKind::Sample, &sample);
+                    self.ctx.fleet.record(id, *sample, commanded);
                 }
-                Effect::Fleet(update) => self.ctx.fleet_update(&id, update),
+                Effect::Fleet(update) => self.ctx.fleet_update(id, update),
                 Effect::Forget => self.forget = true,
             }
         }
+        self.effects = effects;
     }
 }
 
