@@ -176,7 +176,8 @@ pub struct StationHealth {
     pub vehicles_refused: u64,
     /// The fullest vehicle queue's fill, 0 to 1 (the station's saturation).
     pub queue_fill: f64,
-    /// The vehicle cap (`max_vehicles`): the bound of every per-vehicle label.
+    /// The most vehicles with a row (`max_tracked`): the bound of every
+    /// per-vehicle label.
     pub max_vehicles: usize,
 }
 
@@ -435,7 +436,8 @@ impl Fleet {
         self.station_update(|s| s.forgotten += 1);
     }
 
-    fn station_update(&self, f: impl FnOnce(&mut StationSummary)) {
+    /// Update the station's own summary.
+    pub fn station_update(&self, f: impl FnOnce(&mut StationSummary)) {
         f(&mut self.station.lock().unwrap_or_else(|e| e.into_inner()));
     }
 

@@ -219,6 +219,56 @@ impl Keys {
         format!("{}/station/*/alive", self.prefix)
     }
 
+    /// `PREFIX/station/<name>/capacity/<n>`: a station's `max_vehicles`,
+    /// announced as a liveliness token for as long as it runs.
+    pub fn station_capacity(&self, name: &str, capacity: u32) -> String {
+        format!("{}/station/{name}/capacity/{capacity}", self.prefix)
+    }
+
+    /// `PREFIX/station/<name>/full`: held while a station commands as many
+    /// vehicles as it may (it claims no more).
+    pub fn station_full(&self, name: &str) -> String {
+        format!("{}/station/{name}/full", self.prefix)
+    }
+
+    /// `PREFIX/station/**`: every token of every station.
+    pub fn all_station_tokens(&self) -> String {
+        format!("{}/station/**", self.prefix)
+    }
+
+    /// `PREFIX/claim/<id>/<station>`: held while `station` owns vehicle `id`.
+    pub fn claim(&self, id: &str, station: &str) -> String {
+        format!("{}/claim/{id}/{station}", self.prefix)
+    }
+
+    /// `PREFIX/claim/*/*`: every claim.
+    pub fn all_claims(&self) -> String {
+        format!("{}/claim/*/*", self.prefix)
+    }
+
+    /// The station and what one of its tokens says, from a key under
+    /// `PREFIX/station/`, if it is one with a valid name.
+    pub fn parse_station_token<'k>(&self, key: &'k str) -> Option<(&'k str, StationToken)> {
+        let rest = key.strip_prefix(self.prefix.as_str())?.strip_prefix("/station/")?;
+        let (name, what) = rest.split_once('/')?;
+        validate_id(name).ok()?;
+        let token = match what {
+            "alive" => StationToken::Alive,
+            "full" => StationToken::Full,
+            _ => StationToken::Capacity(what.strip_prefix("capacity/")?.parse().ok()?),
+        };
+        Some((name, token))
+    }
+
+    /// The vehicle and the station of a `PREFIX/claim/<id>/<station>` key.
+    pub fn parse_claim<'k>(&self, key: &'k str) -> Option<(&'k str, &'k str)> {
+        let rest = key.strip_prefix(self.prefix.as_str())?.strip_prefix("/claim/")?;
+        let (id, station) = rest.split_once('/')?;
+        validate_id(id).ok()?;
+        validate_id(station).ok()?;
+        Some((id, station))
+    }
+
     /// Split a received per-vehicle key into its id and topic.
     ///
     /// # Errors
@@ -250,6 +300,17 @@ impl Keys {
     }
 }
 
+/// What one of a station's tokens says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StationToken {
+    /// `alive`: the station runs.
+    Alive,
+    /// `capacity/<n>`: its `max_vehicles`.
+    Capacity(u32),
+    /// `full`: it claims no more vehicles.
+    Full,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -274,6 +335,17 @@ mod tests {
         assert_eq!(k.parse_station("site1/keepsight/station/ground/alive"), Some("ground"));
         assert_eq!(k.parse_station("site1/keepsight/station/a/b/alive"), None);
         assert_eq!(k.parse_station("other/station/ground/alive"), None);
+        let t = |key: &str| k.parse_station_token(key).map(|(n, t)| (n.to_owned(), t));
+        assert_eq!(t(&k.station_alive("a")), Some(("a".to_owned(), StationToken::Alive)));
+        assert_eq!(t(&k.station_full("a")), Some(("a".to_owned(), StationToken::Full)));
+        assert_eq!(
+            t(&k.station_capacity("a", 40)),
+            Some(("a".to_owned(), StationToken::Capacity(40)))
+        );
+        assert_eq!(t("site1/keepsight/station/a/capacity/x"), None);
+        assert_eq!(t("site1/keepsight/station/a/other"), None);
+        assert_eq!(k.parse_claim(&k.claim("uav1", "a")), Some(("uav1", "a")));
+        assert_eq!(k.parse_claim("site1/keepsight/claim/uav1"), None);
     }
 
     #[test]

@@ -382,7 +382,7 @@ pub struct VehicleSummary {
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct StationSummary {
     /// Messages refused before any vehicle was known for them (invalid
-    /// messages for an unknown id, ids beyond `max_vehicles`).
+    /// messages for an unknown id, ids beyond `max_tracked`).
     pub refused_unknown: u64,
     /// The last such refusal.
     pub last_refused_unknown: Option<String>,
@@ -390,6 +390,40 @@ pub struct StationSummary {
     pub forgotten: u64,
     /// Set while the recording cannot be written: the error.
     pub recording_error: Option<String>,
+    /// The alive stations this one sees (itself included), from their
+    /// liveliness tokens.
+    #[serde(default)]
+    pub stations: Vec<String>,
+    /// Vehicles this station commands now by the ownership rule.
+    #[serde(default)]
+    pub commanding: u64,
+    /// The most it may command (`max_vehicles`).
+    #[serde(default)]
+    pub max_vehicles: u64,
+    /// Its slots now: `max_vehicles`, or fewer while it sheds load.
+    #[serde(default)]
+    pub slots: u64,
+    /// It commands as many vehicles as it may: it claims no more.
+    #[serde(default)]
+    pub full: bool,
+    /// Its frames wait too long for their turn (over the last seconds, more
+    /// than 5 % dropped as superseded or late): it is overloaded and sheds
+    /// vehicles.
+    #[serde(default)]
+    pub saturated: bool,
+    /// Frames received, and of them dropped because a newer one came
+    /// before their turn, or because they waited past `max_frame_age_ms`.
+    #[serde(default)]
+    pub frames_received: u64,
+    /// See `frames_received`.
+    #[serde(default)]
+    pub frames_superseded: u64,
+    /// See `frames_received`.
+    #[serde(default)]
+    pub frames_late: u64,
+    /// Vehicles given up to shed load, since the start.
+    #[serde(default)]
+    pub shed: u64,
 }
 
 fn current_schema() -> u32 {

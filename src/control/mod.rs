@@ -24,7 +24,7 @@ pub mod history;
 pub mod reject;
 pub mod replay;
 
-use crate::bus::ownership;
+use crate::bus::ownership::{self, Roster};
 use crate::bus::wire::{self, Cmd, LinkState, Mode, Pixels, Sample, State, Status};
 use crate::config::Params;
 use crate::controller::{self, Controller, Method, Observation, Step};
@@ -34,7 +34,7 @@ pub use history::{MAX_SEQ_LEAP, RESTART_RUN};
 use history::{Restart, state_at};
 pub use reject::{RejectKind, Rejection, Source, Tally};
 use serde::{Deserialize, Serialize};
-use std::collections::{BTreeSet, VecDeque};
+use std::collections::VecDeque;
 
 /// The loop's settings: the per-vehicle part of the station's config.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -73,14 +73,67 @@ impl Default for LoopConfig {
     }
 }
 
-/// The stations alive now (this one included), from their liveliness
-/// tokens, and the wall clock a new owner's term starts from.
-#[derive(Debug, Clone, Copy)]
+/// The stations alive now (this one included), what their tokens say,
+/// this station's own room, and the wall clock a new owner's term starts
+/// from.
+#[derive(Clone, Copy)]
 pub struct Membership<'a> {
-    /// The alive stations' names.
-    pub stations: &'a BTreeSet<String>,
+    /// The alive stations, their capacities, which are full, the claims.
+    pub stations: &'a Roster,
     /// Milliseconds since the Unix epoch (a claimed term starts here).
     pub unix_ms: u64,
+    /// This station's command slots (`max_vehicles`).
+    pub slots: &'a dyn Slots,
+}
+
+impl<'a> Membership<'a> {
+    /// These stations, with no limit on this station's slots.
+    pub fn new(stations: &'a Roster, unix_ms: u64) -> Self {
+        Self {
+            stations,
+            unix_ms,
+            slots: &Unlimited,
+        }
+    }
+}
+
+impl std::fmt::Debug for Membership<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Membership")
+            .field("stations", self.stations)
+            .field("unix_ms", &self.unix_ms)
+            .finish_non_exhaustive()
+    }
+}
+
+/// A station's command slots: how many vehicles it may command at once
+/// (its `max_vehicles`, lowered while it sheds load). Shared by all of a
+/// station's loops, so it is the one thing a loop asks rather than
+/// computes; the station's implementation counts and announces when it is
+/// full, the simulator's is [`Unlimited`].
+pub trait Slots: Send + Sync {
+    /// Take a slot for vehicle `id`, or keep the one it holds: false when
+    /// there is none to take (the station is full) or the station gives
+    /// this vehicle up (it sheds load).
+    fn take(&self, id: &str) -> bool;
+    /// Whether `id` holds a slot or one is free (nothing changes).
+    fn room(&self, id: &str) -> bool;
+    /// Vehicle `id` no longer needs its slot (if it held one).
+    fn release(&self, id: &str);
+}
+
+/// No limit: every vehicle gets a slot.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Unlimited;
+
+impl Slots for Unlimited {
+    fn take(&self, _: &str) -> bool {
+        true
+    }
+    fn room(&self, _: &str) -> bool {
+        true
+    }
+    fn release(&self, _: &str) {}
 }
 
 /// What the loop asks its host to do, in order.
@@ -104,6 +157,10 @@ pub enum Effect {
     },
     /// Update the fleet view.
     Fleet(FleetUpdate),
+    /// This station owns the vehicle by the ownership rule (`true`: declare
+    /// its claim token `PREFIX/claim/<vehicle>/<station>`) or no longer
+    /// (`false`: undeclare it).
+    Claim(bool),
     /// The vehicle was stale for `forget_stale_s`: forget it (its task,
     /// its row).
     Forget,
@@ -176,6 +233,8 @@ enum Uncommanded {
     Failsafe,
     /// The vehicle applied another station's command last.
     Follows(String),
+    /// No alive station takes the vehicle: every one is full.
+    NoStation,
 }
 
 impl Uncommanded {
@@ -190,6 +249,7 @@ impl Uncommanded {
             },
             Uncommanded::Failsafe => "the vehicle reports its failsafe loiter".to_owned(),
             Uncommanded::Follows(s) => format!("the vehicle follows station `{s}`"),
+            Uncommanded::NoStation => "no station takes the vehicle: every station is full".to_owned(),
         }
     }
 
@@ -224,10 +284,20 @@ pub struct VehicleLoop {
     last_cmd_at: Option<f64>,
     reported: Reported,
     uncommanded: Option<Uncommanded>,
-    /// The owner by the ownership rule, as last computed, and this
-    /// station's term while it commands the vehicle.
-    owner: Option<String>,
+    /// The owner by the ownership rule, as last computed (`None` before
+    /// the first frame: see [`VehicleLoop::owns`]; `Some(None)` when no
+    /// station takes the vehicle), and this station's term while it
+    /// commands the vehicle.
+    owner: Option<Option<String>>,
     term: u64,
+    /// This station is the vehicle's heir (the next station after the
+    /// owner that would take it): its hot standby.
+    heir: bool,
+    /// This station holds its claim token for the vehicle.
+    claimed: bool,
+    /// Neither owner nor heir: the controller does not run (it starts
+    /// afresh when the station becomes either).
+    passive: bool,
     /// Whether this station commands the vehicle: as its owner, or as a
     /// standby that took over from a silent owner ([`VehicleLoop::update_owner`]).
     commanding: bool,
@@ -284,6 +354,9 @@ impl VehicleLoop {
             uncommanded: None,
             owner: None,
             term: 0,
+            heir: false,
+            claimed: false,
+            passive: false,
             commanding: false,
             applied_at: None,
             reported_seq: None,
@@ -478,7 +551,10 @@ impl VehicleLoop {
         let expected = if self.owns() {
             &self.config.station
         } else {
-            self.owner.as_deref().unwrap_or(&self.config.station)
+            match self.owner.as_ref().and_then(Option::as_deref) {
+                Some(o) => o,
+                None => return Some(Uncommanded::NoStation),
+            }
         };
         match &self.reported.cmd_station {
             Some(s) if s != expected => Some(Uncommanded::Follows(s.clone())),
@@ -491,6 +567,17 @@ impl VehicleLoop {
     /// (and, before the vehicle's first frame, by default).
     pub fn owns(&self) -> bool {
         self.owner.is_none() || self.commanding
+    }
+
+    /// Whether this station runs no controller for the vehicle (neither
+    /// its owner nor its heir).
+    pub fn passive(&self) -> bool {
+        self.passive
+    }
+
+    /// The owner by the ownership rule, once a frame decided it.
+    pub fn owner(&self) -> Option<&str> {
+        self.owner.as_ref().and_then(Option::as_deref)
     }
 
     /// Whether the vehicle has applied no command for longer than half of
@@ -508,35 +595,62 @@ impl VehicleLoop {
 
     /// Who commands the vehicle, recomputed on every frame.
     ///
-    /// - The owner by the ownership rule (`bus::ownership`, from the alive
-    ///   stations) commands it. On taking it, or when the vehicle follows
-    ///   another station of a term not below its own (both claimed while
-    ///   the membership settled), it claims a term above every term seen
-    ///   (`ownership::claim_term`).
-    /// - A standby takes over when the owner is silent
-    ///   ([`VehicleLoop::owner_silent`]), with a term above the vehicle's,
-    ///   and hands back as soon as the vehicle applies another station's
-    ///   command of a higher term (the owner is back and claimed above).
+    /// - The owner by the ownership rule (`bus::ownership::Roster`: the
+    ///   first alive station in the vehicle's weighted order that takes it;
+    ///   this station takes it when it gets a slot) commands it. On taking
+    ///   it, or when the vehicle follows another station of a term not
+    ///   below its own (both claimed while the membership settled), it
+    ///   claims a term above every term seen (`ownership::claim_term`).
+    /// - The heir (the next station that would take it) stands by: it runs
+    ///   the controller on the same frames, takes over when the owner is
+    ///   silent ([`VehicleLoop::owner_silent`]) with a term above the
+    ///   vehicle's, and hands back as soon as the vehicle applies another
+    ///   station's command of a higher term (the owner is back and claimed
+    ///   above).
+    /// - Any other station is passive: no controller, no takeover.
     fn update_owner(&mut self, members: Membership<'_>, out: &mut Vec<Effect>) {
-        let owner = ownership::owner(&self.id, members.stations.iter().map(String::as_str)).map(str::to_owned);
-        if owner != self.owner {
-            let name = self.config.station.as_str();
-            if owner.as_deref() == Some(name) {
-                tracing::info!(id = %self.id, "this station owns the vehicle: commanding");
-            } else {
-                tracing::info!(id = %self.id, owner = ?owner, "another station owns the vehicle: standing by");
-            }
-            out.push(link_entry(serde_json::json!({ "link": self.link, "owner": owner })));
-            out.push(Effect::Fleet(FleetUpdate::Owner(owner.clone())));
-            self.owner = owner;
-        }
         let name = self.config.station.as_str();
-        let is_owner = self.owner.as_deref().is_none_or(|o| o == name);
+        let (owner, heir) = {
+            let (id, slots) = (self.id.as_str(), members.slots);
+            let (o, h) = members
+                .stations
+                .owner_and_heir(id, name, || slots.take(id), slots.room(id));
+            (o.map(str::to_owned), h == Some(name))
+        };
+        let is_owner = owner.as_deref() == Some(name);
+        if !is_owner {
+            members.slots.release(&self.id);
+        }
+        if is_owner != self.claimed {
+            self.claimed = is_owner;
+            out.push(Effect::Claim(is_owner));
+        }
+        if self.owner.as_ref() != Some(&owner) {
+            if is_owner {
+                tracing::info!(id = %self.id, "this station owns the vehicle: commanding");
+            } else if heir {
+                tracing::info!(id = %self.id, owner = ?owner, "another station owns the vehicle: standing by");
+            } else {
+                tracing::info!(id = %self.id, owner = ?owner, "another station owns the vehicle: passive");
+            }
+            out.push(link_entry(
+                serde_json::json!({ "link": self.link, "owner": owner, "heir": heir }),
+            ));
+            out.push(Effect::Fleet(FleetUpdate::Owner(owner.clone())));
+            self.owner = Some(owner);
+        } else if heir != self.heir {
+            out.push(link_entry(
+                serde_json::json!({ "link": self.link, "owner": owner, "heir": heir }),
+            ));
+        }
+        self.heir = heir;
         let follows_other = self.reported.cmd_station.as_deref().is_some_and(|s| s != name);
         let other_term_not_below = follows_other && self.reported.cmd_term.is_some_and(|t| t >= self.term);
         let silent = self.owner_silent();
         let commanding = if is_owner {
             true
+        } else if !heir {
+            false
         } else if self.commanding {
             // A standby in command hands back once another station's
             // command of a term not below its own is applied again.
@@ -561,6 +675,12 @@ impl VehicleLoop {
             ));
         }
         self.commanding = commanding;
+        let passive = !is_owner && !heir;
+        if self.passive && !passive {
+            // The controller's state is as old as the passive spell.
+            self.controller.reset();
+        }
+        self.passive = passive;
     }
 
     /// The camera a frame names is the vehicle's camera: when it differs
@@ -792,6 +912,10 @@ impl VehicleLoop {
             );
             return None;
         }
+        self.update_owner(members, out);
+        if self.passive {
+            return None;
+        }
         let mut step = match self.controller.step(&obs) {
             Ok(step) => step,
             Err(e) => {
@@ -802,7 +926,6 @@ impl VehicleLoop {
                 return None;
             }
         };
-        self.update_owner(members, out);
         let pr = &self.params;
         if self.paused {
             // Operator pause: loiter on the safe clockwise orbit, gimbal held.

@@ -12,7 +12,8 @@ pub enum Source {
     Pixels,
     /// A `state` message.
     State,
-    /// The station itself (its queue for the vehicle was full).
+    /// The station itself (its queue for the vehicle was full, or a frame
+    /// was dropped under overload).
     Station,
 }
 
@@ -52,6 +53,12 @@ pub enum RejectKind {
     Camera,
     /// The station's queue for the vehicle was full.
     QueueFull,
+    /// A newer frame arrived before the station took this one: the newest
+    /// wins.
+    Superseded,
+    /// The frame waited longer than `max_frame_age_ms` for its turn: a
+    /// late answer is worse than none.
+    Late,
 }
 
 impl RejectKind {
@@ -81,6 +88,8 @@ impl RejectKind {
             RejectKind::Observation => "observation",
             RejectKind::Camera => "camera",
             RejectKind::QueueFull => "queue_full",
+            RejectKind::Superseded => "superseded",
+            RejectKind::Late => "late",
         }
     }
 }

@@ -10,10 +10,11 @@
 //! solver ran out of time made a choice the recording cannot show).
 
 use super::{Effect, LoopConfig, Membership, VehicleLoop};
+use crate::bus::ownership::Roster;
 use crate::bus::wire::{Cmd, Pixels, State};
 use crate::config::Params;
 use crate::record::{Entry, EntryKind};
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 
 /// One vehicle's commands: as recorded and as replayed.
 #[derive(Debug, Clone, PartialEq)]
@@ -61,7 +62,7 @@ impl Replayed {
 
 struct Replaying {
     lp: VehicleLoop,
-    owner: BTreeSet<String>,
+    owner: Roster,
     out: Replayed,
 }
 
@@ -94,7 +95,7 @@ pub fn commands(entries: &[Entry]) -> Result<Vec<Replayed>, String> {
             let lp = VehicleLoop::new(&e.id, config.clone(), params, e.t_rx, &mut scratch);
             let replaying = Replaying {
                 lp,
-                owner: BTreeSet::from([config.station]),
+                owner: Roster::of([config.station.as_str()]),
                 out: Replayed {
                     id: e.id.clone(),
                     recorded: Vec::new(),
@@ -111,10 +112,7 @@ pub fn commands(entries: &[Entry]) -> Result<Vec<Replayed>, String> {
         match e.kind {
             EntryKind::State => v.lp.on_state(e.t_rx, payload::<State>(e)?, &mut scratch),
             EntryKind::Pixels => {
-                let members = Membership {
-                    stations: &v.owner,
-                    unix_ms: 0,
-                };
+                let members = Membership::new(&v.owner, 0);
                 v.lp.on_pixels(e.t_rx, payload::<Pixels>(e)?, members, &mut scratch);
                 for fx in scratch.drain(..) {
                     if let Effect::Command(c) = fx {
@@ -132,9 +130,17 @@ pub fn commands(entries: &[Entry]) -> Result<Vec<Replayed>, String> {
                 }
                 if let Some(owner) = e.payload.get("owner") {
                     let owner: Option<String> = serde_json::from_value(owner.clone()).map_err(|err| err.to_string())?;
-                    if let Some(o) = owner {
-                        v.owner = BTreeSet::from([o]);
-                    }
+                    // The station stood by as the heir unless it says it
+                    // did not (a recording from before heirs: every
+                    // standby ran the controller).
+                    let heir = e.payload.get("heir").and_then(serde_json::Value::as_bool) != Some(false);
+                    let me = v.lp.config().station.clone();
+                    v.owner = match owner {
+                        Some(o) if o == me => Roster::ordered([o.as_str()]),
+                        Some(o) if heir => Roster::ordered([o.as_str(), me.as_str()]),
+                        Some(o) => Roster::ordered([o.as_str()]),
+                        None => Roster::ordered([]),
+                    };
                 }
                 if e.payload.get("link").and_then(|l| l.as_str()) == Some("stale")
                     && e.payload.get("uncommanded").is_none()

@@ -39,15 +39,15 @@ fn new_loop(config: LoopConfig) -> VehicleLoop {
     lp
 }
 
-fn alone() -> BTreeSet<String> {
-    BTreeSet::from(["ground".to_owned()])
+fn alone() -> Roster {
+    Roster::of(["ground"])
 }
 
 /// One state and one frame at `t`; the effects.
-fn frame(lp: &mut VehicleLoop, t: f64, seq: u64, stations: &BTreeSet<String>) -> (Option<Step>, Vec<Effect>) {
+fn frame(lp: &mut VehicleLoop, t: f64, seq: u64, stations: &Roster) -> (Option<Step>, Vec<Effect>) {
     let mut out = Vec::new();
     lp.on_state(t, state(t), &mut out);
-    let members = Membership { stations, unix_ms: 5 };
+    let members = Membership::new(stations, 5);
     let step = lp.on_pixels(t, pixels(t, seq), members, &mut out);
     (step, out)
 }
@@ -131,10 +131,7 @@ fn a_frame_far_in_the_future_or_leaping_is_refused() {
     let s = alone();
     frame(&mut lp, 1.0, 1, &s);
     let mut out = Vec::new();
-    let members = Membership {
-        stations: &s,
-        unix_ms: 0,
-    };
+    let members = Membership::new(&s, 0);
     assert!(lp.on_pixels(1.1, pixels(20.0, 2), members, &mut out).is_none());
     assert!(lp.on_pixels(1.1, pixels(1.1, 5000), members, &mut out).is_none());
     assert_eq!(rejections(&out), ["pixels:future", "pixels:leap"]);
@@ -229,10 +226,8 @@ fn a_vehicle_without_usable_frames_is_uncommanded_with_the_last_rejection() {
 #[test]
 fn another_owner_means_standing_by_and_the_owner_claims_a_term_above_the_vehicle() {
     let id = "uav1";
-    let both = BTreeSet::from(["ground".to_owned(), "other".to_owned()]);
-    let owner = ownership::owner(id, both.iter().map(String::as_str))
-        .unwrap()
-        .to_owned();
+    let both = Roster::of(["ground", "other"]);
+    let owner = ownership::owner(id, both.alive()).unwrap().to_owned();
     let config = LoopConfig {
         station: if owner == "ground" { "other" } else { "ground" }.to_owned(),
         ..LoopConfig::default()
@@ -241,15 +236,7 @@ fn another_owner_means_standing_by_and_the_owner_claims_a_term_above_the_vehicle
     let mut lp = VehicleLoop::new(id, config.clone(), Params::default(), 0.0, &mut out);
     let mut out = Vec::new();
     lp.on_state(1.0, state(1.0), &mut out);
-    let step = lp.on_pixels(
-        1.0,
-        pixels(1.0, 1),
-        Membership {
-            stations: &both,
-            unix_ms: 7,
-        },
-        &mut out,
-    );
+    let step = lp.on_pixels(1.0, pixels(1.0, 1), Membership::new(&both, 7), &mut out);
     assert!(
         step.is_some() && commands(&out).is_empty(),
         "the standby commands: {out:?}"
@@ -257,7 +244,7 @@ fn another_owner_means_standing_by_and_the_owner_claims_a_term_above_the_vehicle
     assert!(out.contains(&Effect::Fleet(FleetUpdate::Owner(Some(owner.clone())))));
     // The owner's station vanishes: this one takes over, above the term the
     // vehicle reports.
-    let alone = BTreeSet::from([config.station.clone()]);
+    let alone = Roster::of([config.station.as_str()]);
     let mut out = Vec::new();
     let reported = State {
         cmd_station: Some(owner),
@@ -265,15 +252,7 @@ fn another_owner_means_standing_by_and_the_owner_claims_a_term_above_the_vehicle
         ..state(1.1)
     };
     lp.on_state(1.1, reported, &mut out);
-    lp.on_pixels(
-        1.1,
-        pixels(1.1, 2),
-        Membership {
-            stations: &alone,
-            unix_ms: 7,
-        },
-        &mut out,
-    );
+    lp.on_pixels(1.1, pixels(1.1, 2), Membership::new(&alone, 7), &mut out);
     let c = commands(&out);
     assert_eq!(c.len(), 1);
     assert!(c[0].term > 1_000, "{c:?}");
@@ -314,10 +293,7 @@ fn the_vehicles_camera_is_taken_when_it_differs() {
         height: 1080,
         ..pixels(1.0, 1)
     };
-    let members = Membership {
-        stations: &s,
-        unix_ms: 0,
-    };
+    let members = Membership::new(&s, 0);
     assert!(lp.on_pixels(1.0, other, members, &mut out).is_some());
     let cam = &lp.params().camera;
     assert_eq!((cam.focal_px, cam.width_px, cam.height_px), (900.0, 1920, 1080));
@@ -326,10 +302,8 @@ fn the_vehicles_camera_is_taken_when_it_differs() {
 #[test]
 fn a_standby_takes_over_from_a_silent_owner_and_hands_back_when_it_returns() {
     let id = "uav1";
-    let both = BTreeSet::from(["ground".to_owned(), "other".to_owned()]);
-    let owner = ownership::owner(id, both.iter().map(String::as_str))
-        .unwrap()
-        .to_owned();
+    let both = Roster::of(["ground", "other"]);
+    let owner = ownership::owner(id, both.alive()).unwrap().to_owned();
     let me = if owner == "ground" { "other" } else { "ground" };
     let config = LoopConfig {
         station: me.to_owned(),
@@ -337,10 +311,7 @@ fn a_standby_takes_over_from_a_silent_owner_and_hands_back_when_it_returns() {
     };
     let mut out = Vec::new();
     let mut lp = VehicleLoop::new(id, config, Params::default(), 0.0, &mut out);
-    let members = Membership {
-        stations: &both,
-        unix_ms: 10,
-    };
+    let members = Membership::new(&both, 10);
     // The vehicle applies the owner's command of each frame (term 5).
     let applied = |t: f64, seq: u64, station: &str, term: u64| State {
         cmd_seq: Some(seq),

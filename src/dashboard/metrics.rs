@@ -11,7 +11,7 @@
 //! keeps no global registry, so every server (and every test) has its own.
 //!
 //! Labels are bounded: `vehicle` by the station's vehicle cap
-//! (`max_vehicles`), `kind` by [`MAX_REJECTION_KINDS`] per vehicle, `state`
+//! (`max_tracked`), `kind` by [`MAX_REJECTION_KINDS`] per vehicle, `state`
 //! by [`VehicleState::ALL`].
 //!
 //! [`MAX_REJECTION_KINDS`]: crate::telemetry::MAX_REJECTION_KINDS
@@ -29,7 +29,7 @@ use serde_json::json;
 use std::sync::Arc;
 
 use super::AppState;
-use crate::telemetry::{Fleet, StationHealth, VehicleOps, VehicleState, VehicleSummary};
+use crate::telemetry::{Fleet, StationHealth, StationSummary, VehicleOps, VehicleState, VehicleSummary};
 
 /// The `Content-Type` of `/metrics`.
 pub const CONTENT_TYPE: &str = prometheus_text::CONTENT_TYPE;
@@ -82,8 +82,8 @@ fn station(encoder: &mut DescriptorEncoder, h: &StationHealth) -> Result<(), std
     )?;
     gauge(
         encoder,
-        "keepsight_station_max_vehicles",
-        "The vehicle cap, the bound of the vehicle label",
+        "keepsight_station_max_tracked",
+        "The most vehicles with a row (max_tracked), the bound of the vehicle label",
         h.max_vehicles as f64,
     )?;
     ConstCounter::new(h.queue_dropped).encode(encoder.encode_descriptor(
@@ -111,6 +111,61 @@ fn station(encoder: &mut DescriptorEncoder, h: &StationHealth) -> Result<(), std
             "1 while the recording file can be written",
             f64::from(u8::from(r.writable)),
         )?;
+    }
+    Ok(())
+}
+
+/// The station's load and ownership figures (its summary).
+fn load(encoder: &mut DescriptorEncoder, s: &StationSummary) -> Result<(), std::fmt::Error> {
+    for (name, help, value) in [
+        (
+            "keepsight_station_commanding",
+            "Vehicles this station commands by the ownership rule",
+            s.commanding as f64,
+        ),
+        (
+            "keepsight_station_max_vehicles",
+            "The most vehicles it may command (max_vehicles)",
+            s.max_vehicles as f64,
+        ),
+        (
+            "keepsight_station_slots",
+            "Its command slots now (max_vehicles, fewer while it sheds load)",
+            s.slots as f64,
+        ),
+        (
+            "keepsight_station_full",
+            "1 while it claims no more vehicles",
+            f64::from(u8::from(s.full)),
+        ),
+        (
+            "keepsight_station_saturated",
+            "1 while more than 5 % of its frames are dropped as superseded or late",
+            f64::from(u8::from(s.saturated)),
+        ),
+        (
+            "keepsight_stations_alive",
+            "Stations seen alive, this one included",
+            s.stations.len() as f64,
+        ),
+    ] {
+        gauge(encoder, name, help, value)?;
+    }
+    for (name, help, value) in [
+        ("keepsight_station_frames", "Camera frames received", s.frames_received),
+        (
+            "keepsight_station_frames_superseded",
+            "Frames dropped because a newer one arrived before their turn",
+            s.frames_superseded,
+        ),
+        (
+            "keepsight_station_frames_late",
+            "Frames dropped because they waited longer than max_frame_age_ms",
+            s.frames_late,
+        ),
+        ("keepsight_station_shed", "Vehicles given up to shed load", s.shed),
+    ] {
+        ConstCounter::new(value).encode(encoder.encode_descriptor(name, help, None, MetricType::Counter)?)?;
     }
     Ok(())
 }
@@ -208,6 +263,7 @@ impl Collector for FleetCollector {
         }
         if let Some(h) = self.fleet.station_health() {
             station(e, &h)?;
+            load(e, &self.fleet.station())?;
         }
         Ok(())
     }

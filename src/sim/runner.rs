@@ -17,6 +17,7 @@
 //! The runner records one [`Record`] per frame; `metrics` and `plot` read
 //! them. It owns no I/O: writing files is `cli`'s job.
 
+use crate::bus::ownership::Roster;
 use crate::control::{Effect, LoopConfig, Membership, VehicleLoop};
 use crate::controller::estimator::TargetEstimate;
 use crate::controller::wind::WindEstimate;
@@ -25,7 +26,6 @@ use crate::geometry::{self, Attitude, Pixel};
 use crate::sim::scenario::Scenario;
 use crate::sim::world::{Frame, Truth, World};
 use nalgebra::Vector3;
-use std::collections::BTreeSet;
 
 /// The solver deadline used in simulation, microseconds (the largest
 /// `solver.deadline_us` admits): see the module docs.
@@ -157,7 +157,7 @@ pub fn run_with_progress(scenario: &Scenario, method: Method, seed: u64, progres
 /// to the world.
 struct ClosedLoop {
     lp: VehicleLoop,
-    stations: BTreeSet<String>,
+    stations: Roster,
     seq: u64,
     effects: Vec<Effect>,
 }
@@ -168,7 +168,7 @@ impl ClosedLoop {
             method,
             ..LoopConfig::default()
         };
-        let stations = BTreeSet::from([config.station.clone()]);
+        let stations = Roster::of([config.station.as_str()]);
         let mut effects = Vec::new();
         let lp = VehicleLoop::new("sim", config, params.clone(), 0.0, &mut effects);
         Self {
@@ -185,10 +185,7 @@ impl ClosedLoop {
         let now = world.time();
         self.effects.clear();
         self.lp.on_state(now, frame.wire_state(), &mut self.effects);
-        let members = Membership {
-            stations: &self.stations,
-            unix_ms: 0,
-        };
+        let members = Membership::new(&self.stations, 0);
         let step = self
             .lp
             .on_pixels(now, frame.wire_pixels(self.seq), members, &mut self.effects);

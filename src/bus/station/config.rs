@@ -39,8 +39,16 @@ pub struct StationConfig {
     /// A timestamp jumping further than this ahead of the previous one is
     /// refused as "far in the future", seconds.
     pub max_time_jump_s: f64,
-    /// The most vehicles served at once; further ids are refused.
+    /// The most vehicles this station commands at once (its capacity, and
+    /// its weight in the ownership rule): a full station claims no more,
+    /// and the next station in a vehicle's order takes it.
     pub max_vehicles: usize,
+    /// The most vehicles it keeps a row for (commanded, standing by or
+    /// passive); further ids are refused. 0: four times `max_vehicles`.
+    pub max_tracked: usize,
+    /// A frame that waited longer than this for its turn is dropped and
+    /// counted, never answered late, milliseconds.
+    pub max_frame_age_ms: u64,
     /// A vehicle stale for this long is forgotten (its task, its row in the
     /// fleet view), seconds.
     pub forget_stale_s: f64,
@@ -71,6 +79,8 @@ impl Default for StationConfig {
             state_history: 100,
             max_time_jump_s: 5.0,
             max_vehicles: 1000,
+            max_tracked: 0,
+            max_frame_age_ms: 100,
             forget_stale_s: 60.0,
             zenoh: SessionParams::default(),
             record_dir: None,
@@ -119,6 +129,16 @@ impl StationConfig {
         })
     }
 
+    /// The most vehicles with a row: `max_tracked`, or four times
+    /// `max_vehicles` when that is 0.
+    pub fn tracked_limit(&self) -> usize {
+        if self.max_tracked == 0 {
+            self.max_vehicles.saturating_mul(4)
+        } else {
+            self.max_tracked
+        }
+    }
+
     /// The per-vehicle loop's settings.
     pub fn loop_config(&self) -> LoopConfig {
         LoopConfig {
@@ -158,6 +178,12 @@ impl StationConfig {
         }
         if !(1..=100_000).contains(&self.max_vehicles) {
             return bad("max_vehicles", "must be in [1, 100000]");
+        }
+        if self.max_tracked != 0 && !(self.max_vehicles..=400_000).contains(&self.max_tracked) {
+            return bad("max_tracked", "must be 0 or in [max_vehicles, 400000]");
+        }
+        if !(10..=5_000).contains(&self.max_frame_age_ms) {
+            return bad("max_frame_age_ms", "must be in [10, 5000]");
         }
         if !(self.forget_stale_s.is_finite() && (1.0..=86_400.0).contains(&self.forget_stale_s)) {
             return bad("forget_stale_s", "must be in [1, 86400] s");

@@ -3,7 +3,10 @@
 //! the recording, the membership of the stations).
 
 use super::StationConfig;
+use super::router::FrameCounts;
+use super::slots::SlotStore;
 use crate::bus::keys::{Keys, Topic};
+use crate::bus::ownership::Roster;
 use crate::control::FleetUpdate;
 use crate::record::{Entry, EntryKind, Recorder, now_unix_s};
 use crate::telemetry::Fleet;
@@ -15,7 +18,8 @@ use tokio::sync::{oneshot, watch};
 /// What a vehicle task receives.
 pub(super) enum VehicleMsg {
     State(Vec<u8>),
-    Pixels(Vec<u8>),
+    /// A camera frame: it goes to the vehicle's frame slot, not its queue.
+    Frame(Vec<u8>),
     Oversized(Topic, usize),
     Token(bool),
     Request(ConfigRequest),
@@ -35,8 +39,13 @@ pub(super) struct VehicleContext {
     pub(super) fleet: Arc<Fleet>,
     pub(super) config: StationConfig,
     pub(super) recorder: Option<Recorder>,
-    /// The alive stations (their liveliness tokens), this one included.
-    pub(super) members: watch::Receiver<Arc<std::collections::BTreeSet<String>>>,
+    /// The alive stations, their capacities, the full ones and the claims
+    /// (their liveliness tokens), this station included.
+    pub(super) roster: watch::Receiver<Arc<Roster>>,
+    /// This station's command slots (`max_vehicles`).
+    pub(super) slots: Arc<SlotStore>,
+    /// The station's frame counters.
+    pub(super) frames: Arc<FrameCounts>,
     /// Whether the recording is failing now (its error is in the fleet view).
     pub(super) record_failing: std::sync::atomic::AtomicBool,
     /// The station's monotonic clock starts here ([`VehicleContext::now`]).

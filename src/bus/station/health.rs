@@ -29,7 +29,7 @@ pub(super) fn probe(router: &Arc<Router>) -> StationProbe {
             .read()
             .unwrap_or_else(|e| e.into_inner())
             .values()
-            .map(|tx| 1.0 - tx.capacity() as f64 / tx.max_capacity().max(1) as f64)
+            .map(|i| 1.0 - i.tx.capacity() as f64 / i.tx.max_capacity().max(1) as f64)
             .fold(0.0, f64::max);
         StationHealth {
             session_up: !router.ctx.session.is_closed(),
@@ -37,7 +37,7 @@ pub(super) fn probe(router: &Arc<Router>) -> StationProbe {
             queue_dropped: router.dropped.load(Ordering::Relaxed),
             vehicles_refused: router.refused.load(Ordering::Relaxed),
             queue_fill,
-            max_vehicles: router.ctx.config.max_vehicles,
+            max_vehicles: router.ctx.config.tracked_limit(),
         }
     })
 }

@@ -10,7 +10,8 @@
 //! Zenoh call happens in a task. This module owns the station's tasks; it
 //! does not touch the controllers' internals or the dashboard.
 
-use super::keys::{Keys, Topic};
+use super::keys::{Keys, StationToken, Topic};
+use super::ownership::Roster;
 use super::wire;
 use crate::record::{RecordConfig, Recorder};
 use crate::telemetry::{Fleet, OperatorAction, OperatorRequest};
@@ -25,13 +26,16 @@ use zenoh::sample::SampleKind;
 mod config;
 mod context;
 mod health;
+mod load;
 mod router;
+mod slots;
 mod vehicle;
 
 pub use config::StationConfig;
 use context::{ConfigRequest, VehicleContext, VehicleMsg};
-use router::Router;
 pub use router::STATION_ENTRY_ID;
+use router::{FrameCounts, Router};
+use slots::SlotStore;
 
 /// A problem starting the station.
 #[derive(Debug, thiserror::Error)]
@@ -147,8 +151,13 @@ impl Station {
         }
         let session = config.zenoh.open().await?;
         let (shutdown, shutdown_rx) = watch::channel(false);
-        let (members_tx, members_rx) =
-            watch::channel(Arc::new(std::collections::BTreeSet::from([config.name.clone()])));
+        let capacity = u32::try_from(config.max_vehicles).unwrap_or(u32::MAX);
+        let mut roster = Roster::of([config.name.as_str()]);
+        roster.set_capacity(&config.name, Some(capacity));
+        let (roster_tx, roster_rx) = watch::channel(Arc::new(roster));
+        let roster_tx = Arc::new(roster_tx);
+        let slots = Arc::new(SlotStore::new(&config.name, config.max_vehicles));
+        let frames = Arc::new(FrameCounts::default());
         let router = Arc::new(Router {
             ctx: Arc::new(VehicleContext {
                 session: session.clone(),
@@ -156,7 +165,9 @@ impl Station {
                 fleet: fleet.clone(),
                 config: config.clone(),
                 recorder,
-                members: members_rx,
+                roster: roster_rx.clone(),
+                slots: slots.clone(),
+                frames: frames.clone(),
                 record_failing: std::sync::atomic::AtomicBool::new(false),
                 started: Instant::now(),
             }),
@@ -164,6 +175,7 @@ impl Station {
             stop: shutdown_rx.clone(),
             vehicles: std::sync::RwLock::new(HashMap::new()),
             tasks: std::sync::Mutex::new(Vec::new()),
+            frames: frames.clone(),
             dropped: AtomicU64::new(0),
             refused: AtomicU64::new(0),
             pending: std::sync::Mutex::new(std::collections::BTreeMap::new()),
@@ -188,7 +200,7 @@ impl Station {
                     let msg = if bytes.len() > wire::MAX_PAYLOAD_BYTES {
                         VehicleMsg::Oversized(topic, bytes.len())
                     } else if topic == Topic::Pixels {
-                        VehicleMsg::Pixels(bytes.to_bytes().into_owned())
+                        VehicleMsg::Frame(bytes.to_bytes().into_owned())
                     } else {
                         VehicleMsg::State(bytes.to_bytes().into_owned())
                     };
@@ -214,46 +226,72 @@ impl Station {
                 .await
                 .map_err(|e| declare_err(&keys.all(Topic::Alive), e))?
         };
-        // The other stations: who owns which vehicle follows from this set
-        // (`bus::ownership`).
+        // The other stations and their claims: who owns which vehicle
+        // follows from them (`bus::ownership::Roster`).
         let stations = {
-            let (k, own) = (keys.clone(), config.name.clone());
+            let (k, own, roster) = (keys.clone(), config.name.clone(), roster_tx.clone());
             session
                 .liveliness()
-                .declare_subscriber(keys.all_stations())
+                .declare_subscriber(keys.all_station_tokens())
                 .history(true)
                 .callback(move |sample| {
-                    let Some(name) = k.parse_station(sample.key_expr().as_str()) else {
+                    let Some((name, token)) = k.parse_station_token(sample.key_expr().as_str()) else {
                         return;
                     };
-                    let alive = sample.kind() == SampleKind::Put;
-                    members_tx.send_if_modified(|m| {
-                        let changed = if alive {
-                            !m.contains(name)
-                        } else {
-                            name != own && m.contains(name)
+                    if name == own {
+                        return;
+                    }
+                    let put = sample.kind() == SampleKind::Put;
+                    roster.send_if_modified(|r| {
+                        let mut next = (**r).clone();
+                        let changed = match token {
+                            StationToken::Alive => next.set_alive(name, put),
+                            StationToken::Capacity(n) => next.set_capacity(name, put.then_some(n)),
+                            StationToken::Full => next.set_full(name, put),
                         };
                         if changed {
-                            let mut next = (**m).clone();
-                            if alive {
-                                next.insert(name.to_owned());
-                            } else {
-                                next.remove(name);
-                            }
-                            tracing::info!(station = name, alive, "station membership changed");
-                            *m = Arc::new(next);
+                            tracing::info!(station = name, ?token, present = put, "station membership changed");
+                            *r = Arc::new(next);
                         }
                         changed
                     });
                 })
                 .await
-                .map_err(|e| declare_err(&keys.all_stations(), e))?
+                .map_err(|e| declare_err(&keys.all_station_tokens(), e))?
+        };
+        let claims = {
+            let (k, roster) = (keys.clone(), roster_tx.clone());
+            session
+                .liveliness()
+                .declare_subscriber(keys.all_claims())
+                .history(true)
+                .callback(move |sample| {
+                    let Some((id, station)) = k.parse_claim(sample.key_expr().as_str()) else {
+                        return;
+                    };
+                    let put = sample.kind() == SampleKind::Put;
+                    roster.send_if_modified(|r| {
+                        let mut next = (**r).clone();
+                        let changed = next.set_claim(id, station, put);
+                        if changed {
+                            *r = Arc::new(next);
+                        }
+                        changed
+                    });
+                })
+                .await
+                .map_err(|e| declare_err(&keys.all_claims(), e))?
         };
         let token = session
             .liveliness()
             .declare_token(keys.station_alive(&config.name))
             .await
             .map_err(|e| declare_err(&keys.station_alive(&config.name), e))?;
+        let capacity_token = session
+            .liveliness()
+            .declare_token(keys.station_capacity(&config.name, capacity))
+            .await
+            .map_err(|e| declare_err(&keys.station_capacity(&config.name, capacity), e))?;
         let config_q = session
             .declare_queryable(keys.all(Topic::Config))
             .await
@@ -326,9 +364,12 @@ impl Station {
             }));
         }
         // The operator channel: each action becomes a ConfigRequest on the
-        // same path as the queryable.
+        // same path as the queryable, and, once it is in force here, goes
+        // to every other station's `config` queryable, so that the owner
+        // (and every standby) applies it whichever dashboard it came from.
         {
             let (router, mut stop) = (router.clone(), shutdown_rx.clone());
+            let (session, keys) = (session.clone(), keys.clone());
             let mut op_rx = op_rx;
             tasks.push(tokio::spawn(async move {
                 loop {
@@ -337,12 +378,24 @@ impl Station {
                         _ = stop.changed() => break,
                     };
                     let (patch, paused) = operator_request(&r.action);
+                    let (reply, local) = oneshot::channel();
                     let req = ConfigRequest {
-                        patch,
+                        patch: patch.clone(),
                         paused,
-                        reply: r.reply,
+                        reply,
                     };
                     router.request(&r.id, req);
+                    let (session, keys) = (session.clone(), keys.clone());
+                    tokio::spawn(async move {
+                        let result = match tokio::time::timeout(Duration::from_secs(2), local).await {
+                            Ok(Ok(x)) => x,
+                            _ => Err("the vehicle task did not answer".to_owned()),
+                        };
+                        if result.is_ok() {
+                            forward(&session, &keys, &r.id, patch, paused).await;
+                        }
+                        let _ = r.reply.send(result);
+                    });
                 }
             }));
         }
@@ -360,6 +413,45 @@ impl Station {
                 }
             }));
         }
+        // The load, once a second: saturation, shedding, the summary.
+        tasks.push(tokio::spawn(load::watch_load(
+            fleet.clone(),
+            frames.clone(),
+            slots.clone(),
+            roster_rx.clone(),
+            config.max_vehicles,
+            shutdown_rx.clone(),
+        )));
+        // The `full` token, while no slot is free.
+        {
+            let (session, key, mut stop) = (session.clone(), keys.station_full(&config.name), shutdown_rx.clone());
+            let mut full = slots.full();
+            tasks.push(tokio::spawn(async move {
+                let mut token = None;
+                loop {
+                    let now_full = *full.borrow_and_update();
+                    if now_full && token.is_none() {
+                        match session.liveliness().declare_token(&key).await {
+                            Ok(t) => {
+                                tracing::info!("the station is full: it claims no more vehicles");
+                                token = Some(t);
+                            }
+                            Err(e) => tracing::warn!("cannot declare the `full` token: {e}"),
+                        }
+                    } else if !now_full && let Some(t) = token.take() {
+                        tracing::info!("the station has room again");
+                        let _ = t.undeclare().await;
+                    }
+                    tokio::select! {
+                        r = full.changed() => if r.is_err() { break },
+                        _ = stop.changed() => break,
+                    }
+                }
+                if let Some(t) = token {
+                    let _ = t.undeclare().await;
+                }
+            }));
+        }
         // Keep the declarations alive until shutdown.
         {
             let mut stop = shutdown_rx.clone();
@@ -370,7 +462,9 @@ impl Station {
                 }
                 let _ = alive.undeclare().await;
                 let _ = stations.undeclare().await;
+                let _ = claims.undeclare().await;
                 let _ = token.undeclare().await;
+                let _ = capacity_token.undeclare().await;
             }));
         }
         tracing::info!(station = %config.name, prefix = %config.prefix, method = %config.method, "station up");
@@ -407,6 +501,49 @@ fn operator_request(action: &OperatorAction) -> (Option<serde_json::Map<String, 
     }
 }
 
+/// Send an operator's change of vehicle `id` to every other station's
+/// `config` queryable (the owner among them); their answers are logged.
+async fn forward(
+    session: &zenoh::Session,
+    keys: &Keys,
+    id: &str,
+    patch: Option<serde_json::Map<String, serde_json::Value>>,
+    paused: Option<bool>,
+) {
+    let mut body = patch.unwrap_or_default();
+    if let Some(p) = paused {
+        body.insert("paused".into(), serde_json::Value::Bool(p));
+    }
+    let key = keys.config(id);
+    let replies = match session
+        .get(&key)
+        .payload(serde_json::Value::Object(body).to_string())
+        .encoding(Encoding::APPLICATION_JSON)
+        .allowed_destination(zenoh::sample::Locality::Remote)
+        .target(zenoh::query::QueryTarget::All)
+        .timeout(Duration::from_secs(2))
+        .await
+    {
+        Ok(r) => r,
+        Err(e) => {
+            tracing::warn!(%id, "cannot forward the operator's change to the other stations: {e}");
+            return;
+        }
+    };
+    let (mut ok, mut failed) = (0, 0);
+    while let Ok(reply) = replies.recv_async().await {
+        match reply.result() {
+            Ok(_) => ok += 1,
+            Err(e) => {
+                failed += 1;
+                let why = e.payload().try_to_string().map(|s| s.into_owned()).unwrap_or_default();
+                tracing::warn!(%id, "another station refused the operator's change: {why}");
+            }
+        }
+    }
+    tracing::info!(%id, applied = ok, refused = failed, "operator's change forwarded to the other stations");
+}
+
 /// Answer a `PREFIX/schema/<name>` get with that schema, or an error
 /// naming the known ones.
 async fn answer_schema_query(q: &zenoh::query::Query) {
@@ -436,19 +573,19 @@ async fn answer_config_query(q: zenoh::query::Query, keys: &Keys, router: &Route
     let key = q.key_expr().clone();
     let result = async {
         let (id, _) = keys.parse_uav(key.as_str()).map_err(|e| e.to_string())?;
-        let patch = match q.payload() {
+        let mut patch = match q.payload() {
             Some(p) if !p.is_empty() => Some(wire::decode_config_patch(&p.to_bytes()).map_err(|e| e.to_string())?),
             _ => None,
         };
+        // `paused` beside the parameter tables: pause or resume.
+        let paused = match patch.as_mut().and_then(|p| p.remove("paused")) {
+            None => None,
+            Some(serde_json::Value::Bool(b)) => Some(b),
+            Some(_) => return Err("`paused` must be true or false".to_owned()),
+        };
+        let patch = patch.filter(|p| !p.is_empty());
         let (reply, rx) = oneshot::channel();
-        router.request(
-            id,
-            ConfigRequest {
-                patch,
-                paused: None,
-                reply,
-            },
-        );
+        router.request(id, ConfigRequest { patch, paused, reply });
         match tokio::time::timeout(Duration::from_secs(2), rx).await {
             Ok(Ok(r)) => r,
             _ => Err("the vehicle task did not answer".to_owned()),

@@ -8,9 +8,10 @@ use crate::bus::wire;
 use crate::control::{RejectKind, Rejection, Source, Tally};
 use crate::record::EntryKind;
 use std::collections::HashMap;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use tokio::sync::{mpsc, watch};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+use tokio::sync::{Notify, mpsc, watch};
 
 /// The recording's id for entries about the station itself (no vehicle id
 /// is empty).
@@ -19,15 +20,69 @@ pub const STATION_ENTRY_ID: &str = "";
 /// The bounded queue of each vehicle task.
 const VEHICLE_CAPACITY: usize = 512;
 
+/// The newest camera frame of one vehicle not yet taken by its task, and
+/// when it arrived: one pending frame per vehicle, the newest wins.
+#[derive(Default)]
+pub(super) struct FrameSlot {
+    frame: Mutex<Option<(Instant, Vec<u8>)>>,
+    ready: Notify,
+}
+
+impl FrameSlot {
+    /// Put a frame that arrived at `at`; true when it replaced one the task
+    /// had not taken (that one is dropped).
+    pub(super) fn put(&self, at: Instant, bytes: Vec<u8>) -> bool {
+        let replaced = self
+            .frame
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .replace((at, bytes))
+            .is_some();
+        self.ready.notify_one();
+        replaced
+    }
+
+    /// The pending frame, if any.
+    pub(super) fn take(&self) -> Option<(Instant, Vec<u8>)> {
+        self.frame.lock().unwrap_or_else(|e| e.into_inner()).take()
+    }
+
+    /// Resolves when a frame was put since the last wait (at once if one
+    /// was put while nobody waited).
+    pub(super) async fn ready(&self) {
+        self.ready.notified().await;
+    }
+}
+
+/// A vehicle task's inputs: its bounded queue (states, tokens, requests,
+/// in order) and its frame slot.
+pub(super) struct Inbox {
+    pub(super) tx: mpsc::Sender<VehicleMsg>,
+    pub(super) frame: Arc<FrameSlot>,
+}
+
+/// The station's frame counters (for its saturation, and `fleet`).
+#[derive(Default)]
+pub(super) struct FrameCounts {
+    /// Frames handed to a vehicle task's slot.
+    pub(super) received: AtomicU64,
+    /// Frames replaced in their slot by a newer one before their turn.
+    pub(super) superseded: AtomicU64,
+    /// Frames older than `max_frame_age_ms` at their turn, dropped.
+    pub(super) late: AtomicU64,
+}
+
 /// Routes messages straight from Zenoh's callbacks to the vehicle tasks
-/// (one bounded channel each), starting a task for a new id. It only takes a
+/// (one bounded channel and one frame slot each), starting a task for a
+/// new id. It only takes a
 /// lock and calls `try_send` or `spawn`: no Zenoh call, no blocking, and the
 /// order of one vehicle's messages is kept from discovery on.
 pub(super) struct Router {
     pub(super) ctx: Arc<VehicleContext>,
     pub(super) runtime: tokio::runtime::Handle,
     pub(super) stop: watch::Receiver<bool>,
-    pub(super) vehicles: std::sync::RwLock<HashMap<String, mpsc::Sender<VehicleMsg>>>,
+    pub(super) vehicles: std::sync::RwLock<HashMap<String, Inbox>>,
+    pub(super) frames: Arc<FrameCounts>,
     pub(super) tasks: std::sync::Mutex<Vec<tokio::task::JoinHandle<()>>>,
     pub(super) dropped: AtomicU64,
     pub(super) refused: AtomicU64,
@@ -42,13 +97,13 @@ pub(super) struct Router {
 pub(super) fn admissible(msg: &VehicleMsg) -> Result<(), Option<Rejection>> {
     match msg {
         VehicleMsg::Token(true) => Ok(()),
+        VehicleMsg::Frame(b) => wire::decode_pixels(b)
+            .map(|_| ())
+            .map_err(|e| Some(Rejection::decoding(Source::Pixels, &e))),
         VehicleMsg::Token(false) | VehicleMsg::Request(_) => Err(None),
         VehicleMsg::State(b) => wire::decode_state(b)
             .map(|_| ())
             .map_err(|e| Some(Rejection::decoding(Source::State, &e))),
-        VehicleMsg::Pixels(b) => wire::decode_pixels(b)
-            .map(|_| ())
-            .map_err(|e| Some(Rejection::decoding(Source::Pixels, &e))),
         VehicleMsg::Oversized(topic, len) => {
             let source = if *topic == Topic::Pixels {
                 Source::Pixels
@@ -71,7 +126,7 @@ impl Router {
         let msg = {
             let map = self.vehicles.read().unwrap_or_else(|e| e.into_inner());
             match map.get(id) {
-                Some(tx) => return self.deliver(id, tx, msg),
+                Some(inbox) => return self.deliver(id, inbox, msg),
                 None => msg,
             }
         };
@@ -83,17 +138,19 @@ impl Router {
         }
         let mut map = self.vehicles.write().unwrap_or_else(|e| e.into_inner());
         if !map.contains_key(id) {
-            if map.len() >= self.ctx.config.max_vehicles {
+            let max = self.ctx.config.tracked_limit();
+            if map.len() >= max {
                 if self.refused.fetch_add(1, Ordering::Relaxed) == 0 {
-                    tracing::warn!(%id, max = self.ctx.config.max_vehicles, "refusing a vehicle beyond max_vehicles");
+                    tracing::warn!(%id, max, "refusing a vehicle beyond max_tracked");
                 }
-                self.ctx.fleet.refuse_unknown(1, "a vehicle beyond max_vehicles");
+                self.ctx.fleet.refuse_unknown(1, "a vehicle beyond max_tracked");
                 return;
             }
             let (tx, rx) = mpsc::channel(VEHICLE_CAPACITY);
+            let frame = Arc::new(FrameSlot::default());
             let task = self.runtime.spawn({
                 let (router, id) = (self.clone(), id.to_owned());
-                let task = vehicle_task(self.ctx.clone(), id.clone(), rx, self.stop.clone());
+                let task = vehicle_task(self.ctx.clone(), id.clone(), rx, frame.clone(), self.stop.clone());
                 async move {
                     if task.await {
                         router.forget(&id);
@@ -103,10 +160,10 @@ impl Router {
             let mut tasks = self.tasks.lock().unwrap_or_else(|e| e.into_inner());
             tasks.retain(|t| !t.is_finished());
             tasks.push(task);
-            map.insert(id.to_owned(), tx);
+            map.insert(id.to_owned(), Inbox { tx, frame });
         }
-        if let Some(tx) = map.get(id) {
-            self.deliver(id, tx, msg);
+        if let Some(inbox) = map.get(id) {
+            self.deliver(id, inbox, msg);
         }
     }
 
@@ -157,16 +214,31 @@ impl Router {
     pub(super) fn request(&self, id: &str, req: ConfigRequest) {
         let map = self.vehicles.read().unwrap_or_else(|e| e.into_inner());
         match map.get(id) {
-            Some(tx) => self.deliver(id, tx, VehicleMsg::Request(req)),
+            Some(inbox) => self.deliver(id, inbox, VehicleMsg::Request(req)),
             None => {
                 let _ = req.reply.send(Err(format!("unknown vehicle `{id}`")));
             }
         }
     }
 
-    pub(super) fn deliver(&self, id: &str, tx: &mpsc::Sender<VehicleMsg>, msg: VehicleMsg) {
+    pub(super) fn deliver(&self, id: &str, inbox: &Inbox, msg: VehicleMsg) {
         use mpsc::error::TrySendError::{Closed, Full};
-        match tx.try_send(msg) {
+        let msg = match msg {
+            VehicleMsg::Frame(bytes) => {
+                self.frames.received.fetch_add(1, Ordering::Relaxed);
+                if inbox.frame.put(Instant::now(), bytes) {
+                    self.frames.superseded.fetch_add(1, Ordering::Relaxed);
+                    self.drop_counted(
+                        id,
+                        RejectKind::Superseded,
+                        "pixels: a newer frame arrived before this one's turn: dropped",
+                    );
+                }
+                return;
+            }
+            msg => msg,
+        };
+        match inbox.tx.try_send(msg) {
             Ok(()) | Err(Closed(_)) => {}
             Err(Full(VehicleMsg::Request(req))) => {
                 let _ = req.reply.send(Err("station busy: try again".to_owned()));
@@ -175,14 +247,20 @@ impl Router {
                 if self.dropped.fetch_add(1, Ordering::Relaxed) == 0 {
                     tracing::warn!(%id, "a vehicle queue is full: dropping messages");
                 }
-                let r = Rejection::new(
-                    Source::Station,
+                self.drop_counted(
+                    id,
                     RejectKind::QueueFull,
                     "station queue for this vehicle full: message dropped",
                 );
-                self.ctx.fleet.reject_kind(id, &r.label(), &r.reason);
-                self.count(id, r.kind.as_str(), &r.reason);
             }
         }
+    }
+
+    /// A message the station drops for vehicle `id` (not the vehicle's
+    /// fault): counted in the fleet view and the recording's tally.
+    fn drop_counted(&self, id: &str, kind: RejectKind, reason: &str) {
+        let r = Rejection::new(Source::Station, kind, reason);
+        self.ctx.fleet.reject_kind(id, &r.label(), &r.reason);
+        self.count(id, r.kind.as_str(), &r.reason);
     }
 }

@@ -3,11 +3,13 @@
 //! nothing: it hands each message to the loop and carries out the effects.
 
 use super::context::{VehicleContext, VehicleMsg};
+use super::router::FrameSlot;
 use crate::bus::keys::Topic;
 use crate::bus::wire;
-use crate::control::{Effect, Membership, Source, VehicleLoop};
+use crate::control::{Effect, Membership, RejectKind, Rejection, Slots, Source, VehicleLoop};
 use crate::record::EntryKind;
 use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 use tokio::sync::{mpsc, watch};
 use zenoh::bytes::Encoding;
@@ -21,6 +23,8 @@ struct Vehicle {
     effects: Vec<Effect>,
     cmd_pub: zenoh::pubsub::Publisher<'static>,
     status_pub: zenoh::pubsub::Publisher<'static>,
+    /// This station's claim token for the vehicle, while it owns it.
+    claim: Option<zenoh::liveliness::LivelinessToken>,
     forget: bool,
 }
 
@@ -31,6 +35,7 @@ pub(super) async fn vehicle_task(
     ctx: Arc<VehicleContext>,
     id: String,
     mut rx: mpsc::Receiver<VehicleMsg>,
+    frame: Arc<FrameSlot>,
     mut stop: watch::Receiver<bool>,
 ) -> bool {
     let cmd_pub = ctx
@@ -70,6 +75,7 @@ pub(super) async fn vehicle_task(
         effects,
         cmd_pub,
         status_pub,
+        claim: None,
         forget: false,
     };
     v.apply().await;
@@ -77,10 +83,18 @@ pub(super) async fn vehicle_task(
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     while !v.forget {
         tokio::select! {
+            // The queue first: the states that came before a frame are in
+            // the history when the frame's turn comes.
+            biased;
             m = rx.recv() => match m {
                 Some(m) => v.handle(m).await,
                 None => break,
             },
+            () = frame.ready() => {
+                if let Some((at, bytes)) = frame.take() {
+                    v.frame(at, &bytes).await;
+                }
+            }
             _ = tick.tick() => {
                 let now = v.ctx.now();
                 v.lp.tick(now, &mut v.effects);
@@ -94,6 +108,10 @@ pub(super) async fn vehicle_task(
         v.lp.flush_tally(now, &mut v.effects);
         v.apply().await;
     }
+    v.ctx.slots.release(&v.id);
+    if let Some(t) = v.claim.take() {
+        let _ = t.undeclare().await;
+    }
     let _ = v.cmd_pub.undeclare().await;
     let _ = v.status_pub.undeclare().await;
     v.forget
@@ -106,14 +124,9 @@ impl Vehicle {
         match m {
             VehicleMsg::Token(alive) => self.lp.on_token(now, alive, out),
             VehicleMsg::State(bytes) => self.lp.on_state_bytes(now, &bytes, out),
-            VehicleMsg::Pixels(bytes) => {
-                self.ctx.fleet.frame_started(self.lp.id());
-                let stations = self.ctx.members.borrow().clone();
-                let members = Membership {
-                    stations: &stations,
-                    unix_ms: unix_ms(),
-                };
-                self.lp.on_pixels_bytes(now, &bytes, members, out);
+            VehicleMsg::Frame(bytes) => {
+                // Not queued by the router; kept for completeness.
+                self.on_frame(now, &bytes);
             }
             VehicleMsg::Oversized(topic, len) => {
                 let source = if topic == Topic::Pixels {
@@ -132,6 +145,41 @@ impl Vehicle {
             }
         }
         self.apply().await;
+    }
+
+    /// A frame from the slot, which arrived at `at`: dropped and counted
+    /// when it waited longer than `max_frame_age_ms`, else one step.
+    async fn frame(&mut self, at: std::time::Instant, bytes: &[u8]) {
+        let waited = at.elapsed();
+        let limit = Duration::from_millis(self.ctx.config.max_frame_age_ms);
+        if waited > limit {
+            self.ctx.frames.late.fetch_add(1, Ordering::Relaxed);
+            let r = Rejection::new(
+                Source::Station,
+                RejectKind::Late,
+                format!(
+                    "pixels: waited {} ms for its turn (max_frame_age_ms {}): dropped, not answered late",
+                    waited.as_millis(),
+                    limit.as_millis()
+                ),
+            );
+            self.lp.reject(r, &mut self.effects);
+        } else {
+            let now = self.ctx.now();
+            self.on_frame(now, bytes);
+        }
+        self.apply().await;
+    }
+
+    fn on_frame(&mut self, now: f64, bytes: &[u8]) {
+        self.ctx.fleet.frame_started(self.lp.id());
+        let roster = self.ctx.roster.borrow().clone();
+        let members = Membership {
+            stations: &roster,
+            unix_ms: unix_ms(),
+            slots: &*self.ctx.slots,
+        };
+        self.lp.on_pixels_bytes(now, bytes, members, &mut self.effects);
     }
 
     /// Carry out the loop's effects, in order.
@@ -159,6 +207,18 @@ impl Vehicle {
                     self.ctx.fleet.record(id, *sample, commanded);
                 }
                 Effect::Fleet(update) => self.ctx.fleet_update(id, update),
+                Effect::Claim(true) => {
+                    let key = self.ctx.keys.claim(id, &self.ctx.config.name);
+                    match self.ctx.session.liveliness().declare_token(key).await {
+                        Ok(t) => self.claim = Some(t),
+                        Err(e) => tracing::warn!(%id, "cannot declare the claim token: {e}"),
+                    }
+                }
+                Effect::Claim(false) => {
+                    if let Some(t) = self.claim.take() {
+                        let _ = t.undeclare().await;
+                    }
+                }
                 Effect::Forget => self.forget = true,
             }
         }
