@@ -165,6 +165,19 @@ pub struct VehicleReport {
     /// answer to a recent frame, repeated, or from a station not followed.
     #[serde(default)]
     pub refused_cmds: u64,
+    /// Those refusals by kind (`too_old`, `superseded`, ...).
+    #[serde(default)]
+    pub refusals: std::collections::BTreeMap<String, u64>,
+    /// The stations whose commands were applied, in the order first applied.
+    #[serde(default)]
+    pub stations: Vec<String>,
+    /// Times the applied command's station changed.
+    #[serde(default)]
+    pub station_switches: u64,
+    /// Switches back to a station within 1 s of leaving it (two stations
+    /// commanding by turns: split-brain).
+    #[serde(default)]
+    pub flaps: u64,
     /// RMSE of the truth ideal-state pixel `s2` over every frame whose `s2`
     /// exists (as `sim::metrics`), pixels.
     pub rmse_s2_px: f64,
@@ -323,6 +336,10 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
         answered: 0,
         rejected_cmds: 0,
         refused_cmds: 0,
+        refusals: std::collections::BTreeMap::new(),
+        stations: Vec::new(),
+        station_switches: 0,
+        flaps: 0,
         rmse_s2_px: 0.0,
         max_range_m: 0.0,
         range_limit_m: params.perception.range_limit_m,
@@ -343,6 +360,9 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
         ..GateConfig::default()
     });
     let mut logged_refusal = false;
+    // The station followed, and the one left last with when.
+    let mut followed: Option<String> = None;
+    let mut left: Option<(String, f64)> = None;
     let mut last_mode: Option<wire::Mode> = None;
     let mut valid_until = config.startup_grace_s;
     let mut failsafe = false;
@@ -376,6 +396,17 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
             };
             if accepted.new_station {
                 tracing::info!(%id, station = %cmd.station, term = cmd.term, "following station");
+                let now = world.time();
+                if let Some(previous) = followed.replace(cmd.station.clone()) {
+                    r.station_switches += 1;
+                    if left.as_ref().is_some_and(|(s, at)| *s == cmd.station && now - at < 1.0) {
+                        r.flaps += 1;
+                    }
+                    left = Some((previous, now));
+                }
+                if !r.stations.contains(&cmd.station) {
+                    r.stations.push(cmd.station.clone());
+                }
             }
             if let Some(pos) = sent.iter().position(|(s, _, _)| *s == cmd.seq) {
                 if let Some((_, at, keep)) = sent.get(pos) {
@@ -489,6 +520,10 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
     tracing::debug!(%id, unanswered = ?sent.iter().map(|s| s.0).collect::<Vec<_>>(), "end of run");
     r.duration_s = world.time();
     r.refused_cmds = gate.refused();
+    r.refusals = gate
+        .refused_by_kind()
+        .map(|(k, n)| (k.as_str().to_owned(), n))
+        .collect();
     r.rmse_s2_px = if n_s2 == 0 { 0.0 } else { (sq / n_s2 as f64).sqrt() };
     r.frac_outside = if r.frames == 0 {
         0.0

@@ -73,6 +73,16 @@ impl Default for LoopConfig {
     }
 }
 
+/// Seconds (vehicle clock) an owner waits before it takes back a vehicle a
+/// standby took over from it: a slow owner and its heir do not command by
+/// turns.
+pub const REHOME_HOLD_S: f64 = 2.0;
+
+/// Seconds (vehicle clock) after handing a vehicle back before a standby
+/// may take it over again: no vehicle switches back to a station within a
+/// second of leaving it.
+pub const FLAP_GUARD_S: f64 = 1.0;
+
 /// The stations alive now (this one included), what their tokens say,
 /// this station's own room, and the wall clock a new owner's term starts
 /// from.
@@ -295,6 +305,10 @@ pub struct VehicleLoop {
     heir: bool,
     /// This station holds its claim token for the vehicle.
     claimed: bool,
+    /// Vehicle-clock times: when a standby took the vehicle from this
+    /// owner, and when this standby last handed it back.
+    displaced_at: Option<f64>,
+    handed_back_at: Option<f64>,
     /// Neither owner nor heir: the controller does not run (it starts
     /// afresh when the station becomes either).
     passive: bool,
@@ -356,6 +370,8 @@ impl VehicleLoop {
             term: 0,
             heir: false,
             claimed: false,
+            displaced_at: None,
+            handed_back_at: None,
             passive: false,
             commanding: false,
             applied_at: None,
@@ -647,16 +663,28 @@ impl VehicleLoop {
         let follows_other = self.reported.cmd_station.as_deref().is_some_and(|s| s != name);
         let other_term_not_below = follows_other && self.reported.cmd_term.is_some_and(|t| t >= self.term);
         let silent = self.owner_silent();
-        let commanding = if is_owner {
+        let vehicle_t = self.states.back().map_or(0.0, |s| s.t);
+        let since = |at: Option<f64>| at.map_or(f64::INFINITY, |at| vehicle_t - at);
+        // An owner whose vehicle a standby took over (the owner was silent
+        // or slow) waits before it takes it back, so that a slow owner and
+        // its heir do not command by turns.
+        if is_owner && self.commanding && other_term_not_below {
+            self.displaced_at = Some(vehicle_t);
+            tracing::warn!(id = %self.id, "a standby took the vehicle over: taking it back in {REHOME_HOLD_S} s");
+        }
+        let holding = is_owner && since(self.displaced_at) < REHOME_HOLD_S;
+        let commanding = if is_owner && !holding {
             true
-        } else if !heir {
+        } else if !heir && !holding {
             false
         } else if self.commanding {
             // A standby in command hands back once another station's
             // command of a term not below its own is applied again.
             !other_term_not_below || silent
         } else {
-            silent
+            // A silent owner is replaced, but not within a second of
+            // handing it back.
+            silent && since(self.handed_back_at) >= FLAP_GUARD_S
         };
         if commanding && !self.commanding {
             self.term = ownership::claim_term(members.unix_ms, self.term, self.reported.cmd_term);
@@ -669,6 +697,9 @@ impl VehicleLoop {
         } else if commanding && is_owner && other_term_not_below {
             self.term = ownership::claim_term(self.term, self.term, self.reported.cmd_term);
         } else if !commanding && self.commanding {
+            if !is_owner {
+                self.handed_back_at = Some(vehicle_t);
+            }
             tracing::info!(id = %self.id, "another station commands the vehicle again: standing by");
             out.push(link_entry(
                 serde_json::json!({ "link": self.link, "commanding": false }),

@@ -370,3 +370,209 @@ fn a_standby_takes_over_from_a_silent_owner_and_hands_back_when_it_returns() {
         );
     }
 }
+
+/// Slots for one vehicle at most.
+struct One(std::sync::Mutex<Option<String>>);
+
+impl Slots for One {
+    fn take(&self, id: &str) -> bool {
+        let mut g = self.0.lock().unwrap();
+        match g.as_deref() {
+            Some(held) => held == id,
+            None => {
+                *g = Some(id.to_owned());
+                true
+            }
+        }
+    }
+    fn room(&self, id: &str) -> bool {
+        self.0.lock().unwrap().as_deref().is_none_or(|h| h == id)
+    }
+    fn release(&self, id: &str) {
+        let mut g = self.0.lock().unwrap();
+        if g.as_deref() == Some(id) {
+            *g = None;
+        }
+    }
+}
+
+/// A vehicle id whose order over these stations is `want`.
+fn vehicle_ordered(r: &Roster, want: &[&str]) -> String {
+    (0..10_000)
+        .map(|v| format!("uav{v}"))
+        .find(|id| r.order(id) == want)
+        .expect("no such vehicle id")
+}
+
+#[test]
+fn a_third_station_is_passive_runs_no_controller_and_never_takes_over() {
+    let three = Roster::of(["a", "b", "c"]);
+    let id = vehicle_ordered(&three, &["a", "b", "c"]);
+    for (me, heir) in [("b", true), ("c", false)] {
+        let config = LoopConfig {
+            station: me.to_owned(),
+            ..LoopConfig::default()
+        };
+        let mut out = Vec::new();
+        let mut lp = VehicleLoop::new(&id, config, Params::default(), 0.0, &mut out);
+        let mut taken = false;
+        for i in 1..=32u64 {
+            let t = i as f64 * DT;
+            // The owner's command stops being applied after frame 4.
+            let s = State {
+                cmd_seq: Some(i.min(4)),
+                cmd_station: Some("a".to_owned()),
+                cmd_term: Some(5),
+                ..state(t)
+            };
+            let mut out = Vec::new();
+            lp.on_state(t, s, &mut out);
+            let step = lp.on_pixels(t, pixels(t, i), Membership::new(&three, 9), &mut out);
+            assert_eq!(step.is_none(), !heir, "{me}: a step only for the heir");
+            taken |= !commands(&out).is_empty();
+        }
+        assert_eq!(lp.passive(), !heir);
+        assert_eq!(lp.owner(), Some("a"));
+        assert_eq!(taken, heir, "{me} takes over the silent owner only as the heir");
+    }
+}
+
+#[test]
+fn a_station_without_a_slot_passes_the_vehicle_to_the_next_and_says_when_none_takes_it() {
+    let two = Roster::of(["a", "b"]);
+    let first = vehicle_ordered(&two, &["a", "b"]);
+    let second = (0..10_000)
+        .map(|v| format!("uav{v}"))
+        .find(|id| *id != first && two.order(id) == ["a", "b"])
+        .unwrap();
+    let slots = One(std::sync::Mutex::new(None));
+    let config = LoopConfig {
+        station: "a".to_owned(),
+        ..LoopConfig::default()
+    };
+    let members = Membership {
+        stations: &two,
+        unix_ms: 9,
+        slots: &slots,
+    };
+    let run = |id: &str| {
+        let mut out = Vec::new();
+        let mut lp = VehicleLoop::new(id, config.clone(), Params::default(), 0.0, &mut out);
+        let mut out = Vec::new();
+        lp.on_state(1.0, state(1.0), &mut out);
+        lp.on_pixels(1.0, pixels(1.0, 1), members, &mut out);
+        (lp, out)
+    };
+    let (lp1, out1) = run(&first);
+    assert_eq!(lp1.owner(), Some("a"));
+    assert!(out1.contains(&Effect::Claim(true)) && commands(&out1).len() == 1);
+    // The one slot is taken: the next vehicle goes to b, a stands by.
+    let (lp2, out2) = run(&second);
+    assert_eq!(lp2.owner(), Some("b"));
+    assert!(!out2.contains(&Effect::Claim(true)) && commands(&out2).is_empty());
+    // Without room it is not b's heir either: passive.
+    assert!(lp2.passive());
+    // b full too and claiming neither: nobody takes it.
+    let mut full = two.clone();
+    full.set_full("b", true);
+    let mut out = Vec::new();
+    let mut lp3 = lp2;
+    lp3.on_state(1.1, state(1.1), &mut out);
+    lp3.on_pixels(
+        1.1,
+        pixels(1.1, 2),
+        Membership {
+            stations: &full,
+            ..members
+        },
+        &mut out,
+    );
+    assert_eq!(lp3.owner(), None);
+    lp3.tick(1.1 + 0.6, &mut out);
+    assert!(
+        out.iter().any(
+            |e| matches!(e, Effect::Fleet(FleetUpdate::Uncommanded(Some(r))) if r.contains("every station is full"))
+        ),
+        "{out:?}"
+    );
+}
+
+#[test]
+fn a_displaced_owner_waits_before_it_takes_back_and_a_standby_does_not_flap() {
+    let two = Roster::of(["a", "b"]);
+    let id = vehicle_ordered(&two, &["a", "b"]);
+    let mk = |me: &str| {
+        let config = LoopConfig {
+            station: me.to_owned(),
+            ..LoopConfig::default()
+        };
+        let mut out = Vec::new();
+        VehicleLoop::new(&id, config, Params::default(), 0.0, &mut out)
+    };
+    let members = Membership::new(&two, 9);
+    let applied = |t: f64, seq: u64, station: &str, term: u64| State {
+        cmd_seq: Some(seq),
+        cmd_station: Some(station.to_owned()),
+        cmd_term: Some(term),
+        ..state(t)
+    };
+    let step = |lp: &mut VehicleLoop, s: State, k: u64| {
+        let t = s.t;
+        let mut out = Vec::new();
+        lp.on_state(t, s, &mut out);
+        lp.on_pixels(t, pixels(t, k), members, &mut out);
+        commands(&out).into_iter().cloned().collect::<Vec<_>>()
+    };
+    // The owner commands, then the vehicle follows b (which took over).
+    let mut a = mk("a");
+    let c = step(&mut a, state(DT), 1);
+    let term = c[0].term;
+    let mut back = None;
+    for k in 2..=80u64 {
+        let t = k as f64 * DT;
+        if !step(&mut a, applied(t, k - 1, "b", term + 1), k).is_empty() && back.is_none() {
+            back = Some(t);
+        }
+    }
+    let back = back.expect("the owner never took its vehicle back");
+    assert!(
+        (2.0 * DT + REHOME_HOLD_S - DT..=2.0 * DT + REHOME_HOLD_S + 2.0 * DT).contains(&back),
+        "took back at {back} s"
+    );
+    // The heir hands back, and does not take over again within a second
+    // even though the owner's answers then stop.
+    let mut b = mk("b");
+    for k in 1..=8u64 {
+        let t = k as f64 * DT;
+        assert!(step(&mut b, applied(t, k - 1, "a", 5), k).is_empty());
+    }
+    let mut taken_at = None;
+    for k in 9..=20u64 {
+        let t = k as f64 * DT;
+        if !step(&mut b, applied(t, 7, "a", 5), k).is_empty() {
+            taken_at = Some(t);
+            break;
+        }
+    }
+    let taken_at = taken_at.expect("the heir never took over");
+    // a takes it back (term above b's): b hands back at once ...
+    let k0 = (taken_at / DT).round() as u64 + 1;
+    let t = k0 as f64 * DT;
+    assert!(step(&mut b, applied(t, k0 - 1, "a", u64::MAX - 1), k0).is_empty());
+    // ... and, though a falls silent at once, waits a second before it
+    // takes over again.
+    let mut again = None;
+    for k in k0 + 1..=k0 + 40 {
+        let t = k as f64 * DT;
+        if !step(&mut b, applied(t, k0 - 1, "a", u64::MAX - 1), k).is_empty() {
+            again = Some(t);
+            break;
+        }
+    }
+    let again = again.expect("the heir never took over again");
+    assert!(
+        again - t >= FLAP_GUARD_S - 1e-9,
+        "took over again {} s after handing back",
+        again - t
+    );
+}

@@ -80,12 +80,24 @@ async fn of_two_stations_exactly_one_commands_the_vehicle_and_both_agree_which()
     router.close().await.unwrap();
 }
 
-/// `keepsight serve` named `name`, a client of `router`.
-fn serve_client(dir: &std::path::Path, name: &str, prefix: &str, router: &str) -> Kid {
+/// How a test's `keepsight serve` processes run.
+#[derive(Clone, Copy, Default)]
+struct Serve {
+    /// The Zenoh link lease, ms (`None`: Zenoh's 10 s).
+    lease_ms: Option<u64>,
+    /// Serve the dashboard on a free port.
+    http: bool,
+}
+
+/// `keepsight serve` named `name`, a client of `router`; its dashboard's
+/// port when it serves one.
+fn serve_client(dir: &std::path::Path, name: &str, prefix: &str, router: &str, how: Serve) -> (Kid, Option<u16>) {
+    let lease = how.lease_ms.map_or(String::new(), |ms| format!("lease_ms = {ms}\n"));
     let toml = format!(
-        "name = \"{name}\"\nprefix = \"{prefix}\"\n[zenoh]\nmode = \"client\"\nlisten = []\nconnect = [\"{router}\"]\nuse_env = false\n"
+        "name = \"{name}\"\nprefix = \"{prefix}\"\n[zenoh]\nmode = \"client\"\nlisten = []\nconnect = [\"{router}\"]\nuse_env = false\n{lease}"
     );
-    spawn_station_process(dir, name, &toml, None)
+    let port = how.http.then(net::free_tcp_port);
+    (spawn_station_process(dir, name, &toml, port), port)
 }
 
 /// Two `keepsight serve` processes (`alpha`, `bravo`) as clients of a
@@ -95,19 +107,21 @@ struct TwoStations {
     _router: Kid,
     alpha: Kid,
     bravo: Kid,
+    /// The dashboards' ports (alpha, bravo), when served.
+    http: (Option<u16>, Option<u16>),
     vehicle: std::process::Child,
     observer: zenoh::Session,
     _dir: tempfile::TempDir,
 }
 
 impl TwoStations {
-    async fn start(tag: &str, seconds: u32) -> Self {
+    async fn start(tag: &str, seconds: u32, how: Serve) -> Self {
         let prefix = unique_prefix(tag);
         let dir = tempfile::tempdir().unwrap();
         let endpoint = free_loopback_endpoint().unwrap();
         let router = spawn_router(None, &endpoint);
-        let alpha = serve_client(dir.path(), "alpha", &prefix, &endpoint);
-        let bravo = serve_client(dir.path(), "bravo", &prefix, &endpoint);
+        let (alpha, alpha_http) = serve_client(dir.path(), "alpha", &prefix, &endpoint, how);
+        let (bravo, bravo_http) = serve_client(dir.path(), "bravo", &prefix, &endpoint, how);
         // Both stations up (their tokens seen) before the vehicle starts.
         let observer = client_of(&endpoint).open().await.unwrap();
         let keys = keepsight::bus::keys::Keys::new(&prefix).unwrap();
@@ -148,6 +162,7 @@ impl TwoStations {
             _router: router,
             alpha,
             bravo,
+            http: (alpha_http, bravo_http),
             vehicle,
             observer,
             _dir: dir,
@@ -182,7 +197,7 @@ fn signal(kid: &mut Kid, signal: &str) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn kill_9_of_the_owner_hands_the_vehicle_to_the_standby_before_its_failsafe() {
-    let mut two = TwoStations::start("takeover", 10).await;
+    let mut two = TwoStations::start("takeover", 10, Serve::default()).await;
     tokio::time::sleep(Duration::from_secs(4)).await;
     let (owner, kid) = two.owner();
     kid.kill9();
@@ -193,6 +208,11 @@ async fn kill_9_of_the_owner_hands_the_vehicle_to_the_standby_before_its_failsaf
     );
     assert_eq!(r.failsafe_entries, 0, "the vehicle flew its failsafe: {r:?}");
     assert!(r.answered as f64 >= 0.95 * r.frames as f64, "{r:?}");
+    assert_eq!(
+        (r.station_switches, r.flaps),
+        (1, 0),
+        "one handover, no back and forth: {r:?}"
+    );
 }
 
 /// A frozen owner (a laptop suspended, a process stopped): its TCP link
@@ -203,7 +223,7 @@ async fn kill_9_of_the_owner_hands_the_vehicle_to_the_standby_before_its_failsaf
 /// fight (the vehicle keeps being answered).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_frozen_owner_is_replaced_before_the_failsafe_and_takes_back_when_it_resumes() {
-    let mut two = TwoStations::start("freeze", 12).await;
+    let mut two = TwoStations::start("freeze", 12, Serve::default()).await;
     tokio::time::sleep(Duration::from_secs(3)).await;
     let (owner, kid) = two.owner();
     signal(kid, "-STOP");
@@ -216,6 +236,361 @@ async fn a_frozen_owner_is_replaced_before_the_failsafe_and_takes_back_when_it_r
     );
     assert_eq!(r.failsafe_entries, 0, "the vehicle flew its failsafe: {r:?}");
     assert!(r.answered as f64 >= 0.9 * r.frames as f64, "{r:?}");
+}
+
+/// A frozen owner past its lease: with a 1 s lease the router drops the
+/// stopped station, its tokens vanish and the standby owns the vehicle by
+/// the rule. When the station resumes (4 s later) it finds its session
+/// gone, reconnects and claims again; the frames it held from before the
+/// freeze are older than `max_frame_age_ms` and dropped, so nothing it
+/// answers is stale, and the vehicle switches at most twice, never back
+/// and forth within a second.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_owner_frozen_past_its_lease_comes_back_without_stale_commands_or_a_tug_of_war() {
+    let how = Serve {
+        lease_ms: Some(1000),
+        ..Serve::default()
+    };
+    let mut two = TwoStations::start("lease", 12, how).await;
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let (owner, kid) = two.owner();
+    signal(kid, "-STOP");
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    signal(kid, "-CONT");
+    let r = two.report().await;
+    println!(
+        "stations: owner {owner} stopped 4 s past a 1 s lease: failsafe {} ({:.2} s), answered {}/{}, switches {}, flaps {}, refusals {:?}, stations {:?}",
+        r.failsafe_entries, r.failsafe_s, r.answered, r.frames, r.station_switches, r.flaps, r.refusals, r.stations
+    );
+    assert_eq!(r.failsafe_entries, 0, "the vehicle flew its failsafe: {r:?}");
+    assert!(r.answered as f64 >= 0.9 * r.frames as f64, "{r:?}");
+    assert!(r.station_switches <= 2 && r.flaps == 0, "{r:?}");
+    // The vehicle applies only answers to frames it sent in the last
+    // second (the gate), so any stale answer shows as a `too_old` refusal,
+    // and a command older than 1 s as a latency above it.
+    let worst = r.latency_us.iter().copied().fold(0.0, f64::max);
+    assert!(worst < 1e6, "a command answered a frame {worst} us old: {r:?}");
+}
+
+/// An operator's change made on the dashboard of the station that does
+/// not own the vehicle reaches the owner, which commands with it: the
+/// owner's own dashboard shows the new `R_d` in its samples, and the pause
+/// in its commanded mode.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_operator_change_on_the_standbys_dashboard_reaches_the_owner() {
+    let how = Serve {
+        http: true,
+        ..Serve::default()
+    };
+    let two = TwoStations::start("opfwd", 14, how).await;
+    let owner = ownership::owner("uav1", ["alpha", "bravo"]).unwrap();
+    let (owner_port, standby_port) = match owner {
+        "alpha" => (two.http.0.unwrap(), two.http.1.unwrap()),
+        _ => (two.http.1.unwrap(), two.http.0.unwrap()),
+    };
+    let at = |port: u16| std::net::SocketAddr::from(([127, 0, 0, 1], port));
+    let last = |body: &str| -> Option<serde_json::Value> {
+        let v: serde_json::Value = serde_json::from_str(body).ok()?;
+        v["vehicles"]
+            .as_array()?
+            .iter()
+            .find(|x| x["id"] == "uav1")
+            .map(|x| x["last"].clone())
+    };
+    // Both dashboards see the vehicle.
+    let mut seen = false;
+    for _ in 0..60 {
+        let a = net::http_get(at(owner_port), "/api/fleet").await;
+        let b = net::http_get(at(standby_port), "/api/fleet").await;
+        if let (Some((200, a)), Some((200, b))) = (a, b)
+            && last(&a).is_some_and(|l| !l.is_null())
+            && last(&b).is_some_and(|l| !l.is_null())
+        {
+            seen = true;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    assert!(seen, "the dashboards never showed uav1");
+    let token = Some("integrity-test-token");
+    let post = |path: &'static str, body: &'static str| async move {
+        net::http_request(at(standby_port), "POST", path, token, body).await
+    };
+    let r = post("/api/uav/uav1/ranges", r#"{"desired_radius_m": 77.0}"#).await;
+    assert!(matches!(&r, Some((200, _))), "the standby refused the change: {r:?}");
+    let mut radius = None;
+    for _ in 0..50 {
+        if let Some((200, body)) = net::http_get(at(owner_port), "/api/fleet").await {
+            radius = last(&body).and_then(|l| l["desired_radius_m"].as_f64());
+            if radius.is_some_and(|r| (r - 77.0).abs() < 1e-9) {
+                break;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(radius, Some(77.0), "the owner never took the standby's change");
+    let r = post("/api/uav/uav1/pause", "").await;
+    assert!(matches!(&r, Some((200, _))), "the standby refused the pause: {r:?}");
+    let mut mode = None;
+    for _ in 0..50 {
+        if let Some((200, body)) = net::http_get(at(owner_port), "/api/fleet").await {
+            mode = last(&body).and_then(|l| l["mode"].as_str().map(str::to_owned));
+            if mode.as_deref() == Some("paused") {
+                break;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(mode.as_deref(), Some("paused"), "the owner never paused");
+    let r = two.report().await;
+    assert_eq!(r.flaps, 0, "{r:?}");
+}
+
+/// Every station's `fleet` reply: station name -> (vehicle -> owner).
+async fn owners(
+    session: &zenoh::Session,
+    key: &str,
+) -> std::collections::BTreeMap<String, std::collections::BTreeMap<String, Option<String>>> {
+    let mut out = std::collections::BTreeMap::new();
+    let Ok(replies) = session
+        .get(key)
+        .target(zenoh::query::QueryTarget::All)
+        // Every station replies on the same key: keep every reply.
+        .consolidation(zenoh::query::ConsolidationMode::None)
+        .timeout(Duration::from_secs(2))
+        .await
+    else {
+        return out;
+    };
+    while let Ok(Ok(r)) = tokio::time::timeout(Duration::from_millis(2500), replies.recv_async()).await {
+        let Ok(sample) = r.result() else { continue };
+        let Ok(reply) = serde_json::from_slice::<keepsight::bus::wire::FleetReply>(&sample.payload().to_bytes()) else {
+            continue;
+        };
+        let view = reply.vehicles.into_iter().map(|v| (v.id, v.owner)).collect();
+        out.insert(reply.station, view);
+    }
+    out
+}
+
+/// Four `keepsight serve` processes share forty vehicles: every station
+/// computes the same owner for each, the shares are within the stated
+/// balance, and when one station is killed only its vehicles move, each to
+/// its next station by the rule, without a failsafe.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn four_stations_share_forty_vehicles_and_only_a_killed_stations_share_moves() {
+    const N: usize = 40;
+    let names = ["alpha", "bravo", "charlie", "delta"];
+    let prefix = unique_prefix("four");
+    let dir = tempfile::tempdir().unwrap();
+    let endpoint = free_loopback_endpoint().unwrap();
+    let _router = spawn_router(None, &endpoint);
+    let mut kids: Vec<Kid> = names
+        .iter()
+        .map(|n| serve_client(dir.path(), n, &prefix, &endpoint, Serve::default()).0)
+        .collect();
+    let observer = client_of(&endpoint).open().await.unwrap();
+    let keys = keepsight::bus::keys::Keys::new(&prefix).unwrap();
+    let mut up = false;
+    for _ in 0..100 {
+        if tokens(&observer, &keys.all_stations()).await >= names.len() {
+            up = true;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    assert!(up, "the four stations never came up");
+    let (_stop_tx, stop) = watch::channel(false);
+    let ids: Vec<String> = (0..N).map(|i| format!("v{i:02}")).collect();
+    let mut flights = Vec::new();
+    for (i, id) in ids.iter().enumerate() {
+        let mut c = VehicleConfig::new(id, "static", &endpoint);
+        c.prefix = prefix.clone();
+        c.zenoh = client_of(&endpoint);
+        c.speed = 2.0;
+        c.seed = i as u64 + 1;
+        c.duration_s = Some(16.0);
+        c.start_delay_s = 0.0625 * i as f64 / N as f64;
+        flights.push(tokio::spawn(vehicle::run(c, stop.clone())));
+    }
+    // Each station's view, once every one sees every vehicle with an owner.
+    let settled = |views: &std::collections::BTreeMap<String, std::collections::BTreeMap<String, Option<String>>>,
+                   n: usize| {
+        views.len() == n && views.values().all(|v| v.len() == N && v.values().all(Option::is_some))
+    };
+    let mut views = Default::default();
+    for _ in 0..40 {
+        tokio::time::sleep(Duration::from_millis(250)).await;
+        views = owners(&observer, &keys.fleet()).await;
+        if settled(&views, 4) {
+            break;
+        }
+    }
+    assert!(settled(&views, 4), "not every station saw every vehicle: {views:?}");
+    let expected = |id: &str, alive: &[&str]| ownership::owner(id, alive.iter().copied()).unwrap().to_owned();
+    let mut share = std::collections::BTreeMap::<String, usize>::new();
+    for id in &ids {
+        let want = expected(id, &names);
+        for (station, view) in &views {
+            assert_eq!(view[id].as_deref(), Some(want.as_str()), "{station}'s owner of {id}");
+        }
+        *share.entry(want).or_default() += 1;
+    }
+    println!("stations: forty vehicles over four stations: {share:?}");
+    // 10 each expected; the rule is deterministic for these names, and a
+    // binomial spread would put 99 % of draws within 10 +- 7.
+    for name in names {
+        let n = share.get(name).copied().unwrap_or(0);
+        assert!((3..=17).contains(&n), "{name} owns {n} of {N}: {share:?}");
+    }
+    // Kill the station owning the most.
+    let (victim, _) = share
+        .iter()
+        .max_by_key(|(_, n)| **n)
+        .map(|(s, n)| (s.clone(), *n))
+        .unwrap();
+    let k = names.iter().position(|n| *n == victim).unwrap();
+    kids[k].kill9();
+    let rest: Vec<&str> = names.iter().copied().filter(|n| *n != victim).collect();
+    let mut after = Default::default();
+    for _ in 0..40 {
+        tokio::time::sleep(Duration::from_millis(250)).await;
+        after = owners(&observer, &keys.fleet()).await;
+        let moved = after
+            .values()
+            .all(|v| v.values().all(|o| o.as_deref() != Some(victim.as_str())));
+        if settled(&after, 3) && moved {
+            break;
+        }
+    }
+    assert!(settled(&after, 3), "the three survivors' views: {after:?}");
+    let mut moved = 0;
+    for id in &ids {
+        let before = expected(id, &names);
+        let now = expected(id, &rest);
+        if before != victim {
+            assert_eq!(before, now, "the rule moved {id} though its owner stayed");
+        } else {
+            moved += 1;
+        }
+        for (station, view) in &after {
+            assert_eq!(
+                view[id].as_deref(),
+                Some(now.as_str()),
+                "{station}'s owner of {id} after the kill"
+            );
+        }
+    }
+    let mut failsafe = 0;
+    let mut flaps = 0;
+    let mut switched = 0;
+    for f in flights {
+        let r = tokio::time::timeout(Duration::from_secs(40), f)
+            .await
+            .expect("a vehicle run timed out")
+            .unwrap()
+            .unwrap();
+        failsafe += r.failsafe_entries;
+        flaps += r.flaps;
+        switched += usize::from(r.station_switches > 0);
+    }
+    println!(
+        "stations: killed {victim}: {moved} vehicles moved, {switched} switched station, failsafe entries {failsafe}, flaps {flaps}"
+    );
+    assert_eq!(
+        switched, moved,
+        "vehicles that switched station besides the killed station's"
+    );
+    assert_eq!(failsafe, 0, "vehicles flew their failsafe");
+    assert_eq!(flaps, 0);
+    observer.close().await.unwrap();
+}
+
+/// Two stations with room for three and four vehicles, and ten vehicles:
+/// each commands as many as it may and announces itself full; a vehicle
+/// the rule gives to a full station goes to the other while it has room;
+/// the three left over are commanded by nobody, and both stations say why.
+/// The vehicles that have an owner fly without a failsafe.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn full_stations_claim_no_more_and_say_which_vehicles_no_station_takes() {
+    const N: usize = 10;
+    let prefix = unique_prefix("full");
+    let endpoint = free_loopback_endpoint().unwrap();
+    let router = SessionParams {
+        mode: SessionMode::Router,
+        ..SessionParams::listening_on(&endpoint)
+    }
+    .open()
+    .await
+    .unwrap();
+    let mut stations = Vec::new();
+    for (name, max) in [("alpha", 3), ("bravo", 4)] {
+        let fleet = Fleet::new(64, 64);
+        let config = StationConfig {
+            name: name.to_owned(),
+            prefix: prefix.clone(),
+            zenoh: client_of(&endpoint),
+            max_vehicles: max,
+            ..StationConfig::default()
+        };
+        stations.push((name, Station::start(config, fleet.clone()).await.unwrap(), fleet));
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let (_stop_tx, stop) = watch::channel(false);
+    let mut flights = Vec::new();
+    for i in 0..N {
+        let mut c = VehicleConfig::new(&format!("v{i}"), "static", &endpoint);
+        c.prefix = prefix.clone();
+        c.zenoh = client_of(&endpoint);
+        c.speed = 2.0;
+        c.duration_s = Some(10.0);
+        c.start_delay_s = 0.0625 * i as f64 / N as f64;
+        flights.push(tokio::spawn(vehicle::run(c, stop.clone())));
+    }
+    let mut reports = Vec::new();
+    for f in flights {
+        reports.push(
+            tokio::time::timeout(Duration::from_secs(40), f)
+                .await
+                .expect("a vehicle run timed out")
+                .unwrap()
+                .unwrap(),
+        );
+    }
+    let (a, b) = (&stations[0].2, &stations[1].2);
+    let (sa, sb) = (a.station(), b.station());
+    let view = |fleet: &Fleet| -> std::collections::BTreeMap<String, Option<String>> {
+        fleet.snapshot().into_iter().map(|v| (v.id, v.owner)).collect()
+    };
+    let (va, vb) = (view(a), view(b));
+    println!(
+        "stations: alpha (max 3) commands {} (full {}), bravo (max 4) {} (full {}); owners {va:?}",
+        sa.commanding, sa.full, sb.commanding, sb.full
+    );
+    assert_eq!((sa.commanding, sa.full), (3, true), "{sa:?}");
+    assert_eq!((sb.commanding, sb.full), (4, true), "{sb:?}");
+    assert_eq!(va, vb, "the two stations disagree on the owners");
+    let count = |who: Option<&str>| va.values().filter(|o| o.as_deref() == who).count();
+    assert_eq!((count(Some("alpha")), count(Some("bravo")), count(None)), (3, 4, 3));
+    for fleet in [a, b] {
+        for v in fleet.snapshot().iter().filter(|v| v.owner.is_none()) {
+            let why = v.uncommanded_reason.as_deref().unwrap_or("");
+            assert!(
+                v.uncommanded && (why.contains("every station is full") || why.contains("failsafe")),
+                "{v:?}"
+            );
+        }
+    }
+    for r in &reports {
+        if va[&r.id].is_some() {
+            assert_eq!(r.failsafe_entries, 0, "{r:?}");
+            assert_eq!(r.flaps, 0, "{r:?}");
+        }
+    }
+    for (_, h, _) in stations {
+        h.shutdown().await;
+    }
+    router.close().await.unwrap();
 }
 
 /// How many liveliness tokens match `key` now (a get bounded to 1 s).

@@ -521,6 +521,8 @@ async fn forward(
         .encoding(Encoding::APPLICATION_JSON)
         .allowed_destination(zenoh::sample::Locality::Remote)
         .target(zenoh::query::QueryTarget::All)
+        // Every station replies on the same key: keep every reply.
+        .consolidation(zenoh::query::ConsolidationMode::None)
         .timeout(Duration::from_secs(2))
         .await
     {
