@@ -54,6 +54,29 @@ pub struct FleetArgs {
     /// from the first sample at or after it. Clamped to half the duration.
     #[arg(long, default_value_t = 60.0)]
     pub rss_warmup: f64,
+    /// Run K stations as separate `keepsight serve` processes and the
+    /// vehicles in another (`bench::stations`); without it, one station
+    /// and the vehicles in this process.
+    #[arg(long)]
+    pub stations: Option<usize>,
+    /// With `--stations`: every station's `max_vehicles`.
+    #[arg(long, default_value_t = 1000)]
+    pub max_vehicles: usize,
+    /// With `--stations`: kill -9 the station owning the most vehicles this
+    /// many times, restarting it after each.
+    #[arg(long, alias = "kill-owner", default_value_t = 0)]
+    pub takeover_trials: usize,
+    /// With `--stations`: seconds from a kill to the restart.
+    #[arg(long, default_value_t = 2.0)]
+    pub trial_gap: f64,
+    /// With `--stations`: seconds after a restart before the next trial;
+    /// also the window after a kill or restart in which a change of
+    /// station counts as part of it.
+    #[arg(long, default_value_t = 3.0)]
+    pub settle: f64,
+    /// With `--stations`: write each child's stderr to `DIR/NAME.log`.
+    #[arg(long)]
+    pub log_dir: Option<std::path::PathBuf>,
 }
 
 impl FleetArgs {
@@ -70,6 +93,12 @@ impl FleetArgs {
             soak: false,
             sample_every: 5.0,
             rss_warmup: 60.0,
+            stations: None,
+            max_vehicles: 1000,
+            takeover_trials: 0,
+            trial_gap: 2.0,
+            settle: 3.0,
+            log_dir: None,
         }
     }
 }
@@ -373,12 +402,16 @@ pub async fn run(args: FleetArgs) -> Result<FleetReport> {
     })
 }
 
-/// `keepsight bench fleet`: run the benchmark; one JSON object or the
+/// `keepsight bench fleet`: run the benchmark (with `--stations K`, the
+/// several-process one of [`super::stations`]); one JSON object or the
 /// summary lines to print.
 ///
 /// # Errors
 /// As [`run`].
-pub async fn command(args: FleetArgs) -> Result<crate::shell::Report> {
+pub async fn command(args: FleetArgs, shutdown: crate::shutdown::Shutdown) -> Result<crate::shell::Report> {
+    if let Some(k) = args.stations {
+        return super::stations::command(args, k, shutdown).await;
+    }
     let json = args.json;
     let r = run(args).await?;
     if json {

@@ -86,7 +86,10 @@ pub fn run(command: Command) -> Result<Report> {
         } => crate::bench::solver::run(&args),
         Command::Bench {
             which: BenchCommand::Fleet(args),
-        } => shell::block_on(|_| crate::bench::fleet::command(args)),
+        } => shell::block_on(|stop| crate::bench::fleet::command(args, stop)),
+        Command::Bench {
+            which: BenchCommand::Vehicles(args),
+        } => shell::block_on(|_| crate::bench::vehicles::command(args)),
         Command::Replay(args) => shell::block_on(|stop| crate::dashboard::replay::run(args, stop)),
         Command::Serve(args) => shell::block_on(|stop| commands::serve(args, stop)),
         Command::Vehicle(args) => shell::block_on(|stop| commands::vehicle(args, stop)),

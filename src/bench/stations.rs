@@ -1,0 +1,928 @@
+//! `keepsight bench fleet --stations K`: the stations as separate
+//! processes, the vehicles in another, so that what saturates is a station.
+//!
+//! The layout, all on loopback with scouting off:
+//!
+//! - one `keepsight router` process on a free port (the hub: killing a
+//!   station never takes the network down with it);
+//! - K `keepsight serve --headless --no-record` processes (this binary,
+//!   `std::env::current_exe()`), each a Zenoh client of the router with its
+//!   own station file in a temporary folder: names `st1` ... `stK`, the
+//!   shared prefix, `max_vehicles` from `--max-vehicles`;
+//! - one `keepsight bench vehicles` process ([`super::vehicles`]): every
+//!   vehicle on one session, replaying a precomputed track through the real
+//!   command gate.
+//!
+//! The run: the vehicles warm up (`--warmup`), then a measured window of
+//! `--duration` seconds in which nothing is disturbed: each station's CPU
+//! time (`utime + stime` of `/proc/<pid>/stat`) and its `frames` and
+//! `commands` counters (the `fleet` queryable, summed over its vehicles)
+//! are read at both ends. Then `--takeover-trials N` trials: kill -9 the
+//! station that owns the most vehicles (the `owner` field of the fleet
+//! replies), wait `--trial-gap` seconds, restart it with the same file,
+//! wait `--settle` seconds. Everything is read back from the vehicles'
+//! timelines of applied commands ([`StationsReport`]).
+//!
+//! A benchmark: it asserts nothing. Every wait is bounded; every child is
+//! killed when the run ends, fails or is interrupted (`kill_on_drop`, and
+//! the vehicles stop at the end of their stdin).
+
+use super::fleet::FleetArgs;
+use super::vehicles::{BenchVehicle, Percentiles, VehiclesReport, unix_now};
+use crate::bus::keys::Keys;
+use crate::bus::session::{SessionMode, SessionParams, free_loopback_endpoint};
+use crate::shutdown::Shutdown;
+use anyhow::{Context, Result, bail};
+use serde::Serialize;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::process::{Child, Command};
+use tokio::sync::mpsc;
+
+/// Two applied commands from different stations closer than this, seconds,
+/// count as "two stations in the same second".
+pub const SAME_SECOND_S: f64 = 1.0;
+
+/// One station process's figures over the measured window.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StationFigures {
+    /// Its name.
+    pub name: String,
+    /// CPU seconds (`utime + stime`) over the window.
+    pub cpu_s: f64,
+    /// Frames it accepted over the window (its vehicles' `frames`).
+    pub frames_received: u64,
+    /// Commands it published over the window (its vehicles' `commands`).
+    pub frames_answered: u64,
+    /// `cpu_s / frames_answered`, microseconds (`None` without answers).
+    pub cpu_us_per_answered: Option<f64>,
+    /// `cpu_s / frames_received`, microseconds.
+    pub cpu_us_per_received: Option<f64>,
+    /// Vehicles it knows (rows of its fleet reply) at the window's end.
+    pub vehicles_known: usize,
+    /// Vehicles whose `owner` it says it is, at the window's end.
+    pub owned: usize,
+    /// Every numeric field of its fleet reply's `summary` at the window's
+    /// end (nested keys joined with `.`), whatever the station reports.
+    pub summary: BTreeMap<String, f64>,
+}
+
+/// One takeover trial.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Trial {
+    /// The station killed.
+    pub killed: String,
+    /// Seconds since the measured window's end, of the kill.
+    pub kill_at_s: f64,
+    /// Vehicles whose last applied command, at the kill, was the killed
+    /// station's.
+    pub affected: usize,
+    /// Of those, vehicles that applied another station's command before
+    /// the restart.
+    pub taken_over: usize,
+    /// Takeover times of this trial (kill to first applied command from
+    /// another station), ms.
+    pub takeover_ms: Percentiles,
+    /// Failsafe entries from the kill to the restart plus `--settle`.
+    pub failsafe_entries: usize,
+    /// Vehicles whose commanding station differs between the kill and the
+    /// restart.
+    pub moved_at_kill: usize,
+    /// Of those, vehicles not commanded by the killed station at the kill
+    /// (they should not have moved).
+    pub moved_at_kill_unexpected: usize,
+    /// Vehicles whose commanding station differs between the restart and
+    /// `--settle` seconds later.
+    pub moved_at_restart: usize,
+    /// Of those, vehicles that did not move to the restarted station.
+    pub moved_at_restart_unexpected: usize,
+    /// Seconds from the restart's spawn to its liveliness token seen.
+    pub restart_token_s: f64,
+}
+
+/// Consecutive applied commands of two stations at one vehicle, closer
+/// than [`SAME_SECOND_S`].
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct TwoStations {
+    /// Changes of the applied command's station, all vehicles.
+    pub switches: u64,
+    /// Of those, the previous station's last command applied less than
+    /// 1 s before the new station's first.
+    pub within_1s: u64,
+    /// Of those, switches within `--settle` seconds after a kill or a
+    /// restart (a takeover, or the hand-back to a restarted owner).
+    pub within_1s_at_changes: u64,
+    /// The others (split-brain): the goal is 0.
+    pub within_1s_outside_changes: u64,
+}
+
+/// The result of `bench fleet --stations K`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StationsReport {
+    /// Station processes.
+    pub stations: usize,
+    /// Vehicles.
+    pub vehicles: usize,
+    /// `max_vehicles` of every station.
+    pub max_vehicles: usize,
+    /// Controller method.
+    pub method: String,
+    /// Build profile: `dev` or `release`.
+    pub profile: &'static str,
+    /// Seconds before the measured window.
+    pub warmup_s: f64,
+    /// The measured window, seconds.
+    pub duration_s: f64,
+    /// Frames the vehicles sent in the window.
+    pub frames: u64,
+    /// Of those, frames whose command was applied.
+    pub answered: u64,
+    /// `answered / frames`.
+    pub answered_frac: f64,
+    /// Frame to first echoing command (any station), window, ms.
+    pub latency_ms: Percentiles,
+    /// Age at the vehicle of each applied command, window, ms.
+    pub age_ms: Percentiles,
+    /// Failsafe entries in the window.
+    pub failsafe_entries: usize,
+    /// Failsafe entries over the whole run (warm-up and trials included).
+    pub failsafe_entries_total: usize,
+    /// Commands the vehicles' gates refused, by kind, whole run.
+    pub refused: BTreeMap<String, u64>,
+    /// Commands the vehicles could not decode, whole run.
+    pub rejected_cmds: u64,
+    /// Each station's figures over the window.
+    pub per_station: Vec<StationFigures>,
+    /// CPU of the vehicles process per frame sent, window, microseconds.
+    pub vehicles_cpu_us_per_frame: Option<f64>,
+    /// Whether every station names the same owner for every vehicle it
+    /// knows, at the window's end.
+    pub owners_agree: bool,
+    /// Vehicles no station named an owner of, at the window's end.
+    pub vehicles_without_owner: usize,
+    /// Vehicles that applied no command in the window.
+    pub vehicles_never_answered: usize,
+    /// Two stations' commands within one second at a vehicle.
+    pub two_stations: TwoStations,
+    /// The takeover trials.
+    pub trials: Vec<Trial>,
+    /// Takeover times over every trial and affected vehicle, ms.
+    pub takeover_ms: Percentiles,
+    /// Affected vehicles never taken over before the restart, all trials.
+    pub not_taken_over: usize,
+    /// Failsafe entries during the trials (kill to restart + settle).
+    pub failsafe_entries_in_trials: usize,
+    /// Latency of frames sent during the trials, ms.
+    pub trials_latency_ms: Percentiles,
+    /// Age of commands applied during the trials, ms.
+    pub trials_age_ms: Percentiles,
+}
+
+/// A child killed when dropped, with its stdout lines.
+struct Proc {
+    child: Child,
+    lines: Option<mpsc::Receiver<String>>,
+}
+
+fn exe() -> Result<PathBuf> {
+    std::env::current_exe().context("locating the keepsight binary")
+}
+
+/// Where children's stderr goes: `DIR/NAME.log` with `--log-dir`, else nowhere.
+fn stderr_for(log_dir: Option<&Path>, name: &str) -> Result<Stdio> {
+    Ok(match log_dir {
+        Some(d) => {
+            let f = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(d.join(format!("{name}.log")))
+                .with_context(|| format!("opening {}/{name}.log", d.display()))?;
+            Stdio::from(f)
+        }
+        None => Stdio::null(),
+    })
+}
+
+fn spawn(cmd: &mut Command, what: &str, piped: bool) -> Result<Proc> {
+    cmd.env_remove("ZENOH_CONFIG").kill_on_drop(true).stdin(Stdio::piped());
+    if piped {
+        cmd.stdout(Stdio::piped());
+    } else {
+        cmd.stdout(Stdio::null());
+    }
+    let mut child = cmd.spawn().with_context(|| format!("starting {what}"))?;
+    let lines = child.stdout.take().map(|out| {
+        let (tx, rx) = mpsc::channel(64);
+        tokio::spawn(async move {
+            let mut r = BufReader::new(out).lines();
+            while let Ok(Some(l)) = r.next_line().await {
+                if tx.send(l).await.is_err() {
+                    break;
+                }
+            }
+        });
+        rx
+    });
+    Ok(Proc { child, lines })
+}
+
+/// The next stdout line of `p` starting with `prefix`, within `limit`.
+async fn line_starting(p: &mut Proc, prefix: &str, limit: Duration, what: &str) -> Result<String> {
+    let rx = p.lines.as_mut().context("no stdout")?;
+    let deadline = tokio::time::Instant::now() + limit;
+    loop {
+        match tokio::time::timeout_at(deadline, rx.recv()).await {
+            Ok(Some(l)) if l.starts_with(prefix) => return Ok(l),
+            Ok(Some(_)) => {}
+            Ok(None) => bail!("{what} exited before printing `{prefix}`"),
+            Err(_) => bail!("{what} printed no `{prefix}` within {limit:?}"),
+        }
+    }
+}
+
+/// CPU seconds (`utime + stime`) of process `pid` so far.
+fn cpu_s(pid: Option<u32>) -> Option<f64> {
+    let pid = i32::try_from(pid?).ok()?;
+    let stat = procfs::process::Process::new(pid).ok()?.stat().ok()?;
+    Some((stat.utime + stat.stime) as f64 / procfs::ticks_per_second() as f64)
+}
+
+/// Every station's fleet reply (a get on `PREFIX/fleet`, bounded), as JSON,
+/// by station name.
+async fn fleet_replies(session: &zenoh::Session, keys: &Keys) -> BTreeMap<String, serde_json::Value> {
+    let mut out = BTreeMap::new();
+    // Every station answers on the same key: ask them all, keep every reply.
+    let Ok(replies) = session
+        .get(keys.fleet())
+        .target(zenoh::query::QueryTarget::All)
+        .consolidation(zenoh::query::ConsolidationMode::None)
+        .timeout(Duration::from_secs(3))
+        .await
+    else {
+        return out;
+    };
+    for _ in 0..1000 {
+        match tokio::time::timeout(Duration::from_secs(4), replies.recv_async()).await {
+            Ok(Ok(r)) => {
+                if let Ok(s) = r.result() {
+                    if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&s.payload().to_bytes()) {
+                        if let Some(name) = v["station"].as_str() {
+                            out.insert(name.to_owned(), v);
+                        }
+                    }
+                }
+            }
+            _ => break,
+        }
+    }
+    out
+}
+
+/// How many station liveliness tokens are up now.
+async fn stations_alive(session: &zenoh::Session, keys: &Keys) -> BTreeSet<String> {
+    let mut out = BTreeSet::new();
+    let Ok(replies) = session
+        .liveliness()
+        .get(keys.all_stations())
+        .timeout(Duration::from_secs(1))
+        .await
+    else {
+        return out;
+    };
+    for _ in 0..1000 {
+        match tokio::time::timeout(Duration::from_millis(1500), replies.recv_async()).await {
+            Ok(Ok(r)) => {
+                if let Ok(s) = r.result() {
+                    if let Some(n) = keys.parse_station(s.key_expr().as_str()) {
+                        out.insert(n.to_owned());
+                    }
+                }
+            }
+            _ => break,
+        }
+    }
+    out
+}
+
+/// Sum of a numeric field over a fleet reply's vehicles.
+fn sum_field(reply: &serde_json::Value, field: &str) -> u64 {
+    reply["vehicles"]
+        .as_array()
+        .map_or(0, |vs| vs.iter().filter_map(|v| v[field].as_u64()).sum())
+}
+
+/// Every numeric field of `v`, nested keys joined with `.`.
+fn numeric_fields(prefix: &str, v: &serde_json::Value, out: &mut BTreeMap<String, f64>) {
+    match v {
+        serde_json::Value::Number(n) => {
+            if let Some(x) = n.as_f64() {
+                out.insert(prefix.to_owned(), x);
+            }
+        }
+        serde_json::Value::Bool(b) => {
+            out.insert(prefix.to_owned(), f64::from(u8::from(*b)));
+        }
+        serde_json::Value::Object(m) => {
+            for (k, x) in m {
+                let key = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                numeric_fields(&key, x, out);
+            }
+        }
+        _ => {}
+    }
+}
+
+/// Vehicle id to owner, as each station names them.
+fn owners(replies: &BTreeMap<String, serde_json::Value>) -> BTreeMap<String, BTreeMap<String, String>> {
+    replies
+        .iter()
+        .map(|(station, r)| {
+            let m = r["vehicles"]
+                .as_array()
+                .map(|vs| {
+                    vs.iter()
+                        .filter_map(|v| Some((v["id"].as_str()?.to_owned(), v["owner"].as_str()?.to_owned())))
+                        .collect()
+                })
+                .unwrap_or_default();
+            (station.clone(), m)
+        })
+        .collect()
+}
+
+/// The station whose command vehicle `v` applied last at `at` (Unix s).
+pub fn station_at(v: &BenchVehicle, at: f64) -> Option<&str> {
+    v.runs.iter().rev().find(|r| r.first <= at).map(|r| r.station.as_str())
+}
+
+/// The takeover time of `v` after station `killed` died at `at`: the first
+/// applied command of another station after `at`, before `until`, ms.
+pub fn takeover_ms(v: &BenchVehicle, killed: &str, at: f64, until: f64) -> Option<f64> {
+    v.runs
+        .iter()
+        .find(|r| r.station != killed && r.first > at && r.first < until)
+        .map(|r| (r.first - at) * 1e3)
+}
+
+/// Count station switches at every vehicle (see [`TwoStations`]);
+/// `changes` are the Unix times of kills and restarts.
+pub fn two_stations(vehicles: &[BenchVehicle], changes: &[f64], settle_s: f64) -> TwoStations {
+    let mut t = TwoStations::default();
+    for v in vehicles {
+        for w in v.runs.windows(2) {
+            if w[0].station == w[1].station {
+                continue;
+            }
+            t.switches += 1;
+            if w[1].first - w[0].last < SAME_SECOND_S {
+                t.within_1s += 1;
+                if changes.iter().any(|c| w[1].first >= *c && w[1].first <= c + settle_s) {
+                    t.within_1s_at_changes += 1;
+                } else {
+                    t.within_1s_outside_changes += 1;
+                }
+            }
+        }
+    }
+    t
+}
+
+/// The station file of `name`.
+fn station_toml(name: &str, prefix: &str, endpoint: &str, max_vehicles: usize, method: &str) -> String {
+    format!(
+        "name = \"{name}\"\nprefix = \"{prefix}\"\nmethod = \"{method}\"\nmax_vehicles = {max_vehicles}\n\
+         [zenoh]\nmode = \"client\"\nlisten = []\nconnect = [\"{endpoint}\"]\nmulticast_scouting = false\nuse_env = false\n"
+    )
+}
+
+fn spawn_station(file: &Path, name: &str, log_dir: Option<&Path>) -> Result<Proc> {
+    let mut cmd = Command::new(exe()?);
+    cmd.args(["serve", "--headless", "--no-record", "--config"])
+        .arg(file)
+        .stderr(stderr_for(log_dir, name)?);
+    spawn(&mut cmd, &format!("station {name}"), false)
+}
+
+/// A temporary folder, removed when dropped.
+struct TempDir(PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// Sleep `s` seconds unless interrupted.
+async fn pause(s: f64, shutdown: &mut Shutdown) -> Result<()> {
+    tokio::select! {
+        () = tokio::time::sleep(Duration::from_secs_f64(s)) => Ok(()),
+        () = shutdown.wait() => bail!("interrupted"),
+    }
+}
+
+/// Run the several-station benchmark.
+///
+/// # Errors
+/// Bad arguments, a child that does not start, or an interruption.
+#[allow(clippy::too_many_lines)]
+pub async fn run(args: &FleetArgs, k: usize, mut shutdown: Shutdown) -> Result<StationsReport> {
+    anyhow::ensure!((1..=16).contains(&k), "--stations must be in [1, 16]");
+    anyhow::ensure!((1..=5000).contains(&args.vehicles), "--vehicles must be in [1, 5000]");
+    anyhow::ensure!(
+        (1..=100_000).contains(&args.max_vehicles),
+        "--max-vehicles must be in [1, 100000]"
+    );
+    anyhow::ensure!(args.takeover_trials <= 1000, "--takeover-trials must be at most 1000");
+    for (name, v, lo) in [
+        ("--duration", args.duration, 0.5),
+        ("--warmup", args.warmup, 0.0),
+        ("--trial-gap", args.trial_gap, 0.2),
+        ("--settle", args.settle, 0.5),
+    ] {
+        anyhow::ensure!(
+            v.is_finite() && v >= lo && v <= 86_400.0,
+            "{name} must be in [{lo}, 86400] s"
+        );
+    }
+    anyhow::ensure!(args.trial_gap >= 0.2, "--trial-gap must be at least 0.2 s");
+    let prefix = format!("ksbench{}", std::process::id());
+    let keys = Keys::new(&prefix)?;
+    let dir = TempDir(std::env::temp_dir().join(format!("keepsight-bench-{}", std::process::id())));
+    std::fs::create_dir_all(&dir.0).with_context(|| format!("creating {}", dir.0.display()))?;
+    let log_dir = args.log_dir.as_deref();
+    if let Some(d) = log_dir {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+
+    // The router, on a free port (retried: another process may take it).
+    let mut router = None;
+    for _ in 0..3 {
+        let endpoint = free_loopback_endpoint().context("choosing a loopback port")?;
+        let mut cmd = Command::new(exe()?);
+        cmd.args(["router", "--listen", &endpoint])
+            .stderr(stderr_for(log_dir, "router")?);
+        let mut p = spawn(&mut cmd, "the router", true)?;
+        if line_starting(&mut p, "listening on ", Duration::from_secs(20), "the router")
+            .await
+            .is_ok()
+        {
+            router = Some((p, endpoint));
+            break;
+        }
+    }
+    let (router, endpoint) = router.context("the router did not start on any of 3 free ports")?;
+    let observer = SessionParams {
+        mode: SessionMode::Client,
+        listen: Vec::new(),
+        connect: vec![endpoint.clone()],
+        use_env: false,
+        ..SessionParams::default()
+    }
+    .open()
+    .await
+    .context("opening the observer's session")?;
+
+    // The stations.
+    let names: Vec<String> = (1..=k).map(|i| format!("st{i}")).collect();
+    let mut files = BTreeMap::new();
+    let mut procs: BTreeMap<String, Proc> = BTreeMap::new();
+    for name in &names {
+        let file = dir.0.join(format!("{name}.toml"));
+        std::fs::write(
+            &file,
+            station_toml(name, &prefix, &endpoint, args.max_vehicles, args.method.as_str()),
+        )
+        .with_context(|| format!("writing {}", file.display()))?;
+        procs.insert(name.clone(), spawn_station(&file, name, log_dir)?);
+        files.insert(name.clone(), file);
+    }
+    let mut up = false;
+    for _ in 0..100 {
+        if stations_alive(&observer, &keys).await.len() >= k {
+            up = true;
+            break;
+        }
+        pause(0.2, &mut shutdown).await?;
+    }
+    anyhow::ensure!(up, "the {k} stations did not all come up within 30 s");
+
+    // The vehicles.
+    let mut cmd = Command::new(exe()?);
+    cmd.args(["bench", "vehicles", "--connect", &endpoint, "--prefix", &prefix])
+        .args(["--vehicles", &args.vehicles.to_string()])
+        .args(["--warmup", &args.warmup.to_string()])
+        .args(["--steady", &args.duration.to_string()])
+        .args(["--seed", &args.seed.to_string()])
+        .args(["--max-seconds", "86400"])
+        .stderr(stderr_for(log_dir, "vehicles")?);
+    let mut vehicles = spawn(&mut cmd, "the vehicles", true)?;
+    let vehicles_pid = vehicles.child.id();
+    let start_limit = Duration::from_secs_f64(args.warmup + 60.0);
+    tokio::select! {
+        r = line_starting(&mut vehicles, "phase steady_start", start_limit, "the vehicles") => { r?; }
+        () = shutdown.wait() => bail!("interrupted"),
+    }
+    let replies0 = fleet_replies(&observer, &keys).await;
+    let cpu0: BTreeMap<String, Option<f64>> = procs.iter().map(|(n, p)| (n.clone(), cpu_s(p.child.id()))).collect();
+    let vcpu0 = cpu_s(vehicles_pid);
+    let end_limit = Duration::from_secs_f64(args.duration + 60.0);
+    let steady_end_line = tokio::select! {
+        r = line_starting(&mut vehicles, "phase steady_end", end_limit, "the vehicles") => r?,
+        () = shutdown.wait() => bail!("interrupted"),
+    };
+    let steady_end: f64 = steady_end_line
+        .rsplit(' ')
+        .next()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(unix_now);
+    let cpu1: BTreeMap<String, Option<f64>> = procs.iter().map(|(n, p)| (n.clone(), cpu_s(p.child.id()))).collect();
+    let vcpu1 = cpu_s(vehicles_pid);
+    let replies1 = fleet_replies(&observer, &keys).await;
+    let owners1 = owners(&replies1);
+
+    let mut per_station = Vec::new();
+    for name in &names {
+        let (r0, r1) = (replies0.get(name), replies1.get(name));
+        let diff = |f: &str| match (r0, r1) {
+            (Some(a), Some(b)) => sum_field(b, f).saturating_sub(sum_field(a, f)),
+            (None, Some(b)) => sum_field(b, f),
+            _ => 0,
+        };
+        let cpu = match (cpu0.get(name).copied().flatten(), cpu1.get(name).copied().flatten()) {
+            (Some(a), Some(b)) => b - a,
+            _ => 0.0,
+        };
+        let (received, answered) = (diff("frames"), diff("commands"));
+        let per = |n: u64| (n > 0).then(|| cpu / n as f64 * 1e6);
+        let mut summary = BTreeMap::new();
+        if let Some(r) = r1 {
+            numeric_fields("", &r["summary"], &mut summary);
+        }
+        per_station.push(StationFigures {
+            name: name.clone(),
+            cpu_s: cpu,
+            frames_received: received,
+            frames_answered: answered,
+            cpu_us_per_answered: per(answered),
+            cpu_us_per_received: per(received),
+            vehicles_known: r1.and_then(|r| r["vehicles"].as_array()).map_or(0, Vec::len),
+            owned: owners1
+                .get(name)
+                .map_or(0, |m| m.values().filter(|o| *o == name).count()),
+            summary,
+        });
+    }
+    let mut named: BTreeMap<&str, BTreeSet<&str>> = BTreeMap::new();
+    for m in owners1.values() {
+        for (id, o) in m {
+            named.entry(id.as_str()).or_default().insert(o.as_str());
+        }
+    }
+    let owners_agree = named.values().all(|s| s.len() == 1) && owners1.len() == k;
+    let vehicles_without_owner = args.vehicles.saturating_sub(named.len());
+
+    // The takeover trials.
+    struct Event {
+        killed: String,
+        kill: f64,
+        restart: f64,
+        token_s: f64,
+        settled: f64,
+    }
+    let mut events = Vec::new();
+    let mut owned_now: BTreeMap<String, usize> = per_station.iter().map(|s| (s.name.clone(), s.owned)).collect();
+    for trial in 0..args.takeover_trials {
+        // The station owning the most vehicles (ties: rotate by trial).
+        let max = owned_now.values().copied().max().unwrap_or(0);
+        let candidates: Vec<&String> = names.iter().filter(|n| owned_now.get(*n) == Some(&max)).collect();
+        let victim = candidates[trial % candidates.len().max(1)].clone();
+        let mut p = procs.remove(&victim).context("the victim's process")?;
+        let kill = unix_now();
+        p.child.start_kill().context("kill -9")?;
+        let _ = tokio::time::timeout(Duration::from_secs(5), p.child.wait()).await;
+        drop(p);
+        pause(args.trial_gap, &mut shutdown).await?;
+        let restart = unix_now();
+        procs.insert(victim.clone(), spawn_station(&files[&victim], &victim, log_dir)?);
+        let t0 = Instant::now();
+        let mut token_s = f64::NAN;
+        for _ in 0..100 {
+            if stations_alive(&observer, &keys).await.contains(&victim) {
+                token_s = t0.elapsed().as_secs_f64();
+                break;
+            }
+            pause(0.1, &mut shutdown).await?;
+        }
+        pause(args.settle, &mut shutdown).await?;
+        let settled = unix_now();
+        let replies = fleet_replies(&observer, &keys).await;
+        let o = owners(&replies);
+        owned_now = names
+            .iter()
+            .map(|n| {
+                (
+                    n.clone(),
+                    o.get(n).map_or(0, |m| m.values().filter(|x| *x == n).count()),
+                )
+            })
+            .collect();
+        events.push(Event {
+            killed: victim,
+            kill,
+            restart,
+            token_s,
+            settled,
+        });
+    }
+
+    // Stop the vehicles and read their report.
+    let mut stdin = vehicles.child.stdin.take();
+    if let Some(s) = stdin.as_mut() {
+        let _ = s.write_all(b"stop\n").await;
+        let _ = s.flush().await;
+    }
+    drop(stdin);
+    let json = tokio::select! {
+        r = line_starting(&mut vehicles, "{", Duration::from_secs(60), "the vehicles") => r?,
+        () = shutdown.wait() => bail!("interrupted"),
+    };
+    let _ = tokio::time::timeout(Duration::from_secs(10), vehicles.child.wait()).await;
+    let report: VehiclesReport = serde_json::from_str(&json).context("parsing the vehicles' report")?;
+    let _ = observer.close().await;
+    drop(procs);
+    drop(router);
+
+    // The analysis.
+    let vs = &report.per_vehicle;
+    let frames: u64 = vs.iter().map(|v| v.steady_frames).sum();
+    let answered: u64 = vs.iter().map(|v| v.steady_answered).sum();
+    let in_window = |t: f64| t >= report.steady_from && t < report.steady_until;
+    let failsafe_entries = vs
+        .iter()
+        .flat_map(|v| &v.failsafe_at)
+        .filter(|t| in_window(**t))
+        .count();
+    let failsafe_total = vs.iter().map(|v| v.failsafe_at.len()).sum();
+    let mut refused = BTreeMap::new();
+    for v in vs {
+        for (kind, n) in &v.refused {
+            *refused.entry(kind.clone()).or_insert(0) += n;
+        }
+    }
+    let mut trials = Vec::new();
+    let mut all_takeovers = Vec::new();
+    let (mut not_taken_over, mut failsafe_in_trials) = (0, 0);
+    for e in &events {
+        let mut times = Vec::new();
+        let (mut affected, mut taken) = (0, 0);
+        let (mut mk, mut mku, mut mr, mut mru) = (0, 0, 0, 0);
+        for v in vs {
+            let at_kill = station_at(v, e.kill);
+            let at_restart = station_at(v, e.restart);
+            let at_settled = station_at(v, e.settled);
+            if at_kill == Some(e.killed.as_str()) {
+                affected += 1;
+                if let Some(ms) = takeover_ms(v, &e.killed, e.kill, e.restart) {
+                    taken += 1;
+                    times.push(ms);
+                }
+            }
+            if at_kill != at_restart {
+                mk += 1;
+                if at_kill != Some(e.killed.as_str()) {
+                    mku += 1;
+                }
+            }
+            if at_restart != at_settled {
+                mr += 1;
+                if at_settled != Some(e.killed.as_str()) {
+                    mru += 1;
+                }
+            }
+        }
+        let fs = vs
+            .iter()
+            .flat_map(|v| &v.failsafe_at)
+            .filter(|t| **t >= e.kill && **t <= e.settled)
+            .count();
+        not_taken_over += affected - taken;
+        failsafe_in_trials += fs;
+        all_takeovers.extend_from_slice(&times);
+        trials.push(Trial {
+            killed: e.killed.clone(),
+            kill_at_s: e.kill - steady_end,
+            affected,
+            taken_over: taken,
+            takeover_ms: Percentiles::of(&times),
+            failsafe_entries: fs,
+            moved_at_kill: mk,
+            moved_at_kill_unexpected: mku,
+            moved_at_restart: mr,
+            moved_at_restart_unexpected: mru,
+            restart_token_s: e.token_s,
+        });
+    }
+    let changes: Vec<f64> = events.iter().flat_map(|e| [e.kill, e.restart]).collect();
+    let vehicles_cpu_us_per_frame = match (vcpu0, vcpu1) {
+        (Some(a), Some(b)) if frames > 0 => Some((b - a) / frames as f64 * 1e6),
+        _ => None,
+    };
+    Ok(StationsReport {
+        stations: k,
+        vehicles: args.vehicles,
+        max_vehicles: args.max_vehicles,
+        method: args.method.as_str().to_owned(),
+        profile: if cfg!(debug_assertions) { "dev" } else { "release" },
+        warmup_s: args.warmup,
+        duration_s: args.duration,
+        frames,
+        answered,
+        answered_frac: if frames == 0 {
+            0.0
+        } else {
+            answered as f64 / frames as f64
+        },
+        latency_ms: report.steady_latency_ms,
+        age_ms: report.steady_age_ms,
+        failsafe_entries,
+        failsafe_entries_total: failsafe_total,
+        refused,
+        rejected_cmds: vs.iter().map(|v| v.rejected_cmds).sum(),
+        per_station,
+        vehicles_cpu_us_per_frame,
+        owners_agree,
+        vehicles_without_owner,
+        vehicles_never_answered: vs.iter().filter(|v| v.steady_answered == 0).count(),
+        two_stations: two_stations(vs, &changes, args.settle),
+        trials,
+        takeover_ms: Percentiles::of(&all_takeovers),
+        not_taken_over,
+        failsafe_entries_in_trials: failsafe_in_trials,
+        trials_latency_ms: report.later_latency_ms,
+        trials_age_ms: report.later_age_ms,
+    })
+}
+
+fn opt(x: Option<f64>) -> String {
+    x.map_or_else(|| "-".to_owned(), |v| format!("{v:.0}"))
+}
+
+/// `keepsight bench fleet --stations K`: run it; one JSON object or a table.
+///
+/// # Errors
+/// As [`run`].
+pub async fn command(args: FleetArgs, k: usize, shutdown: Shutdown) -> Result<crate::shell::Report> {
+    let r = run(&args, k, shutdown).await?;
+    if args.json {
+        return crate::shell::Report::json(&r);
+    }
+    let p = |x: &Percentiles| format!("{:.1} / {:.1} / {:.1} / {:.1}", x.p50, x.p90, x.p99, x.max);
+    let mut out = crate::shell::Report::line(format_args!(
+        "{} stations, {} vehicles (max_vehicles {}), {:.0} s window ({} profile, {}): {} frames, {:.4} answered, failsafe entries {}",
+        r.stations,
+        r.vehicles,
+        r.max_vehicles,
+        r.duration_s,
+        r.profile,
+        r.method,
+        r.frames,
+        r.answered_frac,
+        r.failsafe_entries
+    ))
+    .and_line(format_args!("latency ms p50/p90/p99/max: {}", p(&r.latency_ms)))
+    .and_line(format_args!("command age ms p50/p90/p99/max: {}", p(&r.age_ms)))
+    .and_line(format_args!(
+        "{:8} {:>8} {:>9} {:>9} {:>11} {:>11} {:>6} {:>6}  summary",
+        "station", "cpu s", "received", "answered", "us/answered", "us/received", "known", "owned"
+    ));
+    for s in &r.per_station {
+        let summary: Vec<String> = s.summary.iter().map(|(k, v)| format!("{k}={v}")).collect();
+        out = out.and_line(format_args!(
+            "{:8} {:8.2} {:9} {:9} {:>11} {:>11} {:6} {:6}  {}",
+            s.name,
+            s.cpu_s,
+            s.frames_received,
+            s.frames_answered,
+            opt(s.cpu_us_per_answered),
+            opt(s.cpu_us_per_received),
+            s.vehicles_known,
+            s.owned,
+            summary.join(" ")
+        ));
+    }
+    out = out.and_line(format_args!(
+        "owners agree: {}, without owner: {}, never answered: {}, vehicles process {} us/frame; refused {:?}",
+        r.owners_agree,
+        r.vehicles_without_owner,
+        r.vehicles_never_answered,
+        opt(r.vehicles_cpu_us_per_frame),
+        r.refused
+    ));
+    let t = &r.two_stations;
+    out = out.and_line(format_args!(
+        "station switches {}, two stations within 1 s: {} ({} at kills/restarts, {} outside)",
+        t.switches, t.within_1s, t.within_1s_at_changes, t.within_1s_outside_changes
+    ));
+    for (i, tr) in r.trials.iter().enumerate() {
+        out = out.and_line(format_args!(
+            "trial {:2}: kill {} ({} affected, {} taken over) takeover ms p50 {:.0} max {:.0}; failsafe {}; moved at kill {} ({} unexpected), at restart {} ({} unexpected)",
+            i + 1,
+            tr.killed,
+            tr.affected,
+            tr.taken_over,
+            tr.takeover_ms.p50,
+            tr.takeover_ms.max,
+            tr.failsafe_entries,
+            tr.moved_at_kill,
+            tr.moved_at_kill_unexpected,
+            tr.moved_at_restart,
+            tr.moved_at_restart_unexpected
+        ));
+    }
+    if !r.trials.is_empty() {
+        out = out.and_line(format_args!(
+            "takeover ms p50/p90/p99/max over {} vehicles x trials: {}; not taken over {}; failsafe entries in trials {}",
+            r.takeover_ms.n,
+            p(&r.takeover_ms),
+            r.not_taken_over,
+            r.failsafe_entries_in_trials
+        ));
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bench::vehicles::StationRun;
+
+    fn vehicle(runs: &[(&str, f64, f64)]) -> BenchVehicle {
+        BenchVehicle {
+            id: "v0".into(),
+            steady_frames: 0,
+            steady_answered: 0,
+            later_frames: 0,
+            later_answered: 0,
+            failsafe_at: Vec::new(),
+            runs: runs
+                .iter()
+                .map(|(s, a, b)| StationRun {
+                    station: (*s).into(),
+                    first: *a,
+                    last: *b,
+                    commands: 1,
+                })
+                .collect(),
+            refused: BTreeMap::new(),
+            rejected_cmds: 0,
+        }
+    }
+
+    #[test]
+    fn a_takeover_is_the_first_other_station_after_the_kill() {
+        let v = vehicle(&[("st1", 0.0, 9.95), ("st2", 10.12, 14.0), ("st1", 14.3, 20.0)]);
+        assert_eq!(station_at(&v, 10.0), Some("st1"));
+        assert_eq!(station_at(&v, 12.0), Some("st2"));
+        assert_eq!(station_at(&v, -1.0), None);
+        let ms = takeover_ms(&v, "st1", 10.0, 12.0).unwrap();
+        assert!((ms - 120.0).abs() < 1e-9, "{ms}");
+        // Not taken over before the restart.
+        assert_eq!(takeover_ms(&v, "st1", 10.0, 10.1), None);
+    }
+
+    #[test]
+    fn switches_within_a_second_are_told_apart_at_changes_and_outside() {
+        // A takeover at 10 s, the hand-back at the restart (14 s), and a
+        // tug of war at 30 s that no change explains.
+        let v = vehicle(&[
+            ("st1", 0.0, 9.95),
+            ("st2", 10.12, 14.0),
+            ("st1", 14.3, 30.0),
+            ("st2", 30.2, 30.4),
+            ("st1", 32.0, 40.0),
+        ]);
+        let t = two_stations(&[v], &[10.0, 14.0], 2.0);
+        assert_eq!(t.switches, 4);
+        assert_eq!(t.within_1s, 3, "{t:?}");
+        assert_eq!(t.within_1s_at_changes, 2, "{t:?}");
+        assert_eq!(t.within_1s_outside_changes, 1, "{t:?}");
+    }
+
+    #[test]
+    fn every_numeric_summary_field_is_kept_with_its_path() {
+        let v = serde_json::json!({"refused_unknown": 3, "saturated": true, "queue": {"dropped_late": 7}, "last": "x"});
+        let mut out = BTreeMap::new();
+        numeric_fields("", &v, &mut out);
+        assert_eq!(out.get("refused_unknown"), Some(&3.0));
+        assert_eq!(out.get("saturated"), Some(&1.0));
+        assert_eq!(out.get("queue.dropped_late"), Some(&7.0));
+        assert_eq!(out.len(), 3);
+    }
+}

@@ -1,0 +1,615 @@
+//! The vehicles process of `keepsight bench fleet --stations K` (the hidden
+//! `keepsight bench vehicles`): N cheap vehicles on ONE Zenoh session, so
+//! that the stations, not the vehicles, are what saturates.
+//!
+//! **Cheap frames.** One track is simulated once up front: the truth
+//! simulator ([`crate::sim::World`]) on one scenario (`static` by default)
+//! flying the onboard failsafe loiter (yaw rate `-V_t / R_d`, gimbal held:
+//! the same law as [`crate::bus::vehicle`]), for a whole number of orbits.
+//! Every vehicle replays it from its own start point, looping, with its
+//! timestamps shifted so its clock only grows: per message the process
+//! clones a precomputed `pixels` or `state`, stamps it and encodes it. The
+//! commands do not move the replayed vehicle (an open loop), so the frames
+//! the station sees do not depend on its answers; the target stays in the
+//! image (on `static`, the loiter circle passes 15 m from the target).
+//!
+//! **Real acceptance.** Each vehicle runs every `cmd` through the real
+//! [`CommandGate`] (the rule of the simulated vehicle and of the onboard
+//! bridge) and reports the gate's fields in its `state`
+//! ([`CommandGate::report`]), so the stations' ownership and silent-owner
+//! logic see what a real vehicle shows them. It flags its failsafe
+//! (`"failsafe": true`) when no valid command is in force, as the simulated
+//! vehicle does.
+//!
+//! **Timing.** Frames at the camera rate (16 Hz), `state` at 50 Hz, the
+//! vehicles' phases spread evenly over one frame period. Each vehicle is a
+//! task that sleeps until its next message or until a command arrives.
+//!
+//! **What it measures** (see [`VehiclesReport`]): per frame, whether a
+//! command for it was applied, the latency of the first command that
+//! echoes it (applied or not), the age of each applied command; the
+//! failsafe entries; the refusals by kind; and per vehicle the runs of
+//! applied commands by station (the timeline the orchestrator reads
+//! takeovers and moves from). Times shared with the orchestrator are Unix
+//! seconds (one machine, one clock).
+//!
+//! It prints `phase steady_start <unix>` and `phase steady_end <unix>` on
+//! stdout as the measured window opens and closes, stops at end of stdin
+//! (or a `stop` line, or `--max-seconds`), and prints one JSON object.
+
+use crate::bus::gate::{CommandGate, GateConfig};
+use crate::bus::keys::Keys;
+use crate::bus::session::{SessionMode, SessionParams};
+use crate::bus::vehicle::{self, VehicleLink};
+use crate::bus::wire::{self, Pixels, State};
+use crate::controller::Command;
+use crate::sim::{Scenario, World};
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use tokio::sync::watch;
+
+/// `keepsight bench vehicles` arguments (spawned by `bench fleet --stations`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct VehiclesArgs {
+    /// The router (or station) endpoint to connect to, as a Zenoh client.
+    #[arg(long)]
+    pub connect: String,
+    /// Key prefix.
+    #[arg(long)]
+    pub prefix: String,
+    /// Number of vehicles (ids `v0`, `v1`, ...).
+    #[arg(long, default_value_t = 100)]
+    pub vehicles: usize,
+    /// Wall seconds before the measured window opens.
+    #[arg(long, default_value_t = 3.0)]
+    pub warmup: f64,
+    /// Length of the measured (steady) window, wall seconds.
+    #[arg(long, default_value_t = 20.0)]
+    pub steady: f64,
+    /// Stop after this many wall seconds whatever happens.
+    #[arg(long, default_value_t = 3600.0)]
+    pub max_seconds: f64,
+    /// Seconds a vehicle waits for its first command before its failsafe.
+    #[arg(long, default_value_t = 3.0)]
+    pub grace: f64,
+    /// The scenario whose loiter is replayed.
+    #[arg(long, default_value = "static")]
+    pub scenario: String,
+    /// Seed of the simulator that computes the track.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+/// A run of consecutive applied commands from one station at one vehicle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StationRun {
+    /// The station.
+    pub station: String,
+    /// Unix seconds of the run's first applied command.
+    pub first: f64,
+    /// Unix seconds of its last.
+    pub last: f64,
+    /// Commands applied in the run.
+    pub commands: u64,
+}
+
+/// One bench vehicle's account.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BenchVehicle {
+    /// Its id.
+    pub id: String,
+    /// Frames sent inside the measured window.
+    pub steady_frames: u64,
+    /// Of those, frames whose command was applied.
+    pub steady_answered: u64,
+    /// Frames sent after the measured window.
+    pub later_frames: u64,
+    /// Of those, frames whose command was applied.
+    pub later_answered: u64,
+    /// Unix seconds of each failsafe entry.
+    pub failsafe_at: Vec<f64>,
+    /// The runs of applied commands, by station, in order (at most
+    /// [`MAX_RUNS`]).
+    pub runs: Vec<StationRun>,
+    /// Commands the gate refused, by kind (`bus::gate::Refusal`).
+    pub refused: BTreeMap<String, u64>,
+    /// Commands the decoder refused.
+    pub rejected_cmds: u64,
+}
+
+/// Percentiles of a set of samples, milliseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Percentiles {
+    /// Samples.
+    pub n: u64,
+    /// Median.
+    pub p50: f64,
+    /// 90th percentile.
+    pub p90: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+impl Percentiles {
+    /// Nearest-rank percentiles of `v` (crate's one definition,
+    /// [`vehicle::quantile`]).
+    pub fn of(v: &[f64]) -> Self {
+        Self {
+            n: v.len() as u64,
+            p50: vehicle::quantile(v, 0.5),
+            p90: vehicle::quantile(v, 0.9),
+            p99: vehicle::quantile(v, 0.99),
+            max: v.iter().copied().fold(0.0, f64::max),
+        }
+    }
+}
+
+/// What the vehicles process prints at the end.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VehiclesReport {
+    /// Vehicles flown.
+    pub vehicles: usize,
+    /// The measured window, Unix seconds.
+    pub steady_from: f64,
+    /// Its end, Unix seconds.
+    pub steady_until: f64,
+    /// Length of the replayed track, seconds.
+    pub track_s: f64,
+    /// Latency from a frame's publication to the arrival of the first
+    /// command that echoes it, from any station, applied or not (frames
+    /// sent in the measured window), ms.
+    pub steady_latency_ms: Percentiles,
+    /// Age at the vehicle of each applied command (arrival minus its
+    /// frame's publication; measured window), ms.
+    pub steady_age_ms: Percentiles,
+    /// As `steady_latency_ms`, frames sent after the window (takeover trials).
+    pub later_latency_ms: Percentiles,
+    /// As `steady_age_ms`, after the window.
+    pub later_age_ms: Percentiles,
+    /// Every vehicle's account.
+    pub per_vehicle: Vec<BenchVehicle>,
+}
+
+/// The most runs a vehicle keeps (a tug of war between two stations would
+/// otherwise grow without bound).
+pub const MAX_RUNS: usize = 20_000;
+
+/// Samples of latency or age kept per vehicle and phase.
+const MAX_SAMPLES: usize = 100_000;
+
+/// Offset of every vehicle clock, seconds: keeps message times positive.
+const CLOCK_BASE_S: f64 = 1000.0;
+
+/// Unix seconds now.
+pub fn unix_now() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// The precomputed track every vehicle replays: frames (with their
+/// delivery time) and states, on the track's clock, for `len_s` seconds.
+#[derive(Debug)]
+pub struct Track {
+    /// `(delivery time, frame)`, in time order.
+    pub frames: Vec<(f64, Pixels)>,
+    /// States at the state rate, in time order.
+    pub states: Vec<State>,
+    /// The track's length: it loops after this, seconds.
+    pub len_s: f64,
+}
+
+impl Track {
+    /// Simulate `scenario` flying its loiter for a whole number of orbits
+    /// (at least `min_s` seconds), states at `state_hz`.
+    ///
+    /// # Errors
+    /// The scenario does not load.
+    pub fn loiter(scenario: &str, seed: u64, min_s: f64, state_hz: f64) -> Result<Self> {
+        let scenario = Scenario::load(scenario).with_context(|| format!("loading scenario {scenario}"))?;
+        let params = scenario.params();
+        let v = scenario.airspeed_mps();
+        let r = params.perception.desired_radius_m;
+        let orbit = std::f64::consts::TAU * r / v;
+        let len_s = (min_s / orbit).ceil().max(1.0) * orbit;
+        let mut world = World::new(&scenario, seed);
+        world.apply(&Command {
+            yaw_rate: -v / r,
+            pan_rate: 0.0,
+            tilt_rate: 0.0,
+        });
+        let period = 1.0 / state_hz;
+        let mut next_state_t = 0.0f64;
+        let (mut frames, mut states) = (Vec::new(), Vec::new());
+        let passes = (len_s * (state_hz + 100.0)) as usize + 1000;
+        for _ in 0..passes {
+            let t0 = world.time();
+            if t0 >= len_s - 1e-9 {
+                break;
+            }
+            let next = next_state_t.min(world.next_delivery_t()).min(len_s).max(t0);
+            world.advance(next - t0);
+            for f in world.take_frames() {
+                frames.push((world.time(), f.wire_pixels(0)));
+            }
+            if world.time() >= next_state_t - 1e-9 {
+                next_state_t += period;
+                states.push(world.sensors().wire_state(world.time(), false));
+            }
+        }
+        anyhow::ensure!(
+            !frames.is_empty() && !states.is_empty(),
+            "the track of {} has no frames",
+            scenario.name()
+        );
+        Ok(Self { frames, states, len_s })
+    }
+}
+
+/// A position in the looping track: loop `k`, entry `i`.
+#[derive(Debug, Clone, Copy)]
+struct Cursor {
+    k: u64,
+    i: usize,
+}
+
+impl Cursor {
+    fn advance(&mut self, len: usize) {
+        self.i += 1;
+        if self.i >= len {
+            self.i = 0;
+            self.k += 1;
+        }
+    }
+}
+
+/// What one vehicle task returns.
+struct Outcome {
+    account: BenchVehicle,
+    steady_latency: Vec<f64>,
+    steady_age: Vec<f64>,
+    later_latency: Vec<f64>,
+    later_age: Vec<f64>,
+}
+
+/// A frame this vehicle sent, waiting for its command.
+struct Sent {
+    seq: u64,
+    at: Instant,
+    steady: bool,
+    heard: bool,
+}
+
+/// Shared timing of the run.
+#[derive(Clone, Copy)]
+struct Window {
+    /// Instant and Unix seconds of the process's start.
+    start: Instant,
+    start_unix: f64,
+    steady_from: Instant,
+    steady_until: Instant,
+}
+
+impl Window {
+    fn unix(&self, at: Instant) -> f64 {
+        self.start_unix + at.saturating_duration_since(self.start).as_secs_f64()
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+async fn fly(
+    link: VehicleLink,
+    id: String,
+    track: Arc<Track>,
+    phase_s: f64,
+    offset_s: f64,
+    grace_s: f64,
+    window: Window,
+    mut stop: watch::Receiver<bool>,
+) -> Outcome {
+    let VehicleLink {
+        mut cmds,
+        pixels,
+        state,
+        cmd_sub,
+        token,
+    } = link;
+    let begin = window.start + Duration::from_secs_f64(phase_s);
+    let len = track.len_s;
+    // The vehicle clock at `at`, seconds.
+    let clock = |at: Instant| CLOCK_BASE_S + at.saturating_duration_since(begin).as_secs_f64();
+    // The wall instant of a track time `tau` in loop `k`.
+    let wall = |k: u64, tau: f64| begin + Duration::from_secs_f64((k as f64 * len + tau - offset_s).max(0.0));
+    let shift = |k: u64| CLOCK_BASE_S + k as f64 * len - offset_s;
+    let mut fc = Cursor {
+        k: 0,
+        i: track.frames.iter().position(|f| f.0 >= offset_s).unwrap_or(0),
+    };
+    let mut sc = Cursor {
+        k: 0,
+        i: track.states.iter().position(|s| s.t >= offset_s).unwrap_or(0),
+    };
+    let mut gate = CommandGate::new(GateConfig::default());
+    let mut account = BenchVehicle {
+        id: id.clone(),
+        steady_frames: 0,
+        steady_answered: 0,
+        later_frames: 0,
+        later_answered: 0,
+        failsafe_at: Vec::new(),
+        runs: Vec::new(),
+        refused: BTreeMap::new(),
+        rejected_cmds: 0,
+    };
+    let (mut sl, mut sa, mut ll, mut la) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut sent: VecDeque<Sent> = VecDeque::with_capacity(256);
+    let mut seq = 0u64;
+    let mut valid_until = clock(begin) + grace_s;
+    let mut failsafe = false;
+    let push = |v: &mut Vec<f64>, x: f64| {
+        if v.len() < MAX_SAMPLES {
+            v.push(x);
+        }
+    };
+    for _ in 0..u64::MAX {
+        let next_frame = wall(fc.k, track.frames[fc.i].0);
+        let next_state = wall(sc.k, track.states[sc.i].t);
+        let next = next_frame.min(next_state);
+        tokio::select! {
+            c = cmds.recv() => {
+                let Some((bytes, arrived)) = c else { break };
+                let Ok(cmd) = wire::decode_cmd(&bytes) else {
+                    account.rejected_cmds += 1;
+                    continue;
+                };
+                let ms = |at: Instant| arrived.saturating_duration_since(at).as_secs_f64() * 1e3;
+                let frame = sent.iter_mut().find(|s| s.seq == cmd.seq);
+                if let Some(f) = frame {
+                    if !f.heard {
+                        f.heard = true;
+                        push(if f.steady { &mut sl } else { &mut ll }, ms(f.at));
+                    }
+                }
+                let now = clock(arrived);
+                if let Ok(accepted) = gate.check(&cmd, now) {
+                    if let Some(pos) = sent.iter().position(|s| s.seq == cmd.seq) {
+                        if let Some(f) = sent.get(pos) {
+                            let age = ms(f.at);
+                            if f.steady {
+                                account.steady_answered += 1;
+                                push(&mut sa, age);
+                            } else if f.at >= window.steady_until {
+                                account.later_answered += 1;
+                                push(&mut la, age);
+                            }
+                        }
+                        sent.drain(..=pos);
+                    }
+                    valid_until = accepted.valid_until;
+                    failsafe = false;
+                    let at = window.unix(arrived);
+                    let n = account.runs.len();
+                    match account.runs.last_mut() {
+                        Some(r) if r.station == cmd.station => {
+                            r.last = at;
+                            r.commands += 1;
+                        }
+                        _ if n < MAX_RUNS => account.runs.push(StationRun {
+                            station: cmd.station.clone(),
+                            first: at,
+                            last: at,
+                            commands: 1,
+                        }),
+                        _ => {}
+                    }
+                }
+            }
+            () = tokio::time::sleep_until(next.into()) => {
+                let now_i = Instant::now();
+                if next_frame <= next_state {
+                    seq += 1;
+                    let mut p = track.frames[fc.i].1.clone();
+                    p.t += shift(fc.k);
+                    p.seq = seq;
+                    let steady = now_i >= window.steady_from && now_i < window.steady_until;
+                    if steady {
+                        account.steady_frames += 1;
+                    } else if now_i >= window.steady_until {
+                        account.later_frames += 1;
+                    }
+                    if sent.len() >= 256 {
+                        sent.pop_front();
+                    }
+                    sent.push_back(Sent { seq, at: now_i, steady, heard: false });
+                    gate.sent(seq, p.t, clock(now_i));
+                    let _ = pixels.put(wire::encode(&p)).await;
+                    fc.advance(track.frames.len());
+                } else {
+                    let mut s = track.states[sc.i].clone();
+                    s.t += shift(sc.k);
+                    s.failsafe = Some(failsafe);
+                    gate.report(&mut s);
+                    let _ = state.put(wire::encode(&s)).await;
+                    sc.advance(track.states.len());
+                }
+                if !failsafe && clock(now_i) > valid_until {
+                    failsafe = true;
+                    account.failsafe_at.push(window.unix(now_i));
+                }
+            }
+            _ = stop.changed() => break,
+        }
+    }
+    for (kind, n) in gate.refused_by_kind() {
+        if n > 0 {
+            account.refused.insert(kind.as_str().to_owned(), n);
+        }
+    }
+    VehicleLink {
+        cmds,
+        pixels,
+        state,
+        cmd_sub,
+        token,
+    }
+    .undeclare()
+    .await;
+    Outcome {
+        account,
+        steady_latency: sl,
+        steady_age: sa,
+        later_latency: ll,
+        later_age: la,
+    }
+}
+
+/// Run the vehicles until stdin ends (or a `stop` line, or
+/// `--max-seconds`).
+///
+/// # Errors
+/// Bad arguments, a scenario that does not load, a session or declaration
+/// failure.
+pub async fn run(args: VehiclesArgs) -> Result<VehiclesReport> {
+    anyhow::ensure!((1..=5000).contains(&args.vehicles), "--vehicles must be in [1, 5000]");
+    for (name, v) in [
+        ("--warmup", args.warmup),
+        ("--steady", args.steady),
+        ("--grace", args.grace),
+    ] {
+        anyhow::ensure!(
+            v.is_finite() && (0.0..=86_400.0).contains(&v),
+            "{name} must be in [0, 86400] s"
+        );
+    }
+    anyhow::ensure!(
+        args.max_seconds.is_finite() && args.max_seconds > 0.0 && args.max_seconds <= 86_400.0,
+        "--max-seconds must be in (0, 86400]"
+    );
+    let keys = Keys::new(&args.prefix).context("--prefix")?;
+    let track = Arc::new(Track::loiter(&args.scenario, args.seed, 60.0, 50.0)?);
+    let session = SessionParams {
+        mode: SessionMode::Client,
+        listen: Vec::new(),
+        connect: vec![args.connect.clone()],
+        use_env: false,
+        ..SessionParams::default()
+    }
+    .open()
+    .await
+    .context("opening the vehicles' session")?;
+    let mut links = Vec::with_capacity(args.vehicles);
+    for i in 0..args.vehicles {
+        let id = format!("v{i}");
+        links.push((id.clone(), VehicleLink::declare(&session, &keys, &id).await?));
+    }
+    let start = Instant::now() + Duration::from_millis(200);
+    let window = Window {
+        start,
+        start_unix: unix_now() + 0.2,
+        steady_from: start + Duration::from_secs_f64(args.warmup),
+        steady_until: start + Duration::from_secs_f64(args.warmup + args.steady),
+    };
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let frame_period = track.frames.get(1).map_or(0.0625, |f| f.0) - track.frames[0].0;
+    let frame_period = if frame_period > 0.0 { frame_period } else { 0.0625 };
+    let mut tasks = Vec::with_capacity(args.vehicles);
+    for (i, (id, link)) in links.into_iter().enumerate() {
+        let phase = frame_period * i as f64 / args.vehicles as f64;
+        // Start points spread over the track (golden-ratio steps).
+        let offset = (i as f64 * 0.618_033_988_75).fract() * track.len_s;
+        tasks.push(tokio::spawn(fly(
+            link,
+            id,
+            track.clone(),
+            phase + 0.2,
+            offset,
+            args.grace,
+            window,
+            stop_rx.clone(),
+        )));
+    }
+    // The phase lines, on time.
+    let phases = tokio::spawn(async move {
+        tokio::time::sleep_until(window.steady_from.into()).await;
+        println!("phase steady_start {:.6}", window.unix(window.steady_from));
+        tokio::time::sleep_until(window.steady_until.into()).await;
+        println!("phase steady_end {:.6}", window.unix(window.steady_until));
+    });
+    // Stop at end of stdin, a `stop` line or the time limit.
+    let stdin = tokio::task::spawn_blocking(|| {
+        let mut line = String::new();
+        for _ in 0..1_000_000 {
+            line.clear();
+            match std::io::stdin().read_line(&mut line) {
+                Ok(0) | Err(_) => break,
+                Ok(_) if line.trim() == "stop" => break,
+                Ok(_) => {}
+            }
+        }
+    });
+    let limit = tokio::time::sleep(Duration::from_secs_f64(args.max_seconds));
+    tokio::select! {
+        _ = stdin => {}
+        () = limit => tracing::warn!("--max-seconds reached: stopping"),
+    }
+    phases.abort();
+    let _ = stop_tx.send(true);
+    let mut per_vehicle = Vec::with_capacity(tasks.len());
+    let (mut sl, mut sa, mut ll, mut la) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for t in tasks {
+        let o = t.await.context("a bench vehicle task panicked")?;
+        per_vehicle.push(o.account);
+        sl.extend(o.steady_latency);
+        sa.extend(o.steady_age);
+        ll.extend(o.later_latency);
+        la.extend(o.later_age);
+    }
+    let _ = session.close().await;
+    Ok(VehiclesReport {
+        vehicles: args.vehicles,
+        steady_from: window.unix(window.steady_from),
+        steady_until: window.unix(window.steady_until),
+        track_s: track.len_s,
+        steady_latency_ms: Percentiles::of(&sl),
+        steady_age_ms: Percentiles::of(&sa),
+        later_latency_ms: Percentiles::of(&ll),
+        later_age_ms: Percentiles::of(&la),
+        per_vehicle,
+    })
+}
+
+/// `keepsight bench vehicles`: run, then print the report as one JSON line.
+///
+/// # Errors
+/// As [`run`].
+pub async fn command(args: VehiclesArgs) -> Result<crate::shell::Report> {
+    let r = run(args).await?;
+    crate::shell::Report::json(&r)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_loiter_track_keeps_the_target_in_the_image_and_loops_on_whole_orbits() {
+        let t = Track::loiter("static", 1, 60.0, 50.0).unwrap();
+        let orbit = std::f64::consts::TAU * 70.0 / 16.0;
+        let orbits = t.len_s / orbit;
+        assert!((orbits - orbits.round()).abs() < 1e-9 && t.len_s >= 60.0, "{}", t.len_s);
+        let detected = t.frames.iter().filter(|f| f.1.detected).count();
+        assert!(
+            detected as f64 >= 0.95 * t.frames.len() as f64,
+            "{detected} of {}",
+            t.frames.len()
+        );
+        // 50 Hz states over the track (one per 20 ms, to a state).
+        let expected = t.len_s * 50.0;
+        assert!((t.states.len() as f64 - expected).abs() <= 2.0, "{}", t.states.len());
+    }
+}
