@@ -1,6 +1,8 @@
-//! `keepsight bench solver`: the real binary on a handful of sampled
-//! problems. Checks the JSON object's shape and that both solvers' applied
-//! answers satisfy Eqs. 12-13; no timing is asserted.
+//! The benchmarks, run as the real binary. `keepsight bench solver` on a
+//! handful of sampled problems: the JSON object's shape and both solvers'
+//! applied answers inside Eqs. 12-13. `keepsight bench fleet --stations 2`:
+//! station processes, a vehicles process and a takeover, the report's
+//! structure and sanity. No timing is asserted.
 
 use std::process::Command;
 
@@ -92,4 +94,77 @@ fn bench_solver_refuses_a_zero_horizon() {
         .expect("run keepsight");
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--horizon"));
+}
+
+/// `keepsight bench fleet --stations 2`: two real `keepsight serve`
+/// processes behind a `keepsight router`, six replayed vehicles in a
+/// `keepsight bench vehicles` process, one kill -9 of the owner of the
+/// most vehicles. Checks the report's structure and sanity, not speed.
+/// What an in-process double could not show: that the stations' fleet
+/// replies (one per process, on one key) are all read, that a real kill
+/// -9 of a process is taken over through the vehicles' real command gates,
+/// and that the owners the report names are the ownership rule's.
+#[test]
+fn bench_fleet_with_two_station_processes_reports_owners_and_a_takeover() {
+    let child = Command::new(env!("CARGO_BIN_EXE_keepsight"))
+        .args(["bench", "fleet", "--stations", "2", "--vehicles", "6", "--json"])
+        .args(["--duration", "4", "--warmup", "2", "--takeover-trials", "1"])
+        .args(["--trial-gap", "1.5", "--settle", "2.5"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env_remove("ZENOH_CONFIG")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("run keepsight");
+    let mut kid = crate::util::process::Kid::new(child);
+    let out = crate::util::process::wait_output(kid.child(), std::time::Duration::from_secs(120));
+    let v: serde_json::Value = serde_json::from_str(out.lines().last().expect("one line")).expect("JSON");
+    assert_eq!(v["stations"].as_u64(), Some(2), "{v}");
+    assert_eq!(v["vehicles"].as_u64(), Some(6), "{v}");
+    let answered = num(&v, "answered_frac");
+    assert!(answered > 0.5 && answered <= 1.0, "answered {answered}");
+    for key in ["latency_ms", "age_ms"] {
+        let p = &v[key];
+        let (p50, p99, max) = (num(p, "p50"), num(p, "p99"), num(p, "max"));
+        assert!(p50 > 0.0 && p50 <= p99 && p99 <= max && max.is_finite(), "{key}: {p}");
+    }
+    // Every vehicle has one owner among the two stations, and it is the
+    // ownership rule's (computed here independently of the report).
+    assert_eq!(v["owners_agree"].as_bool(), Some(true), "{v}");
+    assert_eq!(v["vehicles_without_owner"].as_u64(), Some(0), "{v}");
+    let stations = v["per_station"].as_array().expect("per_station");
+    assert_eq!(stations.len(), 2, "{v}");
+    let mut owned = std::collections::BTreeMap::new();
+    for s in stations {
+        let name = s["name"].as_str().expect("name").to_owned();
+        assert_eq!(s["vehicles_known"].as_u64(), Some(6), "{s}");
+        let per = num(s, "cpu_us_per_received");
+        assert!(per.is_finite() && per > 0.0, "{s}");
+        assert!(s["summary"].is_object(), "{s}");
+        owned.insert(name, s["owned"].as_u64().expect("owned"));
+    }
+    let mut expected = std::collections::BTreeMap::from([("st1".to_owned(), 0u64), ("st2".to_owned(), 0)]);
+    for i in 0..6 {
+        let o = keepsight::bus::ownership::owner(&format!("v{i}"), ["st1", "st2"]).unwrap();
+        *expected.get_mut(o).unwrap() += 1;
+    }
+    assert_eq!(owned, expected, "owned vehicles per station");
+    // One trial: the station owning the most was killed, its vehicles
+    // were taken over in a finite time, and nothing else moved.
+    let trials = v["trials"].as_array().expect("trials");
+    assert_eq!(trials.len(), 1, "{v}");
+    let t = &trials[0];
+    let most = expected.values().copied().max().unwrap();
+    assert_eq!(expected[t["killed"].as_str().unwrap()], most, "{t}");
+    assert_eq!(t["affected"].as_u64(), Some(most), "{t}");
+    assert_eq!(t["taken_over"].as_u64(), Some(most), "{t}");
+    let take = &v["takeover_ms"];
+    assert!(num(take, "max").is_finite() && num(take, "max") > 0.0, "{take}");
+    assert_eq!(t["moved_at_kill_unexpected"].as_u64(), Some(0), "{t}");
+    assert_eq!(t["moved_at_restart_unexpected"].as_u64(), Some(0), "{t}");
+    assert_eq!(
+        v["two_stations"]["within_1s_outside_changes"].as_u64(),
+        Some(0),
+        "two stations' commands within a second outside the takeover: {v}"
+    );
 }
