@@ -88,6 +88,8 @@ pub struct Trial {
     pub takeover_ms: Percentiles,
     /// Failsafe entries from the kill to the restart plus `--settle`.
     pub failsafe_entries: usize,
+    /// Of those, entries before the restart (the takeover's).
+    pub failsafe_entries_before_restart: usize,
     /// Vehicles whose commanding station differs between the kill and the
     /// restart.
     pub moved_at_kill: usize,
@@ -707,11 +709,13 @@ pub async fn run(args: &FleetArgs, k: usize, mut shutdown: Shutdown) -> Result<S
                 }
             }
         }
-        let fs = vs
-            .iter()
-            .flat_map(|v| &v.failsafe_at)
-            .filter(|t| **t >= e.kill && **t <= e.settled)
-            .count();
+        let entries = |from: f64, to: f64| {
+            vs.iter()
+                .flat_map(|v| &v.failsafe_at)
+                .filter(|t| **t >= from && **t < to)
+                .count()
+        };
+        let fs = entries(e.kill, e.settled);
         not_taken_over += affected - taken;
         failsafe_in_trials += fs;
         all_takeovers.extend_from_slice(&times);
@@ -722,6 +726,7 @@ pub async fn run(args: &FleetArgs, k: usize, mut shutdown: Shutdown) -> Result<S
             taken_over: taken,
             takeover_ms: Percentiles::of(&times),
             failsafe_entries: fs,
+            failsafe_entries_before_restart: entries(e.kill, e.restart),
             moved_at_kill: mk,
             moved_at_kill_unexpected: mku,
             moved_at_restart: mr,
@@ -832,7 +837,7 @@ pub async fn command(args: FleetArgs, k: usize, shutdown: Shutdown) -> Result<cr
     ));
     for (i, tr) in r.trials.iter().enumerate() {
         out = out.and_line(format_args!(
-            "trial {:2}: kill {} ({} affected, {} taken over) takeover ms p50 {:.0} max {:.0}; failsafe {}; moved at kill {} ({} unexpected), at restart {} ({} unexpected)",
+            "trial {:2}: kill {} ({} affected, {} taken over) takeover ms p50 {:.0} max {:.0}; failsafe {} ({} before the restart); moved at kill {} ({} unexpected), at restart {} ({} unexpected)",
             i + 1,
             tr.killed,
             tr.affected,
@@ -840,6 +845,7 @@ pub async fn command(args: FleetArgs, k: usize, shutdown: Shutdown) -> Result<cr
             tr.takeover_ms.p50,
             tr.takeover_ms.max,
             tr.failsafe_entries,
+            tr.failsafe_entries_before_restart,
             tr.moved_at_kill,
             tr.moved_at_kill_unexpected,
             tr.moved_at_restart,
