@@ -68,6 +68,9 @@ pub struct StationFigures {
     /// Every numeric field of its fleet reply's `summary` at the window's
     /// end (nested keys joined with `.`), whatever the station reports.
     pub summary: BTreeMap<String, f64>,
+    /// The process had exited by the window's end (a crash: its figures
+    /// are then partial).
+    pub exited: bool,
 }
 
 /// One takeover trial.
@@ -442,6 +445,7 @@ pub async fn run(args: &FleetArgs, k: usize, mut shutdown: Shutdown) -> Result<S
         "--max-vehicles must be in [1, 100000]"
     );
     anyhow::ensure!(args.takeover_trials <= 1000, "--takeover-trials must be at most 1000");
+    anyhow::ensure!(!args.soak, "--soak is the in-process bench's: not with --stations");
     for (name, v, lo) in [
         ("--duration", args.duration, 0.5),
         ("--warmup", args.warmup, 0.0),
@@ -548,6 +552,12 @@ pub async fn run(args: &FleetArgs, k: usize, mut shutdown: Shutdown) -> Result<S
     let vcpu1 = cpu_s(vehicles_pid);
     let replies1 = fleet_replies(&observer, &keys).await;
     let owners1 = owners(&replies1);
+    let mut exited = BTreeSet::new();
+    for (n, p) in &mut procs {
+        if matches!(p.child.try_wait(), Ok(Some(_))) {
+            exited.insert(n.clone());
+        }
+    }
 
     let mut per_station = Vec::new();
     for name in &names {
@@ -579,6 +589,7 @@ pub async fn run(args: &FleetArgs, k: usize, mut shutdown: Shutdown) -> Result<S
                 .get(name)
                 .map_or(0, |m| m.values().filter(|o| *o == name).count()),
             summary,
+            exited: exited.contains(name),
         });
     }
     let mut named: BTreeMap<&str, BTreeSet<&str>> = BTreeMap::new();
@@ -808,7 +819,10 @@ pub async fn command(args: FleetArgs, k: usize, shutdown: Shutdown) -> Result<cr
         "station", "cpu s", "received", "answered", "us/answered", "us/received", "known", "owned"
     ));
     for s in &r.per_station {
-        let summary: Vec<String> = s.summary.iter().map(|(k, v)| format!("{k}={v}")).collect();
+        let mut summary: Vec<String> = s.summary.iter().map(|(k, v)| format!("{k}={v}")).collect();
+        if s.exited {
+            summary.insert(0, "EXITED".to_owned());
+        }
         out = out.and_line(format_args!(
             "{:8} {:8.2} {:9} {:9} {:>11} {:>11} {:6} {:6}  {}",
             s.name,
