@@ -120,8 +120,12 @@ pub struct TwoStations {
     /// Of those, switches within `--settle` seconds after a kill or a
     /// restart (a takeover, or the hand-back to a restarted owner).
     pub within_1s_at_changes: u64,
-    /// The others (split-brain): the goal is 0.
+    /// The others: takeovers no kill or restart explains (a slow owner
+    /// replaced, a saturated station shedding).
     pub within_1s_outside_changes: u64,
+    /// Switches back to the station left, less than 1 s after leaving it
+    /// (two stations commanding by turns, split-brain): the goal is 0.
+    pub flaps: u64,
 }
 
 /// The result of `bench fleet --stations K`.
@@ -393,6 +397,11 @@ pub fn two_stations(vehicles: &[BenchVehicle], changes: &[f64], settle_s: f64) -
                 } else {
                     t.within_1s_outside_changes += 1;
                 }
+            }
+        }
+        for w in v.runs.windows(3) {
+            if w[0].station == w[2].station && w[1].station != w[0].station && w[2].first - w[0].last < SAME_SECOND_S {
+                t.flaps += 1;
             }
         }
     }
@@ -846,8 +855,8 @@ pub async fn command(args: FleetArgs, k: usize, shutdown: Shutdown) -> Result<cr
     ));
     let t = &r.two_stations;
     out = out.and_line(format_args!(
-        "station switches {}, two stations within 1 s: {} ({} at kills/restarts, {} outside)",
-        t.switches, t.within_1s, t.within_1s_at_changes, t.within_1s_outside_changes
+        "station switches {}, two stations within 1 s: {} ({} at kills/restarts, {} outside), back and forth within 1 s: {}",
+        t.switches, t.within_1s, t.within_1s_at_changes, t.within_1s_outside_changes, t.flaps
     ));
     for (i, tr) in r.trials.iter().enumerate() {
         out = out.and_line(format_args!(
@@ -933,6 +942,11 @@ mod tests {
         assert_eq!(t.within_1s, 3, "{t:?}");
         assert_eq!(t.within_1s_at_changes, 2, "{t:?}");
         assert_eq!(t.within_1s_outside_changes, 1, "{t:?}");
+        // st1 -> st2 (0.4 s) -> st1 at 30-32 s: st1 left at 30.0, back at
+        // 32.0, not within a second; a quicker return is a flap.
+        assert_eq!(t.flaps, 0, "{t:?}");
+        let v = vehicle(&[("st1", 0.0, 5.0), ("st2", 5.1, 5.3), ("st1", 5.5, 9.0)]);
+        assert_eq!(two_stations(&[v], &[], 2.0).flaps, 1);
     }
 
     #[test]

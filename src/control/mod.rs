@@ -55,6 +55,14 @@ pub struct LoopConfig {
     pub max_time_jump_s: f64,
     /// A vehicle stale for this long is forgotten, seconds.
     pub forget_stale_s: f64,
+    /// Whether the host records: without a recording the loop does not
+    /// copy each accepted state and frame into a recording entry.
+    #[serde(default = "recording")]
+    pub record: bool,
+}
+
+fn recording() -> bool {
+    true
 }
 
 impl Default for LoopConfig {
@@ -69,6 +77,7 @@ impl Default for LoopConfig {
             state_history: 100,
             max_time_jump_s: 5.0,
             forget_stale_s: 60.0,
+            record: true,
         }
     }
 }
@@ -516,7 +525,9 @@ impl VehicleLoop {
             self.states.pop_front();
         }
         self.last_data = now;
-        out.push(Effect::Record(EntryKind::State, Payload::State(Box::new(s.clone()))));
+        if self.config.record {
+            out.push(Effect::Record(EntryKind::State, Payload::State(Box::new(s.clone()))));
+        }
         self.report(&s, out);
         self.states.push_back(s);
     }
@@ -927,7 +938,9 @@ impl VehicleLoop {
         };
         self.last_frame = Some((p.t, p.seq));
         out.push(Effect::Fleet(FleetUpdate::Failsafe(s.failsafe == Some(true))));
-        out.push(Effect::Record(EntryKind::Pixels, Payload::Pixels(p.clone())));
+        if self.config.record {
+            out.push(Effect::Record(EntryKind::Pixels, Payload::Pixels(p.clone())));
+        }
         let obs = Observation::from_wire(&s, &p);
         if let Err(e) = obs.validate(p.width, p.height) {
             self.reject(

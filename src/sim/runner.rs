@@ -166,6 +166,8 @@ impl ClosedLoop {
     fn new(method: Method, params: &crate::config::Params) -> Self {
         let config = LoopConfig {
             method,
+            // The runner keeps no recording.
+            record: false,
             ..LoopConfig::default()
         };
         let stations = Roster::of([config.station.as_str()]);

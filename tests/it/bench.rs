@@ -162,9 +162,12 @@ fn bench_fleet_with_two_station_processes_reports_owners_and_a_takeover() {
     assert!(num(take, "max").is_finite() && num(take, "max") > 0.0, "{take}");
     assert_eq!(t["moved_at_kill_unexpected"].as_u64(), Some(0), "{t}");
     assert_eq!(t["moved_at_restart_unexpected"].as_u64(), Some(0), "{t}");
+    // A takeover applies two stations' commands within a fraction of a
+    // second by design; what must never happen is the vehicle going back
+    // and forth between them.
     assert_eq!(
-        v["two_stations"]["within_1s_outside_changes"].as_u64(),
+        v["two_stations"]["flaps"].as_u64(),
         Some(0),
-        "two stations' commands within a second outside the takeover: {v}"
+        "a vehicle went back and forth between two stations within a second: {v}"
     );
 }

@@ -650,6 +650,20 @@ fn deploy_configs_load() {
         })
         .collect();
     assert_eq!(names, ["alpha", "bravo"]);
+    let four = dir.join("four-stations");
+    for f in ["station-client.json5", "zenohd-hub.json5"] {
+        zenoh::Config::from_file(four.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+    }
+    let caps: Vec<(String, usize)> = ["alpha", "bravo", "charlie", "delta"]
+        .iter()
+        .map(|n| {
+            let c = StationConfig::from_file(&four.join(format!("station-{n}.toml"))).unwrap();
+            c.validate().unwrap();
+            c.zenoh.to_config().unwrap();
+            (c.name, c.max_vehicles)
+        })
+        .collect();
+    assert_eq!(caps.iter().map(|c| c.1).sum::<usize>(), 700, "{caps:?}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

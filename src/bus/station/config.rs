@@ -150,6 +150,7 @@ impl StationConfig {
             state_history: self.state_history,
             max_time_jump_s: self.max_time_jump_s,
             forget_stale_s: self.forget_stale_s,
+            record: self.record_dir.is_some(),
         }
     }
 

@@ -3,9 +3,10 @@
 //! the last second more than [`SATURATED_SHARE`] of the frames it received
 //! were dropped, superseded by a newer frame or older than
 //! `max_frame_age_ms` at their turn. After [`SHED_AFTER`] saturated
-//! seconds in a row it sheds: it keeps as many vehicles as it answered,
-//! less a margin, and gives up the rest (their claims vanish; the next
-//! station in their order takes them). After [`RESTORE_AFTER`] seconds in
+//! seconds in a row it sheds, when another station has room: it keeps as
+//! many vehicles as it answered, less a margin, and gives up the rest
+//! (their claims vanish; the next station in their order takes them).
+//! Alone, it keeps every vehicle and drops what it cannot answer in time. After [`RESTORE_AFTER`] seconds in
 //! a row that are not saturated it gives one tenth of its slots back, up to
 //! `max_vehicles`.
 //!
@@ -92,6 +93,7 @@ pub(super) async fn watch_load(
     frames: Arc<FrameCounts>,
     slots: Arc<SlotStore>,
     roster: watch::Receiver<Arc<Roster>>,
+    me: String,
     max_vehicles: usize,
     mut stop: watch::Receiver<bool>,
 ) {
@@ -109,8 +111,12 @@ pub(super) async fn watch_load(
         let late = frames.late.load(Ordering::Relaxed);
         let (held, _) = slots.counts();
         let (saturated, action) = monitor.second(received, superseded + late, held, slots.shedding());
+        let peer_has_room = {
+            let r = roster.borrow();
+            r.alive().any(|s| s != me && !r.info(s).full)
+        };
         match action {
-            Action::Shed(keep) => {
+            Action::Shed(keep) if peer_has_room => {
                 let n = slots.shed(keep);
                 shed_total += n as u64;
                 tracing::warn!(keep, shed = n, "the station is saturated: giving up vehicles");
@@ -120,7 +126,7 @@ pub(super) async fn watch_load(
                     tracing::info!("the station keeps up again: slots restored by a tenth");
                 }
             }
-            Action::Hold => {}
+            Action::Shed(_) | Action::Hold => {}
         }
         let (held, cap) = slots.counts();
         let stations: Vec<String> = roster.borrow().alive().map(str::to_owned).collect();

@@ -419,6 +419,7 @@ impl Station {
             frames.clone(),
             slots.clone(),
             roster_rx.clone(),
+            config.name.clone(),
             config.max_vehicles,
             shutdown_rx.clone(),
         )));
