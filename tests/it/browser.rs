@@ -535,3 +535,63 @@ async fn browser_fleet_view_holds_fifty_vehicles() {
     .await;
     assert!(served.shut_down(Duration::from_secs(10)).await.is_ok());
 }
+
+/// A station sharing a fleet: the table names each vehicle's owner (or
+/// none), and the alarm list shows the station saturated, full and its
+/// recording failing, from `/api/fleet`'s `station` summary. Real
+/// Chromium: the page's own fetch, parsing and DOM.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn browser_shows_each_vehicles_owner_and_the_stations_load() {
+    if skip::without_browser("browser::browser_shows_each_vehicles_owner_and_the_stations_load") {
+        return;
+    }
+    let fleet = Fleet::new(64, 1024);
+    for (id, owner) in [("uav1", Some("alpha")), ("uav2", Some("bravo")), ("uav3", None)] {
+        fleet.register(id, "proposed");
+        fleet.record(id, sample(0.1, "J1", Some(100.0)), owner == Some("alpha"));
+        fleet.set_owner(id, owner.map(str::to_owned));
+    }
+    fleet.station_update(|s| {
+        s.stations = vec!["alpha".into(), "bravo".into()];
+        s.commanding = 1;
+        s.max_vehicles = 1;
+        s.slots = 1;
+        s.full = true;
+        s.saturated = true;
+        s.frames_received = 1000;
+        s.frames_superseded = 70;
+        s.frames_late = 30;
+        s.shed = 2;
+        s.recording_error = Some("disk full".into());
+    });
+    let op = spawn_station(Arc::clone(&fleet), Arc::default());
+    let state = AppState::new(Arc::clone(&fleet), op, &loopback(None));
+    let served = serve_dashboard(state).await;
+    let addr = served.addr;
+    with_browser(|client| async move {
+        client.goto(&format!("http://{addr}/")).await.unwrap();
+        wait_js(&client, "document.querySelectorAll('#alarms li[data-kind=\"saturated\"]').length === 1", Duration::from_secs(20)).await;
+        wait_js(&client, "document.querySelectorAll('#fleet tbody td.owner').length === 3", Duration::from_secs(20)).await;
+        let got = client
+            .execute(
+                "const cell = (id) => document.querySelector('#fleet tbody tr[data-id=\"' + id + '\"] td.owner').textContent; \
+                 const text = (k) => document.querySelector('#alarms li[data-kind=\"' + k + '\"] .alarm-text').textContent; \
+                 return {owners: [cell('uav1'), cell('uav2'), cell('uav3')], saturated: text('saturated'), \
+                   full: text('full'), recording: text('recording_failed'), \
+                   order: Array.from(document.querySelectorAll('#alarms li')).map(li => li.dataset.kind)};",
+                vec![],
+            )
+            .await
+            .unwrap();
+        assert_eq!(got["owners"], serde_json::json!(["alpha", "bravo", "—"]), "{got}");
+        let s = got["saturated"].as_str().unwrap();
+        assert!(s.contains("70 superseded") && s.contains("30 late") && s.contains("2 vehicles shed"), "{got}");
+        assert!(got["full"].as_str().unwrap().contains("commands 1 of 1"), "{got}");
+        assert_eq!(got["recording"], "disk full", "{got}");
+        let order: Vec<String> = serde_json::from_value(got["order"].clone()).unwrap();
+        let at = |k: &str| order.iter().position(|o| o == k).unwrap();
+        assert!(at("recording_failed") < at("saturated") && at("saturated") < at("full"), "{order:?}");
+    })
+    .await;
+    assert!(served.shut_down(Duration::from_secs(10)).await.is_ok());
+}

@@ -149,7 +149,7 @@
       if (!tr) {
         tr = document.createElement('tr');
         tr.dataset.id = id;
-        for (const c of ['id', 'state', 'method', 'mode', 'r', 'rm', 'rd', 'cmd', 'solve', 'rej', 'sw']) {
+        for (const c of ['id', 'state', 'method', 'mode', 'r', 'rm', 'rd', 'cmd', 'solve', 'rej', 'sw', 'owner']) {
           const td = document.createElement('td'); td.className = c; tr.appendChild(td);
         }
         tr.addEventListener('click', () => select(id));
@@ -174,6 +174,8 @@
       cells[9].textContent = String(v.rejected);
       cells[9].title = v.last_rejection || '';
       cells[10].textContent = String(v.mode_switches);
+      cells[11].textContent = v.owner || '—';
+      cells[11].title = v.owner ? 'commanded by station ' + v.owner : 'no station takes it';
     });
     for (const [id, tr] of rows) if (!S.vehicles.has(id)) tr.remove();
   }

@@ -32,8 +32,19 @@
   // The alarms of a fleet response, most severe first, then by vehicle id.
   function alarmsOf(fleet) {
     const out = [];
-    if (fleet.recording_error) {
-      out.push({ id: null, kind: 'recording_failed', label: 'RECORDING FAILED', sev: 0, text: String(fleet.recording_error) });
+    const st = fleet.station || {};
+    if (st.recording_error) {
+      out.push({ id: null, kind: 'recording_failed', label: 'RECORDING FAILED', sev: 0, text: String(st.recording_error) });
+    }
+    if (st.saturated) {
+      out.push({ id: null, kind: 'saturated', label: 'SATURATED', sev: 1,
+        text: 'frames wait too long: ' + st.frames_superseded + ' superseded, ' + st.frames_late + ' late of ' +
+          st.frames_received + '; ' + st.shed + ' vehicles shed to other stations' });
+    }
+    if (st.full) {
+      out.push({ id: null, kind: 'full', label: 'FULL', sev: 2,
+        text: 'commands ' + st.commanding + ' of ' + st.slots + ' slots (max_vehicles ' + st.max_vehicles +
+          '): new vehicles go to other stations (' + (st.stations || []).length + ' alive)' });
     }
     for (const v of fleet.vehicles) {
       for (const a of ALARMS) if (a.test(v)) out.push({ id: v.id, kind: a.kind, label: a.label, sev: a.sev, text: a.text(v) });
