@@ -315,7 +315,8 @@ pub struct VehicleLoop {
     /// This station holds its claim token for the vehicle.
     claimed: bool,
     /// Vehicle-clock times: when a standby took the vehicle from this
-    /// owner, and when this standby last handed it back.
+    /// owner, and when this station last stopped commanding it (handed
+    /// back, or displaced): no takeover within [`FLAP_GUARD_S`] of that.
     displaced_at: Option<f64>,
     handed_back_at: Option<f64>,
     /// Neither owner nor heir: the controller does not run (it starts
@@ -681,6 +682,9 @@ impl VehicleLoop {
         // its heir do not command by turns.
         if is_owner && self.commanding && other_term_not_below {
             self.displaced_at = Some(vehicle_t);
+            // Nor does it take over again within a second, should the
+            // standby fall silent.
+            self.handed_back_at = Some(vehicle_t);
             tracing::warn!(id = %self.id, "a standby took the vehicle over: taking it back in {REHOME_HOLD_S} s");
         }
         let holding = is_owner && since(self.displaced_at) < REHOME_HOLD_S;
@@ -708,9 +712,7 @@ impl VehicleLoop {
         } else if commanding && is_owner && other_term_not_below {
             self.term = ownership::claim_term(self.term, self.term, self.reported.cmd_term);
         } else if !commanding && self.commanding {
-            if !is_owner {
-                self.handed_back_at = Some(vehicle_t);
-            }
+            self.handed_back_at = Some(vehicle_t);
             tracing::info!(id = %self.id, "another station commands the vehicle again: standing by");
             out.push(link_entry(
                 serde_json::json!({ "link": self.link, "commanding": false }),
