@@ -268,6 +268,16 @@ async fn sample_rss(every: f64, mut stop: watch::Receiver<bool>) -> Vec<RssSampl
     out
 }
 
+/// The build profile the benchmark runs in (its figures depend on it).
+pub fn profile() -> &'static str {
+    if cfg!(debug_assertions) { "dev" } else { "release" }
+}
+
+/// `part / whole`, 0 when `whole` is 0.
+pub fn share(part: u64, whole: u64) -> f64 {
+    if whole == 0 { 0.0 } else { part as f64 / whole as f64 }
+}
+
 /// Run the benchmark.
 ///
 /// # Errors
@@ -382,14 +392,10 @@ pub async fn run(args: FleetArgs) -> Result<FleetReport> {
         vehicles: args.vehicles,
         method: args.method.as_str().to_owned(),
         duration_s: args.duration,
-        profile: if cfg!(debug_assertions) { "dev" } else { "release" },
+        profile: profile(),
         frames,
         answered,
-        answered_frac: if frames == 0 {
-            0.0
-        } else {
-            answered as f64 / frames as f64
-        },
+        answered_frac: share(answered, frames),
         warmup_s: args.warmup,
         latency_us_p50: vehicle::quantile(&lat, 0.5),
         latency_us_p99: vehicle::quantile(&lat, 0.99),

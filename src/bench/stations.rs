@@ -764,16 +764,12 @@ pub async fn run(args: &FleetArgs, k: usize, mut shutdown: Shutdown) -> Result<S
         vehicles: args.vehicles,
         max_vehicles: args.max_vehicles,
         method: args.method.as_str().to_owned(),
-        profile: if cfg!(debug_assertions) { "dev" } else { "release" },
+        profile: super::fleet::profile(),
         warmup_s: args.warmup,
         duration_s: args.duration,
         frames,
         answered,
-        answered_frac: if frames == 0 {
-            0.0
-        } else {
-            answered as f64 / frames as f64
-        },
+        answered_frac: super::fleet::share(answered, frames),
         latency_ms: report.steady_latency_ms,
         age_ms: report.steady_age_ms,
         failsafe_entries,

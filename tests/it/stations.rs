@@ -22,9 +22,21 @@ fn client_of(router: &str) -> SessionParams {
     }
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn of_two_stations_exactly_one_commands_the_vehicle_and_both_agree_which() {
-    let prefix = unique_prefix("twost");
+/// A router session on a free loopback port and, as its clients, one
+/// station in this process per `(name, max_vehicles)`: the router, its
+/// endpoint, and each station with its fleet store.
+async fn in_process_stations(
+    prefix: &str,
+    stations: &[(&'static str, usize)],
+) -> (
+    zenoh::Session,
+    String,
+    Vec<(
+        &'static str,
+        keepsight::bus::station::StationHandle,
+        std::sync::Arc<Fleet>,
+    )>,
+) {
     let endpoint = free_loopback_endpoint().unwrap();
     let router = SessionParams {
         mode: SessionMode::Router,
@@ -33,17 +45,25 @@ async fn of_two_stations_exactly_one_commands_the_vehicle_and_both_agree_which()
     .open()
     .await
     .unwrap();
-    let mut stations = Vec::new();
-    for name in ["alpha", "bravo"] {
+    let mut out = Vec::new();
+    for &(name, max) in stations {
         let fleet = Fleet::new(64, 64);
         let config = StationConfig {
             name: name.to_owned(),
-            prefix: prefix.clone(),
+            prefix: prefix.to_owned(),
             zenoh: client_of(&endpoint),
+            max_vehicles: max,
             ..StationConfig::default()
         };
-        stations.push((name, Station::start(config, fleet.clone()).await.unwrap(), fleet));
+        out.push((name, Station::start(config, fleet.clone()).await.unwrap(), fleet));
     }
+    (router, endpoint, out)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn of_two_stations_exactly_one_commands_the_vehicle_and_both_agree_which() {
+    let prefix = unique_prefix("twost");
+    let (router, endpoint, stations) = in_process_stations(&prefix, &[("alpha", 1000), ("bravo", 1000)]).await;
     let expected = ownership::owner("uav1", ["alpha", "bravo"]).unwrap();
     let mut c = VehicleConfig::new("uav1", "static", &endpoint);
     c.prefix = prefix.clone();
@@ -515,26 +535,7 @@ async fn four_stations_share_forty_vehicles_and_only_a_killed_stations_share_mov
 async fn full_stations_claim_no_more_and_say_which_vehicles_no_station_takes() {
     const N: usize = 10;
     let prefix = unique_prefix("full");
-    let endpoint = free_loopback_endpoint().unwrap();
-    let router = SessionParams {
-        mode: SessionMode::Router,
-        ..SessionParams::listening_on(&endpoint)
-    }
-    .open()
-    .await
-    .unwrap();
-    let mut stations = Vec::new();
-    for (name, max) in [("alpha", 3), ("bravo", 4)] {
-        let fleet = Fleet::new(64, 64);
-        let config = StationConfig {
-            name: name.to_owned(),
-            prefix: prefix.clone(),
-            zenoh: client_of(&endpoint),
-            max_vehicles: max,
-            ..StationConfig::default()
-        };
-        stations.push((name, Station::start(config, fleet.clone()).await.unwrap(), fleet));
-    }
+    let (router, endpoint, stations) = in_process_stations(&prefix, &[("alpha", 3), ("bravo", 4)]).await;
     tokio::time::sleep(Duration::from_millis(500)).await;
     let (_stop_tx, stop) = watch::channel(false);
     let mut flights = Vec::new();
