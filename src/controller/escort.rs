@@ -87,8 +87,19 @@ impl Escort {
 
     /// Decide whether the escort runs for `estimate` at airspeed `airspeed`
     /// (m/s), with the start and stop thresholds of `params.escort` and the
-    /// trust threshold `params.estimator.trust_std_mps`.
-    pub fn update(&mut self, estimate: Option<&TargetEstimate>, airspeed: f64, params: &Params) -> bool {
+    /// trust threshold `params.estimator.trust_std_mps`. `orbit_sees` says
+    /// whether the orbit could take the target now (its ideal-state pixel
+    /// exists: the target is on the right of the UAV, `geometry::perception`):
+    /// the escort hands back to the orbit only then, since the paper's MPC
+    /// has no view of a target on the left and flies its lost-target circle,
+    /// which keeps it there (`docs/REPRODUCTION.md`, "What limits it").
+    pub fn update(
+        &mut self,
+        estimate: Option<&TargetEstimate>,
+        airspeed: f64,
+        orbit_sees: bool,
+        params: &Params,
+    ) -> bool {
         let p = &params.escort;
         let trusted = estimate.filter(|e| {
             e.velocity_std().iter().all(|s| *s < params.estimator.trust_std_mps)
@@ -104,9 +115,14 @@ impl Escort {
         if !self.active && settled && share >= p.enter_orbit_share {
             self.active = true;
             self.side = 0.0;
-        } else if self.active && share < p.exit_orbit_share {
+        } else if self.active && orbit_sees && share < p.exit_orbit_share {
             self.active = false;
         }
+        self.active
+    }
+
+    /// Whether the escort runs (as last decided by [`Escort::update`]).
+    pub fn active(&self) -> bool {
         self.active
     }
 
@@ -215,25 +231,31 @@ mod tests {
         );
         let mut escort = Escort::new();
         let at = |ratio: f64| estimate([60.0, 0.0], [ratio * v, 0.0]);
-        assert!(!escort.update(Some(&at(enter - 0.01)), v, &params));
-        assert!(escort.update(Some(&at(enter + 0.01)), v, &params));
+        assert!(!escort.update(Some(&at(enter - 0.01)), v, true, &params));
+        assert!(escort.update(Some(&at(enter + 0.01)), v, true, &params));
         // Between the thresholds it keeps what it was doing.
-        assert!(escort.update(Some(&at(0.5 * (enter + exit))), v, &params));
-        assert!(!escort.update(Some(&at(exit - 0.01)), v, &params));
-        assert!(!escort.update(Some(&at(0.5 * (enter + exit))), v, &params));
+        assert!(escort.update(Some(&at(0.5 * (enter + exit))), v, true, &params));
+        assert!(!escort.update(Some(&at(exit - 0.01)), v, true, &params));
+        assert!(!escort.update(Some(&at(0.5 * (enter + exit))), v, true, &params));
+        // It hands back to the orbit only once the orbit sees the target
+        // (on the UAV's right); it keeps escorting meanwhile.
+        assert!(escort.update(Some(&at(enter + 0.01)), v, true, &params));
+        assert!(escort.update(Some(&at(exit - 0.01)), v, false, &params));
+        assert!(escort.update(Some(&at(exit - 0.1)), v, false, &params));
+        assert!(!escort.update(Some(&at(exit - 0.01)), v, true, &params));
         // No estimate, or an untrusted one, stops it.
-        assert!(escort.update(Some(&at(enter + 0.1)), v, &params));
-        assert!(!escort.update(None, v, &params));
-        assert!(escort.update(Some(&at(enter + 0.1)), v, &params));
+        assert!(escort.update(Some(&at(enter + 0.1)), v, true, &params));
+        assert!(!escort.update(None, v, true, &params));
+        assert!(escort.update(Some(&at(enter + 0.1)), v, true, &params));
         let mut vague = at(enter + 0.1);
         vague.covariance[2][2] = 100.0;
-        assert!(!escort.update(Some(&vague), v, &params));
+        assert!(!escort.update(Some(&vague), v, true, &params));
         // In wind it is the speed through the air that counts: 7 m/s over
         // the ground into an 8 m/s headwind is 15 m/s through the air.
         let mut headwind = estimate([60.0, 0.0], [7.0, 0.0]);
-        assert!(!escort.update(Some(&headwind), v, &params));
+        assert!(!escort.update(Some(&headwind), v, true, &params));
         headwind.wind = Some([-8.0, 0.0]);
-        assert!(escort.update(Some(&headwind), v, &params));
+        assert!(escort.update(Some(&headwind), v, true, &params));
     }
 
     /// The station straight behind the target, so the geometry below is
@@ -335,6 +357,6 @@ mod tests {
         let mut escort = Escort::new();
         let bad = estimate([f64::NAN, 0.0], [11.0, f64::INFINITY]);
         assert!(escort.yaw_rate(&bad, 0.0, 16.0, &p).is_finite());
-        assert!(!escort.update(Some(&bad), 16.0, &Params::default()));
+        assert!(!escort.update(Some(&bad), 16.0, true, &Params::default()));
     }
 }

@@ -139,8 +139,20 @@ impl Controller for ProposedEst {
         obs.validate(self.params.camera.width_px, self.params.camera.height_px)?;
         self.last_wind = self.wind.observe(obs);
         self.last = self.estimator.observe_in_wind(obs, self.last_wind.map(|w| w.wind));
-        let escorting = self.escort.update(self.last.as_ref(), obs.airspeed, &self.params);
-        if let (true, Some(estimate)) = (escorting, self.last) {
+        // The orbit sees the target when its ideal-state pixel exists (the
+        // target on the UAV's right); a detection on the left leaves the
+        // paper's MPC nothing to track (it flies its lost-target circle,
+        // which keeps the target on the left), so the escort law, which
+        // works from the estimate in any geometry, brings it round.
+        let orbit_sees = obs.pixel.is_some() && perceive(obs, &self.params).is_some();
+        let escorting = self
+            .escort
+            .update(self.last.as_ref(), obs.airspeed, orbit_sees, &self.params);
+        let trusted = self.last.filter(|e| {
+            e.velocity_std().iter().all(|s| *s < self.params.estimator.trust_std_mps)
+        });
+        let recover = self.params.escort.enabled && obs.pixel.is_some() && !orbit_sees;
+        if let (true, Some(estimate)) = (escorting || recover, trusted) {
             return Ok(self.escort_step(obs, &estimate));
         }
         let motion = Self::motion_for(&self.params, self.last.as_ref());
