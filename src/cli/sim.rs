@@ -99,6 +99,11 @@ pub struct CompareArgs {
     /// Cut each scenario of the sweep to at most this many seconds.
     #[arg(long)]
     pub max_duration: Option<f64>,
+    /// The air data the simulated vehicles report in the sweep: `none`
+    /// (case (c), no GNSS), `ground` (case (b), ground velocity), `autopilot`
+    /// (case (a), ground velocity and the autopilot's wind).
+    #[arg(long, value_enum, default_value_t = crate::sim::sweep::AirData::None)]
+    pub air_data: crate::sim::sweep::AirData,
     /// Worker threads of the sweep [default: the available cores].
     #[arg(long)]
     pub threads: Option<usize>,
@@ -156,6 +161,7 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
         &seeds,
         &methods,
         args.max_duration,
+        args.air_data,
     )?;
     let threads = args
         .threads
@@ -217,9 +223,10 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
     let g = sweep::goals(&rows, "proposed+est", &["proposed", "pbvs+wind"], &goal_scenarios);
     if g.cells > 0 {
         out = out.and_note(format_args!(
-            "goals, proposed+est on paper-4.1, 4.3, 5.4: {} cells ({} windy); beyond 1.3 R_M {}, in image < 99 % {}, \
+            "goals, proposed+est on paper-4.1, 4.3, 5.4, case ({}): {} cells ({} windy); beyond 1.3 R_M {}, in image < 99 % {}, \
              outside > 2 % after {:.0} s {}, calm cells outside {}; lower share outside than {}; \
              worst max R {:.2} R_M, least in image {:.3}, most outside {:.3}",
+            args.air_data.case(),
             g.cells,
             g.windy,
             g.beyond_1_3_rm,

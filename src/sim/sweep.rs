@@ -31,6 +31,42 @@ pub const SETTLE_S: f64 = 10.0;
 /// The default wind speeds, m/s.
 pub const SPEEDS: [f64; 4] = [0.0, 4.0, 6.0, 8.0];
 
+/// Which air data the simulated vehicle reports in `state`: the three cases
+/// of `docs/MODEL.md`, "Wind".
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum AirData {
+    /// Case (c), the paper's no-GPS premise: neither the ground velocity
+    /// nor a wind estimate.
+    #[default]
+    None,
+    /// Case (b): the ground velocity (GNSS/INS), so the station estimates
+    /// the wind itself; the realistic field case.
+    Ground,
+    /// Case (a): the ground velocity and the autopilot's wind estimate.
+    Autopilot,
+}
+
+impl AirData {
+    /// The name in rows and tables.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            AirData::None => "none",
+            AirData::Ground => "ground",
+            AirData::Autopilot => "autopilot",
+        }
+    }
+
+    /// The case letter of `docs/MODEL.md`, "Wind".
+    pub fn case(self) -> char {
+        match self {
+            AirData::None => 'c',
+            AirData::Ground => 'b',
+            AirData::Autopilot => 'a',
+        }
+    }
+}
+
 /// One cell's result.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Row {
@@ -43,6 +79,9 @@ pub struct Row {
     pub wind_from_deg: f64,
     /// The gusts.
     pub turbulence: Turbulence,
+    /// The air data in `state` (rows written before it existed are case (c)).
+    #[serde(default)]
+    pub air_data: AirData,
     /// Share of frames with `R > R_M` from [`SETTLE_S`] on.
     pub frac_outside_settled: f64,
     /// RMS error of the controller's wind estimate against the true air-mass
@@ -61,11 +100,14 @@ pub struct Cell {
     pub seed: u64,
     /// The method.
     pub method: Method,
+    /// The air data the vehicle reports.
+    pub air_data: AirData,
 }
 
 /// The sweep's cells: every scenario x speed x direction (one direction for
 /// calm air) x turbulence x seed x method, with each scenario cut to at
-/// most `max_duration_s` seconds when given.
+/// most `max_duration_s` seconds when given, the vehicle reporting the
+/// air data of `air`.
 ///
 /// # Errors
 /// A wind the scenario cannot take (faster than its airspeed).
@@ -77,6 +119,7 @@ pub fn cells(
     seeds: &[u64],
     methods: &[Method],
     max_duration_s: Option<f64>,
+    air: AirData,
 ) -> Result<Vec<Cell>, crate::sim::ScenarioError> {
     let mut out = Vec::new();
     for s in scenarios {
@@ -93,6 +136,8 @@ pub fn cells(
                     };
                     let mut spec = s.spec().clone();
                     spec.wind = wind.clone();
+                    spec.sensors.ground_velocity = air != AirData::None;
+                    spec.sensors.wind_estimate = air == AirData::Autopilot;
                     if let Some(cap) = max_duration_s {
                         spec.duration_s = spec.duration_s.min(cap);
                     }
@@ -104,6 +149,7 @@ pub fn cells(
                                 wind: wind.clone(),
                                 seed,
                                 method,
+                                air_data: air,
                             });
                         }
                     }
@@ -114,8 +160,8 @@ pub fn cells(
     Ok(out)
 }
 
-/// The row of a finished run in `wind`.
-pub fn row(run: &Run, wind: &WindSpec) -> Row {
+/// The row of a finished run in `wind` with the air data `air`.
+pub fn row(run: &Run, wind: &WindSpec, air: AirData) -> Row {
     let settled: Vec<_> = run.records.iter().filter(|r| r.t >= SETTLE_S).collect();
     let outside = settled.iter().filter(|r| r.truth.range_m > run.range_limit_m).count();
     let (mut sq, mut n) = (0.0, 0usize);
@@ -130,6 +176,7 @@ pub fn row(run: &Run, wind: &WindSpec) -> Row {
         wind_speed_mps: wind.speed_mps,
         wind_from_deg: wind.from_deg,
         turbulence: wind.turbulence,
+        air_data: air,
         frac_outside_settled: if settled.is_empty() {
             0.0
         } else {
@@ -155,7 +202,7 @@ pub fn run_cells(cells: &[Cell], threads: usize, done: &(dyn Fn(&Row, usize) + S
                     let Some(c) = cells.get(i) else {
                         break;
                     };
-                    let r = row(&run(&c.scenario, c.method, c.seed), &c.wind);
+                    let r = row(&run(&c.scenario, c.method, c.seed), &c.wind, c.air_data);
                     done(&r, finished.fetch_add(1, Ordering::Relaxed) + 1);
                     if let Ok(mut v) = rows.lock() {
                         v.push((i, r));
@@ -345,6 +392,7 @@ pub fn goals(rows: &[Row], method: &str, baselines: &[&str], scenarios: &[&str])
             && a.wind_from_deg == b.wind_from_deg
             && a.turbulence == b.turbulence
             && a.summary.seed == b.summary.seed
+            && a.air_data == b.air_data
     };
     let mut g = Goals {
         better_than: baselines.iter().map(|b| ((*b).to_owned(), 0)).collect(),
@@ -400,12 +448,35 @@ mod tests {
     fn row(method: &str, wind: f64, outside: f64, max_r: f64) -> Row {
         let text = "duration_s = 1.0\n[target]\n";
         let s = Scenario::from_toml(text, "input", "paper-4.1").unwrap();
-        let mut r = super::row(&run(&s, Method::Lsm, 1), &WindSpec::default());
+        let mut r = super::row(&run(&s, Method::Lsm, 1), &WindSpec::default(), AirData::None);
         r.summary.method = method.to_owned();
         r.summary.max_range_m = max_r;
         r.wind_speed_mps = wind;
         r.frac_outside_settled = outside;
         r
+    }
+
+    #[test]
+    fn the_air_data_case_sets_the_vehicles_sensors_and_labels_the_rows() {
+        let s = Scenario::from_toml("duration_s = 1.0\n[target]\n", "input", "paper-4.1").unwrap();
+        let turb = [Turbulence::None];
+        for (air, ground, wind) in [
+            (AirData::None, false, false),
+            (AirData::Ground, true, false),
+            (AirData::Autopilot, true, true),
+        ] {
+            let cells = cells(std::slice::from_ref(&s), &[4.0], 2, &turb, &[1], &[Method::Lsm], None, air).unwrap();
+            assert_eq!(cells.len(), 2);
+            for c in &cells {
+                let sensors = &c.scenario.spec().sensors;
+                assert_eq!((sensors.ground_velocity, sensors.wind_estimate), (ground, wind), "{air:?}");
+                assert_eq!(c.air_data, air);
+            }
+            let r = super::row(&run(&cells[0].scenario, Method::Lsm, 1), &cells[0].wind, air);
+            assert_eq!(r.air_data, air);
+            let back: Row = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+            assert_eq!(back.air_data, air);
+        }
     }
 
     #[test]

@@ -476,6 +476,57 @@ fn paper_4_3_never_beyond_the_range_limit() {
     assert!(v < 1.5, "velocity RMS error {v} m/s");
 }
 
+/// Gusts alone (paper-4.3, no mean wind, moderate Dryden turbulence, case
+/// (c), seed 1) keep `proposed+est` near the range: case (c)'s estimate reads
+/// the gusts as target motion, so the escort starts and stops around the 9 m/s
+/// phase; it must hand back to the orbit only when the orbit sees the target
+/// (on the UAV's right), and fly a detection on the left round with the
+/// escort law. Before that, the hand-back left the target on the left, the
+/// paper's MPC flew its lost-target circle with the target in the image for
+/// a minute, and the guard had to fetch it three times: max R 1.89 R_M, 11 %
+/// of the time outside after 10 s, 10 % of the frames in `lost`, 5 % in
+/// `return`. A stub detector could not show this: the loss comes from the
+/// true camera geometry and the filter's reading of real gusts.
+#[test]
+fn gusts_alone_do_not_lose_the_target_at_the_escort_hand_back() {
+    use keepsight::sim::sweep;
+    use keepsight::sim::wind::Turbulence;
+    let s = Scenario::load("paper-4.3").unwrap();
+    let cells = sweep::cells(
+        &[s],
+        &[0.0],
+        1,
+        &[Turbulence::Moderate],
+        &[1],
+        &[Method::ProposedEst],
+        None,
+        sweep::AirData::None,
+    )
+    .unwrap();
+    assert_eq!(cells.len(), 1);
+    let r_m = cells[0].scenario.params().perception.range_limit_m;
+    let rows = sweep::run_cells(&cells, 1, &|_, _| {});
+    let row = &rows[0];
+    let sum = &row.summary;
+    let share = |m: &str| sum.mode_fractions.get(m).copied().unwrap_or(0.0);
+    // The escort does run (the gusts push the estimate past the threshold).
+    assert!(share("escort") > 0.02, "{:?}", sum.mode_fractions);
+    assert!(
+        sum.max_range_m <= 1.3 * r_m,
+        "max R {:.1} m beyond 1.3 R_M, {:?}",
+        sum.max_range_m,
+        sum.mode_fractions
+    );
+    assert!(
+        row.frac_outside_settled <= 0.02,
+        "{:.3} outside after 10 s",
+        row.frac_outside_settled
+    );
+    assert_eq!(share("return"), 0.0, "the guard had to act: {:?}", sum.mode_fractions);
+    // Still air's single-frame dropouts alone are 3.6 % `lost` here.
+    assert!(share("lost") < 0.05, "{:?}", sum.mode_fractions);
+}
+
 /// The station fills the samples' estimated target velocity, its 1-sigma and
 /// the estimated target position from `proposed+est`: a real `keepsight
 /// demo` process (station and one simulated vehicle over Zenoh on
