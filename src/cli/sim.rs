@@ -161,8 +161,8 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
         &seeds,
         &methods,
         args.max_duration,
-        args.air_data,
     )?;
+    let cells = sweep::with_air_data(cells, args.air_data)?;
     let threads = args
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));

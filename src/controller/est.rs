@@ -149,7 +149,9 @@ impl Controller for ProposedEst {
             .escort
             .update(self.last.as_ref(), obs.airspeed, orbit_sees, &self.params);
         let trusted = self.last.filter(|e| {
-            e.velocity_std().iter().all(|s| *s < self.params.estimator.trust_std_mps)
+            e.velocity_std()
+                .iter()
+                .all(|s| *s < self.params.estimator.trust_std_mps)
         });
         let recover = self.params.escort.enabled && obs.pixel.is_some() && !orbit_sees;
         if let (true, Some(estimate)) = (escorting || recover, trusted) {

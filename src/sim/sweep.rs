@@ -106,8 +106,8 @@ pub struct Cell {
 
 /// The sweep's cells: every scenario x speed x direction (one direction for
 /// calm air) x turbulence x seed x method, with each scenario cut to at
-/// most `max_duration_s` seconds when given, the vehicle reporting the
-/// air data of `air`.
+/// most `max_duration_s` seconds when given; case (c), no air data in
+/// `state` ([`with_air_data`] sets another case).
 ///
 /// # Errors
 /// A wind the scenario cannot take (faster than its airspeed).
@@ -119,7 +119,6 @@ pub fn cells(
     seeds: &[u64],
     methods: &[Method],
     max_duration_s: Option<f64>,
-    air: AirData,
 ) -> Result<Vec<Cell>, crate::sim::ScenarioError> {
     let mut out = Vec::new();
     for s in scenarios {
@@ -136,8 +135,6 @@ pub fn cells(
                     };
                     let mut spec = s.spec().clone();
                     spec.wind = wind.clone();
-                    spec.sensors.ground_velocity = air != AirData::None;
-                    spec.sensors.wind_estimate = air == AirData::Autopilot;
                     if let Some(cap) = max_duration_s {
                         spec.duration_s = spec.duration_s.min(cap);
                     }
@@ -149,7 +146,7 @@ pub fn cells(
                                 wind: wind.clone(),
                                 seed,
                                 method,
-                                air_data: air,
+                                air_data: AirData::None,
                             });
                         }
                     }
@@ -158,6 +155,27 @@ pub fn cells(
         }
     }
     Ok(out)
+}
+
+/// `cells` with their vehicles reporting the air data of `air` (the
+/// scenarios' `[sensors]` `ground_velocity` and `wind_estimate`).
+///
+/// # Errors
+/// A scenario that no longer validates (none of the shipped ones).
+pub fn with_air_data(cells: Vec<Cell>, air: AirData) -> Result<Vec<Cell>, crate::sim::ScenarioError> {
+    cells
+        .into_iter()
+        .map(|c| {
+            let mut spec = c.scenario.spec().clone();
+            spec.sensors.ground_velocity = air != AirData::None;
+            spec.sensors.wind_estimate = air == AirData::Autopilot;
+            Ok(Cell {
+                scenario: Scenario::from_spec(spec)?,
+                air_data: air,
+                ..c
+            })
+        })
+        .collect()
 }
 
 /// The row of a finished run in `wind` with the air data `air`.
@@ -465,11 +483,16 @@ mod tests {
             (AirData::Ground, true, false),
             (AirData::Autopilot, true, true),
         ] {
-            let cells = cells(std::slice::from_ref(&s), &[4.0], 2, &turb, &[1], &[Method::Lsm], None, air).unwrap();
+            let plain = cells(std::slice::from_ref(&s), &[4.0], 2, &turb, &[1], &[Method::Lsm], None).unwrap();
+            let cells = with_air_data(plain, air).unwrap();
             assert_eq!(cells.len(), 2);
             for c in &cells {
                 let sensors = &c.scenario.spec().sensors;
-                assert_eq!((sensors.ground_velocity, sensors.wind_estimate), (ground, wind), "{air:?}");
+                assert_eq!(
+                    (sensors.ground_velocity, sensors.wind_estimate),
+                    (ground, wind),
+                    "{air:?}"
+                );
                 assert_eq!(c.air_data, air);
             }
             let r = super::row(&run(&cells[0].scenario, Method::Lsm, 1), &cells[0].wind, air);

@@ -500,7 +500,6 @@ fn gusts_alone_do_not_lose_the_target_at_the_escort_hand_back() {
         &[1],
         &[Method::ProposedEst],
         None,
-        sweep::AirData::None,
     )
     .unwrap();
     assert_eq!(cells.len(), 1);

@@ -231,7 +231,6 @@ fn no_method_runs_away_on_a_reduced_wind_sweep() {
                 &[1],
                 &Method::ALL,
                 Some(cap),
-                sweep::AirData::None,
             )
             .unwrap(),
         );
