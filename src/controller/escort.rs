@@ -39,8 +39,9 @@
 //! `(V_t + |v|)^2 / (R V_t)`, flying against the relative motion). It starts
 //! when `R_min >= escort.enter_orbit_share R_M` with a settled estimate
 //! (both velocity 1-sigmas below `escort.enter_std_mps`) and stops below
-//! `escort.exit_orbit_share R_M`, when the estimate loses trust or when the
-//! filter restarts. This module owns that hysteresis and the law; it knows
+//! `escort.exit_orbit_share R_M` while the orbit sees the target (on the
+//! UAV's right), when the estimate loses trust or when the filter
+//! restarts. This module owns that hysteresis and the law; it knows
 //! nothing of the costs or the solver.
 
 use crate::config::{EscortParams, Params};

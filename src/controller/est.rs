@@ -22,7 +22,12 @@
 //! A target too fast to orbit (the tightest orbit that keeps up with it
 //! through the air needs `escort.enter_orbit_share` of `R_M`) hands the yaw
 //! rate to the [`Escort`] law, a weaving standoff behind the target on the
-//! same estimate, until it falls below `escort.exit_orbit_share`; the
+//! same estimate, until it falls below `escort.exit_orbit_share` while the
+//! orbit sees the target (its ideal-state pixel exists: the target on the
+//! UAV's right); a detection the orbit cannot take is flown with the
+//! escort law too, since the paper's MPC would fly its lost-target circle
+//! with the target on the left (`docs/REPRODUCTION.md`, "What limits it in
+//! wind, and what was tried"); the
 //! pan-tilt law (Eq. 9) and the limits of Eqs. 12-13 stay the same, and the
 //! MPC is primed with the escort's last command so that it takes over
 //! smoothly.
