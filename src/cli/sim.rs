@@ -27,6 +27,28 @@ pub enum SwitchArg {
     Literal,
 }
 
+/// `--air-data`: what the sweep's simulated vehicles report in `state`
+/// (`sim::sweep::AirData`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum AirDataArg {
+    /// Case (c): no ground velocity, no wind estimate.
+    None,
+    /// Case (b): the ground velocity (GNSS/INS).
+    Ground,
+    /// Case (a): the ground velocity and the autopilot's wind.
+    Autopilot,
+}
+
+impl From<AirDataArg> for crate::sim::sweep::AirData {
+    fn from(a: AirDataArg) -> Self {
+        match a {
+            AirDataArg::None => Self::None,
+            AirDataArg::Ground => Self::Ground,
+            AirDataArg::Autopilot => Self::Autopilot,
+        }
+    }
+}
+
 /// `keepsight sim`: one closed-loop run.
 #[derive(Debug, Clone, Args)]
 pub struct SimArgs {
@@ -102,8 +124,8 @@ pub struct CompareArgs {
     /// The air data the simulated vehicles report in the sweep: `none`
     /// (case (c), no GNSS), `ground` (case (b), ground velocity), `autopilot`
     /// (case (a), ground velocity and the autopilot's wind).
-    #[arg(long, value_enum, default_value_t = crate::sim::sweep::AirData::None)]
-    pub air_data: crate::sim::sweep::AirData,
+    #[arg(long, value_enum, default_value_t = AirDataArg::None)]
+    pub air_data: AirDataArg,
     /// Worker threads of the sweep [default: the available cores].
     #[arg(long)]
     pub threads: Option<usize>,
@@ -162,7 +184,8 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
         &methods,
         args.max_duration,
     )?;
-    let cells = sweep::with_air_data(cells, args.air_data)?;
+    let air = sweep::AirData::from(args.air_data);
+    let cells = sweep::with_air_data(cells, air)?;
     let threads = args
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
@@ -226,7 +249,7 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
             "goals, proposed+est on paper-4.1, 4.3, 5.4, case ({}): {} cells ({} windy); beyond 1.3 R_M {}, in image < 99 % {}, \
              outside > 2 % after {:.0} s {}, calm cells outside {}; lower share outside than {}; \
              worst max R {:.2} R_M, least in image {:.3}, most outside {:.3}",
-            args.air_data.case(),
+            air.case(),
             g.cells,
             g.windy,
             g.beyond_1_3_rm,

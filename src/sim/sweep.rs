@@ -33,7 +33,7 @@ pub const SPEEDS: [f64; 4] = [0.0, 4.0, 6.0, 8.0];
 
 /// Which air data the simulated vehicle reports in `state`: the three cases
 /// of `docs/MODEL.md`, "Wind".
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum AirData {
     /// Case (c), the paper's no-GPS premise: neither the ground velocity
