@@ -268,16 +268,6 @@ async fn sample_rss(every: f64, mut stop: watch::Receiver<bool>) -> Vec<RssSampl
     out
 }
 
-/// The build profile the benchmark runs in (its figures depend on it).
-pub fn profile() -> &'static str {
-    if cfg!(debug_assertions) { "dev" } else { "release" }
-}
-
-/// `part / whole`, 0 when `whole` is 0.
-pub fn share(part: u64, whole: u64) -> f64 {
-    if whole == 0 { 0.0 } else { part as f64 / whole as f64 }
-}
-
 /// Run the benchmark.
 ///
 /// # Errors
@@ -392,10 +382,10 @@ pub async fn run(args: FleetArgs) -> Result<FleetReport> {
         vehicles: args.vehicles,
         method: args.method.as_str().to_owned(),
         duration_s: args.duration,
-        profile: profile(),
+        profile: super::profile(),
         frames,
         answered,
-        answered_frac: share(answered, frames),
+        answered_frac: super::share(answered, frames),
         warmup_s: args.warmup,
         latency_us_p50: vehicle::quantile(&lat, 0.5),
         latency_us_p99: vehicle::quantile(&lat, 0.99),
@@ -408,16 +398,12 @@ pub async fn run(args: FleetArgs) -> Result<FleetReport> {
     })
 }
 
-/// `keepsight bench fleet`: run the benchmark (with `--stations K`, the
-/// several-process one of [`super::stations`]); one JSON object or the
-/// summary lines to print.
+/// `keepsight bench fleet` without `--stations`: run the benchmark; one
+/// JSON object or the summary lines to print.
 ///
 /// # Errors
 /// As [`run`].
-pub async fn command(args: FleetArgs, shutdown: crate::shutdown::Shutdown) -> Result<crate::shell::Report> {
-    if let Some(k) = args.stations {
-        return super::stations::command(args, k, shutdown).await;
-    }
+pub async fn command(args: FleetArgs) -> Result<crate::shell::Report> {
     let json = args.json;
     let r = run(args).await?;
     if json {

@@ -26,6 +26,31 @@ pub mod vehicles;
 
 use clap::Subcommand;
 
+/// `keepsight bench fleet`: the in-process benchmark, or with `--stations
+/// K` the several-process one.
+///
+/// # Errors
+/// A station, the router or a vehicle failing to start.
+pub async fn fleet(
+    args: fleet::FleetArgs,
+    shutdown: crate::shutdown::Shutdown,
+) -> anyhow::Result<crate::shell::Report> {
+    match args.stations {
+        Some(k) => stations::command(args, k, shutdown).await,
+        None => fleet::command(args).await,
+    }
+}
+
+/// The build profile a benchmark runs in (its figures depend on it).
+pub fn profile() -> &'static str {
+    if cfg!(debug_assertions) { "dev" } else { "release" }
+}
+
+/// `part / whole`, 0 when `whole` is 0.
+pub fn share(part: u64, whole: u64) -> f64 {
+    if whole == 0 { 0.0 } else { part as f64 / whole as f64 }
+}
+
 /// The `bench` sub-subcommands.
 #[derive(Debug, Clone, Subcommand)]
 pub enum BenchCommand {

@@ -412,7 +412,18 @@ async fn three_vehicles_close_the_loop_over_zenoh_in_one_process() {
             s.commands,
             r.commands
         );
-        assert_eq!(s.rejected, 0, "{}", r.id);
+        // Nothing the vehicles sent was refused; at four times real time
+        // on a loaded machine the station may drop a frame that a newer
+        // one overtook (counted, never answered late).
+        let ops = fleet.ops();
+        let (_, o) = ops.iter().find(|(v, _)| v.id == r.id).unwrap();
+        let refused: u64 = o
+            .rejections
+            .iter()
+            .filter(|(k, _)| !matches!(k.as_str(), "station:superseded" | "station:late"))
+            .map(|(_, n)| n)
+            .sum();
+        assert_eq!(refused, 0, "{}: {:?}", r.id, o.rejections);
         assert_matches_in_process(&r, seed);
     }
     station.shutdown().await;

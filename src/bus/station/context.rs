@@ -3,7 +3,7 @@
 //! the recording, the membership of the stations).
 
 use super::StationConfig;
-use super::router::FrameCounts;
+use super::inbox::FrameCounts;
 use super::slots::SlotStore;
 use crate::bus::keys::{Keys, Topic};
 use crate::bus::ownership::Roster;

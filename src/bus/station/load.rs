@@ -13,7 +13,7 @@
 //! The figures go to the station's summary (`fleet`, the dashboard,
 //! `/metrics`).
 
-use super::router::FrameCounts;
+use super::inbox::FrameCounts;
 use super::slots::SlotStore;
 use crate::bus::ownership::Roster;
 use crate::telemetry::Fleet;

@@ -26,6 +26,7 @@ use zenoh::sample::SampleKind;
 mod config;
 mod context;
 mod health;
+mod inbox;
 mod load;
 mod router;
 mod slots;
@@ -33,8 +34,9 @@ mod vehicle;
 
 pub use config::StationConfig;
 use context::{ConfigRequest, VehicleContext, VehicleMsg};
+use inbox::FrameCounts;
+use router::Router;
 pub use router::STATION_ENTRY_ID;
-use router::{FrameCounts, Router};
 use slots::SlotStore;
 
 /// A problem starting the station.

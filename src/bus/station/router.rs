@@ -2,16 +2,17 @@
 //! vehicle, and the counting of what no vehicle task can take.
 
 use super::context::{ConfigRequest, VehicleContext, VehicleMsg};
+use super::inbox::{FrameCounts, FrameSlot};
 use super::vehicle::vehicle_task;
 use crate::bus::keys::Topic;
 use crate::bus::wire;
 use crate::control::{RejectKind, Rejection, Source, Tally};
 use crate::record::EntryKind;
 use std::collections::HashMap;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
 use std::time::Instant;
-use tokio::sync::{Notify, mpsc, watch};
+use tokio::sync::{mpsc, watch};
 
 /// The recording's id for entries about the station itself (no vehicle id
 /// is empty).
@@ -20,56 +21,11 @@ pub const STATION_ENTRY_ID: &str = "";
 /// The bounded queue of each vehicle task.
 const VEHICLE_CAPACITY: usize = 512;
 
-/// The newest camera frame of one vehicle not yet taken by its task, and
-/// when it arrived: one pending frame per vehicle, the newest wins.
-#[derive(Default)]
-pub(super) struct FrameSlot {
-    frame: Mutex<Option<(Instant, Vec<u8>)>>,
-    ready: Notify,
-}
-
-impl FrameSlot {
-    /// Put a frame that arrived at `at`; true when it replaced one the task
-    /// had not taken (that one is dropped).
-    pub(super) fn put(&self, at: Instant, bytes: Vec<u8>) -> bool {
-        let replaced = self
-            .frame
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .replace((at, bytes))
-            .is_some();
-        self.ready.notify_one();
-        replaced
-    }
-
-    /// The pending frame, if any.
-    pub(super) fn take(&self) -> Option<(Instant, Vec<u8>)> {
-        self.frame.lock().unwrap_or_else(|e| e.into_inner()).take()
-    }
-
-    /// Resolves when a frame was put since the last wait (at once if one
-    /// was put while nobody waited).
-    pub(super) async fn ready(&self) {
-        self.ready.notified().await;
-    }
-}
-
 /// A vehicle task's inputs: its bounded queue (states, tokens, requests,
 /// in order) and its frame slot.
 pub(super) struct Inbox {
     pub(super) tx: mpsc::Sender<VehicleMsg>,
     pub(super) frame: Arc<FrameSlot>,
-}
-
-/// The station's frame counters (for its saturation, and `fleet`).
-#[derive(Default)]
-pub(super) struct FrameCounts {
-    /// Frames handed to a vehicle task's slot.
-    pub(super) received: AtomicU64,
-    /// Frames replaced in their slot by a newer one before their turn.
-    pub(super) superseded: AtomicU64,
-    /// Frames older than `max_frame_age_ms` at their turn, dropped.
-    pub(super) late: AtomicU64,
 }
 
 /// Routes messages straight from Zenoh's callbacks to the vehicle tasks

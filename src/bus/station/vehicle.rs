@@ -3,7 +3,7 @@
 //! nothing: it hands each message to the loop and carries out the effects.
 
 use super::context::{VehicleContext, VehicleMsg};
-use super::router::FrameSlot;
+use super::inbox::FrameSlot;
 use crate::bus::keys::Topic;
 use crate::bus::wire;
 use crate::control::{Effect, Membership, RejectKind, Rejection, Slots, Source, VehicleLoop};
