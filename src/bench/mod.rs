@@ -31,7 +31,7 @@ use clap::Subcommand;
 ///
 /// # Errors
 /// A station, the router or a vehicle failing to start.
-pub async fn fleet(
+pub async fn fleet_command(
     args: fleet::FleetArgs,
     shutdown: crate::shutdown::Shutdown,
 ) -> anyhow::Result<crate::shell::Report> {

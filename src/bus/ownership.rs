@@ -18,7 +18,7 @@
 //! as many vehicles as it may command is *full* (its token
 //! `PREFIX/station/<name>/full`): it keeps the vehicles it claims (its
 //! tokens `PREFIX/claim/<vehicle>/<name>`) and is passed over for the
-//! others, which go to the next station in their order ([`Roster::owner`]).
+//! others, which go to the next station in their order ([`Roster::owner_and_heir`]).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::hash::Hasher;

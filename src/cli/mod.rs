@@ -86,7 +86,7 @@ pub fn run(command: Command) -> Result<Report> {
         } => crate::bench::solver::run(&args),
         Command::Bench {
             which: BenchCommand::Fleet(args),
-        } => shell::block_on(|stop| crate::bench::fleet(args, stop)),
+        } => shell::block_on(|stop| crate::bench::fleet_command(args, stop)),
         Command::Bench {
             which: BenchCommand::Vehicles(args),
         } => shell::block_on(|_| crate::bench::vehicles::command(args)),
