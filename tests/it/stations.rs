@@ -235,6 +235,18 @@ async fn kill_9_of_the_owner_hands_the_vehicle_to_the_standby_before_its_failsaf
     );
 }
 
+/// Two stations and a 12 s flight: the owner is stopped (SIGSTOP) at 3 s
+/// for 4 s, then resumed; the owner's name and the vehicle's report.
+async fn freeze_the_owner(tag: &str, how: Serve) -> (&'static str, VehicleReport) {
+    let mut two = TwoStations::start(tag, 12, how).await;
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let (owner, kid) = two.owner();
+    signal(kid, "-STOP");
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    signal(kid, "-CONT");
+    (owner, two.report().await)
+}
+
 /// A frozen owner (a laptop suspended, a process stopped): its TCP link
 /// and its liveliness token stay up for a whole Zenoh lease (10 s), far
 /// beyond the vehicle's `valid_ms`. The standby sees the vehicle apply no
@@ -243,13 +255,7 @@ async fn kill_9_of_the_owner_hands_the_vehicle_to_the_standby_before_its_failsaf
 /// fight (the vehicle keeps being answered).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_frozen_owner_is_replaced_before_the_failsafe_and_takes_back_when_it_resumes() {
-    let mut two = TwoStations::start("freeze", 12, Serve::default()).await;
-    tokio::time::sleep(Duration::from_secs(3)).await;
-    let (owner, kid) = two.owner();
-    signal(kid, "-STOP");
-    tokio::time::sleep(Duration::from_secs(4)).await;
-    signal(kid, "-CONT");
-    let r = two.report().await;
+    let (owner, r) = freeze_the_owner("freeze", Serve::default()).await;
     println!(
         "stations: owner {owner} stopped for 4 s at 3 s: failsafe entries {} ({:.2} s), answered {}/{}, refused {}",
         r.failsafe_entries, r.failsafe_s, r.answered, r.frames, r.refused_cmds
@@ -271,13 +277,7 @@ async fn an_owner_frozen_past_its_lease_comes_back_without_stale_commands_or_a_t
         lease_ms: Some(1000),
         ..Serve::default()
     };
-    let mut two = TwoStations::start("lease", 12, how).await;
-    tokio::time::sleep(Duration::from_secs(3)).await;
-    let (owner, kid) = two.owner();
-    signal(kid, "-STOP");
-    tokio::time::sleep(Duration::from_secs(4)).await;
-    signal(kid, "-CONT");
-    let r = two.report().await;
+    let (owner, r) = freeze_the_owner("lease", how).await;
     println!(
         "stations: owner {owner} stopped 4 s past a 1 s lease: failsafe {} ({:.2} s), answered {}/{}, switches {}, flaps {}, refusals {:?}, stations {:?}",
         r.failsafe_entries, r.failsafe_s, r.answered, r.frames, r.station_switches, r.flaps, r.refusals, r.stations
