@@ -31,6 +31,16 @@ pub fn wrap_pi(a: f64) -> f64 {
     if x <= -PI { x + TAU } else { x }
 }
 
+/// Standard gravity, m/s^2.
+pub const GRAVITY: f64 = 9.80665;
+
+/// The roll of a coordinated turn at the ENU yaw rate `yaw_rate` (rad/s,
+/// positive left) and airspeed `airspeed` (m/s): `atan(-V r / g)`, radians,
+/// positive right wing down (`docs/MODEL.md`, "Frames").
+pub fn coordinated_roll(yaw_rate: f64, airspeed: f64) -> f64 {
+    (-airspeed * yaw_rate / GRAVITY).atan()
+}
+
 /// Right-handed rotation about the x axis by `a` radians.
 pub fn rot_x(a: f64) -> Matrix3<f64> {
     let (s, c) = a.sin_cos();

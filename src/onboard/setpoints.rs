@@ -14,15 +14,7 @@ use super::config::Limits;
 use super::frames::gimbal_rates_from_pan_tilt;
 use serde::{Deserialize, Serialize};
 
-/// Standard gravity, m/s^2.
-pub const G: f64 = 9.80665;
-
-/// The coordinated-turn roll for an ENU yaw rate `yaw_rate` (rad/s, positive
-/// left) at airspeed `airspeed` (m/s): `atan(-V r / g)`, rad, positive right
-/// wing down.
-pub fn coordinated_roll(yaw_rate: f64, airspeed: f64) -> f64 {
-    (-airspeed * yaw_rate / G).atan()
-}
+pub use crate::geometry::coordinated_roll;
 
 /// An attitude setpoint in MAVLink's conventions, radians: roll positive
 /// right wing down, pitch positive nose up; thrust 0..1.
@@ -147,7 +139,7 @@ mod tests {
     fn a_right_turn_banks_right() {
         // The equilibrium of MODEL.md: -V/R_d = -16/70 rad/s.
         let r = coordinated_roll(-16.0 / 70.0, 16.0);
-        assert!((r - (16.0 * 16.0 / 70.0 / G).atan()).abs() < 1e-12);
+        assert!((r - (16.0 * 16.0 / 70.0 / crate::geometry::GRAVITY).atan()).abs() < 1e-12);
         assert!(r > 0.0);
         assert!(coordinated_roll(0.2, 16.0) < 0.0);
         assert_eq!(coordinated_roll(0.0, 16.0), 0.0);

@@ -54,7 +54,7 @@ use serde::Serialize;
 use std::collections::VecDeque;
 
 /// Standard gravity, m/s^2, for the coordinated-turn bank.
-pub const GRAVITY: f64 = 9.80665;
+pub use crate::geometry::GRAVITY;
 
 /// Longest internal integration step, seconds.
 pub const SUBSTEP_S: f64 = 0.005;
@@ -487,7 +487,7 @@ impl World {
 
     /// The true roll of a coordinated turn at the current yaw rate, radians.
     fn roll(&self) -> f64 {
-        (-self.airspeed * self.yaw_rate / GRAVITY).atan()
+        geometry::coordinated_roll(self.yaw_rate, self.airspeed)
     }
 
     fn true_attitude(&self) -> Attitude {
