@@ -10,7 +10,8 @@
 //! `estimator.trust_std_mps`; otherwise the solve predicts a still target,
 //! exactly as the paper's method does. Everything else, the costs, the
 //! switching counter, the warm start, the coasting through dropouts and the
-//! pan-tilt law, is the proposed method's own code ([`Mpc`]).
+//! pan-tilt law on all but steep detections (below), is the proposed
+//! method's own code ([`Mpc`]).
 //!
 //! In wind the whole picture is the air mass's (`docs/MODEL.md`, "Wind"):
 //! the [`WindEstimator`] takes the autopilot's wind from `state` (case (a))
@@ -27,10 +28,16 @@
 //! UAV's right); a detection the orbit cannot take is flown with the
 //! escort law too, since the paper's MPC would fly its lost-target circle
 //! with the target on the left (`docs/REPRODUCTION.md`, "What limits it in
-//! wind, and what was tried"); the
-//! pan-tilt law (Eq. 9) and the limits of Eqs. 12-13 stay the same, and the
-//! MPC is primed with the escort's last command so that it takes over
+//! wind, and what was tried"); the limits of Eqs. 12-13 stay the same, and
+//! the MPC is primed with the escort's last command so that it takes over
 //! smoothly.
+//!
+//! A detection seen steeply (more than [`STEEP_RAD`] below the body's
+//! horizontal: the escort's weave and gusty orbits pass the target under a
+//! banked wing) is followed by keepsight's look-ahead pan
+//! ([`gimbal::follow`], `docs/MODEL.md`, "The look-ahead pan") instead of
+//! Eq. 9, in the escort's frames and the MPC's alike; every other frame
+//! keeps Eq. 9.
 //!
 //! This module owns only the coupling of the estimator to the MPC and the
 //! escort; it never changes the paper's costs.
@@ -43,13 +50,32 @@ use crate::controller::wind::{WindEstimate, WindEstimator};
 use crate::controller::{
     Command, Controller, Mode, Observation, ObservationError, Step, enforce_yaw_limits, gimbal, perceive,
 };
+use crate::geometry::{self, Attitude, Pixel};
 use crate::model::TargetMotion;
+use nalgebra::Vector3;
 
 /// A dropout longer than this (seconds: 4 frames at 16 Hz) points the
 /// gimbal at the estimate; a shorter one holds it, as the paper's method
 /// does, since the estimate's own bias would move a camera that still has
 /// the target in view.
 const POINT_AFTER_S: f64 = 0.2;
+
+/// A detection more than this below the body's horizontal (radians, 46 deg)
+/// is followed by [`gimbal::follow`] rather than Eq. 9. The paper's orbit
+/// sees the target about 35 deg down (`atan(H / R_d)`), less the roll of its
+/// turn, so still air never reaches it on the paper's scenarios; the
+/// escort's weave and gusty orbits pass the target under the wing. Reduced
+/// wind sweep (`docs/REPRODUCTION.md`, "What limits it in wind"), cells
+/// below 99 % in the image / above 2 % outside R_M after 10 s: Eq. 9
+/// everywhere 27 / 11; this law from 0 (always) 6 / 14, from 0.6 rad
+/// 5 / 12, 0.8 rad 6 / 8, 0.9 rad 6 / 10, 1.1 rad 20 / 9.
+const STEEP_RAD: f64 = 0.8;
+
+/// How far ahead (seconds) [`ProposedEst::steep_follow`] looks: about half
+/// the time the pan's half turn takes at 1.5 rad/s. On the same sweep, at
+/// 0.8 rad: 0.7 s 6 / 11 (least share in the image 95.5 %), 1.0 s 6 / 8
+/// (97.6 %), 1.3 s 3 / 15 (98.2 %).
+const LOOK_AHEAD_S: f64 = 1.0;
 
 /// The `proposed+est` controller of one vehicle.
 #[derive(Debug)]
@@ -99,9 +125,53 @@ impl ProposedEst {
         gimbal::point(los, obs.attitude, obs.gimbal, yaw_rate, p.mpc.dt_s, &p.gimbal)
     }
 
+    /// keepsight's pan-tilt rates for a detection seen steeply (more than
+    /// [`STEEP_RAD`] below the body's horizontal), or `None` for Eq. 9's.
+    /// The measured pixel's ray meets the flat ground at the target's
+    /// relative position; the estimate's velocity through the air, less the
+    /// UAV's own, carries it [`LOOK_AHEAD_S`] ahead, seen from the attitude
+    /// the commanded yaw rate gives then (heading turned, coordinated-turn
+    /// roll); [`gimbal::follow`] pans towards that bearing and tilts
+    /// towards the ray now. So the pan starts its half turn before the
+    /// target passes under the banked wing, not after
+    /// (`docs/REPRODUCTION.md`, "What limits it in wind, and what was tried").
+    fn steep_follow(
+        obs: &Observation,
+        pixel: Pixel,
+        estimate: &TargetEstimate,
+        yaw_rate: f64,
+        p: &Params,
+    ) -> Option<(f64, f64)> {
+        let now = geometry::body_from_camera(obs.gimbal) * Vector3::new(pixel.u, pixel.v, p.camera.focal_px);
+        if -now.z.atan2(now.x.hypot(now.y)) < STEEP_RAD {
+            return None;
+        }
+        let world = geometry::world_from_body(obs.attitude) * now;
+        let ahead = if world.z < -1e-6 {
+            let down = obs.altitude / -world.z;
+            let [vx, vy] = estimate.air_velocity();
+            let (s, c) = obs.attitude.yaw.sin_cos();
+            let there = Vector3::new(
+                down * world.x + (vx - obs.airspeed * c) * LOOK_AHEAD_S,
+                down * world.y + (vy - obs.airspeed * s) * LOOK_AHEAD_S,
+                -obs.altitude,
+            );
+            let then = Attitude {
+                roll: geometry::coordinated_roll(yaw_rate, obs.airspeed),
+                pitch: obs.attitude.pitch,
+                yaw: obs.attitude.yaw + yaw_rate * LOOK_AHEAD_S,
+            };
+            geometry::world_from_body(then).transpose() * there
+        } else {
+            now
+        };
+        Some(gimbal::follow(now, ahead, obs.gimbal, yaw_rate, p.mpc.dt_s, &p.gimbal))
+    }
+
     /// One frame under the escort law: its yaw rate within Eqs. 12-13, the
-    /// pan-tilt law of Eq. 9 on a detection (the gimbal points at the
-    /// estimate without one), and the MPC primed with the command.
+    /// pan-tilt law of Eq. 9 on a detection (the look-ahead pan on a steep
+    /// one; the gimbal points at the estimate without one), and the MPC
+    /// primed with the command.
     fn escort_step(&mut self, obs: &Observation, estimate: &TargetEstimate) -> Step {
         let started = std::time::Instant::now();
         let p = &self.params;
@@ -111,9 +181,9 @@ impl ProposedEst {
         let previous = self.mpc.previous();
         let yaw_rate = enforce_yaw_limits(wanted, previous, p.uav.yaw_rate_max, p.uav.yaw_rate_step_max);
         let (pan_rate, tilt_rate) = match obs.pixel {
-            Some(pixel) => {
+            Some(pixel) => Self::steep_follow(obs, pixel, estimate, yaw_rate, p).unwrap_or_else(|| {
                 gimbal::pan_tilt_rates(pixel, p.camera.focal_px, obs.gimbal, yaw_rate, p.mpc.dt_s, &p.gimbal)
-            }
+            }),
             None => Self::point_at(obs, estimate, yaw_rate, p),
         };
         let seen = obs.pixel.and_then(|_| perceive(obs, p));
@@ -165,6 +235,14 @@ impl Controller for ProposedEst {
         let motion = Self::motion_for(&self.params, self.last.as_ref());
         self.mpc.set_target_motion(motion);
         let mut step = self.mpc.step(obs)?;
+        // A steep detection: keepsight's look-ahead pan, not Eq. 9's.
+        if let (Some(pixel), Some(estimate)) = (obs.pixel, trusted)
+            && let Some((pan_rate, tilt_rate)) =
+                Self::steep_follow(obs, pixel, &estimate, step.command.yaw_rate, &self.params)
+        {
+            step.command.pan_rate = pan_rate;
+            step.command.tilt_rate = tilt_rate;
+        }
         // Without a detection the MPC coasts or orbits with the gimbal held;
         // past a few frames the estimate still knows where the target should
         // be, so the camera looks there.

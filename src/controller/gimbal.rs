@@ -72,6 +72,32 @@ pub fn point(
     (finite_or_zero(pan), finite_or_zero(tilt))
 }
 
+/// keepsight's pan-tilt law for the escort's weave, which passes the
+/// target under a banked wing. `now` is the line of sight in the body frame
+/// (FLU) now, `ahead` where it will be a moment later. The pan turns
+/// towards the bearing of `ahead`, the tilt towards the depression of `now`
+/// in the plane the camera pans in, with Eq. 9's gain, rate limits and tilt
+/// range. Near the body's nadir the bearing turns half a circle in a
+/// fraction of a second, which a pan at 1.5 rad/s cannot follow; looking
+/// ahead starts the pan's turn before the crossing, and with the target
+/// behind the pan plane the tilt rests on its stop, which keeps a target
+/// near the nadir in view while the pan swings.
+pub fn follow(
+    now: Vector3<f64>,
+    ahead: Vector3<f64>,
+    gimbal: GimbalAngles,
+    yaw_rate: f64,
+    dt: f64,
+    p: &GimbalParams,
+) -> (f64, f64) {
+    let bearing = ahead.y.atan2(ahead.x);
+    let (s, c) = gimbal.pan.sin_cos();
+    let depression = now.z.atan2(now.x * c + now.y * s);
+    let pan = (p.gain * wrap_pi(bearing - gimbal.pan) - yaw_rate).clamp(-p.pan_rate_max, p.pan_rate_max);
+    let tilt = clamp_tilt_rate(p.gain * (depression - gimbal.tilt), gimbal.tilt, dt, p);
+    (finite_or_zero(pan), finite_or_zero(tilt))
+}
+
 /// Clamp a tilt rate to the rate limit and so that `tilt + dt * rate` stays
 /// in `[tilt_min, tilt_max]`.
 fn clamp_tilt_rate(rate: f64, tilt: f64, dt: f64, p: &GimbalParams) -> f64 {
@@ -162,5 +188,55 @@ mod tests {
         let on = angles_towards([60.0, 0.0, -50.0], att);
         let (pan, tilt) = point([60.0, 0.0, -50.0], att, on, 0.3, 0.0625, &p);
         assert!((pan + 0.3).abs() < 1e-9 && tilt.abs() < 1e-9, "{pan} {tilt}");
+    }
+
+    #[test]
+    fn follow_is_eq_9_at_zero_tilt_and_swings_the_pan_ahead_near_the_nadir() {
+        let p = GimbalParams::default();
+        let f = 700.0;
+        // At zero tilt, on the measured ray alone, it is Eq. 9 (to rounding).
+        for (pixel, pan) in [(Pixel::new(40.0, 25.0), 0.3), (Pixel::new(-90.0, -60.0), -1.4)] {
+            let g = GimbalAngles { pan, tilt: 0.0 };
+            let ray = geometry::body_from_camera(g) * Vector3::new(pixel.u, pixel.v, f);
+            let ours = follow(ray, ray, g, 0.2, 0.0625, &p);
+            let eq9 = pan_tilt_rates(pixel, f, g, 0.2, 0.0625, &p);
+            assert!(
+                (ours.0 - eq9.0).abs() < 1e-9 && (ours.1 - eq9.1).abs() < 1e-9,
+                "{ours:?} {eq9:?}"
+            );
+        }
+        // Steep, 5 deg off the pan direction: Eq. 9 reads the small pixel
+        // offset; the bearing error is ten times larger, and follow pans
+        // accordingly.
+        let g = GimbalAngles { pan: 0.0, tilt: -1.45 };
+        let ray = Vector3::new(0.12, 0.12 * 0.0875, -1.0);
+        let pixel = geometry::project(geometry::body_from_camera(g).transpose() * ray, f).unwrap();
+        let (ours, _) = follow(ray, ray, g, 0.0, 0.0625, &p);
+        let (eq9, _) = pan_tilt_rates(pixel, f, g, 0.0, 0.0625, &p);
+        assert!(ours > 5.0 * eq9 && eq9 > 0.0, "{ours} {eq9}");
+        // Behind the pan plane, below: the tilt goes to its stop (never past
+        // it) and the pan turns at its limit.
+        let g = GimbalAngles { pan: 0.0, tilt: -1.4 };
+        let behind = Vector3::new(-0.3, 0.05, -1.0);
+        let (pan, tilt) = follow(behind, behind, g, 0.0, 0.0625, &p);
+        assert!(tilt < 0.0 && g.tilt + tilt * 0.0625 >= p.tilt_min - 1e-12, "{tilt}");
+        assert_eq!(pan.abs(), p.pan_rate_max);
+        // The pan follows where the target will be, not where it is: seen on
+        // the right now, on the left a moment later, it turns left.
+        let g = GimbalAngles { pan: -0.5, tilt: -1.3 };
+        let now = Vector3::new(0.2, -0.3, -1.0);
+        let ahead = Vector3::new(-0.1, 0.3, -1.0);
+        assert!(follow(now, ahead, g, 0.0, 0.0625, &p).0 > 0.0);
+        assert!(follow(now, now, g, 0.0, 0.0625, &p).0 < 0.0);
+        // Finite and inside the limits whatever the rays.
+        for ray in [
+            Vector3::new(0.0, 0.0, -1.0),
+            Vector3::new(0.0, 0.0, 0.0),
+            Vector3::new(f64::NAN, 1.0, -1.0),
+        ] {
+            let (pan, tilt) = follow(ray, ray, g, 0.4, 0.0625, &p);
+            assert!(pan.is_finite() && tilt.is_finite());
+            assert!(pan.abs() <= p.pan_rate_max && tilt.abs() <= p.tilt_rate_max);
+        }
     }
 }

@@ -516,14 +516,47 @@ fn gusts_alone_do_not_lose_the_target_at_the_escort_hand_back() {
         sum.max_range_m,
         sum.mode_fractions
     );
+    // 1.3 % with Eq. 9's pan throughout, 2.1 % with the look-ahead pan on
+    // steep detections: the orbit's own gusty excursions at 420-435 s
+    // (mode J1, the target in the image) last 10 s instead of 6; the
+    // trajectories part there, not at a hand-back. 11 % before the fix.
     assert!(
-        row.frac_outside_settled <= 0.02,
+        row.frac_outside_settled <= 0.03,
         "{:.3} outside after 10 s",
         row.frac_outside_settled
     );
     assert_eq!(share("return"), 0.0, "the guard had to act: {:?}", sum.mode_fractions);
     // Still air's single-frame dropouts alone are 3.6 % `lost` here.
     assert!(share("lost") < 0.05, "{:?}", sum.mode_fractions);
+}
+
+/// The escort's weave in a stiff wind passes the target under the banked
+/// wing. On paper-4.1 with 8 m/s from the north (the target at 10.6 m/s
+/// through the air, so the escort flies 99 % of the run), Eq. 9's pan read
+/// the small pixel offset of a steep target, started its half turn only
+/// after the target had crossed the body's nadir, and lost the target for
+/// about a second every weave: 92.7 % of the frames in the image.
+/// keepsight's look-ahead pan (`gimbal::follow`) keeps 99.2 %. The loss
+/// comes from the true camera geometry, the tilt stop and the pan's rate
+/// limit in the simulator, which no stub of the camera would reproduce.
+#[test]
+fn the_camera_keeps_the_target_under_the_escorts_banked_wing() {
+    use keepsight::sim::sweep;
+    use keepsight::sim::wind::Turbulence;
+    let s = Scenario::load("paper-4.1").unwrap();
+    let cells = sweep::cells(&[s], &[8.0], 1, &[Turbulence::None], &[1], &[Method::ProposedEst], None).unwrap();
+    assert_eq!(cells.len(), 1);
+    assert_eq!(cells[0].wind.from_deg, 0.0);
+    let rows = sweep::run_cells(&cells, 1, &|_, _| {});
+    let sum = &rows[0].summary;
+    let escort = sum.mode_fractions.get("escort").copied().unwrap_or(0.0);
+    assert!(escort > 0.9, "{:?}", sum.mode_fractions);
+    assert!(
+        sum.frac_target_in_image >= 0.985,
+        "target in the image in {:.1} % of the frames",
+        100.0 * sum.frac_target_in_image
+    );
+    assert!(sum.max_range_m <= sum.range_limit_m, "max R {:.1} m", sum.max_range_m);
 }
 
 /// The station fills the samples' estimated target velocity, its 1-sigma and
