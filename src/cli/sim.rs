@@ -78,9 +78,9 @@ pub struct SimArgs {
 /// `keepsight compare`: the methods the paper compares in an experiment.
 #[derive(Debug, Clone, Args)]
 pub struct CompareArgs {
-    /// Scenario name or path.
-    #[arg(long, conflicts_with = "all", required_unless_present_any = ["all", "wind_sweep"])]
-    pub scenario: Option<String>,
+    /// Scenario names or paths, comma-separated.
+    #[arg(long, value_delimiter = ',', conflicts_with = "all", required_unless_present_any = ["all", "wind_sweep"])]
+    pub scenario: Vec<String>,
     /// Every shipped scenario.
     #[arg(long)]
     pub all: bool,
@@ -139,9 +139,10 @@ pub struct CompareArgs {
 pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
     use crate::sim::sweep;
     use crate::sim::wind::Turbulence;
-    let names = match &args.scenario {
-        Some(n) => vec![n.clone()],
-        None => sweep::sweep_scenarios(),
+    let names = if args.scenario.is_empty() {
+        sweep::sweep_scenarios()
+    } else {
+        args.scenario.clone()
     };
     anyhow::ensure!(!names.is_empty(), "no scenario to sweep");
     anyhow::ensure!(
@@ -246,13 +247,14 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
     let g = sweep::goals(&rows, "proposed+est", &["proposed", "pbvs+wind"], &goal_scenarios);
     if g.cells > 0 {
         out = out.and_note(format_args!(
-            "goals, proposed+est on paper-4.1, 4.3, 5.4, case ({}): {} cells ({} windy); beyond 1.3 R_M {}, in image < 99 % {}, \
+            "goals, proposed+est on paper-4.1, 4.3, 5.4, case ({}): {} cells ({} windy); beyond 1.3 R_M {} ({} of them out of reach from the escort's station), in image < 99 % {}, \
              outside > 2 % after {:.0} s {}, calm cells outside {}; lower share outside than {}; \
              worst max R {:.2} R_M, least in image {:.3}, most outside {:.3}",
             air.case(),
             g.cells,
             g.windy,
             g.beyond_1_3_rm,
+            g.beyond_out_of_reach,
             g.in_image_below_99,
             sweep::SETTLE_S,
             g.outside_above_2pct,
@@ -377,7 +379,7 @@ pub fn compare(args: &CompareArgs) -> Result<Report> {
     let names: Vec<String> = if args.all {
         shipped_names()
     } else {
-        args.scenario.iter().cloned().collect()
+        args.scenario.clone()
     };
     anyhow::ensure!(!names.is_empty(), "no scenario to compare");
     let mut jobs = Vec::new();

@@ -87,6 +87,40 @@ pub struct Row {
     /// RMS error of the controller's wind estimate against the true air-mass
     /// velocity, m/s, after [`SETTLE_S`]; `None` without an estimate.
     pub wind_rms_error_mps: Option<f64>,
+    /// The run's [`along_track_growth`], metres: how far the target's lead
+    /// along its own course grows over some interval whatever the UAV does
+    /// (rows written before it existed read 0).
+    #[serde(default)]
+    pub along_track_growth_m: f64,
+}
+
+/// A bound no controller escapes, from a run's truth (metres). A UAV's
+/// ground velocity along the target's course `c` is at most
+/// `V_t + w . c` (its air velocity has length `V_t`), so the target's lead
+/// along `c`, `s = c . (p_T - p_UAV)`, grows at least at
+/// `|v_T| - V_t - w . c`, exactly on straight legs. This is the largest
+/// integral of that rate over any interval of the run (Kadane's scan), with
+/// the true airspeed `|v_ground - w|`, the true wind at the UAV and the
+/// target's true speed and heading. A UAV that starts that interval no
+/// further ahead than `a` along the target's course ends it at least
+/// `G - a` behind: with `G` above `1.3 R_M + a`, no controller keeps the
+/// range inside 1.3 R_M (`docs/REPRODUCTION.md`, "Where no method can meet
+/// them").
+pub fn along_track_growth(records: &[crate::sim::runner::Record]) -> f64 {
+    let (mut best, mut run) = (0.0f64, 0.0f64);
+    for w in records.windows(2) {
+        let (a, b) = (&w[0].truth, &w[1].truth);
+        let dt = b.t - a.t;
+        if !(dt.is_finite() && dt > 0.0) {
+            continue;
+        }
+        let (s, c) = a.target_heading.sin_cos();
+        let air = (a.ground_velocity[0] - a.wind[0]).hypot(a.ground_velocity[1] - a.wind[1]);
+        let rate = a.target_speed - air - (a.wind[0] * c + a.wind[1] * s);
+        run = (run + rate * dt).max(0.0);
+        best = best.max(run);
+    }
+    best
 }
 
 /// One cell to run.
@@ -201,6 +235,7 @@ pub fn row(run: &Run, wind: &WindSpec, air: AirData) -> Row {
             outside as f64 / settled.len() as f64
         },
         wind_rms_error_mps: (n > 0).then(|| (sq / n as f64).sqrt()),
+        along_track_growth_m: along_track_growth(&run.records),
     }
 }
 
@@ -387,6 +422,11 @@ pub struct Goals {
     pub windy: usize,
     /// Cells with max R beyond 1.3 R_M.
     pub beyond_1_3_rm: usize,
+    /// Of them, cells whose [`along_track_growth`] puts 1.3 R_M out of
+    /// reach of a UAV that starts the interval at the escort's station
+    /// behind the target (`escort.standoff_m` back along its course, times
+    /// the cosine of `escort.station_bearing_deg`).
+    pub beyond_out_of_reach: usize,
     /// Cells with the target in the image in under 99 % of frames.
     pub in_image_below_99: usize,
     /// Cells with more than 2 % of frames outside R_M after [`SETTLE_S`].
@@ -412,6 +452,9 @@ pub fn goals(rows: &[Row], method: &str, baselines: &[&str], scenarios: &[&str])
             && a.summary.seed == b.summary.seed
             && a.air_data == b.air_data
     };
+    // The escort's station, how far behind the target along its course.
+    let e = crate::config::Params::default().escort;
+    let station = -e.standoff_m * e.station_bearing_deg.to_radians().cos();
     let mut g = Goals {
         better_than: baselines.iter().map(|b| ((*b).to_owned(), 0)).collect(),
         worst: (0.0, 1.0, 0.0),
@@ -430,6 +473,7 @@ pub fn goals(rows: &[Row], method: &str, baselines: &[&str], scenarios: &[&str])
             g.worst.2.max(r.frac_outside_settled),
         );
         g.beyond_1_3_rm += usize::from(ratio > 1.3);
+        g.beyond_out_of_reach += usize::from(ratio > 1.3 && station + r.along_track_growth_m > 1.3 * s.range_limit_m);
         g.in_image_below_99 += usize::from(s.frac_target_in_image < 0.99);
         g.outside_above_2pct += usize::from(r.frac_outside_settled > 0.02);
         let calm = r.wind_speed_mps == 0.0 && r.turbulence == Turbulence::None;
@@ -517,5 +561,46 @@ mod tests {
             vec![("proposed".to_owned(), 1), ("pbvs+wind".to_owned(), 0)]
         );
         assert!((g.worst.0 - 1.4).abs() < 1e-12);
+    }
+
+    /// The bound on fast-11 (the target east at 11 m/s) from the run's
+    /// truth: in still air the UAV's 16 m/s outruns it (no growth); with
+    /// 8 m/s blowing from the east the UAV makes at most 8 m/s upwind, so
+    /// the target's lead grows at 3 m/s for the whole run, 3 x 60 s; with
+    /// the same wind from the west it never grows. Whatever the method flew,
+    /// its range ends above what the bound forces from its start.
+    #[test]
+    fn the_along_track_bound_integrates_the_targets_lead_over_the_uavs_best() {
+        let s = Scenario::load("fast-11").unwrap();
+        let all = cells(
+            std::slice::from_ref(&s),
+            &[0.0, 8.0],
+            4,
+            &[Turbulence::None],
+            &[1],
+            &[Method::ProposedEst],
+            Some(60.0),
+        )
+        .unwrap();
+        for (speed, from, want) in [(0.0, 0.0, 0.0), (8.0, 90.0, 180.0), (8.0, 270.0, 0.0)] {
+            let cell = all
+                .iter()
+                .find(|c| c.wind.speed_mps == speed && c.wind.from_deg == from)
+                .unwrap();
+            let r = super::row(&run(&cell.scenario, cell.method, 1), &cell.wind, AirData::None);
+            let g = r.along_track_growth_m;
+            assert!(
+                (g - want).abs() <= 0.02 * want + 0.5,
+                "{speed} m/s from {from}: G = {g:.1} m, want {want}"
+            );
+            // The UAV starts 85 m behind the target, the growth's interval
+            // starts at once (the wind is steady), so the lead ends at
+            // least 85 m + G.
+            let max_r = r.summary.max_range_m;
+            assert!(
+                max_r >= 85.0 + g - 1.0,
+                "max R {max_r:.1} m below the bound 85 + {g:.1} m"
+            );
+        }
     }
 }

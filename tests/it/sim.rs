@@ -254,3 +254,64 @@ fn no_method_runs_away_on_a_reduced_wind_sweep() {
         );
     }
 }
+
+/// `keepsight compare --wind-sweep` from the command line, as a user runs
+/// it: `--scenario` takes several scenarios, comma-separated; every cell of
+/// every scenario gives one row (in `--json`, `rows.json` and the streamed
+/// `rows.jsonl`), labelled with its wind and air data, and the heat maps
+/// are written as PNG files.
+#[test]
+fn the_wind_sweep_command_runs_several_scenarios() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_keepsight"))
+        .args([
+            "compare",
+            "--wind-sweep",
+            "--scenario",
+            "paper-4.1,paper-5.4-circle",
+            "--methods",
+            "proposed+est,pbvs+wind",
+            "--wind-speeds",
+            "4",
+            "--wind-directions",
+            "2",
+            "--sweep-seeds",
+            "1",
+            "--max-duration",
+            "15",
+            "--air-data",
+            "ground",
+            "--threads",
+            "2",
+            "--json",
+            "--out",
+        ])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let rows: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
+    // 2 scenarios x 2 bearings x (calm, moderate) x 2 methods.
+    assert_eq!(rows.len(), 16);
+    for scenario in ["paper-4.1", "paper-5.4-circle"] {
+        let mine: Vec<_> = rows.iter().filter(|r| r["scenario"] == scenario).collect();
+        assert_eq!(mine.len(), 8, "{scenario}");
+        let mut bearings: Vec<f64> = mine.iter().map(|r| r["wind_from_deg"].as_f64().unwrap()).collect();
+        bearings.sort_by(f64::total_cmp);
+        bearings.dedup();
+        assert_eq!(bearings, [0.0, 180.0]);
+        assert!(
+            mine.iter()
+                .all(|r| r["wind_speed_mps"] == 4.0 && r["air_data"] == "ground")
+        );
+    }
+    let on_disk: Vec<serde_json::Value> =
+        serde_json::from_slice(&std::fs::read(dir.path().join("rows.json")).unwrap()).unwrap();
+    assert_eq!(on_disk.len(), 16);
+    let streamed = std::fs::read_to_string(dir.path().join("rows.jsonl")).unwrap();
+    assert_eq!(streamed.lines().count(), 16);
+    for t in ["none", "moderate"] {
+        let png = std::fs::read(dir.path().join(format!("heatmap-{t}.png"))).unwrap();
+        assert!(png.starts_with(b"\x89PNG"), "heatmap-{t}.png");
+    }
+}
