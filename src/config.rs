@@ -281,9 +281,12 @@ pub struct Params {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WindParams {
-    /// Time constant of the filter on wind samples (ground velocity minus
-    /// air velocity, or differenced GPS), seconds.
+    /// Time constant of the filter on the station's ground-velocity wind
+    /// samples (ground velocity minus air velocity), seconds.
     pub time_s: f64,
+    /// Time constant of PBVS's filter on its differenced-GPS wind samples,
+    /// seconds.
+    pub gps_time_s: f64,
     /// A gap between samples longer than this restarts the filter, seconds.
     pub max_gap_s: f64,
     /// The 1-sigma given to the autopilot's wind estimate, m/s per axis.
@@ -300,7 +303,8 @@ pub struct WindParams {
 impl Default for WindParams {
     fn default() -> Self {
         Self {
-            time_s: 10.0,
+            time_s: 3.0,
+            gps_time_s: 10.0,
             max_gap_s: 5.0,
             autopilot_std_mps: 0.5,
             ground_sample_std_mps: 1.5,
@@ -661,6 +665,7 @@ impl Params {
         positive("escort.heading_gain", s.heading_gain)?;
         let w = &self.wind;
         positive("wind.time_s", w.time_s)?;
+        positive("wind.gps_time_s", w.gps_time_s)?;
         positive("wind.max_gap_s", w.max_gap_s)?;
         positive("wind.autopilot_std_mps", w.autopilot_std_mps)?;
         positive("wind.ground_sample_std_mps", w.ground_sample_std_mps)?;

@@ -12,10 +12,10 @@
 //!   1-sigma `wind.autopilot_std_mps`;
 //! - (b) only the ground velocity is known (GNSS/INS in `state`,
 //!   [`WindSource::GroundVelocity`]): each sample gives `v_g - V_t e_psi`,
-//!   averaged by a first-order filter of time constant `wind.time_s` (it
-//!   follows the mean wind and its veer, and smooths the gusts and the
-//!   airspeed noise); the heading's bias `b` biases it by `V_t b`
-//!   (0.28 m/s for 1 deg at 16 m/s);
+//!   averaged by a first-order filter of time constant `wind.time_s` (3 s:
+//!   it follows the gusts the UAV flies in, which the prediction needs, and
+//!   smooths the airspeed and ground-velocity noise); the heading's bias `b`
+//!   biases it by `V_t b` (0.28 m/s for 1 deg at 16 m/s);
 //! - (c) neither: `w` is not observable from the image, the airspeed and the
 //!   attitude; only `v_T - w` is, and that is what the prediction needs.
 //!   [`WindEstimator::observe`] returns `None`.
@@ -131,7 +131,10 @@ impl WindEstimator {
     /// Fold one sample `w` of the wind (ENU m/s) at time `t` into the
     /// first-order filter, with 1-sigma `sample_std` (m/s).
     fn fold(&mut self, t: f64, w: [f64; 2], sample_std: f64, source: WindSource) -> WindEstimate {
-        let tau = self.params.time_s;
+        let tau = match source {
+            WindSource::Gps => self.params.gps_time_s,
+            _ => self.params.time_s,
+        };
         let est = match self
             .last
             .filter(|e| e.source == source && t >= e.t && t - e.t <= self.params.max_gap_s)

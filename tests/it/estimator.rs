@@ -530,6 +530,46 @@ fn gusts_alone_do_not_lose_the_target_at_the_escort_hand_back() {
     assert!(share("lost") < 0.05, "{:?}", sum.mode_fractions);
 }
 
+/// Case (b) in gusts: the prediction needs the wind the UAV flies in now,
+/// and the station's 3 s filter on ground velocity minus air velocity
+/// follows moderate Dryden gusts (about 2.5 m/s per axis, a 12.6 s
+/// correlation time at 50 m and 16 m/s) where the 10 s filter it had
+/// before smoothed them away. On paper-4.1 with 4 m/s from the north and
+/// moderate gusts (seed 1, the default sensor errors) the RMS error of the
+/// wind estimate after 10 s is 1.41 m/s against 1.96 m/s with 10 s; over
+/// the goal sweep's moderate cells, 1.55 against 2.16 m/s, and 41 cells
+/// above 2 % outside R_M instead of 73 (`docs/REPRODUCTION.md`).
+#[test]
+fn the_ground_velocity_wind_follows_the_gusts() {
+    use keepsight::sim::sweep::{self, AirData};
+    use keepsight::sim::wind::Turbulence;
+    let s = Scenario::load("paper-4.1").unwrap();
+    let cells = sweep::cells(
+        &[s],
+        &[4.0],
+        1,
+        &[Turbulence::Moderate],
+        &[1],
+        &[Method::ProposedEst],
+        None,
+    )
+    .unwrap();
+    let cells = sweep::with_air_data(cells, AirData::Ground).unwrap();
+    let error = |time_s: f64| {
+        let mut cell = cells[0].clone();
+        let mut spec = cell.scenario.spec().clone();
+        spec.params.wind.time_s = time_s;
+        cell.scenario = Scenario::from_spec(spec).unwrap();
+        let rows = sweep::run_cells(&[cell], 1, &|_, _| {});
+        rows[0].wind_rms_error_mps.expect("a wind estimate in case (b)")
+    };
+    let default = keepsight::config::Params::default().wind.time_s;
+    let (ours, slow) = (error(default), error(10.0));
+    eprintln!("wind RMS error: {ours:.2} m/s at {default} s, {slow:.2} m/s at 10 s");
+    assert!(ours < 1.6, "{ours:.2} m/s");
+    assert!(ours < 0.85 * slow, "{ours:.2} m/s against {slow:.2} m/s with 10 s");
+}
+
 /// The escort's weave in a stiff wind passes the target under the banked
 /// wing. On paper-4.1 with 8 m/s from the north (the target at 10.6 m/s
 /// through the air, so the escort flies 99 % of the run), Eq. 9's pan read
