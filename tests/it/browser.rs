@@ -6,7 +6,7 @@
 //! requires them.
 
 use crate::dashboard::{TOKEN, json_of, loopback, recorded_session, sample, spawn_station};
-use crate::util::browser::{artifacts, click, wait_js, with_browser};
+use crate::util::browser::{artifacts, click, click_css, wait_js, with_browser};
 use crate::util::net::{Served, free_tcp_port, http_get, serve_dashboard};
 use crate::util::process::{Kid, spawn_demo, terminate};
 use crate::util::skip;
@@ -147,13 +147,7 @@ async fn check_dashboard(client: &fantoccini::Client, url: &str, ids: &[&str], s
         .unwrap();
     assert!(rows.len() >= ids.len(), "{} rows for {ids:?}", rows.len());
     // Select the switching vehicle, wait for R points and a mode switch.
-    client
-        .find(fantoccini::Locator::Css(&format!("tr[data-id=\"{switching}\"]")))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click_css(client, &format!("tr[data-id=\"{switching}\"]")).await;
     wait_js(
         client,
         &format!("document.getElementById('detail-title').textContent === '{switching}'"),
@@ -443,13 +437,7 @@ async fn browser_shows_the_fleet_map_and_alarms() {
         assert!(n("map_width") >= 300.0, "{layout}");
         std::fs::write(artifacts().join("dashboard-fleet-10.png"), client.screenshot().await.unwrap()).unwrap();
         // An alarm selects its vehicle.
-        client
-            .find(fantoccini::Locator::Css("#alarms li[data-id=\"uav2\"]"))
-            .await
-            .unwrap()
-            .click()
-            .await
-            .unwrap();
+        click_css(&client, "#alarms li[data-id=\"uav2\"]").await;
         wait_js(&client, "document.getElementById('detail-title').textContent === 'uav2'", Duration::from_secs(5)).await;
         // A click on uav9's arrow on the map selects uav9.
         let clicked = client

@@ -91,11 +91,35 @@ pub async fn wait_js(client: &fantoccini::Client, expr: &str, within: Duration) 
 
 /// Click the element with id `id` (it must exist).
 pub async fn click(client: &fantoccini::Client, id: &str) {
-    client
-        .find(fantoccini::Locator::Id(id))
-        .await
-        .unwrap_or_else(|e| panic!("no element #{id}: {e}"))
-        .click()
-        .await
-        .unwrap_or_else(|e| panic!("cannot click #{id}: {e}"));
+    click_at(client, fantoccini::Locator::Id(id)).await;
+}
+
+/// Click the first element matching the CSS `selector` (it must exist).
+pub async fn click_css(client: &fantoccini::Client, selector: &str) {
+    click_at(client, fantoccini::Locator::Css(selector)).await;
+}
+
+/// Find and click, as a user would. The dashboard redraws its lists on
+/// every update, so an element found a moment ago may be replaced before
+/// the click lands (WebDriver's "stale element reference"): then find it
+/// again, up to 10 times within 5 s.
+async fn click_at(client: &fantoccini::Client, at: fantoccini::Locator<'_>) {
+    let end = Instant::now() + Duration::from_secs(5);
+    for attempt in 1..=10 {
+        let found = client
+            .find(at)
+            .await
+            .unwrap_or_else(|e| panic!("no element {at:?}: {e}"));
+        match found.click().await {
+            Ok(()) => return,
+            Err(fantoccini::error::CmdError::Standard(e))
+                if e.error == fantoccini::error::ErrorStatus::StaleElementReference
+                    && attempt < 10
+                    && Instant::now() < end =>
+            {
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+            Err(e) => panic!("cannot click {at:?}: {e}"),
+        }
+    }
 }
