@@ -412,18 +412,7 @@ async fn three_vehicles_close_the_loop_over_zenoh_in_one_process() {
             s.commands,
             r.commands
         );
-        // Nothing the vehicles sent was refused; at four times real time
-        // on a loaded machine the station may drop a frame that a newer
-        // one overtook (counted, never answered late).
-        let ops = fleet.ops();
-        let (_, o) = ops.iter().find(|(v, _)| v.id == r.id).unwrap();
-        let refused: u64 = o
-            .rejections
-            .iter()
-            .filter(|(k, _)| !matches!(k.as_str(), "station:superseded" | "station:late"))
-            .map(|(_, n)| n)
-            .sum();
-        assert_eq!(refused, 0, "{}: {:?}", r.id, o.rejections);
+        assert_nothing_refused(&fleet, &r.id);
         assert_matches_in_process(&r, seed);
     }
     station.shutdown().await;
@@ -609,10 +598,27 @@ fn an_independent_python_client_is_commanded_over_the_documented_contract() {
     assert!(v["max_range_m"].as_f64().unwrap() < 150.0, "{v}");
     assert_eq!(v["config_radius_m"], 70.0);
     assert!(v["fleet_ids"].as_array().unwrap().iter().any(|i| i == "py1"), "{v}");
+    assert_nothing_refused(&fleet, "py1");
     let s = fleet.summary("py1").unwrap();
-    assert_eq!(s.rejected, 0, "{s:?}");
     assert!(s.commands >= commands);
     rt.block_on(station.shutdown());
+}
+
+/// Nothing vehicle `id` sent was refused. Faster than real time on a
+/// loaded machine the station may drop a frame that a newer one overtook
+/// before its turn, or one that waited too long (`station:superseded`,
+/// `station:late`: counted, never answered late); those are the station's
+/// own overload protection, not a refusal of what was sent.
+fn assert_nothing_refused(fleet: &Fleet, id: &str) {
+    let ops = fleet.ops();
+    let (_, o) = ops.iter().find(|(v, _)| v.id == id).unwrap();
+    let refused: u64 = o
+        .rejections
+        .iter()
+        .filter(|(k, _)| !matches!(k.as_str(), "station:superseded" | "station:late"))
+        .map(|(_, n)| n)
+        .sum();
+    assert_eq!(refused, 0, "{id}: {:?}", o.rejections);
 }
 
 #[test]
