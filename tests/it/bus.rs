@@ -6,7 +6,7 @@
 use crate::util::net::unique_prefix;
 use crate::util::process::{Children, wait_output};
 use crate::util::skip;
-use crate::util::station::{RawVehicle, pixels_msg, start_station, state_msg};
+use crate::util::station::{RawVehicle, assert_nothing_refused, pixels_msg, start_station, state_msg};
 use crate::util::wait::wait_until;
 use keepsight::bus::keys::Keys;
 use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
@@ -150,8 +150,7 @@ async fn bad_input_is_counted_per_vehicle_and_harms_no_other() {
     assert_eq!(s.rejected as usize, n_bad, "{s:?}");
     assert!(s.last_rejection.is_some());
     assert!(bad.drain_cmds().is_empty(), "a command answered bad input");
-    let g = fleet.summary("good").unwrap();
-    assert_eq!(g.rejected, 0);
+    assert_nothing_refused(&fleet, "good");
     let cmds = good.drain_cmds();
     assert!(cmds.len() >= 15, "the good vehicle got only {} commands", cmds.len());
     assert!(
@@ -602,23 +601,6 @@ fn an_independent_python_client_is_commanded_over_the_documented_contract() {
     let s = fleet.summary("py1").unwrap();
     assert!(s.commands >= commands);
     rt.block_on(station.shutdown());
-}
-
-/// Nothing vehicle `id` sent was refused. Faster than real time on a
-/// loaded machine the station may drop a frame that a newer one overtook
-/// before its turn, or one that waited too long (`station:superseded`,
-/// `station:late`: counted, never answered late); those are the station's
-/// own overload protection, not a refusal of what was sent.
-fn assert_nothing_refused(fleet: &Fleet, id: &str) {
-    let ops = fleet.ops();
-    let (_, o) = ops.iter().find(|(v, _)| v.id == id).unwrap();
-    let refused: u64 = o
-        .rejections
-        .iter()
-        .filter(|(k, _)| !matches!(k.as_str(), "station:superseded" | "station:late"))
-        .map(|(_, n)| n)
-        .sum();
-    assert_eq!(refused, 0, "{id}: {:?}", o.rejections);
 }
 
 #[test]

@@ -420,8 +420,7 @@ async fn detection_bursts_give_lost_mode_finite_bounded_commands_and_recovery() 
         answered_in_bursts + 2 >= missed_total,
         "{answered_in_bursts} of {missed_total} missed frames answered"
     );
-    let s = fleet.summary("db1").unwrap();
-    assert_eq!(s.rejected, 0, "{s:?}");
+    crate::util::station::assert_nothing_refused(&fleet, "db1");
     eprintln!(
         "FAULT detection bursts: {} commands, all finite and within limits; {}",
         all.len(),

@@ -1115,7 +1115,7 @@ async fn reliability_station_and_dashboard_under_bad_input() {
     // Every payload the decoders refuse is counted against its vehicle; the
     // good one is untouched and kept being commanded.
     assert!(badv.rejected >= refused_locally, "{badv:?}");
-    assert_eq!(good.rejected, 0, "{good:?}");
+    crate::util::station::assert_nothing_refused(&fleet, "good");
     assert!(w.per_id.get("good").copied().unwrap_or(0) >= 50, "{:?}", w.per_id);
     assert_eq!(
         ids,

@@ -224,7 +224,8 @@ async fn only_the_station_user_gets_a_command_to_a_vehicle_through_the_secure_ro
         sent.2,
         sent.2 - (s1.rejected as usize).min(sent.2),
     );
-    assert_eq!(s1.rejected, 0, "spoofed frames reached the station: {s1:?}");
+    // Only the station's own overload drops may count against uav1.
+    crate::util::station::assert_nothing_refused(&fleet, "uav1");
     let uav3 = fleet.summary("uav3").is_some();
     tally.add(
         "uav2 puts uav3/state (no such vehicle appears)",

@@ -45,10 +45,21 @@ fn a_demo_session_is_recorded_and_reads_back() {
         assert!(frames >= 100, "{id}: {frames} frames");
         // Every frame the station accepted is recorded, with its command and
         // its control step; a frame sent before the station knew the vehicle
-        // may be missing.
+        // may be missing. Four times real time on a loaded machine, the
+        // station may drop a frame that a newer one overtook or that waited
+        // too long for its turn: not accepted, and recorded as counted
+        // rejections (`superseded`, `late`).
+        let dropped: u64 = entries
+            .iter()
+            .filter(|e| e.id == id && e.kind == EntryKind::Rejected)
+            .filter_map(|e| e.payload["counts"].as_object())
+            .flat_map(|c| c.iter())
+            .filter(|(k, _)| k.ends_with("superseded") || k.ends_with("late"))
+            .filter_map(|(_, v)| v.as_u64())
+            .sum();
         assert!(
-            n(EntryKind::Pixels) + 5 >= frames,
-            "{id}: {} pixels of {frames} frames",
+            n(EntryKind::Pixels) + dropped + 5 >= frames,
+            "{id}: {} pixels and {dropped} overload drops of {frames} frames",
             n(EntryKind::Pixels)
         );
         assert_eq!(

@@ -156,3 +156,20 @@ impl RawVehicle {
         out
     }
 }
+
+/// Nothing vehicle `id` sent was refused. Faster than real time on a
+/// loaded machine the station may drop a frame that a newer one overtook
+/// before its turn, or one that waited too long (`station:superseded`,
+/// `station:late`: counted, never answered late); those are the station's
+/// own overload protection, not a refusal of what was sent.
+pub fn assert_nothing_refused(fleet: &Fleet, id: &str) {
+    let ops = fleet.ops();
+    let (_, o) = ops.iter().find(|(v, _)| v.id == id).unwrap();
+    let refused: u64 = o
+        .rejections
+        .iter()
+        .filter(|(k, _)| !matches!(k.as_str(), "station:superseded" | "station:late"))
+        .map(|(_, n)| n)
+        .sum();
+    assert_eq!(refused, 0, "{id}: {:?}", o.rejections);
+}
