@@ -32,7 +32,7 @@
 //! the MPC is primed with the escort's last command so that it takes over
 //! smoothly.
 //!
-//! A detection seen steeply (more than [`STEEP_RAD`] below the body's
+//! A detection seen steeply (more than 0.8 rad, `STEEP_RAD`, below the body's
 //! horizontal: the escort's weave and gusty orbits pass the target under a
 //! banked wing) is followed by keepsight's look-ahead pan
 //! ([`gimbal::follow`], `docs/MODEL.md`, "The look-ahead pan") instead of

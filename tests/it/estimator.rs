@@ -476,6 +476,17 @@ fn paper_4_3_never_beyond_the_range_limit() {
     assert!(v < 1.5, "velocity RMS error {v} m/s");
 }
 
+/// The one wind-sweep cell of `proposed+est` on `scenario` with `speed`
+/// m/s blowing from the north and `turbulence`, seed 1, case (c).
+fn one_cell(scenario: &str, speed: f64, turbulence: keepsight::sim::wind::Turbulence) -> keepsight::sim::sweep::Cell {
+    let s = Scenario::load(scenario).unwrap();
+    let mut cells =
+        keepsight::sim::sweep::cells(&[s], &[speed], 1, &[turbulence], &[1], &[Method::ProposedEst], None).unwrap();
+    assert_eq!(cells.len(), 1);
+    assert_eq!(cells[0].wind.from_deg, 0.0);
+    cells.pop().unwrap()
+}
+
 /// Gusts alone (paper-4.3, no mean wind, moderate Dryden turbulence, case
 /// (c), seed 1) keep `proposed+est` near the range: case (c)'s estimate reads
 /// the gusts as target motion, so the escort starts and stops around the 9 m/s
@@ -491,18 +502,7 @@ fn paper_4_3_never_beyond_the_range_limit() {
 fn gusts_alone_do_not_lose_the_target_at_the_escort_hand_back() {
     use keepsight::sim::sweep;
     use keepsight::sim::wind::Turbulence;
-    let s = Scenario::load("paper-4.3").unwrap();
-    let cells = sweep::cells(
-        &[s],
-        &[0.0],
-        1,
-        &[Turbulence::Moderate],
-        &[1],
-        &[Method::ProposedEst],
-        None,
-    )
-    .unwrap();
-    assert_eq!(cells.len(), 1);
+    let cells = vec![one_cell("paper-4.3", 0.0, Turbulence::Moderate)];
     let r_m = cells[0].scenario.params().perception.range_limit_m;
     let rows = sweep::run_cells(&cells, 1, &|_, _| {});
     let row = &rows[0];
@@ -543,18 +543,7 @@ fn gusts_alone_do_not_lose_the_target_at_the_escort_hand_back() {
 fn the_ground_velocity_wind_follows_the_gusts() {
     use keepsight::sim::sweep::{self, AirData};
     use keepsight::sim::wind::Turbulence;
-    let s = Scenario::load("paper-4.1").unwrap();
-    let cells = sweep::cells(
-        &[s],
-        &[4.0],
-        1,
-        &[Turbulence::Moderate],
-        &[1],
-        &[Method::ProposedEst],
-        None,
-    )
-    .unwrap();
-    let cells = sweep::with_air_data(cells, AirData::Ground).unwrap();
+    let cells = sweep::with_air_data(vec![one_cell("paper-4.1", 4.0, Turbulence::Moderate)], AirData::Ground).unwrap();
     let error = |time_s: f64| {
         let mut cell = cells[0].clone();
         let mut spec = cell.scenario.spec().clone();
@@ -583,9 +572,7 @@ fn the_ground_velocity_wind_follows_the_gusts() {
 fn the_camera_keeps_the_target_under_the_escorts_banked_wing() {
     use keepsight::sim::sweep;
     use keepsight::sim::wind::Turbulence;
-    let s = Scenario::load("paper-4.1").unwrap();
-    let cells = sweep::cells(&[s], &[8.0], 1, &[Turbulence::None], &[1], &[Method::ProposedEst], None).unwrap();
-    assert_eq!(cells.len(), 1);
+    let cells = vec![one_cell("paper-4.1", 8.0, Turbulence::None)];
     assert_eq!(cells[0].wind.from_deg, 0.0);
     let rows = sweep::run_cells(&cells, 1, &|_, _| {});
     let sum = &rows[0].summary;
