@@ -273,21 +273,34 @@ async fn fleet_replies(session: &zenoh::Session, keys: &Keys) -> BTreeMap<String
     else {
         return out;
     };
+    drain(&replies, Duration::from_secs(4), |s| {
+        if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&s.payload().to_bytes())
+            && let Some(name) = v["station"].as_str()
+        {
+            out.insert(name.to_owned(), v);
+        }
+    })
+    .await;
+    out
+}
+
+/// Hand every successful reply to `each`, until none comes within `wait`
+/// (or 1000 replies: bounded in count and time).
+async fn drain(
+    replies: &zenoh::handlers::FifoChannelHandler<zenoh::query::Reply>,
+    wait: Duration,
+    mut each: impl FnMut(&zenoh::sample::Sample),
+) {
     for _ in 0..1000 {
-        match tokio::time::timeout(Duration::from_secs(4), replies.recv_async()).await {
+        match tokio::time::timeout(wait, replies.recv_async()).await {
             Ok(Ok(r)) => {
                 if let Ok(s) = r.result() {
-                    if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&s.payload().to_bytes()) {
-                        if let Some(name) = v["station"].as_str() {
-                            out.insert(name.to_owned(), v);
-                        }
-                    }
+                    each(s);
                 }
             }
             _ => break,
         }
     }
-    out
 }
 
 /// How many station liveliness tokens are up now.
@@ -301,18 +314,12 @@ async fn stations_alive(session: &zenoh::Session, keys: &Keys) -> BTreeSet<Strin
     else {
         return out;
     };
-    for _ in 0..1000 {
-        match tokio::time::timeout(Duration::from_millis(1500), replies.recv_async()).await {
-            Ok(Ok(r)) => {
-                if let Ok(s) = r.result() {
-                    if let Some(n) = keys.parse_station(s.key_expr().as_str()) {
-                        out.insert(n.to_owned());
-                    }
-                }
-            }
-            _ => break,
+    drain(&replies, Duration::from_millis(1500), |s| {
+        if let Some(n) = keys.parse_station(s.key_expr().as_str()) {
+            out.insert(n.to_owned());
         }
-    }
+    })
+    .await;
     out
 }
 
