@@ -64,6 +64,19 @@ pub enum StationError {
     },
 }
 
+/// Apply `edit` to a copy of the shared roster and publish the copy when
+/// `edit` says it changed something; returns whether it did.
+fn edit_roster(roster: &watch::Sender<Arc<Roster>>, edit: impl FnOnce(&mut Roster) -> bool) -> bool {
+    roster.send_if_modified(|r| {
+        let mut next = (**r).clone();
+        let changed = edit(&mut next);
+        if changed {
+            *r = Arc::new(next);
+        }
+        changed
+    })
+}
+
 fn declare_err(what: &str, e: impl std::fmt::Display) -> StationError {
     StationError::Declare {
         what: what.to_owned(),
@@ -244,19 +257,14 @@ impl Station {
                         return;
                     }
                     let put = sample.kind() == SampleKind::Put;
-                    roster.send_if_modified(|r| {
-                        let mut next = (**r).clone();
-                        let changed = match token {
-                            StationToken::Alive => next.set_alive(name, put),
-                            StationToken::Capacity(n) => next.set_capacity(name, put.then_some(n)),
-                            StationToken::Full => next.set_full(name, put),
-                        };
-                        if changed {
-                            tracing::info!(station = name, ?token, present = put, "station membership changed");
-                            *r = Arc::new(next);
-                        }
-                        changed
+                    let changed = edit_roster(&roster, |next| match token {
+                        StationToken::Alive => next.set_alive(name, put),
+                        StationToken::Capacity(n) => next.set_capacity(name, put.then_some(n)),
+                        StationToken::Full => next.set_full(name, put),
                     });
+                    if changed {
+                        tracing::info!(station = name, ?token, present = put, "station membership changed");
+                    }
                 })
                 .await
                 .map_err(|e| declare_err(&keys.all_station_tokens(), e))?
@@ -272,14 +280,7 @@ impl Station {
                         return;
                     };
                     let put = sample.kind() == SampleKind::Put;
-                    roster.send_if_modified(|r| {
-                        let mut next = (**r).clone();
-                        let changed = next.set_claim(id, station, put);
-                        if changed {
-                            *r = Arc::new(next);
-                        }
-                        changed
-                    });
+                    edit_roster(&roster, |next| next.set_claim(id, station, put));
                 })
                 .await
                 .map_err(|e| declare_err(&keys.all_claims(), e))?
