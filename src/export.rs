@@ -20,9 +20,9 @@
 //! `keepsight replay` keeps reading the native recording; this is a one-way
 //! export.
 
-use crate::bus::wire;
 use crate::record::{self, Entry, EntryKind};
 use crate::telemetry::LinkState;
+use crate::wire;
 use nalgebra::{UnitQuaternion, Vector3};
 use schemars::JsonSchema;
 use serde::Serialize;

@@ -6,11 +6,10 @@
 //!
 //! The edges (Zenoh, the dashboard, the command line) sit behind the default
 //! feature `net`; without it only the core, [`telemetry`], [`record`] and
-//! the wire decoders ([`bus::wire`], [`bus::keys`]) build (what `fuzz/` uses).
+//! the wire contract ([`wire`]) and the vehicle's command gate ([`vehicle::gate`]) build (what `fuzz/` uses).
 
 #[cfg(feature = "net")]
 pub mod bench;
-pub mod bus;
 #[cfg(feature = "net")]
 pub mod cli;
 pub mod config;
@@ -28,8 +27,14 @@ pub mod onboard;
 pub mod record;
 pub mod schemas;
 #[cfg(feature = "net")]
+pub mod session;
+#[cfg(feature = "net")]
 pub mod shell;
 #[cfg(feature = "net")]
 pub mod shutdown;
 pub mod sim;
+#[cfg(feature = "net")]
+pub mod station;
 pub mod telemetry;
+pub mod vehicle;
+pub mod wire;

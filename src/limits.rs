@@ -1,5 +1,5 @@
 //! The ranges a vehicle's numbers must lie in, declared once: the wire
-//! decoders (`bus::wire`) refuse a message outside them, and the
+//! decoders (`wire`) refuse a message outside them, and the
 //! controller's own check of an observation (`controller::Observation::validate`)
 //! holds every input to the same bounds, so a caller that skips the wire
 //! (the simulator, a bench) meets the same rules.

@@ -4,7 +4,7 @@
 //! standard validator. A test fails when a wire type changes and its
 //! committed schema does not; it prints the command that regenerates them.
 
-use crate::bus::wire;
+use crate::wire;
 
 /// The environment variable that makes the schema test rewrite
 /// `docs/schemas/` instead of comparing.

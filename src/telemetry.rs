@@ -15,7 +15,8 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Instant;
 use tokio::sync::{broadcast, oneshot};
 
-pub use crate::bus::wire::{LinkState, Sample, StationSummary, VehicleSummary};
+use crate::wire::Mode;
+pub use crate::wire::{LinkState, Sample, StationSummary, VehicleSummary};
 
 /// The one-word state of a vehicle, worst first: the dashboard's label
 /// (`web/app/app.js` `stateOf` applies the same order) and the `state` label
@@ -71,11 +72,11 @@ impl VehicleSummary {
         let s = self.last.as_ref();
         if self.link == LinkState::Stale {
             VehicleState::Stale
-        } else if self.paused || s.is_some_and(|s| s.mode == "paused") {
+        } else if self.paused || s.is_some_and(|s| s.mode == Mode::Paused) {
             VehicleState::Paused
         } else if let Some(s) = s {
             match s.range_m {
-                _ if s.mode == "lost" => VehicleState::Lost,
+                _ if s.mode == Mode::Lost => VehicleState::Lost,
                 None => VehicleState::Lost,
                 Some(r) if r > s.range_limit_m => VehicleState::OutOfRange,
                 Some(_) if s.is_fallback() => VehicleState::Fallback,
@@ -91,7 +92,7 @@ impl Sample {
     /// Whether this step used the fallback command or the solver ran out of
     /// time.
     pub fn is_fallback(&self) -> bool {
-        self.mode == "fallback" || self.solver == "out_of_time"
+        self.mode == Mode::Fallback || self.solver == "out_of_time"
     }
 }
 
@@ -546,7 +547,7 @@ mod tests {
         fleet.register("a", "proposed");
         for (i, mode) in ["J1", "J1", "Jg", "J2", "J1"].iter().enumerate() {
             let s = Sample {
-                status: crate::bus::wire::Status {
+                status: crate::wire::Status {
                     t: i as f64,
                     mode: mode.parse().unwrap(),
                     ..Default::default()

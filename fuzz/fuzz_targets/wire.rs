@@ -1,5 +1,5 @@
 //! Fuzz target `wire`: arbitrary bytes into every decoder of untrusted input
-//! (`keepsight::bus::wire`'s five decoders, key parsing and id validation,
+//! (`keepsight::wire`'s five decoders, key parsing and id validation,
 //! and, as UTF-8 text, the controller parameter file and the scenario file).
 //!
 //! A crash is a panic in a decoder or a broken invariant of what a decoder
@@ -10,7 +10,7 @@
 
 #![no_main]
 
-use keepsight::bus::{keys, wire};
+use keepsight::wire::{self, keys};
 use libfuzzer_sys::fuzz_target;
 
 /// Re-decoding an accepted message's encoding may only fail on a range

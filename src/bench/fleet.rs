@@ -11,11 +11,11 @@
 //!
 //! A benchmark, not a test: it asserts nothing. It owns no protocol logic.
 
-use crate::bus::session::{SessionParams, free_loopback_endpoint};
-use crate::bus::station::{Station, StationConfig};
-use crate::bus::vehicle::{self, VehicleConfig};
 use crate::controller::Method;
+use crate::session::{SessionParams, free_loopback_endpoint};
+use crate::station::{Station, StationConfig};
 use crate::telemetry::Fleet;
+use crate::vehicle::simulated::{self, VehicleConfig};
 use anyhow::{Context, Result};
 use serde::Serialize;
 use tokio::sync::watch;
@@ -311,7 +311,7 @@ pub async fn run(args: FleetArgs) -> Result<FleetReport> {
         .then(|| tokio::spawn(sample_rss(args.sample_every, rss_stop_rx)));
     let mut tasks = Vec::new();
     for i in 0..args.vehicles {
-        let scenario = crate::bus::demo::DEMO_SCENARIOS[i % crate::bus::demo::DEMO_SCENARIOS.len()];
+        let scenario = crate::cli::demo::DEMO_SCENARIOS[i % crate::cli::demo::DEMO_SCENARIOS.len()];
         let mut v = VehicleConfig::new(&format!("b{i}"), scenario, &endpoint);
         v.prefix = prefix.clone();
         v.seed = args.seed + i as u64;
@@ -320,7 +320,7 @@ pub async fn run(args: FleetArgs) -> Result<FleetReport> {
         // Real cameras are not synchronised: spread the vehicles' frame
         // phases evenly over one 16 Hz period.
         v.start_delay_s = 0.0625 * i as f64 / args.vehicles as f64;
-        tasks.push(tokio::spawn(vehicle::run(v, stop_rx.clone())));
+        tasks.push(tokio::spawn(simulated::run(v, stop_rx.clone())));
     }
     let results = futures::future::join_all(tasks).await;
     let _ = rss_stop_tx.send(true);
@@ -387,8 +387,8 @@ pub async fn run(args: FleetArgs) -> Result<FleetReport> {
         answered,
         answered_frac: super::share(answered, frames),
         warmup_s: args.warmup,
-        latency_us_p50: vehicle::quantile(&lat, 0.5),
-        latency_us_p99: vehicle::quantile(&lat, 0.99),
+        latency_us_p50: crate::sim::metrics::quantile_of(&lat, 0.5),
+        latency_us_p99: crate::sim::metrics::quantile_of(&lat, 0.99),
         latency_us_max: lat.iter().copied().fold(0.0, f64::max),
         station_dropped: dropped,
         station_rejected: rejected,

@@ -29,9 +29,9 @@
 
 use super::fleet::FleetArgs;
 use super::vehicles::{BenchVehicle, Percentiles, VehiclesReport, unix_now};
-use crate::bus::keys::Keys;
-use crate::bus::session::{SessionMode, SessionParams, free_loopback_endpoint};
+use crate::session::{SessionMode, SessionParams, free_loopback_endpoint};
 use crate::shutdown::Shutdown;
+use crate::wire::keys::Keys;
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet};

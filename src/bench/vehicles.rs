@@ -5,7 +5,7 @@
 //! **Cheap frames.** One track is simulated once up front: the truth
 //! simulator ([`crate::sim::World`]) on one scenario (`static` by default)
 //! flying the onboard failsafe loiter (yaw rate `-V_t / R_d`, gimbal held:
-//! the same law as [`crate::bus::vehicle`]), for a whole number of orbits.
+//! the same law as [`crate::vehicle::simulated`]), for a whole number of orbits.
 //! Every vehicle replays it from its own start point, looping, with its
 //! timestamps shifted so its clock only grows: per message the process
 //! clones a precomputed `pixels` or `state`, stamps it and encodes it. The
@@ -37,13 +37,13 @@
 //! stdout as the measured window opens and closes, stops at end of stdin
 //! (or a `stop` line, or `--max-seconds`), and prints one JSON object.
 
-use crate::bus::gate::{CommandGate, GateConfig};
-use crate::bus::keys::Keys;
-use crate::bus::session::{SessionMode, SessionParams};
-use crate::bus::vehicle::{self, VehicleLink};
-use crate::bus::wire::{self, Pixels, State};
 use crate::controller::Command;
+use crate::session::{SessionMode, SessionParams};
 use crate::sim::{Scenario, World};
+use crate::vehicle::gate::{CommandGate, GateConfig};
+use crate::vehicle::simulated::VehicleLink;
+use crate::wire::keys::Keys;
+use crate::wire::{self, Pixels, State};
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, VecDeque};
@@ -114,7 +114,7 @@ pub struct BenchVehicle {
     /// The runs of applied commands, by station, in order (at most
     /// [`MAX_RUNS`]).
     pub runs: Vec<StationRun>,
-    /// Commands the gate refused, by kind (`bus::gate::Refusal`).
+    /// Commands the gate refused, by kind (`vehicle::gate::Refusal`).
     pub refused: BTreeMap<String, u64>,
     /// Commands the decoder refused.
     pub rejected_cmds: u64,
@@ -136,14 +136,14 @@ pub struct Percentiles {
 }
 
 impl Percentiles {
-    /// Nearest-rank percentiles of `v` (crate's one definition,
-    /// [`vehicle::quantile`]).
+    /// Nearest-rank percentiles of `v` (the crate's one definition,
+    /// [`crate::sim::metrics::quantile_of`]).
     pub fn of(v: &[f64]) -> Self {
         Self {
             n: v.len() as u64,
-            p50: vehicle::quantile(v, 0.5),
-            p90: vehicle::quantile(v, 0.9),
-            p99: vehicle::quantile(v, 0.99),
+            p50: crate::sim::metrics::quantile_of(v, 0.5),
+            p90: crate::sim::metrics::quantile_of(v, 0.9),
+            p99: crate::sim::metrics::quantile_of(v, 0.99),
             max: v.iter().copied().fold(0.0, f64::max),
         }
     }

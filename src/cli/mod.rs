@@ -3,8 +3,16 @@
 //! it, and [`crate::shell`] runs it (runtime, logging, signals, printing).
 //!
 //! - [`sim`]: `keepsight sim` and `keepsight compare` (the simulator's
-//!   terminal side: arguments, progress bar, reports).
+//!   terminal side: arguments, progress bar, reports);
+//! - [`serve`]: `keepsight serve` and `keepsight vehicle` (the station and
+//!   one simulated vehicle over Zenoh);
+//! - [`demo`]: `keepsight demo`, the station, N simulated vehicles and the
+//!   dashboard in one process;
+//! - [`router`]: `keepsight router`, a Zenoh router.
 
+pub mod demo;
+pub mod router;
+pub mod serve;
 pub mod sim;
 
 use crate::bench::BenchCommand;
@@ -40,15 +48,15 @@ pub enum Command {
     /// Export a recording for other tools: `--mcap OUT.mcap` (Foxglove, ...).
     Export(crate::export::ExportArgs),
     /// Run the ground station on Zenoh: one controller per discovered vehicle.
-    Serve(crate::bus::commands::ServeArgs),
+    Serve(crate::cli::serve::ServeArgs),
     /// Fly one simulated vehicle over Zenoh.
-    Vehicle(crate::bus::commands::VehicleArgs),
+    Vehicle(crate::cli::serve::VehicleArgs),
     /// The onboard bridge: a MAVLink autopilot and a detector to the station.
     Onboard(crate::onboard::OnboardArgs),
     /// One process: the station, N simulated vehicles and the dashboard.
-    Demo(crate::bus::demo::DemoArgs),
+    Demo(crate::cli::demo::DemoArgs),
     /// A Zenoh router (as zenohd), e.g. with `deploy/secure/router.json5`.
-    Router(crate::bus::router::RouterArgs),
+    Router(crate::cli::router::RouterArgs),
     /// Benchmarks.
     Bench {
         /// Which benchmark.
@@ -75,7 +83,6 @@ pub fn main() -> ExitCode {
 /// # Errors
 /// Whatever the subcommand reports.
 pub fn run(command: Command) -> Result<Report> {
-    use crate::bus::{commands, router};
     match command {
         Command::Params => Ok(Report::line(toml::to_string_pretty(&crate::config::Params::default())?)),
         Command::Sim(args) => sim::sim(&args),
@@ -91,9 +98,9 @@ pub fn run(command: Command) -> Result<Report> {
             which: BenchCommand::Vehicles(args),
         } => shell::block_on(|_| crate::bench::vehicles::command(args)),
         Command::Replay(args) => shell::block_on(|stop| crate::dashboard::replay::run(args, stop)),
-        Command::Serve(args) => shell::block_on(|stop| commands::serve(args, stop)),
-        Command::Vehicle(args) => shell::block_on(|stop| commands::vehicle(args, stop)),
-        Command::Demo(args) => shell::block_on(|stop| commands::demo(args, stop)),
+        Command::Serve(args) => shell::block_on(|stop| serve::serve(args, stop)),
+        Command::Vehicle(args) => shell::block_on(|stop| serve::vehicle(args, stop)),
+        Command::Demo(args) => shell::block_on(|stop| serve::demo(args, stop)),
         Command::Router(args) => shell::block_on(|stop| router::run(args, stop)),
         Command::Onboard(args) => shell::block_on(|stop| crate::onboard::command(args, stop)),
     }

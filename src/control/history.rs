@@ -2,7 +2,7 @@
 //! goes with a frame (interpolated at its capture time), which messages are
 //! out of order, and when a run of refusals means the sender restarted.
 
-use crate::bus::wire::{self, State};
+use crate::wire::{self, State};
 use std::collections::VecDeque;
 
 /// The furthest a frame's `seq` may leap ahead of the previous one.

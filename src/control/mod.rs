@@ -10,7 +10,7 @@
 //! clamps on the command (Eqs. 12-13 and the gimbal rate limits), the
 //! ownership of the vehicle among several stations, the link's liveness,
 //! the "uncommanded" rule and the counting of rejections. The station's
-//! Zenoh task (`bus::station`) only decodes, calls it and publishes; the
+//! Zenoh task (`station`) only decodes, calls it and publishes; the
 //! simulator's runner (`sim::runner`) drives the very same loop, so every
 //! simulation, claim test and sweep exercises the station's logic, and a
 //! recording replays through it ([`replay`]).
@@ -24,12 +24,12 @@ pub mod history;
 pub mod reject;
 pub mod replay;
 
-use crate::bus::ownership::{self, Roster};
-use crate::bus::wire::{self, Cmd, LinkState, Mode, Pixels, Sample, State, Status};
 use crate::config::Params;
 use crate::controller::{self, Controller, Method, Observation, Step};
 use crate::geometry::{Attitude, GimbalAngles};
 use crate::record::EntryKind;
+use crate::wire::ownership::{self, Roster};
+use crate::wire::{self, Cmd, LinkState, Mode, Pixels, Sample, State, Status};
 pub use history::{MAX_SEQ_LEAP, RESTART_RUN};
 use history::{Restart, state_at};
 pub use reject::{RejectKind, Rejection, Source, Tally};
@@ -623,7 +623,7 @@ impl VehicleLoop {
 
     /// Who commands the vehicle, recomputed on every frame.
     ///
-    /// - The owner by the ownership rule (`bus::ownership::Roster`: the
+    /// - The owner by the ownership rule (`wire::ownership::Roster`: the
     ///   first alive station in the vehicle's weighted order that takes it;
     ///   this station takes it when it gets a slot) commands it. On taking
     ///   it, or when the vehicle follows another station of a term not

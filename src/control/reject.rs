@@ -2,7 +2,7 @@
 //! labels (`pixels:order`, `state:roll`, `station:queue_full`) and the
 //! per-second tally the recording gets instead of one line per message.
 
-use crate::bus::wire::WireError;
+use crate::wire::WireError;
 use std::collections::{BTreeMap, BTreeSet};
 
 /// Where a refused message came from.
@@ -179,7 +179,7 @@ mod tests {
 
     #[test]
     fn labels_name_the_source_and_the_field() {
-        let e = crate::bus::wire::decode_state(br#"{"schema":1}"#).unwrap_err();
+        let e = crate::wire::decode_state(br#"{"schema":1}"#).unwrap_err();
         let r = Rejection::decoding(Source::State, &e);
         assert_eq!(r.source, Source::State);
         assert!(r.label().starts_with("state:"), "{}", r.label());

@@ -10,10 +10,10 @@
 //! solver ran out of time made a choice the recording cannot show).
 
 use super::{Effect, LoopConfig, Membership, VehicleLoop};
-use crate::bus::ownership::Roster;
-use crate::bus::wire::{Cmd, Pixels, State};
 use crate::config::Params;
 use crate::record::{Entry, EntryKind};
+use crate::wire::ownership::Roster;
+use crate::wire::{Cmd, Pixels, State};
 use std::collections::BTreeMap;
 
 /// One vehicle's commands: as recorded and as replayed.

@@ -48,10 +48,11 @@ use crate::controller::estimator::{TargetEstimate, VelocityEstimator};
 use crate::controller::mpc::{Mpc, Variant};
 use crate::controller::wind::{WindEstimate, WindEstimator};
 use crate::controller::{
-    Command, Controller, Mode, Observation, ObservationError, Step, enforce_yaw_limits, gimbal, perceive,
+    Command, Controller, Observation, ObservationError, Step, enforce_yaw_limits, gimbal, perceive,
 };
 use crate::geometry::{self, Attitude, Pixel};
 use crate::model::TargetMotion;
+use crate::wire::Mode;
 use nalgebra::Vector3;
 
 /// A dropout longer than this (seconds: 4 frames at 16 Hz) points the

@@ -25,8 +25,9 @@
 use crate::config::Params;
 use crate::controller::estimator::{TargetEstimate, VelocityEstimator};
 use crate::controller::wind::{WindEstimate, WindEstimator, air_velocity};
-use crate::controller::{Command, Controller, Mode, Observation, ObservationError, Step, enforce_yaw_limits, gimbal};
+use crate::controller::{Command, Controller, Observation, ObservationError, Step, enforce_yaw_limits, gimbal};
 use crate::geometry::wrap_pi;
+use crate::wire::Mode;
 
 /// The dead-reckoned target: where it is relative to the UAV and how it
 /// moves through the air.

@@ -7,10 +7,11 @@
 
 use crate::config::Params;
 use crate::controller::{
-    Controller, Mode, Observation, ObservationError, Step, enforce_yaw_limits, gimbal, lost_yaw_rate, perceive,
+    Controller, Observation, ObservationError, Step, enforce_yaw_limits, gimbal, lost_yaw_rate, perceive,
 };
 use crate::geometry::Pixel;
 use crate::model::ModelParams;
+use crate::wire::Mode;
 
 /// The LSM law, rad/s, saturated at `+-u_max`.
 pub fn lsm_yaw_rate(model: &ModelParams, s2: Pixel, lambda: f64, u_max: f64) -> f64 {

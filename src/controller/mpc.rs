@@ -24,10 +24,11 @@ use crate::controller::costs::{CostKind, Problem};
 use crate::controller::solver::MpcSolver;
 use crate::controller::switching::Switch;
 use crate::controller::{
-    Command, Controller, Mode, Observation, ObservationError, SolveStatus, Step, enforce_yaw_limits, gimbal,
-    lost_yaw_rate, lsm, model_for, perceive,
+    Command, Controller, Observation, ObservationError, SolveStatus, Step, enforce_yaw_limits, gimbal, lost_yaw_rate,
+    lsm, model_for, perceive,
 };
 use crate::model::TargetMotion;
+use crate::wire::Mode;
 
 /// Which MPC variant runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

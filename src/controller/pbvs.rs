@@ -35,9 +35,10 @@ use nalgebra::{Matrix2, Matrix2x4, Matrix4, Vector2, Vector3, Vector4};
 use crate::config::Params;
 use crate::controller::wind::{WindEstimate, WindEstimator};
 use crate::controller::{
-    Command, Controller, Mode, Observation, ObservationError, Step, enforce_yaw_limits, gimbal, lost_yaw_rate,
+    Command, Controller, Observation, ObservationError, Step, enforce_yaw_limits, gimbal, lost_yaw_rate,
 };
 use crate::geometry::{self, Attitude, GimbalAngles, Pixel};
+use crate::wire::Mode;
 
 /// How long (seconds) the filter's prediction is flown without a detection.
 pub const COAST_S: f64 = 3.0;

@@ -12,7 +12,7 @@
 //! runs Eq. 40 as printed.
 
 use crate::config::SwitchReading;
-use crate::controller::Mode;
+use crate::wire::Mode;
 
 /// The counter `n1` and its threshold.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

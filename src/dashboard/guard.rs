@@ -47,7 +47,7 @@ pub async fn check_host(State(state): State<AppState>, request: Request, next: N
     match host {
         Some(h) if !host_allowed(h, &state.allowed_hosts) => {
             tracing::warn!(
-                host = %crate::bus::wire::printable(h),
+                host = %crate::wire::printable(h),
                 path = %request.uri().path(),
                 "dashboard refused a request for another host name (add it to [dashboard] allowed_hosts if it is yours)"
             );

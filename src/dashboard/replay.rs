@@ -418,7 +418,7 @@ mod tests {
 
     fn sample_entry(t: f64, mode: &str) -> Entry {
         let s = Sample {
-            status: crate::bus::wire::Status {
+            status: crate::wire::Status {
                 t,
                 mode: mode.parse().unwrap(),
                 range_limit_m: 300.0,

@@ -7,8 +7,8 @@
 //! This module owns the settings only: it opens nothing.
 
 use super::autopilot::AutopilotKind;
-use crate::bus::keys::{self, Keys};
-use crate::bus::session::SessionParams;
+use crate::session::SessionParams;
+use crate::wire::keys::{self, Keys};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -404,7 +404,7 @@ impl Default for OnboardConfig {
             tracking: Tracking::default(),
             timesync: Timesync::default(),
             signing: None,
-            zenoh: SessionParams::connecting_to(crate::bus::session::DEFAULT_ENDPOINT),
+            zenoh: SessionParams::connecting_to(crate::session::DEFAULT_ENDPOINT),
         }
     }
 }

@@ -35,12 +35,12 @@ pub mod loiter;
 pub mod safety;
 pub mod setpoints;
 
-use crate::bus::gate::{CommandGate, GateConfig};
-use crate::bus::keys::Keys;
-use crate::bus::vehicle::VehicleLink;
-use crate::bus::wire::{self, Pixels, State};
 use crate::shell::Report;
 use crate::shutdown::Shutdown;
+use crate::vehicle::gate::{CommandGate, GateConfig};
+use crate::vehicle::simulated::VehicleLink;
+use crate::wire::keys::Keys;
+use crate::wire::{self, Pixels, State};
 use autopilot::AutopilotKind;
 use config::{DetectorClock, Longitudinal, OnboardConfig, PixelSource};
 use link::{AttitudeUse, Link, Received, Target, Telemetry};
@@ -61,10 +61,10 @@ pub enum OnboardError {
     Link(#[from] link::LinkError),
     /// The Zenoh session cannot be opened.
     #[error(transparent)]
-    Session(#[from] crate::bus::session::SessionError),
+    Session(#[from] crate::session::SessionError),
     /// A Zenoh declaration failed.
     #[error(transparent)]
-    Declare(#[from] crate::bus::vehicle::VehicleError),
+    Declare(#[from] crate::vehicle::simulated::VehicleError),
     /// The detector's UDP address cannot be bound.
     #[error("cannot bind the detector input `{address}`: {message}")]
     Detector {
@@ -93,7 +93,7 @@ pub struct OnboardReport {
     pub commands: u64,
     /// Commands refused by the decoder.
     pub rejected_cmds: u64,
-    /// Valid commands refused by the command gate (`bus::gate`): not an
+    /// Valid commands refused by the command gate (`vehicle::gate`): not an
     /// answer to a recent frame, repeated, or from a station not followed.
     #[serde(default)]
     pub refused_cmds: u64,
@@ -461,7 +461,7 @@ pub async fn run(
     };
     let mut last_timesync: Option<Instant> = None;
     let timesync_period = Duration::from_secs_f64(1.0 / config.timesync.rate_hz);
-    // Who may command this vehicle (`bus::gate`), on the bridge's clock.
+    // Who may command this vehicle (`vehicle::gate`), on the bridge's clock.
     let mut gate = CommandGate::new(GateConfig::default());
     let mut last_state_t: Option<f64> = None;
     let mut frames_out = Frames::default();

@@ -4,8 +4,8 @@
 //!
 //! Pure arithmetic over the runner's records: no I/O.
 
-use crate::controller::Mode;
 use crate::sim::runner::{Record, Run};
+use crate::wire::Mode;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -113,8 +113,8 @@ pub fn excursions(records: &[Record], limit: f64, period: f64) -> Vec<Excursion>
 
 /// The `q`-quantile (0..1) of `sorted` by the nearest-rank method (the
 /// smallest value with at least `q` of the values at or below it); 0 when
-/// empty. The crate's one percentile: [`quantile_of`] sorts first, and the
-/// bus's reports (`bus::vehicle::quantile`) call that.
+/// empty. The crate's one percentile: [`quantile_of`] sorts first, and every
+/// report (the simulated vehicles', the benches') calls that.
 pub fn quantile(sorted: &[f64], q: f64) -> f64 {
     if sorted.is_empty() {
         return 0.0;

@@ -13,9 +13,9 @@
 //!
 //! It writes only the files the caller names; it must not run simulations.
 
-use crate::controller::Mode;
 use crate::sim::metrics::excursions;
 use crate::sim::runner::Run;
+use crate::wire::Mode;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};

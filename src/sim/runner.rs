@@ -17,7 +17,6 @@
 //! The runner records one [`Record`] per frame; `metrics` and `plot` read
 //! them. It owns no I/O: writing files is `cli`'s job.
 
-use crate::bus::ownership::Roster;
 use crate::control::{Effect, LoopConfig, Membership, VehicleLoop};
 use crate::controller::estimator::TargetEstimate;
 use crate::controller::wind::WindEstimate;
@@ -25,6 +24,7 @@ use crate::controller::{Command, Method, Step};
 use crate::geometry::{self, Attitude, Pixel};
 use crate::sim::scenario::Scenario;
 use crate::sim::world::{Frame, Truth, World};
+use crate::wire::ownership::Roster;
 use nalgebra::Vector3;
 
 /// The solver deadline used in simulation, microseconds (the largest

@@ -41,11 +41,11 @@
 //! reads [`World::sensors`]. This module is pure core: no clock, no I/O,
 //! no tokio, zenoh or axum. It must not reach into the controller.
 
-use crate::bus::wire::{self, Pixels, State};
 use crate::controller::{Command, Observation};
 use crate::geometry::{self, Attitude, GimbalAngles, Pixel};
 use crate::sim::scenario::{Scenario, ScenarioSpec};
 use crate::sim::wind::Wind;
+use crate::wire::{self, Pixels, State};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -145,7 +145,7 @@ fn bench_fleet_with_two_station_processes_reports_owners_and_a_takeover() {
     }
     let mut expected = std::collections::BTreeMap::from([("st1".to_owned(), 0u64), ("st2".to_owned(), 0)]);
     for i in 0..6 {
-        let o = keepsight::bus::ownership::owner(&format!("v{i}"), ["st1", "st2"]).unwrap();
+        let o = keepsight::wire::ownership::owner(&format!("v{i}"), ["st1", "st2"]).unwrap();
         *expected.get_mut(o).unwrap() += 1;
     }
     assert_eq!(owned, expected, "owned vehicles per station");

@@ -8,11 +8,11 @@ use crate::util::process::{Children, wait_output};
 use crate::util::skip;
 use crate::util::station::{RawVehicle, assert_nothing_refused, pixels_msg, start_station, state_msg};
 use crate::util::wait::wait_until;
-use keepsight::bus::keys::Keys;
-use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
-use keepsight::bus::station::{Station, StationConfig};
-use keepsight::bus::wire::{self, State};
+use keepsight::session::{SessionParams, free_loopback_endpoint};
+use keepsight::station::{Station, StationConfig};
 use keepsight::telemetry::{Fleet, LinkState, OperatorAction, OperatorRequest};
+use keepsight::wire::keys::Keys;
+use keepsight::wire::{self, Mode, State};
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, oneshot};
 
@@ -258,22 +258,25 @@ async fn config_queryable_and_operator_channel_share_validation() {
     v.fly(0.5, true).await;
     tokio::time::sleep(Duration::from_millis(150)).await;
     let cmds = v.drain_cmds();
-    assert!(!cmds.is_empty() && cmds.iter().all(|c| c.mode == "paused"), "{cmds:?}");
+    assert!(
+        !cmds.is_empty() && cmds.iter().all(|c| c.mode == Mode::Paused),
+        "{cmds:?}"
+    );
     assert!(fleet.summary("uav9").unwrap().paused);
     assert_eq!(fleet.summary("uav9").unwrap().last.unwrap().range_limit_m, 120.0);
     ask(OperatorAction::Resume).await.unwrap();
     v.fly(0.3, true).await;
     tokio::time::sleep(Duration::from_millis(150)).await;
-    assert!(v.drain_cmds().iter().any(|c| c.mode != "paused"));
+    assert!(v.drain_cmds().iter().any(|c| c.mode != Mode::Paused));
 
     // A lost target: mode `lost`, turning towards the safe clockwise orbit.
     v.fly(1.0, false).await;
     tokio::time::sleep(Duration::from_millis(150)).await;
     let cmds = v.drain_cmds();
-    assert!(cmds.len() >= 5 && cmds.iter().all(|c| c.mode == "lost"), "{cmds:?}");
+    assert!(cmds.len() >= 5 && cmds.iter().all(|c| c.mode == Mode::Lost), "{cmds:?}");
     let last = cmds.last().unwrap();
     assert!(last.yaw_rate < 0.0, "lost orbit must turn right (clockwise): {last:?}");
-    assert_eq!(fleet.summary("uav9").unwrap().last.unwrap().mode, "lost");
+    assert_eq!(fleet.summary("uav9").unwrap().last.unwrap().mode, Mode::Lost);
 
     // The camera that the frames name becomes the controller's camera.
     assert_eq!(cfg["params"]["camera"]["focal_px"], 700.0);
@@ -303,9 +306,9 @@ async fn config_queryable_and_operator_channel_share_validation() {
 // ---------------------------------------------------------------------------
 // Simulated vehicles closing the loop.
 
-use keepsight::bus::vehicle::{self, VehicleConfig, VehicleReport};
 use keepsight::controller::Method;
 use keepsight::sim::Scenario;
+use keepsight::vehicle::simulated::{self, VehicleConfig, VehicleReport};
 use tokio::sync::watch;
 
 /// The scenarios and seeds of the closed-loop tests, and their simulated span.
@@ -396,7 +399,7 @@ async fn three_vehicles_close_the_loop_over_zenoh_in_one_process() {
     let mut tasks = Vec::new();
     for (i, (name, seed)) in LOOP_SCENARIOS.iter().enumerate() {
         let v = vehicle_config(&format!("uav{}", i + 1), name, *seed, &endpoint, &prefix);
-        tasks.push(tokio::spawn(vehicle::run(v, stop.clone())));
+        tasks.push(tokio::spawn(simulated::run(v, stop.clone())));
     }
     let reports = tokio::time::timeout(Duration::from_secs(90), futures::future::join_all(tasks))
         .await
@@ -493,7 +496,7 @@ async fn a_vehicle_whose_commands_stop_flies_its_failsafe_then_resumes() {
     v.prefix = prefix.clone();
     v.speed = 4.0;
     v.duration_s = Some(40.0);
-    let task = tokio::spawn(vehicle::run(v, stop));
+    let task = tokio::spawn(simulated::run(v, stop));
     tokio::time::sleep(Duration::from_secs(2)).await;
     // The station dies: commands stop.
     station.shutdown().await;

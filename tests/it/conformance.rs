@@ -4,11 +4,11 @@
 
 use crate::util::{assert_close, root};
 use keepsight::config::SwitchReading;
-use keepsight::controller::Mode;
 use keepsight::controller::lsm::lsm_yaw_rate;
 use keepsight::controller::switching::Switch;
 use keepsight::geometry::{self, Attitude, GimbalAngles, Pixel};
 use keepsight::model::ModelParams;
+use keepsight::wire::Mode;
 use serde_json::Value;
 
 const REL: f64 = 1e-6;

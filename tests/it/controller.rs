@@ -8,9 +8,10 @@ use keepsight::controller::costs::{CostKind, Problem};
 use keepsight::controller::mpc::{Mpc, Variant};
 use keepsight::controller::solver::{MpcSolver, clip_sequence};
 use keepsight::controller::switching::Switch;
-use keepsight::controller::{self, Controller, Method, Mode, Observation, SolveOutcome, lsm};
+use keepsight::controller::{self, Controller, Method, Observation, SolveOutcome, lsm};
 use keepsight::geometry::{self, Attitude, GimbalAngles, Pixel};
 use keepsight::model::ModelParams;
+use keepsight::wire::Mode;
 use nalgebra::Vector3;
 use proptest::prelude::*;
 
@@ -488,7 +489,7 @@ fn dropouts_coast_on_the_plan_then_count_as_lost() {
 /// without it makes none (case (c)).
 #[test]
 fn an_old_state_without_air_data_is_accepted() {
-    use keepsight::bus::wire::decode_state;
+    use keepsight::wire::decode_state;
     let old = br#"{"schema": 1, "t": 12.32, "roll": 0.42, "pitch": 0.0, "yaw": 1.93, "pan": -1.61,
  "tilt": -0.63, "airspeed": 16.0, "altitude": 50.0, "x": -31.0, "y": 62.5,
  "target_x": 0.0, "target_y": 0.0, "failsafe": false}"#;

@@ -5,10 +5,10 @@
 
 use axum::body::Body;
 use axum::http::{Request, StatusCode, header};
-use keepsight::bus::wire::Status;
 use keepsight::dashboard::{self, AppState, DashboardConfig};
 use keepsight::record::{self, Entry, EntryKind, RecordConfig, Recorder};
 use keepsight::telemetry::{Fleet, LinkState, OperatorAction, OperatorRequest, Sample};
+use keepsight::wire::Status;
 use serde_json::{Value, json};
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader};

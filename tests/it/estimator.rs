@@ -453,7 +453,7 @@ fn fast_mixed_hands_over_between_the_escort_and_the_orbit() {
     let modes: Vec<_> = est.records.iter().filter_map(|r| r.step.map(|s| s.mode)).collect();
     let into_escort = modes
         .windows(2)
-        .filter(|w| w[0] != controller::Mode::Escort && w[1] == controller::Mode::Escort)
+        .filter(|w| w[0] != keepsight::wire::Mode::Escort && w[1] == keepsight::wire::Mode::Escort)
         .count();
     assert!(into_escort >= 2, "{into_escort} starts of the escort");
     assert!(sum.frac_target_in_image > 0.95, "{}", sum.frac_target_in_image);

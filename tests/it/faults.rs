@@ -14,12 +14,13 @@ use crate::util::net::{client_of, unique_prefix};
 use crate::util::process::{Kid, exe, peer_station_toml, spawn_router, spawn_station_process, terminate};
 use crate::util::station::{RawVehicle, start_station};
 use crate::util::wait::wait_until;
-use keepsight::bus::keys::Keys;
-use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
-use keepsight::bus::station::{Station, StationConfig};
-use keepsight::bus::vehicle::{self, VehicleConfig};
-use keepsight::bus::wire::{self, State};
+use keepsight::session::{SessionParams, free_loopback_endpoint};
+use keepsight::station::{Station, StationConfig};
 use keepsight::telemetry::{Fleet, LinkState};
+use keepsight::vehicle::simulated::{self, VehicleConfig};
+use keepsight::wire::Mode;
+use keepsight::wire::keys::Keys;
+use keepsight::wire::{self, State};
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -137,7 +138,7 @@ async fn a_station_process_killed_with_sigkill_and_restarted_resumes_control() {
     v.speed = 2.0;
     v.duration_s = Some(600.0);
     v.wait_for_station_s = 20.0;
-    let task = tokio::spawn(vehicle::run(v, stop));
+    let task = tokio::spawn(simulated::run(v, stop));
     let mut last = None;
     let controlled = wait_until(Duration::from_secs(30), || {
         drain_states(&mut states, &mut last);
@@ -221,7 +222,7 @@ async fn router_restart(secure: bool) -> (f64, f64, f64) {
     v.prefix = prefix.clone();
     v.speed = 2.0;
     v.duration_s = Some(600.0);
-    let task = tokio::spawn(vehicle::run(v, stop));
+    let task = tokio::spawn(simulated::run(v, stop));
     let start = Instant::now();
     let first = wait_until(Duration::from_secs(30), || commands(&fleet, id) >= 1).await;
     assert!(first.is_some(), "never commanded through the router");
@@ -400,11 +401,11 @@ async fn detection_bursts_give_lost_mode_finite_bounded_commands_and_recovery() 
     for b in bursts {
         let (first, end) = (seq + 1, seq + 1 + b);
         let lost = (first..end)
-            .filter(|s| mode_of(*s).is_some_and(|m| m == "lost"))
+            .filter(|s| mode_of(*s).is_some_and(|m| m == Mode::Lost))
             .count();
         let answered = (first..end).filter(|s| mode_of(*s).is_some()).count();
         // Frames after the burst until a command leaves `lost`.
-        let back = (end..end + 16).find(|s| mode_of(*s).is_some_and(|m| m != "lost"));
+        let back = (end..end + 16).find(|s| mode_of(*s).is_some_and(|m| m != Mode::Lost));
         let back = back.unwrap_or_else(|| panic!("control never left `lost` after a {b}-frame burst"));
         assert_eq!(lost, answered, "a {b}-frame burst was answered in a tracking mode");
         answered_in_bursts += answered as u64;
@@ -482,7 +483,7 @@ async fn a_station_and_a_vehicle_started_before_the_secure_router_join_when_it_c
     v.speed = 2.0;
     v.duration_s = Some(600.0);
     v.wait_for_station_s = 30.0;
-    let task = tokio::spawn(vehicle::run(v, stop));
+    let task = tokio::spawn(simulated::run(v, stop));
     tokio::time::sleep(Duration::from_millis(1500)).await;
     assert_eq!(commands(&fleet, "uav1"), 0, "commanded with no router");
 

@@ -9,13 +9,13 @@ use crate::util::net::unique_prefix;
 use crate::util::process::{peer_station_toml, spawn_station_process};
 use crate::util::station::{RawVehicle, pixels_msg, start_station, state_msg};
 use crate::util::wait::wait_until;
-use keepsight::bus::gate::Refusal;
-use keepsight::bus::keys::Keys;
-use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
-use keepsight::bus::vehicle::{self, VehicleConfig};
-use keepsight::bus::wire::{self, Cmd};
 use keepsight::record::{EntryKind, read_all};
+use keepsight::session::{SessionParams, free_loopback_endpoint};
 use keepsight::telemetry::LinkState;
+use keepsight::vehicle::gate::Refusal;
+use keepsight::vehicle::simulated::{self, VehicleConfig};
+use keepsight::wire::keys::Keys;
+use keepsight::wire::{self, Cmd};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
@@ -188,7 +188,7 @@ async fn a_forged_command_neither_locks_out_the_station_nor_goes_unnoticed() {
     let (_stop_tx, stop) = watch::channel(false);
     let mut config = sim_vehicle("uav1", &endpoint, &prefix, 16.0);
     config.zenoh.connect.push(forger_at);
-    let task = tokio::spawn(vehicle::run(config, stop));
+    let task = tokio::spawn(simulated::run(config, stop));
     let keys = Keys::new(&prefix).unwrap();
     let started = wait_until(Duration::from_secs(10), || {
         fleet.summary("uav1").is_some_and(|s| s.commands > 20)
@@ -202,7 +202,7 @@ async fn a_forged_command_neither_locks_out_the_station_nor_goes_unnoticed() {
         yaw_rate: 0.3,
         pan_rate: 0.0,
         tilt_rate: 0.0,
-        mode: keepsight::bus::wire::Mode::J1,
+        mode: keepsight::wire::Mode::J1,
         valid_ms: 60_000,
         station: "ground".into(),
         term: u64::MAX,

@@ -17,7 +17,7 @@
 use crate::util::net::unique_prefix;
 use crate::util::process::{Children, Kid, spawn_station_process, wait_output};
 use crate::util::skip;
-use keepsight::bus::session::free_loopback_endpoint;
+use keepsight::session::free_loopback_endpoint;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 

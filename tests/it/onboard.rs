@@ -15,10 +15,10 @@ use crate::util::browser::{wait_js, with_browser};
 use crate::util::net::{free_tcp_addr, free_udp_port, http_get, unique_prefix};
 use crate::util::process::Children;
 use crate::util::skip;
-use keepsight::bus::keys::Keys;
-use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
-use keepsight::bus::wire::{self, Cmd};
 use keepsight::onboard::OnboardReport;
+use keepsight::session::{SessionParams, free_loopback_endpoint};
+use keepsight::wire::keys::Keys;
+use keepsight::wire::{self, Cmd};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -116,7 +116,7 @@ fn spawn_station(dir: &Path, prefix: &str, endpoint: &str, http: Option<&str>) -
 }
 
 /// Play the station for `seconds`: answer every frame each bridge sends
-/// (the bridge applies only answers to its own frames, `bus::gate`) with a
+/// (the bridge applies only answers to its own frames, `vehicle::gate`) with a
 /// turn at `yaw_rate` and a pan at `pan_rate`, valid 500 ms.
 async fn command_for(session: &zenoh::Session, keys: &Keys, ids: &[&str], seconds: f64, yaw_rate: f64, pan_rate: f64) {
     let mut frames = Vec::new();
@@ -143,7 +143,7 @@ async fn command_for(session: &zenoh::Session, keys: &Keys, ids: &[&str], second
                     yaw_rate,
                     pan_rate,
                     tilt_rate: 0.0,
-                    mode: keepsight::bus::wire::Mode::J1,
+                    mode: keepsight::wire::Mode::J1,
                     valid_ms: 500,
                     station: "ground".to_owned(),
                     term: 1,
@@ -308,7 +308,7 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     kids.0.push(spawn_fake(&ardu, 8.0, &["--autopilot", "ardupilot"]));
 
     // Play the station: for 3 s, answer every frame each bridge sends
-    // (the bridge applies only answers to its own frames, `bus::gate`),
+    // (the bridge applies only answers to its own frames, `vehicle::gate`),
     // every other answer beyond the bridge's limits; then silence.
     let bridges = [&disarmed, &wrong_mode, &signed, &unsigned_peer, &ardu];
     let mut frames = Vec::new();
@@ -348,7 +348,7 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
                     yaw_rate: if wild { -3.0 } else { -0.2 },
                     pan_rate: if wild { 2.5 } else { 0.1 },
                     tilt_rate: 0.0,
-                    mode: keepsight::bus::wire::Mode::J1,
+                    mode: keepsight::wire::Mode::J1,
                     valid_ms: 500,
                     station: "ground".to_owned(),
                     term: 1,
@@ -370,7 +370,7 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
             yaw_rate: -0.2,
             pan_rate: 0.1,
             tilt_rate: 0.0,
-            mode: keepsight::bus::wire::Mode::J1,
+            mode: keepsight::wire::Mode::J1,
             valid_ms: 500,
             station: "ground".to_owned(),
             term: 1,

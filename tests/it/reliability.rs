@@ -14,13 +14,13 @@
 
 use crate::util::net::unique_prefix;
 use keepsight::bench::fleet::{self as bench, FleetArgs};
-use keepsight::bus::keys::Keys;
-use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
-use keepsight::bus::station::{Station, StationConfig};
-use keepsight::bus::wire::{self, WireError};
 use keepsight::config::Params;
 use keepsight::controller::{self, Method, Observation};
+use keepsight::session::{SessionParams, free_loopback_endpoint};
+use keepsight::station::{Station, StationConfig};
 use keepsight::telemetry::Fleet;
+use keepsight::wire::keys::Keys;
+use keepsight::wire::{self, WireError};
 use proptest::prelude::*;
 use proptest::strategy::ValueTree;
 use proptest::test_runner::{Config, TestRunner};
@@ -624,7 +624,7 @@ fn reliability_config_and_scenario_files() {
         let c = StationConfig::from_toml(&edit_toml(&station, &e), dir.path()).ok()?;
         Some(
             c.validate().is_ok()
-                && keepsight::bus::keys::validate_id(&c.name).is_ok()
+                && keepsight::wire::keys::validate_id(&c.name).is_ok()
                 && Keys::new(&c.prefix).is_ok()
                 && c.valid_ms > 0
                 && c.max_time_jump_s.is_finite()

@@ -10,10 +10,10 @@ use crate::util::net::unique_prefix;
 use crate::util::process::spawn_router;
 use crate::util::station::{RawVehicle, state_msg};
 use crate::util::wait::wait_until;
-use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
-use keepsight::bus::station::{Station, StationConfig};
-use keepsight::bus::wire::{self, Cmd};
+use keepsight::session::{SessionParams, free_loopback_endpoint};
+use keepsight::station::{Station, StationConfig};
 use keepsight::telemetry::Fleet;
+use keepsight::wire::{self, Cmd};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -77,7 +77,7 @@ fn forged(seq: u64) -> Vec<u8> {
         yaw_rate: 0.1,
         pan_rate: 0.0,
         tilt_rate: 0.0,
-        mode: keepsight::bus::wire::Mode::J1,
+        mode: keepsight::wire::Mode::J1,
         valid_ms: 60_000,
         station: "forger".to_owned(),
         term: u64::MAX,

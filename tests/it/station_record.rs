@@ -99,9 +99,9 @@ fn a_demo_session_is_recorded_and_reads_back() {
 async fn a_recorded_serve_session_replays_through_the_loop_to_the_same_commands() {
     use crate::util::net::unique_prefix;
     use crate::util::process::{exe, wait_output};
-    use keepsight::bus::keys::Keys;
-    use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
-    use keepsight::bus::vehicle::{self, VehicleConfig};
+    use keepsight::session::{SessionParams, free_loopback_endpoint};
+    use keepsight::vehicle::simulated::{self, VehicleConfig};
+    use keepsight::wire::keys::Keys;
     use std::time::Duration;
 
     let dir = tempfile::tempdir().unwrap();
@@ -142,7 +142,7 @@ async fn a_recorded_serve_session_replays_through_the_loop_to_the_same_commands(
         c.zenoh = client.clone();
         c.speed = 2.0;
         c.duration_s = Some(14.0);
-        runs.push(tokio::spawn(vehicle::run(c, stop.clone())));
+        runs.push(tokio::spawn(simulated::run(c, stop.clone())));
     }
     // Mid-flight, an operator changes uav1's desired radius.
     let session = client.open().await.unwrap();

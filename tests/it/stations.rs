@@ -1,15 +1,15 @@
 //! Several stations on one Zenoh network: exactly one commands each vehicle
-//! (`bus::ownership`), the others stand by, and a standby takes over when
+//! (`wire::ownership`), the others stand by, and a standby takes over when
 //! the owner dies, faster than the vehicle's failsafe. Loopback only,
 //! scouting off, free ports, every wait bounded.
 
 use crate::util::net::{self, unique_prefix};
 use crate::util::process::{Kid, exe, spawn_router, spawn_station_process, wait_output};
-use keepsight::bus::ownership;
-use keepsight::bus::session::{SessionMode, SessionParams, free_loopback_endpoint};
-use keepsight::bus::station::{Station, StationConfig};
-use keepsight::bus::vehicle::{self, VehicleConfig, VehicleReport};
+use keepsight::session::{SessionMode, SessionParams, free_loopback_endpoint};
+use keepsight::station::{Station, StationConfig};
 use keepsight::telemetry::Fleet;
+use keepsight::vehicle::simulated::{self, VehicleConfig, VehicleReport};
+use keepsight::wire::ownership;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 use tokio::sync::watch;
@@ -31,11 +31,7 @@ async fn in_process_stations(
 ) -> (
     zenoh::Session,
     String,
-    Vec<(
-        &'static str,
-        keepsight::bus::station::StationHandle,
-        std::sync::Arc<Fleet>,
-    )>,
+    Vec<(&'static str, keepsight::station::StationHandle, std::sync::Arc<Fleet>)>,
 ) {
     let endpoint = free_loopback_endpoint().unwrap();
     let router = SessionParams {
@@ -71,7 +67,7 @@ async fn of_two_stations_exactly_one_commands_the_vehicle_and_both_agree_which()
     c.speed = 2.0;
     c.duration_s = Some(12.0);
     let (_stop_tx, stop) = watch::channel(false);
-    let report = tokio::time::timeout(Duration::from_secs(40), vehicle::run(c, stop))
+    let report = tokio::time::timeout(Duration::from_secs(40), simulated::run(c, stop))
         .await
         .expect("the vehicle run timed out")
         .unwrap();
@@ -144,7 +140,7 @@ impl TwoStations {
         let (bravo, bravo_http) = serve_client(dir.path(), "bravo", &prefix, &endpoint, how);
         // Both stations up (their tokens seen) before the vehicle starts.
         let observer = client_of(&endpoint).open().await.unwrap();
-        let keys = keepsight::bus::keys::Keys::new(&prefix).unwrap();
+        let keys = keepsight::wire::keys::Keys::new(&prefix).unwrap();
         let mut seen = false;
         for _ in 0..100 {
             if tokens(&observer, &keys.all_stations()).await >= 2 {
@@ -384,7 +380,7 @@ async fn owners(
     };
     while let Ok(Ok(r)) = tokio::time::timeout(Duration::from_millis(2500), replies.recv_async()).await {
         let Ok(sample) = r.result() else { continue };
-        let Ok(reply) = serde_json::from_slice::<keepsight::bus::wire::FleetReply>(&sample.payload().to_bytes()) else {
+        let Ok(reply) = serde_json::from_slice::<keepsight::wire::FleetReply>(&sample.payload().to_bytes()) else {
             continue;
         };
         let view = reply.vehicles.into_iter().map(|v| (v.id, v.owner)).collect();
@@ -410,7 +406,7 @@ async fn four_stations_share_forty_vehicles_and_only_a_killed_stations_share_mov
         .map(|n| serve_client(dir.path(), n, &prefix, &endpoint, Serve::default()).0)
         .collect();
     let observer = client_of(&endpoint).open().await.unwrap();
-    let keys = keepsight::bus::keys::Keys::new(&prefix).unwrap();
+    let keys = keepsight::wire::keys::Keys::new(&prefix).unwrap();
     let mut up = false;
     for _ in 0..100 {
         if tokens(&observer, &keys.all_stations()).await >= names.len() {
@@ -431,7 +427,7 @@ async fn four_stations_share_forty_vehicles_and_only_a_killed_stations_share_mov
         c.seed = i as u64 + 1;
         c.duration_s = Some(16.0);
         c.start_delay_s = 0.0625 * i as f64 / N as f64;
-        flights.push(tokio::spawn(vehicle::run(c, stop.clone())));
+        flights.push(tokio::spawn(simulated::run(c, stop.clone())));
     }
     // Each station's view, once every one sees every vehicle with an owner.
     let settled = |views: &std::collections::BTreeMap<String, std::collections::BTreeMap<String, Option<String>>>,
@@ -555,7 +551,7 @@ async fn full_stations_claim_no_more_and_say_which_vehicles_no_station_takes() {
         c.speed = 2.0;
         c.duration_s = Some(10.0);
         c.start_delay_s = 0.0625 * i as f64 / N as f64;
-        flights.push(tokio::spawn(vehicle::run(c, stop.clone())));
+        flights.push(tokio::spawn(simulated::run(c, stop.clone())));
     }
     let mut reports = Vec::new();
     for f in flights {

@@ -2,7 +2,7 @@
 //! uses, client-mode sessions of a router, and plain HTTP GETs. Everything
 //! binds 127.0.0.1; scouting stays off (`SessionParams`' defaults).
 
-use keepsight::bus::session::{SessionMode, SessionParams};
+use keepsight::session::{SessionMode, SessionParams};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;

@@ -2,11 +2,11 @@
 //! a free loopback port, a vehicle that publishes hand-written `state` and
 //! `pixels` and hears every `cmd`, and the messages it sends.
 
-use keepsight::bus::keys::Keys;
-use keepsight::bus::session::{SessionParams, free_loopback_endpoint};
-use keepsight::bus::station::{Station, StationConfig, StationHandle};
-use keepsight::bus::wire::{self, Cmd, Pixels, State};
+use keepsight::session::{SessionParams, free_loopback_endpoint};
+use keepsight::station::{Station, StationConfig, StationHandle};
 use keepsight::telemetry::Fleet;
+use keepsight::wire::keys::Keys;
+use keepsight::wire::{self, Cmd, Pixels, State};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;

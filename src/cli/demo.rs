@@ -5,12 +5,12 @@
 //!
 //! This module wires existing parts together; it owns no protocol logic.
 
-use super::session::{DEFAULT_ENDPOINT, SessionParams};
-use super::station::{Station, StationConfig};
-use super::vehicle::{self, VehicleConfig, VehicleReport};
 use crate::controller::Method;
+use crate::session::{DEFAULT_ENDPOINT, SessionParams};
 use crate::shutdown::Shutdown;
+use crate::station::{Station, StationConfig};
 use crate::telemetry::Fleet;
+use crate::vehicle::simulated::{self, VehicleConfig, VehicleReport};
 use anyhow::{Context, Result};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -58,7 +58,7 @@ pub struct DemoArgs {
     #[arg(long, default_value = "proposed")]
     pub method: Method,
     /// Key prefix.
-    #[arg(long, default_value = super::keys::DEFAULT_PREFIX)]
+    #[arg(long, default_value = crate::wire::keys::DEFAULT_PREFIX)]
     pub prefix: String,
     /// Record the session into this folder (`keepsight replay DIR` plays it back).
     #[arg(long)]
@@ -116,8 +116,8 @@ pub fn summarize(reports: &[VehicleReport]) -> DemoReport {
                 )
             })
             .collect(),
-        latency_us_p50: vehicle::quantile(&all, 0.5),
-        latency_us_p99: vehicle::quantile(&all, 0.99),
+        latency_us_p50: crate::sim::metrics::quantile_of(&all, 0.5),
+        latency_us_p99: crate::sim::metrics::quantile_of(&all, 0.99),
     }
 }
 
@@ -153,7 +153,7 @@ pub async fn run(args: DemoArgs, mut shutdown: Shutdown) -> Result<DemoReport> {
         v.prefix = args.prefix.clone();
         v.duration_s = args.duration;
         let stop = stop_rx.clone();
-        tasks.push(tokio::spawn(vehicle::run(v, stop)));
+        tasks.push(tokio::spawn(simulated::run(v, stop)));
     }
 
     // The dashboard, on the same fleet store and operator channel.

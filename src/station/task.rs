@@ -4,10 +4,10 @@
 
 use super::context::{VehicleContext, VehicleMsg};
 use super::inbox::FrameSlot;
-use crate::bus::keys::Topic;
-use crate::bus::wire;
 use crate::control::{Effect, Membership, RejectKind, Rejection, Slots, Source, VehicleLoop};
 use crate::record::EntryKind;
+use crate::wire;
+use crate::wire::keys::Topic;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;

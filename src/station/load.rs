@@ -15,8 +15,8 @@
 
 use super::inbox::FrameCounts;
 use super::slots::SlotStore;
-use crate::bus::ownership::Roster;
 use crate::telemetry::Fleet;
+use crate::wire::ownership::Roster;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;

@@ -7,8 +7,8 @@
 //! rejected with a [`WireError`] that names the field. What passes is safe
 //! for the core. This module owns no sessions and no keys.
 
-pub use crate::controller::Mode;
 use crate::limits;
+pub use crate::wire::mode::Mode;
 use serde::{Deserialize, Serialize, de::DeserializeOwned};
 
 /// The schema version every message carries.

@@ -1,5 +1,5 @@
 //! Who may command a vehicle, decided at the vehicle: the one rule that the
-//! simulated vehicle (`bus::vehicle`) and the onboard bridge (`onboard`)
+//! simulated vehicle (`vehicle::simulated`) and the onboard bridge (`onboard`)
 //! apply to every `cmd` before it moves anything (`docs/PROTOCOL.md`, "Who
 //! may command a vehicle").
 //!
@@ -16,7 +16,7 @@
 //! counted by kind and reported back in `state`. Pure: the caller passes the
 //! vehicle's clock.
 
-use super::wire::Cmd;
+use crate::wire::Cmd;
 use std::collections::VecDeque;
 
 /// Why a command was refused.
@@ -226,7 +226,7 @@ impl CommandGate {
     }
 
     /// Fill the acceptance report of a `state` message.
-    pub fn report(&self, state: &mut super::wire::State) {
+    pub fn report(&self, state: &mut crate::wire::State) {
         state.cmd_seq = self.applied_seq;
         state.cmd_station = self.station().filter(|s| !s.is_empty()).map(str::to_owned);
         state.cmd_term = self.station.as_ref().map(|(_, term)| *term);
@@ -247,7 +247,7 @@ mod tests {
             yaw_rate: 0.1,
             pan_rate: 0.0,
             tilt_rate: 0.0,
-            mode: crate::controller::Mode::J1,
+            mode: crate::wire::Mode::J1,
             valid_ms: 60_000,
             station: station.into(),
             term,

@@ -10,11 +10,11 @@
 //! Zenoh call happens in a task. This module owns the station's tasks; it
 //! does not touch the controllers' internals or the dashboard.
 
-use super::keys::{Keys, StationToken, Topic};
-use super::ownership::Roster;
-use super::wire;
 use crate::record::{RecordConfig, Recorder};
 use crate::telemetry::{Fleet, OperatorAction, OperatorRequest};
+use crate::wire;
+use crate::wire::keys::{Keys, StationToken, Topic};
+use crate::wire::ownership::Roster;
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -25,18 +25,18 @@ use zenoh::sample::SampleKind;
 
 mod config;
 mod context;
+mod dispatch;
 mod health;
 mod inbox;
 mod load;
-mod router;
 mod slots;
-mod vehicle;
+mod task;
 
 pub use config::StationConfig;
 use context::{ConfigRequest, VehicleContext, VehicleMsg};
+use dispatch::Router;
+pub use dispatch::STATION_ENTRY_ID;
 use inbox::FrameCounts;
-use router::Router;
-pub use router::STATION_ENTRY_ID;
 use slots::SlotStore;
 
 /// A problem starting the station.
@@ -50,10 +50,10 @@ pub enum StationError {
     Params(#[from] crate::config::ConfigError),
     /// A key is invalid.
     #[error(transparent)]
-    Key(#[from] super::keys::KeyError),
+    Key(#[from] crate::wire::keys::KeyError),
     /// The session could not be opened.
     #[error(transparent)]
-    Session(#[from] super::session::SessionError),
+    Session(#[from] crate::session::SessionError),
     /// A Zenoh declaration failed.
     #[error("zenoh: cannot declare {what}: {message}")]
     Declare {
@@ -242,7 +242,7 @@ impl Station {
                 .map_err(|e| declare_err(&keys.all(Topic::Alive), e))?
         };
         // The other stations and their claims: who owns which vehicle
-        // follows from them (`bus::ownership::Roster`).
+        // follows from them (`wire::ownership::Roster`).
         let stations = {
             let (k, own, roster) = (keys.clone(), config.name.clone(), roster_tx.clone());
             session

@@ -5,11 +5,11 @@
 use super::StationConfig;
 use super::inbox::FrameCounts;
 use super::slots::SlotStore;
-use crate::bus::keys::{Keys, Topic};
-use crate::bus::ownership::Roster;
 use crate::control::FleetUpdate;
 use crate::record::{Entry, EntryKind, Recorder, now_unix_s};
 use crate::telemetry::Fleet;
+use crate::wire::keys::{Keys, Topic};
+use crate::wire::ownership::Roster;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Instant;

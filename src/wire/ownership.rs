@@ -7,7 +7,7 @@
 //! controller on the same frames without publishing (hot standby).
 //!
 //! A station that becomes the owner takes a new term (`Cmd::term`) above any
-//! the vehicle reports, so the vehicle's command gate (`bus::gate`) lets it
+//! the vehicle reports, so the vehicle's command gate (`vehicle::gate`) lets it
 //! take over at once, and refuses the former owner's commands should it wake
 //! from a freeze still believing it owns the vehicle. Pure: no I/O.
 //!

@@ -14,12 +14,12 @@
 //! to the arrival of the command that echoes its `seq`. This module owns the
 //! vehicle's loop; it does not touch the station or the simulator's inside.
 
-use super::gate::{CommandGate, GateConfig};
-use super::keys::Keys;
-use super::session::SessionParams;
-use super::wire;
 use crate::controller::Command;
+use crate::session::SessionParams;
 use crate::sim::{Scenario, World};
+use crate::vehicle::gate::{CommandGate, GateConfig};
+use crate::wire;
+use crate::wire::keys::Keys;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
@@ -40,7 +40,7 @@ pub enum VehicleError {
     Scenario(#[from] crate::sim::ScenarioError),
     /// The session could not be opened.
     #[error(transparent)]
-    Session(#[from] super::session::SessionError),
+    Session(#[from] crate::session::SessionError),
     /// A Zenoh declaration failed.
     #[error("zenoh: cannot declare {what}: {message}")]
     Declare {
@@ -82,10 +82,10 @@ pub struct VehicleConfig {
     /// clock starts: de-phases the cameras of a simulated fleet.
     pub start_delay_s: f64,
     /// The longest validity a command may claim, milliseconds of simulated
-    /// time (`bus::gate`).
+    /// time (`vehicle::gate`).
     pub max_valid_ms: u32,
     /// A command must answer a frame published at most this many wall
-    /// seconds ago (`bus::gate`).
+    /// seconds ago (`vehicle::gate`).
     pub cmd_window_s: f64,
 }
 
@@ -97,7 +97,7 @@ impl VehicleConfig {
             scenario: scenario.to_owned(),
             speed: 1.0,
             seed: 1,
-            prefix: super::keys::DEFAULT_PREFIX.to_owned(),
+            prefix: crate::wire::keys::DEFAULT_PREFIX.to_owned(),
             zenoh: SessionParams::connecting_to(endpoint),
             duration_s: None,
             state_rate_hz: 50.0,
@@ -112,7 +112,7 @@ impl VehicleConfig {
 
     fn validate(&self) -> Result<(), VehicleError> {
         let bad = |m: &str| Err(VehicleError::Config(m.to_owned()));
-        super::keys::validate_id(&self.id).map_err(|e| VehicleError::Config(format!("`id`: {e}")))?;
+        crate::wire::keys::validate_id(&self.id).map_err(|e| VehicleError::Config(format!("`id`: {e}")))?;
         Keys::new(&self.prefix).map_err(|e| VehicleError::Config(format!("`prefix`: {e}")))?;
         if !(self.speed.is_finite() && self.speed > 0.0 && self.speed <= 1000.0) {
             return bad("`speed` must be in (0, 1000]");
@@ -161,7 +161,7 @@ pub struct VehicleReport {
     pub answered: u64,
     /// Commands refused by the decoder.
     pub rejected_cmds: u64,
-    /// Valid commands refused by the command gate (`bus::gate`): not an
+    /// Valid commands refused by the command gate (`vehicle::gate`): not an
     /// answer to a recent frame, repeated, or from a station not followed.
     #[serde(default)]
     pub refused_cmds: u64,
@@ -200,13 +200,6 @@ pub struct VehicleReport {
 
 /// The most latency samples a report keeps.
 pub const MAX_LATENCY_SAMPLES: usize = 200_000;
-
-/// `q`-quantile (0..1) of `values` by nearest rank, non-finite values
-/// ignored; 0 for none. The crate's one definition:
-/// [`crate::sim::metrics::quantile`].
-pub fn quantile(values: &[f64], q: f64) -> f64 {
-    crate::sim::metrics::quantile_of(values, q)
-}
 
 fn declare_err(what: &str, e: impl std::fmt::Display) -> VehicleError {
     VehicleError::Declare {

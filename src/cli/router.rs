@@ -10,7 +10,7 @@
 //! and runs until SIGINT/SIGTERM, then exits 0. It owns no keys and no
 //! messages; routing and access control are Zenoh's.
 
-use super::session::DEFAULT_ENDPOINT;
+use crate::session::DEFAULT_ENDPOINT;
 use crate::shell::Report;
 use crate::shutdown::Shutdown;
 use anyhow::{Result, bail};
@@ -72,7 +72,7 @@ pub fn router_config(config: Option<&Path>, listen: Option<&str>) -> Result<zeno
             set(
                 &mut c,
                 "transport/link/rx/max_message_size",
-                &super::session::MAX_MESSAGE_BYTES.to_string(),
+                &crate::session::MAX_MESSAGE_BYTES.to_string(),
             )?;
             c
         }
@@ -126,7 +126,7 @@ fn listen_endpoints(c: &zenoh::Config) -> Vec<String> {
 pub async fn run(args: RouterArgs, mut shutdown: Shutdown) -> Result<Report> {
     let config = router_config(args.config.as_deref(), args.listen.as_deref())?;
     let endpoints = listen_endpoints(&config);
-    super::session::warn_exposed("the router", &endpoints);
+    crate::session::warn_exposed("the router", &endpoints);
     if endpoints.is_empty() {
         bail!("the router listens nowhere: set `listen/endpoints` or pass --listen");
     }

@@ -3,12 +3,12 @@
 //! [`Shutdown`] that returns what to print. The runtime, the logging and
 //! the signals are the shell's (`crate::shell`); `cli` only dispatches.
 
-use super::session::{DEFAULT_ENDPOINT, SessionParams};
-use super::station::{Station, StationConfig};
-use super::vehicle::{self, VehicleConfig};
+use crate::session::{DEFAULT_ENDPOINT, SessionParams};
 use crate::shell::Report;
 use crate::shutdown::Shutdown;
+use crate::station::{Station, StationConfig};
 use crate::telemetry::Fleet;
+use crate::vehicle::simulated::{self, VehicleConfig};
 use anyhow::{Context, Result};
 use serde::Deserialize;
 use std::path::PathBuf;
@@ -58,7 +58,7 @@ pub struct VehicleArgs {
     #[arg(long, default_value = DEFAULT_ENDPOINT)]
     pub connect: String,
     /// Key prefix, when no --config is given.
-    #[arg(long, default_value = super::keys::DEFAULT_PREFIX)]
+    #[arg(long, default_value = crate::wire::keys::DEFAULT_PREFIX)]
     pub prefix: String,
     /// Simulated seconds to fly (default: the scenario's duration).
     #[arg(long)]
@@ -150,7 +150,7 @@ pub async fn vehicle(args: VehicleArgs, shutdown: Shutdown) -> Result<Report> {
             v.zenoh = z;
         }
     }
-    let report = vehicle::run(v, shutdown.receiver()).await?;
+    let report = simulated::run(v, shutdown.receiver()).await?;
     if args.json {
         Report::json(&report)
     } else {

@@ -3,11 +3,11 @@
 
 use super::context::{ConfigRequest, VehicleContext, VehicleMsg};
 use super::inbox::{FrameCounts, FrameSlot};
-use super::vehicle::vehicle_task;
-use crate::bus::keys::Topic;
-use crate::bus::wire;
+use super::task::vehicle_task;
 use crate::control::{RejectKind, Rejection, Source, Tally};
 use crate::record::EntryKind;
+use crate::wire;
+use crate::wire::keys::Topic;
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};

@@ -2,7 +2,7 @@
 //! at once, fewer while the station sheds load. The loops ask for a slot
 //! when the ownership rule reaches this station ([`control::Slots`]); the
 //! station announces `full` (its token) while none is free, so the other
-//! stations pass it over for new vehicles (`bus::ownership::Roster`).
+//! stations pass it over for new vehicles (`wire::ownership::Roster`).
 //!
 //! Shedding: when the station's frames wait too long (it is saturated,
 //! `SlotStore::shed`), its cap drops below the vehicles it holds and the
@@ -10,8 +10,8 @@
 //! claims vanish, and the next station in their order takes them. The cap
 //! comes back a step at a time once the station keeps up again.
 
-use crate::bus::ownership;
 use crate::control::Slots;
+use crate::wire::ownership;
 use std::collections::BTreeSet;
 use std::sync::Mutex;
 use tokio::sync::watch;

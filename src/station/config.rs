@@ -2,11 +2,11 @@
 //! with paths resolved against the file's folder.
 
 use super::StationError;
-use crate::bus::keys::{self, Keys};
-use crate::bus::session::SessionParams;
 use crate::config::Params;
 use crate::control::LoopConfig;
 use crate::controller::Method;
+use crate::session::SessionParams;
+use crate::wire::keys::{self, Keys};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
