@@ -1,8 +1,8 @@
 //! Installs the web UI's npm dependencies (uPlot, pinned by
 //! `web/package-lock.json`) when `web/node_modules` is missing, so that a
 //! fresh clone builds with `cargo build` alone. The files are embedded by
-//! `src/dashboard/assets.rs`, which only the `net` feature compiles: without
-//! it (the fuzz crate's build) npm is never run.
+//! `src/dashboard/assets.rs`. The fuzz crate builds only the pure core
+//! (`crates/core`), so npm is never run there.
 
 use std::path::Path;
 use std::process::Command;
@@ -12,10 +12,6 @@ fn main() {
     println!("cargo:rerun-if-changed=web/package-lock.json");
     println!("cargo:rerun-if-changed=web/node_modules/uplot/dist");
     println!("cargo:rerun-if-changed=web/app");
-    // Cargo sets CARGO_FEATURE_<NAME> for the features this build enables.
-    if std::env::var_os("CARGO_FEATURE_NET").is_none() {
-        return;
-    }
     let dist = Path::new("web/node_modules/uplot/dist/uPlot.iife.min.js");
     if dist.exists() {
         return;

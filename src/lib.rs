@@ -1,40 +1,25 @@
 //! keepsight keeps a moving ground target in sight of fixed-wing UAVs that
 //! carry pan-tilt cameras.
 //!
-//! The pure core ([`geometry`], [`model`], [`controller`], [`config`]) knows
-//! nothing of the network; the edges depend on it, never the reverse.
-//!
-//! The edges (Zenoh, the dashboard, the command line) sit behind the default
-//! feature `net`; without it only the core, [`telemetry`], [`record`] and
-//! the wire contract ([`wire`]) and the vehicle's command gate ([`vehicle::gate`]) build (what `fuzz/` uses).
+//! This crate is the edges: the Zenoh station ([`station`]) and its
+//! sessions ([`session`]), the simulated vehicle ([`vehicle`]), the
+//! dashboard ([`dashboard`]), the onboard MAVLink bridge ([`onboard`]), the
+//! MCAP export ([`export`]), the benches ([`mod@bench`]) and the command line
+//! ([`cli`], [`shell`], [`shutdown`]). Everything that decides is the pure
+//! core, the `keepsight_core` crate, re-exported here under its own names
+//! ([`geometry`], [`model`], [`controller`], [`config`], [`wire`],
+//! [`control`], [`sim`], ...): the core knows nothing of the network, the
+//! edges depend on it, never the reverse (`docs/ARCHITECTURE.md`).
 
-#[cfg(feature = "net")]
+pub use keepsight_core::{config, control, controller, geometry, limits, model, record, schemas, sim, telemetry, wire};
+
 pub mod bench;
-#[cfg(feature = "net")]
 pub mod cli;
-pub mod config;
-pub mod control;
-pub mod controller;
-#[cfg(feature = "net")]
 pub mod dashboard;
-#[cfg(feature = "net")]
 pub mod export;
-pub mod geometry;
-pub mod limits;
-pub mod model;
-#[cfg(feature = "net")]
 pub mod onboard;
-pub mod record;
-pub mod schemas;
-#[cfg(feature = "net")]
 pub mod session;
-#[cfg(feature = "net")]
 pub mod shell;
-#[cfg(feature = "net")]
 pub mod shutdown;
-pub mod sim;
-#[cfg(feature = "net")]
 pub mod station;
-pub mod telemetry;
 pub mod vehicle;
-pub mod wire;

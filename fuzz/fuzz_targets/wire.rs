@@ -1,5 +1,5 @@
 //! Fuzz target `wire`: arbitrary bytes into every decoder of untrusted input
-//! (`keepsight::wire`'s five decoders, key parsing and id validation,
+//! (`keepsight_core::wire`'s five decoders, key parsing and id validation,
 //! and, as UTF-8 text, the controller parameter file and the scenario file).
 //!
 //! A crash is a panic in a decoder or a broken invariant of what a decoder
@@ -10,7 +10,7 @@
 
 #![no_main]
 
-use keepsight::wire::{self, keys};
+use keepsight_core::wire::{self, keys};
 use libfuzzer_sys::fuzz_target;
 
 /// Re-decoding an accepted message's encoding may only fail on a range
@@ -64,10 +64,10 @@ fuzz_target!(|data: &[u8]| {
         }
     }
     if text.len() <= 16 * 1024 {
-        if let Ok(p) = keepsight::config::Params::from_toml(text, "fuzz") {
+        if let Ok(p) = keepsight_core::config::Params::from_toml(text, "fuzz") {
             assert!(p.validate().is_ok(), "an accepted parameter file does not validate");
         }
-        if let Ok(s) = keepsight::sim::Scenario::from_toml(text, "fuzz", "fuzz") {
+        if let Ok(s) = keepsight_core::sim::Scenario::from_toml(text, "fuzz", "fuzz") {
             assert!(s.params().validate().is_ok(), "an accepted scenario's parameters do not validate");
         }
     }

@@ -528,7 +528,7 @@ pub struct Scenario {
 /// built from.
 pub fn scenario_dirs() -> Vec<PathBuf> {
     let local = PathBuf::from("config/scenarios");
-    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenarios");
+    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/scenarios");
     let same = match (local.canonicalize(), built.canonicalize()) {
         (Ok(a), Ok(b)) => a == b,
         _ => false,

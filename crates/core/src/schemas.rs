@@ -47,7 +47,7 @@ mod tests {
     use std::path::PathBuf;
 
     fn dir() -> PathBuf {
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("docs/schemas")
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../docs/schemas")
     }
 
     /// Fails when a wire type changed without its committed schema (or a

@@ -6,21 +6,46 @@
 use crate::sim::metrics::Summary;
 use crate::sim::plot;
 use crate::sim::runner::Run;
-use anyhow::{Context, Result};
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// A run's files could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// A directory or file could not be created or written.
+    #[error("writing {path}: {source}")]
+    Io {
+        /// The path that failed.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// The summary could not be encoded.
+    #[error("encoding the summary: {0}")]
+    Json(#[from] serde_json::Error),
+    /// A figure could not be drawn.
+    #[error(transparent)]
+    Plot(#[from] plot::PlotError),
+}
+
+fn io_at(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
+    move |source| ReportError::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
 
 /// Write `timeseries.csv`, `summary.json` and (if `figures`) the figures of
 /// one run into `dir`.
 ///
 /// # Errors
 /// The file that could not be written.
-pub fn write_run(dir: &Path, run: &Run, summary: &Summary, figures: bool) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+pub fn write_run(dir: &Path, run: &Run, summary: &Summary, figures: bool) -> Result<(), ReportError> {
+    std::fs::create_dir_all(dir).map_err(io_at(dir))?;
     let csv = dir.join("timeseries.csv");
-    std::fs::write(&csv, timeseries_csv(run)).with_context(|| format!("writing {}", csv.display()))?;
+    std::fs::write(&csv, timeseries_csv(run)).map_err(io_at(&csv))?;
     let js = dir.join("summary.json");
-    std::fs::write(&js, serde_json::to_string_pretty(summary)?).with_context(|| format!("writing {}", js.display()))?;
+    std::fs::write(&js, serde_json::to_string_pretty(summary)?).map_err(io_at(&js))?;
     if figures {
         plot::figures(dir, &[run])?;
     }

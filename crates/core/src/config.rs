@@ -693,7 +693,7 @@ mod tests {
 
     #[test]
     fn default_toml_equals_the_built_in_defaults() {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/default.toml");
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/default.toml");
         assert_eq!(Params::from_file(&path).unwrap(), Params::default());
     }
 
