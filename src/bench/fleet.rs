@@ -311,7 +311,7 @@ pub async fn run(args: FleetArgs) -> Result<FleetReport> {
         .then(|| tokio::spawn(sample_rss(args.sample_every, rss_stop_rx)));
     let mut tasks = Vec::new();
     for i in 0..args.vehicles {
-        let scenario = crate::cli::demo::DEMO_SCENARIOS[i % crate::cli::demo::DEMO_SCENARIOS.len()];
+        let scenario = crate::sim::scenario::fleet_scenario(i);
         let mut v = VehicleConfig::new(&format!("b{i}"), scenario, &endpoint);
         v.prefix = prefix.clone();
         v.seed = args.seed + i as u64;

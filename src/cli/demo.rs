@@ -16,17 +16,6 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 use tokio::sync::watch;
 
-/// The scenarios the demo's vehicles fly, vehicle `i` taking entry `i`
-/// (cycling).
-pub const DEMO_SCENARIOS: [&str; 6] = [
-    "paper-4.2",
-    "paper-4.1",
-    "paper-5.4-circle",
-    "paper-4.3",
-    "paper-5.4-sharp-turn",
-    "static",
-];
-
 /// `keepsight demo` arguments.
 #[derive(Debug, Clone, clap::Args)]
 pub struct DemoArgs {
@@ -145,7 +134,7 @@ pub async fn run(args: DemoArgs, mut shutdown: Shutdown) -> Result<DemoReport> {
     for i in 0..args.vehicles {
         let mut v = VehicleConfig::new(
             &format!("uav{}", i + 1),
-            DEMO_SCENARIOS[i % DEMO_SCENARIOS.len()],
+            crate::sim::scenario::fleet_scenario(i),
             &args.listen,
         );
         v.speed = args.speed;

@@ -11,7 +11,7 @@ use crate::wire;
 pub const WRITE_ENV: &str = "KEEPSIGHT_WRITE_SCHEMAS";
 
 /// The command that regenerates `docs/schemas/`.
-pub const REGENERATE: &str = "KEEPSIGHT_WRITE_SCHEMAS=1 cargo test --features nlopt --lib schemas";
+pub const REGENERATE: &str = "KEEPSIGHT_WRITE_SCHEMAS=1 cargo test -p keepsight-core --lib schemas";
 
 /// Every wire message's schema, by file stem (`docs/schemas/<stem>.schema.json`):
 /// `pixels`, `state`, `cmd`, `status` (the topics), `fleet` and `config`

@@ -18,7 +18,7 @@
 //! Time comes in as `now`: seconds on a monotonic clock of the caller's
 //! choosing (the station's uptime, the simulator's time). Nothing here
 //! reads a clock, touches a socket or spawns a task: it builds and is
-//! tested without the `net` feature.
+//! tested in the pure core crate, which has no network stack.
 
 pub mod history;
 pub mod reject;

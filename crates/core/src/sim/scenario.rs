@@ -523,6 +523,22 @@ pub struct Scenario {
     spec: ScenarioSpec,
 }
 
+/// The shipped scenarios a fleet flies (the demo's and the fleet bench's
+/// vehicles), vehicle `i` taking entry `i`, cycling.
+pub const FLEET_SCENARIOS: [&str; 6] = [
+    "paper-4.2",
+    "paper-4.1",
+    "paper-5.4-circle",
+    "paper-4.3",
+    "paper-5.4-sharp-turn",
+    "static",
+];
+
+/// The scenario vehicle `i` of a fleet flies ([`FLEET_SCENARIOS`], cycling).
+pub fn fleet_scenario(i: usize) -> &'static str {
+    FLEET_SCENARIOS[i % FLEET_SCENARIOS.len()]
+}
+
 /// The directories searched for a scenario given by name: `config/scenarios`
 /// under the working directory, then under the source tree keepsight was
 /// built from.
