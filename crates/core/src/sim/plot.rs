@@ -251,19 +251,48 @@ where
     Ok(())
 }
 
+/// An RGB canvas of `size` pixels (3 bytes a pixel, rows top first) for a
+/// [`BitMapBackend::with_buffer`]; [`save_png`] writes it.
+pub fn canvas(size: (u32, u32)) -> Vec<u8> {
+    vec![255; size.0 as usize * size.1 as usize * 3]
+}
+
+/// Write a drawn [`canvas`] of `size` pixels to `path` as an 8-bit RGB PNG
+/// (the `png` crate: plotters' own encoder would pull in the whole `image`
+/// crate for this one format).
+///
+/// # Errors
+/// [`PlotError`] naming `path` when the file cannot be written.
+pub fn save_png(path: &Path, size: (u32, u32), pixels: &[u8]) -> Result<(), PlotError> {
+    let fail = |message: String| PlotError {
+        path: path.display().to_string(),
+        message,
+    };
+    let file = std::fs::File::create(path).map_err(|e| fail(e.to_string()))?;
+    let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), size.0, size.1);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder.write_header().map_err(|e| fail(e.to_string()))?;
+    writer.write_image_data(pixels).map_err(|e| fail(e.to_string()))?;
+    writer.finish().map_err(|e| fail(e.to_string()))
+}
+
 fn write_png(path: &Path, size: (u32, u32), panels: &[Panel]) -> Result<(), PlotError> {
     let fail = |message: String| PlotError {
         path: path.display().to_string(),
         message,
     };
-    let root = BitMapBackend::new(path, size).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| fail(x.to_string()))?;
-    let areas = root.split_evenly((panels.len().max(1), 1));
-    for (area, panel) in areas.iter().zip(panels) {
-        draw_panel(area, panel).map_err(fail)?;
+    let mut pixels = canvas(size);
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| fail(x.to_string()))?;
+        let areas = root.split_evenly((panels.len().max(1), 1));
+        for (area, panel) in areas.iter().zip(panels) {
+            draw_panel(area, panel).map_err(fail)?;
+        }
+        root.present().map_err(|x| fail(x.to_string()))?;
     }
-    root.present().map_err(|x| fail(x.to_string()))?;
-    Ok(())
+    save_png(path, size, &pixels)
 }
 
 fn time_series(run: &Run, f: impl Fn(&crate::sim::runner::Record) -> Option<f64>) -> Vec<Option<(f64, f64)>> {

@@ -297,82 +297,85 @@ pub fn heatmap(path: &Path, rows: &[Row], methods: &[Method], title: &str) -> Re
     let cols = methods.len().clamp(1, 3);
     let lines = methods.len().div_ceil(cols).max(1);
     let size = (420 * cols as u32, 60 + 300 * lines as u32);
-    let root = BitMapBackend::new(path, size).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| fail(x.to_string()))?;
-    let (head, body) = root.split_vertically(50);
-    head.draw(&Text::new(title.to_owned(), (10, 15), ("DejaVu Sans", 18)))
-        .map_err(|x| fail(x.to_string()))?;
-    let areas = body.split_evenly((lines, cols));
-    for (area, method) in areas.iter().zip(methods) {
-        let mine: Vec<&Row> = rows.iter().filter(|r| r.summary.method == method.as_str()).collect();
-        let mut chart = ChartBuilder::on(area)
-            .caption(method.as_str(), ("DejaVu Sans", 16))
-            .margin(8)
-            .x_label_area_size(30)
-            .y_label_area_size(45)
-            .build_cartesian_2d(0.0..dirs.len() as f64, 0.0..speeds.len() as f64)
+    let mut pixels = super::plot::canvas(size);
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| fail(x.to_string()))?;
+        let (head, body) = root.split_vertically(50);
+        head.draw(&Text::new(title.to_owned(), (10, 15), ("DejaVu Sans", 18)))
             .map_err(|x| fail(x.to_string()))?;
-        let dlabels = dirs.clone();
-        let slabels = speeds.clone();
-        chart
-            .configure_mesh()
-            .disable_mesh()
-            .x_labels(dirs.len() * 2 + 1)
-            .y_labels(speeds.len() * 2 + 1)
-            .x_label_formatter(&|x| {
-                let i = (x - 0.5).round();
-                if (x - 0.5 - i).abs() < 0.01 && i >= 0.0 {
-                    dlabels.get(i as usize).map(|d| format!("{d:.0}")).unwrap_or_default()
-                } else {
-                    String::new()
+        let areas = body.split_evenly((lines, cols));
+        for (area, method) in areas.iter().zip(methods) {
+            let mine: Vec<&Row> = rows.iter().filter(|r| r.summary.method == method.as_str()).collect();
+            let mut chart = ChartBuilder::on(area)
+                .caption(method.as_str(), ("DejaVu Sans", 16))
+                .margin(8)
+                .x_label_area_size(30)
+                .y_label_area_size(45)
+                .build_cartesian_2d(0.0..dirs.len() as f64, 0.0..speeds.len() as f64)
+                .map_err(|x| fail(x.to_string()))?;
+            let dlabels = dirs.clone();
+            let slabels = speeds.clone();
+            chart
+                .configure_mesh()
+                .disable_mesh()
+                .x_labels(dirs.len() * 2 + 1)
+                .y_labels(speeds.len() * 2 + 1)
+                .x_label_formatter(&|x| {
+                    let i = (x - 0.5).round();
+                    if (x - 0.5 - i).abs() < 0.01 && i >= 0.0 {
+                        dlabels.get(i as usize).map(|d| format!("{d:.0}")).unwrap_or_default()
+                    } else {
+                        String::new()
+                    }
+                })
+                .y_label_formatter(&|y| {
+                    let i = (y - 0.5).round();
+                    if (y - 0.5 - i).abs() < 0.01 && i >= 0.0 {
+                        slabels.get(i as usize).map(|s| format!("{s:.0}")).unwrap_or_default()
+                    } else {
+                        String::new()
+                    }
+                })
+                .x_desc("wind from [deg]")
+                .y_desc("wind [m/s]")
+                .label_style(("DejaVu Sans", 11))
+                .draw()
+                .map_err(|x| fail(x.to_string()))?;
+            for (si, s) in speeds.iter().enumerate() {
+                for (di, d) in dirs.iter().enumerate() {
+                    let vals: Vec<f64> = mine
+                        .iter()
+                        .filter(|r| r.wind_speed_mps == *s && (*s == 0.0 || r.wind_from_deg == *d))
+                        .map(|r| r.frac_outside_settled)
+                        .collect();
+                    if vals.is_empty() {
+                        continue;
+                    }
+                    let mean = vals.iter().sum::<f64>() / vals.len() as f64;
+                    // White at 0, red at 0.2 and above.
+                    let k = (mean / 0.2).clamp(0.0, 1.0);
+                    let color = RGBColor(255, (255.0 * (1.0 - k)) as u8, (255.0 * (1.0 - k)) as u8);
+                    let (x, y) = (di as f64, si as f64);
+                    chart
+                        .draw_series(std::iter::once(Rectangle::new(
+                            [(x, y), (x + 1.0, y + 1.0)],
+                            color.filled(),
+                        )))
+                        .map_err(|x| fail(x.to_string()))?;
+                    chart
+                        .draw_series(std::iter::once(Text::new(
+                            format!("{:.1}%", 100.0 * mean),
+                            (x + 0.12, y + 0.6),
+                            ("DejaVu Sans", 11),
+                        )))
+                        .map_err(|x| fail(x.to_string()))?;
                 }
-            })
-            .y_label_formatter(&|y| {
-                let i = (y - 0.5).round();
-                if (y - 0.5 - i).abs() < 0.01 && i >= 0.0 {
-                    slabels.get(i as usize).map(|s| format!("{s:.0}")).unwrap_or_default()
-                } else {
-                    String::new()
-                }
-            })
-            .x_desc("wind from [deg]")
-            .y_desc("wind [m/s]")
-            .label_style(("DejaVu Sans", 11))
-            .draw()
-            .map_err(|x| fail(x.to_string()))?;
-        for (si, s) in speeds.iter().enumerate() {
-            for (di, d) in dirs.iter().enumerate() {
-                let vals: Vec<f64> = mine
-                    .iter()
-                    .filter(|r| r.wind_speed_mps == *s && (*s == 0.0 || r.wind_from_deg == *d))
-                    .map(|r| r.frac_outside_settled)
-                    .collect();
-                if vals.is_empty() {
-                    continue;
-                }
-                let mean = vals.iter().sum::<f64>() / vals.len() as f64;
-                // White at 0, red at 0.2 and above.
-                let k = (mean / 0.2).clamp(0.0, 1.0);
-                let color = RGBColor(255, (255.0 * (1.0 - k)) as u8, (255.0 * (1.0 - k)) as u8);
-                let (x, y) = (di as f64, si as f64);
-                chart
-                    .draw_series(std::iter::once(Rectangle::new(
-                        [(x, y), (x + 1.0, y + 1.0)],
-                        color.filled(),
-                    )))
-                    .map_err(|x| fail(x.to_string()))?;
-                chart
-                    .draw_series(std::iter::once(Text::new(
-                        format!("{:.1}%", 100.0 * mean),
-                        (x + 0.12, y + 0.6),
-                        ("DejaVu Sans", 11),
-                    )))
-                    .map_err(|x| fail(x.to_string()))?;
             }
         }
+        root.present().map_err(|x| fail(x.to_string()))?;
     }
-    root.present().map_err(|x| fail(x.to_string()))?;
-    Ok(())
+    super::plot::save_png(path, size, &pixels)
 }
 
 /// The worst of `rows` per scenario, method, wind speed and turbulence
