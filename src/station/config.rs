@@ -1,7 +1,7 @@
 //! The station's file format (`config/station.toml`): strict, validated,
 //! with paths resolved against the file's folder.
 
-use super::StationError;
+use super::error::StationError;
 use crate::config::Params;
 use crate::control::LoopConfig;
 use crate::controller::Method;

@@ -58,6 +58,12 @@ impl VehicleContext {
         self.started.elapsed().as_secs_f64()
     }
 
+    /// The instant of a loops' `now` (seconds since the station started).
+    pub(super) fn instant_at(&self, now: f64) -> tokio::time::Instant {
+        let at = self.started + std::time::Duration::from_secs_f64(now.max(0.0));
+        tokio::time::Instant::from_std(at)
+    }
+
     /// Carry a loop's fleet-view update into the fleet store.
     pub(super) fn fleet_update(&self, id: &str, update: FleetUpdate) {
         let fleet = &self.fleet;

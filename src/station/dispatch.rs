@@ -2,17 +2,20 @@
 //! vehicle, and the counting of what no vehicle task can take.
 
 use super::context::{ConfigRequest, VehicleContext, VehicleMsg};
+use super::error::{StationError, declare_err};
 use super::inbox::{FrameCounts, FrameSlot};
 use super::task::vehicle_task;
 use crate::control::{RejectKind, Rejection, Source, Tally};
 use crate::record::EntryKind;
 use crate::wire;
-use crate::wire::keys::Topic;
+use crate::wire::keys::{Keys, Topic};
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, watch};
+use zenoh::pubsub::Subscriber;
+use zenoh::sample::SampleKind;
 
 /// The recording's id for entries about the station itself (no vehicle id
 /// is empty).
@@ -219,4 +222,73 @@ impl Router {
         self.ctx.fleet.reject_kind(id, &r.label(), &r.reason);
         self.count(id, r.kind.as_str(), &r.reason);
     }
+}
+
+/// Subscribe to every vehicle's `pixels`, `state` and liveliness token,
+/// each sample routed by `router` to its vehicle (a key that is not
+/// `PREFIX/uav/<id>/<topic>` is ignored, logged once).
+pub(super) async fn declare_inputs(
+    session: &zenoh::Session,
+    keys: &Keys,
+    router: &Arc<Router>,
+) -> Result<Vec<Subscriber<()>>, StationError> {
+    let bad_keys = Arc::new(AtomicU64::new(0));
+    let mut subs = Vec::new();
+    for topic in [Topic::Pixels, Topic::State] {
+        let (router, k, bad_keys) = (router.clone(), keys.clone(), bad_keys.clone());
+        let sub = session
+            .declare_subscriber(keys.all(topic))
+            .callback(move |sample| {
+                let key = sample.key_expr().as_str();
+                let Ok((id, _)) = k.parse_uav(key) else {
+                    if bad_keys.fetch_add(1, Ordering::Relaxed) == 0 {
+                        tracing::warn!(key, "ignoring a key that is not PREFIX/uav/<id>/<topic>");
+                    }
+                    return;
+                };
+                let bytes = sample.payload();
+                let msg = if bytes.len() > wire::MAX_PAYLOAD_BYTES {
+                    VehicleMsg::Oversized(topic, bytes.len())
+                } else if topic == Topic::Pixels {
+                    VehicleMsg::Frame(bytes.to_bytes().into_owned())
+                } else {
+                    VehicleMsg::State(bytes.to_bytes().into_owned())
+                };
+                router.route(id, msg);
+            })
+            .await
+            .map_err(|e| declare_err(&keys.all(topic), e))?;
+        subs.push(sub);
+    }
+    let (router, k) = (router.clone(), keys.clone());
+    let alive = session
+        .liveliness()
+        .declare_subscriber(keys.all(Topic::Alive))
+        .history(true)
+        .callback(move |sample| {
+            if let Ok((id, Topic::Alive)) = k.parse_uav(sample.key_expr().as_str()) {
+                // A full vehicle queue drops the event; the data timeout
+                // still catches a loss.
+                router.route(id, VehicleMsg::Token(sample.kind() == SampleKind::Put));
+            }
+        })
+        .await
+        .map_err(|e| declare_err(&keys.all(Topic::Alive), e))?;
+    subs.push(alive);
+    Ok(subs)
+}
+
+/// Write the refusals counted for unknown ids to the recording, one line
+/// per second at most, until `stop`.
+pub(super) fn spawn_pending_flush(router: Arc<Router>, mut stop: watch::Receiver<bool>) -> tokio::task::JoinHandle<()> {
+    tokio::spawn(async move {
+        let mut tick = tokio::time::interval(Duration::from_secs(1));
+        loop {
+            tokio::select! {
+                _ = tick.tick() => {}
+                _ = stop.changed() => break,
+            }
+            router.flush_pending();
+        }
+    })
 }

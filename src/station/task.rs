@@ -31,6 +31,10 @@ struct Vehicle {
 /// Run vehicle `id`'s loop until the station stops or the loop forgets
 /// the vehicle; true when the vehicle is to be forgotten (the router then
 /// drops its queue and its row).
+/// The longest a vehicle's task sleeps without ticking its loop, seconds,
+/// whatever [`VehicleLoop::next_deadline`] says.
+const MAX_IDLE_S: f64 = 1.0;
+
 pub(super) async fn vehicle_task(
     ctx: Arc<VehicleContext>,
     id: String,
@@ -79,9 +83,8 @@ pub(super) async fn vehicle_task(
         forget: false,
     };
     v.apply().await;
-    let mut tick = tokio::time::interval(Duration::from_millis(100));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     while !v.forget {
+        let wake = v.ctx.instant_at(v.lp.next_deadline().min(v.ctx.now() + MAX_IDLE_S));
         tokio::select! {
             // The queue first: the states that came before a frame are in
             // the history when the frame's turn comes.
@@ -95,7 +98,7 @@ pub(super) async fn vehicle_task(
                     v.frame(at, &bytes).await;
                 }
             }
-            _ = tick.tick() => {
+            () = tokio::time::sleep_until(wake) => {
                 let now = v.ctx.now();
                 v.lp.tick(now, &mut v.effects);
                 v.apply().await;

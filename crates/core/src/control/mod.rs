@@ -20,7 +20,10 @@
 //! reads a clock, touches a socket or spawns a task: it builds and is
 //! tested in the pure core crate, which has no network stack.
 
+pub mod effect;
 pub mod history;
+pub mod ownership;
+pub mod patch;
 pub mod reject;
 pub mod replay;
 
@@ -28,13 +31,21 @@ use crate::config::Params;
 use crate::controller::{self, Controller, Method, Observation, Step};
 use crate::geometry::{Attitude, GimbalAngles};
 use crate::record::EntryKind;
-use crate::wire::ownership::{self, Roster};
 use crate::wire::{self, Cmd, LinkState, Mode, Pixels, Sample, State, Status};
+use effect::link_entry;
+pub use effect::{Effect, FleetUpdate, Payload};
 pub use history::{MAX_SEQ_LEAP, RESTART_RUN};
 use history::{Restart, state_at};
+pub use ownership::{Evidence, FLAP_GUARD_S, Membership, Ownership, REHOME_HOLD_S, Slots, Unlimited};
+pub use patch::patched_params;
 pub use reject::{RejectKind, Rejection, Source, Tally};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
+
+/// Seconds after an accepted message by which [`VehicleLoop::next_deadline`]
+/// asks for a tick, so a change a `state` reports (a failsafe, another
+/// station's command) shows in the uncommanded rule within that time.
+pub const RECHECK_S: f64 = 0.1;
 
 /// The loop's settings: the per-vehicle part of the station's config.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -80,154 +91,6 @@ impl Default for LoopConfig {
             record: true,
         }
     }
-}
-
-/// Seconds (vehicle clock) an owner waits before it takes back a vehicle a
-/// standby took over from it: a slow owner and its heir do not command by
-/// turns.
-pub const REHOME_HOLD_S: f64 = 2.0;
-
-/// Seconds (vehicle clock) after handing a vehicle back before a standby
-/// may take it over again: no vehicle switches back to a station within a
-/// second of leaving it.
-pub const FLAP_GUARD_S: f64 = 1.0;
-
-/// The stations alive now (this one included), what their tokens say,
-/// this station's own room, and the wall clock a new owner's term starts
-/// from.
-#[derive(Clone, Copy)]
-pub struct Membership<'a> {
-    /// The alive stations, their capacities, which are full, the claims.
-    pub stations: &'a Roster,
-    /// Milliseconds since the Unix epoch (a claimed term starts here).
-    pub unix_ms: u64,
-    /// This station's command slots (`max_vehicles`).
-    pub slots: &'a dyn Slots,
-}
-
-impl<'a> Membership<'a> {
-    /// These stations, with no limit on this station's slots.
-    pub fn new(stations: &'a Roster, unix_ms: u64) -> Self {
-        Self {
-            stations,
-            unix_ms,
-            slots: &Unlimited,
-        }
-    }
-}
-
-impl std::fmt::Debug for Membership<'_> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Membership")
-            .field("stations", self.stations)
-            .field("unix_ms", &self.unix_ms)
-            .finish_non_exhaustive()
-    }
-}
-
-/// A station's command slots: how many vehicles it may command at once
-/// (its `max_vehicles`, lowered while it sheds load). Shared by all of a
-/// station's loops, so it is the one thing a loop asks rather than
-/// computes; the station's implementation counts and announces when it is
-/// full, the simulator's is [`Unlimited`].
-pub trait Slots: Send + Sync {
-    /// Take a slot for vehicle `id`, or keep the one it holds: false when
-    /// there is none to take (the station is full) or the station gives
-    /// this vehicle up (it sheds load).
-    fn take(&self, id: &str) -> bool;
-    /// Whether `id` holds a slot or one is free (nothing changes).
-    fn room(&self, id: &str) -> bool;
-    /// Vehicle `id` no longer needs its slot (if it held one).
-    fn release(&self, id: &str);
-}
-
-/// No limit: every vehicle gets a slot.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Unlimited;
-
-impl Slots for Unlimited {
-    fn take(&self, _: &str) -> bool {
-        true
-    }
-    fn room(&self, _: &str) -> bool {
-        true
-    }
-    fn release(&self, _: &str) {}
-}
-
-/// What the loop asks its host to do, in order.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Effect {
-    /// Publish this command; once it is out, record it
-    /// ([`EntryKind::Command`]) and call [`VehicleLoop::command_sent`].
-    Command(Cmd),
-    /// Publish this status.
-    Status(Status),
-    /// Record this entry.
-    Record(EntryKind, Payload),
-    /// One control step as the dashboard shows it: record it
-    /// ([`EntryKind::Sample`]) and give it to the fleet view; `commanded`
-    /// when a command went out for it.
-    Sample {
-        /// The step.
-        sample: Box<Sample>,
-        /// Whether a command went out for it.
-        commanded: bool,
-    },
-    /// Update the fleet view.
-    Fleet(FleetUpdate),
-    /// This station owns the vehicle by the ownership rule (`true`: declare
-    /// its claim token `PREFIX/claim/<vehicle>/<station>`) or no longer
-    /// (`false`: undeclare it).
-    Claim(bool),
-    /// The vehicle was stale for `forget_stale_s`: forget it (its task,
-    /// its row).
-    Forget,
-}
-
-/// A recording entry's payload.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Payload {
-    /// An accepted state.
-    State(Box<State>),
-    /// An accepted frame.
-    Pixels(Pixels),
-    /// Anything else, as JSON.
-    Json(serde_json::Value),
-}
-
-impl Serialize for Payload {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        match self {
-            Payload::State(x) => x.serialize(s),
-            Payload::Pixels(x) => x.serialize(s),
-            Payload::Json(x) => x.serialize(s),
-        }
-    }
-}
-
-/// A change to the vehicle's row in the fleet view.
-#[derive(Debug, Clone, PartialEq)]
-pub enum FleetUpdate {
-    /// A message was rejected: its label and reason.
-    Rejected {
-        /// `source:kind`.
-        label: String,
-        /// In words.
-        reason: String,
-    },
-    /// The link state changed.
-    Link(LinkState),
-    /// The operator's pause changed.
-    Paused(bool),
-    /// Whether the vehicle reports its failsafe (per frame).
-    Failsafe(bool),
-    /// The owning station, by the ownership rule.
-    Owner(Option<String>),
-    /// Why the vehicle is uncommanded, or `None` when it is commanded again.
-    Uncommanded(Option<String>),
-    /// Commands the vehicle says it refused.
-    VehicleRefused(u64),
 }
 
 /// What a vehicle's `state` reports of its command acceptance.
@@ -297,34 +160,16 @@ pub struct VehicleLoop {
     /// Rejections since the last write to the recording (also the log-once set).
     tally: Tally,
     last_tally_flush: f64,
+    /// When [`VehicleLoop::tick`] last ran.
+    last_tick: f64,
     frame_restart: Restart,
     state_restart: Restart,
     born: f64,
     last_cmd_at: Option<f64>,
     reported: Reported,
     uncommanded: Option<Uncommanded>,
-    /// The owner by the ownership rule, as last computed (`None` before
-    /// the first frame: see [`VehicleLoop::owns`]; `Some(None)` when no
-    /// station takes the vehicle), and this station's term while it
-    /// commands the vehicle.
-    owner: Option<Option<String>>,
-    term: u64,
-    /// This station is the vehicle's heir (the next station after the
-    /// owner that would take it): its hot standby.
-    heir: bool,
-    /// This station holds its claim token for the vehicle.
-    claimed: bool,
-    /// Vehicle-clock times: when a standby took the vehicle from this
-    /// owner, and when this station last stopped commanding it (handed
-    /// back, or displaced): no takeover within [`FLAP_GUARD_S`] of that.
-    displaced_at: Option<f64>,
-    handed_back_at: Option<f64>,
-    /// Neither owner nor heir: the controller does not run (it starts
-    /// afresh when the station becomes either).
-    passive: bool,
-    /// Whether this station commands the vehicle: as its owner, or as a
-    /// standby that took over from a silent owner ([`VehicleLoop::update_owner`]).
-    commanding: bool,
+    /// Owner, heir or passive among the stations ([`Ownership`]).
+    ownership: Ownership,
     /// The vehicle-clock time of the state that first reported the
     /// vehicle's latest applied command (`state.cmd_seq` changing), if any
     /// state ever reported one.
@@ -370,20 +215,14 @@ impl VehicleLoop {
             last_rejection: None,
             tally: Tally::default(),
             last_tally_flush: now,
+            last_tick: now,
             frame_restart: Restart::default(),
             state_restart: Restart::default(),
             born: now,
             last_cmd_at: None,
             reported: Reported::default(),
             uncommanded: None,
-            owner: None,
-            term: 0,
-            heir: false,
-            claimed: false,
-            displaced_at: None,
-            handed_back_at: None,
-            passive: false,
-            commanding: false,
+            ownership: Ownership::default(),
             applied_at: None,
             reported_seq: None,
             previous_yaw_rate: 0.0,
@@ -567,7 +406,7 @@ impl VehicleLoop {
         }
         let valid_ms = self.config.valid_ms;
         let since = self.last_cmd_at.unwrap_or(self.born);
-        if self.owns() && now - since > f64::from(valid_ms) / 1000.0 {
+        if self.owns() && now >= since + f64::from(valid_ms) / 1000.0 {
             return Some(Uncommanded::NoCommand {
                 valid_ms,
                 last_rejection: self.last_rejection.clone(),
@@ -579,7 +418,7 @@ impl VehicleLoop {
         let expected = if self.owns() {
             &self.config.station
         } else {
-            match self.owner.as_ref().and_then(Option::as_deref) {
+            match self.ownership.owner() {
                 Some(o) => o,
                 None => return Some(Uncommanded::NoStation),
             }
@@ -590,22 +429,20 @@ impl VehicleLoop {
         }
     }
 
-    /// Whether this station commands the vehicle: as its owner by the
-    /// ownership rule, or as a standby that took over from a silent owner
-    /// (and, before the vehicle's first frame, by default).
+    /// Whether this station commands the vehicle ([`Ownership::owns`]).
     pub fn owns(&self) -> bool {
-        self.owner.is_none() || self.commanding
+        self.ownership.owns()
     }
 
-    /// Whether this station runs no controller for the vehicle (neither
-    /// its owner nor its heir).
+    /// Whether this station runs no controller for the vehicle
+    /// ([`Ownership::passive`]).
     pub fn passive(&self) -> bool {
-        self.passive
+        self.ownership.passive()
     }
 
     /// The owner by the ownership rule, once a frame decided it.
     pub fn owner(&self) -> Option<&str> {
-        self.owner.as_ref().and_then(Option::as_deref)
+        self.ownership.owner()
     }
 
     /// Whether the vehicle has applied no command for longer than half of
@@ -621,110 +458,21 @@ impl VehicleLoop {
         }
     }
 
-    /// Who commands the vehicle, recomputed on every frame.
-    ///
-    /// - The owner by the ownership rule (`wire::ownership::Roster`: the
-    ///   first alive station in the vehicle's weighted order that takes it;
-    ///   this station takes it when it gets a slot) commands it. On taking
-    ///   it, or when the vehicle follows another station of a term not
-    ///   below its own (both claimed while the membership settled), it
-    ///   claims a term above every term seen (`ownership::claim_term`).
-    /// - The heir (the next station that would take it) stands by: it runs
-    ///   the controller on the same frames, takes over when the owner is
-    ///   silent ([`VehicleLoop::owner_silent`]) with a term above the
-    ///   vehicle's, and hands back as soon as the vehicle applies another
-    ///   station's command of a higher term (the owner is back and claimed
-    ///   above).
-    /// - Any other station is passive: no controller, no takeover.
+    /// Who commands the vehicle, recomputed on every frame
+    /// ([`Ownership::update`]).
     fn update_owner(&mut self, members: Membership<'_>, out: &mut Vec<Effect>) {
-        let name = self.config.station.as_str();
-        let (owner, heir) = {
-            let (id, slots) = (self.id.as_str(), members.slots);
-            let (o, h) = members
-                .stations
-                .owner_and_heir(id, name, || slots.take(id), slots.room(id));
-            (o.map(str::to_owned), h == Some(name))
+        let evidence = Evidence {
+            cmd_station: self.reported.cmd_station.as_deref(),
+            cmd_term: self.reported.cmd_term,
+            silent: self.owner_silent(),
+            vehicle_t: self.states.back().map_or(0.0, |s| s.t),
         };
-        let is_owner = owner.as_deref() == Some(name);
-        if !is_owner {
-            members.slots.release(&self.id);
-        }
-        if is_owner != self.claimed {
-            self.claimed = is_owner;
-            out.push(Effect::Claim(is_owner));
-        }
-        if self.owner.as_ref() != Some(&owner) {
-            if is_owner {
-                tracing::info!(id = %self.id, "this station owns the vehicle: commanding");
-            } else if heir {
-                tracing::info!(id = %self.id, owner = ?owner, "another station owns the vehicle: standing by");
-            } else {
-                tracing::info!(id = %self.id, owner = ?owner, "another station owns the vehicle: passive");
-            }
-            out.push(link_entry(
-                serde_json::json!({ "link": self.link, "owner": owner, "heir": heir }),
-            ));
-            out.push(Effect::Fleet(FleetUpdate::Owner(owner.clone())));
-            self.owner = Some(owner);
-        } else if heir != self.heir {
-            out.push(link_entry(
-                serde_json::json!({ "link": self.link, "owner": owner, "heir": heir }),
-            ));
-        }
-        self.heir = heir;
-        let follows_other = self.reported.cmd_station.as_deref().is_some_and(|s| s != name);
-        let other_term_not_below = follows_other && self.reported.cmd_term.is_some_and(|t| t >= self.term);
-        let silent = self.owner_silent();
-        let vehicle_t = self.states.back().map_or(0.0, |s| s.t);
-        let since = |at: Option<f64>| at.map_or(f64::INFINITY, |at| vehicle_t - at);
-        // An owner whose vehicle a standby took over (the owner was silent
-        // or slow) waits before it takes it back, so that a slow owner and
-        // its heir do not command by turns.
-        if is_owner && self.commanding && other_term_not_below {
-            self.displaced_at = Some(vehicle_t);
-            // Nor does it take over again within a second, should the
-            // standby fall silent.
-            self.handed_back_at = Some(vehicle_t);
-            tracing::warn!(id = %self.id, "a standby took the vehicle over: taking it back in {REHOME_HOLD_S} s");
-        }
-        let holding = is_owner && since(self.displaced_at) < REHOME_HOLD_S;
-        let commanding = if is_owner && !holding {
-            true
-        } else if !heir && !holding {
-            false
-        } else if self.commanding {
-            // A standby in command hands back once another station's
-            // command of a term not below its own is applied again.
-            !other_term_not_below || silent
-        } else {
-            // A silent owner is replaced, but not within a second of
-            // handing it back.
-            silent && since(self.handed_back_at) >= FLAP_GUARD_S
-        };
-        if commanding && !self.commanding {
-            self.term = ownership::claim_term(members.unix_ms, self.term, self.reported.cmd_term);
-            if !is_owner {
-                tracing::warn!(id = %self.id, term = self.term, "the owner is silent: this standby takes over");
-                out.push(link_entry(
-                    serde_json::json!({ "link": self.link, "commanding": true, "term": self.term }),
-                ));
-            }
-        } else if commanding && is_owner && other_term_not_below {
-            self.term = ownership::claim_term(self.term, self.term, self.reported.cmd_term);
-        } else if !commanding && self.commanding {
-            self.handed_back_at = Some(vehicle_t);
-            tracing::info!(id = %self.id, "another station commands the vehicle again: standing by");
-            out.push(link_entry(
-                serde_json::json!({ "link": self.link, "commanding": false }),
-            ));
-        }
-        self.commanding = commanding;
-        let passive = !is_owner && !heir;
-        if self.passive && !passive {
-            // The controller's state is as old as the passive spell.
+        if self
+            .ownership
+            .update(&self.id, &self.config.station, self.link, members, evidence, out)
+        {
             self.controller.reset();
         }
-        self.passive = passive;
     }
 
     /// The camera a frame names is the vehicle's camera: when it differs
@@ -807,13 +555,15 @@ impl VehicleLoop {
         self.last_cmd_at = Some(now);
     }
 
-    /// The passing of time (the station calls it every 100 ms): the tally
-    /// goes to the recording each second, the "uncommanded" rule is
+    /// The passing of time (a host calls it at
+    /// [`VehicleLoop::next_deadline`]): the tally goes to the recording each
+    /// second, the "uncommanded" rule is
     /// checked, a vehicle without data for `data_timeout_s` (or whose token
     /// vanished) turns stale, and one stale for `forget_stale_s` is
     /// forgotten.
     pub fn tick(&mut self, now: f64, out: &mut Vec<Effect>) {
-        if now - self.last_tally_flush >= 1.0 {
+        self.last_tick = now;
+        if now >= self.last_tally_flush + 1.0 {
             self.flush_tally(now, out);
         }
         let current = self.uncommanded_now(now);
@@ -834,7 +584,7 @@ impl VehicleLoop {
             self.uncommanded = current;
         }
         if self.link == LinkState::Stale {
-            if self.stale_since.is_some_and(|t| now - t > self.config.forget_stale_s) {
+            if self.stale_since.is_some_and(|t| now >= t + self.config.forget_stale_s) {
                 out.push(link_entry(serde_json::json!({ "link": "forgotten" })));
                 tracing::info!(id = %self.id, "stale for forget_stale_s: vehicle forgotten");
                 self.flush_tally(now, out);
@@ -844,13 +594,51 @@ impl VehicleLoop {
         }
         let why = if self.token == Some(false) {
             "liveliness token gone"
-        } else if now - self.last_data > self.config.data_timeout_s {
+        } else if now >= self.last_data + self.config.data_timeout_s {
             "no data within data_timeout_ms"
         } else {
             return;
         };
         self.mark_stale(now, out);
         tracing::warn!(id = %self.id, "link lost ({why}): vehicle stale, no further commands");
+    }
+
+    /// When [`VehicleLoop::tick`] next has something to do, on the clock of
+    /// `now`: a host sleeps until then (or until a message comes) instead
+    /// of ticking blindly, as quinn-proto's `poll_timeout`. It is the
+    /// earliest of: the rejections' flush (a second after the last one,
+    /// while any are counted); a re-check of the uncommanded rule
+    /// [`RECHECK_S`] after the last tick when a message was accepted since
+    /// (what a `state` reports changes it); the link's timeout
+    /// (`data_timeout_s` without data, or at once when the liveliness token
+    /// went); the uncommanded rule's own timeout (`valid_ms` after the
+    /// last command); forgetting a stale vehicle (`forget_stale_s`).
+    /// Calling `tick` at or after it does the work (the rules compare `now`
+    /// with the same sums, so a host that wakes at the deadline never spins);
+    /// calling it earlier is harmless.
+    pub fn next_deadline(&self) -> f64 {
+        let mut at = f64::INFINITY;
+        if !self.tally.is_empty() {
+            at = at.min(self.last_tally_flush + 1.0);
+        }
+        if self.last_data > self.last_tick {
+            at = at.min(self.last_tick + RECHECK_S);
+        }
+        if self.link == LinkState::Stale {
+            if let Some(t) = self.stale_since {
+                at = at.min(t + self.config.forget_stale_s);
+            }
+            return at;
+        }
+        if self.token == Some(false) {
+            at = at.min(self.last_tick);
+        }
+        at = at.min(self.last_data + self.config.data_timeout_s);
+        if self.owns() && self.uncommanded.is_none() {
+            let since = self.last_cmd_at.unwrap_or(self.born);
+            at = at.min(since + f64::from(self.config.valid_ms) / 1000.0);
+        }
+        at
     }
 
     /// The link is lost: no further commands until fresh data revives it.
@@ -909,8 +697,42 @@ impl VehicleLoop {
     /// frame was refused. The command goes out (an [`Effect::Command`])
     /// only while the link is alive and this station owns the vehicle.
     pub fn on_pixels(&mut self, now: f64, p: Pixels, members: Membership<'_>, out: &mut Vec<Effect>) -> Option<Step> {
+        let (s, obs) = self.accept_frame(now, &p, out)?;
+        self.update_owner(members, out);
+        if self.ownership.passive() {
+            return None;
+        }
+        let mut step = match self.controller.step(&obs) {
+            Ok(step) => step,
+            Err(e) => {
+                self.reject(
+                    Rejection::new(Source::Pixels, RejectKind::Observation, format!("pixels: {e}")),
+                    out,
+                );
+                return None;
+            }
+        };
+        if self.paused {
+            // Operator pause: loiter on the safe clockwise orbit, gimbal held.
+            let pr = &self.params;
+            step.command.yaw_rate = controller::lost_yaw_rate(&obs, pr, self.previous_yaw_rate);
+            let (pan, tilt) = controller::gimbal::hold(obs.gimbal, pr.mpc.dt_s, &pr.gimbal);
+            step.command.pan_rate = pan;
+            step.command.tilt_rate = tilt;
+            step.mode = Mode::Paused;
+        }
+        self.clamp(&mut step);
+        self.publish(&p, &step, &s, &obs, out);
+        Some(step)
+    }
+
+    /// The checks a frame passes before it makes a step: its order (or a
+    /// restart of the vehicle's clock), the state at its capture time, a
+    /// valid observation and camera. Returns that state and the
+    /// observation, or `None` with the refusal counted.
+    fn accept_frame(&mut self, now: f64, p: &Pixels, out: &mut Vec<Effect>) -> Option<(State, Observation)> {
         self.revive(out);
-        match self.frame_order(&p) {
+        match self.frame_order(p) {
             Some(_)
                 if self
                     .frame_restart
@@ -943,7 +765,7 @@ impl VehicleLoop {
         if self.config.record {
             out.push(Effect::Record(EntryKind::Pixels, Payload::Pixels(p.clone())));
         }
-        let obs = Observation::from_wire(&s, &p);
+        let obs = Observation::from_wire(&s, p);
         if let Err(e) = obs.validate(p.width, p.height) {
             self.reject(
                 Rejection::new(Source::Pixels, RejectKind::Observation, format!("pixels: {e}")),
@@ -951,37 +773,21 @@ impl VehicleLoop {
             );
             return None;
         }
-        if let Err(why) = self.adopt_camera(&p) {
+        if let Err(why) = self.adopt_camera(p) {
             self.reject(
                 Rejection::new(Source::Pixels, RejectKind::Camera, format!("pixels: {why}")),
                 out,
             );
             return None;
         }
-        self.update_owner(members, out);
-        if self.passive {
-            return None;
-        }
-        let mut step = match self.controller.step(&obs) {
-            Ok(step) => step,
-            Err(e) => {
-                self.reject(
-                    Rejection::new(Source::Pixels, RejectKind::Observation, format!("pixels: {e}")),
-                    out,
-                );
-                return None;
-            }
-        };
+        Some((s, obs))
+    }
+
+    /// The last line of defence: never a NaN or out-of-limit command (the
+    /// yaw rate within Eqs. 12-13 of the previous one, the gimbal rates
+    /// within their limits).
+    fn clamp(&mut self, step: &mut Step) {
         let pr = &self.params;
-        if self.paused {
-            // Operator pause: loiter on the safe clockwise orbit, gimbal held.
-            step.command.yaw_rate = controller::lost_yaw_rate(&obs, pr, self.previous_yaw_rate);
-            let (pan, tilt) = controller::gimbal::hold(obs.gimbal, pr.mpc.dt_s, &pr.gimbal);
-            step.command.pan_rate = pan;
-            step.command.tilt_rate = tilt;
-            step.mode = Mode::Paused;
-        }
-        // Last line of defence: never a NaN or out-of-limit command.
         let command = &mut step.command;
         command.yaw_rate = controller::enforce_yaw_limits(
             command.yaw_rate,
@@ -993,6 +799,13 @@ impl VehicleLoop {
         command.pan_rate = clip(command.pan_rate, pr.gimbal.pan_rate_max);
         command.tilt_rate = clip(command.tilt_rate, pr.gimbal.tilt_rate_max);
         self.previous_yaw_rate = command.yaw_rate;
+    }
+
+    /// The step's effects: the command and status (while the link is alive
+    /// and this station commands the vehicle) and the sample.
+    fn publish(&self, p: &Pixels, step: &Step, s: &State, obs: &Observation, out: &mut Vec<Effect>) {
+        let pr = &self.params;
+        let command = &step.command;
         let commanded = self.link == LinkState::Alive && self.owns();
         if commanded {
             out.push(Effect::Command(Cmd {
@@ -1005,7 +818,7 @@ impl VehicleLoop {
                 mode: step.mode,
                 valid_ms: self.config.valid_ms,
                 station: self.config.station.clone(),
-                term: self.term,
+                term: self.ownership.term(),
             }));
         }
         let status = Status {
@@ -1026,12 +839,11 @@ impl VehicleLoop {
         if commanded {
             out.push(Effect::Status(status.clone()));
         }
-        let sample = self.sample(status, &step, &s, &obs);
+        let sample = self.sample(status, step, s, obs);
         out.push(Effect::Sample {
             sample: Box::new(sample),
             commanded,
         });
-        Some(step)
     }
 
     /// The step as the dashboard shows it: the status and the picture
@@ -1061,10 +873,6 @@ impl VehicleLoop {
     }
 }
 
-fn link_entry(payload: serde_json::Value) -> Effect {
-    Effect::Record(EntryKind::Link, Payload::Json(payload))
-}
-
 impl Observation {
     /// The controller's input from a frame and the vehicle state at its
     /// capture time: the one path from the wire to the controller.
@@ -1088,35 +896,6 @@ impl Observation {
             wind: s.wind_x.zip(s.wind_y).map(|(x, y)| [x, y]),
         }
     }
-}
-
-/// Deep-merge `patch` into `base` (objects merge key by key; anything else replaces).
-fn merge(base: &mut serde_json::Value, patch: &serde_json::Map<String, serde_json::Value>) {
-    let serde_json::Value::Object(b) = base else {
-        *base = serde_json::Value::Object(patch.clone());
-        return;
-    };
-    for (k, v) in patch {
-        match (b.get_mut(k), v) {
-            (Some(bv @ serde_json::Value::Object(_)), serde_json::Value::Object(pv)) => merge(bv, pv),
-            _ => {
-                b.insert(k.clone(), v.clone());
-            }
-        }
-    }
-}
-
-/// Apply a JSON patch to `params`, strictly (unknown keys are errors) and
-/// validated.
-///
-/// # Errors
-/// A message naming the offending field.
-pub fn patched_params(params: &Params, patch: &serde_json::Map<String, serde_json::Value>) -> Result<Params, String> {
-    let mut v = serde_json::to_value(params).map_err(|e| e.to_string())?;
-    merge(&mut v, patch);
-    let p: Params = serde_json::from_value(v).map_err(|e| format!("invalid parameters: {e}"))?;
-    p.validate().map_err(|e| e.to_string())?;
-    Ok(p)
 }
 
 #[cfg(test)]

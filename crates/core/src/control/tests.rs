@@ -2,6 +2,7 @@
 //! with chosen times and reads the effects.
 
 use super::*;
+use crate::wire::ownership::{self, Roster};
 
 const DT: f64 = 1.0 / 16.0;
 
@@ -574,5 +575,64 @@ fn a_displaced_owner_waits_before_it_takes_back_and_a_standby_does_not_flap() {
         again - t >= FLAP_GUARD_S - 1e-9,
         "took over again {} s after handing back",
         again - t
+    );
+}
+
+/// Ticking only at `next_deadline` does every piece of work ticking
+/// blindly does: the uncommanded rule, the stale link, forgetting.
+#[test]
+fn next_deadline_says_when_a_tick_has_work_and_ticking_there_does_it() {
+    let config = LoopConfig::default();
+    let valid = f64::from(config.valid_ms) / 1000.0;
+    let mut lp = new_loop(config.clone());
+    // Born at 0 with nothing sent: the uncommanded rule is due at valid_ms.
+    assert!((lp.next_deadline() - valid).abs() < 1e-12, "{}", lp.next_deadline());
+    let (_, out) = frame(&mut lp, 0.2, 1, &alone());
+    assert_eq!(commands(&out).len(), 1);
+    lp.command_sent(0.2);
+    // An accepted message asks for a re-check within RECHECK_S of the
+    // last tick (here at once: the loop has not ticked since its birth).
+    assert!((lp.next_deadline() - RECHECK_S).abs() < 1e-12, "{}", lp.next_deadline());
+    let mut out = Vec::new();
+    lp.tick(0.2, &mut out);
+    assert!(out.is_empty(), "{out:?}");
+    // Then the command's validity runs out first (0.2 + valid_ms).
+    let due = lp.next_deadline();
+    assert!((due - (0.2 + valid)).abs() < 1e-12, "{due}");
+    lp.tick(due - 1e-3, &mut out);
+    assert!(out.is_empty(), "nothing is due before the deadline: {out:?}");
+    lp.tick(due, &mut out);
+    assert!(
+        out.iter()
+            .any(|e| matches!(e, Effect::Fleet(FleetUpdate::Uncommanded(Some(r))) if r.contains("valid_ms"))),
+        "{out:?}"
+    );
+    // Next the data timeout: the frame's data at 0.2 plus data_timeout_s.
+    let due = lp.next_deadline();
+    assert!((due - (0.2 + config.data_timeout_s)).abs() < 1e-12, "{due}");
+    let mut out = Vec::new();
+    lp.tick(due, &mut out);
+    assert_eq!(lp.link(), LinkState::Stale);
+    // Stale: only forgetting is left, forget_stale_s later.
+    let due2 = lp.next_deadline();
+    assert!((due2 - (due + config.forget_stale_s)).abs() < 1e-9, "{due2}");
+    let mut out = Vec::new();
+    lp.tick(due2, &mut out);
+    assert!(out.iter().any(|e| matches!(e, Effect::Forget)), "{out:?}");
+}
+
+/// A rejection is flushed to the recording at most a second after the
+/// previous flush, so the deadline includes it while any is counted.
+#[test]
+fn next_deadline_includes_the_rejections_flush() {
+    let mut lp = new_loop(LoopConfig::default());
+    let mut out = Vec::new();
+    lp.on_state_bytes(0.1, b"not json", &mut out);
+    assert!(lp.next_deadline() <= 1.0 + 1e-12, "{}", lp.next_deadline());
+    let mut out = Vec::new();
+    lp.tick(1.0, &mut out);
+    assert!(
+        out.iter().any(|e| matches!(e, Effect::Record(EntryKind::Rejected, _))),
+        "{out:?}"
     );
 }
