@@ -9,15 +9,19 @@
 //! - [`wait`]: bounded polling;
 //! - [`browser`]: headless Chromium over WebDriver;
 //! - [`skip`]: the heavy tests' prerequisites (browser, Python peers), and
-//!   skipping with a message when they are missing.
+//!   skipping with a message when they are missing;
+//! - [`sitl`]: the real autopilots (ArduPlane and PX4 SITL) and the camera
+//!   stand-in; [`flight`]: one closed-loop flight on them.
 //!
 //! Temporary directories come from `tempfile::tempdir()` directly.
 
 #![allow(dead_code)]
 
 pub mod browser;
+pub mod flight;
 pub mod net;
 pub mod process;
+pub mod sitl;
 pub mod skip;
 pub mod station;
 pub mod wait;

@@ -1,0 +1,218 @@
+//! One closed-loop flight on a real autopilot: `keepsight serve` and
+//! `keepsight onboard` (the binaries, on the shipped config files of the
+//! airframe in `config/`), a SITL ([`super::sitl`]) and the camera stand-in,
+//! with the station killed and started again at the phases the test names.
+//! The stand-in's summary (`tests/py/sitl_metrics.py`) and the bridge's own
+//! report are what the tests assert on.
+//!
+//! Loopback only: free ports, multicast scouting off, a unique key prefix,
+//! every wait bounded by the flight's length at the SITL's speed-up.
+
+use super::net::{free_udp_port, unique_prefix};
+use super::process::{Kid, exe, spawn_station_process};
+use super::sitl::{Autopilot, Camera, CameraArgs, Group, Sitl, speedup};
+use keepsight::bus::session::free_loopback_endpoint;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// What to fly.
+#[derive(Debug, Clone)]
+pub struct Flight {
+    /// The SITL.
+    pub autopilot: Autopilot,
+    /// SITL parameters for this flight (e.g. the wind).
+    pub params: Vec<(&'static str, f64)>,
+    /// The camera, the target and the phases.
+    pub camera: CameraArgs,
+    /// The station's controller parameters (`config/...`).
+    pub station_params: &'static str,
+    /// The bridge's config file (`config/...`).
+    pub onboard: &'static str,
+    /// The phase at whose start the station is killed (SIGKILL).
+    pub kill_station_at: Option<&'static str>,
+    /// The phase at whose start the station is started again.
+    pub restart_station_at: Option<&'static str>,
+}
+
+/// What was flown.
+pub struct Flown {
+    /// The stand-in's summary.
+    pub summary: serde_json::Value,
+    /// The bridge's `--json` report (Null if it gave none).
+    pub bridge: serde_json::Value,
+    /// Wall seconds the flight took, from the SITL's start.
+    pub wall_s: f64,
+}
+
+const ID: &str = "uav1";
+
+/// The station's file: `proposed+est` on `params`.
+fn station_toml(prefix: &str, endpoint: &str, params: &Path) -> String {
+    format!(
+        "name = \"ground\"\nprefix = \"{prefix}\"\nmethod = \"proposed+est\"\nparams_file = {:?}\n\
+         [zenoh]\nlisten = [\"{endpoint}\"]\nuse_env = false\n",
+        params.display().to_string()
+    )
+}
+
+/// The shipped `onboard` file with this flight's connection: id, prefix,
+/// the MAVLink port, the detector port, the Zenoh endpoints and (PX4) the
+/// autopilot's system id. Nothing else is changed.
+fn bridge_toml(
+    file: &Path,
+    prefix: &str,
+    mav_port: u16,
+    det_port: u16,
+    station: &str,
+    listen: &str,
+    sysid: u32,
+) -> String {
+    let text = std::fs::read_to_string(file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+    let mut t: toml::Table = toml::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+    let s = |v: &str| toml::Value::String(v.to_owned());
+    t.insert("id".into(), s(ID));
+    t.insert("prefix".into(), s(prefix));
+    t.insert("mavlink".into(), s(&format!("udpin:127.0.0.1:{mav_port}")));
+    t.insert("system_id".into(), toml::Value::Integer(i64::from(sysid)));
+    let mut det = toml::Table::new();
+    det.insert("bind".into(), s(&format!("127.0.0.1:{det_port}")));
+    t.insert("detector".into(), toml::Value::Table(det));
+    let mut z = toml::Table::new();
+    z.insert("listen".into(), toml::Value::Array(vec![s(listen)]));
+    z.insert("connect".into(), toml::Value::Array(vec![s(station)]));
+    z.insert("use_env".into(), toml::Value::Boolean(false));
+    t.insert("zenoh".into(), toml::Value::Table(z));
+    toml::to_string(&t).unwrap()
+}
+
+/// Stop the bridge with SIGTERM and read its report (bounded).
+fn bridge_report(bridge: &mut Group, limit: Duration) -> serde_json::Value {
+    let Some(child) = bridge.child() else {
+        return serde_json::Value::Null;
+    };
+    let _ = Command::new("kill").args(["-TERM", &child.id().to_string()]).status();
+    let end = Instant::now() + limit;
+    while Instant::now() < end {
+        if let Ok(Some(_)) = child.try_wait() {
+            let mut out = String::new();
+            if let Some(s) = child.stdout.as_mut() {
+                let _ = std::io::Read::read_to_string(s, &mut out);
+            }
+            return serde_json::from_str(out.trim()).unwrap_or(serde_json::Value::Null);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    serde_json::Value::Null
+}
+
+/// Fly `flight` on the SITL at `sitl_path` (found by [`super::sitl::without_sitl`]).
+pub fn fly(test: &str, sitl_path: &Path, flight: &Flight) -> Flown {
+    let root = super::root();
+    let k = speedup();
+    let prefix = unique_prefix("sitl");
+    let station_ep = free_loopback_endpoint().unwrap();
+    let bridge_ep = free_loopback_endpoint().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let station_cfg = station_toml(&prefix, &station_ep, &root.join(flight.station_params));
+    let mut station: Kid = spawn_station_process(dir.path(), "station", &station_cfg, None);
+    let start = Instant::now();
+    let mut sitl = match flight.autopilot {
+        Autopilot::ArduPlane => Sitl::arduplane(sitl_path, k, &flight.params),
+        Autopilot::Px4 => Sitl::px4(sitl_path, k, &flight.params),
+    };
+    let (mav_port, det_port) = (free_udp_port(), free_udp_port());
+    let bridge_cfg = dir.path().join("onboard.toml");
+    let toml = bridge_toml(
+        &root.join(flight.onboard),
+        &prefix,
+        mav_port,
+        det_port,
+        &station_ep,
+        &bridge_ep,
+        sitl.sysid,
+    );
+    std::fs::write(&bridge_cfg, toml).unwrap();
+    let mut bridge = Group::spawn(
+        Command::new(exe())
+            .args(["onboard", "--json", "--config"])
+            .arg(&bridge_cfg)
+            .env_remove("ZENOH_CONFIG")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null()),
+        "keepsight onboard",
+    );
+    let mut camera = Camera::start(&sitl, mav_port, det_port, &bridge_ep, &prefix, ID, &flight.camera);
+    // The pre-flight takes about 80 s of autopilot time; each phase its own.
+    let total: f64 = flight
+        .camera
+        .phases
+        .split(',')
+        .filter_map(|p| p.split(':').nth(1)?.parse::<f64>().ok())
+        .sum();
+    let limit = |sim_s: f64| Duration::from_secs_f64(sim_s / k + 60.0);
+    let first = flight.camera.phases.split(':').next().unwrap_or("track");
+    camera.phase(first, limit(200.0));
+    eprintln!("{test}: handed over after {:.1} s", start.elapsed().as_secs_f64());
+    if let Some(kill) = flight.kill_station_at {
+        camera.phase(kill, limit(total));
+        station.kill9();
+        eprintln!("{test}: station killed at {:.1} s", start.elapsed().as_secs_f64());
+    }
+    if let Some(again) = flight.restart_station_at {
+        camera.phase(again, limit(total));
+        station = spawn_station_process(dir.path(), "station", &station_cfg, None);
+        eprintln!(
+            "{test}: station started again at {:.1} s",
+            start.elapsed().as_secs_f64()
+        );
+    }
+    let summary = camera.summary(limit(total));
+    let wall_s = start.elapsed().as_secs_f64();
+    let report = bridge_report(&mut bridge, Duration::from_secs(10));
+    assert!(sitl.running(), "{test}: the SITL died: {}", sitl.tail(20));
+    drop(station);
+    eprintln!("{test} ({wall_s:.1} s wall at speed-up {k}):\nsummary {summary}\nbridge {report}");
+    Flown {
+        summary,
+        bridge: report,
+        wall_s,
+    }
+}
+
+/// Failed checks, collected so that one flight reports all of them.
+#[derive(Default)]
+pub struct Checks(Vec<String>);
+
+impl Checks {
+    /// Record `what` unless `ok`.
+    pub fn check(&mut self, ok: bool, what: impl Into<String>) {
+        if !ok {
+            self.0.push(what.into());
+        }
+    }
+
+    /// Panic with every failed check.
+    #[track_caller]
+    pub fn done(self, test: &str, flown: &Flown) {
+        assert!(
+            self.0.is_empty(),
+            "{test}: {} failed:\n- {}\nsummary {}\nbridge {}",
+            self.0.len(),
+            self.0.join("\n- "),
+            flown.summary,
+            flown.bridge
+        );
+    }
+}
+
+/// `v[path...]` as f64, panicking with the summary when absent.
+#[track_caller]
+pub fn num(v: &serde_json::Value, path: &[&str]) -> f64 {
+    let mut x = v;
+    for p in path {
+        x = &x[*p];
+    }
+    x.as_f64().unwrap_or_else(|| panic!("no number at {path:?} in {v}"))
+}
