@@ -2,6 +2,7 @@
 //! linked once. Shared fixtures live in `util/`; the heavy tests (browser,
 //! Python peers) skip with a message naming what is missing (`util::skip`).
 
+mod arduplane;
 mod bench;
 mod browser;
 mod bus;
@@ -14,6 +15,7 @@ mod integrity;
 mod jsbsim;
 mod layering;
 mod onboard;
+mod px4;
 mod reliability;
 mod security;
 mod sim;
