@@ -115,9 +115,10 @@ class ApClock:
 
 class Truth:
     """One sample of the simulator's truth: position (lat, lon, alt MSL),
-    attitude (NED/FRD), the camera's attitude in the body, airspeed."""
+    attitude (NED/FRD), the camera's attitude in the body, airspeed; and,
+    to compare, the gimbal's reported quaternion as a matrix and its flags."""
 
-    __slots__ = ("t", "lat", "lon", "alt", "roll", "pitch", "yaw", "r_body_cam", "airspeed", "wall")
+    __slots__ = ("t", "lat", "lon", "alt", "roll", "pitch", "yaw", "r_body_cam", "r_reported", "flags", "airspeed", "wall")
 
     def __init__(self, **kw):
         for k in self.__slots__:
@@ -250,7 +251,10 @@ class ArduPlane(Autopilot):
             if r_body_cam is None:
                 return
             hud = self.link.last.get("VFR_HUD")
+            gdas = self.link.last.get("GIMBAL_DEVICE_ATTITUDE_STATUS")
             self.truth = Truth(
+                r_reported=quat_matrix(gdas.q) if gdas else None,
+                flags=gdas.flags if gdas else None,
                 t=self.clock.now(wall),
                 wall=wall,
                 lat=msg.lat_int / 1e7 if msg.lat_int else msg.lat,
@@ -430,6 +434,8 @@ class Px4(Autopilot):
                 return
             roll, pitch, yaw = matrix_euler(quat_matrix(msg.attitude_quaternion))
             self.truth = Truth(
+                r_reported=quat_matrix(g.q),
+                flags=g.flags,
                 t=self.clock.now(wall),  # its time_usec is 0 in PX4 1.15's SIH stream
                 wall=wall,
                 lat=msg.lat / 1e7,

@@ -114,6 +114,15 @@ def optical_axis(truth):
     return (a_ned[1], a_ned[0], -a_ned[2]), pan, tilt
 
 
+def reported_axis(truth):
+    """The optical axis (ENU) that the gimbal's reported quaternion gives
+    when read as the camera's attitude in the body (None without one)."""
+    if truth.r_reported is None:
+        return None
+    as_body = sa.Truth(roll=truth.roll, pitch=truth.pitch, yaw=truth.yaw, r_body_cam=truth.r_reported)
+    return optical_axis(as_body)[0]
+
+
 class Recorder:
     """Everything the summary needs, appended from the autopilot loop, the
     tap's thread and Zenoh's callbacks (hence the lock)."""
@@ -226,7 +235,9 @@ def run(args):
         e, n = sa.enu_of(tr.lat, tr.lon, ap.home)
         h = tr.alt - ap.home_alt
         row = {"t": tr.t, "axis": axis, "pan": pan, "tilt": tilt, "roll": tr.roll, "e": e, "n": n, "h": h,
-               "airspeed": tr.airspeed, "phase": state["phase"]}
+               "airspeed": tr.airspeed, "phase": state["phase"], "flags": tr.flags,
+               # The optical axis if the reported quaternion were the camera's attitude in the body.
+               "reported_body_axis": reported_axis(tr)}
         with rec.lock:
             rec.truth.append(row)
         if state["handover"] is None:

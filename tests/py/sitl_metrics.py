@@ -354,8 +354,11 @@ def summary(rec, args, home, home_alt, state):
 
         pre0 = t_hand - args.settle_s
         pre_errs, _ = direction_errors(rec.states, truth, pre0, t_hand, flags_at, YAW_LOCK)
+        reported = [angle_deg(r["reported_body_axis"], r["axis"]) for r in truth.rows if r.get("reported_body_axis")]
         out = {
             "autopilot": args.autopilot,
+            # The gimbal's reported quaternion read as body angles, against the true camera.
+            **spread(reported, "reported_as_body_err_deg"),
             "speedup": args.speedup,
             "target": args.target,
             "target_speed": args.target_speed,
