@@ -17,46 +17,31 @@
 //! ArduPlane (issue 25): run them with
 //! `cargo test --features nlopt --test it arduplane:: -- --ignored --nocapture --test-threads=1`.
 
-use crate::util::flight::{Checks, Flight, fly, num};
-use crate::util::sitl::{Autopilot, CameraArgs, without_sitl};
-use crate::util::skip;
-use std::path::PathBuf;
+use crate::util::flight::{Airframe, Checks, fly, num};
+use crate::util::sitl::Autopilot;
 
-/// R_d and R_M of config/arduplane-sitl.toml; the tracking altitude; the
-/// plane's AIRSPEED_MIN (../shared/sitl/plane.parm).
-const R_D: f64 = 105.0;
-const R_M: f64 = 160.0;
-const ALTITUDE: f64 = 100.0;
+/// The SITL plane: config/arduplane-sitl.toml's R_d and R_M, the tracking
+/// altitude, the target 350 m ahead of the takeoff.
+const PLANE: Airframe = Airframe {
+    autopilot: Autopilot::ArduPlane,
+    station_params: "config/arduplane-sitl.toml",
+    onboard: "config/onboard-arduplane-sitl.toml",
+    altitude: 100.0,
+    r_d: 105.0,
+    r_m: 160.0,
+    target_north_m: 350.0,
+};
+/// AIRSPEED_MIN of ../shared/sitl/plane.parm; GUIDED's mode number.
 const AIRSPEED_MIN: f64 = 10.0;
 const GUIDED: f64 = 15.0;
 
-fn ready(test: &str) -> Option<PathBuf> {
-    let path = without_sitl(test, Autopilot::ArduPlane)?;
-    (!skip::without_python(test, &["pymavlink", "zenoh"])).then_some(path)
-}
-
-fn flight(target: &'static str, speed: f64, wind: f64, phases: &'static str) -> Flight {
-    let mut params = Vec::new();
-    if wind > 0.0 {
-        // From the west, so a target running east has the wind behind it.
-        params.extend([("SIM_WIND_SPD", wind), ("SIM_WIND_DIR", 270.0)]);
-    }
-    Flight {
-        autopilot: Autopilot::ArduPlane,
-        params,
-        camera: CameraArgs {
-            target,
-            target_speed: speed,
-            altitude: ALTITUDE,
-            radius: R_D,
-            range_limit: R_M,
-            phases,
-            target_north_m: 350.0,
-        },
-        station_params: "config/arduplane-sitl.toml",
-        onboard: "config/onboard-arduplane-sitl.toml",
-        kill_station_at: phases.contains("loiter").then_some("loiter"),
-        restart_station_at: None,
+/// SITL parameters: `wind` m/s from the west (a target running east has it
+/// behind), none when 0.
+fn wind(speed: f64) -> Vec<(&'static str, f64)> {
+    if speed > 0.0 {
+        vec![("SIM_WIND_SPD", speed), ("SIM_WIND_DIR", 270.0)]
+    } else {
+        Vec::new()
     }
 }
 
@@ -64,28 +49,11 @@ fn flight(target: &'static str, speed: f64, wind: f64, phases: &'static str) -> 
 /// after the turn-in, the target in 99 % of the frames, the height within
 /// 10 m of the commanded one, the airspeed never under AIRSPEED_MIN.
 fn goals(c: &mut Checks, s: &serde_json::Value) {
-    let t = &s["track"];
-    let outside = num(s, &["track", "share_outside_after"]);
-    c.check(
-        outside <= 0.02,
-        format!(
-            "outside R_M {:.1} % of the time after the turn-in (goal 2 %, max {:.0} m)",
-            100.0 * outside,
-            t["max_range_after_m"]
-        ),
-    );
-    let image = num(s, &["track", "share_in_image_after"]);
-    c.check(
-        image >= 0.99,
-        format!(
-            "target in the image in {:.1} % of the frames (goal 99 %)",
-            100.0 * image
-        ),
-    );
+    c.in_range_and_image(s);
     let height = num(s, &["track", "max_height_error_m"]);
     c.check(
         height <= 10.0,
-        format!("height {height:.1} m off the commanded {ALTITUDE} m (goal 10)"),
+        format!("height {height:.1} m off the commanded {} m (goal 10)", PLANE.altitude),
     );
     let v = num(s, &["track", "min_airspeed"]);
     c.check(
@@ -115,10 +83,14 @@ fn goals(c: &mut Checks, s: &serde_json::Value) {
 #[ignore = "issue 25: fails until the bridge flies a real ArduPlane (run with --ignored)"]
 fn arduplane_sitl_reads_and_drives_its_mount_never_forces_throttle_and_loiters_on_the_target() {
     let test = "arduplane::arduplane_sitl_reads_and_drives_its_mount_never_forces_throttle_and_loiters_on_the_target";
-    let Some(sitl) = ready(test) else {
+    let Some(sitl) = PLANE.ready(test) else {
         return;
     };
-    let flown = fly(test, &sitl, &flight("straight", 7.0, 0.0, "track:75,loiter:40"));
+    let flown = fly(
+        test,
+        &sitl,
+        &PLANE.flight("straight", 7.0, "track:75,loiter:40", wind(0.0)),
+    );
     let s = &flown.summary;
     let mut c = Checks::default();
     let rate = num(s, &["track", "state_rate_hz"]);
@@ -139,18 +111,7 @@ fn arduplane_sitl_reads_and_drives_its_mount_never_forces_throttle_and_loiters_o
         n >= 5.0 && p95 <= 2.0,
         format!("yaw-locked mount: camera direction off by {p95:.1} deg (95th percentile of {n} states; 2 allowed)"),
     );
-    c.check(
-        !s["track"]["handshake_s"].is_null(),
-        "the gimbal manager never named the bridge its primary controller",
-    );
-    let corr = s["track"]["pan_rate_corr"].as_f64().unwrap_or(f64::NAN);
-    let samples = s["track"]["rate_samples"].as_f64().unwrap_or(0.0);
-    c.check(
-        samples >= 100.0 && corr >= 0.8,
-        format!(
-            "the mount's pan rate against the station's: correlation {corr:.2} over {samples} samples (0.8 needed)"
-        ),
-    );
+    c.gimbal_follows(s);
     let nb = s["track"]["dir_err_banked_deg_n"].as_f64().unwrap_or(0.0);
     let banked = s["track"]["dir_err_banked_deg_p95"].as_f64().unwrap_or(f64::INFINITY);
     c.check(
@@ -170,56 +131,28 @@ fn arduplane_sitl_reads_and_drives_its_mount_never_forces_throttle_and_loiters_o
         "no SET_ATTITUDE_TARGET reached ArduPlane",
     );
     goals(&mut c, s);
-    loiter(&mut c, s);
-    c.done(test, &flown);
-}
-
-/// The loss-of-command loiter's checks.
-fn loiter(c: &mut Checks, s: &serde_json::Value) {
-    let l = &s["loiter"];
-    let reqs = l["requests"].as_array().cloned().unwrap_or_default();
-    let centred: Vec<f64> = reqs
-        .iter()
-        .filter(|r| r["command"] == 192)
-        .filter_map(|r| r["centre_error_m"].as_f64())
-        .collect();
+    c.loiter_on_target(s, 192, PLANE.r_d);
+    let reqs = &s["loiter"]["requests"];
+    let asked_mode = reqs.as_array().is_some_and(|r| r.iter().any(|r| r["command"] == 176));
     c.check(
-        centred.first().is_some_and(|e| *e <= 25.0),
-        format!("DO_REPOSITION centres {centred:?} m from the target (25 allowed); requests {reqs:?}"),
+        !asked_mode,
+        format!("the bridge asked for a mode change in the loiter: {reqs}"),
     );
-    c.check(
-        reqs.iter().all(|r| r["command"] != 176),
-        format!("the bridge asked for a mode change in the loiter: {reqs:?}"),
-    );
-    let centre = l["flown_centre_error_m"].as_f64().unwrap_or(f64::INFINITY);
-    let radius = l["flown_radius_m"].as_f64().unwrap_or(f64::INFINITY);
-    c.check(
-        centre <= 25.0,
-        format!("loiter flown {centre:.1} m off the target (25 allowed)"),
-    );
-    c.check(
-        (radius - R_D).abs() <= 0.2 * R_D,
-        format!("loiter flown at {radius:.0} m for R_d {R_D} (20 % allowed)"),
-    );
-    let modes = l["modes"].as_array().cloned().unwrap_or_default();
+    let modes = s["loiter"]["modes"].as_array().cloned().unwrap_or_default();
     c.check(
         modes.iter().all(|m| m[1].as_f64() == Some(GUIDED)),
         format!("ArduPlane left GUIDED in the loiter: {modes:?}"),
     );
-    let drift = l["pan_drift_deg"].as_f64().unwrap_or(f64::INFINITY);
-    c.check(
-        drift <= 5.0,
-        format!("the camera kept slewing after the station died: pan moved {drift:.0} deg (5 allowed)"),
-    );
+    c.done(test, &flown);
 }
 
 /// A goal flight: 120 s of tracking, the goals checked and the figures
 /// printed.
-fn goal(test: &str, target: &'static str, speed: f64, wind: f64) {
-    let Some(sitl) = ready(test) else {
+fn goal(test: &str, target: &'static str, speed: f64, wind_mps: f64) {
+    let Some(sitl) = PLANE.ready(test) else {
         return;
     };
-    let flown = fly(test, &sitl, &flight(target, speed, wind, "track:120"));
+    let flown = fly(test, &sitl, &PLANE.flight(target, speed, "track:120", wind(wind_mps)));
     let mut c = Checks::default();
     goals(&mut c, &flown.summary);
     c.done(test, &flown);

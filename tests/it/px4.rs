@@ -15,75 +15,33 @@
 //! `#[ignore]`d until the bridge flies PX4 (issue 26): run them with
 //! `cargo test --features nlopt --test it px4:: -- --ignored --nocapture --test-threads=1`.
 
-use crate::util::flight::{Checks, Flight, fly, num};
-use crate::util::sitl::{Autopilot, CameraArgs, without_sitl};
-use crate::util::skip;
-use std::path::PathBuf;
+use crate::util::flight::{Airframe, Checks, fly, num};
+use crate::util::sitl::Autopilot;
 
-/// R_d and R_M of config/px4-sih.toml, the tracking altitude, and PX4's
-/// FW_AIRSPD_MIN / FW_AIRSPD_MAX defaults (the SIH airframe keeps them).
-const R_D: f64 = 70.0;
-const R_M: f64 = 100.0;
-const ALTITUDE: f64 = 60.0;
+/// The SIH airplane: config/px4-sih.toml's R_d and R_M, the tracking
+/// altitude, the target 250 m ahead of the takeoff.
+const SIH: Airframe = Airframe {
+    autopilot: Autopilot::Px4,
+    station_params: "config/px4-sih.toml",
+    onboard: "config/onboard-px4-sih.toml",
+    altitude: 60.0,
+    r_d: 70.0,
+    r_m: 100.0,
+    target_north_m: 250.0,
+};
+/// PX4's FW_AIRSPD_MIN / FW_AIRSPD_MAX defaults (the SIH airframe keeps them).
 const AIRSPEED_MIN: f64 = 10.0;
 const AIRSPEED_MAX: f64 = 20.0;
-
-fn ready(test: &str) -> Option<PathBuf> {
-    let path = without_sitl(test, Autopilot::Px4)?;
-    (!skip::without_python(test, &["pymavlink", "zenoh"])).then_some(path)
-}
-
-fn flight(target: &'static str, speed: f64, phases: &'static str) -> Flight {
-    Flight {
-        autopilot: Autopilot::Px4,
-        params: Vec::new(),
-        camera: CameraArgs {
-            target,
-            target_speed: speed,
-            altitude: ALTITUDE,
-            radius: R_D,
-            range_limit: R_M,
-            phases,
-            target_north_m: 250.0,
-        },
-        station_params: "config/px4-sih.toml",
-        onboard: "config/onboard-px4-sih.toml",
-        kill_station_at: phases.contains("loiter").then_some("loiter"),
-        restart_station_at: phases.contains("return").then_some("return"),
-    }
-}
 
 fn offboard(mode: f64) -> bool {
     // custom_mode: main mode in bits 16-23 (OFFBOARD = 6).
     (mode as u64 >> 16) & 0xff == 6
 }
 
-/// The goals of issue 26 on the tracking phase: within R_M 98 % of the time
-/// after the turn-in, the target in 99 % of the frames.
-fn goals(c: &mut Checks, s: &serde_json::Value) {
-    let outside = num(s, &["track", "share_outside_after"]);
-    c.check(
-        outside <= 0.02,
-        format!(
-            "outside R_M {:.1} % of the time after the turn-in (goal 2 %, max {} m)",
-            100.0 * outside,
-            s["track"]["max_range_after_m"]
-        ),
-    );
-    let image = num(s, &["track", "share_in_image_after"]);
-    c.check(
-        image >= 0.99,
-        format!(
-            "target in the image in {:.1} % of the frames (goal 99 %)",
-            100.0 * image
-        ),
-    );
-}
-
 /// One flight with a 5 m/s target: the bridge takes control from
 /// AUTO.LOITER by itself (OFFBOARD within 10 s of the hand-over; the
-/// stand-in never switches modes after its pre-flight); through the tracking run, banked, the
-/// height stays within 10 m of the commanded one and the airspeed within
+/// stand-in never switches modes after its pre-flight); through the
+/// tracking run, banked, the height stays within 10 m of the commanded one and the airspeed within
 /// FW_AIRSPD_MIN..MAX; after the handshake the gimbal follows the station's
 /// pan rates (correlation 0.8 or more) and, once the station is killed,
 /// stops (pan within 5 degrees); the aircraft then orbits the target
@@ -95,10 +53,14 @@ fn goals(c: &mut Checks, s: &serde_json::Value) {
 #[ignore = "issue 26: fails until the bridge flies a real PX4 (run with --ignored)"]
 fn px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orbiting_on_loss() {
     let test = "px4::px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orbiting_on_loss";
-    let Some(sitl) = ready(test) else {
+    let Some(sitl) = SIH.ready(test) else {
         return;
     };
-    let flown = fly(test, &sitl, &flight("straight", 5.0, "track:60,loiter:30,return:20"));
+    let flown = fly(
+        test,
+        &sitl,
+        &SIH.flight("straight", 5.0, "track:60,loiter:30,return:20", Vec::new()),
+    );
     let s = &flown.summary;
     let mut c = Checks::default();
     let modes = s["track"]["modes"].as_array().cloned().unwrap_or_default();
@@ -113,7 +75,7 @@ fn px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orb
     let height = num(s, &["track", "max_height_error_m"]);
     c.check(
         height <= 10.0,
-        format!("height {height:.1} m off the commanded {ALTITUDE} m (10 allowed)"),
+        format!("height {height:.1} m off the commanded {} m (10 allowed)", SIH.altitude),
     );
     let (vmin, vmax) = (num(s, &["track", "min_airspeed"]), num(s, &["track", "max_airspeed"]));
     c.check(
@@ -125,44 +87,8 @@ fn px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orb
         roll >= 10.0,
         format!("never banked more than {roll:.0} deg: no turns were flown"),
     );
-    c.check(
-        !s["track"]["handshake_s"].is_null(),
-        "the gimbal manager never named the bridge its primary controller",
-    );
-    let corr = s["track"]["pan_rate_corr"].as_f64().unwrap_or(f64::NAN);
-    let samples = s["track"]["rate_samples"].as_f64().unwrap_or(0.0);
-    c.check(
-        samples >= 100.0 && corr >= 0.8,
-        format!(
-            "the gimbal's pan rate against the station's: correlation {corr:.2} over {samples} samples (0.8 needed)"
-        ),
-    );
-    let l = &s["loiter"];
-    let drift = l["pan_drift_deg"].as_f64().unwrap_or(f64::INFINITY);
-    c.check(
-        drift <= 5.0,
-        format!("the gimbal kept slewing after the station died: pan moved {drift:.0} deg (5 allowed)"),
-    );
-    let reqs = l["requests"].as_array().cloned().unwrap_or_default();
-    let orbit: Vec<f64> = reqs
-        .iter()
-        .filter(|r| r["command"] == 34)
-        .filter_map(|r| r["centre_error_m"].as_f64())
-        .collect();
-    c.check(
-        orbit.first().is_some_and(|e| *e <= 25.0),
-        format!("DO_ORBIT centres {orbit:?} m from the target (25 allowed); requests {reqs:?}"),
-    );
-    let centre = l["flown_centre_error_m"].as_f64().unwrap_or(f64::INFINITY);
-    let radius = l["flown_radius_m"].as_f64().unwrap_or(f64::INFINITY);
-    c.check(
-        centre <= 25.0,
-        format!("orbit flown {centre:.1} m off the target (25 allowed)"),
-    );
-    c.check(
-        (radius - R_D).abs() <= 0.2 * R_D,
-        format!("orbit flown at {radius:.0} m for R_d {R_D} (20 % allowed)"),
-    );
+    c.gimbal_follows(s);
+    c.loiter_on_target(s, 34, SIH.r_d);
     let back = s["return"]["in_command_mode_after_cmd_s"].as_f64();
     c.check(
         back.is_some_and(|t| t <= 2.0),
@@ -171,7 +97,7 @@ fn px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orb
             s["return"]["modes"]
         ),
     );
-    goals(&mut c, s);
+    c.in_range_and_image(s);
     c.done(test, &flown);
 }
 
@@ -180,11 +106,11 @@ fn px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orb
 #[ignore = "issue 26: fails until the bridge flies a real PX4 (run with --ignored)"]
 fn px4_sih_goal_static_target() {
     let test = "px4::px4_sih_goal_static_target";
-    let Some(sitl) = ready(test) else {
+    let Some(sitl) = SIH.ready(test) else {
         return;
     };
-    let flown = fly(test, &sitl, &flight("static", 0.0, "track:100"));
+    let flown = fly(test, &sitl, &SIH.flight("static", 0.0, "track:100", Vec::new()));
     let mut c = Checks::default();
-    goals(&mut c, &flown.summary);
+    c.in_range_and_image(&flown.summary);
     c.done(test, &flown);
 }

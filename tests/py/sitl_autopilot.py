@@ -8,7 +8,7 @@ keepsight.
 - `ArduPlane` and `Px4`: the ground operator's link (ArduPlane's SERIAL0
   over TCP; PX4's GCS link over UDP and the SIH display link for the truth),
   the pre-flight (EKF and GPS, arming through the start-up refusals,
-  takeoff, the loiter at the tracking altitude over the target, the mount
+  takeoff, a loiter at the tracking altitude beside the target, the mount
   pointed at it with an ROI) and the true pose and gimbal pointing;
 - `Tap`: a UDP relay between the autopilot's companion link and
   `keepsight onboard` that forwards every datagram unchanged and decodes a
@@ -228,6 +228,23 @@ class Autopilot:
         raise SystemExit(f"sitl_camera: {what} not reached within {sim_seconds} s of autopilot time")
 
 
+    def arm(self, sim_seconds):
+        """Arm, asking again every 2 s through the start-up refusals
+        (ArduPlane's pre-arm checks and "Gyros inconsistent", PX4's "Resolve
+        system health failures first")."""
+        end = time.time() + sim_seconds / self.args.speedup + 10
+        tries = 0
+        while time.time() < end:
+            tries += 1
+            self.link.command_long(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            r = self.link.ack(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 2.0, self.poll)
+            if r == MAV.MAV_RESULT_ACCEPTED:
+                self.log("armed", tries=tries)
+                return
+            time.sleep(1.0)
+        raise SystemExit(f"sitl_camera: arming refused {tries} times: {self.link.texts[-5:]}")
+
+
 class ArduPlane(Autopilot):
     """ArduPlane SITL through SERIAL0 (TCP 5760 + 10 I)."""
 
@@ -323,10 +340,11 @@ class ArduPlane(Autopilot):
         roll, tilt, pan = a
         return mul(mul(rz(pan), rx(roll)), ry(tilt))
 
-    def preflight(self, offset, altitude, radius):
-        """Boot to a clockwise GUIDED loiter of `radius` around the target at
-        `offset` (east, north metres from home) at `altitude` above home,
-        the mount pointed at the target (ROI); the target's (lat, lon)."""
+    def preflight(self, offset, altitude, radius, away):
+        """Boot to a clockwise GUIDED loiter of `radius` at `altitude` above
+        home, centred `away` metres east of the target at `offset` (east,
+        north metres from home), the mount pointed at the target (ROI); the
+        target's (lat, lon)."""
         link = self.link
         self.wait_until("the first HEARTBEAT", lambda: "HEARTBEAT" in link.last, 60)
         self.read_mount()
@@ -341,11 +359,12 @@ class ArduPlane(Autopilot):
         link.command_long(MAV.MAV_CMD_DO_SET_MODE, 1, AP_TAKEOFF)
         tkoff = self.param("TKOFF_ALT")
         self.wait_until("the takeoff altitude", lambda: self.rel_alt() > tkoff - 5, 90)
-        self.reposition(target_ll, altitude, radius)
+        centre = latlon_of(offset[0] + away, offset[1], self.home)
+        self.reposition(centre, altitude, radius)
         self.log("guided", rel_alt=self.rel_alt())
         self.wait_until(
-            "the loiter over the target",
-            lambda: abs(self.rel_alt() - altitude) < 5 and self.distance_to(target_ll) < 1.6 * radius,
+            "the loiter near the target",
+            lambda: abs(self.rel_alt() - altitude) < 5 and self.distance_to(centre) < 1.6 * radius,
             150,
         )
         self.roi(target_ll)
@@ -356,21 +375,6 @@ class ArduPlane(Autopilot):
             self._home_asked = time.time()
             self.link.command_long(MAV.MAV_CMD_GET_HOME_POSITION)
         return False
-
-    def arm(self, sim_seconds):
-        """Arm, asking again through the start-up refusals (pre-arm checks,
-        "Gyros inconsistent") every 2 s."""
-        end = time.time() + sim_seconds / self.args.speedup + 10
-        tries = 0
-        while time.time() < end:
-            tries += 1
-            self.link.command_long(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-            r = self.link.ack(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 2.0, self.poll)
-            if r == MAV.MAV_RESULT_ACCEPTED:
-                self.log("armed", tries=tries)
-                return
-            time.sleep(2.0 / self.args.speedup)
-        raise SystemExit(f"sitl_camera: arming refused {tries} times: {self.link.texts[-5:]}")
 
     def rel_alt(self):
         g = self.link.last.get("GLOBAL_POSITION_INT")
@@ -457,11 +461,11 @@ class Px4(Autopilot):
             self.poll(0.05)
         return self.params.get(name)
 
-    def preflight(self, offset, altitude, radius):
-        """Boot, runway takeoff, then a clockwise orbit of `radius` over the
-        target at `offset` (east, north metres from home) at `altitude` above
-        home in AUTO.LOITER, the gimbal pointed at the target (ROI); the
-        target's (lat, lon)."""
+    def preflight(self, offset, altitude, radius, away):
+        """Boot, runway takeoff, then a clockwise orbit of `radius` at
+        `altitude` above home in AUTO.LOITER, centred `away` metres east of
+        the target at `offset` (east, north metres from home), the gimbal
+        pointed at the target (ROI); the target's (lat, lon)."""
         link = self.link
         end = time.time() + 30
         while "HEARTBEAT" not in link.last and time.time() < end:
@@ -481,10 +485,11 @@ class Px4(Autopilot):
         self.arm(60)
         link.command_long(MAV.MAV_CMD_NAV_TAKEOFF, -1, 0, 0, NAN, NAN, NAN, self.home_alt + altitude)
         self.wait_until("the takeoff", lambda: self.rel_alt() > altitude - 15 and self.in_loiter(), 120)
-        self.orbit(target_ll, altitude, radius)
+        centre = latlon_of(offset[0] + away, offset[1], self.home)
+        self.orbit(centre, altitude, radius)
         self.wait_until(
-            "the orbit over the target",
-            lambda: abs(self.rel_alt() - altitude) < 5 and self.distance_to(target_ll) < 1.6 * radius,
+            "the orbit near the target",
+            lambda: abs(self.rel_alt() - altitude) < 5 and self.distance_to(centre) < 1.6 * radius,
             150,
         )
         self.roi(target_ll)
@@ -502,19 +507,6 @@ class Px4(Autopilot):
     def in_loiter(self):
         m = self.mode()
         return m is not None and (m >> 16) & 0xFF == PX4_MAIN_AUTO and (m >> 24) & 0xFF == PX4_SUB_LOITER
-
-    def arm(self, sim_seconds):
-        end = time.time() + sim_seconds / self.args.speedup + 10
-        tries = 0
-        while time.time() < end:
-            tries += 1
-            self.link.command_long(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-            r = self.link.ack(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 2.0, self.poll)
-            if r == MAV.MAV_RESULT_ACCEPTED:
-                self.log("armed", tries=tries)
-                return
-            time.sleep(1.0)
-        raise SystemExit(f"sitl_camera: arming refused {tries} times: {self.link.texts[-5:]}")
 
     def orbit(self, ll, altitude, radius):
         r = None

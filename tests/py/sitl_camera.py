@@ -5,8 +5,8 @@ nothing from keepsight) between a real autopilot SITL (ArduPlane 4.6.3 or
 PX4 1.15 SIH) and `keepsight onboard`.
 
 It flies the pre-flight as a ground operator would (tests/py/sitl_autopilot.py:
-arm, take off, loiter over the target at the tracking altitude, point the
-mount at the target with an ROI), then hands over: from then on it
+arm, take off, loiter at the tracking altitude beside the target, --loiter-away-m
+from it, the mount pointed at the target with an ROI), then hands over: from then on it
 simulates a ground target (static, straight at --target-speed, or
 manoeuvring), projects it through the simulator's true pose and the
 gimbal's true pointing into a pinhole camera, and sends the box to the
@@ -18,7 +18,8 @@ reads the bridge's `state` and the station's `cmd` (docs/PROTOCOL.md).
 Everything runs on the autopilot's clock (its boot time): the frame rate,
 the target's motion and the phases, so a SITL faster than real time
 (--speedup) keeps the geometry right; the detector's "t" is the Unix time
-at which the truth of the frame arrived (the bridge's `clock = "unix"`).
+at which the truth of the frame arrived (the bridge's `clock = "unix"`), or
+with --detector-clock autopilot the autopilot's boot time of the frame.
 
 Phases (autopilot seconds, --phases): `track` after the hand-over, then
 for example `loiter` (the test kills the station) and `return` (it starts
@@ -257,7 +258,8 @@ def run(args):
         if inside:
             size = max(4.0, cam[2] * 4.0 / px[2])
             boxes = [{"x": px[0] - size / 2, "y": px[1] - size / 4, "w": size, "h": size / 2, "confidence": 0.9, "label": "car"}]
-        det.sendto((json.dumps({"t": tr.wall, "boxes": boxes}) + "\n").encode(), (det_host, int(det_port)))
+        stamp = tr.t if args.detector_clock == "autopilot" else tr.wall
+        det.sendto((json.dumps({"t": stamp, "boxes": boxes}) + "\n").encode(), (det_host, int(det_port)))
         frame = {**row, "k": k, "target": (te, tn), "target_v": (tve, tvn), "range": math.hypot(te - e, tn - n),
                  "in_image": inside, "u": px[0] if px else None, "v": px[1] if px else None}
         with rec.lock:
@@ -266,7 +268,7 @@ def run(args):
             args.truth_file.write(json.dumps(frame) + "\n")
 
     ap.on_truth = on_truth
-    target_ll = ap.preflight((args.target_east_m, args.target_north_m), args.altitude, args.radius)
+    target_ll = ap.preflight((args.target_east_m, args.target_north_m), args.altitude, args.radius, args.loiter_away_m)
     state["target0"] = sa.enu_of(target_ll[0], target_ll[1], ap.home)
     # Settle on the loiter, the mount on the ROI (the bridge already publishes state).
     t_settle = ap.clock.now() + args.settle_s
@@ -301,6 +303,8 @@ def main():
     p.add_argument("--tap-listen", type=int, required=True, help="UDP port the autopilot's companion link sends to")
     p.add_argument("--bridge-port", type=int, required=True, help="the bridge's udpin port")
     p.add_argument("--detector", required=True, help="HOST:PORT of the bridge's detector input")
+    p.add_argument("--detector-clock", choices=["unix", "autopilot"], default="unix",
+                   help="the detector lines' t: Unix time of the truth's arrival, or the autopilot's boot time (s)")
     p.add_argument("--zenoh", help="a Zenoh endpoint to read state and cmd from (the bridge's listen endpoint)")
     p.add_argument("--prefix", default="keepsight")
     p.add_argument("--id", default="uav1")
@@ -309,6 +313,8 @@ def main():
     p.add_argument("--target-heading-deg", type=float, default=0.0, help="from east, counter-clockwise")
     p.add_argument("--target-east-m", type=float, default=0.0, help="the target's start, from home")
     p.add_argument("--target-north-m", type=float, default=350.0)
+    p.add_argument("--loiter-away-m", type=float, default=0.0,
+                   help="the pre-flight loiter's centre, metres east of the target (the bridge must fly to it)")
     p.add_argument("--altitude", type=float, default=100.0, help="tracking altitude above home, m")
     p.add_argument("--radius", type=float, default=105.0, help="R_d of the pre-flight loiter, m")
     p.add_argument("--range-limit", type=float, default=160.0, help="R_M, m")

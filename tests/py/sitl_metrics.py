@@ -226,7 +226,13 @@ def setpoints(rec, t0, t1):
     }
 
 
-def phase_figures(rec, args, truth, t0, t1, turn_in):
+def share_in_mode(rec, t0, t1, command_mode):
+    """The share of the autopilot's heartbeats in [t0, t1) in the command mode."""
+    beats = [command_mode(r["mode"]) for _, r in tap_rows(rec, "HEARTBEAT", "to_bridge", t0, t1)]
+    return sum(beats) / len(beats) if beats else None
+
+
+def phase_figures(rec, args, truth, t0, t1, turn_in, command_mode):
     frames = [f for f in rec.frames if t0 <= f["t"] < t1]
     after = [f for f in frames if f["t"] >= t0 + turn_in]
     tr = truth.between(t0, t1)
@@ -253,6 +259,7 @@ def phase_figures(rec, args, truth, t0, t1, turn_in):
         "commands_sent": commands_sent(rec, t0, t1),
         "acks": acks(rec, t0, t1),
         "modes": modes(rec, t0, t1),
+        "share_in_command_mode_after": share_in_mode(rec, t0 + turn_in, t1, command_mode),
     }
     out.update(spread(errs, "dir_err_deg"))
     out.update(spread(banked, "dir_err_banked_deg"))
@@ -379,6 +386,6 @@ def summary(rec, args, home, home_alt, state):
             elif name == "return":
                 out[name] = return_figures(rec, t, t1, command_mode)
             else:
-                out[name] = phase_figures(rec, args, truth, t, t1, args.turn_in_s if i == 0 else 0.0)
+                out[name] = phase_figures(rec, args, truth, t, t1, args.turn_in_s if i == 0 else 0.0, command_mode)
             t = t1
         return out

@@ -10,9 +10,10 @@
 
 use super::net::{free_udp_port, unique_prefix};
 use super::process::{Kid, exe, spawn_station_process};
-use super::sitl::{Autopilot, Camera, CameraArgs, Group, Sitl, speedup};
+use super::sitl::{Autopilot, Camera, CameraArgs, Group, Sitl, speedup, without_sitl};
+use super::skip;
 use keepsight::bus::session::free_loopback_endpoint;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -33,6 +34,63 @@ pub struct Flight {
     pub kill_station_at: Option<&'static str>,
     /// The phase at whose start the station is started again.
     pub restart_station_at: Option<&'static str>,
+}
+
+/// An airframe's config files and figures.
+#[derive(Debug, Clone, Copy)]
+pub struct Airframe {
+    /// The SITL.
+    pub autopilot: Autopilot,
+    /// The station's controller parameters (`config/...`).
+    pub station_params: &'static str,
+    /// The bridge's config file (`config/...`).
+    pub onboard: &'static str,
+    /// The tracking altitude above home, m.
+    pub altitude: f64,
+    /// R_d of the station's parameters, m.
+    pub r_d: f64,
+    /// R_M of the station's parameters, m.
+    pub r_m: f64,
+    /// The target's start, metres north of home (ahead of the takeoff).
+    pub target_north_m: f64,
+}
+
+impl Airframe {
+    /// The SITL, or `None` after a skip (no SITL, or no Python peers).
+    pub fn ready(&self, test: &str) -> Option<PathBuf> {
+        let path = without_sitl(test, self.autopilot)?;
+        (!skip::without_python(test, &["pymavlink", "zenoh"])).then_some(path)
+    }
+
+    /// A flight of a `target` (static, straight, manoeuvre) at `speed` m/s
+    /// through `phases`, with SITL `params`: the station is killed when a
+    /// `loiter` phase begins and started again when a `return` phase does.
+    pub fn flight(
+        &self,
+        target: &'static str,
+        speed: f64,
+        phases: &'static str,
+        params: Vec<(&'static str, f64)>,
+    ) -> Flight {
+        Flight {
+            autopilot: self.autopilot,
+            params,
+            camera: CameraArgs {
+                target,
+                target_speed: speed,
+                altitude: self.altitude,
+                radius: self.r_d,
+                range_limit: self.r_m,
+                phases,
+                target_north_m: self.target_north_m,
+                loiter_away_m: 1.5 * self.r_d,
+            },
+            station_params: self.station_params,
+            onboard: self.onboard,
+            kill_station_at: phases.contains("loiter").then_some("loiter"),
+            restart_station_at: phases.contains("return").then_some("return"),
+        }
+    }
 }
 
 /// What was flown.
@@ -203,6 +261,92 @@ impl Checks {
             self.0.join("\n- "),
             flown.summary,
             flown.bridge
+        );
+    }
+}
+
+impl Checks {
+    /// The goals both issues share, on the tracking phase: flown by the
+    /// bridge (the autopilot in its command mode 95 % of the time after the
+    /// turn-in), within R_M at least 98 % of the time after the turn-in, the
+    /// target in the image in 99 % of the frames.
+    pub fn in_range_and_image(&mut self, s: &serde_json::Value) {
+        let mode = s["track"]["share_in_command_mode_after"].as_f64().unwrap_or(0.0);
+        self.check(
+            mode >= 0.95,
+            format!(
+                "in the command mode {:.0} % of the time after the turn-in (95 % needed): the bridge was not flying",
+                100.0 * mode
+            ),
+        );
+        let outside = num(s, &["track", "share_outside_after"]);
+        let max = &s["track"]["max_range_after_m"];
+        self.check(
+            outside <= 0.02,
+            format!(
+                "outside R_M {:.1} % of the time after the turn-in (goal 2 %, max {max} m)",
+                100.0 * outside
+            ),
+        );
+        let image = num(s, &["track", "share_in_image_after"]);
+        self.check(
+            image >= 0.99,
+            format!(
+                "target in the image in {:.1} % of the frames (goal 99 %)",
+                100.0 * image
+            ),
+        );
+    }
+
+    /// After the handshake (GIMBAL_MANAGER_STATUS names the bridge) the
+    /// camera's true pan rate follows the station's: correlation 0.8 or
+    /// more over at least 100 samples of the tracking phase.
+    pub fn gimbal_follows(&mut self, s: &serde_json::Value) {
+        let t = &s["track"];
+        self.check(
+            !t["handshake_s"].is_null(),
+            "the gimbal manager never named the bridge its primary controller",
+        );
+        let corr = t["pan_rate_corr"].as_f64().unwrap_or(f64::NAN);
+        let samples = t["rate_samples"].as_f64().unwrap_or(0.0);
+        self.check(
+            samples >= 100.0 && corr >= 0.8,
+            format!(
+                "the camera's pan rate against the station's: correlation {corr:.2} over {samples} samples (0.8 needed)"
+            ),
+        );
+    }
+
+    /// The loss-of-command loiter: the first `command` (192 DO_REPOSITION,
+    /// 34 DO_ORBIT) centred within 25 m of the target, the circle flown
+    /// after 15 s centred within 25 m of it at `r_d` within 20 %, and the
+    /// camera's pan still (within 5 degrees: the rates zeroed).
+    pub fn loiter_on_target(&mut self, s: &serde_json::Value, command: u64, r_d: f64) {
+        let l = &s["loiter"];
+        let reqs = l["requests"].as_array().cloned().unwrap_or_default();
+        let centred: Vec<f64> = reqs
+            .iter()
+            .filter(|r| r["command"] == command)
+            .filter_map(|r| r["centre_error_m"].as_f64())
+            .collect();
+        self.check(
+            centred.first().is_some_and(|e| *e <= 25.0),
+            format!("command {command} centred {centred:?} m from the target (25 allowed); requests {reqs:?}"),
+        );
+        let centre = l["flown_centre_error_m"].as_f64().unwrap_or(f64::INFINITY);
+        let radius = l["flown_radius_m"].as_f64().unwrap_or(f64::INFINITY);
+        self.check(
+            centre <= 25.0,
+            format!("circle flown {centre:.1} m off the target (25 allowed)"),
+        );
+        self.check(
+            (radius - r_d).abs() <= 0.2 * r_d,
+            format!("circle flown at {radius:.0} m for R_d {r_d} (20 % allowed)"),
+        );
+        let drift = l["pan_drift_deg"].as_f64().unwrap_or(f64::INFINITY);
+        self.check(
+            drift <= 5.0,
+            format!("the camera kept slewing after the station died: pan moved {drift:.0} deg (5 allowed)"),
         );
     }
 }

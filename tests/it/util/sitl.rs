@@ -354,6 +354,9 @@ pub struct CameraArgs {
     pub phases: &'static str,
     /// The target's start, metres north of home.
     pub target_north_m: f64,
+    /// The pre-flight loiter's centre, metres east of the target: the
+    /// bridge has to fly the aircraft to the target.
+    pub loiter_away_m: f64,
 }
 
 /// The camera stand-in, its stdout read line by line on a thread.
@@ -382,37 +385,32 @@ impl Camera {
             Autopilot::ArduPlane => "ardupilot",
             Autopilot::Px4 => "px4",
         };
+        let pairs = [
+            ("--autopilot", autopilot.to_owned()),
+            ("--instance", sitl.instance.to_string()),
+            ("--sysid", sitl.sysid.to_string()),
+            ("--speedup", sitl.speedup.to_string()),
+            ("--tap-listen", sitl.companion_port.to_string()),
+            ("--bridge-port", bridge_port.to_string()),
+            ("--detector", format!("127.0.0.1:{detector}")),
+            ("--zenoh", zenoh.to_owned()),
+            ("--prefix", prefix.to_owned()),
+            ("--id", id.to_owned()),
+            ("--target", a.target.to_owned()),
+            ("--target-speed", a.target_speed.to_string()),
+            ("--altitude", a.altitude.to_string()),
+            ("--radius", a.radius.to_string()),
+            ("--range-limit", a.range_limit.to_string()),
+            ("--target-north-m", a.target_north_m.to_string()),
+            ("--loiter-away-m", a.loiter_away_m.to_string()),
+            ("--phases", a.phases.to_owned()),
+        ];
         let mut cmd = Command::new("python3");
-        cmd.arg(crate::util::root().join("tests/py/sitl_camera.py"))
-            .args(["--autopilot", autopilot, "--instance", &sitl.instance.to_string()])
-            .args([
-                "--sysid",
-                &sitl.sysid.to_string(),
-                "--speedup",
-                &sitl.speedup.to_string(),
-            ])
-            .args([
-                "--tap-listen",
-                &sitl.companion_port.to_string(),
-                "--bridge-port",
-                &bridge_port.to_string(),
-            ])
-            .args(["--detector", &format!("127.0.0.1:{detector}"), "--zenoh", zenoh])
-            .args(["--prefix", prefix, "--id", id, "--target", a.target])
-            .args([
-                "--target-speed",
-                &a.target_speed.to_string(),
-                "--altitude",
-                &a.altitude.to_string(),
-            ])
-            .args([
-                "--radius",
-                &a.radius.to_string(),
-                "--range-limit",
-                &a.range_limit.to_string(),
-            ])
-            .args(["--target-north-m", &a.target_north_m.to_string(), "--phases", a.phases])
-            .arg("--truth")
+        cmd.arg(crate::util::root().join("tests/py/sitl_camera.py"));
+        for (flag, value) in &pairs {
+            cmd.arg(flag).arg(value);
+        }
+        cmd.arg("--truth")
             .arg(sitl.dir.path().join("truth.jsonl"))
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -445,27 +443,29 @@ impl Camera {
         }
     }
 
-    /// Wait (at most `limit`) for the phase `name` to begin; panics with
-    /// the stand-in's log if it ends or stalls first.
-    pub fn phase(&mut self, name: &str, limit: Duration) {
+    /// The first JSON line within `limit` for which `pick` gives a value;
+    /// panics with the stand-in's log, saying `what` was awaited, if it
+    /// ends or stalls first.
+    fn wait_for<T>(&mut self, limit: Duration, what: &str, mut pick: impl FnMut(&serde_json::Value) -> Option<T>) -> T {
         let end = Instant::now() + limit;
         while let Some(v) = self.next(end.saturating_duration_since(Instant::now())) {
-            if v["event"] == "phase" && v["name"] == name {
-                return;
+            if let Some(found) = pick(&v) {
+                return found;
             }
         }
-        panic!("the camera stand-in never began phase {name}: {}", self.tail());
+        panic!("the camera stand-in gave no {what}: {}", self.tail());
+    }
+
+    /// Wait (at most `limit`) for the phase `name` to begin.
+    pub fn phase(&mut self, name: &str, limit: Duration) {
+        self.wait_for(limit, &format!("phase {name}"), |v| {
+            (v["event"] == "phase" && v["name"] == name).then_some(())
+        });
     }
 
     /// The summary line, within `limit`.
     pub fn summary(&mut self, limit: Duration) -> serde_json::Value {
-        let end = Instant::now() + limit;
-        while let Some(v) = self.next(end.saturating_duration_since(Instant::now())) {
-            if v.get("summary").is_some() {
-                return v["summary"].clone();
-            }
-        }
-        panic!("the camera stand-in gave no summary: {}", self.tail());
+        self.wait_for(limit, "summary", |v| v.get("summary").cloned())
     }
 
     /// The end of its log.
