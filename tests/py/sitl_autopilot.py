@@ -245,6 +245,23 @@ class Autopilot:
         raise SystemExit(f"sitl_camera: arming refused {tries} times: {self.link.texts[-5:]}")
 
 
+    def loiter_beside(self, target_ll, altitude, radius, away, start):
+        """Loiter (`start(centre, altitude, radius)`) at `altitude` around a
+        centre `away` metres east of the target, wait until there, then point
+        the mount at the target; the target's (lat, lon)."""
+        e, n = enu_of(target_ll[0], target_ll[1], self.home)
+        centre = latlon_of(e + away, n, self.home)
+        start(centre, altitude, radius)
+        self.log("loiter", rel_alt=self.rel_alt())
+        self.wait_until(
+            "the loiter beside the target",
+            lambda: abs(self.rel_alt() - altitude) < 5 and self.distance_to(centre) < 1.6 * radius,
+            150,
+        )
+        self.roi(target_ll)
+        return target_ll
+
+
 class ArduPlane(Autopilot):
     """ArduPlane SITL through SERIAL0 (TCP 5760 + 10 I)."""
 
@@ -359,16 +376,7 @@ class ArduPlane(Autopilot):
         link.command_long(MAV.MAV_CMD_DO_SET_MODE, 1, AP_TAKEOFF)
         tkoff = self.param("TKOFF_ALT")
         self.wait_until("the takeoff altitude", lambda: self.rel_alt() > tkoff - 5, 90)
-        centre = latlon_of(offset[0] + away, offset[1], self.home)
-        self.reposition(centre, altitude, radius)
-        self.log("guided", rel_alt=self.rel_alt())
-        self.wait_until(
-            "the loiter near the target",
-            lambda: abs(self.rel_alt() - altitude) < 5 and self.distance_to(centre) < 1.6 * radius,
-            150,
-        )
-        self.roi(target_ll)
-        return target_ll
+        return self.loiter_beside(target_ll, altitude, radius, away, self.reposition)
 
     def req_home(self):
         if not getattr(self, "_home_asked", 0) or time.time() - self._home_asked > 2:
@@ -485,15 +493,7 @@ class Px4(Autopilot):
         self.arm(60)
         link.command_long(MAV.MAV_CMD_NAV_TAKEOFF, -1, 0, 0, NAN, NAN, NAN, self.home_alt + altitude)
         self.wait_until("the takeoff", lambda: self.rel_alt() > altitude - 15 and self.in_loiter(), 120)
-        centre = latlon_of(offset[0] + away, offset[1], self.home)
-        self.orbit(centre, altitude, radius)
-        self.wait_until(
-            "the orbit near the target",
-            lambda: abs(self.rel_alt() - altitude) < 5 and self.distance_to(centre) < 1.6 * radius,
-            150,
-        )
-        self.roi(target_ll)
-        return target_ll
+        return self.loiter_beside(target_ll, altitude, radius, away, self.orbit)
 
     def airspeed(self):
         hud = self.link.last.get("VFR_HUD")

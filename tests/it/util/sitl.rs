@@ -184,6 +184,18 @@ impl Drop for Group {
     }
 }
 
+/// Start a SITL in `dir`, its output in `dir/sitl.out` and `dir/sitl.err`.
+fn spawn_sitl(cmd: &mut Command, dir: &Path, what: &str) -> Group {
+    let file = |name: &str| std::fs::File::create(dir.join(name)).unwrap();
+    Group::spawn(
+        cmd.current_dir(dir)
+            .stdin(Stdio::null())
+            .stdout(file("sitl.out"))
+            .stderr(file("sitl.err")),
+        what,
+    )
+}
+
 /// A running SITL.
 pub struct Sitl {
     /// The autopilot.
@@ -222,7 +234,7 @@ impl Sitl {
             parms.join("plane-mount.parm").display(),
             dir.path().join("test.parm").display()
         );
-        let process = Group::spawn(
+        let process = spawn_sitl(
             Command::new(binary)
                 .args([
                     "--model",
@@ -239,11 +251,8 @@ impl Sitl {
                     "-w",
                     "--serial1",
                     &format!("udpclient:127.0.0.1:{companion_port}"),
-                ])
-                .current_dir(dir.path())
-                .stdin(Stdio::null())
-                .stdout(std::fs::File::create(dir.path().join("sitl.out")).unwrap())
-                .stderr(std::fs::File::create(dir.path().join("sitl.err")).unwrap()),
+                ]),
+            dir.path(),
             "the ArduPlane SITL",
         );
         Self {
@@ -300,17 +309,14 @@ impl Sitl {
             folder.join("bin").display(),
             std::env::var("PATH").unwrap_or_default()
         );
-        let process = Group::spawn(
+        let process = spawn_sitl(
             Command::new(&px4)
                 .args(["-i", &instance.to_string(), "-d"])
                 .arg(folder.join("etc"))
                 .env("PATH", path)
                 .env("PX4_SIM_MODEL", "sihsim_airplane")
-                .env("PX4_SIM_SPEED_FACTOR", speedup.to_string())
-                .current_dir(dir.path())
-                .stdin(Stdio::null())
-                .stdout(std::fs::File::create(dir.path().join("sitl.out")).unwrap())
-                .stderr(std::fs::File::create(dir.path().join("sitl.err")).unwrap()),
+                .env("PX4_SIM_SPEED_FACTOR", speedup.to_string()),
+            dir.path(),
             "the PX4 SITL",
         );
         Self {
