@@ -216,6 +216,7 @@ class Autopilot:
         self.on_truth = None
         self.home = None
         self.home_alt = None
+        self.params = {}
 
     def wait_until(self, what, cond, sim_seconds):
         """Poll until cond() (at most `sim_seconds` of autopilot time, scaled
@@ -228,8 +229,18 @@ class Autopilot:
         raise SystemExit(f"sitl_camera: {what} not reached within {sim_seconds} s of autopilot time")
 
 
+    def param(self, name, wait=10.0):
+        """A parameter's value (PARAM_REQUEST_READ; the handler keeps PARAM_VALUE)."""
+        self.link.conn.mav.param_request_read_send(*self.link.target, name.encode(), -1)
+        end = time.time() + wait
+        while time.time() < end and name not in self.params:
+            self.poll(0.05)
+        if name not in self.params:
+            raise SystemExit(f"sitl_camera: no value for the parameter {name}")
+        return self.params[name]
+
     def arm(self, sim_seconds):
-        """Arm, asking again every 2 s through the start-up refusals
+        """Arm, asking again every 3 s through the start-up refusals
         (ArduPlane's pre-arm checks and "Gyros inconsistent", PX4's "Resolve
         system health failures first")."""
         end = time.time() + sim_seconds / self.args.speedup + 10
@@ -269,7 +280,6 @@ class ArduPlane(Autopilot):
         super().__init__(args, log)
         self.link = Link(f"tcp:127.0.0.1:{5760 + 10 * args.instance}", args.sysid, log)
         self.servo = None
-        self.params = {}
 
     def poll(self, timeout=0.0):
         self.link.poll(self.handle, timeout)
@@ -302,15 +312,6 @@ class ArduPlane(Autopilot):
             )
             if self.on_truth:
                 self.on_truth(self.truth)
-
-    def param(self, name, wait=10.0):
-        self.link.conn.mav.param_request_read_send(*self.link.target, name.encode(), -1)
-        end = time.time() + wait
-        while time.time() < end and name not in self.params:
-            self.poll(0.05)
-        if name not in self.params:
-            raise SystemExit(f"sitl_camera: no value for the parameter {name}")
-        return self.params[name]
 
     def read_mount(self):
         """Each mount servo's output channel, PWM range, direction and angle
@@ -428,7 +429,6 @@ class Px4(Autopilot):
         aim(self.link.conn, 18570 + args.instance)
         self.display = Link(f"udpin:127.0.0.1:{19410 + args.instance}", args.sysid, log)
         aim(self.display.conn, 19450 + args.instance)
-        self.params = {}
 
     def poll(self, timeout=0.0):
         self.link.poll(self.handle, timeout)
@@ -461,13 +461,6 @@ class Px4(Autopilot):
             )
             if self.on_truth:
                 self.on_truth(self.truth)
-
-    def param(self, name, wait=10.0):
-        self.link.conn.mav.param_request_read_send(*self.link.target, name.encode(), -1)
-        end = time.time() + wait
-        while time.time() < end and name not in self.params:
-            self.poll(0.05)
-        return self.params.get(name)
 
     def preflight(self, offset, altitude, radius, away):
         """Boot, runway takeoff, then a clockwise orbit of `radius` at
