@@ -1,0 +1,116 @@
+//! keepsight on a real PX4 (issue 26): PX4 1.15's SITL with its SIH
+//! airplane (`../shared/sitl/px4/`: commander and its offboard checks,
+//! TECS, NPFG, the navigator, the gimbal manager with a virtual gimbal),
+//! `keepsight serve` on `config/px4-sih.toml` and `keepsight onboard` on
+//! `config/onboard-px4-sih.toml` (the binaries), and the camera stand-in
+//! `tests/py/sitl_camera.py`, which takes off, leaves the aircraft orbiting
+//! the target in AUTO.LOITER, projects the target through the SIH truth
+//! (HIL_STATE_QUATERNION) and the gimbal's reported angles, and taps the
+//! bridge's MAVLink link.
+//!
+//! What a double could not check: PX4's own rules for entering and leaving
+//! OFFBOARD, whether its TECS holds height and airspeed under the bridge's
+//! setpoints, its gimbal manager's frames and timeouts, and its orbit.
+//!
+//! `#[ignore]`d until the bridge flies PX4 (issue 26): run them with
+//! `cargo test --features nlopt --test it px4:: -- --ignored --nocapture --test-threads=1`.
+
+use crate::util::flight::{Airframe, Checks, fly, num};
+use crate::util::sitl::Autopilot;
+
+/// The SIH airplane: config/px4-sih.toml's R_d and R_M, the tracking
+/// altitude, the target 250 m ahead of the takeoff.
+const SIH: Airframe = Airframe {
+    autopilot: Autopilot::Px4,
+    station_params: "config/px4-sih.toml",
+    onboard: "config/onboard-px4-sih.toml",
+    altitude: 60.0,
+    r_d: 70.0,
+    r_m: 100.0,
+    target_north_m: 250.0,
+};
+/// PX4's FW_AIRSPD_MIN / FW_AIRSPD_MAX defaults (the SIH airframe keeps them).
+const AIRSPEED_MIN: f64 = 10.0;
+const AIRSPEED_MAX: f64 = 20.0;
+
+fn offboard(mode: f64) -> bool {
+    // custom_mode: main mode in bits 16-23 (OFFBOARD = 6).
+    (mode as u64 >> 16) & 0xff == 6
+}
+
+/// One flight with a 5 m/s target: the bridge takes control from
+/// AUTO.LOITER by itself (OFFBOARD within 10 s of the hand-over; the
+/// stand-in never switches modes after its pre-flight); through the
+/// tracking run, banked, the height stays within 10 m of the commanded one and the airspeed within
+/// FW_AIRSPD_MIN..MAX; after the handshake the gimbal follows the station's
+/// pan rates (correlation 0.8 or more) and, once the station is killed,
+/// stops (pan within 5 degrees); the aircraft then orbits the target
+/// estimate (DO_ORBIT centred within 25 m, the flown circle's centre within
+/// 25 m and its radius within 20 % of R_d); when the station is back the
+/// bridge is in OFFBOARD again within 2 s of its first command. Then the
+/// goals, for this target.
+#[test]
+#[ignore = "issue 26: fails until the bridge flies a real PX4 (run with --ignored)"]
+fn px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orbiting_on_loss() {
+    let test = "px4::px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orbiting_on_loss";
+    let Some(sitl) = SIH.ready(test) else {
+        return;
+    };
+    let flown = fly(
+        test,
+        &sitl,
+        &SIH.flight("straight", 5.0, "track:60,loiter:30,return:20", Vec::new()),
+    );
+    let s = &flown.summary;
+    let mut c = Checks::default();
+    let modes = s["track"]["modes"].as_array().cloned().unwrap_or_default();
+    let taken = modes
+        .iter()
+        .find(|m| m[1].as_f64().is_some_and(offboard))
+        .and_then(|m| m[0].as_f64());
+    c.check(
+        taken.is_some_and(|t| t <= 10.0),
+        format!("OFFBOARD entered at {taken:?} s after the hand-over (10 allowed); modes {modes:?}"),
+    );
+    let height = num(s, &["track", "max_height_error_m"]);
+    c.check(
+        height <= 10.0,
+        format!("height {height:.1} m off the commanded {} m (10 allowed)", SIH.altitude),
+    );
+    let (vmin, vmax) = (num(s, &["track", "min_airspeed"]), num(s, &["track", "max_airspeed"]));
+    c.check(
+        (AIRSPEED_MIN..=AIRSPEED_MAX).contains(&vmin) && vmax <= AIRSPEED_MAX,
+        format!("airspeed {vmin:.1}..{vmax:.1} m/s (FW_AIRSPD_MIN..MAX {AIRSPEED_MIN}..{AIRSPEED_MAX})"),
+    );
+    let roll = num(s, &["track", "max_abs_roll_deg"]);
+    c.check(
+        roll >= 10.0,
+        format!("never banked more than {roll:.0} deg: no turns were flown"),
+    );
+    c.gimbal_follows(s);
+    c.loiter_on_target(s, 34, SIH.r_d);
+    let back = s["return"]["in_command_mode_after_cmd_s"].as_f64();
+    c.check(
+        back.is_some_and(|t| t <= 2.0),
+        format!(
+            "back in OFFBOARD {back:?} s after the station's first command (2 allowed); modes {}",
+            s["return"]["modes"]
+        ),
+    );
+    c.in_range_and_image(s);
+    c.done(test, &flown);
+}
+
+/// A static target, 100 s of tracking: the goals, and the figures printed.
+#[test]
+#[ignore = "issue 26: fails until the bridge flies a real PX4 (run with --ignored)"]
+fn px4_sih_goal_static_target() {
+    let test = "px4::px4_sih_goal_static_target";
+    let Some(sitl) = SIH.ready(test) else {
+        return;
+    };
+    let flown = fly(test, &sitl, &SIH.flight("static", 0.0, "track:100", Vec::new()));
+    let mut c = Checks::default();
+    c.in_range_and_image(&flown.summary);
+    c.done(test, &flown);
+}
