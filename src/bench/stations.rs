@@ -448,12 +448,131 @@ async fn pause(s: f64, shutdown: &mut Shutdown) -> Result<()> {
     }
 }
 
-/// Run the several-station benchmark.
-///
-/// # Errors
-/// Bad arguments, a child that does not start, or an interruption.
-#[allow(clippy::too_many_lines)]
-pub async fn run(args: &FleetArgs, k: usize, mut shutdown: Shutdown) -> Result<StationsReport> {
+/// Write each station's file into `dir` and start it: the files and the
+/// processes, by name.
+fn start_stations(
+    names: &[String],
+    dir: &Path,
+    prefix: &str,
+    endpoint: &str,
+    args: &FleetArgs,
+    log_dir: Option<&Path>,
+) -> Result<(BTreeMap<String, PathBuf>, BTreeMap<String, Proc>)> {
+    let mut files = BTreeMap::new();
+    let mut procs: BTreeMap<String, Proc> = BTreeMap::new();
+    for name in names {
+        let file = dir.join(format!("{name}.toml"));
+        std::fs::write(
+            &file,
+            station_toml(name, prefix, endpoint, args.max_vehicles, args.method.as_str()),
+        )
+        .with_context(|| format!("writing {}", file.display()))?;
+        procs.insert(name.clone(), spawn_station(&file, name, log_dir)?);
+        files.insert(name.clone(), file);
+    }
+    Ok((files, procs))
+}
+
+/// Wait until `k` stations are alive (100 polls at most, 0.2 s apart).
+async fn wait_for_stations(observer: &zenoh::Session, keys: &Keys, k: usize, shutdown: &mut Shutdown) -> Result<()> {
+    for _ in 0..100 {
+        if stations_alive(observer, keys).await.len() >= k {
+            return Ok(());
+        }
+        pause(0.2, shutdown).await?;
+    }
+    bail!("the {k} stations did not all come up after 100 polls 0.2 s apart")
+}
+
+/// What the steady phase measured: the vehicles' process (still running),
+/// the fleet replies, the stations' and the vehicles' CPU seconds at its
+/// start (`*0`) and end (`*1`), and its end (Unix seconds).
+struct Steady {
+    vehicles: Proc,
+    replies0: BTreeMap<String, serde_json::Value>,
+    replies1: BTreeMap<String, serde_json::Value>,
+    cpu0: BTreeMap<String, Option<f64>>,
+    cpu1: BTreeMap<String, Option<f64>>,
+    vcpu0: Option<f64>,
+    vcpu1: Option<f64>,
+    steady_end: f64,
+}
+
+/// Start the vehicles' process and measure the stations over its steady
+/// phase (between its `phase steady_start` and `phase steady_end` lines).
+#[allow(clippy::too_many_arguments)] // the bench's running parts, each used
+async fn steady_phase(
+    args: &FleetArgs,
+    endpoint: &str,
+    prefix: &str,
+    log_dir: Option<&Path>,
+    observer: &zenoh::Session,
+    keys: &Keys,
+    procs: &mut BTreeMap<String, Proc>,
+    shutdown: &mut Shutdown,
+) -> Result<Steady> {
+    let mut cmd = Command::new(exe()?);
+    cmd.args(["bench", "vehicles", "--connect", endpoint, "--prefix", prefix])
+        .args(["--vehicles", &args.vehicles.to_string()])
+        .args(["--warmup", &args.warmup.to_string()])
+        .args(["--steady", &args.duration.to_string()])
+        .args(["--seed", &args.seed.to_string()])
+        .args(["--max-seconds", "86400"])
+        .stderr(stderr_for(log_dir, "vehicles")?);
+    let mut vehicles = spawn(&mut cmd, "the vehicles", true)?;
+    let vehicles_pid = vehicles.child.id();
+    let start_limit = Duration::from_secs_f64(args.warmup + 60.0);
+    tokio::select! {
+        r = line_starting(&mut vehicles, "phase steady_start", start_limit, "the vehicles") => { r?; }
+        () = shutdown.wait() => bail!("interrupted"),
+    }
+    let replies0 = fleet_replies(observer, keys).await;
+    let cpu0: BTreeMap<String, Option<f64>> = procs.iter().map(|(n, p)| (n.clone(), cpu_s(p.child.id()))).collect();
+    let vcpu0 = cpu_s(vehicles_pid);
+    let end_limit = Duration::from_secs_f64(args.duration + 60.0);
+    let steady_end_line = tokio::select! {
+        r = line_starting(&mut vehicles, "phase steady_end", end_limit, "the vehicles") => r?,
+        () = shutdown.wait() => bail!("interrupted"),
+    };
+    let steady_end: f64 = steady_end_line
+        .rsplit(' ')
+        .next()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(unix_now);
+    let cpu1: BTreeMap<String, Option<f64>> = procs.iter().map(|(n, p)| (n.clone(), cpu_s(p.child.id()))).collect();
+    let vcpu1 = cpu_s(vehicles_pid);
+    let replies1 = fleet_replies(observer, keys).await;
+    Ok(Steady {
+        vehicles,
+        replies0,
+        replies1,
+        cpu0,
+        cpu1,
+        vcpu0,
+        vcpu1,
+        steady_end,
+    })
+}
+
+/// Ask the vehicles' process to stop (a `stop` line on its stdin) and read
+/// the report it prints.
+async fn stop_vehicles(mut vehicles: Proc, shutdown: &mut Shutdown) -> Result<VehiclesReport> {
+    let mut stdin = vehicles.child.stdin.take();
+    if let Some(s) = stdin.as_mut() {
+        let _ = s.write_all(b"stop\n").await;
+        let _ = s.flush().await;
+    }
+    drop(stdin);
+    let json = tokio::select! {
+        r = line_starting(&mut vehicles, "{", Duration::from_secs(60), "the vehicles") => r?,
+        () = shutdown.wait() => bail!("interrupted"),
+    };
+    let _ = tokio::time::timeout(Duration::from_secs(10), vehicles.child.wait()).await;
+    serde_json::from_str(&json).context("parsing the vehicles' report")
+}
+
+/// The bench's arguments, each within its stated range.
+fn check_args(args: &FleetArgs, k: usize) -> Result<()> {
     anyhow::ensure!((1..=16).contains(&k), "--stations must be in [1, 16]");
     anyhow::ensure!((1..=5000).contains(&args.vehicles), "--vehicles must be in [1, 5000]");
     anyhow::ensure!(
@@ -474,16 +593,12 @@ pub async fn run(args: &FleetArgs, k: usize, mut shutdown: Shutdown) -> Result<S
         );
     }
     anyhow::ensure!(args.trial_gap >= 0.2, "--trial-gap must be at least 0.2 s");
-    let prefix = format!("ksbench{}", std::process::id());
-    let keys = Keys::new(&prefix)?;
-    let dir = TempDir(std::env::temp_dir().join(format!("keepsight-bench-{}", std::process::id())));
-    std::fs::create_dir_all(&dir.0).with_context(|| format!("creating {}", dir.0.display()))?;
-    let log_dir = args.log_dir.as_deref();
-    if let Some(d) = log_dir {
-        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
-    }
+    Ok(())
+}
 
-    // The router, on a free port (retried: another process may take it).
+/// Start a router on a free loopback port (retried: another process may
+/// take the port): the process and its endpoint.
+async fn start_router(log_dir: Option<&Path>) -> Result<(Proc, String)> {
     let mut router = None;
     for _ in 0..3 {
         let endpoint = free_loopback_endpoint().context("choosing a loopback port")?;
@@ -499,84 +614,22 @@ pub async fn run(args: &FleetArgs, k: usize, mut shutdown: Shutdown) -> Result<S
             break;
         }
     }
-    let (router, endpoint) = router.context("the router did not start on any of 3 free ports")?;
-    let observer = SessionParams {
-        mode: SessionMode::Client,
-        listen: Vec::new(),
-        connect: vec![endpoint.clone()],
-        use_env: false,
-        ..SessionParams::default()
-    }
-    .open()
-    .await
-    .context("opening the observer's session")?;
+    router.context("the router did not start on any of 3 free ports")
+}
 
-    // The stations.
-    let names: Vec<String> = (1..=k).map(|i| format!("st{i}")).collect();
-    let mut files = BTreeMap::new();
-    let mut procs: BTreeMap<String, Proc> = BTreeMap::new();
-    for name in &names {
-        let file = dir.0.join(format!("{name}.toml"));
-        std::fs::write(
-            &file,
-            station_toml(name, &prefix, &endpoint, args.max_vehicles, args.method.as_str()),
-        )
-        .with_context(|| format!("writing {}", file.display()))?;
-        procs.insert(name.clone(), spawn_station(&file, name, log_dir)?);
-        files.insert(name.clone(), file);
-    }
-    let mut up = false;
-    for _ in 0..100 {
-        if stations_alive(&observer, &keys).await.len() >= k {
-            up = true;
-            break;
-        }
-        pause(0.2, &mut shutdown).await?;
-    }
-    anyhow::ensure!(up, "the {k} stations did not all come up within 30 s");
-
-    // The vehicles.
-    let mut cmd = Command::new(exe()?);
-    cmd.args(["bench", "vehicles", "--connect", &endpoint, "--prefix", &prefix])
-        .args(["--vehicles", &args.vehicles.to_string()])
-        .args(["--warmup", &args.warmup.to_string()])
-        .args(["--steady", &args.duration.to_string()])
-        .args(["--seed", &args.seed.to_string()])
-        .args(["--max-seconds", "86400"])
-        .stderr(stderr_for(log_dir, "vehicles")?);
-    let mut vehicles = spawn(&mut cmd, "the vehicles", true)?;
-    let vehicles_pid = vehicles.child.id();
-    let start_limit = Duration::from_secs_f64(args.warmup + 60.0);
-    tokio::select! {
-        r = line_starting(&mut vehicles, "phase steady_start", start_limit, "the vehicles") => { r?; }
-        () = shutdown.wait() => bail!("interrupted"),
-    }
-    let replies0 = fleet_replies(&observer, &keys).await;
-    let cpu0: BTreeMap<String, Option<f64>> = procs.iter().map(|(n, p)| (n.clone(), cpu_s(p.child.id()))).collect();
-    let vcpu0 = cpu_s(vehicles_pid);
-    let end_limit = Duration::from_secs_f64(args.duration + 60.0);
-    let steady_end_line = tokio::select! {
-        r = line_starting(&mut vehicles, "phase steady_end", end_limit, "the vehicles") => r?,
-        () = shutdown.wait() => bail!("interrupted"),
-    };
-    let steady_end: f64 = steady_end_line
-        .rsplit(' ')
-        .next()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(unix_now);
-    let cpu1: BTreeMap<String, Option<f64>> = procs.iter().map(|(n, p)| (n.clone(), cpu_s(p.child.id()))).collect();
-    let vcpu1 = cpu_s(vehicles_pid);
-    let replies1 = fleet_replies(&observer, &keys).await;
-    let owners1 = owners(&replies1);
-    let mut exited = BTreeSet::new();
-    for (n, p) in &mut procs {
-        if matches!(p.child.try_wait(), Ok(Some(_))) {
-            exited.insert(n.clone());
-        }
-    }
-
+/// Each station's figures over the steady phase, from the fleet replies
+/// and CPU times at its start (`*0`) and end (`*1`).
+fn station_figures(
+    names: &[String],
+    replies0: &BTreeMap<String, serde_json::Value>,
+    replies1: &BTreeMap<String, serde_json::Value>,
+    cpu0: &BTreeMap<String, Option<f64>>,
+    cpu1: &BTreeMap<String, Option<f64>>,
+    owners1: &BTreeMap<String, BTreeMap<String, String>>,
+    exited: &BTreeSet<String>,
+) -> Vec<StationFigures> {
     let mut per_station = Vec::new();
-    for name in &names {
+    for name in names {
         let (r0, r1) = (replies0.get(name), replies1.get(name));
         let diff = |f: &str| match (r0, r1) {
             (Some(a), Some(b)) => sum_field(b, f).saturating_sub(sum_field(a, f)),
@@ -608,52 +661,73 @@ pub async fn run(args: &FleetArgs, k: usize, mut shutdown: Shutdown) -> Result<S
             exited: exited.contains(name),
         });
     }
-    let mut named: BTreeMap<&str, BTreeSet<&str>> = BTreeMap::new();
-    for m in owners1.values() {
-        for (id, o) in m {
-            named.entry(id.as_str()).or_default().insert(o.as_str());
-        }
-    }
-    let owners_agree = named.values().all(|s| s.len() == 1) && owners1.len() == k;
-    let vehicles_without_owner = args.vehicles.saturating_sub(named.len());
+    per_station
+}
 
-    // The takeover trials.
-    struct Event {
-        killed: String,
-        kill: f64,
-        restart: f64,
-        token_s: f64,
-        settled: f64,
-    }
+/// One takeover trial: the station killed, when it was killed and
+/// restarted, how long its token took to come back, when the trial settled
+/// (Unix seconds).
+struct Event {
+    killed: String,
+    kill: f64,
+    restart: f64,
+    token_s: f64,
+    settled: f64,
+}
+
+/// What the takeover trials need of the running bench.
+struct TrialSetup<'a> {
+    names: &'a [String],
+    files: &'a BTreeMap<String, PathBuf>,
+    log_dir: Option<&'a Path>,
+    observer: &'a zenoh::Session,
+    keys: &'a Keys,
+    gap_s: f64,
+    settle_s: f64,
+}
+
+/// Run `count` takeover trials: each kills the station owning the most
+/// vehicles (`owned_now`; ties rotate by trial), restarts it after the gap
+/// and lets the fleet settle.
+async fn takeover_trials(
+    setup: &TrialSetup<'_>,
+    procs: &mut BTreeMap<String, Proc>,
+    mut owned_now: BTreeMap<String, usize>,
+    count: usize,
+    shutdown: &mut Shutdown,
+) -> Result<Vec<Event>> {
     let mut events = Vec::new();
-    let mut owned_now: BTreeMap<String, usize> = per_station.iter().map(|s| (s.name.clone(), s.owned)).collect();
-    for trial in 0..args.takeover_trials {
+    for trial in 0..count {
         // The station owning the most vehicles (ties: rotate by trial).
         let max = owned_now.values().copied().max().unwrap_or(0);
-        let candidates: Vec<&String> = names.iter().filter(|n| owned_now.get(*n) == Some(&max)).collect();
+        let candidates: Vec<&String> = setup.names.iter().filter(|n| owned_now.get(*n) == Some(&max)).collect();
         let victim = candidates[trial % candidates.len().max(1)].clone();
         let mut p = procs.remove(&victim).context("the victim's process")?;
         let kill = unix_now();
         p.child.start_kill().context("kill -9")?;
         let _ = tokio::time::timeout(Duration::from_secs(5), p.child.wait()).await;
         drop(p);
-        pause(args.trial_gap, &mut shutdown).await?;
+        pause(setup.gap_s, shutdown).await?;
         let restart = unix_now();
-        procs.insert(victim.clone(), spawn_station(&files[&victim], &victim, log_dir)?);
+        procs.insert(
+            victim.clone(),
+            spawn_station(&setup.files[&victim], &victim, setup.log_dir)?,
+        );
         let t0 = Instant::now();
         let mut token_s = f64::NAN;
         for _ in 0..100 {
-            if stations_alive(&observer, &keys).await.contains(&victim) {
+            if stations_alive(setup.observer, setup.keys).await.contains(&victim) {
                 token_s = t0.elapsed().as_secs_f64();
                 break;
             }
-            pause(0.1, &mut shutdown).await?;
+            pause(0.1, shutdown).await?;
         }
-        pause(args.settle, &mut shutdown).await?;
+        pause(setup.settle_s, shutdown).await?;
         let settled = unix_now();
-        let replies = fleet_replies(&observer, &keys).await;
+        let replies = fleet_replies(setup.observer, setup.keys).await;
         let o = owners(&replies);
-        owned_now = names
+        owned_now = setup
+            .names
             .iter()
             .map(|n| {
                 (
@@ -670,45 +744,25 @@ pub async fn run(args: &FleetArgs, k: usize, mut shutdown: Shutdown) -> Result<S
             settled,
         });
     }
+    Ok(events)
+}
 
-    // Stop the vehicles and read their report.
-    let mut stdin = vehicles.child.stdin.take();
-    if let Some(s) = stdin.as_mut() {
-        let _ = s.write_all(b"stop\n").await;
-        let _ = s.flush().await;
-    }
-    drop(stdin);
-    let json = tokio::select! {
-        r = line_starting(&mut vehicles, "{", Duration::from_secs(60), "the vehicles") => r?,
-        () = shutdown.wait() => bail!("interrupted"),
-    };
-    let _ = tokio::time::timeout(Duration::from_secs(10), vehicles.child.wait()).await;
-    let report: VehiclesReport = serde_json::from_str(&json).context("parsing the vehicles' report")?;
-    let _ = observer.close().await;
-    drop(procs);
-    drop(router);
+/// The trials as the vehicles saw them.
+struct TrialAnalysis {
+    trials: Vec<Trial>,
+    takeovers_ms: Vec<f64>,
+    not_taken_over: usize,
+    failsafe_entries: usize,
+}
 
-    // The analysis.
-    let vs = &report.per_vehicle;
-    let frames: u64 = vs.iter().map(|v| v.steady_frames).sum();
-    let answered: u64 = vs.iter().map(|v| v.steady_answered).sum();
-    let in_window = |t: f64| t >= report.steady_from && t < report.steady_until;
-    let failsafe_entries = vs
-        .iter()
-        .flat_map(|v| &v.failsafe_at)
-        .filter(|t| in_window(**t))
-        .count();
-    let failsafe_total = vs.iter().map(|v| v.failsafe_at.len()).sum();
-    let mut refused = BTreeMap::new();
-    for v in vs {
-        for (kind, n) in &v.refused {
-            *refused.entry(kind.clone()).or_insert(0) += n;
-        }
-    }
+/// Analyse each trial from the vehicles' reports: who was affected, taken
+/// over (and how fast), moved at the kill and at the restart, the failsafe
+/// entries. Times in the report are relative to `steady_end`.
+fn analyse_trials(events: &[Event], vs: &[BenchVehicle], steady_end: f64) -> TrialAnalysis {
     let mut trials = Vec::new();
     let mut all_takeovers = Vec::new();
     let (mut not_taken_over, mut failsafe_in_trials) = (0, 0);
-    for e in &events {
+    for e in events {
         let mut times = Vec::new();
         let (mut affected, mut taken) = (0, 0);
         let (mut mk, mut mku, mut mr, mut mru) = (0, 0, 0, 0);
@@ -761,6 +815,124 @@ pub async fn run(args: &FleetArgs, k: usize, mut shutdown: Shutdown) -> Result<S
             restart_token_s: e.token_s,
         });
     }
+    TrialAnalysis {
+        trials,
+        takeovers_ms: all_takeovers,
+        not_taken_over,
+        failsafe_entries: failsafe_in_trials,
+    }
+}
+
+/// Run the several-station benchmark.
+///
+/// # Errors
+/// Bad arguments, a child that does not start, or an interruption.
+pub async fn run(args: &FleetArgs, k: usize, mut shutdown: Shutdown) -> Result<StationsReport> {
+    check_args(args, k)?;
+    let prefix = format!("ksbench{}", std::process::id());
+    let keys = Keys::new(&prefix)?;
+    let dir = TempDir(std::env::temp_dir().join(format!("keepsight-bench-{}", std::process::id())));
+    std::fs::create_dir_all(&dir.0).with_context(|| format!("creating {}", dir.0.display()))?;
+    let log_dir = args.log_dir.as_deref();
+    if let Some(d) = log_dir {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+
+    let (router, endpoint) = start_router(log_dir).await?;
+    let observer = SessionParams {
+        mode: SessionMode::Client,
+        listen: Vec::new(),
+        connect: vec![endpoint.clone()],
+        use_env: false,
+        ..SessionParams::default()
+    }
+    .open()
+    .await
+    .context("opening the observer's session")?;
+
+    let names: Vec<String> = (1..=k).map(|i| format!("st{i}")).collect();
+    let (files, mut procs) = start_stations(&names, &dir.0, &prefix, &endpoint, args, log_dir)?;
+    wait_for_stations(&observer, &keys, k, &mut shutdown).await?;
+
+    let Steady {
+        vehicles,
+        replies0,
+        replies1,
+        cpu0,
+        cpu1,
+        vcpu0,
+        vcpu1,
+        steady_end,
+    } = steady_phase(
+        args,
+        &endpoint,
+        &prefix,
+        log_dir,
+        &observer,
+        &keys,
+        &mut procs,
+        &mut shutdown,
+    )
+    .await?;
+    let owners1 = owners(&replies1);
+    let mut exited = BTreeSet::new();
+    for (n, p) in &mut procs {
+        if matches!(p.child.try_wait(), Ok(Some(_))) {
+            exited.insert(n.clone());
+        }
+    }
+
+    let per_station = station_figures(&names, &replies0, &replies1, &cpu0, &cpu1, &owners1, &exited);
+    let mut named: BTreeMap<&str, BTreeSet<&str>> = BTreeMap::new();
+    for m in owners1.values() {
+        for (id, o) in m {
+            named.entry(id.as_str()).or_default().insert(o.as_str());
+        }
+    }
+    let owners_agree = named.values().all(|s| s.len() == 1) && owners1.len() == k;
+    let vehicles_without_owner = args.vehicles.saturating_sub(named.len());
+
+    let per_station_owned: BTreeMap<String, usize> = per_station.iter().map(|s| (s.name.clone(), s.owned)).collect();
+    let trial_setup = TrialSetup {
+        names: &names,
+        files: &files,
+        log_dir,
+        observer: &observer,
+        keys: &keys,
+        gap_s: args.trial_gap,
+        settle_s: args.settle,
+    };
+    let events = takeover_trials(
+        &trial_setup,
+        &mut procs,
+        per_station_owned,
+        args.takeover_trials,
+        &mut shutdown,
+    )
+    .await?;
+    let report = stop_vehicles(vehicles, &mut shutdown).await?;
+    let _ = observer.close().await;
+    drop(procs);
+    drop(router);
+
+    // The analysis.
+    let vs = &report.per_vehicle;
+    let frames: u64 = vs.iter().map(|v| v.steady_frames).sum();
+    let answered: u64 = vs.iter().map(|v| v.steady_answered).sum();
+    let in_window = |t: f64| t >= report.steady_from && t < report.steady_until;
+    let failsafe_entries = vs
+        .iter()
+        .flat_map(|v| &v.failsafe_at)
+        .filter(|t| in_window(**t))
+        .count();
+    let failsafe_total = vs.iter().map(|v| v.failsafe_at.len()).sum();
+    let mut refused = BTreeMap::new();
+    for v in vs {
+        for (kind, n) in &v.refused {
+            *refused.entry(kind.clone()).or_insert(0) += n;
+        }
+    }
+    let analysis = analyse_trials(&events, vs, steady_end);
     let changes: Vec<f64> = events.iter().flat_map(|e| [e.kill, e.restart]).collect();
     let vehicles_cpu_us_per_frame = match (vcpu0, vcpu1) {
         (Some(a), Some(b)) if frames > 0 => Some((b - a) / frames as f64 * 1e6),
@@ -789,10 +961,10 @@ pub async fn run(args: &FleetArgs, k: usize, mut shutdown: Shutdown) -> Result<S
         vehicles_without_owner,
         vehicles_never_answered: vs.iter().filter(|v| v.steady_answered == 0).count(),
         two_stations: two_stations(vs, &changes, args.settle),
-        trials,
-        takeover_ms: Percentiles::of(&all_takeovers),
-        not_taken_over,
-        failsafe_entries_in_trials: failsafe_in_trials,
+        trials: analysis.trials,
+        takeover_ms: Percentiles::of(&analysis.takeovers_ms),
+        not_taken_over: analysis.not_taken_over,
+        failsafe_entries_in_trials: analysis.failsafe_entries,
         trials_latency_ms: report.later_latency_ms,
         trials_age_ms: report.later_age_ms,
     })

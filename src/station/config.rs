@@ -66,22 +66,25 @@ pub struct StationConfig {
 }
 
 impl Default for StationConfig {
+    /// The per-vehicle settings' defaults are the loop's own
+    /// ([`LoopConfig::default`]): one set, which the file's keys override.
     fn default() -> Self {
+        let per_vehicle = LoopConfig::default();
         Self {
-            name: "ground".to_owned(),
+            name: per_vehicle.station,
             prefix: keys::DEFAULT_PREFIX.to_owned(),
-            method: Method::Proposed,
+            method: per_vehicle.method,
             params_file: None,
             params: Params::default(),
-            valid_ms: 500,
-            data_timeout_ms: 1000,
-            max_state_lead_ms: 250,
-            state_history: 100,
-            max_time_jump_s: 5.0,
+            valid_ms: per_vehicle.valid_ms,
+            data_timeout_ms: per_vehicle.data_timeout_ms,
+            max_state_lead_ms: per_vehicle.max_state_lead_ms,
+            state_history: per_vehicle.state_history,
+            max_time_jump_s: per_vehicle.max_time_jump_s,
             max_vehicles: 1000,
             max_tracked: 0,
             max_frame_age_ms: 100,
-            forget_stale_s: 60.0,
+            forget_stale_s: per_vehicle.forget_stale_s,
             zenoh: SessionParams::default(),
             record_dir: None,
             dashboard: None,
@@ -145,8 +148,8 @@ impl StationConfig {
             station: self.name.clone(),
             method: self.method,
             valid_ms: self.valid_ms,
-            data_timeout_s: self.data_timeout_ms as f64 / 1000.0,
-            max_state_lead_s: self.max_state_lead_ms as f64 / 1000.0,
+            data_timeout_ms: self.data_timeout_ms,
+            max_state_lead_ms: self.max_state_lead_ms,
             state_history: self.state_history,
             max_time_jump_s: self.max_time_jump_s,
             forget_stale_s: self.forget_stale_s,
@@ -197,6 +200,19 @@ impl StationConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The station's defaults for the per-vehicle settings are the loop's.
+    #[test]
+    fn the_station_defaults_are_the_loops() {
+        let from_station = StationConfig::default().loop_config();
+        assert_eq!(
+            from_station,
+            LoopConfig {
+                record: false,
+                ..LoopConfig::default()
+            }
+        );
+    }
 
     #[test]
     fn shipped_station_config_loads_and_bad_fields_are_named() {

@@ -47,8 +47,13 @@ use std::collections::VecDeque;
 /// station's command) shows in the uncommanded rule within that time.
 pub const RECHECK_S: f64 = 0.1;
 
-/// The loop's settings: the per-vehicle part of the station's config.
+/// The loop's settings: the per-vehicle part of the station's config, with
+/// the station file's names and units (`config/station.toml`), and the one
+/// set of defaults the station's file falls back on. A recording written
+/// before the settings took the file's units (`data_timeout_s`,
+/// `max_state_lead_s` in seconds) still reads.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(from = "RecordedLoopConfig")]
 pub struct LoopConfig {
     /// The station's name (in every command it sends).
     pub station: String,
@@ -56,10 +61,10 @@ pub struct LoopConfig {
     pub method: Method,
     /// How long a command stays valid at the vehicle, milliseconds.
     pub valid_ms: u32,
-    /// No accepted data for this long marks the vehicle stale, seconds.
-    pub data_timeout_s: f64,
-    /// A frame may lead the newest state by at most this, seconds.
-    pub max_state_lead_s: f64,
+    /// No accepted data for this long marks the vehicle stale, milliseconds.
+    pub data_timeout_ms: u64,
+    /// A frame may lead the newest state by at most this, milliseconds.
+    pub max_state_lead_ms: u64,
     /// States kept for interpolation.
     pub state_history: usize,
     /// A timestamp leaping further than this ahead is refused, seconds.
@@ -76,6 +81,60 @@ fn recording() -> bool {
     true
 }
 
+impl LoopConfig {
+    /// `data_timeout_ms` in seconds (the loop's clock).
+    pub fn data_timeout_s(&self) -> f64 {
+        self.data_timeout_ms as f64 / 1000.0
+    }
+
+    /// `max_state_lead_ms` in seconds (the loop's clock).
+    pub fn max_state_lead_s(&self) -> f64 {
+        self.max_state_lead_ms as f64 / 1000.0
+    }
+}
+
+/// [`LoopConfig`] as a recording holds it: today's names, or the seconds
+/// of recordings written before the settings took the station file's units.
+#[derive(Deserialize)]
+struct RecordedLoopConfig {
+    station: String,
+    method: Method,
+    valid_ms: u32,
+    data_timeout_ms: Option<u64>,
+    data_timeout_s: Option<f64>,
+    max_state_lead_ms: Option<u64>,
+    max_state_lead_s: Option<f64>,
+    state_history: usize,
+    max_time_jump_s: f64,
+    forget_stale_s: f64,
+    #[serde(default = "recording")]
+    record: bool,
+}
+
+impl From<RecordedLoopConfig> for LoopConfig {
+    fn from(r: RecordedLoopConfig) -> Self {
+        let defaults = LoopConfig::default();
+        let ms = |ms: Option<u64>, s: Option<f64>, default: u64| {
+            ms.or_else(|| {
+                s.filter(|s| s.is_finite() && *s >= 0.0)
+                    .map(|s| (s * 1000.0).round() as u64)
+            })
+            .unwrap_or(default)
+        };
+        Self {
+            station: r.station,
+            method: r.method,
+            valid_ms: r.valid_ms,
+            data_timeout_ms: ms(r.data_timeout_ms, r.data_timeout_s, defaults.data_timeout_ms),
+            max_state_lead_ms: ms(r.max_state_lead_ms, r.max_state_lead_s, defaults.max_state_lead_ms),
+            state_history: r.state_history,
+            max_time_jump_s: r.max_time_jump_s,
+            forget_stale_s: r.forget_stale_s,
+            record: r.record,
+        }
+    }
+}
+
 impl Default for LoopConfig {
     /// The station's defaults (`config/station.toml`).
     fn default() -> Self {
@@ -83,8 +142,8 @@ impl Default for LoopConfig {
             station: "ground".to_owned(),
             method: Method::Proposed,
             valid_ms: 500,
-            data_timeout_s: 1.0,
-            max_state_lead_s: 0.25,
+            data_timeout_ms: 1000,
+            max_state_lead_ms: 250,
             state_history: 100,
             max_time_jump_s: 5.0,
             forget_stale_s: 60.0,
@@ -594,7 +653,7 @@ impl VehicleLoop {
         }
         let why = if self.token == Some(false) {
             "liveliness token gone"
-        } else if now >= self.last_data + self.config.data_timeout_s {
+        } else if now >= self.last_data + self.config.data_timeout_s() {
             "no data within data_timeout_ms"
         } else {
             return;
@@ -633,7 +692,7 @@ impl VehicleLoop {
         if self.token == Some(false) {
             at = at.min(self.last_tick);
         }
-        at = at.min(self.last_data + self.config.data_timeout_s);
+        at = at.min(self.last_data + self.config.data_timeout_s());
         if self.owns() && self.uncommanded.is_none() {
             let since = self.last_cmd_at.unwrap_or(self.born);
             at = at.min(since + f64::from(self.config.valid_ms) / 1000.0);
@@ -750,7 +809,7 @@ impl VehicleLoop {
         // can answer it: that shows as `uncommanded`); one refused for its
         // order proves nothing.
         self.last_data = now;
-        let s = match state_at(&self.states, p.t, self.config.max_state_lead_s) {
+        let s = match state_at(&self.states, p.t, self.config.max_state_lead_s()) {
             Ok(s) => s,
             Err(why) => {
                 self.reject(

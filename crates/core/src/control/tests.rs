@@ -609,7 +609,7 @@ fn next_deadline_says_when_a_tick_has_work_and_ticking_there_does_it() {
     );
     // Next the data timeout: the frame's data at 0.2 plus data_timeout_s.
     let due = lp.next_deadline();
-    assert!((due - (0.2 + config.data_timeout_s)).abs() < 1e-12, "{due}");
+    assert!((due - (0.2 + config.data_timeout_s())).abs() < 1e-12, "{due}");
     let mut out = Vec::new();
     lp.tick(due, &mut out);
     assert_eq!(lp.link(), LinkState::Stale);
@@ -635,4 +635,20 @@ fn next_deadline_includes_the_rejections_flush() {
         out.iter().any(|e| matches!(e, Effect::Record(EntryKind::Rejected, _))),
         "{out:?}"
     );
+}
+
+/// One vocabulary: the loop's settings carry the station file's names and
+/// units, and a recording written when they were in seconds still reads.
+#[test]
+fn a_loop_config_recorded_in_seconds_still_reads() {
+    let mut old = serde_json::to_value(LoopConfig::default()).unwrap();
+    let map = old.as_object_mut().unwrap();
+    assert!(map.remove("data_timeout_ms").is_some() && map.remove("max_state_lead_ms").is_some());
+    map.insert("data_timeout_s".into(), serde_json::json!(1.5));
+    map.insert("max_state_lead_s".into(), serde_json::json!(0.2));
+    let c: LoopConfig = serde_json::from_value(old).unwrap();
+    assert_eq!((c.data_timeout_ms, c.max_state_lead_ms), (1500, 200));
+    assert!((c.data_timeout_s() - 1.5).abs() < 1e-12);
+    let again: LoopConfig = serde_json::from_value(serde_json::to_value(&c).unwrap()).unwrap();
+    assert_eq!(again, c);
 }
