@@ -145,26 +145,7 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
         args.scenario.clone()
     };
     anyhow::ensure!(!names.is_empty(), "no scenario to sweep");
-    anyhow::ensure!(
-        args.wind_speeds
-            .iter()
-            .all(|v| v.is_finite() && (0.0..40.0).contains(v)),
-        "--wind-speeds must be in [0, 40) m/s"
-    );
-    anyhow::ensure!(
-        (1..=360).contains(&args.wind_directions),
-        "--wind-directions must be in [1, 360]"
-    );
-    anyhow::ensure!(
-        (1..=1000).contains(&args.sweep_seeds),
-        "--sweep-seeds must be in [1, 1000]"
-    );
-    if let Some(d) = args.max_duration {
-        anyhow::ensure!(
-            d.is_finite() && d > 0.0,
-            "--max-duration must be a positive number of seconds"
-        );
-    }
+    check_sweep_args(args)?;
     let scenarios = names
         .iter()
         .map(|n| load(n, args.switching))
@@ -224,29 +205,87 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
         cells.len()
     );
     if !args.no_files {
-        std::fs::write(base.join("rows.json"), serde_json::to_string(&rows)?)?;
-        for t in turbulence {
-            let mine: Vec<_> = rows.iter().filter(|r| r.turbulence == t).cloned().collect();
-            let title = format!(
-                "share of time outside R_M after {:.0} s, mean over scenarios and seeds, turbulence {}",
-                sweep::SETTLE_S,
-                t.as_str()
-            );
-            sweep::heatmap(
-                &base.join(format!("heatmap-{}.png", t.as_str())),
-                &mine,
-                &methods,
-                &title,
-            )?;
-        }
+        write_sweep_files(&base, &rows, &methods, &turbulence)?;
         if !args.json {
             out = out.and_note(format_args!("wrote {}", base.display()));
         }
     }
+    if let Some(note) = goals_note(&rows, air) {
+        out = out.and_note(note);
+    }
+    let cpu_text = cpu.map_or_else(|| "unknown".to_owned(), |c| format!("{c:.0} s"));
+    out = out.and_note(format_args!(
+        "{} runs on {threads} threads: wall {wall:.0} s, CPU {cpu_text}",
+        cells.len()
+    ));
+    if args.json {
+        out = out.and_line(serde_json::to_string(&rows)?);
+    } else {
+        out = worst_table(out, &rows);
+    }
+    Ok(out)
+}
+
+/// The wind sweep's arguments, each within its stated range.
+fn check_sweep_args(args: &CompareArgs) -> Result<()> {
+    anyhow::ensure!(
+        args.wind_speeds
+            .iter()
+            .all(|v| v.is_finite() && (0.0..40.0).contains(v)),
+        "--wind-speeds must be in [0, 40) m/s"
+    );
+    anyhow::ensure!(
+        (1..=360).contains(&args.wind_directions),
+        "--wind-directions must be in [1, 360]"
+    );
+    anyhow::ensure!(
+        (1..=1000).contains(&args.sweep_seeds),
+        "--sweep-seeds must be in [1, 1000]"
+    );
+    if let Some(d) = args.max_duration {
+        anyhow::ensure!(
+            d.is_finite() && d > 0.0,
+            "--max-duration must be a positive number of seconds"
+        );
+    }
+    Ok(())
+}
+
+/// The sweep's files beside `rows.jsonl`: every row (`rows.json`) and one
+/// heat map per turbulence.
+fn write_sweep_files(
+    base: &std::path::Path,
+    rows: &[crate::sim::sweep::Row],
+    methods: &[Method],
+    turbulence: &[crate::sim::wind::Turbulence],
+) -> Result<()> {
+    use crate::sim::sweep;
+    std::fs::write(base.join("rows.json"), serde_json::to_string(&rows)?)?;
+    for &t in turbulence {
+        let mine: Vec<_> = rows.iter().filter(|r| r.turbulence == t).cloned().collect();
+        let title = format!(
+            "share of time outside R_M after {:.0} s, mean over scenarios and seeds, turbulence {}",
+            sweep::SETTLE_S,
+            t.as_str()
+        );
+        sweep::heatmap(
+            &base.join(format!("heatmap-{}.png", t.as_str())),
+            &mine,
+            methods,
+            &title,
+        )?;
+    }
+    Ok(())
+}
+
+/// The goal line of `proposed+est` on the paper's scenarios, if any row is
+/// one of them.
+fn goals_note(rows: &[crate::sim::sweep::Row], air: crate::sim::sweep::AirData) -> Option<String> {
+    use crate::sim::sweep;
     let goal_scenarios = ["paper-4.1", "paper-4.3", "paper-5.4-circle", "paper-5.4-sharp-turn"];
-    let g = sweep::goals(&rows, "proposed+est", &["proposed", "pbvs+wind"], &goal_scenarios);
-    if g.cells > 0 {
-        out = out.and_note(format_args!(
+    let g = sweep::goals(rows, "proposed+est", &["proposed", "pbvs+wind"], &goal_scenarios);
+    (g.cells > 0).then(|| {
+        format!(
             "goals, proposed+est on paper-4.1, 4.3, 5.4, case ({}): {} cells ({} windy); beyond 1.3 R_M {} ({} of them out of reach from the escort's station), in image < 99 % {}, \
              outside > 2 % after {:.0} s {}, calm cells outside {}; lower share outside than {}; \
              worst max R {:.2} R_M, least in image {:.3}, most outside {:.3}",
@@ -267,35 +306,31 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
             g.worst.0,
             g.worst.1,
             g.worst.2
-        ));
-    }
-    let cpu_text = cpu.map_or_else(|| "unknown".to_owned(), |c| format!("{c:.0} s"));
-    out = out.and_note(format_args!(
-        "{} runs on {threads} threads: wall {wall:.0} s, CPU {cpu_text}",
-        cells.len()
+        )
+    })
+}
+
+/// The worst cells, a line each, under a header.
+fn worst_table(mut out: Report, rows: &[crate::sim::sweep::Row]) -> Report {
+    use crate::sim::sweep;
+    out = out.and_line(format_args!(
+        "{:<22} {:<13} {:>6} {:<9} {:>9} {:>13} {:>10} {:>6}",
+        "scenario", "method", "wind", "gusts", "maxR/R_M", "out>10s max", "in image", "cells"
     ));
-    if args.json {
-        out = out.and_line(serde_json::to_string(&rows)?);
-    } else {
+    for w in sweep::worst(rows) {
         out = out.and_line(format_args!(
-            "{:<22} {:<13} {:>6} {:<9} {:>9} {:>13} {:>10} {:>6}",
-            "scenario", "method", "wind", "gusts", "maxR/R_M", "out>10s max", "in image", "cells"
+            "{:<22} {:<13} {:>6.0} {:<9} {:>9.2} {:>13.3} {:>10.3} {:>6}",
+            w.0,
+            w.1,
+            w.2,
+            w.3.as_str(),
+            w.4,
+            w.5,
+            w.6,
+            w.7
         ));
-        for w in sweep::worst(&rows) {
-            out = out.and_line(format_args!(
-                "{:<22} {:<13} {:>6.0} {:<9} {:>9.2} {:>13.3} {:>10.3} {:>6}",
-                w.0,
-                w.1,
-                w.2,
-                w.3.as_str(),
-                w.4,
-                w.5,
-                w.6,
-                w.7
-            ));
-        }
     }
-    Ok(out)
+    out
 }
 
 /// This process's CPU time (user + system), seconds, from

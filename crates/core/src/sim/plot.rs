@@ -304,247 +304,226 @@ fn time_series(run: &Run, f: impl Fn(&crate::sim::runner::Record) -> Option<f64>
 /// # Errors
 /// [`PlotError`] naming the figure that failed.
 pub fn figures(dir: &Path, runs: &[&Run]) -> Result<Vec<PathBuf>, PlotError> {
-    let mut out = Vec::new();
     let Some(first) = runs.first() else {
-        return Ok(out);
+        return Ok(Vec::new());
     };
-    let title = |what: &str| format!("{} - {}", first.scenario, what);
-    let label = |r: &Run| r.method.as_str().to_owned();
-    let color = |r: &Run| method_color(r.method.as_str());
-    let t_desc = "t [s]".to_owned();
+    let f = Figures { dir, runs, first };
+    let mut out = vec![
+        f.trajectory()?,
+        f.range()?,
+        f.yaw_rate()?,
+        f.pixels()?,
+        f.gimbal()?,
+        f.mode()?,
+    ];
+    out.extend(f.velocity()?);
+    Ok(out)
+}
 
-    // Trajectories.
-    let mut series: Vec<Series> = runs
-        .iter()
-        .map(|r| Series {
-            label: format!("UAV ({})", label(r)),
-            color: color(r),
-            dashed: false,
-            points: r
-                .records
-                .iter()
-                .map(|x| Some((x.truth.uav_xy[0], x.truth.uav_xy[1])))
-                .collect(),
-        })
-        .collect();
-    series.push(Series {
-        label: "target".to_owned(),
-        color: BLACK,
-        dashed: false,
-        points: first
-            .records
+/// The runs one set of figures overlays, and where they go.
+struct Figures<'a> {
+    dir: &'a Path,
+    runs: &'a [&'a Run],
+    /// The run whose scenario, truth and limits the figures show.
+    first: &'a Run,
+}
+
+const T_DESC: &str = "t [s]";
+
+fn label(r: &Run) -> String {
+    r.method.as_str().to_owned()
+}
+
+fn color(r: &Run) -> RGBColor {
+    method_color(r.method.as_str())
+}
+
+impl Figures<'_> {
+    fn title(&self, what: &str) -> String {
+        format!("{} - {}", self.first.scenario, what)
+    }
+
+    /// One solid series per run: `value` of each record against time.
+    fn per_run(&self, value: impl Fn(&crate::sim::runner::Record) -> Option<f64>) -> Vec<Series> {
+        self.runs
             .iter()
-            .map(|x| Some((x.truth.target_xy[0], x.truth.target_xy[1])))
-            .collect(),
-    });
-    let path = dir.join("trajectory.png");
-    write_png(
-        &path,
-        (900, 800),
-        &[Panel {
-            title: title("trajectories"),
+            .map(|r| Series {
+                label: label(r),
+                color: color(r),
+                dashed: false,
+                points: time_series(r, &value),
+            })
+            .collect()
+    }
+
+    /// A panel of `series` against time.
+    fn over_time(&self, what: &str, y_desc: &str, series: Vec<Series>) -> Panel {
+        Panel {
+            title: self.title(what),
+            x_desc: T_DESC.to_owned(),
+            y_desc: y_desc.to_owned(),
+            series,
+            ..Panel::default()
+        }
+    }
+
+    /// Write `panels` to `name` in the figures' folder.
+    fn write(&self, name: &str, size: (u32, u32), panels: &[Panel]) -> Result<PathBuf, PlotError> {
+        let path = self.dir.join(name);
+        write_png(&path, size, panels)?;
+        Ok(path)
+    }
+
+    /// The UAVs' and the target's paths on the ground.
+    fn trajectory(&self) -> Result<PathBuf, PlotError> {
+        let path_of = |r: &Run, target: bool| -> Vec<Option<(f64, f64)>> {
+            r.records
+                .iter()
+                .map(|x| {
+                    let p = if target { x.truth.target_xy } else { x.truth.uav_xy };
+                    Some((p[0], p[1]))
+                })
+                .collect()
+        };
+        let mut series: Vec<Series> = self
+            .runs
+            .iter()
+            .map(|r| Series {
+                label: format!("UAV ({})", label(r)),
+                color: color(r),
+                dashed: false,
+                points: path_of(r, false),
+            })
+            .collect();
+        series.push(Series {
+            label: "target".to_owned(),
+            color: BLACK,
+            dashed: false,
+            points: path_of(self.first, true),
+        });
+        let panel = Panel {
+            title: self.title("trajectories"),
             x_desc: "x (east) [m]".to_owned(),
             y_desc: "y (north) [m]".to_owned(),
             series,
             equal_aspect: true,
             ..Panel::default()
-        }],
-    )?;
-    out.push(path);
-
-    // Range with R_M and the excursions shaded.
-    let mut shades = Vec::new();
-    for r in runs {
-        for ex in excursions(&r.records, r.range_limit_m, r.frame_period_s) {
-            shades.push((ex.start_s, ex.start_s + ex.duration_s, color(r)));
-        }
+        };
+        self.write("trajectory.png", (900, 800), &[panel])
     }
-    let path = dir.join("range.png");
-    write_png(
-        &path,
-        (1000, 450),
-        &[Panel {
-            title: title("horizontal range R"),
-            x_desc: t_desc.clone(),
-            y_desc: "R [m]".to_owned(),
-            series: runs
-                .iter()
-                .map(|r| Series {
-                    label: label(r),
-                    color: color(r),
-                    dashed: false,
-                    points: time_series(r, |x| Some(x.truth.range_m)),
-                })
-                .collect(),
-            hlines: vec![(first.range_limit_m, BLACK, "R_M".to_owned())],
-            shades,
-            ..Panel::default()
-        }],
-    )?;
-    out.push(path);
 
-    // Yaw-rate command.
-    let path = dir.join("yaw_rate.png");
-    write_png(
-        &path,
-        (1000, 450),
-        &[Panel {
-            title: title("yaw-rate command u_psi"),
-            x_desc: t_desc.clone(),
-            y_desc: "u_psi [rad/s]".to_owned(),
-            series: runs
-                .iter()
-                .map(|r| Series {
-                    label: label(r),
-                    color: color(r),
-                    dashed: false,
-                    points: time_series(r, |x| x.step.map(|s| s.command.yaw_rate)),
-                })
-                .collect(),
-            ..Panel::default()
-        }],
-    )?;
-    out.push(path);
-
-    // Pixels: (u2, v2) and (u1, v1); u solid, v dashed.
-    let pix = |which: u8| -> Vec<Series> {
-        let mut v = Vec::new();
-        for r in runs {
-            let get = |x: &crate::sim::runner::Record| match which {
-                2 => x.step.and_then(|s| s.ideal_pixel),
-                _ => x.pixel,
-            };
-            v.push(Series {
-                label: format!("u{which} ({})", label(r)),
-                color: color(r),
-                dashed: false,
-                points: time_series(r, |x| get(x).map(|p| p.u)),
-            });
-            v.push(Series {
-                label: format!("v{which} ({})", label(r)),
-                color: color(r),
-                dashed: true,
-                points: time_series(r, |x| get(x).map(|p| p.v)),
-            });
+    /// The horizontal range with R_M, the excursions shaded.
+    fn range(&self) -> Result<PathBuf, PlotError> {
+        let mut shades = Vec::new();
+        for r in self.runs {
+            for ex in excursions(&r.records, r.range_limit_m, r.frame_period_s) {
+                shades.push((ex.start_s, ex.start_s + ex.duration_s, color(r)));
+            }
         }
-        v
-    };
-    let path = dir.join("pixels.png");
-    write_png(
-        &path,
-        (1000, 800),
-        &[
-            Panel {
-                title: title("ideal-state pixel (u2, v2), controller's"),
-                x_desc: t_desc.clone(),
-                y_desc: "[px]".to_owned(),
-                series: pix(2),
-                ..Panel::default()
-            },
-            Panel {
-                title: title("detected pixel (u1, v1)"),
-                x_desc: t_desc.clone(),
-                y_desc: "[px]".to_owned(),
-                series: pix(1),
-                ..Panel::default()
-            },
-        ],
-    )?;
-    out.push(path);
+        let panel = Panel {
+            hlines: vec![(self.first.range_limit_m, BLACK, "R_M".to_owned())],
+            shades,
+            ..self.over_time("horizontal range R", "R [m]", self.per_run(|x| Some(x.truth.range_m)))
+        };
+        self.write("range.png", (1000, 450), &[panel])
+    }
 
-    // Pan and tilt.
-    let angle = |pan: bool| -> Vec<Series> {
-        runs.iter()
-            .map(|r| Series {
+    /// The yaw-rate command.
+    fn yaw_rate(&self) -> Result<PathBuf, PlotError> {
+        let series = self.per_run(|x| x.step.map(|s| s.command.yaw_rate));
+        let panel = self.over_time("yaw-rate command u_psi", "u_psi [rad/s]", series);
+        self.write("yaw_rate.png", (1000, 450), &[panel])
+    }
+
+    /// The ideal-state pixel (u2, v2) and the detected one (u1, v1); u
+    /// solid, v dashed.
+    fn pixels(&self) -> Result<PathBuf, PlotError> {
+        let pix = |which: u8| -> Vec<Series> {
+            let mut v = Vec::new();
+            for r in self.runs {
+                let get = |x: &crate::sim::runner::Record| match which {
+                    2 => x.step.and_then(|s| s.ideal_pixel),
+                    _ => x.pixel,
+                };
+                for (axis, dashed) in [("u", false), ("v", true)] {
+                    v.push(Series {
+                        label: format!("{axis}{which} ({})", label(r)),
+                        color: color(r),
+                        dashed,
+                        points: time_series(r, |x| get(x).map(|p| if dashed { p.v } else { p.u })),
+                    });
+                }
+            }
+            v
+        };
+        let panels = [
+            self.over_time("ideal-state pixel (u2, v2), controller's", "[px]", pix(2)),
+            self.over_time("detected pixel (u1, v1)", "[px]", pix(1)),
+        ];
+        self.write("pixels.png", (1000, 800), &panels)
+    }
+
+    /// Pan and tilt.
+    fn gimbal(&self) -> Result<PathBuf, PlotError> {
+        let panels = [
+            self.over_time("pan theta_p", "[rad]", self.per_run(|x| Some(x.truth.gimbal.pan))),
+            self.over_time("tilt theta_t", "[rad]", self.per_run(|x| Some(x.truth.gimbal.tilt))),
+        ];
+        self.write("gimbal.png", (1000, 800), &panels)
+    }
+
+    /// The mode timeline (the runs side by side within each mode's row) and
+    /// the switching counter n1.
+    fn mode(&self) -> Result<PathBuf, PlotError> {
+        let n = self.runs.len().max(1) as f64;
+        let modes = self
+            .runs
+            .iter()
+            .enumerate()
+            .map(|(i, r)| Series {
                 label: label(r),
                 color: color(r),
                 dashed: false,
-                points: time_series(r, |x| Some(if pan { x.truth.gimbal.pan } else { x.truth.gimbal.tilt })),
+                points: time_series(r, |x| x.step.map(|s| mode_index(s.mode) + 0.3 * (i as f64 / n - 0.5))),
             })
-            .collect()
-    };
-    let path = dir.join("gimbal.png");
-    write_png(
-        &path,
-        (1000, 800),
-        &[
+            .collect();
+        let panels = [
             Panel {
-                title: title("pan theta_p"),
-                x_desc: t_desc.clone(),
-                y_desc: "[rad]".to_owned(),
-                series: angle(true),
-                ..Panel::default()
-            },
-            Panel {
-                title: title("tilt theta_t"),
-                x_desc: t_desc.clone(),
-                y_desc: "[rad]".to_owned(),
-                series: angle(false),
-                ..Panel::default()
-            },
-        ],
-    )?;
-    out.push(path);
-
-    // Mode timeline and n1.
-    let n = runs.len().max(1) as f64;
-    let path = dir.join("mode.png");
-    write_png(
-        &path,
-        (1000, 800),
-        &[
-            Panel {
-                title: title("mode"),
-                x_desc: t_desc.clone(),
-                y_desc: String::new(),
-                series: runs
-                    .iter()
-                    .enumerate()
-                    .map(|(i, r)| Series {
-                        label: label(r),
-                        color: color(r),
-                        dashed: false,
-                        points: time_series(r, |x| x.step.map(|s| mode_index(s.mode) + 0.3 * (i as f64 / n - 0.5))),
-                    })
-                    .collect(),
                 y_range: Some((-0.5, MODES.len() as f64 - 0.5)),
                 mode_axis: true,
                 scatter: true,
-                ..Panel::default()
+                ..self.over_time("mode", "", modes)
             },
             Panel {
-                title: title("switching counter n1"),
-                x_desc: t_desc.clone(),
-                y_desc: "n1".to_owned(),
-                series: runs
-                    .iter()
-                    .map(|r| Series {
-                        label: label(r),
-                        color: color(r),
-                        dashed: false,
-                        points: time_series(r, |x| x.step.and_then(|s| s.n1).map(f64::from)),
-                    })
-                    .collect(),
                 thin: true,
-                ..Panel::default()
+                ..self.over_time(
+                    "switching counter n1",
+                    "n1",
+                    self.per_run(|x| x.step.and_then(|s| s.n1).map(f64::from)),
+                )
             },
-        ],
-    )?;
-    out.push(path);
+        ];
+        self.write("mode.png", (1000, 800), &panels)
+    }
 
-    // The target's velocity: estimated (with its 1-sigma band, dashed)
-    // against the truth, for the runs with an estimator (proposed+est).
-    let with_est: Vec<&&Run> = runs
-        .iter()
-        .filter(|r| r.records.iter().any(|x| x.estimate.is_some()))
-        .collect();
-    if !with_est.is_empty() {
+    /// The target's velocity: estimated (with its 1-sigma band, dashed)
+    /// against the truth, for the runs with an estimator (proposed+est);
+    /// `None` when no run has one.
+    fn velocity(&self) -> Result<Option<PathBuf>, PlotError> {
+        let with_est: Vec<&&Run> = self
+            .runs
+            .iter()
+            .filter(|r| r.records.iter().any(|x| x.estimate.is_some()))
+            .collect();
+        if with_est.is_empty() {
+            return Ok(None);
+        }
         let axis = |k: usize, name: &str| -> Panel {
             let mut series = vec![Series {
                 label: format!("true v_{name}"),
                 color: BLACK,
                 dashed: false,
-                points: time_series(first, |x| Some(crate::sim::metrics::true_target_velocity(x)[k])),
+                points: time_series(self.first, |x| Some(crate::sim::metrics::true_target_velocity(x)[k])),
             }];
             for r in &with_est {
                 let est = |x: &crate::sim::runner::Record| x.estimate.map(|e| (e.velocity[k], e.velocity_std()[k]));
@@ -564,18 +543,16 @@ pub fn figures(dir: &Path, runs: &[&Run]) -> Result<Vec<PathBuf>, PlotError> {
                 }
             }
             Panel {
-                title: title(&format!("target velocity, {name} component: estimate vs truth")),
-                x_desc: t_desc.clone(),
-                y_desc: format!("v_{name} [m/s]"),
-                series,
                 // The filter's start (8 m/s sigma) would flatten the rest.
                 y_range: Some((-16.0, 16.0)),
-                ..Panel::default()
+                ..self.over_time(
+                    &format!("target velocity, {name} component: estimate vs truth"),
+                    &format!("v_{name} [m/s]"),
+                    series,
+                )
             }
         };
-        let path = dir.join("velocity.png");
-        write_png(&path, (1000, 800), &[axis(0, "east"), axis(1, "north")])?;
-        out.push(path);
+        self.write("velocity.png", (1000, 800), &[axis(0, "east"), axis(1, "north")])
+            .map(Some)
     }
-    Ok(out)
 }

@@ -375,6 +375,21 @@ impl ScenarioSpec {
             ConfigError::Invalid { field, reason } => invalid(format!("params.{field}"), reason),
             other => invalid("params", other.to_string()),
         })?;
+        self.check_uav()?;
+        self.check_wind()?;
+        self.check_gimbal()?;
+        self.check_camera()?;
+        self.check_sensors()?;
+        self.check_target()
+    }
+
+    /// The UAV's airspeed: the scenario's, else the parameters'.
+    fn airspeed_mps(&self) -> f64 {
+        self.uav.airspeed_mps.unwrap_or(self.params.uav.airspeed_mps)
+    }
+
+    /// The `[uav]` table: start, airspeed, altitude, lag, the steady wind.
+    fn check_uav(&self) -> Result<(), ScenarioError> {
         let u = &self.uav;
         for (i, x) in u.position_m.iter().enumerate() {
             in_range(&format!("uav.position_m[{i}]"), *x, -1e6, 1e6, "m")?;
@@ -393,10 +408,17 @@ impl ScenarioSpec {
         for (i, w) in u.wind_mps.iter().enumerate() {
             in_range(&format!("uav.wind_mps[{i}]"), *w, -50.0, 50.0, "m/s")?;
         }
-        let airspeed = u.airspeed_mps.unwrap_or(self.params.uav.airspeed_mps);
+        let airspeed = self.airspeed_mps();
         if u.wind_mps[0].hypot(u.wind_mps[1]) >= airspeed {
             return Err(invalid("uav.wind_mps", "the wind must be slower than the airspeed"));
         }
+        Ok(())
+    }
+
+    /// The `[wind]` table: slower than the airspeed throughout, and not beside `uav.wind_mps`.
+    fn check_wind(&self) -> Result<(), ScenarioError> {
+        let u = &self.uav;
+        let airspeed = self.airspeed_mps();
         let w = &self.wind;
         in_range("wind.speed_mps", w.speed_mps, 0.0, 40.0, "m/s")?;
         in_range("wind.from_deg", w.from_deg, -360.0, 360.0, "deg")?;
@@ -421,6 +443,11 @@ impl ScenarioSpec {
                 "set the wind in the [wind] table or in uav.wind_mps, not both",
             ));
         }
+        Ok(())
+    }
+
+    /// The `[gimbal]` table.
+    fn check_gimbal(&self) -> Result<(), ScenarioError> {
         let g = &self.gimbal;
         if let Some([pan, tilt]) = g.initial_rad {
             finite("gimbal.initial_rad[0]", pan)?;
@@ -444,12 +471,22 @@ impl ScenarioSpec {
                 "the minimum must be below the maximum",
             ));
         }
+        Ok(())
+    }
+
+    /// The `[camera]` table.
+    fn check_camera(&self) -> Result<(), ScenarioError> {
         let c = &self.camera;
         in_range("camera.rate_hz", c.rate_hz, 0.5, 200.0, "Hz")?;
         in_range("camera.latency_s", c.latency_s, 0.0, 2.0, "s")?;
         in_range("camera.pixel_noise_px", c.pixel_noise_px, 0.0, 100.0, "px")?;
         in_range("camera.dropout_prob", c.dropout_prob, 0.0, 1.0, "")?;
         in_range("camera.focal_error", c.focal_error, -0.5, 0.5, "")?;
+        Ok(())
+    }
+
+    /// The `[sensors]` table: noises, biases, drifts, the wind estimate.
+    fn check_sensors(&self) -> Result<(), ScenarioError> {
         let s = &self.sensors;
         for (i, x) in s.attitude_noise_rad.iter().enumerate() {
             in_range(&format!("sensors.attitude_noise_rad[{i}]"), *x, 0.0, 0.2, "rad")?;
@@ -480,6 +517,11 @@ impl ScenarioSpec {
             10.0,
             "m/s",
         )?;
+        Ok(())
+    }
+
+    /// The `[target]` table and its segments.
+    fn check_target(&self) -> Result<(), ScenarioError> {
         let t = &self.target;
         for (i, x) in t.position_m.iter().enumerate() {
             in_range(&format!("target.position_m[{i}]"), *x, -1e6, 1e6, "m")?;
