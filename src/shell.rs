@@ -121,7 +121,7 @@ pub fn finish(outcome: Result<Report>) -> ExitCode {
 
 /// The most Zenoh's session module may log: its debug output holds the
 /// client's configuration, password included.
-const SESSION_LOG_CAP: &str = "zenoh::api::session=info";
+const SESSION_LOG_TARGET: &str = "zenoh::api::session";
 
 /// The environment variable that selects the log format (`text` or `json`)
 /// when `--log-format` is not given.
@@ -174,21 +174,52 @@ pub fn log_format() -> LogFormat {
 
 /// Log to stderr with `RUST_LOG` (default `info`), as text or JSON lines
 /// ([`log_format`]).
+/// `RUST_LOG` takes `target=level` directives, comma-separated (`info`,
+/// `warn,keepsight=debug`); one that does not parse falls back to the
+/// default.
 pub fn init_tracing() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=error"));
+    use tracing_subscriber::filter::{LevelFilter, Targets};
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
+    let filter: Targets = std::env::var("RUST_LOG")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| {
+            Targets::new()
+                .with_default(LevelFilter::INFO)
+                .with_target("zenoh", LevelFilter::ERROR)
+        });
     // Zenoh's session logs its whole configuration at debug level, and a
     // client's configuration holds its password: never below info there,
-    // whatever RUST_LOG asks for.
-    let filter = match SESSION_LOG_CAP.parse() {
-        Ok(cap) => filter.add_directive(cap),
-        Err(_) => filter,
-    };
-    let builder = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr);
+    // whatever RUST_LOG asks for (the most specific target wins).
+    let filter = filter.with_target(SESSION_LOG_TARGET, LevelFilter::INFO);
+    let layer = tracing_subscriber::fmt::layer().with_writer(std::io::stderr);
+    let registry = tracing_subscriber::registry().with(filter);
     let _ = match log_format() {
-        LogFormat::Text => builder.try_init(),
-        LogFormat::Json => builder.json().try_init(),
+        LogFormat::Text => registry.with(layer).try_init(),
+        LogFormat::Json => registry.with(layer.json()).try_init(),
     };
+}
+
+/// This process's CPU time (user + system), seconds ([`cpu_seconds_at`]).
+pub fn own_cpu_seconds() -> Option<f64> {
+    cpu_seconds_at("/proc/self/stat")
+}
+
+/// Process `pid`'s CPU time (user + system) so far, seconds
+/// ([`cpu_seconds_at`]); `None` when the process is gone.
+pub fn cpu_seconds_of(pid: u32) -> Option<f64> {
+    cpu_seconds_at(&format!("/proc/{pid}/stat"))
+}
+
+/// The CPU time (user + system) in a `/proc/<pid>/stat` file (Linux),
+/// seconds; `None` elsewhere.
+fn cpu_seconds_at(path: &str) -> Option<f64> {
+    let text = std::fs::read_to_string(path).ok()?;
+    // The fields after the command name, which is in parentheses.
+    let rest = text.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    // USER_HZ is 100 on every Linux platform Rust supports.
+    Some(ticks / 100.0)
 }

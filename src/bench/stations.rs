@@ -252,13 +252,6 @@ async fn line_starting(p: &mut Proc, prefix: &str, limit: Duration, what: &str) 
     }
 }
 
-/// CPU seconds (`utime + stime`) of process `pid` so far.
-fn cpu_s(pid: Option<u32>) -> Option<f64> {
-    let pid = i32::try_from(pid?).ok()?;
-    let stat = procfs::process::Process::new(pid).ok()?.stat().ok()?;
-    Some((stat.utime + stat.stime) as f64 / procfs::ticks_per_second() as f64)
-}
-
 /// Every station's fleet reply (a get on `PREFIX/fleet`, bounded), as JSON,
 /// by station name.
 async fn fleet_replies(session: &zenoh::Session, keys: &Keys) -> BTreeMap<String, serde_json::Value> {
@@ -527,8 +520,11 @@ async fn steady_phase(
         () = shutdown.wait() => bail!("interrupted"),
     }
     let replies0 = fleet_replies(observer, keys).await;
-    let cpu0: BTreeMap<String, Option<f64>> = procs.iter().map(|(n, p)| (n.clone(), cpu_s(p.child.id()))).collect();
-    let vcpu0 = cpu_s(vehicles_pid);
+    let cpu0: BTreeMap<String, Option<f64>> = procs
+        .iter()
+        .map(|(n, p)| (n.clone(), p.child.id().and_then(crate::shell::cpu_seconds_of)))
+        .collect();
+    let vcpu0 = vehicles_pid.and_then(crate::shell::cpu_seconds_of);
     let end_limit = Duration::from_secs_f64(args.duration + 60.0);
     let steady_end_line = tokio::select! {
         r = line_starting(&mut vehicles, "phase steady_end", end_limit, "the vehicles") => r?,
@@ -539,8 +535,11 @@ async fn steady_phase(
         .next()
         .and_then(|s| s.parse().ok())
         .unwrap_or_else(unix_now);
-    let cpu1: BTreeMap<String, Option<f64>> = procs.iter().map(|(n, p)| (n.clone(), cpu_s(p.child.id()))).collect();
-    let vcpu1 = cpu_s(vehicles_pid);
+    let cpu1: BTreeMap<String, Option<f64>> = procs
+        .iter()
+        .map(|(n, p)| (n.clone(), p.child.id().and_then(crate::shell::cpu_seconds_of)))
+        .collect();
+    let vcpu1 = vehicles_pid.and_then(crate::shell::cpu_seconds_of);
     let replies1 = fleet_replies(observer, keys).await;
     Ok(Steady {
         vehicles,

@@ -173,7 +173,7 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let bar = progress_bar(cells.len() as f64);
     let started = std::time::Instant::now();
-    let cpu0 = cpu_seconds();
+    let cpu0 = crate::shell::own_cpu_seconds();
     // Rows stream to DIR/rows.jsonl as they finish.
     let base = args.out.clone().unwrap_or_else(|| PathBuf::from("runs/wind-sweep"));
     let stream = if args.no_files {
@@ -197,7 +197,7 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
     }
     let mut out = Report::none();
     let wall = started.elapsed().as_secs_f64();
-    let cpu = cpu_seconds().map(|c| c - cpu0.unwrap_or(0.0));
+    let cpu = crate::shell::own_cpu_seconds().map(|c| c - cpu0.unwrap_or(0.0));
     anyhow::ensure!(
         rows.len() == cells.len(),
         "{} of {} runs failed",
@@ -331,18 +331,6 @@ fn worst_table(mut out: Report, rows: &[crate::sim::sweep::Row]) -> Report {
         ));
     }
     out
-}
-
-/// This process's CPU time (user + system), seconds, from
-/// `/proc/self/stat` (Linux); `None` elsewhere.
-fn cpu_seconds() -> Option<f64> {
-    let text = std::fs::read_to_string("/proc/self/stat").ok()?;
-    // The fields after the command name, which is in parentheses.
-    let rest = text.rsplit_once(')')?.1;
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
-    // USER_HZ is 100 on every Linux platform Rust supports.
-    Some(ticks / 100.0)
 }
 
 fn load(name: &str, switching: Option<SwitchArg>) -> Result<Scenario> {
