@@ -1,0 +1,507 @@
+//! The exact Hessian of the smoothed cost ([`super::smooth_cost`]) with
+//! respect to the yaw-rate sequence `U` (rad/s), for the structured solver
+//! (`controller::solver::sqp`).
+//!
+//! With `z_i = (s2(i), u_psi(i), psi(i))` the state, input and heading
+//! offset of step `i` of the Euler recursion (Eq. 10 with Eq. 8, plus the
+//! target-motion term), `M_i = dz_i / dU` its forward sensitivity and
+//! `lambda(i+1)` the costate of the adjoint pass of
+//! [`super::smooth_cost_gradient`], the Hessian is the second-order
+//! adjoint
+//!
+//! `H = 2 Q_u D^T D + sum_i M_i^T (W_i + dt sum_k lambda_k(i+1) d2 rate_k / dz_i^2) M_i`
+//!
+//! where `D` takes the differences `u_i - u_(i-1)` (Eq. 22's input term)
+//! and `W_i` is the Hessian of the stage cost of Eqs. 29, 36 or 38 at
+//! `s2(i)` (the contraction term of Eqs. 24, 35 or 37 included at `i = 1`),
+//! through the horizontal-plane map of Eq. 54 and its second derivatives.
+//! Saturated axes (see `PIXEL_LIMIT`) have zero sensitivity and costate,
+//! as in the gradient. The hinges' second derivative is `1/mu` inside their
+//! quadratic piece and 0 elsewhere, so the Hessian is exact wherever the
+//! smoothed cost is twice differentiable (everywhere but on the hinges'
+//! two kinks and the soft floor's).
+//!
+//! This module owns that arithmetic only. It reads the states, saturation
+//! flags and costates the last gradient evaluation left in the
+//! [`Workspace`] and never allocates once its [`HessianScratch`] is sized.
+
+use super::{
+    CostKind, CostParams, Kin, Problem, Workspace, hinge, horizontal, norm2, range_excess, smooth_cost_gradient,
+};
+use crate::geometry::Pixel;
+use crate::model::TargetMotion;
+
+/// Why a Hessian could not be formed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum HessianError {
+    /// The workspace does not hold a gradient evaluation of this horizon
+    /// (call [`smooth_cost_gradient`] on the same sequence first).
+    #[error("the workspace holds no gradient evaluation of a {0}-step sequence")]
+    NoGradient(usize),
+    /// The output buffer is not `N_p x N_p`.
+    #[error("the Hessian buffer holds {got} elements, expected {expected}")]
+    Length {
+        /// Elements given.
+        got: usize,
+        /// `N_p^2`.
+        expected: usize,
+    },
+}
+
+/// Preallocated buffers of the Hessian: one forward sensitivity
+/// `d s2(i) / d u_psi(j)` (pixels per rad/s) per input.
+#[derive(Debug, Clone, Default)]
+pub struct HessianScratch {
+    sens: Vec<[f64; 2]>,
+}
+
+impl HessianScratch {
+    /// Buffers for a horizon of `horizon` steps.
+    pub fn new(horizon: usize) -> Self {
+        Self {
+            sens: vec![[0.0; 2]; horizon],
+        }
+    }
+}
+
+/// The smoothed cost, its gradient (into `grad`, `N_p` elements) and its
+/// exact Hessian (into `hess`, row-major `N_p x N_p`, symmetric) at `u`.
+///
+/// # Errors
+/// A `hess` or `grad` of the wrong length.
+pub fn smooth_cost_hessian(
+    pb: &Problem,
+    c: &CostParams,
+    u: &[f64],
+    ws: &mut Workspace,
+    scratch: &mut HessianScratch,
+    grad: &mut [f64],
+    hess: &mut [f64],
+) -> Result<f64, HessianError> {
+    let value = smooth_cost_gradient(pb, c, u, ws, grad);
+    if grad.len() != u.len() {
+        return Err(HessianError::NoGradient(u.len()));
+    }
+    hessian_after_gradient(pb, c, u, ws, scratch, hess)?;
+    Ok(value)
+}
+
+/// The exact Hessian at `u` (row-major `N_p x N_p` into `hess`), from the
+/// states and costates that [`smooth_cost_gradient`] left in `ws` for the
+/// same problem, cost constants and `u`: the cheap second half of
+/// [`smooth_cost_hessian`] when the gradient is already there.
+///
+/// # Errors
+/// No gradient evaluation in `ws` (or one of another horizon, or one
+/// followed by another cost evaluation), or a `hess` of the wrong length.
+pub fn hessian_after_gradient(
+    pb: &Problem,
+    c: &CostParams,
+    u: &[f64],
+    ws: &Workspace,
+    scratch: &mut HessianScratch,
+    hess: &mut [f64],
+) -> Result<(), HessianError> {
+    let n = u.len();
+    if !ws.costates_valid || ws.states.len() != n + 1 {
+        return Err(HessianError::NoGradient(n));
+    }
+    if hess.len() != n * n {
+        return Err(HessianError::Length {
+            got: hess.len(),
+            expected: n * n,
+        });
+    }
+    if scratch.sens.len() != n {
+        scratch.sens.resize(n, [0.0; 2]);
+    }
+    let sens = &mut scratch.sens;
+    sens.fill([0.0; 2]);
+    hess.fill(0.0);
+    // 2 Q_u D^T D (upper triangle; mirrored at the end).
+    for i in 0..n {
+        hess[i * n + i] += 2.0 * c.q_u * if i + 1 < n { 2.0 } else { 1.0 };
+        if i + 1 < n {
+            hess[i * n + i + 1] -= 2.0 * c.q_u;
+        }
+    }
+    let kin = Kin::with_motion(&pb.model, pb.motion);
+    let dt = c.dt;
+    if n > 0 {
+        // s2(1) = s2(0) + dt rate(s2(0), u(0)): the first sensitivity.
+        propagate(&kin, ws.states[0], u[0], 0.0, ws.clamped[1], dt, 0, sens);
+    }
+    let mut psi = 0.0;
+    for i in 1..=n {
+        // psi(i) and the sensitivities of s2(i) are up to date here.
+        let s = ws.states[i];
+        let mut q = [[0.0_f64; 4]; 4];
+        let mut w = stage_hessian(s, pb, &kin, c);
+        if i == 1 {
+            let wc = contraction_hessian(s, pb.start, pb, &kin, c);
+            for (row, add) in w.iter_mut().zip(wc) {
+                row[0] += add[0];
+                row[1] += add[1];
+            }
+        }
+        for a in 0..2 {
+            for b in 0..2 {
+                q[a][b] = w[a][b];
+            }
+        }
+        psi += dt * u[i - 1];
+        if i < n {
+            let lam = dynamics_curvature(&kin, s, u[i], psi, ws.costates[i + 1]);
+            for a in 0..4 {
+                for b in 0..4 {
+                    q[a][b] += dt * lam[a][b];
+                }
+            }
+        }
+        accumulate(hess, n, i, sens, &q, dt);
+        if i < n {
+            propagate(&kin, s, u[i], psi, ws.clamped[i + 1], dt, i, sens);
+        }
+    }
+    for a in 0..n {
+        for b in 0..a {
+            hess[a * n + b] = hess[b * n + a];
+        }
+    }
+    Ok(())
+}
+
+/// `H += M_i^T Q M_i` on the upper triangle, with the columns of `M_i`:
+/// `(S_i[j], 0, dt)` for `j < i` (`psi(i)` moves by `dt` with each earlier
+/// input) and `(0, 0, 1, 0)` for `j = i`, when `i < N_p`.
+fn accumulate(hess: &mut [f64], n: usize, i: usize, sens: &[[f64; 2]], q: &[[f64; 4]; 4], dt: f64) {
+    let cols = (i + 1).min(n);
+    let col = |j: usize| -> [f64; 4] {
+        if j < i {
+            [sens[j][0], sens[j][1], 0.0, dt]
+        } else {
+            [0.0, 0.0, 1.0, 0.0]
+        }
+    };
+    for b in 0..cols {
+        let cb = col(b);
+        let mut t = [0.0; 4];
+        for (r, row) in q.iter().enumerate() {
+            t[r] = row[0] * cb[0] + row[1] * cb[1] + row[2] * cb[2] + row[3] * cb[3];
+        }
+        for a in 0..=b {
+            let ca = col(a);
+            hess[a * n + b] += ca[0] * t[0] + ca[1] * t[1] + ca[2] * t[2] + ca[3] * t[3];
+        }
+    }
+}
+
+/// `S_(i+1) = C_(i+1) ((I + dt A_i) S_i + dt b_i e_i^T + dt m_i P_i)` in
+/// place: `A_i`, `b_i`, `m_i` the state, input and heading Jacobians of the
+/// rate at step `i`, `P_i = dt` for the earlier inputs, `C_(i+1)` zeroing
+/// saturated axes.
+#[allow(clippy::too_many_arguments)]
+fn propagate(kin: &Kin, s: Pixel, u_i: f64, psi: f64, clamped: [bool; 2], dt: f64, i: usize, sens: &mut [[f64; 2]]) {
+    let a = kin.state_jacobian_at(s, u_i, psi);
+    let b = kin.yaw_column(s);
+    let m = if kin.moving { kin.motion(s, psi).1 } else { [0.0; 2] };
+    for x in sens.iter_mut().take(i) {
+        let y = *x;
+        *x = [
+            y[0] + dt * (a[0][0] * y[0] + a[0][1] * y[1] + m[0] * dt),
+            y[1] + dt * (a[1][0] * y[0] + a[1][1] * y[1] + m[1] * dt),
+        ];
+    }
+    if let Some(x) = sens.get_mut(i) {
+        *x = [dt * b[0], dt * b[1]];
+    }
+    for x in sens.iter_mut().take(i + 1) {
+        if clamped[0] {
+            x[0] = 0.0;
+        }
+        if clamped[1] {
+            x[1] = 0.0;
+        }
+    }
+}
+
+/// `sum_k mu_k d2 rate_k / dz^2` over `z = (u2, v2, u_psi, psi)` at step
+/// `i` (without the factor `dt`): the curvature of Eq. 8 (bilinear in the
+/// pixel and the yaw rate) and of the target-motion term.
+fn dynamics_curvature(kin: &Kin, s: Pixel, w: f64, psi: f64, mu: [f64; 2]) -> [[f64; 4]; 4] {
+    let (f, sa, ca, h) = (kin.f, kin.sa, kin.ca, kin.h);
+    let mut q = [[0.0; 4]; 4];
+    q[0][0] = mu[0] * w * 2.0 * ca / f;
+    q[0][1] = mu[1] * w * ca / f;
+    q[0][2] = mu[0] * 2.0 * s.u * ca / f + mu[1] * (s.v * ca / f + sa);
+    q[1][2] = -mu[0] * sa + mu[1] * s.u * ca / f;
+    if kin.moving {
+        let m = kin.m.rotated(psi);
+        q[0][1] += mu[0] * ca * ca / (h * f) * m.left;
+        q[1][1] += mu[1] * 2.0 * ca * ca / (h * f) * m.left;
+        let jp = kin.motion_jacobian(
+            s,
+            TargetMotion {
+                forward: m.left,
+                left: -m.forward,
+            },
+        );
+        q[0][3] = mu[0] * jp[0][0] + mu[1] * jp[1][0];
+        q[1][3] = mu[0] * jp[0][1] + mu[1] * jp[1][1];
+        let (t, _) = kin.motion(s, psi);
+        q[3][3] = -(mu[0] * t[0] + mu[1] * t[1]);
+    }
+    for a in 0..4 {
+        for b in 0..a {
+            q[a][b] = q[b][a];
+        }
+    }
+    q
+}
+
+/// The second derivative of [`hinge`]: `1/mu` on its quadratic piece, 0
+/// elsewhere.
+fn hinge_curvature(x: f64, mu: f64) -> f64 {
+    if x > 0.0 && x < mu { 1.0 / mu } else { 0.0 }
+}
+
+/// The Hessians `[d2 u3 / ds2^2, d2 v3 / ds2^2]` of the smoothed
+/// horizontal-plane map of Eq. 54 (see `horizontal`): `u3 = f u2 / den`,
+/// `v3 = f (v2 sin(alpha) - f cos(alpha)) / den`, with `den` the softly
+/// floored `v2 cos(alpha) + f sin(alpha)`.
+fn horizontal_curvature(s: Pixel, k: &Kin) -> [[[f64; 2]; 2]; 2] {
+    let (f, sa, ca) = (k.f, k.sa, k.ca);
+    let raw = s.v * ca + f * sa;
+    let d0 = 0.1 * f * sa;
+    let (den, d1, d2) = if raw >= d0 {
+        (raw, ca, 0.0)
+    } else {
+        let e = ((raw - d0) / d0).exp();
+        (d0 * e, e * ca, e * ca * ca / d0)
+    };
+    let num = f * (s.v * sa - f * ca);
+    let num1 = f * sa;
+    let (den2, den3) = (den * den, den * den * den);
+    let u_uv = -f * d1 / den2;
+    let u_vv = f * s.u * (2.0 * d1 * d1 / den3 - d2 / den2);
+    let v_vv = -num * d2 / den2 - 2.0 * d1 * (num1 * den - num * d1) / den3;
+    [[[0.0, u_uv], [u_uv, u_vv]], [[0.0, 0.0], [0.0, v_vv]]]
+}
+
+/// The Hessian in `s2` of `phi(s3(s2))` from the gradient `g` and Hessian
+/// `gg` of `phi` in `s3`: `J^T gg J + g_u d2 u3 + g_v d2 v3`.
+fn through_s3(j: &[[f64; 2]; 2], cur: &[[[f64; 2]; 2]; 2], g: [f64; 2], gg: [[f64; 2]; 2]) -> [[f64; 2]; 2] {
+    let mut out = [[0.0; 2]; 2];
+    for a in 0..2 {
+        for b in 0..2 {
+            let mut v = g[0] * cur[0][a][b] + g[1] * cur[1][a][b];
+            for k in 0..2 {
+                for l in 0..2 {
+                    v += j[k][a] * gg[k][l] * j[l][b];
+                }
+            }
+            out[a][b] = v;
+        }
+    }
+    out
+}
+
+/// Gradient and Hessian of `weight * hinge(n(x) - offset, mu)` in `x`, with
+/// `n` the smoothed 2-norm of the contraction terms.
+fn hinged_norm(x: Pixel, offset: f64, mu: f64, weight: f64) -> ([f64; 2], [[f64; 2]; 2]) {
+    let (n, dn) = norm2(x.u, x.v, true);
+    let arg = n - offset;
+    let (_, hd) = hinge(arg, mu);
+    let hc = hinge_curvature(arg, mu);
+    let mut gg = [[0.0; 2]; 2];
+    for a in 0..2 {
+        for b in 0..2 {
+            let eye = if a == b { 1.0 } else { 0.0 };
+            gg[a][b] = weight * (hd * (eye - dn[a] * dn[b]) / n + hc * dn[a] * dn[b]);
+        }
+    }
+    ([weight * hd * dn[0], weight * hd * dn[1]], gg)
+}
+
+/// The Hessian in `s2` of the smoothed stage cost of `pb.kind` at `s`.
+fn stage_hessian(s: Pixel, pb: &Problem, k: &Kin, c: &CostParams) -> [[f64; 2]; 2] {
+    let m = &pb.model;
+    let Some((s3, j)) = horizontal(s, k, true) else {
+        return [[0.0; 2]; 2];
+    };
+    match pb.kind {
+        CostKind::J1 => {
+            let mut out = [[2.0 * c.q_s[0], 0.0], [0.0, 2.0 * c.q_s[1]]];
+            if c.beta_1 > 0.0 {
+                let (g2, mu) = range_excess(s3, m, c);
+                let (_, hd) = hinge(g2, mu);
+                let hc = hinge_curvature(g2, mu);
+                if hd != 0.0 || hc != 0.0 {
+                    let f2 = m.focal_px * m.focal_px;
+                    let dg = [2.0 * s3.u / f2, 2.0 * s3.v / f2];
+                    let b = c.beta_1;
+                    let gg = [
+                        [b * (hd * 2.0 / f2 + hc * dg[0] * dg[0]), b * hc * dg[0] * dg[1]],
+                        [b * hc * dg[1] * dg[0], b * (hd * 2.0 / f2 + hc * dg[1] * dg[1])],
+                    ];
+                    let w = through_s3(&j, &horizontal_curvature(s, k), [b * hd * dg[0], b * hd * dg[1]], gg);
+                    for (row, add) in out.iter_mut().zip(w) {
+                        row[0] += add[0];
+                        row[1] += add[1];
+                    }
+                }
+            }
+            out
+        }
+        CostKind::J2 | CostKind::Jg => {
+            let g = [2.0 * c.q_s_g[0] * s3.u, 2.0 * c.q_s_g[1] * s3.v];
+            let gg = [[2.0 * c.q_s_g[0], 0.0], [0.0, 2.0 * c.q_s_g[1]]];
+            through_s3(&j, &horizontal_curvature(s, k), g, gg)
+        }
+    }
+}
+
+/// The Hessian in `s2(1)` of the smoothed contraction term (Eqs. 24, 35,
+/// 37) against `s2(0) = s0`.
+fn contraction_hessian(s1: Pixel, s0: Pixel, pb: &Problem, k: &Kin, c: &CostParams) -> [[f64; 2]; 2] {
+    let mu = c.hinge_smoothing * pb.model.focal_px;
+    match pb.kind {
+        CostKind::J1 => {
+            let (n0, _) = norm2(s0.u, s0.v, true);
+            hinged_norm(s1, c.delta * n0, mu, c.beta_2).1
+        }
+        CostKind::Jg => {
+            let (Some((a, j)), Some((b, _))) = (horizontal(s1, k, true), horizontal(s0, k, true)) else {
+                return [[0.0; 2]; 2];
+            };
+            let (n0, _) = norm2(b.u, b.v, true);
+            let (g, gg) = hinged_norm(a, c.delta * n0, mu, c.beta_g);
+            through_s3(&j, &horizontal_curvature(s1, k), g, gg)
+        }
+        CostKind::J2 => {
+            let (Some((a, j)), Some((b, _))) = (horizontal(s1, k, true), horizontal(s0, k, true)) else {
+                return [[0.0; 2]; 2];
+            };
+            let mut g = [0.0; 2];
+            let mut gg = [[0.0; 2]; 2];
+            for (axis, (x, x0)) in [(a.u, b.u), (a.v, b.v)].into_iter().enumerate() {
+                let (n, dn) = norm2(x, 0.0, true);
+                let arg = n - c.delta * norm2(x0, 0.0, true).0;
+                let (_, hd) = hinge(arg, mu);
+                let hc = hinge_curvature(arg, mu);
+                g[axis] = c.a_2 * hd * dn[0];
+                gg[axis][axis] = c.a_2 * (hd * (1.0 - dn[0] * dn[0]) / n + hc * dn[0] * dn[0]);
+            }
+            through_s3(&j, &horizontal_curvature(s1, k), g, gg)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Params;
+    use crate::model::ModelParams;
+    use rand::{Rng, SeedableRng};
+
+    /// The Hessian against central differences of the adjoint gradient
+    /// (`smooth_cost_gradient`, itself checked against differences of the
+    /// cost), for every cost, a still and a moving target, at random states
+    /// and sequences. Dropping the dynamics' curvature (the costate terms)
+    /// or a stage term makes it fail.
+    #[test]
+    fn hessian_matches_central_differences_of_the_gradient() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
+        let p = Params::default();
+        let c = CostParams::from_params(&p);
+        let n = 20;
+        let mut ws = Workspace::new(n);
+        let mut scratch = HessianScratch::new(n);
+        let (mut g, mut gp, mut gm) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        let mut hess = vec![0.0; n * n];
+        let mut worst = 0.0_f64;
+        for kind in [CostKind::J1, CostKind::J2, CostKind::Jg] {
+            for trial in 0..30 {
+                let motion = if trial % 2 == 0 {
+                    TargetMotion::default()
+                } else {
+                    TargetMotion {
+                        forward: rng.random_range(-12.0..12.0),
+                        left: rng.random_range(-12.0..12.0),
+                    }
+                };
+                let pb = Problem {
+                    model: ModelParams::nominal(&p),
+                    start: Pixel::new(rng.random_range(-600.0..600.0), rng.random_range(-340.0..340.0)),
+                    previous: rng.random_range(-0.5..0.5),
+                    kind,
+                    motion,
+                };
+                let u: Vec<f64> = (0..n).map(|_| rng.random_range(-0.5..0.5)).collect();
+                let j = smooth_cost_hessian(&pb, &c, &u, &mut ws, &mut scratch, &mut g, &mut hess).unwrap();
+                assert!((j - crate::controller::costs::smooth_cost(&pb, &c, &u, &mut ws)).abs() <= 1e-9 * j.abs());
+                let scale = hess.iter().fold(1.0_f64, |m, x| m.max(x.abs()));
+                let h = 1e-6;
+                let mut up = u.clone();
+                for col in 0..n {
+                    up[col] = u[col] + h;
+                    smooth_cost_gradient(&pb, &c, &up, &mut ws, &mut gp);
+                    up[col] = u[col] - h;
+                    smooth_cost_gradient(&pb, &c, &up, &mut ws, &mut gm);
+                    up[col] = u[col];
+                    for row in 0..n {
+                        let fd = (gp[row] - gm[row]) / (2.0 * h);
+                        let err = (fd - hess[row * n + col]).abs() / scale;
+                        worst = worst.max(err);
+                        // Differences of a piecewise-C2 gradient: relative
+                        // 1e-5 of the Hessian's largest element.
+                        assert!(
+                            err <= 1e-5,
+                            "{kind:?} {motion:?} ({row}, {col}): {} vs fd {fd} (scale {scale})",
+                            hess[row * n + col]
+                        );
+                    }
+                }
+                for a in 0..n {
+                    for b in 0..n {
+                        assert_eq!(hess[a * n + b], hess[b * n + a]);
+                    }
+                }
+            }
+        }
+        println!("largest |H - fd| / max |H|: {worst:.2e}");
+    }
+
+    #[test]
+    fn a_stale_workspace_is_refused() {
+        let p = Params::default();
+        let c = CostParams::from_params(&p);
+        let pb = Problem {
+            model: ModelParams::nominal(&p),
+            start: Pixel::new(100.0, -50.0),
+            previous: 0.0,
+            kind: CostKind::J1,
+            motion: TargetMotion::default(),
+        };
+        let u = vec![0.1; 20];
+        let mut ws = Workspace::new(20);
+        let mut scratch = HessianScratch::new(20);
+        let mut hess = vec![0.0; 400];
+        crate::controller::costs::smooth_cost(&pb, &c, &u, &mut ws);
+        assert_eq!(
+            hessian_after_gradient(&pb, &c, &u, &ws, &mut scratch, &mut hess),
+            Err(HessianError::NoGradient(20))
+        );
+        let mut g = vec![0.0; 20];
+        smooth_cost_gradient(&pb, &c, &u, &mut ws, &mut g);
+        assert_eq!(
+            hessian_after_gradient(&pb, &c, &u, &ws, &mut scratch, &mut hess),
+            Ok(())
+        );
+        let mut short = vec![0.0; 399];
+        assert!(matches!(
+            hessian_after_gradient(&pb, &c, &u, &ws, &mut scratch, &mut short),
+            Err(HessianError::Length { got: 399, .. })
+        ));
+    }
+}
