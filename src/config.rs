@@ -133,10 +133,55 @@ pub struct MpcParams {
     pub hinge_smoothing: f64,
 }
 
+/// Which solver minimises the MPC's cost (`solver.formulation`): OpEn's
+/// PANOC inside its ALM on the yaw rates or on their increments, or the
+/// structured SQP (`controller::solver`, `docs/PERFORMANCE.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Formulation {
+    /// OpEn on the yaw rates `U` (rad/s) in the box of Eq. 12, the rate
+    /// rows of Eq. 13 through the ALM.
+    Rates,
+    /// OpEn on the increments `d_i = u_i - u_(i-1)` (rad/s per step) in the
+    /// box of Eq. 13, the magnitudes of Eq. 12 through the ALM.
+    #[default]
+    Increments,
+    /// The exact-Hessian SQP on the increments with a condensed QP solved
+    /// by a warm-started active set.
+    Sqp,
+}
+
+impl Formulation {
+    /// Every formulation, the default first.
+    pub const ALL: [Formulation; 3] = [Formulation::Increments, Formulation::Rates, Formulation::Sqp];
+
+    /// The name used in parameter files, on the command line and in reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Formulation::Rates => "rates",
+            Formulation::Increments => "increments",
+            Formulation::Sqp => "sqp",
+        }
+    }
+}
+
+impl std::str::FromStr for Formulation {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Formulation::ALL
+            .into_iter()
+            .find(|f| f.as_str() == s)
+            .ok_or_else(|| format!("unknown formulation `{s}`; expected `increments`, `rates` or `sqp`"))
+    }
+}
+
 /// The solver's budget.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SolverParams {
+    /// Which solver runs.
+    pub formulation: Formulation,
     /// Stopping tolerance of the inner solver.
     pub tolerance: f64,
     /// Maximum inner iterations per solve.
@@ -394,6 +439,7 @@ impl Default for MpcParams {
 impl Default for SolverParams {
     fn default() -> Self {
         Self {
+            formulation: Formulation::Increments,
             tolerance: 1e-4,
             max_iterations: 200,
             deadline_us: 20_000,

@@ -1,5 +1,9 @@
 //! The MPC's numerical solver: a wrapper over `optimization_engine` (OpEn)
-//! 0.12, PANOC inside its augmented-Lagrangian method (ALM).
+//! 0.12, PANOC inside its augmented-Lagrangian method (ALM), and beside it
+//! the structured SQP of [`sqp`] ([`Formulation::Sqp`]: the exact Hessian,
+//! a condensed `N_p`-variable QP, a warm-started active set, [`qp`]) on the
+//! same problem. `solver.formulation` of the parameters chooses; OpEn's
+//! increments formulation is the reference and the default.
 //!
 //! The decision vector `U = (u_psi(0|k) .. u_psi(N_p-1|k))` (rad/s) lies in
 //! the box `[-u_max, u_max]^N_p` (Eq. 12, a `constraints::Rectangle` PANOC
@@ -31,53 +35,22 @@ use optimization_engine::constraints::{BallInf, Rectangle};
 use optimization_engine::panoc::PANOCCache;
 use optimization_engine::{FunctionCallResult, SolverError};
 
+pub use crate::config::Formulation;
 use crate::config::Params;
 use crate::controller::costs::{self, CostParams, Problem, Workspace};
 use crate::controller::increments::{self, IncrementScratch};
+use sqp::{Sqp, SqpStats};
 
 pub mod alm;
+pub mod qp;
+pub mod sqp;
 
 use crate::controller::{SolveOutcome, SolveStatus, enforce_yaw_limits};
 pub use alm::{ACCEPTED_VIOLATION, MAX_OUTER_ITERATIONS, SolverSettings, cost_scale, rate_differences};
 use alm::{MULTIPLIER_BOUND, tuned_alm};
 
-/// Which decision variables OpEn works on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Formulation {
-    /// The yaw rates `U` (rad/s) in the box of Eq. 12, the rate rows of
-    /// Eq. 13 through the ALM.
-    Rates,
-    /// The increments `d_i = u_i - u_(i-1)` (rad/s per step) in the box of
-    /// Eq. 13, the magnitudes of Eq. 12 through the ALM (`increments`).
-    Increments,
-}
-
-impl Formulation {
-    /// Both formulations, the default first.
-    pub const ALL: [Formulation; 2] = [Formulation::Increments, Formulation::Rates];
-
-    /// The name used on the command line and in reports.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Formulation::Rates => "rates",
-            Formulation::Increments => "increments",
-        }
-    }
-}
-
-impl std::str::FromStr for Formulation {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Formulation::ALL
-            .into_iter()
-            .find(|f| f.as_str() == s)
-            .ok_or_else(|| format!("unknown formulation `{s}`; expected `increments` or `rates`"))
-    }
-}
-
-/// The formulation every [`MpcSolver`] starts with, chosen by measurement
-/// (`docs/PERFORMANCE.md`).
+/// The formulation of the default parameters (`solver.formulation`),
+/// chosen by measurement (`docs/PERFORMANCE.md`).
 pub const DEFAULT_FORMULATION: Formulation = Formulation::Increments;
 
 /// One vehicle's solver: the OpEn cache, the bounds, the cost workspace and
@@ -98,6 +71,8 @@ pub struct MpcSolver {
     formulation: Formulation,
     increments: IncrementScratch,
     guard: Vec<f64>,
+    sqp: Sqp,
+    last_sqp: Option<SqpStats>,
 }
 
 impl std::fmt::Debug for MpcSolver {
@@ -128,18 +103,31 @@ impl MpcSolver {
             rate_hi: vec![a_max; n],
             candidate: vec![0.0; n],
             workspace: RefCell::new(Workspace::new(n)),
-            formulation: DEFAULT_FORMULATION,
+            formulation: params.solver.formulation,
             increments: IncrementScratch::new(n, u_max, a_max),
             guard: vec![0.0; n],
+            sqp: Sqp::new(n, u_max, a_max),
+            last_sqp: None,
         }
     }
 
-    /// Take new validated parameters. The cache is rebuilt (its size and
-    /// tolerance may change); this happens only on an operator's change.
+    /// Take new validated parameters, their `solver.formulation` included.
+    /// The caches are rebuilt (their size and tolerance may change); this
+    /// happens only on an operator's change.
     pub fn set_params(&mut self, params: &Params) {
-        let formulation = self.formulation;
         *self = Self::new(params);
-        self.formulation = formulation;
+    }
+
+    /// What the SQP did in the last solve, when the last solve was the
+    /// SQP's (`Formulation::Sqp`).
+    pub fn last_sqp(&self) -> Option<&SqpStats> {
+        self.last_sqp.as_ref()
+    }
+
+    /// The SQP's multipliers of the last solve (see
+    /// `sqp::Sqp::multipliers`): meaningful after a `Formulation::Sqp` solve.
+    pub fn sqp_multipliers(&self) -> (&[f64], &[f64]) {
+        self.sqp.multipliers()
     }
 
     /// Overwrite the iteration limits of later solves: PANOC iterations per
@@ -199,9 +187,17 @@ impl MpcSolver {
                 0.0
             };
         }
+        self.last_sqp = None;
         let (outcome, iterations) = match self.formulation {
             Formulation::Rates => self.run_alm_rates(problem),
             Formulation::Increments => self.run_increments_guarded(problem, started),
+            Formulation::Sqp => {
+                let stats = self
+                    .sqp
+                    .solve(&self.settings, &self.costs, problem, started, &mut self.candidate);
+                self.last_sqp = Some(stats);
+                (stats.outcome, stats.iterations)
+            }
         };
         let violation = worst_violation(&self.candidate, problem.previous, self.u_max, self.a_max);
         let usable =

@@ -521,3 +521,163 @@ fn an_old_state_without_air_data_is_accepted() {
     assert_eq!(w.wind, [0.5, 5.5]);
     assert_eq!(w.source, controller::wind::WindSource::Autopilot);
 }
+
+/// Problems sampled as `bench solver` samples them (seeded): the closed
+/// loops of two paper scenarios and the fleet bench's loiter track, each
+/// with the initial guess it had in operation.
+fn sampled_sets(solves: usize) -> Vec<keepsight::bench::solver::problems::ProblemSet> {
+    use keepsight::bench::solver::{SolverArgs, problems};
+    let args = SolverArgs {
+        horizon: 20,
+        solves,
+        json: false,
+        deadline_us: None,
+        formulation: None,
+        seed: 3,
+        sim_seconds: Some(40.0),
+        max_inner: None,
+        max_outer: None,
+        scenarios: vec!["paper-4.2".to_owned(), "paper-5.4-sharp-turn".to_owned()],
+        fleet_solves: solves / 2,
+    };
+    vec![
+        problems::closed_loops(&args, &args.scenarios).expect("closed loops"),
+        problems::fleet_track(&args).expect("fleet track"),
+    ]
+}
+
+/// Central differences of the smoothed cost: the test's own gradient, not
+/// the adjoint or the Hessian code the SQP steps with. rad/s steps of 1e-6.
+fn fd_gradient(pb: &Problem, p: &Params, u: &[f64]) -> Vec<f64> {
+    use keepsight::controller::costs::{CostParams, Workspace, smooth_cost};
+    let c = CostParams::from_params(p);
+    let mut ws = Workspace::new(u.len());
+    let mut x = u.to_vec();
+    (0..u.len())
+        .map(|i| {
+            let h = 1e-6;
+            x[i] = u[i] + h;
+            let a = smooth_cost(pb, &c, &x, &mut ws);
+            x[i] = u[i] - h;
+            let b = smooth_cost(pb, &c, &x, &mut ws);
+            x[i] = u[i];
+            (a - b) / (2.0 * h)
+        })
+        .collect()
+}
+
+/// The structured SQP (`solver.formulation = "sqp"`) on a few hundred
+/// sampled problems (`sampled_sets`), against two truths a double could
+/// not fake:
+///
+/// - the first-order optimality (KKT) conditions of its answer in the rates
+///   of Eqs. 12-13, with a central-difference gradient of the smoothed cost
+///   and the SQP's multipliers mapped back from its increments: the rate
+///   rows `nu_i` (Eq. 13) and the magnitudes `mu_i` (Eq. 12) satisfy
+///   stationarity `|s dJ/du_i + nu_i - nu_(i+1) + mu_i| <= 3e-4` (`s` the
+///   solver's cost scale; the solver stops at 1e-4 in the increments, at
+///   most 2e-4 here, plus the differences' error), dual feasibility (a
+///   multiplier's sign matches its side, to 1e-9), complementarity
+///   (`|multiplier| x slack <= 1e-9`) and primal feasibility;
+/// - OpEn's answer (PANOC + ALM on the increments, an independent
+///   first-order method) from the same initial guess: the SQP's smoothed
+///   cost is at most OpEn's plus 0.1 % on every problem, and at most OpEn's
+///   plus 0.01 % at the median.
+///
+/// Every returned command satisfies Eqs. 12-13 (to 1e-12 rad/s of
+/// rounding), and at least 99.8 % of the solves converge. The deadline is
+/// lifted (1 s), so the clock never decides.
+#[test]
+fn the_sqp_meets_the_kkt_conditions_and_agrees_with_open_on_sampled_problems() {
+    use keepsight::config::Formulation;
+    use keepsight::controller::costs::{CostParams, Workspace, smooth_cost};
+    use keepsight::controller::solver::{cost_scale, worst_violation};
+    let sets = sampled_sets(300);
+    let (mut solved, mut converged) = (0usize, 0usize);
+    let mut ratios = Vec::new();
+    let mut worst_stationarity = 0.0_f64;
+    for set in &sets {
+        let solvers = |f: Formulation| -> Vec<MpcSolver> {
+            set.groups
+                .iter()
+                .map(|g| {
+                    let mut s = MpcSolver::new(&g.params);
+                    s.set_formulation(f);
+                    s
+                })
+                .collect()
+        };
+        let (mut sqp, mut open) = (solvers(Formulation::Sqp), solvers(Formulation::Increments));
+        for (k, s) in set.samples.iter().enumerate() {
+            let p = &set.groups[s.group].params;
+            let (u_max, a_max) = (p.uav.yaw_rate_max, p.uav.yaw_rate_step_max);
+            let pb = &s.problem;
+            let mut u = s.initial.clone();
+            let st = sqp[s.group].solve(pb, &mut u);
+            let mut uo = s.initial.clone();
+            open[s.group].solve(pb, &mut uo);
+            for (name, x) in [("sqp", &u), ("open", &uo)] {
+                let v = worst_violation(x, pb.previous, u_max, a_max);
+                assert!(v <= 1e-12, "{} #{k}: {name} violates Eqs. 12-13 by {v}", set.name);
+            }
+            solved += 1;
+            let c = CostParams::from_params(p);
+            let mut ws = Workspace::new(u.len());
+            let (js, jo) = (smooth_cost(pb, &c, &u, &mut ws), smooth_cost(pb, &c, &uo, &mut ws));
+            ratios.push(js / jo);
+            if st.outcome != SolveOutcome::Converged || st.fallback {
+                continue;
+            }
+            converged += 1;
+            let scale = cost_scale(pb, &c);
+            let g = fd_gradient(pb, p, &u);
+            let (nu, mu) = sqp[s.group].sqp_multipliers();
+            let n = u.len();
+            for i in 0..n {
+                let next = nu.get(i + 1).copied().unwrap_or(0.0);
+                let r = scale * g[i] + nu[i] - next + mu[i];
+                worst_stationarity = worst_stationarity.max(r.abs());
+                assert!(r.abs() <= 3e-4, "{} #{k}: stationarity {r} at {i}", set.name);
+                let prev = if i == 0 { pb.previous } else { u[i - 1] };
+                let d = u[i] - prev;
+                // Sign: positive multiplier at the upper limit, negative at
+                // the lower; the slack of the side it belongs to.
+                let rate_slack = if nu[i] > 0.0 { a_max - d } else { a_max + d };
+                let box_slack = if mu[i] > 0.0 { u_max - u[i] } else { u_max + u[i] };
+                assert!(
+                    nu[i].abs() * rate_slack <= 1e-9,
+                    "{} #{k}: rate complementarity at {i}: nu {} slack {rate_slack} ({:?})",
+                    set.name,
+                    nu[i],
+                    sqp[s.group].last_sqp()
+                );
+                assert!(
+                    mu[i].abs() * box_slack <= 1e-9,
+                    "{} #{k}: box complementarity at {i}: mu {} slack {box_slack} ({:?})",
+                    set.name,
+                    mu[i],
+                    sqp[s.group].last_sqp()
+                );
+                assert!(
+                    rate_slack >= -1e-12 && box_slack >= -1e-12,
+                    "{} #{k}: infeasible at {i}",
+                    set.name
+                );
+            }
+        }
+    }
+    ratios.sort_by(f64::total_cmp);
+    let within = ratios.iter().filter(|r| **r <= 1.001).count() as f64 / ratios.len() as f64;
+    let median = ratios[ratios.len() / 2];
+    let share = converged as f64 / solved as f64;
+    println!(
+        "{solved} problems: converged {share:.4}, smoothed cost / OpEn's: median {median:.6}, \
+         within 1.001 {within:.4}, worst {:.4}, best {:.4}; largest stationarity {worst_stationarity:.2e}",
+        ratios[ratios.len() - 1],
+        ratios[0]
+    );
+    assert!(solved >= 400, "{solved} problems");
+    assert!(share >= 0.998, "converged share {share}");
+    assert!(within == 1.0, "within 1.001 of OpEn on {within} of the problems");
+    assert!(median <= 1.0 + 1e-4, "median ratio {median}");
+}
