@@ -2,8 +2,10 @@
 //! on a smooth trajectory of the prediction model with a slow drift that
 //! stands in for target motion. Before the criterion groups it prints the
 //! median, 99th percentile and worst solve time of the MPC over 2000 steps,
-//! and the outcomes met. It also times one smoothed cost-and-gradient
-//! evaluation (the adjoint of `controller::costs`) per cost.
+//! and the outcomes met, with OpEn (the default) and with the structured
+//! SQP (`solver.formulation = "sqp"`). It also times one smoothed
+//! cost-and-gradient evaluation (the adjoint of `controller::costs`) and one
+//! cost, gradient and exact Hessian (`costs::hessian`) per cost.
 //!
 //! `cargo bench --features nlopt --bench step` (release figures) or
 //! `cargo bench --profile dev --features nlopt --bench step` (the test
@@ -12,7 +14,8 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group};
-use keepsight::config::Params;
+use keepsight::config::{Formulation, Params};
+use keepsight::controller::costs::hessian::{HessianScratch, smooth_cost_hessian};
 use keepsight::controller::costs::{CostKind, CostParams, Problem, Workspace, smooth_cost_gradient};
 use keepsight::controller::{self, Method, Observation};
 use keepsight::geometry::{self, Attitude, Pixel};
@@ -58,9 +61,21 @@ fn trajectory(p: &Params, method: Method, n: usize) -> Vec<Observation> {
     out
 }
 
+/// The default parameters with the solver `formulation`.
+fn with_solver(formulation: Formulation) -> Params {
+    let mut p = Params::default();
+    p.solver.formulation = formulation;
+    p
+}
+
 fn report_percentiles() {
-    let p = Params::default();
-    for method in [Method::Proposed, Method::P1soft] {
+    for (method, formulation) in [
+        (Method::Proposed, Formulation::Increments),
+        (Method::Proposed, Formulation::Sqp),
+        (Method::P1soft, Formulation::Increments),
+        (Method::P1soft, Formulation::Sqp),
+    ] {
+        let p = with_solver(formulation);
         let frames = trajectory(&p, method, 2000);
         let mut c = controller::build(method, &p);
         let mut times = Vec::with_capacity(frames.len());
@@ -76,7 +91,8 @@ fn report_percentiles() {
         times.sort_by(f64::total_cmp);
         let q = |f: f64| times[((times.len() - 1) as f64 * f).round() as usize];
         println!(
-            "{method}: {} steps, solve time median {:.0} us, p99 {:.0} us, max {:.0} us, mean iterations {:.1}, outcomes {outcomes:?}",
+            "{method} ({}): {} steps, solve time median {:.0} us, p99 {:.0} us, max {:.0} us, mean iterations {:.1}, outcomes {outcomes:?}",
+            formulation.as_str(),
             times.len(),
             q(0.5),
             q(0.99),
@@ -87,12 +103,20 @@ fn report_percentiles() {
 }
 
 fn bench_step(cr: &mut Criterion) {
-    let p = Params::default();
-    for method in Method::ALL {
+    let runs = Method::ALL
+        .into_iter()
+        .map(|m| (m, Formulation::Increments))
+        .chain([(Method::Proposed, Formulation::Sqp)]);
+    for (method, formulation) in runs {
+        let p = with_solver(formulation);
         let frames = trajectory(&p, method, 400);
         let mut c = controller::build(method, &p);
         let mut k = 0usize;
-        cr.bench_function(&format!("step/{method}"), |b| {
+        let name = match formulation {
+            Formulation::Increments => format!("step/{method}"),
+            f => format!("step/{method}-{}", f.as_str()),
+        };
+        cr.bench_function(&name, |b| {
             b.iter(|| {
                 let o = &frames[k % frames.len()];
                 k += 1;
@@ -127,6 +151,21 @@ fn bench_gradient(cr: &mut Criterion) {
         };
         cr.bench_function(&format!("cost_gradient/{kind:?}"), |b| {
             b.iter(|| black_box(smooth_cost_gradient(&pb, &c, black_box(&u), &mut ws, &mut g)))
+        });
+        let mut scratch = HessianScratch::new(p.mpc.horizon);
+        let mut h = vec![0.0; p.mpc.horizon * p.mpc.horizon];
+        cr.bench_function(&format!("cost_hessian/{kind:?}"), |b| {
+            b.iter(|| {
+                black_box(smooth_cost_hessian(
+                    &pb,
+                    &c,
+                    black_box(&u),
+                    &mut ws,
+                    &mut scratch,
+                    &mut g,
+                    &mut h,
+                ))
+            })
         });
     }
 }

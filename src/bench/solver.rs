@@ -1,19 +1,17 @@
-//! `keepsight bench solver`: the MPC's per-solve figures on problems
-//! sampled from the closed loops of the paper scenarios, side by side with
-//! NLopt SLSQP (the paper's solver family) in the same run.
+//! `keepsight bench solver`: the MPC's per-solve figures, every solver
+//! side by side in one run on the same problems: OpEn's two formulations
+//! (`increments`, the reference, and `rates`), the structured SQP (`sqp`)
+//! and, with the `nlopt` feature, NLopt SLSQP (the paper's solver family).
 //!
-//! Sampling: each paper scenario (`config/scenarios/paper-*.toml`) is flown
-//! with the proposed method (Algorithm 1) at the requested horizon `N_p`;
-//! every solve's problem (`s2(0|k)`, the previous command, the cost of the
-//! switching mode) and its initial guess (the warm start of Eq. 31 or 32,
-//! as in operation) are captured, and `--solves` of them are taken evenly
-//! spaced over the pooled sequence. Each sampled problem is then solved
-//! once by keepsight's solver in every formulation and once by NLopt SLSQP
-//! (bounds for Eq. 12, the rate rows of Eq. 13 as one inequality
-//! mconstraint), from the same initial guess, on the same smoothed cost and
-//! gradient scaled by `solver::cost_scale`. Both answers are clipped into
-//! Eqs. 12-13 as the controller would apply them and evaluated on the
-//! paper's exact cost (`costs::exact_cost`).
+//! Two sets of problems ([`problems`]): **captured** from the closed loops
+//! of the paper scenarios and **fleet**, those of the fleet bench's
+//! replayed loiter. Each sampled problem is solved once by each solver from
+//! the same initial guess (the warm start of Eq. 31 or 32, as in
+//! operation), on the same smoothed cost; every answer is clipped into
+//! Eqs. 12-13 as the controller would apply it and scored on the paper's
+//! exact cost (`costs::exact_cost`). Per solver: time quantiles,
+//! iterations, the converged share, and the exact cost's ratio to the best
+//! any solver found on the same problem and to OpEn's (`increments`).
 //!
 //! Times are wall-clock microseconds of one solve on the calling thread:
 //! ours is `MpcSolver::solve` whole (including its checks and fallback),
@@ -22,19 +20,18 @@
 
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::Args;
 use serde::Serialize;
 
-use crate::config::Params;
-use crate::controller::costs::{self, Problem, Workspace};
-use crate::controller::mpc::{Mpc, Variant};
+use crate::controller::SolveOutcome;
+use crate::controller::costs::{self, Workspace};
 use crate::controller::solver::{DEFAULT_FORMULATION, Formulation, MpcSolver, worst_violation};
-use crate::controller::{Controller, SolveOutcome};
 use crate::sim::metrics::quantile;
-use crate::sim::runner::SIM_DEADLINE_US;
-use crate::sim::scenario::{Scenario, shipped_names};
-use crate::sim::world::{World, observation};
+
+pub mod problems;
+pub use problems::{FLEET_SCENARIO, paper_scenarios};
+use problems::{Group, ProblemSet, Sample};
 
 /// `keepsight bench solver`.
 #[derive(Debug, Clone, Args)]
@@ -52,9 +49,9 @@ pub struct SolverArgs {
     /// NLopt's `maxtime`) [default: the parameters' `solver.deadline_us`].
     #[arg(long)]
     pub deadline_us: Option<u64>,
-    /// Formulation of keepsight's solver reported as "ours" (`increments`
-    /// or `rates`) [default: the solver's default]; every formulation is
-    /// also reported under `alternatives`.
+    /// Formulation of keepsight's solver reported as "ours" (`increments`,
+    /// `rates` or `sqp`) [default: the parameters' default]; every
+    /// formulation is also reported under `alternatives`.
     #[arg(long)]
     pub formulation: Option<Formulation>,
     /// Seed of the closed-loop runs that supply the problems.
@@ -73,22 +70,10 @@ pub struct SolverArgs {
     /// Scenarios to sample, comma-separated [default: every `paper-*`].
     #[arg(long, value_delimiter = ',')]
     pub scenarios: Vec<String>,
-}
-
-/// The parameters of one scenario's closed loop.
-#[derive(Debug, Clone)]
-struct Group {
-    params: Params,
-    /// The scenario's own `solver.deadline_us` (the closed loop lifts it).
-    deadline_us: u64,
-}
-
-/// One captured solve: the problem and the initial guess, rad/s.
-#[derive(Debug, Clone)]
-struct Sample {
-    group: usize,
-    problem: Problem,
-    initial: Vec<f64>,
+    /// Number of problems sampled from the fleet bench's loiter track
+    /// (0: no fleet set).
+    #[arg(long, default_value_t = 1000)]
+    pub fleet_solves: usize,
 }
 
 /// What one solver did on one sample.
@@ -96,6 +81,8 @@ struct Sample {
 struct Solved {
     time_us: f64,
     iterations: usize,
+    /// The SQP's active-set iterations over its QPs (0 for the others).
+    inner_iterations: usize,
     converged: bool,
     fallback: bool,
     /// The paper's exact cost of the applied (clipped) sequence.
@@ -107,6 +94,19 @@ struct Solved {
     applied_violation: f64,
     /// Why the solve stopped.
     outcome: &'static str,
+}
+
+/// Quantiles of one solver's exact cost over a reference's, per problem.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Ratios {
+    /// Median ratio.
+    pub median: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Largest ratio.
+    pub max: f64,
+    /// Share of problems with a ratio at most 1.001.
+    pub within_1e3: f64,
 }
 
 /// The distribution of one solver's figures.
@@ -124,13 +124,15 @@ pub struct SolverFigures {
     pub us_max: f64,
     /// Mean solve time, us.
     pub us_mean: f64,
-    /// Mean iterations (ours: PANOC inner iterations; NLopt: objective
-    /// evaluations).
+    /// Mean iterations (OpEn: PANOC inner iterations; SQP: QPs solved;
+    /// NLopt: objective evaluations).
     pub iterations_mean: f64,
     /// 99th percentile of the iterations.
     pub iterations_p99: f64,
     /// Most iterations of one solve.
     pub iterations_max: f64,
+    /// SQP: mean active-set iterations per solve, over all its QPs.
+    pub qp_iterations_mean: f64,
     /// Fraction of solves that converged to the tolerance.
     pub converged_frac: f64,
     /// Fraction of solves that fell back on the clipped warm start.
@@ -147,20 +149,42 @@ pub struct SolverFigures {
     pub cost_ratio_median: Option<f64>,
     /// 90th percentile of the same ratio.
     pub cost_ratio_p90: Option<f64>,
+    /// The exact cost over the best (lowest) any solver of the run found on
+    /// the same problem.
+    pub cost_ratio_best: Ratios,
+    /// The exact cost over OpEn's (`increments`) on the same problem.
+    pub cost_ratio_open: Ratios,
     /// How many solves stopped for each reason.
     pub outcomes: std::collections::BTreeMap<String, usize>,
 }
 
-/// The JSON object `bench solver --json` prints.
+/// Every solver on one set of problems.
+#[derive(Debug, Clone, Serialize)]
+pub struct SetReport {
+    /// `captured` (the paper scenarios' closed loops) or `fleet` (the
+    /// fleet bench's loiter track).
+    pub name: String,
+    /// The scenarios flown.
+    pub scenarios: Vec<String>,
+    /// Problems captured before sampling.
+    pub captured: usize,
+    /// Problems solved by each solver.
+    pub solves: usize,
+    /// Every formulation of keepsight's solver, then NLopt if built.
+    pub solvers: Vec<SolverFigures>,
+}
+
+/// The JSON object `bench solver --json` prints. The top-level figures are
+/// those of the captured set.
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
     /// `N_p`, steps.
     pub horizon: usize,
-    /// Number of solves per solver.
+    /// Number of solves per solver (captured set).
     pub solves: usize,
-    /// The scenarios sampled.
+    /// The scenarios sampled (captured set).
     pub scenarios: Vec<String>,
-    /// Problems captured before sampling.
+    /// Problems captured before sampling (captured set).
     pub captured: usize,
     /// The formulation reported as ours.
     pub formulation: String,
@@ -174,7 +198,7 @@ pub struct Report {
     pub ours_us_max: f64,
     /// Ours: fraction converged.
     pub ours_converged_frac: f64,
-    /// Ours: mean inner iterations.
+    /// Ours: mean iterations.
     pub ours_iterations_mean: f64,
     /// NLopt SLSQP: median solve time, us (`None` without the feature).
     pub nlopt_us_p50: Option<f64>,
@@ -186,103 +210,22 @@ pub struct Report {
     pub speedup_p50: Option<f64>,
     /// Median over the samples of ours/NLopt on the exact cost.
     pub cost_ratio_median: Option<f64>,
-    /// Worst solve time over the deadline (1.2 = 20 % overrun).
+    /// Ours: worst solve time over the deadline (1.2 = 20 % overrun), every
+    /// set.
     pub deadline_overrun: f64,
-    /// Whether every applied command of every solver satisfied Eqs. 12-13.
+    /// Whether every applied command of every solver in every set
+    /// satisfied Eqs. 12-13.
     pub constraints_ok: bool,
     /// Ours in full.
     pub ours: SolverFigures,
     /// NLopt SLSQP in full (`None` without the feature).
     pub nlopt: Option<SolverFigures>,
-    /// Every formulation of keepsight's solver.
+    /// Every formulation of keepsight's solver (captured set).
     pub alternatives: Vec<SolverFigures>,
+    /// Every set, every solver: `captured`, then `fleet`.
+    pub sets: Vec<SetReport>,
     /// Why NLopt figures are missing, if they are.
     pub note: Option<String>,
-}
-
-/// The `paper-*` scenarios shipped in `config/scenarios/`.
-pub fn paper_scenarios() -> Vec<String> {
-    shipped_names()
-        .into_iter()
-        .filter(|n| n.starts_with("paper-"))
-        .collect()
-}
-
-/// Fly `scenario` with the proposed method at `horizon` and capture every
-/// solve.
-fn capture(
-    scenario: &Scenario,
-    horizon: usize,
-    seed: u64,
-    sim_seconds: Option<f64>,
-    out: &mut Vec<Problem>,
-    initials: &mut Vec<Vec<f64>>,
-) -> Params {
-    let mut params = scenario.params().clone();
-    params.mpc.horizon = horizon;
-    params.solver.deadline_us = SIM_DEADLINE_US;
-    let mut world = World::new(scenario, seed);
-    let mut ctl = Mpc::new(&params, Variant::Switching);
-    let end = sim_seconds.map_or(scenario.duration_s(), |s| s.min(scenario.duration_s()));
-    let rate = scenario.spec().camera.rate_hz;
-    let expected = (end * rate).ceil() as usize + 2;
-    for _ in 0..4 * expected + 100 {
-        if world.time() >= end - 1e-9 {
-            break;
-        }
-        let due = world.next_delivery_t().min(end);
-        world.advance((due - world.time()).max(0.0));
-        for frame in world.take_frames() {
-            let obs = observation(&frame);
-            if let Ok(step) = ctl.step(&obs) {
-                world.apply(&step.command);
-                if let Some((pb, init)) = ctl.last_problem() {
-                    if step.solve.outcome != SolveOutcome::NotApplicable {
-                        out.push(*pb);
-                        initials.push(init.to_vec());
-                    }
-                }
-            }
-        }
-    }
-    params
-}
-
-fn sample(args: &SolverArgs, names: &[String]) -> Result<(Vec<Group>, Vec<Sample>, usize)> {
-    let mut groups = Vec::new();
-    let mut all = Vec::new();
-    for name in names {
-        let scenario = Scenario::load(name).with_context(|| format!("loading scenario `{name}`"))?;
-        let mut problems = Vec::new();
-        let mut initials = Vec::new();
-        let params = capture(
-            &scenario,
-            args.horizon,
-            args.seed,
-            args.sim_seconds,
-            &mut problems,
-            &mut initials,
-        );
-        let g = groups.len();
-        groups.push(Group {
-            params,
-            deadline_us: scenario.params().solver.deadline_us,
-        });
-        for (problem, initial) in problems.into_iter().zip(initials) {
-            all.push(Sample {
-                group: g,
-                problem,
-                initial,
-            });
-        }
-    }
-    let captured = all.len();
-    if captured == 0 {
-        bail!("the closed loops produced no solve to sample");
-    }
-    let k = args.solves.min(captured);
-    let picked = (0..k).map(|i| all[i * captured / k].clone()).collect();
-    Ok((groups, picked, captured))
 }
 
 fn solve_ours(
@@ -322,6 +265,7 @@ fn solve_ours(
         Solved {
             time_us,
             iterations: status.iterations,
+            inner_iterations: solver.last_sqp().map_or(0, |q| q.qp_iterations),
             converged: status.outcome == SolveOutcome::Converged && !status.fallback,
             fallback: status.fallback,
             exact_cost: costs::exact_cost(&s.problem, &c, &u, &mut ws[s.group]),
@@ -345,133 +289,8 @@ fn solve_ours(
 /// rounding of `u_i - u_(i-1)`, not a violation.
 pub const ROUNDING: f64 = 1e-12;
 
-/// NLopt SLSQP on the sampled problems (the `nlopt` feature); without it
-/// the report has no NLopt column.
 #[cfg(feature = "nlopt")]
-mod slsqp {
-    use super::{Group, Sample, Solved};
-    use crate::controller::costs::{self, CostParams, Workspace};
-    use crate::controller::solver::{clip_sequence, worst_violation};
-    use std::time::{Duration, Instant};
-
-    pub(super) fn solve_nlopt(groups: &[Group], samples: &[Sample], deadline: Duration) -> Vec<Solved> {
-        use nlopt::{Algorithm, Nlopt, Target};
-        use std::cell::{Cell, RefCell};
-
-        let mut ws: Vec<Workspace> = groups.iter().map(|g| Workspace::new(g.params.mpc.horizon)).collect();
-        let mut one = |s: &Sample| -> Solved {
-            let p = &groups[s.group].params;
-            let c = CostParams::from_params(p);
-            let n = s.initial.len();
-            let (u_max, a_max) = (p.uav.yaw_rate_max, p.uav.yaw_rate_step_max);
-            let scale = crate::controller::solver::cost_scale(&s.problem, &c);
-            let evals = Cell::new(0usize);
-            let work = RefCell::new(Workspace::new(n));
-            let problem = s.problem;
-            let obj = |x: &[f64], grad: Option<&mut [f64]>, _: &mut ()| -> f64 {
-                evals.set(evals.get() + 1);
-                let mut w = work.borrow_mut();
-                match grad {
-                    Some(g) => {
-                        let v = costs::smooth_cost_gradient(&problem, &c, x, &mut w, g);
-                        g.iter_mut().for_each(|gi| *gi *= scale);
-                        v * scale
-                    }
-                    None => costs::smooth_cost(&problem, &c, x, &mut w) * scale,
-                }
-            };
-            let mut opt = Nlopt::new(Algorithm::Slsqp, n, obj, Target::Minimize, ());
-            let previous = problem.previous;
-            // Rows 0..n: d_i - a_max <= 0; rows n..2n: -d_i - a_max <= 0, with
-            // d_i = u_i - u_(i-1) and u_(-1) the previous command.
-            let rates = move |out: &mut [f64], x: &[f64], grad: Option<&mut [f64]>, _: &mut ()| {
-                let mut prev = previous;
-                for i in 0..n {
-                    let d = x[i] - prev;
-                    out[i] = d - a_max;
-                    out[n + i] = -d - a_max;
-                    prev = x[i];
-                }
-                if let Some(g) = grad {
-                    g.iter_mut().for_each(|v| *v = 0.0);
-                    for i in 0..n {
-                        g[i * n + i] = 1.0;
-                        g[(n + i) * n + i] = -1.0;
-                        if i > 0 {
-                            g[i * n + i - 1] = -1.0;
-                            g[(n + i) * n + i - 1] = 1.0;
-                        }
-                    }
-                }
-            };
-            let tols = vec![1e-9; 2 * n];
-            let setup = opt
-                .set_lower_bound(-u_max)
-                .and_then(|_| opt.set_upper_bound(u_max))
-                .and_then(|_| opt.add_inequality_mconstraint(2 * n, rates, (), &tols))
-                .and_then(|_| opt.set_xtol_rel(NLOPT_XTOL_REL))
-                .and_then(|_| opt.set_ftol_rel(NLOPT_FTOL_REL))
-                .and_then(|_| opt.set_maxeval(NLOPT_MAX_EVALS))
-                .and_then(|_| opt.set_maxtime(deadline.as_secs_f64()));
-            let mut x: Vec<f64> = s.initial.iter().map(|v| v.clamp(-u_max, u_max)).collect();
-            let started = Instant::now();
-            let result = match setup {
-                Ok(_) => opt.optimize(&mut x).map(|(state, _)| state).map_err(|(e, _)| e),
-                Err(e) => Err(e),
-            };
-            let time_us = started.elapsed().as_secs_f64() * 1e6;
-            let finite = x.iter().all(|v| v.is_finite());
-            let violation = worst_violation(&x, previous, u_max, a_max);
-            let converged = finite
-                && matches!(
-                    result,
-                    Ok(nlopt::SuccessState::Success
-                        | nlopt::SuccessState::FtolReached
-                        | nlopt::SuccessState::XtolReached)
-                );
-            if !finite {
-                x.clone_from(&s.initial);
-            }
-            clip_sequence(&mut x, previous, u_max, a_max);
-            Solved {
-                time_us,
-                iterations: evals.get(),
-                converged,
-                fallback: !finite,
-                exact_cost: costs::exact_cost(&problem, &c, &x, &mut ws[s.group]),
-                violation,
-                applied_violation: worst_violation(&x, previous, u_max, a_max),
-                outcome: match result {
-                    Ok(state) => nlopt_state(state),
-                    Err(_) => "failed",
-                },
-            }
-        };
-        for s in samples.iter().take(20) {
-            one(s);
-        }
-        samples.iter().map(one).collect()
-    }
-
-    /// NLopt's relative tolerance on `U`.
-    const NLOPT_XTOL_REL: f64 = 1e-6;
-    /// NLopt's relative tolerance on the cost.
-    const NLOPT_FTOL_REL: f64 = 1e-8;
-    /// NLopt's evaluation budget.
-    const NLOPT_MAX_EVALS: u32 = 1000;
-
-    fn nlopt_state(s: nlopt::SuccessState) -> &'static str {
-        match s {
-            nlopt::SuccessState::Success => "success",
-            nlopt::SuccessState::StopValReached => "stopval",
-            nlopt::SuccessState::FtolReached => "ftol",
-            nlopt::SuccessState::XtolReached => "xtol",
-            nlopt::SuccessState::MaxEvalReached => "max_evals",
-            nlopt::SuccessState::MaxTimeReached => "max_time",
-        }
-    }
-}
-
+mod slsqp;
 #[cfg(feature = "nlopt")]
 use slsqp::solve_nlopt;
 
@@ -485,24 +304,46 @@ fn sorted(mut v: Vec<f64>) -> Vec<f64> {
     v
 }
 
+/// Per-problem ratios of `a`'s exact cost over `reference`'s (the problems
+/// where both are finite and the reference positive).
+fn ratios(a: &[Solved], reference: &[f64]) -> Vec<f64> {
+    a.iter()
+        .zip(reference)
+        .filter(|(x, y)| x.exact_cost.is_finite() && y.is_finite() && **y > 0.0)
+        .map(|(x, y)| x.exact_cost / y)
+        .collect()
+}
+
 fn ratio_quantile(a: &[Solved], b: &[Solved], q: f64) -> Option<f64> {
     if a.len() != b.len() || a.is_empty() {
         return None;
     }
-    let ratios: Vec<f64> = a
-        .iter()
-        .zip(b)
-        .filter(|(x, y)| x.exact_cost.is_finite() && y.exact_cost.is_finite() && y.exact_cost > 0.0)
-        .map(|(x, y)| x.exact_cost / y.exact_cost)
-        .collect();
-    if ratios.is_empty() {
-        None
-    } else {
-        Some(quantile(&sorted(ratios), q))
+    let costs: Vec<f64> = b.iter().map(|s| s.exact_cost).collect();
+    let r = ratios(a, &costs);
+    (!r.is_empty()).then(|| quantile(&sorted(r), q))
+}
+
+fn summarise(r: Vec<f64>) -> Ratios {
+    let n = r.len().max(1) as f64;
+    let within = r.iter().filter(|x| **x <= 1.001).count() as f64 / n;
+    let r = sorted(r);
+    Ratios {
+        median: quantile(&r, 0.5),
+        p99: quantile(&r, 0.99),
+        max: r.last().copied().unwrap_or(f64::NAN),
+        within_1e3: within,
     }
 }
 
-fn figures(name: &str, r: &[Solved], reference: Option<&[Solved]>) -> SolverFigures {
+/// What one solver's figures are compared with: NLopt's solves (if built),
+/// the best exact cost per problem and OpEn's.
+struct References<'a> {
+    nlopt: Option<&'a [Solved]>,
+    best: &'a [f64],
+    open: &'a [f64],
+}
+
+fn figures(name: &str, r: &[Solved], refs: &References<'_>) -> SolverFigures {
     let n = r.len().max(1) as f64;
     let t = sorted(r.iter().map(|s| s.time_us).collect());
     let it = sorted(r.iter().map(|s| s.iterations as f64).collect());
@@ -517,13 +358,16 @@ fn figures(name: &str, r: &[Solved], reference: Option<&[Solved]>) -> SolverFigu
         iterations_mean: it.iter().sum::<f64>() / n,
         iterations_p99: quantile(&it, 0.99),
         iterations_max: it.last().copied().unwrap_or(0.0),
+        qp_iterations_mean: r.iter().map(|s| s.inner_iterations as f64).sum::<f64>() / n,
         converged_frac: r.iter().filter(|s| s.converged).count() as f64 / n,
         fallback_frac: r.iter().filter(|s| s.fallback).count() as f64 / n,
         exact_cost_median: quantile(&cost, 0.5),
         max_violation: r.iter().map(|s| s.violation).fold(0.0, f64::max),
         max_applied_violation: r.iter().map(|s| s.applied_violation).fold(0.0, f64::max),
-        cost_ratio_median: reference.and_then(|b| ratio_quantile(r, b, 0.5)),
-        cost_ratio_p90: reference.and_then(|b| ratio_quantile(r, b, 0.9)),
+        cost_ratio_median: refs.nlopt.and_then(|b| ratio_quantile(r, b, 0.5)),
+        cost_ratio_p90: refs.nlopt.and_then(|b| ratio_quantile(r, b, 0.9)),
+        cost_ratio_best: summarise(ratios(r, refs.best)),
+        cost_ratio_open: summarise(ratios(r, refs.open)),
         outcomes: r.iter().fold(std::collections::BTreeMap::new(), |mut m, s| {
             *m.entry(s.outcome.to_owned()).or_insert(0) += 1;
             m
@@ -531,10 +375,73 @@ fn figures(name: &str, r: &[Solved], reference: Option<&[Solved]>) -> SolverFigu
     }
 }
 
+/// Every solver on one set: the figures (formulations in
+/// `Formulation::ALL` order, then NLopt), and the raw results of the
+/// chosen formulation and of NLopt.
+struct SetRun {
+    report: SetReport,
+    chosen: Vec<Solved>,
+    nlopt: Vec<Solved>,
+}
+
+fn run_set(args: &SolverArgs, set: &ProblemSet, deadline: Duration, chosen: Formulation) -> SetRun {
+    let nlopt = solve_nlopt(&set.groups, &set.samples, deadline);
+    let ours: Vec<(Formulation, Vec<Solved>)> = Formulation::ALL
+        .into_iter()
+        .map(|f| {
+            let r = solve_ours(&set.groups, &set.samples, f, deadline, (args.max_inner, args.max_outer));
+            (f, r)
+        })
+        .collect();
+    let n = set.samples.len();
+    let best: Vec<f64> = (0..n)
+        .map(|i| {
+            ours.iter()
+                .map(|(_, r)| r[i].exact_cost)
+                .chain(nlopt.get(i).map(|s| s.exact_cost))
+                .filter(|c| c.is_finite())
+                .fold(f64::INFINITY, f64::min)
+        })
+        .collect();
+    let open: Vec<f64> = ours
+        .iter()
+        .find(|(f, _)| *f == Formulation::Increments)
+        .map(|(_, r)| r.iter().map(|s| s.exact_cost).collect())
+        .unwrap_or_default();
+    let refs = References {
+        nlopt: (!nlopt.is_empty()).then_some(nlopt.as_slice()),
+        best: &best,
+        open: &open,
+    };
+    let mut solvers: Vec<SolverFigures> = ours
+        .iter()
+        .map(|(f, r)| figures(&format!("keepsight-{}", f.as_str()), r, &refs))
+        .collect();
+    if let Some(nl) = refs.nlopt {
+        solvers.push(figures("nlopt-slsqp", nl, &References { nlopt: None, ..refs }));
+    }
+    let chosen = ours
+        .into_iter()
+        .find(|(f, _)| *f == chosen)
+        .map(|(_, r)| r)
+        .unwrap_or_default();
+    SetRun {
+        report: SetReport {
+            name: set.name.to_owned(),
+            scenarios: set.scenarios.clone(),
+            captured: set.captured,
+            solves: n,
+            solvers,
+        },
+        chosen,
+        nlopt,
+    }
+}
+
 /// Sample, solve and summarise (the work of `bench solver`).
 ///
 /// # Errors
-/// A scenario that does not load, or closed loops that produce no solve.
+/// A scenario that does not load, or runs that produce no solve.
 pub fn measure(args: &SolverArgs) -> Result<Report> {
     if args.horizon == 0 || args.horizon > 400 {
         bail!("--horizon must be in [1, 400], got {}", args.horizon);
@@ -547,39 +454,45 @@ pub fn measure(args: &SolverArgs) -> Result<Report> {
     } else {
         args.scenarios.clone()
     };
-    let (groups, samples, captured) = sample(args, &names)?;
+    let mut sets = vec![problems::closed_loops(args, &names)?];
+    if args.fleet_solves > 0 {
+        sets.push(problems::fleet_track(args)?);
+    }
     let deadline_us = args
         .deadline_us
-        .unwrap_or_else(|| groups.first().map_or(20_000, |g| g.deadline_us));
+        .unwrap_or_else(|| sets[0].groups.first().map_or(20_000, |g| g.deadline_us));
     if deadline_us == 0 {
         bail!("--deadline-us must be at least 1");
     }
     let deadline = Duration::from_micros(deadline_us);
     let chosen = args.formulation.unwrap_or(DEFAULT_FORMULATION);
-    let nlopt = solve_nlopt(&groups, &samples, deadline);
-    let reference = (!nlopt.is_empty()).then_some(nlopt.as_slice());
-    let mut ours = None;
-    let mut alternatives = Vec::new();
-    for f in Formulation::ALL {
-        let r = solve_ours(&groups, &samples, f, deadline, (args.max_inner, args.max_outer));
-        let fig = figures(&format!("keepsight-{}", f.as_str()), &r, reference);
-        if f == chosen {
-            ours = Some((r, fig.clone()));
-        }
-        alternatives.push(fig);
-    }
-    let Some((ours_raw, ours)) = ours else {
+    let runs: Vec<SetRun> = sets.iter().map(|s| run_set(args, s, deadline, chosen)).collect();
+    let constraints_ok = runs.iter().all(|r| {
+        r.chosen.iter().chain(&r.nlopt).all(|s| s.applied_violation <= ROUNDING)
+            && r.report.solvers.iter().all(|f| f.max_applied_violation <= ROUNDING)
+    });
+    let worst = runs
+        .iter()
+        .flat_map(|r| r.chosen.iter())
+        .map(|s| s.time_us)
+        .fold(0.0, f64::max);
+    let first = &runs[0].report;
+    let name = format!("keepsight-{}", chosen.as_str());
+    let Some(ours) = first.solvers.iter().find(|f| f.name == name).cloned() else {
         bail!("formulation {} was not measured", chosen.as_str());
     };
-    let nlopt_fig = reference.map(|r| figures("nlopt-slsqp", r, None));
-    let worst = ours.us_max;
-    let constraints_ok = ours_raw.iter().all(|s| s.applied_violation <= ROUNDING)
-        && nlopt.iter().all(|s| s.applied_violation <= ROUNDING);
+    let nlopt_fig = first.solvers.iter().find(|f| f.name == "nlopt-slsqp").cloned();
+    let alternatives: Vec<SolverFigures> = first
+        .solvers
+        .iter()
+        .filter(|f| f.name.starts_with("keepsight-"))
+        .cloned()
+        .collect();
     Ok(Report {
         horizon: args.horizon,
-        solves: samples.len(),
-        scenarios: names,
-        captured,
+        solves: first.solves,
+        scenarios: first.scenarios.clone(),
+        captured: first.captured,
         formulation: chosen.as_str().to_owned(),
         deadline_us,
         ours_us_p50: ours.us_p50,
@@ -597,7 +510,8 @@ pub fn measure(args: &SolverArgs) -> Result<Report> {
         ours,
         nlopt: nlopt_fig,
         alternatives,
-        note: reference.is_none().then(|| {
+        sets: runs.into_iter().map(|r| r.report).collect(),
+        note: cfg!(not(feature = "nlopt")).then(|| {
             "NLopt figures need the `nlopt` feature: cargo run --release --features nlopt -- bench solver".to_owned()
         }),
     })
@@ -607,42 +521,61 @@ pub fn measure(args: &SolverArgs) -> Result<Report> {
 pub fn table(r: &Report) -> String {
     use std::fmt::Write as _;
     let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "N_p = {}, {} solves sampled from {} captured ({}), deadline {} us",
-        r.horizon,
-        r.solves,
-        r.captured,
-        r.scenarios.join(", "),
-        r.deadline_us
-    );
-    let _ = writeln!(
-        s,
-        "{:<22} {:>8} {:>8} {:>8} {:>9} {:>7} {:>7} {:>9} {:>9} {:>10}",
-        "solver", "p50 us", "p90 us", "p99 us", "max us", "iters", "conv", "fallback", "cost/nl", "max viol"
-    );
-    let rows = r.alternatives.iter().chain(r.nlopt.iter());
-    for f in rows {
-        let ratio = f.cost_ratio_median.map_or("-".to_owned(), |x| format!("{x:.4}"));
+    let _ = writeln!(s, "N_p = {}, deadline {} us", r.horizon, r.deadline_us);
+    for set in &r.sets {
         let _ = writeln!(
             s,
-            "{:<22} {:>8.1} {:>8.1} {:>8.1} {:>9.1} {:>7.1} {:>7.3} {:>9.4} {:>9} {:>10.1e}",
-            f.name,
-            f.us_p50,
-            f.us_p90,
-            f.us_p99,
-            f.us_max,
-            f.iterations_mean,
-            f.converged_frac,
-            f.fallback_frac,
-            ratio,
-            f.max_violation
+            "\n{}: {} solves sampled from {} captured ({})",
+            set.name,
+            set.solves,
+            set.captured,
+            set.scenarios.join(", ")
         );
-        let _ = writeln!(s, "{:<22} outcomes {:?}", "", f.outcomes);
+        let _ = writeln!(
+            s,
+            "{:<22} {:>7} {:>7} {:>7} {:>8} {:>6} {:>7} {:>6} {:>9} {:>9} {:>9} {:>9} {:>8}",
+            "solver",
+            "p50 us",
+            "p90 us",
+            "p99 us",
+            "max us",
+            "iters",
+            "qp its",
+            "conv",
+            "/best med",
+            "/best max",
+            "/OpEn med",
+            "/OpEn max",
+            "max viol"
+        );
+        for f in &set.solvers {
+            let _ = writeln!(
+                s,
+                "{:<22} {:>7.1} {:>7.1} {:>7.1} {:>8.1} {:>6.1} {:>7.1} {:>6.4} {:>9.5} {:>9.4} {:>9.5} {:>9.4} {:>8.1e}",
+                f.name,
+                f.us_p50,
+                f.us_p90,
+                f.us_p99,
+                f.us_max,
+                f.iterations_mean,
+                f.qp_iterations_mean,
+                f.converged_frac,
+                f.cost_ratio_best.median,
+                f.cost_ratio_best.max,
+                f.cost_ratio_open.median,
+                f.cost_ratio_open.max,
+                f.max_violation
+            );
+            let _ = writeln!(
+                s,
+                "{:<22} within 1.001 of OpEn {:.4}, p99 ratio to OpEn {:.5}; outcomes {:?}",
+                "", f.cost_ratio_open.within_1e3, f.cost_ratio_open.p99, f.outcomes
+            );
+        }
     }
     let _ = writeln!(
         s,
-        "ours = keepsight-{}: worst {:.0} us = {:.2} x deadline; every applied command within Eqs. 12-13: {}",
+        "\nours = keepsight-{}: worst {:.0} us = {:.2} x deadline; every applied command within Eqs. 12-13: {}",
         r.formulation, r.ours_us_max, r.deadline_overrun, r.constraints_ok
     );
     if let Some(x) = r.speedup_p50 {

@@ -19,6 +19,8 @@ fn bench_json(extra: &[&str]) -> serde_json::Value {
         "6",
         "--scenarios",
         "paper-4.1,paper-5.4-sharp-turn",
+        "--fleet-solves",
+        "6",
     ];
     args.extend_from_slice(extra);
     let out = Command::new(env!("CARGO_BIN_EXE_keepsight"))
@@ -56,7 +58,27 @@ fn bench_solver_reports_both_solvers_and_admissible_commands() {
     assert_eq!(v["constraints_ok"].as_bool(), Some(true), "{v}");
     let ours_viol = num(&v["ours"], "max_applied_violation");
     assert!(ours_viol <= 1e-12, "ours violates Eqs. 12-13 by {ours_viol}");
-    assert_eq!(v["alternatives"].as_array().map(Vec::len), Some(2), "{v}");
+    assert_eq!(v["alternatives"].as_array().map(Vec::len), Some(3), "{v}");
+    // Both sets, every solver in each, every applied command admissible.
+    let sets = v["sets"].as_array().expect("sets");
+    assert_eq!(
+        sets.iter().map(|s| s["name"].as_str()).collect::<Vec<_>>(),
+        [Some("captured"), Some("fleet")]
+    );
+    assert_eq!(sets[1]["solves"].as_u64(), Some(6), "{v}");
+    for set in sets {
+        let solvers = set["solvers"].as_array().expect("solvers");
+        let names: Vec<_> = solvers.iter().filter_map(|f| f["name"].as_str()).collect();
+        for name in ["keepsight-increments", "keepsight-rates", "keepsight-sqp"] {
+            assert!(names.contains(&name), "{name} missing from {names:?}");
+        }
+        for f in solvers {
+            assert!(num(f, "max_applied_violation") <= 1e-12, "{f}");
+            // Every ratio is to the best any solver found: at least 1.
+            let best = num(&f["cost_ratio_best"], "median");
+            assert!(best >= 1.0 - 1e-12, "{f}");
+        }
+    }
     if cfg!(feature = "nlopt") {
         for key in ["nlopt_us_p50", "nlopt_us_p99", "speedup_p50", "cost_ratio_median"] {
             let x = num(&v, key);
