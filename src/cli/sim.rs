@@ -4,7 +4,7 @@
 //! `sim::sweep`, `sim::report`), which takes progress as a plain callback
 //! and knows nothing of the terminal. No network, no runtime.
 
-use crate::config::SwitchReading;
+use crate::config::{Formulation, SwitchReading};
 use crate::controller::Method;
 use crate::shell::Report;
 use crate::sim::batch::{paper_methods, run_many};
@@ -70,6 +70,10 @@ pub struct SimArgs {
     /// Override the reading of the switching rule (Eq. 40).
     #[arg(long, value_enum)]
     pub switching: Option<SwitchArg>,
+    /// Override the MPC's solver (`solver.formulation`: `increments`,
+    /// `rates` or `sqp`).
+    #[arg(long)]
+    pub solver: Option<Formulation>,
     /// Skip the figures.
     #[arg(long)]
     pub no_figures: bool,
@@ -99,6 +103,10 @@ pub struct CompareArgs {
     /// Override the reading of the switching rule (Eq. 40).
     #[arg(long, value_enum)]
     pub switching: Option<SwitchArg>,
+    /// Override the MPC's solver (`solver.formulation`: `increments`,
+    /// `rates` or `sqp`).
+    #[arg(long)]
+    pub solver: Option<Formulation>,
     /// Skip the figures and the time series.
     #[arg(long)]
     pub no_files: bool,
@@ -167,7 +175,7 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
     }
     let scenarios = names
         .iter()
-        .map(|n| load(n, args.switching))
+        .map(|n| load(n, args.switching, args.solver))
         .collect::<Result<Vec<_>>>()?;
     let methods = if args.methods.is_empty() {
         Method::ALL.to_vec()
@@ -310,16 +318,21 @@ fn cpu_seconds() -> Option<f64> {
     Some(ticks / 100.0)
 }
 
-fn load(name: &str, switching: Option<SwitchArg>) -> Result<Scenario> {
+fn load(name: &str, switching: Option<SwitchArg>, solver: Option<Formulation>) -> Result<Scenario> {
     let s = Scenario::load(name).with_context(|| format!("loading scenario `{name}`"))?;
-    let Some(sw) = switching else {
+    if switching.is_none() && solver.is_none() {
         return Ok(s);
-    };
+    }
     let mut spec = s.spec().clone();
-    spec.params.mpc.switching = match sw {
-        SwitchArg::Default => SwitchReading::Default,
-        SwitchArg::Literal => SwitchReading::Literal,
-    };
+    if let Some(sw) = switching {
+        spec.params.mpc.switching = match sw {
+            SwitchArg::Default => SwitchReading::Default,
+            SwitchArg::Literal => SwitchReading::Literal,
+        };
+    }
+    if let Some(f) = solver {
+        spec.params.solver.formulation = f;
+    }
     Ok(Scenario::from_spec(spec)?)
 }
 
@@ -339,7 +352,7 @@ fn progress_bar(total_s: f64) -> Option<indicatif::ProgressBar> {
 /// # Errors
 /// A scenario that does not load, or a file that cannot be written.
 pub fn sim(args: &SimArgs) -> Result<Report> {
-    let scenario = load(&args.scenario, args.switching)?;
+    let scenario = load(&args.scenario, args.switching, args.solver)?;
     let bar = progress_bar(scenario.duration_s());
     let mut done = 0u64;
     let run = run_with_progress(&scenario, args.method, args.seed, &mut |t| {
@@ -384,7 +397,7 @@ pub fn compare(args: &CompareArgs) -> Result<Report> {
     anyhow::ensure!(!names.is_empty(), "no scenario to compare");
     let mut jobs = Vec::new();
     for n in &names {
-        let s = load(n, args.switching)?;
+        let s = load(n, args.switching, args.solver)?;
         let methods = if args.methods.is_empty() {
             paper_methods(s.name())
         } else {

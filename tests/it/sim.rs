@@ -60,6 +60,7 @@ fn sim_command_writes_series_summary_and_figures() {
         out: Some(dir.path().to_path_buf()),
         json: true,
         switching: None,
+        solver: None,
         no_figures: false,
     };
     let _report = keepsight::cli::sim::sim(&args).unwrap();
