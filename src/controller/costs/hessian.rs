@@ -251,11 +251,9 @@ fn dynamics_curvature(kin: &Kin, s: Pixel, w: f64, psi: f64, mu: [f64; 2]) -> [[
         let (t, _) = kin.motion(s, psi);
         q[3][3] = -(mu[0] * t[0] + mu[1] * t[1]);
     }
-    for a in 0..4 {
-        for b in 0..a {
-            q[a][b] = q[b][a];
-        }
-    }
+    // The lower triangle (q[2][3] is zero: the rate is linear in u_psi and
+    // psi enters through the motion term only).
+    (q[1][0], q[2][0], q[2][1], q[3][0], q[3][1]) = (q[0][1], q[0][2], q[1][2], q[0][3], q[1][3]);
     q
 }
 

@@ -215,12 +215,12 @@ impl ActiveSetQp {
     /// (bounds snapped onto their limit); rows are checked for
     /// independence when factored.
     fn start_working_set(&mut self, d: &QpData<'_>, x: &mut [f64]) {
-        for i in 0..self.n {
-            self.bound[i] = if x[i] - d.lb[i] <= ACTIVE_TOLERANCE {
-                x[i] = d.lb[i];
+        for (i, (xi, side)) in x.iter_mut().zip(self.bound.iter_mut()).enumerate() {
+            *side = if *xi - d.lb[i] <= ACTIVE_TOLERANCE {
+                *xi = d.lb[i];
                 Side::Lower
-            } else if d.ub[i] - x[i] <= ACTIVE_TOLERANCE {
-                x[i] = d.ub[i];
+            } else if d.ub[i] - *xi <= ACTIVE_TOLERANCE {
+                *xi = d.ub[i];
                 Side::Upper
             } else {
                 Side::Inactive
@@ -286,7 +286,9 @@ impl ActiveSetQp {
                 ll += l * l;
             }
             let pivot = vv - ll;
-            if !(pivot > 1e-10 * vv) || !pivot.is_finite() {
+            // Also false for a NaN pivot.
+            let independent = pivot > 1e-10 * vv && pivot.is_finite();
+            if !independent {
                 self.row[r] = Side::Inactive;
                 self.dependent[r] = true;
                 continue;
@@ -464,7 +466,9 @@ pub fn cholesky(a: &mut [f64], k: usize, stride: usize) -> bool {
         for p in 0..j {
             dj -= a[rj + p] * a[rj + p];
         }
-        if !(dj > 0.0) || !dj.is_finite() {
+        // A NaN pivot fails too.
+        let positive = dj > 0.0 && dj.is_finite();
+        if !positive {
             return false;
         }
         let dj = dj.sqrt();
@@ -518,26 +522,57 @@ mod tests {
         let (nu, mu) = qp.multipliers();
         let mut worst = 0.0_f64;
         for i in 0..n {
-            let mut r = d.g[i] + nu[i];
-            for j in 0..n {
-                r += d.h[i * n + j] * x[j];
-            }
-            for k in 0..m {
-                r += d.c[k * n + i] * mu[k];
-            }
+            let hx: f64 = d.h[i * n..(i + 1) * n].iter().zip(x).map(|(h, v)| h * v).sum();
+            let cm: f64 = mu.iter().enumerate().map(|(k, m)| d.c[k * n + i] * m).sum();
+            let r = d.g[i] + nu[i] + hx + cm;
             worst = worst.max(r.abs());
             // Primal feasibility, sign and complementarity of the bounds.
             worst = worst.max(d.lb[i] - x[i]).max(x[i] - d.ub[i]);
             let slack = if nu[i] > 0.0 { d.ub[i] - x[i] } else { x[i] - d.lb[i] };
             worst = worst.max(nu[i].abs() * slack);
         }
-        for k in 0..m {
-            let cx: f64 = (0..n).map(|j| d.c[k * n + j] * x[j]).sum();
+        for (k, &mk) in mu.iter().enumerate().take(m) {
+            let cx: f64 = d.c[k * n..(k + 1) * n].iter().zip(x).map(|(c, v)| c * v).sum();
             worst = worst.max(d.clo[k] - cx).max(cx - d.chi[k]);
-            let slack = if mu[k] > 0.0 { d.chi[k] - cx } else { cx - d.clo[k] };
-            worst = worst.max(mu[k].abs() * slack);
+            let slack = if mk > 0.0 { d.chi[k] - cx } else { cx - d.clo[k] };
+            worst = worst.max(mk.abs() * slack);
         }
         worst
+    }
+
+    /// `T`, the lower-triangular ones of the SQP's rows, `n x n`.
+    fn cumsum_rows(n: usize) -> Vec<f64> {
+        let mut t = vec![0.0; n * n];
+        for r in 0..n {
+            for i in 0..=r {
+                t[r * n + i] = 1.0;
+            }
+        }
+        t
+    }
+
+    /// A random positive definite `A^T A + ridge I`.
+    fn random_pd(rng: &mut impl Rng, n: usize, ridge: f64) -> Vec<f64> {
+        let a: Vec<f64> = (0..n * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let mut h = vec![0.0; n * n];
+        for i in 0..n {
+            for j in 0..n {
+                h[i * n + j] = (0..n).map(|k| a[k * n + i] * a[k * n + j]).sum::<f64>();
+            }
+            h[i * n + i] += ridge;
+        }
+        h
+    }
+
+    /// Solve from `x = 0`, check the status and the KKT certificate (to
+    /// 1e-9); the solution and the iterations.
+    fn solve_checked(qp: &mut ActiveSetQp, d: &QpData<'_>) -> (Vec<f64>, usize) {
+        let mut x = vec![0.0; d.g.len()];
+        let (status, it) = qp.solve(d, &mut x);
+        assert_eq!(status, QpStatus::Optimal, "after {it} iterations");
+        let r = kkt(d, &x, qp);
+        assert!(r <= 1e-9, "KKT residual {r}");
+        (x, it)
     }
 
     /// Random strictly convex QPs of the SQP's shape (bounds on every
@@ -549,22 +584,10 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         for n in [1usize, 2, 5, 12, 20] {
             let mut qp = ActiveSetQp::new(n, n);
-            let mut t = vec![0.0; n * n];
-            for r in 0..n {
-                for i in 0..=r {
-                    t[r * n + i] = 1.0;
-                }
-            }
+            let t = cumsum_rows(n);
             let mut active_seen = 0usize;
             for _ in 0..200 {
-                let a: Vec<f64> = (0..n * n).map(|_| rng.random_range(-1.0..1.0)).collect();
-                let mut h = vec![0.0; n * n];
-                for i in 0..n {
-                    for j in 0..n {
-                        h[i * n + j] = (0..n).map(|k| a[k * n + i] * a[k * n + j]).sum::<f64>();
-                    }
-                    h[i * n + i] += 1e-2;
-                }
+                let h = random_pd(&mut rng, n, 1e-2);
                 let g: Vec<f64> = (0..n).map(|_| rng.random_range(-5.0..5.0)).collect();
                 let lb: Vec<f64> = (0..n).map(|_| -rng.random_range(0.0..0.5)).collect();
                 let ub: Vec<f64> = (0..n).map(|_| rng.random_range(0.0..0.5)).collect();
@@ -579,11 +602,7 @@ mod tests {
                     clo: &clo,
                     chi: &chi,
                 };
-                let mut x = vec![0.0; n];
-                let (status, _) = qp.solve(&d, &mut x);
-                assert_eq!(status, QpStatus::Optimal);
-                let r = kkt(&d, &x, &qp);
-                assert!(r <= 1e-9, "n {n}: KKT residual {r}");
+                let (x, _) = solve_checked(&mut qp, &d);
                 let obj: f64 = (0..n)
                     .map(|i| g[i] * x[i] + 0.5 * x[i] * (0..n).map(|j| h[i * n + j] * x[j]).sum::<f64>())
                     .sum();
@@ -608,12 +627,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
         let (n, a, u_max) = (20usize, 0.05, 0.5);
         let mut qp = ActiveSetQp::new(n, n);
-        let mut t = vec![0.0; n * n];
-        for r in 0..n {
-            for i in 0..=r {
-                t[r * n + i] = 1.0;
-            }
-        }
+        let t = cumsum_rows(n);
         let mut iterations = Vec::new();
         for _ in 0..300 {
             // u climbs from `prev` at the full rate to the limit, then
@@ -634,14 +648,7 @@ mod tests {
                 acc += d[i];
                 u[i] = acc;
             }
-            let m: Vec<f64> = (0..n * n).map(|_| rng.random_range(-1.0..1.0)).collect();
-            let mut h = vec![0.0; n * n];
-            for i in 0..n {
-                for j in 0..n {
-                    h[i * n + j] = (0..n).map(|k| m[k * n + i] * m[k * n + j]).sum::<f64>();
-                }
-                h[i * n + i] += 1e-3;
-            }
+            let h = random_pd(&mut rng, n, 1e-3);
             let g: Vec<f64> = (0..n).map(|_| rng.random_range(-3.0..1.0)).collect();
             let lb: Vec<f64> = d.iter().map(|x| -a - x).collect();
             let ub: Vec<f64> = d.iter().map(|x| a - x).collect();
@@ -656,11 +663,7 @@ mod tests {
                 clo: &clo,
                 chi: &chi,
             };
-            let mut x = vec![0.0; n];
-            let (status, it) = qp.solve(&data, &mut x);
-            assert_eq!(status, QpStatus::Optimal, "after {it} iterations");
-            let r = kkt(&data, &x, &qp);
-            assert!(r <= 1e-9, "KKT residual {r}");
+            let (_, it) = solve_checked(&mut qp, &data);
             iterations.push(it);
         }
         iterations.sort_unstable();

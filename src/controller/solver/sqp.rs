@@ -328,17 +328,19 @@ impl Sqp {
     /// full step was taken are returned.
     fn line_search(&mut self, pb: &Problem, c: &CostParams, scale: f64, f: f64) -> Option<(f64, bool)> {
         let slope: f64 = self.grad.iter().zip(&self.step).map(|(g, p)| g * p).sum();
-        if !(slope < 0.0) {
+        // Not a descent direction (or a NaN slope): no step.
+        let descent = slope < 0.0;
+        if !descent {
             return None;
         }
         let prev = pb.previous.clamp(-self.u_max, self.u_max);
         let (bound_side, _) = self.qp.working_set();
         let mut t = 1.0;
         for halving in 0..=MAX_HALVINGS {
-            for i in 0..self.n {
+            for (i, (trial, side)) in self.trial_d.iter_mut().zip(bound_side).enumerate() {
                 let x = self.d[i] + t * self.step[i];
                 // A full step lands exactly on the QP's active bounds.
-                self.trial_d[i] = match (halving, bound_side[i]) {
+                *trial = match (halving, side) {
                     (0, Side::Lower) => -self.a_max,
                     (0, Side::Upper) => self.a_max,
                     _ => x.clamp(-self.a_max, self.a_max),
