@@ -201,13 +201,13 @@ pub fn init_tracing() {
     };
 }
 
-/// This process's CPU time (user + system), seconds ([`cpu_seconds_at`]).
+/// This process's CPU time (user + system) from `/proc/self/stat`, seconds.
 pub fn own_cpu_seconds() -> Option<f64> {
     cpu_seconds_at("/proc/self/stat")
 }
 
-/// Process `pid`'s CPU time (user + system) so far, seconds
-/// ([`cpu_seconds_at`]); `None` when the process is gone.
+/// Process `pid`'s CPU time (user + system) so far, from
+/// `/proc/<pid>/stat`, seconds; `None` when the process is gone.
 pub fn cpu_seconds_of(pid: u32) -> Option<f64> {
     cpu_seconds_at(&format!("/proc/{pid}/stat"))
 }
