@@ -37,8 +37,9 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Print the default controller parameters as TOML.
-    Params,
+    /// Print the default controller parameters as TOML, or check a file
+    /// against what its airframe can fly (`--check FILE`).
+    Params(ParamsArgs),
     /// Run one closed-loop simulation: CSV time series, summary.json, figures.
     Sim(sim::SimArgs),
     /// Run the methods the paper compares on a scenario (or all of them).
@@ -77,6 +78,50 @@ pub fn main() -> ExitCode {
     shell::finish(run(cli.command))
 }
 
+/// `keepsight params`: the defaults as TOML, or `--check FILE`.
+#[derive(Debug, clap::Args)]
+pub struct ParamsArgs {
+    /// Check this parameter file against its airframe: the fastest target
+    /// each orbit holds, in still air and in `--wind`, and the settings that
+    /// cannot work (`controller::feasible`). Exits non-zero on an error.
+    #[arg(long, value_name = "FILE")]
+    pub check: Option<std::path::PathBuf>,
+    /// The wind speed (m/s, any direction) of the check's windy column.
+    #[arg(long, default_value_t = 5.0, value_parser = wind_speed)]
+    pub wind: f64,
+    /// Print the check as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// A wind speed for `--wind`: finite, in [0, 100) m/s.
+fn wind_speed(text: &str) -> Result<f64, String> {
+    let v: f64 = text.parse().map_err(|e| format!("`{text}` is not a number: {e}"))?;
+    if v.is_finite() && (0.0..100.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{v} m/s is outside [0, 100) m/s"))
+    }
+}
+
+/// Run `keepsight params`.
+fn params(args: &ParamsArgs) -> Result<Report> {
+    let Some(path) = &args.check else {
+        return Ok(Report::line(toml::to_string_pretty(&crate::config::Params::default())?));
+    };
+    let params = crate::config::Params::from_file(path)?;
+    let f = crate::controller::feasible::check(&params, args.wind);
+    let text = if args.json {
+        serde_json::to_string(&f)?
+    } else {
+        crate::controller::feasible::render(&f)
+    };
+    if f.has_errors() {
+        anyhow::bail!("{}: this airframe cannot fly these settings\n{text}", path.display());
+    }
+    Ok(Report::line(text.trim_end()))
+}
+
 /// Run one subcommand: the network ones on the shell's runtime with its
 /// shutdown, the computing ones on this thread.
 ///
@@ -84,7 +129,7 @@ pub fn main() -> ExitCode {
 /// Whatever the subcommand reports.
 pub fn run(command: Command) -> Result<Report> {
     match command {
-        Command::Params => Ok(Report::line(toml::to_string_pretty(&crate::config::Params::default())?)),
+        Command::Params(args) => params(&args),
         Command::Sim(args) => sim::sim(&args),
         Command::Compare(args) => sim::compare(&args),
         Command::Export(args) => crate::export::run(&args),

@@ -102,6 +102,11 @@ pub async fn serve(args: ServeArgs, mut shutdown: Shutdown) -> Result<Report> {
         dashboard.bind = bind;
     }
     let dashboard = dashboard.resolved();
+    // What the airframe cannot fly with these settings, said once at start
+    // (`keepsight params --check` prints the whole table).
+    for f in crate::controller::feasible::check(&config.params, 0.0).findings {
+        tracing::warn!(parameter = f.parameter, "parameters: {}", f.message);
+    }
     let fleet = Fleet::new(1024, 1024);
     let station = Station::start(config, fleet.clone()).await?;
     let (stop_tx, mut stop_rx) = watch::channel(false);

@@ -11,6 +11,7 @@ mod controller;
 mod dashboard;
 mod estimator;
 mod faults;
+mod feasible;
 mod integrity;
 mod jsbsim;
 mod layering;

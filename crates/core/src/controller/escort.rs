@@ -46,16 +46,8 @@
 
 use crate::config::{EscortParams, Params};
 use crate::controller::estimator::TargetEstimate;
+pub use crate::controller::feasible::tightest_orbit_m;
 use crate::geometry::wrap_pi;
-
-/// The radius of the tightest orbit (metres) that keeps up with a target
-/// moving at `air_speed` (m/s) relative to the air mass, for a UAV at
-/// `airspeed` (m/s) turning at most `u_max` (rad/s):
-/// `(V_t + |v|)^2 / (V_t u_max)`.
-pub fn tightest_orbit_m(air_speed: f64, airspeed: f64, u_max: f64) -> f64 {
-    let v = airspeed.max(1e-6);
-    (v + air_speed.max(0.0)).powi(2) / (v * u_max.max(1e-6))
-}
 
 /// The escort's state: whether it runs and which way the weave heads.
 #[derive(Debug, Clone, Copy, PartialEq)]

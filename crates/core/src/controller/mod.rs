@@ -11,6 +11,7 @@ pub mod costs;
 pub mod escort;
 pub mod est;
 pub mod estimator;
+pub mod feasible;
 pub mod gimbal;
 pub mod guard;
 pub mod increments;
