@@ -6,7 +6,8 @@
 //! - One channel per vehicle and entry kind (`/uav1/pixels`, `/uav1/state`,
 //!   `/uav1/cmd`, `/uav1/sample`, `/uav1/link`, ...): message encoding
 //!   `json`, each with a schema of encoding `jsonschema` generated from the
-//!   Rust type (`schemars`), the same schemas as `docs/schemas/`.
+//!   kind's payload type (`record::EntryKind::payload_schema`), the same
+//!   schemas as `docs/schemas/`.
 //! - Every message's log time and publish time is the entry's `t_rx` (the
 //!   station's receive time, or publish time for commands); its sequence
 //!   number is the entry's `seq` (modulo 2^32).
@@ -20,8 +21,7 @@
 //! `keepsight replay` keeps reading the native recording; this is a one-way
 //! export.
 
-use crate::record::{self, Entry, EntryKind};
-use crate::telemetry::LinkState;
+use crate::record::{self, Entry, EntryKind, Event};
 use crate::wire;
 use nalgebra::{UnitQuaternion, Vector3};
 use schemars::JsonSchema;
@@ -88,56 +88,6 @@ pub enum ExportError {
     },
 }
 
-/// The payload of a `vehicle` entry.
-#[derive(Debug, Serialize, JsonSchema)]
-#[schemars(title = "keepsight.VehicleEvent")]
-pub struct VehicleEvent {
-    /// The controller method the vehicle runs.
-    pub method: String,
-    /// The controller parameters it starts with (as `config/default.toml`).
-    pub params: Option<serde_json::Map<String, serde_json::Value>>,
-    /// The per-vehicle loop's settings (`control::LoopConfig`).
-    #[serde(rename = "loop")]
-    pub loop_config: Option<serde_json::Map<String, serde_json::Value>>,
-}
-
-/// The payload of a `params` entry.
-#[derive(Debug, Serialize, JsonSchema)]
-#[schemars(title = "keepsight.ParamsEvent")]
-pub struct ParamsEvent {
-    /// The controller parameters now in force.
-    pub params: serde_json::Map<String, serde_json::Value>,
-}
-
-/// The payload of a `link` entry.
-#[derive(Debug, Serialize, JsonSchema)]
-#[schemars(title = "keepsight.LinkEvent")]
-pub struct LinkEvent {
-    /// The new link state.
-    pub link: LinkState,
-}
-
-/// The payload of a `paused` entry.
-#[derive(Debug, Serialize, JsonSchema)]
-#[schemars(title = "keepsight.PausedEvent")]
-pub struct PausedEvent {
-    /// Whether the operator paused the vehicle.
-    pub paused: bool,
-}
-
-/// The payload of a `rejected` entry.
-#[derive(Debug, Serialize, JsonSchema)]
-#[schemars(title = "keepsight.RejectedEvent")]
-pub struct RejectedEvent {
-    /// Why the message was rejected.
-    pub reason: String,
-}
-
-/// The payload of an `operator` (or unknown) entry: free JSON.
-#[derive(Debug, Serialize, JsonSchema)]
-#[schemars(title = "keepsight.FreeEvent")]
-pub struct FreeEvent(pub serde_json::Map<String, serde_json::Value>);
-
 /// `foxglove.Time`: seconds and nanoseconds since the Unix epoch.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, JsonSchema)]
 #[schemars(title = "time")]
@@ -195,26 +145,13 @@ pub struct FrameTransform {
 /// docs/MODEL.md.
 pub const WORLD_FRAME: &str = "enu";
 
-/// The MCAP schema name and JSON Schema of an entry kind's payload, and
-/// its topic suffix.
-fn kind_schema(kind: EntryKind) -> (&'static str, &'static str, schemars::Schema) {
-    let wire = |stem: &str| crate::schemas::named(stem).unwrap_or_else(|| schemars::schema_for!(FreeEvent));
+/// The topic suffix of an entry kind (`/ID/<suffix>`): its name, `cmd`
+/// for commands (the wire's topic), `other` for kinds this version does
+/// not know.
+fn suffix(kind: EntryKind) -> &'static str {
     match kind {
-        EntryKind::Pixels => ("pixels", "keepsight.Pixels", wire("pixels")),
-        EntryKind::State => ("state", "keepsight.State", wire("state")),
-        EntryKind::Command => ("cmd", "keepsight.Cmd", wire("cmd")),
-        EntryKind::Sample => ("sample", "keepsight.Sample", wire("sample")),
-        EntryKind::Vehicle => ("vehicle", "keepsight.VehicleEvent", schemars::schema_for!(VehicleEvent)),
-        EntryKind::Params => ("params", "keepsight.ParamsEvent", schemars::schema_for!(ParamsEvent)),
-        EntryKind::Link => ("link", "keepsight.LinkEvent", schemars::schema_for!(LinkEvent)),
-        EntryKind::Paused => ("paused", "keepsight.PausedEvent", schemars::schema_for!(PausedEvent)),
-        EntryKind::Rejected => (
-            "rejected",
-            "keepsight.RejectedEvent",
-            schemars::schema_for!(RejectedEvent),
-        ),
-        EntryKind::Operator => ("operator", "keepsight.FreeEvent", schemars::schema_for!(FreeEvent)),
-        EntryKind::Other => ("other", "keepsight.FreeEvent", schemars::schema_for!(FreeEvent)),
+        EntryKind::Command => "cmd",
+        k => k.as_str(),
     }
 }
 
@@ -392,21 +329,19 @@ pub fn export_mcap(recording: &Path, out: &Path) -> Result<ExportReport, ExportE
     let mut messages = 0u64;
     for e in &entries {
         let ns = nanos(e)?;
-        let (suffix, name, _) = kind_schema(e.kind);
-        let data = serde_json::to_vec(&e.payload).map_err(|err| io(err.into()))?;
+        let kind = e.kind();
+        let data = serde_json::to_vec(&e.event.payload()).map_err(|err| io(err.into()))?;
         o.write(
-            format!("/{}/{suffix}", e.id),
-            name,
-            || kind_schema(e.kind).2,
+            format!("/{}/{}", e.id, suffix(kind)),
+            kind.schema_name(),
+            || kind.payload_schema(),
             e.seq,
             ns,
             &data,
         )?;
         messages += 1;
-        if e.kind == EntryKind::State
-            && let Ok(state) = serde_json::from_value::<wire::State>(e.payload.clone())
-        {
-            for (suffix, tf) in transforms(&e.id, &state, ns) {
+        if let Event::State(state) = &e.event {
+            for (suffix, tf) in transforms(&e.id, state, ns) {
                 let data = serde_json::to_vec(&tf).map_err(|err| io(err.into()))?;
                 o.write(
                     format!("/{}/{suffix}", e.id),

@@ -7,10 +7,12 @@
 //! only through [`crate::record`] and never writes them; it sends no
 //! operator action (the dashboard refuses them in replay).
 //!
-//! Entries are applied by kind: `sample` is recorded as a control step,
-//! `vehicle`, `link`, `paused` and `rejected` update the fleet table; the
-//! raw `pixels`, `state` and `command` messages are counted but not drawn
-//! (each step's `sample` carries what the dashboard shows).
+//! Events are applied by kind (`record::Event`): `sample` is recorded as a
+//! control step; `vehicle`, `link`, `uncommanded`, `owner`, `paused` and
+//! `rejected` update the fleet table as they did the live station's (a
+//! `forgotten` link removes the row); the raw `pixels`, `state` and
+//! `command` messages and the rest are counted but not drawn (each step's
+//! `sample` carries what the dashboard shows).
 
 use anyhow::Context as _;
 use axum::Json;
@@ -26,10 +28,11 @@ use tokio::sync::mpsc;
 
 use super::error::ApiError;
 use super::{AppState, DashboardConfig, FleetSource};
-use crate::record::{Entry, EntryKind};
+use crate::control::event::{LinkChange, RejectedEvent};
+use crate::record::{Entry, Event};
 use crate::shell::Report;
 use crate::shutdown::Shutdown;
-use crate::telemetry::{Fleet, LinkState, Sample};
+use crate::telemetry::{Fleet, LinkState};
 
 /// Samples kept per vehicle in a replay's fleet.
 pub const REPLAY_HISTORY_LEN: usize = 4096;
@@ -98,55 +101,40 @@ fn new_fleet() -> Arc<Fleet> {
     Fleet::new(REPLAY_HISTORY_LEN, REPLAY_HISTORY_LEN)
 }
 
-/// Apply one entry to `fleet`. Malformed payloads are skipped (and counted
-/// nowhere: the recording was validated when it was written).
+/// Apply one entry to `fleet`, as the live station did.
 fn apply(fleet: &Fleet, e: &Entry) {
-    match e.kind {
-        EntryKind::Sample => {
-            if let Ok(s) = serde_json::from_value::<Sample>(e.payload.clone()) {
-                fleet.record(&e.id, s, true);
-            }
+    let id = e.id.as_str();
+    match &e.event {
+        Event::Sample(s) => fleet.record(id, (**s).clone(), true),
+        Event::Vehicle(v) => fleet.register(id, v.method.as_str()),
+        Event::Link(l) => match l.link {
+            LinkChange::Alive => fleet.set_link(id, LinkState::Alive),
+            LinkChange::Stale => fleet.set_link(id, LinkState::Stale),
+            LinkChange::Forgotten => fleet.remove(id),
+        },
+        Event::Uncommanded(u) => fleet.set_uncommanded(id, u.reason.clone()),
+        Event::Owner(o) => fleet.set_owner(id, o.owner.clone()),
+        Event::Paused(p) => fleet.set_paused(id, p.paused),
+        Event::Rejected(r) => apply_rejected(fleet, id, r),
+        Event::Pixels(_)
+        | Event::State(_)
+        | Event::Command(_)
+        | Event::Params(_)
+        | Event::Restarted(_)
+        | Event::Commanding(_)
+        | Event::Other { .. } => {}
+    }
+}
+
+/// A tally: per kind for a vehicle; the empty id is the station itself
+/// (messages for unknown ids that created no vehicle).
+fn apply_rejected(fleet: &Fleet, id: &str, r: &RejectedEvent) {
+    if id.is_empty() {
+        fleet.refuse_unknown(r.n, &r.reason);
+    } else {
+        for (kind, n) in &r.counts {
+            fleet.reject_n(id, kind, &r.reason, *n);
         }
-        EntryKind::Vehicle => {
-            let method = e.payload.get("method").and_then(|m| m.as_str()).unwrap_or("");
-            fleet.register(&e.id, method);
-        }
-        EntryKind::Link => {
-            if let Some(link) = e
-                .payload
-                .get("link")
-                .and_then(|l| serde_json::from_value::<LinkState>(l.clone()).ok())
-            {
-                fleet.set_link(&e.id, link);
-            }
-        }
-        EntryKind::Paused => {
-            if let Some(p) = e.payload.get("paused").and_then(serde_json::Value::as_bool) {
-                fleet.set_paused(&e.id, p);
-            }
-        }
-        EntryKind::Rejected => {
-            // One entry per second and vehicle with the count `n` (older
-            // recordings: one entry per rejection, no `n`); the empty id is
-            // the station itself.
-            let reason = e.payload.get("reason").and_then(|m| m.as_str()).unwrap_or("rejected");
-            let n = e.payload.get("n").and_then(serde_json::Value::as_u64).unwrap_or(1);
-            if e.id.is_empty() {
-                fleet.refuse_unknown(n, reason);
-            } else if let Some(counts) = e.payload.get("counts").and_then(serde_json::Value::as_object) {
-                for (kind, k) in counts {
-                    fleet.reject_n(&e.id, kind, reason, k.as_u64().unwrap_or(0));
-                }
-            } else {
-                fleet.reject_n(&e.id, crate::telemetry::OTHER_REJECTION, reason, n);
-            }
-        }
-        EntryKind::Pixels
-        | EntryKind::State
-        | EntryKind::Command
-        | EntryKind::Params
-        | EntryKind::Operator
-        | EntryKind::Other => {}
     }
 }
 
@@ -415,6 +403,7 @@ pub async fn run(args: ReplayArgs, shutdown: Shutdown) -> anyhow::Result<Report>
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::telemetry::Sample;
 
     fn sample_entry(t: f64, mode: &str) -> Entry {
         let s = Sample {
@@ -426,7 +415,7 @@ mod tests {
             },
             ..Sample::default()
         };
-        Entry::sample("uav1", 1000.0 + t, &s).unwrap()
+        Entry::new("uav1", 1000.0 + t, Event::Sample(Box::new(s)))
     }
 
     #[test]

@@ -6,7 +6,7 @@ use super::StationConfig;
 use super::inbox::FrameCounts;
 use super::slots::SlotStore;
 use crate::control::FleetUpdate;
-use crate::record::{Entry, EntryKind, Recorder, now_unix_s};
+use crate::record::{Entry, Event, Recorder, now_unix_s};
 use crate::telemetry::Fleet;
 use crate::wire::keys::{Keys, Topic};
 use crate::wire::ownership::Roster;
@@ -78,17 +78,17 @@ impl VehicleContext {
         }
     }
 
-    /// Append one entry to the recording, if recording. A failure is never
+    /// Append one entry to the recording, if recording (`event` is made
+    /// only then). A failure is never
     /// fatal: the fleet view (status, dashboard) carries the error while it
     /// lasts, and the log says when it starts and when it ends.
-    pub(super) fn record(&self, id: &str, kind: EntryKind, payload: impl serde::Serialize) {
+    pub(super) fn record(&self, id: &str, event: impl FnOnce() -> Event) {
         let Some(r) = &self.recorder else {
             return;
         };
-        let result = serde_json::to_value(payload).map_err(|e| e.to_string()).and_then(|p| {
-            r.write(&Entry::new(id, kind, now_unix_s(), p))
-                .map_err(|e| e.to_string())
-        });
+        let result = r
+            .write(&Entry::new(id, now_unix_s(), event()))
+            .map_err(|e| e.to_string());
         match result {
             Ok(_) => {
                 if self.record_failing.swap(false, Ordering::Relaxed) {

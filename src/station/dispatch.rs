@@ -5,8 +5,9 @@ use super::context::{ConfigRequest, VehicleContext, VehicleMsg};
 use super::error::{StationError, declare_err};
 use super::inbox::{FrameCounts, FrameSlot};
 use super::task::vehicle_task;
+use crate::control::event::RejectedEvent;
 use crate::control::{RejectKind, Rejection, Source, Tally};
-use crate::record::EntryKind;
+use crate::record::Event;
 use crate::wire;
 use crate::wire::keys::{Keys, Topic};
 use std::collections::HashMap;
@@ -148,7 +149,7 @@ impl Router {
 
     /// Write the pending tallies to the recording (one entry per id).
     pub(super) fn flush_pending(&self) {
-        let taken: Vec<(String, serde_json::Value)> = {
+        let taken: Vec<(String, RejectedEvent)> = {
             let mut pending = self.pending.lock().unwrap_or_else(|e| e.into_inner());
             let known = self.vehicles.read().unwrap_or_else(|e| e.into_inner());
             // Tallies of forgotten vehicles go once they are written.
@@ -159,7 +160,7 @@ impl Router {
                 .collect()
         };
         for (id, p) in taken {
-            self.ctx.record(&id, EntryKind::Rejected, p);
+            self.ctx.record(&id, || Event::Rejected(p));
         }
     }
 

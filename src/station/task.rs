@@ -5,7 +5,7 @@
 use super::context::{VehicleContext, VehicleMsg};
 use super::inbox::FrameSlot;
 use crate::control::{Effect, Membership, RejectKind, Rejection, Slots, Source, VehicleLoop};
-use crate::record::EntryKind;
+use crate::record::Event;
 use crate::wire;
 use crate::wire::keys::Topic;
 use std::sync::Arc;
@@ -195,7 +195,7 @@ impl Vehicle {
                 Effect::Command(cmd) => match self.cmd_pub.put(wire::encode(&cmd)).await {
                     Ok(()) => {
                         self.lp.command_sent(self.ctx.now());
-                        self.ctx.record(id, EntryKind::Command, &cmd);
+                        self.ctx.record(id, || Event::Command(cmd));
                     }
                     Err(e) => tracing::warn!(%id, "cannot publish cmd: {e}"),
                 },
@@ -204,9 +204,9 @@ impl Vehicle {
                         tracing::debug!(%id, "cannot publish status: {e}");
                     }
                 }
-                Effect::Record(kind, payload) => self.ctx.record(id, kind, &payload),
+                Effect::Record(event) => self.ctx.record(id, || event),
                 Effect::Sample { sample, commanded } => {
-                    self.ctx.record(id, EntryKind::Sample, &sample);
+                    self.ctx.record(id, || Event::Sample(sample.clone()));
                     self.ctx.fleet.record(id, *sample, commanded);
                 }
                 Effect::Fleet(update) => self.ctx.fleet_update(id, update),

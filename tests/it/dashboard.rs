@@ -5,8 +5,10 @@
 
 use axum::body::Body;
 use axum::http::{Request, StatusCode, header};
+use keepsight::control::event::{LinkChange, LinkEvent, VehicleEvent};
+use keepsight::controller::Method;
 use keepsight::dashboard::{self, AppState, DashboardConfig};
-use keepsight::record::{self, Entry, EntryKind, RecordConfig, Recorder};
+use keepsight::record::{self, Entry, Event, RecordConfig, Recorder};
 use keepsight::telemetry::{Fleet, LinkState, OperatorAction, OperatorRequest, Sample};
 use keepsight::wire::Status;
 use serde_json::{Value, json};
@@ -406,24 +408,37 @@ async fn the_ui_and_upl_ot_are_embedded() {
     assert_eq!(status, StatusCode::NOT_FOUND);
 }
 
+/// A command of `seq`, as the station publishes it.
+fn command(seq: u64) -> Event {
+    let c = json!({"schema": 1, "t": seq as f64 * 0.05, "seq": seq, "yaw_rate": -0.1, "pan_rate": 0.0,
+                   "tilt_rate": 0.0, "mode": "J1", "valid_ms": 500});
+    Event::Command(serde_json::from_value(c).unwrap())
+}
+
 pub(crate) fn recorded_session() -> Vec<Entry> {
+    let vehicle = |method| {
+        Event::Vehicle(Box::new(VehicleEvent {
+            method,
+            params: None,
+            loop_config: None,
+        }))
+    };
     let mut entries = vec![
-        Entry::new("uav1", EntryKind::Vehicle, 1000.0, json!({"method": "proposed"})),
-        Entry::new("uav2", EntryKind::Vehicle, 1000.0, json!({"method": "lsm"})),
+        Entry::new("uav1", 1000.0, vehicle(Method::Proposed)),
+        Entry::new("uav2", 1000.0, vehicle(Method::Lsm)),
     ];
-    for i in 0..200 {
+    for i in 0..200u32 {
         let t = f64::from(i) * 0.05;
         let mode = if (i / 50) % 2 == 0 { "J1" } else { "Jg" };
-        entries.push(Entry::sample("uav1", 1000.0 + t, &sample(t, mode, Some(200.0 + t))).unwrap());
-        entries.push(Entry::sample("uav2", 1000.0 + t, &sample(t, "J1", Some(250.0))).unwrap());
-        entries.push(Entry::new(
-            "uav1",
-            EntryKind::Command,
-            1000.0 + t,
-            json!({"yaw_rate": -0.1}),
-        ));
+        let step = |s: Sample| Event::Sample(Box::new(s));
+        entries.push(Entry::new("uav1", 1000.0 + t, step(sample(t, mode, Some(200.0 + t)))));
+        entries.push(Entry::new("uav2", 1000.0 + t, step(sample(t, "J1", Some(250.0)))));
+        entries.push(Entry::new("uav1", 1000.0 + t, command(u64::from(i))));
     }
-    entries.push(Entry::new("uav2", EntryKind::Link, 1010.0, json!({"link": "stale"})));
+    let stale = Event::Link(LinkEvent {
+        link: LinkChange::Stale,
+    });
+    entries.push(Entry::new("uav2", 1010.0, stale));
     entries
 }
 
@@ -568,8 +583,8 @@ fn record_child_writer() {
     let start = Instant::now();
     let mut n = 0u64;
     while start.elapsed() < Duration::from_secs(3) {
-        let e = Entry::new("uav1", EntryKind::Command, record::now_unix_s(), json!({ "n": n }));
-        rec.write(&e).unwrap();
+        rec.write(&Entry::new("uav1", record::now_unix_s(), command(n)))
+            .unwrap();
         n += 1;
         if n % 50 == 0 {
             println!("wrote {n}");
@@ -626,7 +641,10 @@ fn recording_survives_kill_9() {
     let entries = record::read_all(dir.path()).unwrap();
     for (i, e) in entries.iter().enumerate() {
         assert_eq!(e.seq, i as u64, "a gap or a reorder at {i}");
-        assert_eq!(e.payload["n"], i as u64);
+        assert!(
+            matches!(&e.event, Event::Command(c) if c.seq == i as u64),
+            "entry {i}: {e:?}"
+        );
     }
     assert_eq!(
         entries.len() as u64,

@@ -632,8 +632,10 @@ fn the_station_reports_the_estimate_of_proposed_est() {
     let samples: Vec<keepsight::telemetry::Sample> = keepsight::record::read_all(dir.path())
         .unwrap()
         .into_iter()
-        .filter(|e| e.kind == keepsight::record::EntryKind::Sample)
-        .filter_map(|e| serde_json::from_value(e.payload).ok())
+        .filter_map(|e| match e.event {
+            keepsight::record::Event::Sample(s) => Some(*s),
+            _ => None,
+        })
         .collect();
     assert!(samples.len() >= 100, "{} samples", samples.len());
     // After the filter settles (t > 6 s): every sample with a detection

@@ -9,7 +9,7 @@ use crate::util::net::unique_prefix;
 use crate::util::process::{peer_station_toml, spawn_station_process};
 use crate::util::station::{RawVehicle, pixels_msg, start_station, state_msg};
 use crate::util::wait::wait_until;
-use keepsight::record::{EntryKind, read_all};
+use keepsight::record::{Event, read_all};
 use keepsight::session::{SessionParams, free_loopback_endpoint};
 use keepsight::telemetry::LinkState;
 use keepsight::vehicle::gate::Refusal;
@@ -282,11 +282,14 @@ async fn a_flood_of_rejections_is_aggregated_in_the_recording() {
     let flood_at = Instant::now();
     station.shutdown().await;
     let entries = read_all(&rec).unwrap();
-    let rejections: Vec<_> = entries.iter().filter(|e| e.kind == EntryKind::Rejected).collect();
-    let total: u64 = rejections
+    let rejections: Vec<_> = entries
         .iter()
-        .map(|e| e.payload.get("n").and_then(serde_json::Value::as_u64).unwrap_or(0))
-        .sum();
+        .filter_map(|e| match &e.event {
+            Event::Rejected(r) => Some(r),
+            _ => None,
+        })
+        .collect();
+    let total: u64 = rejections.iter().map(|r| r.n).sum();
     assert_eq!(total, rejected, "every rejection is counted in the recording");
     assert!(
         rejections.len() <= 4,

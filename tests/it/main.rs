@@ -10,6 +10,7 @@ mod conformance;
 mod controller;
 mod dashboard;
 mod estimator;
+mod events;
 mod faults;
 mod integrity;
 mod jsbsim;

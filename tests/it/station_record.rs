@@ -3,7 +3,7 @@
 //! and the recording reads back whole.
 
 use crate::util::net::free_tcp_port;
-use keepsight::record::{self, EntryKind};
+use keepsight::record::{self, EntryKind, Event};
 use std::collections::BTreeMap;
 use std::process::Command;
 
@@ -37,7 +37,7 @@ fn a_demo_session_is_recorded_and_reads_back() {
     let entries = record::read_all(dir.path()).unwrap();
     let mut count: BTreeMap<(String, String), u64> = BTreeMap::new();
     for e in &entries {
-        *count.entry((e.id.clone(), format!("{:?}", e.kind))).or_default() += 1;
+        *count.entry((e.id.clone(), format!("{:?}", e.kind()))).or_default() += 1;
     }
     for id in ["uav1", "uav2"] {
         let n = |k: EntryKind| count.get(&(id.to_owned(), format!("{k:?}"))).copied().unwrap_or(0);
@@ -51,11 +51,14 @@ fn a_demo_session_is_recorded_and_reads_back() {
         // rejections (`superseded`, `late`).
         let dropped: u64 = entries
             .iter()
-            .filter(|e| e.id == id && e.kind == EntryKind::Rejected)
-            .filter_map(|e| e.payload["counts"].as_object())
+            .filter(|e| e.id == id)
+            .filter_map(|e| match &e.event {
+                Event::Rejected(r) => Some(&r.counts),
+                _ => None,
+            })
             .flat_map(|c| c.iter())
             .filter(|(k, _)| k.ends_with("superseded") || k.ends_with("late"))
-            .filter_map(|(_, v)| v.as_u64())
+            .map(|(_, n)| *n)
             .sum();
         assert!(
             n(EntryKind::Pixels) + dropped + 5 >= frames,
@@ -183,10 +186,10 @@ async fn a_recorded_serve_session_replays_through_the_loop_to_the_same_commands(
 
     let entries = record::read_all(&rec).unwrap();
     assert!(
-        entries.iter().any(|e| e.kind == EntryKind::Params),
+        entries.iter().any(|e| e.kind() == EntryKind::Params),
         "the parameter change is not recorded:\n{stderr}"
     );
-    let replayed = keepsight::control::replay::commands(&entries).unwrap();
+    let replayed = keepsight::control::replay::commands(entries.iter().map(record::Entry::timed)).unwrap();
     assert_eq!(replayed.len(), 2, "{stderr}");
     for v in &replayed {
         assert!(
@@ -209,10 +212,10 @@ async fn a_recorded_serve_session_replays_through_the_loop_to_the_same_commands(
     // other commands.
     let without: Vec<_> = entries
         .iter()
-        .filter(|e| e.kind != EntryKind::Params)
+        .filter(|e| e.kind() != EntryKind::Params)
         .cloned()
         .collect();
-    let other = keepsight::control::replay::commands(&without).unwrap();
+    let other = keepsight::control::replay::commands(without.iter().map(record::Entry::timed)).unwrap();
     let uav1 = other.iter().find(|v| v.id == "uav1").unwrap();
     if let Ok(worst) = uav1.max_rate_difference() {
         assert!(worst > 1e-6, "dropping the parameter change changed nothing");

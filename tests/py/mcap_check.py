@@ -11,6 +11,8 @@ holds exactly the recording's entries, in order, with log and publish times
 equal to the entry's `t_rx` (within 1 us: the recording stores seconds as
 a JSON float) and payloads equal to the entry's (floats within 1e-12
 relative); each `state` with a position gives one `foxglove.FrameTransform`.
+With `--record-schema` (the committed `docs/schemas/record.schema.json`),
+every line of the recording itself is also validated against it.
 Prints one JSON line; exits 1 naming the first mismatches.
 """
 
@@ -41,6 +43,21 @@ def same(a, b):
     return a == b
 
 
+def check_lines(entries, schema_path, failures):
+    """Validate each native entry against the recording's line schema;
+    returns how many were checked."""
+    with open(schema_path, encoding="utf-8") as fh:
+        doc = json.load(fh)
+    cls = jsonschema.validators.validator_for(doc)
+    cls.check_schema(doc)
+    v = cls(doc)
+    for e in entries:
+        err = next(iter(v.iter_errors(e)), None)
+        if err is not None:
+            failures.append(f"recording seq {e.get('seq')} ({e.get('kind')}): {err.message}")
+    return len(entries)
+
+
 def recording(path):
     files = sorted(glob.glob(os.path.join(path, "*.jsonl"))) if os.path.isdir(path) else [path]
     entries = []
@@ -63,12 +80,15 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--mcap", required=True)
     ap.add_argument("--recording", required=True)
+    ap.add_argument("--record-schema", help="validate each recording line against this JSON Schema")
     a = ap.parse_args()
     failures = []
 
+    entries = recording(a.recording)
+    lines_checked = check_lines(entries, a.record_schema, failures) if a.record_schema else 0
     expected = defaultdict(list)
     transforms = defaultdict(int)
-    for e in recording(a.recording):
+    for e in entries:
         expected[f"/{e['id']}/{TOPIC.get(e['kind'], e['kind'])}"].append(e)
         p = e["payload"]
         if e["kind"] == "state" and p.get("x") is not None and p.get("y") is not None:
@@ -124,6 +144,7 @@ def main():
         "messages": sum(len(v) for v in got.values()),
         "entries": sum(len(v) for v in expected.values()),
         "schemas": sorted(set(schemas_seen.values())),
+        "lines_validated": lines_checked,
         "failures": failures[:20],
     }))
     sys.exit(1 if failures else 0)

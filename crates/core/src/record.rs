@@ -19,8 +19,6 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use crate::telemetry::Sample;
-
 /// The schema string of every recording file's first line.
 pub const SCHEMA: &str = "keepsight.record/1";
 
@@ -73,76 +71,125 @@ pub enum RecordError {
     },
 }
 
-/// What an [`Entry`] records.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum EntryKind {
-    /// An accepted `pixels` message (payload: the wire message).
-    Pixels,
-    /// An accepted `state` message (payload: the wire message).
-    State,
-    /// A published command (payload: the wire message).
-    Command,
-    /// One control step as the dashboard shows it (payload: a
-    /// [`telemetry::Sample`](crate::telemetry::Sample)). Replay draws these.
-    Sample,
-    /// A vehicle appeared (payload: `{"method": "...", "params": {...},
-    /// "loop": {...}}`: the controller, its parameters and the loop's
-    /// settings, so the recording replays through the loop).
-    Vehicle,
-    /// The controller parameters changed (payload: `{"params": {...}}`,
-    /// those now in force).
-    Params,
-    /// A vehicle's link state changed (payload: `{"link": "alive"|"stale"}`).
-    Link,
-    /// The operator paused or resumed a vehicle (payload: `{"paused": bool}`).
-    Paused,
-    /// A message from the vehicle was rejected (payload: `{"reason": "..."}`).
-    Rejected,
-    /// An operator action and its answer (payload: free JSON).
-    Operator,
-    /// Any kind this reader does not know (written by a newer station).
-    #[serde(other)]
-    Other,
-}
+pub use crate::control::event::{EntryKind, Event};
+use crate::control::replay::Timed;
 
-/// One line of a recording.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// One line of a recording: when, which vehicle, and the [`Event`]. On
+/// disk: `{"seq": .., "t_rx": .., "id": .., "kind": .., "payload": ..}`,
+/// the kind and the payload being the event's ([`Event::decode`] reads
+/// them back, older shapes included).
+#[derive(Debug, Clone, PartialEq)]
 pub struct Entry {
     /// Sequence number within the recording session, from 0, without gaps.
     /// The recorder assigns it; the value given to [`Recorder::write`] is
     /// ignored.
-    #[serde(default)]
     pub seq: u64,
     /// Station receive (or publish) time, seconds since the Unix epoch (UTC).
     pub t_rx: f64,
-    /// Vehicle id (one key-expression chunk).
+    /// Vehicle id (one key-expression chunk); empty for the station itself.
     pub id: String,
-    /// What the payload is.
-    pub kind: EntryKind,
-    /// The payload, as JSON.
-    pub payload: serde_json::Value,
+    /// What happened.
+    pub event: Event,
 }
 
 impl Entry {
-    /// An entry of `kind` for vehicle `id`, received at `t_rx` (Unix seconds).
-    pub fn new(id: &str, kind: EntryKind, t_rx: f64, payload: serde_json::Value) -> Self {
+    /// An entry of `event` for vehicle `id`, received at `t_rx` (Unix seconds).
+    pub fn new(id: &str, t_rx: f64, event: Event) -> Self {
         Self {
             seq: 0,
             t_rx,
             id: id.to_owned(),
-            kind,
-            payload,
+            event,
         }
     }
 
-    /// A [`EntryKind::Sample`] entry for one control step of `id`.
-    ///
-    /// # Errors
-    /// [`RecordError::Encode`] if the sample cannot be encoded (it always can).
-    pub fn sample(id: &str, t_rx: f64, sample: &Sample) -> Result<Self, RecordError> {
-        Ok(Self::new(id, EntryKind::Sample, t_rx, serde_json::to_value(sample)?))
+    /// The event's kind.
+    pub fn kind(&self) -> EntryKind {
+        self.event.kind()
     }
+
+    /// The entry as the replay reads it ([`crate::control::replay::commands`]).
+    pub fn timed(&self) -> Timed<'_> {
+        Timed {
+            seq: self.seq,
+            t_rx: self.t_rx,
+            id: &self.id,
+            event: &self.event,
+        }
+    }
+}
+
+impl Serialize for Entry {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let mut m = s.serialize_struct("Entry", 5)?;
+        m.serialize_field("seq", &self.seq)?;
+        m.serialize_field("t_rx", &self.t_rx)?;
+        m.serialize_field("id", &self.id)?;
+        m.serialize_field("kind", self.event.kind_str())?;
+        m.serialize_field("payload", &self.event.payload())?;
+        m.end()
+    }
+}
+
+/// A line as it is on disk, before its payload is read as its kind's.
+#[derive(Deserialize)]
+struct Line {
+    #[serde(default)]
+    seq: u64,
+    t_rx: f64,
+    id: String,
+    kind: String,
+    payload: serde_json::Value,
+}
+
+impl<'de> Deserialize<'de> for Entry {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let line = Line::deserialize(d)?;
+        let event = Event::decode(&line.kind, line.payload).map_err(serde::de::Error::custom)?;
+        Ok(Self {
+            seq: line.seq,
+            t_rx: line.t_rx,
+            id: line.id,
+            event,
+        })
+    }
+}
+
+/// The JSON Schema of an entry line: `seq`, `t_rx`, `id`, and one of the
+/// kinds this version writes with its payload's schema
+/// ([`EntryKind::payload_subschema`]), generated from the types.
+pub fn entry_schema() -> schemars::Schema {
+    let mut g = schemars::SchemaGenerator::default();
+    let kinds: Vec<serde_json::Value> = EntryKind::WRITTEN
+        .iter()
+        .map(|k| {
+            serde_json::json!({
+                "properties": {
+                    "kind": { "const": k.as_str() },
+                    "payload": k.payload_subschema(&mut g),
+                },
+            })
+        })
+        .collect();
+    let schema = serde_json::json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "keepsight.record/1 entry",
+        "description": "One line of a recording after its header (docs/RECORDING.md).",
+        "type": "object",
+        "required": ["seq", "t_rx", "id", "kind", "payload"],
+        "properties": {
+            "seq": { "type": "integer", "minimum": 0 },
+            "t_rx": { "type": "number" },
+            "id": { "type": "string" },
+            "kind": { "type": "string" },
+            "payload": true,
+        },
+        "additionalProperties": false,
+        "oneOf": kinds,
+        "$defs": g.take_definitions(true),
+    });
+    schemars::Schema::try_from(schema).unwrap_or_default()
 }
 
 /// The first line of every recording file.
@@ -613,7 +660,20 @@ mod tests {
     use super::*;
 
     fn entry(i: u64) -> Entry {
-        Entry::new("uav1", EntryKind::Command, i as f64, serde_json::json!({ "i": i }))
+        let r = crate::control::event::RejectedEvent {
+            reason: "test".into(),
+            n: i,
+            counts: Default::default(),
+        };
+        Entry::new("uav1", i as f64, Event::Rejected(r))
+    }
+
+    /// The number [`entry`] wrote.
+    fn n_of(e: &Entry) -> u64 {
+        match &e.event {
+            Event::Rejected(r) => r.n,
+            other => panic!("not a test entry: {other:?}"),
+        }
     }
 
     #[test]
@@ -640,7 +700,7 @@ mod tests {
         assert_eq!(back.len(), 299);
         for (i, e) in back.iter().enumerate() {
             assert_eq!(e.seq, i as u64);
-            assert_eq!(e.payload["i"], i as u64);
+            assert_eq!(n_of(e), i as u64);
         }
         assert!(read_file(&last).unwrap().torn_tail);
         let (_, torn) = read_all_noting_torn(dir.path()).unwrap();
@@ -722,9 +782,23 @@ mod tests {
     }
 
     #[test]
-    fn unknown_kinds_read_as_other() {
-        let e: Entry =
-            serde_json::from_str(r#"{"seq":3,"t_rx":1.5,"id":"a","kind":"future_kind","payload":null}"#).unwrap();
-        assert_eq!(e.kind, EntryKind::Other);
+    fn unknown_kinds_read_as_other_and_write_back_as_read() {
+        let line = r#"{"seq":3,"t_rx":1.5,"id":"a","kind":"future_kind","payload":{"x":[1,2]}}"#;
+        let e: Entry = serde_json::from_str(line).unwrap();
+        assert_eq!(e.kind(), EntryKind::Other);
+        assert_eq!(serde_json::to_string(&e).unwrap(), line);
+    }
+
+    /// A known kind whose payload is not of its shape is an error naming
+    /// the kind, the line and the field.
+    #[test]
+    fn a_payload_not_of_its_kind_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("x.jsonl");
+        let h = r#"{"schema":"keepsight.record/1","session":"s","part":1,"opened":0}"#;
+        let bad = r#"{"seq":0,"t_rx":1.0,"id":"a","kind":"paused","payload":{"paused":"yes"}}"#;
+        std::fs::write(&p, format!("{h}\n{bad}\n{bad}\n")).unwrap();
+        let err = read_file(&p).unwrap_err().to_string();
+        assert!(err.contains("line 2") && err.contains("`paused`"), "{err}");
     }
 }

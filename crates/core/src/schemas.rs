@@ -1,8 +1,9 @@
-//! The JSON Schemas of the wire contract (docs/PROTOCOL.md), generated from
-//! the Rust types with `schemars` and committed under `docs/schemas/`, so a
-//! client in any language can validate what it sends and receives with a
-//! standard validator. A test fails when a wire type changes and its
-//! committed schema does not; it prints the command that regenerates them.
+//! The JSON Schemas of the wire contract (docs/PROTOCOL.md) and of a
+//! recording's lines (docs/RECORDING.md), generated from the Rust types
+//! with `schemars` and committed under `docs/schemas/`, so a client in any
+//! language can validate what it sends, receives or reads back with a
+//! standard validator. A test fails when a type changes and its committed
+//! schema does not; it prints the command that regenerates them.
 
 use crate::wire;
 
@@ -13,10 +14,11 @@ pub const WRITE_ENV: &str = "KEEPSIGHT_WRITE_SCHEMAS";
 /// The command that regenerates `docs/schemas/`.
 pub const REGENERATE: &str = "KEEPSIGHT_WRITE_SCHEMAS=1 cargo test -p keepsight-core --lib schemas";
 
-/// Every wire message's schema, by file stem (`docs/schemas/<stem>.schema.json`):
+/// Every schema, by file stem (`docs/schemas/<stem>.schema.json`):
 /// `pixels`, `state`, `cmd`, `status` (the topics), `fleet` and `config`
-/// (the queryables' replies) and `sample` (the dashboard's and the
-/// recording's control step).
+/// (the queryables' replies), `sample` (the dashboard's and the
+/// recording's control step) and `record` (a recording's entry line, each
+/// kind with its payload: `record::entry_schema`).
 pub fn all() -> Vec<(&'static str, schemars::Schema)> {
     vec![
         ("pixels", schemars::schema_for!(wire::Pixels)),
@@ -26,6 +28,7 @@ pub fn all() -> Vec<(&'static str, schemars::Schema)> {
         ("fleet", schemars::schema_for!(wire::FleetReply)),
         ("config", schemars::schema_for!(wire::ConfigReply)),
         ("sample", schemars::schema_for!(crate::telemetry::Sample)),
+        ("record", crate::record::entry_schema()),
     ]
 }
 
@@ -73,12 +76,12 @@ mod tests {
         for entry in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
             let name = entry.file_name().to_string_lossy().into_owned();
             if name.ends_with(".schema.json") && !known.contains(&name) {
-                stale.push(format!("{} (no such wire type)", entry.path().display()));
+                stale.push(format!("{} (no such type)", entry.path().display()));
             }
         }
         assert!(
             stale.is_empty(),
-            "the wire types changed but these schemas did not:\n  {}\nregenerate with:\n  {REGENERATE}",
+            "the types changed but these schemas did not:\n  {}\nregenerate with:\n  {REGENERATE}",
             stale.join("\n  ")
         );
     }

@@ -4,22 +4,21 @@
 //! (`control`) makes them, the hosts (the station's task, the simulator's
 //! runner, replay) carry them out.
 
-use crate::record::EntryKind;
-use crate::wire::{Cmd, LinkState, Pixels, Sample, State, Status};
-use serde::Serialize;
+use super::event::Event;
+use crate::wire::{Cmd, LinkState, Sample, Status};
 
 /// What the loop asks its host to do, in order.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Effect {
     /// Publish this command; once it is out, record it
-    /// ([`EntryKind::Command`]) and call [`VehicleLoop::command_sent`](super::VehicleLoop::command_sent).
+    /// ([`Event::Command`]) and call [`VehicleLoop::command_sent`](super::VehicleLoop::command_sent).
     Command(Cmd),
     /// Publish this status.
     Status(Status),
-    /// Record this entry.
-    Record(EntryKind, Payload),
+    /// Record this event.
+    Record(Event),
     /// One control step as the dashboard shows it: record it
-    /// ([`EntryKind::Sample`]) and give it to the fleet view; `commanded`
+    /// ([`Event::Sample`]) and give it to the fleet view; `commanded`
     /// when a command went out for it.
     Sample {
         /// The step.
@@ -36,27 +35,6 @@ pub enum Effect {
     /// The vehicle was stale for `forget_stale_s`: forget it (its task,
     /// its row).
     Forget,
-}
-
-/// A recording entry's payload.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Payload {
-    /// An accepted state.
-    State(Box<State>),
-    /// An accepted frame.
-    Pixels(Pixels),
-    /// Anything else, as JSON.
-    Json(serde_json::Value),
-}
-
-impl Serialize for Payload {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        match self {
-            Payload::State(x) => x.serialize(s),
-            Payload::Pixels(x) => x.serialize(s),
-            Payload::Json(x) => x.serialize(s),
-        }
-    }
 }
 
 /// A change to the vehicle's row in the fleet view.
@@ -81,9 +59,4 @@ pub enum FleetUpdate {
     Uncommanded(Option<String>),
     /// Commands the vehicle says it refused.
     VehicleRefused(u64),
-}
-
-/// A link entry for the recording (`EntryKind::Link`).
-pub(crate) fn link_entry(payload: serde_json::Value) -> Effect {
-    Effect::Record(EntryKind::Link, Payload::Json(payload))
 }

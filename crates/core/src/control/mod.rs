@@ -21,6 +21,7 @@
 //! tested in the pure core crate, which has no network stack.
 
 pub mod effect;
+pub mod event;
 pub mod history;
 pub mod ownership;
 pub mod patch;
@@ -30,10 +31,11 @@ pub mod replay;
 use crate::config::Params;
 use crate::controller::{self, Controller, Method, Observation, Step};
 use crate::geometry::{Attitude, GimbalAngles};
-use crate::record::EntryKind;
 use crate::wire::{self, Cmd, LinkState, Mode, Pixels, Sample, State, Status};
-use effect::link_entry;
-pub use effect::{Effect, FleetUpdate, Payload};
+pub use effect::{Effect, FleetUpdate};
+use event::{
+    Event, LinkChange, LinkEvent, ParamsEvent, PausedEvent, RestartedEvent, Stream, UncommandedEvent, VehicleEvent,
+};
 pub use history::{MAX_SEQ_LEAP, RESTART_RUN};
 use history::{Restart, state_at};
 pub use ownership::{Evidence, FLAP_GUARD_S, Membership, Ownership, REHOME_HOLD_S, Slots, Unlimited};
@@ -193,12 +195,11 @@ impl VehicleLoop {
     /// validated). Its first effect records the vehicle, its method and
     /// what the loop runs with (so a recording replays: [`replay`]).
     pub fn new(id: &str, config: LoopConfig, params: Params, now: f64, out: &mut Vec<Effect>) -> Self {
-        let vehicle = serde_json::json!({
-            "method": config.method.as_str(),
-            "params": params,
-            "loop": config,
-        });
-        out.push(Effect::Record(EntryKind::Vehicle, Payload::Json(vehicle)));
+        out.push(Effect::Record(Event::Vehicle(Box::new(VehicleEvent {
+            method: config.method,
+            params: Some(params.clone()),
+            loop_config: Some(config.clone()),
+        }))));
         Self {
             controller: controller::build(config.method, &params),
             id: id.to_owned(),
@@ -281,8 +282,8 @@ impl VehicleLoop {
     /// Write the rejections counted since the last call as one entry.
     pub fn flush_tally(&mut self, now: f64, out: &mut Vec<Effect>) {
         self.last_tally_flush = now;
-        if let Some(p) = self.tally.take() {
-            out.push(Effect::Record(EntryKind::Rejected, Payload::Json(p)));
+        if let Some(r) = self.tally.take() {
+            out.push(Effect::Record(Event::Rejected(r)));
         }
     }
 
@@ -305,16 +306,16 @@ impl VehicleLoop {
             self.stale_since = None;
             self.reset();
             out.push(Effect::Fleet(FleetUpdate::Link(LinkState::Alive)));
-            out.push(link_entry(serde_json::json!({ "link": "alive" })));
+            out.push(link_event(LinkChange::Alive));
             tracing::info!(id = %self.id, "link back: control resumes");
         }
     }
 
     /// A consistent run of `what` refused for its order: the vehicle
     /// restarted its clock or sequence. Start over from this message.
-    fn restarted(&mut self, what: &str, out: &mut Vec<Effect>) {
-        tracing::warn!(id = %self.id, "{what} restarted its clock or sequence: ordering and history reset");
-        out.push(link_entry(serde_json::json!({ "link": "alive", "restarted": what })));
+    fn restarted(&mut self, stream: Stream, out: &mut Vec<Effect>) {
+        tracing::warn!(id = %self.id, ?stream, "restarted its clock or sequence: ordering and history reset");
+        out.push(Effect::Record(Event::Restarted(RestartedEvent { stream })));
         self.reset();
     }
 
@@ -357,7 +358,7 @@ impl VehicleLoop {
             }
         });
         match refusal {
-            Some(_) if self.state_restart.refused(s.t, None, jump) => self.restarted("state", out),
+            Some(_) if self.state_restart.refused(s.t, None, jump) => self.restarted(Stream::State, out),
             Some((kind, reason)) => return self.reject(Rejection::new(Source::State, kind, reason), out),
             None => self.state_restart.clear(),
         }
@@ -366,7 +367,7 @@ impl VehicleLoop {
         }
         self.last_data = now;
         if self.config.record {
-            out.push(Effect::Record(EntryKind::State, Payload::State(Box::new(s.clone()))));
+            out.push(Effect::Record(Event::State(Box::new(s.clone()))));
         }
         self.report(&s, out);
         self.states.push_back(s);
@@ -469,7 +470,7 @@ impl VehicleLoop {
         };
         if self
             .ownership
-            .update(&self.id, &self.config.station, self.link, members, evidence, out)
+            .update(&self.id, &self.config.station, members, evidence, out)
         {
             self.controller.reset();
         }
@@ -530,11 +531,10 @@ impl VehicleLoop {
     /// Put `params` (validated) in force, and record them.
     pub fn set_params(&mut self, params: Params, out: &mut Vec<Effect>) {
         self.controller.set_params(&params);
-        out.push(Effect::Record(
-            EntryKind::Params,
-            Payload::Json(serde_json::json!({ "params": params })),
-        ));
         self.params = params;
+        out.push(Effect::Record(Event::Params(Box::new(ParamsEvent {
+            params: self.params.clone(),
+        }))));
     }
 
     /// Pause (loiter, gimbal held) or resume control.
@@ -542,10 +542,7 @@ impl VehicleLoop {
         if paused != self.paused {
             self.paused = paused;
             out.push(Effect::Fleet(FleetUpdate::Paused(paused)));
-            out.push(Effect::Record(
-                EntryKind::Paused,
-                Payload::Json(serde_json::json!({ "paused": paused })),
-            ));
+            out.push(Effect::Record(Event::Paused(PausedEvent { paused })));
             tracing::info!(id = %self.id, paused, "operator pause state changed");
         }
     }
@@ -577,15 +574,15 @@ impl VehicleLoop {
                 Some(r) => tracing::warn!(id = %self.id, "vehicle uncommanded: {r}"),
                 None => tracing::info!(id = %self.id, "vehicle commanded again"),
             }
-            out.push(link_entry(
-                serde_json::json!({ "link": self.link, "uncommanded": reason }),
-            ));
+            out.push(Effect::Record(Event::Uncommanded(UncommandedEvent {
+                reason: reason.clone(),
+            })));
             out.push(Effect::Fleet(FleetUpdate::Uncommanded(reason)));
             self.uncommanded = current;
         }
         if self.link == LinkState::Stale {
             if self.stale_since.is_some_and(|t| now >= t + self.config.forget_stale_s) {
-                out.push(link_entry(serde_json::json!({ "link": "forgotten" })));
+                out.push(link_event(LinkChange::Forgotten));
                 tracing::info!(id = %self.id, "stale for forget_stale_s: vehicle forgotten");
                 self.flush_tally(now, out);
                 out.push(Effect::Forget);
@@ -646,7 +643,7 @@ impl VehicleLoop {
         self.link = LinkState::Stale;
         self.stale_since = Some(now);
         out.push(Effect::Fleet(FleetUpdate::Link(LinkState::Stale)));
-        out.push(link_entry(serde_json::json!({ "link": "stale" })));
+        out.push(link_event(LinkChange::Stale));
         // The fleet view learns it from the link update; no sample is
         // recorded, so `frames` keeps counting frames only.
         out.push(Effect::Status(Status {
@@ -738,7 +735,7 @@ impl VehicleLoop {
                     .frame_restart
                     .refused(p.t, Some(p.seq), self.config.max_time_jump_s) =>
             {
-                self.restarted("pixels", out);
+                self.restarted(Stream::Pixels, out);
             }
             Some((kind, reason)) => {
                 self.reject(Rejection::new(Source::Pixels, kind, reason), out);
@@ -763,7 +760,7 @@ impl VehicleLoop {
         self.last_frame = Some((p.t, p.seq));
         out.push(Effect::Fleet(FleetUpdate::Failsafe(s.failsafe == Some(true))));
         if self.config.record {
-            out.push(Effect::Record(EntryKind::Pixels, Payload::Pixels(p.clone())));
+            out.push(Effect::Record(Event::Pixels(p.clone())));
         }
         let obs = Observation::from_wire(&s, p);
         if let Err(e) = obs.validate(p.width, p.height) {
@@ -871,6 +868,11 @@ impl VehicleLoop {
             gimbal_control: s.gimbal_control.clone(),
         }
     }
+}
+
+/// A `link` event for the recording.
+fn link_event(link: LinkChange) -> Effect {
+    Effect::Record(Event::Link(LinkEvent { link }))
 }
 
 impl Observation {

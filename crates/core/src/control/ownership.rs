@@ -6,8 +6,8 @@
 //! owns no controller and no history: the loop (`control`) hands it the
 //! evidence it needs ([`Evidence`]).
 
-use super::effect::{Effect, FleetUpdate, link_entry};
-use crate::wire::LinkState;
+use super::effect::{Effect, FleetUpdate};
+use super::event::{CommandingEvent, Event, OwnerEvent};
 use crate::wire::ownership::{self, Roster};
 
 /// Seconds (vehicle clock) an owner waits before it takes back a vehicle a
@@ -151,7 +151,7 @@ impl Ownership {
     }
 
     /// Who commands the vehicle, recomputed on every frame of vehicle `id`
-    /// at station `name`, whose link is `link`, from the stations alive
+    /// at station `name`, from the stations alive
     /// (`members`) and what the vehicle's latest state says (`evidence`).
     /// Returns whether the controller must start afresh (the station was
     /// passive and is not any more).
@@ -173,7 +173,6 @@ impl Ownership {
         &mut self,
         id: &str,
         name: &str,
-        link: LinkState,
         members: Membership<'_>,
         evidence: Evidence<'_>,
         out: &mut Vec<Effect>,
@@ -201,15 +200,11 @@ impl Ownership {
             } else {
                 tracing::info!(id = %id, owner = ?owner, "another station owns the vehicle: passive");
             }
-            out.push(link_entry(
-                serde_json::json!({ "link": link, "owner": owner, "heir": heir }),
-            ));
+            out.push(owner_event(&owner, heir));
             out.push(Effect::Fleet(FleetUpdate::Owner(owner.clone())));
             self.owner = Some(owner);
         } else if heir != self.heir {
-            out.push(link_entry(
-                serde_json::json!({ "link": link, "owner": owner, "heir": heir }),
-            ));
+            out.push(owner_event(&owner, heir));
         }
         self.heir = heir;
         let follows_other = evidence.cmd_station.is_some_and(|s| s != name);
@@ -245,16 +240,20 @@ impl Ownership {
             self.term = ownership::claim_term(members.unix_ms, self.term, evidence.cmd_term);
             if !is_owner {
                 tracing::warn!(id = %id, term = self.term, "the owner is silent: this standby takes over");
-                out.push(link_entry(
-                    serde_json::json!({ "link": link, "commanding": true, "term": self.term }),
-                ));
+                out.push(Effect::Record(Event::Commanding(CommandingEvent {
+                    commanding: true,
+                    term: Some(self.term),
+                })));
             }
         } else if commanding && is_owner && other_term_not_below {
             self.term = ownership::claim_term(self.term, self.term, evidence.cmd_term);
         } else if !commanding && self.commanding {
             self.handed_back_at = Some(vehicle_t);
             tracing::info!(id = %id, "another station commands the vehicle again: standing by");
-            out.push(link_entry(serde_json::json!({ "link": link, "commanding": false })));
+            out.push(Effect::Record(Event::Commanding(CommandingEvent {
+                commanding: false,
+                term: None,
+            })));
         }
         self.commanding = commanding;
         let passive = !is_owner && !heir;
@@ -263,4 +262,12 @@ impl Ownership {
         self.passive = passive;
         restart
     }
+}
+
+/// An `owner` event for the recording.
+fn owner_event(owner: &Option<String>, heir: bool) -> Effect {
+    Effect::Record(Event::Owner(OwnerEvent {
+        owner: owner.clone(),
+        heir,
+    }))
 }

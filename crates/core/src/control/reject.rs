@@ -2,6 +2,7 @@
 //! labels (`pixels:order`, `state:roll`, `station:queue_full`) and the
 //! per-second tally the recording gets instead of one line per message.
 
+use super::event::RejectedEvent;
 use crate::wire::WireError;
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -161,15 +162,18 @@ impl Tally {
         self.counts.is_empty()
     }
 
-    /// The recording payload of what was counted since the last call, if
-    /// anything: `{"reason": the last, "n": total, "counts": {kind: n}}`.
-    pub fn take(&mut self) -> Option<serde_json::Value> {
+    /// The recording event of what was counted since the last call, if
+    /// anything: the last reason, the total and the count of each kind.
+    pub fn take(&mut self) -> Option<RejectedEvent> {
         if self.counts.is_empty() {
             return None;
         }
         let counts = std::mem::take(&mut self.counts);
-        let n: u64 = counts.values().sum();
-        Some(serde_json::json!({ "reason": self.last.take(), "n": n, "counts": counts }))
+        Some(RejectedEvent {
+            reason: self.last.take().unwrap_or_default(),
+            n: counts.values().sum(),
+            counts,
+        })
     }
 }
 
@@ -201,9 +205,9 @@ mod tests {
         assert!(!t.add("order", "b"));
         assert!(t.add("future", "c"));
         let p = t.take().unwrap();
-        assert_eq!(p["n"], 3);
-        assert_eq!(p["counts"]["order"], 2);
-        assert_eq!(p["reason"], "c");
+        assert_eq!(p.n, 3);
+        assert_eq!(p.counts["order"], 2);
+        assert_eq!(p.reason, "c");
         assert!(t.take().is_none() && t.is_empty());
     }
 }

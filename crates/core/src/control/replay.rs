@@ -9,13 +9,26 @@
 //! its iteration limits, not by its wall-clock deadline (a station whose
 //! solver ran out of time made a choice the recording cannot show).
 
-use super::{Effect, LoopConfig, Membership, VehicleLoop};
-use crate::config::Params;
-use crate::record::{Entry, EntryKind};
+use super::event::{Event, LinkChange, LinkEvent, OwnerEvent, VehicleEvent};
+use super::{Effect, Membership, VehicleLoop};
+use crate::wire::Cmd;
 use crate::wire::ownership::Roster;
-use crate::wire::{Cmd, Pixels, State};
 use std::collections::BTreeMap;
 
+/// One entry of a recording as the replay needs it: when it was received
+/// (Unix seconds), for which vehicle, and what happened. `record::Entry`
+/// gives one (`record::Entry::timed`).
+#[derive(Debug, Clone, Copy)]
+pub struct Timed<'a> {
+    /// The entry's sequence number (for errors).
+    pub seq: u64,
+    /// Station receive time, Unix seconds.
+    pub t_rx: f64,
+    /// The vehicle id.
+    pub id: &'a str,
+    /// The event.
+    pub event: &'a Event,
+}
 /// One vehicle's commands: as recorded and as replayed.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Replayed {
@@ -66,91 +79,100 @@ struct Replaying {
     out: Replayed,
 }
 
-fn field<T: serde::de::DeserializeOwned>(e: &Entry, name: &str) -> Result<T, String> {
-    let v = e.payload.get(name).ok_or_else(|| {
-        format!(
-            "entry {} ({:?}): no `{name}` (recorded by an older station?)",
-            e.seq, e.kind
-        )
-    })?;
-    serde_json::from_value(v.clone()).map_err(|err| format!("entry {} ({:?}): `{name}`: {err}", e.seq, e.kind))
-}
+impl Replaying {
+    /// The loop of a `vehicle` event, or why the recording cannot replay.
+    fn new(e: &Timed<'_>, v: &VehicleEvent) -> Result<Self, String> {
+        let (Some(config), Some(params)) = (&v.loop_config, &v.params) else {
+            return Err(format!(
+                "entry {} (vehicle {}): no `loop` or `params` (recorded by an older station?)",
+                e.seq, e.id
+            ));
+        };
+        let mut scratch = Vec::new();
+        Ok(Self {
+            lp: VehicleLoop::new(e.id, config.clone(), params.clone(), e.t_rx, &mut scratch),
+            owner: Roster::of([config.station.as_str()]),
+            out: Replayed {
+                id: e.id.to_owned(),
+                recorded: Vec::new(),
+                replayed: Vec::new(),
+            },
+        })
+    }
 
-fn payload<T: serde::de::DeserializeOwned>(e: &Entry) -> Result<T, String> {
-    serde_json::from_value(e.payload.clone()).map_err(|err| format!("entry {} ({:?}): {err}", e.seq, e.kind))
+    /// The stations in play after an `owner` event: the station stood by
+    /// as the heir when the event says so.
+    fn set_owner(&mut self, o: &OwnerEvent) {
+        let me = self.lp.config().station.clone();
+        self.owner = match &o.owner {
+            Some(owner) if *owner == me => Roster::ordered([owner.as_str()]),
+            Some(owner) if o.heir => Roster::ordered([owner.as_str(), me.as_str()]),
+            Some(owner) => Roster::ordered([owner.as_str()]),
+            None => Roster::ordered([]),
+        };
+    }
+
+    /// Feed one event to the loop (a frame's commands are kept).
+    fn apply(&mut self, t_rx: f64, event: &Event, scratch: &mut Vec<Effect>) {
+        scratch.clear();
+        match event {
+            Event::State(s) => self.lp.on_state(t_rx, (**s).clone(), scratch),
+            Event::Pixels(p) => {
+                let members = Membership::new(&self.owner, 0);
+                self.lp.on_pixels(t_rx, p.clone(), members, scratch);
+                for fx in scratch.drain(..) {
+                    if let Effect::Command(c) = fx {
+                        self.lp.command_sent(t_rx);
+                        self.out.replayed.push(c);
+                    }
+                }
+            }
+            Event::Command(c) => self.out.recorded.push(c.clone()),
+            Event::Paused(p) => self.lp.set_paused(p.paused, scratch),
+            Event::Params(p) => self.lp.set_params(p.params.clone(), scratch),
+            Event::Restarted(_) => self.lp.reset(),
+            Event::Owner(o) => self.set_owner(o),
+            Event::Link(LinkEvent {
+                link: LinkChange::Stale,
+            }) => self.lp.mark_stale(t_rx, scratch),
+            // What the loop derives itself (a link coming back, the
+            // uncommanded rule, a standby's takeover, the tallies, the
+            // samples) or that is not an input.
+            Event::Link(_)
+            | Event::Uncommanded(_)
+            | Event::Commanding(_)
+            | Event::Rejected(_)
+            | Event::Sample(_)
+            | Event::Vehicle(_)
+            | Event::Other { .. } => {}
+        }
+    }
 }
 
 /// Replay `entries` (one recording, in order) through the loop.
 ///
 /// # Errors
-/// An entry the replay needs but cannot read (a vehicle recorded without
-/// its parameters, by an older station; a malformed payload).
-pub fn commands(entries: &[Entry]) -> Result<Vec<Replayed>, String> {
+/// A vehicle recorded without its parameters or loop settings (by an
+/// older station), which cannot replay.
+pub fn commands<'a>(entries: impl IntoIterator<Item = Timed<'a>>) -> Result<Vec<Replayed>, String> {
     let mut vehicles: BTreeMap<String, Replaying> = BTreeMap::new();
     let mut scratch = Vec::new();
     for e in entries {
-        if e.kind == EntryKind::Vehicle {
-            let config: LoopConfig = field(e, "loop")?;
-            let params: Params = field(e, "params")?;
-            let lp = VehicleLoop::new(&e.id, config.clone(), params, e.t_rx, &mut scratch);
-            let replaying = Replaying {
-                lp,
-                owner: Roster::of([config.station.as_str()]),
-                out: Replayed {
-                    id: e.id.clone(),
-                    recorded: Vec::new(),
-                    replayed: Vec::new(),
-                },
-            };
-            vehicles.insert(e.id.clone(), replaying);
-            continue;
-        }
-        let Some(v) = vehicles.get_mut(&e.id) else {
-            continue;
-        };
-        scratch.clear();
-        match e.kind {
-            EntryKind::State => v.lp.on_state(e.t_rx, payload::<State>(e)?, &mut scratch),
-            EntryKind::Pixels => {
-                let members = Membership::new(&v.owner, 0);
-                v.lp.on_pixels(e.t_rx, payload::<Pixels>(e)?, members, &mut scratch);
-                for fx in scratch.drain(..) {
-                    if let Effect::Command(c) = fx {
-                        v.lp.command_sent(e.t_rx);
-                        v.out.replayed.push(c);
-                    }
+        if let Event::Vehicle(v) = e.event {
+            let fresh = Replaying::new(&e, v)?;
+            match vehicles.get_mut(e.id) {
+                // Forgotten and discovered again: a new loop, the same
+                // lists of commands.
+                Some(known) => {
+                    known.lp = fresh.lp;
+                    known.owner = fresh.owner;
+                }
+                None => {
+                    vehicles.insert(e.id.to_owned(), fresh);
                 }
             }
-            EntryKind::Command => v.out.recorded.push(payload(e)?),
-            EntryKind::Paused => v.lp.set_paused(field(e, "paused")?, &mut scratch),
-            EntryKind::Params => v.lp.set_params(field(e, "params")?, &mut scratch),
-            EntryKind::Link => {
-                if e.payload.get("restarted").is_some() {
-                    v.lp.reset();
-                }
-                if let Some(owner) = e.payload.get("owner") {
-                    let owner: Option<String> = serde_json::from_value(owner.clone()).map_err(|err| err.to_string())?;
-                    // The station stood by as the heir unless it says it
-                    // did not (a recording from before heirs: every
-                    // standby ran the controller).
-                    let heir = e.payload.get("heir").and_then(serde_json::Value::as_bool) != Some(false);
-                    let me = v.lp.config().station.clone();
-                    v.owner = match owner {
-                        Some(o) if o == me => Roster::ordered([o.as_str()]),
-                        Some(o) if heir => Roster::ordered([o.as_str(), me.as_str()]),
-                        Some(o) => Roster::ordered([o.as_str()]),
-                        None => Roster::ordered([]),
-                    };
-                }
-                if e.payload.get("link").and_then(|l| l.as_str()) == Some("stale")
-                    && e.payload.get("uncommanded").is_none()
-                    && e.payload.get("owner").is_none()
-                    && e.payload.get("commanding").is_none()
-                {
-                    v.lp.mark_stale(e.t_rx, &mut scratch);
-                }
-            }
-            _ => {}
+        } else if let Some(v) = vehicles.get_mut(e.id) {
+            v.apply(e.t_rx, e.event, &mut scratch);
         }
     }
     Ok(vehicles.into_values().map(|v| v.out).collect())

@@ -34,7 +34,7 @@ fn new_loop(config: LoopConfig) -> VehicleLoop {
     let mut out = Vec::new();
     let lp = VehicleLoop::new("uav1", config, Params::default(), 0.0, &mut out);
     assert!(
-        matches!(&out[..], [Effect::Record(EntryKind::Vehicle, Payload::Json(v))] if v["params"].is_object() && v["loop"]["station"] == "ground"),
+        matches!(&out[..], [Effect::Record(Event::Vehicle(v))] if v.params.is_some() && v.loop_config.as_ref().is_some_and(|c| c.station == "ground")),
         "{out:?}"
     );
     lp
@@ -79,9 +79,9 @@ fn a_frame_in_order_is_answered_in_the_order_of_its_effects() {
     let kinds: Vec<&str> = out
         .iter()
         .map(|e| match e {
-            Effect::Record(EntryKind::State, _) => "state",
-            Effect::Record(EntryKind::Pixels, _) => "pixels",
-            Effect::Record(EntryKind::Link, _) => "link",
+            Effect::Record(Event::State(_)) => "state",
+            Effect::Record(Event::Pixels(_)) => "pixels",
+            Effect::Record(Event::Owner(_)) => "owner",
             Effect::Command(_) => "cmd",
             Effect::Status(_) => "status",
             Effect::Sample { commanded: true, .. } => "sample",
@@ -89,7 +89,7 @@ fn a_frame_in_order_is_answered_in_the_order_of_its_effects() {
         })
         .filter(|k| *k != "other")
         .collect();
-    assert_eq!(kinds, ["state", "pixels", "link", "cmd", "status", "sample"]);
+    assert_eq!(kinds, ["state", "pixels", "owner", "cmd", "status", "sample"]);
     let c = commands(&out)[0];
     assert_eq!((c.t, c.seq, c.station.as_str(), c.term), (1.0, 1, "ground", 5));
     assert_eq!(c.yaw_rate, step.command.yaw_rate);
@@ -115,9 +115,12 @@ fn frames_out_of_order_are_refused_and_a_consistent_run_is_a_restart() {
         answered.push(step.is_some());
         if k == 3 {
             assert!(
-                out.iter().any(
-                    |e| matches!(e, Effect::Record(EntryKind::Link, Payload::Json(v)) if v["restarted"].is_string())
-                ),
+                // The state that comes with the frame restarts first, and
+                // the reset takes the frame's stream with it.
+                out.iter().any(|e| matches!(
+                    e,
+                    Effect::Record(Event::Restarted(r)) if r.stream == event::Stream::State
+                )),
                 "{out:?}"
             );
         }
@@ -277,7 +280,7 @@ fn config_patches_are_strict_and_validated() {
     let mut out = Vec::new();
     let reply = lp.configure(Some(&ok), None, &mut out).unwrap();
     assert_eq!(reply.params.perception.desired_radius_m, 60.0);
-    assert!(matches!(&out[..], [Effect::Record(EntryKind::Params, _)]), "{out:?}");
+    assert!(matches!(&out[..], [Effect::Record(Event::Params(_))]), "{out:?}");
     assert!(lp.configure(Some(&bad), None, &mut out).is_err());
     assert_eq!(lp.params().perception.desired_radius_m, 60.0);
 }
@@ -632,7 +635,7 @@ fn next_deadline_includes_the_rejections_flush() {
     let mut out = Vec::new();
     lp.tick(1.0, &mut out);
     assert!(
-        out.iter().any(|e| matches!(e, Effect::Record(EntryKind::Rejected, _))),
+        out.iter().any(|e| matches!(e, Effect::Record(Event::Rejected(_)))),
         "{out:?}"
     );
 }
