@@ -165,6 +165,26 @@ impl Default for CameraTruth {
     }
 }
 
+/// The radio link between the vehicle and the station: spans of simulated
+/// time in which nothing the vehicle sends reaches the station (its states
+/// and frames are lost, so no command answers them; the simulated vehicle
+/// flies on with the last command it applied, as the world models no
+/// failsafe). Default: no outage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinkTruth {
+    /// `[start, end]` of each outage, seconds of simulated time (at the
+    /// frame's delivery).
+    pub outages_s: Vec<[f64; 2]>,
+}
+
+impl LinkTruth {
+    /// Whether what the vehicle sends at `t` reaches the station.
+    pub fn up_at(&self, t: f64) -> bool {
+        !self.outages_s.iter().any(|[a, b]| t >= *a && t < *b)
+    }
+}
+
 /// Sensor and calibration errors, applied equally to every method.
 /// Defaults from real hardware: see `docs/REPRODUCTION.md`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -333,6 +353,9 @@ pub struct ScenarioSpec {
     /// The wind: mean, veer, strengthening and gusts (`sim::wind`).
     #[serde(default)]
     pub wind: WindSpec,
+    /// The link's outages.
+    #[serde(default)]
+    pub link: LinkTruth,
     /// The target's scripted motion.
     pub target: TargetScript,
 }
@@ -450,6 +473,10 @@ impl ScenarioSpec {
         in_range("camera.pixel_noise_px", c.pixel_noise_px, 0.0, 100.0, "px")?;
         in_range("camera.dropout_prob", c.dropout_prob, 0.0, 1.0, "")?;
         in_range("camera.focal_error", c.focal_error, -0.5, 0.5, "")?;
+        for (i, [a, b]) in self.link.outages_s.iter().enumerate() {
+            in_range(&format!("link.outages_s[{i}][0]"), *a, 0.0, 1e6, "s")?;
+            in_range(&format!("link.outages_s[{i}][1]"), *b, *a, 1e6, "s")?;
+        }
         let s = &self.sensors;
         for (i, x) in s.attitude_noise_rad.iter().enumerate() {
             in_range(&format!("sensors.attitude_noise_rad[{i}]"), *x, 0.0, 0.2, "rad")?;
