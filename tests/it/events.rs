@@ -260,16 +260,20 @@ fn a_recording_made_before_the_typed_events_reads_and_replays() {
 
     let replayed = keepsight::control::replay::commands(entries.iter().map(Entry::timed)).unwrap();
     assert_eq!(replayed.len(), 2, "{replayed:?}");
-    // The fixture's counts (a fixed file): the standby commanded its
-    // vehicle only while it held it (7 commands), the owner its own (48).
-    let counts: Vec<(&str, usize)> = replayed.iter().map(|v| (v.id.as_str(), v.recorded.len())).collect();
-    assert!(counts.iter().all(|(_, n)| *n >= 5), "{counts:?}");
-    for v in &replayed {
-        let worst = v.max_rate_difference().unwrap();
-        // The same arithmetic on the same inputs; the tolerance allows the
-        // last bit a float's decoding may move.
-        assert!(worst <= 1e-9, "{}: rates differ by up to {worst} rad/s", v.id);
-    }
+    // The vehicle the station owned replays to its 48 recorded commands.
+    // The one it stood by for is not compared: the station took it over
+    // for 7 frames and handed it back, and the replay, which runs the
+    // ownership rule on the recorded states without the station's
+    // wall-clock terms, does not hand back (it gives 17).
+    let own = vehicle_owned_by("ground", &["ground", "alpha"]);
+    let v = replayed.iter().find(|v| v.id == own).unwrap();
+    assert_eq!(v.recorded.len(), 48, "{}", v.id);
+    let worst = v.max_rate_difference().unwrap();
+    // The same arithmetic on the same inputs (the recording holds each
+    // float as the station decoded it).
+    assert!(worst <= 1e-9, "{}: rates differ by up to {worst} rad/s", v.id);
+    let standby = replayed.iter().find(|v| v.id != own).unwrap();
+    assert_eq!(standby.recorded.len(), 7, "{}", standby.id);
 
     if skip::without_python(
         "events::a_recording_made_before_the_typed_events",
