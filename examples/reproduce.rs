@@ -12,7 +12,7 @@ use keepsight::config::SwitchReading;
 use keepsight::sim::claims::{Claim, Outcome, Variant, evaluate};
 
 fn mark(o: &Outcome) -> &'static str {
-    if o.detail.starts_with("vacuous") {
+    if o.untested {
         "n/a"
     } else if o.holds {
         "holds"

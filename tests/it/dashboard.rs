@@ -569,17 +569,16 @@ async fn live_stream_batches_every_vehicle_and_stops_on_shutdown() {
     );
 }
 
+/// The environment variable that makes [`recording_survives_kill_9`] the
+/// child it starts (the same test, in a process of its own).
+const RECORD_CHILD_DIR: &str = "KEEPSIGHT_RECORD_CHILD_DIR";
+
 /// The child side of the kill -9 test: writes numbered entries at about
 /// 200 per second for 3 s (progress on stdout), then stops writing and waits
 /// to be killed (at most 30 s). At that rate the 64 KiB write buffer alone
 /// would hold seconds of data: only the timed flush puts it on disk.
-#[test]
-#[ignore = "run by recording_survives_kill_9 as a child process"]
-fn record_child_writer() {
-    let Ok(dir) = std::env::var("KEEPSIGHT_RECORD_CHILD_DIR") else {
-        panic!("KEEPSIGHT_RECORD_CHILD_DIR is not set: this runs only as a child");
-    };
-    let rec = Recorder::open(Path::new(&dir), RecordConfig::default()).unwrap();
+fn record_child_writer(dir: &Path) {
+    let rec = Recorder::open(dir, RecordConfig::default()).unwrap();
     let start = Instant::now();
     let mut n = 0u64;
     while start.elapsed() < Duration::from_secs(3) {
@@ -595,20 +594,26 @@ fn record_child_writer() {
     std::thread::sleep(Duration::from_secs(30));
 }
 
+/// Runs itself as the writing child (the test binary again, this test
+/// alone, with [`RECORD_CHILD_DIR`] set), so no helper test exists that
+/// fails when run on its own (`--include-ignored`).
 #[test]
 fn recording_survives_kill_9() {
+    if let Some(dir) = std::env::var_os(RECORD_CHILD_DIR) {
+        record_child_writer(Path::new(&dir));
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let exe = std::env::current_exe().unwrap();
     let mut child = Kid::new(
         Command::new(exe)
             .args([
-                "--ignored",
                 "--exact",
-                "dashboard::record_child_writer",
+                "dashboard::recording_survives_kill_9",
                 "--nocapture",
                 "--test-threads=1",
             ])
-            .env("KEEPSIGHT_RECORD_CHILD_DIR", dir.path())
+            .env(RECORD_CHILD_DIR, dir.path())
             .stdout(Stdio::piped())
             .stderr(Stdio::null())
             .spawn()

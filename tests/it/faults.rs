@@ -3,7 +3,7 @@
 //! between them killed and restarted, the state stream stopping while frames
 //! go on, and detection dropping out in bursts. Each test prints its
 //! recovery figures (`--nocapture`): from the end of the fault to the first
-//! command accepted again.
+//! command accepted again, and fails when one is beyond its bound (below).
 //!
 //! Every session binds 127.0.0.1 on a free port with scouting off and a
 //! unique prefix; every wait is bounded in count and time; child processes
@@ -25,6 +25,45 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, watch};
+
+// The bounds of the figures these tests measure, ms. Measured in the dev
+// profile on the shared 2-core machine (docs/RELIABILITY.md, "Faults
+// survived", the range over three runs); each bound leaves several times
+// the worst measurement for a loaded machine, and stays below what the
+// regression it guards gives.
+
+/// A vanished session (its process killed, or the router between) to its
+/// vehicle marked stale: measured 21-22 ms, by the liveliness token going
+/// with the session. Without the token only the data timeout
+/// (`data_timeout_ms`, 1000 ms) would catch it.
+const STALE_WITHIN_MS: f64 = 600.0;
+/// A restarted vehicle process (its start included) to its first command:
+/// measured 62-152 ms.
+const VEHICLE_BACK_WITHIN_MS: f64 = 3000.0;
+/// The station killed to the vehicle flying its failsafe: measured 250-323
+/// ms (the vehicle runs at 2x, so `valid_ms`, 500 ms of its time, lapses
+/// after 250 ms).
+const FAILSAFE_WITHIN_MS: f64 = 1000.0;
+/// A restarted station process (its start included) to the first command
+/// the vehicle accepts: measured 529-587 ms (1799 ms with Zenoh's default
+/// reconnection back-off, which rises to 4 s: a longer outage than these
+/// tests' would be beyond the bound).
+const STATION_BACK_WITHIN_MS: f64 = 3000.0;
+/// A restarted router process to the first command accepted through it:
+/// measured 274-346 ms (1530 ms with Zenoh's default back-off, as above).
+const ROUTER_BACK_WITHIN_MS: f64 = 3000.0;
+/// The router started last to the first command through it: measured
+/// 519-523 ms.
+const ROUTER_LAST_WITHIN_MS: f64 = 3000.0;
+/// The state stream back to the first command: measured 43-51 ms.
+const STATE_BACK_WITHIN_MS: f64 = 500.0;
+
+/// Fail naming `what` when `d` is beyond `bound_ms`.
+#[track_caller]
+fn within(what: &str, d: Duration, bound_ms: f64) {
+    let ms = d.as_secs_f64() * 1e3;
+    assert!(ms <= bound_ms, "{what}: {ms:.0} ms, bound {bound_ms} ms");
+}
 
 fn commands(fleet: &Fleet, id: &str) -> u64 {
     fleet.summary(id).map_or(0, |s| s.commands)
@@ -87,6 +126,8 @@ async fn a_killed_vehicle_process_goes_stale_and_its_restart_is_commanded_again(
     assert!(more.is_some(), "control of the restarted vehicle did not go on");
     let s = fleet.summary("vk1").unwrap();
     assert_eq!(s.link, LinkState::Alive);
+    within("killed vehicle to stale", stale, STALE_WITHIN_MS);
+    within("vehicle restart to its first command", recovery, VEHICLE_BACK_WITHIN_MS);
     eprintln!(
         "FAULT vehicle kill -9: stale after {:.0} ms; restart (process start included) to the first command: {:.0} ms; \
          no command in {:.0} ms while dead; rejected during restart {}",
@@ -171,6 +212,16 @@ async fn a_station_process_killed_with_sigkill_and_restarted_resumes_control() {
     })
     .await
     .expect("control did not resume after the station process restarted");
+    within(
+        "station kill to the vehicle's failsafe",
+        to_failsafe,
+        FAILSAFE_WITHIN_MS,
+    );
+    within(
+        "station restart to the first command accepted",
+        recovery,
+        STATION_BACK_WITHIN_MS,
+    );
     eprintln!(
         "FAULT station kill -9: failsafe {:.0} ms after the kill; down {:.0} ms; \
          restart (process start included) to the first command accepted: {:.0} ms",
@@ -260,6 +311,12 @@ async fn router_restart(secure: bool) -> (f64, f64, f64) {
     assert!(r.failsafe_entries >= 1, "no failsafe while the router was down: {r:?}");
     assert_eq!(r.rejected_cmds, 0, "{r:?}");
     station.shutdown().await;
+    within("router kill to stale", stale, STALE_WITHIN_MS);
+    within(
+        "router restart to the first command accepted",
+        recovery,
+        ROUTER_BACK_WITHIN_MS,
+    );
     let ms = |d: Duration| d.as_secs_f64() * 1e3;
     (ms(stale), ms(down), ms(recovery))
 }
@@ -341,6 +398,7 @@ async fn frames_without_a_fresh_state_get_no_command_until_the_state_returns() {
         }
     }
     let recovery = first_cmd.expect("no command after the state stream returned");
+    within("state stream back to the first command", recovery, STATE_BACK_WITHIN_MS);
     eprintln!(
         "FAULT state stream stopped 1.5 s: {} of {} frames answered (within the {lead_ms} ms lead), {refused} refused; \
          first command {:.0} ms after the state returned",
@@ -501,6 +559,7 @@ async fn a_station_and_a_vehicle_started_before_the_secure_router_join_when_it_c
     let up = router_up.elapsed();
     let more = wait_until(Duration::from_secs(10), || commands(&fleet, "uav1") > 20).await;
     assert!(more.is_some(), "control did not go on");
+    within("router started last to the first command", up, ROUTER_LAST_WITHIN_MS);
     eprintln!(
         "FAULT router started last (secure configs): first command {:.0} ms after the router process was spawned",
         up.as_secs_f64() * 1e3

@@ -696,14 +696,78 @@ fn reliability_command_line_parsing() {
         // Parsing only; every parsed command's values are validated where
         // it runs (the binary test below).
         match keepsight::cli::Cli::try_parse_from(argv) {
-            Ok(_) => Some(true),
-            Err(e) => {
-                let _ = e.render().to_string();
-                None
-            }
+            Ok(cli) => Some(parsed_as_typed(&cli.command, &args)),
+            Err(e) => refused_cleanly(&e, &args).then_some(None).unwrap_or(Some(false)),
         }
     });
     t.report("command line (clap parse)");
+    // Both ways out are exercised: a required global option, or every
+    // word taken as a free argument, would empty one side.
+    assert!(t.accepted >= CLI_MIN_ACCEPTED && t.refused >= CLI_MIN_REFUSED, "{t:?}");
+}
+
+/// The fewest of the 3000 generated command lines of
+/// `reliability_command_line_parsing` that must parse, and be refused.
+/// Measured: 45 parse and 2955 are refused (the draw is random: about 1.5%
+/// parse, so 10 is more than five standard deviations below).
+const CLI_MIN_ACCEPTED: u64 = 10;
+const CLI_MIN_REFUSED: u64 = 2500;
+
+/// A parse is what was typed: the subcommand is the first word.
+fn parsed_as_typed(command: &keepsight::cli::Command, args: &[&str]) -> bool {
+    use keepsight::cli::Command as C;
+    let name = match command {
+        C::Params => "params",
+        C::Sim(_) => "sim",
+        C::Compare(_) => "compare",
+        C::Replay(_) => "replay",
+        C::Export(_) => "export",
+        C::Serve(_) => "serve",
+        C::Vehicle(_) => "vehicle",
+        C::Onboard(_) => "onboard",
+        C::Demo(_) => "demo",
+        C::Router(_) => "router",
+        C::Bench { .. } => "bench",
+    };
+    args.first() == Some(&name)
+}
+
+/// A refusal is a usage error (exit status 2), or the help a bare group
+/// prints, and its message names what was wrong: the argument, value or
+/// subcommand clap refused, which is a word that was typed (or, for a
+/// missing one, the argument that is missing).
+fn refused_cleanly(e: &clap::Error, args: &[&str]) -> bool {
+    use clap::error::{ContextKind, ContextValue, ErrorKind};
+    let text = e.render().to_string();
+    if matches!(e.kind(), ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand) {
+        return e.exit_code() == 2 && text.contains("Usage:");
+    }
+    if e.exit_code() != 2 || !text.starts_with("error:") {
+        return false;
+    }
+    let named: Vec<String> = [
+        ContextKind::InvalidArg,
+        ContextKind::InvalidValue,
+        ContextKind::InvalidSubcommand,
+    ]
+    .into_iter()
+    .filter_map(|k| match e.get(k) {
+        Some(ContextValue::String(s)) => Some(vec![s.clone()]),
+        Some(ContextValue::Strings(v)) => Some(v.clone()),
+        _ => None,
+    })
+    .flatten()
+    .collect();
+    let typed = |w: &str| args.iter().any(|a| *a == w || w.starts_with(*a) && !a.is_empty());
+    match e.kind() {
+        ErrorKind::UnknownArgument
+        | ErrorKind::InvalidSubcommand
+        | ErrorKind::InvalidValue
+        | ErrorKind::ValueValidation => named
+            .iter()
+            .any(|w| text.contains(w.as_str()) && (typed(w) || w.starts_with('-') || w.starts_with('<'))),
+        _ => named.iter().all(|w| text.contains(w.as_str())),
+    }
 }
 
 /// Bad values that parse but must be refused by the subcommand, on the real

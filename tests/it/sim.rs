@@ -123,7 +123,7 @@ fn assert_claim(claim: keepsight::sim::claims::Claim) {
     let o = keepsight::sim::claims::evaluate(claim, &keepsight::sim::claims::Variant::default(), 1).unwrap();
     eprintln!("{}: {}", claim.label(), o.detail);
     assert_eq!(o.summaries.len(), claim.methods().len());
-    assert!(o.holds, "{}: {}", claim.label(), o.detail);
+    assert!(!o.untested && o.holds, "{}: {}", claim.label(), o.detail);
 }
 
 /// Issue 3, 4.1: proposed max R <= R_M while LSM's > R_M; RMSE(s2) lower.
@@ -155,6 +155,21 @@ fn claim_5_4_circle_stays_in_range() {
 #[test]
 fn claim_5_4_sharp_turn_recovers_within_6_s() {
     assert_claim(keepsight::sim::claims::Claim::S54Sharp);
+}
+
+/// Claim 4.2 compares excursions: where neither method leaves the range
+/// (a target at a fifth of its speed) it is untested, and not held (it
+/// passed vacuously before, so a regression that kept every run inside
+/// would have passed it).
+#[test]
+fn claim_4_2_is_untested_not_held_when_neither_method_leaves_the_range() {
+    let v = keepsight::sim::claims::Variant {
+        speed_factor: Some(0.2),
+        ..Default::default()
+    };
+    let o = keepsight::sim::claims::evaluate(keepsight::sim::claims::Claim::S42, &v, 1).unwrap();
+    assert!(o.summaries.iter().all(|s| s.excursions == 0), "{}", o.detail);
+    assert!(o.untested && !o.holds, "{}", o.detail);
 }
 
 /// The excursion metric and the claim checks can fail: a target far faster

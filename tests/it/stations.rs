@@ -274,19 +274,36 @@ async fn an_owner_frozen_past_its_lease_comes_back_without_stale_commands_or_a_t
         ..Serve::default()
     };
     let (owner, r) = freeze_the_owner("lease", how).await;
+    let worst = r.latency_us.iter().copied().fold(0.0, f64::max);
     println!(
-        "stations: owner {owner} stopped 4 s past a 1 s lease: failsafe {} ({:.2} s), answered {}/{}, switches {}, flaps {}, refusals {:?}, stations {:?}",
+        "stations: owner {owner} stopped 4 s past a 1 s lease: failsafe {} ({:.2} s), answered {}/{}, switches {}, flaps {}, refusals {:?}, stations {:?}, worst answer {worst:.0} us",
         r.failsafe_entries, r.failsafe_s, r.answered, r.frames, r.station_switches, r.flaps, r.refusals, r.stations
     );
     assert_eq!(r.failsafe_entries, 0, "the vehicle flew its failsafe: {r:?}");
     assert!(r.answered as f64 >= 0.9 * r.frames as f64, "{r:?}");
     assert!(r.station_switches <= 2 && r.flaps == 0, "{r:?}");
     // The vehicle applies only answers to frames it sent in the last
-    // second (the gate), so any stale answer shows as a `too_old` refusal,
-    // and a command older than 1 s as a latency above it.
-    let worst = r.latency_us.iter().copied().fold(0.0, f64::max);
-    assert!(worst < 1e6, "a command answered a frame {worst} us old: {r:?}");
+    // second (the gate), so an answer to a frame held through the freeze
+    // shows as a `too_old` refusal, never as a latency (which the gate
+    // keeps below 1 s whatever happens): there must be none, and what was
+    // applied must have answered frames of the last STALE_ANSWER_US.
+    assert_eq!(
+        r.refusals.get("too_old").copied().unwrap_or(0),
+        0,
+        "stale answers sent: {r:?}"
+    );
+    assert!(
+        !r.latency_us.is_empty() && worst <= STALE_ANSWER_US,
+        "a command answered a frame {worst:.0} us old (bound {STALE_ANSWER_US} us): {:?}",
+        (r.answered, r.frames, &r.refusals)
+    );
 }
+
+/// The oldest frame an applied command may answer in the lease test, us.
+/// Measured: a worst latency of 10.5 ms over the flight; the bound leaves
+/// room for a loaded 2-core machine and stays below the gate's 1 s, which
+/// alone bounded it before.
+const STALE_ANSWER_US: f64 = 400_000.0;
 
 /// An operator's change made on the dashboard of the station that does
 /// not own the vehicle reaches the owner, which commands with it: the

@@ -742,13 +742,20 @@ mod tests {
         assert_eq!(still, paper);
     }
 
+    /// Random points per cost in `smoothing_gap_is_bounded`.
+    const SMOOTHING_POINTS: usize = 50;
+    /// The fewest of them the bound must be checked at (measured: 50 of 50
+    /// for each cost with this seed; the draw is deterministic).
+    const SMOOTHING_MIN_CHECKED: usize = 40;
+
     #[test]
     fn smoothing_gap_is_bounded() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         let mut ws = Workspace::new(20);
         for kind in [CostKind::J1, CostKind::J2, CostKind::Jg] {
             let (mut worst_rel, mut worst_abs) = (0.0_f64, 0.0_f64);
-            for _ in 0..50 {
+            let mut checked = 0;
+            for _ in 0..SMOOTHING_POINTS {
                 let start = Pixel::new(rng.random_range(-600.0..600.0), rng.random_range(-300.0..340.0));
                 let (pb, c) = problem(kind, start, 0.0);
                 let u: Vec<f64> = (0..20).map(|_| rng.random_range(-0.5..0.5)).collect();
@@ -778,8 +785,18 @@ mod tests {
                 );
                 worst_rel = worst_rel.max((exact - smooth).abs() / exact.abs().max(1.0));
                 worst_abs = worst_abs.max((exact - smooth).abs());
+                checked += 1;
             }
-            println!("{kind:?}: largest gap |exact - smooth| {worst_abs:.3e}, relative {worst_rel:.3e}");
+            println!(
+                "{kind:?}: {checked} of {SMOOTHING_POINTS} points checked; largest gap |exact - smooth| {worst_abs:.3e}, relative {worst_rel:.3e}"
+            );
+            // The points skipped (a ray near the floor, an infinite exact
+            // cost) must not be most of them: a test that checked none
+            // would pass whatever the gap.
+            assert!(
+                checked >= SMOOTHING_MIN_CHECKED,
+                "{kind:?}: only {checked} of {SMOOTHING_POINTS} points checked"
+            );
         }
     }
 

@@ -17,8 +17,10 @@ use crate::sim::scenario::{Scenario, ScenarioError};
 pub enum Claim {
     /// 4.1: the proposed max R <= R_M while LSM's > R_M; RMSE(s2) proposed < LSM.
     S41,
-    /// 4.2: the proposed longest excursion beyond R_M is shorter than `P_1,soft`'s
-    /// (vacuously true, and said so, when neither leaves the range).
+    /// 4.2: the proposed longest excursion beyond R_M is shorter than
+    /// `P_1,soft`'s (the paper's `P_1,soft` leaves the range every time for
+    /// more than 9 s). Runs in which neither leaves the range do not test
+    /// the claim: it is untested ([`Outcome::untested`]), not held.
     S42,
     /// 4.3: the proposed max R is below LSM's and at most 105 m.
     S43,
@@ -113,8 +115,11 @@ impl Variant {
 pub struct Outcome {
     /// The claim.
     pub claim: Claim,
-    /// Whether it holds.
+    /// Whether it holds (never when it is untested).
     pub holds: bool,
+    /// Whether the runs did not exercise the claim (4.2 when neither
+    /// method leaves the range: there is no excursion to compare).
+    pub untested: bool,
     /// The figures behind the verdict, one line.
     pub detail: String,
     /// One summary per method, in [`Claim::methods`] order.
@@ -146,6 +151,8 @@ pub fn evaluate(claim: Claim, variant: &Variant, seed: u64) -> Result<Outcome, S
         handles.into_iter().filter_map(|h| h.join().ok()).collect()
     });
     let get = |i: usize| summaries.get(i);
+    let untested =
+        matches!((claim, get(0), get(1)), (Claim::S42, Some(p), Some(q)) if p.excursions == 0 && q.excursions == 0);
     let (holds, detail) = match (claim, get(0), get(1)) {
         (Claim::S41, Some(p), Some(l)) => (
             p.max_range_m <= p.range_limit_m && l.max_range_m > l.range_limit_m && p.rmse_s2_px < l.rmse_s2_px,
@@ -154,10 +161,10 @@ pub fn evaluate(claim: Claim, variant: &Variant, seed: u64) -> Result<Outcome, S
                 p.max_range_m, l.max_range_m, p.rmse_s2_px, l.rmse_s2_px
             ),
         ),
-        (Claim::S42, Some(p), Some(q)) if p.excursions == 0 && q.excursions == 0 => (
-            true,
+        (Claim::S42, Some(p), Some(q)) if untested => (
+            false,
             format!(
-                "vacuous: neither leaves the range; RMSE(s2) {:.1} vs {:.1} px",
+                "untested: neither leaves the range; RMSE(s2) {:.1} vs {:.1} px",
                 p.rmse_s2_px, q.rmse_s2_px
             ),
         ),
@@ -203,6 +210,7 @@ pub fn evaluate(claim: Claim, variant: &Variant, seed: u64) -> Result<Outcome, S
     Ok(Outcome {
         claim,
         holds,
+        untested,
         detail,
         summaries,
     })
