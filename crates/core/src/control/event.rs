@@ -195,7 +195,7 @@ pub struct ParamsEvent {
 pub enum LinkChange {
     /// Fresh data from a stale vehicle: control resumes.
     Alive,
-    /// No data within `data_timeout_s`, or the liveliness token vanished.
+    /// No data within `data_timeout_ms`, or the liveliness token vanished.
     Stale,
     /// Stale for `forget_stale_s`: the station forgets the vehicle.
     Forgotten,

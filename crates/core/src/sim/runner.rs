@@ -295,7 +295,7 @@ mod tests {
     }
 
     /// The link drops for 65 s: the loop's rules run as on the station.
-    /// Nothing arrives, so `data_timeout_s` after the last frame the
+    /// Nothing arrives, so `data_timeout_ms` after the last frame the
     /// vehicle is stale (no command goes out), `forget_stale_s` later it is
     /// forgotten, and its first frame after the outage makes a new vehicle
     /// that is commanded again. Without ticks (the runner before) none of
@@ -322,7 +322,7 @@ mod tests {
         assert_eq!(stale.len(), 1, "{:?}", run.events);
         assert_eq!(forgotten.len(), 1, "{:?}", run.events);
         assert!(
-            (stale[0] - (last + config.data_timeout_s)).abs() < 1e-9,
+            (stale[0] - (last + config.data_timeout_s())).abs() < 1e-9,
             "stale at {}",
             stale[0]
         );
