@@ -697,7 +697,13 @@ fn reliability_command_line_parsing() {
         // it runs (the binary test below).
         match keepsight::cli::Cli::try_parse_from(argv) {
             Ok(cli) => Some(parsed_as_typed(&cli.command, &args)),
-            Err(e) => refused_cleanly(&e, &args).then_some(None).unwrap_or(Some(false)),
+            Err(e) => {
+                if refused_cleanly(&e, &args) {
+                    None
+                } else {
+                    Some(false)
+                }
+            }
         }
     });
     t.report("command line (clap parse)");

@@ -156,42 +156,6 @@ impl<'de> Deserialize<'de> for Entry {
     }
 }
 
-/// The JSON Schema of an entry line: `seq`, `t_rx`, `id`, and one of the
-/// kinds this version writes with its payload's schema
-/// ([`EntryKind::payload_subschema`]), generated from the types.
-pub fn entry_schema() -> schemars::Schema {
-    let mut g = schemars::SchemaGenerator::default();
-    let kinds: Vec<serde_json::Value> = EntryKind::WRITTEN
-        .iter()
-        .map(|k| {
-            serde_json::json!({
-                "properties": {
-                    "kind": { "const": k.as_str() },
-                    "payload": k.payload_subschema(&mut g),
-                },
-            })
-        })
-        .collect();
-    let schema = serde_json::json!({
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "title": "keepsight.record/1 entry",
-        "description": "One line of a recording after its header (docs/RECORDING.md).",
-        "type": "object",
-        "required": ["seq", "t_rx", "id", "kind", "payload"],
-        "properties": {
-            "seq": { "type": "integer", "minimum": 0 },
-            "t_rx": { "type": "number" },
-            "id": { "type": "string" },
-            "kind": { "type": "string" },
-            "payload": true,
-        },
-        "additionalProperties": false,
-        "oneOf": kinds,
-        "$defs": g.take_definitions(true),
-    });
-    schemars::Schema::try_from(schema).unwrap_or_default()
-}
-
 /// The first line of every recording file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Header {

@@ -5,6 +5,7 @@
 //! standard validator. A test fails when a type changes and its committed
 //! schema does not; it prints the command that regenerates them.
 
+use crate::control::event::EntryKind;
 use crate::wire;
 
 /// The environment variable that makes the schema test rewrite
@@ -18,7 +19,7 @@ pub const REGENERATE: &str = "KEEPSIGHT_WRITE_SCHEMAS=1 cargo test -p keepsight-
 /// `pixels`, `state`, `cmd`, `status` (the topics), `fleet` and `config`
 /// (the queryables' replies), `sample` (the dashboard's and the
 /// recording's control step) and `record` (a recording's entry line, each
-/// kind with its payload: `record::entry_schema`).
+/// kind with its payload: [`entry_schema`]).
 pub fn all() -> Vec<(&'static str, schemars::Schema)> {
     vec![
         ("pixels", schemars::schema_for!(wire::Pixels)),
@@ -28,8 +29,44 @@ pub fn all() -> Vec<(&'static str, schemars::Schema)> {
         ("fleet", schemars::schema_for!(wire::FleetReply)),
         ("config", schemars::schema_for!(wire::ConfigReply)),
         ("sample", schemars::schema_for!(crate::telemetry::Sample)),
-        ("record", crate::record::entry_schema()),
+        ("record", entry_schema()),
     ]
+}
+
+/// The JSON Schema of an entry line: `seq`, `t_rx`, `id`, and one of the
+/// kinds this version writes with its payload's schema
+/// ([`EntryKind::payload_subschema`]; `record::Entry` writes it), generated from the types.
+pub fn entry_schema() -> schemars::Schema {
+    let mut g = schemars::SchemaGenerator::default();
+    let kinds: Vec<serde_json::Value> = EntryKind::WRITTEN
+        .iter()
+        .map(|k| {
+            serde_json::json!({
+                "properties": {
+                    "kind": { "const": k.as_str() },
+                    "payload": k.payload_subschema(&mut g),
+                },
+            })
+        })
+        .collect();
+    let schema = serde_json::json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "keepsight.record/1 entry",
+        "description": "One line of a recording after its header (docs/RECORDING.md).",
+        "type": "object",
+        "required": ["seq", "t_rx", "id", "kind", "payload"],
+        "properties": {
+            "seq": { "type": "integer", "minimum": 0 },
+            "t_rx": { "type": "number" },
+            "id": { "type": "string" },
+            "kind": { "type": "string" },
+            "payload": true,
+        },
+        "additionalProperties": false,
+        "oneOf": kinds,
+        "$defs": g.take_definitions(true),
+    });
+    schemars::Schema::try_from(schema).unwrap_or_default()
 }
 
 /// One schema as committed: pretty JSON with a trailing newline.
