@@ -1,9 +1,11 @@
-//! The JSON Schemas of the wire contract (docs/PROTOCOL.md), generated from
-//! the Rust types with `schemars` and committed under `docs/schemas/`, so a
-//! client in any language can validate what it sends and receives with a
-//! standard validator. A test fails when a wire type changes and its
-//! committed schema does not; it prints the command that regenerates them.
+//! The JSON Schemas of the wire contract (docs/PROTOCOL.md) and of a
+//! recording's lines (docs/RECORDING.md), generated from the Rust types
+//! with `schemars` and committed under `docs/schemas/`, so a client in any
+//! language can validate what it sends, receives or reads back with a
+//! standard validator. A test fails when a type changes and its committed
+//! schema does not; it prints the command that regenerates them.
 
+use crate::control::event::EntryKind;
 use crate::wire;
 
 /// The environment variable that makes the schema test rewrite
@@ -13,10 +15,11 @@ pub const WRITE_ENV: &str = "KEEPSIGHT_WRITE_SCHEMAS";
 /// The command that regenerates `docs/schemas/`.
 pub const REGENERATE: &str = "KEEPSIGHT_WRITE_SCHEMAS=1 cargo test -p keepsight-core --lib schemas";
 
-/// Every wire message's schema, by file stem (`docs/schemas/<stem>.schema.json`):
+/// Every schema, by file stem (`docs/schemas/<stem>.schema.json`):
 /// `pixels`, `state`, `cmd`, `status` (the topics), `fleet` and `config`
-/// (the queryables' replies) and `sample` (the dashboard's and the
-/// recording's control step).
+/// (the queryables' replies), `sample` (the dashboard's and the
+/// recording's control step) and `record` (a recording's entry line, each
+/// kind with its payload: [`entry_schema`]).
 pub fn all() -> Vec<(&'static str, schemars::Schema)> {
     vec![
         ("pixels", schemars::schema_for!(wire::Pixels)),
@@ -26,7 +29,44 @@ pub fn all() -> Vec<(&'static str, schemars::Schema)> {
         ("fleet", schemars::schema_for!(wire::FleetReply)),
         ("config", schemars::schema_for!(wire::ConfigReply)),
         ("sample", schemars::schema_for!(crate::telemetry::Sample)),
+        ("record", entry_schema()),
     ]
+}
+
+/// The JSON Schema of an entry line: `seq`, `t_rx`, `id`, and one of the
+/// kinds this version writes with its payload's schema
+/// ([`EntryKind::payload_subschema`]; `record::Entry` writes it), generated from the types.
+pub fn entry_schema() -> schemars::Schema {
+    let mut g = schemars::SchemaGenerator::default();
+    let kinds: Vec<serde_json::Value> = EntryKind::WRITTEN
+        .iter()
+        .map(|k| {
+            serde_json::json!({
+                "properties": {
+                    "kind": { "const": k.as_str() },
+                    "payload": k.payload_subschema(&mut g),
+                },
+            })
+        })
+        .collect();
+    let schema = serde_json::json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "keepsight.record/1 entry",
+        "description": "One line of a recording after its header (docs/RECORDING.md).",
+        "type": "object",
+        "required": ["seq", "t_rx", "id", "kind", "payload"],
+        "properties": {
+            "seq": { "type": "integer", "minimum": 0 },
+            "t_rx": { "type": "number" },
+            "id": { "type": "string" },
+            "kind": { "type": "string" },
+            "payload": true,
+        },
+        "additionalProperties": false,
+        "oneOf": kinds,
+        "$defs": g.take_definitions(true),
+    });
+    schemars::Schema::try_from(schema).unwrap_or_default()
 }
 
 /// One schema as committed: pretty JSON with a trailing newline.
@@ -73,12 +113,12 @@ mod tests {
         for entry in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
             let name = entry.file_name().to_string_lossy().into_owned();
             if name.ends_with(".schema.json") && !known.contains(&name) {
-                stale.push(format!("{} (no such wire type)", entry.path().display()));
+                stale.push(format!("{} (no such type)", entry.path().display()));
             }
         }
         assert!(
             stale.is_empty(),
-            "the wire types changed but these schemas did not:\n  {}\nregenerate with:\n  {REGENERATE}",
+            "the types changed but these schemas did not:\n  {}\nregenerate with:\n  {REGENERATE}",
             stale.join("\n  ")
         );
     }
