@@ -130,6 +130,53 @@ pub fn quantile_of(values: &[f64], q: f64) -> f64 {
     quantile(&v, q)
 }
 
+/// The per-frame truth figures of a run, accumulated one frame at a time:
+/// the RMSE of the truth ideal-state pixel, the largest range and the share
+/// of frames beyond `R_M`. [`summarize`] computes its fields with it, and
+/// the simulated vehicles (which see their frames one by one, over Zenoh)
+/// hand it theirs, so both define them once.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FrameTally {
+    frames: usize,
+    sum_sq: f64,
+    with_pixel: usize,
+    max_range_m: f64,
+    outside: usize,
+}
+
+impl FrameTally {
+    /// One frame: its true range `range_m`, `R_M` = `limit_m`, and the truth
+    /// ideal-state pixel if it exists.
+    pub fn push(&mut self, range_m: f64, limit_m: f64, truth_ideal_pixel: Option<crate::geometry::Pixel>) {
+        self.frames += 1;
+        if let Some(p) = truth_ideal_pixel {
+            self.sum_sq += p.u * p.u + p.v * p.v;
+            self.with_pixel += 1;
+        }
+        self.max_range_m = self.max_range_m.max(range_m);
+        self.outside += usize::from(range_m > limit_m);
+    }
+
+    /// RMSE of the truth ideal-state pixel over the frames that have one, px.
+    pub fn rmse_s2_px(&self) -> f64 {
+        rms(self.sum_sq, self.with_pixel)
+    }
+
+    /// Largest true range, m (0 without frames).
+    pub fn max_range_m(&self) -> f64 {
+        self.max_range_m
+    }
+
+    /// Share of frames beyond `R_M` (0 without frames).
+    pub fn frac_outside(&self) -> f64 {
+        if self.frames == 0 {
+            0.0
+        } else {
+            self.outside as f64 / self.frames as f64
+        }
+    }
+}
+
 fn rms(sum_sq: f64, n: usize) -> f64 {
     if n == 0 { 0.0 } else { (sum_sq / n as f64).sqrt() }
 }
@@ -168,15 +215,12 @@ pub fn summarize(run: &Run) -> Summary {
     let recs = &run.records;
     let n = recs.len();
     let frac = |k: usize| if n == 0 { 0.0 } else { k as f64 / n as f64 };
-    let (mut sq_truth, mut n_truth, mut sq_meas, mut n_meas) = (0.0, 0usize, 0.0, 0usize);
+    let (mut tally, mut sq_meas, mut n_meas) = (FrameTally::default(), 0.0, 0usize);
     let mut solve = Vec::with_capacity(n);
     let mut modes: BTreeMap<String, usize> = BTreeMap::new();
     let (mut fallbacks, mut rejected) = (0, 0);
     for r in recs {
-        if let Some(p) = r.truth_ideal_pixel {
-            sq_truth += p.u * p.u + p.v * p.v;
-            n_truth += 1;
-        }
+        tally.push(r.truth.range_m, run.range_limit_m, r.truth_ideal_pixel);
         match &r.step {
             Some(s) => {
                 if let Some(p) = s.ideal_pixel {
@@ -209,11 +253,11 @@ pub fn summarize(run: &Run) -> Summary {
         seed: run.seed,
         duration_s: run.duration_s,
         frames: n,
-        rmse_s2_px: rms(sq_truth, n_truth),
+        rmse_s2_px: tally.rmse_s2_px(),
         rmse_s2_measured_px: rms(sq_meas, n_meas),
-        max_range_m: recs.iter().map(|r| r.truth.range_m).fold(0.0, f64::max),
+        max_range_m: tally.max_range_m(),
         range_limit_m: run.range_limit_m,
-        frac_outside: frac(recs.iter().filter(|r| r.truth.range_m > run.range_limit_m).count()),
+        frac_outside: tally.frac_outside(),
         excursions: exc.len(),
         longest_excursion_s: longest,
         mean_excursion_s: mean,
