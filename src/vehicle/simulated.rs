@@ -10,18 +10,22 @@
 //! until a valid command arrives. At start it waits `startup_grace_s` for a
 //! first command, flying straight.
 //!
-//! It also measures, at the vehicle, the latency from a frame's publication
-//! to the arrival of the command that echoes its `seq`. This module owns the
-//! vehicle's loop; it does not touch the station or the simulator's inside.
+//! The gate, the failsafe timer and the latency accounting (from a frame's
+//! publication to the arrival of the command that echoes its `seq`, on the
+//! wall clock) are the shared vehicle core's (`vehicle::side`); the range
+//! and pixel figures are `sim::metrics::FrameTally`'s. This module owns
+//! the simulated vehicle's I/O loop around them; it does not touch the
+//! station or the simulator's inside.
 
 use crate::controller::Command;
 use crate::session::SessionParams;
+use crate::sim::metrics::FrameTally;
 use crate::sim::{Scenario, World};
-use crate::vehicle::gate::{CommandGate, GateConfig};
+use crate::vehicle::gate::GateConfig;
+use crate::vehicle::{CoreConfig, Decision, Echo, Outcome, VehicleCore};
 use crate::wire;
 use crate::wire::keys::Keys;
 use serde::{Deserialize, Serialize};
-use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, watch};
 use zenoh::Session;
@@ -196,6 +200,11 @@ pub struct VehicleReport {
     /// Frame-to-command latencies, microseconds, in arrival order (at most
     /// [`MAX_LATENCY_SAMPLES`]).
     pub latency_us: Vec<f64>,
+    /// The vehicle core's decisions in order, repeats folded
+    /// (`vehicle::Event::label`: `applied`, `refused:KIND`, `failsafe`,
+    /// `loiter`, `resumed`).
+    #[serde(default)]
+    pub decisions: Vec<String>,
 }
 
 /// The most latency samples a report keeps.
@@ -277,6 +286,154 @@ impl VehicleLink {
     }
 }
 
+/// One simulated flight: the truth, the vehicle core it is driven by, and
+/// what it measured. The host loop ([`run`]) only moves bytes and time.
+struct Flight {
+    id: String,
+    world: World,
+    core: VehicleCore,
+    tally: FrameTally,
+    limit_m: f64,
+    focal: f64,
+    alpha: f64,
+    loiter: Command,
+    state_period: f64,
+    next_state_t: f64,
+    latency_after_s: f64,
+    latency_us: Vec<f64>,
+    logged_bad_cmd: bool,
+    logged_refusal: bool,
+    start: Instant,
+}
+
+impl Flight {
+    /// Seconds since the flight began on the wall clock: the latency clock.
+    fn wall(&self, at: Instant) -> f64 {
+        at.saturating_duration_since(self.start).as_secs_f64()
+    }
+
+    fn keep_latency(&mut self, echo: Option<Echo>, capture_t: f64) {
+        if let Some(e) = echo {
+            if capture_t >= self.latency_after_s && self.latency_us.len() < MAX_LATENCY_SAMPLES {
+                self.latency_us.push(e.latency_s * 1e6);
+            }
+        }
+    }
+
+    /// A `cmd` payload that arrived at `arrived`: through the core, and
+    /// applied to the truth if the core applies it.
+    fn on_cmd(&mut self, bytes: &[u8], arrived: Instant) {
+        let id = &self.id;
+        let wall = self.wall(arrived);
+        match self.core.on_cmd(bytes, self.world.time(), wall) {
+            Outcome::Rejected(e) => {
+                if !self.logged_bad_cmd {
+                    self.logged_bad_cmd = true;
+                    tracing::warn!(%id, "refused a command: {e}");
+                }
+            }
+            Outcome::Refused { cmd, why, .. } => {
+                if !self.logged_refusal {
+                    self.logged_refusal = true;
+                    tracing::warn!(%id, station = %wire::printable(&cmd.station), seq = cmd.seq,
+                        "refused a command ({why}); further refusals are counted in `state`");
+                }
+            }
+            Outcome::Applied {
+                cmd,
+                accepted,
+                echo,
+                resumed,
+            } => {
+                if accepted.new_station {
+                    tracing::info!(%id, station = %cmd.station, term = cmd.term, "following station");
+                }
+                if resumed {
+                    tracing::info!(%id, t = self.world.time(), "valid command: failsafe ends");
+                }
+                self.keep_latency(echo, cmd.t);
+                self.world.apply(&Command {
+                    yaw_rate: cmd.yaw_rate,
+                    pan_rate: cmd.pan_rate,
+                    tilt_rate: cmd.tilt_rate,
+                });
+            }
+        }
+    }
+
+    /// Advance the truth to `target` (simulated s), stopping at every state
+    /// publication and frame delivery; returns what to publish, in order.
+    fn advance(&mut self, target: f64, out: &mut Vec<Outgoing>) {
+        let id = &self.id;
+        for _ in 0..100_000 {
+            if self.world.time() >= target - 1e-12 {
+                break;
+            }
+            let t0 = self.world.time();
+            let next = self.next_state_t.min(self.world.next_delivery_t()).min(target).max(t0);
+            self.world.advance(next - t0);
+            let now = self.world.time();
+            let wall = self.wall(Instant::now());
+            for frame in self.world.take_frames() {
+                let p = crate::sim::runner::truth_ideal_pixel(&frame.truth, self.focal, self.alpha);
+                self.tally.push(frame.truth.range_m, self.limit_m, p);
+                let seq = self.core.frame_sent(frame.capture_t, now, wall);
+                out.push(Outgoing::Pixels(wire::encode(&frame.wire_pixels(seq))));
+            }
+            if now >= self.next_state_t - 1e-9 {
+                self.next_state_t += self.state_period;
+                let mut msg = self.world.sensors().wire_state(now, false);
+                self.core.report(&mut msg, now);
+                out.push(Outgoing::State(wire::encode(&msg)));
+            }
+            // The onboard failsafe: the core decides, the truth flies it.
+            if self.core.poll(now, true) == Decision::RequestLoiter {
+                self.world.apply(&self.loiter);
+                tracing::warn!(%id, t = now, "no valid command: failsafe loiter");
+            }
+        }
+    }
+
+    fn report(&self, scenario: &str) -> VehicleReport {
+        let c = self.core.counts();
+        let now = self.world.time();
+        VehicleReport {
+            id: self.id.clone(),
+            scenario: scenario.to_owned(),
+            duration_s: now,
+            frames: c.frames,
+            commands: c.commands,
+            answered: c.answered,
+            rejected_cmds: c.rejected_cmds,
+            refused_cmds: self.core.gate().refused(),
+            refusals: self
+                .core
+                .gate()
+                .refused_by_kind()
+                .map(|(k, n)| (k.as_str().to_owned(), n))
+                .collect(),
+            stations: c.stations.clone(),
+            station_switches: c.station_switches,
+            flaps: c.flaps,
+            rmse_s2_px: self.tally.rmse_s2_px(),
+            max_range_m: self.tally.max_range_m(),
+            range_limit_m: self.limit_m,
+            frac_outside: self.tally.frac_outside(),
+            mode_switches: c.mode_switches,
+            failsafe_entries: self.core.failsafe_entries(),
+            failsafe_s: self.core.failsafe_seconds(now),
+            latency_us: self.latency_us.clone(),
+            decisions: self.core.trace_labels(),
+        }
+    }
+}
+
+/// A message to publish.
+enum Outgoing {
+    Pixels(Vec<u8>),
+    State(Vec<u8>),
+}
+
 /// Fly one simulated vehicle until its duration ends or `stop` turns true.
 ///
 /// # Errors
@@ -289,199 +446,56 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
     let keys = Keys::new(&config.prefix).map_err(|e| VehicleError::Config(e.to_string()))?;
     let id = config.id.clone();
     let session = config.zenoh.open().await?;
-
-    let VehicleLink {
-        mut cmds,
-        pixels: pix_pub,
-        state: state_pub,
-        cmd_sub,
-        token,
-    } = VehicleLink::declare(&session, &keys, &id).await?;
-
+    let mut link = VehicleLink::declare(&session, &keys, &id).await?;
     if config.wait_for_station_s > 0.0 {
         wait_for_station(&session, &keys, config.wait_for_station_s, &id).await;
     }
     if config.start_delay_s > 0.0 {
         tokio::time::sleep(Duration::from_secs_f64(config.start_delay_s)).await;
     }
-
     let params = scenario.params().clone();
-    let alpha = params.alpha();
-    let focal = params.camera.focal_px;
     let end = config.duration_s.unwrap_or_else(|| scenario.duration_s());
-    let loiter = Command {
-        yaw_rate: -scenario.airspeed_mps() / params.perception.desired_radius_m,
-        pan_rate: 0.0,
-        tilt_rate: 0.0,
-    };
-    let mut world = World::new(&scenario, config.seed);
     let state_period = 1.0 / config.state_rate_hz;
-    let mut next_state_t: f64 = 0.0;
     // One pass per state period (20 ms at 50 Hz and 1x), at least 1 ms.
     let tick = Duration::from_secs_f64((state_period / config.speed).clamp(0.001, 0.02));
-
-    let mut r = VehicleReport {
+    let mut f = Flight {
         id: id.clone(),
-        scenario: scenario.name().to_owned(),
-        duration_s: 0.0,
-        frames: 0,
-        commands: 0,
-        answered: 0,
-        rejected_cmds: 0,
-        refused_cmds: 0,
-        refusals: std::collections::BTreeMap::new(),
-        stations: Vec::new(),
-        station_switches: 0,
-        flaps: 0,
-        rmse_s2_px: 0.0,
-        max_range_m: 0.0,
-        range_limit_m: params.perception.range_limit_m,
-        frac_outside: 0.0,
-        mode_switches: 0,
-        failsafe_entries: 0,
-        failsafe_s: 0.0,
+        world: World::new(&scenario, config.seed),
+        // Who may command this vehicle, and its failsafe, on its (simulated) clock.
+        core: VehicleCore::new(CoreConfig {
+            gate: GateConfig {
+                max_valid_ms: config.max_valid_ms,
+                window_s: config.cmd_window_s * config.speed,
+                ..GateConfig::default()
+            },
+            grace_until: Some(config.startup_grace_s),
+        }),
+        tally: FrameTally::default(),
+        limit_m: params.perception.range_limit_m,
+        focal: params.camera.focal_px,
+        alpha: params.alpha(),
+        loiter: Command {
+            yaw_rate: -scenario.airspeed_mps() / params.perception.desired_radius_m,
+            pan_rate: 0.0,
+            tilt_rate: 0.0,
+        },
+        state_period,
+        next_state_t: 0.0,
+        latency_after_s: config.latency_after_s,
         latency_us: Vec::new(),
+        logged_bad_cmd: false,
+        logged_refusal: false,
+        start: Instant::now(),
     };
-    let (mut sq, mut n_s2, mut outside) = (0.0, 0u64, 0u64);
-    // (seq, publication instant, whether its latency is recorded)
-    let mut sent: VecDeque<(u64, Instant, bool)> = VecDeque::with_capacity(256);
-    let mut seq = 0u64;
-    // Who may command this vehicle, on its (simulated) clock.
-    let mut gate = CommandGate::new(GateConfig {
-        max_valid_ms: config.max_valid_ms,
-        window_s: config.cmd_window_s * config.speed,
-        ..GateConfig::default()
-    });
-    let mut logged_refusal = false;
-    // The station followed, and the one left last with when.
-    let mut followed: Option<String> = None;
-    let mut left: Option<(String, f64)> = None;
-    let mut last_mode: Option<wire::Mode> = None;
-    let mut valid_until = config.startup_grace_s;
-    let mut failsafe = false;
-    let mut logged_bad_cmd = false;
-    let start = Instant::now();
-
+    let mut out = Vec::new();
     loop {
-        // 1. Commands that arrived since the last pass.
-        while let Ok((bytes, arrived)) = cmds.try_recv() {
-            let cmd = match wire::decode_cmd(&bytes) {
-                Ok(c) => c,
-                Err(e) => {
-                    r.rejected_cmds += 1;
-                    if !logged_bad_cmd {
-                        logged_bad_cmd = true;
-                        tracing::warn!(%id, "refused a command: {e}");
-                    }
-                    continue;
-                }
-            };
-            let accepted = match gate.check(&cmd, world.time()) {
-                Ok(a) => a,
-                Err(why) => {
-                    if !logged_refusal {
-                        logged_refusal = true;
-                        tracing::warn!(%id, station = %wire::printable(&cmd.station), seq = cmd.seq,
-                            "refused a command ({why}); further refusals are counted in `state`");
-                    }
-                    continue;
-                }
-            };
-            if accepted.new_station {
-                tracing::info!(%id, station = %cmd.station, term = cmd.term, "following station");
-                let now = world.time();
-                if let Some(previous) = followed.replace(cmd.station.clone()) {
-                    r.station_switches += 1;
-                    if left.as_ref().is_some_and(|(s, at)| *s == cmd.station && now - at < 1.0) {
-                        r.flaps += 1;
-                    }
-                    left = Some((previous, now));
-                }
-                if !r.stations.contains(&cmd.station) {
-                    r.stations.push(cmd.station.clone());
-                }
-            }
-            if let Some(pos) = sent.iter().position(|(s, _, _)| *s == cmd.seq) {
-                if let Some((_, at, keep)) = sent.get(pos) {
-                    if *keep && r.latency_us.len() < MAX_LATENCY_SAMPLES {
-                        r.latency_us
-                            .push(arrived.saturating_duration_since(*at).as_secs_f64() * 1e6);
-                    }
-                    r.answered += 1;
-                }
-                sent.drain(..=pos);
-            }
-            world.apply(&Command {
-                yaw_rate: cmd.yaw_rate,
-                pan_rate: cmd.pan_rate,
-                tilt_rate: cmd.tilt_rate,
-            });
-            r.commands += 1;
-            valid_until = accepted.valid_until;
-            if failsafe {
-                failsafe = false;
-                tracing::info!(%id, t = world.time(), "valid command: failsafe ends");
-            }
-            if last_mode.is_some_and(|m| m != cmd.mode) {
-                r.mode_switches += 1;
-            }
-            last_mode = Some(cmd.mode);
+        while let Ok((bytes, arrived)) = link.cmds.try_recv() {
+            f.on_cmd(&bytes, arrived);
         }
-
-        // 2. Advance the truth to where the wall clock says, stopping at every
-        //    state publication and frame delivery.
-        let target = (start.elapsed().as_secs_f64() * config.speed).min(end);
-        for _ in 0..100_000 {
-            if world.time() >= target - 1e-12 {
-                break;
-            }
-            let t0 = world.time();
-            let next = next_state_t.min(world.next_delivery_t()).min(target).max(t0);
-            world.advance(next - t0);
-            if failsafe {
-                r.failsafe_s += world.time() - t0;
-            }
-            for frame in world.take_frames() {
-                seq += 1;
-                r.frames += 1;
-                if let Some(p) = crate::sim::runner::truth_ideal_pixel(&frame.truth, focal, alpha) {
-                    sq += p.u * p.u + p.v * p.v;
-                    n_s2 += 1;
-                }
-                r.max_range_m = r.max_range_m.max(frame.truth.range_m);
-                if frame.truth.range_m > r.range_limit_m {
-                    outside += 1;
-                }
-                let msg = frame.wire_pixels(seq);
-                if sent.len() >= 256 {
-                    sent.pop_front();
-                }
-                sent.push_back((seq, Instant::now(), frame.capture_t >= config.latency_after_s));
-                gate.sent(seq, frame.capture_t, world.time());
-                if let Err(e) = pix_pub.put(wire::encode(&msg)).await {
-                    tracing::debug!(%id, "cannot publish pixels: {e}");
-                }
-            }
-            if world.time() >= next_state_t - 1e-9 {
-                next_state_t += state_period;
-                let s = world.sensors();
-                let mut msg = s.wire_state(world.time(), failsafe);
-                gate.report(&mut msg);
-                if let Err(e) = state_pub.put(wire::encode(&msg)).await {
-                    tracing::debug!(%id, "cannot publish state: {e}");
-                }
-            }
-        }
-
-        // 3. The onboard failsafe.
-        if !failsafe && world.time() > valid_until {
-            failsafe = true;
-            r.failsafe_entries += 1;
-            world.apply(&loiter);
-            tracing::warn!(%id, t = world.time(), "no valid command: failsafe loiter");
-        }
-
-        if world.time() >= end - 1e-9 {
+        let target = (f.start.elapsed().as_secs_f64() * config.speed).min(end);
+        f.advance(target, &mut out);
+        publish(&link, &id, out.drain(..)).await;
+        if f.world.time() >= end - 1e-9 {
             break;
         }
         tokio::select! {
@@ -489,51 +503,40 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
             _ = stop.changed() => break,
         }
     }
-
     // Let the commands for the last frames arrive (bounded: 300 ms wall),
     // counting them as answered without applying them.
-    let finished = world.time() >= end - 1e-9;
+    if f.world.time() >= end - 1e-9 {
+        drain_late_answers(&mut f, &mut link).await;
+    }
+    let r = f.report(scenario.name());
+    link.undeclare().await;
+    let _ = session.close().await;
+    Ok(r)
+}
+
+async fn publish(link: &VehicleLink, id: &str, out: impl Iterator<Item = Outgoing>) {
+    for o in out {
+        let (publisher, bytes, what) = match o {
+            Outgoing::Pixels(b) => (&link.pixels, b, "pixels"),
+            Outgoing::State(b) => (&link.state, b, "state"),
+        };
+        if let Err(e) = publisher.put(bytes).await {
+            tracing::debug!(%id, "cannot publish {what}: {e}");
+        }
+    }
+}
+
+async fn drain_late_answers(f: &mut Flight, link: &mut VehicleLink) {
     let drain_until = Instant::now() + Duration::from_millis(300);
-    while finished && !sent.is_empty() && Instant::now() < drain_until {
-        while let Ok((bytes, arrived)) = cmds.try_recv() {
-            let Ok(cmd) = wire::decode_cmd(&bytes) else { continue };
-            if let Some(pos) = sent.iter().position(|(s, _, _)| *s == cmd.seq) {
-                if let Some((_, at, keep)) = sent.get(pos) {
-                    if *keep && r.latency_us.len() < MAX_LATENCY_SAMPLES {
-                        r.latency_us
-                            .push(arrived.saturating_duration_since(*at).as_secs_f64() * 1e6);
-                    }
-                    r.answered += 1;
-                }
-                sent.drain(..=pos);
-            }
+    while f.core.waiting() > 0 && Instant::now() < drain_until {
+        while let Ok((bytes, arrived)) = link.cmds.try_recv() {
+            let wall = f.wall(arrived);
+            let capture_t = wire::decode_cmd(&bytes).map_or(f64::NEG_INFINITY, |c| c.t);
+            let echo = f.core.late_answer(&bytes, wall);
+            f.keep_latency(echo, capture_t);
         }
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
-    tracing::debug!(%id, unanswered = ?sent.iter().map(|s| s.0).collect::<Vec<_>>(), "end of run");
-    r.duration_s = world.time();
-    r.refused_cmds = gate.refused();
-    r.refusals = gate
-        .refused_by_kind()
-        .map(|(k, n)| (k.as_str().to_owned(), n))
-        .collect();
-    r.rmse_s2_px = if n_s2 == 0 { 0.0 } else { (sq / n_s2 as f64).sqrt() };
-    r.frac_outside = if r.frames == 0 {
-        0.0
-    } else {
-        outside as f64 / r.frames as f64
-    };
-    VehicleLink {
-        cmds,
-        pixels: pix_pub,
-        state: state_pub,
-        cmd_sub,
-        token,
-    }
-    .undeclare()
-    .await;
-    let _ = session.close().await;
-    Ok(r)
 }
 
 /// Wait, at most `limit_s` wall seconds, for any station's liveliness token.
