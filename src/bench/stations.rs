@@ -913,6 +913,7 @@ mod tests {
                 })
                 .collect(),
             refused: BTreeMap::new(),
+            decisions: Vec::new(),
             rejected_cmds: 0,
         }
     }

@@ -40,13 +40,14 @@
 use crate::controller::Command;
 use crate::session::{SessionMode, SessionParams};
 use crate::sim::{Scenario, World};
-use crate::vehicle::gate::{CommandGate, GateConfig};
+use crate::vehicle::gate::GateConfig;
 use crate::vehicle::simulated::VehicleLink;
+use crate::vehicle::{CoreConfig, VehicleCore, side};
 use crate::wire::keys::Keys;
 use crate::wire::{self, Pixels, State};
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tokio::sync::watch;
@@ -118,6 +119,10 @@ pub struct BenchVehicle {
     pub refused: BTreeMap<String, u64>,
     /// Commands the decoder refused.
     pub rejected_cmds: u64,
+    /// The vehicle core's decisions in order, repeats folded
+    /// (`vehicle::Event::label`).
+    #[serde(default)]
+    pub decisions: Vec<String>,
 }
 
 /// Percentiles of a set of samples, milliseconds.
@@ -277,14 +282,6 @@ struct Outcome {
     later_age: Vec<f64>,
 }
 
-/// A frame this vehicle sent, waiting for its command.
-struct Sent {
-    seq: u64,
-    at: Instant,
-    steady: bool,
-    heard: bool,
-}
-
 /// Shared timing of the run.
 #[derive(Clone, Copy)]
 struct Window {
@@ -297,175 +294,243 @@ struct Window {
 
 impl Window {
     fn unix(&self, at: Instant) -> f64 {
-        self.start_unix + at.saturating_duration_since(self.start).as_secs_f64()
+        self.start_unix + self.secs(at)
+    }
+
+    /// Seconds since the start: the vehicles' latency clock.
+    fn secs(&self, at: Instant) -> f64 {
+        at.saturating_duration_since(self.start).as_secs_f64()
+    }
+
+    /// Which part of the run a frame sent at `secs` (latency clock) belongs
+    /// to: `Some(true)` the measured window, `Some(false)` after it, `None`
+    /// the warm-up.
+    fn phase(&self, secs: f64) -> Option<bool> {
+        if secs < self.secs(self.steady_from) {
+            None
+        } else {
+            Some(secs < self.secs(self.steady_until))
+        }
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-async fn fly(
-    link: VehicleLink,
+fn push(v: &mut Vec<f64>, x: f64) {
+    if v.len() < MAX_SAMPLES {
+        v.push(x);
+    }
+}
+
+/// One bench vehicle: the replayed track and the vehicle core (gate,
+/// failsafe, frame numbering, latency), with what it measured.
+struct BenchFlight {
+    track: Arc<Track>,
+    core: VehicleCore,
+    window: Window,
+    begin: Instant,
+    offset_s: f64,
+    fc: Cursor,
+    sc: Cursor,
+    account: BenchVehicle,
+    latency: [Vec<f64>; 2],
+    age: [Vec<f64>; 2],
+}
+
+impl BenchFlight {
+    /// The vehicle clock at `at`, seconds.
+    fn clock(&self, at: Instant) -> f64 {
+        CLOCK_BASE_S + at.saturating_duration_since(self.begin).as_secs_f64()
+    }
+
+    /// The wall instant of a track time `tau` in loop `k`.
+    fn wall(&self, k: u64, tau: f64) -> Instant {
+        self.begin + Duration::from_secs_f64((k as f64 * self.track.len_s + tau - self.offset_s).max(0.0))
+    }
+
+    fn shift(&self, k: u64) -> f64 {
+        CLOCK_BASE_S + k as f64 * self.track.len_s - self.offset_s
+    }
+
+    fn next_frame(&self) -> Instant {
+        self.wall(self.fc.k, self.track.frames[self.fc.i].0)
+    }
+
+    fn next_state(&self) -> Instant {
+        self.wall(self.sc.k, self.track.states[self.sc.i].t)
+    }
+
+    /// When the failsafe is next due, as an instant.
+    fn deadline(&self) -> Option<Instant> {
+        let d = self.core.next_deadline()? - CLOCK_BASE_S;
+        Some(self.begin + Duration::from_secs_f64(d.clamp(0.0, 1e7)))
+    }
+
+    fn on_cmd(&mut self, bytes: &[u8], arrived: Instant) {
+        let (now, wall) = (self.clock(arrived), self.window.secs(arrived));
+        let (echo, station) = match self.core.on_cmd(bytes, now, wall) {
+            side::Outcome::Rejected(_) => {
+                self.account.rejected_cmds += 1;
+                return;
+            }
+            side::Outcome::Refused { echo, .. } => (echo, None),
+            side::Outcome::Applied { echo, cmd, .. } => (echo, Some(cmd.station)),
+        };
+        if let Some(e) = echo {
+            let phase = self.window.phase(e.sent_wall);
+            if let (true, Some(p)) = (e.first, phase) {
+                push(&mut self.latency[usize::from(p)], e.latency_s * 1e3);
+            }
+            if let (Some(_), Some(p)) = (&station, phase) {
+                if p {
+                    self.account.steady_answered += 1;
+                } else {
+                    self.account.later_answered += 1;
+                }
+                push(&mut self.age[usize::from(p)], e.latency_s * 1e3);
+            }
+        }
+        if let Some(station) = station {
+            self.account_run(station, self.window.unix(arrived));
+        }
+    }
+
+    fn account_run(&mut self, station: String, at: f64) {
+        let n = self.account.runs.len();
+        match self.account.runs.last_mut() {
+            Some(r) if r.station == station => {
+                r.last = at;
+                r.commands += 1;
+            }
+            _ if n < MAX_RUNS => self.account.runs.push(StationRun {
+                station,
+                first: at,
+                last: at,
+                commands: 1,
+            }),
+            _ => {}
+        }
+    }
+
+    /// The next message due at `now_i`: a frame or a state, encoded.
+    fn next_message(&mut self, now_i: Instant) -> (bool, Vec<u8>) {
+        let now = self.clock(now_i);
+        let wall = self.window.secs(now_i);
+        if self.next_frame() <= self.next_state() {
+            let mut p = self.track.frames[self.fc.i].1.clone();
+            p.t += self.shift(self.fc.k);
+            match self.window.phase(wall) {
+                Some(true) => self.account.steady_frames += 1,
+                Some(false) => self.account.later_frames += 1,
+                None => {}
+            }
+            p.seq = self.core.frame_sent(p.t, now, wall);
+            self.fc.advance(self.track.frames.len());
+            (true, wire::encode(&p))
+        } else {
+            let mut s = self.track.states[self.sc.i].clone();
+            s.t += self.shift(self.sc.k);
+            self.core.report(&mut s, now);
+            self.sc.advance(self.track.states.len());
+            (false, wire::encode(&s))
+        }
+    }
+
+    /// The failsafe at `now_i`: an episode's start is recorded (the
+    /// replayed track flies on: the loiter is the track itself).
+    fn poll(&mut self, now_i: Instant) {
+        let entries = self.core.failsafe_entries();
+        self.core.poll(self.clock(now_i), true);
+        if self.core.failsafe_entries() != entries {
+            self.account.failsafe_at.push(self.window.unix(now_i));
+        }
+    }
+
+    fn finish(mut self) -> Outcome {
+        for (kind, n) in self.core.gate().refused_by_kind() {
+            if n > 0 {
+                self.account.refused.insert(kind.as_str().to_owned(), n);
+            }
+        }
+        self.account.decisions = self.core.trace_labels();
+        let [ll, sl] = self.latency;
+        let [la, sa] = self.age;
+        Outcome {
+            account: self.account,
+            steady_latency: sl,
+            steady_age: sa,
+            later_latency: ll,
+            later_age: la,
+        }
+    }
+}
+
+/// The settings of one bench vehicle.
+struct FlySpec {
     id: String,
     track: Arc<Track>,
     phase_s: f64,
     offset_s: f64,
     grace_s: f64,
     window: Window,
-    mut stop: watch::Receiver<bool>,
-) -> Outcome {
-    let VehicleLink {
-        mut cmds,
-        pixels,
-        state,
-        cmd_sub,
-        token,
-    } = link;
-    let begin = window.start + Duration::from_secs_f64(phase_s);
-    let len = track.len_s;
-    // The vehicle clock at `at`, seconds.
-    let clock = |at: Instant| CLOCK_BASE_S + at.saturating_duration_since(begin).as_secs_f64();
-    // The wall instant of a track time `tau` in loop `k`.
-    let wall = |k: u64, tau: f64| begin + Duration::from_secs_f64((k as f64 * len + tau - offset_s).max(0.0));
-    let shift = |k: u64| CLOCK_BASE_S + k as f64 * len - offset_s;
-    let mut fc = Cursor {
+}
+
+async fn fly(link: VehicleLink, spec: FlySpec, mut stop: watch::Receiver<bool>) -> Outcome {
+    let mut link = link;
+    let track = spec.track;
+    let fc = Cursor {
         k: 0,
-        i: track.frames.iter().position(|f| f.0 >= offset_s).unwrap_or(0),
+        i: track.frames.iter().position(|f| f.0 >= spec.offset_s).unwrap_or(0),
     };
-    let mut sc = Cursor {
+    let sc = Cursor {
         k: 0,
-        i: track.states.iter().position(|s| s.t >= offset_s).unwrap_or(0),
+        i: track.states.iter().position(|s| s.t >= spec.offset_s).unwrap_or(0),
     };
-    let mut gate = CommandGate::new(GateConfig::default());
-    let mut account = BenchVehicle {
-        id: id.clone(),
-        steady_frames: 0,
-        steady_answered: 0,
-        later_frames: 0,
-        later_answered: 0,
-        failsafe_at: Vec::new(),
-        runs: Vec::new(),
-        refused: BTreeMap::new(),
-        rejected_cmds: 0,
-    };
-    let (mut sl, mut sa, mut ll, mut la) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let mut sent: VecDeque<Sent> = VecDeque::with_capacity(256);
-    let mut seq = 0u64;
-    let mut valid_until = clock(begin) + grace_s;
-    let mut failsafe = false;
-    let push = |v: &mut Vec<f64>, x: f64| {
-        if v.len() < MAX_SAMPLES {
-            v.push(x);
-        }
+    let mut f = BenchFlight {
+        core: VehicleCore::new(CoreConfig {
+            gate: GateConfig::default(),
+            grace_until: Some(CLOCK_BASE_S + spec.grace_s),
+        }),
+        track,
+        window: spec.window,
+        begin: spec.window.start + Duration::from_secs_f64(spec.phase_s),
+        offset_s: spec.offset_s,
+        fc,
+        sc,
+        account: BenchVehicle {
+            id: spec.id,
+            steady_frames: 0,
+            steady_answered: 0,
+            later_frames: 0,
+            later_answered: 0,
+            failsafe_at: Vec::new(),
+            runs: Vec::new(),
+            refused: BTreeMap::new(),
+            rejected_cmds: 0,
+            decisions: Vec::new(),
+        },
+        latency: [Vec::new(), Vec::new()],
+        age: [Vec::new(), Vec::new()],
     };
     for _ in 0..u64::MAX {
-        let next_frame = wall(fc.k, track.frames[fc.i].0);
-        let next_state = wall(sc.k, track.states[sc.i].t);
-        let next = next_frame.min(next_state);
+        let next_message = f.next_frame().min(f.next_state());
+        let next = f.deadline().map_or(next_message, |d| d.min(next_message));
         tokio::select! {
-            c = cmds.recv() => {
+            c = link.cmds.recv() => {
                 let Some((bytes, arrived)) = c else { break };
-                let Ok(cmd) = wire::decode_cmd(&bytes) else {
-                    account.rejected_cmds += 1;
-                    continue;
-                };
-                let ms = |at: Instant| arrived.saturating_duration_since(at).as_secs_f64() * 1e3;
-                let frame = sent.iter_mut().find(|s| s.seq == cmd.seq);
-                if let Some(f) = frame {
-                    if !f.heard {
-                        f.heard = true;
-                        push(if f.steady { &mut sl } else { &mut ll }, ms(f.at));
-                    }
-                }
-                let now = clock(arrived);
-                if let Ok(accepted) = gate.check(&cmd, now) {
-                    if let Some(pos) = sent.iter().position(|s| s.seq == cmd.seq) {
-                        if let Some(f) = sent.get(pos) {
-                            let age = ms(f.at);
-                            if f.steady {
-                                account.steady_answered += 1;
-                                push(&mut sa, age);
-                            } else if f.at >= window.steady_until {
-                                account.later_answered += 1;
-                                push(&mut la, age);
-                            }
-                        }
-                        sent.drain(..=pos);
-                    }
-                    valid_until = accepted.valid_until;
-                    failsafe = false;
-                    let at = window.unix(arrived);
-                    let n = account.runs.len();
-                    match account.runs.last_mut() {
-                        Some(r) if r.station == cmd.station => {
-                            r.last = at;
-                            r.commands += 1;
-                        }
-                        _ if n < MAX_RUNS => account.runs.push(StationRun {
-                            station: cmd.station.clone(),
-                            first: at,
-                            last: at,
-                            commands: 1,
-                        }),
-                        _ => {}
-                    }
-                }
+                f.on_cmd(&bytes, arrived);
             }
             () = tokio::time::sleep_until(next.into()) => {
                 let now_i = Instant::now();
-                if next_frame <= next_state {
-                    seq += 1;
-                    let mut p = track.frames[fc.i].1.clone();
-                    p.t += shift(fc.k);
-                    p.seq = seq;
-                    let steady = now_i >= window.steady_from && now_i < window.steady_until;
-                    if steady {
-                        account.steady_frames += 1;
-                    } else if now_i >= window.steady_until {
-                        account.later_frames += 1;
-                    }
-                    if sent.len() >= 256 {
-                        sent.pop_front();
-                    }
-                    sent.push_back(Sent { seq, at: now_i, steady, heard: false });
-                    gate.sent(seq, p.t, clock(now_i));
-                    let _ = pixels.put(wire::encode(&p)).await;
-                    fc.advance(track.frames.len());
-                } else {
-                    let mut s = track.states[sc.i].clone();
-                    s.t += shift(sc.k);
-                    s.failsafe = Some(failsafe);
-                    gate.report(&mut s);
-                    let _ = state.put(wire::encode(&s)).await;
-                    sc.advance(track.states.len());
+                if now_i >= next_message {
+                    let (frame, bytes) = f.next_message(now_i);
+                    let _ = if frame { link.pixels.put(bytes).await } else { link.state.put(bytes).await };
                 }
-                if !failsafe && clock(now_i) > valid_until {
-                    failsafe = true;
-                    account.failsafe_at.push(window.unix(now_i));
-                }
+                f.poll(now_i);
             }
             _ = stop.changed() => break,
         }
     }
-    for (kind, n) in gate.refused_by_kind() {
-        if n > 0 {
-            account.refused.insert(kind.as_str().to_owned(), n);
-        }
-    }
-    VehicleLink {
-        cmds,
-        pixels,
-        state,
-        cmd_sub,
-        token,
-    }
-    .undeclare()
-    .await;
-    Outcome {
-        account,
-        steady_latency: sl,
-        steady_age: sa,
-        later_latency: ll,
-        later_age: la,
-    }
+    link.undeclare().await;
+    f.finish()
 }
 
 /// Run the vehicles until stdin ends (or a `stop` line, or
@@ -522,16 +587,15 @@ pub async fn run(args: VehiclesArgs) -> Result<VehiclesReport> {
         let phase = frame_period * i as f64 / args.vehicles as f64;
         // Start points spread over the track (golden-ratio steps).
         let offset = (i as f64 * 0.618_033_988_75).fract() * track.len_s;
-        tasks.push(tokio::spawn(fly(
-            link,
+        let spec = FlySpec {
             id,
-            track.clone(),
-            phase + 0.2,
-            offset,
-            args.grace,
+            track: track.clone(),
+            phase_s: phase + 0.2,
+            offset_s: offset,
+            grace_s: args.grace,
             window,
-            stop_rx.clone(),
-        )));
+        };
+        tasks.push(tokio::spawn(fly(link, spec, stop_rx.clone())));
     }
     // The phase lines, on time.
     let phases = tokio::spawn(async move {
