@@ -1,0 +1,523 @@
+//! The bridge's loop state and its handlers, one per input: a telemetry
+//! item from the autopilot, a detector datagram, a station `cmd`, and a
+//! wake-up (the setpoint tick or the vehicle core's deadline). What is
+//! decided about commands (the gate, the failsafe timer and the loiter
+//! decision, the frame numbering) is the shared vehicle core's
+//! (`vehicle::side`); this file turns its decisions into MAVLink and
+//! returns what to publish on Zenoh, which [`super::run`] does. It owns no
+//! socket of its own: the MAVLink link is passed in, Zenoh stays outside.
+
+use super::autopilot::{self, AutopilotKind};
+use super::clock::{self, AutopilotClock};
+use super::config::{DetectorClock, Longitudinal, OnboardConfig, PixelSource};
+use super::link::{AttitudeUse, Link, Target, Telemetry};
+use super::readings::{HEARTBEAT_TIMEOUT, Readings};
+use super::setpoints::{GimbalRates, Shaper};
+use super::{OnboardReport, detector, gimbal, loiter};
+use crate::vehicle::gate::GateConfig;
+use crate::vehicle::{CoreConfig, Decision, Outcome, VehicleCore};
+use crate::wire::{self, Pixels};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// A message for the station, encoded.
+#[derive(Debug)]
+pub enum Publish {
+    /// A `pixels` message.
+    Pixels(Vec<u8>),
+    /// A `state` message.
+    State(Vec<u8>),
+}
+
+fn unix_now() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// A capture at `capture_local` (bridge clock, s) on the autopilot's clock,
+/// if the offset is known and the capture is neither from the future nor
+/// older than 5 s (`now_local`).
+fn capture_time(clock: &AutopilotClock, capture_local: f64, now_local: f64) -> Option<f64> {
+    clock
+        .to_autopilot(capture_local)
+        .filter(|_| capture_local <= now_local + 0.05 && capture_local >= now_local - 5.0)
+}
+
+/// The longitudinal hold while commanding: who holds it and what.
+#[derive(Debug, Default)]
+struct Holds {
+    altitude: Option<f64>,
+    airspeed: Option<f64>,
+    last_guided: Option<Instant>,
+}
+
+/// The periodic chores: when each was last done.
+#[derive(Debug, Default)]
+struct Chores {
+    heartbeat: Option<Instant>,
+    timesync: Option<Instant>,
+    streams: Option<Instant>,
+}
+
+/// The bridge between one autopilot and the station (see the module docs).
+pub struct Bridge {
+    config: OnboardConfig,
+    wanted_mode: u32,
+    link: Link,
+    start: Instant,
+    /// What the bridge did so far.
+    pub report: OnboardReport,
+    readings: Readings,
+    clock: AutopilotClock,
+    tracker: detector::Tracker,
+    shaper: Shaper,
+    core: VehicleCore,
+    roll_sp: f64,
+    gimbal_sp: GimbalRates,
+    holds: Holds,
+    native_longitudinal: bool,
+    arbiter: gimbal::Arbiter,
+    target_fix: Option<loiter::TargetFix>,
+    wind_id: u16,
+    last_state_t: Option<f64>,
+    last_frame_t: Option<f64>,
+    chores: Chores,
+    logged: (bool, bool),
+    period: Duration,
+    next_tick: Instant,
+}
+
+impl Bridge {
+    /// The bridge for `config` (validated) over `link`, commanding in the
+    /// autopilot's mode `wanted_mode`.
+    pub fn new(config: OnboardConfig, wanted_mode: u32, link: Link) -> Self {
+        let start = Instant::now();
+        let tracker = detector::Tracker::new(
+            config.camera.width,
+            config.camera.height,
+            config.detector.min_confidence,
+        );
+        let shaper = Shaper::new(config.limits.clone(), config.cruise_thrust, config.altitude_gain);
+        let arbiter = gimbal::Arbiter::new(
+            config.gimbal.handshake,
+            config.gimbal.reclaim,
+            (config.system_id, config.component_id),
+        );
+        let wind_id = match config.autopilot {
+            AutopilotKind::Px4 => 231,       // WIND_COV
+            AutopilotKind::Ardupilot => 168, // WIND
+        };
+        Self {
+            report: OnboardReport {
+                id: config.id.clone(),
+                ..OnboardReport::default()
+            },
+            native_longitudinal: config.longitudinal() == Longitudinal::Autopilot,
+            period: Duration::from_secs_f64(1.0 / config.setpoint_rate_hz),
+            // Who may command this vehicle, and its failsafe, on the
+            // bridge's clock; no failsafe before a first command.
+            core: VehicleCore::new(CoreConfig {
+                gate: GateConfig::default(),
+                grace_until: None,
+            }),
+            config,
+            wanted_mode,
+            link,
+            start,
+            readings: Readings::default(),
+            clock: AutopilotClock::default(),
+            tracker,
+            shaper,
+            roll_sp: 0.0,
+            gimbal_sp: GimbalRates::default(),
+            holds: Holds::default(),
+            arbiter,
+            target_fix: None,
+            wind_id,
+            last_state_t: None,
+            last_frame_t: None,
+            chores: Chores::default(),
+            logged: (false, false),
+            next_tick: start,
+        }
+    }
+
+    /// Seconds since the bridge started: the bridge's clock.
+    fn secs(&self, at: Instant) -> f64 {
+        at.saturating_duration_since(self.start).as_secs_f64()
+    }
+
+    /// When the bridge must wake next: the setpoint tick, or the vehicle
+    /// core's deadline (a command lapses: streaming stops and the loiter
+    /// request leaves at once, not at the next tick) if sooner.
+    pub fn wake_at(&self) -> Instant {
+        let due = self
+            .core
+            .next_deadline()
+            .map(|d| self.start + Duration::from_secs_f64(d.clamp(0.0, 1e9) + 1e-6));
+        due.filter(|d| *d < self.next_tick).unwrap_or(self.next_tick)
+    }
+
+    /// The report, with the counts kept elsewhere filled in.
+    pub fn finish(mut self) -> OnboardReport {
+        self.report.clips = self.shaper.clips();
+        self.report.refused_cmds = self.core.gate().refused();
+        self.report.decisions = self.core.trace_labels();
+        self.report
+    }
+
+    /// The telemetry item `t`, arrived at `at`.
+    pub fn on_telemetry(&mut self, t: Telemetry, at: Instant, out: &mut Vec<Publish>) {
+        self.readings.apply(t, at);
+        match t {
+            Telemetry::GimbalManager {
+                primary_system,
+                primary_component,
+            } => {
+                if let Some(c) = self.arbiter.on_status((primary_system, primary_component)) {
+                    tracing::info!(id = %self.config.id, "gimbal control: {} ({primary_system}/{primary_component})", c.label());
+                }
+                self.report.gimbal_yields = self.arbiter.yields();
+            }
+            Telemetry::Timesync { autopilot_s, request_s } => {
+                self.clock.observe_timesync(request_s, autopilot_s, self.secs(at));
+                self.report.timesync_answers += 1;
+            }
+            Telemetry::TimesyncRequest { ts1 } => self.link.timesync_answer((self.secs(at) * 1e9) as i64, ts1),
+            Telemetry::Ack {
+                command,
+                accepted: false,
+                result,
+            } => self.on_refusal(command, result),
+            Telemetry::CameraTracking {
+                component,
+                active,
+                point,
+            } if self.config.tracking.source != PixelSource::Detector
+                && component == self.config.tracking.camera_component =>
+            {
+                let now_local = self.secs(Instant::now());
+                let capture = self.secs(at) - self.config.tracking.latency_ms / 1000.0;
+                if let Some(t) = capture_time(&self.clock, capture, now_local) {
+                    let (w, h) = (self.config.camera.width, self.config.camera.height);
+                    let pick = point
+                        .filter(|_| active)
+                        .and_then(|(x, y)| detector::pixel_from_normalised(x, y, w, h));
+                    if self.publish_frame(t, pick, now_local, out) {
+                        self.report.camera_frames += 1;
+                    }
+                }
+            }
+            Telemetry::Attitude { time_boot_s, .. } => self.on_attitude(time_boot_s, at, out),
+            _ => {}
+        }
+    }
+
+    /// A refused command of the bridge's (COMMAND_ACK with a failure).
+    fn on_refusal(&mut self, command: u32, result: u8) {
+        let Some(target) = self.readings.target else { return };
+        let id = &self.config.id;
+        match command {
+            34 | 192 => {
+                // DO_ORBIT or DO_REPOSITION refused: loiter where it is.
+                self.link
+                    .set_mode(target, autopilot::loiter_request(self.config.autopilot));
+                self.report.loiter_refused += 1;
+                tracing::warn!(%id, "centred loiter refused (MAV_RESULT {result}): mode loiter requested");
+            }
+            43000 | 43001 if self.native_longitudinal => {
+                self.native_longitudinal = false;
+                self.report.guided_refused += 1;
+                tracing::warn!(%id, "GUIDED_CHANGE_* refused (MAV_RESULT {result}): the bridge holds altitude itself");
+            }
+            _ => {}
+        }
+    }
+
+    /// An ATTITUDE: the clock learns from it, and a `state` goes out.
+    fn on_attitude(&mut self, time_boot_s: f64, at: Instant, out: &mut Vec<Publish>) {
+        let resets = self.clock.resets();
+        self.clock.observe(time_boot_s, self.secs(at));
+        if self.clock.resets() != resets {
+            self.last_state_t = None;
+            self.last_frame_t = None;
+        }
+        self.report.clock_resets = self.clock.resets();
+        let now = self.secs(Instant::now());
+        let control = self.arbiter.control().label();
+        if let Some(mut s) = self
+            .readings
+            .state(self.config.ground_above_home_m, false, Some(control))
+        {
+            self.core.report(&mut s, now);
+            if self.last_state_t.is_none_or(|l| s.t > l) {
+                self.last_state_t = Some(s.t);
+                self.report.states += 1;
+                out.push(Publish::State(wire::encode(&s)));
+            }
+        }
+    }
+
+    /// The frame captured at `t` (autopilot clock) with the pick `pick`:
+    /// numbered by the core and published, if newer than the last one and
+    /// within the contract. Returns whether it went out.
+    fn publish_frame(&mut self, t: f64, pick: Option<(f64, f64)>, now_local: f64, out: &mut Vec<Publish>) -> bool {
+        if self.last_frame_t.is_some_and(|l| t <= l) {
+            return false;
+        }
+        let camera = &self.config.camera;
+        let mut msg = Pixels {
+            schema: wire::SCHEMA,
+            t,
+            seq: self.core.next_seq(),
+            detected: pick.is_some(),
+            u: pick.map(|p| p.0),
+            v: pick.map(|p| p.1),
+            f: camera.focal_px,
+            width: camera.width,
+            height: camera.height,
+        };
+        if msg.validate().is_err() {
+            return false;
+        }
+        self.last_frame_t = Some(t);
+        msg.seq = self.core.frame_sent(t, now_local, now_local);
+        self.report.frames += 1;
+        self.report.detections += u64::from(msg.detected);
+        if let Some(p) = pick {
+            self.target_fix = self.fix_of(p, now_local).or(self.target_fix);
+        }
+        out.push(Publish::Pixels(wire::encode(&msg)));
+        true
+    }
+
+    /// The target's ground point for the frame just published: the pick
+    /// geolocated from the latest attitude, gimbal, altitude and position.
+    fn fix_of(&self, pick: (f64, f64), at_s: f64) -> Option<loiter::TargetFix> {
+        let s = self.readings.state(self.config.ground_above_home_m, false, None)?;
+        loiter::geolocate_fix(
+            pick,
+            self.config.camera.focal_px,
+            crate::geometry::Attitude {
+                roll: s.roll,
+                pitch: s.pitch,
+                yaw: s.yaw,
+            },
+            crate::geometry::GimbalAngles {
+                pan: s.pan,
+                tilt: s.tilt,
+            },
+            s.altitude,
+            self.readings.latlon?,
+            at_s,
+        )
+    }
+
+    /// A detector datagram (JSON lines).
+    pub fn on_detector(&mut self, datagram: &[u8], out: &mut Vec<Publish>) {
+        if self.config.tracking.source == PixelSource::Camera {
+            return;
+        }
+        let now_local = self.secs(Instant::now());
+        let now_unix = unix_now();
+        for line in datagram.split(|b| *b == b'\n') {
+            if line.iter().all(u8::is_ascii_whitespace) {
+                continue;
+            }
+            if !self.on_detector_line(line, now_local, now_unix, out) {
+                self.report.bad_detector_lines += 1;
+            }
+        }
+    }
+
+    /// One detector line; false when it is refused.
+    fn on_detector_line(&mut self, line: &[u8], now_local: f64, now_unix: f64, out: &mut Vec<Publish>) -> bool {
+        let det = match detector::parse_line(line) {
+            Ok(d) => d,
+            Err(e) => {
+                if !self.logged.0 {
+                    self.logged.0 = true;
+                    tracing::warn!(id = %self.config.id, "refused a detector line: {e}");
+                }
+                return false;
+            }
+        };
+        let capture_local = match (self.config.detector.clock, det.t) {
+            (DetectorClock::Unix, Some(t)) => clock::local_from_unix(t, now_unix, now_local),
+            (DetectorClock::Arrival, _) => now_local - self.config.detector.latency_ms / 1000.0,
+            (DetectorClock::Unix, None) => return false,
+        };
+        // A capture from the future or older than 5 s is refused.
+        let Some(t) = capture_time(&self.clock, capture_local, now_local) else {
+            return false;
+        };
+        let pick = self.tracker.pick(&det.boxes);
+        self.publish_frame(t, pick, now_local, out)
+    }
+
+    /// A station `cmd` payload, arrived at `at`.
+    pub fn on_cmd(&mut self, bytes: &[u8], at: Instant) {
+        let now = self.secs(at);
+        let id = &self.config.id;
+        match self.core.on_cmd(bytes, now, now) {
+            Outcome::Rejected(e) => {
+                self.report.rejected_cmds += 1;
+                if !self.logged.1 {
+                    self.logged.1 = true;
+                    tracing::warn!(%id, "refused a command: {e}");
+                }
+            }
+            Outcome::Refused { cmd, why, .. } => {
+                tracing::debug!(%id, seq = cmd.seq, "refused a command: {why}");
+            }
+            Outcome::Applied { cmd, resumed, .. } => {
+                let airspeed = self.readings.airspeed.unwrap_or(0.0);
+                self.roll_sp = self.shaper.roll(cmd.yaw_rate, airspeed);
+                self.gimbal_sp = self.shaper.gimbal(cmd.pan_rate, cmd.tilt_rate);
+                if resumed {
+                    tracing::info!(%id, "fresh command: the timeout episode ends");
+                }
+                self.report.commands += 1;
+            }
+        }
+    }
+
+    /// A wake-up at `now`: the periodic chores, then the vehicle core's
+    /// decision carried out.
+    pub fn on_wake(&mut self, now: Instant) {
+        let periodic = now >= self.next_tick;
+        if periodic {
+            self.next_tick += self.period;
+            if self.next_tick < now {
+                self.next_tick = now + self.period; // late: skip, never burst
+            }
+        }
+        self.chores(now);
+        let alive = self
+            .readings
+            .last_heartbeat
+            .is_some_and(|t| now.duration_since(t) < HEARTBEAT_TIMEOUT);
+        let in_mode = alive
+            && self
+                .readings
+                .custom_mode
+                .is_some_and(|m| autopilot::mode_matches(self.config.autopilot, m, self.wanted_mode));
+        let in_control = alive && self.readings.armed && in_mode;
+        let (Some(target), Some(att)) = (self.readings.target, self.readings.attitude) else {
+            return;
+        };
+        match self.core.poll(self.secs(now), in_control) {
+            // Setpoints at the configured rate only.
+            Decision::Stream if !periodic => {}
+            Decision::Stream => self.stream(target, att.3, now),
+            Decision::RequestLoiter => self.request_loiter(target, now),
+            Decision::Hold => self.holds = Holds::default(),
+        }
+    }
+
+    /// HEARTBEAT at 1 Hz, TIMESYNC at its rate, and the stream requests.
+    fn chores(&mut self, now: Instant) {
+        let since = |t: Option<Instant>, d: Duration| t.is_none_or(|t| now.duration_since(t) >= d);
+        if since(self.chores.heartbeat, Duration::from_secs(1)) {
+            self.chores.heartbeat = Some(now);
+            self.link.heartbeat();
+        }
+        let ts = &self.config.timesync;
+        if ts.enabled
+            && self.readings.target.is_some()
+            && since(self.chores.timesync, Duration::from_secs_f64(1.0 / ts.rate_hz))
+        {
+            self.chores.timesync = Some(now);
+            self.link.timesync_request((self.secs(now) * 1e9) as i64);
+        }
+        let Some(target) = self.readings.target else { return };
+        let stale = self
+            .readings
+            .last_attitude
+            .is_none_or(|t| now.duration_since(t) > Duration::from_secs(2));
+        // Once on the first heartbeat, then every 5 s while ATTITUDE is missing.
+        let again = self
+            .chores
+            .streams
+            .is_none_or(|t| stale && now.duration_since(t) > Duration::from_secs(5));
+        if again {
+            self.chores.streams = Some(now);
+            let c = &self.config;
+            self.link
+                .request_streams(target, c.attitude_rate_hz, c.position_rate_hz, self.wind_id);
+            if c.tracking.source != PixelSource::Detector {
+                let camera = Target {
+                    system: target.system,
+                    component: c.tracking.camera_component,
+                };
+                self.link.request_tracking(camera, c.tracking.rate_hz);
+            }
+        }
+    }
+
+    /// The setpoints of the command in force, and the gimbal handshake.
+    fn stream(&mut self, target: Target, yaw_ned: f64, now: Instant) {
+        let alt = self.readings.altitude(self.config.ground_above_home_m);
+        let hold = *self.holds.altitude.get_or_insert(alt.unwrap_or(0.0));
+        if self.native_longitudinal {
+            // Roll only; TECS holds the altitude and the airspeed given by
+            // GUIDED_CHANGE_* (repeated: idempotent).
+            let g = &self.config.guidance;
+            let speed = *self
+                .holds
+                .airspeed
+                .get_or_insert(g.airspeed_m_s.or(self.readings.airspeed).unwrap_or(0.0));
+            let resend = Duration::from_secs_f64(g.resend_s);
+            if alt.is_some() && self.holds.last_guided.is_none_or(|t| now.duration_since(t) >= resend) {
+                self.holds.last_guided = Some(now);
+                self.link
+                    .guided_change_altitude(target, hold + self.config.ground_above_home_m);
+                self.report.guided_changes += 1;
+                if speed > 0.0 {
+                    self.link.guided_change_speed(target, speed);
+                    self.report.guided_changes += 1;
+                }
+            }
+            let sp = self.shaper.attitude(self.roll_sp, 0.0);
+            self.link.attitude_setpoint(target, sp, yaw_ned, AttitudeUse::RollOnly);
+        } else {
+            let sp = self.shaper.attitude(self.roll_sp, alt.map_or(0.0, |a| hold - a));
+            self.link.attitude_setpoint(target, sp, yaw_ned, AttitudeUse::Full);
+        }
+        self.report.attitude_setpoints += 1;
+        if self.arbiter.request_due(self.secs(now)) {
+            let us = (self.config.system_id, self.config.component_id);
+            self.link.gimbal_configure(target, us, self.config.gimbal.device_id);
+            self.report.gimbal_requests = self.arbiter.requests();
+        }
+        if self.arbiter.may_stream() {
+            let kind = self.config.gimbal_setpoint();
+            self.link
+                .gimbal_rates(target, self.gimbal_sp, kind, self.config.gimbal.device_id);
+            self.report.gimbal_setpoints += 1;
+        }
+    }
+
+    /// The command lapsed: the loiter around the target estimate.
+    fn request_loiter(&mut self, target: Target, now: Instant) {
+        self.holds = Holds::default();
+        let request = loiter::request(
+            self.config.autopilot,
+            &self.config.loiter,
+            self.target_fix,
+            self.secs(now),
+            self.readings.alt_msl,
+            self.readings.relative_alt,
+        );
+        match request {
+            loiter::Request::Orbit(o) => self.link.orbit(target, o),
+            loiter::Request::Reposition(o) => self.link.reposition(target, o),
+            loiter::Request::Mode => self
+                .link
+                .set_mode(target, autopilot::loiter_request(self.config.autopilot)),
+        }
+        self.report.loiter_requests += 1;
+        self.report.loiter_centred += u64::from(request != loiter::Request::Mode);
+        tracing::warn!(id = %self.config.id, "no valid command: setpoints stop, loiter requested ({request:?})");
+    }
+}

@@ -1,0 +1,216 @@
+//! The bridge's latest readings of the autopilot and its gimbal, in
+//! MAVLink's conventions as [`super::link`] decodes them, and the `state`
+//! message they make (keepsight's frames, [`super::frames`]). Pure: the
+//! caller passes each reading with its arrival instant; no I/O.
+
+use super::frames;
+use super::link::{Target, Telemetry};
+use crate::wire::{self, State};
+use std::time::{Duration, Instant};
+
+/// The latest readings of the autopilot and gimbal, MAVLink conventions.
+#[derive(Debug, Default)]
+pub struct Readings {
+    pub(super) target: Option<Target>,
+    pub(super) armed: bool,
+    pub(super) custom_mode: Option<u32>,
+    pub(super) last_heartbeat: Option<Instant>,
+    pub(super) last_attitude: Option<Instant>,
+    pub(super) attitude: Option<(f64, f64, f64, f64)>, // t, roll, pitch, yaw (NED)
+    pub(super) airspeed: Option<f64>,
+    pub(super) relative_alt: Option<f64>,
+    pub(super) alt_msl: Option<f64>,
+    pub(super) latlon: Option<(f64, f64)>,
+    pub(super) ground_velocity: Option<(f64, f64)>, // north, east
+    pub(super) wind: Option<(f64, f64)>,            // north, east
+    pub(super) local: Option<(f64, f64, f64)>,
+    pub(super) global_origin: Option<(f64, f64)>,
+    pub(super) global_xy: Option<(f64, f64)>,
+    pub(super) gimbal: Option<(f64, f64, bool)>, // pitch, yaw, yaw in earth frame
+}
+
+/// Heartbeats older than this mean the autopilot is gone: no setpoints.
+pub const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(3);
+
+impl Readings {
+    /// Take reading `t`, arrived at `at`.
+    pub fn apply(&mut self, t: Telemetry, at: Instant) {
+        match t {
+            Telemetry::Heartbeat {
+                system,
+                component,
+                armed,
+                custom_mode,
+            } => {
+                self.target = Some(Target { system, component });
+                self.armed = armed;
+                self.custom_mode = Some(custom_mode);
+                self.last_heartbeat = Some(at);
+            }
+            Telemetry::Attitude {
+                time_boot_s,
+                roll,
+                pitch,
+                yaw,
+            } => {
+                self.attitude = Some((time_boot_s, roll, pitch, yaw));
+                self.last_attitude = Some(at);
+            }
+            Telemetry::Airspeed(v) => self.airspeed = Some(v),
+            Telemetry::GlobalPosition {
+                lat_deg,
+                lon_deg,
+                alt_msl_m,
+                relative_alt_m,
+                v_north,
+                v_east,
+            } => {
+                self.relative_alt = Some(relative_alt_m);
+                self.alt_msl = Some(alt_msl_m);
+                self.latlon = Some((lat_deg, lon_deg));
+                self.ground_velocity = Some((v_north, v_east));
+                let (lat0, lon0) = *self.global_origin.get_or_insert((lat_deg, lon_deg));
+                self.global_xy = Some(frames::enu_offset(lat0, lon0, lat_deg, lon_deg));
+            }
+            Telemetry::Wind { north, east } => self.wind = Some((north, east)),
+            Telemetry::LocalPosition { north, east, down } => self.local = Some((north, east, down)),
+            Telemetry::Gimbal {
+                pitch,
+                yaw,
+                yaw_in_earth_frame,
+            } => self.gimbal = Some((pitch, yaw, yaw_in_earth_frame)),
+            Telemetry::GimbalManager { .. }
+            | Telemetry::Ack { .. }
+            | Telemetry::Timesync { .. }
+            | Telemetry::TimesyncRequest { .. }
+            | Telemetry::CameraTracking { .. } => {}
+        }
+    }
+
+    /// Altitude above the target's ground, m.
+    pub fn altitude(&self, ground_above_home: f64) -> Option<f64> {
+        self.relative_alt
+            .or_else(|| self.local.map(|(_, _, d)| -d))
+            .map(|h| h - ground_above_home)
+    }
+
+    /// The `state` message, if every field is known and valid; the ground
+    /// velocity and the wind (NED) become ENU, and a wind or velocity beyond
+    /// the contract is left out rather than the whole state.
+    pub fn state(&self, ground_above_home: f64, failsafe: bool, gimbal_control: Option<&str>) -> Option<State> {
+        let (t, roll, pitch, yaw_ned) = self.attitude?;
+        let (gpitch, gyaw, earth) = self.gimbal?;
+        let gyaw_body = if earth { gyaw - yaw_ned } else { gyaw };
+        let (pan, tilt) = frames::pan_tilt_from_gimbal(gyaw_body, gpitch);
+        let xy = self
+            .local
+            .map(|(n, e, d)| {
+                let enu = frames::enu_from_ned([n, e, d]);
+                (enu[0], enu[1])
+            })
+            .or(self.global_xy);
+        let enu = |v: Option<(f64, f64)>, max: f64| {
+            v.map(|(n, e)| frames::enu_from_ned([n, e, 0.0]))
+                .filter(|v| v[0].abs() <= max && v[1].abs() <= max)
+        };
+        let ground = enu(self.ground_velocity, 150.0);
+        let wind = enu(self.wind, 60.0);
+        let s = State {
+            schema: wire::SCHEMA,
+            t,
+            roll,
+            pitch,
+            yaw: frames::enu_yaw_from_ned(yaw_ned),
+            pan,
+            tilt,
+            airspeed: self.airspeed?,
+            altitude: self.altitude(ground_above_home)?,
+            x: xy.map(|p| p.0),
+            y: xy.map(|p| p.1),
+            target_x: None,
+            target_y: None,
+            failsafe: Some(failsafe),
+            ground_vx: ground.map(|v| v[0]),
+            ground_vy: ground.map(|v| v[1]),
+            wind_x: wind.map(|v| v[0]),
+            wind_y: wind.map(|v| v[1]),
+            gimbal_control: gimbal_control.map(str::to_owned),
+            ..State::default()
+        };
+        s.validate().ok().map(|()| s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::FRAC_PI_2;
+
+    fn vehicle(gimbal_yaw: f64, earth: bool, airspeed: f64) -> Readings {
+        let at = Instant::now();
+        let mut v = Readings::default();
+        for t in [
+            Telemetry::Attitude {
+                time_boot_s: 12.5,
+                roll: 0.2,
+                pitch: 0.05,
+                yaw: 0.3,
+            },
+            Telemetry::Airspeed(airspeed),
+            Telemetry::GlobalPosition {
+                lat_deg: 47.0,
+                lon_deg: 8.0,
+                alt_msl_m: 460.0,
+                relative_alt_m: 60.0,
+                v_north: 3.0,
+                v_east: 4.0,
+            },
+            Telemetry::Wind { north: -2.0, east: 0.0 },
+            Telemetry::LocalPosition {
+                north: 10.0,
+                east: -20.0,
+                down: -60.0,
+            },
+            Telemetry::Gimbal {
+                pitch: -0.6,
+                yaw: gimbal_yaw,
+                yaw_in_earth_frame: earth,
+            },
+        ] {
+            v.apply(t, at);
+        }
+        v
+    }
+
+    #[test]
+    fn state_is_in_keepsights_frames_whatever_the_gimbal_yaw_frame() {
+        // Gimbal 90 deg right of the nose, reported relative to the vehicle
+        // or to north (heading 0.3 rad east of north): both are pan -pi/2.
+        for v in [vehicle(FRAC_PI_2, false, 16.0), vehicle(0.3 + FRAC_PI_2, true, 16.0)] {
+            let s = v.state(10.0, false, Some("held")).unwrap();
+            assert!((s.pan + FRAC_PI_2).abs() < 1e-12, "{s:?}");
+            assert!((s.tilt + 0.6).abs() < 1e-12);
+            assert!((s.yaw - (FRAC_PI_2 - 0.3)).abs() < 1e-12);
+            assert!((s.roll - 0.2).abs() < 1e-12 && (s.pitch - 0.05).abs() < 1e-12);
+            assert!((s.altitude - 50.0).abs() < 1e-12, "60 m above home, ground 10 m up");
+            assert_eq!((s.x, s.y), (Some(-20.0), Some(10.0)));
+            assert_eq!(s.t, 12.5);
+            // Ground velocity 3 m/s north, 4 m/s east; the air mass moving
+            // 2 m/s south (a wind from the north): ENU (4, 3) and (0, -2).
+            assert_eq!((s.ground_vx, s.ground_vy), (Some(4.0), Some(3.0)));
+            assert_eq!((s.wind_x, s.wind_y), (Some(0.0), Some(-2.0)));
+            assert_eq!(s.gimbal_control.as_deref(), Some("held"));
+        }
+        // On the ground (airspeed 0) the state would break the contract: none.
+        assert!(vehicle(0.0, false, 0.0).state(0.0, false, None).is_none());
+        // Without a gimbal reading, no state either.
+        let mut v = vehicle(0.0, false, 16.0);
+        v.gimbal = None;
+        assert!(v.state(0.0, false, None).is_none());
+        // A wind beyond the contract is left out, not the state.
+        let mut v = vehicle(0.0, false, 16.0);
+        v.wind = Some((90.0, 0.0));
+        let s = v.state(0.0, false, None).unwrap();
+        assert_eq!((s.wind_x, s.wind_y), (None, None));
+    }
+}
