@@ -22,3 +22,4 @@ mod sim;
 mod station_record;
 mod stations;
 mod util;
+mod vehicle;
