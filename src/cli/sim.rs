@@ -4,7 +4,7 @@
 //! `sim::sweep`, `sim::report`), which takes progress as a plain callback
 //! and knows nothing of the terminal. No network, no runtime.
 
-use crate::config::SwitchReading;
+use crate::config::{Formulation, SwitchReading};
 use crate::controller::Method;
 use crate::shell::Report;
 use crate::sim::batch::{paper_methods, run_many};
@@ -70,6 +70,10 @@ pub struct SimArgs {
     /// Override the reading of the switching rule (Eq. 40).
     #[arg(long, value_enum)]
     pub switching: Option<SwitchArg>,
+    /// Override the MPC's solver (`solver.formulation`: `increments`,
+    /// `rates` or `sqp`).
+    #[arg(long)]
+    pub solver: Option<Formulation>,
     /// Skip the figures.
     #[arg(long)]
     pub no_figures: bool,
@@ -99,6 +103,10 @@ pub struct CompareArgs {
     /// Override the reading of the switching rule (Eq. 40).
     #[arg(long, value_enum)]
     pub switching: Option<SwitchArg>,
+    /// Override the MPC's solver (`solver.formulation`: `increments`,
+    /// `rates` or `sqp`).
+    #[arg(long)]
+    pub solver: Option<Formulation>,
     /// Skip the figures and the time series.
     #[arg(long)]
     pub no_files: bool,
@@ -145,29 +153,10 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
         args.scenario.clone()
     };
     anyhow::ensure!(!names.is_empty(), "no scenario to sweep");
-    anyhow::ensure!(
-        args.wind_speeds
-            .iter()
-            .all(|v| v.is_finite() && (0.0..40.0).contains(v)),
-        "--wind-speeds must be in [0, 40) m/s"
-    );
-    anyhow::ensure!(
-        (1..=360).contains(&args.wind_directions),
-        "--wind-directions must be in [1, 360]"
-    );
-    anyhow::ensure!(
-        (1..=1000).contains(&args.sweep_seeds),
-        "--sweep-seeds must be in [1, 1000]"
-    );
-    if let Some(d) = args.max_duration {
-        anyhow::ensure!(
-            d.is_finite() && d > 0.0,
-            "--max-duration must be a positive number of seconds"
-        );
-    }
+    check_sweep_args(args)?;
     let scenarios = names
         .iter()
-        .map(|n| load(n, args.switching))
+        .map(|n| load(n, args.switching, args.solver))
         .collect::<Result<Vec<_>>>()?;
     let methods = if args.methods.is_empty() {
         Method::ALL.to_vec()
@@ -192,7 +181,7 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let bar = progress_bar(cells.len() as f64);
     let started = std::time::Instant::now();
-    let cpu0 = cpu_seconds();
+    let cpu0 = crate::shell::own_cpu_seconds();
     // Rows stream to DIR/rows.jsonl as they finish.
     let base = args.out.clone().unwrap_or_else(|| PathBuf::from("runs/wind-sweep"));
     let stream = if args.no_files {
@@ -216,7 +205,7 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
     }
     let mut out = Report::none();
     let wall = started.elapsed().as_secs_f64();
-    let cpu = cpu_seconds().map(|c| c - cpu0.unwrap_or(0.0));
+    let cpu = crate::shell::own_cpu_seconds().map(|c| c - cpu0.unwrap_or(0.0));
     anyhow::ensure!(
         rows.len() == cells.len(),
         "{} of {} runs failed",
@@ -224,29 +213,87 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
         cells.len()
     );
     if !args.no_files {
-        std::fs::write(base.join("rows.json"), serde_json::to_string(&rows)?)?;
-        for t in turbulence {
-            let mine: Vec<_> = rows.iter().filter(|r| r.turbulence == t).cloned().collect();
-            let title = format!(
-                "share of time outside R_M after {:.0} s, mean over scenarios and seeds, turbulence {}",
-                sweep::SETTLE_S,
-                t.as_str()
-            );
-            sweep::heatmap(
-                &base.join(format!("heatmap-{}.png", t.as_str())),
-                &mine,
-                &methods,
-                &title,
-            )?;
-        }
+        write_sweep_files(&base, &rows, &methods, &turbulence)?;
         if !args.json {
             out = out.and_note(format_args!("wrote {}", base.display()));
         }
     }
+    if let Some(note) = goals_note(&rows, air) {
+        out = out.and_note(note);
+    }
+    let cpu_text = cpu.map_or_else(|| "unknown".to_owned(), |c| format!("{c:.0} s"));
+    out = out.and_note(format_args!(
+        "{} runs on {threads} threads: wall {wall:.0} s, CPU {cpu_text}",
+        cells.len()
+    ));
+    if args.json {
+        out = out.and_line(serde_json::to_string(&rows)?);
+    } else {
+        out = worst_table(out, &rows);
+    }
+    Ok(out)
+}
+
+/// The wind sweep's arguments, each within its stated range.
+fn check_sweep_args(args: &CompareArgs) -> Result<()> {
+    anyhow::ensure!(
+        args.wind_speeds
+            .iter()
+            .all(|v| v.is_finite() && (0.0..40.0).contains(v)),
+        "--wind-speeds must be in [0, 40) m/s"
+    );
+    anyhow::ensure!(
+        (1..=360).contains(&args.wind_directions),
+        "--wind-directions must be in [1, 360]"
+    );
+    anyhow::ensure!(
+        (1..=1000).contains(&args.sweep_seeds),
+        "--sweep-seeds must be in [1, 1000]"
+    );
+    if let Some(d) = args.max_duration {
+        anyhow::ensure!(
+            d.is_finite() && d > 0.0,
+            "--max-duration must be a positive number of seconds"
+        );
+    }
+    Ok(())
+}
+
+/// The sweep's files beside `rows.jsonl`: every row (`rows.json`) and one
+/// heat map per turbulence.
+fn write_sweep_files(
+    base: &std::path::Path,
+    rows: &[crate::sim::sweep::Row],
+    methods: &[Method],
+    turbulence: &[crate::sim::wind::Turbulence],
+) -> Result<()> {
+    use crate::sim::sweep;
+    std::fs::write(base.join("rows.json"), serde_json::to_string(&rows)?)?;
+    for &t in turbulence {
+        let mine: Vec<_> = rows.iter().filter(|r| r.turbulence == t).cloned().collect();
+        let title = format!(
+            "share of time outside R_M after {:.0} s, mean over scenarios and seeds, turbulence {}",
+            sweep::SETTLE_S,
+            t.as_str()
+        );
+        sweep::heatmap(
+            &base.join(format!("heatmap-{}.png", t.as_str())),
+            &mine,
+            methods,
+            &title,
+        )?;
+    }
+    Ok(())
+}
+
+/// The goal line of `proposed+est` on the paper's scenarios, if any row is
+/// one of them.
+fn goals_note(rows: &[crate::sim::sweep::Row], air: crate::sim::sweep::AirData) -> Option<String> {
+    use crate::sim::sweep;
     let goal_scenarios = ["paper-4.1", "paper-4.3", "paper-5.4-circle", "paper-5.4-sharp-turn"];
-    let g = sweep::goals(&rows, "proposed+est", &["proposed", "pbvs+wind"], &goal_scenarios);
-    if g.cells > 0 {
-        out = out.and_note(format_args!(
+    let g = sweep::goals(rows, "proposed+est", &["proposed", "pbvs+wind"], &goal_scenarios);
+    (g.cells > 0).then(|| {
+        format!(
             "goals, proposed+est on paper-4.1, 4.3, 5.4, case ({}): {} cells ({} windy); beyond 1.3 R_M {} ({} of them out of reach from the escort's station), in image < 99 % {}, \
              outside > 2 % after {:.0} s {}, calm cells outside {}; lower share outside than {}; \
              worst max R {:.2} R_M, least in image {:.3}, most outside {:.3}",
@@ -267,59 +314,48 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
             g.worst.0,
             g.worst.1,
             g.worst.2
-        ));
-    }
-    let cpu_text = cpu.map_or_else(|| "unknown".to_owned(), |c| format!("{c:.0} s"));
-    out = out.and_note(format_args!(
-        "{} runs on {threads} threads: wall {wall:.0} s, CPU {cpu_text}",
-        cells.len()
+        )
+    })
+}
+
+/// The worst cells, a line each, under a header.
+fn worst_table(mut out: Report, rows: &[crate::sim::sweep::Row]) -> Report {
+    use crate::sim::sweep;
+    out = out.and_line(format_args!(
+        "{:<22} {:<13} {:>6} {:<9} {:>9} {:>13} {:>10} {:>6}",
+        "scenario", "method", "wind", "gusts", "maxR/R_M", "out>10s max", "in image", "cells"
     ));
-    if args.json {
-        out = out.and_line(serde_json::to_string(&rows)?);
-    } else {
+    for w in sweep::worst(rows) {
         out = out.and_line(format_args!(
-            "{:<22} {:<13} {:>6} {:<9} {:>9} {:>13} {:>10} {:>6}",
-            "scenario", "method", "wind", "gusts", "maxR/R_M", "out>10s max", "in image", "cells"
+            "{:<22} {:<13} {:>6.0} {:<9} {:>9.2} {:>13.3} {:>10.3} {:>6}",
+            w.0,
+            w.1,
+            w.2,
+            w.3.as_str(),
+            w.4,
+            w.5,
+            w.6,
+            w.7
         ));
-        for w in sweep::worst(&rows) {
-            out = out.and_line(format_args!(
-                "{:<22} {:<13} {:>6.0} {:<9} {:>9.2} {:>13.3} {:>10.3} {:>6}",
-                w.0,
-                w.1,
-                w.2,
-                w.3.as_str(),
-                w.4,
-                w.5,
-                w.6,
-                w.7
-            ));
-        }
     }
-    Ok(out)
+    out
 }
 
-/// This process's CPU time (user + system), seconds, from
-/// `/proc/self/stat` (Linux); `None` elsewhere.
-fn cpu_seconds() -> Option<f64> {
-    let text = std::fs::read_to_string("/proc/self/stat").ok()?;
-    // The fields after the command name, which is in parentheses.
-    let rest = text.rsplit_once(')')?.1;
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
-    // USER_HZ is 100 on every Linux platform Rust supports.
-    Some(ticks / 100.0)
-}
-
-fn load(name: &str, switching: Option<SwitchArg>) -> Result<Scenario> {
+fn load(name: &str, switching: Option<SwitchArg>, solver: Option<Formulation>) -> Result<Scenario> {
     let s = Scenario::load(name).with_context(|| format!("loading scenario `{name}`"))?;
-    let Some(sw) = switching else {
+    if switching.is_none() && solver.is_none() {
         return Ok(s);
-    };
+    }
     let mut spec = s.spec().clone();
-    spec.params.mpc.switching = match sw {
-        SwitchArg::Default => SwitchReading::Default,
-        SwitchArg::Literal => SwitchReading::Literal,
-    };
+    if let Some(sw) = switching {
+        spec.params.mpc.switching = match sw {
+            SwitchArg::Default => SwitchReading::Default,
+            SwitchArg::Literal => SwitchReading::Literal,
+        };
+    }
+    if let Some(f) = solver {
+        spec.params.solver.formulation = f;
+    }
     Ok(Scenario::from_spec(spec)?)
 }
 
@@ -339,7 +375,7 @@ fn progress_bar(total_s: f64) -> Option<indicatif::ProgressBar> {
 /// # Errors
 /// A scenario that does not load, or a file that cannot be written.
 pub fn sim(args: &SimArgs) -> Result<Report> {
-    let scenario = load(&args.scenario, args.switching)?;
+    let scenario = load(&args.scenario, args.switching, args.solver)?;
     let bar = progress_bar(scenario.duration_s());
     let mut done = 0u64;
     let run = run_with_progress(&scenario, args.method, args.seed, &mut |t| {
@@ -384,7 +420,7 @@ pub fn compare(args: &CompareArgs) -> Result<Report> {
     anyhow::ensure!(!names.is_empty(), "no scenario to compare");
     let mut jobs = Vec::new();
     for n in &names {
-        let s = load(n, args.switching)?;
+        let s = load(n, args.switching, args.solver)?;
         let methods = if args.methods.is_empty() {
             paper_methods(s.name())
         } else {
