@@ -517,10 +517,17 @@ fn latlon_e7(o: Orbit) -> (i32, i32, f32) {
 
 /// GIMBAL_DEVICE_FLAGS_YAW_LOCK.
 const YAW_LOCK: u16 = 16;
-/// GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME.
-const YAW_IN_VEHICLE_FRAME: u16 = 2048;
-/// GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME.
-const YAW_IN_EARTH_FRAME: u16 = 4096;
+/// GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME (common.xml `GIMBAL_DEVICE_FLAGS`;
+/// 2048 is a capability, GIMBAL_DEVICE_CAP_FLAGS_SUPPORTS_INFINITE_YAW).
+const YAW_IN_VEHICLE_FRAME: u16 = 32;
+/// GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME (4096 is
+/// GIMBAL_DEVICE_CAP_FLAGS_SUPPORTS_YAW_IN_EARTH_FRAME, a capability).
+const YAW_IN_EARTH_FRAME: u16 = 64;
+
+/// Whether GIMBAL_DEVICE_FLAGS `flags` put the yaw relative to north.
+fn yaw_in_earth_frame(flags: u16) -> bool {
+    flags & YAW_IN_EARTH_FRAME != 0 || (flags & YAW_LOCK != 0 && flags & YAW_IN_VEHICLE_FRAME == 0)
+}
 
 /// The telemetry in one message, if the bridge reads it.
 pub fn decode(header: &MavHeader, msg: &MavMessage) -> Option<Telemetry> {
@@ -602,12 +609,10 @@ pub fn decode(header: &MavHeader, msg: &MavMessage) -> Option<Telemetry> {
         MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(g) => {
             let q = [g.q[0], g.q[1], g.q[2], g.q[3]].map(f64::from);
             let (_, pitch, yaw) = super::frames::euler_from_quaternion(q)?;
-            let flags = g.flags.bits();
-            let earth = flags & YAW_IN_EARTH_FRAME != 0 || (flags & YAW_LOCK != 0 && flags & YAW_IN_VEHICLE_FRAME == 0);
             Some(Telemetry::Gimbal {
                 pitch,
                 yaw,
-                yaw_in_earth_frame: earth,
+                yaw_in_earth_frame: yaw_in_earth_frame(g.flags.bits()),
             })
         }
         _ => None,
@@ -644,5 +649,23 @@ fn receive(conn: &mavlink::Connection<MavMessage>, tx: &mpsc::Sender<Received>) 
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gimbal_yaw_frames_follow_the_device_flags_of_common_xml() {
+        // ArduPlane's servo mount: 44 (ROLL_LOCK | PITCH_LOCK |
+        // YAW_IN_VEHICLE_FRAME), 60 under an ROI (+ YAW_LOCK): the yaw is
+        // the vehicle's (measured on its SITL, SITL-FINDINGS section 1).
+        assert!(!yaw_in_earth_frame(44));
+        assert!(!yaw_in_earth_frame(60), "a yaw lock in the vehicle frame is not earth");
+        // YAW_IN_EARTH_FRAME (64), or YAW_LOCK without a frame flag (PX4's
+        // AUX gimbal says 30): the specification's earth frame.
+        assert!(yaw_in_earth_frame(64) && yaw_in_earth_frame(64 | 16) && yaw_in_earth_frame(30));
+        assert!(!yaw_in_earth_frame(0) && !yaw_in_earth_frame(2048 | 16 | 32));
     }
 }
