@@ -11,6 +11,7 @@ use super::autopilot::{self, AutopilotKind};
 use super::clock::{self, AutopilotClock};
 use super::config::{DetectorClock, Longitudinal, OnboardConfig, PixelSource};
 use super::link::{AttitudeUse, Link, Target, Telemetry};
+use super::mount::MountReport;
 use super::readings::{HEARTBEAT_TIMEOUT, Readings};
 use super::setpoints::{GimbalRates, Shaper};
 use super::{OnboardReport, detector, gimbal, loiter};
@@ -76,6 +77,7 @@ pub struct Bridge {
     gimbal_sp: GimbalRates,
     holds: Holds,
     native_longitudinal: bool,
+    mount: MountReport,
     arbiter: gimbal::Arbiter,
     target_fix: Option<loiter::TargetFix>,
     wind_id: u16,
@@ -113,6 +115,7 @@ impl Bridge {
                 ..OnboardReport::default()
             },
             native_longitudinal: config.longitudinal() == Longitudinal::Autopilot,
+            mount: config.mount_report(),
             period: Duration::from_secs_f64(1.0 / config.setpoint_rate_hz),
             // Who may command this vehicle, and its failsafe, on the
             // bridge's clock; no failsafe before a first command.
@@ -247,7 +250,7 @@ impl Bridge {
         let control = self.arbiter.control().label();
         if let Some(mut s) = self
             .readings
-            .state(self.config.ground_above_home_m, false, Some(control))
+            .state(self.config.ground_above_home_m, false, Some(control), self.mount)
         {
             self.core.report(&mut s, now);
             if self.last_state_t.is_none_or(|l| s.t > l) {
@@ -294,7 +297,9 @@ impl Bridge {
     /// The target's ground point for the frame just published: the pick
     /// geolocated from the latest attitude, gimbal, altitude and position.
     fn fix_of(&self, pick: (f64, f64), at_s: f64) -> Option<loiter::TargetFix> {
-        let s = self.readings.state(self.config.ground_above_home_m, false, None)?;
+        let s = self
+            .readings
+            .state(self.config.ground_above_home_m, false, None, self.mount)?;
         loiter::geolocate_fix(
             pick,
             self.config.camera.focal_px,

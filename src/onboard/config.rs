@@ -7,6 +7,7 @@
 //! This module owns the settings only: it opens nothing.
 
 use super::autopilot::AutopilotKind;
+use super::mount::MountReport;
 use crate::session::SessionParams;
 use crate::wire::keys::{self, Keys};
 use serde::{Deserialize, Serialize};
@@ -163,6 +164,10 @@ pub struct Gimbal {
     pub reclaim: bool,
     /// The gimbal device addressed (0: the manager's primary gimbal).
     pub device_id: u8,
+    /// What the mount's GIMBAL_DEVICE_ATTITUDE_STATUS quaternion means
+    /// (`onboard::mount`): `auto` (ArduPilot `servo_joints`, PX4 `body`),
+    /// `servo_joints`, `body` or `horizon` (the specification's frame).
+    pub report: MountReport,
 }
 
 impl Default for Gimbal {
@@ -172,6 +177,7 @@ impl Default for Gimbal {
             setpoint: GimbalSetpoint::Auto,
             reclaim: true,
             device_id: 0,
+            report: MountReport::Auto,
         }
     }
 }
@@ -570,6 +576,16 @@ impl OnboardConfig {
             (GimbalSetpoint::Auto, AutopilotKind::Px4) => GimbalSetpoint::SetAttitude,
             (GimbalSetpoint::Auto, AutopilotKind::Ardupilot) => GimbalSetpoint::SetPitchyaw,
             (s, _) => s,
+        }
+    }
+
+    /// What this autopilot's mount reports (SITL-FINDINGS: ArduPlane's
+    /// servo mount its joint angles, PX4's AUX gimbal its body attitude).
+    pub fn mount_report(&self) -> MountReport {
+        match (self.gimbal.report, self.autopilot) {
+            (MountReport::Auto, AutopilotKind::Px4) => MountReport::Body,
+            (MountReport::Auto, AutopilotKind::Ardupilot) => MountReport::ServoJoints,
+            (r, _) => r,
         }
     }
 

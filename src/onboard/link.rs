@@ -85,16 +85,13 @@ pub enum Telemetry {
         /// Down, m.
         down: f64,
     },
-    /// GIMBAL_DEVICE_ATTITUDE_STATUS as FRD Euler angles, rad.
+    /// GIMBAL_DEVICE_ATTITUDE_STATUS as reported: what its quaternion
+    /// means depends on the mount ([`super::mount`]).
     Gimbal {
-        /// Pitch, positive up, rad.
-        pitch: f64,
-        /// Yaw, positive right, rad: relative to the nose, or to north when
-        /// `yaw_in_earth_frame`.
-        yaw: f64,
-        /// The yaw is relative to north (GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME,
-        /// or YAW_LOCK without YAW_IN_VEHICLE_FRAME).
-        yaw_in_earth_frame: bool,
+        /// The quaternion (w, x, y, z), finite and not zero.
+        q: [f64; 4],
+        /// GIMBAL_DEVICE_FLAGS.
+        flags: u16,
     },
     /// GIMBAL_MANAGER_STATUS: who holds primary control of the gimbal.
     GimbalManager {
@@ -515,20 +512,6 @@ fn latlon_e7(o: Orbit) -> (i32, i32, f32) {
     (e7(o.lat_deg), e7(o.lon_deg), o.alt_m as f32)
 }
 
-/// GIMBAL_DEVICE_FLAGS_YAW_LOCK.
-const YAW_LOCK: u16 = 16;
-/// GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME (common.xml `GIMBAL_DEVICE_FLAGS`;
-/// 2048 is a capability, GIMBAL_DEVICE_CAP_FLAGS_SUPPORTS_INFINITE_YAW).
-const YAW_IN_VEHICLE_FRAME: u16 = 32;
-/// GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME (4096 is
-/// GIMBAL_DEVICE_CAP_FLAGS_SUPPORTS_YAW_IN_EARTH_FRAME, a capability).
-const YAW_IN_EARTH_FRAME: u16 = 64;
-
-/// Whether GIMBAL_DEVICE_FLAGS `flags` put the yaw relative to north.
-fn yaw_in_earth_frame(flags: u16) -> bool {
-    flags & YAW_IN_EARTH_FRAME != 0 || (flags & YAW_LOCK != 0 && flags & YAW_IN_VEHICLE_FRAME == 0)
-}
-
 /// The telemetry in one message, if the bridge reads it.
 pub fn decode(header: &MavHeader, msg: &MavMessage) -> Option<Telemetry> {
     let finite = |x: f32| x.is_finite().then_some(f64::from(x));
@@ -608,11 +591,10 @@ pub fn decode(header: &MavHeader, msg: &MavMessage) -> Option<Telemetry> {
         }),
         MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(g) => {
             let q = [g.q[0], g.q[1], g.q[2], g.q[3]].map(f64::from);
-            let (_, pitch, yaw) = super::frames::euler_from_quaternion(q)?;
+            super::frames::euler_from_quaternion(q)?;
             Some(Telemetry::Gimbal {
-                pitch,
-                yaw,
-                yaw_in_earth_frame: yaw_in_earth_frame(g.flags.bits()),
+                q,
+                flags: g.flags.bits(),
             })
         }
         _ => None,
@@ -652,20 +634,3 @@ fn receive(conn: &mavlink::Connection<MavMessage>, tx: &mpsc::Sender<Received>) 
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn gimbal_yaw_frames_follow_the_device_flags_of_common_xml() {
-        // ArduPlane's servo mount: 44 (ROLL_LOCK | PITCH_LOCK |
-        // YAW_IN_VEHICLE_FRAME), 60 under an ROI (+ YAW_LOCK): the yaw is
-        // the vehicle's (measured on its SITL, SITL-FINDINGS section 1).
-        assert!(!yaw_in_earth_frame(44));
-        assert!(!yaw_in_earth_frame(60), "a yaw lock in the vehicle frame is not earth");
-        // YAW_IN_EARTH_FRAME (64), or YAW_LOCK without a frame flag (PX4's
-        // AUX gimbal says 30): the specification's earth frame.
-        assert!(yaw_in_earth_frame(64) && yaw_in_earth_frame(64 | 16) && yaw_in_earth_frame(30));
-        assert!(!yaw_in_earth_frame(0) && !yaw_in_earth_frame(2048 | 16 | 32));
-    }
-}

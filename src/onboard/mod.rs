@@ -36,6 +36,7 @@ pub mod frames;
 pub mod gimbal;
 pub mod link;
 pub mod loiter;
+pub mod mount;
 pub mod readings;
 pub mod setpoints;
 

@@ -4,6 +4,7 @@
 //! caller passes each reading with its arrival instant; no I/O.
 
 use super::frames;
+use super::mount::{self, MountReport};
 use super::link::{Target, Telemetry};
 use crate::wire::{self, State};
 use std::time::{Duration, Instant};
@@ -26,7 +27,7 @@ pub struct Readings {
     pub(super) local: Option<(f64, f64, f64)>,
     pub(super) global_origin: Option<(f64, f64)>,
     pub(super) global_xy: Option<(f64, f64)>,
-    pub(super) gimbal: Option<(f64, f64, bool)>, // pitch, yaw, yaw in earth frame
+    pub(super) gimbal: Option<([f64; 4], u16)>, // GIMBAL_DEVICE_ATTITUDE_STATUS q, flags
 }
 
 /// Heartbeats older than this mean the autopilot is gone: no setpoints.
@@ -74,11 +75,7 @@ impl Readings {
             }
             Telemetry::Wind { north, east } => self.wind = Some((north, east)),
             Telemetry::LocalPosition { north, east, down } => self.local = Some((north, east, down)),
-            Telemetry::Gimbal {
-                pitch,
-                yaw,
-                yaw_in_earth_frame,
-            } => self.gimbal = Some((pitch, yaw, yaw_in_earth_frame)),
+            Telemetry::Gimbal { q, flags } => self.gimbal = Some((q, flags)),
             Telemetry::GimbalManager { .. }
             | Telemetry::Ack { .. }
             | Telemetry::Timesync { .. }
@@ -94,13 +91,20 @@ impl Readings {
             .map(|h| h - ground_above_home)
     }
 
-    /// The `state` message, if every field is known and valid; the ground
-    /// velocity and the wind (NED) become ENU, and a wind or velocity beyond
-    /// the contract is left out rather than the whole state.
-    pub fn state(&self, ground_above_home: f64, failsafe: bool, gimbal_control: Option<&str>) -> Option<State> {
+    /// The `state` message, if every field is known and valid; the gimbal
+    /// report is read as `mount` says ([`mount::body_direction`]), the
+    /// ground velocity and the wind (NED) become ENU, and a wind or
+    /// velocity beyond the contract is left out rather than the whole state.
+    pub fn state(
+        &self,
+        ground_above_home: f64,
+        failsafe: bool,
+        gimbal_control: Option<&str>,
+        mount: MountReport,
+    ) -> Option<State> {
         let (t, roll, pitch, yaw_ned) = self.attitude?;
-        let (gpitch, gyaw, earth) = self.gimbal?;
-        let gyaw_body = if earth { gyaw - yaw_ned } else { gyaw };
+        let (q, flags) = self.gimbal?;
+        let (gyaw_body, gpitch) = mount::body_direction(mount, q, flags, (roll, pitch, yaw_ned))?;
         let (pan, tilt) = frames::pan_tilt_from_gimbal(gyaw_body, gpitch);
         let xy = self
             .local
@@ -146,7 +150,7 @@ mod tests {
     use super::*;
     use std::f64::consts::FRAC_PI_2;
 
-    fn vehicle(gimbal_yaw: f64, earth: bool, airspeed: f64) -> Readings {
+    fn vehicle(gimbal_yaw: f64, flags: u16, airspeed: f64) -> Readings {
         let at = Instant::now();
         let mut v = Readings::default();
         for t in [
@@ -172,9 +176,8 @@ mod tests {
                 down: -60.0,
             },
             Telemetry::Gimbal {
-                pitch: -0.6,
-                yaw: gimbal_yaw,
-                yaw_in_earth_frame: earth,
+                q: frames::quaternion_from_euler(0.0, -0.6, gimbal_yaw),
+                flags,
             },
         ] {
             v.apply(t, at);
@@ -182,12 +185,19 @@ mod tests {
         v
     }
 
+    const BODY: MountReport = MountReport::Body;
+
     #[test]
-    fn state_is_in_keepsights_frames_whatever_the_gimbal_yaw_frame() {
-        // Gimbal 90 deg right of the nose, reported relative to the vehicle
-        // or to north (heading 0.3 rad east of north): both are pan -pi/2.
-        for v in [vehicle(FRAC_PI_2, false, 16.0), vehicle(0.3 + FRAC_PI_2, true, 16.0)] {
-            let s = v.state(10.0, false, Some("held")).unwrap();
+    fn state_is_in_keepsights_frames_whatever_the_mount_says() {
+        // Gimbal 90 deg right of the nose in the body frame, its flags
+        // saying vehicle frame, yaw-locked (ArduPlane under an ROI) or
+        // earth frame: a body report is the body's whatever the flags.
+        for v in [
+            vehicle(FRAC_PI_2, 32, 16.0),
+            vehicle(FRAC_PI_2, 60, 16.0),
+            vehicle(FRAC_PI_2, 30, 16.0),
+        ] {
+            let s = v.state(10.0, false, Some("held"), BODY).unwrap();
             assert!((s.pan + FRAC_PI_2).abs() < 1e-12, "{s:?}");
             assert!((s.tilt + 0.6).abs() < 1e-12);
             assert!((s.yaw - (FRAC_PI_2 - 0.3)).abs() < 1e-12);
@@ -202,15 +212,23 @@ mod tests {
             assert_eq!(s.gimbal_control.as_deref(), Some("held"));
         }
         // On the ground (airspeed 0) the state would break the contract: none.
-        assert!(vehicle(0.0, false, 0.0).state(0.0, false, None).is_none());
+        assert!(vehicle(0.0, 32, 0.0).state(0.0, false, None, BODY).is_none());
         // Without a gimbal reading, no state either.
-        let mut v = vehicle(0.0, false, 16.0);
+        let mut v = vehicle(0.0, 32, 16.0);
         v.gimbal = None;
-        assert!(v.state(0.0, false, None).is_none());
+        assert!(v.state(0.0, false, None, BODY).is_none());
+        // A spec-conforming mount reporting 90 deg right of north (heading
+        // 0.3 rad, flag 64) is 90 - 17 deg right of the nose, below the
+        // horizon by 0.6 rad, seen from the banked body: not the pan of
+        // the flags' naive reading.
+        let s = vehicle(FRAC_PI_2, 64, 16.0)
+            .state(0.0, false, None, MountReport::Horizon)
+            .unwrap();
+        assert!((s.pan + FRAC_PI_2 - 0.3).abs() < 0.25, "{}", s.pan);
         // A wind beyond the contract is left out, not the state.
-        let mut v = vehicle(0.0, false, 16.0);
+        let mut v = vehicle(0.0, 32, 16.0);
         v.wind = Some((90.0, 0.0));
-        let s = v.state(0.0, false, None).unwrap();
+        let s = v.state(0.0, false, None, BODY).unwrap();
         assert_eq!((s.wind_x, s.wind_y), (None, None));
     }
 }
