@@ -10,15 +10,21 @@
 use super::autopilot::{self, AutopilotKind};
 use super::clock::{self, AutopilotClock};
 use super::config::{DetectorClock, Longitudinal, OnboardConfig, PixelSource};
-use super::link::{AttitudeUse, Link, Target, Telemetry};
+use super::link::{self, AttitudeUse, Link, Target, Telemetry};
 use super::mount::MountReport;
-use super::readings::{HEARTBEAT_TIMEOUT, Readings};
+use super::readings::{HEARTBEAT_TIMEOUT, Readings, SourceLock};
 use super::setpoints::{GimbalRates, Shaper};
+use super::streams::{Answer, Streams};
 use super::{OnboardReport, detector, gimbal, loiter};
 use crate::vehicle::gate::GateConfig;
 use crate::vehicle::{CoreConfig, Decision, Outcome, VehicleCore};
 use crate::wire::{self, Pixels};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// Zero-rate gimbal setpoints sent when streaming stops (one at once, the
+/// rest at the next setpoint ticks: a lost datagram must not leave the
+/// camera slewing).
+const ZERO_GIMBAL_REPEATS: u8 = 3;
 
 /// A message for the station, encoded.
 #[derive(Debug)]
@@ -69,12 +75,17 @@ pub struct Bridge {
     /// What the bridge did so far.
     pub report: OnboardReport,
     readings: Readings,
+    source: SourceLock,
+    streams: Streams,
     clock: AutopilotClock,
     tracker: detector::Tracker,
     shaper: Shaper,
     core: VehicleCore,
     roll_sp: f64,
     gimbal_sp: GimbalRates,
+    /// Rates went out since the last stop (they must be zeroed at the next).
+    gimbal_streaming: bool,
+    zero_gimbal_left: u8,
     holds: Holds,
     native_longitudinal: bool,
     mount: MountReport,
@@ -128,11 +139,15 @@ impl Bridge {
             link,
             start,
             readings: Readings::default(),
+            source: SourceLock::default(),
+            streams: Streams::default(),
             clock: AutopilotClock::default(),
             tracker,
             shaper,
             roll_sp: 0.0,
             gimbal_sp: GimbalRates::default(),
+            gimbal_streaming: false,
+            zero_gimbal_left: 0,
             holds: Holds::default(),
             arbiter,
             target_fix: None,
@@ -169,8 +184,14 @@ impl Bridge {
         self.report
     }
 
-    /// The telemetry item `t`, arrived at `at`.
-    pub fn on_telemetry(&mut self, t: Telemetry, at: Instant, out: &mut Vec<Publish>) {
+    /// The telemetry item `t` from `from` (system, component), arrived at
+    /// `at`; dropped (and counted) unless from the autopilot locked onto
+    /// ([`SourceLock`]).
+    pub fn on_telemetry(&mut self, t: Telemetry, from: (u8, u8), at: Instant, out: &mut Vec<Publish>) {
+        if !self.source.admit(from, &t) {
+            self.report.foreign_messages += 1;
+            return;
+        }
         self.readings.apply(t, at);
         match t {
             Telemetry::GimbalManager {
@@ -186,11 +207,23 @@ impl Bridge {
                 self.clock.observe_timesync(request_s, autopilot_s, self.secs(at));
                 self.report.timesync_answers += 1;
             }
-            Telemetry::TimesyncRequest { ts1 } => self.link.timesync_answer((self.secs(at) * 1e9) as i64, ts1),
+            Telemetry::TimesyncRequest { ts1 } => {
+                let to = Target {
+                    system: from.0,
+                    component: from.1,
+                };
+                self.link.timesync_answer(to, (self.secs(at) * 1e9) as i64, ts1);
+            }
+            // Another sender's acknowledgement (a GCS's, through a router).
+            Telemetry::Ack { to, .. } if !self.link.ack_is_ours(to) => self.report.foreign_messages += 1,
+            Telemetry::Ack {
+                command: 511, result, ..
+            } => self.on_interval_ack(result, at),
             Telemetry::Ack {
                 command,
                 accepted: false,
                 result,
+                ..
             } => self.on_refusal(command, result),
             Telemetry::CameraTracking {
                 component,
@@ -229,9 +262,12 @@ impl Bridge {
                 tracing::warn!(%id, "centred loiter refused (MAV_RESULT {result}): mode loiter requested");
             }
             43000 | 43001 if self.native_longitudinal => {
-                self.native_longitudinal = false;
+                // Never a fallback that forces pitch and throttle (on
+                // ArduPlane a full attitude target forces both, with an
+                // untuned hold): TECS keeps the height and speed it has,
+                // and the change is asked again at the next resend.
                 self.report.guided_refused += 1;
-                tracing::warn!(%id, "GUIDED_CHANGE_* refused (MAV_RESULT {result}): the bridge holds altitude itself");
+                tracing::warn!(%id, "GUIDED_CHANGE_* refused (MAV_RESULT {result}): TECS keeps its own targets; asked again in {} s", self.config.guidance.resend_s);
             }
             _ => {}
         }
@@ -411,12 +447,34 @@ impl Bridge {
         let (Some(target), Some(att)) = (self.readings.target, self.readings.attitude) else {
             return;
         };
-        match self.core.poll(self.secs(now), in_control) {
+        let decision = self.core.poll(self.secs(now), in_control);
+        if decision != Decision::Stream && self.gimbal_streaming {
+            // Neither autopilot expires a gimbal rate (SITL-FINDINGS 2):
+            // stop the camera before anything else.
+            self.gimbal_streaming = false;
+            self.zero_gimbal_left = ZERO_GIMBAL_REPEATS;
+            self.zero_gimbal(target);
+        } else if periodic && self.zero_gimbal_left > 0 {
+            self.zero_gimbal(target);
+        }
+        match decision {
             // Setpoints at the configured rate only.
             Decision::Stream if !periodic => {}
             Decision::Stream => self.stream(target, att.3, now),
             Decision::RequestLoiter => self.request_loiter(target, now),
             Decision::Hold => self.holds = Holds::default(),
+        }
+    }
+
+    /// One zero-rate gimbal setpoint of the few sent when streaming stops
+    /// (not while another controller holds the gimbal: it is theirs).
+    fn zero_gimbal(&mut self, target: Target) {
+        self.zero_gimbal_left = self.zero_gimbal_left.saturating_sub(1);
+        if self.arbiter.may_stream() {
+            let kind = self.config.gimbal_setpoint();
+            self.link
+                .gimbal_rates(target, GimbalRates::default(), kind, self.config.gimbal.device_id);
+            self.report.gimbal_zeroed += 1;
         }
     }
 
@@ -433,7 +491,9 @@ impl Bridge {
             && since(self.chores.timesync, Duration::from_secs_f64(1.0 / ts.rate_hz))
         {
             self.chores.timesync = Some(now);
-            self.link.timesync_request((self.secs(now) * 1e9) as i64);
+            if let Some(target) = self.readings.target {
+                self.link.timesync_request(target, (self.secs(now) * 1e9) as i64);
+            }
         }
         let Some(target) = self.readings.target else { return };
         let stale = self
@@ -448,8 +508,11 @@ impl Bridge {
         if again {
             self.chores.streams = Some(now);
             let c = &self.config;
-            self.link
-                .request_streams(target, c.attitude_rate_hz, c.position_rate_hz, self.wind_id);
+            self.streams.restart(&link::stream_requests(
+                c.attitude_rate_hz,
+                c.position_rate_hz,
+                self.wind_id,
+            ));
             if c.tracking.source != PixelSource::Detector {
                 let camera = Target {
                     system: target.system,
@@ -457,6 +520,41 @@ impl Bridge {
                 };
                 self.link.request_tracking(camera, c.tracking.rate_hz);
             }
+        }
+        self.next_interval_request(target, now);
+    }
+
+    /// The next message interval request, if one is due ([`Streams`]).
+    fn next_interval_request(&mut self, target: Target, now: Instant) {
+        if let Some((id, hz)) = self.streams.poll(self.secs(now)) {
+            self.link.request_interval(target, id, hz);
+            self.report.interval_requests += 1;
+        }
+    }
+
+    /// The answer to the message interval request in flight.
+    fn on_interval_ack(&mut self, result: u8, at: Instant) {
+        let msg = self.streams.awaiting();
+        if let Some(slower) = self.streams.on_ack(result) {
+            self.report.interval_refused += 1;
+            tracing::warn!(id = %self.config.id, "message {msg:?} interval refused (MAV_RESULT {result}): asked again at {slower} Hz");
+        } else if Answer::from_result(result) != Answer::Accepted {
+            self.report.interval_refused += 1;
+            let next = if Answer::from_result(result) == Answer::Busy {
+                "asked again"
+            } else {
+                "given up"
+            };
+            tracing::warn!(id = %self.config.id, "message {msg:?} interval refused (MAV_RESULT {result}): {next}");
+        }
+        self.report.granted_hz = self
+            .streams
+            .grants()
+            .iter()
+            .filter_map(|g| g.granted_hz.map(|hz| (g.id.to_string(), hz)))
+            .collect();
+        if let Some(target) = self.readings.target {
+            self.next_interval_request(target, at);
         }
     }
 
@@ -500,6 +598,8 @@ impl Bridge {
             self.link
                 .gimbal_rates(target, self.gimbal_sp, kind, self.config.gimbal.device_id);
             self.report.gimbal_setpoints += 1;
+            self.gimbal_streaming = true;
+            self.zero_gimbal_left = 0;
         }
     }
 

@@ -117,6 +117,9 @@ pub enum Telemetry {
         accepted: bool,
         /// The MAV_RESULT number.
         result: u8,
+        /// Whom it answers (system, component): the MAVLink 2 extension
+        /// fields; (0, 0) when the sender leaves them out.
+        to: (u8, u8),
     },
     /// TIMESYNC answer (`tc1 != 0`): the autopilot's time and our request's stamp.
     Timesync {
@@ -154,6 +157,22 @@ pub enum AttitudeUse {
     RollOnly,
 }
 
+/// The streams the bridge reads, `(message id, Hz)`: ATTITUDE and
+/// GIMBAL_DEVICE_ATTITUDE_STATUS at `attitude_hz`, VFR_HUD,
+/// GLOBAL_POSITION_INT, LOCAL_POSITION_NED, GIMBAL_MANAGER_STATUS and the
+/// wind message `wind_id` (WIND_COV 231 or WIND 168) at `position_hz`.
+pub fn stream_requests(attitude_hz: f64, position_hz: f64, wind_id: u16) -> Vec<(u16, f64)> {
+    vec![
+        (30, attitude_hz),  // ATTITUDE
+        (285, attitude_hz), // GIMBAL_DEVICE_ATTITUDE_STATUS
+        (74, position_hz),  // VFR_HUD
+        (33, position_hz),  // GLOBAL_POSITION_INT
+        (32, position_hz),  // LOCAL_POSITION_NED
+        (281, position_hz), // GIMBAL_MANAGER_STATUS
+        (wind_id, position_hz),
+    ]
+}
+
 /// A loiter around a point.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Orbit {
@@ -176,6 +195,8 @@ pub struct Received {
     pub telemetry: Telemetry,
     /// When, on the bridge's monotonic clock.
     pub at: Instant,
+    /// Its sender: MAVLink system and component id.
+    pub from: (u8, u8),
 }
 
 /// MAVLink 2 signing settings for [`Link::open`].
@@ -318,27 +339,14 @@ impl Link {
         }));
     }
 
-    /// Ask for the streams the bridge reads (MAV_CMD_SET_MESSAGE_INTERVAL):
-    /// ATTITUDE and GIMBAL_DEVICE_ATTITUDE_STATUS at `attitude_hz`, VFR_HUD,
-    /// GLOBAL_POSITION_INT, LOCAL_POSITION_NED, GIMBAL_MANAGER_STATUS and the
-    /// wind message `wind_id` (WIND_COV 231 or WIND 168) at `position_hz`.
-    pub fn request_streams(&self, target: Target, attitude_hz: f64, position_hz: f64, wind_id: u16) {
-        let us = |hz: f64| (1e6 / hz) as f32;
-        for (id, hz) in [
-            (30.0, attitude_hz),           // ATTITUDE
-            (285.0, attitude_hz),          // GIMBAL_DEVICE_ATTITUDE_STATUS
-            (74.0, position_hz),           // VFR_HUD
-            (33.0, position_hz),           // GLOBAL_POSITION_INT
-            (32.0, position_hz),           // LOCAL_POSITION_NED
-            (281.0, position_hz),          // GIMBAL_MANAGER_STATUS
-            (wind_id as f32, position_hz), // WIND_COV or WIND
-        ] {
-            self.command_long(
-                target,
-                mav::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
-                [id, us(hz), 0.0, 0.0, 0.0, 0.0, 0.0],
-            );
-        }
+    /// MAV_CMD_SET_MESSAGE_INTERVAL: message `id` at `hz` (the answer is
+    /// the COMMAND_ACK of command 511; [`super::streams`] asks one at a time).
+    pub fn request_interval(&self, target: Target, id: u16, hz: f64) {
+        self.command_long(
+            target,
+            mav::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [f32::from(id), (1e6 / hz) as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
     }
 
     /// CAMERA_TRACKING_IMAGE_STATUS from the camera component at `hz`.
@@ -350,14 +358,24 @@ impl Link {
         );
     }
 
-    /// TIMESYNC request: `tc1 = 0`, `ts1` our time, ns.
-    pub fn timesync_request(&self, ts1_ns: i64) {
-        self.send(&MavMessage::TIMESYNC(mav::TIMESYNC_DATA { tc1: 0, ts1: ts1_ns }));
+    /// TIMESYNC request to `target`: `tc1 = 0`, `ts1` our time, ns.
+    pub fn timesync_request(&self, target: Target, ts1_ns: i64) {
+        self.send(&MavMessage::TIMESYNC(mav::TIMESYNC_DATA {
+            tc1: 0,
+            ts1: ts1_ns,
+            target_system: target.system,
+            target_component: target.component,
+        }));
     }
 
-    /// Answer the autopilot's TIMESYNC request `ts1` with our time `tc1`, ns.
-    pub fn timesync_answer(&self, tc1_ns: i64, ts1: i64) {
-        self.send(&MavMessage::TIMESYNC(mav::TIMESYNC_DATA { tc1: tc1_ns, ts1 }));
+    /// Answer the TIMESYNC request `ts1` of `to` with our time `tc1`, ns.
+    pub fn timesync_answer(&self, to: Target, tc1_ns: i64, ts1: i64) {
+        self.send(&MavMessage::TIMESYNC(mav::TIMESYNC_DATA {
+            tc1: tc1_ns,
+            ts1,
+            target_system: to.system,
+            target_component: to.component,
+        }));
     }
 
     /// MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE: primary control for
@@ -430,6 +448,18 @@ impl Link {
         );
     }
 
+    /// Whether an ACK addressed to `to` answers this link's own command
+    /// (or says nothing of whom it answers).
+    pub fn ack_is_ours(&self, to: (u8, u8)) -> bool {
+        ack_is_for(
+            to,
+            (
+                u8::try_from(self.header.system_id).unwrap_or(0),
+                self.header.component_id,
+            ),
+        )
+    }
+
     /// SET_ATTITUDE_TARGET: the attitude `sp` (roll and pitch; yaw set to the
     /// current NED heading `yaw_ned`, rad) with thrust, the fields used as
     /// `use_`; body rates ignored.
@@ -459,6 +489,7 @@ impl Link {
             target_system: target.system,
             target_component: target.component,
             type_mask,
+            ..Default::default()
         }));
     }
 
@@ -512,6 +543,12 @@ fn latlon_e7(o: Orbit) -> (i32, i32, f32) {
     (e7(o.lat_deg), e7(o.lon_deg), o.alt_m as f32)
 }
 
+/// Whether an ACK addressed to `to` answers `us`: its target is ours, or
+/// (0, 0), an autopilot that does not fill the extension.
+fn ack_is_for(to: (u8, u8), us: (u8, u8)) -> bool {
+    to == (0, 0) || to == us
+}
+
 /// The telemetry in one message, if the bridge reads it.
 pub fn decode(header: &MavHeader, msg: &MavMessage) -> Option<Telemetry> {
     let finite = |x: f32| x.is_finite().then_some(f64::from(x));
@@ -561,6 +598,7 @@ pub fn decode(header: &MavHeader, msg: &MavMessage) -> Option<Telemetry> {
                 mav::MavResult::MAV_RESULT_ACCEPTED | mav::MavResult::MAV_RESULT_IN_PROGRESS
             ),
             result: a.result as u8,
+            to: (a.target_system, a.target_component),
         }),
         MavMessage::TIMESYNC(t) if t.tc1 == 0 => Some(Telemetry::TimesyncRequest { ts1: t.ts1 }),
         MavMessage::TIMESYNC(t) => Some(Telemetry::Timesync {
@@ -609,10 +647,12 @@ fn receive(conn: &mavlink::Connection<MavMessage>, tx: &mpsc::Sender<Received>) 
     while !tx.is_closed() {
         match conn.recv() {
             Ok((header, msg)) => {
+                let from = (u8::try_from(header.system_id).unwrap_or(0), header.component_id);
                 if let Some(telemetry) = decode(&header, &msg) {
                     let item = Received {
                         telemetry,
                         at: Instant::now(),
+                        from,
                     };
                     if let Err(mpsc::error::TrySendError::Closed(_)) = tx.try_send(item) {
                         return;
@@ -634,3 +674,51 @@ fn receive(conn: &mavlink::Connection<MavMessage>, tx: &mpsc::Sender<Received>) 
     }
 }
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header() -> MavHeader {
+        MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 0,
+        }
+    }
+
+    #[test]
+    fn acknowledgements_say_whom_they_answer() {
+        // MAVLink 2's extension fields (mav2-message-extensions): an ACK
+        // the autopilot sends a GCS through a router is not the bridge's.
+        let ack = MavMessage::COMMAND_ACK(mav::COMMAND_ACK_DATA {
+            command: mav::MavCmd::MAV_CMD_GUIDED_CHANGE_SPEED,
+            result: mav::MavResult::MAV_RESULT_DENIED,
+            target_system: 255,
+            target_component: 190,
+            ..Default::default()
+        });
+        let Some(Telemetry::Ack {
+            command,
+            accepted,
+            result,
+            to,
+        }) = decode(&header(), &ack)
+        else {
+            panic!("not an ack");
+        };
+        assert_eq!((command, accepted, result, to), (43000, false, 2, (255, 190)));
+        assert!(!ack_is_for(to, (1, 191)));
+        assert!(ack_is_for((1, 191), (1, 191)) && ack_is_for((0, 0), (1, 191)));
+        // A TIMESYNC answer carries its target too, and still decodes.
+        let ts = MavMessage::TIMESYNC(mav::TIMESYNC_DATA {
+            tc1: 2_000_000_000,
+            ts1: 1_000_000_000,
+            target_system: 1,
+            target_component: 191,
+        });
+        let Some(Telemetry::Timesync { autopilot_s, request_s }) = decode(&header(), &ts) else {
+            panic!("not a timesync answer");
+        };
+        assert!((autopilot_s - 2.0).abs() < 1e-12 && (request_s - 1.0).abs() < 1e-12);
+    }
+}

@@ -39,6 +39,7 @@ pub mod loiter;
 pub mod mount;
 pub mod readings;
 pub mod setpoints;
+pub mod streams;
 
 use crate::shell::Report;
 use crate::shutdown::Shutdown;
@@ -104,6 +105,9 @@ pub struct OnboardReport {
     pub attitude_setpoints: u64,
     /// GIMBAL_MANAGER_SET_PITCHYAW messages sent.
     pub gimbal_setpoints: u64,
+    /// Zero-rate gimbal setpoints sent when streaming stopped.
+    #[serde(default)]
+    pub gimbal_zeroed: u64,
     /// Loiter requests (one per timeout episode).
     pub loiter_requests: u64,
     /// Of those, loiters centred on the target estimate (DO_ORBIT or
@@ -122,7 +126,8 @@ pub struct OnboardReport {
     /// MAV_CMD_GUIDED_CHANGE_ALTITUDE and _SPEED commands sent.
     #[serde(default)]
     pub guided_changes: u64,
-    /// GUIDED_CHANGE_* refused: the bridge's own altitude hold took over.
+    /// GUIDED_CHANGE_* refused (the autopilot's TECS keeps its own
+    /// targets; the bridge never falls back to forcing pitch and throttle).
     #[serde(default)]
     pub guided_refused: u64,
     /// `pixels` published from CAMERA_TRACKING_IMAGE_STATUS.
@@ -135,6 +140,19 @@ pub struct OnboardReport {
     pub clips: Clips,
     /// Restarts of the autopilot's clock seen.
     pub clock_resets: u64,
+    /// MAVLink messages dropped because they came from another system or
+    /// component than the autopilot locked onto (and its gimbal and camera).
+    #[serde(default)]
+    pub foreign_messages: u64,
+    /// MAV_CMD_SET_MESSAGE_INTERVAL requests sent (one at a time, answered).
+    #[serde(default)]
+    pub interval_requests: u64,
+    /// Of them refused (each asked again slower, or given up).
+    #[serde(default)]
+    pub interval_refused: u64,
+    /// The rate each message id was granted, Hz.
+    #[serde(default)]
+    pub granted_hz: std::collections::BTreeMap<String, f64>,
     /// The vehicle core's decisions in order, repeats folded
     /// (`vehicle::Event::label`: `applied`, `refused:KIND`, `failsafe`,
     /// `loiter`, `resumed`).
@@ -243,8 +261,8 @@ pub async fn run(
             _ = stop.changed() => break,
             () = deadline => break,
             item = telemetry.recv() => {
-                let Some(Received { telemetry: t, at }) = item else { break };
-                bridge.on_telemetry(t, at, &mut out);
+                let Some(Received { telemetry: t, at, from }) = item else { break };
+                bridge.on_telemetry(t, from, at, &mut out);
             }
             got = detector_sock.recv_from(&mut buf) => {
                 let Ok((n, _from)) = got else { continue };

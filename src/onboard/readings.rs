@@ -4,8 +4,8 @@
 //! caller passes each reading with its arrival instant; no I/O.
 
 use super::frames;
-use super::mount::{self, MountReport};
 use super::link::{Target, Telemetry};
+use super::mount::{self, MountReport};
 use crate::wire::{self, State};
 use std::time::{Duration, Instant};
 
@@ -32,6 +32,40 @@ pub struct Readings {
 
 /// Heartbeats older than this mean the autopilot is gone: no setpoints.
 pub const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(3);
+
+/// The autopilot the bridge locked onto, and the senders it listens to: the
+/// first autopilot HEARTBEAT locks its system and component; from then on
+/// only that component's telemetry, acknowledgements and time are taken,
+/// the gimbal's and the tracking camera's from components of the same
+/// system (a MAVLink gimbal or camera is its own component). Everything
+/// else (another vehicle on a shared router, a peripheral with an
+/// autopilot-typed heartbeat, a GCS's ACKs) is dropped and counted.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct SourceLock {
+    locked: Option<(u8, u8)>,
+}
+
+impl SourceLock {
+    /// Whether `t` from `from` (system, component) is taken; a first
+    /// autopilot heartbeat locks.
+    pub fn admit(&mut self, from: (u8, u8), t: &Telemetry) -> bool {
+        if let (None, Telemetry::Heartbeat { .. }) = (self.locked, t) {
+            self.locked = Some(from);
+        }
+        let Some(locked) = self.locked else { return false };
+        match t {
+            Telemetry::Gimbal { .. } | Telemetry::GimbalManager { .. } | Telemetry::CameraTracking { .. } => {
+                from.0 == locked.0
+            }
+            _ => from == locked,
+        }
+    }
+
+    /// The autopilot locked onto, if any.
+    pub fn locked(&self) -> Option<(u8, u8)> {
+        self.locked
+    }
+}
 
 impl Readings {
     /// Take reading `t`, arrived at `at`.
@@ -186,6 +220,49 @@ mod tests {
     }
 
     const BODY: MountReport = MountReport::Body;
+
+    #[test]
+    fn only_the_autopilot_locked_onto_is_heard() {
+        let mut lock = SourceLock::default();
+        let att = Telemetry::Attitude {
+            time_boot_s: 1.0,
+            roll: 0.0,
+            pitch: 0.0,
+            yaw: 0.0,
+        };
+        let hb = Telemetry::Heartbeat {
+            system: 1,
+            component: 1,
+            armed: true,
+            custom_mode: 15,
+        };
+        assert!(!lock.admit((1, 1), &att), "nothing before a heartbeat");
+        assert!(lock.admit((1, 1), &hb) && lock.locked() == Some((1, 1)));
+        assert!(lock.admit((1, 1), &att));
+        // A second vehicle on the router, and a GCS's acknowledgement.
+        assert!(!lock.admit((2, 1), &hb) && lock.locked() == Some((1, 1)));
+        assert!(!lock.admit((2, 1), &att));
+        let ack = Telemetry::Ack {
+            command: 43001,
+            accepted: false,
+            result: 2,
+            to: (1, 191),
+        };
+        assert!(!lock.admit((255, 190), &ack) && lock.admit((1, 1), &ack));
+        // The gimbal device (154) and the camera (100) of the same system.
+        let gimbal = Telemetry::Gimbal {
+            q: [1.0, 0.0, 0.0, 0.0],
+            flags: 0,
+        };
+        assert!(lock.admit((1, 154), &gimbal) && !lock.admit((2, 154), &gimbal));
+        let camera = Telemetry::CameraTracking {
+            component: 100,
+            active: true,
+            point: None,
+        };
+        assert!(lock.admit((1, 100), &camera) && !lock.admit((3, 100), &camera));
+        assert!(!lock.admit((1, 100), &att), "a camera's attitude is not the aircraft's");
+    }
 
     #[test]
     fn state_is_in_keepsights_frames_whatever_the_mount_says() {
