@@ -99,6 +99,11 @@ impl Default for Camera {
     }
 }
 
+/// Capture-to-arrival latency assumed for a frame without a capture time,
+/// ms: tracker and video pipelines run 50-200 ms behind the exposure (0
+/// would pair every frame with a later attitude).
+pub const DEFAULT_LATENCY_MS: f64 = 100.0;
+
 /// Which clock a detector's capture time `t` is on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -130,7 +135,7 @@ impl Default for Detector {
             bind: "127.0.0.1:14600".to_owned(),
             min_confidence: 0.5,
             clock: DetectorClock::Unix,
-            latency_ms: 0.0,
+            latency_ms: DEFAULT_LATENCY_MS,
         }
     }
 }
@@ -292,7 +297,7 @@ impl Default for Tracking {
             source: PixelSource::Detector,
             camera_component: 100,
             rate_hz: 20.0,
-            latency_ms: 0.0,
+            latency_ms: DEFAULT_LATENCY_MS,
         }
     }
 }
@@ -625,6 +630,14 @@ mod tests {
         let c = OnboardConfig::from_file(&path).unwrap();
         assert_eq!(c, OnboardConfig::default());
         OnboardConfig::default().validate().unwrap();
+    }
+
+    #[test]
+    fn frames_without_a_capture_time_are_not_assumed_instantaneous() {
+        let c = OnboardConfig::default();
+        for ms in [c.tracking.latency_ms, c.detector.latency_ms] {
+            assert!((50.0..=200.0).contains(&ms), "latency default {ms} ms");
+        }
     }
 
     #[test]

@@ -4,8 +4,8 @@
 //! as a real process; the station is `keepsight serve` (the end-to-end
 //! tests) or a Zenoh session of the test that plays it. With `--strict` the
 //! double enforces what PX4's and ArduPilot's sources say (its docstring
-//! names the rule and the source file of each: G1-G3 gimbal, L1-L2 loiter,
-//! A1-A3 guidance, T1 TIMESYNC); what it checks that keepsight's own code
+//! names the rule and the source file of each: G1-G4 gimbal, L1-L2 loiter,
+//! A1-A3 guidance, I1 message intervals, T1 TIMESYNC); what it checks that keepsight's own code
 //! could not is that the bridge speaks the firmware's protocol as the
 //! firmware reads it (pymavlink packs and parses every message). Loopback
 //! only, free ports, multicast scouting off, a unique prefix per test, every
@@ -118,7 +118,14 @@ fn spawn_station(dir: &Path, prefix: &str, endpoint: &str, http: Option<&str>) -
 /// Play the station for `seconds`: answer every frame each bridge sends
 /// (the bridge applies only answers to its own frames, `vehicle::gate`) with a
 /// turn at `yaw_rate` and a pan at `pan_rate`, valid 500 ms.
-async fn command_for(session: &zenoh::Session, keys: &Keys, ids: &[&str], seconds: f64, yaw_rate: f64, pan_rate: f64) {
+pub async fn command_for(
+    session: &zenoh::Session,
+    keys: &Keys,
+    ids: &[&str],
+    seconds: f64,
+    yaw_rate: f64,
+    pan_rate: f64,
+) {
     let mut frames = Vec::new();
     for id in ids {
         frames.push(
@@ -881,7 +888,8 @@ async fn pixels_from_camera_tracking_close_the_loop_with_keepsight_serve() {
         "cam1",
         &prefix,
         &endpoint,
-        "[tracking]\nsource = \"camera\"\n",
+        // The double's camera reports at capture: no pipeline latency.
+        "[tracking]\nsource = \"camera\"\nlatency_ms = 0.0\n",
     );
     let mut kids = Children(vec![spawn_station(dir.path(), &prefix, &endpoint, None)]);
     kids.0.push(spawn_bridge(&b, 44.0));
