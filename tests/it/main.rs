@@ -15,6 +15,7 @@ mod integrity;
 mod jsbsim;
 mod layering;
 mod onboard;
+mod onboard_rules;
 mod px4;
 mod reliability;
 mod security;

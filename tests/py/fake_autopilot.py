@@ -10,7 +10,8 @@ Truth model (an independent reading of docs/MODEL.md):
     air velocity plus the wind (--wind);
   - the gimbal integrates the accepted rate setpoints (yaw rate positive
     right, so pan_dot = -yaw_rate; tilt_dot = pitch_rate);
-  - setpoints older than 0.5 s fall back to wings level and a still gimbal;
+  - setpoints older than 0.5 s fall back to wings level and a still gimbal
+    (with --strict: see G4 and A2 for the real timeouts);
   - in a loiter the aircraft circles its loiter centre clockwise (or as
     commanded) at the loiter radius, with a vector-field course law.
 
@@ -69,10 +70,20 @@ source; the tests check the bridge against these rules):
      a forced value holds for 3 s, else TECS (calc_nav_pitch, calc_throttle)
      flies the guided altitude and airspeed.
   A3 handle_command_int_guided_slew_commands: MAV_CMD_GUIDED_CHANGE_SPEED
-     (param1 0 airspeed, param2 within ARSPD_FBW_MIN..MAX) and
+     (param1 0 airspeed, param2 within AIRSPEED_MIN..MAX; --deny-guided-speed:
+     outside them, DENIED) and
      _CHANGE_ALTITUDE (frame GLOBAL or GLOBAL_RELATIVE_ALT, z not 0 or -1)
      only in GUIDED (else FAILED); COMMAND_INT only.
 
+  I1 GCS_Common.cpp, handle_command_set_message_interval: an interval
+     faster than 0.8 x SCHED_LOOP_RATE (40 Hz at the default 50) is DENIED
+     ("Requested rate for message ID N too fast"); measured on ArduPlane
+     4.6.3 SITL for messages 30, 285, 164, 36 and 33.
+
+  Both: G4 gimbal rate setpoints never expire: ArduPlane 4.6.3's servo
+  mount and PX4 1.15's AUX gimbal keep slewing at the last rates after the
+  stream stops (measured on both SITLs, 8 s and 4 s); only a new setpoint
+  (zero rates) stops them.
   Both: T1 TIMESYNC requests (tc1 = 0) are answered with tc1 = the
   autopilot's boot time in ns and ts1 echoed (PX4 mavlink_timesync.cpp,
   ArduPilot GCS_Common.cpp handle_timesync).
@@ -207,6 +218,10 @@ def main():
                    help="--fdm jsbsim: MIL-F-8785C wind at 20 ft, m/s (15.4 moderate)")
     p.add_argument("--seed", type=int, default=1, help="--fdm jsbsim: the turbulence's seed")
     p.add_argument("--range-limit", type=float, default=100.0, help="R_M for the summary's share outside, m")
+    p.add_argument("--deny-guided-speed", action="store_true",
+                   help="--strict ArduPilot: GUIDED_CHANGE_SPEED DENIED (outside AIRSPEED_MIN..MAX)")
+    p.add_argument("--foreign-system", action="store_true",
+                   help="a second vehicle (system 2, disarmed, FBWA) on the same link, rolled 1 rad")
     p.add_argument("--settle-s", type=float, default=30.0, help="the summary's shares count after this, s")
     a = p.parse_args()
 
@@ -261,6 +276,7 @@ def main():
          "timesync_answers": 0, "camera_frames": 0, "alt_err_max": 0.0, "airspeed_err_max": 0.0,
          "hold_samples": 0, "loiter_range_sum": 0.0, "loiter_range_n": 0, "fdm": a.fdm,
          "frames_after": 0, "detections_after": 0, "samples_after": 0, "outside_after": 0,
+         "intervals": [], "gimbal_zeroed_after_loiter": 0, "to_foreign_system": 0, "pan_at_loiter": None,
          "range_max_after": 0.0, "max_abs_roll": 0.0, "max_alt_err": 0.0}
     gcs_took_at = None
 
@@ -284,6 +300,7 @@ def main():
     def start_loiter(now, cmd, x, y, r, cw, new_mode):
         nonlocal loiter, mode
         loiter = {"x": x, "y": y, "r": r, "cw": cw}
+        s["pan_at_loiter"] = uav["pan"]
         err = math.hypot(x - target[0], y - target[1])
         s["loiters"].append({"command": cmd, "t": now, "x": x, "y": y, "radius": r, "clockwise": cw,
                              "centre_error_m": err, "mode": new_mode})
@@ -314,6 +331,8 @@ def main():
                 break
             t = m.get_type()
             src = (m.get_srcSystem(), m.get_srcComponent())
+            if getattr(m, "target_system", 1) == 2:
+                s["to_foreign_system"] += 1
             allowed = armed and mode == cmd_mode
             if t == "SET_ATTITUDE_TARGET":
                 s["attitude_setpoints"] += 1
@@ -344,8 +363,15 @@ def main():
                     thrust_sp, thrust_sp_at = m.thrust, now
             elif t in ("GIMBAL_MANAGER_SET_PITCHYAW", "GIMBAL_MANAGER_SET_ATTITUDE"):
                 s["gimbal_setpoints"] += 1
+                zero = t == "GIMBAL_MANAGER_SET_PITCHYAW" and m.yaw_rate == 0.0 and m.pitch_rate == 0.0 \
+                    or t == "GIMBAL_MANAGER_SET_ATTITUDE" and m.angular_velocity_z == 0.0 \
+                    and m.angular_velocity_y == 0.0
                 if s["loiter_requests"]:
-                    s["setpoints_after_loiter"] += 1
+                    # Zero rates stop the camera (G4); they steer nothing.
+                    if zero:
+                        s["gimbal_zeroed_after_loiter"] += 1
+                    else:
+                        s["setpoints_after_loiter"] += 1
                 if gcs_took_at is not None and primary == GCS and now - gcs_took_at > 0.3:
                     s["gimbal_setpoints_after_gcs"] += 1
                 if t == "GIMBAL_MANAGER_SET_PITCHYAW":
@@ -377,7 +403,12 @@ def main():
                 c = m.command
                 if c == M.MAV_CMD_SET_MESSAGE_INTERVAL:
                     s["interval_requests"] += 1
-                    ack(m, M.MAV_RESULT_ACCEPTED)
+                    hz = 1e6 / m.param2 if m.param2 > 0 else 0.0
+                    # I1: ArduPlane refuses anything faster than 40 Hz.
+                    result = M.MAV_RESULT_DENIED if a.strict and not px4 and hz > 40.0 + 1e-6 \
+                        else M.MAV_RESULT_ACCEPTED
+                    s["intervals"].append([int(m.param1), round(hz, 3), int(result)])
+                    ack(m, result)
                 elif c == M.MAV_CMD_DO_SET_MODE:
                     wanted = int(m.param2) << 16 | int(m.param3) << 24 if px4 else int(m.param2)
                     name = next((n for n, v in modes.items() if v == wanted), None)
@@ -445,7 +476,7 @@ def main():
                         ack(m, M.MAV_RESULT_FAILED)  # A3
                         continue
                     if name == "speed":
-                        if int(m.param1) != 0 or not 10.0 <= m.param2 <= 25.0:
+                        if int(m.param1) != 0 or not 10.0 <= m.param2 <= 25.0 or a.deny_guided_speed:
                             ack(m, M.MAV_RESULT_DENIED)
                             continue
                         guided["airspeed"] = m.param2
@@ -535,7 +566,7 @@ def main():
         if gcs_took_at is not None and primary == GCS:
             # The ground operator pans slowly right (GIMBAL_MANAGER_SET_MANUAL_CONTROL).
             uav["pan"] = wrap(uav["pan"] - 0.2 * dt)
-        elif now - gim_at < 0.5:
+        elif now - gim_at < 0.5 or a.strict:  # G4: with --strict they never expire
             uav["pan"] = wrap(uav["pan"] - gim_rates[0] * dt)
             uav["tilt"] = max(-1.55, min(0.17, uav["tilt"] + gim_rates[1] * dt))
         target[0] += a.target_velocity[0] * dt
@@ -570,6 +601,16 @@ def main():
                 conn.mav.srcComponent = CAMERA_COMPONENT
                 conn.mav.heartbeat_send(M.MAV_TYPE_CAMERA, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
                 conn.mav.srcComponent = 1
+            if a.foreign_system:
+                # Another vehicle on the router: disarmed, in FBWA.
+                conn.mav.srcSystem = 2
+                conn.mav.heartbeat_send(M.MAV_TYPE_FIXED_WING, ap_type, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                        modes.get("FBWA", 0), M.MAV_STATE_ACTIVE)
+                conn.mav.srcSystem = 1
+        if a.foreign_system and k % 2 == 1:
+            conn.mav.srcSystem = 2
+            conn.mav.attitude_send(int((now - boot) * 1000) + 5, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            conn.mav.srcSystem = 1
         if k % 2 == 0:
             conn.mav.attitude_send(tb, uav["roll"], uav["pitch"], yaw_ned, 0.0, 0.0, 0.0)
             # Gimbal attitude relative to the vehicle (FRD): yaw right = -pan.
@@ -640,6 +681,8 @@ def main():
     s["share_outside_after"] = s["outside_after"] / max(1, s["samples_after"])
     s["share_in_image_after"] = s["detections_after"] / max(1, s["frames_after"])
     s["final_mode"] = mode
+    s["final_gimbal_rates"] = list(gim_rates)
+    s["pan_final"] = uav["pan"]
     s["final_h"] = uav["h"]
     s["final_v"] = uav["v"]
     s["target"] = target

@@ -1,0 +1,101 @@
+//! The bridge against the rules of the real ArduPlane that its SITL showed
+//! (`tests/py/fake_autopilot.py --strict`: I1 message intervals capped at
+//! 40 Hz, A3 a refused GUIDED_CHANGE_SPEED, G4 gimbal rates that never
+//! expire) with a second vehicle on the same link. The double is pymavlink,
+//! so what the bridge sends is parsed as the autopilot parses it; what a
+//! double of the bridge's own code could not show is that the bridge reads
+//! each refusal from the wire and answers it, and that it listens only to
+//! the autopilot it locked onto.
+
+use crate::onboard::{bridge_config, command_for, json_output, report, spawn_bridge, spawn_fake};
+use crate::util::net::unique_prefix;
+use crate::util::process::Children;
+use crate::util::skip;
+use keepsight::session::{SessionParams, free_loopback_endpoint};
+use keepsight::wire::keys::Keys;
+use std::time::Duration;
+
+/// The intervals the double was asked for message `id`: `(Hz, MAV_RESULT)`.
+fn intervals(fake: &serde_json::Value, id: u64) -> Vec<(f64, u64)> {
+    fake["intervals"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r[0].as_u64() == Some(id))
+        .map(|r| (r[1].as_f64().unwrap(), r[2].as_u64().unwrap()))
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn arduplane_refusals_are_answered_and_only_its_autopilot_is_heard() {
+    if skip::without_python(
+        "onboard_rules::arduplane_refusals_are_answered_and_only_its_autopilot_is_heard",
+        &["pymavlink"],
+    ) {
+        return;
+    }
+    let prefix = unique_prefix("onbr");
+    let keys = Keys::new(&prefix).unwrap();
+    let endpoint = free_loopback_endpoint().unwrap();
+    let session = SessionParams::listening_on(&endpoint).open().await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let b = bridge_config(
+        dir.path(),
+        "rules",
+        &prefix,
+        &endpoint,
+        "autopilot = \"ardupilot\"\ncommand_mode = \"GUIDED\"\n",
+    );
+    let mut kids = Children(vec![spawn_bridge(&b, 15.0)]);
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let args = [
+        "--strict",
+        "--autopilot",
+        "ardupilot",
+        "--deny-guided-speed",
+        "--foreign-system",
+    ];
+    kids.0.push(spawn_fake(&b, 12.0, &args));
+    tokio::time::sleep(Duration::from_millis(2000)).await;
+    // Commands (a turn and a pan) for 5 s, then silence: the loiter.
+    command_for(&session, &keys, &["rules"], 5.0, -0.15, 0.2).await;
+    let fake = json_output(&mut kids.0[1], Duration::from_secs(30)).await;
+    let rep = report(json_output(&mut kids.0[0], Duration::from_secs(30)).await);
+    eprintln!("fake autopilot: {fake}\nbridge: {rep:?}");
+
+    // I1: the shipped 50 Hz is refused; asked again at 40 Hz, accepted.
+    for id in [30, 285] {
+        let asked = intervals(&fake, id);
+        assert_eq!(asked.first(), Some(&(50.0, 2)), "message {id}: {asked:?}");
+        assert_eq!(asked.get(1), Some(&(40.0, 0)), "message {id}: {asked:?}");
+        assert_eq!(rep.granted_hz.get(&id.to_string()), Some(&40.0), "{rep:?}");
+    }
+    assert_eq!(
+        intervals(&fake, 74),
+        [(10.0, 0)],
+        "one request per message when accepted"
+    );
+    assert!(rep.interval_refused >= 2, "{rep:?}");
+
+    // A3: GUIDED_CHANGE_SPEED refused: still roll only, TECS keeps pitch and
+    // throttle (no forced fallback).
+    assert!(rep.commands >= 30 && rep.attitude_setpoints >= 50, "{rep:?}");
+    assert!(rep.guided_refused >= 1, "{rep:?}");
+    assert_eq!(fake["forced_pitch_or_thrust"], 0, "{fake}");
+
+    // G4: the lapse stopped the camera: zero rates went out and the pan
+    // stayed where it was during the loiter.
+    assert_eq!(fake["loiter_requests"].as_array().map(Vec::len), Some(1), "{fake}");
+    assert!(rep.gimbal_zeroed >= 1, "{rep:?}");
+    assert!(fake["gimbal_zeroed_after_loiter"].as_u64().unwrap() >= 1, "{fake}");
+    assert_eq!(fake["final_gimbal_rates"], serde_json::json!([0.0, 0.0]), "{fake}");
+    let drift = (fake["pan_final"].as_f64().unwrap() - fake["pan_at_loiter"].as_f64().unwrap()).abs();
+    assert!(drift < 0.05, "the camera slewed {drift} rad in the loiter: {fake}");
+
+    // The second vehicle (system 2: disarmed, FBWA, rolled 1 rad) was never
+    // addressed and never heard.
+    assert_eq!(fake["to_foreign_system"], 0, "{fake}");
+    assert!(rep.foreign_messages >= 20, "{rep:?}");
+    assert_eq!(fake["setpoints_when_not_allowed"], 0, "{fake}");
+    session.close().await.unwrap();
+}
