@@ -39,6 +39,19 @@ pub fn bridge_config(dir: &Path, id: &str, prefix: &str, endpoint: &str, extra: 
     bridge_config_to(dir, id, prefix, &[endpoint], extra)
 }
 
+/// A fresh prefix and loopback session, and an ArduPilot (GUIDED) bridge
+/// config `id` in `dir` connecting to it: the setup the ArduPlane-rule
+/// tests share.
+pub async fn ardupilot_setup(tag: &str, id: &str, dir: &Path) -> (Keys, zenoh::Session, Bridge) {
+    let prefix = unique_prefix(tag);
+    let keys = Keys::new(&prefix).unwrap();
+    let endpoint = free_loopback_endpoint().unwrap();
+    let session = SessionParams::listening_on(&endpoint).open().await.unwrap();
+    let ardu = "autopilot = \"ardupilot\"\ncommand_mode = \"GUIDED\"\n";
+    let b = bridge_config(dir, id, &prefix, &endpoint, ardu);
+    (keys, session, b)
+}
+
 /// A bridge config connecting to every one of `endpoints`.
 fn bridge_config_to(dir: &Path, id: &str, prefix: &str, endpoints: &[&str], extra: &str) -> Bridge {
     let connect = endpoints

@@ -7,12 +7,9 @@
 //! each refusal from the wire and answers it, and that it listens only to
 //! the autopilot it locked onto.
 
-use crate::onboard::{bridge_config, command_for, json_output, report, spawn_bridge, spawn_fake};
-use crate::util::net::unique_prefix;
+use crate::onboard::{ardupilot_setup, command_for, json_output, report, spawn_bridge, spawn_fake};
 use crate::util::process::Children;
 use crate::util::skip;
-use keepsight::session::{SessionParams, free_loopback_endpoint};
-use keepsight::wire::keys::Keys;
 use std::time::Duration;
 
 /// The intervals the double was asked for message `id`: `(Hz, MAV_RESULT)`.
@@ -34,19 +31,9 @@ async fn arduplane_refusals_are_answered_and_only_its_autopilot_is_heard() {
     ) {
         return;
     }
-    let prefix = unique_prefix("onbr");
-    let keys = Keys::new(&prefix).unwrap();
-    let endpoint = free_loopback_endpoint().unwrap();
-    let session = SessionParams::listening_on(&endpoint).open().await.unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let b = bridge_config(
-        dir.path(),
-        "rules",
-        &prefix,
-        &endpoint,
-        "autopilot = \"ardupilot\"\ncommand_mode = \"GUIDED\"\n",
-    );
-    let mut kids = Children(vec![spawn_bridge(&b, 15.0)]);
+    let (keys, session, b) = ardupilot_setup("onbr", "rules", dir.path()).await;
+    let mut kids = Children(vec![spawn_bridge(&b, 16.0)]);
     tokio::time::sleep(Duration::from_millis(1500)).await;
     let args = [
         "--strict",

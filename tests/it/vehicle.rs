@@ -10,7 +10,7 @@
 //! request). What a double of the host could not show: that the host
 //! really feeds every input through the core and acts on its decision.
 
-use crate::onboard::{bridge_config, json_output, report, spawn_bridge, spawn_fake};
+use crate::onboard::{ardupilot_setup, json_output, report, spawn_bridge, spawn_fake};
 use crate::util::net::unique_prefix;
 use crate::util::process::Children;
 use crate::util::skip;
@@ -236,18 +236,8 @@ async fn the_onboard_bridge_makes_the_cores_failsafe_decisions() {
     if skip::without_python(test, &["pymavlink"]) {
         return;
     }
-    let prefix = unique_prefix("vcore-onb");
-    let keys = Keys::new(&prefix).unwrap();
-    let endpoint = free_loopback_endpoint().unwrap();
-    let session = SessionParams::listening_on(&endpoint).open().await.unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let b = bridge_config(
-        dir.path(),
-        "vb1",
-        &prefix,
-        &endpoint,
-        "autopilot = \"ardupilot\"\ncommand_mode = \"GUIDED\"\n",
-    );
+    let (keys, session, b) = ardupilot_setup("vcore-onb", "vb1", dir.path()).await;
     let mut kids = Children(Vec::new());
     kids.0.push(spawn_bridge(&b, 14.0));
     tokio::time::sleep(Duration::from_millis(1000)).await;
