@@ -254,8 +254,14 @@ impl Bridge {
         let Some(target) = self.readings.target else { return };
         let id = &self.config.id;
         match command {
+            192 if self.config.autopilot == AutopilotKind::Ardupilot => {
+                // DO_REPOSITION refused: no mode change (the bridge could not
+                // come back to GUIDED); GUIDED loiters at its last point.
+                self.report.loiter_refused += 1;
+                tracing::warn!(%id, "centred loiter refused (MAV_RESULT {result}): GUIDED's own loiter continues");
+            }
             34 | 192 => {
-                // DO_ORBIT or DO_REPOSITION refused: loiter where it is.
+                // DO_ORBIT (PX4) refused: loiter where it is.
                 self.link
                     .set_mode(target, autopilot::loiter_request(self.config.autopilot));
                 self.report.loiter_refused += 1;
@@ -606,23 +612,28 @@ impl Bridge {
     /// The command lapsed: the loiter around the target estimate.
     fn request_loiter(&mut self, target: Target, now: Instant) {
         self.holds = Holds::default();
+        let at = loiter::Aircraft {
+            latlon: self.readings.latlon,
+            alt_msl: self.readings.alt_msl,
+            alt_above_home: self.readings.relative_alt,
+        };
         let request = loiter::request(
             self.config.autopilot,
             &self.config.loiter,
             self.target_fix,
             self.secs(now),
-            self.readings.alt_msl,
-            self.readings.relative_alt,
+            at,
         );
         match request {
             loiter::Request::Orbit(o) => self.link.orbit(target, o),
-            loiter::Request::Reposition(o) => self.link.reposition(target, o),
+            loiter::Request::Reposition(o) | loiter::Request::RepositionHere(o) => self.link.reposition(target, o),
             loiter::Request::Mode => self
                 .link
                 .set_mode(target, autopilot::loiter_request(self.config.autopilot)),
+            loiter::Request::Stay => {}
         }
         self.report.loiter_requests += 1;
-        self.report.loiter_centred += u64::from(request != loiter::Request::Mode);
+        self.report.loiter_centred += u64::from(request.on_target());
         tracing::warn!(id = %self.config.id, "no valid command: setpoints stop, loiter requested ({request:?})");
     }
 }

@@ -11,8 +11,12 @@
 //! - ArduPlane: MAV_CMD_DO_REPOSITION with CHANGE_MODE, param3 the radius,
 //!   param4 the direction (0 clockwise; GCS_Mavlink.cpp,
 //!   handle_command_int_do_reposition): GUIDED, loitering at the point;
-//! - without a recent estimate, or when the autopilot refuses, the mode
-//!   loiter where the aircraft is (DO_SET_MODE, `autopilot::loiter_request`).
+//! - without a recent estimate, or when the autopilot refuses: on PX4 the
+//!   mode loiter where the aircraft is (DO_SET_MODE,
+//!   `autopilot::loiter_request`); on ArduPlane never a mode change (the
+//!   bridge could not come back to GUIDED): a DO_REPOSITION loiter around
+//!   the aircraft itself, or nothing at all (GUIDED then loiters at its last
+//!   guided point by itself, `mode_guided.cpp`).
 //!
 //! Pure arithmetic: no I/O.
 
@@ -63,35 +67,58 @@ pub enum Request {
     Orbit(Orbit),
     /// MAV_CMD_DO_REPOSITION with a radius around the point (ArduPlane).
     Reposition(Orbit),
-    /// MAV_CMD_DO_SET_MODE to the loiter mode, where the aircraft is.
+    /// MAV_CMD_DO_REPOSITION around the aircraft itself (ArduPlane without
+    /// a recent target estimate: GUIDED kept).
+    RepositionHere(Orbit),
+    /// MAV_CMD_DO_SET_MODE to the loiter mode, where the aircraft is (PX4).
     Mode,
+    /// Nothing: the autopilot's command mode loiters by itself (ArduPlane
+    /// GUIDED without a position or an altitude known).
+    Stay,
+}
+
+impl Request {
+    /// Whether it circles the target estimate.
+    pub fn on_target(&self) -> bool {
+        matches!(self, Self::Orbit(_) | Self::Reposition(_))
+    }
+}
+
+/// Where the aircraft is and how high: its `(lat, lon)` degrees, its MSL
+/// altitude (for DO_ORBIT) and its altitude above home (for DO_REPOSITION),
+/// m; the loiter keeps the current altitude.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Aircraft {
+    /// Latitude and longitude, degrees.
+    pub latlon: Option<(f64, f64)>,
+    /// MSL altitude, m.
+    pub alt_msl: Option<f64>,
+    /// Altitude above home, m.
+    pub alt_above_home: Option<f64>,
 }
 
 /// The request at `now_s` for this autopilot and `[loiter]`, from the last
-/// fix and the aircraft's altitudes (`alt_msl` for DO_ORBIT, `alt_above_home`
-/// for DO_REPOSITION; the loiter keeps the current altitude).
-pub fn request(
-    kind: AutopilotKind,
-    cfg: &Loiter,
-    fix: Option<TargetFix>,
-    now_s: f64,
-    alt_msl: Option<f64>,
-    alt_above_home: Option<f64>,
-) -> Request {
+/// fix and where the aircraft is.
+pub fn request(kind: AutopilotKind, cfg: &Loiter, fix: Option<TargetFix>, now_s: f64, at: Aircraft) -> Request {
     let fix = fix.filter(|f| cfg.centre == LoiterCentre::Target && now_s - f.at_s <= cfg.max_estimate_age_s);
-    let Some(f) = fix else {
-        return Request::Mode;
-    };
-    let orbit = |alt_m| Orbit {
-        lat_deg: f.lat_deg,
-        lon_deg: f.lon_deg,
+    let orbit = |(lat_deg, lon_deg): (f64, f64), alt_m| Orbit {
+        lat_deg,
+        lon_deg,
         alt_m,
         radius_m: cfg.radius_m,
         clockwise: cfg.clockwise,
     };
+    let centre = fix.map(|f| (f.lat_deg, f.lon_deg));
     match kind {
-        AutopilotKind::Px4 => alt_msl.map_or(Request::Mode, |a| Request::Orbit(orbit(a))),
-        AutopilotKind::Ardupilot => alt_above_home.map_or(Request::Mode, |a| Request::Reposition(orbit(a))),
+        AutopilotKind::Px4 => match (centre, at.alt_msl) {
+            (Some(c), Some(a)) => Request::Orbit(orbit(c, a)),
+            _ => Request::Mode,
+        },
+        AutopilotKind::Ardupilot => match (centre, at.latlon, at.alt_above_home) {
+            (Some(c), _, Some(a)) => Request::Reposition(orbit(c, a)),
+            (None, Some(here), Some(a)) => Request::RepositionHere(orbit(here, a)),
+            _ => Request::Stay,
+        },
     }
 }
 
@@ -129,38 +156,69 @@ mod tests {
             lon_deg: 8.002,
             at_s: 10.0,
         };
-        match request(AutopilotKind::Px4, &cfg, Some(fix), 12.0, Some(450.0), Some(50.0)) {
+        let at = Aircraft {
+            latlon: Some((47.0, 8.0)),
+            alt_msl: Some(450.0),
+            alt_above_home: Some(50.0),
+        };
+        match request(AutopilotKind::Px4, &cfg, Some(fix), 12.0, at) {
             Request::Orbit(o) => {
                 assert_eq!((o.lat_deg, o.lon_deg, o.alt_m), (47.001, 8.002, 450.0));
                 assert!(o.clockwise && (o.radius_m - 70.0).abs() < 1e-12);
             }
             r => panic!("{r:?}"),
         }
-        match request(AutopilotKind::Ardupilot, &cfg, Some(fix), 12.0, Some(450.0), Some(50.0)) {
-            Request::Reposition(o) => assert_eq!(o.alt_m, 50.0),
+        match request(AutopilotKind::Ardupilot, &cfg, Some(fix), 12.0, at) {
+            Request::Reposition(o) => assert_eq!((o.lat_deg, o.alt_m), (47.001, 50.0)),
             r => panic!("{r:?}"),
         }
-        // Older than max_estimate_age_s, none at all, or `centre = "here"`.
+        // PX4: older than max_estimate_age_s, none at all, or no altitude:
+        // the mode loiter.
+        assert_eq!(request(AutopilotKind::Px4, &cfg, Some(fix), 30.0, at), Request::Mode);
+        assert_eq!(request(AutopilotKind::Px4, &cfg, None, 12.0, at), Request::Mode);
+        let no_msl = Aircraft { alt_msl: None, ..at };
         assert_eq!(
-            request(AutopilotKind::Px4, &cfg, Some(fix), 30.0, Some(1.0), Some(1.0)),
+            request(AutopilotKind::Px4, &cfg, Some(fix), 12.0, no_msl),
             Request::Mode
         );
-        assert_eq!(
-            request(AutopilotKind::Px4, &cfg, None, 12.0, Some(1.0), Some(1.0)),
-            Request::Mode
-        );
+        assert!(!Request::Mode.on_target() && !Request::Stay.on_target());
+    }
+
+    #[test]
+    fn arduplane_never_leaves_guided_for_a_mode_it_cannot_come_back_from() {
+        let fix = TargetFix {
+            lat_deg: 47.001,
+            lon_deg: 8.002,
+            at_s: 10.0,
+        };
+        let at = Aircraft {
+            latlon: Some((47.0, 8.0)),
+            alt_msl: Some(450.0),
+            alt_above_home: Some(50.0),
+        };
         let here = Loiter {
             centre: LoiterCentre::Here,
             ..Loiter::default()
         };
+        // A stale estimate, none, or `centre = "here"`: a GUIDED loiter
+        // around the aircraft itself, never DO_SET_MODE LOITER.
+        for (cfg, fix) in [
+            (Loiter::default(), Some(fix)),
+            (Loiter::default(), None),
+            (here, Some(fix)),
+        ] {
+            match request(AutopilotKind::Ardupilot, &cfg, fix, 30.0, at) {
+                Request::RepositionHere(o) => {
+                    assert_eq!((o.lat_deg, o.lon_deg, o.alt_m), (47.0, 8.0, 50.0));
+                }
+                r => panic!("{r:?}"),
+            }
+        }
+        // Not even a position: nothing (GUIDED loiters by itself).
+        let lost = Aircraft { latlon: None, ..at };
         assert_eq!(
-            request(AutopilotKind::Ardupilot, &here, Some(fix), 12.0, Some(1.0), Some(1.0)),
-            Request::Mode
-        );
-        // No altitude known: the mode loiter.
-        assert_eq!(
-            request(AutopilotKind::Px4, &cfg, Some(fix), 12.0, None, Some(1.0)),
-            Request::Mode
+            request(AutopilotKind::Ardupilot, &Loiter::default(), None, 12.0, lost),
+            Request::Stay
         );
     }
 }

@@ -114,7 +114,8 @@ pub struct OnboardReport {
     /// DO_REPOSITION).
     #[serde(default)]
     pub loiter_centred: u64,
-    /// Centred loiters the autopilot refused (a DO_SET_MODE loiter followed).
+    /// Centred loiters the autopilot refused (PX4: a DO_SET_MODE loiter
+    /// followed; ArduPlane: none, GUIDED loiters by itself).
     #[serde(default)]
     pub loiter_refused: u64,
     /// MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE requests sent.
