@@ -15,6 +15,7 @@ use super::mount::MountReport;
 use super::readings::{HEARTBEAT_TIMEOUT, Readings, SourceLock};
 use super::setpoints::{GimbalRates, Shaper};
 use super::streams::{Answer, Streams};
+use super::turn::TurnEfficiency;
 use super::{OnboardReport, detector, gimbal, loiter};
 use crate::vehicle::gate::GateConfig;
 use crate::vehicle::{CoreConfig, Decision, Outcome, VehicleCore};
@@ -80,6 +81,7 @@ pub struct Bridge {
     clock: AutopilotClock,
     tracker: detector::Tracker,
     shaper: Shaper,
+    turn: TurnEfficiency,
     core: VehicleCore,
     roll_sp: f64,
     gimbal_sp: GimbalRates,
@@ -144,6 +146,7 @@ impl Bridge {
             clock: AutopilotClock::default(),
             tracker,
             shaper,
+            turn: TurnEfficiency::default(),
             roll_sp: 0.0,
             gimbal_sp: GimbalRates::default(),
             gimbal_streaming: false,
@@ -244,7 +247,14 @@ impl Bridge {
                     }
                 }
             }
-            Telemetry::Attitude { time_boot_s, .. } => self.on_attitude(time_boot_s, at, out),
+            Telemetry::Attitude {
+                time_boot_s, roll, yaw, ..
+            } => {
+                let v = self.readings.airspeed.unwrap_or(0.0);
+                self.turn.observe(time_boot_s, roll, yaw, v);
+                self.report.turn_efficiency = self.turn.eta();
+                self.on_attitude(time_boot_s, at, out);
+            }
             _ => {}
         }
     }
@@ -419,7 +429,7 @@ impl Bridge {
             }
             Outcome::Applied { cmd, resumed, .. } => {
                 let airspeed = self.readings.airspeed.unwrap_or(0.0);
-                self.roll_sp = self.shaper.roll(cmd.yaw_rate, airspeed);
+                self.roll_sp = self.shaper.roll(cmd.yaw_rate, airspeed, self.turn.eta());
                 self.gimbal_sp = self.shaper.gimbal(cmd.pan_rate, cmd.tilt_rate);
                 if resumed {
                     tracing::info!(%id, "fresh command: the timeout episode ends");

@@ -40,6 +40,7 @@ pub mod mount;
 pub mod readings;
 pub mod setpoints;
 pub mod streams;
+pub mod turn;
 
 use crate::shell::Report;
 use crate::shutdown::Shutdown;
@@ -145,6 +146,10 @@ pub struct OnboardReport {
     /// component than the autopilot locked onto (and its gimbal and camera).
     #[serde(default)]
     pub foreign_messages: u64,
+    /// The measured turn efficiency (`onboard::turn`): yaw rate flown per
+    /// coordinated yaw rate of the roll, 1 until measured.
+    #[serde(default)]
+    pub turn_efficiency: f64,
     /// MAV_CMD_SET_MESSAGE_INTERVAL requests sent (one at a time, answered).
     #[serde(default)]
     pub interval_requests: u64,

@@ -92,12 +92,24 @@ impl Shaper {
         }
     }
 
-    /// The roll for an ENU yaw rate (rad/s) at `airspeed` (m/s): the yaw
-    /// rate clipped to `yaw_rate_max`, then the roll to `roll_max_rad`.
-    pub fn roll(&mut self, yaw_rate: f64, airspeed: f64) -> f64 {
+    /// The roll for an ENU yaw rate (rad/s) at `airspeed` (m/s) on an
+    /// airframe that turns at `efficiency` of the coordinated rate
+    /// (`onboard::turn`; 1 coordinated): the yaw rate clipped to
+    /// `yaw_rate_max`, the roll of `rate / efficiency`, clipped to
+    /// `roll_max_rad`.
+    pub fn roll(&mut self, yaw_rate: f64, airspeed: f64, efficiency: f64) -> f64 {
         let r = clip(yaw_rate, self.limits.yaw_rate_max, &mut self.clips.yaw_rate);
         let v = if airspeed.is_finite() { airspeed.max(0.0) } else { 0.0 };
-        clip(coordinated_roll(r, v), self.limits.roll_max_rad, &mut self.clips.roll)
+        let eta = if efficiency.is_finite() && efficiency > 0.1 {
+            efficiency
+        } else {
+            1.0
+        };
+        clip(
+            coordinated_roll(r / eta, v),
+            self.limits.roll_max_rad,
+            &mut self.clips.roll,
+        )
     }
 
     /// The attitude setpoint for `roll` (from [`Shaper::roll`]) with the
@@ -150,16 +162,21 @@ mod tests {
         let limits = Limits::default();
         let mut s = Shaper::new(limits.clone(), 0.5, 0.02);
         // Within limits: nothing clipped.
-        let r = s.roll(-0.2, 16.0);
+        let r = s.roll(-0.2, 16.0, 1.0);
         assert!((r - coordinated_roll(-0.2, 16.0)).abs() < 1e-12);
+        assert_eq!(s.clips().total(), 0);
+        // An airframe turning at 0.7 of the coordinated rate is asked the
+        // roll of 0.2 / 0.7 rad/s.
+        let r = s.roll(-0.2, 16.0, 0.7);
+        assert!((r - coordinated_roll(-0.2 / 0.7, 16.0)).abs() < 1e-12);
         assert_eq!(s.clips().total(), 0);
         // 3 rad/s is beyond yaw_rate_max = 0.5; the roll of 0.5 rad/s at
         // 16 m/s (39 deg) is within 0.7 rad.
-        let r = s.roll(-3.0, 16.0);
+        let r = s.roll(-3.0, 16.0, 1.0);
         assert!((r - coordinated_roll(-0.5, 16.0)).abs() < 1e-12);
         assert_eq!(s.clips().yaw_rate, 1);
         // At 30 m/s the same yaw rate needs 57 deg: the roll is clipped too.
-        let r = s.roll(0.5, 30.0);
+        let r = s.roll(0.5, 30.0, 1.0);
         assert!((r + limits.roll_max_rad).abs() < 1e-12);
         assert_eq!(s.clips().roll, 1);
         let g = s.gimbal(2.0, -9.0);
@@ -169,7 +186,7 @@ mod tests {
         assert!((a.pitch - limits.pitch_max_rad).abs() < 1e-12 && a.thrust == 0.5);
         assert_eq!(s.clips().pitch, 1);
         // Garbage never passes.
-        let r = s.roll(f64::NAN, 16.0);
+        let r = s.roll(f64::NAN, 16.0, 1.0);
         assert_eq!(r, 0.0);
         let g = s.gimbal(f64::INFINITY, 0.0);
         assert!(g.yaw_rate == 0.0 && g.pitch_rate == 0.0);

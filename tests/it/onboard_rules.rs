@@ -1,7 +1,8 @@
 //! The bridge against the rules of the real ArduPlane that its SITL showed
 //! (`tests/py/fake_autopilot.py --strict`: I1 message intervals capped at
 //! 40 Hz, A3 a refused GUIDED_CHANGE_SPEED, G4 gimbal rates that never
-//! expire) with a second vehicle on the same link. The double is pymavlink,
+//! expire, a turn at 0.70 of the coordinated rate) with a second vehicle on
+//! the same link. The double is pymavlink,
 //! so what the bridge sends is parsed as the autopilot parses it; what a
 //! double of the bridge's own code could not show is that the bridge reads
 //! each refusal from the wire and answers it, and that it listens only to
@@ -41,11 +42,13 @@ async fn arduplane_refusals_are_answered_and_only_its_autopilot_is_heard() {
         "ardupilot",
         "--deny-guided-speed",
         "--foreign-system",
+        "--turn-efficiency",
+        "0.7",
     ];
-    kids.0.push(spawn_fake(&b, 12.0, &args));
+    kids.0.push(spawn_fake(&b, 13.0, &args));
     tokio::time::sleep(Duration::from_millis(2000)).await;
-    // Commands (a turn and a pan) for 5 s, then silence: the loiter.
-    command_for(&session, &keys, &["rules"], 5.0, -0.15, 0.2).await;
+    // Commands (a turn and a pan) for 6 s, then silence: the loiter.
+    command_for(&session, &keys, &["rules"], 6.0, -0.15, 0.2).await;
     let fake = json_output(&mut kids.0[1], Duration::from_secs(30)).await;
     let rep = report(json_output(&mut kids.0[0], Duration::from_secs(30)).await);
     eprintln!("fake autopilot: {fake}\nbridge: {rep:?}");
@@ -78,6 +81,20 @@ async fn arduplane_refusals_are_answered_and_only_its_autopilot_is_heard() {
     assert_eq!(fake["final_gimbal_rates"], serde_json::json!([0.0, 0.0]), "{fake}");
     let drift = (fake["pan_final"].as_f64().unwrap() - fake["pan_at_loiter"].as_f64().unwrap()).abs();
     assert!(drift < 0.05, "the camera slewed {drift} rad in the loiter: {fake}");
+
+    // The yaw rate asked is the one flown: the plane turns at 0.7 of the
+    // coordinated rate, the bridge measures it and banks more (the last
+    // 2 s of the 6 s of commands, asked -0.15 rad/s).
+    assert!((rep.turn_efficiency - 0.7).abs() < 0.05, "{rep:?}");
+    let turns = fake["turns"].as_array().unwrap();
+    let end = turns.last().map_or(0.0, |t| t[0].as_f64().unwrap());
+    let flown: Vec<f64> = turns
+        .iter()
+        .filter(|t| t[0].as_f64().unwrap() > end - 2.0)
+        .map(|t| t[1].as_f64().unwrap())
+        .collect();
+    let mean = flown.iter().sum::<f64>() / flown.len().max(1) as f64;
+    assert!(flown.len() >= 10 && (mean + 0.15).abs() < 0.015, "flew {mean} rad/s for -0.15: {flown:?}");
 
     // The second vehicle (system 2: disarmed, FBWA, rolled 1 rad) was never
     // addressed and never heard.

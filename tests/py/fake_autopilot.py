@@ -6,7 +6,8 @@ detector that speaks MAVLink 2 through pymavlink (not keepsight's code) to
 Truth model (an independent reading of docs/MODEL.md):
   - ENU world; the UAV flies at airspeed V and height H; its roll follows
     the roll setpoint with a 0.3 s lag, and its heading turns as a
-    coordinated turn: yaw_dot = -g tan(roll) / V; the ground velocity is the
+    coordinated turn: yaw_dot = -g tan(roll) / V (times --turn-efficiency:
+    ArduPlane's SITL plane turns at 0.70 of it); the ground velocity is the
     air velocity plus the wind (--wind);
   - the gimbal integrates the accepted rate setpoints (yaw rate positive
     right, so pan_dot = -yaw_rate; tilt_dot = pitch_rate);
@@ -220,6 +221,8 @@ def main():
     p.add_argument("--range-limit", type=float, default=100.0, help="R_M for the summary's share outside, m")
     p.add_argument("--deny-guided-speed", action="store_true",
                    help="--strict ArduPilot: GUIDED_CHANGE_SPEED DENIED (outside AIRSPEED_MIN..MAX)")
+    p.add_argument("--turn-efficiency", type=float, default=1.0,
+                   help="the yaw rate flown per coordinated rate g tan(roll)/V (ArduPlane's SITL plane: 0.70)")
     p.add_argument("--foreign-system", action="store_true",
                    help="a second vehicle (system 2, disarmed, FBWA) on the same link, rolled 1 rad")
     p.add_argument("--settle-s", type=float, default=30.0, help="the summary's shares count after this, s")
@@ -276,7 +279,7 @@ def main():
          "timesync_answers": 0, "camera_frames": 0, "alt_err_max": 0.0, "airspeed_err_max": 0.0,
          "hold_samples": 0, "loiter_range_sum": 0.0, "loiter_range_n": 0, "fdm": a.fdm,
          "frames_after": 0, "detections_after": 0, "samples_after": 0, "outside_after": 0,
-         "intervals": [], "gimbal_zeroed_after_loiter": 0, "to_foreign_system": 0, "pan_at_loiter": None,
+         "intervals": [], "turns": [], "gimbal_zeroed_after_loiter": 0, "to_foreign_system": 0, "pan_at_loiter": None,
          "range_max_after": 0.0, "max_abs_roll": 0.0, "max_alt_err": 0.0}
     gcs_took_at = None
 
@@ -558,7 +561,10 @@ def main():
             gvx, gvy = fdm.ground_velocity
             uav["x"], uav["y"] = fdm.x, fdm.y
         else:
-            uav["yaw"] = wrap(uav["yaw"] - G * math.tan(uav["roll"]) / V * dt)
+            yaw_rate = -a.turn_efficiency * G * math.tan(uav["roll"]) / V
+            uav["yaw"] = wrap(uav["yaw"] + yaw_rate * dt)
+            if k % 10 == 0 and now - roll_sp_at < 0.5:
+                s["turns"].append([round(rel, 3), yaw_rate])
             gvx = V * math.cos(uav["yaw"]) + a.wind[0]
             gvy = V * math.sin(uav["yaw"]) + a.wind[1]
             uav["x"] += gvx * dt
