@@ -2,8 +2,11 @@
 //! of the coordinated rate `g tan(roll) / V` for the roll it holds
 //! (ArduPlane's SITL plane 0.70 at every bank, SITL-FINDINGS 3; PX4's SIH
 //! airplane 1.0). The bridge measures that fraction, the turn efficiency
-//! `eta` (the heading's rate over the coordinated rate of the roll flown,
-//! from ATTITUDE, low-passed), and asks the roll of `eta`-corrected turn,
+//! `eta`: the least-squares slope of the heading's rate against the
+//! coordinated rate of the roll flown, from ATTITUDE, with exponential
+//! forgetting (a slope, not a mean of ratios: while the roll changes the
+//! heading rate lags it, and small rolls would weigh as much as steady
+//! turns). It asks the roll of the `eta`-corrected turn,
 //! `roll = atan(-V u / (eta g))` for the ENU yaw rate `u`, so that
 //! `yaw_rate_max` means what it says. It closes the loop on the measured
 //! turn around the autopilot's own bank controller; it does not touch the
@@ -17,25 +20,17 @@ use crate::geometry::{GRAVITY, wrap_pi};
 pub const MIN_ROLL_RAD: f64 = 0.0873;
 /// The efficiency is kept within these bounds.
 pub const ETA_RANGE: (f64, f64) = (0.4, 1.5);
-/// Time constant of the low-pass, s of the autopilot's clock.
-pub const TAU_S: f64 = 1.0;
+/// Time constant of the forgetting, s of the autopilot's clock.
+pub const TAU_S: f64 = 2.0;
 
 /// The measured turn efficiency (see the module docs); 1 until measured.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Default)]
 pub struct TurnEfficiency {
-    eta: f64,
+    /// Forgetting averages of rate x coordinated and coordinated^2.
+    cross: f64,
+    square: f64,
     last: Option<(f64, f64)>,
     samples: u64,
-}
-
-impl Default for TurnEfficiency {
-    fn default() -> Self {
-        Self {
-            eta: 1.0,
-            last: None,
-            samples: 0,
-        }
-    }
 }
 
 impl TurnEfficiency {
@@ -50,18 +45,22 @@ impl TurnEfficiency {
         }
         let rate = wrap_pi(yaw_ned - y0) / dt;
         let coordinated = GRAVITY * roll.tan() / v;
-        let ratio = rate / coordinated;
-        if !ratio.is_finite() || ratio <= 0.0 {
-            return;
+        if !(rate * coordinated).is_finite() || rate * coordinated <= 0.0 {
+            return; // a turn against the roll (a gust, a glitch): no evidence
         }
         let alpha = (dt / TAU_S).min(1.0);
-        self.eta += alpha * (ratio.clamp(ETA_RANGE.0, ETA_RANGE.1) - self.eta);
+        self.cross += alpha * (rate * coordinated - self.cross);
+        self.square += alpha * (coordinated * coordinated - self.square);
         self.samples += 1;
     }
 
-    /// The efficiency: the yaw rate flown per coordinated yaw rate asked.
+    /// The efficiency: the yaw rate flown per coordinated yaw rate asked,
+    /// within [`ETA_RANGE`].
     pub fn eta(&self) -> f64 {
-        self.eta
+        if self.samples == 0 || self.square <= 0.0 {
+            return 1.0;
+        }
+        (self.cross / self.square).clamp(ETA_RANGE.0, ETA_RANGE.1)
     }
 
     /// ATTITUDE samples that moved it.
@@ -100,6 +99,18 @@ mod tests {
         // A coordinated airframe: back to 1.
         turn(&mut e, t, 0.4, 1.0, 15.0);
         assert!((e.eta() - 1.0).abs() < 0.01, "{}", e.eta());
+        // Rolling in and out (the heading rate lagging the roll by 0.4 s)
+        // does not bias it: ten reversals of a 0.7-efficient plane.
+        let mut r = TurnEfficiency::default();
+        let (mut t, mut yaw, v) = (0.0, 0.0, 22.0);
+        while t < 40.0 {
+            let roll = 0.8 * (t * std::f64::consts::PI / 4.0).sin();
+            let lagged = 0.8 * ((t - 0.4) * std::f64::consts::PI / 4.0).sin();
+            yaw += 0.7 * GRAVITY * lagged.tan() / v * 0.025;
+            r.observe(t, roll, wrap_pi(yaw), v);
+            t += 0.025;
+        }
+        assert!((r.eta() - 0.7).abs() < 0.05, "{}", r.eta());
         // Gaps, garbage and a turn against the roll move nothing.
         let mut g = TurnEfficiency::default();
         g.observe(0.0, 0.5, 0.0, 22.0);
