@@ -94,7 +94,10 @@ async fn arduplane_refusals_are_answered_and_only_its_autopilot_is_heard() {
         .map(|t| t[1].as_f64().unwrap())
         .collect();
     let mean = flown.iter().sum::<f64>() / flown.len().max(1) as f64;
-    assert!(flown.len() >= 10 && (mean + 0.15).abs() < 0.015, "flew {mean} rad/s for -0.15: {flown:?}");
+    assert!(
+        flown.len() >= 10 && (mean + 0.15).abs() < 0.015,
+        "flew {mean} rad/s for -0.15: {flown:?}"
+    );
 
     // The second vehicle (system 2: disarmed, FBWA, rolled 1 rad) was never
     // addressed and never heard.
