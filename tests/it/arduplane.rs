@@ -13,8 +13,9 @@
 //! and airspeed, and its GUIDED loiter. The figures of every flight are
 //! printed (`--nocapture`) for `docs/REPRODUCTION.md`.
 //!
-//! Each flight is one SITL; they are `#[ignore]`d until the bridge flies
-//! ArduPlane (issue 25): run them with
+//! Each flight is one SITL; all but the manoeuvring goal flight are
+//! `#[ignore]`d (the mechanics flight still fails two checks, the other
+//! goal flights do not fit CI's 6 minutes at speed-up 1): run them with
 //! `cargo test --features nlopt --test it arduplane:: -- --ignored --nocapture --test-threads=1`.
 
 use crate::util::flight::{Airframe, Checks, fly, num};
@@ -169,8 +170,9 @@ fn arduplane_sitl_goal_static_target_in_calm_air() {
     );
 }
 
+/// Not ignored: one flight (3 minutes at speed-up 1) within CI's ArduPlane
+/// budget; it skips where no SITL is found (`util::sitl`).
 #[test]
-#[ignore = "issue 25: fails until the bridge flies a real ArduPlane (run with --ignored)"]
 fn arduplane_sitl_goal_manoeuvring_target_in_calm_air() {
     goal(
         "arduplane::arduplane_sitl_goal_manoeuvring_target_in_calm_air",
