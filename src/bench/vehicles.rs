@@ -13,13 +13,13 @@
 //! the station sees do not depend on its answers; the target stays in the
 //! image (on `static`, the loiter circle passes 15 m from the target).
 //!
-//! **Real acceptance.** Each vehicle runs every `cmd` through the real
-//! [`CommandGate`] (the rule of the simulated vehicle and of the onboard
-//! bridge) and reports the gate's fields in its `state`
-//! ([`CommandGate::report`]), so the stations' ownership and silent-owner
-//! logic see what a real vehicle shows them. It flags its failsafe
-//! (`"failsafe": true`) when no valid command is in force, as the simulated
-//! vehicle does.
+//! **Real acceptance.** Each vehicle runs every `cmd` through the shared
+//! vehicle core ([`VehicleCore`]: the real command gate and failsafe timer
+//! of the simulated vehicle and of the onboard bridge) and reports the
+//! gate's fields in its `state` ([`VehicleCore::report`]), so the stations'
+//! ownership and silent-owner logic see what a real vehicle shows them. It
+//! flags its failsafe (`"failsafe": true`) when no valid command is in
+//! force, as the simulated vehicle does.
 //!
 //! **Timing.** Frames at the camera rate (16 Hz), `state` at 50 Hz, the
 //! vehicles' phases spread evenly over one frame period. Each vehicle is a

@@ -148,9 +148,8 @@ mod tests {
         assert!(geolocate_fix((0.0, 0.0), 700.0, att, up, 50.0, (47.0, 8.0), 3.0).is_none());
     }
 
-    #[test]
-    fn each_autopilot_gets_its_own_loiter_and_stale_fixes_fall_back() {
-        let cfg = Loiter::default();
+    /// A target fix 10 s into the flight, and the aircraft beside it.
+    fn fixture() -> (TargetFix, Aircraft) {
         let fix = TargetFix {
             lat_deg: 47.001,
             lon_deg: 8.002,
@@ -161,6 +160,13 @@ mod tests {
             alt_msl: Some(450.0),
             alt_above_home: Some(50.0),
         };
+        (fix, at)
+    }
+
+    #[test]
+    fn each_autopilot_gets_its_own_loiter_and_stale_fixes_fall_back() {
+        let cfg = Loiter::default();
+        let (fix, at) = fixture();
         match request(AutopilotKind::Px4, &cfg, Some(fix), 12.0, at) {
             Request::Orbit(o) => {
                 assert_eq!((o.lat_deg, o.lon_deg, o.alt_m), (47.001, 8.002, 450.0));
@@ -186,16 +192,7 @@ mod tests {
 
     #[test]
     fn arduplane_never_leaves_guided_for_a_mode_it_cannot_come_back_from() {
-        let fix = TargetFix {
-            lat_deg: 47.001,
-            lon_deg: 8.002,
-            at_s: 10.0,
-        };
-        let at = Aircraft {
-            latlon: Some((47.0, 8.0)),
-            alt_msl: Some(450.0),
-            alt_above_home: Some(50.0),
-        };
+        let (fix, at) = fixture();
         let here = Loiter {
             centre: LoiterCentre::Here,
             ..Loiter::default()
