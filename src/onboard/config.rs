@@ -7,6 +7,7 @@
 //! This module owns the settings only: it opens nothing.
 
 use super::autopilot::AutopilotKind;
+use super::mount::MountReport;
 use crate::session::SessionParams;
 use crate::wire::keys::{self, Keys};
 use serde::{Deserialize, Serialize};
@@ -98,6 +99,11 @@ impl Default for Camera {
     }
 }
 
+/// Capture-to-arrival latency assumed for a frame without a capture time,
+/// ms: tracker and video pipelines run 50-200 ms behind the exposure (0
+/// would pair every frame with a later attitude).
+pub const DEFAULT_LATENCY_MS: f64 = 100.0;
+
 /// Which clock a detector's capture time `t` is on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -129,7 +135,7 @@ impl Default for Detector {
             bind: "127.0.0.1:14600".to_owned(),
             min_confidence: 0.5,
             clock: DetectorClock::Unix,
-            latency_ms: 0.0,
+            latency_ms: DEFAULT_LATENCY_MS,
         }
     }
 }
@@ -163,6 +169,10 @@ pub struct Gimbal {
     pub reclaim: bool,
     /// The gimbal device addressed (0: the manager's primary gimbal).
     pub device_id: u8,
+    /// What the mount's GIMBAL_DEVICE_ATTITUDE_STATUS quaternion means
+    /// (`onboard::mount`): `auto` (ArduPilot `servo_joints`, PX4 `body`),
+    /// `servo_joints`, `body` or `horizon` (the specification's frame).
+    pub report: MountReport,
 }
 
 impl Default for Gimbal {
@@ -172,6 +182,7 @@ impl Default for Gimbal {
             setpoint: GimbalSetpoint::Auto,
             reclaim: true,
             device_id: 0,
+            report: MountReport::Auto,
         }
     }
 }
@@ -286,7 +297,7 @@ impl Default for Tracking {
             source: PixelSource::Detector,
             camera_component: 100,
             rate_hz: 20.0,
-            latency_ms: 0.0,
+            latency_ms: DEFAULT_LATENCY_MS,
         }
     }
 }
@@ -573,6 +584,16 @@ impl OnboardConfig {
         }
     }
 
+    /// What this autopilot's mount reports (SITL-FINDINGS: ArduPlane's
+    /// servo mount its joint angles, PX4's AUX gimbal its body attitude).
+    pub fn mount_report(&self) -> MountReport {
+        match (self.gimbal.report, self.autopilot) {
+            (MountReport::Auto, AutopilotKind::Px4) => MountReport::Body,
+            (MountReport::Auto, AutopilotKind::Ardupilot) => MountReport::ServoJoints,
+            (r, _) => r,
+        }
+    }
+
     /// Who holds altitude and airspeed for this autopilot.
     pub fn longitudinal(&self) -> Longitudinal {
         match (self.guidance.longitudinal, self.autopilot) {
@@ -609,6 +630,14 @@ mod tests {
         let c = OnboardConfig::from_file(&path).unwrap();
         assert_eq!(c, OnboardConfig::default());
         OnboardConfig::default().validate().unwrap();
+    }
+
+    #[test]
+    fn frames_without_a_capture_time_are_not_assumed_instantaneous() {
+        let c = OnboardConfig::default();
+        for ms in [c.tracking.latency_ms, c.detector.latency_ms] {
+            assert!((50.0..=200.0).contains(&ms), "latency default {ms} ms");
+        }
     }
 
     #[test]
