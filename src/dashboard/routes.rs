@@ -19,14 +19,11 @@ use tokio::sync::oneshot;
 use super::auth::{self, Peer};
 pub use super::error::ApiError;
 use super::{AppState, MAX_HISTORY_S, OPERATOR_TIMEOUT};
+use crate::limits;
 use crate::telemetry::{OperatorAction, OperatorRequest, Sample, VehicleSummary};
 
 /// Longest vehicle id accepted in a path, characters.
 pub const MAX_ID_LEN: usize = 64;
-
-/// Largest range an operator may ask for, metres (a sanity bound; the station
-/// applies the real limits).
-pub const MAX_RANGE_M: f64 = 100_000.0;
 
 /// History length when `seconds` is not given, s.
 pub const DEFAULT_HISTORY_S: f64 = 60.0;
@@ -150,16 +147,21 @@ impl RangesBody {
                 "give desired_radius_m and/or range_limit_m, in metres",
             ));
         }
-        for (name, v) in [
-            ("desired_radius_m", self.desired_radius_m),
-            ("range_limit_m", self.range_limit_m),
+        // The parameters' own physical bounds (`limits::params`), as the
+        // station's validation applies them; the station also checks R_d
+        // against R_M and Eqs. 17-18, and answers with the field it refuses.
+        for (name, v, limit) in [
+            (
+                "desired_radius_m",
+                self.desired_radius_m,
+                &limits::params::DESIRED_RADIUS_M,
+            ),
+            ("range_limit_m", self.range_limit_m, &limits::params::RANGE_LIMIT_M),
         ] {
             if let Some(v) = v
-                && !(v.is_finite() && v > 0.0 && v <= MAX_RANGE_M)
+                && !limit.admits(v)
             {
-                return Err(ApiError::bad_request(format!(
-                    "{name} must be a finite number of metres in (0, {MAX_RANGE_M}]"
-                )));
+                return Err(ApiError::bad_request(format!("{name} {}, got {v}", limit.reason)));
             }
         }
         Ok(())

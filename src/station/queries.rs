@@ -147,6 +147,8 @@ async fn answer_config_query(q: zenoh::query::Query, keys: &Keys, router: &Route
     let sent = match result {
         Ok(v) => q.reply(key, v.to_string()).encoding(Encoding::APPLICATION_JSON).await,
         Err(e) => {
+            // Counted, not logged: anyone who reaches the queryable may ask.
+            router.ctx.fleet.station_update(|s| s.config_refused += 1);
             let body = serde_json::json!({"schema": wire::SCHEMA, "error": e});
             q.reply_err(body.to_string()).encoding(Encoding::APPLICATION_JSON).await
         }

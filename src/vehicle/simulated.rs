@@ -17,7 +17,7 @@
 use crate::controller::Command;
 use crate::session::SessionParams;
 use crate::sim::{Scenario, World};
-use crate::vehicle::gate::{CommandGate, GateConfig};
+use crate::vehicle::gate::{CommandGate, GateConfig, RateLimits};
 use crate::wire;
 use crate::wire::keys::Keys;
 use serde::{Deserialize, Serialize};
@@ -346,10 +346,16 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
     // (seq, publication instant, whether its latency is recorded)
     let mut sent: VecDeque<(u64, Instant, bool)> = VecDeque::with_capacity(256);
     let mut seq = 0u64;
-    // Who may command this vehicle, on its (simulated) clock.
+    // Who may command this vehicle, on its (simulated) clock, and within
+    // its own airframe's and gimbal's rates (announced in its `state`).
     let mut gate = CommandGate::new(GateConfig {
         max_valid_ms: config.max_valid_ms,
         window_s: config.cmd_window_s * config.speed,
+        limits: RateLimits {
+            yaw_rate: params.uav.yaw_rate_max,
+            pan_rate: params.gimbal.pan_rate_max,
+            tilt_rate: params.gimbal.tilt_rate_max,
+        },
         ..GateConfig::default()
     });
     let mut logged_refusal = false;

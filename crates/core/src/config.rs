@@ -7,6 +7,7 @@
 //!
 //! This module owns no I/O beyond reading a file the caller names.
 
+use crate::limits::{Limit, params as L};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -464,20 +465,19 @@ impl Default for PbvsParams {
     }
 }
 
-fn positive(field: &str, x: f64) -> Result<(), ConfigError> {
-    if x.is_finite() && x > 0.0 {
+/// `x` within `limit`, or the error naming `field` (the TOML path) with
+/// the limit's rule and the value given.
+fn within(field: &str, limit: &Limit, x: f64) -> Result<(), ConfigError> {
+    if limit.admits(x) {
         Ok(())
     } else {
-        Err(invalid(field, format!("must be a finite number > 0, got {x}")))
+        Err(invalid(field, format!("{}, got {x}", limit.reason)))
     }
 }
 
-fn non_negative(field: &str, x: f64) -> Result<(), ConfigError> {
-    if x.is_finite() && x >= 0.0 {
-        Ok(())
-    } else {
-        Err(invalid(field, format!("must be a finite number >= 0, got {x}")))
-    }
+/// [`within`] for an integer field.
+fn within_count(field: &str, limit: &Limit, n: u64) -> Result<(), ConfigError> {
+    within(field, limit, n as f64)
 }
 
 impl Params {
@@ -513,38 +513,44 @@ impl Params {
         crate::geometry::ideal_tilt(self.uav.altitude_m, self.perception.desired_radius_m)
     }
 
-    /// Check every value; the error names the first bad parameter.
+    /// Check every value against its physical bound
+    /// ([`crate::limits::params`]) and the relations between them; the
+    /// error names the first bad parameter.
     ///
     /// # Errors
     /// [`ConfigError::Invalid`] naming the parameter and its admissible range.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        self.validate_flight()?;
+        self.validate_mpc()?;
+        self.validate_gimbal()?;
+        self.validate_baselines()?;
+        self.validate_escort()?;
+        self.validate_wind_and_guard()
+    }
+
+    /// The camera, the airframe and the perception range (Eqs. 12-13,
+    /// 17-18, 27).
+    fn validate_flight(&self) -> Result<(), ConfigError> {
         let c = &self.camera;
-        positive("camera.focal_px", c.focal_px)?;
-        if c.width_px < 2 || c.width_px > 16384 {
-            return Err(invalid("camera.width_px", "must be in [2, 16384]"));
-        }
-        if c.height_px < 2 || c.height_px > 16384 {
-            return Err(invalid("camera.height_px", "must be in [2, 16384]"));
-        }
+        within("camera.focal_px", &L::FOCAL_PX, c.focal_px)?;
+        within_count("camera.width_px", &L::IMAGE_PX, c.width_px.into())?;
+        within_count("camera.height_px", &L::IMAGE_PX, c.height_px.into())?;
         let u = &self.uav;
-        positive("uav.airspeed_mps", u.airspeed_mps)?;
-        positive("uav.altitude_m", u.altitude_m)?;
-        positive("uav.yaw_rate_max", u.yaw_rate_max)?;
-        positive("uav.yaw_rate_step_max", u.yaw_rate_step_max)?;
+        within("uav.airspeed_mps", &L::AIRSPEED_MPS, u.airspeed_mps)?;
+        within("uav.altitude_m", &L::ALTITUDE_M, u.altitude_m)?;
+        within("uav.yaw_rate_max", &L::YAW_RATE_MAX, u.yaw_rate_max)?;
+        within("uav.yaw_rate_step_max", &L::YAW_RATE_STEP_MAX, u.yaw_rate_step_max)?;
         let p = &self.perception;
-        positive("perception.range_limit_m", p.range_limit_m)?;
-        non_negative("perception.range_margin_m", p.range_margin_m)?;
+        within("perception.range_limit_m", &L::RANGE_LIMIT_M, p.range_limit_m)?;
+        within("perception.range_margin_m", &L::RANGE_MARGIN_M, p.range_margin_m)?;
         if p.range_margin_m >= p.range_limit_m {
             return Err(invalid(
                 "perception.range_margin_m",
                 format!("must be below perception.range_limit_m ({})", p.range_limit_m),
             ));
         }
-        positive("perception.desired_radius_m", p.desired_radius_m)?;
-        non_negative("perception.coast_s", p.coast_s)?;
-        if p.coast_s > 10.0 {
-            return Err(invalid("perception.coast_s", "must be at most 10 s"));
-        }
+        within("perception.desired_radius_m", &L::DESIRED_RADIUS_M, p.desired_radius_m)?;
+        within("perception.coast_s", &L::COAST_S, p.coast_s)?;
         let alpha = self.alpha();
         let (lo, hi) = crate::geometry::alpha_bounds(u.altitude_m, p.range_limit_m, u.airspeed_mps, u.yaw_rate_max);
         if alpha < lo - 1e-12 || alpha > hi + 1e-12 {
@@ -558,56 +564,50 @@ impl Params {
                 ),
             ));
         }
+        Ok(())
+    }
+
+    /// The MPC's horizon, weights and switching, and the solver's budget.
+    fn validate_mpc(&self) -> Result<(), ConfigError> {
         let m = &self.mpc;
-        if m.horizon == 0 || m.horizon > 400 {
-            return Err(invalid(
-                "mpc.horizon",
-                format!("must be in [1, 400], got {}", m.horizon),
-            ));
-        }
-        positive("mpc.dt_s", m.dt_s)?;
-        if m.dt_s > 1.0 {
-            return Err(invalid("mpc.dt_s", "must be at most 1 s"));
-        }
+        within_count("mpc.horizon", &L::HORIZON, m.horizon as u64)?;
+        within("mpc.dt_s", &L::DT_S, m.dt_s)?;
         for (i, q) in m.q_s.iter().enumerate() {
-            positive(&format!("mpc.q_s[{i}]"), *q)?;
+            within(&format!("mpc.q_s[{i}]"), &L::WEIGHT, *q)?;
         }
         for (i, q) in m.q_s_g.iter().enumerate() {
-            positive(&format!("mpc.q_s_g[{i}]"), *q)?;
+            within(&format!("mpc.q_s_g[{i}]"), &L::WEIGHT, *q)?;
         }
-        positive("mpc.q_u", m.q_u)?;
-        non_negative("mpc.beta_1", m.beta_1)?;
-        non_negative("mpc.beta_2", m.beta_2)?;
-        non_negative("mpc.beta_g", m.beta_g)?;
-        non_negative("mpc.a_2", m.a_2)?;
+        within("mpc.q_u", &L::WEIGHT, m.q_u)?;
+        within("mpc.beta_1", &L::PENALTY, m.beta_1)?;
+        within("mpc.beta_2", &L::PENALTY, m.beta_2)?;
+        within("mpc.beta_g", &L::PENALTY, m.beta_g)?;
+        within("mpc.a_2", &L::PENALTY, m.a_2)?;
         if !(m.delta > 0.0 && m.delta < 1.0) {
             return Err(invalid("mpc.delta", format!("must be in (0, 1), got {}", m.delta)));
         }
-        if m.n_max == 0 || m.n_max > 10_000 {
-            return Err(invalid("mpc.n_max", "must be in [1, 10000]"));
-        }
-        positive("mpc.hinge_smoothing", m.hinge_smoothing)?;
+        within_count("mpc.n_max", &L::N_MAX, m.n_max.into())?;
+        within("mpc.hinge_smoothing", &L::HINGE_SMOOTHING, m.hinge_smoothing)?;
         let s = &self.solver;
-        positive("solver.tolerance", s.tolerance)?;
-        if s.max_iterations == 0 {
-            return Err(invalid("solver.max_iterations", "must be at least 1"));
-        }
-        if s.deadline_us == 0 || s.deadline_us > 1_000_000 {
-            return Err(invalid("solver.deadline_us", "must be in [1, 1000000] us"));
-        }
-        if s.lbfgs_memory == 0 || s.lbfgs_memory > 100 {
-            return Err(invalid("solver.lbfgs_memory", "must be in [1, 100]"));
-        }
+        within("solver.tolerance", &L::TOLERANCE, s.tolerance)?;
+        within_count("solver.max_iterations", &L::MAX_ITERATIONS, s.max_iterations as u64)?;
+        within_count("solver.deadline_us", &L::DEADLINE_US, s.deadline_us)?;
+        within_count("solver.lbfgs_memory", &L::LBFGS_MEMORY, s.lbfgs_memory as u64)
+    }
+
+    /// The pan-tilt law and the gimbal's range (Eqs. 2, 9).
+    fn validate_gimbal(&self) -> Result<(), ConfigError> {
         let g = &self.gimbal;
-        positive("gimbal.gain", g.gain)?;
-        positive("gimbal.pan_rate_max", g.pan_rate_max)?;
-        positive("gimbal.tilt_rate_max", g.tilt_rate_max)?;
+        within("gimbal.gain", &L::GAIN, g.gain)?;
+        within("gimbal.pan_rate_max", &L::GIMBAL_RATE_MAX, g.pan_rate_max)?;
+        within("gimbal.tilt_rate_max", &L::GIMBAL_RATE_MAX, g.tilt_rate_max)?;
         if !(g.tilt_min.is_finite() && g.tilt_min > -std::f64::consts::FRAC_PI_2) {
             return Err(invalid("gimbal.tilt_min", "must be finite and > -pi/2 (Eq. 2)"));
         }
         if !(g.tilt_max.is_finite() && g.tilt_max > g.tilt_min && g.tilt_max < std::f64::consts::FRAC_PI_2) {
             return Err(invalid("gimbal.tilt_max", "must be in (gimbal.tilt_min, pi/2)"));
         }
+        let alpha = self.alpha();
         if -alpha < g.tilt_min || -alpha > g.tilt_max {
             return Err(invalid(
                 "perception.desired_radius_m",
@@ -617,25 +617,38 @@ impl Params {
                 ),
             ));
         }
-        positive("lsm.lambda", self.lsm.lambda)?;
+        Ok(())
+    }
+
+    /// The baselines (LSM, PBVS) and the target-velocity estimator.
+    fn validate_baselines(&self) -> Result<(), ConfigError> {
+        within("lsm.lambda", &L::GAIN, self.lsm.lambda)?;
         let b = &self.pbvs;
-        positive("pbvs.field_gain", b.field_gain)?;
-        positive("pbvs.heading_gain", b.heading_gain)?;
-        positive("pbvs.target_accel_std", b.target_accel_std)?;
-        positive("pbvs.geolocation_std_m", b.geolocation_std_m)?;
+        within("pbvs.field_gain", &L::GAIN, b.field_gain)?;
+        within("pbvs.heading_gain", &L::GAIN, b.heading_gain)?;
+        within("pbvs.target_accel_std", &L::ACCEL_MPS2, b.target_accel_std)?;
+        within("pbvs.geolocation_std_m", &L::POSITIVE_DISTANCE_M, b.geolocation_std_m)?;
         let e = &self.estimator;
-        positive("estimator.accel_std", e.accel_std)?;
-        non_negative("estimator.pixel_std_px", e.pixel_std_px)?;
-        non_negative("estimator.angle_std_rad", e.angle_std_rad)?;
-        non_negative("estimator.yaw_std_rad", e.yaw_std_rad)?;
-        non_negative("estimator.altitude_std_m", e.altitude_std_m)?;
-        positive("estimator.min_fix_std_m", e.min_fix_std_m)?;
-        positive("estimator.initial_speed_std_mps", e.initial_speed_std_mps)?;
-        positive("estimator.max_gap_s", e.max_gap_s)?;
-        positive("estimator.trust_std_mps", e.trust_std_mps)?;
+        within("estimator.accel_std", &L::ACCEL_MPS2, e.accel_std)?;
+        within("estimator.pixel_std_px", &L::PIXEL_STD_PX, e.pixel_std_px)?;
+        within("estimator.angle_std_rad", &L::ANGLE_STD_RAD, e.angle_std_rad)?;
+        within("estimator.yaw_std_rad", &L::ANGLE_STD_RAD, e.yaw_std_rad)?;
+        within("estimator.altitude_std_m", &L::DISTANCE_M, e.altitude_std_m)?;
+        within("estimator.min_fix_std_m", &L::POSITIVE_DISTANCE_M, e.min_fix_std_m)?;
+        within(
+            "estimator.initial_speed_std_mps",
+            &L::SPEED_MPS,
+            e.initial_speed_std_mps,
+        )?;
+        within("estimator.max_gap_s", &L::TIME_S, e.max_gap_s)?;
+        within("estimator.trust_std_mps", &L::SPEED_MPS, e.trust_std_mps)
+    }
+
+    /// The escort law of `proposed+est`.
+    fn validate_escort(&self) -> Result<(), ConfigError> {
         let s = &self.escort;
-        positive("escort.enter_orbit_share", s.enter_orbit_share)?;
-        positive("escort.exit_orbit_share", s.exit_orbit_share)?;
+        within("escort.enter_orbit_share", &L::SHARE, s.enter_orbit_share)?;
+        within("escort.exit_orbit_share", &L::SHARE, s.exit_orbit_share)?;
         if s.exit_orbit_share >= s.enter_orbit_share || s.enter_orbit_share > 10.0 {
             return Err(invalid(
                 "escort.exit_orbit_share",
@@ -645,34 +658,34 @@ impl Params {
                 ),
             ));
         }
-        positive("escort.enter_std_mps", s.enter_std_mps)?;
-        positive("escort.standoff_m", s.standoff_m)?;
-        if s.standoff_m >= p.range_limit_m {
+        within("escort.enter_std_mps", &L::SPEED_MPS, s.enter_std_mps)?;
+        within("escort.standoff_m", &L::POSITIVE_DISTANCE_M, s.standoff_m)?;
+        let range_limit = self.perception.range_limit_m;
+        if s.standoff_m >= range_limit {
             return Err(invalid(
                 "escort.standoff_m",
-                format!("must be below perception.range_limit_m ({})", p.range_limit_m),
+                format!("must be below perception.range_limit_m ({range_limit})"),
             ));
         }
-        if !s.station_bearing_deg.is_finite() || s.station_bearing_deg.abs() > 360.0 {
-            return Err(invalid(
-                "escort.station_bearing_deg",
-                format!("must be a finite angle within +-360 deg, got {}", s.station_bearing_deg),
-            ));
-        }
-        positive("escort.speed_gain", s.speed_gain)?;
-        positive("escort.correction_max_mps", s.correction_max_mps)?;
-        non_negative("escort.weave_half_width_m", s.weave_half_width_m)?;
-        positive("escort.heading_gain", s.heading_gain)?;
+        within("escort.station_bearing_deg", &L::BEARING_DEG, s.station_bearing_deg)?;
+        within("escort.speed_gain", &L::GAIN, s.speed_gain)?;
+        within("escort.correction_max_mps", &L::SPEED_MPS, s.correction_max_mps)?;
+        within("escort.weave_half_width_m", &L::DISTANCE_M, s.weave_half_width_m)?;
+        within("escort.heading_gain", &L::GAIN, s.heading_gain)
+    }
+
+    /// The station's wind estimate and the no-runaway guard.
+    fn validate_wind_and_guard(&self) -> Result<(), ConfigError> {
         let w = &self.wind;
-        positive("wind.time_s", w.time_s)?;
-        positive("wind.gps_time_s", w.gps_time_s)?;
-        positive("wind.max_gap_s", w.max_gap_s)?;
-        positive("wind.autopilot_std_mps", w.autopilot_std_mps)?;
-        positive("wind.ground_sample_std_mps", w.ground_sample_std_mps)?;
-        positive("wind.gps_span_s", w.gps_span_s)?;
-        positive("wind.gps_position_std_m", w.gps_position_std_m)?;
+        within("wind.time_s", &L::TIME_S, w.time_s)?;
+        within("wind.gps_time_s", &L::TIME_S, w.gps_time_s)?;
+        within("wind.max_gap_s", &L::TIME_S, w.max_gap_s)?;
+        within("wind.autopilot_std_mps", &L::SPEED_MPS, w.autopilot_std_mps)?;
+        within("wind.ground_sample_std_mps", &L::SPEED_MPS, w.ground_sample_std_mps)?;
+        within("wind.gps_span_s", &L::TIME_S, w.gps_span_s)?;
+        within("wind.gps_position_std_m", &L::POSITIVE_DISTANCE_M, w.gps_position_std_m)?;
         let g = &self.guard;
-        positive("guard.release_share", g.release_share)?;
+        within("guard.release_share", &L::SHARE, g.release_share)?;
         if g.release_share < 1.0 || g.range_share <= g.release_share || g.range_share > 20.0 {
             return Err(invalid(
                 "guard.range_share",
@@ -682,8 +695,7 @@ impl Params {
                 ),
             ));
         }
-        positive("guard.heading_gain", g.heading_gain)?;
-        Ok(())
+        within("guard.heading_gain", &L::GAIN, g.heading_gain)
     }
 }
 
@@ -715,6 +727,27 @@ mod tests {
                 .to_string()
                 .contains("perception.desired_radius_m")
         );
+    }
+
+    #[test]
+    fn values_no_airframe_or_camera_has_are_refused_by_name() {
+        // The config queryable's patches of issue 30, and their neighbours.
+        for (toml, field) in [
+            ("[uav]\nyaw_rate_max = 1e9\n", "uav.yaw_rate_max"),
+            ("[uav]\nyaw_rate_max = 2.01\n", "uav.yaw_rate_max"),
+            ("[perception]\nrange_limit_m = 1e308\n", "perception.range_limit_m"),
+            ("[perception]\ndesired_radius_m = 1e6\n", "perception.desired_radius_m"),
+            ("[gimbal]\npan_rate_max = 11.0\n", "gimbal.pan_rate_max"),
+            ("[mpc]\nq_u = 1e300\n", "mpc.q_u"),
+            ("[solver]\nmax_iterations = 100000000\n", "solver.max_iterations"),
+            ("[wind]\ntime_s = 1e9\n", "wind.time_s"),
+        ] {
+            let e = Params::from_toml(toml, "input").unwrap_err().to_string();
+            assert!(e.contains(field), "{toml}: {e}");
+        }
+        // The bounds themselves are admitted (R_d and R_M kept in Eqs. 17-18).
+        let edge = "[uav]\nyaw_rate_max = 2.0\n[gimbal]\npan_rate_max = 10.0\ntilt_rate_max = 10.0\n";
+        Params::from_toml(edge, "input").unwrap();
     }
 
     #[test]

@@ -12,7 +12,9 @@
 //!    followed, or from another station with a higher `term` (a takeover).
 //!    Once the current command has lapsed, any station may take over.
 //!
-//! Its `valid_ms` is capped at [`GateConfig::max_valid_ms`]. Every refusal is
+//! Its `valid_ms` is capped at [`GateConfig::max_valid_ms`], and a command
+//! whose rates exceed the limits this vehicle announces in its `state`
+//! ([`GateConfig::limits`]) is refused whole. Every refusal is
 //! counted by kind and reported back in `state`. Pure: the caller passes the
 //! vehicle's clock.
 
@@ -34,16 +36,19 @@ pub enum Refusal {
     /// Another station's command of the same term, while the followed
     /// station's command is valid.
     Conflict,
+    /// A rate beyond the limits this vehicle announced (or not finite).
+    BeyondLimits,
 }
 
 impl Refusal {
     /// Every refusal kind, in a fixed order.
-    pub const ALL: [Refusal; 5] = [
+    pub const ALL: [Refusal; 6] = [
         Refusal::NotAnAnswer,
         Refusal::TooOld,
         Refusal::Repeated,
         Refusal::Superseded,
         Refusal::Conflict,
+        Refusal::BeyondLimits,
     ];
 
     /// The kind's name on the wire (`state.cmd_refusal`).
@@ -54,6 +59,7 @@ impl Refusal {
             Refusal::Repeated => "repeated",
             Refusal::Superseded => "superseded",
             Refusal::Conflict => "conflict",
+            Refusal::BeyondLimits => "beyond_limits",
         }
     }
 }
@@ -73,6 +79,9 @@ pub struct GateConfig {
     pub window_s: f64,
     /// Frames remembered.
     pub frames: usize,
+    /// The largest rates this vehicle applies (the ones it announces in
+    /// its `state`): a command beyond any of them is refused.
+    pub limits: RateLimits,
 }
 
 impl Default for GateConfig {
@@ -81,7 +90,39 @@ impl Default for GateConfig {
             max_valid_ms: 1000,
             window_s: 1.0,
             frames: 256,
+            limits: RateLimits::default(),
         }
+    }
+}
+
+/// The largest yaw, pan and tilt rates a vehicle applies, rad/s.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RateLimits {
+    /// Yaw rate, rad/s.
+    pub yaw_rate: f64,
+    /// Pan rate, rad/s.
+    pub pan_rate: f64,
+    /// Tilt rate, rad/s.
+    pub tilt_rate: f64,
+}
+
+impl Default for RateLimits {
+    /// The wire's bound on every rate (`wire::MAX_CMD_RATE`).
+    fn default() -> Self {
+        let m = crate::wire::MAX_CMD_RATE;
+        Self {
+            yaw_rate: m,
+            pan_rate: m,
+            tilt_rate: m,
+        }
+    }
+}
+
+impl RateLimits {
+    /// Whether every rate of `cmd` is finite and within these limits.
+    pub fn admit(&self, cmd: &Cmd) -> bool {
+        let ok = |x: f64, m: f64| x.is_finite() && x.abs() <= m;
+        ok(cmd.yaw_rate, self.yaw_rate) && ok(cmd.pan_rate, self.pan_rate) && ok(cmd.tilt_rate, self.tilt_rate)
     }
 }
 
@@ -166,6 +207,9 @@ impl CommandGate {
             .find(|f| f.seq == cmd.seq && (f.t - cmd.t).abs() <= T_ECHO_TOLERANCE_S)
             .copied()
             .ok_or(Refusal::NotAnAnswer)?;
+        if !self.config.limits.admit(cmd) {
+            return Err(Refusal::BeyondLimits);
+        }
         if now - frame.at > self.config.window_s {
             return Err(Refusal::TooOld);
         }
@@ -232,6 +276,8 @@ impl CommandGate {
         state.cmd_term = self.station.as_ref().map(|(_, term)| *term);
         state.cmds_refused = Some(self.refused());
         state.cmd_refusal = self.last_refusal.map(|r| r.as_str().to_owned());
+        let l = self.config.limits;
+        state.rate_limits = Some([l.yaw_rate, l.pan_rate, l.tilt_rate]);
     }
 }
 
@@ -316,6 +362,35 @@ mod tests {
         assert_eq!(g.station(), Some("a"));
         let kinds: Vec<_> = g.refused_by_kind().filter(|(_, n)| *n > 0).collect();
         assert_eq!(kinds, vec![(Refusal::Superseded, 2), (Refusal::Conflict, 1)]);
+    }
+
+    #[test]
+    fn a_command_beyond_the_announced_limits_is_refused_whole() {
+        let mut g = CommandGate::new(GateConfig {
+            limits: RateLimits {
+                yaw_rate: 0.5,
+                pan_rate: 1.5,
+                tilt_rate: 1.5,
+            },
+            ..GateConfig::default()
+        });
+        for s in 1..=4 {
+            g.sent(s, s as f64 * 0.0625, s as f64 * 0.0625);
+        }
+        let t = |s: u64| s as f64 * 0.0625;
+        let mut fast = cmd(1, t(1), "ground", 1);
+        fast.yaw_rate = 6.94;
+        assert_eq!(g.check(&fast, 0.3), Err(Refusal::BeyondLimits));
+        let mut pan = cmd(2, t(2), "ground", 1);
+        pan.pan_rate = -1.51;
+        assert_eq!(g.check(&pan, 0.3), Err(Refusal::BeyondLimits));
+        // At the limit is applied; nothing of the refused ones was.
+        let mut edge = cmd(3, t(3), "ground", 1);
+        edge.yaw_rate = -0.5;
+        g.check(&edge, 0.3).unwrap();
+        assert_eq!(g.applied_seq(), Some(3));
+        assert_eq!(g.last_refusal(), Some(Refusal::BeyondLimits));
+        assert_eq!(g.refused(), 2);
     }
 
     #[test]

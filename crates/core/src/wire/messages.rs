@@ -153,7 +153,8 @@ pub struct State {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cmd_term: Option<u64>,
     /// Why the vehicle refused its last refused command (a refusal kind:
-    /// `not_an_answer`, `too_old`, `repeated`, `superseded`, `conflict`).
+    /// `not_an_answer`, `too_old`, `repeated`, `superseded`, `conflict`,
+    /// `beyond_limits`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cmd_refusal: Option<String>,
     /// Who holds the gimbal (gimbal protocol v2): one of
@@ -161,6 +162,12 @@ pub struct State {
     /// taken it. Optional: sent by the onboard bridge only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gimbal_control: Option<String>,
+    /// The largest yaw, pan and tilt rates the vehicle applies, rad/s (its
+    /// airframe's and gimbal's limits), each in [0.01, 10]: its gate
+    /// refuses a command beyond any of them, and the station commands
+    /// within them. Optional.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rate_limits: Option<[f64; 3]>,
 }
 
 /// The values `state.gimbal_control` may take (docs/PROTOCOL.md).
@@ -195,6 +202,7 @@ impl Default for State {
             cmds_refused: None,
             cmd_refusal: None,
             gimbal_control: None,
+            rate_limits: None,
         }
     }
 }
@@ -424,6 +432,18 @@ pub struct StationSummary {
     /// Vehicles given up to shed load, since the start.
     #[serde(default)]
     pub shed: u64,
+    /// Vehicle ids admitted since the start (a new id is admitted once it
+    /// has shown it is alive, at a bounded rate).
+    #[serde(default)]
+    pub admitted: u64,
+    /// Messages of ids not admitted (yet), since the start: counted, never
+    /// handed to a vehicle task (also in `refused_unknown`).
+    #[serde(default)]
+    pub unadmitted: u64,
+    /// Operator changes and `config` patches refused, since the start (a
+    /// value beyond its physical bound, an unknown field, ...).
+    #[serde(default)]
+    pub config_refused: u64,
 }
 
 fn current_schema() -> u32 {
@@ -666,6 +686,15 @@ impl State {
         within_opt("wind_y", self.wind_y, -60.0, 60.0, "must be within +-60 m/s")?;
         pair("ground_vx", self.ground_vx, "ground_vy", self.ground_vy)?;
         pair("wind_x", self.wind_x, "wind_y", self.wind_y)?;
+        for r in self.rate_limits.iter().flatten() {
+            within(
+                "rate_limits",
+                *r,
+                0.01,
+                MAX_CMD_RATE,
+                "must each be in [0.01, 10] rad/s",
+            )?;
+        }
         for (field, name) in [("cmd_station", &self.cmd_station), ("cmd_refusal", &self.cmd_refusal)] {
             if let Some(n) = name {
                 short_name(field, n)?;
@@ -830,6 +859,7 @@ mod tests {
             cmds_refused: Some(0),
             cmd_refusal: None,
             gimbal_control: None,
+            rate_limits: Some([0.5, 1.5, 1.5]),
         }
     }
 
@@ -992,7 +1022,7 @@ mod tests {
                             altitude: alt, x, y: x, target_x: None, target_y: x, failsafe: fs,
                             ground_vx: x.map(|v| v / 1e5), ground_vy: x.map(|v| -v / 1e5), wind_x: None, wind_y: None,
                             cmd_seq: None, cmd_station: None, cmd_term: None, cmds_refused: fs.map(u64::from), cmd_refusal: None,
-                            gimbal_control: fs.map(|f| if f { "yielded" } else { "held" }.to_owned()) };
+                            gimbal_control: fs.map(|f| if f { "yielded" } else { "held" }.to_owned()), rate_limits: None };
             let back = decode_state(&encode(&m)).unwrap();
             prop_assert!(same(&back, &m), "{:?} vs {:?}", back, m);
         }
