@@ -66,11 +66,11 @@ pub(super) async fn declare_subscribers(
             .declare_subscriber(keys.all_claims())
             .history(true)
             .callback(move |sample| {
-                let Some((id, station)) = k.parse_claim(sample.key_expr().as_str()) else {
+                let Some((id, station, term)) = k.parse_claim(sample.key_expr().as_str()) else {
                     return;
                 };
                 let put = sample.kind() == SampleKind::Put;
-                edit_roster(&roster, |next| next.set_claim(id, station, put));
+                edit_roster(&roster, |next| next.set_claim(id, station, term, put));
             })
             .await
             .map_err(|e| declare_err(&keys.all_claims(), e))?

@@ -23,7 +23,8 @@ struct Vehicle {
     effects: Vec<Effect>,
     cmd_pub: zenoh::pubsub::Publisher<'static>,
     status_pub: zenoh::pubsub::Publisher<'static>,
-    /// This station's claim token for the vehicle, while it owns it.
+    /// This station's claim token for the vehicle, while it owns or
+    /// commands it.
     claim: Option<zenoh::liveliness::LivelinessToken>,
     forget: bool,
 }
@@ -210,14 +211,25 @@ impl Vehicle {
                     self.ctx.fleet.record(id, *sample, commanded);
                 }
                 Effect::Fleet(update) => self.ctx.fleet_update(id, update),
-                Effect::Claim(true) => {
-                    let key = self.ctx.keys.claim(id, &self.ctx.config.name);
-                    match self.ctx.session.liveliness().declare_token(key).await {
-                        Ok(t) => self.claim = Some(t),
-                        Err(e) => tracing::warn!(%id, "cannot declare the claim token: {e}"),
+                Effect::Claim(Some(term)) => {
+                    // The new claim first, then the old one goes: the other
+                    // stations never see this station without a claim.
+                    let key = self.ctx.keys.claim(id, &self.ctx.config.name, term);
+                    let previous = match self.ctx.session.liveliness().declare_token(key).await {
+                        Ok(t) => self.claim.replace(t),
+                        Err(e) => {
+                            tracing::warn!(%id, "cannot declare the claim token: {e}");
+                            None
+                        }
+                    };
+                    if let Some(t) = previous {
+                        let _ = t.undeclare().await;
                     }
                 }
-                Effect::Claim(false) => {
+                Effect::Claim(None) => {
+                    // No claim, no command slot (a stale vehicle gives its
+                    // slot back at once).
+                    self.ctx.slots.release(id);
                     if let Some(t) = self.claim.take() {
                         let _ = t.undeclare().await;
                     }

@@ -29,10 +29,11 @@ pub enum Effect {
     },
     /// Update the fleet view.
     Fleet(FleetUpdate),
-    /// This station owns the vehicle by the ownership rule (`true`: declare
-    /// its claim token `PREFIX/claim/<vehicle>/<station>`) or no longer
-    /// (`false`: undeclare it).
-    Claim(bool),
+    /// This station owns or commands the vehicle with this term
+    /// (`Some(term)`: declare its claim token
+    /// `PREFIX/claim/<vehicle>/<station>/<term>` in place of any previous
+    /// one) or no longer (`None`: undeclare it).
+    Claim(Option<u64>),
     /// The vehicle was stale for `forget_stale_s`: forget it (its task,
     /// its row).
     Forget,

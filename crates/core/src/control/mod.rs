@@ -36,7 +36,7 @@ use effect::link_entry;
 pub use effect::{Effect, FleetUpdate, Payload};
 pub use history::{MAX_SEQ_LEAP, RESTART_RUN};
 use history::{Restart, state_at};
-pub use ownership::{Evidence, FLAP_GUARD_S, Membership, Ownership, REHOME_HOLD_S, Slots, Unlimited};
+pub use ownership::{Applied, Evidence, FLAP_GUARD_S, Membership, Ownership, REHOME_HOLD_S, Slots, Unlimited};
 pub use patch::patched_params;
 pub use reject::{RejectKind, Rejection, Source, Tally};
 use serde::{Deserialize, Serialize};
@@ -101,6 +101,8 @@ struct Reported {
     cmd_term: Option<u64>,
     cmds_refused: u64,
     cmd_refusal: Option<String>,
+    /// The yaw, pan and tilt rates the vehicle announces it applies.
+    rate_limits: Option<[f64; 3]>,
 }
 
 /// Why an alive vehicle is not under this station's control.
@@ -170,11 +172,9 @@ pub struct VehicleLoop {
     uncommanded: Option<Uncommanded>,
     /// Owner, heir or passive among the stations ([`Ownership`]).
     ownership: Ownership,
-    /// The vehicle-clock time of the state that first reported the
-    /// vehicle's latest applied command (`state.cmd_seq` changing), if any
-    /// state ever reported one.
-    applied_at: Option<f64>,
-    reported_seq: Option<u64>,
+    /// When the vehicle applied its commands (`state.cmd_seq` changing),
+    /// for the silent-owner rule ([`Applied`]).
+    applied: Applied,
     previous_yaw_rate: f64,
 }
 
@@ -223,8 +223,7 @@ impl VehicleLoop {
             reported: Reported::default(),
             uncommanded: None,
             ownership: Ownership::default(),
-            applied_at: None,
-            reported_seq: None,
+            applied: Applied::default(),
             previous_yaw_rate: 0.0,
         }
     }
@@ -374,16 +373,14 @@ impl VehicleLoop {
 
     /// Take what the vehicle's state says of its command acceptance.
     fn report(&mut self, s: &State, out: &mut Vec<Effect>) {
-        if s.cmd_seq.is_some() && (s.cmd_seq != self.reported_seq || s.cmd_station != self.reported.cmd_station) {
-            self.applied_at = Some(s.t);
-        }
-        self.reported_seq = s.cmd_seq;
+        self.applied.report(s.t, s.cmd_seq, s.cmd_station.as_deref());
         let r = Reported {
             failsafe: s.failsafe == Some(true),
             cmd_station: s.cmd_station.clone(),
             cmd_term: s.cmd_term,
             cmds_refused: s.cmds_refused.unwrap_or(0),
             cmd_refusal: s.cmd_refusal.clone(),
+            rate_limits: s.rate_limits,
         };
         if r.cmds_refused != self.reported.cmds_refused {
             if r.cmds_refused > self.reported.cmds_refused {
@@ -445,17 +442,13 @@ impl VehicleLoop {
         self.ownership.owner()
     }
 
-    /// Whether the vehicle has applied no command for longer than half of
-    /// `valid_ms` of its own clock, though it reported one before: its
-    /// commanding station is silent (frozen, cut off) while its liveliness
-    /// token may stay for a whole Zenoh lease. The vehicle's failsafe
-    /// comes at `valid_ms`, so a standby that takes over now is in time.
+    /// Whether the vehicle's commanding station is silent (frozen, cut
+    /// off) while its liveliness token may stay for a whole Zenoh lease
+    /// ([`Applied::silent`]).
     fn owner_silent(&self) -> bool {
-        let half = f64::from(self.config.valid_ms) / 2000.0;
-        match (self.applied_at, self.states.back()) {
-            (Some(at), Some(newest)) => newest.t - at > half,
-            _ => false,
-        }
+        self.states
+            .back()
+            .is_some_and(|newest| self.applied.silent(newest.t, self.config.valid_ms))
     }
 
     /// Who commands the vehicle, recomputed on every frame
@@ -645,6 +638,7 @@ impl VehicleLoop {
     pub fn mark_stale(&mut self, now: f64, out: &mut Vec<Effect>) {
         self.link = LinkState::Stale;
         self.stale_since = Some(now);
+        self.ownership.vacate(out);
         out.push(Effect::Fleet(FleetUpdate::Link(LinkState::Stale)));
         out.push(link_entry(serde_json::json!({ "link": "stale" })));
         // The fleet view learns it from the link update; no sample is
@@ -785,19 +779,21 @@ impl VehicleLoop {
 
     /// The last line of defence: never a NaN or out-of-limit command (the
     /// yaw rate within Eqs. 12-13 of the previous one, the gimbal rates
-    /// within their limits).
+    /// within their limits), and never beyond the rates the vehicle
+    /// announces it applies (its gate would refuse the whole command).
     fn clamp(&mut self, step: &mut Step) {
         let pr = &self.params;
+        let [yaw_max, pan_max, tilt_max] = self.reported.rate_limits.unwrap_or([f64::INFINITY; 3]);
         let command = &mut step.command;
         command.yaw_rate = controller::enforce_yaw_limits(
             command.yaw_rate,
             self.previous_yaw_rate,
-            pr.uav.yaw_rate_max,
+            pr.uav.yaw_rate_max.min(yaw_max),
             pr.uav.yaw_rate_step_max,
         );
         let clip = |x: f64, m: f64| if x.is_finite() { x.clamp(-m, m) } else { 0.0 };
-        command.pan_rate = clip(command.pan_rate, pr.gimbal.pan_rate_max);
-        command.tilt_rate = clip(command.tilt_rate, pr.gimbal.tilt_rate_max);
+        command.pan_rate = clip(command.pan_rate, pr.gimbal.pan_rate_max.min(pan_max));
+        command.tilt_rate = clip(command.tilt_rate, pr.gimbal.tilt_rate_max.min(tilt_max));
         self.previous_yaw_rate = command.yaw_rate;
     }
 

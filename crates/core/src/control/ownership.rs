@@ -5,10 +5,20 @@
 //! it per frame for one vehicle and says what changed, as [`Effect`]s. It
 //! owns no controller and no history: the loop (`control`) hands it the
 //! evidence it needs ([`Evidence`]).
+//!
+//! What a vehicle's `state` says of the station it follows and the term it
+//! applied is evidence, never an order: it counts only when that station
+//! says so too, by its own tokens (it is alive and announces a claim on
+//! the vehicle, `PREFIX/claim/<id>/<station>/<term>`, of a term no lower
+//! than the one reported), and the terms a station claims above come from
+//! what the stations announced, never from the vehicle's report. So a
+//! forged `state` naming a station that is not there, or a term nobody
+//! announced, moves nobody.
 
 use super::effect::{Effect, FleetUpdate, link_entry};
 use crate::wire::LinkState;
 use crate::wire::ownership::{self, Roster};
+use std::collections::VecDeque;
 
 /// Seconds (vehicle clock) an owner waits before it takes back a vehicle a
 /// standby took over from it: a slow owner and its heir do not command by
@@ -19,6 +29,70 @@ pub const REHOME_HOLD_S: f64 = 2.0;
 /// may take it over again: no vehicle switches back to a station within a
 /// second of leaving it.
 pub const FLAP_GUARD_S: f64 = 1.0;
+
+/// The owner is silent once the vehicle has applied no command for this
+/// share of `valid_ms` at least (its failsafe comes at `valid_ms`: a
+/// standby that takes over then is in time) ...
+pub const SILENT_SHARE_MIN: f64 = 0.5;
+/// ... and for this many times the longest gap between two commands it
+/// applied in the last [`GAP_WINDOW_S`], so that an owner slowed by a busy
+/// machine, whose answers come late but come, is not taken for a frozen
+/// one ...
+pub const SILENT_GAP_FACTOR: f64 = 1.5;
+/// ... but never longer than this share of `valid_ms`.
+pub const SILENT_SHARE_MAX: f64 = 0.8;
+/// Seconds (vehicle clock) of gaps between applied commands remembered.
+pub const GAP_WINDOW_S: f64 = 5.0;
+
+/// When the vehicle applied the commands it reports (`state.cmd_seq`
+/// changing), on its own clock, and the gaps between them: the evidence of
+/// a silent owner ([`Evidence::silent`]).
+#[derive(Debug, Clone, Default)]
+pub struct Applied {
+    at: Option<f64>,
+    seq: Option<u64>,
+    station: Option<String>,
+    /// (when, gap) of the recent gaps, vehicle seconds.
+    gaps: VecDeque<(f64, f64)>,
+}
+
+impl Applied {
+    /// A `state` at vehicle time `t` reports the frame `seq` of the command
+    /// it applied last, from `station`.
+    pub fn report(&mut self, t: f64, seq: Option<u64>, station: Option<&str>) {
+        if seq.is_some() && (seq != self.seq || station != self.station.as_deref()) {
+            if let Some(previous) = self.at {
+                while self.gaps.front().is_some_and(|(at, _)| *at < t - GAP_WINDOW_S) || self.gaps.len() >= 256 {
+                    self.gaps.pop_front();
+                }
+                self.gaps.push_back((t, t - previous));
+            }
+            self.at = Some(t);
+            self.station = station.map(str::to_owned);
+        }
+        self.seq = seq;
+    }
+
+    /// Whether, at the vehicle's newest state `newest_t`, its commanding
+    /// station is silent: it applied a command before, and none for longer
+    /// than [`SILENT_SHARE_MIN`] of `valid_ms` and [`SILENT_GAP_FACTOR`]
+    /// times its recent longest gap (at most [`SILENT_SHARE_MAX`] of
+    /// `valid_ms`).
+    pub fn silent(&self, newest_t: f64, valid_ms: u32) -> bool {
+        let Some(at) = self.at else {
+            return false;
+        };
+        let valid = f64::from(valid_ms) / 1000.0;
+        let longest = self
+            .gaps
+            .iter()
+            .filter(|(t, _)| *t >= newest_t - GAP_WINDOW_S)
+            .map(|(_, g)| *g)
+            .fold(0.0, f64::max);
+        let threshold = (SILENT_GAP_FACTOR * longest).clamp(SILENT_SHARE_MIN * valid, SILENT_SHARE_MAX * valid);
+        newest_t - at > threshold
+    }
+}
 
 /// The stations alive now (this one included), what their tokens say,
 /// this station's own room, and the wall clock a new owner's term starts
@@ -84,16 +158,17 @@ impl Slots for Unlimited {
 }
 
 /// What the vehicle's latest `state` says of the command it applied, as
-/// evidence for [`Ownership::update`].
+/// evidence for [`Ownership::update`] (checked there against the stations'
+/// own announcements).
 #[derive(Debug, Clone, Copy)]
 pub struct Evidence<'a> {
     /// The station whose command the vehicle applied last.
     pub cmd_station: Option<&'a str>,
     /// That command's term.
     pub cmd_term: Option<u64>,
-    /// The vehicle has applied no command for longer than half of
-    /// `valid_ms` of its own clock, though it reported one before: its
-    /// commanding station is silent.
+    /// The vehicle has applied no command for longer than its commanding
+    /// station's answers ever took of late ([`Applied::silent`]), though it
+    /// reported one before: that station is silent.
     pub silent: bool,
     /// The vehicle's clock at its newest state, seconds.
     pub vehicle_t: f64,
@@ -111,8 +186,12 @@ pub struct Ownership {
     /// This station is the vehicle's heir (the next station after the
     /// owner that would take it): its hot standby.
     heir: bool,
-    /// This station holds its claim token for the vehicle.
-    claimed: bool,
+    /// The term of the claim token this station holds for the vehicle.
+    claimed: Option<u64>,
+    /// The highest term another station announced for the vehicle (its
+    /// claim token), alive now or not: a term this station claims is
+    /// above it.
+    seen_term: u64,
     /// Vehicle-clock times: when a standby took the vehicle from this
     /// owner, and when this station last stopped commanding it (handed
     /// back, or displaced): no takeover within [`FLAP_GUARD_S`] of that.
@@ -150,6 +229,62 @@ impl Ownership {
         self.term
     }
 
+    /// The vehicle went stale: this station stops commanding it and gives
+    /// back its claim (and with it, at the station, its command slot) at
+    /// once, so that a vehicle that is not flying never keeps a station
+    /// full; its row stays until it is forgotten, and its next frame
+    /// decides again (with a new term).
+    pub fn vacate(&mut self, out: &mut Vec<Effect>) {
+        self.commanding = false;
+        if self.claimed.take().is_some() {
+            out.push(Effect::Claim(None));
+        }
+    }
+
+    /// The ownership rule's answer for this frame: whether this station is
+    /// the owner, and whether it is the heir (logged and recorded when it
+    /// changes); a station that is not the owner gives back its slot.
+    fn apply_rule(
+        &mut self,
+        id: &str,
+        name: &str,
+        link: LinkState,
+        members: Membership<'_>,
+        out: &mut Vec<Effect>,
+    ) -> (bool, bool) {
+        let (owner, heir) = {
+            let slots = members.slots;
+            let (o, h) = members
+                .stations
+                .owner_and_heir(id, name, || slots.take(id), slots.room(id));
+            (o.map(str::to_owned), h == Some(name))
+        };
+        let is_owner = owner.as_deref() == Some(name);
+        if !is_owner {
+            members.slots.release(id);
+        }
+        if self.owner.as_ref() != Some(&owner) {
+            if is_owner {
+                tracing::info!(id = %id, "this station owns the vehicle: commanding");
+            } else if heir {
+                tracing::info!(id = %id, owner = ?owner, "another station owns the vehicle: standing by");
+            } else {
+                tracing::info!(id = %id, owner = ?owner, "another station owns the vehicle: passive");
+            }
+            out.push(link_entry(
+                serde_json::json!({ "link": link, "owner": owner, "heir": heir }),
+            ));
+            out.push(Effect::Fleet(FleetUpdate::Owner(owner.clone())));
+            self.owner = Some(owner);
+        } else if heir != self.heir {
+            out.push(link_entry(
+                serde_json::json!({ "link": link, "owner": owner, "heir": heir }),
+            ));
+        }
+        self.heir = heir;
+        (is_owner, heir)
+    }
+
     /// Who commands the vehicle, recomputed on every frame of vehicle `id`
     /// at station `name`, whose link is `link`, from the stations alive
     /// (`members`) and what the vehicle's latest state says (`evidence`).
@@ -178,42 +313,19 @@ impl Ownership {
         evidence: Evidence<'_>,
         out: &mut Vec<Effect>,
     ) -> bool {
-        let (owner, heir) = {
-            let slots = members.slots;
-            let (o, h) = members
-                .stations
-                .owner_and_heir(id, name, || slots.take(id), slots.room(id));
-            (o.map(str::to_owned), h == Some(name))
-        };
-        let is_owner = owner.as_deref() == Some(name);
-        if !is_owner {
-            members.slots.release(id);
+        let (is_owner, heir) = self.apply_rule(id, name, link, members, out);
+        let roster = members.stations;
+        for s in roster.claims(id).filter(|s| *s != name) {
+            self.seen_term = self.seen_term.max(roster.claim_term(id, s).unwrap_or(0));
         }
-        if is_owner != self.claimed {
-            self.claimed = is_owner;
-            out.push(Effect::Claim(is_owner));
-        }
-        if self.owner.as_ref() != Some(&owner) {
-            if is_owner {
-                tracing::info!(id = %id, "this station owns the vehicle: commanding");
-            } else if heir {
-                tracing::info!(id = %id, owner = ?owner, "another station owns the vehicle: standing by");
-            } else {
-                tracing::info!(id = %id, owner = ?owner, "another station owns the vehicle: passive");
-            }
-            out.push(link_entry(
-                serde_json::json!({ "link": link, "owner": owner, "heir": heir }),
-            ));
-            out.push(Effect::Fleet(FleetUpdate::Owner(owner.clone())));
-            self.owner = Some(owner);
-        } else if heir != self.heir {
-            out.push(link_entry(
-                serde_json::json!({ "link": link, "owner": owner, "heir": heir }),
-            ));
-        }
-        self.heir = heir;
-        let follows_other = evidence.cmd_station.is_some_and(|s| s != name);
-        let other_term_not_below = follows_other && evidence.cmd_term.is_some_and(|t| t >= self.term);
+        // The vehicle follows another station only if that station says it
+        // commands the vehicle, with a term no lower than the reported one.
+        let verified = evidence
+            .cmd_station
+            .filter(|s| *s != name)
+            .and_then(|s| roster.claim_term(id, s))
+            .and_then(|announced| evidence.cmd_term.filter(|t| *t <= announced));
+        let other_term_not_below = verified.is_some_and(|t| t >= self.term);
         let silent = evidence.silent;
         let vehicle_t = evidence.vehicle_t;
         let since = |at: Option<f64>| at.map_or(f64::INFINITY, |at| vehicle_t - at);
@@ -242,7 +354,7 @@ impl Ownership {
             silent && since(self.handed_back_at) >= FLAP_GUARD_S
         };
         if commanding && !self.commanding {
-            self.term = ownership::claim_term(members.unix_ms, self.term, evidence.cmd_term);
+            self.term = ownership::claim_term(members.unix_ms, self.term, Some(self.seen_term));
             if !is_owner {
                 tracing::warn!(id = %id, term = self.term, "the owner is silent: this standby takes over");
                 out.push(link_entry(
@@ -250,17 +362,168 @@ impl Ownership {
                 ));
             }
         } else if commanding && is_owner && other_term_not_below {
-            self.term = ownership::claim_term(self.term, self.term, evidence.cmd_term);
+            self.term = ownership::claim_term(self.term, self.term, Some(self.seen_term));
         } else if !commanding && self.commanding {
             self.handed_back_at = Some(vehicle_t);
             tracing::info!(id = %id, "another station commands the vehicle again: standing by");
             out.push(link_entry(serde_json::json!({ "link": link, "commanding": false })));
         }
         self.commanding = commanding;
+        // The claim token says who commands, with which term: the owner
+        // (also while it waits to take back), or a standby standing in.
+        let claim = (is_owner || commanding).then_some(self.term);
+        if claim != self.claimed {
+            self.claimed = claim;
+            out.push(Effect::Claim(claim));
+        }
         let passive = !is_owner && !heir;
         // Leaving a passive spell, the controller's state is as old as it.
         let restart = self.passive && !passive;
         self.passive = passive;
         restart
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn evidence(station: Option<&str>, term: Option<u64>, vehicle_t: f64) -> Evidence<'_> {
+        Evidence {
+            cmd_station: station,
+            cmd_term: term,
+            silent: false,
+            vehicle_t,
+        }
+    }
+
+    #[test]
+    fn a_report_no_station_announces_moves_nobody_and_raises_no_term() {
+        let mut r = Roster::of(["a", "b"]);
+        let id = (0..1000)
+            .map(|v| format!("uav{v}"))
+            .find(|id| r.order(id) == ["a", "b"])
+            .unwrap();
+        let mut o = Ownership::default();
+        let mut out = Vec::new();
+        o.update(
+            &id,
+            "a",
+            LinkState::Alive,
+            Membership::new(&r, 100),
+            evidence(None, None, 0.0),
+            &mut out,
+        );
+        assert!(o.owns() && o.term() == 100);
+        assert!(out.contains(&Effect::Claim(Some(100))), "{out:?}");
+        // The vehicle's word alone: a station that is not there, one that
+        // is there but claims nothing, one that claims below the reported
+        // term.
+        let mut k = 0.0;
+        let mut forged = |o: &mut Ownership, r: &Roster, station: &'static str| {
+            k += 0.1;
+            let mut out = Vec::new();
+            o.update(
+                &id,
+                "a",
+                LinkState::Alive,
+                Membership::new(r, 100),
+                evidence(Some(station), Some(u64::MAX), k),
+                &mut out,
+            );
+            out
+        };
+        for station in ["evil", "b"] {
+            let out = forged(&mut o, &r, station);
+            assert!(o.owns(), "the owner stood by for a report naming `{station}`");
+            assert_eq!(o.term(), 100);
+            assert!(!out.iter().any(|e| matches!(e, Effect::Claim(_))), "{out:?}");
+        }
+        r.set_claim(&id, "b", 50, true);
+        forged(&mut o, &r, "b");
+        assert!(o.owns() && o.term() == 100);
+        // b really stands in above a's term: a waits (and then claims above
+        // what b announced, never above what the vehicle said).
+        r.set_claim(&id, "b", 200, true);
+        let mut out = Vec::new();
+        o.update(
+            &id,
+            "a",
+            LinkState::Alive,
+            Membership::new(&r, 100),
+            evidence(Some("b"), Some(200), 1.0),
+            &mut out,
+        );
+        assert!(!o.owns(), "a standby's real takeover was ignored");
+        let mut out = Vec::new();
+        o.update(
+            &id,
+            "a",
+            LinkState::Alive,
+            Membership::new(&r, 100),
+            evidence(Some("b"), Some(200), 1.0 + REHOME_HOLD_S),
+            &mut out,
+        );
+        assert!(o.owns() && o.term() == 201, "term {}", o.term());
+        assert!(out.contains(&Effect::Claim(Some(201))), "{out:?}");
+    }
+
+    #[test]
+    fn a_slow_owner_is_not_taken_for_a_silent_one_but_a_frozen_one_is() {
+        let mut a = Applied::default();
+        // An owner answering every frame (16 Hz): silent past valid_ms / 2.
+        for k in 0..32u64 {
+            a.report(k as f64 / 16.0, Some(k), Some("o"));
+        }
+        let last = 31.0 / 16.0;
+        assert!(!a.silent(last + 0.24, 500) && a.silent(last + 0.26, 500));
+        // Slowed down: gaps of 0.2 s, and one of 0.3 s, come and go.
+        let mut t = last;
+        for k in 32..40u64 {
+            t += if k == 36 { 0.3 } else { 0.2 };
+            a.report(t, Some(k), Some("o"));
+        }
+        // 1.5 x 0.3 s = 0.45 s before it counts as silent (at most 0.4 s).
+        assert!(!a.silent(t + 0.39, 500), "a slow owner taken for a frozen one");
+        assert!(a.silent(t + 0.41, 500), "a frozen owner never counts as silent");
+        // Five seconds later the slow spell is forgotten.
+        let mut t2 = t;
+        for k in 40..140u64 {
+            t2 += 1.0 / 16.0;
+            a.report(t2, Some(k), Some("o"));
+        }
+        assert!(a.silent(t2 + 0.26, 500));
+        // No report of an applied command: never silent.
+        assert!(!Applied::default().silent(100.0, 500));
+    }
+
+    #[test]
+    fn a_stale_vehicle_gives_back_its_claim_and_the_next_frame_claims_again() {
+        let r = Roster::of(["a"]);
+        let mut o = Ownership::default();
+        let mut out = Vec::new();
+        o.update(
+            "uav1",
+            "a",
+            LinkState::Alive,
+            Membership::new(&r, 7),
+            evidence(None, None, 0.0),
+            &mut out,
+        );
+        assert!(out.contains(&Effect::Claim(Some(7))));
+        let mut out = Vec::new();
+        o.vacate(&mut out);
+        assert_eq!(out, vec![Effect::Claim(None)]);
+        assert!(!o.owns());
+        let mut out = Vec::new();
+        o.update(
+            "uav1",
+            "a",
+            LinkState::Alive,
+            Membership::new(&r, 9),
+            evidence(None, None, 5.0),
+            &mut out,
+        );
+        assert!(o.owns() && out.contains(&Effect::Claim(Some(9))), "{out:?}");
     }
 }

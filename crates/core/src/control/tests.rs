@@ -227,8 +227,10 @@ fn a_vehicle_without_usable_frames_is_uncommanded_with_the_last_rejection() {
 #[test]
 fn another_owner_means_standing_by_and_the_owner_claims_a_term_above_the_vehicle() {
     let id = "uav1";
-    let both = Roster::of(["ground", "other"]);
+    let mut both = Roster::of(["ground", "other"]);
     let owner = ownership::owner(id, both.alive()).unwrap().to_owned();
+    // The owner announces its claim with its term.
+    both.set_claim(id, &owner, 1_000, true);
     let config = LoopConfig {
         station: if owner == "ground" { "other" } else { "ground" }.to_owned(),
         ..LoopConfig::default()
@@ -244,7 +246,7 @@ fn another_owner_means_standing_by_and_the_owner_claims_a_term_above_the_vehicle
     );
     assert!(out.contains(&Effect::Fleet(FleetUpdate::Owner(Some(owner.clone())))));
     // The owner's station vanishes: this one takes over, above the term the
-    // vehicle reports.
+    // owner announced (which the vehicle reports).
     let alone = Roster::of([config.station.as_str()]);
     let mut out = Vec::new();
     let reported = State {
@@ -303,16 +305,16 @@ fn the_vehicles_camera_is_taken_when_it_differs() {
 #[test]
 fn a_standby_takes_over_from_a_silent_owner_and_hands_back_when_it_returns() {
     let id = "uav1";
-    let both = Roster::of(["ground", "other"]);
+    let mut both = Roster::of(["ground", "other"]);
     let owner = ownership::owner(id, both.alive()).unwrap().to_owned();
     let me = if owner == "ground" { "other" } else { "ground" };
+    both.set_claim(id, &owner, 5, true);
     let config = LoopConfig {
         station: me.to_owned(),
         ..LoopConfig::default()
     };
     let mut out = Vec::new();
     let mut lp = VehicleLoop::new(id, config, Params::default(), 0.0, &mut out);
-    let members = Membership::new(&both, 10);
     // The vehicle applies the owner's command of each frame (term 5).
     let applied = |t: f64, seq: u64, station: &str, term: u64| State {
         cmd_seq: Some(seq),
@@ -322,17 +324,17 @@ fn a_standby_takes_over_from_a_silent_owner_and_hands_back_when_it_returns() {
     };
     let mut sent = Vec::new();
     let mut k = 0u64;
-    let mut step = |lp: &mut VehicleLoop, s: State| {
+    let mut step = |lp: &mut VehicleLoop, s: State, roster: &Roster| {
         k += 1;
         let t = s.t;
         let mut out = Vec::new();
         lp.on_state(t, s, &mut out);
-        lp.on_pixels(t, pixels(t, k), members, &mut out);
+        lp.on_pixels(t, pixels(t, k), Membership::new(roster, 10), &mut out);
         commands(&out).into_iter().cloned().collect::<Vec<_>>()
     };
     for i in 1..=16u64 {
         let t = i as f64 * DT;
-        sent.extend(step(&mut lp, applied(t, i.saturating_sub(1), &owner, 5)));
+        sent.extend(step(&mut lp, applied(t, i.saturating_sub(1), &owner, 5), &both));
     }
     assert!(
         sent.is_empty(),
@@ -342,7 +344,7 @@ fn a_standby_takes_over_from_a_silent_owner_and_hands_back_when_it_returns() {
     let mut first_taken = None;
     for i in 17..=40u64 {
         let t = i as f64 * DT;
-        let c = step(&mut lp, applied(t, 15, &owner, 5));
+        let c = step(&mut lp, applied(t, 15, &owner, 5), &both);
         if first_taken.is_none() && !c.is_empty() {
             first_taken = Some(t);
         }
@@ -356,17 +358,28 @@ fn a_standby_takes_over_from_a_silent_owner_and_hands_back_when_it_returns() {
         "took over at {taken}"
     );
     assert!(sent.iter().all(|c| c.station == me && c.term > 5), "{sent:?}");
-    // The vehicle follows the standby now; then the owner is back and
-    // claims above: the standby stands by again.
+    // The vehicle follows the standby now (which claims it as a stand-in).
     let term = sent[0].term;
+    both.set_claim(id, me, term, true);
     for i in 41..=44u64 {
         let t = i as f64 * DT;
-        assert!(!step(&mut lp, applied(t, i - 1, me, term)).is_empty());
+        assert!(!step(&mut lp, applied(t, i - 1, me, term), &both).is_empty());
     }
-    for i in 45..=50u64 {
+    // A state saying the owner came back above, which the owner does not
+    // announce, moves nothing: the standby keeps commanding.
+    for i in 45..=47u64 {
         let t = i as f64 * DT;
         assert!(
-            step(&mut lp, applied(t, i - 1, &owner, term + 1)).is_empty(),
+            !step(&mut lp, applied(t, i - 1, &owner, term + 1), &both).is_empty(),
+            "the standby stood by on the vehicle's word alone"
+        );
+    }
+    // The owner is back and claims above: the standby stands by again.
+    both.set_claim(id, &owner, term + 1, true);
+    for i in 48..=53u64 {
+        let t = i as f64 * DT;
+        assert!(
+            step(&mut lp, applied(t, i - 1, &owner, term + 1), &both).is_empty(),
             "the standby fought the returning owner"
         );
     }
@@ -407,8 +420,9 @@ fn vehicle_ordered(r: &Roster, want: &[&str]) -> String {
 
 #[test]
 fn a_third_station_is_passive_runs_no_controller_and_never_takes_over() {
-    let three = Roster::of(["a", "b", "c"]);
+    let mut three = Roster::of(["a", "b", "c"]);
     let id = vehicle_ordered(&three, &["a", "b", "c"]);
+    three.set_claim(&id, "a", 5, true);
     for (me, heir) in [("b", true), ("c", false)] {
         let config = LoopConfig {
             station: me.to_owned(),
@@ -466,11 +480,12 @@ fn a_station_without_a_slot_passes_the_vehicle_to_the_next_and_says_when_none_ta
     };
     let (lp1, out1) = run(&first);
     assert_eq!(lp1.owner(), Some("a"));
-    assert!(out1.contains(&Effect::Claim(true)) && commands(&out1).len() == 1);
+    let claimed = |out: &[Effect]| out.iter().any(|e| matches!(e, Effect::Claim(Some(_))));
+    assert!(claimed(&out1) && commands(&out1).len() == 1);
     // The one slot is taken: the next vehicle goes to b, a stands by.
     let (lp2, out2) = run(&second);
     assert_eq!(lp2.owner(), Some("b"));
-    assert!(!out2.contains(&Effect::Claim(true)) && commands(&out2).is_empty());
+    assert!(!claimed(&out2) && commands(&out2).is_empty());
     // Without room it is not b's heir either: passive.
     assert!(lp2.passive());
     // b full too and claiming neither: nobody takes it.
@@ -510,28 +525,35 @@ fn a_displaced_owner_waits_before_it_takes_back_and_a_standby_does_not_flap() {
         let mut out = Vec::new();
         VehicleLoop::new(&id, config, Params::default(), 0.0, &mut out)
     };
-    let members = Membership::new(&two, 9);
+    // The stations' claims as each one announces them.
+    let claiming = |station: &str, term: u64| {
+        let mut r = two.clone();
+        r.set_claim(&id, station, term, true);
+        r
+    };
     let applied = |t: f64, seq: u64, station: &str, term: u64| State {
         cmd_seq: Some(seq),
         cmd_station: Some(station.to_owned()),
         cmd_term: Some(term),
         ..state(t)
     };
-    let step = |lp: &mut VehicleLoop, s: State, k: u64| {
+    let step = |lp: &mut VehicleLoop, s: State, k: u64, roster: &Roster| {
         let t = s.t;
         let mut out = Vec::new();
         lp.on_state(t, s, &mut out);
-        lp.on_pixels(t, pixels(t, k), members, &mut out);
+        lp.on_pixels(t, pixels(t, k), Membership::new(roster, 9), &mut out);
         commands(&out).into_iter().cloned().collect::<Vec<_>>()
     };
-    // The owner commands, then the vehicle follows b (which took over).
+    // The owner commands, then the vehicle follows b (which took over and
+    // claims it).
     let mut a = mk("a");
-    let c = step(&mut a, state(DT), 1);
+    let c = step(&mut a, state(DT), 1, &two);
     let term = c[0].term;
+    let b_claims = claiming("b", term + 1);
     let mut back = None;
     for k in 2..=80u64 {
         let t = k as f64 * DT;
-        if !step(&mut a, applied(t, k - 1, "b", term + 1), k).is_empty() && back.is_none() {
+        if !step(&mut a, applied(t, k - 1, "b", term + 1), k, &b_claims).is_empty() && back.is_none() {
             back = Some(t);
         }
     }
@@ -543,29 +565,31 @@ fn a_displaced_owner_waits_before_it_takes_back_and_a_standby_does_not_flap() {
     // The heir hands back, and does not take over again within a second
     // even though the owner's answers then stop.
     let mut b = mk("b");
+    let a5 = claiming("a", 5);
     for k in 1..=8u64 {
         let t = k as f64 * DT;
-        assert!(step(&mut b, applied(t, k - 1, "a", 5), k).is_empty());
+        assert!(step(&mut b, applied(t, k - 1, "a", 5), k, &a5).is_empty());
     }
     let mut taken_at = None;
     for k in 9..=20u64 {
         let t = k as f64 * DT;
-        if !step(&mut b, applied(t, 7, "a", 5), k).is_empty() {
+        if !step(&mut b, applied(t, 7, "a", 5), k, &a5).is_empty() {
             taken_at = Some(t);
             break;
         }
     }
     let taken_at = taken_at.expect("the heir never took over");
-    // a takes it back (term above b's): b hands back at once ...
+    // a takes it back (it claims above b's term): b hands back at once ...
+    let a_max = claiming("a", u64::MAX - 1);
     let k0 = (taken_at / DT).round() as u64 + 1;
     let t = k0 as f64 * DT;
-    assert!(step(&mut b, applied(t, k0 - 1, "a", u64::MAX - 1), k0).is_empty());
+    assert!(step(&mut b, applied(t, k0 - 1, "a", u64::MAX - 1), k0, &a_max).is_empty());
     // ... and, though a falls silent at once, waits a second before it
     // takes over again.
     let mut again = None;
     for k in k0 + 1..=k0 + 40 {
         let t = k as f64 * DT;
-        if !step(&mut b, applied(t, k0 - 1, "a", u64::MAX - 1), k).is_empty() {
+        if !step(&mut b, applied(t, k0 - 1, "a", u64::MAX - 1), k, &a_max).is_empty() {
             again = Some(t);
             break;
         }

@@ -236,14 +236,16 @@ impl Keys {
         format!("{}/station/**", self.prefix)
     }
 
-    /// `PREFIX/claim/<id>/<station>`: held while `station` owns vehicle `id`.
-    pub fn claim(&self, id: &str, station: &str) -> String {
-        format!("{}/claim/{id}/{station}", self.prefix)
+    /// `PREFIX/claim/<id>/<station>/<term>`: held while `station` owns or
+    /// commands vehicle `id` with `term` (decimal): what the other stations
+    /// check a vehicle's report of who commands it against.
+    pub fn claim(&self, id: &str, station: &str, term: u64) -> String {
+        format!("{}/claim/{id}/{station}/{term}", self.prefix)
     }
 
-    /// `PREFIX/claim/*/*`: every claim.
+    /// `PREFIX/claim/*/*/*`: every claim.
     pub fn all_claims(&self) -> String {
-        format!("{}/claim/*/*", self.prefix)
+        format!("{}/claim/*/*/*", self.prefix)
     }
 
     /// The station and what one of its tokens says, from a key under
@@ -260,13 +262,18 @@ impl Keys {
         Some((name, token))
     }
 
-    /// The vehicle and the station of a `PREFIX/claim/<id>/<station>` key.
-    pub fn parse_claim<'k>(&self, key: &'k str) -> Option<(&'k str, &'k str)> {
+    /// The vehicle, the station and the term of a
+    /// `PREFIX/claim/<id>/<station>/<term>` key.
+    pub fn parse_claim<'k>(&self, key: &'k str) -> Option<(&'k str, &'k str, u64)> {
         let rest = key.strip_prefix(self.prefix.as_str())?.strip_prefix("/claim/")?;
-        let (id, station) = rest.split_once('/')?;
+        let (id, rest) = rest.split_once('/')?;
+        let (station, term) = rest.split_once('/')?;
         validate_id(id).ok()?;
         validate_id(station).ok()?;
-        Some((id, station))
+        if term.is_empty() || !term.bytes().all(|b| b.is_ascii_digit()) {
+            return None;
+        }
+        Some((id, station, term.parse().ok()?))
     }
 
     /// Split a received per-vehicle key into its id and topic.
@@ -344,8 +351,15 @@ mod tests {
         );
         assert_eq!(t("site1/keepsight/station/a/capacity/x"), None);
         assert_eq!(t("site1/keepsight/station/a/other"), None);
-        assert_eq!(k.parse_claim(&k.claim("uav1", "a")), Some(("uav1", "a")));
+        assert_eq!(k.parse_claim(&k.claim("uav1", "a", 7)), Some(("uav1", "a", 7)));
+        assert_eq!(
+            k.parse_claim(&k.claim("uav1", "a", u64::MAX)),
+            Some(("uav1", "a", u64::MAX))
+        );
         assert_eq!(k.parse_claim("site1/keepsight/claim/uav1"), None);
+        assert_eq!(k.parse_claim("site1/keepsight/claim/uav1/a"), None);
+        assert_eq!(k.parse_claim("site1/keepsight/claim/uav1/a/+7"), None);
+        assert_eq!(k.parse_claim("site1/keepsight/claim/uav1/a/18446744073709551616"), None);
     }
 
     #[test]

@@ -44,7 +44,9 @@ pub struct Roster {
     /// What the stations' other tokens say (kept apart from `alive`: the
     /// tokens of one station come and go in any order).
     info: BTreeMap<String, StationInfo>,
-    claims: BTreeMap<String, BTreeSet<String>>,
+    /// vehicle -> station -> the terms of its claim tokens (one, or two
+    /// for a moment while a station replaces its claim by one of a new term).
+    claims: BTreeMap<String, BTreeMap<String, BTreeSet<u64>>>,
     /// An order given, not computed ([`Roster::ordered`]).
     pinned: Option<Vec<String>>,
 }
@@ -86,7 +88,17 @@ impl Roster {
 
     /// The stations claiming `vehicle`.
     pub fn claims(&self, vehicle: &str) -> impl Iterator<Item = &str> {
-        self.claims.get(vehicle).into_iter().flatten().map(String::as_str)
+        self.claims
+            .get(vehicle)
+            .into_iter()
+            .flat_map(|c| c.keys())
+            .map(String::as_str)
+    }
+
+    /// The term station `station` announces for `vehicle` (its claim
+    /// token's; the highest while it replaces one), if it claims it.
+    pub fn claim_term(&self, vehicle: &str, station: &str) -> Option<u64> {
+        self.claims.get(vehicle)?.get(station)?.last().copied()
     }
 
     /// Station `name`'s token appeared or vanished; true when that changed
@@ -127,23 +139,32 @@ impl Roster {
         self.update(name, |i| i.full = full)
     }
 
-    /// Station `station` claims `vehicle` (its claim token) or no longer.
-    pub fn set_claim(&mut self, vehicle: &str, station: &str, claimed: bool) -> bool {
+    /// Station `station` claims `vehicle` with `term` (its claim token) or
+    /// no longer.
+    pub fn set_claim(&mut self, vehicle: &str, station: &str, term: u64, claimed: bool) -> bool {
         if claimed {
-            self.claims
+            return self
+                .claims
                 .entry(vehicle.to_owned())
                 .or_default()
-                .insert(station.to_owned())
-        } else {
-            let Some(c) = self.claims.get_mut(vehicle) else {
-                return false;
-            };
-            let changed = c.remove(station);
-            if c.is_empty() {
-                self.claims.remove(vehicle);
-            }
-            changed
+                .entry(station.to_owned())
+                .or_default()
+                .insert(term);
         }
+        let Some(c) = self.claims.get_mut(vehicle) else {
+            return false;
+        };
+        let Some(terms) = c.get_mut(station) else {
+            return false;
+        };
+        let changed = terms.remove(&term);
+        if terms.is_empty() {
+            c.remove(station);
+        }
+        if c.is_empty() {
+            self.claims.remove(vehicle);
+        }
+        changed
     }
 
     /// The alive stations in `vehicle`'s order of preference: the highest
@@ -167,7 +188,7 @@ impl Roster {
     /// Whether another station `name` would take `vehicle`: it is not
     /// full, or it claims the vehicle already.
     fn takes(&self, name: &str, vehicle: &str) -> bool {
-        !self.info(name).full || self.claims.get(vehicle).is_some_and(|c| c.contains(name))
+        !self.info(name).full || self.claims.get(vehicle).is_some_and(|c| c.contains_key(name))
     }
 
     /// The owner of `vehicle`, as station `me` sees it: the first station in
@@ -318,7 +339,13 @@ mod tests {
         assert!(!mine.is_empty() && !theirs.is_empty());
         // alpha is full and claims only its first vehicle.
         r.set_full("alpha", true);
-        r.set_claim(&mine[0], "alpha", true);
+        r.set_claim(&mine[0], "alpha", 5, true);
+        assert_eq!(r.claim_term(&mine[0], "alpha"), Some(5));
+        // A new claim of a higher term before the old one goes: the higher.
+        r.set_claim(&mine[0], "alpha", 9, true);
+        assert_eq!(r.claim_term(&mine[0], "alpha"), Some(9));
+        r.set_claim(&mine[0], "alpha", 5, false);
+        assert_eq!(r.claim_term(&mine[0], "alpha"), Some(9));
         assert_eq!(roster_owner(&r, &mine[0]).as_deref(), Some("alpha"));
         for id in &mine[1..] {
             assert_eq!(roster_owner(&r, id).as_deref(), Some("bravo"), "{id}");
