@@ -1,6 +1,9 @@
 //! Routing: from Zenoh's callbacks to one bounded queue and task per
-//! vehicle, and the counting of what no vehicle task can take.
+//! vehicle, and the counting of what no vehicle task can take. A new id
+//! becomes a vehicle only once `admission` admits it; a camera frame is
+//! decoded here, so that only a valid one can take the vehicle's frame slot.
 
+use super::admission::{Admission, Sign, Verdict};
 use super::context::{ConfigRequest, VehicleContext, VehicleMsg};
 use super::error::{StationError, declare_err};
 use super::inbox::{FrameCounts, FrameSlot};
@@ -49,6 +52,8 @@ pub(super) struct Router {
     /// ([`STATION_ENTRY_ID`] for unknown ids; a vehicle's id for messages
     /// dropped at its full queue).
     pub(super) pending: std::sync::Mutex<std::collections::BTreeMap<String, Tally>>,
+    /// The ids not admitted yet, and the admission rate.
+    pub(super) admission: std::sync::Mutex<Admission>,
 }
 
 /// Whether `msg` may make an unknown id a vehicle: `Err(None)` when not,
@@ -80,7 +85,8 @@ pub(super) fn admissible(msg: &VehicleMsg) -> Result<(), Option<Rejection>> {
 
 impl Router {
     /// Hand `msg` to vehicle `id`'s task, creating it if needed: a vehicle
-    /// exists only after a valid message or its liveliness token.
+    /// exists only once `admission` admits it (its liveliness token, or
+    /// valid messages over a second; at a bounded rate).
     pub(super) fn route(self: &Arc<Self>, id: &str, msg: VehicleMsg) {
         let msg = {
             let map = self.vehicles.read().unwrap_or_else(|e| e.into_inner());
@@ -89,12 +95,27 @@ impl Router {
                 None => msg,
             }
         };
+        let sign = match &msg {
+            VehicleMsg::Token(true) => Sign::Token,
+            VehicleMsg::Token(false) => {
+                self.lock_admission().token_gone(id);
+                return;
+            }
+            _ => Sign::Message,
+        };
         if let Err(refusal) = admissible(&msg) {
             if let Some(r) = refusal {
                 self.refuse_unknown(id, &r);
             }
             return;
         }
+        let verdict = self.lock_admission().observe(id, sign, Instant::now());
+        if verdict != Verdict::Admit {
+            self.ctx.fleet.station_update(|s| s.unadmitted += 1);
+            let r = Rejection::new(Source::Station, RejectKind::Unadmitted, verdict.reason());
+            return self.refuse_unknown(id, &r);
+        }
+        self.ctx.fleet.station_update(|s| s.admitted += 1);
         let mut map = self.vehicles.write().unwrap_or_else(|e| e.into_inner());
         if !map.contains_key(id) {
             let max = self.ctx.config.tracked_limit();
@@ -124,6 +145,10 @@ impl Router {
         if let Some(inbox) = map.get(id) {
             self.deliver(id, inbox, msg);
         }
+    }
+
+    fn lock_admission(&self) -> std::sync::MutexGuard<'_, Admission> {
+        self.admission.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     /// A message for an unknown id that cannot create a vehicle: counted
@@ -184,8 +209,19 @@ impl Router {
         use mpsc::error::TrySendError::{Closed, Full};
         let msg = match msg {
             VehicleMsg::Frame(bytes) => {
+                // Decoded before it may take the slot: garbage never
+                // displaces a good frame waiting for its turn.
+                let p = match wire::decode_pixels(&bytes) {
+                    Ok(p) => p,
+                    Err(e) => {
+                        let r = Rejection::decoding(Source::Pixels, &e);
+                        self.ctx.fleet.reject_kind(id, &r.label(), &r.reason);
+                        self.count(id, r.kind.as_str(), &r.reason);
+                        return;
+                    }
+                };
                 self.frames.received.fetch_add(1, Ordering::Relaxed);
-                if inbox.frame.put(Instant::now(), bytes) {
+                if inbox.frame.put(Instant::now(), p) {
                     self.frames.superseded.fetch_add(1, Ordering::Relaxed);
                     self.drop_counted(
                         id,

@@ -1,36 +1,41 @@
 //! What the station's router hands a vehicle task besides its queue: the
-//! frame slot (one pending frame per vehicle, the newest wins), and the
-//! station's frame counters.
+//! frame slot (one pending frame per vehicle, decoded, the newest wins),
+//! and the station's frame counters.
 
+use crate::wire::Pixels;
 use std::sync::Mutex;
 use std::sync::atomic::AtomicU64;
 use std::time::Instant;
 use tokio::sync::Notify;
 
 /// The newest camera frame of one vehicle not yet taken by its task, and
-/// when it arrived: one pending frame per vehicle, the newest wins.
+/// when it arrived: one pending frame per vehicle, the newest (by `seq`)
+/// wins. Only decoded frames get here, so garbage never displaces one.
 #[derive(Default)]
 pub(super) struct FrameSlot {
-    frame: Mutex<Option<(Instant, Vec<u8>)>>,
+    frame: Mutex<Option<(Instant, Pixels)>>,
     ready: Notify,
 }
 
 impl FrameSlot {
-    /// Put a frame that arrived at `at`; true when it replaced one the task
-    /// had not taken (that one is dropped).
-    pub(super) fn put(&self, at: Instant, bytes: Vec<u8>) -> bool {
-        let replaced = self
-            .frame
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .replace((at, bytes))
-            .is_some();
+    /// Put a frame that arrived at `at`; true when one frame was dropped:
+    /// the pending one it replaced, or this one, when the pending frame is
+    /// newer (a `seq` no lower than this one's).
+    pub(super) fn put(&self, at: Instant, p: Pixels) -> bool {
+        let mut slot = self.frame.lock().unwrap_or_else(|e| e.into_inner());
+        let dropped = match slot.as_ref() {
+            Some((_, pending)) if pending.seq >= p.seq => return true,
+            Some(_) => true,
+            None => false,
+        };
+        *slot = Some((at, p));
+        drop(slot);
         self.ready.notify_one();
-        replaced
+        dropped
     }
 
     /// The pending frame, if any.
-    pub(super) fn take(&self) -> Option<(Instant, Vec<u8>)> {
+    pub(super) fn take(&self) -> Option<(Instant, Pixels)> {
         self.frame.lock().unwrap_or_else(|e| e.into_inner()).take()
     }
 
@@ -56,18 +61,34 @@ pub(super) struct FrameCounts {
 mod tests {
     use super::*;
 
+    fn frame(seq: u64) -> Pixels {
+        Pixels {
+            schema: 1,
+            t: seq as f64 / 16.0,
+            seq,
+            detected: false,
+            u: None,
+            v: None,
+            f: 700.0,
+            width: 1280,
+            height: 720,
+        }
+    }
+
     #[tokio::test]
     async fn the_newest_frame_wins_and_one_wake_up_waits_for_the_task() {
         let slot = FrameSlot::default();
         let t0 = Instant::now();
-        assert!(!slot.put(t0, b"one".to_vec()));
-        assert!(slot.put(t0, b"two".to_vec()), "the older frame was not replaced");
+        assert!(!slot.put(t0, frame(1)));
+        assert!(slot.put(t0, frame(2)), "the older frame was not replaced");
+        // An older frame (a replay, a forgery) does not displace a newer one.
+        assert!(slot.put(t0, frame(2)) && slot.put(t0, frame(1)));
         // The task was not waiting: the wake-up is kept for it.
         tokio::time::timeout(std::time::Duration::from_secs(1), slot.ready())
             .await
             .expect("no wake-up kept");
-        assert_eq!(slot.take().map(|(_, b)| b), Some(b"two".to_vec()));
-        assert_eq!(slot.take(), None);
-        assert!(!slot.put(t0, b"three".to_vec()), "an empty slot counts no drop");
+        assert_eq!(slot.take().map(|(_, p)| p.seq), Some(2));
+        assert!(slot.take().is_none());
+        assert!(!slot.put(t0, frame(3)), "an empty slot counts no drop");
     }
 }

@@ -22,6 +22,7 @@ use tokio::sync::{mpsc, watch};
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Subscriber;
 
+mod admission;
 mod config;
 mod context;
 mod dispatch;
@@ -153,6 +154,7 @@ impl Station {
             dropped: AtomicU64::new(0),
             refused: AtomicU64::new(0),
             pending: std::sync::Mutex::new(std::collections::BTreeMap::new()),
+            admission: std::sync::Mutex::new(admission::Admission::new(Instant::now())),
         });
         fleet.set_probe(health::probe(&router));
 

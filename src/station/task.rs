@@ -95,8 +95,8 @@ pub(super) async fn vehicle_task(
                 None => break,
             },
             () = frame.ready() => {
-                if let Some((at, bytes)) = frame.take() {
-                    v.frame(at, &bytes).await;
+                if let Some((at, p)) = frame.take() {
+                    v.frame(at, p).await;
                 }
             }
             () = tokio::time::sleep_until(wake) => {
@@ -129,8 +129,12 @@ impl Vehicle {
             VehicleMsg::Token(alive) => self.lp.on_token(now, alive, out),
             VehicleMsg::State(bytes) => self.lp.on_state_bytes(now, &bytes, out),
             VehicleMsg::Frame(bytes) => {
-                // Not queued by the router; kept for completeness.
-                self.on_frame(now, &bytes);
+                // Not queued by the router (it decodes frames into the
+                // slot); kept for completeness.
+                match wire::decode_pixels(&bytes) {
+                    Ok(p) => self.on_frame(now, p),
+                    Err(e) => self.lp.reject(Rejection::decoding(Source::Pixels, &e), out),
+                }
             }
             VehicleMsg::Oversized(topic, len) => {
                 let source = if topic == Topic::Pixels {
@@ -153,7 +157,7 @@ impl Vehicle {
 
     /// A frame from the slot, which arrived at `at`: dropped and counted
     /// when it waited longer than `max_frame_age_ms`, else one step.
-    async fn frame(&mut self, at: std::time::Instant, bytes: &[u8]) {
+    async fn frame(&mut self, at: std::time::Instant, p: wire::Pixels) {
         let waited = at.elapsed();
         let limit = Duration::from_millis(self.ctx.config.max_frame_age_ms);
         if waited > limit {
@@ -170,12 +174,12 @@ impl Vehicle {
             self.lp.reject(r, &mut self.effects);
         } else {
             let now = self.ctx.now();
-            self.on_frame(now, bytes);
+            self.on_frame(now, p);
         }
         self.apply().await;
     }
 
-    fn on_frame(&mut self, now: f64, bytes: &[u8]) {
+    fn on_frame(&mut self, now: f64, p: wire::Pixels) {
         self.ctx.fleet.frame_started(self.lp.id());
         let roster = self.ctx.roster.borrow().clone();
         let members = Membership {
@@ -183,7 +187,7 @@ impl Vehicle {
             unix_ms: unix_ms(),
             slots: &*self.ctx.slots,
         };
-        self.lp.on_pixels_bytes(now, bytes, members, &mut self.effects);
+        self.lp.on_pixels(now, p, members, &mut self.effects);
     }
 
     /// Carry out the loop's effects, in order.

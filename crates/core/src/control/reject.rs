@@ -59,6 +59,8 @@ pub enum RejectKind {
     /// The frame waited longer than `max_frame_age_ms` for its turn: a
     /// late answer is worse than none.
     Late,
+    /// A message of an id the station has not admitted as a vehicle (yet).
+    Unadmitted,
 }
 
 impl RejectKind {
@@ -90,6 +92,7 @@ impl RejectKind {
             RejectKind::QueueFull => "queue_full",
             RejectKind::Superseded => "superseded",
             RejectKind::Late => "late",
+            RejectKind::Unadmitted => "unadmitted",
         }
     }
 }
