@@ -28,6 +28,23 @@ pub const MAX_MESSAGE_BYTES: usize = 2 << 20;
 /// is 4000): bounds how late a restarted station or router is found.
 pub const CONNECT_RETRY_MAX_MS: u64 = 1000;
 
+/// How long a connection to a listener may take to finish Zenoh's
+/// handshake, milliseconds (`transport/unicast/accept_timeout`; Zenoh's
+/// default is 10000): an idle TCP connection holds one of the pending
+/// handshakes for at most this long. A handshake is two round trips (four
+/// with a login): 2 s leaves room for a 250 ms radio round trip.
+pub const ACCEPT_TIMEOUT_MS: u64 = 2000;
+
+/// Handshakes a listener runs at once (`transport/unicast/accept_pending`,
+/// Zenoh's default); a connection beyond them is closed at once, so idle
+/// connections hold at most this many descriptors.
+pub const ACCEPT_PENDING: usize = 100;
+
+/// Sessions a listener keeps (`transport/unicast/max_sessions`, Zenoh's
+/// default): one per vehicle, station or tool connected in peer mode, one
+/// per router in client mode.
+pub const MAX_SESSIONS: usize = 1000;
+
 /// A problem opening a session.
 #[derive(Debug, thiserror::Error)]
 pub enum SessionError {
@@ -97,6 +114,13 @@ pub struct SessionParams {
     /// Read `ZENOH_CONFIG` when `config_file` is unset (on by default;
     /// tests turn it off so a developer's environment cannot leak in).
     pub use_env: bool,
+    /// Handshake deadline of an incoming connection, milliseconds
+    /// ([`ACCEPT_TIMEOUT_MS`]).
+    pub accept_timeout_ms: u64,
+    /// Handshakes in progress at once ([`ACCEPT_PENDING`]).
+    pub accept_pending: usize,
+    /// Sessions kept at once ([`MAX_SESSIONS`]).
+    pub max_sessions: usize,
 }
 
 impl Default for SessionParams {
@@ -110,6 +134,9 @@ impl Default for SessionParams {
             lease_ms: None,
             config_file: None,
             use_env: true,
+            accept_timeout_ms: ACCEPT_TIMEOUT_MS,
+            accept_pending: ACCEPT_PENDING,
+            max_sessions: MAX_SESSIONS,
         }
     }
 }
@@ -182,10 +209,34 @@ impl SessionParams {
         // before any check of ours runs: bound it (a larger message is
         // dropped by Zenoh, uncounted by keepsight; docs/RELIABILITY.md).
         set("transport/link/rx/max_message_size", MAX_MESSAGE_BYTES.to_string())?;
+        // Bounded connections on the listener (Zenoh's own settings): idle
+        // TCP connections hold at most `accept_pending` descriptors, each
+        // for at most `accept_timeout_ms`; sessions are capped.
+        set("transport/unicast/accept_timeout", self.accept_timeout_ms.to_string())?;
+        set("transport/unicast/accept_pending", self.accept_pending.to_string())?;
+        set("transport/unicast/max_sessions", self.max_sessions.to_string())?;
         if let Some(ms) = self.lease_ms {
             set("transport/link/tx/lease", ms.to_string())?;
         }
         Ok(c)
+    }
+
+    /// The descriptors a session of these settings may hold through its
+    /// listeners at most: its sessions and its pending handshakes (read
+    /// from the Zenoh config, so a config file's own caps count).
+    ///
+    /// # Errors
+    /// As [`SessionParams::to_config`].
+    pub fn descriptors(&self) -> Result<u64, SessionError> {
+        let c = self.to_config()?;
+        let read = |key: &str, default: usize| {
+            c.get_json(key)
+                .ok()
+                .and_then(|v| v.trim().parse::<u64>().ok())
+                .unwrap_or(default as u64)
+        };
+        Ok(read("transport/unicast/max_sessions", MAX_SESSIONS)
+            + read("transport/unicast/accept_pending", ACCEPT_PENDING))
     }
 
     /// Open a session.
@@ -282,6 +333,9 @@ mod tests {
         assert_eq!(c.get_json("scouting/gossip/enabled").unwrap(), "false");
         let retry: serde_json::Value = serde_json::from_str(&c.get_json("connect/retry").unwrap()).unwrap();
         assert_eq!(retry["period_max_ms"], 1000, "{retry}");
+        assert_eq!(c.get_json("transport/unicast/accept_timeout").unwrap(), "2000");
+        assert_eq!(c.get_json("transport/unicast/accept_pending").unwrap(), "100");
+        assert_eq!(p.descriptors().unwrap(), 1100);
     }
 
     #[test]

@@ -6,6 +6,9 @@
 //! by [`block_on`]; the computing ones (`sim`, `compare`, `export`, `bench
 //! solver`, `params`) are `fn run(args) -> Result<Report>` and need no
 //! runtime. `cli` parses the command line and hands each command here.
+//! It also checks the process's open-file limit against what a long-running
+//! command's connection caps may hold ([`ensure_open_files`]). Log lines
+//! carry no terminal colour codes unless stderr is a terminal.
 
 use crate::shutdown::Shutdown;
 use anyhow::{Context, Result};
@@ -184,11 +187,71 @@ pub fn init_tracing() {
         Ok(cap) => filter.add_directive(cap),
         Err(_) => filter,
     };
+    // Colour codes only for a person at a terminal: in a journal, a file or
+    // a pipe they are noise a reader has to strip (and can hide text).
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_writer(std::io::stderr);
     let _ = match log_format() {
         LogFormat::Text => builder.try_init(),
         LogFormat::Json => builder.json().try_init(),
     };
+}
+
+/// Descriptors kept beside the connection caps: the runtime, the
+/// recording, the scenario and config files, pipes, the listeners.
+pub const OPEN_FILES_RESERVE: u64 = 256;
+
+/// The soft open-file limit a long-running command raises itself to, at
+/// most (or to the hard limit, when that is lower).
+pub const OPEN_FILES_TARGET: u64 = 65_536;
+
+/// The process's open-file limit (`RLIMIT_NOFILE`, systemd's
+/// `LimitNOFILE`) raised and checked against `need` descriptors (the
+/// connection caps of the listeners, from `what`, plus
+/// [`OPEN_FILES_RESERVE`]). The soft limit is raised towards the hard one
+/// (up to [`OPEN_FILES_TARGET`]): Zenoh's TCP listener accepts every
+/// connection before its own caps (`accept_pending`) close the surplus, so
+/// a flood of idle connections holds a descriptor each for a moment, and a
+/// shell's soft limit of 1024 is then exhausted ("Too many open files")
+/// where the hard limit is not. A hard limit below `need` is an error
+/// naming both, so the process stops at start. Returns the soft limit in
+/// force.
+///
+/// # Errors
+/// The hard limit is below what the caps may need.
+pub fn ensure_open_files(need: u64, what: &str) -> Result<u64> {
+    use rustix::process::{Resource, Rlimit, getrlimit, setrlimit};
+    let need = need + OPEN_FILES_RESERVE;
+    let limit = getrlimit(Resource::Nofile);
+    let soft = limit.current.unwrap_or(u64::MAX);
+    let hard = limit.maximum.unwrap_or(u64::MAX);
+    let target = hard.min(OPEN_FILES_TARGET.max(need));
+    let soft = if soft < target {
+        let raised = Rlimit {
+            current: Some(target),
+            maximum: limit.maximum,
+        };
+        match setrlimit(Resource::Nofile, raised) {
+            Ok(()) => {
+                tracing::debug!(from = soft, to = target, "raised the open-file limit");
+                target
+            }
+            Err(e) => {
+                tracing::warn!(soft, target, "cannot raise the open-file limit: {e}");
+                soft
+            }
+        }
+    } else {
+        soft
+    };
+    if soft >= need {
+        return Ok(soft);
+    }
+    anyhow::bail!(
+        "the open-file limit (RLIMIT_NOFILE, systemd LimitNOFILE) is {soft} (hard {hard}), below the {need} \
+         descriptors the connection caps may hold ({what}, and {OPEN_FILES_RESERVE} in reserve): raise \
+         LimitNOFILE or `ulimit -n`, or lower the caps"
+    )
 }

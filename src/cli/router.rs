@@ -74,6 +74,17 @@ pub fn router_config(config: Option<&Path>, listen: Option<&str>) -> Result<zeno
                 "transport/link/rx/max_message_size",
                 &crate::session::MAX_MESSAGE_BYTES.to_string(),
             )?;
+            // The listener's caps, as every keepsight session's.
+            for (key, value) in [
+                (
+                    "transport/unicast/accept_timeout",
+                    crate::session::ACCEPT_TIMEOUT_MS as usize,
+                ),
+                ("transport/unicast/accept_pending", crate::session::ACCEPT_PENDING),
+                ("transport/unicast/max_sessions", crate::session::MAX_SESSIONS),
+            ] {
+                set(&mut c, key, &value.to_string())?;
+            }
             c
         }
     };

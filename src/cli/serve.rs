@@ -102,6 +102,17 @@ pub async fn serve(args: ServeArgs, mut shutdown: Shutdown) -> Result<Report> {
         dashboard.bind = bind;
     }
     let dashboard = dashboard.resolved();
+    // Every listener is capped: the process must be able to hold them all.
+    let zenoh = config.zenoh.descriptors()?;
+    let http = if args.headless {
+        0
+    } else {
+        crate::dashboard::MAX_CONNECTIONS as u64
+    };
+    crate::shell::ensure_open_files(
+        zenoh + http,
+        &format!("Zenoh sessions and pending handshakes {zenoh}, dashboard connections {http}"),
+    )?;
     let fleet = Fleet::new(1024, 1024);
     let station = Station::start(config, fleet.clone()).await?;
     let (stop_tx, mut stop_rx) = watch::channel(false);

@@ -9,21 +9,26 @@
 //!   counts events lost to a slow reader since the last batch.
 //!
 //! It must not block the fleet's writers (the broadcast drops for a slow
-//! reader) and it ends every stream when the server stops.
+//! reader) and it ends every stream when the server stops. A stream whose
+//! client takes no event for [`STALL_TIMEOUT`] is ended, and when all
+//! `MAX_LIVE_CLIENTS` places are taken a new client ends the oldest stream
+//! of a client without the operator token (`conns::LiveStreams`), so
+//! streams left open by someone else never keep the operator's view out.
 
 use axum::extract::State;
-use axum::http::StatusCode;
+use axum::http::{HeaderMap, StatusCode};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use futures::Stream;
 use serde::Serialize;
 use std::convert::Infallible;
 use std::time::Duration;
 use tokio::sync::broadcast::error::RecvError;
-use tokio::sync::{OwnedSemaphorePermit, mpsc, watch};
+use tokio::sync::{mpsc, watch};
 use tokio_stream::StreamExt;
 use tokio_stream::wrappers::ReceiverStream;
 
 use super::AppState;
+use super::conns::{Connection, LiveSlot};
 use super::error::ApiError;
 use crate::telemetry::{LiveEvent, VehicleSummary};
 
@@ -32,6 +37,10 @@ pub const BATCH_PERIOD: Duration = Duration::from_millis(100);
 
 /// Most events in one batch; more are counted as dropped.
 pub const MAX_BATCH_EVENTS: usize = 4096;
+
+/// A stream whose client has not taken an event for this long is ended (a
+/// browser that reconnects gets a fresh snapshot).
+pub const STALL_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// The `snapshot` event's data.
 #[derive(Debug, Serialize)]
@@ -47,28 +56,37 @@ struct Batch<'a> {
     dropped: u64,
 }
 
-/// `GET /api/live`: the SSE stream.
+/// `GET /api/live`: the SSE stream. A client that shows the operator
+/// token (the header, or the cookie) keeps its place against newcomers.
 ///
 /// # Errors
-/// 503 when [`MAX_LIVE_CLIENTS`](super::MAX_LIVE_CLIENTS) streams are open.
+/// 503 when [`MAX_LIVE_CLIENTS`](super::MAX_LIVE_CLIENTS) streams are open
+/// and every one is an operator's.
 pub async fn live(
     State(state): State<AppState>,
+    headers: HeaderMap,
+    connection: Option<axum::Extension<std::sync::Arc<Connection>>>,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
-    let permit = state
+    let operator = super::auth::check(&state, &headers, true).is_ok();
+    let slot = state
         .live_slots
-        .clone()
-        .try_acquire_owned()
-        .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "too many live clients"))?;
+        .open(operator)
+        .ok_or_else(|| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "too many live clients"))?;
+    if let Some(axum::Extension(c)) = connection {
+        c.set_streaming();
+    }
     let (tx, rx) = mpsc::channel::<Event>(8);
-    tokio::spawn(pump(state, tx, permit));
+    tokio::spawn(pump(state, tx, slot));
     Ok(Sse::new(ReceiverStream::new(rx).map(Ok)).keep_alive(KeepAlive::default()))
 }
 
-/// Send `event` unless the client left or the server stops; `false` means stop.
-async fn send(tx: &mpsc::Sender<Event>, event: Event, stopping: &mut watch::Receiver<bool>) -> bool {
+/// Send `event` unless the client left, stalls for [`STALL_TIMEOUT`], lost
+/// its place or the server stops; `false` means stop.
+async fn send(tx: &mpsc::Sender<Event>, event: Event, stopping: &mut watch::Receiver<bool>, slot: &LiveSlot) -> bool {
     tokio::select! {
-        r = tx.send(event) => r.is_ok(),
+        r = tokio::time::timeout(STALL_TIMEOUT, tx.send(event)) => matches!(r, Ok(Ok(()))),
         _ = stopping.wait_for(|s| *s) => false,
+        () = slot.ended.notified() => false,
     }
 }
 
@@ -82,7 +100,7 @@ fn event<T: Serialize>(name: &str, data: &T) -> Option<Event> {
     }
 }
 
-async fn pump(state: AppState, tx: mpsc::Sender<Event>, _permit: OwnedSemaphorePermit) {
+async fn pump(state: AppState, tx: mpsc::Sender<Event>, slot: LiveSlot) {
     let mut generations = state.fleet.generations();
     let mut stopping = state.stopping.clone();
     if *stopping.borrow() {
@@ -98,7 +116,7 @@ async fn pump(state: AppState, tx: mpsc::Sender<Event>, _permit: OwnedSemaphoreP
         };
         drop(fleet);
         if let Some(e) = event("snapshot", &snapshot)
-            && !send(&tx, e, &mut stopping).await
+            && !send(&tx, e, &mut stopping, &slot).await
         {
             return;
         }
@@ -111,6 +129,7 @@ async fn pump(state: AppState, tx: mpsc::Sender<Event>, _permit: OwnedSemaphoreP
             let due = tokio::select! {
                 _ = stopping.wait_for(|s| *s) => return,
                 () = tx.closed() => return,
+                () = slot.ended.notified() => return,
                 r = generations.changed() => {
                     if r.is_err() {
                         return;
@@ -136,7 +155,7 @@ async fn pump(state: AppState, tx: mpsc::Sender<Event>, _permit: OwnedSemaphoreP
                     dropped,
                 };
                 if let Some(e) = event("batch", &batch)
-                    && !send(&tx, e, &mut stopping).await
+                    && !send(&tx, e, &mut stopping, &slot).await
                 {
                     return;
                 }

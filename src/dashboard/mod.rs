@@ -14,6 +14,7 @@
 
 pub mod assets;
 pub mod auth;
+pub mod conns;
 pub mod error;
 pub mod guard;
 pub mod live;
@@ -29,7 +30,7 @@ use std::future::Future;
 use std::net::{Ipv4Addr, SocketAddr};
 use std::sync::{Arc, RwLock};
 use std::time::Duration;
-use tokio::sync::{Semaphore, mpsc, watch};
+use tokio::sync::{mpsc, watch};
 use tower_http::timeout::TimeoutLayer;
 
 use crate::telemetry::{Fleet, OperatorRequest};
@@ -48,14 +49,17 @@ pub const REQUEST_TIMEOUT: Duration = Duration::from_secs(5);
 /// How long an operator action waits for the station's answer.
 pub const OPERATOR_TIMEOUT: Duration = Duration::from_secs(2);
 
-/// Most simultaneous live-stream clients.
+/// Most simultaneous live-stream clients; a client beyond them takes the
+/// place of the oldest stream of a client without the operator token.
 pub const MAX_LIVE_CLIENTS: usize = 32;
 
 /// Longest history a client may ask for, seconds.
 pub const MAX_HISTORY_S: f64 = 3600.0;
 
-/// Most simultaneous connections; further ones are closed at once, so the
-/// dashboard never holds more than this many file descriptors.
+/// Most simultaneous connections, so the dashboard never holds more than
+/// this many file descriptors; a connection beyond them takes the place of
+/// the one idle longest (no request in progress), and is closed at once
+/// only when none is idle.
 pub const MAX_CONNECTIONS: usize = 256;
 
 /// A connection must send a request's headers within this time, and an idle
@@ -223,7 +227,7 @@ pub struct AppState {
     pub(crate) stopping: watch::Receiver<bool>,
     stop_tx: Arc<watch::Sender<bool>>,
     /// Bounds the number of live clients.
-    pub(crate) live_slots: Arc<Semaphore>,
+    pub(crate) live_slots: Arc<conns::LiveStreams>,
     /// Host names accepted besides IP literals and `localhost`.
     pub(crate) allowed_hosts: Arc<[String]>,
 }
@@ -251,7 +255,7 @@ impl AppState {
             replay: None,
             stopping,
             stop_tx: Arc::new(stop_tx),
-            live_slots: Arc::new(Semaphore::new(MAX_LIVE_CLIENTS)),
+            live_slots: conns::LiveStreams::new(MAX_LIVE_CLIENTS),
             allowed_hosts: config.allowed_hosts.iter().map(|h| h.to_ascii_lowercase()).collect(),
         }
     }
@@ -366,9 +370,10 @@ pub async fn serve_listener(
     }
     let stopper = state.clone();
     let router = app(state);
-    let connections = Arc::new(Semaphore::new(MAX_CONNECTIONS));
+    let connections = Arc::new(conns::Connections::new(MAX_CONNECTIONS));
     let graceful = hyper_util::server::graceful::GracefulShutdown::new();
     let mut refused = guard::LogEvery::new(Duration::from_secs(10));
+    let mut evicted = guard::LogEvery::new(Duration::from_secs(10));
     let mut accept_failed = guard::LogEvery::new(Duration::from_secs(10));
     let mut shutdown = std::pin::pin!(shutdown);
     loop {
@@ -387,26 +392,52 @@ pub async fn serve_listener(
             },
             () = &mut shutdown => break,
         };
-        let Ok(permit) = connections.clone().try_acquire_owned() else {
+        let before = connections.evicted();
+        let Some((id, conn)) = connections.admit() else {
             if let Some(n) = refused.tick() {
-                tracing::warn!(%addr, %peer, "dashboard at its {MAX_CONNECTIONS} connections: closed {n} new ones");
+                tracing::warn!(%addr, %peer, "dashboard at its {MAX_CONNECTIONS} connections, all busy: closed {n} new ones");
             }
             drop(stream);
             continue;
         };
+        if connections.evicted() > before
+            && let Some(n) = evicted.tick()
+        {
+            tracing::warn!(%addr, "dashboard at its {MAX_CONNECTIONS} connections: closed {n} idle ones to make room");
+        }
         let service = hyper_util::service::TowerToHyperService::new(
-            router.clone().layer(axum::Extension(axum::extract::ConnectInfo(peer))),
+            router
+                .clone()
+                .layer(axum::Extension(axum::extract::ConnectInfo(peer)))
+                .layer(axum::Extension(conn.clone())),
         );
-        let conn = hyper::server::conn::http1::Builder::new()
+        let tracked = {
+            let conn = conn.clone();
+            hyper::service::service_fn(move |request| {
+                conn.request_started();
+                let response = hyper::service::Service::call(&service, request);
+                let conn = conn.clone();
+                async move {
+                    let r = response.await;
+                    conn.request_done();
+                    r
+                }
+            })
+        };
+        let served = hyper::server::conn::http1::Builder::new()
             .timer(hyper_util::rt::TokioTimer::new())
             .header_read_timeout(HEADER_READ_TIMEOUT)
-            .serve_connection(hyper_util::rt::TokioIo::new(stream), service);
-        let conn = graceful.watch(conn);
+            .serve_connection(hyper_util::rt::TokioIo::new(stream), tracked);
+        let served = graceful.watch(served);
+        let table = connections.clone();
         tokio::spawn(async move {
-            if let Err(e) = conn.await {
-                tracing::debug!(%peer, "dashboard connection ended: {e}");
+            tokio::select! {
+                r = served => if let Err(e) = r {
+                    tracing::debug!(%peer, "dashboard connection ended: {e}");
+                },
+                () = conn.close.notified() => tracing::debug!(%peer, "dashboard connection closed to make room"),
             }
-            drop(permit);
+            table.closed(id);
         });
     }
     stopper.stop_live();

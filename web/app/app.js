@@ -495,7 +495,12 @@
   function wireOperator() {
     const saved = sessionStorage.getItem('keepsight_token');
     if (saved) $('token').value = saved;
-    $('token').addEventListener('change', () => sessionStorage.setItem('keepsight_token', token()));
+    $('token').addEventListener('change', () => {
+      sessionStorage.setItem('keepsight_token', token());
+      // The live stream shows it too (as the cookie, which EventSource
+      // sends), so streams others leave open never take the operator's place.
+      document.cookie = 'keepsight_token=' + encodeURIComponent(token()) + ';path=/;SameSite=Strict';
+    });
     $('operator').addEventListener('submit', async (ev) => {
       ev.preventDefault();
       if (!S.selected) return;
