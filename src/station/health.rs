@@ -54,7 +54,16 @@ fn recording(router: &Router) -> Option<RecordingHealth> {
             .append(true)
             .open(&path)
             .map(drop)
-            .map_err(|e| format!("recording {}: {e}", path.display()))
+            .map_err(|e| format!("the recording file cannot be appended to: {e}"))
+    });
+    // The probe's answer reaches unauthenticated replies: no local path.
+    let folder = dir.display().to_string();
+    let check = check.map_err(|e| {
+        if folder.is_empty() {
+            e
+        } else {
+            e.replace(&folder, "<record_dir>")
+        }
     });
     let bytes = record::recording_files(&dir)
         .map(|files| {

@@ -7,11 +7,15 @@
 use super::context::ConfigRequest;
 use super::dispatch::Router;
 use crate::telemetry::{OperatorAction, OperatorRequest};
+use crate::wire;
 use crate::wire::keys::Keys;
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::{mpsc, oneshot, watch};
 use zenoh::bytes::Encoding;
+
+/// The most characters of another station's refusal that the log shows.
+const MAX_REPLY_LOGGED: usize = 512;
 
 /// Serve the operator channel until `stop`: each action becomes a
 /// [`ConfigRequest`] of its vehicle's task and, when accepted, is
@@ -37,14 +41,18 @@ pub(super) fn spawn(
                 reply,
             };
             router.request(&r.id, req);
-            let (session, keys) = (session.clone(), keys.clone());
+            let (session, keys, fleet) = (session.clone(), keys.clone(), router.ctx.fleet.clone());
             tokio::spawn(async move {
                 let result = match tokio::time::timeout(Duration::from_secs(2), local).await {
                     Ok(Ok(x)) => x,
                     _ => Err("the vehicle task did not answer".to_owned()),
                 };
-                if result.is_ok() {
-                    forward(&session, &keys, &r.id, patch, paused).await;
+                match &result {
+                    Ok(_) => forward(&session, &keys, &r.id, patch, paused).await,
+                    Err(e) => {
+                        fleet.station_update(|s| s.config_refused += 1);
+                        tracing::warn!(id = %wire::printable(&r.id), "the operator's change is refused: {}", wire::printable(e));
+                    }
                 }
                 let _ = r.reply.send(result);
             });
@@ -112,8 +120,12 @@ async fn forward(
             Ok(_) => ok += 1,
             Err(e) => {
                 failed += 1;
+                // The reply comes from whoever answers the queryable: only
+                // escaped (no newline forges a log line) and bounded text
+                // reaches the log.
                 let why = e.payload().try_to_string().map(|s| s.into_owned()).unwrap_or_default();
-                tracing::warn!(%id, "another station refused the operator's change: {why}");
+                let why: String = why.chars().take(MAX_REPLY_LOGGED).collect();
+                tracing::warn!(%id, "another station refused the operator's change: {}", wire::printable(&why));
             }
         }
     }

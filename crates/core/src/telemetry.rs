@@ -151,10 +151,13 @@ impl Default for VehicleOps {
     }
 }
 
-/// The state of a station's recording, as its probe sees it.
+/// The state of a station's recording, as its probe sees it. Its
+/// serialised form (in `/readyz`, which anyone who reaches the dashboard may
+/// read) names no local path.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct RecordingHealth {
-    /// The recording folder.
+    /// The recording folder (never serialised).
+    #[serde(skip)]
     pub dir: PathBuf,
     /// Whether the file being written can still be written.
     pub writable: bool,
