@@ -3,6 +3,8 @@
 //! Python peers) skip with a message naming what is missing (`util::skip`).
 
 mod arduplane;
+mod attacks;
+mod attacks_http;
 mod bench;
 mod browser;
 mod bus;

@@ -12,7 +12,7 @@ use super::net::{free_udp_port, unique_prefix};
 use super::process::{Kid, exe, spawn_station_process};
 use super::sitl::{Autopilot, Camera, CameraArgs, Group, Sitl, speedup, without_sitl};
 use super::skip;
-use keepsight::bus::session::free_loopback_endpoint;
+use keepsight::session::free_loopback_endpoint;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

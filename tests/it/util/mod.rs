@@ -1,5 +1,8 @@
 //! Every fixture the integration tests share, in one place:
 //!
+//! - [`attack`]: the Python attacker, a station process with its log, its
+//!   CPU, memory and descriptors, attacked and unattacked vehicles flown
+//!   together;
 //! - [`net`]: free loopback ports, a unique key prefix, client sessions of
 //!   a router, HTTP GETs;
 //! - [`process`]: the `keepsight` binary, kill-on-drop guards, bounded
@@ -17,6 +20,7 @@
 
 #![allow(dead_code)]
 
+pub mod attack;
 pub mod browser;
 pub mod flight;
 pub mod net;
