@@ -176,11 +176,7 @@ pub struct Usage {
 impl Usage {
     /// Read `/proc/PID` (zeros for a process that is gone).
     pub fn of(pid: u32) -> Self {
-        let p = procfs::process::Process::new(pid as i32).ok();
-        let stat = p.as_ref().and_then(|p| p.stat().ok());
-        let cpu_s = stat
-            .as_ref()
-            .map_or(0.0, |s| (s.utime + s.stime) as f64 / procfs::ticks_per_second() as f64);
+        let cpu_s = keepsight::shell::cpu_seconds_of(pid).unwrap_or(0.0);
         let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
         let rss_kib = keepsight::bench::fleet::parse_vm_rss(&status).unwrap_or(0);
         let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, Iterator::count);
