@@ -421,9 +421,9 @@ fn floor_violations(files: &[Source], floors: &[(&str, u32)]) -> Vec<String> {
         }
     }
     let mut seen = BTreeSet::new();
-    for i in 0..n {
+    for (i, row) in reach.iter().enumerate() {
         let circle: Vec<&str> = (0..n)
-            .filter(|&j| j == i || (reach[i][j] && reach[j][i]))
+            .filter(|&j| j == i || (row[j] && reach[j][i]))
             .map(|j| names[j].1.as_str())
             .collect();
         if circle.len() > 1 && seen.insert(circle.clone()) {
