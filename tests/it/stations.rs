@@ -553,6 +553,16 @@ async fn full_stations_claim_no_more_and_say_which_vehicles_no_station_takes() {
         c.start_delay_s = 0.0625 * i as f64 / N as f64;
         flights.push(tokio::spawn(simulated::run(c, stop.clone())));
     }
+    // The views while every vehicle flies (5 s of wall time at 2x): once
+    // they land, each gives its slot back at once, and a vehicle still
+    // sending its last frames may take one.
+    tokio::time::sleep(Duration::from_millis(3500)).await;
+    let (a, b) = (&stations[0].2, &stations[1].2);
+    let (sa, sb) = (a.station(), b.station());
+    let view = |fleet: &Fleet| -> std::collections::BTreeMap<String, Option<String>> {
+        fleet.snapshot().into_iter().map(|v| (v.id, v.owner)).collect()
+    };
+    let (va, vb) = (view(a), view(b));
     let mut reports = Vec::new();
     for f in flights {
         reports.push(
@@ -563,12 +573,6 @@ async fn full_stations_claim_no_more_and_say_which_vehicles_no_station_takes() {
                 .unwrap(),
         );
     }
-    let (a, b) = (&stations[0].2, &stations[1].2);
-    let (sa, sb) = (a.station(), b.station());
-    let view = |fleet: &Fleet| -> std::collections::BTreeMap<String, Option<String>> {
-        fleet.snapshot().into_iter().map(|v| (v.id, v.owner)).collect()
-    };
-    let (va, vb) = (view(a), view(b));
     println!(
         "stations: alpha (max 3) commands {} (full {}), bravo (max 4) {} (full {}); owners {va:?}",
         sa.commanding, sa.full, sb.commanding, sb.full
