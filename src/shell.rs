@@ -265,13 +265,13 @@ pub fn ensure_open_files(need: u64, what: &str) -> Result<u64> {
     )
 }
 
-/// This process's CPU time (user + system), seconds ([`cpu_seconds_at`]).
+/// This process's CPU time (user + system), seconds (`/proc/self/stat`).
 pub fn own_cpu_seconds() -> Option<f64> {
     cpu_seconds_at("/proc/self/stat")
 }
 
 /// Process `pid`'s CPU time (user + system) so far, seconds
-/// ([`cpu_seconds_at`]); `None` when the process is gone.
+/// (`/proc/<pid>/stat`); `None` when the process is gone.
 pub fn cpu_seconds_of(pid: u32) -> Option<f64> {
     cpu_seconds_at(&format!("/proc/{pid}/stat"))
 }

@@ -4,7 +4,7 @@
 //! and `status` every step, serves the `config` and `fleet` queryables, and
 //! writes every step into [`Fleet`].
 //!
-//! Untrusted bytes enter through [`wire`]'s decoders; a rejected message is
+//! Untrusted bytes enter through [`crate::wire`]'s decoders; a rejected message is
 //! counted for its vehicle, logged once per kind, and never touches another
 //! vehicle. Zenoh callbacks only copy bytes into bounded channels; every
 //! Zenoh call happens in a task. This module owns the station's tasks; it
