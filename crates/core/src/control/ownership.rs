@@ -397,6 +397,14 @@ mod tests {
         }
     }
 
+    /// One frame of vehicle `id` at station `a` (alive link, wall clock
+    /// `unix_ms`): the effects.
+    fn step(o: &mut Ownership, id: &str, r: &Roster, unix_ms: u64, e: Evidence<'_>) -> Vec<Effect> {
+        let mut out = Vec::new();
+        o.update(id, "a", LinkState::Alive, Membership::new(r, unix_ms), e, &mut out);
+        out
+    }
+
     #[test]
     fn a_report_no_station_announces_moves_nobody_and_raises_no_term() {
         let mut r = Roster::of(["a", "b"]);
@@ -405,15 +413,7 @@ mod tests {
             .find(|id| r.order(id) == ["a", "b"])
             .unwrap();
         let mut o = Ownership::default();
-        let mut out = Vec::new();
-        o.update(
-            &id,
-            "a",
-            LinkState::Alive,
-            Membership::new(&r, 100),
-            evidence(None, None, 0.0),
-            &mut out,
-        );
+        let out = step(&mut o, &id, &r, 100, evidence(None, None, 0.0));
         assert!(o.owns() && o.term() == 100);
         assert!(out.contains(&Effect::Claim(Some(100))), "{out:?}");
         // The vehicle's word alone: a station that is not there, one that
@@ -422,16 +422,7 @@ mod tests {
         let mut k = 0.0;
         let mut forged = |o: &mut Ownership, r: &Roster, station: &'static str| {
             k += 0.1;
-            let mut out = Vec::new();
-            o.update(
-                &id,
-                "a",
-                LinkState::Alive,
-                Membership::new(r, 100),
-                evidence(Some(station), Some(u64::MAX), k),
-                &mut out,
-            );
-            out
+            step(o, &id, r, 100, evidence(Some(station), Some(u64::MAX), k))
         };
         for station in ["evil", "b"] {
             let out = forged(&mut o, &r, station);
@@ -445,24 +436,14 @@ mod tests {
         // b really stands in above a's term: a waits (and then claims above
         // what b announced, never above what the vehicle said).
         r.set_claim(&id, "b", 200, true);
-        let mut out = Vec::new();
-        o.update(
-            &id,
-            "a",
-            LinkState::Alive,
-            Membership::new(&r, 100),
-            evidence(Some("b"), Some(200), 1.0),
-            &mut out,
-        );
+        step(&mut o, &id, &r, 100, evidence(Some("b"), Some(200), 1.0));
         assert!(!o.owns(), "a standby's real takeover was ignored");
-        let mut out = Vec::new();
-        o.update(
+        let out = step(
+            &mut o,
             &id,
-            "a",
-            LinkState::Alive,
-            Membership::new(&r, 100),
+            &r,
+            100,
             evidence(Some("b"), Some(200), 1.0 + REHOME_HOLD_S),
-            &mut out,
         );
         assert!(o.owns() && o.term() == 201, "term {}", o.term());
         assert!(out.contains(&Effect::Claim(Some(201))), "{out:?}");
@@ -501,29 +482,13 @@ mod tests {
     fn a_stale_vehicle_gives_back_its_claim_and_the_next_frame_claims_again() {
         let r = Roster::of(["a"]);
         let mut o = Ownership::default();
-        let mut out = Vec::new();
-        o.update(
-            "uav1",
-            "a",
-            LinkState::Alive,
-            Membership::new(&r, 7),
-            evidence(None, None, 0.0),
-            &mut out,
-        );
+        let out = step(&mut o, "uav1", &r, 7, evidence(None, None, 0.0));
         assert!(out.contains(&Effect::Claim(Some(7))));
         let mut out = Vec::new();
         o.vacate(&mut out);
         assert_eq!(out, vec![Effect::Claim(None)]);
         assert!(!o.owns());
-        let mut out = Vec::new();
-        o.update(
-            "uav1",
-            "a",
-            LinkState::Alive,
-            Membership::new(&r, 9),
-            evidence(None, None, 5.0),
-            &mut out,
-        );
+        let out = step(&mut o, "uav1", &r, 9, evidence(None, None, 5.0));
         assert!(o.owns() && out.contains(&Effect::Claim(Some(9))), "{out:?}");
     }
 }
