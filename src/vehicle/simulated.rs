@@ -21,7 +21,7 @@ use crate::controller::Command;
 use crate::session::SessionParams;
 use crate::sim::metrics::FrameTally;
 use crate::sim::{Scenario, World};
-use crate::vehicle::gate::GateConfig;
+use crate::vehicle::gate::{GateConfig, RateLimits};
 use crate::vehicle::{CoreConfig, Decision, Echo, Outcome, VehicleCore};
 use crate::wire;
 use crate::wire::keys::Keys;
@@ -466,6 +466,13 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
             gate: GateConfig {
                 max_valid_ms: config.max_valid_ms,
                 window_s: config.cmd_window_s * config.speed,
+                // Within its own airframe's and gimbal's rates (announced in
+                // its `state`).
+                limits: RateLimits {
+                    yaw_rate: params.uav.yaw_rate_max,
+                    pan_rate: params.gimbal.pan_rate_max,
+                    tilt_rate: params.gimbal.tilt_rate_max,
+                },
                 ..GateConfig::default()
             },
             grace_until: Some(config.startup_grace_s),

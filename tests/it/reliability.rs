@@ -723,7 +723,7 @@ const CLI_MIN_REFUSED: u64 = 2500;
 fn parsed_as_typed(command: &keepsight::cli::Command, args: &[&str]) -> bool {
     use keepsight::cli::Command as C;
     let name = match command {
-        C::Params => "params",
+        C::Params(_) => "params",
         C::Sim(_) => "sim",
         C::Compare(_) => "compare",
         C::Replay(_) => "replay",
