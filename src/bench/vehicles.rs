@@ -533,13 +533,13 @@ async fn fly(link: VehicleLink, spec: FlySpec, mut stop: watch::Receiver<bool>) 
     f.finish()
 }
 
-/// Run the vehicles until stdin ends (or a `stop` line, or
-/// `--max-seconds`).
+/// Run the vehicles until stdin ends (or a `stop` line, `--max-seconds`,
+/// or `shutdown`: SIGINT or SIGTERM).
 ///
 /// # Errors
 /// Bad arguments, a scenario that does not load, a session or declaration
 /// failure.
-pub async fn run(args: VehiclesArgs) -> Result<VehiclesReport> {
+pub async fn run(args: VehiclesArgs, mut shutdown: crate::shutdown::Shutdown) -> Result<VehiclesReport> {
     anyhow::ensure!((1..=5000).contains(&args.vehicles), "--vehicles must be in [1, 5000]");
     for (name, v) in [
         ("--warmup", args.warmup),
@@ -604,7 +604,7 @@ pub async fn run(args: VehiclesArgs) -> Result<VehiclesReport> {
         tokio::time::sleep_until(window.steady_until.into()).await;
         println!("phase steady_end {:.6}", window.unix(window.steady_until));
     });
-    // Stop at end of stdin, a `stop` line or the time limit.
+    // Stop at end of stdin, a `stop` line, the time limit or a signal.
     let stdin = tokio::task::spawn_blocking(|| {
         let mut line = String::new();
         for _ in 0..1_000_000 {
@@ -620,6 +620,7 @@ pub async fn run(args: VehiclesArgs) -> Result<VehiclesReport> {
     tokio::select! {
         _ = stdin => {}
         () = limit => tracing::warn!("--max-seconds reached: stopping"),
+        () = shutdown.wait() => tracing::info!("stopping on a signal"),
     }
     phases.abort();
     let _ = stop_tx.send(true);
@@ -651,8 +652,8 @@ pub async fn run(args: VehiclesArgs) -> Result<VehiclesReport> {
 ///
 /// # Errors
 /// As [`run`].
-pub async fn command(args: VehiclesArgs) -> Result<crate::shell::Report> {
-    let r = run(args).await?;
+pub async fn command(args: VehiclesArgs, shutdown: crate::shutdown::Shutdown) -> Result<crate::shell::Report> {
+    let r = run(args, shutdown).await?;
     crate::shell::Report::json(&r)
 }
 

@@ -141,7 +141,7 @@ pub fn run(command: Command) -> Result<Report> {
         } => shell::block_on(|stop| crate::bench::fleet_command(args, stop)),
         Command::Bench {
             which: BenchCommand::Vehicles(args),
-        } => shell::block_on(|_| crate::bench::vehicles::command(args)),
+        } => shell::block_on(|stop| crate::bench::vehicles::command(args, stop)),
         Command::Replay(args) => shell::block_on(|stop| crate::dashboard::replay::run(args, stop)),
         Command::Serve(args) => shell::block_on(|stop| serve::serve(args, stop)),
         Command::Vehicle(args) => shell::block_on(|stop| serve::vehicle(args, stop)),

@@ -193,3 +193,49 @@ fn bench_fleet_with_two_station_processes_reports_owners_and_a_takeover() {
         "a vehicle went back and forth between two stations within a second: {v}"
     );
 }
+
+/// `keepsight bench vehicles` stops on SIGTERM like every long-running
+/// command: it reports what it flew (one JSON line, exit 0) within a few
+/// seconds, although its stdin stays open and `--max-seconds` is an hour
+/// away. A real process and a real signal: the runtime's signal handler
+/// must hand the stop to the command, which a call of the library could
+/// not show.
+#[test]
+fn bench_vehicles_stop_on_a_signal_and_report() {
+    let endpoint = format!("tcp/{}", crate::util::net::free_tcp_addr());
+    let _router = crate::util::process::spawn_router(None, &endpoint);
+    let child = Command::new(env!("CARGO_BIN_EXE_keepsight"))
+        .args(["bench", "vehicles", "--connect", &endpoint, "--prefix", "ks-bench-sig"])
+        .args([
+            "--vehicles",
+            "2",
+            "--warmup",
+            "0.5",
+            "--steady",
+            "1",
+            "--max-seconds",
+            "3600",
+        ])
+        .env_remove("ZENOH_CONFIG")
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("run keepsight");
+    let mut kid = crate::util::process::Kid::new(child);
+    // Flying, its stdin open: only the signal can end it now.
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    assert!(
+        kid.child().try_wait().expect("try_wait").is_none(),
+        "bench vehicles ended by itself"
+    );
+    crate::util::process::terminate(&mut kid, "bench vehicles", std::time::Duration::from_secs(15));
+    let mut out = String::new();
+    if let Some(s) = kid.child().stdout.as_mut() {
+        std::io::Read::read_to_string(s, &mut out).expect("stdout");
+    }
+    let last = out.lines().last().unwrap_or_default();
+    let v: serde_json::Value = serde_json::from_str(last).unwrap_or_else(|e| panic!("{e}: {out}"));
+    assert_eq!(v["vehicles"].as_u64(), Some(2), "{v}");
+    assert_eq!(v["per_vehicle"].as_array().map(Vec::len), Some(2), "{v}");
+}
