@@ -521,6 +521,34 @@ fn within(field: &str, limit: &Limit, x: f64) -> Result<(), ConfigError> {
     }
 }
 
+/// The dotted path of the first non-finite number in `v` (serde_json writes
+/// NaN and the infinities as `null`; no parameter is optional).
+fn first_non_finite(v: &serde_json::Value, path: &mut String) -> Option<String> {
+    use serde_json::Value;
+    match v {
+        Value::Null => Some(path.clone()),
+        Value::Number(n) => (!n.as_f64().is_some_and(f64::is_finite)).then(|| path.clone()),
+        Value::Array(items) => items.iter().enumerate().find_map(|(i, item)| {
+            let len = path.len();
+            path.push_str(&format!("[{i}]"));
+            let found = first_non_finite(item, path);
+            path.truncate(len);
+            found
+        }),
+        Value::Object(fields) => fields.iter().find_map(|(k, item)| {
+            let len = path.len();
+            if !path.is_empty() {
+                path.push('.');
+            }
+            path.push_str(k);
+            let found = first_non_finite(item, path);
+            path.truncate(len);
+            found
+        }),
+        _ => None,
+    }
+}
+
 /// [`within`] for an integer field.
 fn within_count(field: &str, limit: &Limit, n: u64) -> Result<(), ConfigError> {
     within(field, limit, n as f64)
@@ -571,7 +599,20 @@ impl Params {
         self.validate_gimbal()?;
         self.validate_baselines()?;
         self.validate_escort()?;
-        self.validate_wind_and_guard()
+        self.validate_wind_and_guard()?;
+        self.validate_all_finite()
+    }
+
+    /// The net under the bounds above: no number anywhere in the parameters
+    /// is NaN or infinite, so a field whose bound is forgotten still cannot
+    /// carry a NaN into a command. The error names the field's path.
+    fn validate_all_finite(&self) -> Result<(), ConfigError> {
+        let value =
+            serde_json::to_value(self).map_err(|e| invalid("parameters", format!("cannot be serialised: {e}")))?;
+        match first_non_finite(&value, &mut String::new()) {
+            Some(path) => Err(invalid(&path, "must be a finite number".to_owned())),
+            None => Ok(()),
+        }
     }
 
     /// The camera, the airframe and the perception range (Eqs. 12-13,
@@ -732,6 +773,7 @@ impl Params {
         within("wind.gps_position_std_m", &L::POSITIVE_DISTANCE_M, w.gps_position_std_m)?;
         let g = &self.guard;
         within("guard.release_share", &L::SHARE, g.release_share)?;
+        within("guard.range_share", &L::SHARE, g.range_share)?;
         if g.release_share < 1.0 || g.range_share <= g.release_share || g.range_share > 20.0 {
             return Err(invalid(
                 "guard.range_share",
@@ -794,6 +836,23 @@ mod tests {
         // The bounds themselves are admitted (R_d and R_M kept in Eqs. 17-18).
         let edge = "[uav]\nyaw_rate_max = 2.0\n[gimbal]\npan_rate_max = 10.0\ntilt_rate_max = 10.0\n";
         Params::from_toml(edge, "input").unwrap();
+    }
+
+    #[test]
+    fn a_nan_in_any_field_is_refused_by_name() {
+        // guard.range_share = nan once slipped past its relational check
+        // (every comparison with NaN is false).
+        let e = Params::from_toml("[guard]\nrange_share = nan\n", "input").unwrap_err();
+        assert!(e.to_string().contains("guard.range_share"), "{e}");
+        // The net under the bounds names the path of any non-finite number.
+        let mut p = Params::default();
+        p.mpc.q_s[1] = f64::INFINITY;
+        assert_eq!(
+            first_non_finite(&serde_json::to_value(&p).unwrap(), &mut String::new()).as_deref(),
+            Some("mpc.q_s[1]")
+        );
+        assert!(p.validate_all_finite().unwrap_err().to_string().contains("mpc.q_s[1]"));
+        Params::default().validate_all_finite().unwrap();
     }
 
     #[test]
