@@ -10,7 +10,10 @@ use std::process::Command;
 fn main() {
     println!("cargo:rerun-if-changed=web/package.json");
     println!("cargo:rerun-if-changed=web/package-lock.json");
-    println!("cargo:rerun-if-changed=web/node_modules/uplot/dist");
+    // The installed file, not its folder: a folder that did not exist
+    // before this script ran counts as changed on the next build, which
+    // would rebuild the crate once more after every fresh install.
+    println!("cargo:rerun-if-changed=web/node_modules/uplot/dist/uPlot.iife.min.js");
     println!("cargo:rerun-if-changed=web/app");
     let dist = Path::new("web/node_modules/uplot/dist/uPlot.iife.min.js");
     if dist.exists() {
