@@ -277,20 +277,49 @@ pub struct EscortParams {
     /// The escort starts only once both 1-sigmas of the estimated velocity
     /// are below this, m/s.
     pub enter_std_mps: f64,
-    /// The station: this far from the target, metres ...
-    pub standoff_m: f64,
+    /// The station's distance from the target, as a share of `R_M`
+    /// (`perception.range_limit_m`) ...
+    pub standoff_share: f64,
     /// ... in this direction from the target's course, degrees,
     /// counter-clockwise: 180 behind it, 90 on its left (the target on the
     /// UAV's right wing, as in the ideal state).
     pub station_bearing_deg: f64,
     /// Ground-speed correction per metre off station, 1/s.
     pub speed_gain: f64,
-    /// The largest ground-speed correction, m/s.
-    pub correction_max_mps: f64,
-    /// The weave turns back past this offset across the track, metres.
-    pub weave_half_width_m: f64,
+    /// The largest ground-speed correction, as a share of the airspeed
+    /// (`uav.airspeed_mps`).
+    pub correction_share: f64,
+    /// The weave turns back past this offset across the track, as a share
+    /// of the turn radius `V_t / u_max` (`uav.airspeed_mps /
+    /// uav.yaw_rate_max`).
+    pub weave_share: f64,
     /// Yaw rate per radian of heading error, 1/s.
     pub heading_gain: f64,
+    /// The station's distance in metres, overriding `standoff_share` (an
+    /// airframe-independent setting, as parameter files before the shares
+    /// had; omitted, the share applies).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub standoff_m: Option<f64>,
+    /// The largest ground-speed correction in m/s, overriding
+    /// `correction_share`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub correction_max_mps: Option<f64>,
+    /// The weave's half width in metres, overriding `weave_share`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weave_half_width_m: Option<f64>,
+}
+
+/// The escort's distances and speeds resolved for one airframe
+/// ([`Params::escort_geometry`]): the shares of [`EscortParams`] times the
+/// aircraft's own `R_M`, turn radius and airspeed, or their overrides.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EscortGeometry {
+    /// The station's distance from the target, metres.
+    pub standoff_m: f64,
+    /// The largest ground-speed correction, m/s.
+    pub correction_max_mps: f64,
+    /// The weave's half width across the track, metres.
+    pub weave_half_width_m: f64,
 }
 
 /// Every controller parameter.
@@ -490,12 +519,17 @@ impl Default for EscortParams {
             enter_orbit_share: 0.87,
             exit_orbit_share: 0.82,
             enter_std_mps: 1.0,
-            standoff_m: 60.0,
+            // 60 m at R_M = 100 m; 6 m/s at 16 m/s; 10 m at the 32 m turn
+            // radius of 16 m/s and 0.5 rad/s (all exact in binary).
+            standoff_share: 0.6,
             station_bearing_deg: 160.0,
             speed_gain: 0.15,
-            correction_max_mps: 6.0,
-            weave_half_width_m: 10.0,
+            correction_share: 0.375,
+            weave_share: 0.3125,
             heading_gain: 1.0,
+            standoff_m: None,
+            correction_max_mps: None,
+            weave_half_width_m: None,
         }
     }
 }
@@ -746,19 +780,52 @@ impl Params {
             ));
         }
         within("escort.enter_std_mps", &L::SPEED_MPS, s.enter_std_mps)?;
-        within("escort.standoff_m", &L::POSITIVE_DISTANCE_M, s.standoff_m)?;
+        within("escort.standoff_share", &L::SHARE, s.standoff_share)?;
+        within("escort.correction_share", &L::SHARE, s.correction_share)?;
+        within("escort.weave_share", &L::SHARE, s.weave_share)?;
+        let overrides = [
+            ("escort.standoff_m", &L::POSITIVE_DISTANCE_M, s.standoff_m),
+            ("escort.correction_max_mps", &L::SPEED_MPS, s.correction_max_mps),
+            ("escort.weave_half_width_m", &L::DISTANCE_M, s.weave_half_width_m),
+        ];
+        for (field, limit, value) in overrides {
+            value.map_or(Ok(()), |x| within(field, limit, x))?;
+        }
         let range_limit = self.perception.range_limit_m;
-        if s.standoff_m >= range_limit {
+        let g = self.escort_geometry();
+        if g.standoff_m >= range_limit {
+            let field = if s.standoff_m.is_some() {
+                "escort.standoff_m"
+            } else {
+                "escort.standoff_share"
+            };
             return Err(invalid(
-                "escort.standoff_m",
-                format!("must be below perception.range_limit_m ({range_limit})"),
+                field,
+                format!(
+                    "puts the station {} m from the target, not below perception.range_limit_m ({range_limit})",
+                    g.standoff_m
+                ),
             ));
         }
         within("escort.station_bearing_deg", &L::BEARING_DEG, s.station_bearing_deg)?;
         within("escort.speed_gain", &L::GAIN, s.speed_gain)?;
-        within("escort.correction_max_mps", &L::SPEED_MPS, s.correction_max_mps)?;
-        within("escort.weave_half_width_m", &L::DISTANCE_M, s.weave_half_width_m)?;
         within("escort.heading_gain", &L::GAIN, s.heading_gain)
+    }
+
+    /// The escort's distances and speeds for this airframe: each share of
+    /// [`EscortParams`] times `R_M`, the turn radius `V_t / u_max` or the
+    /// airspeed (nominal, so the geometry does not move with the measured
+    /// airspeed), unless its metre or m/s override is set.
+    pub fn escort_geometry(&self) -> EscortGeometry {
+        let e = &self.escort;
+        let turn_radius = self.uav.airspeed_mps / self.uav.yaw_rate_max;
+        EscortGeometry {
+            standoff_m: e.standoff_m.unwrap_or(e.standoff_share * self.perception.range_limit_m),
+            correction_max_mps: e
+                .correction_max_mps
+                .unwrap_or(e.correction_share * self.uav.airspeed_mps),
+            weave_half_width_m: e.weave_half_width_m.unwrap_or(e.weave_share * turn_radius),
+        }
     }
 
     /// The station's wind estimate and the no-runaway guard.
@@ -836,6 +903,37 @@ mod tests {
         // The bounds themselves are admitted (R_d and R_M kept in Eqs. 17-18).
         let edge = "[uav]\nyaw_rate_max = 2.0\n[gimbal]\npan_rate_max = 10.0\ntilt_rate_max = 10.0\n";
         Params::from_toml(edge, "input").unwrap();
+    }
+
+    #[test]
+    fn the_escort_is_in_the_airframes_units_and_its_defaults_are_the_metres_they_replace() {
+        // Exactly the 60 m, 6 m/s and 10 m the defaults had in metres, so
+        // every default flight is unchanged to the bit.
+        let p = Params::default();
+        let g = p.escort_geometry();
+        assert_eq!(
+            (g.standoff_m, g.correction_max_mps, g.weave_half_width_m),
+            (60.0, 6.0, 10.0)
+        );
+        // Another airframe's file needs only its own numbers ...
+        let cub = Params::from_toml(
+            "[uav]\nairspeed_mps = 25.7\nyaw_rate_max = 0.3\naltitude_m = 80.0\n\
+             [perception]\nrange_limit_m = 160.0\ndesired_radius_m = 115.0\n",
+            "input",
+        )
+        .unwrap();
+        let g = cub.escort_geometry();
+        assert!((g.standoff_m - 96.0).abs() < 1e-9, "{g:?}");
+        assert!((g.correction_max_mps - 9.6375).abs() < 1e-9, "{g:?}");
+        assert!((g.weave_half_width_m - 0.3125 * 25.7 / 0.3).abs() < 1e-9, "{g:?}");
+        // ... a metre setting (as older files and recordings carry) wins,
+        // and one beyond R_M is refused by its name.
+        let fixed = Params::from_toml("[escort]\nstandoff_m = 60.0\n", "input").unwrap();
+        assert_eq!(fixed.escort_geometry().standoff_m, 60.0);
+        let e = Params::from_toml("[escort]\nstandoff_m = 150.0\n", "input").unwrap_err();
+        assert!(e.to_string().contains("escort.standoff_m"), "{e}");
+        let e = Params::from_toml("[escort]\nstandoff_share = 1.5\n", "input").unwrap_err();
+        assert!(e.to_string().contains("escort.standoff_share"), "{e}");
     }
 
     #[test]

@@ -44,7 +44,7 @@
 //! restarts. This module owns that hysteresis and the law; it knows
 //! nothing of the costs or the solver.
 
-use crate::config::{EscortParams, Params};
+use crate::config::{EscortGeometry, EscortParams, Params};
 use crate::controller::estimator::TargetEstimate;
 pub use crate::controller::feasible::tightest_orbit_m;
 use crate::geometry::wrap_pi;
@@ -122,8 +122,9 @@ impl Escort {
     /// The yaw-rate command (rad/s, before Eqs. 12-13) that keeps station
     /// by the target of `estimate`, for a UAV with heading `yaw`
     /// (radians, ENU) and airspeed `airspeed` (m/s).
-    pub fn yaw_rate(&mut self, estimate: &TargetEstimate, yaw: f64, airspeed: f64, p: &EscortParams) -> f64 {
-        let (theta, phi, offset) = self.track(estimate, airspeed, p);
+    pub fn yaw_rate(&mut self, estimate: &TargetEstimate, yaw: f64, airspeed: f64, params: &Params) -> f64 {
+        let (p, g) = (&params.escort, params.escort_geometry());
+        let (theta, phi, offset) = self.track(estimate, airspeed, p, &g);
         if self.side == 0.0 {
             // Start on the side nearer the current heading.
             self.side = if wrap_pi(theta + phi - yaw).abs() <= wrap_pi(theta - phi - yaw).abs() {
@@ -132,9 +133,9 @@ impl Escort {
                 -1.0
             };
         }
-        if offset > p.weave_half_width_m {
+        if offset > g.weave_half_width_m {
             self.side = -1.0;
-        } else if offset < -p.weave_half_width_m {
+        } else if offset < -g.weave_half_width_m {
             self.side = 1.0;
         }
         let psi_d = theta + self.side * phi;
@@ -146,7 +147,7 @@ impl Escort {
     /// `phi` about it (radians, 0 when the UAV must fly at least as fast as
     /// its airspeed along it) and the UAV's offset to the left of its
     /// station across `theta` (metres).
-    fn track(&self, e: &TargetEstimate, airspeed: f64, p: &EscortParams) -> (f64, f64, f64) {
+    fn track(&self, e: &TargetEstimate, airspeed: f64, p: &EscortParams, g: &EscortGeometry) -> (f64, f64, f64) {
         let [vx, vy] = e.air_velocity();
         let speed = vx.hypot(vy);
         let c = if speed > 1e-6 {
@@ -160,16 +161,16 @@ impl Escort {
         let (sb, cb) = p.station_bearing_deg.to_radians().sin_cos();
         let n = [-c[1], c[0]];
         let station = [
-            p.standoff_m * (cb * c[0] + sb * n[0]),
-            p.standoff_m * (cb * c[1] + sb * n[1]),
+            g.standoff_m * (cb * c[0] + sb * n[0]),
+            g.standoff_m * (cb * c[1] + sb * n[1]),
         ];
         let err = [e.relative[0] + station[0], e.relative[1] + station[1]];
         let mut corr = [p.speed_gain * err[0], p.speed_gain * err[1]];
         let size = corr[0].hypot(corr[1]);
-        if size > p.correction_max_mps {
+        if size > g.correction_max_mps {
             corr = [
-                corr[0] * p.correction_max_mps / size,
-                corr[1] * p.correction_max_mps / size,
+                corr[0] * g.correction_max_mps / size,
+                corr[1] * g.correction_max_mps / size,
             ];
         }
         let vd = [vx + corr[0], vy + corr[1]];
@@ -253,25 +254,25 @@ mod tests {
 
     /// The station straight behind the target, so the geometry below is
     /// along one axis.
-    fn behind() -> EscortParams {
-        EscortParams {
-            station_bearing_deg: 180.0,
-            ..EscortParams::default()
-        }
+    fn behind() -> Params {
+        let mut params = Params::default();
+        params.escort.station_bearing_deg = 180.0;
+        params
     }
 
     #[test]
     fn at_its_station_the_uav_weaves_about_the_targets_course() {
-        let p = EscortParams::default();
+        let params = Params::default();
+        let (p, g) = (&params.escort, params.escort_geometry());
         let escort = Escort::new();
         // Target driving north-east at 11 m/s; the UAV sits exactly at the
         // station, standoff_m from the target at station_bearing_deg from
         // its course: r = target - UAV = -station.
         let course = std::f64::consts::FRAC_PI_4;
         let bearing = course + p.station_bearing_deg.to_radians();
-        let r = [-p.standoff_m * bearing.cos(), -p.standoff_m * bearing.sin()];
+        let r = [-g.standoff_m * bearing.cos(), -g.standoff_m * bearing.sin()];
         let e = estimate(r, [11.0 * course.cos(), 11.0 * course.sin()]);
-        let (theta, phi, offset) = escort.track(&e, 16.0, &p);
+        let (theta, phi, offset) = escort.track(&e, 16.0, p, &g);
         assert!((theta - course).abs() < 1e-9, "theta {theta}");
         assert!((phi - (11.0_f64 / 16.0).acos()).abs() < 1e-9, "phi {phi}");
         assert!(offset.abs() < 1e-9, "offset {offset}");
@@ -279,52 +280,54 @@ mod tests {
 
     #[test]
     fn a_lagging_uav_flies_straight_at_its_station_and_a_leading_one_weaves() {
-        let p = behind();
+        let params = behind();
+        let (p, g) = (&params.escort, params.escort_geometry());
         let mut escort = Escort::new();
         // Target 150 m east of the UAV, driving east at 11 m/s: the UAV is
         // 150 - d behind its station and must fly flat out, due east.
         let far = estimate([150.0, 0.0], [11.0, 0.0]);
-        let (theta, phi, offset) = escort.track(&far, 16.0, &p);
+        let (theta, phi, offset) = escort.track(&far, 16.0, p, &g);
         assert!(theta.abs() < 1e-12, "theta {theta}");
         assert!(phi.abs() < 1e-12, "phi {phi}");
         assert!(offset.abs() < 1e-9, "offset {offset}");
         // Heading north, it is told to turn right (negative yaw rate).
-        assert!(escort.yaw_rate(&far, std::f64::consts::FRAC_PI_2, 16.0, &p) < 0.0);
+        assert!(escort.yaw_rate(&far, std::f64::consts::FRAC_PI_2, 16.0, &params) < 0.0);
         // At its station: the mean ground speed must be the target's, so
         // the UAV weaves at acos(11 / 16) about east.
-        let home = estimate([p.standoff_m, 0.0], [11.0, 0.0]);
-        let (theta, phi, _) = escort.track(&home, 16.0, &p);
+        let home = estimate([g.standoff_m, 0.0], [11.0, 0.0]);
+        let (theta, phi, _) = escort.track(&home, 16.0, p, &g);
         assert!(theta.abs() < 1e-12);
         assert!((phi - (11.0_f64 / 16.0).acos()).abs() < 1e-12, "phi {phi}");
         // Ahead of its station (too close behind the target) it slows, so
         // weaves wider, never reversing.
-        let close = estimate([p.standoff_m - 40.0, 0.0], [11.0, 0.0]);
-        let (theta, phi_close, _) = escort.track(&close, 16.0, &p);
+        let close = estimate([g.standoff_m - 40.0, 0.0], [11.0, 0.0]);
+        let (theta, phi_close, _) = escort.track(&close, 16.0, p, &g);
         assert!(theta.abs() < 1e-12);
         assert!(phi_close > phi && phi_close < std::f64::consts::FRAC_PI_2);
     }
 
     #[test]
     fn the_weave_flips_side_past_its_half_width() {
-        let p = behind();
+        let params = behind();
+        let (p, g) = (&params.escort, params.escort_geometry());
         let mut escort = Escort::new();
-        let w = p.weave_half_width_m;
+        let w = g.weave_half_width_m;
         // The UAV is w + 1 m left (north) of its station: head right of the
         // track, i.e. the desired heading is theta - phi.
-        let left = estimate([p.standoff_m, -(w + 1.0)], [11.0, 0.0]);
-        let (theta, phi, offset) = escort.track(&left, 16.0, &p);
+        let left = estimate([g.standoff_m, -(w + 1.0)], [11.0, 0.0]);
+        let (theta, phi, offset) = escort.track(&left, 16.0, p, &g);
         assert!(offset > w, "offset {offset}");
-        let u = escort.yaw_rate(&left, theta, 16.0, &p);
+        let u = escort.yaw_rate(&left, theta, 16.0, &params);
         assert!((u - p.heading_gain * -phi).abs() < 1e-9, "u {u}, phi {phi}");
         // Inside the band it keeps the side.
-        let inside = estimate([p.standoff_m, 0.0], [11.0, 0.0]);
-        let (theta, phi, _) = escort.track(&inside, 16.0, &p);
-        let u = escort.yaw_rate(&inside, theta, 16.0, &p);
+        let inside = estimate([g.standoff_m, 0.0], [11.0, 0.0]);
+        let (theta, phi, _) = escort.track(&inside, 16.0, p, &g);
+        let u = escort.yaw_rate(&inside, theta, 16.0, &params);
         assert!((u + p.heading_gain * phi).abs() < 1e-9);
         // Past the band on the right it flips back to the left.
-        let right = estimate([p.standoff_m, w + 1.0], [11.0, 0.0]);
-        let (theta, phi, _) = escort.track(&right, 16.0, &p);
-        let u = escort.yaw_rate(&right, theta, 16.0, &p);
+        let right = estimate([g.standoff_m, w + 1.0], [11.0, 0.0]);
+        let (theta, phi, _) = escort.track(&right, 16.0, p, &g);
+        let u = escort.yaw_rate(&right, theta, 16.0, &params);
         assert!((u - p.heading_gain * phi).abs() < 1e-9);
     }
 
@@ -338,7 +341,7 @@ mod tests {
         ) {
             let mut escort = Escort::new();
             escort.side = f64::from(side) - 1.0;
-            let u = escort.yaw_rate(&estimate([rx, ry], [vx, vy]), yaw, airspeed, &EscortParams::default());
+            let u = escort.yaw_rate(&estimate([rx, ry], [vx, vy]), yaw, airspeed, &Params::default());
             proptest::prop_assert!(u.is_finite());
             proptest::prop_assert!(escort.side == 1.0 || escort.side == -1.0);
         }
@@ -346,10 +349,9 @@ mod tests {
 
     #[test]
     fn non_finite_input_gives_a_finite_command() {
-        let p = EscortParams::default();
         let mut escort = Escort::new();
         let bad = estimate([f64::NAN, 0.0], [11.0, f64::INFINITY]);
-        assert!(escort.yaw_rate(&bad, 0.0, 16.0, &p).is_finite());
+        assert!(escort.yaw_rate(&bad, 0.0, 16.0, &Params::default()).is_finite());
         assert!(!escort.update(Some(&bad), 16.0, true, &Params::default()));
     }
 }

@@ -176,9 +176,7 @@ impl ProposedEst {
     fn escort_step(&mut self, obs: &Observation, estimate: &TargetEstimate) -> Step {
         let started = std::time::Instant::now();
         let p = &self.params;
-        let wanted = self
-            .escort
-            .yaw_rate(estimate, obs.attitude.yaw, obs.airspeed, &p.escort);
+        let wanted = self.escort.yaw_rate(estimate, obs.attitude.yaw, obs.airspeed, p);
         let previous = self.mpc.previous();
         let yaw_rate = enforce_yaw_limits(wanted, previous, p.uav.yaw_rate_max, p.uav.yaw_rate_step_max);
         let (pan_rate, tilt_rate) = match obs.pixel {

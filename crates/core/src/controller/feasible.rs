@@ -200,14 +200,19 @@ fn findings(params: &Params, f: &Feasibility) -> Vec<Finding> {
         }
     }
     let e = &params.escort;
-    if e.enabled && e.standoff_m < f.turn_radius_m {
+    let standoff = params.escort_geometry().standoff_m;
+    if e.enabled && standoff < f.turn_radius_m {
         out.push(Finding {
             severity: Severity::Warning,
-            parameter: "escort.standoff_m",
+            parameter: if e.standoff_m.is_some() {
+                "escort.standoff_m"
+            } else {
+                "escort.standoff_share"
+            },
             message: format!(
-                "the escort's station {:.1} m behind the target is inside the turn radius {:.1} m: its weave \
+                "the escort's station {standoff:.1} m behind the target is inside the turn radius {:.1} m: its weave \
                  cannot turn about it and overshoots it every reversal",
-                e.standoff_m, f.turn_radius_m
+                f.turn_radius_m
             ),
         });
     }
@@ -307,8 +312,9 @@ mod tests {
 
     /// A J3Cub with the settings a user would pick (25.7 m/s, 0.3 rad/s,
     /// R_M 160, R_d 115, escort on): the orbit at R_d holds 4.1 m/s, one at
-    /// R_M - dR = 148 m holds 8.1 m/s, yet the escort starts at 7.1 m/s,
-    /// and its 60 m station is inside the 85.7 m turn radius.
+    /// R_M - dR = 148 m holds 8.1 m/s, yet the escort starts at 7.1 m/s.
+    /// Its station, 0.6 R_M = 96 m, clears the 85.7 m turn radius; the 60 m
+    /// a fixed-metre setting gives every airframe would not.
     #[test]
     fn a_j3cub_with_its_users_settings_gets_its_two_warnings() {
         let mut p = Params::default();
@@ -325,6 +331,11 @@ mod tests {
         assert!((start - 7.06).abs() < 0.01, "{start}");
         let params: Vec<_> = f.findings.iter().map(|x| x.parameter).collect();
         assert!((f.orbits[1].still_air_mps - 8.08).abs() < 0.01, "{:?}", f.orbits);
+        assert_eq!(params, ["escort.enter_orbit_share"]);
+        assert!((p.escort_geometry().standoff_m - 96.0).abs() < 1e-9);
+        p.escort.standoff_m = Some(60.0);
+        let f = check(&p, 5.0);
+        let params: Vec<_> = f.findings.iter().map(|x| x.parameter).collect();
         assert_eq!(params, ["escort.enter_orbit_share", "escort.standoff_m"]);
         assert!(!f.has_errors());
         assert!(render(&f).contains("warning: escort.standoff_m"));

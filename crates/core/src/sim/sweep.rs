@@ -427,7 +427,7 @@ pub struct Goals {
     pub beyond_1_3_rm: usize,
     /// Of them, cells whose [`along_track_growth`] puts 1.3 R_M out of
     /// reach of a UAV that starts the interval at the escort's station
-    /// behind the target (`escort.standoff_m` back along its course, times
+    /// behind the target (the escort's standoff back along its course, times
     /// the cosine of `escort.station_bearing_deg`).
     pub beyond_out_of_reach: usize,
     /// Cells with the target in the image in under 99 % of frames.
@@ -456,8 +456,8 @@ pub fn goals(rows: &[Row], method: &str, baselines: &[&str], scenarios: &[&str])
             && a.air_data == b.air_data
     };
     // The escort's station, how far behind the target along its course.
-    let e = crate::config::Params::default().escort;
-    let station = -e.standoff_m * e.station_bearing_deg.to_radians().cos();
+    let params = crate::config::Params::default();
+    let station = -params.escort_geometry().standoff_m * params.escort.station_bearing_deg.to_radians().cos();
     let mut g = Goals {
         better_than: baselines.iter().map(|b| ((*b).to_owned(), 0)).collect(),
         worst: (0.0, 1.0, 0.0),
