@@ -346,10 +346,41 @@ pub struct Params {
     pub estimator: EstimatorParams,
     /// The escort law of `proposed+est`.
     pub escort: EscortParams,
+    /// `proposed+est`'s orbit radius, adapted to the target's speed.
+    pub orbit: OrbitParams,
     /// The station's wind estimate (`controller::wind`).
     pub wind: WindParams,
     /// The no-runaway guard around every method (`controller::guard`).
     pub guard: GuardParams,
+}
+
+/// `proposed+est`'s orbit radius chosen online (`controller::est`): the
+/// desired radius `R_d` is raised, inside `[R_d, R_M - dR]`, to the tightest
+/// orbit that keeps up with the target's estimated speed through the air
+/// (`controller::feasible`), and falls back to `R_d` as the target slows.
+/// The paper's `proposed` keeps its fixed `R_d`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OrbitParams {
+    /// Whether `proposed+est` adapts its radius (off: the fixed `R_d`).
+    pub adaptive: bool,
+    /// Added to the estimated speed through the air before the tightest
+    /// orbit is taken, m/s: the orbit needs some turn rate to spare.
+    pub speed_margin_mps: f64,
+    /// Time constant of the radius's first-order filter, seconds.
+    pub time_s: f64,
+}
+
+impl Default for OrbitParams {
+    fn default() -> Self {
+        Self {
+            // Off: it helps in still air and hurts in wind (default.toml
+            // gives the measured figures).
+            adaptive: false,
+            speed_margin_mps: 1.0,
+            time_s: 3.0,
+        }
+    }
 }
 
 /// The station's wind estimate (`controller::wind`).
@@ -767,6 +798,9 @@ impl Params {
 
     /// The escort law of `proposed+est`.
     fn validate_escort(&self) -> Result<(), ConfigError> {
+        let o = &self.orbit;
+        within("orbit.speed_margin_mps", &L::SPEED_MPS, o.speed_margin_mps)?;
+        within("orbit.time_s", &L::TIME_S, o.time_s)?;
         let s = &self.escort;
         within("escort.enter_orbit_share", &L::SHARE, s.enter_orbit_share)?;
         within("escort.exit_orbit_share", &L::SHARE, s.exit_orbit_share)?;

@@ -39,12 +39,20 @@
 //! Eq. 9, in the escort's frames and the MPC's alike; every other frame
 //! keeps Eq. 9.
 //!
+//! With `orbit.adaptive` on (off by default: `config/default.toml` gives
+//! the measured figures), the orbit's radius follows the estimate: the
+//! tightest orbit that keeps up with the target's speed through the air
+//! (`controller::feasible`), kept inside `[R_d, R_M - dR]` and filtered
+//! over `orbit.time_s`, replaces `R_d` in the ideal state's `alpha` (Eqs.
+//! 17-18) and the lost-target circle.
+//!
 //! This module owns only the coupling of the estimator to the MPC and the
 //! escort; it never changes the paper's costs.
 
 use crate::config::Params;
 use crate::controller::escort::Escort;
 use crate::controller::estimator::{TargetEstimate, VelocityEstimator};
+use crate::controller::feasible::tightest_orbit_m;
 use crate::controller::mpc::{Mpc, Variant};
 use crate::controller::wind::{WindEstimate, WindEstimator};
 use crate::controller::{
@@ -88,6 +96,11 @@ pub struct ProposedEst {
     escort: Escort,
     wind: WindEstimator,
     last_wind: Option<WindEstimate>,
+    /// The configured `R_d` (metres); `params` and the MPC carry the
+    /// adapted radius ([`ProposedEst::adapt_radius`]).
+    base_radius: f64,
+    /// The capture time of the last adaptation, seconds.
+    radius_t: Option<f64>,
 }
 
 impl ProposedEst {
@@ -101,7 +114,52 @@ impl ProposedEst {
             escort: Escort::new(),
             wind: WindEstimator::new(&params.wind),
             last_wind: None,
+            base_radius: params.perception.desired_radius_m,
+            radius_t: None,
         }
+    }
+
+    /// The orbit radius `proposed+est` flies now, metres (`R_d` unless
+    /// [`ProposedEst::adapt_radius`] raised it).
+    pub fn desired_radius(&self) -> f64 {
+        self.mpc.desired_radius()
+    }
+
+    /// The radius the orbit should fly for `estimate` at `airspeed` (m/s):
+    /// the tightest orbit that keeps up with the target's speed through
+    /// the air plus `orbit.speed_margin_mps` (`controller::feasible`), kept
+    /// inside `[R_d, R_M - dR]`; `R_d` without a trusted estimate or with
+    /// `orbit.adaptive` off.
+    pub fn wanted_radius(params: &Params, base_radius: f64, airspeed: f64, estimate: Option<&TargetEstimate>) -> f64 {
+        let o = &params.orbit;
+        let top = params.perception.range_limit_m - params.perception.range_margin_m;
+        match estimate {
+            Some(e) if o.adaptive && top > base_radius => {
+                let [vx, vy] = e.air_velocity();
+                let speed = vx.hypot(vy) + o.speed_margin_mps;
+                let r = tightest_orbit_m(speed, airspeed, params.uav.yaw_rate_max);
+                if r.is_finite() {
+                    r.clamp(base_radius, top)
+                } else {
+                    base_radius
+                }
+            }
+            _ => base_radius,
+        }
+    }
+
+    /// Move the orbit radius towards [`ProposedEst::wanted_radius`] through
+    /// a first-order filter of `orbit.time_s` (on the capture times, so a
+    /// dropout does not jump it), and give it to the MPC.
+    fn adapt_radius(&mut self, obs: &Observation, estimate: Option<&TargetEstimate>) {
+        let want = Self::wanted_radius(&self.params, self.base_radius, obs.airspeed, estimate);
+        let now = self.params.perception.desired_radius_m;
+        let dt = self.radius_t.map_or(0.0, |t| (obs.t - t).clamp(0.0, 1.0));
+        self.radius_t = Some(obs.t);
+        let r = now + (want - now) * (1.0 - (-dt / self.params.orbit.time_s).exp());
+        let r = if r.is_finite() { r } else { self.base_radius };
+        self.params.perception.desired_radius_m = r;
+        self.mpc.set_desired_radius(r);
     }
 
     /// The inner MPC (the proposed method's state), e.g. for its last problem.
@@ -213,6 +271,12 @@ impl Controller for ProposedEst {
         obs.validate(self.params.camera.width_px, self.params.camera.height_px)?;
         self.last_wind = self.wind.observe(obs);
         self.last = self.estimator.observe_in_wind(obs, self.last_wind.map(|w| w.wind));
+        let trusted = self.last.filter(|e| {
+            e.velocity_std()
+                .iter()
+                .all(|s| *s < self.params.estimator.trust_std_mps)
+        });
+        self.adapt_radius(obs, trusted.as_ref());
         // The orbit sees the target when its ideal-state pixel exists (the
         // target on the UAV's right); a detection on the left leaves the
         // paper's MPC nothing to track (it flies its lost-target circle,
@@ -222,11 +286,6 @@ impl Controller for ProposedEst {
         let escorting = self
             .escort
             .update(self.last.as_ref(), obs.airspeed, orbit_sees, &self.params);
-        let trusted = self.last.filter(|e| {
-            e.velocity_std()
-                .iter()
-                .all(|s| *s < self.params.estimator.trust_std_mps)
-        });
         let recover = self.params.escort.enabled && obs.pixel.is_some() && !orbit_sees;
         if let (true, Some(estimate)) = (escorting || recover, trusted) {
             return Ok(self.escort_step(obs, &estimate));
@@ -260,10 +319,15 @@ impl Controller for ProposedEst {
         self.escort.reset();
         self.wind.reset();
         self.last_wind = None;
+        self.radius_t = None;
+        self.params.perception.desired_radius_m = self.base_radius;
+        self.mpc.set_desired_radius(self.base_radius);
     }
 
     fn set_params(&mut self, params: &Params) {
         self.params = params.clone();
+        self.base_radius = params.perception.desired_radius_m;
+        self.radius_t = None;
         self.mpc.set_params(params);
         self.estimator.set_params(&params.estimator, params.camera.focal_px);
         self.wind.set_params(&params.wind);
@@ -279,5 +343,88 @@ impl Controller for ProposedEst {
 
     fn wind_estimate(&self) -> Option<WindEstimate> {
         self.last_wind
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn moving(vx: f64, vy: f64) -> TargetEstimate {
+        TargetEstimate {
+            t: 0.0,
+            relative: [50.0, 0.0],
+            velocity: [vx, vy],
+            wind: None,
+            covariance: [
+                [0.01, 0.0, 0.0, 0.0],
+                [0.0, 0.01, 0.0, 0.0],
+                [0.0, 0.0, 0.01, 0.0],
+                [0.0, 0.0, 0.0, 0.01],
+            ],
+            yaw: 0.0,
+            since_fix_s: 0.0,
+        }
+    }
+
+    #[test]
+    fn the_orbit_widens_to_keep_up_with_a_fast_target_inside_r_m_less_the_margin() {
+        let mut p = Params::default(); // 16 m/s, 0.5 rad/s, R_d 70, R_M 100, dR 12
+        p.orbit.adaptive = true;
+        let r = |e: Option<&TargetEstimate>| ProposedEst::wanted_radius(&p, 70.0, 16.0, e);
+        // A still target, or none trusted: R_d.
+        assert_eq!(r(None), 70.0);
+        assert_eq!(r(Some(&moving(0.0, 0.0))), 70.0);
+        // 4 m/s (+1 to spare): (16 + 5)^2 / 8 = 55 m, inside R_d: R_d.
+        assert_eq!(r(Some(&moving(4.0, 0.0))), 70.0);
+        // 9 m/s, paper-4.2's target: (16 + 10)^2 / 8 = 84.5 m.
+        assert!((r(Some(&moving(0.0, 9.0))) - 84.5).abs() < 1e-9);
+        // 12 m/s: wider than R_M - dR = 88 m, which caps it.
+        assert_eq!(r(Some(&moving(12.0, 0.0))), 88.0);
+        // In wind it is the speed through the air: 5 m/s over the ground
+        // into a 4 m/s headwind is 9 m/s through the air.
+        let mut headwind = moving(5.0, 0.0);
+        headwind.wind = Some([-4.0, 0.0]);
+        assert!((r(Some(&headwind)) - 84.5).abs() < 1e-9);
+        // Off, the paper's fixed R_d.
+        let mut off = p.clone();
+        off.orbit.adaptive = false;
+        assert_eq!(
+            ProposedEst::wanted_radius(&off, 70.0, 16.0, Some(&moving(0.0, 9.0))),
+            70.0
+        );
+    }
+
+    #[test]
+    fn the_radius_follows_through_its_filter_and_returns_to_r_d_on_reset() {
+        let mut p = Params::default();
+        p.orbit.adaptive = true;
+        let mut c = ProposedEst::new(&p);
+        let obs = |t: f64| Observation {
+            t,
+            pixel: None,
+            attitude: Attitude::default(),
+            gimbal: Default::default(),
+            airspeed: 16.0,
+            altitude: 50.0,
+            gps_position: None,
+            ground_velocity: None,
+            wind: None,
+        };
+        let fast = moving(0.0, 9.0);
+        c.adapt_radius(&obs(0.0), Some(&fast));
+        assert_eq!(c.desired_radius(), 70.0, "no time has passed");
+        // One time constant (3 s) in 1/16 s steps: 63 % of the way.
+        for k in 1..=48 {
+            c.adapt_radius(&obs(f64::from(k) / 16.0), Some(&fast));
+        }
+        let expected = 70.0 + (84.5 - 70.0) * (1.0 - (-1.0_f64).exp());
+        assert!((c.desired_radius() - expected).abs() < 1e-6, "{}", c.desired_radius());
+        assert_eq!(c.params.perception.desired_radius_m, c.desired_radius());
+        // A dropout of 10 s moves it at most one second's worth.
+        c.adapt_radius(&obs(13.0), None);
+        assert!(c.desired_radius() > 70.0 + 0.5 * (expected - 70.0));
+        c.reset();
+        assert_eq!(c.desired_radius(), 70.0);
     }
 }

@@ -83,6 +83,20 @@ impl Mpc {
         }
     }
 
+    /// Fly the orbit of radius `radius_m` (metres) from now on: the ideal
+    /// state's `alpha = atan(H / R_d)` (Eqs. 17-18) and the lost-target
+    /// circle take it in place of `perception.desired_radius_m`.
+    pub fn set_desired_radius(&mut self, radius_m: f64) {
+        if radius_m.is_finite() && radius_m > 0.0 {
+            self.params.perception.desired_radius_m = radius_m;
+        }
+    }
+
+    /// The orbit radius the MPC flies, metres.
+    pub fn desired_radius(&self) -> f64 {
+        self.params.perception.desired_radius_m
+    }
+
     /// Predict the next solves with the target moving at `motion` (m/s, in
     /// the UAV's heading frame at the frame's capture time; see
     /// `costs::Problem::motion`). A non-finite value reverts to the still
