@@ -102,6 +102,13 @@ fn spawn_feeder(fleet: Arc<Fleet>, ranges: Arc<Mutex<HashMap<String, (f64, f64)>
                     wind: (k == 0).then_some([0.0, 6.0]),
                     crab_rad: (k == 0).then_some(-0.36),
                     gimbal_control: None,
+                    // uav1's target can be orbited; uav8's is too fast for
+                    // any orbit inside R_M - dR.
+                    orbit_band_m: match k {
+                        0 => Some([60.0, rm - 12.0]),
+                        7 => Some([rm + 5.0, rm - 12.0]),
+                        _ => None,
+                    },
                 };
                 if !(k == 2 && step > 200) {
                     fleet.record(id, s, true);
@@ -422,6 +429,9 @@ async fn browser_shows_the_fleet_map_and_alarms() {
         assert!(at("uav3:stale") < at("uav2:out_of_range"), "{order:?}");
         assert!(at("uav2:out_of_range") < at("uav6:fallback"), "{order:?}");
         assert!(!order.iter().any(|o| o.starts_with("uav9:")), "uav9 flies normally: {order:?}");
+        // A target no orbit can hold is said, and one that can is not.
+        assert!(at("uav2:out_of_range") < at("uav8:too_fast"), "{order:?}");
+        assert!(!order.iter().any(|o| o == "uav1:too_fast"), "uav1's orbit holds: {order:?}");
         // Readable on a laptop: the map and the alarm list are on screen.
         let layout = client
             .execute(
@@ -436,7 +446,14 @@ async fn browser_shows_the_fleet_map_and_alarms() {
         assert!(n("map_bottom") <= n("height") && n("alarms_top") < n("height"), "{layout}");
         assert!(n("map_width") >= 300.0, "{layout}");
         std::fs::write(artifacts().join("dashboard-fleet-10.png"), client.screenshot().await.unwrap()).unwrap();
-        // An alarm selects its vehicle.
+        // An alarm selects its vehicle; the detail says why.
+        click_css(&client, "#alarms li[data-id=\"uav8\"][data-kind=\"too_fast\"]").await;
+        wait_js(
+            &client,
+            "document.getElementById('detail-status').textContent.includes('no orbit holds the target')",
+            Duration::from_secs(5),
+        )
+        .await;
         click_css(&client, "#alarms li[data-id=\"uav2\"]").await;
         wait_js(&client, "document.getElementById('detail-title').textContent === 'uav2'", Duration::from_secs(5)).await;
         // A click on uav9's arrow on the map selects uav9.

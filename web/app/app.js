@@ -219,6 +219,8 @@
       { label: 'R', stroke: '#0969da', width: 1.5, points: { show: false } },
       { label: 'R_M', stroke: '#cf222e', dash: [6, 4], points: { show: false } },
       { label: 'R_d', stroke: '#1a7f37', dash: [2, 3], points: { show: false } },
+      { label: 'tightest orbit', stroke: '#9a6700', dash: [1, 3], points: { show: false } },
+      { label: 'R_M − dR', stroke: '#9a6700', width: 0.75, points: { show: false } },
     ], { hooks: { drawClear: [outsideShade] } });
     S.plots.cmd = makePlot($('plot-cmd'), [
       { label: 'yaw rate', stroke: '#0969da', points: { show: false } },
@@ -243,7 +245,9 @@
   function renderPlots(w) {
     ensurePlots();
     const t = w.map((s) => s.t);
-    S.plots.range.setData([t, w.map((s) => val(s.range_m)), w.map((s) => val(s.range_limit_m)), w.map((s) => val(s.desired_radius_m))]);
+    const band = (s, i) => val(s.orbit_band_m ? s.orbit_band_m[i] : null);
+    S.plots.range.setData([t, w.map((s) => val(s.range_m)), w.map((s) => val(s.range_limit_m)), w.map((s) => val(s.desired_radius_m)),
+      w.map((s) => band(s, 0)), w.map((s) => band(s, 1))]);
     $('plot-range').dataset.points = String(w.filter((s) => val(s.range_m) !== null).length);
     S.plots.cmd.setData([t, w.map((s) => s.yaw_rate * DEG), w.map((s) => s.pan_rate * DEG), w.map((s) => s.tilt_rate * DEG)]);
     S.plots.solve.setData([t, w.map((s) => val(s.solve_us))]);
@@ -445,7 +449,17 @@
     if (s.crab_rad !== null && s.crab_rad !== undefined) {
       out += ' · heading − course ' + fmt(s.crab_rad * 180 / Math.PI, 1) + '°';
     }
-    return out;
+    return out + bandText(s);
+  }
+
+  // The orbits that can hold the target now: from the tightest that keeps
+  // up with its estimated speed through the air to R_M − dR.
+  function bandText(s) {
+    if (!s.orbit_band_m) return '';
+    const [lo, hi] = s.orbit_band_m;
+    return lo <= hi
+      ? ' · orbits ' + fmt(lo, 0) + '–' + fmt(hi, 0) + ' m hold the target'
+      : ' · no orbit holds the target (it needs ' + fmt(lo, 0) + ' m, R_M − dR is ' + fmt(hi, 0) + ' m)';
   }
 
   function renderDetail() {

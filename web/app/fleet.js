@@ -20,6 +20,10 @@
     { kind: 'out_of_range', label: 'OUT OF RANGE', sev: 1,
       test: (v) => v.link !== 'stale' && v.last && v.last.range_m != null && v.last.range_m > v.last.range_limit_m,
       text: (v) => 'R ' + v.last.range_m.toFixed(0) + ' m > R_M ' + v.last.range_limit_m.toFixed(0) + ' m' },
+    { kind: 'too_fast', label: 'TOO FAST', sev: 2,
+      test: (v) => v.link !== 'stale' && v.last && v.last.orbit_band_m && v.last.orbit_band_m[0] > v.last.orbit_band_m[1],
+      text: (v) => 'no orbit holds the target: it needs ' + v.last.orbit_band_m[0].toFixed(0) + ' m, R_M − dR is ' +
+        v.last.orbit_band_m[1].toFixed(0) + ' m' },
     { kind: 'lost', label: 'LOST', sev: 2,
       test: (v) => v.link !== 'stale' && !v.paused && v.last && (v.last.mode === 'lost' || v.last.range_m == null),
       text: () => 'target not seen' },

@@ -921,7 +921,24 @@ impl VehicleLoop {
             wind: wind.and_then(|w| finite2(w.wind)),
             crab_rad: controller::wind::crab_angle(s.yaw, s.airspeed, obs.ground_velocity, wind.map(|w| w.wind)),
             gimbal_control: s.gimbal_control.clone(),
+            orbit_band_m: estimate.and_then(|e| self.orbit_band(&e, s.airspeed)),
         }
+    }
+
+    /// The radii that can orbit the target of `estimate` at `airspeed`
+    /// (m/s; the parameters' airspeed when the state's is unusable):
+    /// `[r_min(v), R_M - dR]` ([`Sample::orbit_band_m`]).
+    fn orbit_band(&self, estimate: &controller::estimator::TargetEstimate, airspeed: f64) -> Option<[f64; 2]> {
+        let p = &self.params;
+        let v = if airspeed.is_finite() && airspeed > 0.0 {
+            airspeed
+        } else {
+            p.uav.airspeed_mps
+        };
+        let [vx, vy] = estimate.air_velocity();
+        let tightest = controller::feasible::tightest_orbit_m(vx.hypot(vy), v, p.uav.yaw_rate_max);
+        let usable = p.perception.range_limit_m - p.perception.range_margin_m;
+        (tightest.is_finite() && usable.is_finite()).then_some([tightest, usable])
     }
 }
 

@@ -105,6 +105,24 @@ impl Feasibility {
     }
 }
 
+/// Refuse parameters with which no orbit can be flown at all (an
+/// [`Severity::Error`] of [`check`] in still air): the operator's change
+/// that would leave the aircraft nothing to fly is refused, naming the
+/// parameter and the figures, as a file is by `keepsight params --check`.
+///
+/// # Errors
+/// The first error finding, as `parameter: message`.
+pub fn flyable(params: &Params) -> Result<(), String> {
+    match check(params, 0.0)
+        .findings
+        .into_iter()
+        .find(|f| f.severity == Severity::Error)
+    {
+        Some(f) => Err(format!("{}: {}", f.parameter, f.message)),
+        None => Ok(()),
+    }
+}
+
 /// Check `params` against the bound, the `windy` figures for a wind of
 /// `wind_mps` (m/s, any direction).
 pub fn check(params: &Params, wind_mps: f64) -> Feasibility {
@@ -339,6 +357,17 @@ mod tests {
         assert_eq!(params, ["escort.enter_orbit_share", "escort.standoff_m"]);
         assert!(!f.has_errors());
         assert!(render(&f).contains("warning: escort.standoff_m"));
+    }
+
+    #[test]
+    fn parameters_no_orbit_can_fly_are_refused_by_name() {
+        let mut p = Params::default();
+        assert_eq!(flyable(&p), Ok(()));
+        // R_M - dR = 100 - 70 = 30 m inside the 32 m turn radius.
+        p.perception.range_margin_m = 70.0;
+        p.validate().unwrap();
+        let e = flyable(&p).unwrap_err();
+        assert!(e.starts_with("perception.range_limit_m: R_M - dR = 30.0 m"), "{e}");
     }
 
     #[test]

@@ -331,6 +331,13 @@ pub struct Sample {
     /// (`held`, `yielded`, ...), when it says.
     #[serde(default)]
     pub gimbal_control: Option<String>,
+    /// The orbit radii that can hold the target now, metres: from the
+    /// tightest orbit that keeps up with its estimated speed through the
+    /// air, `(V_t + v)^2 / (V_t u_max)` (`controller::feasible`), to
+    /// `R_M - dR`. No orbit holds it when the first exceeds the second.
+    /// Present while the method estimates the target's motion.
+    #[serde(default)]
+    pub orbit_band_m: Option<[f64; 2]>,
 }
 
 impl std::ops::Deref for Sample {
