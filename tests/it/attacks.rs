@@ -143,6 +143,15 @@ async fn a_flood_of_valid_states_on_fresh_ids_costs_the_station_nothing_and_reco
     let wall = t0.elapsed().as_secs_f64();
     let cpu_share = (after.cpu_s - before.cpu_s) / wall;
     let recorded = rec_bytes().saturating_sub(bytes_before);
+    // Then 1000 ghost ids with a state and a frame each: frames are
+    // decoded before they take a slot, so they cost the station as little.
+    let ghosts_t0 = Instant::now();
+    let ghosts_before = st.usage();
+    let ghost_done = Attacker::spawn(&endpoint, &prefix, None, &["state-flood", "--ids", "1000", "--frames"])
+        .finish(Duration::from_secs(60));
+    tokio::time::sleep(Duration::from_secs(6).saturating_sub(ghosts_t0.elapsed())).await;
+    let ghosts_after = st.usage();
+    let ghosts_wall = ghosts_t0.elapsed().as_secs_f64();
     let reports = flights.await.unwrap();
     let summary = fleet_of(&observer, &keys).await.expect("no fleet reply").summary;
     println!(
@@ -155,10 +164,25 @@ async fn a_flood_of_valid_states_on_fresh_ids_costs_the_station_nothing_and_reco
         summary.admitted,
         summary.unadmitted
     );
+    println!(
+        "attacks: 1000 ghosts with a state and a frame in {:.2} s: station CPU {:.0} % over {ghosts_wall:.1} s, \
+         RSS {} -> {} KiB",
+        ghost_done["seconds"].as_f64().unwrap_or(f64::NAN),
+        (ghosts_after.cpu_s - ghosts_before.cpu_s) / ghosts_wall * 100.0,
+        ghosts_before.rss_kib,
+        ghosts_after.rss_kib
+    );
+    assert_eq!(ghost_done["ids"].as_u64(), Some(1000), "{ghost_done}");
+    assert!(
+        ghosts_after.rss_kib < before.rss_kib + 16 * 1024,
+        "RSS {} -> {} KiB after the ghosts with frames",
+        before.rss_kib,
+        ghosts_after.rss_kib
+    );
     assert_as_unattacked(&reports[0], &reports[1], TOLERANCE, "4000 valid states on fresh ids");
     assert!(answered(&reports[0]) > 0.9, "{:?}", reports[0]);
     // Refused and counted: no ghost became a vehicle.
-    assert!(summary.unadmitted >= 3900, "{summary:?}");
+    assert!(summary.unadmitted >= 3900 + 1900, "{summary:?}");
     assert_eq!(summary.admitted, 2, "only the two vehicles are admitted: {summary:?}");
     assert!(
         after.rss_kib < before.rss_kib + 16 * 1024,
