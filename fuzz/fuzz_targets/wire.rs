@@ -1,5 +1,5 @@
 //! Fuzz target `wire`: arbitrary bytes into every decoder of untrusted input
-//! (`keepsight_core::wire`'s five decoders, key parsing and id validation,
+//! (`keepsight_core::wire`'s decoders, key parsing and id validation,
 //! and, as UTF-8 text, the controller parameter file and the scenario file).
 //!
 //! A crash is a panic in a decoder or a broken invariant of what a decoder
@@ -48,9 +48,13 @@ fuzz_target!(|data: &[u8]| {
         assert!(m.validate().is_ok());
         redecodes(wire::decode_status(&wire::encode(&m)), "status");
     }
-    if let Ok(m) = wire::decode_config_patch(data) {
-        // What the station merges must itself be re-encodable JSON.
-        assert!(serde_json::to_vec(&m).is_ok());
+    if let Ok(m) = wire::decode_change(data) {
+        // What the station applies re-encodes to the same change (numbers
+        // re-printed longer may reach the size cap).
+        match wire::decode_change(&wire::encode(&m)) {
+            Ok(back) => assert_eq!(back, m, "a change changed through its encoding"),
+            Err(e) => assert!(matches!(e, wire::WireError::TooLarge { .. }), "change: {e}"),
+        }
     }
     let Ok(text) = std::str::from_utf8(data) else {
         return;

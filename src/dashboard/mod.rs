@@ -282,6 +282,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/uav/{id}/ranges", post(routes::set_ranges))
         .route("/api/uav/{id}/pause", post(routes::pause))
         .route("/api/uav/{id}/resume", post(routes::resume))
+        .route("/api/uav/{id}/config", post(routes::configure))
         .route("/api/replay", get(replay::status))
         .route("/api/replay/play", post(replay::play))
         .route("/api/replay/pause", post(replay::pause))

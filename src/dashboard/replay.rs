@@ -120,6 +120,7 @@ fn apply(fleet: &Fleet, e: &Entry) {
         | Event::State(_)
         | Event::Command(_)
         | Event::Params(_)
+        | Event::Change(_)
         | Event::Restarted(_)
         | Event::Commanding(_)
         | Event::Other { .. } => {}

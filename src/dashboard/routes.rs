@@ -1,11 +1,14 @@
 //! The JSON API's request handlers: the fleet table, one vehicle's history
-//! and the operator actions.
+//! and the operator's changes.
 //!
 //! It owns the shapes of the `/api` responses and the edge checks of the
-//! operator bodies (well-formed JSON, known fields, finite positive numbers).
-//! It must not judge whether a range is acceptable for a vehicle: the station
-//! answers that on the request's oneshot, naming the field. No response ever
-//! carries the operator token.
+//! operator bodies (well-formed JSON, known fields, finite numbers within
+//! their physical bounds); every body becomes one [`wire::Change`], the
+//! value that travels to the vehicle's loop and into the recording. A
+//! refusal here is counted with the station's (`config_refused`). It must
+//! not judge whether a change is acceptable for a vehicle: the station
+//! answers that on the request's oneshot, naming the field. No response
+//! ever carries the operator token.
 
 use axum::Json;
 use axum::body::Bytes;
@@ -20,7 +23,8 @@ use super::auth::{self, Peer};
 pub use super::error::ApiError;
 use super::{AppState, MAX_HISTORY_S, OPERATOR_TIMEOUT};
 use crate::limits;
-use crate::telemetry::{OperatorAction, OperatorRequest, Sample, VehicleSummary};
+use crate::telemetry::{OperatorRequest, Sample, VehicleSummary};
+use crate::wire;
 
 /// Longest vehicle id accepted in a path, characters.
 pub const MAX_ID_LEN: usize = 64;
@@ -172,7 +176,14 @@ fn parse_body<T: for<'de> Deserialize<'de>>(body: &Bytes) -> Result<T, ApiError>
     serde_json::from_slice(body).map_err(|e| ApiError::bad_request(format!("bad JSON body: {e}")))
 }
 
-async fn act(state: &AppState, id: &str, action: OperatorAction) -> Result<Response, ApiError> {
+/// A refused change, counted with the station's refusals
+/// (`summary.config_refused`) before it is answered.
+fn refused(state: &AppState, e: ApiError) -> ApiError {
+    state.fleet.get().station_update(|s| s.config_refused += 1);
+    e
+}
+
+async fn act(state: &AppState, id: &str, change: wire::Change) -> Result<Response, ApiError> {
     if state.replay.is_some() {
         return Err(ApiError::new(
             StatusCode::CONFLICT,
@@ -185,7 +196,7 @@ async fn act(state: &AppState, id: &str, action: OperatorAction) -> Result<Respo
     let (reply, answer) = oneshot::channel();
     let request = OperatorRequest {
         id: id.to_owned(),
-        action: action.clone(),
+        change: change.clone(),
         reply,
     };
     state
@@ -208,11 +219,11 @@ async fn act(state: &AppState, id: &str, action: OperatorAction) -> Result<Respo
             "the station dropped the request",
         )),
         Ok(Ok(Err(message))) => {
-            tracing::info!(id, ?action, %message, "operator action refused by the station");
+            tracing::info!(id, ?change, %message, "operator's change refused by the station");
             Err(ApiError::bad_request(message))
         }
         Ok(Ok(Ok(params))) => {
-            tracing::info!(id, ?action, "operator action applied");
+            tracing::info!(id, ?change, "operator's change applied");
             Ok(Json(json!({ "id": id, "params": params })).into_response())
         }
     }
@@ -234,17 +245,39 @@ pub async fn set_ranges(
 ) -> Result<Response, ApiError> {
     auth::operator(&state, &headers, &format!("/api/uav/{}/ranges", shown(&id)), peer.0)?;
     check_id(&id)?;
-    let ranges: RangesBody = parse_body(&body)?;
-    ranges.check()?;
-    act(
-        &state,
-        &id,
-        OperatorAction::SetRanges {
-            desired_radius_m: ranges.desired_radius_m,
-            range_limit_m: ranges.range_limit_m,
-        },
-    )
-    .await
+    let parsed = parse_body::<RangesBody>(&body).and_then(|r| {
+        r.check()
+            .map(|()| wire::Change::ranges(r.desired_radius_m, r.range_limit_m))
+    });
+    let change = parsed.map_err(|e| refused(&state, e))?;
+    act(&state, &id, change).await
+}
+
+/// `POST /api/uav/{id}/config` with a [`wire::Change`] body (the `config`
+/// queryable's payload, `docs/schemas/change.schema.json`): any parameters
+/// and/or `paused`. Needs the operator token.
+///
+/// # Errors
+/// As [`set_ranges`]; a bad body is refused naming the field's path
+/// (`perception.radius: unknown field ...`).
+pub async fn configure(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    peer: Peer,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Response, ApiError> {
+    auth::operator(&state, &headers, &format!("/api/uav/{}/config", shown(&id)), peer.0)?;
+    check_id(&id)?;
+    let parsed = wire::decode_change(&body).map_err(|e| ApiError::bad_request(format!("bad change: {e}")));
+    let change = parsed.map_err(|e| refused(&state, e))?;
+    if change.is_empty() {
+        return Err(refused(
+            &state,
+            ApiError::bad_request("give `paused` and/or parameter tables to change"),
+        ));
+    }
+    act(&state, &id, change).await
 }
 
 /// `POST /api/uav/{id}/pause`: the vehicle is commanded to loiter. Needs the
@@ -260,7 +293,7 @@ pub async fn pause(
 ) -> Result<Response, ApiError> {
     auth::operator(&state, &headers, &format!("/api/uav/{}/pause", shown(&id)), peer.0)?;
     check_id(&id)?;
-    act(&state, &id, OperatorAction::Pause).await
+    act(&state, &id, wire::Change::pause(true)).await
 }
 
 /// `POST /api/uav/{id}/resume`: control resumes. Needs the operator token.
@@ -275,11 +308,11 @@ pub async fn resume(
 ) -> Result<Response, ApiError> {
     auth::operator(&state, &headers, &format!("/api/uav/{}/resume", shown(&id)), peer.0)?;
     check_id(&id)?;
-    act(&state, &id, OperatorAction::Resume).await
+    act(&state, &id, wire::Change::pause(false)).await
 }
 
 /// `GET /api/schema/{name}`: the JSON Schema of a wire message (`pixels`,
-/// `state`, `cmd`, `status`, `fleet`, `config`, `sample`), as committed in
+/// `state`, `cmd`, `status`, `fleet`, `config`, `change`, `sample`), as committed in
 /// `docs/schemas/`.
 ///
 /// # Errors

@@ -22,14 +22,15 @@ pub(super) enum VehicleMsg {
     Frame(Vec<u8>),
     Oversized(Topic, usize),
     Token(bool),
-    Request(ConfigRequest),
+    /// A change or read of its configuration (boxed: a change is large).
+    Request(Box<ConfigRequest>),
 }
 
-/// A change or a read of one vehicle's controller configuration: the one
-/// code path shared by the `config` queryable and the operator channel.
+/// A change or a read (the empty change) of one vehicle's configuration:
+/// the one code path shared by the `config` queryable and the operator
+/// channel.
 pub(super) struct ConfigRequest {
-    pub(super) patch: Option<serde_json::Map<String, serde_json::Value>>,
-    pub(super) paused: Option<bool>,
+    pub(super) change: crate::wire::Change,
     pub(super) reply: oneshot::Sender<Result<serde_json::Value, String>>,
 }
 

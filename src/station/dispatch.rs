@@ -199,7 +199,7 @@ impl Router {
     pub(super) fn request(&self, id: &str, req: ConfigRequest) {
         let map = self.vehicles.read().unwrap_or_else(|e| e.into_inner());
         match map.get(id) {
-            Some(inbox) => self.deliver(id, inbox, VehicleMsg::Request(req)),
+            Some(inbox) => self.deliver(id, inbox, VehicleMsg::Request(Box::new(req))),
             None => {
                 let _ = req.reply.send(Err(format!("unknown vehicle `{id}`")));
             }

@@ -97,7 +97,6 @@ impl StationHandle {
 }
 
 pub use crate::control::history::state_at;
-pub use crate::control::patched_params;
 pub use crate::control::{MAX_SEQ_LEAP, RESTART_RUN};
 
 /// The station.

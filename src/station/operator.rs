@@ -1,12 +1,12 @@
-//! The operator's changes: a dashboard's action becomes the same request
-//! the `config` queryable makes, goes to the vehicle's task, and, once it
-//! is in force here, to every other station's `config` queryable, so that
-//! the owner (and every standby) applies it whichever dashboard it came
-//! from.
+//! The operator's changes: a dashboard's [`wire::Change`] becomes the same
+//! request the `config` queryable makes, goes to the vehicle's task, and,
+//! once it is in force here, to every other station's `config` queryable
+//! as that same change, so that the owner (and every standby) applies it
+//! whichever dashboard it came from.
 
 use super::context::ConfigRequest;
 use super::dispatch::Router;
-use crate::telemetry::{OperatorAction, OperatorRequest};
+use crate::telemetry::OperatorRequest;
 use crate::wire;
 use crate::wire::keys::Keys;
 use std::sync::Arc;
@@ -33,11 +33,9 @@ pub(super) fn spawn(
                 r = op_rx.recv() => match r { Some(r) => r, None => break },
                 _ = stop.changed() => break,
             };
-            let (patch, paused) = operator_request(&r.action);
             let (reply, local) = oneshot::channel();
             let req = ConfigRequest {
-                patch: patch.clone(),
-                paused,
+                change: r.change.clone(),
                 reply,
             };
             router.request(&r.id, req);
@@ -48,7 +46,7 @@ pub(super) fn spawn(
                     _ => Err("the vehicle task did not answer".to_owned()),
                 };
                 match &result {
-                    Ok(_) => forward(&session, &keys, &r.id, patch, paused).await,
+                    Ok(_) => forward(&session, &keys, &r.id, &r.change).await,
                     Err(e) => {
                         fleet.station_update(|s| s.config_refused += 1);
                         tracing::warn!(id = %wire::printable(&r.id), "the operator's change is refused: {}", wire::printable(e));
@@ -60,46 +58,13 @@ pub(super) fn spawn(
     })
 }
 
-/// Turn an operator action into the shared request form.
-fn operator_request(action: &OperatorAction) -> (Option<serde_json::Map<String, serde_json::Value>>, Option<bool>) {
-    match action {
-        OperatorAction::SetRanges {
-            desired_radius_m,
-            range_limit_m,
-        } => {
-            let mut perception = serde_json::Map::new();
-            if let Some(r) = desired_radius_m {
-                perception.insert("desired_radius_m".into(), serde_json::json!(r));
-            }
-            if let Some(r) = range_limit_m {
-                perception.insert("range_limit_m".into(), serde_json::json!(r));
-            }
-            let mut patch = serde_json::Map::new();
-            patch.insert("perception".into(), serde_json::Value::Object(perception));
-            (Some(patch), None)
-        }
-        OperatorAction::Pause => (None, Some(true)),
-        OperatorAction::Resume => (None, Some(false)),
-    }
-}
-
 /// Send an operator's change of vehicle `id` to every other station's
 /// `config` queryable (the owner among them); their answers are logged.
-async fn forward(
-    session: &zenoh::Session,
-    keys: &Keys,
-    id: &str,
-    patch: Option<serde_json::Map<String, serde_json::Value>>,
-    paused: Option<bool>,
-) {
-    let mut body = patch.unwrap_or_default();
-    if let Some(p) = paused {
-        body.insert("paused".into(), serde_json::Value::Bool(p));
-    }
+async fn forward(session: &zenoh::Session, keys: &Keys, id: &str, change: &wire::Change) {
     let key = keys.config(id);
     let replies = match session
         .get(&key)
-        .payload(serde_json::Value::Object(body).to_string())
+        .payload(wire::encode(change))
         .encoding(Encoding::APPLICATION_JSON)
         .allowed_destination(zenoh::sample::Locality::Remote)
         .target(zenoh::query::QueryTarget::All)

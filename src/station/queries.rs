@@ -1,5 +1,5 @@
 //! The station's queryables: `config` (a vehicle's parameters, changed by
-//! a patch), `fleet` (the fleet store) and `schema` (the wire's JSON
+//! a [`wire::Change`]), `fleet` (the fleet store) and `schema` (the wire's JSON
 //! Schemas), each served by one task until shutdown.
 
 use super::context::ConfigRequest;
@@ -125,19 +125,10 @@ async fn answer_config_query(q: zenoh::query::Query, keys: &Keys, router: &Route
     let key = q.key_expr().clone();
     let result = async {
         let (id, _) = keys.parse_uav(key.as_str()).map_err(|e| e.to_string())?;
-        let mut patch = match q.payload() {
-            Some(p) if !p.is_empty() => Some(wire::decode_config_patch(&p.to_bytes()).map_err(|e| e.to_string())?),
-            _ => None,
-        };
-        // `paused` beside the parameter tables: pause or resume.
-        let paused = match patch.as_mut().and_then(|p| p.remove("paused")) {
-            None => None,
-            Some(serde_json::Value::Bool(b)) => Some(b),
-            Some(_) => return Err("`paused` must be true or false".to_owned()),
-        };
-        let patch = patch.filter(|p| !p.is_empty());
+        let bytes = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+        let change = wire::decode_change(&bytes).map_err(|e| e.to_string())?;
         let (reply, rx) = oneshot::channel();
-        router.request(id, ConfigRequest { patch, paused, reply });
+        router.request(id, ConfigRequest { change, reply });
         match tokio::time::timeout(Duration::from_secs(2), rx).await {
             Ok(Ok(r)) => r,
             _ => Err("the vehicle task did not answer".to_owned()),

@@ -147,7 +147,7 @@ impl Vehicle {
             VehicleMsg::Request(r) => {
                 let reply = self
                     .lp
-                    .configure(r.patch.as_ref(), r.paused, out)
+                    .configure(&r.change, out)
                     .and_then(|c| serde_json::to_value(c).map_err(|e| e.to_string()));
                 let _ = r.reply.send(reply);
             }

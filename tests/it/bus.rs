@@ -10,7 +10,7 @@ use crate::util::station::{RawVehicle, assert_nothing_refused, pixels_msg, start
 use crate::util::wait::wait_until;
 use keepsight::session::{SessionParams, free_loopback_endpoint};
 use keepsight::station::{Station, StationConfig};
-use keepsight::telemetry::{Fleet, LinkState, OperatorAction, OperatorRequest};
+use keepsight::telemetry::{Fleet, LinkState, OperatorRequest};
 use keepsight::wire::keys::Keys;
 use keepsight::wire::{self, Mode, State};
 use std::time::{Duration, Instant};
@@ -225,13 +225,13 @@ async fn config_queryable_and_operator_channel_share_validation() {
 
     // The operator channel: the same validation, and pause -> "paused".
     let op = station.operator();
-    let ask = |action| {
+    let ask = |change| {
         let op = op.clone();
         async move {
             let (reply, rx) = oneshot::channel();
             op.send(OperatorRequest {
                 id: "uav9".into(),
-                action,
+                change,
                 reply,
             })
             .await
@@ -239,21 +239,11 @@ async fn config_queryable_and_operator_channel_share_validation() {
             tokio::time::timeout(Duration::from_secs(3), rx).await.unwrap().unwrap()
         }
     };
-    let e = ask(OperatorAction::SetRanges {
-        desired_radius_m: Some(500.0),
-        range_limit_m: None,
-    })
-    .await
-    .unwrap_err();
+    let e = ask(wire::Change::ranges(Some(500.0), None)).await.unwrap_err();
     assert!(e.contains("perception.desired_radius_m"), "{e}");
-    let ok = ask(OperatorAction::SetRanges {
-        desired_radius_m: None,
-        range_limit_m: Some(120.0),
-    })
-    .await
-    .unwrap();
+    let ok = ask(wire::Change::ranges(None, Some(120.0))).await.unwrap();
     assert_eq!(ok["params"]["perception"]["range_limit_m"], 120.0);
-    ask(OperatorAction::Pause).await.unwrap();
+    ask(wire::Change::pause(true)).await.unwrap();
     v.drain_cmds();
     v.fly(0.5, true).await;
     tokio::time::sleep(Duration::from_millis(150)).await;
@@ -264,7 +254,7 @@ async fn config_queryable_and_operator_channel_share_validation() {
     );
     assert!(fleet.summary("uav9").unwrap().paused);
     assert_eq!(fleet.summary("uav9").unwrap().last.unwrap().range_limit_m, 120.0);
-    ask(OperatorAction::Resume).await.unwrap();
+    ask(wire::Change::pause(false)).await.unwrap();
     v.fly(0.3, true).await;
     tokio::time::sleep(Duration::from_millis(150)).await;
     assert!(v.drain_cmds().iter().any(|c| c.mode != Mode::Paused));
@@ -674,7 +664,9 @@ async fn the_schema_queryable_returns_the_committed_schemas() {
     let (station, _fleet, endpoint) = start_station(&prefix, |_| {}).await;
     let client = SessionParams::connecting_to(&endpoint).open().await.unwrap();
     let keys = Keys::new(&prefix).unwrap();
-    for name in ["pixels", "state", "cmd", "status", "fleet", "config", "sample"] {
+    for name in [
+        "pixels", "state", "cmd", "status", "fleet", "config", "change", "sample",
+    ] {
         let replies = client
             .get(keys.schema(name))
             .timeout(Duration::from_secs(3))

@@ -9,7 +9,7 @@ use keepsight::control::event::{LinkChange, LinkEvent, VehicleEvent};
 use keepsight::controller::Method;
 use keepsight::dashboard::{self, AppState, DashboardConfig};
 use keepsight::record::{self, Entry, Event, RecordConfig, Recorder};
-use keepsight::telemetry::{Fleet, LinkState, OperatorAction, OperatorRequest, Sample};
+use keepsight::telemetry::{Fleet, LinkState, OperatorRequest, Sample};
 use keepsight::wire::Status;
 use serde_json::{Value, json};
 use std::collections::HashMap;
@@ -91,13 +91,14 @@ pub(crate) fn spawn_station(
             let answer = {
                 let mut map = ranges.lock().unwrap();
                 let cur = *map.get(&req.id).unwrap_or(&(200.0, 300.0));
-                match req.action {
-                    OperatorAction::SetRanges {
-                        desired_radius_m,
-                        range_limit_m,
-                    } => {
-                        let rd = desired_radius_m.unwrap_or(cur.0);
-                        let rm = range_limit_m.unwrap_or(cur.1);
+                match (req.change.paused, &req.change.perception) {
+                    (Some(paused), None) => {
+                        fleet.set_paused(&req.id, paused);
+                        Ok(json!({"paused": paused}))
+                    }
+                    (None, Some(p)) => {
+                        let rd = p.desired_radius_m.unwrap_or(cur.0);
+                        let rm = p.range_limit_m.unwrap_or(cur.1);
                         if rd >= rm {
                             Err(format!(
                                 "perception.desired_radius_m ({rd}) must be below perception.range_limit_m ({rm})"
@@ -107,14 +108,7 @@ pub(crate) fn spawn_station(
                             Ok(json!({"perception": {"desired_radius_m": rd, "range_limit_m": rm}}))
                         }
                     }
-                    OperatorAction::Pause => {
-                        fleet.set_paused(&req.id, true);
-                        Ok(json!({"paused": true}))
-                    }
-                    OperatorAction::Resume => {
-                        fleet.set_paused(&req.id, false);
-                        Ok(json!({"paused": false}))
-                    }
+                    _ => Err(format!("this stand-in takes ranges or a pause, not {:?}", req.change)),
                 }
             };
             let _ = req.reply.send(answer);

@@ -253,7 +253,11 @@ fn a_recording_made_before_the_typed_events_reads_and_replays() {
     }
     let entries = record::read_all(&path).unwrap();
     let (found, links) = kinds(&entries);
-    let missing: Vec<_> = EntryKind::WRITTEN.iter().filter(|k| !found.contains(k)).collect();
+    // `change` came after the fixture: its changes are in `params` and `paused`.
+    let missing: Vec<_> = EntryKind::WRITTEN
+        .iter()
+        .filter(|k| !found.contains(k) && **k != EntryKind::Change)
+        .collect();
     assert!(missing.is_empty(), "kinds not read from the fixture: {missing:?}");
     assert!(!found.contains(&EntryKind::Other), "an entry read as unknown");
     assert_eq!(links.len(), 3, "{links:?}");

@@ -372,7 +372,7 @@ fn decode_all(bytes: &[u8]) -> Option<bool> {
     let s = wire::decode_state(bytes);
     let c = wire::decode_cmd(bytes);
     let st = wire::decode_status(bytes);
-    let cfg = wire::decode_config_patch(bytes);
+    let cfg = wire::decode_change(bytes);
     let mut any = false;
     let mut good = reason(&p) && reason(&s) && reason(&c) && reason(&st) && reason(&cfg);
     if let Ok(m) = &p {

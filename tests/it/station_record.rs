@@ -221,3 +221,104 @@ async fn a_recorded_serve_session_replays_through_the_loop_to_the_same_commands(
         assert!(worst > 1e-6, "dropping the parameter change changed nothing");
     }
 }
+
+/// An operator's change through the real dashboard (HTTP) to a real
+/// station on loopback that records: a change with an unknown field and
+/// one the parameters' validation refuses are each answered 400 naming the
+/// field, counted (`config_refused`), and change nothing; a good one is
+/// applied, and the recording holds it as the very value posted (decoded
+/// back into `wire::Change`), with the refusal the station judged beside it.
+///
+/// What a double could not show: the value goes through the dashboard's
+/// handler, the operator channel, the vehicle's task, the loop and the
+/// recorder's file, and is read back from the file.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_operators_change_travels_typed_into_the_recording_and_a_bad_one_is_refused_by_name() {
+    use crate::util::net::{http_get, http_request, serve_dashboard, unique_prefix};
+    use crate::util::station::{RawVehicle, start_station};
+    use keepsight::dashboard::{AppState, DashboardConfig};
+    use keepsight::session::SessionParams;
+    use keepsight::wire;
+    use std::time::Duration;
+
+    const TOKEN: &str = "change-token";
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let prefix = unique_prefix("change");
+    let (station, fleet, endpoint) = start_station(&prefix, |c| c.record_dir = Some(rec.clone())).await;
+    let config = DashboardConfig {
+        token: Some(TOKEN.to_owned()),
+        ..DashboardConfig::default()
+    };
+    let served = serve_dashboard(AppState::new(fleet.clone(), station.operator(), &config)).await;
+    let client = SessionParams::connecting_to(&endpoint);
+    let mut v = RawVehicle::new(&client, &prefix, "uav3").await;
+    v.fly(0.5, true).await;
+    let refused = || fleet.station().config_refused;
+    let post = |body: &'static str| http_request(served.addr, "POST", "/api/uav/uav3/config", Some(TOKEN), body);
+
+    let cases = [
+        // The edge refuses it, by path.
+        (
+            r#"{"perception":{"radius":60.0}}"#,
+            "perception.radius: unknown field `radius`",
+        ),
+        // The station's validation refuses it, by the field's TOML path.
+        (
+            r#"{"perception":{"desired_radius_m":500.0}}"#,
+            "perception.desired_radius_m",
+        ),
+    ];
+    for (k, (body, named)) in cases.iter().enumerate() {
+        let (status, text) = post(body).await.unwrap();
+        assert_eq!(status, 400, "{body}: {text}");
+        let error: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let error = error["error"].as_str().unwrap();
+        assert!(error.contains(named), "{body}: {error}");
+        assert_eq!(refused(), k as u64 + 1, "{body}: not counted");
+    }
+    let good = r#"{"perception":{"desired_radius_m":64.5},"mpc":{"q_u":2.5},"paused":true}"#;
+    let (status, text) = post(good).await.unwrap();
+    assert_eq!(status, 200, "{text}");
+    let answer: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(
+        answer["params"]["params"]["perception"]["desired_radius_m"], 64.5,
+        "{answer}"
+    );
+    assert_eq!(refused(), 2);
+    let (_, fleet_text) = http_get(served.addr, "/api/fleet").await.unwrap();
+    let fleet_json: serde_json::Value = serde_json::from_str(&fleet_text).unwrap();
+    assert_eq!(fleet_json["station"]["config_refused"], 2, "{fleet_json}");
+
+    drop(v);
+    let _ = served.shut_down(Duration::from_secs(5)).await;
+    station.shutdown().await;
+    let changes: Vec<_> = record::read_all(&rec)
+        .unwrap()
+        .into_iter()
+        .filter_map(|e| match e.event {
+            Event::Change(c) => Some((e.id, *c)),
+            _ => None,
+        })
+        .collect();
+    // The edge's refusal never reached the loop; the station's did, and
+    // the good change did, as posted.
+    assert_eq!(changes.len(), 2, "{changes:?}");
+    let posted = wire::decode_change(good.as_bytes()).unwrap();
+    assert_eq!(
+        changes[1],
+        (
+            "uav3".to_owned(),
+            keepsight::control::event::ChangeEvent {
+                change: posted,
+                refused: None,
+            }
+        )
+    );
+    let why = changes[0].1.refused.as_deref().unwrap_or_default();
+    assert!(why.contains("perception.desired_radius_m"), "{why}");
+    assert_eq!(
+        changes[0].1.change.perception.as_ref().and_then(|p| p.desired_radius_m),
+        Some(500.0)
+    );
+}

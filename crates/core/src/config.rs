@@ -48,7 +48,7 @@ fn invalid(field: &str, reason: impl Into<String>) -> ConfigError {
 }
 
 /// Which reading of the switching rule (Eq. 40) to run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum SwitchReading {
     /// `docs/MODEL.md`'s reading: outside (`n1 = 0`) runs `J_g,soft`, freshly
@@ -137,7 +137,7 @@ pub struct MpcParams {
 /// Which solver minimises the MPC's cost (`solver.formulation`): OpEn's
 /// PANOC inside its ALM on the yaw rates or on their increments, or the
 /// structured SQP (`controller::solver`, `docs/PERFORMANCE.md`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Formulation {
     /// OpEn on the yaw rates `U` (rad/s) in the box of Eq. 12, the rate

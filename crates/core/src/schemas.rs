@@ -17,7 +17,8 @@ pub const REGENERATE: &str = "KEEPSIGHT_WRITE_SCHEMAS=1 cargo test -p keepsight-
 
 /// Every schema, by file stem (`docs/schemas/<stem>.schema.json`):
 /// `pixels`, `state`, `cmd`, `status` (the topics), `fleet` and `config`
-/// (the queryables' replies), `sample` (the dashboard's and the
+/// (the queryables' replies), `change` (the `config` get's payload and the
+/// dashboard's `/api/uav/{id}/config` body), `sample` (the dashboard's and the
 /// recording's control step) and `record` (a recording's entry line, each
 /// kind with its payload: [`entry_schema`]).
 pub fn all() -> Vec<(&'static str, schemars::Schema)> {
@@ -28,6 +29,7 @@ pub fn all() -> Vec<(&'static str, schemars::Schema)> {
         ("status", schemars::schema_for!(wire::Status)),
         ("fleet", schemars::schema_for!(wire::FleetReply)),
         ("config", schemars::schema_for!(wire::ConfigReply)),
+        ("change", schemars::schema_for!(wire::Change)),
         ("sample", schemars::schema_for!(crate::telemetry::Sample)),
         ("record", entry_schema()),
     ]

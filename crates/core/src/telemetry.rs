@@ -510,32 +510,15 @@ impl VehicleOps {
     }
 }
 
-/// An operator's action on one vehicle.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "action", rename_all = "snake_case", deny_unknown_fields)]
-pub enum OperatorAction {
-    /// Change `R_d` and/or `R_M`, metres; validated by the station.
-    SetRanges {
-        /// New desired circling radius `R_d`.
-        desired_radius_m: Option<f64>,
-        /// New perception range limit `R_M`.
-        range_limit_m: Option<f64>,
-    },
-    /// Stop controlling: the vehicle is commanded to loiter.
-    Pause,
-    /// Resume control.
-    Resume,
-}
-
-/// An operator action on its way to the station, with the channel for the
-/// answer: the vehicle's new controller parameters as JSON, or an error that
-/// names the problem.
+/// An operator's change on its way to the station, with the channel for
+/// the answer: the vehicle's controller parameters in force as JSON, or an
+/// error that names the field at fault.
 #[derive(Debug)]
 pub struct OperatorRequest {
     /// The vehicle.
     pub id: String,
-    /// What to do.
-    pub action: OperatorAction,
+    /// What to change.
+    pub change: crate::wire::Change,
     /// Where the station answers.
     pub reply: oneshot::Sender<Result<serde_json::Value, String>>,
 }

@@ -16,7 +16,7 @@
 use crate::config::Params;
 use crate::controller::Method;
 use crate::telemetry::OTHER_REJECTION;
-use crate::wire::{Cmd, Pixels, Sample, State};
+use crate::wire::{Change, Cmd, Pixels, Sample, State};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -38,6 +38,7 @@ macro_rules! by_payload {
             EntryKind::Owner => $g.$m::<OwnerEvent>(),
             EntryKind::Commanding => $g.$m::<CommandingEvent>(),
             EntryKind::Paused => $g.$m::<PausedEvent>(),
+            EntryKind::Change => $g.$m::<ChangeEvent>(),
             EntryKind::Rejected => $g.$m::<RejectedEvent>(),
             EntryKind::Other => $g.$m::<serde_json::Map<String, serde_json::Value>>(),
         }
@@ -72,6 +73,9 @@ pub enum EntryKind {
     Commanding,
     /// The operator paused or resumed the vehicle.
     Paused,
+    /// A change of the vehicle's configuration, as received, and whether
+    /// it was refused.
+    Change,
     /// Rejections counted since the last such entry.
     Rejected,
     /// A kind this reader does not know (written by a newer station).
@@ -80,7 +84,7 @@ pub enum EntryKind {
 
 impl EntryKind {
     /// Every kind this version writes, in the order of `docs/RECORDING.md`.
-    pub const WRITTEN: [EntryKind; 13] = [
+    pub const WRITTEN: [EntryKind; 14] = [
         EntryKind::Pixels,
         EntryKind::State,
         EntryKind::Command,
@@ -93,6 +97,7 @@ impl EntryKind {
         EntryKind::Owner,
         EntryKind::Commanding,
         EntryKind::Paused,
+        EntryKind::Change,
         EntryKind::Rejected,
     ];
 
@@ -111,6 +116,7 @@ impl EntryKind {
             EntryKind::Owner => "owner",
             EntryKind::Commanding => "commanding",
             EntryKind::Paused => "paused",
+            EntryKind::Change => "change",
             EntryKind::Rejected => "rejected",
             EntryKind::Other => "other",
         }
@@ -153,6 +159,7 @@ impl EntryKind {
             EntryKind::Owner => "keepsight.OwnerEvent",
             EntryKind::Commanding => "keepsight.CommandingEvent",
             EntryKind::Paused => "keepsight.PausedEvent",
+            EntryKind::Change => "keepsight.ChangeEvent",
             EntryKind::Rejected => "keepsight.RejectedEvent",
             EntryKind::Other => "keepsight.OtherEvent",
         }
@@ -269,6 +276,19 @@ pub struct PausedEvent {
     pub paused: bool,
 }
 
+/// The payload of a `change` entry: a change of the vehicle's
+/// configuration as the loop received it (the operator's, a `config`
+/// get's, another station's forward), written before the `params` and
+/// `paused` entries it brings about.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[schemars(title = "keepsight.ChangeEvent")]
+pub struct ChangeEvent {
+    /// The change.
+    pub change: Change,
+    /// Why it was refused, naming the field; `null` when it is in force.
+    pub refused: Option<String>,
+}
+
 /// The payload of a `rejected` entry: the rejections counted since the
 /// last one (at most one entry per vehicle per second).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
@@ -309,6 +329,8 @@ pub enum Event {
     Commanding(CommandingEvent),
     /// The operator paused or resumed.
     Paused(PausedEvent),
+    /// A change of the configuration, as received.
+    Change(Box<ChangeEvent>),
     /// Rejections counted.
     Rejected(RejectedEvent),
     /// A kind this reader does not know, kept as read.
@@ -336,6 +358,7 @@ impl Event {
             Event::Owner(_) => EntryKind::Owner,
             Event::Commanding(_) => EntryKind::Commanding,
             Event::Paused(_) => EntryKind::Paused,
+            Event::Change(_) => EntryKind::Change,
             Event::Rejected(_) => EntryKind::Rejected,
             Event::Other { .. } => EntryKind::Other,
         }
@@ -378,6 +401,7 @@ impl Event {
             EntryKind::Owner => from(payload).map(Event::Owner),
             EntryKind::Commanding => from(payload).map(Event::Commanding),
             EntryKind::Paused => from(payload).map(Event::Paused),
+            EntryKind::Change => from(payload).map(|c| Event::Change(Box::new(c))),
             EntryKind::Rejected => legacy_rejected(payload),
             EntryKind::Other => Ok(Event::Other {
                 kind: kind.to_owned(),
@@ -459,6 +483,7 @@ impl Serialize for EventPayload<'_> {
             Event::Owner(x) => x.serialize(s),
             Event::Commanding(x) => x.serialize(s),
             Event::Paused(x) => x.serialize(s),
+            Event::Change(x) => x.serialize(s),
             Event::Rejected(x) => x.serialize(s),
             Event::Other { payload, .. } => payload.serialize(s),
         }

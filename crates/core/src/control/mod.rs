@@ -24,7 +24,6 @@ pub mod effect;
 pub mod event;
 pub mod history;
 pub mod ownership;
-pub mod patch;
 pub mod reject;
 pub mod replay;
 
@@ -34,12 +33,12 @@ use crate::geometry::{Attitude, GimbalAngles};
 use crate::wire::{self, Cmd, LinkState, Mode, Pixels, Sample, State, Status};
 pub use effect::{Effect, FleetUpdate};
 use event::{
-    Event, LinkChange, LinkEvent, ParamsEvent, PausedEvent, RestartedEvent, Stream, UncommandedEvent, VehicleEvent,
+    ChangeEvent, Event, LinkChange, LinkEvent, ParamsEvent, PausedEvent, RestartedEvent, Stream, UncommandedEvent,
+    VehicleEvent,
 };
 pub use history::{MAX_SEQ_LEAP, RESTART_RUN};
 use history::{Restart, state_at};
 pub use ownership::{Applied, Evidence, FLAP_GUARD_S, Membership, Ownership, REHOME_HOLD_S, Slots, Unlimited};
-pub use patch::patched_params;
 pub use reject::{RejectKind, Rejection, Source, Tally};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -553,24 +552,29 @@ impl VehicleLoop {
         Ok(())
     }
 
-    /// An operator's or a queryable's request: a parameter patch (strict,
-    /// validated) and/or a pause. Returns the `config` reply.
+    /// A change of the vehicle's configuration (an operator's, a `config`
+    /// get's, another station's forward): its parameters, validated as a
+    /// whole, and/or a pause. A change that changes anything is recorded
+    /// (a `change` entry) before what it brings about, refused or not; the
+    /// empty change is a read. Returns the `config` reply.
     ///
     /// # Errors
-    /// A message naming the offending field; nothing changes then.
-    pub fn configure(
-        &mut self,
-        patch: Option<&serde_json::Map<String, serde_json::Value>>,
-        paused: Option<bool>,
-        out: &mut Vec<Effect>,
-    ) -> Result<wire::ConfigReply, String> {
-        if let Some(patch) = patch {
-            let p = patched_params(&self.params, patch)?;
-            self.set_params(p, out);
-            tracing::info!(id = %self.id, "controller parameters changed");
-        }
-        if let Some(paused) = paused {
-            self.set_paused(paused, out);
+    /// A message naming the field at fault and its range; nothing changes then.
+    pub fn configure(&mut self, change: &wire::Change, out: &mut Vec<Effect>) -> Result<wire::ConfigReply, String> {
+        if !change.is_empty() {
+            let applied = change.applied_to(&self.params).map_err(|e| e.to_string());
+            out.push(Effect::Record(Event::Change(Box::new(ChangeEvent {
+                change: change.clone(),
+                refused: applied.as_ref().err().cloned(),
+            }))));
+            let params = applied?;
+            if change.changes_params() {
+                self.set_params(params, out);
+                tracing::info!(id = %self.id, "controller parameters changed");
+            }
+            if let Some(paused) = change.paused {
+                self.set_paused(paused, out);
+            }
         }
         Ok(wire::ConfigReply {
             schema: wire::SCHEMA,

@@ -137,8 +137,10 @@ impl Replaying {
             }) => self.lp.mark_stale(t_rx, scratch),
             // What the loop derives itself (a link coming back, the
             // uncommanded rule, a standby's takeover, the tallies, the
-            // samples) or that is not an input.
+            // samples), that the `params` and `paused` entries after it
+            // carry (a change), or that is not an input.
             Event::Link(_)
+            | Event::Change(_)
             | Event::Uncommanded(_)
             | Event::Commanding(_)
             | Event::Rejected(_)

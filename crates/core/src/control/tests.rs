@@ -149,7 +149,7 @@ fn pause_loiters_with_the_gimbal_held_and_commands_stay_within_limits() {
     let mut lp = new_loop(LoopConfig::default());
     let s = alone();
     let mut out = Vec::new();
-    lp.configure(None, Some(true), &mut out).unwrap();
+    lp.configure(&wire::Change::pause(true), &mut out).unwrap();
     assert!(out.contains(&Effect::Fleet(FleetUpdate::Paused(true))));
     let p = Params::default();
     let mut previous = 0.0_f64;
@@ -264,27 +264,40 @@ fn another_owner_means_standing_by_and_the_owner_claims_a_term_above_the_vehicle
     assert!(c[0].term > 1_000, "{c:?}");
 }
 
+/// Through the loop: a change is recorded as received, then what it brings
+/// about; a bad one is recorded refused, naming the field, and changes
+/// nothing; a read records nothing.
 #[test]
-fn config_patches_are_strict_and_validated() {
-    let p = Params::default();
-    let ok = wire::decode_config_patch(br#"{"perception":{"desired_radius_m":60.0}}"#).unwrap();
-    assert_eq!(patched_params(&p, &ok).unwrap().perception.desired_radius_m, 60.0);
-    let unknown = wire::decode_config_patch(br#"{"perception":{"radius":60.0}}"#).unwrap();
-    assert!(patched_params(&p, &unknown).unwrap_err().contains("radius"));
-    let bad = wire::decode_config_patch(br#"{"perception":{"desired_radius_m":5.0}}"#).unwrap();
-    assert!(
-        patched_params(&p, &bad)
-            .unwrap_err()
-            .contains("perception.desired_radius_m")
-    );
-    // Through the loop: a change is recorded, a bad one changes nothing.
+fn changes_are_recorded_typed_and_validated() {
+    let ok = wire::decode_change(br#"{"perception":{"desired_radius_m":60.0},"paused":true}"#).unwrap();
+    let bad = wire::decode_change(br#"{"perception":{"desired_radius_m":5.0}}"#).unwrap();
     let mut lp = new_loop(LoopConfig::default());
     let mut out = Vec::new();
-    let reply = lp.configure(Some(&ok), None, &mut out).unwrap();
+    let reply = lp.configure(&ok, &mut out).unwrap();
     assert_eq!(reply.params.perception.desired_radius_m, 60.0);
-    assert!(matches!(&out[..], [Effect::Record(Event::Params(_))]), "{out:?}");
-    assert!(lp.configure(Some(&bad), None, &mut out).is_err());
+    let recorded: Vec<&Event> = out
+        .iter()
+        .filter_map(|e| match e {
+            Effect::Record(ev) => Some(ev),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        matches!(&recorded[..], [Event::Change(c), Event::Params(_), Event::Paused(p)]
+            if c.change == ok && c.refused.is_none() && p.paused),
+        "{recorded:?}"
+    );
+    out.clear();
+    let err = lp.configure(&bad, &mut out).unwrap_err();
+    assert!(err.contains("perception.desired_radius_m"), "{err}");
+    assert!(
+        matches!(&out[..], [Effect::Record(Event::Change(c))] if c.refused.as_deref() == Some(err.as_str())),
+        "{out:?}"
+    );
     assert_eq!(lp.params().perception.desired_radius_m, 60.0);
+    out.clear();
+    lp.configure(&wire::Change::default(), &mut out).unwrap();
+    assert!(out.is_empty(), "{out:?}");
 }
 
 #[test]

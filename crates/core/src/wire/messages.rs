@@ -797,23 +797,6 @@ pub fn decode_status(bytes: &[u8]) -> Result<Status, WireError> {
     Ok(m)
 }
 
-/// Decode the payload of a config change: a JSON object holding any subset
-/// of the parameter tables of `config/default.toml`, e.g.
-/// `{"perception": {"desired_radius_m": 60.0}}`. The station merges it into
-/// the parameters in force and validates the result.
-///
-/// # Errors
-/// [`WireError::TooLarge`] or [`WireError::Malformed`] when it is not a JSON object.
-pub fn decode_config_patch(bytes: &[u8]) -> Result<serde_json::Map<String, serde_json::Value>, WireError> {
-    match parse::<serde_json::Value>(bytes, "config")? {
-        serde_json::Value::Object(m) => Ok(m),
-        _ => Err(WireError::Malformed {
-            message_kind: "config",
-            reason: "expected a JSON object of parameter tables".to_owned(),
-        }),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -971,12 +954,6 @@ mod tests {
         );
     }
 
-    #[test]
-    fn config_patch_must_be_an_object() {
-        assert!(decode_config_patch(b"[1]").is_err());
-        assert_eq!(decode_config_patch(br#"{"mpc":{"n_max":3}}"#).unwrap().len(), 1);
-    }
-
     /// serde_json's default float parser is within one ulp, not exact: compare
     /// two messages field by field with a relative tolerance of 1e-14.
     fn same<T: Serialize>(a: &T, b: &T) -> bool {
@@ -1048,7 +1025,7 @@ mod tests {
             let _ = decode_pixels(&bytes);
             let _ = decode_state(&bytes);
             let _ = decode_cmd(&bytes);
-            let _ = decode_config_patch(&bytes);
+            let _ = crate::wire::decode_change(&bytes);
         }
     }
 }
