@@ -264,20 +264,20 @@ fn a_recording_made_before_the_typed_events_reads_and_replays() {
 
     let replayed = keepsight::control::replay::commands(entries.iter().map(Entry::timed)).unwrap();
     assert_eq!(replayed.len(), 2, "{replayed:?}");
-    // The vehicle the station owned replays to its 48 recorded commands.
-    // The one it stood by for is not compared: the station took it over
-    // for 7 frames and handed it back, and the replay, which runs the
-    // ownership rule on the recorded states without the station's
-    // wall-clock terms, does not hand back (it gives 17).
+    // The vehicle the station owned replays to its 48 recorded commands,
+    // and the one it stood by for to its 7: it took it over from a silent
+    // owner and handed it back when the vehicle applied the owner's
+    // command of a higher term again.
     let own = vehicle_owned_by("ground", &["ground", "alpha"]);
-    let v = replayed.iter().find(|v| v.id == own).unwrap();
-    assert_eq!(v.recorded.len(), 48, "{}", v.id);
-    let worst = v.max_rate_difference().unwrap();
-    // The same arithmetic on the same inputs (the recording holds each
-    // float as the station decoded it).
-    assert!(worst <= 1e-9, "{}: rates differ by up to {worst} rad/s", v.id);
-    let standby = replayed.iter().find(|v| v.id != own).unwrap();
-    assert_eq!(standby.recorded.len(), 7, "{}", standby.id);
+    for (id, n) in [(own, 48), (vehicle_owned_by("alpha", &["ground", "alpha"]), 7)] {
+        let v = replayed.iter().find(|v| v.id == id).unwrap();
+        assert_eq!(v.recorded.len(), n, "{}", v.id);
+        // Count, `seq`, `t` and mode equal, and the same arithmetic on the
+        // same inputs (the recording holds each float as the station
+        // decoded it).
+        let worst = v.max_rate_difference().unwrap();
+        assert!(worst <= 1e-9, "{}: rates differ by up to {worst} rad/s", v.id);
+    }
 
     if skip::without_python(
         "events::a_recording_made_before_the_typed_events",

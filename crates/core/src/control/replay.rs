@@ -8,8 +8,18 @@
 //! Determinism needs what the simulator also needs: a solver stopped by
 //! its iteration limits, not by its wall-clock deadline (a station whose
 //! solver ran out of time made a choice the recording cannot show).
+//!
+//! Ownership replays from what the recording holds. The `owner` entry a
+//! frame decided is written after that frame's `pixels` entry, so the
+//! replay puts the stations it names in play before it feeds the frame
+//! ([`owner_decided_by`]), as the station had them when it decided. And a
+//! recording does not hold the other stations' claim tokens: the replay
+//! takes the term a vehicle reports of the station it follows as that
+//! station's announced claim, as the stations that wrote such recordings
+//! did (before claims were checked): so a standby that took over a silent
+//! owner hands back when the vehicle applies the owner's command again.
 
-use super::event::{Event, LinkChange, LinkEvent, OwnerEvent, VehicleEvent};
+use super::event::{EntryKind, Event, LinkChange, LinkEvent, OwnerEvent, VehicleEvent};
 use super::{Effect, Membership, VehicleLoop};
 use crate::wire::Cmd;
 use crate::wire::ownership::Roster;
@@ -104,19 +114,48 @@ impl Replaying {
     /// as the heir when the event says so.
     fn set_owner(&mut self, o: &OwnerEvent) {
         let me = self.lp.config().station.clone();
-        self.owner = match &o.owner {
+        let mut roster = match &o.owner {
             Some(owner) if *owner == me => Roster::ordered([owner.as_str()]),
             Some(owner) if o.heir => Roster::ordered([owner.as_str(), me.as_str()]),
             Some(owner) => Roster::ordered([owner.as_str()]),
             None => Roster::ordered([]),
         };
+        // The claims seen so far stay with the stations still in play.
+        let id = self.out.id.as_str();
+        for station in self.owner.claims(id) {
+            if let (true, Some(term)) = (roster.contains(station), self.owner.claim_term(id, station)) {
+                roster.set_claim(id, station, term, true);
+            }
+        }
+        self.owner = roster;
+    }
+
+    /// The vehicle reports the command of another station in play: that
+    /// station claims the term reported (see the module docs).
+    fn reported(&mut self, station: Option<&str>, term: Option<u64>) {
+        let (Some(station), Some(term)) = (station, term) else {
+            return;
+        };
+        let id = self.out.id.clone();
+        if station != self.lp.config().station && self.owner.contains(station) {
+            let before = self.owner.claim_term(&id, station);
+            if before != Some(term) {
+                if let Some(old) = before {
+                    self.owner.set_claim(&id, station, old, false);
+                }
+                self.owner.set_claim(&id, station, term, true);
+            }
+        }
     }
 
     /// Feed one event to the loop (a frame's commands are kept).
     fn apply(&mut self, t_rx: f64, event: &Event, scratch: &mut Vec<Effect>) {
         scratch.clear();
         match event {
-            Event::State(s) => self.lp.on_state(t_rx, (**s).clone(), scratch),
+            Event::State(s) => {
+                self.reported(s.cmd_station.as_deref(), s.cmd_term);
+                self.lp.on_state(t_rx, (**s).clone(), scratch);
+            }
             Event::Pixels(p) => {
                 let members = Membership::new(&self.owner, 0);
                 self.lp.on_pixels(t_rx, p.clone(), members, scratch);
@@ -157,9 +196,10 @@ impl Replaying {
 /// A vehicle recorded without its parameters or loop settings (by an
 /// older station), which cannot replay.
 pub fn commands<'a>(entries: impl IntoIterator<Item = Timed<'a>>) -> Result<Vec<Replayed>, String> {
+    let entries: Vec<Timed<'a>> = entries.into_iter().collect();
     let mut vehicles: BTreeMap<String, Replaying> = BTreeMap::new();
     let mut scratch = Vec::new();
-    for e in entries {
+    for (i, e) in entries.iter().copied().enumerate() {
         if let Event::Vehicle(v) = e.event {
             let fresh = Replaying::new(&e, v)?;
             match vehicles.get_mut(e.id) {
@@ -174,8 +214,30 @@ pub fn commands<'a>(entries: impl IntoIterator<Item = Timed<'a>>) -> Result<Vec<
                 }
             }
         } else if let Some(v) = vehicles.get_mut(e.id) {
+            if let (Event::Pixels(_), Some(o)) = (e.event, owner_decided_by(&entries[i + 1..], e.id)) {
+                v.set_owner(o);
+            }
             v.apply(e.t_rx, e.event, &mut scratch);
         }
     }
     Ok(vehicles.into_values().map(|v| v.out).collect())
+}
+
+/// The `owner` entry of vehicle `id` that its frame just before `after`
+/// decided: one among the entries that frame brought about, before the
+/// vehicle's next input (a `state`, `pixels` or `vehicle` entry).
+fn owner_decided_by<'e>(after: &[Timed<'e>], id: &str) -> Option<&'e OwnerEvent> {
+    after
+        .iter()
+        .filter(|e| e.id == id)
+        .take_while(|e| {
+            !matches!(
+                e.event.kind(),
+                EntryKind::State | EntryKind::Pixels | EntryKind::Vehicle
+            )
+        })
+        .find_map(|e| match e.event {
+            Event::Owner(o) => Some(o),
+            _ => None,
+        })
 }
