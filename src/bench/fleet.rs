@@ -268,11 +268,8 @@ async fn sample_rss(every: f64, mut stop: watch::Receiver<bool>) -> Vec<RssSampl
     out
 }
 
-/// Run the benchmark.
-///
-/// # Errors
-/// The station or a vehicle failing to start.
-pub async fn run(args: FleetArgs) -> Result<FleetReport> {
+/// The arguments' bounds.
+fn check_args(args: &FleetArgs) -> Result<()> {
     anyhow::ensure!((1..=2000).contains(&args.vehicles), "--vehicles must be in [1, 2000]");
     anyhow::ensure!(
         args.warmup.is_finite() && args.warmup >= 0.0 && args.warmup < args.duration,
@@ -292,6 +289,58 @@ pub async fn run(args: FleetArgs) -> Result<FleetReport> {
             "--rss-warmup must be finite and >= 0"
         );
     }
+    Ok(())
+}
+
+/// What the vehicles counted, summed over them.
+#[derive(Default)]
+struct Flown {
+    frames: u64,
+    answered: u64,
+    failsafe: u64,
+    commands: u64,
+    rejected_cmds: u64,
+    latency_us: Vec<f64>,
+}
+
+/// The `--soak` figures of the memory `samples` and the frames' accounting
+/// at the station (`accepted`, `commands`) and at the vehicles (`flown`).
+fn soak_report(args: &FleetArgs, samples: Vec<RssSample>, accepted: u64, commands: u64, flown: &Flown) -> SoakReport {
+    let rss_warmup_s = args.rss_warmup.min(args.duration / 2.0);
+    let first = samples.first().map_or(0, |s| s.rss_kib);
+    let warm = samples
+        .iter()
+        .find(|s| s.t_s >= rss_warmup_s)
+        .map_or(first, |s| s.rss_kib);
+    let end = samples.last().map_or(0, |s| s.rss_kib);
+    SoakReport {
+        sample_every_s: args.sample_every,
+        rss_warmup_s,
+        rss_start_kib: first,
+        rss_warm_kib: warm,
+        rss_peak_kib: samples.iter().map(|s| s.rss_kib).max().unwrap_or(0),
+        rss_end_kib: end,
+        rss_growth_after_warmup_kib: end as i64 - warm as i64,
+        rss_slope_kib_per_min: slope_kib_per_min(&samples, rss_warmup_s),
+        latency_samples_bytes: 8 * flown.latency_us.len() as u64,
+        rss_samples: samples,
+        station_accepted: accepted,
+        station_commands: commands,
+        vehicle_commands: flown.commands,
+        vehicle_rejected_cmds: flown.rejected_cmds,
+        unanswered: flown.frames.saturating_sub(flown.answered),
+        lost_at_station: flown.frames.saturating_sub(accepted),
+        withheld: accepted.saturating_sub(commands),
+        lost_after_publish: commands.saturating_sub(flown.answered),
+    }
+}
+
+/// Run the benchmark.
+///
+/// # Errors
+/// Bad arguments, or the station or a vehicle failing to start.
+pub async fn run(args: FleetArgs) -> Result<FleetReport> {
+    check_args(&args)?;
     let endpoint = free_loopback_endpoint().context("choosing a loopback port")?;
     let prefix = format!("ksbench{}", std::process::id());
     let fleet = Fleet::new(16, 64);
@@ -337,47 +386,18 @@ pub async fn run(args: FleetArgs) -> Result<FleetReport> {
     let reasons: std::collections::BTreeSet<String> =
         snapshot.iter().filter_map(|v| v.last_rejection.clone()).collect();
     station.shutdown().await;
-    let mut lat = Vec::new();
-    let (mut frames, mut answered, mut failsafe) = (0, 0, 0);
-    let (mut vehicle_commands, mut vehicle_rejected) = (0, 0);
+    let mut flown = Flown::default();
     for r in results {
         let r = r.context("a vehicle task panicked")??;
-        frames += r.frames;
-        answered += r.answered;
-        failsafe += r.failsafe_entries;
-        vehicle_commands += r.commands;
-        vehicle_rejected += r.rejected_cmds;
-        lat.extend(r.latency_us);
+        flown.frames += r.frames;
+        flown.answered += r.answered;
+        flown.failsafe += r.failsafe_entries;
+        flown.commands += r.commands;
+        flown.rejected_cmds += r.rejected_cmds;
+        flown.latency_us.extend(r.latency_us);
     }
-    let soak = samples.map(|samples| {
-        let rss_warmup_s = args.rss_warmup.min(args.duration / 2.0);
-        let first = samples.first().map_or(0, |s| s.rss_kib);
-        let warm = samples
-            .iter()
-            .find(|s| s.t_s >= rss_warmup_s)
-            .map_or(first, |s| s.rss_kib);
-        let end = samples.last().map_or(0, |s| s.rss_kib);
-        SoakReport {
-            sample_every_s: args.sample_every,
-            rss_warmup_s,
-            rss_start_kib: first,
-            rss_warm_kib: warm,
-            rss_peak_kib: samples.iter().map(|s| s.rss_kib).max().unwrap_or(0),
-            rss_end_kib: end,
-            rss_growth_after_warmup_kib: end as i64 - warm as i64,
-            rss_slope_kib_per_min: slope_kib_per_min(&samples, rss_warmup_s),
-            latency_samples_bytes: 8 * lat.len() as u64,
-            rss_samples: samples,
-            station_accepted,
-            station_commands,
-            vehicle_commands,
-            vehicle_rejected_cmds: vehicle_rejected,
-            unanswered: frames.saturating_sub(answered),
-            lost_at_station: frames.saturating_sub(station_accepted),
-            withheld: station_accepted.saturating_sub(station_commands),
-            lost_after_publish: station_commands.saturating_sub(answered),
-        }
-    });
+    let soak = samples.map(|samples| soak_report(&args, samples, station_accepted, station_commands, &flown));
+    let (frames, answered, lat) = (flown.frames, flown.answered, &flown.latency_us);
     Ok(FleetReport {
         vehicles: args.vehicles,
         method: args.method.as_str().to_owned(),
@@ -387,13 +407,13 @@ pub async fn run(args: FleetArgs) -> Result<FleetReport> {
         answered,
         answered_frac: super::share(answered, frames),
         warmup_s: args.warmup,
-        latency_us_p50: crate::sim::metrics::quantile_of(&lat, 0.5),
-        latency_us_p99: crate::sim::metrics::quantile_of(&lat, 0.99),
+        latency_us_p50: crate::sim::metrics::quantile_of(lat, 0.5),
+        latency_us_p99: crate::sim::metrics::quantile_of(lat, 0.99),
         latency_us_max: lat.iter().copied().fold(0.0, f64::max),
         station_dropped: dropped,
         station_rejected: rejected,
         rejection_reasons: reasons.into_iter().collect(),
-        failsafe_entries: failsafe,
+        failsafe_entries: flown.failsafe,
         soak,
     })
 }

@@ -392,6 +392,107 @@ fn analyse_trials(events: &[Event], vs: &[BenchVehicle], steady_end: f64) -> Tri
     }
 }
 
+/// The station side of the steady phase: each station's figures, whether
+/// the stations agree on every vehicle's owner, and how many vehicles none
+/// of them owns.
+struct Stations {
+    per_station: Vec<StationFigures>,
+    owners_agree: bool,
+    vehicles_without_owner: usize,
+}
+
+/// What the stations said at the end of the steady phase (`steady`), the
+/// ones whose process had exited (`exited`) among `names`.
+fn stations_at_steady_end(names: &[String], steady: &Steady, exited: &BTreeSet<String>, vehicles: usize) -> Stations {
+    let owners1 = owners(&steady.replies1);
+    let per_station = station_figures(
+        names,
+        &steady.replies0,
+        &steady.replies1,
+        &steady.cpu0,
+        &steady.cpu1,
+        &owners1,
+        exited,
+    );
+    let mut named: BTreeMap<&str, BTreeSet<&str>> = BTreeMap::new();
+    for m in owners1.values() {
+        for (id, o) in m {
+            named.entry(id.as_str()).or_default().insert(o.as_str());
+        }
+    }
+    Stations {
+        per_station,
+        owners_agree: named.values().all(|s| s.len() == 1) && owners1.len() == names.len(),
+        vehicles_without_owner: vehicles.saturating_sub(named.len()),
+    }
+}
+
+/// The report of a run of `k` stations from what the vehicles flew (`report`), the
+/// trials' kills and restarts (`events`), the stations' side and the
+/// vehicles' CPU seconds at the steady phase's ends.
+fn stations_report(
+    args: &FleetArgs,
+    k: usize,
+    report: VehiclesReport,
+    events: &[Event],
+    stations: Stations,
+    steady: (f64, Option<f64>, Option<f64>),
+) -> StationsReport {
+    let (steady_end, vcpu0, vcpu1) = steady;
+    let vs = &report.per_vehicle;
+    let frames: u64 = vs.iter().map(|v| v.steady_frames).sum();
+    let answered: u64 = vs.iter().map(|v| v.steady_answered).sum();
+    let in_window = |t: f64| t >= report.steady_from && t < report.steady_until;
+    let failsafe_entries = vs
+        .iter()
+        .flat_map(|v| &v.failsafe_at)
+        .filter(|t| in_window(**t))
+        .count();
+    let failsafe_total = vs.iter().map(|v| v.failsafe_at.len()).sum();
+    let mut refused = BTreeMap::new();
+    for v in vs {
+        for (kind, n) in &v.refused {
+            *refused.entry(kind.clone()).or_insert(0) += n;
+        }
+    }
+    let analysis = analyse_trials(events, vs, steady_end);
+    let changes: Vec<f64> = events.iter().flat_map(|e| [e.kill, e.restart]).collect();
+    let vehicles_cpu_us_per_frame = match (vcpu0, vcpu1) {
+        (Some(a), Some(b)) if frames > 0 => Some((b - a) / frames as f64 * 1e6),
+        _ => None,
+    };
+    StationsReport {
+        stations: k,
+        vehicles: args.vehicles,
+        max_vehicles: args.max_vehicles,
+        method: args.method.as_str().to_owned(),
+        profile: super::profile(),
+        warmup_s: args.warmup,
+        duration_s: args.duration,
+        frames,
+        answered,
+        answered_frac: super::share(answered, frames),
+        latency_ms: report.steady_latency_ms,
+        age_ms: report.steady_age_ms,
+        failsafe_entries,
+        failsafe_entries_total: failsafe_total,
+        refused,
+        rejected_cmds: vs.iter().map(|v| v.rejected_cmds).sum(),
+        per_station: stations.per_station,
+        vehicles_cpu_us_per_frame,
+        owners_agree: stations.owners_agree,
+        vehicles_without_owner: stations.vehicles_without_owner,
+        vehicles_never_answered: vs.iter().filter(|v| v.steady_answered == 0).count(),
+        two_stations: two_stations(vs, &changes, args.settle),
+        trials: analysis.trials,
+        takeover_ms: Percentiles::of(&analysis.takeovers_ms),
+        not_taken_over: analysis.not_taken_over,
+        failsafe_entries_in_trials: analysis.failsafe_entries,
+        trials_latency_ms: report.later_latency_ms,
+        trials_age_ms: report.later_age_ms,
+    }
+}
+
 /// Run the several-station benchmark.
 ///
 /// # Errors
@@ -423,16 +524,7 @@ pub async fn run(args: &FleetArgs, k: usize, mut shutdown: Shutdown) -> Result<S
     let (files, mut procs) = start_stations(&names, &dir.0, &prefix, &endpoint, args, log_dir)?;
     wait_for_stations(&observer, &keys, k, &mut shutdown).await?;
 
-    let Steady {
-        vehicles,
-        replies0,
-        replies1,
-        cpu0,
-        cpu1,
-        vcpu0,
-        vcpu1,
-        steady_end,
-    } = steady_phase(
+    let steady = steady_phase(
         args,
         &endpoint,
         &prefix,
@@ -443,25 +535,16 @@ pub async fn run(args: &FleetArgs, k: usize, mut shutdown: Shutdown) -> Result<S
         &mut shutdown,
     )
     .await?;
-    let owners1 = owners(&replies1);
     let mut exited = BTreeSet::new();
     for (n, p) in &mut procs {
         if matches!(p.child.try_wait(), Ok(Some(_))) {
             exited.insert(n.clone());
         }
     }
+    let stations = stations_at_steady_end(&names, &steady, &exited, args.vehicles);
 
-    let per_station = station_figures(&names, &replies0, &replies1, &cpu0, &cpu1, &owners1, &exited);
-    let mut named: BTreeMap<&str, BTreeSet<&str>> = BTreeMap::new();
-    for m in owners1.values() {
-        for (id, o) in m {
-            named.entry(id.as_str()).or_default().insert(o.as_str());
-        }
-    }
-    let owners_agree = named.values().all(|s| s.len() == 1) && owners1.len() == k;
-    let vehicles_without_owner = args.vehicles.saturating_sub(named.len());
-
-    let per_station_owned: BTreeMap<String, usize> = per_station.iter().map(|s| (s.name.clone(), s.owned)).collect();
+    let per_station_owned: BTreeMap<String, usize> =
+        stations.per_station.iter().map(|s| (s.name.clone(), s.owned)).collect();
     let trial_setup = TrialSetup {
         names: &names,
         files: &files,
@@ -479,64 +562,25 @@ pub async fn run(args: &FleetArgs, k: usize, mut shutdown: Shutdown) -> Result<S
         &mut shutdown,
     )
     .await?;
+    let Steady {
+        vehicles,
+        vcpu0,
+        vcpu1,
+        steady_end,
+        ..
+    } = steady;
     let report = stop_vehicles(vehicles, &mut shutdown).await?;
     let _ = observer.close().await;
     drop(procs);
     drop(router);
-
-    // The analysis.
-    let vs = &report.per_vehicle;
-    let frames: u64 = vs.iter().map(|v| v.steady_frames).sum();
-    let answered: u64 = vs.iter().map(|v| v.steady_answered).sum();
-    let in_window = |t: f64| t >= report.steady_from && t < report.steady_until;
-    let failsafe_entries = vs
-        .iter()
-        .flat_map(|v| &v.failsafe_at)
-        .filter(|t| in_window(**t))
-        .count();
-    let failsafe_total = vs.iter().map(|v| v.failsafe_at.len()).sum();
-    let mut refused = BTreeMap::new();
-    for v in vs {
-        for (kind, n) in &v.refused {
-            *refused.entry(kind.clone()).or_insert(0) += n;
-        }
-    }
-    let analysis = analyse_trials(&events, vs, steady_end);
-    let changes: Vec<f64> = events.iter().flat_map(|e| [e.kill, e.restart]).collect();
-    let vehicles_cpu_us_per_frame = match (vcpu0, vcpu1) {
-        (Some(a), Some(b)) if frames > 0 => Some((b - a) / frames as f64 * 1e6),
-        _ => None,
-    };
-    Ok(StationsReport {
-        stations: k,
-        vehicles: args.vehicles,
-        max_vehicles: args.max_vehicles,
-        method: args.method.as_str().to_owned(),
-        profile: super::profile(),
-        warmup_s: args.warmup,
-        duration_s: args.duration,
-        frames,
-        answered,
-        answered_frac: super::share(answered, frames),
-        latency_ms: report.steady_latency_ms,
-        age_ms: report.steady_age_ms,
-        failsafe_entries,
-        failsafe_entries_total: failsafe_total,
-        refused,
-        rejected_cmds: vs.iter().map(|v| v.rejected_cmds).sum(),
-        per_station,
-        vehicles_cpu_us_per_frame,
-        owners_agree,
-        vehicles_without_owner,
-        vehicles_never_answered: vs.iter().filter(|v| v.steady_answered == 0).count(),
-        two_stations: two_stations(vs, &changes, args.settle),
-        trials: analysis.trials,
-        takeover_ms: Percentiles::of(&analysis.takeovers_ms),
-        not_taken_over: analysis.not_taken_over,
-        failsafe_entries_in_trials: analysis.failsafe_entries,
-        trials_latency_ms: report.later_latency_ms,
-        trials_age_ms: report.later_age_ms,
-    })
+    Ok(stations_report(
+        args,
+        k,
+        report,
+        &events,
+        stations,
+        (steady_end, vcpu0, vcpu1),
+    ))
 }
 
 fn opt(x: Option<f64>) -> String {

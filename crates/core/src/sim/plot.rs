@@ -129,10 +129,10 @@ fn mode_index(m: Mode) -> f64 {
     MODES.iter().position(|x| *x == m).unwrap_or(0) as f64
 }
 
-fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> Result<(), String>
-where
-    DB::ErrorType: 'static,
-{
+/// The panel's axis ranges `(x0, x1, y0, y1)`: the data's bounds (or its
+/// `y_range`), widened to an equal aspect when it asks, on an area of
+/// `(w, h)` pixels.
+fn panel_ranges(p: &Panel, (w, h): (u32, u32)) -> (f64, f64, f64, f64) {
     let all = || p.series.iter().flat_map(|s| s.points.iter().flatten());
     let (mut x0, mut x1) = bounds(all().map(|q| q.0));
     let (mut y0, mut y1) = match p.y_range {
@@ -140,7 +140,6 @@ where
         None => bounds(all().map(|q| q.1).chain(p.hlines.iter().map(|h| h.0))),
     };
     if p.equal_aspect {
-        let (w, h) = area.dim_in_pixel();
         let ratio = f64::from(w.saturating_sub(80).max(1)) / f64::from(h.saturating_sub(70).max(1));
         let (xs, ys) = (x1 - x0, y1 - y0);
         if xs / ys < ratio {
@@ -153,6 +152,64 @@ where
             y1 += extra;
         }
     }
+    (x0, x1, y0, y1)
+}
+
+/// A panel's chart: two `f64` axes.
+type Chart<'a, DB> = ChartContext<
+    'a,
+    DB,
+    plotters::coord::cartesian::Cartesian2d<
+        plotters::coord::types::RangedCoordf64,
+        plotters::coord::types::RangedCoordf64,
+    >,
+>;
+
+/// The panel's series on `chart`: each run of points as a line, dashes or
+/// dots, the first run of a labelled series in the legend.
+fn draw_series<DB: DrawingBackend>(chart: &mut Chart<'_, DB>, p: &Panel) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let e = |e: &dyn std::fmt::Display| e.to_string();
+    for s in &p.series {
+        let mut first = true;
+        for seg in segments(&s.points) {
+            let color = s.color;
+            let anno = if p.scatter {
+                chart
+                    .draw_series(seg.into_iter().map(|q| Circle::new(q, 1, color.filled())))
+                    .map_err(|x| e(&x))?
+            } else if s.dashed {
+                let style = ShapeStyle {
+                    color: color.to_rgba(),
+                    filled: false,
+                    stroke_width: 1,
+                };
+                chart
+                    .draw_series(DashedLineSeries::new(seg, 4, 3, style))
+                    .map_err(|x| e(&x))?
+            } else {
+                let width = if p.thin { 1 } else { 2 };
+                chart
+                    .draw_series(LineSeries::new(seg, color.stroke_width(width)))
+                    .map_err(|x| e(&x))?
+            };
+            if first && !s.label.is_empty() {
+                anno.label(s.label.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            }
+            first = false;
+        }
+    }
+    Ok(())
+}
+
+fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let (x0, x1, y0, y1) = panel_ranges(p, area.dim_in_pixel());
     let e = |e: &dyn std::fmt::Display| e.to_string();
     let mut chart = ChartBuilder::on(area)
         .caption(&p.title, (FONT, 18))
@@ -205,36 +262,7 @@ where
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
         }
     }
-    for s in &p.series {
-        let mut first = true;
-        for seg in segments(&s.points) {
-            let color = s.color;
-            let anno = if p.scatter {
-                chart
-                    .draw_series(seg.into_iter().map(|q| Circle::new(q, 1, color.filled())))
-                    .map_err(|x| e(&x))?
-            } else if s.dashed {
-                let style = ShapeStyle {
-                    color: color.to_rgba(),
-                    filled: false,
-                    stroke_width: 1,
-                };
-                chart
-                    .draw_series(DashedLineSeries::new(seg, 4, 3, style))
-                    .map_err(|x| e(&x))?
-            } else {
-                let width = if p.thin { 1 } else { 2 };
-                chart
-                    .draw_series(LineSeries::new(seg, color.stroke_width(width)))
-                    .map_err(|x| e(&x))?
-            };
-            if first && !s.label.is_empty() {
-                anno.label(s.label.as_str())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
-            }
-            first = false;
-        }
-    }
+    draw_series(&mut chart, p)?;
     let labelled =
         p.series.iter().any(|s| s.points.iter().any(Option::is_some)) || p.hlines.iter().any(|h| !h.2.is_empty());
     if !labelled {
