@@ -176,6 +176,12 @@ fn parse_body<T: for<'de> Deserialize<'de>>(body: &Bytes) -> Result<T, ApiError>
     serde_json::from_slice(body).map_err(|e| ApiError::bad_request(format!("bad JSON body: {e}")))
 }
 
+/// The operator token (for `POST /api/uav/{id}/<action>`) and a well-formed id.
+fn operator_gate(state: &AppState, headers: &HeaderMap, peer: Peer, id: &str, action: &str) -> Result<(), ApiError> {
+    auth::operator(state, headers, &format!("/api/uav/{}/{action}", shown(id)), peer.0)?;
+    check_id(id)
+}
+
 /// A refused change, counted with the station's refusals
 /// (`summary.config_refused`) before it is answered.
 fn refused(state: &AppState, e: ApiError) -> ApiError {
@@ -243,8 +249,7 @@ pub async fn set_ranges(
     headers: HeaderMap,
     body: Bytes,
 ) -> Result<Response, ApiError> {
-    auth::operator(&state, &headers, &format!("/api/uav/{}/ranges", shown(&id)), peer.0)?;
-    check_id(&id)?;
+    operator_gate(&state, &headers, peer, &id, "ranges")?;
     let parsed = parse_body::<RangesBody>(&body).and_then(|r| {
         r.check()
             .map(|()| wire::Change::ranges(r.desired_radius_m, r.range_limit_m))
@@ -267,8 +272,7 @@ pub async fn configure(
     headers: HeaderMap,
     body: Bytes,
 ) -> Result<Response, ApiError> {
-    auth::operator(&state, &headers, &format!("/api/uav/{}/config", shown(&id)), peer.0)?;
-    check_id(&id)?;
+    operator_gate(&state, &headers, peer, &id, "config")?;
     let parsed = wire::decode_change(&body).map_err(|e| ApiError::bad_request(format!("bad change: {e}")));
     let change = parsed.map_err(|e| refused(&state, e))?;
     if change.is_empty() {
@@ -291,8 +295,7 @@ pub async fn pause(
     peer: Peer,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
-    auth::operator(&state, &headers, &format!("/api/uav/{}/pause", shown(&id)), peer.0)?;
-    check_id(&id)?;
+    operator_gate(&state, &headers, peer, &id, "pause")?;
     act(&state, &id, wire::Change::pause(true)).await
 }
 
@@ -306,8 +309,7 @@ pub async fn resume(
     peer: Peer,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
-    auth::operator(&state, &headers, &format!("/api/uav/{}/resume", shown(&id)), peer.0)?;
-    check_id(&id)?;
+    operator_gate(&state, &headers, peer, &id, "resume")?;
     act(&state, &id, wire::Change::pause(false)).await
 }
 
