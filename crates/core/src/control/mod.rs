@@ -20,138 +20,33 @@
 //! reads a clock, touches a socket or spawns a task: it builds and is
 //! tested in the pure core crate, which has no network stack.
 
+mod configure;
 pub mod effect;
 pub mod event;
 pub mod history;
 pub mod ownership;
+mod publish;
 pub mod reject;
 pub mod replay;
+mod settings;
 
 use crate::config::Params;
-use crate::controller::{self, Controller, Method, Observation, Step};
+use crate::controller::{self, Controller, Observation, Step};
 use crate::geometry::{Attitude, GimbalAngles};
-use crate::wire::{self, Cmd, LinkState, Mode, Pixels, Sample, State, Status};
+use crate::wire::{self, LinkState, Mode, Pixels, State, Status};
 pub use effect::{Effect, FleetUpdate};
-use event::{
-    ChangeEvent, Event, LinkChange, LinkEvent, ParamsEvent, PausedEvent, RestartedEvent, Stream, UncommandedEvent,
-    VehicleEvent,
-};
+use event::{Event, LinkChange, LinkEvent, RestartedEvent, Stream, UncommandedEvent, VehicleEvent};
 pub use history::{MAX_SEQ_LEAP, RESTART_RUN};
 use history::{Restart, state_at};
 pub use ownership::{Applied, Evidence, FLAP_GUARD_S, Membership, Ownership, REHOME_HOLD_S, Slots, Unlimited};
 pub use reject::{RejectKind, Rejection, Source, Tally};
-use serde::{Deserialize, Serialize};
+pub use settings::LoopConfig;
 use std::collections::VecDeque;
 
 /// Seconds after an accepted message by which [`VehicleLoop::next_deadline`]
 /// asks for a tick, so a change a `state` reports (a failsafe, another
 /// station's command) shows in the uncommanded rule within that time.
 pub const RECHECK_S: f64 = 0.1;
-
-/// The loop's settings: the per-vehicle part of the station's config, with
-/// the station file's names and units (`config/station.toml`), and the one
-/// set of defaults the station's file falls back on. A recording written
-/// before the settings took the file's units (`data_timeout_s`,
-/// `max_state_lead_s` in seconds) still reads.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(from = "RecordedLoopConfig")]
-pub struct LoopConfig {
-    /// The station's name (in every command it sends).
-    pub station: String,
-    /// The controller the vehicle gets.
-    pub method: Method,
-    /// How long a command stays valid at the vehicle, milliseconds.
-    pub valid_ms: u32,
-    /// No accepted data for this long marks the vehicle stale, milliseconds.
-    pub data_timeout_ms: u64,
-    /// A frame may lead the newest state by at most this, milliseconds.
-    pub max_state_lead_ms: u64,
-    /// States kept for interpolation.
-    pub state_history: usize,
-    /// A timestamp leaping further than this ahead is refused, seconds.
-    pub max_time_jump_s: f64,
-    /// A vehicle stale for this long is forgotten, seconds.
-    pub forget_stale_s: f64,
-    /// Whether the host records: without a recording the loop does not
-    /// copy each accepted state and frame into a recording entry.
-    #[serde(default = "recording")]
-    pub record: bool,
-}
-
-fn recording() -> bool {
-    true
-}
-
-impl LoopConfig {
-    /// `data_timeout_ms` in seconds (the loop's clock).
-    pub fn data_timeout_s(&self) -> f64 {
-        self.data_timeout_ms as f64 / 1000.0
-    }
-
-    /// `max_state_lead_ms` in seconds (the loop's clock).
-    pub fn max_state_lead_s(&self) -> f64 {
-        self.max_state_lead_ms as f64 / 1000.0
-    }
-}
-
-/// [`LoopConfig`] as a recording holds it: today's names, or the seconds
-/// of recordings written before the settings took the station file's units.
-#[derive(Deserialize)]
-struct RecordedLoopConfig {
-    station: String,
-    method: Method,
-    valid_ms: u32,
-    data_timeout_ms: Option<u64>,
-    data_timeout_s: Option<f64>,
-    max_state_lead_ms: Option<u64>,
-    max_state_lead_s: Option<f64>,
-    state_history: usize,
-    max_time_jump_s: f64,
-    forget_stale_s: f64,
-    #[serde(default = "recording")]
-    record: bool,
-}
-
-impl From<RecordedLoopConfig> for LoopConfig {
-    fn from(r: RecordedLoopConfig) -> Self {
-        let defaults = LoopConfig::default();
-        let ms = |ms: Option<u64>, s: Option<f64>, default: u64| {
-            ms.or_else(|| {
-                s.filter(|s| s.is_finite() && *s >= 0.0)
-                    .map(|s| (s * 1000.0).round() as u64)
-            })
-            .unwrap_or(default)
-        };
-        Self {
-            station: r.station,
-            method: r.method,
-            valid_ms: r.valid_ms,
-            data_timeout_ms: ms(r.data_timeout_ms, r.data_timeout_s, defaults.data_timeout_ms),
-            max_state_lead_ms: ms(r.max_state_lead_ms, r.max_state_lead_s, defaults.max_state_lead_ms),
-            state_history: r.state_history,
-            max_time_jump_s: r.max_time_jump_s,
-            forget_stale_s: r.forget_stale_s,
-            record: r.record,
-        }
-    }
-}
-
-impl Default for LoopConfig {
-    /// The station's defaults (`config/station.toml`).
-    fn default() -> Self {
-        Self {
-            station: "ground".to_owned(),
-            method: Method::Proposed,
-            valid_ms: 500,
-            data_timeout_ms: 1000,
-            max_state_lead_ms: 250,
-            state_history: 100,
-            max_time_jump_s: 5.0,
-            forget_stale_s: 60.0,
-            record: true,
-        }
-    }
-}
 
 /// What a vehicle's `state` reports of its command acceptance.
 #[derive(Debug, Default, Clone, PartialEq)]
@@ -552,57 +447,6 @@ impl VehicleLoop {
         Ok(())
     }
 
-    /// A change of the vehicle's configuration (an operator's, a `config`
-    /// get's, another station's forward): its parameters, validated as a
-    /// whole, and/or a pause. A change that changes anything is recorded
-    /// (a `change` entry) before what it brings about, refused or not; the
-    /// empty change is a read. Returns the `config` reply.
-    ///
-    /// # Errors
-    /// A message naming the field at fault and its range; nothing changes then.
-    pub fn configure(&mut self, change: &wire::Change, out: &mut Vec<Effect>) -> Result<wire::ConfigReply, String> {
-        if !change.is_empty() {
-            let applied = change.applied_to(&self.params).map_err(|e| e.to_string());
-            out.push(Effect::Record(Event::Change(Box::new(ChangeEvent {
-                change: change.clone(),
-                refused: applied.as_ref().err().cloned(),
-            }))));
-            let params = applied?;
-            if change.changes_params() {
-                self.set_params(params, out);
-                tracing::info!(id = %self.id, "controller parameters changed");
-            }
-            if let Some(paused) = change.paused {
-                self.set_paused(paused, out);
-            }
-        }
-        Ok(wire::ConfigReply {
-            schema: wire::SCHEMA,
-            id: self.id.clone(),
-            method: self.config.method.as_str().to_owned(),
-            params: self.params.clone(),
-        })
-    }
-
-    /// Put `params` (validated) in force, and record them.
-    pub fn set_params(&mut self, params: Params, out: &mut Vec<Effect>) {
-        self.controller.set_params(&params);
-        self.params = params;
-        out.push(Effect::Record(Event::Params(Box::new(ParamsEvent {
-            params: self.params.clone(),
-        }))));
-    }
-
-    /// Pause (loiter, gimbal held) or resume control.
-    pub fn set_paused(&mut self, paused: bool, out: &mut Vec<Effect>) {
-        if paused != self.paused {
-            self.paused = paused;
-            out.push(Effect::Fleet(FleetUpdate::Paused(paused)));
-            out.push(Effect::Record(Event::Paused(PausedEvent { paused })));
-            tracing::info!(id = %self.id, paused, "operator pause state changed");
-        }
-    }
-
     /// The command of the latest frame went out at `now`.
     pub fn command_sent(&mut self, now: f64) {
         self.last_cmd_at = Some(now);
@@ -835,97 +679,6 @@ impl VehicleLoop {
             return None;
         }
         Some((s, obs))
-    }
-
-    /// The last line of defence: never a NaN or out-of-limit command (the
-    /// yaw rate within Eqs. 12-13 of the previous one, the gimbal rates
-    /// within their limits), and never beyond the rates the vehicle
-    /// announces it applies (its gate would refuse the whole command).
-    fn clamp(&mut self, step: &mut Step) {
-        let pr = &self.params;
-        let [yaw_max, pan_max, tilt_max] = self.reported.rate_limits.unwrap_or([f64::INFINITY; 3]);
-        let command = &mut step.command;
-        command.yaw_rate = controller::enforce_yaw_limits(
-            command.yaw_rate,
-            self.previous_yaw_rate,
-            pr.uav.yaw_rate_max.min(yaw_max),
-            pr.uav.yaw_rate_step_max,
-        );
-        let clip = |x: f64, m: f64| if x.is_finite() { x.clamp(-m, m) } else { 0.0 };
-        command.pan_rate = clip(command.pan_rate, pr.gimbal.pan_rate_max.min(pan_max));
-        command.tilt_rate = clip(command.tilt_rate, pr.gimbal.tilt_rate_max.min(tilt_max));
-        self.previous_yaw_rate = command.yaw_rate;
-    }
-
-    /// The step's effects: the command and status (while the link is alive
-    /// and this station commands the vehicle) and the sample.
-    fn publish(&self, p: &Pixels, step: &Step, s: &State, obs: &Observation, out: &mut Vec<Effect>) {
-        let pr = &self.params;
-        let command = &step.command;
-        let commanded = self.link == LinkState::Alive && self.owns();
-        if commanded {
-            out.push(Effect::Command(Cmd {
-                schema: wire::SCHEMA,
-                t: p.t,
-                seq: p.seq,
-                yaw_rate: command.yaw_rate,
-                pan_rate: command.pan_rate,
-                tilt_rate: command.tilt_rate,
-                mode: step.mode,
-                valid_ms: self.config.valid_ms,
-                station: self.config.station.clone(),
-                term: self.ownership.term(),
-            }));
-        }
-        let status = Status {
-            schema: wire::SCHEMA,
-            t: p.t,
-            mode: step.mode,
-            n1: step.n1,
-            g1: step.perception.map(|q| q.g1),
-            range_m: step.perception.map(|q| q.range),
-            range_limit_m: pr.perception.range_limit_m,
-            yaw_rate: command.yaw_rate,
-            pan_rate: command.pan_rate,
-            tilt_rate: command.tilt_rate,
-            solve_us: step.solve.time_us.max(0.0),
-            solver: step.solve.outcome.as_str().to_owned(),
-            rejected: self.rejected,
-        };
-        if commanded {
-            out.push(Effect::Status(status.clone()));
-        }
-        let sample = self.sample(status, step, s, obs);
-        out.push(Effect::Sample {
-            sample: Box::new(sample),
-            commanded,
-        });
-    }
-
-    /// The step as the dashboard shows it: the status and the picture
-    /// around it (pixels, map, estimates).
-    fn sample(&self, status: Status, step: &Step, s: &State, obs: &Observation) -> Sample {
-        let estimate = self.controller.target_estimate();
-        let wind = self.controller.wind_estimate();
-        let uav_xy = s.x.zip(s.y).map(|(x, y)| [x, y]);
-        let finite2 = |v: [f64; 2]| v.iter().all(|x| x.is_finite()).then_some(v);
-        Sample {
-            status,
-            desired_radius_m: self.params.perception.desired_radius_m,
-            pixel: obs.pixel.map(|q| [q.u, q.v]),
-            ideal_pixel: step.ideal_pixel.map(|q| [q.u, q.v]),
-            uav_xy,
-            uav_yaw: Some(s.yaw),
-            target_xy: s.target_x.zip(s.target_y).map(|(x, y)| [x, y]),
-            target_velocity: estimate.and_then(|e| finite2(e.velocity)),
-            target_velocity_std: estimate
-                .map(|e| e.velocity_std()[0].max(e.velocity_std()[1]))
-                .filter(|x| x.is_finite()),
-            target_xy_estimate: estimate.zip(uav_xy).and_then(|(e, u)| finite2(e.target_position(u))),
-            wind: wind.and_then(|w| finite2(w.wind)),
-            crab_rad: controller::wind::crab_angle(s.yaw, s.airspeed, obs.ground_velocity, wind.map(|w| w.wind)),
-            gimbal_control: s.gimbal_control.clone(),
-        }
     }
 }
 

@@ -2,6 +2,7 @@
 //! with chosen times and reads the effects.
 
 use super::*;
+use crate::wire::Cmd;
 use crate::wire::ownership::{self, Roster};
 
 const DT: f64 = 1.0 / 16.0;
