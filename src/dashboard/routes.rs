@@ -189,6 +189,21 @@ fn refused(state: &AppState, e: ApiError) -> ApiError {
     e
 }
 
+/// The change a body asked for, to the station; a body refused here (or
+/// one that changes nothing) is counted and answered naming the problem.
+async fn submit(state: &AppState, id: &str, parsed: Result<wire::Change, ApiError>) -> Result<Response, ApiError> {
+    let change = parsed
+        .and_then(|c| {
+            if c.is_empty() {
+                Err(ApiError::bad_request("give `paused` and/or parameter tables to change"))
+            } else {
+                Ok(c)
+            }
+        })
+        .map_err(|e| refused(state, e))?;
+    act(state, id, change).await
+}
+
 async fn act(state: &AppState, id: &str, change: wire::Change) -> Result<Response, ApiError> {
     if state.replay.is_some() {
         return Err(ApiError::new(
@@ -254,8 +269,7 @@ pub async fn set_ranges(
         r.check()
             .map(|()| wire::Change::ranges(r.desired_radius_m, r.range_limit_m))
     });
-    let change = parsed.map_err(|e| refused(&state, e))?;
-    act(&state, &id, change).await
+    submit(&state, &id, parsed).await
 }
 
 /// `POST /api/uav/{id}/config` with a [`wire::Change`] body (the `config`
@@ -274,14 +288,7 @@ pub async fn configure(
 ) -> Result<Response, ApiError> {
     operator_gate(&state, &headers, peer, &id, "config")?;
     let parsed = wire::decode_change(&body).map_err(|e| ApiError::bad_request(format!("bad change: {e}")));
-    let change = parsed.map_err(|e| refused(&state, e))?;
-    if change.is_empty() {
-        return Err(refused(
-            &state,
-            ApiError::bad_request("give `paused` and/or parameter tables to change"),
-        ));
-    }
-    act(&state, &id, change).await
+    submit(&state, &id, parsed).await
 }
 
 /// `POST /api/uav/{id}/pause`: the vehicle is commanded to loiter. Needs the
