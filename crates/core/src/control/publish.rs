@@ -106,7 +106,11 @@ impl VehicleLoop {
     /// `[r_min(v), R_M - dR]` ([`Sample::orbit_band_m`]).
     fn orbit_band(&self, estimate: &controller::estimator::TargetEstimate, airspeed: f64) -> Option<[f64; 2]> {
         let p = &self.params;
-        let v = if airspeed.is_finite() && airspeed > 0.0 { airspeed } else { p.uav.airspeed_mps };
+        let v = if airspeed.is_finite() && airspeed > 0.0 {
+            airspeed
+        } else {
+            p.uav.airspeed_mps
+        };
         let [vx, vy] = estimate.air_velocity();
         let tightest = controller::feasible::tightest_orbit_m(vx.hypot(vy), v, p.uav.yaw_rate_max);
         let usable = p.perception.range_limit_m - p.perception.range_margin_m;

@@ -97,7 +97,7 @@ pub struct ProposedEst {
     wind: WindEstimator,
     last_wind: Option<WindEstimate>,
     /// The configured `R_d` (metres); `params` and the MPC carry the
-    /// adapted radius ([`ProposedEst::adapt_radius`]).
+    /// adapted radius (`ProposedEst::adapt_radius`).
     base_radius: f64,
     /// The capture time of the last adaptation, seconds.
     radius_t: Option<f64>,
@@ -120,7 +120,7 @@ impl ProposedEst {
     }
 
     /// The orbit radius `proposed+est` flies now, metres (`R_d` unless
-    /// [`ProposedEst::adapt_radius`] raised it).
+    /// `ProposedEst::adapt_radius` raised it).
     pub fn desired_radius(&self) -> f64 {
         self.mpc.desired_radius()
     }
