@@ -39,6 +39,11 @@
 //! Eq. 9, in the escort's frames and the MPC's alike; every other frame
 //! keeps Eq. 9.
 //!
+//! In a team (`team`, `sim::team`) the team's fused estimate, given for one
+//! step through `Controller::share_estimate`, stands in for the
+//! estimator's own in everything above; the time since the vehicle's own
+//! last detection stays its own.
+//!
 //! This module owns only the coupling of the estimator to the MPC and the
 //! escort; it never changes the paper's costs.
 
@@ -88,6 +93,8 @@ pub struct ProposedEst {
     escort: Escort,
     wind: WindEstimator,
     last_wind: Option<WindEstimate>,
+    /// A team's fused estimate for the next step (`share_estimate`).
+    shared: Option<TargetEstimate>,
 }
 
 impl ProposedEst {
@@ -101,6 +108,7 @@ impl ProposedEst {
             escort: Escort::new(),
             wind: WindEstimator::new(&params.wind),
             last_wind: None,
+            shared: None,
         }
     }
 
@@ -214,7 +222,20 @@ impl Controller for ProposedEst {
         // Refused observations change nothing, the estimator included.
         obs.validate(self.params.camera.width_px, self.params.camera.height_px)?;
         self.last_wind = self.wind.observe(obs);
-        self.last = self.estimator.observe_in_wind(obs, self.last_wind.map(|w| w.wind));
+        let wind = self.last_wind.map(|w| w.wind);
+        let own = self.estimator.observe_in_wind(obs, wind);
+        // A team's fused estimate stands in for the own one for this step,
+        // in this frame's wind and heading; the time since a fix stays
+        // this vehicle's own, so its camera still looks for the target.
+        self.last = match self.shared.take() {
+            Some(s) => Some(TargetEstimate {
+                wind,
+                yaw: obs.attitude.yaw,
+                since_fix_s: own.map_or(self.params.estimator.max_gap_s, |o| o.since_fix_s),
+                ..s
+            }),
+            None => own,
+        };
         // The orbit sees the target when its ideal-state pixel exists (the
         // target on the UAV's right); a detection on the left leaves the
         // paper's MPC nothing to track (it flies its lost-target circle,
@@ -262,6 +283,7 @@ impl Controller for ProposedEst {
         self.escort.reset();
         self.wind.reset();
         self.last_wind = None;
+        self.shared = None;
     }
 
     fn set_params(&mut self, params: &Params) {
@@ -281,5 +303,9 @@ impl Controller for ProposedEst {
 
     fn wind_estimate(&self) -> Option<WindEstimate> {
         self.last_wind
+    }
+
+    fn share_estimate(&mut self, shared: Option<TargetEstimate>) {
+        self.shared = shared;
     }
 }

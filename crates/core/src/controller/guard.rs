@@ -227,6 +227,10 @@ impl Controller for Guarded {
     fn wind_estimate(&self) -> Option<WindEstimate> {
         self.inner.wind_estimate().or_else(|| self.wind.estimate())
     }
+
+    fn share_estimate(&mut self, shared: Option<TargetEstimate>) {
+        self.inner.share_estimate(shared);
+    }
 }
 
 #[cfg(test)]

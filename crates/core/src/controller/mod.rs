@@ -314,6 +314,15 @@ pub trait Controller: Send {
     fn wind_estimate(&self) -> Option<wind::WindEstimate> {
         None
     }
+
+    /// Take a team's fused estimate of the target (`team::fuse`, seen from
+    /// this vehicle: relative ENU metres and ground m/s) for the next step
+    /// only, in place of the controller's own; `None` (or no call) leaves
+    /// the controller's own estimate. The default ignores it (controllers
+    /// without an estimator).
+    fn share_estimate(&mut self, shared: Option<estimator::TargetEstimate>) {
+        let _ = shared;
+    }
 }
 
 /// Enforce Eqs. 12 and 13 on a yaw-rate command: `|u| <= u_max` and
