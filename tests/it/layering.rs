@@ -31,6 +31,7 @@ const FLOORS: &[(&str, u32)] = &[
     ("model", 3),
     ("controller", 4),
     ("telemetry", 5),
+    ("team", 5),
     ("control", 6),
     ("record", 7),
     ("schemas", 7),

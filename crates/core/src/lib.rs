@@ -21,6 +21,7 @@ pub mod model;
 pub mod record;
 pub mod schemas;
 pub mod sim;
+pub mod team;
 pub mod telemetry;
 pub mod vehicle;
 pub mod wire;
