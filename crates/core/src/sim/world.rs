@@ -335,6 +335,26 @@ impl World {
         world
     }
 
+    /// Member `member` of a team in the world of `scenario` and `seed`
+    /// (`sim::team`): the same air mass (the wind's draws from `seed`) and
+    /// target script, its own sensor, GPS and camera noise. Member 0's world
+    /// is `World::new(scenario, seed)`.
+    pub fn member(scenario: &Scenario, seed: u64, member: u64) -> World {
+        let mut w = World::new(scenario, seed.wrapping_add(member.wrapping_mul(0x9E37_79B9_7F4A_7C15)));
+        let wind = Wind::new(
+            &w.spec.wind,
+            w.spec.duration_s,
+            w.altitude,
+            w.airspeed,
+            rng_stream(seed, 5),
+        );
+        w.wind = wind;
+        let w0 = w.wind.at(0.0);
+        w.wind_now = [w0[0] + w.spec.uav.wind_mps[0], w0[1] + w.spec.uav.wind_mps[1]];
+        w.wind_lagged = w.wind_now;
+        w
+    }
+
     /// The truth clock, seconds.
     pub fn time(&self) -> f64 {
         self.t
