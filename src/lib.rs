@@ -11,7 +11,9 @@
 //! [`control`], [`sim`], ...): the core knows nothing of the network, the
 //! edges depend on it, never the reverse (`docs/ARCHITECTURE.md`).
 
-pub use keepsight_core::{config, control, controller, geometry, limits, model, record, schemas, sim, telemetry, wire};
+pub use keepsight_core::{
+    config, control, controller, geometry, limits, model, record, schemas, sim, team, telemetry, wire,
+};
 
 pub mod bench;
 pub mod cli;

@@ -14,6 +14,7 @@ pub mod demo;
 pub mod router;
 pub mod serve;
 pub mod sim;
+pub mod team;
 
 use crate::bench::BenchCommand;
 use crate::shell::{self, Report};

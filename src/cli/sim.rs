@@ -83,7 +83,7 @@ pub struct SimArgs {
 #[derive(Debug, Clone, Args)]
 pub struct CompareArgs {
     /// Scenario names or paths, comma-separated.
-    #[arg(long, value_delimiter = ',', conflicts_with = "all", required_unless_present_any = ["all", "wind_sweep"])]
+    #[arg(long, value_delimiter = ',', conflicts_with = "all", required_unless_present_any = ["all", "wind_sweep", "team"])]
     pub scenario: Vec<String>,
     /// Every shipped scenario.
     #[arg(long)]
@@ -137,6 +137,12 @@ pub struct CompareArgs {
     /// Worker threads of the sweep [default: the available cores].
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Teams: fly teams of these sizes alone and as a team, side by side
+    /// (`cli::team`), on `--scenario` [default: paper-4.1, fast-11], in the
+    /// `--wind-speeds` (0 calm, others with moderate gusts) from
+    /// `--wind-directions` bearings, `--sweep-seeds` seeds.
+    #[arg(long, value_delimiter = ',', conflicts_with_all = ["all", "wind_sweep"])]
+    pub team: Vec<usize>,
 }
 
 /// `keepsight compare --wind-sweep`.
@@ -235,7 +241,7 @@ pub fn wind_sweep(args: &CompareArgs) -> Result<Report> {
 }
 
 /// The wind sweep's arguments, each within its stated range.
-fn check_sweep_args(args: &CompareArgs) -> Result<()> {
+pub(crate) fn check_sweep_args(args: &CompareArgs) -> Result<()> {
     anyhow::ensure!(
         args.wind_speeds
             .iter()
@@ -341,7 +347,7 @@ fn worst_table(mut out: Report, rows: &[crate::sim::sweep::Row]) -> Report {
     out
 }
 
-fn load(name: &str, switching: Option<SwitchArg>, solver: Option<Formulation>) -> Result<Scenario> {
+pub(crate) fn load(name: &str, switching: Option<SwitchArg>, solver: Option<Formulation>) -> Result<Scenario> {
     let s = Scenario::load(name).with_context(|| format!("loading scenario `{name}`"))?;
     if switching.is_none() && solver.is_none() {
         return Ok(s);
@@ -411,6 +417,9 @@ pub fn sim(args: &SimArgs) -> Result<Report> {
 pub fn compare(args: &CompareArgs) -> Result<Report> {
     if args.wind_sweep {
         return wind_sweep(args);
+    }
+    if !args.team.is_empty() {
+        return crate::cli::team::compare_teams(args);
     }
     let names: Vec<String> = if args.all {
         shipped_names()
