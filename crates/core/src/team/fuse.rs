@@ -325,7 +325,8 @@ impl Fuser {
             state = apply(state, r, &self.params, self.members).0;
         }
         let mut s = state?;
-        if !(t - s.last_fix <= self.params.max_gap_s) {
+        let gap = t - s.last_fix;
+        if gap.is_nan() || gap > self.params.max_gap_s {
             return None;
         }
         predict(&mut s, t, &self.params);

@@ -15,9 +15,9 @@
 //!
 //! with `v` the target's estimated speed through the air, so that the
 //! tightest circle of the band keeps up with it within the turn-rate limit
-//! (`controller::feasible::tightest_orbit_m`). A band that closes
-//! (`R_lo > R_hi`, a target too fast to orbit) asks for no spacing: every
-//! member keeps `R_d`. `docs/MODEL.md`, "Teams: phase spacing", proves the
+//! (`controller::feasible::tightest_orbit_m`). A band that does not hold
+//! `R_d` strictly inside (a target too fast to orbit, or fast through the
+//! air in wind) asks for no spacing: every member keeps `R_d`. `docs/MODEL.md`, "Teams: phase spacing", proves the
 //! convergence (any `N`: `sum g_i^2` falls while any `e_i` is not zero) and
 //! what the law asks of the turn rate. This module owns the law only; the
 //! member's MPC flies the radius through `alpha = atan(H / R_d,i)`.
@@ -43,7 +43,7 @@ impl Default for PhaseParams {
     /// (`V_t` 16 m/s, `u_max` 0.5 rad/s, `R_d` 70 m, `R_M` 100 m).
     fn default() -> Self {
         Self {
-            gain_m_per_rad: 8.0,
+            gain_m_per_rad: 12.0,
             radius_min_m: 50.0,
             radius_max_m: 85.0,
             slew_mps: 2.0,
@@ -309,6 +309,11 @@ impl Spacer {
         let Some(phases) = phases else {
             return out;
         };
+        // A band that does not hold R_d (a fast target through the air, in
+        // wind) would push every member out towards R_M: no spacing then.
+        if !(lo < self.desired_m && self.desired_m < hi) {
+            return out;
+        }
         for (&i, e) in ids.iter().zip(phase_errors(&phases)) {
             if i < out.len() {
                 out[i] = (self.desired_m - self.params.gain_m_per_rad * e).clamp(lo, hi);

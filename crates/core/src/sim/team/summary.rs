@@ -206,8 +206,8 @@ pub fn summarize(run: &TeamRun) -> TeamSummary {
             }
         }
     }
-    let best =
-        |pick: &dyn Fn(&(Vec<f64>, Vec<f64>)) -> &Vec<f64>| own.iter().filter_map(|o| rms(pick(o))).reduce(f64::min);
+    let best_position = own.iter().filter_map(|o| rms(&o.0)).reduce(f64::min);
+    let best_velocity = own.iter().filter_map(|o| rms(&o.1)).reduce(f64::min);
     let (mut max_yaw_rate, mut max_yaw_step) = (0.0_f64, 0.0_f64);
     for i in 0..n {
         let mut last: Option<f64> = None;
@@ -246,8 +246,8 @@ pub fn summarize(run: &TeamRun) -> TeamSummary {
         fused_position_rms_m: rms(&fp),
         fused_relative_rms_m: rms(&fr),
         fused_velocity_rms_mps: rms(&fv),
-        single_position_rms_m: best(&|o| &o.0),
-        single_velocity_rms_mps: best(&|o| &o.1),
+        single_position_rms_m: best_position,
+        single_velocity_rms_mps: best_velocity,
         max_range_share: per_member(&|r| r.iter().cloned().fold(0.0, f64::max)),
         outside_share: per_member(&|r| r.iter().filter(|x| **x > 1.0).count() as f64 / r.len().max(1) as f64),
         max_yaw_rate,

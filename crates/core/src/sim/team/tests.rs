@@ -103,37 +103,6 @@ fn a_team_out_of_range_is_refused() {
     assert!(e.to_string().contains("1 to 8 members"), "{e}");
 }
 
-/// Prints the spacing and the radii every 10 s (a tuning aid).
-#[test]
-#[ignore]
-fn timeline() {
-    let s = scenario(200.0);
-    for n in [2, 3] {
-        let team = run(&s, &TeamSpec::new(n, true), 3).unwrap();
-        for f in team.frames.iter().step_by(160) {
-            let (a, b) = summary::spacing(f, 16.0);
-            let r: Vec<String> = f
-                .members
-                .iter()
-                .map(|m| format!("{:.0}/{:.0}", m.radius_m, m.truth.range_m))
-                .collect();
-            eprintln!(
-                "n={n} t={:.0} time {:.1} angle {:.1} radii {}",
-                f.t,
-                a.to_degrees(),
-                b.to_degrees(),
-                r.join(" ")
-            );
-        }
-        for from in [60.0, 100.0, 140.0] {
-            eprintln!(
-                "n={n} lap spacing from {from}: {:?}",
-                summary::lap_spacing_rms(&team, from).map(f64::to_degrees)
-            );
-        }
-    }
-}
-
 /// `proposed+est` (behind the guard, as `controller::build` makes it)
 /// predicts with a shared estimate for the one step it is given, and with
 /// its own again after: its estimate after the step is the shared one
