@@ -110,7 +110,7 @@ pub fn spacing(f: &super::TeamFrame, airspeed: f64) -> (f64, f64) {
 const BEARINGS: usize = 8;
 
 /// The spacing error measured by the clock (radians): at each of
-/// [`BEARINGS`] bearings round the target, the times the active members'
+/// eight bearings round the target, the times the active members'
 /// truth phases cross it, from `from` seconds; each interval between two
 /// successive crossings by different members should be `T / N`, with `T`
 /// the mean interval between one member's own successive crossings (its
