@@ -4,6 +4,8 @@
 //!
 //! - [`sim`]: `keepsight sim` and `keepsight compare` (the simulator's
 //!   terminal side: arguments, progress bar, reports);
+//! - [`team`]: `keepsight compare --team`, the same UAVs alone and as a
+//!   team;
 //! - [`serve`]: `keepsight serve` and `keepsight vehicle` (the station and
 //!   one simulated vehicle over Zenoh);
 //! - [`demo`]: `keepsight demo`, the station, N simulated vehicles and the
@@ -132,6 +134,7 @@ pub fn run(command: Command) -> Result<Report> {
     match command {
         Command::Params(args) => params(&args),
         Command::Sim(args) => sim::sim(&args),
+        Command::Compare(args) if !args.team.is_empty() => team::compare_teams(&args),
         Command::Compare(args) => sim::compare(&args),
         Command::Export(args) => crate::export::run(&args),
         Command::Bench {

@@ -418,9 +418,6 @@ pub fn compare(args: &CompareArgs) -> Result<Report> {
     if args.wind_sweep {
         return wind_sweep(args);
     }
-    if !args.team.is_empty() {
-        return crate::cli::team::compare_teams(args);
-    }
     let names: Vec<String> = if args.all {
         shipped_names()
     } else {
