@@ -46,6 +46,11 @@
 //! over `orbit.time_s`, replaces `R_d` in the ideal state's `alpha` (Eqs.
 //! 17-18) and the lost-target circle.
 //!
+//! In a team (`team`, `sim::team`) the team's fused estimate, given for one
+//! step through `Controller::share_estimate`, stands in for the
+//! estimator's own in everything above; the time since the vehicle's own
+//! last detection stays its own.
+//!
 //! This module owns only the coupling of the estimator to the MPC and the
 //! escort; it never changes the paper's costs.
 
@@ -96,6 +101,8 @@ pub struct ProposedEst {
     escort: Escort,
     wind: WindEstimator,
     last_wind: Option<WindEstimate>,
+    /// A team's fused estimate for the next step (`share_estimate`).
+    shared: Option<TargetEstimate>,
     /// The configured `R_d` (metres); `params` and the MPC carry the
     /// adapted radius (`ProposedEst::adapt_radius`).
     base_radius: f64,
@@ -114,6 +121,7 @@ impl ProposedEst {
             escort: Escort::new(),
             wind: WindEstimator::new(&params.wind),
             last_wind: None,
+            shared: None,
             base_radius: params.perception.desired_radius_m,
             radius_t: None,
         }
@@ -270,7 +278,20 @@ impl Controller for ProposedEst {
         // Refused observations change nothing, the estimator included.
         obs.validate(self.params.camera.width_px, self.params.camera.height_px)?;
         self.last_wind = self.wind.observe(obs);
-        self.last = self.estimator.observe_in_wind(obs, self.last_wind.map(|w| w.wind));
+        let wind = self.last_wind.map(|w| w.wind);
+        let own = self.estimator.observe_in_wind(obs, wind);
+        // A team's fused estimate stands in for the own one for this step,
+        // in this frame's wind and heading; the time since a fix stays
+        // this vehicle's own, so its camera still looks for the target.
+        self.last = match self.shared.take() {
+            Some(s) => Some(TargetEstimate {
+                wind,
+                yaw: obs.attitude.yaw,
+                since_fix_s: own.map_or(self.params.estimator.max_gap_s, |o| o.since_fix_s),
+                ..s
+            }),
+            None => own,
+        };
         let trusted = self.last.filter(|e| {
             e.velocity_std()
                 .iter()
@@ -319,6 +340,7 @@ impl Controller for ProposedEst {
         self.escort.reset();
         self.wind.reset();
         self.last_wind = None;
+        self.shared = None;
         self.radius_t = None;
         self.params.perception.desired_radius_m = self.base_radius;
         self.mpc.set_desired_radius(self.base_radius);
@@ -343,6 +365,10 @@ impl Controller for ProposedEst {
 
     fn wind_estimate(&self) -> Option<WindEstimate> {
         self.last_wind
+    }
+
+    fn share_estimate(&mut self, shared: Option<TargetEstimate>) {
+        self.shared = shared;
     }
 }
 
