@@ -12,7 +12,7 @@
 //! Ownership replays from what the recording holds. The `owner` entry a
 //! frame decided is written after that frame's `pixels` entry, so the
 //! replay puts the stations it names in play before it feeds the frame
-//! ([`owner_decided_by`]), as the station had them when it decided. And a
+//! (`owner_decided_by`), as the station had them when it decided. And a
 //! recording does not hold the other stations' claim tokens: the replay
 //! takes the term a vehicle reports of the station it follows as that
 //! station's announced claim, as the stations that wrote such recordings

@@ -188,7 +188,7 @@ pub struct StationSummary {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FleetReply {
-    /// Always [`SCHEMA`].
+    /// Always [`SCHEMA`](crate::wire::SCHEMA).
     pub schema: u32,
     /// The station's name.
     pub station: String,
@@ -203,7 +203,7 @@ pub struct FleetReply {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ConfigReply {
-    /// Always [`SCHEMA`].
+    /// Always [`SCHEMA`](crate::wire::SCHEMA).
     pub schema: u32,
     /// The vehicle id.
     pub id: String,
