@@ -1,6 +1,6 @@
 //! The autopilot firmwares the bridge speaks to and their MAVLink facts:
 //! the HEARTBEAT `custom_mode` numbers of their modes by name and the
-//! DO_SET_MODE parameters of a loiter. Pure tables: no I/O. The config
+//! DO_SET_MODE parameters that ask for a mode (a loiter, PX4's OFFBOARD). Pure tables: no I/O. The config
 //! names an [`AutopilotKind`]; the safety rules and the bridge's loop ask
 //! these functions for its numbers.
 
@@ -88,6 +88,16 @@ pub fn loiter_request(kind: AutopilotKind) -> (f32, f32, f32) {
     }
 }
 
+/// The parameters of MAV_CMD_DO_SET_MODE that ask for the mode whose
+/// HEARTBEAT `custom_mode` is `custom` (from [`custom_mode`]): PX4 (1,
+/// main mode, sub-mode), e.g. OFFBOARD (1, 6, 0); ArduPlane (1, mode, 0).
+pub fn mode_request(kind: AutopilotKind, custom: u32) -> (f32, f32, f32) {
+    match kind {
+        AutopilotKind::Px4 => (1.0, ((custom >> 16) & 0xff) as f32, ((custom >> 24) & 0xff) as f32),
+        AutopilotKind::Ardupilot => (1.0, custom as f32, 0.0),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -108,5 +118,15 @@ mod tests {
         assert!(!mode_matches(AutopilotKind::Px4, (4 << 16) | (4 << 24), loiter));
         assert!(mode_matches(AutopilotKind::Ardupilot, 15, 15));
         assert!(!mode_matches(AutopilotKind::Ardupilot, 12, 15));
+        // DO_SET_MODE asks for what the heartbeat then shows.
+        assert_eq!(mode_request(AutopilotKind::Px4, off), (1.0, 6.0, 0.0));
+        assert_eq!(
+            mode_request(AutopilotKind::Px4, loiter),
+            loiter_request(AutopilotKind::Px4)
+        );
+        assert_eq!(
+            mode_request(AutopilotKind::Ardupilot, 12),
+            loiter_request(AutopilotKind::Ardupilot)
+        );
     }
 }

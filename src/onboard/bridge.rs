@@ -4,23 +4,29 @@
 //! decided about commands (the gate, the failsafe timer and the loiter
 //! decision, the frame numbering) is the shared vehicle core's
 //! (`vehicle::side`); this file turns its decisions into MAVLink and
-//! returns what to publish on Zenoh, which [`super::run`] does. It owns no
-//! socket of its own: the MAVLink link is passed in, Zenoh stays outside.
+//! returns what to publish on Zenoh, which [`super::run`] does; on PX4 it
+//! carries out [`super::offboard`]'s sequencing (the stream before the
+//! switch, the switch, the way back after its loiter). It owns no socket of
+//! its own: the MAVLink link is passed in, Zenoh stays outside.
 
 use super::autopilot::{self, AutopilotKind};
 use super::clock::{self, AutopilotClock};
 use super::config::{DetectorClock, Longitudinal, OnboardConfig, PixelSource};
 use super::link::{self, AttitudeUse, Link, Target, Telemetry};
 use super::mount::MountReport;
+use super::offboard::Offboard;
 use super::readings::{HEARTBEAT_TIMEOUT, Readings, SourceLock};
-use super::setpoints::{GimbalRates, Shaper};
+use super::setpoints::{GimbalRates, PathSetpoint, Shaper};
 use super::streams::{Answer, Streams};
 use super::turn::TurnEfficiency;
 use super::{OnboardReport, detector, gimbal, loiter};
 use crate::vehicle::gate::GateConfig;
 use crate::vehicle::{CoreConfig, Decision, Outcome, VehicleCore};
 use crate::wire::{self, Pixels};
+use px4::Px4Side;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+mod px4;
 
 /// Zero-rate gimbal setpoints sent when streaming stops (one at once, the
 /// rest at the next setpoint ticks: a lost datagram must not leave the
@@ -51,10 +57,22 @@ fn capture_time(clock: &AutopilotClock, capture_local: f64, now_local: f64) -> O
         .filter(|_| capture_local <= now_local + 0.05 && capture_local >= now_local - 5.0)
 }
 
+/// How the bridge steers (`docs/ONBOARD.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Guide {
+    /// PX4: SET_POSITION_TARGET_GLOBAL_INT, TECS holds height and speed.
+    Path,
+    /// ArduPlane: a roll-only attitude target, TECS via GUIDED_CHANGE_*.
+    RollTecs,
+    /// ArduPlane: the whole attitude target, the bridge's pitch and thrust.
+    Attitude,
+}
+
 /// The longitudinal hold while commanding: who holds it and what.
 #[derive(Debug, Default)]
 struct Holds {
     altitude: Option<f64>,
+    alt_msl: Option<f64>,
     airspeed: Option<f64>,
     last_guided: Option<Instant>,
 }
@@ -84,12 +102,15 @@ pub struct Bridge {
     turn: TurnEfficiency,
     core: VehicleCore,
     roll_sp: f64,
+    /// PX4: the command's ENU yaw rate, clipped, rad/s.
+    turn_sp: f64,
     gimbal_sp: GimbalRates,
     /// Rates went out since the last stop (they must be zeroed at the next).
     gimbal_streaming: bool,
     zero_gimbal_left: u8,
     holds: Holds,
-    native_longitudinal: bool,
+    guide: Guide,
+    px4: Option<Px4Side>,
     mount: MountReport,
     arbiter: gimbal::Arbiter,
     target_fix: Option<loiter::TargetFix>,
@@ -127,7 +148,19 @@ impl Bridge {
                 id: config.id.clone(),
                 ..OnboardReport::default()
             },
-            native_longitudinal: config.longitudinal() == Longitudinal::Autopilot,
+            guide: match (config.autopilot, config.longitudinal()) {
+                (AutopilotKind::Px4, _) => Guide::Path,
+                (_, Longitudinal::Autopilot) => Guide::RollTecs,
+                _ => Guide::Attitude,
+            },
+            px4: (config.autopilot == AutopilotKind::Px4).then(|| Px4Side {
+                offboard: Offboard::new(config.px4.switch),
+                take_from: (config.px4.take_from.iter())
+                    .filter_map(|n| autopilot::custom_mode(AutopilotKind::Px4, n))
+                    .collect(),
+                curvature: config.px4.curvature,
+                loiter_point: None,
+            }),
             mount: config.mount_report(),
             period: Duration::from_secs_f64(1.0 / config.setpoint_rate_hz),
             // Who may command this vehicle, and its failsafe, on the
@@ -148,6 +181,7 @@ impl Bridge {
             shaper,
             turn: TurnEfficiency::default(),
             roll_sp: 0.0,
+            turn_sp: 0.0,
             gimbal_sp: GimbalRates::default(),
             gimbal_streaming: false,
             zero_gimbal_left: 0,
@@ -184,6 +218,9 @@ impl Bridge {
         self.report.clips = self.shaper.clips();
         self.report.refused_cmds = self.core.gate().refused();
         self.report.decisions = self.core.trace_labels();
+        if let Some(p) = &self.px4 {
+            self.report.offboard = p.offboard.counts();
+        }
         self.report
     }
 
@@ -196,6 +233,9 @@ impl Bridge {
             return;
         }
         self.readings.apply(t, at);
+        if let Telemetry::Heartbeat { custom_mode, .. } = t {
+            self.on_px4_mode(custom_mode);
+        }
         match t {
             Telemetry::GimbalManager {
                 primary_system,
@@ -222,6 +262,9 @@ impl Bridge {
             Telemetry::Ack {
                 command: 511, result, ..
             } => self.on_interval_ack(result, at),
+            Telemetry::Ack {
+                command: 176, result, ..
+            } if self.on_mode_ack(result, at) => {}
             Telemetry::Ack {
                 command,
                 accepted: false,
@@ -277,7 +320,7 @@ impl Bridge {
                 self.report.loiter_refused += 1;
                 tracing::warn!(%id, "centred loiter refused (MAV_RESULT {result}): mode loiter requested");
             }
-            43000 | 43001 if self.native_longitudinal => {
+            43000 | 43001 if self.guide == Guide::RollTecs => {
                 // Never a fallback that forces pitch and throttle (on
                 // ArduPlane a full attitude target forces both, with an
                 // untuned hold): TECS keeps the height and speed it has,
@@ -428,8 +471,12 @@ impl Bridge {
                 tracing::debug!(%id, seq = cmd.seq, "refused a command: {why}");
             }
             Outcome::Applied { cmd, resumed, .. } => {
-                let airspeed = self.readings.airspeed.unwrap_or(0.0);
-                self.roll_sp = self.shaper.roll(cmd.yaw_rate, airspeed, self.turn.eta());
+                if self.guide == Guide::Path {
+                    self.turn_sp = self.shaper.turn_rate(cmd.yaw_rate);
+                } else {
+                    let airspeed = self.readings.airspeed.unwrap_or(0.0);
+                    self.roll_sp = self.shaper.roll(cmd.yaw_rate, airspeed, self.turn.eta());
+                }
                 self.gimbal_sp = self.shaper.gimbal(cmd.pan_rate, cmd.tilt_rate);
                 if resumed {
                     tracing::info!(%id, "fresh command: the timeout episode ends");
@@ -478,8 +525,13 @@ impl Bridge {
             Decision::Stream if !periodic => {}
             Decision::Stream => self.stream(target, att.3, now),
             Decision::RequestLoiter => self.request_loiter(target, now),
-            Decision::Hold => self.holds = Holds::default(),
+            Decision::Hold => {
+                if !self.px4_keep_alive(target, now, periodic) {
+                    self.holds = Holds::default();
+                }
+            }
         }
+        self.px4_mode_request(target, now);
     }
 
     /// One zero-rate gimbal setpoint of the few sent when streaming stops
@@ -576,9 +628,34 @@ impl Bridge {
 
     /// The setpoints of the command in force, and the gimbal handshake.
     fn stream(&mut self, target: Target, yaw_ned: f64, now: Instant) {
+        if self.guide == Guide::Path {
+            if let Some(sp) = self.path_setpoint() {
+                self.send_path(target, &sp, now);
+            }
+        } else {
+            self.stream_attitude(target, yaw_ned, now);
+        }
+        if self.arbiter.request_due(self.secs(now)) {
+            let us = (self.config.system_id, self.config.component_id);
+            self.link.gimbal_configure(target, us, self.config.gimbal.device_id);
+            self.report.gimbal_requests = self.arbiter.requests();
+        }
+        if self.arbiter.may_stream() {
+            let kind = self.config.gimbal_setpoint();
+            self.link
+                .gimbal_rates(target, self.gimbal_sp, kind, self.config.gimbal.device_id);
+            self.report.gimbal_setpoints += 1;
+            self.gimbal_streaming = true;
+            self.zero_gimbal_left = 0;
+        }
+    }
+
+    /// ArduPlane's attitude target of the command in force, with TECS's
+    /// GUIDED_CHANGE_* or the bridge's own pitch and thrust.
+    fn stream_attitude(&mut self, target: Target, yaw_ned: f64, now: Instant) {
         let alt = self.readings.altitude(self.config.ground_above_home_m);
         let hold = *self.holds.altitude.get_or_insert(alt.unwrap_or(0.0));
-        if self.native_longitudinal {
+        if self.guide == Guide::RollTecs {
             // Roll only; TECS holds the altitude and the airspeed given by
             // GUIDED_CHANGE_* (repeated: idempotent).
             let g = &self.config.guidance;
@@ -604,19 +681,6 @@ impl Bridge {
             self.link.attitude_setpoint(target, sp, yaw_ned, AttitudeUse::Full);
         }
         self.report.attitude_setpoints += 1;
-        if self.arbiter.request_due(self.secs(now)) {
-            let us = (self.config.system_id, self.config.component_id);
-            self.link.gimbal_configure(target, us, self.config.gimbal.device_id);
-            self.report.gimbal_requests = self.arbiter.requests();
-        }
-        if self.arbiter.may_stream() {
-            let kind = self.config.gimbal_setpoint();
-            self.link
-                .gimbal_rates(target, self.gimbal_sp, kind, self.config.gimbal.device_id);
-            self.report.gimbal_setpoints += 1;
-            self.gimbal_streaming = true;
-            self.zero_gimbal_left = 0;
-        }
     }
 
     /// The command lapsed: the loiter around the target estimate.
@@ -641,6 +705,22 @@ impl Bridge {
                 .link
                 .set_mode(target, autopilot::loiter_request(self.config.autopilot)),
             loiter::Request::Stay => {}
+        }
+        if let Some(p) = self.px4.as_mut() {
+            p.offboard.loiter_requested();
+            let centre = match request {
+                loiter::Request::Orbit(o) => Some((o.lat_deg, o.lon_deg)),
+                _ => self.readings.latlon,
+            };
+            p.loiter_point = centre
+                .zip(self.readings.alt_msl)
+                .map(|((lat_deg, lon_deg), alt_msl_m)| PathSetpoint {
+                    lat_deg,
+                    lon_deg,
+                    alt_msl_m,
+                    velocity: None,
+                    acceleration: None,
+                });
         }
         self.report.loiter_requests += 1;
         self.report.loiter_centred += u64::from(request.on_target());

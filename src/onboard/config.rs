@@ -8,6 +8,8 @@
 
 use super::autopilot::AutopilotKind;
 use super::mount::MountReport;
+use super::offboard::Switch;
+use super::setpoints::Curvature;
 use crate::session::SessionParams;
 use crate::wire::keys::{self, Keys};
 use serde::{Deserialize, Serialize};
@@ -224,18 +226,46 @@ impl Default for Loiter {
     }
 }
 
+/// PX4's OFFBOARD entry and guidance (`onboard::offboard`,
+/// `docs/ONBOARD.md`, PX4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Px4 {
+    /// Who switches into OFFBOARD: the bridge, once commands are in force
+    /// and its setpoints have flowed, or the pilot.
+    pub switch: Switch,
+    /// The modes the bridge takes OFFBOARD from (names as `command_mode`):
+    /// never a mode the pilot flies by hand, or a failsafe's.
+    pub take_from: Vec<String>,
+    /// How this PX4 reads the sign of the setpoint's acceleration.
+    pub curvature: Curvature,
+}
+
+impl Default for Px4 {
+    fn default() -> Self {
+        Self {
+            switch: Switch::Bridge,
+            take_from: vec!["AUTO.LOITER".to_owned()],
+            curvature: Curvature::Reversed,
+        }
+    }
+}
+
 /// Who holds altitude and airspeed while the bridge steers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Longitudinal {
-    /// By autopilot: ArduPlane `autopilot`, PX4 `bridge`.
+    /// By autopilot: `autopilot` for both.
     Auto,
-    /// The autopilot's own speed and height controller (TECS): a roll-only
-    /// attitude target plus MAV_CMD_GUIDED_CHANGE_ALTITUDE and
-    /// MAV_CMD_GUIDED_CHANGE_SPEED (ArduPlane GUIDED only).
+    /// The autopilot's own speed and height controller (TECS). ArduPlane
+    /// (GUIDED): a roll-only attitude target plus
+    /// MAV_CMD_GUIDED_CHANGE_ALTITUDE and _SPEED. PX4 (OFFBOARD):
+    /// SET_POSITION_TARGET_GLOBAL_INT, a path PX4's guidance follows with
+    /// TECS on (`setpoints::Shaper::path`).
     Autopilot,
     /// The bridge's proportional pitch hold and `cruise_thrust` in the
-    /// attitude target.
+    /// attitude target (ArduPlane only: PX4's attitude offboard turns TECS
+    /// off on a fixed wing).
     Bridge,
 }
 
@@ -380,6 +410,8 @@ pub struct OnboardConfig {
     pub loiter: Loiter,
     /// Altitude and airspeed.
     pub guidance: Guidance,
+    /// PX4's OFFBOARD entry and guidance.
+    pub px4: Px4,
     /// The camera tracking input.
     pub tracking: Tracking,
     /// TIMESYNC.
@@ -412,6 +444,7 @@ impl Default for OnboardConfig {
             gimbal: Gimbal::default(),
             loiter: Loiter::default(),
             guidance: Guidance::default(),
+            px4: Px4::default(),
             tracking: Tracking::default(),
             timesync: Timesync::default(),
             signing: None,
@@ -555,12 +588,22 @@ impl OnboardConfig {
             finite_in("guidance.airspeed_m_s", v, 3.0, 100.0)?;
         }
         finite_in("guidance.resend_s", g.resend_s, 0.1, 60.0)?;
-        if self.autopilot == AutopilotKind::Px4 && g.longitudinal == Longitudinal::Autopilot {
+        if self.autopilot == AutopilotKind::Px4 && g.longitudinal == Longitudinal::Bridge {
             return Err(invalid(
                 "guidance.longitudinal",
-                "PX4 takes no altitude or airspeed target with a MAVLink attitude setpoint \
-                 (its fixed-wing lateral/longitudinal setpoints are uORB/ROS 2 only): use \"bridge\"",
+                "PX4's attitude offboard turns TECS off on a fixed wing (no height or airspeed hold: \
+                 110 to 105 m and 13.5 to 9.6 m/s in a minute on the SIH airplane): use \"autopilot\" \
+                 (a position setpoint flown with TECS)",
             ));
+        }
+        for name in &self.px4.take_from {
+            let known = super::autopilot::custom_mode(AutopilotKind::Px4, name);
+            if known.is_none() || name.eq_ignore_ascii_case("OFFBOARD") {
+                return Err(invalid(
+                    "px4.take_from",
+                    format!("`{name}` is not a PX4 mode to take OFFBOARD from"),
+                ));
+            }
         }
         let t = &self.tracking;
         finite_in("tracking.rate_hz", t.rate_hz, 1.0, 100.0)?;
@@ -597,8 +640,7 @@ impl OnboardConfig {
     /// Who holds altitude and airspeed for this autopilot.
     pub fn longitudinal(&self) -> Longitudinal {
         match (self.guidance.longitudinal, self.autopilot) {
-            (Longitudinal::Auto, AutopilotKind::Px4) => Longitudinal::Bridge,
-            (Longitudinal::Auto, AutopilotKind::Ardupilot) => Longitudinal::Autopilot,
+            (Longitudinal::Auto, _) => Longitudinal::Autopilot,
             (l, _) => l,
         }
     }
@@ -655,7 +697,10 @@ mod tests {
             ("[signing]\nkey_hex = \"abc\"", "`signing.key_hex`"),
             ("[signing]\nlink_id = 1", "`signing.key_hex`"),
             ("[loiter]\nradius_m = 2.0", "`loiter.radius_m`"),
-            ("[guidance]\nlongitudinal = \"autopilot\"", "`guidance.longitudinal`"),
+            ("[guidance]\nlongitudinal = \"bridge\"", "`guidance.longitudinal`"),
+            ("[px4]\ntake_from = [\"OFFBOARD\"]", "`px4.take_from`"),
+            ("[px4]\ntake_from = [\"LOITER\"]", "`px4.take_from`"),
+            ("[px4]\nswitch = \"gcs\"", "switch"),
             ("[guidance]\nairspeed_m_s = nan", "`guidance.airspeed_m_s`"),
             ("[tracking]\nrate_hz = 0.0", "`tracking.rate_hz`"),
             ("[timesync]\nrate_hz = 100.0", "`timesync.rate_hz`"),

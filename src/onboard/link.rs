@@ -3,15 +3,16 @@
 //! there; over UDP or serial): opening it with optional message signing, a
 //! receiving thread that turns the messages the bridge reads into
 //! [`Telemetry`], and the messages it sends (HEARTBEAT, TIMESYNC, stream
-//! requests, SET_ATTITUDE_TARGET, the gimbal manager's configure and rate
-//! setpoints, the loiter commands, GUIDED_CHANGE_*).
+//! requests, SET_ATTITUDE_TARGET, SET_POSITION_TARGET_GLOBAL_INT, the
+//! gimbal manager's configure and rate setpoints, the mode and loiter
+//! commands, GUIDED_CHANGE_*).
 //!
 //! Angles stay in MAVLink's conventions here (NED, FRD, gimbal yaw positive
 //! right); [`super::frames`] converts them. This module knows no keys, no
 //! station and no safety rule.
 
 use super::config::GimbalSetpoint;
-use super::setpoints::{AttitudeSetpoint, GimbalRates};
+use super::setpoints::{AttitudeSetpoint, GimbalRates, PathSetpoint};
 use mavlink::dialects::ardupilotmega::{self as mav, MavMessage};
 use mavlink::{MavConnection, MavHeader};
 use std::sync::Arc;
@@ -491,6 +492,56 @@ impl Link {
             type_mask,
             ..Default::default()
         }));
+    }
+
+    /// SET_POSITION_TARGET_GLOBAL_INT (MAV_FRAME_GLOBAL_INT, MSL altitude)
+    /// of `sp`: position, and velocity and acceleration where given (the
+    /// others' type_mask bits set); yaw and yaw rate ignored.
+    // MAV_FRAME_GLOBAL_INT (5) is deprecated for MAV_FRAME_GLOBAL (0), but 5
+    // is the frame PX4 1.15 was measured to fly (SITL-FINDINGS 6).
+    #[allow(deprecated)]
+    pub fn position_target(&self, target: Target, sp: &PathSetpoint) {
+        type M = mav::PositionTargetTypemask;
+        let mut type_mask = M::POSITION_TARGET_TYPEMASK_YAW_IGNORE | M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+        let [vx, vy] = sp.velocity.unwrap_or_else(|| {
+            type_mask |= M::POSITION_TARGET_TYPEMASK_VX_IGNORE
+                | M::POSITION_TARGET_TYPEMASK_VY_IGNORE
+                | M::POSITION_TARGET_TYPEMASK_VZ_IGNORE;
+            [0.0; 2]
+        });
+        let [afx, afy] = sp.acceleration.unwrap_or_else(|| {
+            type_mask |= M::POSITION_TARGET_TYPEMASK_AX_IGNORE
+                | M::POSITION_TARGET_TYPEMASK_AY_IGNORE
+                | M::POSITION_TARGET_TYPEMASK_AZ_IGNORE;
+            [0.0; 2]
+        });
+        let (lat_int, lon_int, alt) = latlon_e7(Orbit {
+            lat_deg: sp.lat_deg,
+            lon_deg: sp.lon_deg,
+            alt_m: sp.alt_msl_m,
+            radius_m: 0.0,
+            clockwise: true,
+        });
+        self.send(&MavMessage::SET_POSITION_TARGET_GLOBAL_INT(
+            mav::SET_POSITION_TARGET_GLOBAL_INT_DATA {
+                time_boot_ms: self.time_boot_ms(),
+                lat_int,
+                lon_int,
+                alt,
+                vx: vx as f32,
+                vy: vy as f32,
+                vz: 0.0,
+                afx: afx as f32,
+                afy: afy as f32,
+                afz: 0.0,
+                yaw: 0.0,
+                yaw_rate: 0.0,
+                type_mask,
+                target_system: target.system,
+                target_component: target.component,
+                coordinate_frame: mav::MavFrame::MAV_FRAME_GLOBAL_INT,
+            },
+        ));
     }
 
     /// The gimbal rates `g` (rad/s), yaw relative to the vehicle, to gimbal

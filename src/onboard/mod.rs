@@ -7,13 +7,16 @@
 //!   ATTITUDE, stamped with the autopilot's boot time);
 //! - it takes the detector's boxes and publishes `pixels`, the capture time
 //!   mapped onto the autopilot's clock ([`clock`]);
-//! - it turns each `cmd` into a coordinated-turn roll setpoint and gimbal
-//!   rate setpoints ([`setpoints`]), streamed at `setpoint_rate_hz` only
-//!   while the shared vehicle core allows (`vehicle::side`: the gate, the
-//!   failsafe timer, the loiter decision), the gimbal's only while the gimbal manager
-//!   names the bridge its primary controller ([`gimbal`]); altitude and
-//!   airspeed stay with the autopilot's own controller where it offers one
-//!   (ArduPlane: GUIDED_CHANGE_*);
+//! - it turns each `cmd` into a coordinated-turn roll setpoint (ArduPlane)
+//!   or a path setpoint (PX4) and gimbal rate setpoints ([`setpoints`]),
+//!   streamed at `setpoint_rate_hz` only while the shared vehicle core
+//!   allows (`vehicle::side`: the gate, the failsafe timer, the loiter
+//!   decision), the gimbal's only while the gimbal manager names the bridge
+//!   its primary controller ([`gimbal`]); altitude and airspeed stay with
+//!   the autopilot's own controller (ArduPlane: GUIDED_CHANGE_*; PX4: TECS
+//!   under the path);
+//! - on PX4 it enters OFFBOARD by PX4's rules, the setpoint streaming
+//!   first, and takes it back after its own loiter ([`offboard`]);
 //! - when commands stop it asks the autopilot to circle the last target
 //!   estimate at `R_d` ([`loiter`]);
 //! - pixels come from the JSON-lines detector, a tracking camera's
@@ -37,6 +40,7 @@ pub mod gimbal;
 pub mod link;
 pub mod loiter;
 pub mod mount;
+pub mod offboard;
 pub mod readings;
 pub mod setpoints;
 pub mod streams;
@@ -104,6 +108,13 @@ pub struct OnboardReport {
     pub refused_cmds: u64,
     /// SET_ATTITUDE_TARGET messages sent.
     pub attitude_setpoints: u64,
+    /// SET_POSITION_TARGET_GLOBAL_INT messages sent (PX4: the path while in
+    /// OFFBOARD, and the stream that keeps OFFBOARD available before it).
+    #[serde(default)]
+    pub position_setpoints: u64,
+    /// PX4's OFFBOARD requests and their answers (`onboard::offboard`).
+    #[serde(default)]
+    pub offboard: offboard::OffboardCounts,
     /// GIMBAL_MANAGER_SET_PITCHYAW messages sent.
     pub gimbal_setpoints: u64,
     /// Zero-rate gimbal setpoints sent when streaming stopped.

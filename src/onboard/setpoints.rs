@@ -5,6 +5,10 @@
 //!   coordinated-turn roll `roll = atan(-V_t u_psi / g)` (MODEL.md; positive
 //!   right wing down, MAVLink's sign too) at constant airspeed, with a
 //!   proportional altitude hold on pitch;
+//! - on PX4 the yaw rate becomes instead a path setpoint that PX4's own
+//!   guidance and TECS fly ([`Shaper::path`]: the path through the aircraft
+//!   along its velocity, curved by `u_psi / V`, with PX4's sign of the
+//!   acceleration, [`Curvature`]);
 //! - the pan and tilt rates become the gimbal's yaw rate (positive right)
 //!   and pitch rate (positive up).
 //!
@@ -143,6 +147,133 @@ impl Shaper {
     }
 }
 
+/// How PX4 reads the acceleration of a position setpoint as the path's
+/// curvature (`docs/ONBOARD.md`, PX4): the direction of the turn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Curvature {
+    /// PX4 1.15 and 1.16: `FixedwingPositionControl` takes the loiter
+    /// direction as `-(v x a_n)`, which turns the aircraft away from the
+    /// acceleration (measured on the SIH: 0.17 rad/s to the left for an
+    /// acceleration to the right); the bridge sends it mirrored.
+    Reversed,
+    /// The NED convention (the acceleration points into the turn): PX4
+    /// with the fix of PX4-Autopilot pull request 27582.
+    Ned,
+}
+
+/// A SET_POSITION_TARGET_GLOBAL_INT for PX4's fixed-wing offboard
+/// guidance: the path through `lat, lon` tangent to `velocity` with the
+/// curvature of `acceleration` (NED, m/s and m/s^2), its height held by
+/// TECS at `alt_msl_m` (MAV_FRAME_GLOBAL_INT). Every number finite.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PathSetpoint {
+    /// Latitude, degrees.
+    pub lat_deg: f64,
+    /// Longitude, degrees.
+    pub lon_deg: f64,
+    /// Altitude above mean sea level, m.
+    pub alt_msl_m: f64,
+    /// Ground velocity (north, east), m/s; `None`: a point to fly to and
+    /// circle (PX4 then loiters at NAV_LOITER_RAD).
+    pub velocity: Option<[f64; 2]>,
+    /// Acceleration normal to the velocity (north, east), m/s^2, in PX4's
+    /// sign ([`Curvature`]); `None`: straight.
+    pub acceleration: Option<[f64; 2]>,
+}
+
+/// Below this ground speed the velocity's direction says nothing: the
+/// heading is used instead, m/s.
+pub const MIN_PATH_SPEED: f64 = 3.0;
+/// The altitude asked is never farther than this from the current one, m:
+/// PX4 turns a position setpoint more than NAV_FW_ALT_RAD (10 m by
+/// default) above or below, and laterally close, into a loiter around it
+/// (`handle_setpoint_type`); TECS still climbs or sinks towards the hold.
+pub const PATH_ALT_STEP_M: f64 = 5.0;
+
+/// Where the aircraft is, for [`Shaper::path`]: MAVLink's conventions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathFrom {
+    /// Latitude and longitude, degrees.
+    pub latlon: (f64, f64),
+    /// MSL altitude now, m.
+    pub alt_msl_m: f64,
+    /// MSL altitude to hold, m.
+    pub hold_msl_m: f64,
+    /// Ground velocity (north, east), m/s.
+    pub ground_velocity: (f64, f64),
+    /// Heading (NED yaw), rad.
+    pub heading: f64,
+    /// Airspeed, m/s.
+    pub airspeed: f64,
+}
+
+/// The altitude to ask for `hold` from `now` (MSL, m): at most
+/// [`PATH_ALT_STEP_M`] away.
+pub fn path_altitude(hold: f64, now: f64) -> f64 {
+    now + (hold - now).clamp(-PATH_ALT_STEP_M, PATH_ALT_STEP_M)
+}
+
+impl Shaper {
+    /// A station's ENU yaw rate (rad/s) clipped to `yaw_rate_max` (a NaN to
+    /// 0), the clip counted: what [`Shaper::path`] flies.
+    pub fn turn_rate(&mut self, yaw_rate: f64) -> f64 {
+        clip(yaw_rate, self.limits.yaw_rate_max, &mut self.clips.yaw_rate)
+    }
+
+    /// The PX4 path setpoint that flies the ENU yaw rate `r` (rad/s,
+    /// positive left; from [`Shaper::turn_rate`]) with TECS holding height
+    /// and airspeed: the path through the aircraft along its ground
+    /// velocity `v` (the heading at the airspeed below [`MIN_PATH_SPEED`])
+    /// with curvature `r / |v|`, so the normal acceleration is `|v| r`,
+    /// turned by `sign`. The acceleration is clipped to the coordinated
+    /// turn at `roll_max_rad` (`g tan(roll_max)`, counted as a roll clip);
+    /// `None` when no finite setpoint can be made (nothing is sent).
+    pub fn path(&mut self, r: f64, at: PathFrom, sign: Curvature) -> Option<PathSetpoint> {
+        let max = self.limits.yaw_rate_max;
+        let r = if r.is_finite() { r.clamp(-max, max) } else { 0.0 };
+        let (vn, ve) = at.ground_velocity;
+        let speed = vn.hypot(ve);
+        let v = if speed.is_finite() && speed >= MIN_PATH_SPEED {
+            [vn, ve]
+        } else if at.airspeed.is_finite() && at.airspeed >= MIN_PATH_SPEED && at.heading.is_finite() {
+            [at.airspeed * at.heading.cos(), at.airspeed * at.heading.sin()]
+        } else {
+            return None;
+        };
+        let speed = v[0].hypot(v[1]);
+        let a_max = crate::geometry::GRAVITY * self.limits.roll_max_rad.tan();
+        let a = clip(r * speed, a_max, &mut self.clips.roll);
+        // Left of v in NED is (v_e, -v_n) / |v|: a left turn (r > 0)
+        // accelerates that way.
+        let left = [v[1] / speed, -v[0] / speed];
+        let s = match sign {
+            Curvature::Ned => 1.0,
+            Curvature::Reversed => -1.0,
+        };
+        let acc = [s * a * left[0], s * a * left[1]];
+        let sp = PathSetpoint {
+            lat_deg: at.latlon.0,
+            lon_deg: at.latlon.1,
+            alt_msl_m: path_altitude(at.hold_msl_m, at.alt_msl_m),
+            velocity: Some(v),
+            acceleration: (a.abs() >= 1e-3).then_some(acc),
+        };
+        sp.is_finite().then_some(sp)
+    }
+}
+
+impl PathSetpoint {
+    /// Every number finite (a NaN is never sent).
+    pub fn is_finite(&self) -> bool {
+        [self.lat_deg, self.lon_deg, self.alt_msl_m]
+            .into_iter()
+            .chain(self.velocity.into_iter().flatten())
+            .chain(self.acceleration.into_iter().flatten())
+            .all(f64::is_finite)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -191,5 +322,118 @@ mod tests {
         let g = s.gimbal(f64::INFINITY, 0.0);
         assert!(g.yaw_rate == 0.0 && g.pitch_rate == 0.0);
         assert_eq!(s.clips().total(), 7);
+    }
+
+    /// PX4 1.15's reading of a setpoint's velocity and acceleration
+    /// (`FixedwingPositionControl.cpp`, the offboard branch of `Run()`, as
+    /// read, not copied): the signed loiter radius `-(v^ x a_n^) |v|^2 /
+    /// |a_n|`, positive clockwise seen from above (NPFG, NED).
+    fn px4_115_radius(v: [f64; 2], a: [f64; 2]) -> f64 {
+        let speed = v[0].hypot(v[1]);
+        let u = [v[0] / speed, v[1] / speed];
+        let along = a[0] * u[0] + a[1] * u[1];
+        let n = [a[0] - along * u[0], a[1] - along * u[1]];
+        let norm = n[0].hypot(n[1]);
+        let direction = -(u[0] * n[1] - u[1] * n[0]) / norm;
+        direction * speed * speed / norm
+    }
+
+    fn north_at_13() -> PathFrom {
+        PathFrom {
+            latlon: (47.0, 8.0),
+            alt_msl_m: 500.0,
+            hold_msl_m: 500.0,
+            ground_velocity: (13.0, 0.0),
+            heading: 0.0,
+            airspeed: 13.0,
+        }
+    }
+
+    #[test]
+    fn px4_turns_the_way_the_station_asks_at_the_radius_asked() {
+        let mut s = Shaper::new(Limits::default(), 0.5, 0.02);
+        // keepsight's clockwise orbit at R_d = 70 m: ENU yaw rate -V/R_d.
+        let r = s.turn_rate(-13.0 / 70.0);
+        let sp = s.path(r, north_at_13(), Curvature::Reversed).unwrap();
+        let (v, a) = (sp.velocity.unwrap(), sp.acceleration.unwrap());
+        assert_eq!(v, [13.0, 0.0]);
+        // PX4 1.15 reads it as a clockwise loiter of 70 m: a right turn.
+        assert!((px4_115_radius(v, a) - 70.0).abs() < 1e-9, "{}", px4_115_radius(v, a));
+        // On the wire the acceleration points left (west): the reversal.
+        assert!(a[1] < 0.0 && a[0].abs() < 1e-12, "{a:?}");
+        // With the NED convention it points into the turn (east), |v| r.
+        let ned = s.path(r, north_at_13(), Curvature::Ned).unwrap();
+        let an = ned.acceleration.unwrap();
+        assert!(
+            (an[1] - 13.0 * 13.0 / 70.0).abs() < 1e-9 && an[0].abs() < 1e-12,
+            "{an:?}"
+        );
+        // A left turn is counter-clockwise (negative), flying east too.
+        let east = PathFrom {
+            ground_velocity: (0.0, 13.0),
+            ..north_at_13()
+        };
+        let left = s.path(0.2, east, Curvature::Reversed).unwrap();
+        let radius = px4_115_radius(left.velocity.unwrap(), left.acceleration.unwrap());
+        assert!((radius + 13.0 / 0.2).abs() < 1e-9, "{radius}");
+        // Straight: no acceleration at all (PX4 then flies the tangent).
+        assert!(
+            s.path(0.0, north_at_13(), Curvature::Reversed)
+                .unwrap()
+                .acceleration
+                .is_none()
+        );
+        assert_eq!(s.clips().total(), 0);
+    }
+
+    #[test]
+    fn the_path_stays_within_the_limits_and_never_carries_a_nan() {
+        let limits = Limits::default();
+        let mut s = Shaper::new(limits.clone(), 0.5, 0.02);
+        // 3 rad/s is clipped to yaw_rate_max (counted once, per command).
+        let r = s.turn_rate(3.0);
+        assert!((r - limits.yaw_rate_max).abs() < 1e-12 && s.clips().yaw_rate == 1);
+        // At 25 m/s, 0.5 rad/s needs 12.5 m/s^2: beyond g tan(0.7) = 8.24.
+        let fast = PathFrom {
+            ground_velocity: (25.0, 0.0),
+            ..north_at_13()
+        };
+        let a = s.path(r, fast, Curvature::Ned).unwrap().acceleration.unwrap();
+        let a_max = crate::geometry::GRAVITY * limits.roll_max_rad.tan();
+        assert!((a[0].hypot(a[1]) - a_max).abs() < 1e-9, "{a:?}");
+        assert_eq!(s.clips().roll, 1);
+        // A garbage rate flies straight; no velocity and no heading: nothing.
+        assert!(
+            s.path(f64::NAN, north_at_13(), Curvature::Ned)
+                .unwrap()
+                .acceleration
+                .is_none()
+        );
+        let lost = PathFrom {
+            ground_velocity: (f64::NAN, 0.0),
+            airspeed: f64::NAN,
+            ..north_at_13()
+        };
+        assert!(s.path(0.1, lost, Curvature::Ned).is_none());
+        // Standing still: the heading at the airspeed gives the direction.
+        let slow = PathFrom {
+            ground_velocity: (0.5, 0.0),
+            heading: std::f64::consts::FRAC_PI_2,
+            ..north_at_13()
+        };
+        let v = s.path(0.0, slow, Curvature::Ned).unwrap().velocity.unwrap();
+        assert!(v[0].abs() < 1e-9 && (v[1] - 13.0).abs() < 1e-9, "{v:?}");
+        let garbage = PathFrom {
+            latlon: (f64::NAN, 8.0),
+            ..north_at_13()
+        };
+        assert!(s.path(0.1, garbage, Curvature::Ned).is_none());
+        // The altitude asked is at most 5 m from the current one.
+        let climb = PathFrom {
+            hold_msl_m: 530.0,
+            ..north_at_13()
+        };
+        assert_eq!(s.path(0.0, climb, Curvature::Ned).unwrap().alt_msl_m, 505.0);
+        assert_eq!(path_altitude(498.0, 500.0), 498.0);
     }
 }

@@ -242,7 +242,7 @@ async fn the_jsbsim_cub_behind_the_mavlink_bridge_keeps_a_7_mps_target_in_range(
     assert!(bridge.frames >= 1000, "{bridge:?}");
     assert!(bridge.commands as f64 >= 0.9 * bridge.frames as f64, "{bridge:?}");
     assert_eq!(bridge.rejected_cmds, 0);
-    assert!(fake["attitude_setpoints"].as_u64().unwrap() >= 1000, "{fake}");
+    assert!(crate::onboard::steering(&fake) >= 1000, "{fake}");
     assert_eq!(fake["gimbal_ignored"], 0, "{fake}");
     // No loiter (no lost commands), every roll setpoint within the bridge's limit.
     assert_eq!(fake["loiter_requests"].as_array().unwrap().len(), 0, "{fake}");

@@ -224,7 +224,8 @@ async fn the_loop_closes_through_a_pymavlink_autopilot_the_bridge_and_keepsight_
     assert!(bridge.states >= 1500, "{bridge:?}");
     assert!(bridge.commands as f64 >= 0.8 * bridge.frames as f64, "{bridge:?}");
     assert_eq!(bridge.rejected_cmds, 0);
-    assert!(fake["attitude_setpoints"].as_u64().unwrap() >= 500, "{fake}");
+    assert!(steering(&fake) >= 500, "{fake}");
+    assert_eq!(fake["attitude_setpoints"], 0, "PX4: no attitude offboard: {fake}");
     assert!(fake["gimbal_setpoints"].as_u64().unwrap() >= 500, "{fake}");
     assert_eq!(fake["gimbal_ignored"], 0, "{fake}");
     assert!(fake["interval_requests"].as_u64().unwrap() >= 5, "{fake}");
@@ -239,6 +240,13 @@ async fn the_loop_closes_through_a_pymavlink_autopilot_the_bridge_and_keepsight_
     assert_eq!(fake["loiter_requests"].as_array().unwrap().len(), 0, "{fake}");
 }
 
+/// The steering setpoints the double flew: attitude targets (ArduPlane) and
+/// path targets PX4 used (in OFFBOARD; the rest only kept it available).
+pub fn steering(fake: &serde_json::Value) -> u64 {
+    let n = |k: &str| fake[k].as_u64().unwrap_or(0);
+    n("attitude_setpoints") + n("position_setpoints") - n("keepalive_setpoints")
+}
+
 /// Setpoints reached the autopilot within the limits while commands came
 /// (half of them beyond the limits: clipped and counted), then exactly one
 /// loiter request, `valid_ms` after the last command and within one
@@ -246,7 +254,7 @@ async fn the_loop_closes_through_a_pymavlink_autopilot_the_bridge_and_keepsight_
 #[track_caller]
 fn commanded_then_loitering(fake: &serde_json::Value, rep: &OnboardReport, last_sent: f64, loiter_mode: &str) {
     // 3 s of commands at 10 Hz: about 30 setpoints of each kind.
-    assert!(fake["attitude_setpoints"].as_u64().unwrap() >= 20, "{fake}");
+    assert!(steering(fake) >= 20, "{fake}");
     assert!(fake["gimbal_setpoints"].as_u64().unwrap() >= 20, "{fake}");
     assert!(fake["max_abs_roll_sp"].as_f64().unwrap() <= 0.7 + 1e-6, "{fake}");
     assert!(fake["max_abs_gimbal_rate"].as_f64().unwrap() <= 1.5 + 1e-6, "{fake}");
@@ -416,11 +424,12 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     for (fake, rep) in out.iter().zip(&reports).take(2) {
         assert!(rep.states > 100 && rep.commands >= 40, "{rep:?}");
         assert_eq!(
-            rep.attitude_setpoints + rep.gimbal_setpoints + rep.loiter_requests,
+            rep.attitude_setpoints + rep.position_setpoints + rep.gimbal_setpoints + rep.loiter_requests,
             0,
             "{rep:?}"
         );
         assert_eq!(fake["attitude_setpoints"], 0, "{fake}");
+        assert_eq!(fake["position_setpoints"], 0, "{fake}");
         assert_eq!(fake["gimbal_setpoints"], 0, "{fake}");
         assert!(fake["loiter_requests"].as_array().unwrap().is_empty(), "{fake}");
     }
@@ -441,9 +450,13 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     // no setpoint, whatever the station says.
     let (fake, rep) = (&out[3], &reports[3]);
     assert!(rep.commands + rep.refused_cmds >= 40, "{rep:?}");
-    assert_eq!(rep.states + rep.attitude_setpoints + rep.loiter_requests, 0, "{rep:?}");
+    assert_eq!(
+        rep.states + rep.attitude_setpoints + rep.position_setpoints + rep.loiter_requests,
+        0,
+        "{rep:?}"
+    );
     assert!(
-        fake["bad_messages"].as_u64().unwrap() == 0 && fake["attitude_setpoints"] == 0,
+        fake["bad_messages"].as_u64().unwrap() == 0 && steering(fake) == 0,
         "{fake}"
     );
 

@@ -49,6 +49,19 @@ source; the tests check the bridge against these rules):
      default NAV_LOITER_RAD (param3 is not a radius there).
   A1 no altitude or airspeed target rides with an offboard attitude
      setpoint: GUIDED_CHANGE_* are unsupported (COMMAND_ACK UNSUPPORTED).
+  O1 commander's offboardCheck: DO_SET_MODE OFFBOARD is
+     TEMPORARILY_REJECTED unless an offboard setpoint arrived within
+     COM_OF_LOSS_T (0.5 s); src/modules/mavlink/mavlink_receiver.cpp uses
+     SET_POSITION_TARGET_GLOBAL_INT only in OFFBOARD (outside it the stream
+     only keeps OFFBOARD available). Without --strict OFFBOARD is always
+     granted.
+  O2 src/modules/fw_pos_control/FixedwingPositionControl.cpp (1.15),
+     offboard: position + velocity + acceleration is the path through the
+     point tangent to v with the signed loiter radius
+     -(v^ x a_n^) |v|^2 / |a_n| (positive clockwise: the sign of 1.15, the
+     reverse of the acceleration's), flown by NPFG (course rate
+     V_ground / radius) with TECS holding the setpoint's altitude and the
+     cruise airspeed (the kinematic truth keeps both). Always applied.
 
   ArduPilot Plane (ArduPilot/ardupilot):
   G3 libraries/AP_Mount/AP_Mount.cpp: GIMBAL_MANAGER_SET_PITCHYAW rates are
@@ -268,7 +281,7 @@ def main():
     loiter = None  # {"x", "y", "r", "cw"}
     tecs_i = tecs_iv = 0.0
 
-    s = {"attitude_setpoints": 0, "gimbal_setpoints": 0, "setpoints_when_not_allowed": 0,
+    s = {"attitude_setpoints": 0, "position_setpoints": 0, "keepalive_setpoints": 0, "gimbal_setpoints": 0, "setpoints_when_not_allowed": 0,
          "setpoints_after_loiter": 0, "loiter_requests": [], "mode_requests": [],
          "interval_requests": 0, "max_abs_roll_sp": 0.0, "max_abs_gimbal_rate": 0.0,
          "first_setpoint_unix": None, "last_setpoint_unix": None, "frames": 0, "detections": 0,
@@ -282,6 +295,7 @@ def main():
          "intervals": [], "turns": [], "gimbal_zeroed_after_loiter": 0, "to_foreign_system": 0, "pan_at_loiter": None,
          "range_max_after": 0.0, "max_abs_roll": 0.0, "max_alt_err": 0.0}
     gcs_took_at = None
+    offboard_seen = -1e9  # O1: the last offboard setpoint
 
     start = time.time()
     boot = start - 1000.0  # the autopilot booted 1000 s ago: its clock is not ours
@@ -290,6 +304,29 @@ def main():
     last_bearing = None
     next_frame = start + 0.5
     end = start + a.duration
+
+    def path_roll(m):
+        """O2: the bank PX4 1.15 flies for a path setpoint (NPFG on the
+        path's curvature, course rate V_ground / R), or None."""
+        if m.type_mask & 8 or m.type_mask & 16:  # VX/VY ignored: a point
+            return None
+        vn, ve = m.vx, m.vy
+        sp = math.hypot(vn, ve)
+        if sp < 1e-3:
+            return None
+        if m.type_mask & 64 or m.type_mask & 128:
+            return 0.0
+        un, ue = vn / sp, ve / sp
+        along = m.afx * un + m.afy * ue
+        an, ae = m.afx - along * un, m.afy - along * ue
+        norm = math.hypot(an, ae)
+        if norm < 1e-9:
+            return 0.0
+        direction = -(un * ae - ue * an) / norm
+        radius = direction * sp * sp / norm  # positive clockwise
+        course_rate = sp / radius  # the path's speed is the ground speed sent
+        bank = math.atan(uav["v"] * course_rate / G)
+        return max(-0.873, min(0.873, bank))  # FW_R_LIM 50 deg
 
     def ack(m, result):
         s["acks"].setdefault(str(m.command), []).append(int(result))
@@ -364,6 +401,20 @@ def main():
                     roll_sp, roll_sp_at = r, now
                     pitch_sp, pitch_sp_at = pch, now
                     thrust_sp, thrust_sp_at = m.thrust, now
+            elif t == "SET_POSITION_TARGET_GLOBAL_INT" and px4:
+                s["position_setpoints"] += 1
+                offboard_seen = now
+                if not allowed:
+                    s["keepalive_setpoints"] += 1  # O1: ignored, keeps OFFBOARD available
+                    continue
+                s["first_setpoint_unix"] = s["first_setpoint_unix"] or now
+                s["last_setpoint_unix"] = now
+                if s["loiter_requests"]:
+                    s["setpoints_after_loiter"] += 1
+                bank = path_roll(m)
+                if bank is not None:
+                    roll_sp, roll_sp_at = bank, now
+                    s["max_abs_roll_sp"] = max(s["max_abs_roll_sp"], abs(bank))
             elif t in ("GIMBAL_MANAGER_SET_PITCHYAW", "GIMBAL_MANAGER_SET_ATTITUDE"):
                 s["gimbal_setpoints"] += 1
                 zero = t == "GIMBAL_MANAGER_SET_PITCHYAW" and m.yaw_rate == 0.0 and m.pitch_rate == 0.0 \
@@ -416,6 +467,9 @@ def main():
                     wanted = int(m.param2) << 16 | int(m.param3) << 24 if px4 else int(m.param2)
                     name = next((n for n, v in modes.items() if v == wanted), None)
                     s["mode_requests"].append(name)
+                    if a.strict and px4 and name == "OFFBOARD" and now - offboard_seen > 0.5:
+                        ack(m, M.MAV_RESULT_TEMPORARILY_REJECTED)  # O1
+                        continue
                     if name == LOITER[a.autopilot]:
                         s["loiter_requests"].append(now)
                         loiter = None
