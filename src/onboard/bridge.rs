@@ -109,6 +109,11 @@ pub struct Bridge {
     gimbal_streaming: bool,
     zero_gimbal_left: u8,
     holds: Holds,
+    /// The loiter decided at a lapse, asked at this time (bridge clock, s)
+    /// unless a command comes first (`loiter.grace_s`).
+    loiter_due: Option<f64>,
+    /// When the last command was applied, bridge clock, s.
+    last_applied: Option<f64>,
     guide: Guide,
     px4: Option<Px4Side>,
     mount: MountReport,
@@ -186,6 +191,8 @@ impl Bridge {
             gimbal_streaming: false,
             zero_gimbal_left: 0,
             holds: Holds::default(),
+            loiter_due: None,
+            last_applied: None,
             arbiter,
             target_fix: None,
             wind_id,
@@ -478,6 +485,7 @@ impl Bridge {
                     self.roll_sp = self.shaper.roll(cmd.yaw_rate, airspeed, self.turn.eta());
                 }
                 self.gimbal_sp = self.shaper.gimbal(cmd.pan_rate, cmd.tilt_rate);
+                self.last_applied = Some(now);
                 if resumed {
                     tracing::info!(%id, "fresh command: the timeout episode ends");
                 }
@@ -520,18 +528,45 @@ impl Bridge {
         } else if periodic && self.zero_gimbal_left > 0 {
             self.zero_gimbal(target);
         }
+        let now_s = self.secs(now);
         match decision {
-            // Setpoints at the configured rate only.
-            Decision::Stream if !periodic => {}
-            Decision::Stream => self.stream(target, att.3, now),
-            Decision::RequestLoiter => self.request_loiter(target, now),
-            Decision::Hold => {
-                if !self.px4_keep_alive(target, now, periodic) {
-                    self.holds = Holds::default();
+            Decision::Stream => {
+                self.loiter_due = None;
+                // Setpoints at the configured rate only.
+                if periodic {
+                    self.stream(target, att.3, now);
                 }
             }
+            Decision::RequestLoiter if self.config.loiter.grace_s > 0.0 => {
+                self.loiter_due = Some(now_s + self.config.loiter.grace_s);
+            }
+            Decision::RequestLoiter => self.request_loiter(target, now),
+            Decision::Hold => self.hold(target, (att.3, in_control), now, periodic),
         }
         self.px4_mode_request(target, now);
+    }
+
+    /// The core holds: within a lapse's grace the last steering setpoint
+    /// goes on (the gimbal stopped) and the loiter follows at its end if no
+    /// command came and the bridge is still in control; otherwise PX4's
+    /// keep-alive stream, or nothing.
+    fn hold(&mut self, target: Target, (yaw_ned, in_control): (f64, bool), now: Instant, periodic: bool) {
+        if let Some(due) = self.loiter_due {
+            if !in_control || self.core.commanded(self.secs(now)) {
+                self.loiter_due = None;
+            } else if self.secs(now) >= due {
+                self.loiter_due = None;
+                self.request_loiter(target, now);
+            } else {
+                if periodic {
+                    self.steer(target, yaw_ned, now);
+                }
+                return;
+            }
+        }
+        if !self.px4_keep_alive(target, now, periodic) {
+            self.holds = Holds::default();
+        }
     }
 
     /// One zero-rate gimbal setpoint of the few sent when streaming stops
@@ -626,8 +661,9 @@ impl Bridge {
         }
     }
 
-    /// The setpoints of the command in force, and the gimbal handshake.
-    fn stream(&mut self, target: Target, yaw_ned: f64, now: Instant) {
+    /// The steering setpoint of the command in force (PX4's path,
+    /// ArduPlane's attitude target).
+    fn steer(&mut self, target: Target, yaw_ned: f64, now: Instant) {
         if self.guide == Guide::Path {
             if let Some(sp) = self.path_setpoint() {
                 self.send_path(target, &sp, now);
@@ -635,6 +671,11 @@ impl Bridge {
         } else {
             self.stream_attitude(target, yaw_ned, now);
         }
+    }
+
+    /// The setpoints of the command in force, and the gimbal handshake.
+    fn stream(&mut self, target: Target, yaw_ned: f64, now: Instant) {
+        self.steer(target, yaw_ned, now);
         if self.arbiter.request_due(self.secs(now)) {
             let us = (self.config.system_id, self.config.component_id);
             self.link.gimbal_configure(target, us, self.config.gimbal.device_id);
@@ -705,6 +746,15 @@ impl Bridge {
                 .link
                 .set_mode(target, autopilot::loiter_request(self.config.autopilot)),
             loiter::Request::Stay => {}
+        }
+        if let loiter::Request::Orbit(o) = request {
+            // PX4: the camera on the orbit's centre, so that a station that
+            // comes back sees the target (the ROI replaces the zeroed rates).
+            if let (Some(msl), Some(rel)) = (self.readings.alt_msl, self.readings.relative_alt) {
+                let ground = msl - rel + self.config.ground_above_home_m;
+                self.link.roi(target, (o.lat_deg, o.lon_deg), ground);
+                self.zero_gimbal_left = 0;
+            }
         }
         if let Some(p) = self.px4.as_mut() {
             p.offboard.loiter_requested();

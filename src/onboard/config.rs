@@ -213,6 +213,10 @@ pub struct Loiter {
     pub clockwise: bool,
     /// A target estimate older than this is not used, s.
     pub max_estimate_age_s: f64,
+    /// A lapse of the station's commands shorter than this is bridged: the
+    /// last setpoint keeps streaming and the loiter is asked only if no
+    /// command came within it, s (0: at the lapse).
+    pub grace_s: f64,
 }
 
 impl Default for Loiter {
@@ -222,6 +226,7 @@ impl Default for Loiter {
             radius_m: 70.0,
             clockwise: true,
             max_estimate_age_s: 10.0,
+            grace_s: 0.0,
         }
     }
 }
@@ -583,6 +588,7 @@ impl OnboardConfig {
         let lo = &self.loiter;
         finite_in("loiter.radius_m", lo.radius_m, 10.0, 5000.0)?;
         finite_in("loiter.max_estimate_age_s", lo.max_estimate_age_s, 0.0, 600.0)?;
+        finite_in("loiter.grace_s", lo.grace_s, 0.0, 10.0)?;
         let g = &self.guidance;
         if let Some(v) = g.airspeed_m_s {
             finite_in("guidance.airspeed_m_s", v, 3.0, 100.0)?;
@@ -697,6 +703,7 @@ mod tests {
             ("[signing]\nkey_hex = \"abc\"", "`signing.key_hex`"),
             ("[signing]\nlink_id = 1", "`signing.key_hex`"),
             ("[loiter]\nradius_m = 2.0", "`loiter.radius_m`"),
+            ("[loiter]\ngrace_s = -1.0", "`loiter.grace_s`"),
             ("[guidance]\nlongitudinal = \"bridge\"", "`guidance.longitudinal`"),
             ("[px4]\ntake_from = [\"OFFBOARD\"]", "`px4.take_from`"),
             ("[px4]\ntake_from = [\"LOITER\"]", "`px4.take_from`"),

@@ -411,6 +411,25 @@ impl Link {
         );
     }
 
+    /// MAV_CMD_DO_SET_ROI_LOCATION (COMMAND_INT, MAV_FRAME_GLOBAL): the
+    /// gimbal manager points the camera at `(lat, lon)` degrees, `alt_msl`
+    /// m (PX4: the loss-of-command orbit's centre, on the ground).
+    pub fn roi(&self, target: Target, (lat_deg, lon_deg): (f64, f64), alt_msl: f64) {
+        self.command_int(
+            target,
+            mav::MavCmd::MAV_CMD_DO_SET_ROI_LOCATION,
+            mav::MavFrame::MAV_FRAME_GLOBAL,
+            [0.0; 4],
+            latlon_e7(Orbit {
+                lat_deg,
+                lon_deg,
+                alt_m: alt_msl,
+                radius_m: 0.0,
+                clockwise: true,
+            }),
+        );
+    }
+
     /// MAV_CMD_DO_REPOSITION (COMMAND_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT):
     /// param2 CHANGE_MODE, param3 the loiter radius, param4 0 clockwise or 1
     /// counter-clockwise (ArduPlane GCS_Mavlink.cpp,

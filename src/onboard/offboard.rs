@@ -233,6 +233,16 @@ mod tests {
         may_take: true,
         commanded: true,
     };
+    /// Commanded while the pilot flies POSCTL (not a mode to take from).
+    const IN_POSCTL: Observed = Observed {
+        may_take: false,
+        ..IN_LOITER
+    };
+    /// In AUTO.LOITER without a command.
+    const IDLE: Observed = Observed {
+        commanded: false,
+        ..IN_LOITER
+    };
 
     /// Stream at 20 Hz from `t0` to `t1`, asking whenever due; the times asked.
     fn run(o: &mut Offboard, t0: f64, t1: f64, seen: Observed) -> Vec<f64> {
@@ -254,12 +264,8 @@ mod tests {
     fn offboard_is_asked_only_after_two_seconds_of_stream_and_again_when_busy() {
         let mut o = Offboard::new(Switch::Bridge);
         // Not commanded: nothing streams, nothing is asked.
-        let idle = Observed {
-            commanded: false,
-            ..IN_LOITER
-        };
-        assert!(!o.keep_streaming(idle));
-        assert!(run(&mut o, 0.0, 5.0, idle).is_empty());
+        assert!(!o.keep_streaming(IDLE));
+        assert!(run(&mut o, 0.0, 5.0, IDLE).is_empty());
         // Commanded in AUTO.LOITER: the stream first, the request 2 s later.
         let asked = run(&mut o, 10.0, 12.3, IN_LOITER);
         assert_eq!(asked.len(), 1, "{asked:?}");
@@ -314,12 +320,8 @@ mod tests {
     fn never_from_a_mode_it_may_not_take_nor_after_the_pilot_took_over() {
         let mut o = Offboard::new(Switch::Bridge);
         // Commanded while the pilot flies POSCTL: no stream, no request.
-        let posctl = Observed {
-            may_take: false,
-            ..IN_LOITER
-        };
-        assert!(!o.keep_streaming(posctl));
-        assert!(run(&mut o, 0.0, 5.0, posctl).is_empty());
+        assert!(!o.keep_streaming(IN_POSCTL));
+        assert!(run(&mut o, 0.0, 5.0, IN_POSCTL).is_empty());
         // Disarmed: nothing either.
         let disarmed = Observed {
             armed: false,
@@ -332,7 +334,7 @@ mod tests {
         o.observe(true);
         o.observe(false);
         assert!(o.yielded());
-        assert!(o.keep_streaming(posctl));
+        assert!(o.keep_streaming(IN_POSCTL));
         assert!(run(&mut o, 10.0, 20.0, IN_LOITER).is_empty());
         // The pilot switches OFFBOARD on again: the bridge has it back.
         o.observe(true);
@@ -348,13 +350,9 @@ mod tests {
         o.loiter_requested();
         o.observe(false);
         assert!(!o.yielded());
-        let lost = Observed {
-            commanded: false,
-            ..IN_LOITER
-        };
         // The harmless setpoint flows through the loiter; nothing is asked.
-        assert!(o.keep_streaming(lost));
-        assert!(run(&mut o, 0.0, 30.0, lost).is_empty());
+        assert!(o.keep_streaming(IDLE));
+        assert!(run(&mut o, 0.0, 30.0, IDLE).is_empty());
         // Commands return: asked at once (the stream has flowed for 30 s).
         let asked = run(&mut o, 30.0, 30.2, IN_LOITER);
         assert_eq!(asked, vec![30.0]);
@@ -364,11 +362,7 @@ mod tests {
     #[test]
     fn under_the_pilot_switch_the_bridge_streams_and_never_asks() {
         let mut o = Offboard::new(Switch::Pilot);
-        let posctl = Observed {
-            may_take: false,
-            ..IN_LOITER
-        };
-        assert!(o.keep_streaming(posctl));
+        assert!(o.keep_streaming(IN_POSCTL));
         assert!(run(&mut o, 0.0, 10.0, IN_LOITER).is_empty());
         assert_eq!(o.counts().requests, 0);
     }

@@ -36,8 +36,15 @@ impl Bridge {
             armed: alive && self.readings.armed,
             offboard: is(self.wanted_mode),
             may_take: p.take_from.iter().any(|m| is(*m)),
-            commanded: self.core.commanded(self.secs(now)),
+            commanded: self.engaged(self.secs(now)),
         })
+    }
+
+    /// A command is in force at `now` (s), or one came within
+    /// `loiter.grace_s`: a station that answers late is still engaging.
+    fn engaged(&self, now: f64) -> bool {
+        let grace = self.config.loiter.grace_s;
+        self.core.commanded(now) || self.last_applied.is_some_and(|t| now - t <= grace)
     }
 
     /// PX4: a heartbeat's mode, for the OFFBOARD entries and yields.
