@@ -72,7 +72,6 @@ enum Guide {
 #[derive(Debug, Default)]
 struct Holds {
     altitude: Option<f64>,
-    alt_msl: Option<f64>,
     airspeed: Option<f64>,
     last_guided: Option<Instant>,
 }
@@ -165,6 +164,7 @@ impl Bridge {
                     .collect(),
                 curvature: config.px4.curvature,
                 loiter_point: None,
+                hold_msl: None,
             }),
             mount: config.mount_report(),
             period: Duration::from_secs_f64(1.0 / config.setpoint_rate_hz),
@@ -727,9 +727,11 @@ impl Bridge {
     /// The command lapsed: the loiter around the target estimate.
     fn request_loiter(&mut self, target: Target, now: Instant) {
         self.holds = Holds::default();
+        // PX4: the flight's altitude, not the one of the moment (px4.rs).
+        let px4_hold = self.px4.as_ref().and_then(|p| p.hold_msl);
         let at = loiter::Aircraft {
             latlon: self.readings.latlon,
-            alt_msl: self.readings.alt_msl,
+            alt_msl: px4_hold.or(self.readings.alt_msl),
             alt_above_home: self.readings.relative_alt,
         };
         let request = loiter::request(
@@ -747,7 +749,7 @@ impl Bridge {
                 .set_mode(target, autopilot::loiter_request(self.config.autopilot)),
             loiter::Request::Stay => {}
         }
-        if let loiter::Request::Orbit(o) = request {
+        if let (loiter::Request::Orbit(o), true) = (request, self.config.loiter.roi) {
             // PX4: the camera on the orbit's centre, so that a station that
             // comes back sees the target (the ROI replaces the zeroed rates).
             if let (Some(msl), Some(rel)) = (self.readings.alt_msl, self.readings.relative_alt) {
@@ -763,7 +765,7 @@ impl Bridge {
                 _ => self.readings.latlon,
             };
             p.loiter_point = centre
-                .zip(self.readings.alt_msl)
+                .zip(px4_hold.or(self.readings.alt_msl))
                 .map(|((lat_deg, lon_deg), alt_msl_m)| PathSetpoint {
                     lat_deg,
                     lon_deg,

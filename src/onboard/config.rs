@@ -217,6 +217,10 @@ pub struct Loiter {
     /// last setpoint keeps streaming and the loiter is asked only if no
     /// command came within it, s (0: at the lapse).
     pub grace_s: f64,
+    /// PX4: point the camera at the orbit's centre (DO_SET_ROI_LOCATION)
+    /// instead of holding it still, so that a station that comes back sees
+    /// the target.
+    pub roi: bool,
 }
 
 impl Default for Loiter {
@@ -227,6 +231,7 @@ impl Default for Loiter {
             clockwise: true,
             max_estimate_age_s: 10.0,
             grace_s: 0.0,
+            roi: false,
         }
     }
 }

@@ -185,20 +185,15 @@ pub struct PathSetpoint {
 /// Below this ground speed the velocity's direction says nothing: the
 /// heading is used instead, m/s.
 pub const MIN_PATH_SPEED: f64 = 3.0;
-/// The altitude asked is never farther than this from the current one, m:
-/// PX4 turns a position setpoint more than NAV_FW_ALT_RAD (10 m by
-/// default) above or below, and laterally close, into a loiter around it
-/// (`handle_setpoint_type`); TECS still climbs or sinks towards the hold.
-pub const PATH_ALT_STEP_M: f64 = 5.0;
-
 /// Where the aircraft is, for [`Shaper::path`]: MAVLink's conventions.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PathFrom {
     /// Latitude and longitude, degrees.
     pub latlon: (f64, f64),
-    /// MSL altitude now, m.
-    pub alt_msl_m: f64,
-    /// MSL altitude to hold, m.
+    /// MSL altitude to hold, m: asked as it is, not relative to the
+    /// current one (PX4's offboard altitude sits a few metres off
+    /// GLOBAL_POSITION_INT's on the SIH, so a setpoint that followed the
+    /// aircraft would hold nothing).
     pub hold_msl_m: f64,
     /// Ground velocity (north, east), m/s.
     pub ground_velocity: (f64, f64),
@@ -206,12 +201,6 @@ pub struct PathFrom {
     pub heading: f64,
     /// Airspeed, m/s.
     pub airspeed: f64,
-}
-
-/// The altitude to ask for `hold` from `now` (MSL, m): at most
-/// [`PATH_ALT_STEP_M`] away.
-pub fn path_altitude(hold: f64, now: f64) -> f64 {
-    now + (hold - now).clamp(-PATH_ALT_STEP_M, PATH_ALT_STEP_M)
 }
 
 impl Shaper {
@@ -255,7 +244,7 @@ impl Shaper {
         let sp = PathSetpoint {
             lat_deg: at.latlon.0,
             lon_deg: at.latlon.1,
-            alt_msl_m: path_altitude(at.hold_msl_m, at.alt_msl_m),
+            alt_msl_m: at.hold_msl_m,
             velocity: Some(v),
             acceleration: (a.abs() >= 1e-3).then_some(acc),
         };
@@ -341,7 +330,6 @@ mod tests {
     fn north_at_13() -> PathFrom {
         PathFrom {
             latlon: (47.0, 8.0),
-            alt_msl_m: 500.0,
             hold_msl_m: 500.0,
             ground_velocity: (13.0, 0.0),
             heading: 0.0,
@@ -428,12 +416,11 @@ mod tests {
             ..north_at_13()
         };
         assert!(s.path(0.1, garbage, Curvature::Ned).is_none());
-        // The altitude asked is at most 5 m from the current one.
+        // The altitude asked is the one held.
         let climb = PathFrom {
             hold_msl_m: 530.0,
             ..north_at_13()
         };
-        assert_eq!(s.path(0.0, climb, Curvature::Ned).unwrap().alt_msl_m, 505.0);
-        assert_eq!(path_altitude(498.0, 500.0), 498.0);
+        assert_eq!(s.path(0.0, climb, Curvature::Ned).unwrap().alt_msl_m, 530.0);
     }
 }

@@ -23,6 +23,12 @@ pub(super) struct Px4Side {
     pub(super) curvature: Curvature,
     /// What streams during the bridge's own loiter: its centre, no velocity.
     pub(super) loiter_point: Option<PathSetpoint>,
+    /// The MSL altitude held from the first engagement on (path and orbit
+    /// alike) until a pilot takes over: PX4 flies its altitude commands a
+    /// few metres off GLOBAL_POSITION_INT's altitude (3-5 m below on the
+    /// SIH), so taking the altitude of the moment at every hand-over would
+    /// lose those metres each time.
+    pub(super) hold_msl: Option<f64>,
 }
 
 impl Bridge {
@@ -60,6 +66,7 @@ impl Bridge {
             tracing::info!(%id, "PX4 in OFFBOARD: the bridge steers");
         }
         if after.yields > before.yields {
+            p.hold_msl = None;
             tracing::warn!(%id, "PX4 left OFFBOARD without the bridge asking (custom_mode {custom_mode:#x}): yielded until OFFBOARD is entered again");
         }
         self.report.offboard = after;
@@ -121,10 +128,9 @@ impl Bridge {
     /// began; `None` before they are known.
     pub(super) fn path_setpoint(&mut self) -> Option<PathSetpoint> {
         let (latlon, alt, att) = (self.readings.latlon?, self.readings.alt_msl?, self.readings.attitude?);
-        let hold = *self.holds.alt_msl.get_or_insert(alt);
+        let hold = *self.px4.as_mut()?.hold_msl.get_or_insert(alt);
         let at = PathFrom {
             latlon,
-            alt_msl_m: alt,
             hold_msl_m: hold,
             ground_velocity: self.readings.ground_velocity.unwrap_or((f64::NAN, f64::NAN)),
             heading: att.3,
