@@ -772,6 +772,7 @@ impl Bridge {
                     alt_msl_m,
                     velocity: None,
                     acceleration: None,
+                    vz: 0.0,
                 });
         }
         self.report.loiter_requests += 1;

@@ -549,7 +549,7 @@ impl Link {
                 alt,
                 vx: vx as f32,
                 vy: vy as f32,
-                vz: 0.0,
+                vz: sp.vz as f32,
                 afx: afx as f32,
                 afy: afy as f32,
                 afz: 0.0,

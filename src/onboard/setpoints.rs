@@ -180,16 +180,36 @@ pub struct PathSetpoint {
     /// Acceleration normal to the velocity (north, east), m/s^2, in PX4's
     /// sign ([`Curvature`]); `None`: straight.
     pub acceleration: Option<[f64; 2]>,
+    /// Vertical velocity, NED (positive down), m/s: towards the held
+    /// altitude ([`climb_towards`]); PX4 needs a finite one for the path
+    /// (a NaN component drops the velocity, and the curvature with it).
+    pub vz: f64,
 }
 
 /// Below this ground speed the velocity's direction says nothing: the
 /// heading is used instead, m/s.
 pub const MIN_PATH_SPEED: f64 = 3.0;
+/// The vertical velocity (NED, m/s) that closes `hold - now` (MSL, m) in
+/// [`CLIMB_TIME_S`], at most [`CLIMB_MAX`]: a zero one, sent with the path,
+/// held the SIH's climb rate at zero and let the height drift (30 m in a
+/// minute on one flight), the altitude asked notwithstanding.
+pub fn climb_towards(hold: f64, now: f64) -> f64 {
+    (-(hold - now) / CLIMB_TIME_S).clamp(-CLIMB_MAX, CLIMB_MAX)
+}
+
+/// The time constant of [`climb_towards`], s.
+pub const CLIMB_TIME_S: f64 = 4.0;
+/// The largest climb or sink rate asked, m/s (within FW_T_CLMB_MAX and
+/// FW_T_SINK_MIN's defaults).
+pub const CLIMB_MAX: f64 = 1.5;
+
 /// Where the aircraft is, for [`Shaper::path`]: MAVLink's conventions.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PathFrom {
     /// Latitude and longitude, degrees.
     pub latlon: (f64, f64),
+    /// MSL altitude now, m.
+    pub alt_msl_m: f64,
     /// MSL altitude to hold, m: asked as it is, not relative to the
     /// current one (PX4's offboard altitude sits a few metres off
     /// GLOBAL_POSITION_INT's on the SIH, so a setpoint that followed the
@@ -247,6 +267,7 @@ impl Shaper {
             alt_msl_m: at.hold_msl_m,
             velocity: Some(v),
             acceleration: (a.abs() >= 1e-3).then_some(acc),
+            vz: climb_towards(at.hold_msl_m, at.alt_msl_m),
         };
         sp.is_finite().then_some(sp)
     }
@@ -255,7 +276,7 @@ impl Shaper {
 impl PathSetpoint {
     /// Every number finite (a NaN is never sent).
     pub fn is_finite(&self) -> bool {
-        [self.lat_deg, self.lon_deg, self.alt_msl_m]
+        [self.lat_deg, self.lon_deg, self.alt_msl_m, self.vz]
             .into_iter()
             .chain(self.velocity.into_iter().flatten())
             .chain(self.acceleration.into_iter().flatten())
@@ -330,6 +351,7 @@ mod tests {
     fn north_at_13() -> PathFrom {
         PathFrom {
             latlon: (47.0, 8.0),
+            alt_msl_m: 500.0,
             hold_msl_m: 500.0,
             ground_velocity: (13.0, 0.0),
             heading: 0.0,
@@ -421,6 +443,12 @@ mod tests {
             hold_msl_m: 530.0,
             ..north_at_13()
         };
-        assert_eq!(s.path(0.0, climb, Curvature::Ned).unwrap().alt_msl_m, 530.0);
+        let up = s.path(0.0, climb, Curvature::Ned).unwrap();
+        assert_eq!((up.alt_msl_m, up.vz), (530.0, -CLIMB_MAX));
+        assert!(
+            (climb_towards(500.0, 502.0) - 0.5).abs() < 1e-12,
+            "2 m high: sink at 0.5 m/s"
+        );
+        assert_eq!(s.path(0.0, north_at_13(), Curvature::Ned).unwrap().vz, 0.0);
     }
 }

@@ -182,7 +182,8 @@ fn the_jsbsim_cub_keeps_a_manoeuvring_target_mostly_in_range_in_wind_and_moderat
 
 /// The same J3Cub behind the MAVLink autopilot: `fake_autopilot.py --fdm
 /// jsbsim` (pymavlink, PX4's rules with `--strict`) flies JSBSim from the
-/// roll setpoints of a real `keepsight onboard`, which a real `keepsight
+/// path setpoints of a real `keepsight onboard` (the bank of PX4 1.15's
+/// curvature, rule O2), which a real `keepsight
 /// serve` commands (`proposed+est`, the J3Cub's params). A 7 m/s target
 /// (paper-4.1's motion) for 75 s of real time: the autopilot's clock is the
 /// wall clock here, so this is the one JSBSim test that does not run faster.

@@ -131,6 +131,7 @@ impl Bridge {
         let hold = *self.px4.as_mut()?.hold_msl.get_or_insert(alt);
         let at = PathFrom {
             latlon,
+            alt_msl_m: alt,
             hold_msl_m: hold,
             ground_velocity: self.readings.ground_velocity.unwrap_or((f64::NAN, f64::NAN)),
             heading: att.3,
