@@ -12,12 +12,10 @@
 //! OFFBOARD, whether its TECS holds height and airspeed under the bridge's
 //! setpoints, its gimbal manager's frames and timeouts, and its orbit.
 //!
-//! Both flights are `#[ignore]`d (run them with `cargo test --features
-//! nlopt --test it px4:: -- --ignored --nocapture --test-threads=1`): the
-//! bridge now takes OFFBOARD, holds height and airspeed under TECS and
-//! takes OFFBOARD back after its orbit, but on a loaded machine the
-//! station's commands lapse for seconds at a time and the flight's shares
-//! (time in OFFBOARD, in range, in the image) fall short (`docs/REPRODUCTION.md`).
+//! The take-over flight runs in the suite (about 3 minutes; it skips
+//! loudly without a PX4 SITL); the static goal flight is `#[ignore]`d (run
+//! it with `cargo test --features nlopt --test it px4:: -- --ignored
+//! --nocapture --test-threads=1`).
 
 use crate::util::flight::{Airframe, Checks, fly, num};
 use crate::util::sitl::Autopilot;
@@ -54,7 +52,6 @@ fn offboard(mode: f64) -> bool {
 /// bridge is in OFFBOARD again within 2 s of its first command. Then the
 /// goals, for this target.
 #[test]
-#[ignore = "issue 26: the bridge flies PX4 by its rules, but the shares need a station that answers steadily (run with --ignored)"]
 fn px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orbiting_on_loss() {
     let test = "px4::px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orbiting_on_loss";
     let Some(sitl) = SIH.ready(test) else {
