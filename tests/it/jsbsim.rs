@@ -182,7 +182,8 @@ fn the_jsbsim_cub_keeps_a_manoeuvring_target_mostly_in_range_in_wind_and_moderat
 
 /// The same J3Cub behind the MAVLink autopilot: `fake_autopilot.py --fdm
 /// jsbsim` (pymavlink, PX4's rules with `--strict`) flies JSBSim from the
-/// roll setpoints of a real `keepsight onboard`, which a real `keepsight
+/// path setpoints of a real `keepsight onboard` (the bank of PX4 1.15's
+/// curvature, rule O2), which a real `keepsight
 /// serve` commands (`proposed+est`, the J3Cub's params). A 7 m/s target
 /// (paper-4.1's motion) for 75 s of real time: the autopilot's clock is the
 /// wall clock here, so this is the one JSBSim test that does not run faster.
@@ -242,7 +243,7 @@ async fn the_jsbsim_cub_behind_the_mavlink_bridge_keeps_a_7_mps_target_in_range(
     assert!(bridge.frames >= 1000, "{bridge:?}");
     assert!(bridge.commands as f64 >= 0.9 * bridge.frames as f64, "{bridge:?}");
     assert_eq!(bridge.rejected_cmds, 0);
-    assert!(fake["attitude_setpoints"].as_u64().unwrap() >= 1000, "{fake}");
+    assert!(crate::onboard::steering(&fake) >= 1000, "{fake}");
     assert_eq!(fake["gimbal_ignored"], 0, "{fake}");
     // No loiter (no lost commands), every roll setpoint within the bridge's limit.
     assert_eq!(fake["loiter_requests"].as_array().unwrap().len(), 0, "{fake}");
