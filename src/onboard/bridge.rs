@@ -4,23 +4,29 @@
 //! decided about commands (the gate, the failsafe timer and the loiter
 //! decision, the frame numbering) is the shared vehicle core's
 //! (`vehicle::side`); this file turns its decisions into MAVLink and
-//! returns what to publish on Zenoh, which [`super::run`] does. It owns no
-//! socket of its own: the MAVLink link is passed in, Zenoh stays outside.
+//! returns what to publish on Zenoh, which [`super::run`] does; on PX4 it
+//! carries out [`super::offboard`]'s sequencing (the stream before the
+//! switch, the switch, the way back after its loiter). It owns no socket of
+//! its own: the MAVLink link is passed in, Zenoh stays outside.
 
 use super::autopilot::{self, AutopilotKind};
 use super::clock::{self, AutopilotClock};
 use super::config::{DetectorClock, Longitudinal, OnboardConfig, PixelSource};
 use super::link::{self, AttitudeUse, Link, Target, Telemetry};
 use super::mount::MountReport;
+use super::offboard::Offboard;
 use super::readings::{HEARTBEAT_TIMEOUT, Readings, SourceLock};
-use super::setpoints::{GimbalRates, Shaper};
+use super::setpoints::{GimbalRates, PathSetpoint, Shaper};
 use super::streams::{Answer, Streams};
 use super::turn::TurnEfficiency;
 use super::{OnboardReport, detector, gimbal, loiter};
 use crate::vehicle::gate::GateConfig;
 use crate::vehicle::{CoreConfig, Decision, Outcome, VehicleCore};
 use crate::wire::{self, Pixels};
+use px4::Px4Side;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+mod px4;
 
 /// Zero-rate gimbal setpoints sent when streaming stops (one at once, the
 /// rest at the next setpoint ticks: a lost datagram must not leave the
@@ -49,6 +55,17 @@ fn capture_time(clock: &AutopilotClock, capture_local: f64, now_local: f64) -> O
     clock
         .to_autopilot(capture_local)
         .filter(|_| capture_local <= now_local + 0.05 && capture_local >= now_local - 5.0)
+}
+
+/// How the bridge steers (`docs/ONBOARD.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Guide {
+    /// PX4: SET_POSITION_TARGET_GLOBAL_INT, TECS holds height and speed.
+    Path,
+    /// ArduPlane: a roll-only attitude target, TECS via GUIDED_CHANGE_*.
+    RollTecs,
+    /// ArduPlane: the whole attitude target, the bridge's pitch and thrust.
+    Attitude,
 }
 
 /// The longitudinal hold while commanding: who holds it and what.
@@ -84,12 +101,20 @@ pub struct Bridge {
     turn: TurnEfficiency,
     core: VehicleCore,
     roll_sp: f64,
+    /// PX4: the command's ENU yaw rate, clipped, rad/s.
+    turn_sp: f64,
     gimbal_sp: GimbalRates,
     /// Rates went out since the last stop (they must be zeroed at the next).
     gimbal_streaming: bool,
     zero_gimbal_left: u8,
     holds: Holds,
-    native_longitudinal: bool,
+    /// The loiter decided at a lapse, asked at this time (bridge clock, s)
+    /// unless a command comes first (`loiter.grace_s`).
+    loiter_due: Option<f64>,
+    /// When the last command was applied, bridge clock, s.
+    last_applied: Option<f64>,
+    guide: Guide,
+    px4: Option<Px4Side>,
     mount: MountReport,
     arbiter: gimbal::Arbiter,
     target_fix: Option<loiter::TargetFix>,
@@ -127,7 +152,20 @@ impl Bridge {
                 id: config.id.clone(),
                 ..OnboardReport::default()
             },
-            native_longitudinal: config.longitudinal() == Longitudinal::Autopilot,
+            guide: match (config.autopilot, config.longitudinal()) {
+                (AutopilotKind::Px4, _) => Guide::Path,
+                (_, Longitudinal::Autopilot) => Guide::RollTecs,
+                _ => Guide::Attitude,
+            },
+            px4: (config.autopilot == AutopilotKind::Px4).then(|| Px4Side {
+                offboard: Offboard::new(config.px4.switch),
+                take_from: (config.px4.take_from.iter())
+                    .filter_map(|n| autopilot::custom_mode(AutopilotKind::Px4, n))
+                    .collect(),
+                curvature: config.px4.curvature,
+                loiter_point: None,
+                hold_msl: None,
+            }),
             mount: config.mount_report(),
             period: Duration::from_secs_f64(1.0 / config.setpoint_rate_hz),
             // Who may command this vehicle, and its failsafe, on the
@@ -148,10 +186,13 @@ impl Bridge {
             shaper,
             turn: TurnEfficiency::default(),
             roll_sp: 0.0,
+            turn_sp: 0.0,
             gimbal_sp: GimbalRates::default(),
             gimbal_streaming: false,
             zero_gimbal_left: 0,
             holds: Holds::default(),
+            loiter_due: None,
+            last_applied: None,
             arbiter,
             target_fix: None,
             wind_id,
@@ -184,6 +225,9 @@ impl Bridge {
         self.report.clips = self.shaper.clips();
         self.report.refused_cmds = self.core.gate().refused();
         self.report.decisions = self.core.trace_labels();
+        if let Some(p) = &self.px4 {
+            self.report.offboard = p.offboard.counts();
+        }
         self.report
     }
 
@@ -196,6 +240,9 @@ impl Bridge {
             return;
         }
         self.readings.apply(t, at);
+        if let Telemetry::Heartbeat { custom_mode, .. } = t {
+            self.on_px4_mode(custom_mode);
+        }
         match t {
             Telemetry::GimbalManager {
                 primary_system,
@@ -222,6 +269,9 @@ impl Bridge {
             Telemetry::Ack {
                 command: 511, result, ..
             } => self.on_interval_ack(result, at),
+            Telemetry::Ack {
+                command: 176, result, ..
+            } if self.on_mode_ack(result, at) => {}
             Telemetry::Ack {
                 command,
                 accepted: false,
@@ -277,7 +327,7 @@ impl Bridge {
                 self.report.loiter_refused += 1;
                 tracing::warn!(%id, "centred loiter refused (MAV_RESULT {result}): mode loiter requested");
             }
-            43000 | 43001 if self.native_longitudinal => {
+            43000 | 43001 if self.guide == Guide::RollTecs => {
                 // Never a fallback that forces pitch and throttle (on
                 // ArduPlane a full attitude target forces both, with an
                 // untuned hold): TECS keeps the height and speed it has,
@@ -428,9 +478,14 @@ impl Bridge {
                 tracing::debug!(%id, seq = cmd.seq, "refused a command: {why}");
             }
             Outcome::Applied { cmd, resumed, .. } => {
-                let airspeed = self.readings.airspeed.unwrap_or(0.0);
-                self.roll_sp = self.shaper.roll(cmd.yaw_rate, airspeed, self.turn.eta());
+                if self.guide == Guide::Path {
+                    self.turn_sp = self.shaper.turn_rate(cmd.yaw_rate);
+                } else {
+                    let airspeed = self.readings.airspeed.unwrap_or(0.0);
+                    self.roll_sp = self.shaper.roll(cmd.yaw_rate, airspeed, self.turn.eta());
+                }
                 self.gimbal_sp = self.shaper.gimbal(cmd.pan_rate, cmd.tilt_rate);
+                self.last_applied = Some(now);
                 if resumed {
                     tracing::info!(%id, "fresh command: the timeout episode ends");
                 }
@@ -473,12 +528,44 @@ impl Bridge {
         } else if periodic && self.zero_gimbal_left > 0 {
             self.zero_gimbal(target);
         }
+        let now_s = self.secs(now);
         match decision {
-            // Setpoints at the configured rate only.
-            Decision::Stream if !periodic => {}
-            Decision::Stream => self.stream(target, att.3, now),
+            Decision::Stream => {
+                self.loiter_due = None;
+                // Setpoints at the configured rate only.
+                if periodic {
+                    self.stream(target, att.3, now);
+                }
+            }
+            Decision::RequestLoiter if self.config.loiter.grace_s > 0.0 => {
+                self.loiter_due = Some(now_s + self.config.loiter.grace_s);
+            }
             Decision::RequestLoiter => self.request_loiter(target, now),
-            Decision::Hold => self.holds = Holds::default(),
+            Decision::Hold => self.hold(target, (att.3, in_control), now, periodic),
+        }
+        self.px4_mode_request(target, now);
+    }
+
+    /// The core holds: within a lapse's grace the last steering setpoint
+    /// goes on (the gimbal stopped) and the loiter follows at its end if no
+    /// command came and the bridge is still in control; otherwise PX4's
+    /// keep-alive stream, or nothing.
+    fn hold(&mut self, target: Target, (yaw_ned, in_control): (f64, bool), now: Instant, periodic: bool) {
+        if let Some(due) = self.loiter_due {
+            if !in_control || self.core.commanded(self.secs(now)) {
+                self.loiter_due = None;
+            } else if self.secs(now) >= due {
+                self.loiter_due = None;
+                self.request_loiter(target, now);
+            } else {
+                if periodic {
+                    self.steer(target, yaw_ned, now);
+                }
+                return;
+            }
+        }
+        if !self.px4_keep_alive(target, now, periodic) {
+            self.holds = Holds::default();
         }
     }
 
@@ -574,11 +661,42 @@ impl Bridge {
         }
     }
 
+    /// The steering setpoint of the command in force (PX4's path,
+    /// ArduPlane's attitude target).
+    fn steer(&mut self, target: Target, yaw_ned: f64, now: Instant) {
+        if self.guide == Guide::Path {
+            if let Some(sp) = self.path_setpoint() {
+                self.send_path(target, &sp, now);
+            }
+        } else {
+            self.stream_attitude(target, yaw_ned, now);
+        }
+    }
+
     /// The setpoints of the command in force, and the gimbal handshake.
     fn stream(&mut self, target: Target, yaw_ned: f64, now: Instant) {
+        self.steer(target, yaw_ned, now);
+        if self.arbiter.request_due(self.secs(now)) {
+            let us = (self.config.system_id, self.config.component_id);
+            self.link.gimbal_configure(target, us, self.config.gimbal.device_id);
+            self.report.gimbal_requests = self.arbiter.requests();
+        }
+        if self.arbiter.may_stream() {
+            let kind = self.config.gimbal_setpoint();
+            self.link
+                .gimbal_rates(target, self.gimbal_sp, kind, self.config.gimbal.device_id);
+            self.report.gimbal_setpoints += 1;
+            self.gimbal_streaming = true;
+            self.zero_gimbal_left = 0;
+        }
+    }
+
+    /// ArduPlane's attitude target of the command in force, with TECS's
+    /// GUIDED_CHANGE_* or the bridge's own pitch and thrust.
+    fn stream_attitude(&mut self, target: Target, yaw_ned: f64, now: Instant) {
         let alt = self.readings.altitude(self.config.ground_above_home_m);
         let hold = *self.holds.altitude.get_or_insert(alt.unwrap_or(0.0));
-        if self.native_longitudinal {
+        if self.guide == Guide::RollTecs {
             // Roll only; TECS holds the altitude and the airspeed given by
             // GUIDED_CHANGE_* (repeated: idempotent).
             let g = &self.config.guidance;
@@ -604,27 +722,16 @@ impl Bridge {
             self.link.attitude_setpoint(target, sp, yaw_ned, AttitudeUse::Full);
         }
         self.report.attitude_setpoints += 1;
-        if self.arbiter.request_due(self.secs(now)) {
-            let us = (self.config.system_id, self.config.component_id);
-            self.link.gimbal_configure(target, us, self.config.gimbal.device_id);
-            self.report.gimbal_requests = self.arbiter.requests();
-        }
-        if self.arbiter.may_stream() {
-            let kind = self.config.gimbal_setpoint();
-            self.link
-                .gimbal_rates(target, self.gimbal_sp, kind, self.config.gimbal.device_id);
-            self.report.gimbal_setpoints += 1;
-            self.gimbal_streaming = true;
-            self.zero_gimbal_left = 0;
-        }
     }
 
     /// The command lapsed: the loiter around the target estimate.
     fn request_loiter(&mut self, target: Target, now: Instant) {
         self.holds = Holds::default();
+        // PX4: the flight's altitude, not the one of the moment (px4.rs).
+        let px4_hold = self.px4.as_ref().and_then(|p| p.hold_msl);
         let at = loiter::Aircraft {
             latlon: self.readings.latlon,
-            alt_msl: self.readings.alt_msl,
+            alt_msl: px4_hold.or(self.readings.alt_msl),
             alt_above_home: self.readings.relative_alt,
         };
         let request = loiter::request(
@@ -641,6 +748,32 @@ impl Bridge {
                 .link
                 .set_mode(target, autopilot::loiter_request(self.config.autopilot)),
             loiter::Request::Stay => {}
+        }
+        if let (loiter::Request::Orbit(o), true) = (request, self.config.loiter.roi) {
+            // PX4: the camera on the orbit's centre, so that a station that
+            // comes back sees the target (the ROI replaces the zeroed rates).
+            if let (Some(msl), Some(rel)) = (self.readings.alt_msl, self.readings.relative_alt) {
+                let ground = msl - rel + self.config.ground_above_home_m;
+                self.link.roi(target, (o.lat_deg, o.lon_deg), ground);
+                self.zero_gimbal_left = 0;
+            }
+        }
+        if let Some(p) = self.px4.as_mut() {
+            p.offboard.loiter_requested();
+            let centre = match request {
+                loiter::Request::Orbit(o) => Some((o.lat_deg, o.lon_deg)),
+                _ => self.readings.latlon,
+            };
+            p.loiter_point = centre
+                .zip(px4_hold.or(self.readings.alt_msl))
+                .map(|((lat_deg, lon_deg), alt_msl_m)| PathSetpoint {
+                    lat_deg,
+                    lon_deg,
+                    alt_msl_m,
+                    velocity: None,
+                    acceleration: None,
+                    vz: 0.0,
+                });
         }
         self.report.loiter_requests += 1;
         self.report.loiter_centred += u64::from(request.on_target());

@@ -12,8 +12,11 @@
 //! OFFBOARD, whether its TECS holds height and airspeed under the bridge's
 //! setpoints, its gimbal manager's frames and timeouts, and its orbit.
 //!
-//! `#[ignore]`d until the bridge flies PX4 (issue 26): run them with
-//! `cargo test --features nlopt --test it px4:: -- --ignored --nocapture --test-threads=1`.
+//! Both flights are `#[ignore]`d (run them with `cargo test --features
+//! nlopt --test it px4:: -- --ignored --nocapture --test-threads=1`): the
+//! take-over flight passes when the station answers most frames (1 of 2
+//! runs on a loaded machine), and fails when its commands lapse for
+//! seconds (`docs/REPRODUCTION.md`: the clock drift of a lagging SIH).
 
 use crate::util::flight::{Airframe, Checks, fly, num};
 use crate::util::sitl::Autopilot;
@@ -50,7 +53,7 @@ fn offboard(mode: f64) -> bool {
 /// bridge is in OFFBOARD again within 2 s of its first command. Then the
 /// goals, for this target.
 #[test]
-#[ignore = "issue 26: fails until the bridge flies a real PX4 (run with --ignored)"]
+#[ignore = "issue 26: passes when the station answers steadily; on a loaded machine it lapses (run with --ignored)"]
 fn px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orbiting_on_loss() {
     let test = "px4::px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orbiting_on_loss";
     let Some(sitl) = SIH.ready(test) else {
@@ -103,7 +106,7 @@ fn px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orb
 
 /// A static target, 100 s of tracking: the goals, and the figures printed.
 #[test]
-#[ignore = "issue 26: fails until the bridge flies a real PX4 (run with --ignored)"]
+#[ignore = "issue 26: the goals need a station that answers steadily (run with --ignored)"]
 fn px4_sih_goal_static_target() {
     let test = "px4::px4_sih_goal_static_target";
     let Some(sitl) = SIH.ready(test) else {
