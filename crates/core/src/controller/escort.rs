@@ -190,20 +190,7 @@ mod tests {
     use super::*;
 
     fn estimate(relative: [f64; 2], velocity: [f64; 2]) -> TargetEstimate {
-        TargetEstimate {
-            t: 0.0,
-            relative,
-            velocity,
-            wind: None,
-            covariance: [
-                [0.01, 0.0, 0.0, 0.0],
-                [0.0, 0.01, 0.0, 0.0],
-                [0.0, 0.0, 0.01, 0.0],
-                [0.0, 0.0, 0.0, 0.01],
-            ],
-            yaw: 0.0,
-            since_fix_s: 0.0,
-        }
+        TargetEstimate::settled(relative, velocity)
     }
 
     #[test]

@@ -377,20 +377,7 @@ mod tests {
     use super::*;
 
     fn moving(vx: f64, vy: f64) -> TargetEstimate {
-        TargetEstimate {
-            t: 0.0,
-            relative: [50.0, 0.0],
-            velocity: [vx, vy],
-            wind: None,
-            covariance: [
-                [0.01, 0.0, 0.0, 0.0],
-                [0.0, 0.01, 0.0, 0.0],
-                [0.0, 0.0, 0.01, 0.0],
-                [0.0, 0.0, 0.0, 0.01],
-            ],
-            yaw: 0.0,
-            since_fix_s: 0.0,
-        }
+        TargetEstimate::settled([50.0, 0.0], [vx, vy])
     }
 
     #[test]

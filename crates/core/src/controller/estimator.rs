@@ -59,6 +59,28 @@ pub struct TargetEstimate {
     pub since_fix_s: f64,
 }
 
+#[cfg(test)]
+impl TargetEstimate {
+    /// A settled estimate for tests: the target at `relative` moving at
+    /// `velocity` (ENU m/s), 0.1 m and 0.1 m/s 1-sigmas, no wind, at t = 0.
+    pub(crate) fn settled(relative: [f64; 2], velocity: [f64; 2]) -> Self {
+        Self {
+            t: 0.0,
+            relative,
+            velocity,
+            wind: None,
+            covariance: [
+                [0.01, 0.0, 0.0, 0.0],
+                [0.0, 0.01, 0.0, 0.0],
+                [0.0, 0.0, 0.01, 0.0],
+                [0.0, 0.0, 0.0, 0.01],
+            ],
+            yaw: 0.0,
+            since_fix_s: 0.0,
+        }
+    }
+}
+
 impl TargetEstimate {
     /// The 1-sigma of the velocity's east and north components, m/s.
     pub fn velocity_std(&self) -> [f64; 2] {
