@@ -9,7 +9,6 @@
 use super::autopilot::AutopilotKind;
 use super::mount::MountReport;
 use super::offboard::Switch;
-use super::setpoints::Curvature;
 use crate::session::SessionParams;
 use crate::wire::keys::{self, Keys};
 use serde::{Deserialize, Serialize};
@@ -671,6 +670,21 @@ impl OnboardConfig {
             _ => Err(invalid("signing.key_hex", "give exactly one of key_hex and key_file")),
         }
     }
+}
+
+/// How PX4 reads the acceleration of a position setpoint as the path's
+/// curvature (`docs/ONBOARD.md`, PX4): the direction of the turn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Curvature {
+    /// PX4 1.15 and 1.16: `FixedwingPositionControl` takes the loiter
+    /// direction as `-(v x a_n)`, which turns the aircraft away from the
+    /// acceleration (measured on the SIH: 0.17 rad/s to the left for an
+    /// acceleration to the right); the bridge sends it mirrored.
+    Reversed,
+    /// The NED convention (the acceleration points into the turn): PX4
+    /// with the fix of PX4-Autopilot pull request 27582.
+    Ned,
 }
 
 #[cfg(test)]

@@ -14,7 +14,7 @@
 //!
 //! Pure arithmetic: no MAVLink types, no I/O.
 
-use super::config::Limits;
+use super::config::{Curvature, Limits};
 use super::frames::gimbal_rates_from_pan_tilt;
 use serde::{Deserialize, Serialize};
 
@@ -145,21 +145,6 @@ impl Shaper {
     pub fn clips(&self) -> Clips {
         self.clips
     }
-}
-
-/// How PX4 reads the acceleration of a position setpoint as the path's
-/// curvature (`docs/ONBOARD.md`, PX4): the direction of the turn.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Curvature {
-    /// PX4 1.15 and 1.16: `FixedwingPositionControl` takes the loiter
-    /// direction as `-(v x a_n)`, which turns the aircraft away from the
-    /// acceleration (measured on the SIH: 0.17 rad/s to the left for an
-    /// acceleration to the right); the bridge sends it mirrored.
-    Reversed,
-    /// The NED convention (the acceleration points into the turn): PX4
-    /// with the fix of PX4-Autopilot pull request 27582.
-    Ned,
 }
 
 /// A SET_POSITION_TARGET_GLOBAL_INT for PX4's fixed-wing offboard

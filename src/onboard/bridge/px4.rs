@@ -7,10 +7,11 @@
 
 use super::Bridge;
 use crate::onboard::autopilot::{self, AutopilotKind};
+use crate::onboard::config::Curvature;
 use crate::onboard::link::Target;
 use crate::onboard::offboard::{Observed, Offboard};
 use crate::onboard::readings::HEARTBEAT_TIMEOUT;
-use crate::onboard::setpoints::{Curvature, PathFrom, PathSetpoint};
+use crate::onboard::setpoints::{PathFrom, PathSetpoint};
 use crate::onboard::streams::Answer;
 use std::time::Instant;
 
