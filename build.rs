@@ -10,8 +10,8 @@ use std::process::Command;
 fn main() {
     println!("cargo:rerun-if-changed=web/package.json");
     println!("cargo:rerun-if-changed=web/package-lock.json");
-    // The installed file, not its folder: a folder that did not exist
-    // before this script ran counts as changed on the next build, which
+    // The installed file, not its folder; `settle` dates it back, since
+    // cargo takes a file written while this script runs as changed, which
     // would rebuild the crate once more after every fresh install.
     println!("cargo:rerun-if-changed=web/node_modules/uplot/dist/uPlot.iife.min.js");
     println!("cargo:rerun-if-changed=web/app");
@@ -23,7 +23,7 @@ fn main() {
         .args(["ci", "--prefix", "web", "--no-audit", "--no-fund"])
         .status();
     match status {
-        Ok(s) if s.success() && dist.exists() => {}
+        Ok(s) if s.success() && dist.exists() => settle(dist),
         Ok(s) => {
             eprintln!("`npm ci --prefix web` failed ({s}); the dashboard needs uPlot from npm");
             std::process::exit(1);
@@ -35,5 +35,16 @@ fn main() {
             );
             std::process::exit(1);
         }
+    }
+}
+
+/// Date the installed file back to the lock file's time: it is what the
+/// lock file pins, and a file newer than this script's start would make
+/// cargo run the script, and rebuild keepsight, once more.
+fn settle(dist: &Path) {
+    let lock = std::fs::metadata("web/package-lock.json").and_then(|m| m.modified());
+    let file = std::fs::File::options().write(true).open(dist);
+    if let (Ok(t), Ok(f)) = (lock, file) {
+        let _ = f.set_modified(t);
     }
 }
