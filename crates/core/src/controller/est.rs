@@ -160,6 +160,11 @@ impl ProposedEst {
     /// a first-order filter of `orbit.time_s` (on the capture times, so a
     /// dropout does not jump it), and give it to the MPC.
     fn adapt_radius(&mut self, obs: &Observation, estimate: Option<&TargetEstimate>) {
+        if !self.params.orbit.adaptive {
+            // `R_d` stays what `set_params` put in force: nothing to do
+            // on the frame path.
+            return;
+        }
         let want = Self::wanted_radius(&self.params, self.base_radius, obs.airspeed, estimate);
         let now = self.params.perception.desired_radius_m;
         let dt = self.radius_t.map_or(0.0, |t| (obs.t - t).clamp(0.0, 1.0));
