@@ -130,6 +130,8 @@ pub struct VehicleLoop {
     /// When the vehicle applied its commands (`state.cmd_seq` changing),
     /// for the silent-owner rule ([`Applied`]).
     applied: Applied,
+    /// Frames a hot standby let pass without a step since its last step.
+    standby_skipped: u32,
     previous_yaw_rate: f64,
 }
 
@@ -178,6 +180,7 @@ impl VehicleLoop {
             uncommanded: None,
             ownership: Ownership::default(),
             applied: Applied::default(),
+            standby_skipped: 0,
             previous_yaw_rate: 0.0,
         }
     }
@@ -399,19 +402,19 @@ impl VehicleLoop {
     /// Whether the vehicle's commanding station is silent (frozen, cut
     /// off) while its liveliness token may stay for a whole Zenoh lease
     /// ([`Applied::silent`]).
-    fn owner_silent(&self) -> bool {
+    fn owner_silent(&self, now: f64) -> bool {
         self.states
             .back()
-            .is_some_and(|newest| self.applied.silent(newest.t, self.config.valid_ms))
+            .is_some_and(|newest| self.applied.silent(newest.t, now, self.config.valid_ms))
     }
 
     /// Who commands the vehicle, recomputed on every frame
     /// ([`Ownership::update`]).
-    fn update_owner(&mut self, members: Membership<'_>, out: &mut Vec<Effect>) {
+    fn update_owner(&mut self, now: f64, members: Membership<'_>, out: &mut Vec<Effect>) {
         let evidence = Evidence {
             cmd_station: self.reported.cmd_station.as_deref(),
             cmd_term: self.reported.cmd_term,
-            silent: self.owner_silent(),
+            silent: self.owner_silent(now),
             vehicle_t: self.states.back().map_or(0.0, |s| s.t),
         };
         if self
@@ -420,6 +423,25 @@ impl VehicleLoop {
         {
             self.controller.reset();
         }
+    }
+
+    /// Whether a hot standby lets this frame pass without a step: it steps
+    /// on one frame in [`ownership::STANDBY_STEP_EVERY`] while the owner
+    /// answers in rhythm (its controller stays warm at a quarter of the
+    /// owner's cost), and on every frame once the owner's answers are late
+    /// ([`Applied::late`]), so that the frame it takes over on follows
+    /// steps of its own.
+    fn standby_rests(&mut self) -> bool {
+        let late = self
+            .states
+            .back()
+            .is_none_or(|newest| self.applied.late(newest.t, self.config.valid_ms));
+        if !self.ownership.standing_by() || late || self.standby_skipped + 1 >= ownership::STANDBY_STEP_EVERY {
+            self.standby_skipped = 0;
+            return false;
+        }
+        self.standby_skipped += 1;
+        true
     }
 
     /// The camera a frame names is the vehicle's camera: when it differs
@@ -596,8 +618,9 @@ impl VehicleLoop {
     /// only while the link is alive and this station owns the vehicle.
     pub fn on_pixels(&mut self, now: f64, p: Pixels, members: Membership<'_>, out: &mut Vec<Effect>) -> Option<Step> {
         let (s, obs) = self.accept_frame(now, &p, out)?;
-        self.update_owner(members, out);
-        if self.ownership.passive() {
+        self.applied.frame(now);
+        self.update_owner(now, members, out);
+        if self.ownership.passive() || self.standby_rests() {
             return None;
         }
         let mut step = match self.controller.step(&obs) {

@@ -43,10 +43,30 @@ pub const SILENT_GAP_FACTOR: f64 = 1.5;
 pub const SILENT_SHARE_MAX: f64 = 0.8;
 /// Seconds (vehicle clock) of gaps between applied commands remembered.
 pub const GAP_WINDOW_S: f64 = 5.0;
+/// Gaps between applied commands that make a rhythm: with fewer in the
+/// window (a vehicle just found, an owner just started, whose first answers
+/// come while its station is busiest) the owner counts as silent only
+/// after [`SILENT_SHARE_MAX`] of `valid_ms`.
+pub const RHYTHM_GAPS: usize = 16;
+/// A hot standby runs its controller on one frame in this many while the
+/// owner answers in rhythm ...
+pub const STANDBY_STEP_EVERY: u32 = 4;
+/// ... and on every frame once the vehicle has applied no command for this
+/// share of `valid_ms` (half the least silence): a standby that takes over
+/// has stepped on the frames before.
+pub const LATE_SHARE: f64 = 0.25;
+/// Nor is an owner silent before a frame it could answer has waited at
+/// this station for this share of `valid_ms` (station seconds) with no
+/// command applied since: after a stall of the vehicle's own link (its
+/// frames and states held back, then delivered at once) the vehicle time
+/// since the last applied command is long, but the owner has had no
+/// frame to answer.
+pub const ANSWER_SHARE: f64 = 0.25;
 
 /// When the vehicle applied the commands it reports (`state.cmd_seq`
-/// changing), on its own clock, and the gaps between them: the evidence of
-/// a silent owner ([`Evidence::silent`]).
+/// changing), on its own clock, and the gaps between them, and since when
+/// a frame has waited here with no command applied: the evidence of a
+/// silent owner ([`Evidence::silent`]).
 #[derive(Debug, Clone, Default)]
 pub struct Applied {
     at: Option<f64>,
@@ -54,6 +74,9 @@ pub struct Applied {
     station: Option<String>,
     /// (when, gap) of the recent gaps, vehicle seconds.
     gaps: VecDeque<(f64, f64)>,
+    /// When (station seconds) the oldest frame that arrived after the
+    /// last applied command arrived.
+    unanswered_since: Option<f64>,
 }
 
 impl Applied {
@@ -69,28 +92,51 @@ impl Applied {
             }
             self.at = Some(t);
             self.station = station.map(str::to_owned);
+            self.unanswered_since = None;
         }
         self.seq = seq;
     }
 
-    /// Whether, at the vehicle's newest state `newest_t`, its commanding
-    /// station is silent: it applied a command before, and none for longer
-    /// than [`SILENT_SHARE_MIN`] of `valid_ms` and [`SILENT_GAP_FACTOR`]
-    /// times its recent longest gap (at most [`SILENT_SHARE_MAX`] of
-    /// `valid_ms`).
-    pub fn silent(&self, newest_t: f64, valid_ms: u32) -> bool {
+    /// A usable frame arrived at `now` (station seconds): the owner may
+    /// answer it from now on.
+    pub fn frame(&mut self, now: f64) {
+        self.unanswered_since.get_or_insert(now);
+    }
+
+    /// Whether, at the vehicle's newest state `newest_t` and the station's
+    /// `now`, its commanding station is silent: it applied a command
+    /// before, and none for longer than [`SILENT_SHARE_MIN`] of `valid_ms`
+    /// and [`SILENT_GAP_FACTOR`] times its recent longest gap (at most
+    /// [`SILENT_SHARE_MAX`] of `valid_ms`, which is also the threshold
+    /// while fewer than [`RHYTHM_GAPS`] gaps are known), and a frame it
+    /// could answer has waited here for [`ANSWER_SHARE`] of `valid_ms`.
+    pub fn silent(&self, newest_t: f64, now: f64, valid_ms: u32) -> bool {
         let Some(at) = self.at else {
             return false;
         };
         let valid = f64::from(valid_ms) / 1000.0;
-        let longest = self
-            .gaps
-            .iter()
-            .filter(|(t, _)| *t >= newest_t - GAP_WINDOW_S)
-            .map(|(_, g)| *g)
-            .fold(0.0, f64::max);
-        let threshold = (SILENT_GAP_FACTOR * longest).clamp(SILENT_SHARE_MIN * valid, SILENT_SHARE_MAX * valid);
+        if self
+            .unanswered_since
+            .is_none_or(|since| now - since <= ANSWER_SHARE * valid)
+        {
+            return false;
+        }
+        let recent = self.gaps.iter().filter(|(t, _)| *t >= newest_t - GAP_WINDOW_S);
+        let (count, longest) = recent.fold((0, 0.0_f64), |(n, m), (_, g)| (n + 1, m.max(*g)));
+        let threshold = if count < RHYTHM_GAPS {
+            SILENT_SHARE_MAX * valid
+        } else {
+            (SILENT_GAP_FACTOR * longest).clamp(SILENT_SHARE_MIN * valid, SILENT_SHARE_MAX * valid)
+        };
         newest_t - at > threshold
+    }
+
+    /// Whether, at `newest_t`, the vehicle has applied no command for
+    /// [`LATE_SHARE`] of `valid_ms` (or never reported one): a standby
+    /// steps on every frame from then on.
+    pub fn late(&self, newest_t: f64, valid_ms: u32) -> bool {
+        self.at
+            .is_none_or(|at| newest_t - at > LATE_SHARE * f64::from(valid_ms) / 1000.0)
     }
 }
 
@@ -222,6 +268,12 @@ impl Ownership {
     /// The owner by the ownership rule, once a frame decided it.
     pub fn owner(&self) -> Option<&str> {
         self.owner.as_ref().and_then(Option::as_deref)
+    }
+
+    /// Whether this station is the vehicle's hot standby and does not
+    /// command it (it runs the controller to be ready, and sends nothing).
+    pub fn standing_by(&self) -> bool {
+        self.heir && !self.commanding && !self.passive
     }
 
     /// This station's term (0 before it first commanded the vehicle).
@@ -457,25 +509,61 @@ mod tests {
             a.report(k as f64 / 16.0, Some(k), Some("o"));
         }
         let last = 31.0 / 16.0;
-        assert!(!a.silent(last + 0.24, 500) && a.silent(last + 0.26, 500));
+        // The vehicle's clock runs with the station's here; a frame came
+        // right after the last applied command.
+        a.frame(last + 0.01);
+        let silent = |a: &Applied, t: f64| a.silent(t, t, 500);
+        assert!(!silent(&a, last + 0.24) && silent(&a, last + 0.26));
         // Slowed down: gaps of 0.2 s, and one of 0.3 s, come and go.
         let mut t = last;
         for k in 32..40u64 {
             t += if k == 36 { 0.3 } else { 0.2 };
             a.report(t, Some(k), Some("o"));
         }
+        a.frame(t + 0.01);
         // 1.5 x 0.3 s = 0.45 s before it counts as silent (at most 0.4 s).
-        assert!(!a.silent(t + 0.39, 500), "a slow owner taken for a frozen one");
-        assert!(a.silent(t + 0.41, 500), "a frozen owner never counts as silent");
+        assert!(!silent(&a, t + 0.39), "a slow owner taken for a frozen one");
+        assert!(silent(&a, t + 0.41), "a frozen owner never counts as silent");
         // Five seconds later the slow spell is forgotten.
         let mut t2 = t;
         for k in 40..140u64 {
             t2 += 1.0 / 16.0;
             a.report(t2, Some(k), Some("o"));
         }
-        assert!(a.silent(t2 + 0.26, 500));
+        a.frame(t2 + 0.01);
+        assert!(silent(&a, t2 + 0.26));
         // No report of an applied command: never silent.
-        assert!(!Applied::default().silent(100.0, 500));
+        assert!(!silent(&Applied::default(), 100.0));
+    }
+
+    #[test]
+    fn an_owner_with_no_frame_to_answer_is_not_silent() {
+        let mut a = Applied::default();
+        for k in 0..32u64 {
+            a.report(k as f64 / 16.0, Some(k), Some("o"));
+        }
+        let last = 31.0 / 16.0;
+        // The vehicle's link stalls for 0.6 s: no frame reaches the
+        // station, then its held-back frames and states arrive at once
+        // (vehicle times up to last + 0.6, all at station time last + 0.6).
+        let burst = last + 0.6;
+        a.frame(burst);
+        assert!(
+            !a.silent(burst, burst, 500),
+            "an owner that had no frame to answer was taken for a silent one"
+        );
+        // The owner answers within 0.125 s of the burst: never silent.
+        assert!(!a.silent(burst + 0.12, burst + 0.12, 500));
+        a.report(burst + 0.12, Some(40), Some("o"));
+        assert!(!a.silent(burst + 0.2, burst + 0.2, 500));
+        // An owner that answers none of the burst's frames is silent once
+        // they have waited 0.125 s.
+        let mut b = Applied::default();
+        for k in 0..32u64 {
+            b.report(k as f64 / 16.0, Some(k), Some("o"));
+        }
+        b.frame(burst);
+        assert!(b.silent(burst + 0.13, burst + 0.13, 500));
     }
 
     #[test]

@@ -350,16 +350,24 @@ fn a_standby_takes_over_from_a_silent_owner_and_hands_back_when_it_returns() {
         ..state(t)
     };
     let mut sent = Vec::new();
+    let stepped = std::cell::RefCell::new(Vec::new());
     let mut k = 0u64;
     let mut step = |lp: &mut VehicleLoop, s: State, roster: &Roster| {
         k += 1;
         let t = s.t;
         let mut out = Vec::new();
         lp.on_state(t, s, &mut out);
-        lp.on_pixels(t, pixels(t, k), Membership::new(roster, 10), &mut out);
+        if lp
+            .on_pixels(t, pixels(t, k), Membership::new(roster, 10), &mut out)
+            .is_some()
+        {
+            stepped.borrow_mut().push(k);
+        }
         commands(&out).into_iter().cloned().collect::<Vec<_>>()
     };
-    for i in 1..=16u64 {
+    // 24 frames of the owner's answers: a rhythm (16 gaps and more).
+    const R: u64 = 24;
+    for i in 1..=R {
         let t = i as f64 * DT;
         sent.extend(step(&mut lp, applied(t, i.saturating_sub(1), &owner, 5), &both));
     }
@@ -367,11 +375,11 @@ fn a_standby_takes_over_from_a_silent_owner_and_hands_back_when_it_returns() {
         sent.is_empty(),
         "the standby commanded while the owner answered: {sent:?}"
     );
-    // The owner freezes: the vehicle's last applied command stays at seq 15.
+    // The owner freezes: the vehicle's last applied command stays at seq R - 1.
     let mut first_taken = None;
-    for i in 17..=40u64 {
+    for i in R + 1..=R + 24 {
         let t = i as f64 * DT;
-        let c = step(&mut lp, applied(t, 15, &owner, 5), &both);
+        let c = step(&mut lp, applied(t, R - 1, &owner, 5), &both);
         if first_taken.is_none() && !c.is_empty() {
             first_taken = Some(t);
         }
@@ -379,22 +387,40 @@ fn a_standby_takes_over_from_a_silent_owner_and_hands_back_when_it_returns() {
     }
     let taken = first_taken.expect("the standby never took over");
     // Silent for more than valid_ms / 2 after the last applied command
-    // (seen at t = 16 DT), and long before the vehicle's failsafe.
+    // (seen at t = R DT), and long before the vehicle's failsafe.
+    let silent_for = taken - R as f64 * DT;
     assert!(
-        taken - 16.0 * DT > 0.25 && taken - 16.0 * DT <= 0.25 + 2.0 * DT,
+        silent_for > 0.25 && silent_for <= 0.25 + 2.0 * DT,
         "took over at {taken}"
+    );
+    // While the owner answered, the standby stepped on one frame in four
+    // (the frames its first state arrived with aside); from the owner's
+    // first late frame (valid_ms / 4 after the last applied command) it
+    // steps on every frame, so the frame it takes over on follows steps.
+    let taken_k = (taken / DT).round() as u64;
+    let stepped = stepped.borrow().clone();
+    let rhythm = stepped.iter().filter(|k| (2..=R).contains(k)).count() as u64;
+    assert!(
+        rhythm.abs_diff((R - 1) / u64::from(super::ownership::STANDBY_STEP_EVERY)) <= 1,
+        "the standby stepped on {rhythm} of {} frames: {stepped:?}",
+        R - 1
+    );
+    let late_from = R + 3;
+    assert!(
+        (late_from..=taken_k).all(|k| stepped.contains(&k)),
+        "the standby rested on a late frame: {stepped:?} (took over at frame {taken_k})"
     );
     assert!(sent.iter().all(|c| c.station == me && c.term > 5), "{sent:?}");
     // The vehicle follows the standby now (which claims it as a stand-in).
     let term = sent[0].term;
     both.set_claim(id, me, term, true);
-    for i in 41..=44u64 {
+    for i in R + 25..=R + 28 {
         let t = i as f64 * DT;
         assert!(!step(&mut lp, applied(t, i - 1, me, term), &both).is_empty());
     }
     // A state saying the owner came back above, which the owner does not
     // announce, moves nothing: the standby keeps commanding.
-    for i in 45..=47u64 {
+    for i in R + 29..=R + 31 {
         let t = i as f64 * DT;
         assert!(
             !step(&mut lp, applied(t, i - 1, &owner, term + 1), &both).is_empty(),
@@ -403,7 +429,7 @@ fn a_standby_takes_over_from_a_silent_owner_and_hands_back_when_it_returns() {
     }
     // The owner is back and claims above: the standby stands by again.
     both.set_claim(id, &owner, term + 1, true);
-    for i in 48..=53u64 {
+    for i in R + 32..=R + 37 {
         let t = i as f64 * DT;
         assert!(
             step(&mut lp, applied(t, i - 1, &owner, term + 1), &both).is_empty(),
@@ -458,6 +484,7 @@ fn a_third_station_is_passive_runs_no_controller_and_never_takes_over() {
         let mut out = Vec::new();
         let mut lp = VehicleLoop::new(&id, config, Params::default(), 0.0, &mut out);
         let mut taken = false;
+        let mut steps = 0;
         for i in 1..=32u64 {
             let t = i as f64 * DT;
             // The owner's command stops being applied after frame 4.
@@ -470,9 +497,13 @@ fn a_third_station_is_passive_runs_no_controller_and_never_takes_over() {
             let mut out = Vec::new();
             lp.on_state(t, s, &mut out);
             let step = lp.on_pixels(t, pixels(t, i), Membership::new(&three, 9), &mut out);
-            assert_eq!(step.is_none(), !heir, "{me}: a step only for the heir");
+            assert!(heir || step.is_none(), "{me}: a step only for the heir");
+            steps += usize::from(step.is_some());
             taken |= !commands(&out).is_empty();
         }
+        // The owner is late from frame 7 on: the heir steps on every frame
+        // from then.
+        assert!(!heir || steps >= 26, "{me} stepped on {steps} of 32 frames");
         assert_eq!(lp.passive(), !heir);
         assert_eq!(lp.owner(), Some("a"));
         assert_eq!(taken, heir, "{me} takes over the silent owner only as the heir");
