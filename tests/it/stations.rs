@@ -78,9 +78,15 @@ async fn of_two_stations_exactly_one_commands_the_vehicle_and_both_agree_which()
             assert!(s.commands as f64 >= 0.9 * report.frames as f64, "{name}: {s:?}");
         } else {
             assert_eq!(s.commands, 0, "the standby {name} published commands");
+            // It steps on one frame in four while the owner answers in
+            // rhythm (`control::ownership::STANDBY_STEP_EVERY`).
+            let every = f64::from(keepsight::control::ownership::STANDBY_STEP_EVERY);
+            let share = s.frames as f64 / report.frames as f64;
             assert!(
-                s.frames as f64 >= 0.9 * report.frames as f64,
-                "the standby {name} runs the frames too"
+                share >= 0.9 / every && share <= 2.0 / every,
+                "the standby {name} stepped on {} of {} frames",
+                s.frames,
+                report.frames
             );
             assert!(!s.uncommanded, "the standby flags a commanded vehicle: {s:?}");
         }
@@ -379,11 +385,11 @@ async fn an_operator_change_on_the_standbys_dashboard_reaches_the_owner() {
     assert_eq!(r.flaps, 0, "{r:?}");
 }
 
-/// Every station's `fleet` reply: station name -> (vehicle -> owner).
-async fn owners(
+/// Every station's `fleet` reply: station name -> its vehicle rows.
+async fn fleet_replies(
     session: &zenoh::Session,
     key: &str,
-) -> std::collections::BTreeMap<String, std::collections::BTreeMap<String, Option<String>>> {
+) -> std::collections::BTreeMap<String, Vec<keepsight::wire::VehicleSummary>> {
     let mut out = std::collections::BTreeMap::new();
     let Ok(replies) = session
         .get(key)
@@ -400,10 +406,35 @@ async fn owners(
         let Ok(reply) = serde_json::from_slice::<keepsight::wire::FleetReply>(&sample.payload().to_bytes()) else {
             continue;
         };
-        let view = reply.vehicles.into_iter().map(|v| (v.id, v.owner)).collect();
-        out.insert(reply.station, view);
+        out.insert(reply.station, reply.vehicles);
     }
     out
+}
+
+/// Every station's `fleet` reply: station name -> (vehicle -> owner).
+async fn owners(
+    session: &zenoh::Session,
+    key: &str,
+) -> std::collections::BTreeMap<String, std::collections::BTreeMap<String, Option<String>>> {
+    fleet_replies(session, key)
+        .await
+        .into_iter()
+        .map(|(station, rows)| (station, rows.into_iter().map(|v| (v.id, v.owner)).collect()))
+        .collect()
+}
+
+/// How many of the `n` vehicles their owner commands now, by the owners'
+/// own rows (commands sent, not flagged uncommanded).
+async fn commanded_by_owner(session: &zenoh::Session, key: &str) -> usize {
+    fleet_replies(session, key)
+        .await
+        .into_iter()
+        .map(|(station, rows)| {
+            rows.iter()
+                .filter(|v| v.owner.as_deref() == Some(station.as_str()) && v.commands > 0 && !v.uncommanded)
+                .count()
+        })
+        .sum()
 }
 
 /// Four `keepsight serve` processes share forty vehicles: every station
@@ -440,7 +471,10 @@ async fn four_stations_share_forty_vehicles_and_only_a_killed_stations_share_mov
         let mut c = VehicleConfig::new(id, "static", &endpoint);
         c.prefix = prefix.clone();
         c.zenoh = client_of(&endpoint);
-        c.speed = 2.0;
+        // Real time: `valid_ms` is the product's 500 ms of wall time, as
+        // in the field (at 2x, 250 ms of wall time left no room for a
+        // machine busy with other work).
+        c.speed = 1.0;
         c.seed = i as u64 + 1;
         c.duration_s = Some(16.0);
         c.start_delay_s = 0.0625 * i as f64 / N as f64;
@@ -476,6 +510,19 @@ async fn four_stations_share_forty_vehicles_and_only_a_killed_stations_share_mov
         let n = share.get(name).copied().unwrap_or(0);
         assert!((3..=17).contains(&n), "{name} owns {n} of {N}: {share:?}");
     }
+    // A station dies in the middle of a flight, not in its first second:
+    // wait until every owner commands its vehicles (the start, 40 vehicles
+    // found at once by four stations, is not what this test is about).
+    let mut commanded = 0;
+    for _ in 0..40 {
+        commanded = commanded_by_owner(&observer, &keys.fleet()).await;
+        if commanded == N {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+    assert_eq!(commanded, N, "not every vehicle is commanded by its owner");
+    tokio::time::sleep(Duration::from_secs(1)).await;
     // Kill the station owning the most.
     let (victim, _) = share
         .iter()

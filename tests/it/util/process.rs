@@ -137,10 +137,19 @@ pub fn spawn_station_process(dir: &Path, name: &str, toml: &str, http: Option<u1
         .env_remove("ZENOH_CONFIG")
         .env("KEEPSIGHT_TOKEN", "integrity-test-token")
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(station_log(name))
         .spawn()
         .expect("cannot start keepsight serve");
     Kid(Some(child))
+}
+
+/// Where a station process's log goes: `$KEEPSIGHT_TEST_LOGS/<name>.log`
+/// when that folder is set (to read what a failed run's stations did),
+/// nowhere otherwise.
+fn station_log(name: &str) -> Stdio {
+    std::env::var_os("KEEPSIGHT_TEST_LOGS")
+        .and_then(|dir| std::fs::File::create(Path::new(&dir).join(format!("{name}.log"))).ok())
+        .map_or_else(Stdio::null, Stdio::from)
 }
 
 /// The station file of a peer station `ground` listening on `endpoint`.
