@@ -3,7 +3,8 @@
 //! the last second more than [`SATURATED_SHARE`] of the frames it received
 //! were dropped, superseded by a newer frame or older than
 //! `max_frame_age_ms` at their turn. After [`SHED_AFTER`] saturated
-//! seconds in a row it sheds, when another station has room: it keeps as
+//! seconds in a row it sheds, when another station has room and is not
+//! saturated itself (its `saturated` token): it keeps as
 //! many vehicles as it answered, less a margin, and gives up the rest
 //! (their claims vanish; the next station in their order takes them).
 //! Alone, it keeps every vehicle and drops what it cannot answer in time. After [`RESTORE_AFTER`] seconds in
@@ -87,16 +88,40 @@ impl LoadMonitor {
     }
 }
 
+/// Whether another alive station could take the vehicles station `me`
+/// gives up: it has room (no `full` token) and keeps up (no `saturated`
+/// token).
+fn peer_has_room(r: &Roster, me: &str) -> bool {
+    r.alive().any(|s| s != me && !r.info(s).full && !r.info(s).saturated)
+}
+
+/// What the load watcher reads and writes.
+pub(super) struct LoadWatch {
+    pub fleet: Arc<Fleet>,
+    pub frames: Arc<FrameCounts>,
+    pub slots: Arc<SlotStore>,
+    pub roster: watch::Receiver<Arc<Roster>>,
+    /// This station's name.
+    pub me: String,
+    pub max_vehicles: usize,
+    /// Whether the station is saturated now (for its `saturated` token).
+    pub saturated: watch::Sender<bool>,
+}
+
 /// Watch the load once a second until `stop`; keep the station's summary.
-pub(super) async fn watch_load(
-    fleet: Arc<Fleet>,
-    frames: Arc<FrameCounts>,
-    slots: Arc<SlotStore>,
-    roster: watch::Receiver<Arc<Roster>>,
-    me: String,
-    max_vehicles: usize,
-    mut stop: watch::Receiver<bool>,
-) {
+/// It sheds only when another station has room and is not saturated
+/// itself: when every station is saturated (a machine busy with other
+/// work), moving vehicles between them only adds takeovers.
+pub(super) async fn watch_load(w: LoadWatch, mut stop: watch::Receiver<bool>) {
+    let LoadWatch {
+        fleet,
+        frames,
+        slots,
+        roster,
+        me,
+        max_vehicles,
+        saturated: saturated_tx,
+    } = w;
     let mut tick = tokio::time::interval(Duration::from_secs(1));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut monitor = LoadMonitor::default();
@@ -111,10 +136,8 @@ pub(super) async fn watch_load(
         let late = frames.late.load(Ordering::Relaxed);
         let (held, _) = slots.counts();
         let (saturated, action) = monitor.second(received, superseded + late, held, slots.shedding());
-        let peer_has_room = {
-            let r = roster.borrow();
-            r.alive().any(|s| s != me && !r.info(s).full)
-        };
+        saturated_tx.send_if_modified(|s| std::mem::replace(s, saturated) != saturated);
+        let peer_has_room = peer_has_room(&roster.borrow(), &me);
         match action {
             Action::Shed(keep) if peer_has_room => {
                 let n = slots.shed(keep);
@@ -149,6 +172,20 @@ pub(super) async fn watch_load(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn no_shedding_to_a_full_or_saturated_peer() {
+        let mut r = Roster::of(["alpha", "bravo", "charlie"]);
+        assert!(peer_has_room(&r, "alpha"));
+        r.set_full("bravo", true);
+        assert!(peer_has_room(&r, "alpha"), "charlie has room");
+        r.set_saturated("charlie", true);
+        assert!(!peer_has_room(&r, "alpha"), "every peer is full or saturated");
+        r.set_saturated("charlie", false);
+        assert!(peer_has_room(&r, "alpha"));
+        // Alone: nobody to shed to.
+        assert!(!peer_has_room(&Roster::of(["alpha"]), "alpha"));
+    }
 
     #[test]
     fn sustained_overload_sheds_and_a_quiet_spell_restores() {

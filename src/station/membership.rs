@@ -51,6 +51,7 @@ pub(super) async fn declare_subscribers(
                     StationToken::Alive => next.set_alive(name, put),
                     StationToken::Capacity(n) => next.set_capacity(name, put.then_some(n)),
                     StationToken::Full => next.set_full(name, put),
+                    StationToken::Saturated => next.set_saturated(name, put),
                 });
                 if changed {
                     tracing::info!(station = name, ?token, present = put, "station membership changed");
@@ -98,32 +99,35 @@ pub(super) async fn declare_tokens(
     Ok(vec![alive, capacity_token])
 }
 
-/// Hold the `full` token (`key`) while `full` says no slot is free, until
-/// `stop`.
-pub(super) fn spawn_full_token(
+/// Hold the token `key` while `flag` is true, until `stop`: the `full`
+/// token while no slot is free, the `saturated` token while the station
+/// drops more than its share of frames. `on` and `off` are logged as it
+/// comes and goes.
+pub(super) fn spawn_flag_token(
     session: zenoh::Session,
     key: String,
-    mut full: watch::Receiver<bool>,
+    mut flag: watch::Receiver<bool>,
+    (on, off): (&'static str, &'static str),
     mut stop: watch::Receiver<bool>,
 ) -> tokio::task::JoinHandle<()> {
     tokio::spawn(async move {
         let mut token = None;
         loop {
-            let now_full = *full.borrow_and_update();
-            if now_full && token.is_none() {
+            let now = *flag.borrow_and_update();
+            if now && token.is_none() {
                 match session.liveliness().declare_token(&key).await {
                     Ok(t) => {
-                        tracing::info!("the station is full: it claims no more vehicles");
+                        tracing::info!("{on}");
                         token = Some(t);
                     }
-                    Err(e) => tracing::warn!("cannot declare the `full` token: {e}"),
+                    Err(e) => tracing::warn!(%key, "cannot declare the token: {e}"),
                 }
-            } else if !now_full && let Some(t) = token.take() {
-                tracing::info!("the station has room again");
+            } else if !now && let Some(t) = token.take() {
+                tracing::info!("{off}");
                 let _ = t.undeclare().await;
             }
             tokio::select! {
-                r = full.changed() => if r.is_err() { break },
+                r = flag.changed() => if r.is_err() { break },
                 _ = stop.changed() => break,
             }
         }

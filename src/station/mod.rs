@@ -161,6 +161,7 @@ impl Station {
         subscribers.extend(membership::declare_subscribers(&session, &keys, &config.name, &roster_tx).await?);
         let tokens = membership::declare_tokens(&session, &keys, &config.name, capacity).await?;
         let (op_tx, op_rx) = mpsc::channel::<OperatorRequest>(64);
+        let (saturated_tx, saturated_rx) = watch::channel(false);
         let tasks = vec![
             queries::spawn_config(&session, &keys, router.clone(), stop.clone()).await?,
             queries::spawn_fleet(&session, &keys, fleet.clone(), config.name.clone(), stop.clone()).await?,
@@ -169,18 +170,35 @@ impl Station {
             dispatch::spawn_pending_flush(router.clone(), stop.clone()),
             // The load, once a second: saturation, shedding, the summary.
             tokio::spawn(load::watch_load(
-                fleet.clone(),
-                frames.clone(),
-                slots.clone(),
-                roster_rx.clone(),
-                config.name.clone(),
-                config.max_vehicles,
+                load::LoadWatch {
+                    fleet: fleet.clone(),
+                    frames: frames.clone(),
+                    slots: slots.clone(),
+                    roster: roster_rx.clone(),
+                    me: config.name.clone(),
+                    max_vehicles: config.max_vehicles,
+                    saturated: saturated_tx,
+                },
                 stop.clone(),
             )),
-            membership::spawn_full_token(
+            membership::spawn_flag_token(
                 session.clone(),
                 keys.station_full(&config.name),
                 slots.full(),
+                (
+                    "the station is full: it claims no more vehicles",
+                    "the station has room again",
+                ),
+                stop.clone(),
+            ),
+            membership::spawn_flag_token(
+                session.clone(),
+                keys.station_saturated(&config.name),
+                saturated_rx,
+                (
+                    "the station is saturated: no station sheds vehicles to it",
+                    "the station keeps up again",
+                ),
                 stop.clone(),
             ),
             hold_until_stop(subscribers, tokens, stop),

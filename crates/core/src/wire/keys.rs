@@ -231,6 +231,12 @@ impl Keys {
         format!("{}/station/{name}/full", self.prefix)
     }
 
+    /// `PREFIX/station/<name>/saturated`: held while a station drops more
+    /// than its share of frames (it is no room for another's vehicles).
+    pub fn station_saturated(&self, name: &str) -> String {
+        format!("{}/station/{name}/saturated", self.prefix)
+    }
+
     /// `PREFIX/station/**`: every token of every station.
     pub fn all_station_tokens(&self) -> String {
         format!("{}/station/**", self.prefix)
@@ -257,6 +263,7 @@ impl Keys {
         let token = match what {
             "alive" => StationToken::Alive,
             "full" => StationToken::Full,
+            "saturated" => StationToken::Saturated,
             _ => StationToken::Capacity(what.strip_prefix("capacity/")?.parse().ok()?),
         };
         Some((name, token))
@@ -316,6 +323,8 @@ pub enum StationToken {
     Capacity(u32),
     /// `full`: it claims no more vehicles.
     Full,
+    /// `saturated`: it drops more than its share of frames.
+    Saturated,
 }
 
 #[cfg(test)]
@@ -345,6 +354,10 @@ mod tests {
         let t = |key: &str| k.parse_station_token(key).map(|(n, t)| (n.to_owned(), t));
         assert_eq!(t(&k.station_alive("a")), Some(("a".to_owned(), StationToken::Alive)));
         assert_eq!(t(&k.station_full("a")), Some(("a".to_owned(), StationToken::Full)));
+        assert_eq!(
+            t(&k.station_saturated("a")),
+            Some(("a".to_owned(), StationToken::Saturated))
+        );
         assert_eq!(
             t(&k.station_capacity("a", 40)),
             Some(("a".to_owned(), StationToken::Capacity(40)))

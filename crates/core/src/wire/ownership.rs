@@ -34,6 +34,9 @@ pub struct StationInfo {
     pub capacity: Option<u32>,
     /// It commands as many vehicles as it may: it claims no more.
     pub full: bool,
+    /// It drops more than its share of frames: no station sheds load to
+    /// it (the ownership rule ignores this).
+    pub saturated: bool,
 }
 
 /// The alive stations and the claims, as their liveliness tokens show
@@ -137,6 +140,11 @@ impl Roster {
     /// Station `name` is full (its `full` token) or not.
     pub fn set_full(&mut self, name: &str, full: bool) -> bool {
         self.update(name, |i| i.full = full)
+    }
+
+    /// Station `name` is saturated (its `saturated` token) or not.
+    pub fn set_saturated(&mut self, name: &str, saturated: bool) -> bool {
+        self.update(name, |i| i.saturated = saturated)
     }
 
     /// Station `station` claims `vehicle` with `term` (its claim token) or
