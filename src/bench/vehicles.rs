@@ -40,7 +40,7 @@
 use crate::controller::Command;
 use crate::session::{SessionMode, SessionParams};
 use crate::sim::{Scenario, World};
-use crate::vehicle::gate::GateConfig;
+use crate::vehicle::gate::{GateConfig, RateLimits};
 use crate::vehicle::simulated::VehicleLink;
 use crate::vehicle::{CoreConfig, VehicleCore, side};
 use crate::wire::keys::Keys;
@@ -207,6 +207,9 @@ pub struct Track {
     pub states: Vec<State>,
     /// The track's length: it loops after this, seconds.
     pub len_s: f64,
+    /// The rates the scenario's airframe and gimbal apply: what its
+    /// vehicles announce and admit.
+    pub limits: RateLimits,
 }
 
 impl Track {
@@ -252,7 +255,12 @@ impl Track {
             "the track of {} has no frames",
             scenario.name()
         );
-        Ok(Self { frames, states, len_s })
+        Ok(Self {
+            frames,
+            states,
+            len_s,
+            limits: RateLimits::of(&params),
+        })
     }
 }
 
@@ -486,7 +494,10 @@ async fn fly(link: VehicleLink, spec: FlySpec, mut stop: watch::Receiver<bool>) 
     };
     let mut f = BenchFlight {
         core: VehicleCore::new(CoreConfig {
-            gate: GateConfig::default(),
+            gate: GateConfig {
+                limits: track.limits,
+                ..GateConfig::default()
+            },
             grace_until: Some(CLOCK_BASE_S + spec.grace_s),
         }),
         track,

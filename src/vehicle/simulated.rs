@@ -468,11 +468,7 @@ pub async fn run(config: VehicleConfig, mut stop: watch::Receiver<bool>) -> Resu
                 window_s: config.cmd_window_s * config.speed,
                 // Within its own airframe's and gimbal's rates (announced in
                 // its `state`).
-                limits: RateLimits {
-                    yaw_rate: params.uav.yaw_rate_max,
-                    pan_rate: params.gimbal.pan_rate_max,
-                    tilt_rate: params.gimbal.tilt_rate_max,
-                },
+                limits: RateLimits::of(&params),
                 ..GateConfig::default()
             },
             grace_until: Some(config.startup_grace_s),

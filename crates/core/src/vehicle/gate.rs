@@ -119,6 +119,17 @@ impl Default for RateLimits {
 }
 
 impl RateLimits {
+    /// The rates of the airframe and the gimbal in `params`
+    /// (`uav.yaw_rate_max`, `gimbal.pan_rate_max`, `gimbal.tilt_rate_max`):
+    /// what a vehicle flying them announces and admits.
+    pub fn of(params: &crate::config::Params) -> Self {
+        Self {
+            yaw_rate: params.uav.yaw_rate_max,
+            pan_rate: params.gimbal.pan_rate_max,
+            tilt_rate: params.gimbal.tilt_rate_max,
+        }
+    }
+
     /// Whether every rate of `cmd` is finite and within these limits.
     pub fn admit(&self, cmd: &Cmd) -> bool {
         let ok = |x: f64, m: f64| x.is_finite() && x.abs() <= m;
