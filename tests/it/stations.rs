@@ -475,6 +475,12 @@ async fn four_stations_share_forty_vehicles_and_only_a_killed_stations_share_mov
         // in the field (at 2x, 250 ms of wall time left no room for a
         // machine busy with other work).
         c.speed = 1.0;
+        // Each vehicle flies straight for up to 3 s until its first command
+        // (an autopilot holds its own course until a station takes over):
+        // forty vehicles found at once by four stations on a busy machine
+        // may wait more than the default 1 s for it, and that start is not
+        // what this test is about.
+        c.startup_grace_s = 3.0;
         c.seed = i as u64 + 1;
         c.duration_s = Some(16.0);
         c.start_delay_s = 0.0625 * i as f64 / N as f64;
