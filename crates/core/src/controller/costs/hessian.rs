@@ -21,6 +21,13 @@
 //! smoothed cost is twice differentiable (everywhere but on the hinges'
 //! two kinks and the soft floor's).
 //!
+//! The sum is not formed term by term (`O(N_p^3)`): with `x_i[j]` the
+//! sensitivity of `(s2(i), psi(i))` to `u_psi(j)`, `x_(i+1)[j] = F_i x_i[j]`
+//! for `j < i`, and `P_i = Qxx_i + F_i^T P_(i+1) F_i` accumulated backwards
+//! (a Riccati-like pass over `3 x 3` blocks), every entry of a column `b`
+//! is one product, `H[a][b] = x_b[a]^T (F_b^T P_(b+1) x_(b+1)[b] +
+//! Qxu_b)`: `O(N_p^2)` small products in all.
+//!
 //! This module owns that arithmetic only. It reads the states, saturation
 //! flags and costates the last gradient evaluation left in the
 //! [`Workspace`] and never allocates once its [`HessianScratch`] is sized.
@@ -48,19 +55,36 @@ pub enum HessianError {
     },
 }
 
-/// Preallocated buffers of the Hessian: one forward sensitivity
-/// `d s2(i) / d u_psi(j)` (pixels per rad/s) per input.
+/// Preallocated buffers of the Hessian, one entry per step of the
+/// horizon: the stage-and-curvature blocks `Q_i`, the sensitivity
+/// transitions `F_i`, the accumulated blocks `P_i` and the forward
+/// sensitivities `x_i[j] = d (s2(i), psi(i)) / d u_psi(j)` (pixels and rad
+/// per rad/s).
 #[derive(Debug, Clone, Default)]
 pub struct HessianScratch {
-    sens: Vec<[f64; 2]>,
+    q: Vec<[[f64; 4]; 4]>,
+    f: Vec<Block>,
+    p: Vec<Block>,
+    sens: Vec<[f64; 3]>,
 }
+
+/// A 3 x 3 block over `x = (u2, v2, psi)`.
+type Block = [[f64; 3]; 3];
 
 impl HessianScratch {
     /// Buffers for a horizon of `horizon` steps.
     pub fn new(horizon: usize) -> Self {
-        Self {
-            sens: vec![[0.0; 2]; horizon],
-        }
+        let mut s = Self::default();
+        s.ensure(horizon);
+        s
+    }
+
+    /// Size the buffers for `horizon` steps (allocates only when it grows).
+    fn ensure(&mut self, horizon: usize) {
+        self.q.resize(horizon + 1, [[0.0; 4]; 4]);
+        self.f.resize(horizon + 1, [[0.0; 3]; 3]);
+        self.p.resize(horizon + 2, [[0.0; 3]; 3]);
+        self.sens.resize(horizon, [0.0; 3]);
     }
 }
 
@@ -112,11 +136,7 @@ pub fn hessian_after_gradient(
             expected: n * n,
         });
     }
-    if scratch.sens.len() != n {
-        scratch.sens.resize(n, [0.0; 2]);
-    }
-    let sens = &mut scratch.sens;
-    sens.fill([0.0; 2]);
+    scratch.ensure(n);
     hess.fill(0.0);
     // 2 Q_u D^T D (upper triangle; mirrored at the end).
     for i in 0..n {
@@ -127,41 +147,50 @@ pub fn hessian_after_gradient(
     }
     let kin = Kin::with_motion(&pb.model, pb.motion);
     let dt = c.dt;
-    if n > 0 {
-        // s2(1) = s2(0) + dt rate(s2(0), u(0)): the first sensitivity.
-        propagate(&kin, ws.states[0], u[0], 0.0, ws.clamped[1], dt, 0, sens);
-    }
+    let HessianScratch { q, f, p, sens } = scratch;
+    // The blocks of every step: `Q_i` over `(u2, v2, u_psi, psi)` and the
+    // transition `F_i` of the sensitivities from step i to i + 1.
     let mut psi = 0.0;
     for i in 1..=n {
-        // psi(i) and the sensitivities of s2(i) are up to date here.
         let s = ws.states[i];
-        let mut q = [[0.0_f64; 4]; 4];
-        let mut w = stage_hessian(s, pb, &kin, c);
-        if i == 1 {
-            let wc = contraction_hessian(s, pb.start, pb, &kin, c);
-            for (row, add) in w.iter_mut().zip(wc) {
-                row[0] += add[0];
-                row[1] += add[1];
-            }
-        }
-        for a in 0..2 {
-            for b in 0..2 {
-                q[a][b] = w[a][b];
-            }
-        }
         psi += dt * u[i - 1];
+        q[i] = step_block(pb, c, &kin, i, u, psi, ws);
         if i < n {
-            let lam = dynamics_curvature(&kin, s, u[i], psi, ws.costates[i + 1]);
-            for a in 0..4 {
-                for b in 0..4 {
-                    q[a][b] += dt * lam[a][b];
+            f[i] = transition(&kin, s, u[i], psi, ws.clamped[i + 1], dt);
+        }
+    }
+    // P_i = sum_(k >= i) Phi_(k,i)^T Qxx_k Phi_(k,i), backwards:
+    // P_i = Qxx_i + F_i^T P_(i+1) F_i.
+    p[n + 1] = [[0.0; 3]; 3];
+    for i in (1..=n).rev() {
+        let mut blk = state_part(&q[i]);
+        if i < n {
+            let fpf = congruence(&f[i], &p[i + 1]);
+            for (row, add) in blk.iter_mut().zip(fpf) {
+                for (x, a) in row.iter_mut().zip(add) {
+                    *x += a;
                 }
             }
         }
-        accumulate(hess, n, i, sens, &q, dt);
-        if i < n {
-            propagate(&kin, s, u[i], psi, ws.clamped[i + 1], dt, i, sens);
+        p[i] = blk;
+    }
+    // Column b: its sensitivity enters at step b + 1 as `y`, so
+    // H[b][b] = y^T P_(b+1) y + Q_b[u][u] and, for a < b,
+    // H[a][b] = x_b[a]^T (F_b^T P_(b+1) y + Q_b[x][u]).
+    for b in 0..n {
+        let y = input_column(&kin, ws.states[b], ws.clamped[b + 1], dt);
+        let py = mul(&p[b + 1], y);
+        hess[b * n + b] += dot(y, py);
+        if b >= 1 {
+            hess[b * n + b] += q[b][2][2];
+            let fp = mul_transposed(&f[b], py);
+            let w = [fp[0] + q[b][0][2], fp[1] + q[b][1][2], fp[2] + q[b][3][2]];
+            for (a, x) in sens.iter_mut().enumerate().take(b) {
+                hess[a * n + b] += dot(*x, w);
+                *x = mul(&f[b], *x);
+            }
         }
+        sens[b] = y;
     }
     for a in 0..n {
         for b in 0..a {
@@ -171,58 +200,102 @@ pub fn hessian_after_gradient(
     Ok(())
 }
 
-/// `H += M_i^T Q M_i` on the upper triangle, with the columns of `M_i`:
-/// `(S_i[j], 0, dt)` for `j < i` (`psi(i)` moves by `dt` with each earlier
-/// input) and `(0, 0, 1, 0)` for `j = i`, when `i < N_p`.
-fn accumulate(hess: &mut [f64], n: usize, i: usize, sens: &[[f64; 2]], q: &[[f64; 4]; 4], dt: f64) {
-    let cols = (i + 1).min(n);
-    let col = |j: usize| -> [f64; 4] {
-        if j < i {
-            [sens[j][0], sens[j][1], 0.0, dt]
-        } else {
-            [0.0, 0.0, 1.0, 0.0]
-        }
-    };
-    for b in 0..cols {
-        let cb = col(b);
-        let mut t = [0.0; 4];
-        for (r, row) in q.iter().enumerate() {
-            t[r] = row[0] * cb[0] + row[1] * cb[1] + row[2] * cb[2] + row[3] * cb[3];
-        }
-        for a in 0..=b {
-            let ca = col(a);
-            hess[a * n + b] += ca[0] * t[0] + ca[1] * t[1] + ca[2] * t[2] + ca[3] * t[3];
+/// `Q_i` over `z = (u2, v2, u_psi, psi)` at step `i` (1 to `N_p`): the
+/// stage cost's Hessian in `s2(i)` (the contraction term's too at `i = 1`)
+/// and, when `i < N_p`, `dt` times the dynamics' curvature weighted by the
+/// costate `lambda(i+1)`.
+fn step_block(pb: &Problem, c: &CostParams, kin: &Kin, i: usize, u: &[f64], psi: f64, ws: &Workspace) -> [[f64; 4]; 4] {
+    let s = ws.states[i];
+    let mut q = [[0.0_f64; 4]; 4];
+    let mut w = stage_hessian(s, pb, kin, c);
+    if i == 1 {
+        let wc = contraction_hessian(s, pb.start, pb, kin, c);
+        for (row, add) in w.iter_mut().zip(wc) {
+            row[0] += add[0];
+            row[1] += add[1];
         }
     }
+    for a in 0..2 {
+        for b in 0..2 {
+            q[a][b] = w[a][b];
+        }
+    }
+    if i < u.len() {
+        let lam = dynamics_curvature(kin, s, u[i], psi, ws.costates[i + 1]);
+        for a in 0..4 {
+            for b in 0..4 {
+                q[a][b] += c.dt * lam[a][b];
+            }
+        }
+    }
+    q
 }
 
-/// `S_(i+1) = C_(i+1) ((I + dt A_i) S_i + dt b_i e_i^T + dt m_i P_i)` in
-/// place: `A_i`, `b_i`, `m_i` the state, input and heading Jacobians of the
-/// rate at step `i`, `P_i = dt` for the earlier inputs, `C_(i+1)` zeroing
-/// saturated axes.
-#[allow(clippy::too_many_arguments)]
-fn propagate(kin: &Kin, s: Pixel, u_i: f64, psi: f64, clamped: [bool; 2], dt: f64, i: usize, sens: &mut [[f64; 2]]) {
+/// `F_i`: `x_(i+1) = F_i x_i` for the sensitivity `x = (u2, v2, psi)` of
+/// an earlier input, `C_(i+1) ((I + dt A_i) s + dt m_i psi)` and `psi`,
+/// with `A_i`, `m_i` the state and heading Jacobians of the rate at step
+/// `i` and `C_(i+1)` zeroing saturated axes.
+fn transition(kin: &Kin, s: Pixel, u_i: f64, psi: f64, clamped: [bool; 2], dt: f64) -> Block {
     let a = kin.state_jacobian_at(s, u_i, psi);
-    let b = kin.yaw_column(s);
     let m = if kin.moving { kin.motion(s, psi).1 } else { [0.0; 2] };
-    for x in sens.iter_mut().take(i) {
-        let y = *x;
-        *x = [
-            y[0] + dt * (a[0][0] * y[0] + a[0][1] * y[1] + m[0] * dt),
-            y[1] + dt * (a[1][0] * y[0] + a[1][1] * y[1] + m[1] * dt),
-        ];
-    }
-    if let Some(x) = sens.get_mut(i) {
-        *x = [dt * b[0], dt * b[1]];
-    }
-    for x in sens.iter_mut().take(i + 1) {
-        if clamped[0] {
-            x[0] = 0.0;
-        }
-        if clamped[1] {
-            x[1] = 0.0;
+    let mut out = [[0.0; 3]; 3];
+    for r in 0..2 {
+        if !clamped[r] {
+            out[r] = [dt * a[r][0], dt * a[r][1], dt * m[r]];
+            out[r][r] += 1.0;
         }
     }
+    out[2][2] = 1.0;
+    out
+}
+
+/// The sensitivity of step `i + 1` to `u_psi(i)`: `(C_(i+1) dt b_i, dt)`.
+fn input_column(kin: &Kin, s: Pixel, clamped: [bool; 2], dt: f64) -> [f64; 3] {
+    let b = kin.yaw_column(s);
+    let keep = |axis: usize| if clamped[axis] { 0.0 } else { dt * b[axis] };
+    [keep(0), keep(1), dt]
+}
+
+/// The `(u2, v2, psi)` block of `Q`.
+fn state_part(q: &[[f64; 4]; 4]) -> Block {
+    const IDX: [usize; 3] = [0, 1, 3];
+    let mut out = [[0.0; 3]; 3];
+    for (a, &i) in IDX.iter().enumerate() {
+        for (b, &j) in IDX.iter().enumerate() {
+            out[a][b] = q[i][j];
+        }
+    }
+    out
+}
+
+/// `F^T P F`.
+fn congruence(f: &Block, p: &Block) -> Block {
+    let mut pf = [[0.0; 3]; 3];
+    for r in 0..3 {
+        for c in 0..3 {
+            pf[r][c] = p[r][0] * f[0][c] + p[r][1] * f[1][c] + p[r][2] * f[2][c];
+        }
+    }
+    let mut out = [[0.0; 3]; 3];
+    for r in 0..3 {
+        for c in 0..3 {
+            out[r][c] = f[0][r] * pf[0][c] + f[1][r] * pf[1][c] + f[2][r] * pf[2][c];
+        }
+    }
+    out
+}
+
+fn mul(m: &Block, x: [f64; 3]) -> [f64; 3] {
+    [dot(m[0], x), dot(m[1], x), dot(m[2], x)]
+}
+
+fn mul_transposed(m: &Block, x: [f64; 3]) -> [f64; 3] {
+    let col = |c: usize| m[0][c] * x[0] + m[1][c] * x[1] + m[2][c] * x[2];
+    [col(0), col(1), col(2)]
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
 /// `sum_k mu_k d2 rate_k / dz^2` over `z = (u2, v2, u_psi, psi)` at step

@@ -47,8 +47,50 @@ pub enum QpStatus {
     NotConvex,
 }
 
-/// The data of one QP, borrowed: `h` row-major `n x n`, `c` row-major
-/// `m x n`.
+/// The general rows `C` of a QP.
+#[derive(Debug, Clone, Copy)]
+pub enum Rows<'a> {
+    /// Dense, row-major `m x n`.
+    Dense(&'a [f64]),
+    /// The prefix sums `(C x)_r = x_0 + .. + x_r`, `m = n` (the
+    /// lower-triangular ones: the SQP's rates from its increments), applied
+    /// in `O(n)`.
+    Prefix,
+}
+
+impl Rows<'_> {
+    /// `C_ri`.
+    fn coeff(&self, r: usize, i: usize, n: usize) -> f64 {
+        match self {
+            Rows::Dense(c) => c[r * n + i],
+            Rows::Prefix => f64::from(u8::from(i <= r)),
+        }
+    }
+
+    /// `out = C x`.
+    fn times(&self, x: &[f64], out: &mut [f64]) {
+        match self {
+            Rows::Dense(c) => mat_vec(c, x, out),
+            Rows::Prefix => {
+                let mut acc = 0.0;
+                for (o, xi) in out.iter_mut().zip(x) {
+                    acc += xi;
+                    *o = acc;
+                }
+            }
+        }
+    }
+
+    /// Whether `C` is `m x n`.
+    fn sized(&self, m: usize, n: usize) -> bool {
+        match self {
+            Rows::Dense(c) => c.len() == m * n,
+            Rows::Prefix => m == n,
+        }
+    }
+}
+
+/// The data of one QP, borrowed: `h` row-major `n x n`.
 #[derive(Debug, Clone, Copy)]
 pub struct QpData<'a> {
     /// `H`, positive definite.
@@ -60,7 +102,7 @@ pub struct QpData<'a> {
     /// Upper bounds `ub` (`+inf` allowed).
     pub ub: &'a [f64],
     /// The general rows `C`.
-    pub c: &'a [f64],
+    pub c: Rows<'a>,
     /// Their lower limits `clo`.
     pub clo: &'a [f64],
     /// Their upper limits `chi`.
@@ -90,6 +132,7 @@ pub struct ActiveSetQp {
     /// Rows of the working set found to depend on the others (dropped):
     /// a step in the working set's null space cannot move them.
     dependent: Vec<bool>,
+    /// The free variables, in the order of the factor's rows.
     free: Vec<usize>,
     rows: Vec<usize>,
     /// Cholesky factor of `H` on the free variables (lower, stride `n`).
@@ -102,6 +145,8 @@ pub struct ActiveSetQp {
     step: Vec<f64>,
     work: Vec<f64>,
     cx: Vec<f64>,
+    /// `(C_r q, sum_(i free) |C_ri|)` of each row (prefix rows only).
+    row_step: Vec<(f64, f64)>,
     mu: Vec<f64>,
     z: Vec<f64>,
     bound_mult: Vec<f64>,
@@ -126,6 +171,7 @@ impl ActiveSetQp {
             step: vec![0.0; n],
             work: vec![0.0; n],
             cx: vec![0.0; m],
+            row_step: vec![(0.0, 0.0); m],
             mu: vec![0.0; m],
             z: vec![0.0; m],
             bound_mult: vec![0.0; n],
@@ -158,7 +204,7 @@ impl ActiveSetQp {
             && d.g.len() == n
             && d.lb.len() == n
             && d.ub.len() == n
-            && d.c.len() == m * n
+            && d.c.sized(m, n)
             && d.clo.len() == m
             && d.chi.len() == m
             && x.len() == n;
@@ -172,15 +218,16 @@ impl ActiveSetQp {
         // row of Eq. 12 reached exactly by rate-limited increments) the
         // least-index rule picks the constraint to drop: no cycling.
         let mut degenerate = false;
+        // One factor per solve; each change of the free set updates it.
+        if !self.factor_free(d.h) {
+            return (QpStatus::NotConvex, 1);
+        }
         for it in 1..=max_iterations {
-            if !self.factor_free(d.h) {
-                return (QpStatus::NotConvex, it);
-            }
             mat_vec(d.h, x, &mut self.grad);
             for (gi, bi) in self.grad.iter_mut().zip(d.g) {
                 *gi += bi;
             }
-            mat_vec(d.c, x, &mut self.cx);
+            d.c.times(x, &mut self.cx);
             self.factor_rows(d.c);
             self.subproblem_step();
             // A step at rounding level (the subproblem's minimiser is `x`)
@@ -195,6 +242,9 @@ impl ActiveSetQp {
                 degenerate |= alpha <= 0.0;
                 if let Some(b) = blocking {
                     self.add_blocking(b, d, x);
+                    if let Blocking::Bound(i, _) = b {
+                        self.remove_free(i);
+                    }
                     continue;
                 }
             }
@@ -203,7 +253,12 @@ impl ActiveSetQp {
             self.multipliers_at_step(d);
             match self.to_drop(g_scale, degenerate) {
                 None => return (QpStatus::Optimal, it),
-                Some(Blocking::Bound(i, _)) => self.bound[i] = Side::Inactive,
+                Some(Blocking::Bound(i, _)) => {
+                    self.bound[i] = Side::Inactive;
+                    if !self.append_free(i, d.h) {
+                        return (QpStatus::NotConvex, it);
+                    }
+                }
                 Some(Blocking::Row(r, _)) => self.row[r] = Side::Inactive,
             }
         }
@@ -226,7 +281,7 @@ impl ActiveSetQp {
                 Side::Inactive
             };
         }
-        mat_vec(d.c, x, &mut self.cx);
+        d.c.times(x, &mut self.cx);
         for r in 0..self.m {
             self.row[r] = if self.cx[r] - d.clo[r] <= ACTIVE_TOLERANCE {
                 Side::Lower
@@ -238,7 +293,9 @@ impl ActiveSetQp {
         }
     }
 
-    /// Cholesky factor of `H` on the free variables; false if it breaks
+    /// Cholesky factor of `H` on the free variables (in index order; the
+    /// updates of [`Self::remove_free`] and [`Self::append_free`] keep the
+    /// order of the factor's rows in `free`); false if it breaks
     /// down (not positive definite).
     fn factor_free(&mut self, h: &[f64]) -> bool {
         let n = self.n;
@@ -253,10 +310,64 @@ impl ActiveSetQp {
         cholesky(&mut self.chol, k, n)
     }
 
+    /// Take the free variable `i` out of the factor: its row goes, and
+    /// Givens rotations of the columns after it restore the triangle
+    /// (`L Q` with `Q` orthogonal factors the same matrix), `O(k^2)`.
+    fn remove_free(&mut self, i: usize) {
+        let n = self.n;
+        let Some(p) = self.free.iter().position(|&j| j == i) else {
+            return;
+        };
+        let k = self.free.len();
+        self.free.remove(p);
+        for r in p + 1..k {
+            self.chol.copy_within(r * n..r * n + r + 1, (r - 1) * n);
+        }
+        // Rows p..k-1 now reach one column past the diagonal.
+        for j in p..k - 1 {
+            let (a, b) = (self.chol[j * n + j], self.chol[j * n + j + 1]);
+            let r = a.hypot(b);
+            if r == 0.0 {
+                continue;
+            }
+            let (c, s) = (a / r, b / r);
+            for row in j..k - 1 {
+                let (x, y) = (self.chol[row * n + j], self.chol[row * n + j + 1]);
+                self.chol[row * n + j] = c * x + s * y;
+                self.chol[row * n + j + 1] = c * y - s * x;
+            }
+            self.chol[j * n + j] = r;
+            self.chol[j * n + j + 1] = 0.0;
+        }
+    }
+
+    /// Bring the variable `i` into the factor as its last row: `L l =
+    /// H_(F,i)`, pivot `sqrt(H_ii - l^T l)`, `O(k^2)`; false if the pivot
+    /// is not positive (`H` not positive definite on the new free set).
+    fn append_free(&mut self, i: usize, h: &[f64]) -> bool {
+        let n = self.n;
+        let k = self.free.len();
+        let (before, rest) = self.chol.split_at_mut(k * n);
+        let row = &mut rest[..=k];
+        for (a, &j) in self.free.iter().enumerate() {
+            row[a] = h[i * n + j];
+        }
+        forward(before, n, &mut row[..k]);
+        let pivot = h[i * n + i] - row[..k].iter().map(|x| x * x).sum::<f64>();
+        // A NaN pivot fails too.
+        let positive = pivot > 0.0 && pivot.is_finite();
+        if !positive {
+            return false;
+        }
+        row[k] = pivot.sqrt();
+        self.free.push(i);
+        true
+    }
+
     /// `v_k = L^-1 C_(r,F)^T` for each active row and the Cholesky factor
     /// of their Schur complement, dropping a row that depends on the others
     /// (a warm start's redundant constraint).
-    fn factor_rows(&mut self, c: &[f64]) {
+    fn factor_rows(&mut self, c: Rows<'_>) {
         let (n, m) = (self.n, self.m);
         let k = self.free.len();
         self.rows.clear();
@@ -269,7 +380,7 @@ impl ActiveSetQp {
             let (before, rest) = self.v.split_at_mut(slot * n);
             let v = &mut rest[..k];
             for (a, &i) in self.free.iter().enumerate() {
-                v[a] = c[r * n + i];
+                v[a] = c.coeff(r, i, n);
             }
             forward(&self.chol, n, v);
             let vv: f64 = v.iter().map(|x| x * x).sum();
@@ -332,7 +443,7 @@ impl ActiveSetQp {
 
     /// The longest step `alpha` in `[0, 1]` along `q` that keeps `x`
     /// feasible, and the constraint that stops it (if `alpha < 1`).
-    fn ratio_test(&self, d: &QpData<'_>, x: &[f64]) -> (f64, Option<Blocking>) {
+    fn ratio_test(&mut self, d: &QpData<'_>, x: &[f64]) -> (f64, Option<Blocking>) {
         let n = self.n;
         let mut alpha = 1.0;
         let mut blocking = None;
@@ -359,15 +470,28 @@ impl ActiveSetQp {
                 blocking = Some(Blocking::Bound(i, side));
             }
         }
+        if let Rows::Prefix = d.c {
+            // C q and the free count of each row, as running sums.
+            let (mut q, mut size) = (0.0, 0.0);
+            for r in 0..self.m {
+                if self.bound[r] == Side::Inactive {
+                    q += self.step[r];
+                    size += 1.0;
+                }
+                self.row_step[r] = (q, size);
+            }
+        }
         for r in 0..self.m {
             if self.row[r] != Side::Inactive || self.dependent[r] {
                 continue;
             }
-            let (mut cq, mut size) = (0.0, 0.0);
-            for &i in &self.free {
-                cq += d.c[r * n + i] * self.step[i];
-                size += d.c[r * n + i].abs();
-            }
+            let (cq, size) = match d.c {
+                Rows::Dense(c) => self.free.iter().fold((0.0, 0.0), |(q, s), &i| {
+                    (q + c[r * n + i] * self.step[i], s + c[r * n + i].abs())
+                }),
+                // The step is zero off the free set.
+                Rows::Prefix => self.row_step[r],
+            };
             if cq.abs() <= ROW_ROUNDING * q_inf * size {
                 continue;
             }
@@ -412,7 +536,7 @@ impl ActiveSetQp {
                 continue;
             }
             let hq: f64 = self.free.iter().map(|&j| d.h[i * n + j] * self.step[j]).sum();
-            let cm: f64 = self.rows.iter().map(|&r| d.c[r * n + i] * self.row_mult[r]).sum();
+            let cm: f64 = self.rows.iter().map(|&r| d.c.coeff(r, i, n) * self.row_mult[r]).sum();
             self.bound_mult[i] = -(self.grad[i] + hq + cm);
         }
     }
@@ -523,7 +647,7 @@ mod tests {
         let mut worst = 0.0_f64;
         for i in 0..n {
             let hx: f64 = d.h[i * n..(i + 1) * n].iter().zip(x).map(|(h, v)| h * v).sum();
-            let cm: f64 = mu.iter().enumerate().map(|(k, m)| d.c[k * n + i] * m).sum();
+            let cm: f64 = mu.iter().enumerate().map(|(k, m)| d.c.coeff(k, i, n) * m).sum();
             let r = d.g[i] + nu[i] + hx + cm;
             worst = worst.max(r.abs());
             // Primal feasibility, sign and complementarity of the bounds.
@@ -532,7 +656,7 @@ mod tests {
             worst = worst.max(nu[i].abs() * slack);
         }
         for (k, &mk) in mu.iter().enumerate().take(m) {
-            let cx: f64 = d.c[k * n..(k + 1) * n].iter().zip(x).map(|(c, v)| c * v).sum();
+            let cx: f64 = (0..n).map(|i| d.c.coeff(k, i, n) * x[i]).sum();
             worst = worst.max(d.clo[k] - cx).max(cx - d.chi[k]);
             let slack = if mk > 0.0 { d.chi[k] - cx } else { cx - d.clo[k] };
             worst = worst.max(mk.abs() * slack);
@@ -584,6 +708,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         for n in [1usize, 2, 5, 12, 20] {
             let mut qp = ActiveSetQp::new(n, n);
+            let mut prefix = ActiveSetQp::new(n, n);
             let t = cumsum_rows(n);
             let mut active_seen = 0usize;
             for _ in 0..200 {
@@ -598,11 +723,15 @@ mod tests {
                     g: &g,
                     lb: &lb,
                     ub: &ub,
-                    c: &t,
+                    c: Rows::Dense(&t),
                     clo: &clo,
                     chi: &chi,
                 };
                 let (x, _) = solve_checked(&mut qp, &d);
+                // The prefix rows are the same rows, applied in O(n).
+                let (xp, _) = solve_checked(&mut prefix, &QpData { c: Rows::Prefix, ..d });
+                let gap = x.iter().zip(&xp).fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
+                assert!(gap <= 1e-9, "n {n}: prefix rows differ by {gap}");
                 let obj: f64 = (0..n)
                     .map(|i| g[i] * x[i] + 0.5 * x[i] * (0..n).map(|j| h[i * n + j] * x[j]).sum::<f64>())
                     .sum();
@@ -659,7 +788,7 @@ mod tests {
                 g: &g,
                 lb: &lb,
                 ub: &ub,
-                c: &t,
+                c: Rows::Dense(&t),
                 clo: &clo,
                 chi: &chi,
             };
@@ -689,7 +818,7 @@ mod tests {
             g: &g,
             lb: &lb,
             ub: &ub,
-            c: &c,
+            c: Rows::Dense(&c),
             clo: &clo,
             chi: &chi,
         };

@@ -13,12 +13,14 @@
 //!    (`costs::hessian`: forward sensitivities and the second-order
 //!    adjoint) at the current point, mapped to the increments and scaled
 //!    by [`super::cost_scale`];
-//! 2. a Levenberg shift `tau I` when the Hessian is not positive definite
-//!    (the smallest of `1e-8, 1e-7, ...` times its largest diagonal);
-//! 3. the condensed `N_p`-variable QP, solved by the dense active-set
+//! 2. the condensed `N_p`-variable QP, solved by the dense active-set
 //!    method of [`super::qp`] warm-started with the constraints active at
 //!    the current point (after the first iteration: the last QP's active
-//!    set);
+//!    set), its rows `u = u_prev + T d` the prefix sums of [`Rows::Prefix`];
+//! 3. when the QP's factor finds the Hessian not positive definite on its
+//!    free variables, the smallest Levenberg shift `tau I` that makes it
+//!    positive definite (`1e-8, 1e-7, ...` times its largest diagonal) and
+//!    the QP once more;
 //! 4. an Armijo backtracking line search on the cost. The constraints are
 //!    linear and every iterate feasible, so every trial point is feasible
 //!    too and the cost itself is the merit function;
@@ -45,7 +47,7 @@ use crate::controller::costs::{self, CostParams, Problem, Workspace};
 use crate::controller::increments::{rates_from_increments, reverse_cumsum};
 use crate::controller::solver::alm::{SolverSettings, cost_scale};
 use crate::controller::solver::clip_sequence;
-use crate::controller::solver::qp::{ActiveSetQp, QpData, QpStatus, Side, cholesky};
+use crate::controller::solver::qp::{ActiveSetQp, QpData, QpStatus, Rows, Side, cholesky};
 
 /// Armijo's sufficient-decrease constant.
 const ARMIJO: f64 = 1e-4;
@@ -78,8 +80,6 @@ pub struct Sqp {
     ws: Workspace,
     scratch: HessianScratch,
     qp: ActiveSetQp,
-    /// `T`, the lower-triangular ones (`u = u_prev + T d`), row-major.
-    tmat: Vec<f64>,
     d: Vec<f64>,
     u: Vec<f64>,
     trial_d: Vec<f64>,
@@ -99,12 +99,6 @@ impl Sqp {
     /// Buffers for `n` steps with the limits `u_max` (rad/s, Eq. 12) and
     /// `a_max` (rad/s per step, Eq. 13).
     pub fn new(n: usize, u_max: f64, a_max: f64) -> Self {
-        let mut tmat = vec![0.0; n * n];
-        for r in 0..n {
-            for i in 0..=r {
-                tmat[r * n + i] = 1.0;
-            }
-        }
         Self {
             n,
             u_max,
@@ -112,7 +106,6 @@ impl Sqp {
             ws: Workspace::new(n),
             scratch: HessianScratch::new(n),
             qp: ActiveSetQp::new(n, n),
-            tmat,
             d: vec![0.0; n],
             u: vec![0.0; n],
             trial_d: vec![0.0; n],
@@ -254,35 +247,49 @@ impl Sqp {
         if !self.hess.iter().all(|h| h.is_finite()) {
             return None;
         }
-        let shifted = self.shift_to_positive_definite()?;
         for i in 0..n {
             self.lb[i] = -self.a_max - self.d[i];
             self.ub[i] = self.a_max - self.d[i];
             self.clo[i] = -self.u_max - self.u[i];
             self.chi[i] = self.u_max - self.u[i];
         }
-        self.step.fill(0.0);
-        let data = QpData {
-            h: &self.hess,
-            g: &self.grad,
-            lb: &self.lb,
-            ub: &self.ub,
-            c: &self.tmat,
-            clo: &self.clo,
-            chi: &self.chi,
-        };
-        let (status, iterations) = self.qp.solve(&data, &mut self.step);
-        (status != QpStatus::NotConvex).then_some((iterations, shifted))
+        // The QP factors `H` on its free variables as it goes, so it is
+        // the test of positive definiteness where it matters. When its
+        // factor breaks down: the smallest Levenberg shift that makes all
+        // of `H` positive definite, and the QP once more.
+        let mut iterations = 0;
+        for shifted in [false, true] {
+            if shifted {
+                self.shift_to_positive_definite()?;
+            }
+            self.step.fill(0.0);
+            let data = QpData {
+                h: &self.hess,
+                g: &self.grad,
+                lb: &self.lb,
+                ub: &self.ub,
+                c: Rows::Prefix,
+                clo: &self.clo,
+                chi: &self.chi,
+            };
+            let (status, it) = self.qp.solve(&data, &mut self.step);
+            iterations += it;
+            if status != QpStatus::NotConvex {
+                return Some((iterations, shifted));
+            }
+        }
+        None
     }
 
-    /// Add the smallest Levenberg shift `tau I` that makes the Hessian
-    /// positive definite (tested by a Cholesky factor); whether one was
-    /// needed. `None` if none of [`MAX_SHIFTS`] did.
-    fn shift_to_positive_definite(&mut self) -> Option<bool> {
+    /// Add the smallest Levenberg shift `tau I` (`tau` one of `1e-8, 1e-7,
+    /// ...` times the largest diagonal) that makes the Hessian positive
+    /// definite, tested by a Cholesky factor. `None` if none of
+    /// [`MAX_SHIFTS`] did.
+    fn shift_to_positive_definite(&mut self) -> Option<()> {
         let n = self.n;
         let top = (0..n).map(|i| self.hess[i * n + i].abs()).fold(0.0_f64, f64::max);
-        let mut tau = 0.0;
-        for attempt in 0..=MAX_SHIFTS {
+        let mut tau = 1e-8 * top.max(f64::MIN_POSITIVE);
+        for _ in 0..MAX_SHIFTS {
             self.factor.copy_from_slice(&self.hess);
             for i in 0..n {
                 self.factor[i * n + i] += tau;
@@ -291,13 +298,9 @@ impl Sqp {
                 for i in 0..n {
                     self.hess[i * n + i] += tau;
                 }
-                return Some(attempt > 0);
+                return Some(());
             }
-            tau = if tau == 0.0 {
-                1e-8 * top.max(f64::MIN_POSITIVE)
-            } else {
-                tau * 10.0
-            };
+            tau *= 10.0;
         }
         None
     }
