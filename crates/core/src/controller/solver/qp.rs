@@ -7,8 +7,10 @@
 //! `m` general rows `C` (dense, `m x n`). It starts from a feasible `x` and
 //! the constraints active there (the warm start: an SQP step starts where
 //! the previous one left its active set), solves each equality-constrained
-//! subproblem by a Cholesky factor of `H` on the free variables and the
-//! Schur complement of the active rows (range space), takes the longest
+//! subproblem by a Cholesky factor of `H` on the free variables (computed
+//! once per solve, then updated in `O(k^2)` as a bound joins or leaves the
+//! working set) and the Schur complement of the active rows (range space;
+//! rows that are prefix sums, [`Rows::Prefix`], cost `O(n)`), takes the longest
 //! feasible step and adds the blocking constraint, or drops the active
 //! constraint of most negative multiplier (Nocedal and Wright, Numerical
 //! Optimization, 2nd ed., Algorithm 16.3). Bounds fix their variable, so the
