@@ -19,7 +19,7 @@ use super::readings::{HEARTBEAT_TIMEOUT, Readings, SourceLock};
 use super::setpoints::{GimbalRates, PathSetpoint, Shaper};
 use super::streams::{Answer, Streams};
 use super::turn::TurnEfficiency;
-use super::{OnboardReport, detector, gimbal, loiter};
+use super::{FrameRefusals, OnboardReport, detector, gimbal, loiter};
 use crate::vehicle::gate::GateConfig;
 use crate::vehicle::{CoreConfig, Decision, Outcome, VehicleCore};
 use crate::wire::{self, Pixels};
@@ -48,13 +48,40 @@ fn unix_now() -> f64 {
         .map_or(0.0, |d| d.as_secs_f64())
 }
 
+/// Why a frame was not published.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum FrameRefusal {
+    Malformed,
+    NoClock,
+    Future,
+    TooOld,
+    OutOfOrder,
+}
+
+impl FrameRefusal {
+    fn count(self, r: &mut FrameRefusals) {
+        let n = match self {
+            Self::Malformed => &mut r.malformed,
+            Self::NoClock => &mut r.no_clock,
+            Self::Future => &mut r.future,
+            Self::TooOld => &mut r.too_old,
+            Self::OutOfOrder => &mut r.out_of_order,
+        };
+        *n += 1;
+    }
+}
+
 /// A capture at `capture_local` (bridge clock, s) on the autopilot's clock,
-/// if the offset is known and the capture is neither from the future nor
+/// if the clock is known and the capture is neither from the future nor
 /// older than 5 s (`now_local`).
-fn capture_time(clock: &AutopilotClock, capture_local: f64, now_local: f64) -> Option<f64> {
-    clock
-        .to_autopilot(capture_local)
-        .filter(|_| capture_local <= now_local + 0.05 && capture_local >= now_local - 5.0)
+fn capture_time(clock: &AutopilotClock, capture_local: f64, now_local: f64) -> Result<f64, FrameRefusal> {
+    if capture_local > now_local + 0.05 {
+        return Err(FrameRefusal::Future);
+    }
+    if capture_local < now_local - 5.0 {
+        return Err(FrameRefusal::TooOld);
+    }
+    clock.to_autopilot(capture_local).ok_or(FrameRefusal::NoClock)
 }
 
 /// How the bridge steers (`docs/ONBOARD.md`).
@@ -287,14 +314,15 @@ impl Bridge {
             {
                 let now_local = self.secs(Instant::now());
                 let capture = self.secs(at) - self.config.tracking.latency_ms / 1000.0;
-                if let Some(t) = capture_time(&self.clock, capture, now_local) {
-                    let (w, h) = (self.config.camera.width, self.config.camera.height);
-                    let pick = point
-                        .filter(|_| active)
-                        .and_then(|(x, y)| detector::pixel_from_normalised(x, y, w, h));
-                    if self.publish_frame(t, pick, now_local, out) {
-                        self.report.camera_frames += 1;
-                    }
+                let (w, h) = (self.config.camera.width, self.config.camera.height);
+                let pick = point
+                    .filter(|_| active)
+                    .and_then(|(x, y)| detector::pixel_from_normalised(x, y, w, h));
+                match capture_time(&self.clock, capture, now_local)
+                    .and_then(|t| self.publish_frame(t, pick, now_local, out))
+                {
+                    Ok(()) => self.report.camera_frames += 1,
+                    Err(why) => why.count(&mut self.report.refused_frames),
                 }
             }
             Telemetry::Attitude {
@@ -348,6 +376,8 @@ impl Bridge {
             self.last_frame_t = None;
         }
         self.report.clock_resets = self.clock.resets();
+        self.report.clock_jumps = self.clock.jumps();
+        self.report.clock_rate = self.clock.rate();
         let now = self.secs(Instant::now());
         let control = self.arbiter.control().label();
         if let Some(mut s) = self
@@ -365,10 +395,16 @@ impl Bridge {
 
     /// The frame captured at `t` (autopilot clock) with the pick `pick`:
     /// numbered by the core and published, if newer than the last one and
-    /// within the contract. Returns whether it went out.
-    fn publish_frame(&mut self, t: f64, pick: Option<(f64, f64)>, now_local: f64, out: &mut Vec<Publish>) -> bool {
+    /// within the contract.
+    fn publish_frame(
+        &mut self,
+        t: f64,
+        pick: Option<(f64, f64)>,
+        now_local: f64,
+        out: &mut Vec<Publish>,
+    ) -> Result<(), FrameRefusal> {
         if self.last_frame_t.is_some_and(|l| t <= l) {
-            return false;
+            return Err(FrameRefusal::OutOfOrder);
         }
         let camera = &self.config.camera;
         let mut msg = Pixels {
@@ -383,7 +419,7 @@ impl Bridge {
             height: camera.height,
         };
         if msg.validate().is_err() {
-            return false;
+            return Err(FrameRefusal::Malformed);
         }
         self.last_frame_t = Some(t);
         msg.seq = self.core.frame_sent(t, now_local, now_local);
@@ -393,7 +429,7 @@ impl Bridge {
             self.target_fix = self.fix_of(p, now_local).or(self.target_fix);
         }
         out.push(Publish::Pixels(wire::encode(&msg)));
-        true
+        Ok(())
     }
 
     /// The target's ground point for the frame just published: the pick
@@ -431,14 +467,21 @@ impl Bridge {
             if line.iter().all(u8::is_ascii_whitespace) {
                 continue;
             }
-            if !self.on_detector_line(line, now_local, now_unix, out) {
+            if let Err(why) = self.on_detector_line(line, now_local, now_unix, out) {
                 self.report.bad_detector_lines += 1;
+                why.count(&mut self.report.refused_frames);
             }
         }
     }
 
-    /// One detector line; false when it is refused.
-    fn on_detector_line(&mut self, line: &[u8], now_local: f64, now_unix: f64, out: &mut Vec<Publish>) -> bool {
+    /// One detector line, published or refused.
+    fn on_detector_line(
+        &mut self,
+        line: &[u8],
+        now_local: f64,
+        now_unix: f64,
+        out: &mut Vec<Publish>,
+    ) -> Result<(), FrameRefusal> {
         let det = match detector::parse_line(line) {
             Ok(d) => d,
             Err(e) => {
@@ -446,18 +489,16 @@ impl Bridge {
                     self.logged.0 = true;
                     tracing::warn!(id = %self.config.id, "refused a detector line: {e}");
                 }
-                return false;
+                return Err(FrameRefusal::Malformed);
             }
         };
         let capture_local = match (self.config.detector.clock, det.t) {
             (DetectorClock::Unix, Some(t)) => clock::local_from_unix(t, now_unix, now_local),
             (DetectorClock::Arrival, _) => now_local - self.config.detector.latency_ms / 1000.0,
-            (DetectorClock::Unix, None) => return false,
+            (DetectorClock::Unix, None) => return Err(FrameRefusal::Malformed),
         };
         // A capture from the future or older than 5 s is refused.
-        let Some(t) = capture_time(&self.clock, capture_local, now_local) else {
-            return false;
-        };
+        let t = capture_time(&self.clock, capture_local, now_local)?;
         let pick = self.tracker.pick(&det.boxes);
         self.publish_frame(t, pick, now_local, out)
     }

@@ -98,6 +98,9 @@ pub struct OnboardReport {
     /// Detector lines refused (malformed, out of range, not in time order,
     /// or before the autopilot's clock was known).
     pub bad_detector_lines: u64,
+    /// Of those, by why ([`FrameRefusals`]).
+    #[serde(default)]
+    pub refused_frames: FrameRefusals,
     /// Valid station commands applied.
     pub commands: u64,
     /// Commands refused by the decoder.
@@ -153,6 +156,15 @@ pub struct OnboardReport {
     pub clips: Clips,
     /// Restarts of the autopilot's clock seen.
     pub clock_resets: u64,
+    /// Jumps of the autopilot's clock against the bridge's (a simulator
+    /// paused, a leap; `onboard::clock`).
+    #[serde(default)]
+    pub clock_jumps: u64,
+    /// The autopilot's clock rate at the end, autopilot seconds per bridge
+    /// second (1 for a real autopilot; a lockstep simulator's real-time
+    /// factor).
+    #[serde(default)]
+    pub clock_rate: f64,
     /// MAVLink messages dropped because they came from another system or
     /// component than the autopilot locked onto (and its gimbal and camera).
     #[serde(default)]
@@ -175,6 +187,23 @@ pub struct OnboardReport {
     /// `loiter`, `resumed`).
     #[serde(default)]
     pub decisions: Vec<String>,
+}
+
+/// Frames the bridge did not publish, by why: detector lines and
+/// CAMERA_TRACKING_IMAGE_STATUS alike.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FrameRefusals {
+    /// Not a detector line (bad JSON, fields out of range), or no `t` with
+    /// `clock = "unix"`.
+    pub malformed: u64,
+    /// Before the autopilot's clock was known.
+    pub no_clock: u64,
+    /// Captured after it arrived (more than 50 ms ahead of the bridge's clock).
+    pub future: u64,
+    /// Captured more than 5 s before it arrived.
+    pub too_old: u64,
+    /// Not newer, on the autopilot's clock, than the frame published last.
+    pub out_of_order: u64,
 }
 
 /// `keepsight onboard` arguments.
