@@ -135,9 +135,9 @@ pub struct Bridge {
     gimbal_streaming: bool,
     zero_gimbal_left: u8,
     holds: Holds,
-    /// The loiter decided at a lapse, asked at this time (bridge clock, s)
-    /// unless a command comes first (`loiter.grace_s`).
-    loiter_due: Option<f64>,
+    /// The loiter decided at a lapse, asked after `loiter.grace_s` unless a
+    /// command comes first.
+    grace: loiter::Grace,
     /// When the last command was applied, bridge clock, s.
     last_applied: Option<f64>,
     guide: Guide,
@@ -218,7 +218,7 @@ impl Bridge {
             gimbal_streaming: false,
             zero_gimbal_left: 0,
             holds: Holds::default(),
-            loiter_due: None,
+            grace: loiter::Grace::default(),
             last_applied: None,
             arbiter,
             target_fix: None,
@@ -267,8 +267,11 @@ impl Bridge {
             return;
         }
         self.readings.apply(t, at);
-        if let Telemetry::Heartbeat { custom_mode, .. } = t {
-            self.on_px4_mode(custom_mode);
+        if let Telemetry::Heartbeat {
+            custom_mode, critical, ..
+        } = t
+        {
+            self.on_px4_mode(custom_mode, critical);
         }
         match t {
             Telemetry::GimbalManager {
@@ -572,16 +575,17 @@ impl Bridge {
         let now_s = self.secs(now);
         match decision {
             Decision::Stream => {
-                self.loiter_due = None;
+                self.grace.cancel();
                 // Setpoints at the configured rate only.
                 if periodic {
                     self.stream(target, att.3, now);
                 }
             }
-            Decision::RequestLoiter if self.config.loiter.grace_s > 0.0 => {
-                self.loiter_due = Some(now_s + self.config.loiter.grace_s);
+            Decision::RequestLoiter => {
+                if self.grace.lapse(now_s, self.config.loiter.grace_s) {
+                    self.request_loiter(target, now);
+                }
             }
-            Decision::RequestLoiter => self.request_loiter(target, now),
             Decision::Hold => self.hold(target, (att.3, in_control), now, periodic),
         }
         self.px4_mode_request(target, now);
@@ -592,18 +596,16 @@ impl Bridge {
     /// command came and the bridge is still in control; otherwise PX4's
     /// keep-alive stream, or nothing.
     fn hold(&mut self, target: Target, (yaw_ned, in_control): (f64, bool), now: Instant, periodic: bool) {
-        if let Some(due) = self.loiter_due {
-            if !in_control || self.core.commanded(self.secs(now)) {
-                self.loiter_due = None;
-            } else if self.secs(now) >= due {
-                self.loiter_due = None;
-                self.request_loiter(target, now);
-            } else {
+        let now_s = self.secs(now);
+        match self.grace.step(now_s, in_control, self.core.commanded(now_s)) {
+            loiter::GraceStep::Steer => {
                 if periodic {
                     self.steer(target, yaw_ned, now);
                 }
                 return;
             }
+            loiter::GraceStep::Loiter => self.request_loiter(target, now),
+            loiter::GraceStep::Idle => {}
         }
         if !self.px4_keep_alive(target, now, periodic) {
             self.holds = Holds::default();

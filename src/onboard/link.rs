@@ -48,6 +48,9 @@ pub enum Telemetry {
         armed: bool,
         /// The firmware's `custom_mode`.
         custom_mode: u32,
+        /// `system_status` MAV_STATE_CRITICAL: PX4 sets it while armed in a
+        /// failsafe (`vehicle_status.failsafe`, HEARTBEAT.hpp).
+        critical: bool,
     },
     /// ATTITUDE: NED/FRD Euler angles, rad; time since boot, s.
     Attitude {
@@ -632,6 +635,7 @@ pub fn decode(header: &MavHeader, msg: &MavMessage) -> Option<Telemetry> {
                 component: header.component_id,
                 armed: h.base_mode.contains(mav::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
                 custom_mode: h.custom_mode,
+                critical: h.system_status == mav::MavState::MAV_STATE_CRITICAL,
             })
         }
         MavMessage::ATTITUDE(a) => Some(Telemetry::Attitude {

@@ -18,6 +18,10 @@
 //!   the aircraft itself, or nothing at all (GUIDED then loiters at its last
 //!   guided point by itself, `mode_guided.cpp`).
 //!
+//! [`Grace`] is the wait between a lapse of the station's commands and
+//! that request (`loiter.grace_s`): the last steering setpoint bridges a
+//! short lapse, a command within it cancels the loiter.
+//!
 //! Pure arithmetic: no I/O.
 
 use super::autopilot::AutopilotKind;
@@ -26,6 +30,60 @@ use super::frames::offset_latlon;
 use super::link::Orbit;
 use crate::controller::pbvs::geolocate;
 use crate::geometry::{Attitude, GimbalAngles, Pixel};
+
+/// The grace between the vehicle core's loiter decision and the request
+/// (`loiter.grace_s`), on the bridge clock, seconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Grace {
+    due: Option<f64>,
+}
+
+/// What the bridge does while the vehicle core holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GraceStep {
+    /// Within the grace: the last steering setpoint goes on.
+    Steer,
+    /// The grace ran out with no command: ask for the loiter now.
+    Loiter,
+    /// No grace running (none began, or a command or a mode change ended it).
+    Idle,
+}
+
+impl Grace {
+    /// The core decided the loiter at `now`: with `grace_s` > 0 the request
+    /// waits that long; true when it is to go out at once.
+    pub fn lapse(&mut self, now: f64, grace_s: f64) -> bool {
+        if grace_s > 0.0 {
+            self.due = Some(now + grace_s);
+            false
+        } else {
+            true
+        }
+    }
+
+    /// Commands flow: no loiter is pending.
+    pub fn cancel(&mut self) {
+        self.due = None;
+    }
+
+    /// The step at `now`: `in_control` (armed, in the command mode) and
+    /// `commanded` (a command in force again) end the grace without a
+    /// loiter.
+    pub fn step(&mut self, now: f64, in_control: bool, commanded: bool) -> GraceStep {
+        let Some(due) = self.due else {
+            return GraceStep::Idle;
+        };
+        if !in_control || commanded {
+            self.due = None;
+            GraceStep::Idle
+        } else if now >= due {
+            self.due = None;
+            GraceStep::Loiter
+        } else {
+            GraceStep::Steer
+        }
+    }
+}
 
 /// The last geolocated target.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -126,6 +184,33 @@ pub fn request(kind: AutopilotKind, cfg: &Loiter, fix: Option<TargetFix>, now_s:
 mod tests {
     use super::*;
     use crate::onboard::frames::enu_offset;
+
+    #[test]
+    fn the_grace_bridges_a_short_lapse_and_loiters_after_a_long_one() {
+        let mut g = Grace::default();
+        assert_eq!(g.step(0.0, true, false), GraceStep::Idle);
+        // No grace configured: the loiter at once.
+        assert!(g.lapse(1.0, 0.0));
+        assert_eq!(g.step(1.0, true, false), GraceStep::Idle);
+        // A 2.5 s grace from 10 s: steering until 12.5, then the loiter, once.
+        assert!(!g.lapse(10.0, 2.5));
+        assert_eq!(g.step(10.0, true, false), GraceStep::Steer);
+        assert_eq!(g.step(12.49, true, false), GraceStep::Steer);
+        assert_eq!(g.step(12.5, true, false), GraceStep::Loiter);
+        assert_eq!(g.step(12.6, true, false), GraceStep::Idle);
+        // A command within the grace: no loiter, and none later.
+        assert!(!g.lapse(20.0, 2.5));
+        assert_eq!(g.step(21.0, true, true), GraceStep::Idle);
+        assert_eq!(g.step(30.0, true, false), GraceStep::Idle);
+        // Out of control (a pilot took over) within the grace: none either.
+        assert!(!g.lapse(40.0, 2.5));
+        assert_eq!(g.step(41.0, false, false), GraceStep::Idle);
+        assert_eq!(g.step(43.0, true, false), GraceStep::Idle);
+        // Streaming again cancels it.
+        assert!(!g.lapse(50.0, 2.5));
+        g.cancel();
+        assert_eq!(g.step(60.0, true, false), GraceStep::Idle);
+    }
 
     #[test]
     fn the_fix_is_where_the_camera_looks() {

@@ -16,9 +16,11 @@
 //!   TEMPORARILY_REJECTED ([`RETRY_BUSY_S`]), later after a refusal
 //!   ([`RETRY_REFUSED_S`]) or an unanswered request, and counts each
 //!   answer;
-//! - yields when OFFBOARD is left without its asking (the pilot switched
-//!   modes, or a PX4 failsafe took over): it asks nothing more until
-//!   OFFBOARD is entered again by someone else.
+//! - yields when OFFBOARD is left without its asking: it asks nothing more
+//!   until OFFBOARD is entered again by someone else. A PX4 failsafe that
+//!   took it out (the heartbeat's `system_status` CRITICAL: PX4 sets it
+//!   while armed in a failsafe, e.g. its own offboard-loss failsafe) is
+//!   counted apart from a mode change by the pilot or a GCS.
 //!
 //! With `[px4] switch = "pilot"` it never asks: the stream flows while
 //! commanded and the pilot switches. Pure: the caller passes its clock
@@ -82,8 +84,14 @@ pub struct OffboardCounts {
     pub refused: u64,
     /// Times OFFBOARD was entered (seen in the heartbeat).
     pub entries: u64,
-    /// Times OFFBOARD was left without the bridge asking (it yielded).
+    /// Times OFFBOARD was left without the bridge asking and not in a
+    /// failsafe: a pilot's or a GCS's mode change (it yielded).
     pub yields: u64,
+    /// Times PX4's own failsafe took it out of OFFBOARD (the heartbeat's
+    /// `system_status` CRITICAL; e.g. the offboard-loss failsafe after
+    /// COM_OF_LOSS_T without setpoints). It yielded too.
+    #[serde(default)]
+    pub failsafes: u64,
 }
 
 /// The OFFBOARD sequencing (see the module docs).
@@ -149,8 +157,9 @@ impl Offboard {
         }
     }
 
-    /// The heartbeat's mode at `now`: entries and exits of OFFBOARD.
-    pub fn observe(&mut self, offboard: bool) {
+    /// The heartbeat's mode: entries and exits of OFFBOARD, `failsafe`
+    /// when its `system_status` says PX4 is in a failsafe.
+    pub fn observe(&mut self, offboard: bool, failsafe: bool) {
         match (self.was_offboard, offboard) {
             (Some(true), true) | (Some(false) | None, false) => {}
             (Some(false) | None, true) => {
@@ -165,7 +174,11 @@ impl Offboard {
                     self.asked_out = false;
                 } else {
                     self.yielded = true;
-                    self.counts.yields += 1;
+                    if failsafe {
+                        self.counts.failsafes += 1;
+                    } else {
+                        self.counts.yields += 1;
+                    }
                 }
             }
         }
@@ -279,7 +292,7 @@ mod tests {
         assert!(o.on_ack(12.7, 0));
         assert!(run(&mut o, 12.8, 15.0, IN_LOITER).is_empty());
         // ...and the heartbeat says OFFBOARD: entered, nothing more asked.
-        o.observe(true);
+        o.observe(true, false);
         let inside = Observed {
             offboard: true,
             ..IN_LOITER
@@ -331,13 +344,13 @@ mod tests {
         // In OFFBOARD, then out of it without the bridge asking: yielded,
         // and not asked again even from AUTO.LOITER; the stream goes on so
         // that the pilot can give control back.
-        o.observe(true);
-        o.observe(false);
+        o.observe(true, false);
+        o.observe(false, false);
         assert!(o.yielded());
         assert!(o.keep_streaming(IN_POSCTL));
         assert!(run(&mut o, 10.0, 20.0, IN_LOITER).is_empty());
         // The pilot switches OFFBOARD on again: the bridge has it back.
-        o.observe(true);
+        o.observe(true, false);
         assert!(!o.yielded());
         assert_eq!((o.counts().entries, o.counts().yields), (2, 1));
     }
@@ -345,10 +358,10 @@ mod tests {
     #[test]
     fn after_its_own_loiter_the_bridge_keeps_offboard_available_and_takes_it_back() {
         let mut o = Offboard::new(Switch::Bridge);
-        o.observe(true);
+        o.observe(true, false);
         // Commands lapse: the bridge orbits (AUTO.LOITER), not a yield.
         o.loiter_requested();
-        o.observe(false);
+        o.observe(false, false);
         assert!(!o.yielded());
         // The harmless setpoint flows through the loiter; nothing is asked.
         assert!(o.keep_streaming(IDLE));
@@ -357,6 +370,25 @@ mod tests {
         let asked = run(&mut o, 30.0, 30.2, IN_LOITER);
         assert_eq!(asked, vec![30.0]);
         assert_eq!(o.counts().yields, 0);
+    }
+
+    #[test]
+    fn a_px4_failsafe_out_of_offboard_is_counted_apart_from_a_pilot() {
+        let mut o = Offboard::new(Switch::Bridge);
+        o.observe(true, false);
+        // The stream lapsed past COM_OF_LOSS_T: PX4's failsafe leaves
+        // OFFBOARD with the heartbeat CRITICAL. The bridge yields...
+        o.observe(false, true);
+        assert!(o.yielded());
+        assert!(run(&mut o, 0.0, 10.0, IN_LOITER).is_empty());
+        // ...until someone enters OFFBOARD again; then a pilot's switch.
+        o.observe(true, false);
+        o.observe(false, false);
+        let c = o.counts();
+        assert_eq!((c.entries, c.failsafes, c.yields), (2, 1, 1));
+        // A failsafe flag while staying out changes no count.
+        o.observe(false, true);
+        assert_eq!(o.counts(), c);
     }
 
     #[test]

@@ -76,6 +76,7 @@ impl Readings {
                 component,
                 armed,
                 custom_mode,
+                ..
             } => {
                 self.target = Some(Target { system, component });
                 self.armed = armed;
@@ -235,6 +236,7 @@ mod tests {
             component: 1,
             armed: true,
             custom_mode: 15,
+            critical: false,
         };
         assert!(!lock.admit((1, 1), &att), "nothing before a heartbeat");
         assert!(lock.admit((1, 1), &hb) && lock.locked() == Some((1, 1)));

@@ -55,12 +55,14 @@ impl Bridge {
     }
 
     /// PX4: a heartbeat's mode, for the OFFBOARD entries and yields.
-    pub(super) fn on_px4_mode(&mut self, custom_mode: u32) {
+    pub(super) fn on_px4_mode(&mut self, custom_mode: u32, failsafe: bool) {
         let wanted = self.wanted_mode;
         let Some(p) = self.px4.as_mut() else { return };
         let before = p.offboard.counts();
-        p.offboard
-            .observe(autopilot::mode_matches(AutopilotKind::Px4, custom_mode, wanted));
+        p.offboard.observe(
+            autopilot::mode_matches(AutopilotKind::Px4, custom_mode, wanted),
+            failsafe,
+        );
         let after = p.offboard.counts();
         let id = &self.config.id;
         if after.entries > before.entries {
@@ -69,6 +71,10 @@ impl Bridge {
         if after.yields > before.yields {
             p.hold_msl = None;
             tracing::warn!(%id, "PX4 left OFFBOARD without the bridge asking (custom_mode {custom_mode:#x}): yielded until OFFBOARD is entered again");
+        }
+        if after.failsafes > before.failsafes {
+            p.hold_msl = None;
+            tracing::warn!(%id, "PX4's own failsafe took it out of OFFBOARD (custom_mode {custom_mode:#x}): yielded until OFFBOARD is entered again");
         }
         self.report.offboard = after;
     }

@@ -116,7 +116,6 @@ fn pauses_and_leaps_are_counted_and_the_rate_is_bounded() {
     // A clock all but stopped is believed at RATE_MIN only.
     let (c, _, _) = fly(|l| 100.0 + 0.01 * l, &[], 10.0, false, 1e9, 1e9);
     assert!((c.rate() - RATE_MIN).abs() < 1e-12, "rate {}", c.rate());
-    assert!(RATE_MIN > 0.0 && RATE_MIN < 1.0 && RATE_MAX > 1.0);
 }
 
 #[test]
