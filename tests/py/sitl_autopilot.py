@@ -90,27 +90,48 @@ def matrix_euler(r):
     return math.atan2(r[2][1], r[2][2]), pitch, math.atan2(r[1][0], r[0][0])
 
 
+# The slowest a simulator is waited for, of real time x speed-up (PX4's SIH
+# ran at 0.37 of real time over 10 s with other builds on the two cores).
+SLOWEST = 0.25
+
+
 class ApClock:
-    """The autopilot's boot time in seconds, from (boot time, arrival) pairs:
-    the least-delayed of the last 64 sets the offset. `speedup` is how much
-    faster than the wall clock the autopilot runs."""
+    """The autopilot's boot time in seconds, from (boot time, arrival) pairs.
+    A lockstep simulator runs slower than `speedup` times the wall clock
+    when the machine is loaded (PX4's SIH at 0.4-1.0 of real time), so one
+    offset drifts: the rate is the chord of the last 3 s of pairs (their
+    least-delayed ends), and the least-delayed of the last 10 pairs (0.2 s
+    at 50 Hz) sets where the line passes."""
 
     def __init__(self, speedup):
         self.speedup = speedup
-        self.samples = []
+        self.samples = []  # (boot, wall) of the last 3 s
+        self.rate = float(speedup)
         self.offset = None
+        self.pairs = []  # (wall, boot) about once a wall second, for the figures
 
     def feed(self, boot_s, wall):
         if self.samples and boot_s + 1.0 < self.samples[-1][0]:
             self.samples = []  # a reboot
-        self.samples.append((boot_s, boot_s - self.speedup * wall))
-        self.samples = self.samples[-64:]
-        self.offset = max(o for _, o in self.samples)
+            self.pairs = []
+        self.samples.append((boot_s, wall))
+        while wall - self.samples[0][1] > 3.0:
+            self.samples.pop(0)
+        first, last = self.samples[: len(self.samples) // 2], self.samples[len(self.samples) // 2:]
+        if wall - self.samples[0][1] >= 1.0 and first and last:
+            # Least-delayed end of each half at the current rate, the chord between them.
+            a = max(first, key=lambda p: p[0] - self.rate * p[1])
+            b = max(last, key=lambda p: p[0] - self.rate * p[1])
+            if b[1] - a[1] > 0.5:
+                self.rate = min(20.0 * self.speedup, max(0.05 * self.speedup, (b[0] - a[0]) / (b[1] - a[1])))
+        self.offset = max(b - self.rate * w for b, w in self.samples[-10:])
+        if not self.pairs or wall - self.pairs[-1][0] >= 1.0:
+            self.pairs.append((wall, boot_s))
 
     def now(self, wall=None):
         if self.offset is None:
             return None
-        return self.speedup * (time.time() if wall is None else wall) + self.offset
+        return self.rate * (time.time() if wall is None else wall) + self.offset
 
 
 class Truth:
@@ -219,13 +240,19 @@ class Autopilot:
         self.params = {}
 
     def wait_until(self, what, cond, sim_seconds):
-        """Poll until cond() (at most `sim_seconds` of autopilot time, scaled
-        to the wall clock by the speed-up, plus 10 s)."""
-        end = time.time() + sim_seconds / self.args.speedup + 10.0
+        """Poll until cond(), at most `sim_seconds` of autopilot time (as its
+        clock runs: a lockstep simulator on a loaded machine falls behind
+        the wall clock) and at most `sim_seconds` / (speed-up x SLOWEST) + 10
+        wall seconds."""
+        end = time.time() + sim_seconds / (self.args.speedup * SLOWEST) + 10.0
+        start = self.clock.now()
         while time.time() < end:
             self.poll(0.05)
             if cond():
                 return
+            now = self.clock.now()
+            if start is not None and now is not None and now - start > sim_seconds + 10.0:
+                break
         raise SystemExit(f"sitl_camera: {what} not reached within {sim_seconds} s of autopilot time")
 
 
@@ -243,7 +270,7 @@ class Autopilot:
         """Arm, asking again every 3 s through the start-up refusals
         (ArduPlane's pre-arm checks and "Gyros inconsistent", PX4's "Resolve
         system health failures first")."""
-        end = time.time() + sim_seconds / self.args.speedup + 10
+        end = time.time() + sim_seconds / (self.args.speedup * SLOWEST) + 10
         tries = 0
         while time.time() < end:
             tries += 1

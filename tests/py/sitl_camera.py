@@ -40,6 +40,7 @@ import os
 import socket
 import sys
 import threading
+import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import sitl_autopilot as sa  # noqa: E402
@@ -138,6 +139,7 @@ class Recorder:
         self.tap = []  # (t, direction, kind, fields)
         self.events = []
         self.bridge_ids = None
+        self.pixels = []  # (wall arrival, pixels.t): the bridge's capture times
 
     def on_tap(self, direction, m, wall):
         t = self.clock.now(wall)
@@ -185,6 +187,15 @@ class Recorder:
         with self.lock:
             self.states.append(s)
 
+    def on_pixels(self, sample):
+        wall = time.time()
+        try:
+            p = json.loads(sample.payload.to_string())
+        except ValueError:
+            return
+        with self.lock:
+            self.pixels.append((wall, p.get("t")))
+
     def on_cmd(self, sample):
         try:
             c = json.loads(sample.payload.to_string())
@@ -206,6 +217,7 @@ def open_zenoh(endpoint, prefix, vid, rec):
     subs = [
         session.declare_subscriber(f"{prefix}/uav/{vid}/state", rec.on_state),
         session.declare_subscriber(f"{prefix}/uav/{vid}/cmd", rec.on_cmd),
+        session.declare_subscriber(f"{prefix}/uav/{vid}/pixels", rec.on_pixels),
     ]
     return session, subs
 
@@ -260,7 +272,7 @@ def run(args):
             boxes = [{"x": px[0] - size / 2, "y": px[1] - size / 4, "w": size, "h": size / 2, "confidence": 0.9, "label": "car"}]
         stamp = tr.t if args.detector_clock == "autopilot" else tr.wall
         det.sendto((json.dumps({"t": stamp, "boxes": boxes}) + "\n").encode(), (det_host, int(det_port)))
-        frame = {**row, "k": k, "target": (te, tn), "target_v": (tve, tvn), "range": math.hypot(te - e, tn - n),
+        frame = {**row, "wall": tr.wall, "k": k, "target": (te, tn), "target_v": (tve, tvn), "range": math.hypot(te - e, tn - n),
                  "in_image": inside, "u": px[0] if px else None, "v": px[1] if px else None}
         with rec.lock:
             rec.frames.append(frame)

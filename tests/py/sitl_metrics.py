@@ -263,9 +263,30 @@ def phase_figures(rec, args, truth, t0, t1, turn_in, command_mode):
     }
     out.update(spread(errs, "dir_err_deg"))
     out.update(spread(banked, "dir_err_banked_deg"))
+    out["series"] = phase_series(rec, frames, t0)
     out.update(setpoints(rec, t0, t1))
     out.update(gimbal_follow(rec, truth, t0, t1))
     return out
+
+
+def phase_series(rec, frames, t0, every=5.0):
+    """One row every `every` s of the phase, for reading a flight back:
+    seconds into it, range (m), roll (deg), the station's last yaw rate
+    (rad/s) and the commands of the last `every` s."""
+    cmds = sorted((t, c) for t, c in rec.cmds if t is not None)
+    ts = [t for t, _ in cmds]
+    rows, next_k = [], 0.0
+    for f in frames:
+        k = f["t"] - t0
+        if k < next_k:
+            continue
+        next_k = k + every
+        i = bisect.bisect_right(ts, f["t"]) - 1
+        yaw = cmds[i][1].get("yaw_rate") if i >= 0 else None
+        n = i + 1 - bisect.bisect_left(ts, f["t"] - every)
+        rows.append([round(k, 1), round(f["range"], 1), round(math.degrees(f["roll"]), 1),
+                     round(yaw, 3) if isinstance(yaw, (int, float)) else None, n])
+    return rows
 
 
 def loiter_figures(rec, truth, t0, t1, home):
@@ -349,6 +370,53 @@ def flags_timeline(rec):
     return at, seen
 
 
+def clock_figures(rec, clock, t_hand):
+    """The autopilot's clock against the wall clock, and the bridge's
+    capture times against the stand-in's: `rate` is autopilot seconds per
+    wall second over the flight divided by the speed-up (1 for a simulator
+    that keeps up), `rate_10s` its least and greatest over 10 s windows;
+    `capture_err_ms` is each `pixels.t` minus the autopilot time of the
+    frame it was made from (the last one sent before it arrived), from
+    the hand-over on, with `capture_err_series` one every 10 s."""
+    pairs = list(clock.pairs)
+    out = {}
+    if len(pairs) >= 2:
+        (w0, b0), (w1, b1) = pairs[0], pairs[-1]
+        out["rate"] = (b1 - b0) / (w1 - w0) / clock.speedup if w1 > w0 else None
+        rates = []
+        for i in range(len(pairs)):
+            j = bisect.bisect_left([p[0] for p in pairs], pairs[i][0] + 10.0)
+            if j < len(pairs):
+                rates.append((pairs[j][1] - pairs[i][1]) / (pairs[j][0] - pairs[i][0]) / clock.speedup)
+        if rates:
+            out["rate_10s"] = [min(rates), max(rates)]
+    frames = [(f["wall"], f["t"]) for f in rec.frames if f.get("wall") is not None]
+    walls = [w for w, _ in frames]
+    errs, series, next_k = [], [], 0.0
+    for wall, t in rec.pixels:
+        i = bisect.bisect_right(walls, wall) - 1
+        if t is None or i < 0 or frames[i][1] is None or frames[i][1] < t_hand:
+            continue
+        e = 1000.0 * (t - frames[i][1])
+        errs.append(e)
+        k = frames[i][1] - t_hand
+        if k >= next_k:
+            series.append([round(k, 1), round(e, 1)])
+            next_k = k + 10.0
+    if errs:
+        mags = [abs(e) for e in errs]
+        out["capture_err_ms"] = {"n": len(errs), "p50": percentile(mags, 50), "p95": percentile(mags, 95), "max": max(mags),
+                                 "mean": sum(errs) / len(errs)}
+        out["capture_err_series"] = series
+    out["pixels_seen"] = len(rec.pixels)
+    try:
+        with open("/proc/loadavg") as f:
+            out["loadavg"] = [float(x) for x in f.read().split()[:3]]
+    except OSError:
+        pass
+    return out
+
+
 def summary(rec, args, home, home_alt, state):
     with rec.lock:
         truth = Series(rec.truth)
@@ -376,6 +444,7 @@ def summary(rec, args, home, home_alt, state):
             "states_total": len(rec.states),
             "cmds_total": len(rec.cmds),
             "pre": {**spread(pre_errs, "yaw_locked_dir_err_deg"), "modes": modes(rec, pre0, t_hand)},
+            "clock": clock_figures(rec, rec.clock, t_hand),
         }
         out.update(intervals(rec))
         t = t_hand

@@ -6,7 +6,8 @@
 //! report are what the tests assert on.
 //!
 //! Loopback only: free ports, multicast scouting off, a unique key prefix,
-//! every wait bounded by the flight's length at the SITL's speed-up.
+//! every wait bounded by the flight's length at the SITL's speed-up (for a
+//! lockstep simulator down to a quarter of it), one flight at a time.
 
 use super::net::{free_udp_port, unique_prefix};
 use super::process::{Kid, exe, spawn_station_process};
@@ -164,8 +165,15 @@ fn bridge_report(bridge: &mut Group, limit: Duration) -> serde_json::Value {
     serde_json::Value::Null
 }
 
-/// Fly `flight` on the SITL at `sitl_path` (found by [`super::sitl::without_sitl`]).
+/// One SITL flight at a time in this process: the suite runs tests on
+/// parallel threads, and two lockstep simulators beside each other (and
+/// beside the rest of the suite on two cores) would only slow both.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Fly `flight` on the SITL at `sitl_path` (found by [`super::sitl::without_sitl`]),
+/// after any other flight of this process has landed.
 pub fn fly(test: &str, sitl_path: &Path, flight: &Flight) -> Flown {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let root = super::root();
     let k = speedup();
     let prefix = unique_prefix("sitl");
@@ -209,7 +217,10 @@ pub fn fly(test: &str, sitl_path: &Path, flight: &Flight) -> Flown {
         .split(',')
         .filter_map(|p| p.split(':').nth(1)?.parse::<f64>().ok())
         .sum();
-    let limit = |sim_s: f64| Duration::from_secs_f64(sim_s / k + 60.0);
+    // A lockstep SIH on a loaded machine runs as slowly as 0.37 of real
+    // time: wait for down to a quarter (the stand-in's own waits, bounded
+    // alike, end it sooner when the autopilot's clock has run out).
+    let limit = |sim_s: f64| Duration::from_secs_f64(sim_s / (k * 0.25) + 60.0);
     let first = flight.camera.phases.split(':').next().unwrap_or("track");
     camera.phase(first, limit(200.0));
     eprintln!("{test}: handed over after {:.1} s", start.elapsed().as_secs_f64());
