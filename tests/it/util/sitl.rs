@@ -156,12 +156,20 @@ impl Group {
     }
 
     /// SIGKILL the group and reap the leader.
+    ///
+    /// killpg(2) itself, never the `kill` command: procps-ng 4.0's `kill
+    /// -KILL -12345` (Debian's, no `--`) reads the group as the option
+    /// `-1` and sends kill(-1, SIGKILL), which as root ends every process
+    /// on the machine whenever the group id starts with a 1.
     pub fn kill(&mut self) {
         if let Some(mut c) = self.0.take() {
-            let _ = Command::new("kill")
-                .args(["-KILL", &format!("-{}", c.id())])
-                .stderr(Stdio::null())
-                .status();
+            let group = i32::try_from(c.id())
+                .ok()
+                .filter(|p| *p > 1)
+                .and_then(rustix::process::Pid::from_raw);
+            if let Some(group) = group {
+                let _ = rustix::process::kill_process_group(group, rustix::process::Signal::KILL);
+            }
             let _ = c.kill();
             let _ = c.wait();
         }
@@ -485,4 +493,42 @@ impl Camera {
     pub fn kill(&mut self) {
         self.process.kill();
     }
+}
+
+/// Whether process `pid` is gone or a zombie (`/proc/PID/stat`'s state).
+fn ended(pid: &str) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).map_or(true, |s| {
+        s.rsplit(')').next().is_some_and(|r| r.trim_start().starts_with('Z'))
+    })
+}
+
+/// [`Group::kill`] ends the whole group, a grandchild of its leader too,
+/// and nothing outside it (a bystander in its own group lives on). The
+/// `kill -KILL -PGID` it replaced reached no group at all on procps-ng 4.0
+/// (the grandchild lived) unless the id started with a 1, and then every
+/// process on the machine: this test must not be run against that code.
+#[test]
+fn a_group_kill_ends_its_group_and_spares_a_bystander() {
+    let mut bystander = Group::spawn(Command::new("sleep").arg("30"), "a bystander");
+    let mut group = Group::spawn(
+        Command::new("sh")
+            .args(["-c", "sleep 30 & echo $!; wait"])
+            .stdout(Stdio::piped()),
+        "a group",
+    );
+    let stdout = group.child().and_then(|c| c.stdout.take()).unwrap();
+    let mut line = String::new();
+    std::io::BufReader::new(stdout).read_line(&mut line).unwrap();
+    let grandchild = line.trim().to_owned();
+    assert!(!ended(&grandchild), "the grandchild {grandchild} never ran");
+    group.kill();
+    let end = Instant::now() + Duration::from_secs(5);
+    while !ended(&grandchild) && Instant::now() < end {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(
+        ended(&grandchild),
+        "the grandchild {grandchild} outlived its group's kill"
+    );
+    assert!(bystander.running(), "the bystander was killed too");
 }
