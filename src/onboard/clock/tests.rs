@@ -78,17 +78,19 @@ fn a_rate_that_changes_is_followed_within_the_window() {
     assert!((c.rate() - 0.85).abs() < 1e-3, "rate {}", c.rate());
 }
 
+/// Real time; the simulator stands still from 20 to 23 s and goes on from
+/// where it stopped.
+fn paused(l: f64) -> f64 {
+    if l < 20.0 {
+        100.0 + l
+    } else {
+        120.0 + (l - 23.0).max(0.0)
+    }
+}
+
 #[test]
 fn a_paused_simulator_starts_the_fit_afresh() {
-    // Real time; the simulator stands still from 20 to 23 s and goes on
-    // from where it stopped.
-    let truth = |l: f64| {
-        if l < 20.0 {
-            100.0 + l
-        } else {
-            120.0 + (l - 23.0).max(0.0)
-        }
-    };
+    let truth = paused;
     let (c, before, _) = fly(truth, &[(20.0, 23.0)], 20.0, true, 3.0, 3.0);
     assert!(before < 0.004, "worst capture error {before} s before the pause");
     assert_eq!(c.jumps(), 0);
@@ -99,13 +101,7 @@ fn a_paused_simulator_starts_the_fit_afresh() {
 
 #[test]
 fn pauses_and_leaps_are_counted_and_the_rate_is_bounded() {
-    let truth = |l: f64| {
-        if l < 20.0 {
-            100.0 + l
-        } else {
-            120.0 + (l - 23.0).max(0.0)
-        }
-    };
+    let truth = paused;
     let (c, _, _) = fly(truth, &[(20.0, 23.0)], 40.0, false, 3.0, 3.0);
     assert_eq!((c.jumps(), c.resets()), (1, 0));
     // Autopilot time leaps 5 s ahead: a message cannot arrive early.

@@ -94,8 +94,8 @@ pub fn without_sitl(test: &str, autopilot: Autopilot) -> Option<PathBuf> {
 }
 
 /// The SITL speed-up the tests use: `KEEPSIGHT_SITL_SPEEDUP` (default 1;
-/// the bridge's and the station's clocks are the wall clock today, see
-/// `/work/brief/SITL-FINDINGS.md`).
+/// the bridge maps capture times at any rate, but the validity of the
+/// station's commands is still wall time on the bridge).
 pub fn speedup() -> f64 {
     std::env::var("KEEPSIGHT_SITL_SPEEDUP")
         .ok()
