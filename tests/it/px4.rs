@@ -12,11 +12,12 @@
 //! OFFBOARD, whether its TECS holds height and airspeed under the bridge's
 //! setpoints, its gimbal manager's frames and timeouts, and its orbit.
 //!
-//! Both flights are `#[ignore]`d (run them with `cargo test --features
-//! nlopt --test it px4:: -- --ignored --nocapture --test-threads=1`): the
-//! take-over flight passes when the station answers most frames (1 of 2
-//! runs on a loaded machine), and fails when its commands lapse for
-//! seconds (`docs/REPRODUCTION.md`: the clock drift of a lagging SIH).
+//! Both flights run in the suite where a PX4 SITL is found
+//! (`$KEEPSIGHT_PX4` or `../shared/sitl/px4/`, else a loud skip,
+//! `util::sitl`), 3-4 minutes each at speed-up 1. The SIH is lockstep and
+//! on a loaded machine runs at 0.4-1.0 of real time: the bridge's clock
+//! model (`onboard::clock`) and the stand-in's follow it, and every wait
+//! is bounded for a SIH down to a quarter of real time.
 
 use crate::util::flight::{Airframe, Checks, fly, num};
 use crate::util::sitl::Autopilot;
@@ -53,7 +54,6 @@ fn offboard(mode: f64) -> bool {
 /// bridge is in OFFBOARD again within 2 s of its first command. Then the
 /// goals, for this target.
 #[test]
-#[ignore = "issue 26: passes when the station answers steadily; on a loaded machine it lapses (run with --ignored)"]
 fn px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orbiting_on_loss() {
     let test = "px4::px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orbiting_on_loss";
     let Some(sitl) = SIH.ready(test) else {
@@ -106,7 +106,6 @@ fn px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orb
 
 /// A static target, 100 s of tracking: the goals, and the figures printed.
 #[test]
-#[ignore = "issue 26: the goals need a station that answers steadily (run with --ignored)"]
 fn px4_sih_goal_static_target() {
     let test = "px4::px4_sih_goal_static_target";
     let Some(sitl) = SIH.ready(test) else {
