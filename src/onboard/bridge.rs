@@ -12,6 +12,7 @@
 use super::autopilot::{self, AutopilotKind};
 use super::clock::{self, AutopilotClock};
 use super::config::{DetectorClock, Longitudinal, OnboardConfig, PixelSource};
+use super::detector::{FrameRefusal, capture_time};
 use super::link::{self, AttitudeUse, Link, Target, Telemetry};
 use super::mount::MountReport;
 use super::offboard::Offboard;
@@ -19,7 +20,7 @@ use super::readings::{HEARTBEAT_TIMEOUT, Readings, SourceLock};
 use super::setpoints::{GimbalRates, PathSetpoint, Shaper};
 use super::streams::{Answer, Streams};
 use super::turn::TurnEfficiency;
-use super::{FrameRefusals, OnboardReport, detector, gimbal, loiter};
+use super::{OnboardReport, detector, gimbal, loiter};
 use crate::vehicle::gate::GateConfig;
 use crate::vehicle::{CoreConfig, Decision, Outcome, VehicleCore};
 use crate::wire::{self, Pixels};
@@ -46,42 +47,6 @@ fn unix_now() -> f64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64())
-}
-
-/// Why a frame was not published.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum FrameRefusal {
-    Malformed,
-    NoClock,
-    Future,
-    TooOld,
-    OutOfOrder,
-}
-
-impl FrameRefusal {
-    fn count(self, r: &mut FrameRefusals) {
-        let n = match self {
-            Self::Malformed => &mut r.malformed,
-            Self::NoClock => &mut r.no_clock,
-            Self::Future => &mut r.future,
-            Self::TooOld => &mut r.too_old,
-            Self::OutOfOrder => &mut r.out_of_order,
-        };
-        *n += 1;
-    }
-}
-
-/// A capture at `capture_local` (bridge clock, s) on the autopilot's clock,
-/// if the clock is known and the capture is neither from the future nor
-/// older than 5 s (`now_local`).
-fn capture_time(clock: &AutopilotClock, capture_local: f64, now_local: f64) -> Result<f64, FrameRefusal> {
-    if capture_local > now_local + 0.05 {
-        return Err(FrameRefusal::Future);
-    }
-    if capture_local < now_local - 5.0 {
-        return Err(FrameRefusal::TooOld);
-    }
-    clock.to_autopilot(capture_local).ok_or(FrameRefusal::NoClock)
 }
 
 /// How the bridge steers (`docs/ONBOARD.md`).

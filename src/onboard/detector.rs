@@ -14,8 +14,13 @@
 //! [`Tracker`] picks the tracked target: among the boxes at or above the
 //! confidence threshold, the one nearest to the last pick (the most
 //! confident one when there is none), and reports "no detection" when none
-//! passes. Untrusted bytes: everything is checked; nothing here panics.
+//! passes. [`capture_time`] puts a capture on the autopilot's clock unless
+//! it is from the future or older than 5 s, and [`FrameRefusal`] says why a
+//! frame (a detector line or a camera's report) was not published.
+//! Untrusted bytes: everything is checked; nothing here panics.
 
+use super::FrameRefusals;
+use super::clock::AutopilotClock;
 use serde::Deserialize;
 
 /// The longest line accepted, bytes.
@@ -192,6 +197,48 @@ impl Tracker {
 pub fn pixel_from_normalised(x: f64, y: f64, width: u32, height: u32) -> Option<(f64, f64)> {
     let inside = |a: f64| a.is_finite() && (0.0..=1.0).contains(&a);
     (inside(x) && inside(y)).then(|| ((x - 0.5) * f64::from(width), (y - 0.5) * f64::from(height)))
+}
+
+/// Why a frame was not published.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameRefusal {
+    /// Not a valid detector line or frame.
+    Malformed,
+    /// Before the autopilot's clock was known.
+    NoClock,
+    /// Captured after it arrived.
+    Future,
+    /// Captured more than 5 s before it arrived.
+    TooOld,
+    /// Not newer than the frame published last.
+    OutOfOrder,
+}
+
+impl FrameRefusal {
+    /// Count it in the report's `refused_frames`.
+    pub fn count(self, r: &mut FrameRefusals) {
+        let n = match self {
+            Self::Malformed => &mut r.malformed,
+            Self::NoClock => &mut r.no_clock,
+            Self::Future => &mut r.future,
+            Self::TooOld => &mut r.too_old,
+            Self::OutOfOrder => &mut r.out_of_order,
+        };
+        *n += 1;
+    }
+}
+
+/// A capture at `capture_local` (bridge clock, s) on the autopilot's clock,
+/// if the clock is known and the capture is neither from the future nor
+/// older than 5 s (`now_local`).
+pub fn capture_time(clock: &AutopilotClock, capture_local: f64, now_local: f64) -> Result<f64, FrameRefusal> {
+    if capture_local > now_local + 0.05 {
+        return Err(FrameRefusal::Future);
+    }
+    if capture_local < now_local - 5.0 {
+        return Err(FrameRefusal::TooOld);
+    }
+    clock.to_autopilot(capture_local).ok_or(FrameRefusal::NoClock)
 }
 
 #[cfg(test)]
