@@ -12,6 +12,7 @@
 use super::autopilot::{self, AutopilotKind};
 use super::clock::{self, AutopilotClock};
 use super::config::{DetectorClock, Longitudinal, OnboardConfig, PixelSource};
+use super::detector::{FrameRefusal, capture_time};
 use super::link::{self, AttitudeUse, Link, Target, Telemetry};
 use super::mount::MountReport;
 use super::offboard::Offboard;
@@ -46,15 +47,6 @@ fn unix_now() -> f64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64())
-}
-
-/// A capture at `capture_local` (bridge clock, s) on the autopilot's clock,
-/// if the offset is known and the capture is neither from the future nor
-/// older than 5 s (`now_local`).
-fn capture_time(clock: &AutopilotClock, capture_local: f64, now_local: f64) -> Option<f64> {
-    clock
-        .to_autopilot(capture_local)
-        .filter(|_| capture_local <= now_local + 0.05 && capture_local >= now_local - 5.0)
 }
 
 /// How the bridge steers (`docs/ONBOARD.md`).
@@ -108,9 +100,9 @@ pub struct Bridge {
     gimbal_streaming: bool,
     zero_gimbal_left: u8,
     holds: Holds,
-    /// The loiter decided at a lapse, asked at this time (bridge clock, s)
-    /// unless a command comes first (`loiter.grace_s`).
-    loiter_due: Option<f64>,
+    /// The loiter decided at a lapse, asked after `loiter.grace_s` unless a
+    /// command comes first.
+    grace: loiter::Grace,
     /// When the last command was applied, bridge clock, s.
     last_applied: Option<f64>,
     guide: Guide,
@@ -191,7 +183,7 @@ impl Bridge {
             gimbal_streaming: false,
             zero_gimbal_left: 0,
             holds: Holds::default(),
-            loiter_due: None,
+            grace: loiter::Grace::default(),
             last_applied: None,
             arbiter,
             target_fix: None,
@@ -240,8 +232,11 @@ impl Bridge {
             return;
         }
         self.readings.apply(t, at);
-        if let Telemetry::Heartbeat { custom_mode, .. } = t {
-            self.on_px4_mode(custom_mode);
+        if let Telemetry::Heartbeat {
+            custom_mode, critical, ..
+        } = t
+        {
+            self.on_px4_mode(custom_mode, critical);
         }
         match t {
             Telemetry::GimbalManager {
@@ -287,14 +282,15 @@ impl Bridge {
             {
                 let now_local = self.secs(Instant::now());
                 let capture = self.secs(at) - self.config.tracking.latency_ms / 1000.0;
-                if let Some(t) = capture_time(&self.clock, capture, now_local) {
-                    let (w, h) = (self.config.camera.width, self.config.camera.height);
-                    let pick = point
-                        .filter(|_| active)
-                        .and_then(|(x, y)| detector::pixel_from_normalised(x, y, w, h));
-                    if self.publish_frame(t, pick, now_local, out) {
-                        self.report.camera_frames += 1;
-                    }
+                let (w, h) = (self.config.camera.width, self.config.camera.height);
+                let pick = point
+                    .filter(|_| active)
+                    .and_then(|(x, y)| detector::pixel_from_normalised(x, y, w, h));
+                match capture_time(&self.clock, capture, now_local)
+                    .and_then(|t| self.publish_frame(t, pick, now_local, out))
+                {
+                    Ok(()) => self.report.camera_frames += 1,
+                    Err(why) => why.count(&mut self.report.refused_frames),
                 }
             }
             Telemetry::Attitude {
@@ -348,6 +344,8 @@ impl Bridge {
             self.last_frame_t = None;
         }
         self.report.clock_resets = self.clock.resets();
+        self.report.clock_jumps = self.clock.jumps();
+        self.report.clock_rate = self.clock.rate();
         let now = self.secs(Instant::now());
         let control = self.arbiter.control().label();
         if let Some(mut s) = self
@@ -365,10 +363,16 @@ impl Bridge {
 
     /// The frame captured at `t` (autopilot clock) with the pick `pick`:
     /// numbered by the core and published, if newer than the last one and
-    /// within the contract. Returns whether it went out.
-    fn publish_frame(&mut self, t: f64, pick: Option<(f64, f64)>, now_local: f64, out: &mut Vec<Publish>) -> bool {
+    /// within the contract.
+    fn publish_frame(
+        &mut self,
+        t: f64,
+        pick: Option<(f64, f64)>,
+        now_local: f64,
+        out: &mut Vec<Publish>,
+    ) -> Result<(), FrameRefusal> {
         if self.last_frame_t.is_some_and(|l| t <= l) {
-            return false;
+            return Err(FrameRefusal::OutOfOrder);
         }
         let camera = &self.config.camera;
         let mut msg = Pixels {
@@ -383,7 +387,7 @@ impl Bridge {
             height: camera.height,
         };
         if msg.validate().is_err() {
-            return false;
+            return Err(FrameRefusal::Malformed);
         }
         self.last_frame_t = Some(t);
         msg.seq = self.core.frame_sent(t, now_local, now_local);
@@ -393,7 +397,7 @@ impl Bridge {
             self.target_fix = self.fix_of(p, now_local).or(self.target_fix);
         }
         out.push(Publish::Pixels(wire::encode(&msg)));
-        true
+        Ok(())
     }
 
     /// The target's ground point for the frame just published: the pick
@@ -431,14 +435,21 @@ impl Bridge {
             if line.iter().all(u8::is_ascii_whitespace) {
                 continue;
             }
-            if !self.on_detector_line(line, now_local, now_unix, out) {
+            if let Err(why) = self.on_detector_line(line, now_local, now_unix, out) {
                 self.report.bad_detector_lines += 1;
+                why.count(&mut self.report.refused_frames);
             }
         }
     }
 
-    /// One detector line; false when it is refused.
-    fn on_detector_line(&mut self, line: &[u8], now_local: f64, now_unix: f64, out: &mut Vec<Publish>) -> bool {
+    /// One detector line, published or refused.
+    fn on_detector_line(
+        &mut self,
+        line: &[u8],
+        now_local: f64,
+        now_unix: f64,
+        out: &mut Vec<Publish>,
+    ) -> Result<(), FrameRefusal> {
         let det = match detector::parse_line(line) {
             Ok(d) => d,
             Err(e) => {
@@ -446,18 +457,16 @@ impl Bridge {
                     self.logged.0 = true;
                     tracing::warn!(id = %self.config.id, "refused a detector line: {e}");
                 }
-                return false;
+                return Err(FrameRefusal::Malformed);
             }
         };
         let capture_local = match (self.config.detector.clock, det.t) {
             (DetectorClock::Unix, Some(t)) => clock::local_from_unix(t, now_unix, now_local),
             (DetectorClock::Arrival, _) => now_local - self.config.detector.latency_ms / 1000.0,
-            (DetectorClock::Unix, None) => return false,
+            (DetectorClock::Unix, None) => return Err(FrameRefusal::Malformed),
         };
         // A capture from the future or older than 5 s is refused.
-        let Some(t) = capture_time(&self.clock, capture_local, now_local) else {
-            return false;
-        };
+        let t = capture_time(&self.clock, capture_local, now_local)?;
         let pick = self.tracker.pick(&det.boxes);
         self.publish_frame(t, pick, now_local, out)
     }
@@ -531,16 +540,17 @@ impl Bridge {
         let now_s = self.secs(now);
         match decision {
             Decision::Stream => {
-                self.loiter_due = None;
+                self.grace.cancel();
                 // Setpoints at the configured rate only.
                 if periodic {
                     self.stream(target, att.3, now);
                 }
             }
-            Decision::RequestLoiter if self.config.loiter.grace_s > 0.0 => {
-                self.loiter_due = Some(now_s + self.config.loiter.grace_s);
+            Decision::RequestLoiter => {
+                if self.grace.lapse(now_s, self.config.loiter.grace_s) {
+                    self.request_loiter(target, now);
+                }
             }
-            Decision::RequestLoiter => self.request_loiter(target, now),
             Decision::Hold => self.hold(target, (att.3, in_control), now, periodic),
         }
         self.px4_mode_request(target, now);
@@ -551,18 +561,16 @@ impl Bridge {
     /// command came and the bridge is still in control; otherwise PX4's
     /// keep-alive stream, or nothing.
     fn hold(&mut self, target: Target, (yaw_ned, in_control): (f64, bool), now: Instant, periodic: bool) {
-        if let Some(due) = self.loiter_due {
-            if !in_control || self.core.commanded(self.secs(now)) {
-                self.loiter_due = None;
-            } else if self.secs(now) >= due {
-                self.loiter_due = None;
-                self.request_loiter(target, now);
-            } else {
+        let now_s = self.secs(now);
+        match self.grace.step(now_s, in_control, self.core.commanded(now_s)) {
+            loiter::GraceStep::Steer => {
                 if periodic {
                     self.steer(target, yaw_ned, now);
                 }
                 return;
             }
+            loiter::GraceStep::Loiter => self.request_loiter(target, now),
+            loiter::GraceStep::Idle => {}
         }
         if !self.px4_keep_alive(target, now, periodic) {
             self.holds = Holds::default();
