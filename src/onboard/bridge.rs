@@ -21,7 +21,7 @@ use super::setpoints::{GimbalRates, PathSetpoint, Shaper};
 use super::streams::{Answer, Streams};
 use super::turn::TurnEfficiency;
 use super::{OnboardReport, detector, gimbal, loiter};
-use crate::vehicle::gate::GateConfig;
+use crate::vehicle::gate::{GateConfig, RateLimits};
 use crate::vehicle::{CoreConfig, Decision, Outcome, VehicleCore};
 use crate::wire::{self, Pixels};
 use px4::Px4Side;
@@ -163,7 +163,15 @@ impl Bridge {
             // Who may command this vehicle, and its failsafe, on the
             // bridge's clock; no failsafe before a first command.
             core: VehicleCore::new(CoreConfig {
-                gate: GateConfig::default(),
+                // A command beyond the `[limits]` it announces is refused whole.
+                gate: GateConfig {
+                    limits: RateLimits {
+                        yaw_rate: config.limits.yaw_rate_max,
+                        pan_rate: config.limits.pan_rate_max,
+                        tilt_rate: config.limits.tilt_rate_max,
+                    },
+                    ..GateConfig::default()
+                },
                 grace_until: None,
             }),
             config,
