@@ -106,7 +106,8 @@ pub struct OnboardReport {
     /// Commands refused by the decoder.
     pub rejected_cmds: u64,
     /// Valid commands refused by the command gate (`vehicle::gate`): not an
-    /// answer to a recent frame, repeated, or from a station not followed.
+    /// answer to a recent frame, repeated, from a station not followed, or
+    /// beyond the rates the bridge announces (`[limits]`).
     #[serde(default)]
     pub refused_cmds: u64,
     /// SET_ATTITUDE_TARGET messages sent.

@@ -154,6 +154,7 @@ impl StationConfig {
             max_time_jump_s: self.max_time_jump_s,
             forget_stale_s: self.forget_stale_s,
             record: self.record_dir.is_some(),
+            standby: crate::control::StandbyRule::CURRENT,
         }
     }
 

@@ -258,7 +258,11 @@ fn commanded_then_loitering(fake: &serde_json::Value, rep: &OnboardReport, last_
     assert!(fake["gimbal_setpoints"].as_u64().unwrap() >= 20, "{fake}");
     assert!(fake["max_abs_roll_sp"].as_f64().unwrap() <= 0.7 + 1e-6, "{fake}");
     assert!(fake["max_abs_gimbal_rate"].as_f64().unwrap() <= 1.5 + 1e-6, "{fake}");
-    assert!(rep.clips.yaw_rate >= 20 && rep.clips.pan_rate >= 20, "{rep:?}");
+    // Every other answer was beyond the limits the bridge announces: its
+    // gate refused each whole (`beyond_limits`), so none reached a setpoint
+    // to be clipped.
+    assert!(rep.refused_cmds >= 20, "{rep:?}");
+    assert_eq!((rep.clips.yaw_rate, rep.clips.pan_rate), (0, 0), "{rep:?}");
     let loiters = fake["loiter_requests"].as_array().unwrap();
     assert_eq!(loiters.len(), 1, "{fake}");
     assert_eq!(rep.loiter_requests, 1);
@@ -337,7 +341,8 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
 
     // Play the station: for 3 s, answer every frame each bridge sends
     // (the bridge applies only answers to its own frames, `vehicle::gate`),
-    // every other answer beyond the bridge's limits; then silence.
+    // every other answer beyond the bridge's limits (which its gate
+    // refuses); then silence.
     let bridges = [&disarmed, &wrong_mode, &signed, &unsigned_peer, &ardu];
     let mut frames = Vec::new();
     for b in bridges {
@@ -353,7 +358,8 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     for f in &frames {
         while let Ok(Some(_)) = f.try_recv() {}
     }
-    // When each bridge got its last command (its loiter is timed from it).
+    // When each bridge got its last admissible command (its loiter is
+    // timed from it).
     let mut last_sent = [0.0; 5];
     // Until each bridge with frames has 45 answers (3 s at 16 Hz on an idle
     // machine): a count, not a wall-clock window, since a loaded machine
@@ -382,7 +388,9 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
                     term: 1,
                 };
                 session.put(keys.cmd(&b.id), wire::encode(&cmd)).await.unwrap();
-                last_sent[i] = unix_now();
+                if !wild {
+                    last_sent[i] = unix_now();
+                }
                 answered[i] += 1;
             }
         }
@@ -421,8 +429,13 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
 
     // Disarmed, or armed in another mode: the bridge heard the autopilot and
     // the commands, and sent no setpoint and no loiter request.
+    // (About half the commands are applied: the others, beyond the
+    // bridge's limits, its gate refuses.)
     for (fake, rep) in out.iter().zip(&reports).take(2) {
-        assert!(rep.states > 100 && rep.commands >= 40, "{rep:?}");
+        assert!(
+            rep.states > 100 && rep.commands >= 20 && rep.commands + rep.refused_cmds >= 40,
+            "{rep:?}"
+        );
         assert_eq!(
             rep.attitude_setpoints + rep.position_setpoints + rep.gimbal_setpoints + rep.loiter_requests,
             0,

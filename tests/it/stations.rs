@@ -79,8 +79,8 @@ async fn of_two_stations_exactly_one_commands_the_vehicle_and_both_agree_which()
         } else {
             assert_eq!(s.commands, 0, "the standby {name} published commands");
             // It steps on one frame in four while the owner answers in
-            // rhythm (`control::ownership::STANDBY_STEP_EVERY`).
-            let every = f64::from(keepsight::control::ownership::STANDBY_STEP_EVERY);
+            // rhythm (`control::StandbyRule::CURRENT`).
+            let every = f64::from(keepsight::control::StandbyRule::CURRENT.step_every);
             let share = s.frames as f64 / report.frames as f64;
             assert!(
                 share >= 0.9 / every && share <= 2.0 / every,

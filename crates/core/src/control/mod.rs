@@ -38,7 +38,9 @@ pub use effect::{Effect, FleetUpdate};
 use event::{Event, LinkChange, LinkEvent, RestartedEvent, Stream, UncommandedEvent, VehicleEvent};
 pub use history::{MAX_SEQ_LEAP, RESTART_RUN};
 use history::{Restart, state_at};
-pub use ownership::{Applied, Evidence, FLAP_GUARD_S, Membership, Ownership, REHOME_HOLD_S, Slots, Unlimited};
+pub use ownership::{
+    Applied, Evidence, FLAP_GUARD_S, Membership, Ownership, REHOME_HOLD_S, Slots, StandbyRule, Unlimited,
+};
 pub use reject::{RejectKind, Rejection, Source, Tally};
 pub use settings::LoopConfig;
 use std::collections::VecDeque;
@@ -403,9 +405,10 @@ impl VehicleLoop {
     /// off) while its liveliness token may stay for a whole Zenoh lease
     /// ([`Applied::silent`]).
     fn owner_silent(&self, now: f64) -> bool {
-        self.states
-            .back()
-            .is_some_and(|newest| self.applied.silent(newest.t, now, self.config.valid_ms))
+        self.states.back().is_some_and(|newest| {
+            self.applied
+                .silent(newest.t, now, self.config.valid_ms, &self.config.standby)
+        })
     }
 
     /// Who commands the vehicle, recomputed on every frame
@@ -426,7 +429,7 @@ impl VehicleLoop {
     }
 
     /// Whether a hot standby lets this frame pass without a step: it steps
-    /// on one frame in [`ownership::STANDBY_STEP_EVERY`] while the owner
+    /// on one frame in `standby.step_every` ([`ownership::StandbyRule`]) while the owner
     /// answers in rhythm (its controller stays warm at a quarter of the
     /// owner's cost), and on every frame once the owner's answers are late
     /// ([`Applied::late`]), so that the frame it takes over on follows
@@ -436,7 +439,7 @@ impl VehicleLoop {
             .states
             .back()
             .is_none_or(|newest| self.applied.late(newest.t, self.config.valid_ms));
-        if !self.ownership.standing_by() || late || self.standby_skipped + 1 >= ownership::STANDBY_STEP_EVERY {
+        if !self.ownership.standing_by() || late || self.standby_skipped + 1 >= self.config.standby.step_every {
             self.standby_skipped = 0;
             return false;
         }

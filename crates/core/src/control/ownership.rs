@@ -63,6 +63,44 @@ pub const LATE_SHARE: f64 = 0.25;
 /// frame to answer.
 pub const ANSWER_SHARE: f64 = 0.25;
 
+/// How a hot standby follows a vehicle and when it takes a silent owner's
+/// place: part of the loop's settings, and so recorded with them, so that
+/// a recording replays with the rule it was made with.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StandbyRule {
+    /// It steps on one frame in this many while the owner answers in
+    /// rhythm ([`STANDBY_STEP_EVERY`]).
+    pub step_every: u32,
+    /// Gaps between applied commands that make a rhythm
+    /// ([`RHYTHM_GAPS`]).
+    pub rhythm_gaps: usize,
+    /// The share of `valid_ms` a frame waits unanswered before the owner
+    /// can count as silent ([`ANSWER_SHARE`]; 0: no such wait).
+    pub answer_share: f64,
+}
+
+impl StandbyRule {
+    /// Today's rule.
+    pub const CURRENT: Self = Self {
+        step_every: STANDBY_STEP_EVERY,
+        rhythm_gaps: RHYTHM_GAPS,
+        answer_share: ANSWER_SHARE,
+    };
+    /// The rule of recordings that hold none: every frame stepped, no
+    /// rhythm needed, no answer wait.
+    pub const BEFORE: Self = Self {
+        step_every: 1,
+        rhythm_gaps: 0,
+        answer_share: 0.0,
+    };
+}
+
+impl Default for StandbyRule {
+    fn default() -> Self {
+        Self::CURRENT
+    }
+}
+
 /// When the vehicle applied the commands it reports (`state.cmd_seq`
 /// changing), on its own clock, and the gaps between them, and since when
 /// a frame has waited here with no command applied: the evidence of a
@@ -110,20 +148,21 @@ impl Applied {
     /// [`SILENT_SHARE_MAX`] of `valid_ms`, which is also the threshold
     /// while fewer than [`RHYTHM_GAPS`] gaps are known), and a frame it
     /// could answer has waited here for [`ANSWER_SHARE`] of `valid_ms`.
-    pub fn silent(&self, newest_t: f64, now: f64, valid_ms: u32) -> bool {
+    pub fn silent(&self, newest_t: f64, now: f64, valid_ms: u32, rule: &StandbyRule) -> bool {
         let Some(at) = self.at else {
             return false;
         };
         let valid = f64::from(valid_ms) / 1000.0;
-        if self
-            .unanswered_since
-            .is_none_or(|since| now - since <= ANSWER_SHARE * valid)
+        if rule.answer_share > 0.0
+            && self
+                .unanswered_since
+                .is_none_or(|since| now - since <= rule.answer_share * valid)
         {
             return false;
         }
         let recent = self.gaps.iter().filter(|(t, _)| *t >= newest_t - GAP_WINDOW_S);
         let (count, longest) = recent.fold((0, 0.0_f64), |(n, m), (_, g)| (n + 1, m.max(*g)));
-        let threshold = if count < RHYTHM_GAPS {
+        let threshold = if count < rule.rhythm_gaps {
             SILENT_SHARE_MAX * valid
         } else {
             (SILENT_GAP_FACTOR * longest).clamp(SILENT_SHARE_MIN * valid, SILENT_SHARE_MAX * valid)
@@ -501,18 +540,25 @@ mod tests {
         assert!(out.contains(&Effect::Claim(Some(201))), "{out:?}");
     }
 
-    #[test]
-    fn a_slow_owner_is_not_taken_for_a_silent_one_but_a_frozen_one_is() {
+    /// Two seconds of an owner answering every frame at 16 Hz (a rhythm);
+    /// the last applied command at 31/16 s.
+    fn answered_at_16_hz() -> Applied {
         let mut a = Applied::default();
-        // An owner answering every frame (16 Hz): silent past valid_ms / 2.
         for k in 0..32u64 {
             a.report(k as f64 / 16.0, Some(k), Some("o"));
         }
+        a
+    }
+
+    #[test]
+    fn a_slow_owner_is_not_taken_for_a_silent_one_but_a_frozen_one_is() {
+        // An owner answering every frame (16 Hz): silent past valid_ms / 2.
+        let mut a = answered_at_16_hz();
         let last = 31.0 / 16.0;
         // The vehicle's clock runs with the station's here; a frame came
         // right after the last applied command.
         a.frame(last + 0.01);
-        let silent = |a: &Applied, t: f64| a.silent(t, t, 500);
+        let silent = |a: &Applied, t: f64| a.silent(t, t, 500, &StandbyRule::CURRENT);
         assert!(!silent(&a, last + 0.24) && silent(&a, last + 0.26));
         // Slowed down: gaps of 0.2 s, and one of 0.3 s, come and go.
         let mut t = last;
@@ -538,10 +584,7 @@ mod tests {
 
     #[test]
     fn an_owner_with_no_frame_to_answer_is_not_silent() {
-        let mut a = Applied::default();
-        for k in 0..32u64 {
-            a.report(k as f64 / 16.0, Some(k), Some("o"));
-        }
+        let mut a = answered_at_16_hz();
         let last = 31.0 / 16.0;
         // The vehicle's link stalls for 0.6 s: no frame reaches the
         // station, then its held-back frames and states arrive at once
@@ -549,21 +592,18 @@ mod tests {
         let burst = last + 0.6;
         a.frame(burst);
         assert!(
-            !a.silent(burst, burst, 500),
+            !a.silent(burst, burst, 500, &StandbyRule::CURRENT),
             "an owner that had no frame to answer was taken for a silent one"
         );
         // The owner answers within 0.125 s of the burst: never silent.
-        assert!(!a.silent(burst + 0.12, burst + 0.12, 500));
+        assert!(!a.silent(burst + 0.12, burst + 0.12, 500, &StandbyRule::CURRENT));
         a.report(burst + 0.12, Some(40), Some("o"));
-        assert!(!a.silent(burst + 0.2, burst + 0.2, 500));
+        assert!(!a.silent(burst + 0.2, burst + 0.2, 500, &StandbyRule::CURRENT));
         // An owner that answers none of the burst's frames is silent once
         // they have waited 0.125 s.
-        let mut b = Applied::default();
-        for k in 0..32u64 {
-            b.report(k as f64 / 16.0, Some(k), Some("o"));
-        }
+        let mut b = answered_at_16_hz();
         b.frame(burst);
-        assert!(b.silent(burst + 0.13, burst + 0.13, 500));
+        assert!(b.silent(burst + 0.13, burst + 0.13, 500, &StandbyRule::CURRENT));
     }
 
     #[test]

@@ -2,6 +2,7 @@
 //! names and units, the one set of defaults, and how a recording written
 //! before those units reads. Data only: the loop (`control`) uses them.
 
+use super::ownership::StandbyRule;
 use crate::controller::Method;
 use serde::{Deserialize, Serialize};
 
@@ -9,7 +10,9 @@ use serde::{Deserialize, Serialize};
 /// the station file's names and units (`config/station.toml`), and the one
 /// set of defaults the station's file falls back on. A recording written
 /// before the settings took the file's units (`data_timeout_s`,
-/// `max_state_lead_s` in seconds) still reads.
+/// `max_state_lead_s` in seconds) still reads, and one written before the
+/// standby rule was recorded replays with the rule it ran
+/// ([`StandbyRule::BEFORE`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(from = "RecordedLoopConfig")]
 pub struct LoopConfig {
@@ -33,6 +36,8 @@ pub struct LoopConfig {
     /// copy each accepted state and frame into a recording entry.
     #[serde(default = "recording")]
     pub record: bool,
+    /// How a hot standby follows the vehicle and replaces a silent owner.
+    pub standby: StandbyRule,
 }
 
 fn recording() -> bool {
@@ -67,6 +72,7 @@ struct RecordedLoopConfig {
     forget_stale_s: f64,
     #[serde(default = "recording")]
     record: bool,
+    standby: Option<StandbyRule>,
 }
 
 impl From<RecordedLoopConfig> for LoopConfig {
@@ -89,6 +95,9 @@ impl From<RecordedLoopConfig> for LoopConfig {
             max_time_jump_s: r.max_time_jump_s,
             forget_stale_s: r.forget_stale_s,
             record: r.record,
+            // A recording that holds no rule was made before the standby
+            // rested between steps.
+            standby: r.standby.unwrap_or(StandbyRule::BEFORE),
         }
     }
 }
@@ -106,6 +115,7 @@ impl Default for LoopConfig {
             max_time_jump_s: 5.0,
             forget_stale_s: 60.0,
             record: true,
+            standby: StandbyRule::CURRENT,
         }
     }
 }
