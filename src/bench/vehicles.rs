@@ -259,7 +259,7 @@ impl Track {
             frames,
             states,
             len_s,
-            limits: RateLimits::of(&params),
+            limits: RateLimits::of(params),
         })
     }
 }
