@@ -68,32 +68,47 @@
   }
 
   // ---------- alarm list ----------
+  // One element per alarm (its kind and vehicle), kept from one poll to
+  // the next and updated in place: a click or the keyboard focus on an
+  // alarm is never lost to a redraw.
+  function alarmItem(a, key) {
+    const li = document.createElement('li');
+    li.dataset.key = key;
+    li.dataset.kind = a.kind;
+    if (a.id !== null) {
+      li.dataset.id = a.id;
+      li.tabIndex = 0;
+      li.addEventListener('click', () => select(a.id));
+      li.addEventListener('keydown', (ev) => { if (ev.key === 'Enter') select(a.id); });
+    }
+    const label = document.createElement('span');
+    label.className = 'alarm-label';
+    label.textContent = a.label;
+    const who = document.createElement('b');
+    who.textContent = a.id === null ? 'station' : a.id;
+    const what = document.createElement('span');
+    what.className = 'alarm-text';
+    li.append(label, who, what);
+    return li;
+  }
+
   function renderAlarms(alarms) {
     const list = $('alarms');
-    list.textContent = '';
     $('alarm-count').textContent = alarms.length ? String(alarms.length) : 'none';
     $('alarm-count').className = 'chip ' + (alarms.length ? SEV_CLASS[alarms[0].sev] : 'st-ok');
+    const old = new Map();
+    for (const li of list.children) old.set(li.dataset.key, li);
+    let at = 0;
     for (const a of alarms) {
-      const li = document.createElement('li');
+      const key = a.kind + '/' + (a.id === null ? '' : a.id);
+      const li = old.get(key) || alarmItem(a, key);
+      old.delete(key);
       li.className = 'alarm ' + SEV_CLASS[a.sev];
-      li.dataset.kind = a.kind;
-      if (a.id !== null) {
-        li.dataset.id = a.id;
-        li.tabIndex = 0;
-        li.addEventListener('click', () => select(a.id));
-        li.addEventListener('keydown', (ev) => { if (ev.key === 'Enter') select(a.id); });
-      }
-      const label = document.createElement('span');
-      label.className = 'alarm-label';
-      label.textContent = a.label;
-      const who = document.createElement('b');
-      who.textContent = a.id === null ? 'station' : a.id;
-      const what = document.createElement('span');
-      what.className = 'alarm-text';
-      what.textContent = a.text;
-      li.append(label, who, what);
-      list.appendChild(li);
+      li.querySelector('.alarm-text').textContent = a.text;
+      if (list.children[at] !== li) list.insertBefore(li, list.children[at] || null);
+      at += 1;
     }
+    for (const li of old.values()) li.remove();
   }
 
   // ---------- fleet map ----------
