@@ -435,11 +435,15 @@ impl VehicleLoop {
     /// ([`Applied::late`]), so that the frame it takes over on follows
     /// steps of its own.
     fn standby_rests(&mut self) -> bool {
+        if !self.ownership.standing_by() {
+            self.standby_skipped = 0;
+            return false;
+        }
         let late = self
             .states
             .back()
             .is_none_or(|newest| self.applied.late(newest.t, self.config.valid_ms));
-        if !self.ownership.standing_by() || late || self.standby_skipped + 1 >= self.config.standby.step_every {
+        if late || self.standby_skipped + 1 >= self.config.standby.step_every {
             self.standby_skipped = 0;
             return false;
         }
