@@ -248,6 +248,11 @@ pub struct Px4 {
     pub take_from: Vec<String>,
     /// How this PX4 reads the sign of the setpoint's acceleration.
     pub curvature: Curvature,
+    /// The farthest above or below the aircraft a path setpoint's altitude
+    /// is asked, m: below PX4's NAV_FW_ALT_RAD (10 m by default), beyond
+    /// which PX4 drops the path and loiters to the altitude
+    /// (`setpoints::PathFrom::alt_window_m`).
+    pub altitude_window_m: f64,
 }
 
 impl Default for Px4 {
@@ -256,6 +261,7 @@ impl Default for Px4 {
             switch: Switch::Bridge,
             take_from: vec!["AUTO.LOITER".to_owned()],
             curvature: Curvature::Reversed,
+            altitude_window_m: 8.0,
         }
     }
 }
@@ -606,6 +612,7 @@ impl OnboardConfig {
                  (a position setpoint flown with TECS)",
             ));
         }
+        finite_in("px4.altitude_window_m", self.px4.altitude_window_m, 1.0, 100.0)?;
         for name in &self.px4.take_from {
             let known = super::autopilot::custom_mode(AutopilotKind::Px4, name);
             if known.is_none() || name.eq_ignore_ascii_case("OFFBOARD") {

@@ -198,8 +198,14 @@ pub struct PathFrom {
     /// MSL altitude to hold, m: asked as it is, not relative to the
     /// current one (PX4's offboard altitude sits a few metres off
     /// GLOBAL_POSITION_INT's on the SIH, so a setpoint that followed the
-    /// aircraft would hold nothing).
+    /// aircraft would hold nothing), once within `alt_window_m` of it.
     pub hold_msl_m: f64,
+    /// The farthest above or below the current altitude a setpoint is
+    /// asked, m (`[px4] altitude_window_m`): PX4 flies a position setpoint
+    /// that is laterally close and more than NAV_FW_ALT_RAD above or below
+    /// as a loiter around that point until the height is reached, the path
+    /// and its curvature dropped ([`Shaper::path`]).
+    pub alt_window_m: f64,
     /// Ground velocity (north, east), m/s.
     pub ground_velocity: (f64, f64),
     /// Heading (NED yaw), rad.
@@ -223,6 +229,16 @@ impl Shaper {
     /// turned by `sign`. The acceleration is clipped to the coordinated
     /// turn at `roll_max_rad` (`g tan(roll_max)`, counted as a roll clip);
     /// `None` when no finite setpoint can be made (nothing is sent).
+    ///
+    /// The altitude asked is the one held, brought within `alt_window_m`
+    /// of the current one. The path's point is the aircraft's own, so PX4
+    /// 1.15 (`FixedwingPositionControl::handle_setpoint_type`) would fly a
+    /// setpoint more than NAV_FW_ALT_RAD (10 m) above or below it as
+    /// SETPOINT_TYPE_LOITER around that point, and keep doing so until the
+    /// height is reached: on the SIH, after a sink in a hard turn, the
+    /// aircraft then circled its own position at 3-10 degrees of bank and
+    /// drifted 40-60 m in height while the station asked for its hardest
+    /// turn. The vertical velocity still closes on the held altitude.
     pub fn path(&mut self, r: f64, at: PathFrom, sign: Curvature) -> Option<PathSetpoint> {
         let max = self.limits.yaw_rate_max;
         let r = if r.is_finite() { r.clamp(-max, max) } else { 0.0 };
@@ -249,7 +265,7 @@ impl Shaper {
         let sp = PathSetpoint {
             lat_deg: at.latlon.0,
             lon_deg: at.latlon.1,
-            alt_msl_m: at.hold_msl_m,
+            alt_msl_m: at.alt_msl_m + (at.hold_msl_m - at.alt_msl_m).clamp(-at.alt_window_m, at.alt_window_m),
             velocity: Some(v),
             acceleration: (a.abs() >= 1e-3).then_some(acc),
             vz: climb_towards(at.hold_msl_m, at.alt_msl_m),
@@ -338,6 +354,7 @@ mod tests {
             latlon: (47.0, 8.0),
             alt_msl_m: 500.0,
             hold_msl_m: 500.0,
+            alt_window_m: 8.0,
             ground_velocity: (13.0, 0.0),
             heading: 0.0,
             airspeed: 13.0,
@@ -423,13 +440,25 @@ mod tests {
             ..north_at_13()
         };
         assert!(s.path(0.1, garbage, Curvature::Ned).is_none());
-        // The altitude asked is the one held.
+        // The altitude asked is the one held within the window, beyond it
+        // the window's edge towards it (never a PX4 loiter to altitude).
+        let near = PathFrom {
+            hold_msl_m: 506.0,
+            ..north_at_13()
+        };
+        assert_eq!(s.path(0.0, near, Curvature::Ned).unwrap().alt_msl_m, 506.0);
         let climb = PathFrom {
             hold_msl_m: 530.0,
             ..north_at_13()
         };
         let up = s.path(0.0, climb, Curvature::Ned).unwrap();
-        assert_eq!((up.alt_msl_m, up.vz), (530.0, -CLIMB_MAX));
+        assert_eq!((up.alt_msl_m, up.vz), (508.0, -CLIMB_MAX));
+        let sink = PathFrom {
+            hold_msl_m: 470.0,
+            ..north_at_13()
+        };
+        let down = s.path(0.0, sink, Curvature::Ned).unwrap();
+        assert_eq!((down.alt_msl_m, down.vz), (492.0, CLIMB_MAX));
         assert!(
             (climb_towards(500.0, 502.0) - 0.5).abs() < 1e-12,
             "2 m high: sink at 0.5 m/s"

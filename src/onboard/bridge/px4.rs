@@ -140,6 +140,7 @@ impl Bridge {
             latlon,
             alt_msl_m: alt,
             hold_msl_m: hold,
+            alt_window_m: self.config.px4.altitude_window_m,
             ground_velocity: self.readings.ground_velocity.unwrap_or((f64::NAN, f64::NAN)),
             heading: att.3,
             airspeed: self.readings.airspeed.unwrap_or(f64::NAN),
