@@ -12,12 +12,13 @@
 //! OFFBOARD, whether its TECS holds height and airspeed under the bridge's
 //! setpoints, its gimbal manager's frames and timeouts, and its orbit.
 //!
-//! Both flights run in the suite where a PX4 SITL is found
+//! The flight runs in the suite where a PX4 SITL is found
 //! (`$KEEPSIGHT_PX4` or `../shared/sitl/px4/`, else a loud skip,
-//! `util::sitl`), 3-4 minutes each at speed-up 1. The SIH is lockstep and
-//! on a loaded machine runs at 0.4-1.0 of real time: the bridge's clock
-//! model (`onboard::clock`) and the stand-in's follow it, and every wait
-//! is bounded for a SIH down to a quarter of real time.
+//! `util::sitl`): one boot, one pre-flight and both targets, about 4
+//! minutes at speed-up 1. The SIH is lockstep and on a loaded machine runs
+//! at 0.4-1.0 of real time: the bridge's clock model (`onboard::clock`)
+//! and the stand-in's follow it, and every wait is bounded for a SIH down
+//! to a quarter of real time.
 
 use crate::util::flight::{Airframe, Checks, fly, num};
 use crate::util::sitl::Autopilot;
@@ -42,31 +43,39 @@ fn offboard(mode: f64) -> bool {
     (mode as u64 >> 16) & 0xff == 6
 }
 
-/// One flight with a 5 m/s target: the bridge takes control from
-/// AUTO.LOITER by itself (OFFBOARD within 10 s of the hand-over; the
-/// stand-in never switches modes after its pre-flight); through the
-/// tracking run, banked, the height stays within 10 m of the commanded one and the airspeed within
-/// FW_AIRSPD_MIN..MAX; after the handshake the gimbal follows the station's
-/// pan rates (correlation 0.8 or more) and, once the station is killed,
-/// stops (pan within 5 degrees); the aircraft then orbits the target
-/// estimate (DO_ORBIT centred within 25 m, the flown circle's centre within
-/// 25 m and its radius within 20 % of R_d); when the station is back the
-/// bridge is in OFFBOARD again within 2 s of its first command. Then the
-/// goals, for this target.
+/// The phases after the hand-over, autopilot seconds: the target stands
+/// still (`static`, the first 30 s not scored: the turn-in from the
+/// pre-flight's loiter), then drives north at 5 m/s (`track`, its first
+/// 10 s not scored), then the station is killed (`loiter`: the circle is
+/// measured after 15 s) and started again (`return`: OFFBOARD is due
+/// within 2 s of its first command).
+const PHASES: &str = "static:60,track:40:10,loiter:30,return:10";
+/// When the target starts to move, s after the hand-over.
+const TARGET_STARTS_S: f64 = 60.0;
+
+/// One flight: the bridge takes control from AUTO.LOITER by itself
+/// (OFFBOARD within 10 s of the hand-over; the stand-in never switches
+/// modes after its pre-flight); through both tracking phases, banked, the
+/// height stays within 10 m of the commanded one and the airspeed within
+/// FW_AIRSPD_MIN..MAX; after the handshake the gimbal follows the
+/// station's pan rates (correlation 0.8 or more) and, once the station is
+/// killed, stops (pan within 5 degrees); the aircraft then orbits the
+/// target estimate (DO_ORBIT centred within 25 m, the flown circle's
+/// centre within 25 m and its radius within 20 % of R_d); when the station
+/// is back the bridge is in OFFBOARD again within 2 s of its first
+/// command. And the goals, for the static target and for the 5 m/s one.
 #[test]
-fn px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orbiting_on_loss() {
-    let test = "px4::px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orbiting_on_loss";
+fn px4_sih_taken_over_from_loiter_tracks_a_target_that_stops_and_goes_and_orbits_on_loss() {
+    let test = "px4::px4_sih_taken_over_from_loiter_tracks_a_target_that_stops_and_goes_and_orbits_on_loss";
     let Some(sitl) = SIH.ready(test) else {
         return;
     };
-    let flown = fly(
-        test,
-        &sitl,
-        &SIH.flight("straight", 5.0, "track:60,loiter:30,return:20", Vec::new()),
-    );
+    let mut flight = SIH.flight("straight", 5.0, PHASES, Vec::new());
+    flight.camera.target_start_s = TARGET_STARTS_S;
+    let flown = fly(test, &sitl, &flight);
     let s = &flown.summary;
     let mut c = Checks::default();
-    let modes = s["track"]["modes"].as_array().cloned().unwrap_or_default();
+    let modes = s["static"]["modes"].as_array().cloned().unwrap_or_default();
     let taken = modes
         .iter()
         .find(|m| m[1].as_f64().is_some_and(offboard))
@@ -75,22 +84,28 @@ fn px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orb
         taken.is_some_and(|t| t <= 10.0),
         format!("OFFBOARD entered at {taken:?} s after the hand-over (10 allowed); modes {modes:?}"),
     );
-    let height = num(s, &["track", "max_height_error_m"]);
-    c.check(
-        height <= 10.0,
-        format!("height {height:.1} m off the commanded {} m (10 allowed)", SIH.altitude),
-    );
-    let (vmin, vmax) = (num(s, &["track", "min_airspeed"]), num(s, &["track", "max_airspeed"]));
-    c.check(
-        (AIRSPEED_MIN..=AIRSPEED_MAX).contains(&vmin) && vmax <= AIRSPEED_MAX,
-        format!("airspeed {vmin:.1}..{vmax:.1} m/s (FW_AIRSPD_MIN..MAX {AIRSPEED_MIN}..{AIRSPEED_MAX})"),
-    );
-    let roll = num(s, &["track", "max_abs_roll_deg"]);
-    c.check(
-        roll >= 10.0,
-        format!("never banked more than {roll:.0} deg: no turns were flown"),
-    );
-    c.gimbal_follows(s);
+    for phase in ["static", "track"] {
+        let height = num(s, &[phase, "max_height_error_m"]);
+        c.check(
+            height <= 10.0,
+            format!(
+                "{phase}: height {height:.1} m off the commanded {} m (10 allowed)",
+                SIH.altitude
+            ),
+        );
+        let (vmin, vmax) = (num(s, &[phase, "min_airspeed"]), num(s, &[phase, "max_airspeed"]));
+        c.check(
+            (AIRSPEED_MIN..=AIRSPEED_MAX).contains(&vmin) && vmax <= AIRSPEED_MAX,
+            format!("{phase}: airspeed {vmin:.1}..{vmax:.1} m/s (FW_AIRSPD_MIN..MAX {AIRSPEED_MIN}..{AIRSPEED_MAX})"),
+        );
+        let roll = num(s, &[phase, "max_abs_roll_deg"]);
+        c.check(
+            roll >= 10.0,
+            format!("{phase}: never banked more than {roll:.0} deg: no turns were flown"),
+        );
+        c.in_range_and_image_in(s, phase);
+    }
+    c.gimbal_follows_in(s, "static");
     c.loiter_on_target(s, 34, SIH.r_d);
     let back = s["return"]["in_command_mode_after_cmd_s"].as_f64();
     c.check(
@@ -100,19 +115,5 @@ fn px4_sih_taken_over_from_loiter_held_in_height_and_speed_gimbal_driven_and_orb
             s["return"]["modes"]
         ),
     );
-    c.in_range_and_image(s);
-    c.done(test, &flown);
-}
-
-/// A static target, 100 s of tracking: the goals, and the figures printed.
-#[test]
-fn px4_sih_goal_static_target() {
-    let test = "px4::px4_sih_goal_static_target";
-    let Some(sitl) = SIH.ready(test) else {
-        return;
-    };
-    let flown = fly(test, &sitl, &SIH.flight("static", 0.0, "track:100", Vec::new()));
-    let mut c = Checks::default();
-    c.in_range_and_image(&flown.summary);
     c.done(test, &flown);
 }

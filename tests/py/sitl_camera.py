@@ -59,14 +59,16 @@ def log_to_stderr(event, **kw):
 
 class Target:
     """The ground target, ENU metres from its start, on autopilot seconds
-    since the hand-over. `manoeuvre`: straight 25 s, a turn left at
-    0.05 rad/s for 35 s (100 degrees) while speeding up by 2 m/s, then
-    straight, slowing back (paper-4.3's phases, compressed)."""
+    since the hand-over; it stands still for the first `start` seconds.
+    `manoeuvre`: straight 25 s, a turn left at 0.05 rad/s for 35 s
+    (100 degrees) while speeding up by 2 m/s, then straight, slowing back
+    (paper-4.3's phases, compressed)."""
 
-    def __init__(self, kind, speed, heading):
-        self.kind, self.speed, self.heading = kind, speed, heading
+    def __init__(self, kind, speed, heading, start=0.0):
+        self.kind, self.speed, self.heading, self.start = kind, speed, heading, start
 
     def at(self, t):
+        t -= self.start
         if self.kind == "static" or t <= 0:
             return (0.0, 0.0), (0.0, 0.0)
         if self.kind == "straight":
@@ -223,10 +225,13 @@ def open_zenoh(endpoint, prefix, vid, rec):
 
 
 def parse_phases(text):
+    """`name:secs[:turn_in],...`: each phase's autopilot seconds and, for a
+    tracking phase, the seconds at its start not scored (default: the
+    first phase `--turn-in-s`, the others none)."""
     phases = []
     for part in text.split(","):
-        name, _, secs = part.partition(":")
-        phases.append((name.strip(), float(secs)))
+        name, secs, *turn_in = part.split(":")
+        phases.append((name.strip(), float(secs), float(turn_in[0]) if turn_in else None))
     return phases
 
 
@@ -238,7 +243,7 @@ def run(args):
     det = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     det_host, det_port = args.detector.rsplit(":", 1)
     cam = (args.camera[0], args.camera[1], args.camera[2])
-    target = Target(args.target, args.target_speed, math.radians(args.target_heading_deg))
+    target = Target(args.target, args.target_speed, math.radians(args.target_heading_deg), args.target_start_s)
     state = {"phase": "pre", "handover": None, "next_frame": None}
 
     def on_truth(tr):
@@ -291,7 +296,7 @@ def run(args):
     rec.events.append({"t": t0, "event": "handover"})
     emit({"event": "phase", "name": args.phases[0][0], "t": t0})
     t_end = t0
-    for i, (name, secs) in enumerate(args.phases):
+    for i, (name, secs, _) in enumerate(args.phases):
         if i > 0:
             state["phase"] = name
             rec.events.append({"t": ap.clock.now(), "event": name})
@@ -322,6 +327,8 @@ def main():
     p.add_argument("--id", default="uav1")
     p.add_argument("--target", choices=["static", "straight", "manoeuvre"], default="static")
     p.add_argument("--target-speed", type=float, default=7.0, help="m/s")
+    p.add_argument("--target-start-s", type=float, default=0.0,
+                   help="autopilot seconds after the hand-over the target stands still before it moves")
     p.add_argument("--target-heading-deg", type=float, default=0.0, help="from east, counter-clockwise")
     p.add_argument("--target-east-m", type=float, default=0.0, help="the target's start, from home")
     p.add_argument("--target-north-m", type=float, default=350.0)

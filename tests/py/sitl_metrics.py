@@ -242,6 +242,7 @@ def phase_figures(rec, args, truth, t0, t1, turn_in, command_mode):
         "duration_s": t1 - t0,
         "frames": len(frames),
         "frames_after_turn_in": len(after),
+        "turn_in_s": turn_in,
         "share_in_image": sum(f["in_image"] for f in frames) / len(frames) if frames else None,
         "share_in_image_after": sum(f["in_image"] for f in after) / len(after) if after else None,
         "share_outside_after": sum(f["range"] > args.range_limit for f in after) / len(after) if after else None,
@@ -272,7 +273,8 @@ def phase_figures(rec, args, truth, t0, t1, turn_in, command_mode):
 def phase_series(rec, frames, t0, every=5.0):
     """One row every `every` s of the phase, for reading a flight back:
     seconds into it, range (m), roll (deg), the station's last yaw rate
-    (rad/s) and the commands of the last `every` s."""
+    (rad/s), the commands of the last `every` s and the height above home
+    (m)."""
     cmds = sorted((t, c) for t, c in rec.cmds if t is not None)
     ts = [t for t, _ in cmds]
     rows, next_k = [], 0.0
@@ -285,7 +287,7 @@ def phase_series(rec, frames, t0, every=5.0):
         yaw = cmds[i][1].get("yaw_rate") if i >= 0 else None
         n = i + 1 - bisect.bisect_left(ts, f["t"] - every)
         rows.append([round(k, 1), round(f["range"], 1), round(math.degrees(f["roll"]), 1),
-                     round(yaw, 3) if isinstance(yaw, (int, float)) else None, n])
+                     round(yaw, 3) if isinstance(yaw, (int, float)) else None, n, round(f["h"], 1)])
     return rows
 
 
@@ -437,6 +439,7 @@ def summary(rec, args, home, home_alt, state):
             "speedup": args.speedup,
             "target": args.target,
             "target_speed": args.target_speed,
+            "target_start_s": args.target_start_s,
             "altitude": args.altitude,
             "range_limit": args.range_limit,
             "bridge_ids": rec.bridge_ids,
@@ -448,13 +451,15 @@ def summary(rec, args, home, home_alt, state):
         }
         out.update(intervals(rec))
         t = t_hand
-        for i, (name, secs) in enumerate(args.phases):
+        for i, (name, secs, turn_in) in enumerate(args.phases):
             t1 = t + secs
             if name == "loiter":
                 out[name] = loiter_figures(rec, truth, t, t1, home)
             elif name == "return":
                 out[name] = return_figures(rec, t, t1, command_mode)
             else:
-                out[name] = phase_figures(rec, args, truth, t, t1, args.turn_in_s if i == 0 else 0.0, command_mode)
+                if turn_in is None:
+                    turn_in = args.turn_in_s if i == 0 else 0.0
+                out[name] = phase_figures(rec, args, truth, t, t1, turn_in, command_mode)
             t = t1
         return out

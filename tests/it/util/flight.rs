@@ -10,7 +10,7 @@
 //! lockstep simulator down to a quarter of it), one flight at a time.
 
 use super::net::{free_udp_port, unique_prefix};
-use super::process::{Kid, exe, spawn_station_process};
+use super::process::{Kid, exe, logs_dir, spawn_station_process, test_log};
 use super::sitl::{Autopilot, Camera, CameraArgs, Group, Sitl, speedup, without_sitl};
 use super::skip;
 use keepsight::session::free_loopback_endpoint;
@@ -84,6 +84,7 @@ impl Airframe {
                 range_limit: self.r_m,
                 phases,
                 target_north_m: self.target_north_m,
+                target_start_s: 0.0,
                 loiter_away_m: 1.5 * self.r_d,
             },
             station_params: self.station_params,
@@ -165,6 +166,29 @@ fn bridge_report(bridge: &mut Group, limit: Duration) -> serde_json::Value {
     serde_json::Value::Null
 }
 
+/// The test's name without its module path.
+fn short(test: &str) -> &str {
+    test.rsplit("::").next().unwrap_or(test)
+}
+
+/// With `$KEEPSIGHT_TEST_LOGS` set, the flight's text files (the
+/// stand-in's truth and log, the autopilot's output) copied there as
+/// `<test>-<file>`, to read a failed flight back; the bridge's log is
+/// `<test>-bridge.log` beside them.
+fn keep_files(test: &str, from: &Path) {
+    let Some(dir) = logs_dir() else { return };
+    for entry in std::fs::read_dir(from).into_iter().flatten().flatten() {
+        let path = entry.path();
+        let text = path
+            .extension()
+            .is_some_and(|e| ["err", "out", "jsonl", "log"].iter().any(|k| e == *k));
+        if text && entry.file_type().is_ok_and(|t| t.is_file()) {
+            let name = format!("{}-{}", short(test), entry.file_name().to_string_lossy());
+            let _ = std::fs::copy(&path, dir.join(name));
+        }
+    }
+}
+
 /// One SITL flight at a time in this process: the suite runs tests on
 /// parallel threads, and two lockstep simulators beside each other (and
 /// beside the rest of the suite on two cores) would only slow both.
@@ -181,7 +205,8 @@ pub fn fly(test: &str, sitl_path: &Path, flight: &Flight) -> Flown {
     let bridge_ep = free_loopback_endpoint().unwrap();
     let dir = tempfile::tempdir().unwrap();
     let station_cfg = station_toml(&prefix, &station_ep, &root.join(flight.station_params));
-    let mut station: Kid = spawn_station_process(dir.path(), "station", &station_cfg, None);
+    let station_log = format!("{}-station", short(test));
+    let mut station: Kid = spawn_station_process(dir.path(), &station_log, &station_cfg, None);
     let start = Instant::now();
     let mut sitl = match flight.autopilot {
         Autopilot::ArduPlane => Sitl::arduplane(sitl_path, k, &flight.params),
@@ -204,9 +229,10 @@ pub fn fly(test: &str, sitl_path: &Path, flight: &Flight) -> Flown {
             .args(["onboard", "--json", "--config"])
             .arg(&bridge_cfg)
             .env_remove("ZENOH_CONFIG")
+            .env("RUST_LOG", "info,zenoh=warn")
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
-            .stderr(Stdio::null()),
+            .stderr(test_log(&format!("{}-bridge", short(test)))),
         "keepsight onboard",
     );
     let mut camera = Camera::start(&sitl, mav_port, det_port, &bridge_ep, &prefix, ID, &flight.camera);
@@ -231,7 +257,7 @@ pub fn fly(test: &str, sitl_path: &Path, flight: &Flight) -> Flown {
     }
     if let Some(again) = flight.restart_station_at {
         camera.phase(again, limit(total));
-        station = spawn_station_process(dir.path(), "station", &station_cfg, None);
+        station = spawn_station_process(dir.path(), &format!("{station_log}-again"), &station_cfg, None);
         eprintln!(
             "{test}: station started again at {:.1} s",
             start.elapsed().as_secs_f64()
@@ -242,6 +268,7 @@ pub fn fly(test: &str, sitl_path: &Path, flight: &Flight) -> Flown {
     let report = bridge_report(&mut bridge, Duration::from_secs(10));
     assert!(sitl.running(), "{test}: the SITL died: {}", sitl.tail(20));
     drop(station);
+    keep_files(test, sitl.dir.path());
     eprintln!("{test} ({wall_s:.1} s wall at speed-up {k}):\nsummary {summary}\nbridge {report}");
     Flown {
         summary,
@@ -277,43 +304,54 @@ impl Checks {
 }
 
 impl Checks {
-    /// The goals both issues share, on the tracking phase: flown by the
-    /// bridge (the autopilot in its command mode 95 % of the time after the
-    /// turn-in), within R_M at least 98 % of the time after the turn-in, the
-    /// target in the image in 99 % of the frames.
+    /// The goals both issues share, on the `track` phase
+    /// ([`Checks::in_range_and_image_in`]).
     pub fn in_range_and_image(&mut self, s: &serde_json::Value) {
-        let mode = s["track"]["share_in_command_mode_after"].as_f64().unwrap_or(0.0);
+        self.in_range_and_image_in(s, "track");
+    }
+
+    /// The goals on tracking phase `phase`: flown by the bridge (the
+    /// autopilot in its command mode 95 % of the time after the turn-in),
+    /// within R_M at least 98 % of the time after the turn-in, the target
+    /// in the image in 99 % of the frames.
+    pub fn in_range_and_image_in(&mut self, s: &serde_json::Value, phase: &str) {
+        let mode = s[phase]["share_in_command_mode_after"].as_f64().unwrap_or(0.0);
         self.check(
             mode >= 0.95,
             format!(
-                "in the command mode {:.0} % of the time after the turn-in (95 % needed): the bridge was not flying",
+                "{phase}: in the command mode {:.0} % of the time after the turn-in (95 % needed): the bridge was not flying",
                 100.0 * mode
             ),
         );
-        let outside = num(s, &["track", "share_outside_after"]);
-        let max = &s["track"]["max_range_after_m"];
+        let outside = num(s, &[phase, "share_outside_after"]);
+        let max = &s[phase]["max_range_after_m"];
         self.check(
             outside <= 0.02,
             format!(
-                "outside R_M {:.1} % of the time after the turn-in (goal 2 %, max {max} m)",
+                "{phase}: outside R_M {:.1} % of the time after the turn-in (goal 2 %, max {max} m)",
                 100.0 * outside
             ),
         );
-        let image = num(s, &["track", "share_in_image_after"]);
+        let image = num(s, &[phase, "share_in_image_after"]);
         self.check(
             image >= 0.99,
             format!(
-                "target in the image in {:.1} % of the frames (goal 99 %)",
+                "{phase}: target in the image in {:.1} % of the frames (goal 99 %)",
                 100.0 * image
             ),
         );
     }
 
+    /// [`Checks::gimbal_follows_in`] the `track` phase.
+    pub fn gimbal_follows(&mut self, s: &serde_json::Value) {
+        self.gimbal_follows_in(s, "track");
+    }
+
     /// After the handshake (GIMBAL_MANAGER_STATUS names the bridge) the
     /// camera's true pan rate follows the station's: correlation 0.8 or
-    /// more over at least 100 samples of the tracking phase.
-    pub fn gimbal_follows(&mut self, s: &serde_json::Value) {
-        let t = &s["track"];
+    /// more over at least 100 samples of tracking phase `phase`.
+    pub fn gimbal_follows_in(&mut self, s: &serde_json::Value, phase: &str) {
+        let t = &s[phase];
         self.check(
             !t["handshake_s"].is_null(),
             "the gimbal manager never named the bridge its primary controller",

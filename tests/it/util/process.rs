@@ -137,19 +137,24 @@ pub fn spawn_station_process(dir: &Path, name: &str, toml: &str, http: Option<u1
         .env_remove("ZENOH_CONFIG")
         .env("KEEPSIGHT_TOKEN", "integrity-test-token")
         .stdout(Stdio::null())
-        .stderr(station_log(name))
+        .stderr(test_log(name))
         .spawn()
         .expect("cannot start keepsight serve");
     Kid(Some(child))
 }
 
-/// Where a station process's log goes: `$KEEPSIGHT_TEST_LOGS/<name>.log`
-/// when that folder is set (to read what a failed run's stations did),
+/// Where a test process's log goes: `$KEEPSIGHT_TEST_LOGS/<name>.log`
+/// when that folder is set (to read what a failed run's processes did),
 /// nowhere otherwise.
-fn station_log(name: &str) -> Stdio {
-    std::env::var_os("KEEPSIGHT_TEST_LOGS")
-        .and_then(|dir| std::fs::File::create(Path::new(&dir).join(format!("{name}.log"))).ok())
+pub fn test_log(name: &str) -> Stdio {
+    logs_dir()
+        .and_then(|dir| std::fs::File::create(dir.join(format!("{name}.log"))).ok())
         .map_or_else(Stdio::null, Stdio::from)
+}
+
+/// `$KEEPSIGHT_TEST_LOGS`, where set.
+pub fn logs_dir() -> Option<std::path::PathBuf> {
+    std::env::var_os("KEEPSIGHT_TEST_LOGS").map(std::path::PathBuf::from)
 }
 
 /// The station file of a peer station `ground` listening on `endpoint`.

@@ -364,10 +364,15 @@ pub struct CameraArgs {
     pub radius: f64,
     /// R_M, m.
     pub range_limit: f64,
-    /// Phases after the hand-over, `name:seconds` (autopilot time).
+    /// Phases after the hand-over, `name:seconds[:turn_in]` (autopilot
+    /// time; a tracking phase's first `turn_in` seconds are not scored:
+    /// `--turn-in-s` for the first phase, none for the others by default).
     pub phases: &'static str,
     /// The target's start, metres north of home.
     pub target_north_m: f64,
+    /// Autopilot seconds after the hand-over the target stands still
+    /// before it moves.
+    pub target_start_s: f64,
     /// The pre-flight loiter's centre, metres east of the target: the
     /// bridge has to fly the aircraft to the target.
     pub loiter_away_m: f64,
@@ -416,6 +421,7 @@ impl Camera {
             ("--radius", a.radius.to_string()),
             ("--range-limit", a.range_limit.to_string()),
             ("--target-north-m", a.target_north_m.to_string()),
+            ("--target-start-s", a.target_start_s.to_string()),
             ("--loiter-away-m", a.loiter_away_m.to_string()),
             ("--phases", a.phases.to_owned()),
         ];
