@@ -255,6 +255,11 @@ impl Collector for FleetCollector {
                 "From a frame reaching its control task to its command and status published",
                 |o: &VehicleOps| &o.frame_latency,
             ),
+            (
+                "keepsight_frame_wait_seconds",
+                "From a frame reaching the station to its control task taking it (late frames included)",
+                |o: &VehicleOps| &o.frame_wait,
+            ),
         ] {
             let mut m = e.encode_descriptor(name, help, None, MetricType::Histogram)?;
             for (s, o) in rows.iter() {

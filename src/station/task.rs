@@ -159,6 +159,7 @@ impl Vehicle {
     /// when it waited longer than `max_frame_age_ms`, else one step.
     async fn frame(&mut self, at: std::time::Instant, p: wire::Pixels) {
         let waited = at.elapsed();
+        self.ctx.fleet.frame_waited(self.lp.id(), waited.as_secs_f64());
         let limit = Duration::from_millis(self.ctx.config.max_frame_age_ms);
         if waited > limit {
             self.ctx.frames.late.fetch_add(1, Ordering::Relaxed);

@@ -795,6 +795,11 @@ async fn metrics_are_derived_from_the_fleet() {
     for failsafe in [true, true, false, true] {
         fleet.set_failsafe("uav1", failsafe);
     }
+    // Three frames taken after 2 ms, 30 ms and 400 ms (the last beyond
+    // every bucket: a late frame).
+    for waited in [0.002, 0.03, 0.4] {
+        fleet.frame_waited("uav2", waited);
+    }
     let app = dashboard::app(state_with(fleet, &loopback(None)));
     let (status, text) = call(app.clone(), "GET", "/metrics", None, None).await;
     assert_eq!(status, StatusCode::OK, "{text}");
@@ -832,6 +837,16 @@ async fn metrics_are_derived_from_the_fleet() {
         text.contains("# TYPE keepsight_frame_latency_seconds histogram"),
         "{text}"
     );
+    let wait = |le: &str| {
+        v(&format!(
+            r#"keepsight_frame_wait_seconds_bucket{{vehicle="uav2",le="{le}"}}"#
+        ))
+    };
+    assert_eq!(
+        (wait("0.0025"), wait("0.05"), wait("0.25"), wait("+Inf")),
+        (1.0, 2.0, 2.0, 3.0)
+    );
+    assert_eq!(v(r#"keepsight_frame_wait_seconds_count{vehicle="uav1"}"#), 0.0);
     // No station attached: alive, not ready.
     let (status, body) = call(app.clone(), "GET", "/healthz", None, None).await;
     assert_eq!(status, StatusCode::OK, "{body}");

@@ -97,7 +97,7 @@ def main():
                  "keepsight_rejections", "keepsight_fallbacks", "keepsight_failsafes",
                  "keepsight_outside_range_seconds"]:
         check(types.get(name) == "counter", f"{name} is {types.get(name)}, not a counter")
-    for name in ["keepsight_solve_time_seconds", "keepsight_frame_latency_seconds"]:
+    for name in ["keepsight_solve_time_seconds", "keepsight_frame_latency_seconds", "keepsight_frame_wait_seconds"]:
         check(types.get(name) == "histogram", f"{name} is {types.get(name)}, not a histogram")
 
     ids = sorted(after)
@@ -123,6 +123,14 @@ def main():
             buckets = sorted(((float(dict(k[1])["le"]), val) for k, val in samples.items()
                               if k[0] == f"{hist}_bucket" and dict(k[1]).get("vehicle") == vid))
             check(all(x[1] <= y[1] for x, y in zip(buckets, buckets[1:])), f"{hist} buckets not cumulative: {buckets}")
+        # Every frame taken by the task waited first: as many waits as
+        # steps, more when some were dropped as late.
+        waits = value("keepsight_frame_wait_seconds_count", vehicle=vid)
+        steps = value("keepsight_frame_latency_seconds_count", vehicle=vid)
+        check(waits is not None and steps is not None and waits >= steps,
+              f"keepsight_frame_wait_seconds{{vehicle={vid}}} counted {waits} frames for {steps} steps")
+        check(waits == value("keepsight_frame_wait_seconds_bucket", vehicle=vid, le="+Inf"),
+              f"keepsight_frame_wait_seconds{{vehicle={vid}}} count {waits} != its +Inf bucket")
     rejected_kind = {dict(k[1])["kind"] for k in samples
                      if k[0] == "keepsight_rejections_total" and dict(k[1]).get("vehicle") == a.reject}
     check("pixels:malformed" in rejected_kind, f"no pixels:malformed rejection for {a.reject}: {rejected_kind}")

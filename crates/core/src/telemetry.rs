@@ -134,6 +134,11 @@ pub struct VehicleOps {
     /// From a frame reaching the vehicle's control task to its control step
     /// being recorded (command and status published), seconds.
     pub frame_latency: Histogram,
+    /// From a frame's arrival at the station to its control task taking it,
+    /// seconds: every frame taken, those then dropped as late (beyond
+    /// `max_frame_age_ms`) too. Where a loaded station's time goes before
+    /// the step.
+    pub frame_wait: Histogram,
     frame_started: Option<Instant>,
 }
 
@@ -146,6 +151,7 @@ impl Default for VehicleOps {
             rejections: BTreeMap::new(),
             solve_time: Histogram::new(LATENCY_BUCKETS_S),
             frame_latency: Histogram::new(LATENCY_BUCKETS_S),
+            frame_wait: Histogram::new(LATENCY_BUCKETS_S),
             frame_started: None,
         }
     }
@@ -366,6 +372,14 @@ impl Fleet {
         };
         let _ = self.live.send(LiveEvent::Vehicle { summary });
     }
+    /// A frame of `id` was taken by its control task after waiting `waited`
+    /// seconds since it reached the station (`frame_wait`).
+    pub fn frame_waited(&self, id: &str, waited: f64) {
+        if let Some(t) = self.lock().get_mut(id) {
+            t.ops.frame_wait.observe(waited);
+        }
+    }
+
     /// A frame of `id` reached its control task: the frame latency runs from
     /// here to the [`Fleet::record`] of its control step.
     pub fn frame_started(&self, id: &str) {
