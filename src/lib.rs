@@ -19,6 +19,10 @@ pub mod bench;
 pub mod cli;
 pub mod dashboard;
 pub mod export;
+#[cfg(feature = "onboard")]
+pub mod onboard;
+#[cfg(not(feature = "onboard"))]
+#[path = "onboard/absent.rs"]
 pub mod onboard;
 pub mod session;
 pub mod shell;

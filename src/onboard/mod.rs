@@ -24,12 +24,17 @@
 //!   where the autopilot answers it; the ground velocity and the
 //!   autopilot's wind go into `state`.
 //!
+//! The bridge is the `onboard` feature (`cargo build --release --features
+//! onboard`): the station's build leaves the MAVLink crate out, and
+//! `keepsight onboard` there says how to get it (`onboard/absent.rs`).
+//!
 //! `docs/ONBOARD.md` is the wiring guide. This module owns the bridge's
 //! I/O loop ([`run`]: MAVLink, the detector's socket, Zenoh) around
 //! [`bridge::Bridge`], its handlers; it reuses the wire types, the vehicle
 //! core and the session code and touches neither the station nor the
 //! controller.
 
+mod args;
 pub mod autopilot;
 pub mod bridge;
 pub mod clock;
@@ -46,6 +51,8 @@ pub mod setpoints;
 pub mod streams;
 pub mod turn;
 
+pub use args::OnboardArgs;
+
 use crate::shell::Report;
 use crate::shutdown::Shutdown;
 use crate::vehicle::simulated::VehicleLink;
@@ -55,7 +62,6 @@ use config::OnboardConfig;
 use link::{Link, Received};
 use serde::{Deserialize, Serialize};
 use setpoints::Clips;
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
 
@@ -205,20 +211,6 @@ pub struct FrameRefusals {
     pub too_old: u64,
     /// Not newer, on the autopilot's clock, than the frame published last.
     pub out_of_order: u64,
-}
-
-/// `keepsight onboard` arguments.
-#[derive(Debug, Clone, clap::Args)]
-pub struct OnboardArgs {
-    /// The bridge's config (as `config/onboard.toml`).
-    #[arg(long)]
-    pub config: PathBuf,
-    /// Stop after this many seconds (default: run until SIGINT/SIGTERM).
-    #[arg(long)]
-    pub duration: Option<f64>,
-    /// Print the report as one JSON object at the end.
-    #[arg(long)]
-    pub json: bool,
 }
 
 /// `keepsight onboard`: run the bridge until `shutdown` (SIGINT/SIGTERM)

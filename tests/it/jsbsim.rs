@@ -15,7 +15,9 @@
 //! multicast scouting off, a unique prefix per test, every wait bounded.
 
 use crate::util::net::unique_prefix;
-use crate::util::process::{Children, Kid, spawn_station_process, wait_output};
+#[cfg(feature = "onboard")]
+use crate::util::process::Children;
+use crate::util::process::{Kid, spawn_station_process, wait_output};
 use crate::util::skip;
 use keepsight::session::free_loopback_endpoint;
 use std::process::{Command, Stdio};
@@ -187,6 +189,7 @@ fn the_jsbsim_cub_keeps_a_manoeuvring_target_mostly_in_range_in_wind_and_moderat
 /// serve` commands (`proposed+est`, the J3Cub's params). A 7 m/s target
 /// (paper-4.1's motion) for 75 s of real time: the autopilot's clock is the
 /// wall clock here, so this is the one JSBSim test that does not run faster.
+#[cfg(feature = "onboard")]
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_jsbsim_cub_behind_the_mavlink_bridge_keeps_a_7_mps_target_in_range() {
     if skip::without_python(

@@ -10,9 +10,12 @@
 //! request). What a double of the host could not show: that the host
 //! really feeds every input through the core and acts on its decision.
 
+#[cfg(feature = "onboard")]
 use crate::onboard::{ardupilot_setup, json_output, report, spawn_bridge, spawn_fake};
 use crate::util::net::unique_prefix;
+#[cfg(feature = "onboard")]
 use crate::util::process::Children;
+#[cfg(feature = "onboard")]
 use crate::util::skip;
 use keepsight::session::{SessionParams, free_loopback_endpoint};
 use keepsight::vehicle::gate::GateConfig;
@@ -230,6 +233,7 @@ async fn the_bench_vehicles_make_the_cores_failsafe_decisions() {
     session.close().await.unwrap();
 }
 
+#[cfg(feature = "onboard")]
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_onboard_bridge_makes_the_cores_failsafe_decisions() {
     let test = "vehicle::the_onboard_bridge_makes_the_cores_failsafe_decisions";
