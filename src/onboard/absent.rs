@@ -1,7 +1,7 @@
 //! `keepsight onboard` in a build without the `onboard` feature (the
-//! station's: the MAVLink crate and its generated dialect are a minute of
-//! a cold build, on its critical path). The subcommand parses as in a full
-//! build and says how to get the bridge.
+//! station's: the MAVLink crate and its generated dialect sat on a cold
+//! build's critical path, `docs/ONBOARD.md`). The subcommand parses as in
+//! a full build and says how to get the bridge.
 
 use crate::shell::Report;
 use crate::shutdown::Shutdown;
