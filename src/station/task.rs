@@ -132,7 +132,7 @@ impl Vehicle {
                 // Not queued by the router (it decodes frames into the
                 // slot); kept for completeness.
                 match wire::decode_pixels(&bytes) {
-                    Ok(p) => self.on_frame(now, p),
+                    Ok(p) => self.on_frame(now, None, p),
                     Err(e) => self.lp.reject(Rejection::decoding(Source::Pixels, &e), out),
                 }
             }
@@ -159,9 +159,9 @@ impl Vehicle {
     /// when it waited longer than `max_frame_age_ms`, else one step.
     async fn frame(&mut self, at: std::time::Instant, p: wire::Pixels) {
         let waited = at.elapsed();
-        self.ctx.fleet.frame_waited(self.lp.id(), waited.as_secs_f64());
         let limit = Duration::from_millis(self.ctx.config.max_frame_age_ms);
         if waited > limit {
+            self.ctx.fleet.frame_waited(self.lp.id(), waited.as_secs_f64());
             self.ctx.frames.late.fetch_add(1, Ordering::Relaxed);
             let r = Rejection::new(
                 Source::Station,
@@ -175,13 +175,15 @@ impl Vehicle {
             self.lp.reject(r, &mut self.effects);
         } else {
             let now = self.ctx.now();
-            self.on_frame(now, p);
+            self.on_frame(now, Some(waited.as_secs_f64()), p);
         }
         self.apply().await;
     }
 
-    fn on_frame(&mut self, now: f64, p: wire::Pixels) {
-        self.ctx.fleet.frame_started(self.lp.id());
+    /// One step on frame `p`, which waited `waited` seconds for its turn
+    /// in the frame slot (`None`: it came another way).
+    fn on_frame(&mut self, now: f64, waited: Option<f64>, p: wire::Pixels) {
+        self.ctx.fleet.frame_started(self.lp.id(), waited);
         let roster = self.ctx.roster.borrow().clone();
         let members = Membership {
             stations: &roster,

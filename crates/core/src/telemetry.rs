@@ -373,17 +373,23 @@ impl Fleet {
         let _ = self.live.send(LiveEvent::Vehicle { summary });
     }
     /// A frame of `id` was taken by its control task after waiting `waited`
-    /// seconds since it reached the station (`frame_wait`).
+    /// seconds since it reached the station (`frame_wait`), and dropped as
+    /// late.
     pub fn frame_waited(&self, id: &str, waited: f64) {
         if let Some(t) = self.lock().get_mut(id) {
             t.ops.frame_wait.observe(waited);
         }
     }
 
-    /// A frame of `id` reached its control task: the frame latency runs from
-    /// here to the [`Fleet::record`] of its control step.
-    pub fn frame_started(&self, id: &str) {
+    /// A frame of `id` reached its control task after waiting `waited`
+    /// seconds (`frame_wait`; `None`: not through the frame slot, so not
+    /// timed), and is stepped: the frame latency runs from here to the
+    /// [`Fleet::record`] of its control step. One lock for both.
+    pub fn frame_started(&self, id: &str, waited: Option<f64>) {
         if let Some(t) = self.lock().get_mut(id) {
+            if let Some(w) = waited {
+                t.ops.frame_wait.observe(w);
+            }
             t.ops.frame_started = Some(Instant::now());
         }
     }
