@@ -294,7 +294,14 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     let key = "5a".repeat(32);
     // 10 Hz setpoints: one period (100 ms) is the slack the loiter rule allows.
     let rate = "setpoint_rate_hz = 10.0\n";
-    let disarmed = bridge_config(dir.path(), "disarmed", &prefix, &endpoint, rate);
+    // Rates unlike the defaults, which its states must announce.
+    let disarmed = bridge_config(
+        dir.path(),
+        "disarmed",
+        &prefix,
+        &endpoint,
+        &format!("{rate}[limits]\nyaw_rate_max = 0.42\npan_rate_max = 1.1\ntilt_rate_max = 0.9\n"),
+    );
     let wrong_mode = bridge_config(dir.path(), "wrongmode", &prefix, &endpoint, rate);
     let signed = bridge_config(
         dir.path(),
@@ -482,6 +489,9 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     assert!(near(first.pan, -std::f64::consts::FRAC_PI_2, 0.05), "{first:?}");
     assert!(near(first.tilt, -(50f64 / 85.0).atan(), 0.02), "{first:?}");
     assert!(near(first.altitude, 50.0, 0.01), "{first:?}");
+    // The rates its gate admits, announced as the simulated vehicle does,
+    // so a station can see what would be refused.
+    assert_eq!(first.rate_limits, Some([0.42, 1.1, 0.9]), "{first:?}");
     assert!(
         near(first.x.unwrap(), -85.0, 8.0) && near(first.y.unwrap(), 0.0, 25.0),
         "{first:?}"
