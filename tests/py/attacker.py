@@ -8,8 +8,10 @@ One subcommand per attack (tests/it/attacks.rs drives them); each prints one
 JSON line with what it did, so the test can say what was tried.
 
 - `forge-state`: overhear a live vehicle's `state` and, every `--period`
-  seconds, republish the newest one a moment later in its own time, saying
-  the vehicle follows station `--station` at term `--term`.
+  seconds, republish the next one it sends at once, a moment later in its
+  own time, saying the vehicle follows station `--station` at term
+  `--term`: each forgery lands just after a genuine state, where a station
+  that takes the vehicle's word reads it as the newest.
 - `state-flood`: one valid `state` on each of `--ids` fresh ids, as fast as
   Zenoh takes them (with `--frames`, a `pixels` frame on each too).
 - `garbage-pixels`: `--rate` undecodable `pixels` a second on one vehicle's
@@ -62,6 +64,7 @@ def pixels(t, seq):
 def forge_state(s, a):
     newest = {}
     lock = threading.Lock()
+    fresh = threading.Event()
 
     def on_state(sample):
         try:
@@ -75,15 +78,18 @@ def forge_state(s, a):
             if msg.get("t", 0) > newest.get("t", -1):
                 newest.clear()
                 newest.update(msg)
+                fresh.set()
 
     sub = s.declare_subscriber(f"{a.prefix}/uav/{a.id}/state", on_state)
     sent = 0
     end = time.monotonic() + a.seconds
     while time.monotonic() < end and sent < a.count:
         time.sleep(a.period)
+        # The vehicle's next state, answered as soon as it is overheard.
+        fresh.clear()
+        if not fresh.wait(timeout=1.0):
+            continue
         with lock:
-            if not newest:
-                continue
             forged = dict(newest)
         # Just after the vehicle's newest state, so that it is in order.
         forged["t"] = forged["t"] + 0.001
