@@ -64,6 +64,14 @@ pub enum SessionError {
         /// Zenoh's message.
         message: String,
     },
+    /// An endpoint names a link this build does not carry.
+    #[error("zenoh endpoint `{endpoint}`: {message}")]
+    Link {
+        /// The endpoint, e.g. `quic/192.168.1.5:7447`.
+        endpoint: String,
+        /// Which links this build carries, and how to get the missing one.
+        message: String,
+    },
     /// Zenoh refused to open the session.
     #[error("cannot open zenoh session: {0}")]
     Open(String),
@@ -177,6 +185,12 @@ impl SessionParams {
     /// # Errors
     /// [`SessionError::File`] or [`SessionError::Config`], naming the key.
     pub fn to_config(&self) -> Result<zenoh::Config, SessionError> {
+        let c = self.unchecked_config()?;
+        check_links(&c)?;
+        Ok(c)
+    }
+
+    fn unchecked_config(&self) -> Result<zenoh::Config, SessionError> {
         if let Some(path) = self.file() {
             return zenoh::Config::from_file(&path).map_err(|e| SessionError::File {
                 path: path.display().to_string(),
@@ -250,6 +264,65 @@ impl SessionParams {
         let c = self.to_config()?;
         zenoh::open(c).await.map_err(|e| SessionError::Open(e.to_string()))
     }
+}
+
+/// The Zenoh links this build carries (Cargo.toml's `zenoh` features): TCP
+/// and Unix sockets always, TLS with the `tls` feature. QUIC, UDP and
+/// WebSocket are not built: no deployment here names them.
+pub fn link_is_built(proto: &str) -> bool {
+    match proto {
+        "tcp" | "unixsock-stream" => true,
+        "tls" => cfg!(feature = "tls"),
+        _ => false,
+    }
+}
+
+/// Every listen and connect endpoint of `c` (a plain list or a per-role
+/// map), refused with [`SessionError::Link`] where its link is not built.
+/// Zenoh alone would refuse a listener only when it opens, and would retry a
+/// connection it can never make without a word.
+///
+/// # Errors
+/// [`SessionError::Link`], naming the first such endpoint.
+pub fn check_links(c: &zenoh::Config) -> Result<(), SessionError> {
+    fn strings<'a>(v: &'a serde_json::Value, out: &mut Vec<&'a str>) {
+        match v {
+            serde_json::Value::String(s) => out.push(s),
+            serde_json::Value::Array(a) => a.iter().for_each(|v| strings(v, out)),
+            serde_json::Value::Object(m) => m.values().for_each(|v| strings(v, out)),
+            _ => {}
+        }
+    }
+    for key in ["listen/endpoints", "connect/endpoints"] {
+        let Some(value) = c
+            .get_json(key)
+            .ok()
+            .and_then(|j| serde_json::from_str::<serde_json::Value>(&j).ok())
+        else {
+            continue;
+        };
+        let mut endpoints = Vec::new();
+        strings(&value, &mut endpoints);
+        for endpoint in endpoints {
+            let proto = endpoint.split_once('/').map_or(endpoint, |(p, _)| p);
+            if link_is_built(proto) {
+                continue;
+            }
+            let message = if proto == "tls" {
+                "this keepsight was built without TLS: build it with `cargo build --release --features tls`"
+                    .to_owned()
+            } else {
+                format!(
+                    "keepsight carries Zenoh's tcp, unixsock-stream and tls (`--features tls`) links, not `{proto}`"
+                )
+            };
+            return Err(SessionError::Link {
+                endpoint: endpoint.to_owned(),
+                message,
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Whether a Zenoh endpoint (`tcp/HOST:PORT`, `udp/...`, `tls/...`) listens
@@ -336,6 +409,43 @@ mod tests {
         assert_eq!(c.get_json("transport/unicast/accept_timeout").unwrap(), "2000");
         assert_eq!(c.get_json("transport/unicast/accept_pending").unwrap(), "100");
         assert_eq!(p.descriptors().unwrap(), 1100);
+    }
+
+    #[test]
+    fn endpoints_on_links_this_build_lacks_are_refused_by_name() {
+        let with = |listen: &str, connect: &str| SessionParams {
+            listen: vec![listen.to_owned()],
+            connect: vec![connect.to_owned()],
+            use_env: false,
+            ..SessionParams::default()
+        };
+        assert!(with("tcp/127.0.0.1:7447", "unixsock-stream//tmp/z.sock").to_config().is_ok());
+        let e = with("tcp/127.0.0.1:7447", "quic/192.168.1.5:7447")
+            .to_config()
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("quic/192.168.1.5:7447") && e.contains("not `quic`"), "{e}");
+        let tls = with("tls/127.0.0.1:7447", "tcp/127.0.0.1:7448").to_config();
+        if cfg!(feature = "tls") {
+            assert!(tls.is_ok(), "{:?}", tls.err());
+        } else {
+            let e = tls.unwrap_err().to_string();
+            assert!(e.contains("tls/127.0.0.1:7447") && e.contains("--features tls"), "{e}");
+        }
+        // A config file's per-role map is read too.
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("z.json5");
+        std::fs::write(
+            &file,
+            r#"{ mode: "client", connect: { endpoints: { client: ["udp/10.0.0.1:7447"] } } }"#,
+        )
+        .unwrap();
+        let p = SessionParams {
+            config_file: Some(file),
+            ..SessionParams::default()
+        };
+        let e = p.to_config().unwrap_err().to_string();
+        assert!(e.contains("udp/10.0.0.1:7447"), "{e}");
     }
 
     #[test]

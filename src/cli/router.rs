@@ -136,6 +136,7 @@ fn listen_endpoints(c: &zenoh::Config) -> Vec<String> {
 /// A bad config or a failure to open the session (e.g. the port is taken).
 pub async fn run(args: RouterArgs, mut shutdown: Shutdown) -> Result<Report> {
     let config = router_config(args.config.as_deref(), args.listen.as_deref())?;
+    crate::session::check_links(&config)?;
     let endpoints = listen_endpoints(&config);
     crate::session::warn_exposed("the router", &endpoints);
     if endpoints.is_empty() {

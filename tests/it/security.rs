@@ -367,6 +367,7 @@ fn the_secure_deploy_files_load_and_agree_on_users_and_passwords() {
 }
 
 /// `openssl` with `args` in `dir`; panics with its stderr on failure.
+#[cfg(feature = "tls")]
 fn openssl(dir: &Path, args: &[&str]) {
     let out = std::process::Command::new("openssl")
         .current_dir(dir)
@@ -382,6 +383,7 @@ fn openssl(dir: &Path, args: &[&str]) {
 
 /// A CA (`NAME-ca.pem`) and certificates it signs: `router` for
 /// 127.0.0.1, and one client certificate per common name in `clients`.
+#[cfg(feature = "tls")]
 fn make_pki(dir: &Path, name: &str, clients: &[&str]) {
     let ca_key = format!("{name}-ca.key");
     let ca = format!("{name}-ca.pem");
@@ -459,6 +461,7 @@ fn make_pki(dir: &Path, name: &str, clients: &[&str]) {
 }
 
 /// Add a `transport/link/tls` block to a rewritten secure config.
+#[cfg(feature = "tls")]
 fn add_tls(files: &SecureFiles, name: &str, out: &str, tls: &str) -> PathBuf {
     let text = std::fs::read_to_string(files.path(name)).unwrap();
     let from = "    link: { tx: { lease: 2000 }, rx: { max_message_size: 2097152 } },";
@@ -474,6 +477,18 @@ fn add_tls(files: &SecureFiles, name: &str, out: &str, tls: &str) -> PathBuf {
     p
 }
 
+/// Without the `tls` feature Zenoh's TLS link is not built, and the mTLS
+/// test below with it: said aloud, and a failure where every test must run.
+#[cfg(not(feature = "tls"))]
+#[test]
+fn the_mutual_tls_test_needs_the_tls_feature() {
+    crate::util::skip::skip(
+        "the mutual TLS test",
+        Some("the `tls` feature (cargo test --features nlopt,onboard,tls)".to_owned()),
+    );
+}
+
+#[cfg(feature = "tls")]
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn over_mutual_tls_only_clients_with_a_certificate_reach_the_router_and_only_the_true_router_is_trusted() {
     let prefix = unique_prefix("mtls");
