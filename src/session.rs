@@ -270,11 +270,7 @@ impl SessionParams {
 /// and Unix sockets always, TLS with the `tls` feature. QUIC, UDP and
 /// WebSocket are not built: no deployment here names them.
 pub fn link_is_built(proto: &str) -> bool {
-    match proto {
-        "tcp" | "unixsock-stream" => true,
-        "tls" => cfg!(feature = "tls"),
-        _ => false,
-    }
+    matches!(proto, "tcp" | "unixsock-stream") || (proto == "tls" && cfg!(feature = "tls"))
 }
 
 /// Every listen and connect endpoint of `c` (a plain list or a per-role
