@@ -185,7 +185,7 @@ def gimbal_follow(rec, truth, t0, t1):
     if not hand:
         return out
     cmds = sorted((t, c) for t, c in rec.cmds if t is not None and hand[0] + 1 <= t < t1)
-    cp, mp, ct, mt = [], [], [], []
+    cp, mp, ct, mt, tilts = [], [], [], [], []
     ts = [t for t, _ in cmds]
     k = hand[0] + 1.0
     while k < t1:
@@ -198,6 +198,8 @@ def gimbal_follow(rec, truth, t0, t1):
                 mp.append(p)
                 ct.append(c["tilt_rate"])
                 mt.append(q)
+                row = truth.near(k)
+                tilts.append(row["tilt"] if row else None)
         k += 0.1
     out.update(
         {
@@ -206,6 +208,17 @@ def gimbal_follow(rec, truth, t0, t1):
             "tilt_rate_corr": corr(ct, mt),
             "pan_rate_rms_error": math.sqrt(sum((a - b) ** 2 for a, b in zip(cp, mp)) / len(cp)) if cp else None,
             "cmd_pan_rate_rms": math.sqrt(sum(a * a for a in cp) / len(cp)) if cp else None,
+        }
+    )
+    # The pan of a ray near the body's down axis is singular (its rate grows
+    # without bound as the ray nears it): the same figures off the nadir.
+    off = [i for i, t in enumerate(tilts) if t is not None and abs(t) <= math.radians(60.0)]
+    out.update(
+        {
+            "rate_samples_off_nadir": len(off),
+            "pan_rate_corr_off_nadir": corr([cp[i] for i in off], [mp[i] for i in off]),
+            "tilt_rate_corr_off_nadir": corr([ct[i] for i in off], [mt[i] for i in off]),
+            "pan_rate_rms_error_off_nadir": math.sqrt(sum((cp[i] - mp[i]) ** 2 for i in off) / len(off)) if off else None,
         }
     )
     return out
