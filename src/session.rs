@@ -305,8 +305,7 @@ pub fn check_links(c: &zenoh::Config) -> Result<(), SessionError> {
                 continue;
             }
             let message = if proto == "tls" {
-                "this keepsight was built without TLS: build it with `cargo build --release --features tls`"
-                    .to_owned()
+                "this keepsight was built without TLS: build it with `cargo build --release --features tls`".to_owned()
             } else {
                 format!(
                     "keepsight carries Zenoh's tcp, unixsock-stream and tls (`--features tls`) links, not `{proto}`"
@@ -415,7 +414,11 @@ mod tests {
             use_env: false,
             ..SessionParams::default()
         };
-        assert!(with("tcp/127.0.0.1:7447", "unixsock-stream//tmp/z.sock").to_config().is_ok());
+        assert!(
+            with("tcp/127.0.0.1:7447", "unixsock-stream//tmp/z.sock")
+                .to_config()
+                .is_ok()
+        );
         let e = with("tcp/127.0.0.1:7447", "quic/192.168.1.5:7447")
             .to_config()
             .unwrap_err()
