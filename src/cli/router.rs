@@ -43,8 +43,8 @@ fn set(c: &mut zenoh::Config, key: &str, value: &str) -> Result<()> {
 /// `dictionary_file` made relative to the file's folder.
 ///
 /// # Errors
-/// The file cannot be loaded, or a setting is refused by Zenoh (the message
-/// names the key).
+/// The file cannot be loaded, a setting is refused by Zenoh (the message
+/// names the key), or an endpoint names a link this build does not carry.
 pub fn router_config(config: Option<&Path>, listen: Option<&str>) -> Result<zenoh::Config> {
     let mut c = match config {
         Some(path) => {
@@ -92,6 +92,7 @@ pub fn router_config(config: Option<&Path>, listen: Option<&str>) -> Result<zeno
     if let Some(endpoint) = listen {
         set(&mut c, "listen/endpoints", &serde_json::to_string(&[endpoint])?)?;
     }
+    crate::session::check_links(&c)?;
     Ok(c)
 }
 
@@ -136,7 +137,6 @@ fn listen_endpoints(c: &zenoh::Config) -> Vec<String> {
 /// A bad config or a failure to open the session (e.g. the port is taken).
 pub async fn run(args: RouterArgs, mut shutdown: Shutdown) -> Result<Report> {
     let config = router_config(args.config.as_deref(), args.listen.as_deref())?;
-    crate::session::check_links(&config)?;
     let endpoints = listen_endpoints(&config);
     crate::session::warn_exposed("the router", &endpoints);
     if endpoints.is_empty() {
@@ -173,6 +173,14 @@ mod tests {
         let c = router_config(None, Some("tcp/127.0.0.1:17999")).unwrap();
         assert_eq!(c.get_json("mode").unwrap(), "\"router\"");
         assert_eq!(listen_endpoints(&c), vec!["tcp/127.0.0.1:17999".to_owned()]);
+    }
+
+    #[test]
+    fn a_listen_endpoint_on_a_link_not_built_is_refused_by_name() {
+        let e = router_config(None, Some("quic/127.0.0.1:17999"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("quic/127.0.0.1:17999") && e.contains("not `quic`"), "{e}");
     }
 
     #[test]
