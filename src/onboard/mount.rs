@@ -23,8 +23,10 @@
 //! This is the seam a per-autopilot adapter fills (`gimbal.report`, by
 //! autopilot when `auto`). Pure arithmetic: no I/O, no MAVLink types.
 
+use crate::geometry::wrap_pi;
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
+use std::f64::consts::{FRAC_PI_2, PI};
 
 /// What the quaternion of a GIMBAL_DEVICE_ATTITUDE_STATUS means.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -74,26 +76,58 @@ fn rz(a: f64) -> Matrix3<f64> {
     Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
 }
 
+/// The servo joints `(roll, tilt, pan)`, radians, that ArduPilot's servo
+/// mount reported as `q = from_euler(roll, tilt, pan)`.
+///
+/// A quaternion holds two sets of Z-Y-X angles, `(r, p, y)` and
+/// `(r + pi, pi - p, y + pi)`, one rotation; the extraction gives the one
+/// with `|p| <= 90 deg`. The mechanism chains the joints in another order
+/// (`Rz(pan) Rx(roll) Ry(tilt)`), where the two sets are two directions,
+/// and the servo mount reports a tilt beyond -90 deg whenever its levelling
+/// carries the earth-frame target past it (a target of -90, the aircraft's
+/// lean subtracted). The roll joint is the mount's roll target (0 under
+/// GIMBAL_MANAGER_SET_PITCHYAW) minus the lean, never near 180 deg: the set
+/// whose roll is within +-90 deg is the servos'. `None` for a degenerate
+/// quaternion.
+pub fn servo_joints(q: [f64; 4]) -> Option<(f64, f64, f64)> {
+    let (r, p, y) = super::frames::euler_from_quaternion(q)?;
+    if r.abs() <= FRAC_PI_2 {
+        return Some((r, p, y));
+    }
+    Some((wrap_pi(r + PI), wrap_pi(PI - p), wrap_pi(y + PI)))
+}
+
+/// The FRD direction `(cos p cos y, cos p sin y, -sin p)` as `(yaw, pitch)`.
+fn yaw_pitch_of(d: &Vector3<f64>) -> (f64, f64) {
+    (d.y.atan2(d.x), (-d.z).clamp(-1.0, 1.0).asin())
+}
+
 /// The camera's optical axis in the body frame (FRD) as a MAVLink gimbal's
 /// `(yaw, pitch)`, radians (yaw positive right of the nose, pitch positive
 /// up), from the reported quaternion `q` (w, x, y, z), its `flags`, and the
 /// aircraft's NED attitude `(roll, pitch, yaw)`, radians. `None` for a
 /// degenerate quaternion or a `report` of `Auto` (resolve it first).
 pub fn body_direction(report: MountReport, q: [f64; 4], flags: u16, attitude: (f64, f64, f64)) -> Option<(f64, f64)> {
-    let (r, p, y) = super::frames::euler_from_quaternion(q)?;
+    let euler = || super::frames::euler_from_quaternion(q);
     let camera_in_body = match report {
         MountReport::Auto => return None,
-        MountReport::ServoJoints => rz(y) * rx(r) * ry(p),
-        MountReport::Body => rz(y) * ry(p) * rx(r),
+        MountReport::ServoJoints => {
+            let (r, p, y) = servo_joints(q)?;
+            rz(y) * rx(r) * ry(p)
+        }
+        MountReport::Body => {
+            let (r, p, y) = euler()?;
+            rz(y) * ry(p) * rx(r)
+        }
         MountReport::Horizon => {
+            let (r, p, y) = euler()?;
             let (roll, pitch, heading) = attitude;
             let world_from_body = rz(heading) * ry(pitch) * rx(roll);
             let frame = if yaw_in_earth_frame(flags) { 0.0 } else { heading };
             world_from_body.transpose() * rz(frame) * rz(y) * ry(p) * rx(r)
         }
     };
-    let d: Vector3<f64> = camera_in_body * Vector3::x();
-    Some((d.y.atan2(d.x), (-d.z).clamp(-1.0, 1.0).asin()))
+    Some(yaw_pitch_of(&(camera_in_body * Vector3::x())))
 }
 
 #[cfg(test)]
@@ -146,6 +180,35 @@ mod tests {
         let (r, p, y) = (deg(-4.0), deg(-30.0), deg(97.0));
         let naive = axis_of(y, p);
         assert!(naive.angle(&servo_axis(r, p, y)).to_degrees() > 1.0);
+    }
+
+    #[test]
+    fn a_servo_tilt_beyond_minus_90_is_read_on_its_own_branch() {
+        // Levelling carries the tilt servo past -90 deg when the earth-frame
+        // target is -90 and the aircraft leans; the quaternion's Z-Y-X
+        // extraction then gives roll + 180, 180 - tilt, pan + 180, which the
+        // mechanism's order turns into another direction.
+        for (r, p, y) in [
+            (3.0, -110.0, 80.0),
+            (-5.0, -95.0, -100.0),
+            (20.0, -90.5, 45.0),
+            (-25.0, -170.0, 170.0),
+            (10.0, -89.5, -30.0),
+        ] {
+            let (r, p, y) = (deg(r), deg(p), deg(y));
+            let q = quaternion_from_euler(r, p, y);
+            let (r2, p2, y2) = servo_joints(q).unwrap();
+            assert!((r2 - r).abs() < 1e-9 && (p2 - p).abs() < 1e-9 && wrap_pi(y2 - y).abs() < 1e-9);
+            let (gy, gp) = body_direction(MountReport::ServoJoints, q, 44, (0.0, 0.0, 0.0)).unwrap();
+            let err = axis_of(gy, gp).angle(&servo_axis(r, p, y)).to_degrees();
+            assert!(err < 1e-6, "joints ({r}, {p}, {y}): off by {err} deg");
+        }
+        // The extraction's own branch, composed in the mechanism's order,
+        // is far off (the bridge before this reading).
+        let (r, p, y) = (deg(3.0), deg(-110.0), deg(80.0));
+        let (er, ep, ey) = crate::onboard::frames::euler_from_quaternion(quaternion_from_euler(r, p, y)).unwrap();
+        let wrong = rz(ey) * rx(er) * ry(ep) * Vector3::x();
+        assert!(wrong.angle(&servo_axis(r, p, y)).to_degrees() > 90.0);
     }
 
     #[test]
