@@ -95,6 +95,8 @@ pub struct Bridge {
     roll_sp: f64,
     /// PX4: the command's ENU yaw rate, clipped, rad/s.
     turn_sp: f64,
+    /// The command's gimbal rates in the body frame, clipped, rad/s (sent
+    /// in the mount's frame, `mount_gimbal_rates`).
     gimbal_sp: GimbalRates,
     /// Rates went out since the last stop (they must be zeroed at the next).
     gimbal_streaming: bool,
@@ -699,11 +701,25 @@ impl Bridge {
         }
         if self.arbiter.may_stream() {
             let kind = self.config.gimbal_setpoint();
+            let rates = self.mount_gimbal_rates();
             self.link
-                .gimbal_rates(target, self.gimbal_sp, kind, self.config.gimbal.device_id);
+                .gimbal_rates(target, rates, kind, self.config.gimbal.device_id);
             self.report.gimbal_setpoints += 1;
             self.gimbal_streaming = true;
             self.zero_gimbal_left = 0;
+        }
+    }
+
+    /// The gimbal rates of the command in force in the mount's frame, from
+    /// the latest attitude and gimbal report (`mount::mount_rates`: the
+    /// servo mount's pitch rate is earth-frame, its levelling moves the
+    /// camera as the aircraft banks), clipped to the pan and tilt limits;
+    /// the body rates as they are before a report and an attitude.
+    fn mount_gimbal_rates(&mut self) -> GimbalRates {
+        let body = (self.gimbal_sp.yaw_rate, self.gimbal_sp.pitch_rate);
+        match self.readings.mount_rates(self.mount, body) {
+            Some(rates) => self.shaper.mount_gimbal(rates),
+            None => self.gimbal_sp,
         }
     }
 

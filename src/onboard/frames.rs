@@ -91,6 +91,19 @@ pub fn quaternion_from_euler(roll: f64, pitch: f64, yaw: f64) -> [f64; 4] {
     ]
 }
 
+/// The rates of change of the Tait-Bryan roll and pitch, rad/s, of an
+/// aircraft at `roll` and `pitch` (rad) turning at the body rates `(p, q,
+/// r)` about its FRD axes (ATTITUDE's `rollspeed`, `pitchspeed`,
+/// `yawspeed`), rad/s: `roll' = p + tan(pitch) (q sin(roll) + r cos(roll))`,
+/// `pitch' = q cos(roll) - r sin(roll)`. The pitch is held 1 deg short of
+/// +-90 deg so that the roll rate stays finite.
+pub fn euler_rates(roll: f64, pitch: f64, (p, q, r): (f64, f64, f64)) -> (f64, f64) {
+    let (sr, cr) = roll.sin_cos();
+    let limit = FRAC_PI_2 - 1f64.to_radians();
+    let tan_pitch = pitch.clamp(-limit, limit).tan();
+    (p + tan_pitch * (q * sr + r * cr), q * cr - r * sr)
+}
+
 /// keepsight's `(pan, tilt)`, radians, from a MAVLink gimbal's yaw (positive
 /// right, relative to the vehicle's nose) and pitch (positive up), radians.
 pub fn pan_tilt_from_gimbal(gimbal_yaw_body: f64, gimbal_pitch: f64) -> (f64, f64) {
@@ -205,5 +218,26 @@ mod tests {
         assert!(euler_from_quaternion([f64::NAN, 0.0, 0.0, 1.0]).is_none());
         // Pan left (positive) is a gimbal yaw rate to the left (negative).
         assert_eq!(gimbal_rates_from_pan_tilt(0.2, -0.1), (-0.2, -0.1));
+    }
+
+    #[test]
+    fn euler_rates_are_the_derivatives_of_the_attitudes_angles() {
+        // Body rates turn the attitude; the Euler angles' finite difference
+        // is what `euler_rates` says.
+        let (roll, pitch, yaw) = (0.5, 0.2, 1.0);
+        let (p, q, r) = (0.3, -0.2, 0.4);
+        let dt = 1e-6;
+        let now = ned_from_frd(roll, pitch, yaw);
+        let omega = Matrix3::new(0.0, -r, q, r, 0.0, -p, -q, p, 0.0);
+        let next = now * (Matrix3::identity() + omega * dt);
+        let q_next = nalgebra::UnitQuaternion::from_matrix(&next);
+        let (r2, p2, _) = q_next.euler_angles();
+        let (roll_rate, pitch_rate) = euler_rates(roll, pitch, (p, q, r));
+        assert!(((r2 - roll) / dt - roll_rate).abs() < 1e-4, "{roll_rate}");
+        assert!(((p2 - pitch) / dt - pitch_rate).abs() < 1e-4, "{pitch_rate}");
+        // Level: the body rates themselves; nose straight up: still finite.
+        assert_eq!(euler_rates(0.0, 0.0, (p, q, r)), (p, q));
+        let (a, b) = euler_rates(0.3, FRAC_PI_2, (p, q, r));
+        assert!(a.is_finite() && b.is_finite());
     }
 }

@@ -62,6 +62,9 @@ pub enum Telemetry {
         pitch: f64,
         /// Yaw from north, clockwise, rad.
         yaw: f64,
+        /// Body rates `(p, q, r)` about the FRD axes (`rollspeed`,
+        /// `pitchspeed`, `yawspeed`), rad/s; `None` if any is not finite.
+        rates: Option<(f64, f64, f64)>,
     },
     /// VFR_HUD airspeed, m/s.
     Airspeed(f64),
@@ -643,6 +646,10 @@ pub fn decode(header: &MavHeader, msg: &MavMessage) -> Option<Telemetry> {
             roll: finite(a.roll)?,
             pitch: finite(a.pitch)?,
             yaw: finite(a.yaw)?,
+            rates: finite(a.rollspeed)
+                .zip(finite(a.pitchspeed))
+                .zip(finite(a.yawspeed))
+                .map(|((p, q), r)| (p, q, r)),
         }),
         MavMessage::VFR_HUD(v) => Some(Telemetry::Airspeed(finite(v.airspeed)?)),
         MavMessage::GLOBAL_POSITION_INT(g) => Some(Telemetry::GlobalPosition {

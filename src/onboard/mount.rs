@@ -24,7 +24,7 @@
 //! autopilot when `auto`). Pure arithmetic: no I/O, no MAVLink types.
 
 use crate::geometry::wrap_pi;
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_2, PI};
 
@@ -97,9 +97,23 @@ pub fn servo_joints(q: [f64; 4]) -> Option<(f64, f64, f64)> {
     Some((wrap_pi(r + PI), wrap_pi(PI - p), wrap_pi(y + PI)))
 }
 
+/// The lean `(L_x, L_y)` ArduPilot's servo mount takes off its roll and
+/// tilt servos with the pan at `pan`: the aircraft's `(roll, pitch)` turned
+/// by `-pan` (`AP_Mount_Servo::update_angle_outputs`).
+fn servo_lean(pan: f64, (roll, pitch): (f64, f64)) -> (f64, f64) {
+    let (s, c) = pan.sin_cos();
+    (roll * c + pitch * s, -roll * s + pitch * c)
+}
+
 /// The FRD direction `(cos p cos y, cos p sin y, -sin p)` as `(yaw, pitch)`.
 fn yaw_pitch_of(d: &Vector3<f64>) -> (f64, f64) {
     (d.y.atan2(d.x), (-d.z).clamp(-1.0, 1.0).asin())
+}
+
+fn direction(yaw: f64, pitch: f64) -> Vector3<f64> {
+    let (sp, cp) = pitch.sin_cos();
+    let (sy, cy) = yaw.sin_cos();
+    Vector3::new(cp * cy, cp * sy, -sp)
 }
 
 /// The camera's optical axis in the body frame (FRD) as a MAVLink gimbal's
@@ -128,6 +142,125 @@ pub fn body_direction(report: MountReport, q: [f64; 4], flags: u16, attitude: (f
         }
     };
     Some(yaw_pitch_of(&(camera_in_body * Vector3::x())))
+}
+
+/// The aircraft's lean for [`mount_rates`]: its roll and pitch (NED/FRD),
+/// rad, and their rates of change (Euler rates, [`super::frames::euler_rates`]),
+/// rad/s.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Lean {
+    /// Roll, positive right wing down, rad.
+    pub roll: f64,
+    /// Pitch, positive nose up, rad.
+    pub pitch: f64,
+    /// The roll's rate of change, rad/s.
+    pub roll_rate: f64,
+    /// The pitch's rate of change, rad/s.
+    pub pitch_rate: f64,
+}
+
+/// How far the 2x2 solve of [`mount_rates`] is damped (damped least
+/// squares, `x = J^T (J J^T + DAMPING^2 I)^-1 b`): off the singular
+/// directions it changes a rate by `DAMPING^2 / s^2` of itself for a
+/// singular value `s` (0.1 % at `s = 1`), and at a singular value of zero
+/// it bounds each rate by `|b| / (2 DAMPING)`.
+pub const DAMPING: f64 = 0.03;
+
+/// The step of the finite differences of [`mount_rates`], rad.
+const STEP: f64 = 1e-6;
+
+/// The rates `(yaw_rate, pitch_rate)`, rad/s, to send a mount so that the
+/// camera's direction in the body frame turns at `body_rates` (its body
+/// yaw rate, positive right, and body pitch rate, positive up, rad/s: the
+/// station's `-pan_rate`, `tilt_rate`), given its report `q`/`flags` and
+/// the aircraft's NED `attitude` and [`Lean`].
+///
+/// The mounts take the rates of GIMBAL_MANAGER_SET_PITCHYAW (and
+/// SET_ATTITUDE) in their own frames (`docs/MODEL.md`, "The gimbal as the
+/// autopilots report it"):
+///
+/// - ArduPilot's servo mount integrates the pitch rate into an
+///   **earth-frame** pitch target `P` and the yaw rate into a body-frame
+///   yaw `Y` (no yaw lock), and levels: pan servo `Y`, roll servo `R0 -
+///   (roll cos Y + pitch sin Y)`, tilt servo `P - (-roll sin Y + pitch cos
+///   Y)` (`AP_Mount_Servo::update_angle_outputs`), the camera
+///   `Rz(pan) Rx(roll_s) Ry(tilt_s)` ([`MountReport::ServoJoints`]);
+/// - a mount of the specification ([`MountReport::Horizon`]) keeps its yaw
+///   `Y` from the heading and its pitch `P` from the horizon: the camera
+///   axis is `(Ry(pitch) Rx(roll))^T dir(Y, P)` in the body;
+/// - PX4's AUX gimbal takes body-frame rates ([`MountReport::Body`]):
+///   `body_rates` unchanged.
+///
+/// In both levelled cases the body direction is `f(Y, P, roll, pitch)`;
+/// with `J = df/d(Y, P)` and `J_att = df/d(roll, pitch)` (central finite
+/// differences at the reported state) the rates solve
+/// `J (Y', P') = body_rates - J_att (roll', pitch')`, damped
+/// ([`DAMPING`]) where `J` is singular: the camera on the body's down or up
+/// axis (where its body yaw is undefined), or the tilt joint at +-90 deg
+/// (pan and tilt then move it alike). The result is finite; the caller
+/// clips it to its limits. `None` for a degenerate quaternion, a `report`
+/// of `Auto`, or anything not finite.
+pub fn mount_rates(
+    report: MountReport,
+    q: [f64; 4],
+    flags: u16,
+    attitude: (f64, f64, f64),
+    lean: Lean,
+    body_rates: (f64, f64),
+) -> Option<(f64, f64)> {
+    let all = [
+        lean.roll,
+        lean.pitch,
+        lean.roll_rate,
+        lean.pitch_rate,
+        body_rates.0,
+        body_rates.1,
+    ];
+    if !all.iter().all(|x| x.is_finite()) {
+        return None;
+    }
+    // The mount's state (Y, P) now, and f(Y, P, roll, pitch).
+    match report {
+        MountReport::Auto => None,
+        MountReport::Body => Some(body_rates),
+        MountReport::ServoJoints => {
+            let (roll_s, tilt_s, pan) = servo_joints(q)?;
+            // The roll target and the earth-frame pitch target.
+            let (x, y) = servo_lean(pan, (lean.roll, lean.pitch));
+            let (roll_target, pitch_target) = (roll_s + x, tilt_s + y);
+            let f = |[y, p, roll, pitch]: [f64; 4]| {
+                let (lean_x, lean_y) = servo_lean(y, (roll, pitch));
+                let (r, t) = (roll_target - lean_x, p - lean_y);
+                yaw_pitch_of(&(rz(y) * rx(r) * ry(t) * Vector3::x()))
+            };
+            solve(f, [pan, pitch_target, lean.roll, lean.pitch], lean, body_rates)
+        }
+        MountReport::Horizon => {
+            let (yaw_b, pitch_b) = body_direction(report, q, flags, attitude)?;
+            let level = |roll: f64, pitch: f64| ry(pitch) * rx(roll);
+            let (y, p) = yaw_pitch_of(&(level(lean.roll, lean.pitch) * direction(yaw_b, pitch_b)));
+            let f = |[y, p, roll, pitch]: [f64; 4]| yaw_pitch_of(&(level(roll, pitch).transpose() * direction(y, p)));
+            solve(f, [y, p, lean.roll, lean.pitch], lean, body_rates)
+        }
+    }
+}
+
+/// The damped solve of [`mount_rates`] for the map `f` at `at` (Y, P,
+/// roll, pitch).
+fn solve(f: impl Fn([f64; 4]) -> (f64, f64), at: [f64; 4], lean: Lean, body_rates: (f64, f64)) -> Option<(f64, f64)> {
+    // Column k of df/dx at `at`, the yaw's difference wrapped.
+    let column = |k: usize| {
+        let (mut plus, mut minus) = (at, at);
+        plus[k] += STEP;
+        minus[k] -= STEP;
+        let (a, b) = (f(plus), f(minus));
+        Vector2::new(wrap_pi(a.0 - b.0), a.1 - b.1) / (2.0 * STEP)
+    };
+    let j = Matrix2::from_columns(&[column(0), column(1)]);
+    let j_att = Matrix2::from_columns(&[column(2), column(3)]);
+    let b = Vector2::new(body_rates.0, body_rates.1) - j_att * Vector2::new(lean.roll_rate, lean.pitch_rate);
+    let x = j.transpose() * (j * j.transpose() + Matrix2::identity() * DAMPING.powi(2)).try_inverse()? * b;
+    (x.x.is_finite() && x.y.is_finite()).then_some((x.x, x.y))
 }
 
 #[cfg(test)]
@@ -209,6 +342,220 @@ mod tests {
         let (er, ep, ey) = crate::onboard::frames::euler_from_quaternion(quaternion_from_euler(r, p, y)).unwrap();
         let wrong = rz(ey) * rx(er) * ry(ep) * Vector3::x();
         assert!(wrong.angle(&servo_axis(r, p, y)).to_degrees() > 90.0);
+    }
+
+    /// A mount under GIMBAL_MANAGER_SET_PITCHYAW rates, stepped at
+    /// ArduPilot's 50 Hz (`AP_MOUNT_UPDATE_DT`).
+    #[derive(Clone, Copy)]
+    enum Sim {
+        /// `AP_Mount_Servo`: body yaw `y`, earth-frame pitch target `p`
+        /// (limits -90..20 deg), roll target 0, levelled by the lean.
+        Servo { y: f64, p: f64 },
+        /// The specification: yaw `y` from the heading, pitch `p` from the
+        /// horizon.
+        Horizon { y: f64, p: f64 },
+    }
+
+    impl Sim {
+        fn step(&mut self, (yaw_rate, pitch_rate): (f64, f64), dt: f64) {
+            match self {
+                Sim::Servo { y, p } => {
+                    *p = (*p + pitch_rate * dt).clamp(deg(-90.0), deg(20.0));
+                    *y += yaw_rate * dt;
+                }
+                Sim::Horizon { y, p } => {
+                    *p += pitch_rate * dt;
+                    *y += yaw_rate * dt;
+                }
+            }
+        }
+
+        /// The report (quaternion, flags) and the camera's true axis in the
+        /// body, the aircraft at `roll`, `pitch`.
+        fn report(&self, roll: f64, pitch: f64) -> ([f64; 4], u16, Vector3<f64>) {
+            // GIMBAL_DEVICE_ATTITUDE_STATUS carries f32s.
+            let f32s = |q: [f64; 4]| q.map(|c| f64::from(c as f32));
+            match *self {
+                Sim::Servo { y, p } => {
+                    let (s, c) = y.sin_cos();
+                    let roll_s = -(roll * c + pitch * s);
+                    let tilt_s = p - (-roll * s + pitch * c);
+                    (
+                        f32s(quaternion_from_euler(roll_s, tilt_s, y)),
+                        44,
+                        servo_axis(roll_s, tilt_s, y),
+                    )
+                }
+                Sim::Horizon { y, p } => (
+                    f32s(quaternion_from_euler(0.0, p, y)),
+                    32,
+                    (ry(pitch) * rx(roll)).transpose() * axis_of(y, p),
+                ),
+            }
+        }
+
+        fn report_kind(&self) -> MountReport {
+            match self {
+                Sim::Servo { .. } => MountReport::ServoJoints,
+                Sim::Horizon { .. } => MountReport::Horizon,
+            }
+        }
+    }
+
+    /// The aircraft banks from level to 35 deg right in 3 s (a roll rate up
+    /// to 18 deg/s), holds it, its nose swinging 4 deg up and down: roll,
+    /// pitch and their rates at `t`.
+    fn swing(t: f64) -> Lean {
+        let w = std::f64::consts::PI / 3.0;
+        let (roll, roll_rate) = if t < 3.0 {
+            (
+                deg(35.0) * (1.0 - (w * t).cos()) / 2.0,
+                deg(35.0) * w * (w * t).sin() / 2.0,
+            )
+        } else {
+            (deg(35.0), 0.0)
+        };
+        let v = 2.0 * std::f64::consts::PI / 4.0;
+        Lean {
+            roll,
+            pitch: deg(4.0) * (v * t).sin(),
+            roll_rate,
+            pitch_rate: deg(4.0) * v * (v * t).cos(),
+        }
+    }
+
+    /// Flies `sim` for 5 s under the station's constant body rates
+    /// (`pan_rate`, `tilt_rate` from pan -90 deg, tilt -30 deg: out of the
+    /// right wing, below the horizon), the bridge sending at 20 Hz what
+    /// `convert` makes of the body rates: the largest angle between the
+    /// camera's true axis and the station's integrated pan/tilt, degrees.
+    fn fly(sim: Sim, convert: bool) -> f64 {
+        fly_every(sim, convert, 5)
+    }
+
+    fn fly_every(mut sim: Sim, convert: bool, every: i32) -> f64 {
+        let (pan0, tilt0, pan_rate, tilt_rate) = (deg(-90.0), deg(-30.0), 0.1, -0.05);
+        let body = crate::onboard::frames::gimbal_rates_from_pan_tilt(pan_rate, tilt_rate);
+        let (dt, mut sent, mut worst) = (0.02, body, 0.0f64);
+        for k in 0..250 {
+            let t = f64::from(k) * dt;
+            let lean = swing(t);
+            let (q, flags, truth) = sim.report(lean.roll, lean.pitch);
+            let want = axis_of(-(pan0 + pan_rate * t), tilt0 + tilt_rate * t);
+            worst = worst.max(truth.angle(&want).to_degrees());
+            if k % every == 0 && convert {
+                let att = (lean.roll, lean.pitch, 0.3);
+                sent = mount_rates(sim.report_kind(), q, flags, att, lean, body).unwrap();
+            }
+            sim.step(sent, dt);
+        }
+        worst
+    }
+
+    #[test]
+    fn the_converted_rates_turn_a_levelling_mount_as_the_station_asked() {
+        // Both mounts start with the camera out of the right wing, 30 deg
+        // below the (level) horizon.
+        let servo = Sim::Servo {
+            y: deg(90.0),
+            p: deg(-30.0),
+        };
+        let horizon = Sim::Horizon {
+            y: deg(90.0),
+            p: deg(-30.0),
+        };
+        for sim in [servo, horizon] {
+            // At the mount's own 50 Hz the conversion is exact to first
+            // order; the bridge's 20 Hz holds each rate 50 ms while the
+            // bank accelerates (up to 19 deg/s^2 here), a lag that builds
+            // up to a degree over the 3 s roll-in.
+            let every_tick = fly_every(sim, true, 1);
+            let converted = fly(sim, true);
+            eprintln!(
+                "{:?}: {every_tick:.3} deg at 50 Hz, {converted:.3} at 20 Hz",
+                sim.report_kind()
+            );
+            assert!(every_tick < 0.3, "converted at 50 Hz: off by {every_tick:.2} deg");
+            assert!(converted < 1.5, "converted at 20 Hz: off by {converted:.2} deg");
+            // The body rates sent as they are: the bank's 35 deg levelled
+            // away (the camera stays on the horizon's -30 deg, not the
+            // body's) is the miss.
+            let raw = fly(sim, false);
+            assert!(raw > 20.0, "unconverted: off by only {raw:.2} deg");
+        }
+    }
+
+    #[test]
+    fn a_body_report_takes_the_body_rates_and_nothing_is_nan() {
+        let lean = swing(1.0);
+        let q = quaternion_from_euler(0.1, -0.5, 1.0);
+        let att = (lean.roll, lean.pitch, 0.0);
+        assert_eq!(
+            mount_rates(MountReport::Body, q, 0, att, lean, (0.2, -0.1)),
+            Some((0.2, -0.1))
+        );
+        assert_eq!(mount_rates(MountReport::Auto, q, 0, att, lean, (0.2, -0.1)), None);
+        assert_eq!(
+            mount_rates(MountReport::ServoJoints, [0.0; 4], 0, att, lean, (0.2, 0.1)),
+            None
+        );
+        let nan = Lean {
+            roll_rate: f64::NAN,
+            ..lean
+        };
+        assert_eq!(mount_rates(MountReport::ServoJoints, q, 0, att, nan, (0.2, 0.1)), None);
+        assert_eq!(
+            mount_rates(MountReport::ServoJoints, q, 0, att, lean, (f64::INFINITY, 0.1)),
+            None
+        );
+    }
+
+    #[test]
+    fn at_the_singular_joints_the_rates_stay_finite_and_within_the_limits() {
+        // The camera on the body's down axis (tilt joint -90, roll 0), the
+        // tilt joint at +-90 with a rolled joint, beyond -90, the aircraft
+        // swinging at 0.5 rad/s: every answer finite, and within the limits
+        // once the shaper has clipped it (each clip counted).
+        use crate::onboard::config::Limits;
+        use crate::onboard::setpoints::Shaper;
+        let limits = Limits::default();
+        let mut shaper = Shaper::new(limits.clone(), 0.5, 0.02);
+        let (mut n, mut clipped) = (0, 0);
+        for roll_s in [0.0, 1e-9, 0.2, -0.5] {
+            for tilt_s in [-90.0, -89.999, -90.001, 90.0, -135.0, -45.0] {
+                for pan in [0.0, 90.0, -90.0, 180.0] {
+                    for (roll, pitch) in [(0.0, 0.0), (0.6, 0.1), (-0.6, -0.2)] {
+                        let q = quaternion_from_euler(roll_s, deg(tilt_s), deg(pan));
+                        let lean = Lean {
+                            roll,
+                            pitch,
+                            roll_rate: 0.5,
+                            pitch_rate: -0.5,
+                        };
+                        for report in [MountReport::ServoJoints, MountReport::Horizon] {
+                            let att = (roll, pitch, 0.0);
+                            let (y, p) = mount_rates(report, q, 32, att, lean, (1.5, -1.5)).unwrap();
+                            assert!(y.is_finite() && p.is_finite(), "{report:?} {y} {p}");
+                            let before = shaper.clips().mount_rate;
+                            let g = shaper.mount_gimbal((y, p));
+                            assert!(
+                                g.yaw_rate.abs() <= limits.pan_rate_max && g.pitch_rate.abs() <= limits.tilt_rate_max
+                            );
+                            let over =
+                                u64::from(y.abs() > limits.pan_rate_max) + u64::from(p.abs() > limits.tilt_rate_max);
+                            assert_eq!(shaper.clips().mount_rate - before, over);
+                            clipped += over;
+                            n += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert_eq!(n, 4 * 6 * 4 * 3 * 2);
+        assert!(clipped > 0, "the singular cases ask more than the limits");
+        // Not finite is clipped to zero and counted.
+        let g = shaper.mount_gimbal((f64::NAN, 0.1));
+        assert_eq!((g.yaw_rate, g.pitch_rate), (0.0, 0.1));
     }
 
     #[test]

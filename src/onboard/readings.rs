@@ -18,6 +18,9 @@ pub struct Readings {
     pub(super) last_heartbeat: Option<Instant>,
     pub(super) last_attitude: Option<Instant>,
     pub(super) attitude: Option<(f64, f64, f64, f64)>, // t, roll, pitch, yaw (NED)
+    /// The roll's and the pitch's rates of change (Euler rates, not body
+    /// rates), rad/s, from the same ATTITUDE; `None` if it had no rates.
+    pub(super) lean_rates: Option<(f64, f64)>,
     pub(super) airspeed: Option<f64>,
     pub(super) relative_alt: Option<f64>,
     pub(super) alt_msl: Option<f64>,
@@ -88,8 +91,10 @@ impl Readings {
                 roll,
                 pitch,
                 yaw,
+                rates,
             } => {
                 self.attitude = Some((time_boot_s, roll, pitch, yaw));
+                self.lean_rates = rates.map(|body| frames::euler_rates(roll, pitch, body));
                 self.last_attitude = Some(at);
             }
             Telemetry::Airspeed(v) => self.airspeed = Some(v),
@@ -117,6 +122,24 @@ impl Readings {
             | Telemetry::TimesyncRequest { .. }
             | Telemetry::CameraTracking { .. } => {}
         }
+    }
+
+    /// The gimbal rates to send the mount for the body-frame rates `body`
+    /// (a MAVLink gimbal's body yaw and pitch rates, rad/s), as `mount`
+    /// reads its reports ([`mount::mount_rates`]); `None` without a gimbal
+    /// report or an attitude yet (an ATTITUDE without rates counts as a
+    /// steady lean). Not clipped.
+    pub fn mount_rates(&self, mount: MountReport, body: (f64, f64)) -> Option<(f64, f64)> {
+        let (_, roll, pitch, yaw) = self.attitude?;
+        let (q, flags) = self.gimbal?;
+        let (roll_rate, pitch_rate) = self.lean_rates.unwrap_or((0.0, 0.0));
+        let lean = mount::Lean {
+            roll,
+            pitch,
+            roll_rate,
+            pitch_rate,
+        };
+        mount::mount_rates(mount, q, flags, (roll, pitch, yaw), lean, body)
     }
 
     /// Altitude above the target's ground, m.
@@ -194,6 +217,7 @@ mod tests {
                 roll: 0.2,
                 pitch: 0.05,
                 yaw: 0.3,
+                rates: Some((0.0, 0.0, 0.0)),
             },
             Telemetry::Airspeed(airspeed),
             Telemetry::GlobalPosition {
@@ -230,6 +254,7 @@ mod tests {
             roll: 0.0,
             pitch: 0.0,
             yaw: 0.0,
+            rates: None,
         };
         let hb = Telemetry::Heartbeat {
             system: 1,

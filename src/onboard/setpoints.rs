@@ -9,8 +9,9 @@
 //!   guidance and TECS fly ([`Shaper::path`]: the path through the aircraft
 //!   along its velocity, curved by `u_psi / V`, with PX4's sign of the
 //!   acceleration, [`Curvature`]);
-//! - the pan and tilt rates become the gimbal's yaw rate (positive right)
-//!   and pitch rate (positive up).
+//! - the pan and tilt rates become the gimbal's body yaw rate (positive
+//!   right) and pitch rate (positive up), then the rates in the mount's
+//!   frame ([`super::mount::mount_rates`], clipped by [`Shaper::mount_gimbal`]).
 //!
 //! Pure arithmetic: no MAVLink types, no I/O.
 
@@ -54,12 +55,17 @@ pub struct Clips {
     pub tilt_rate: u64,
     /// Altitude-hold pitch setpoints beyond `limits.pitch_max_rad`.
     pub pitch: u64,
+    /// Gimbal rates in the mount's frame ([`Shaper::mount_gimbal`]) beyond
+    /// `limits.pan_rate_max` (yaw) or `limits.tilt_rate_max` (pitch), or
+    /// not finite: near the body's down axis and the tilt joint's +-90 deg.
+    #[serde(default)]
+    pub mount_rate: u64,
 }
 
 impl Clips {
     /// All clips together.
     pub fn total(&self) -> u64 {
-        self.yaw_rate + self.roll + self.pan_rate + self.tilt_rate + self.pitch
+        self.yaw_rate + self.roll + self.pan_rate + self.tilt_rate + self.pitch + self.mount_rate
     }
 }
 
@@ -139,6 +145,17 @@ impl Shaper {
         let t = clip(tilt_rate, self.limits.tilt_rate_max, &mut self.clips.tilt_rate);
         let (yaw_rate, pitch_rate) = gimbal_rates_from_pan_tilt(p, t);
         GimbalRates { yaw_rate, pitch_rate }
+    }
+
+    /// The gimbal rates converted into the mount's frame
+    /// ([`super::mount::mount_rates`]), clipped like the body rates they
+    /// come from: the yaw rate to `pan_rate_max`, the pitch rate to
+    /// `tilt_rate_max` (each value clipped counted in `mount_rate`).
+    pub fn mount_gimbal(&mut self, (yaw_rate, pitch_rate): (f64, f64)) -> GimbalRates {
+        GimbalRates {
+            yaw_rate: clip(yaw_rate, self.limits.pan_rate_max, &mut self.clips.mount_rate),
+            pitch_rate: clip(pitch_rate, self.limits.tilt_rate_max, &mut self.clips.mount_rate),
+        }
     }
 
     /// The clips so far.
