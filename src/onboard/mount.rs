@@ -105,6 +105,23 @@ fn servo_lean(pan: f64, (roll, pitch): (f64, f64)) -> (f64, f64) {
     (roll * c + pitch * s, -roll * s + pitch * c)
 }
 
+/// A servo mount's report `q` (joints levelled with the aircraft at
+/// `then`, its `(roll, pitch)`, rad) as the same mount reports it levelled
+/// with `now`: the roll and earth-frame pitch targets kept, the lean taken
+/// off again. The joints change with the lean at the mount's own rate
+/// (50 Hz), and a report is up to a stream period older than the attitude
+/// it is read with. `None` for a degenerate quaternion.
+pub fn servo_relevelled(q: [f64; 4], then: (f64, f64), now: (f64, f64)) -> Option<[f64; 4]> {
+    let (roll_s, tilt_s, pan) = servo_joints(q)?;
+    let (x0, y0) = servo_lean(pan, then);
+    let (x1, y1) = servo_lean(pan, now);
+    Some(super::frames::quaternion_from_euler(
+        roll_s + x0 - x1,
+        tilt_s + y0 - y1,
+        pan,
+    ))
+}
+
 /// The FRD direction `(cos p cos y, cos p sin y, -sin p)` as `(yaw, pitch)`.
 fn yaw_pitch_of(d: &Vector3<f64>) -> (f64, f64) {
     (d.y.atan2(d.x), (-d.z).clamp(-1.0, 1.0).asin())
@@ -342,6 +359,35 @@ mod tests {
         let (er, ep, ey) = crate::onboard::frames::euler_from_quaternion(quaternion_from_euler(r, p, y)).unwrap();
         let wrong = rz(ey) * rx(er) * ry(ep) * Vector3::x();
         assert!(wrong.angle(&servo_axis(r, p, y)).to_degrees() > 90.0);
+    }
+
+    #[test]
+    fn a_servo_report_is_relevelled_with_the_attitude_it_is_read_with() {
+        // Pan 80 deg right, the earth-frame pitch target -40, roll target 0;
+        // the report levelled for a 20 deg bank, read with a 26 deg one
+        // and 2 deg more nose-up (a 240 deg/s roll rate's 25 ms, say).
+        let (pan, target) = (deg(80.0), deg(-40.0));
+        let joints = |roll: f64, pitch: f64| {
+            let (x, y) = servo_lean(pan, (roll, pitch));
+            (-x, target - y, pan)
+        };
+        let (then, now) = ((deg(20.0), deg(1.0)), (deg(26.0), deg(3.0)));
+        let (r, p, y) = joints(then.0, then.1);
+        let q = quaternion_from_euler(r, p, y);
+        let moved = servo_relevelled(q, then, now).unwrap();
+        let (r2, p2, y2) = servo_joints(moved).unwrap();
+        let (r1, p1, y1) = joints(now.0, now.1);
+        assert!((r2 - r1).abs() < 1e-9 && (p2 - p1).abs() < 1e-9 && wrap_pi(y2 - y1).abs() < 1e-9);
+        // Unread, the old report is off by most of the change in lean.
+        let stale = servo_axis(r, p, y).angle(&servo_axis(r1, p1, y1)).to_degrees();
+        assert!(stale > 5.0, "{stale}");
+        // The same lean: the same report; a target past -90: still the servos'.
+        let same = servo_joints(servo_relevelled(q, then, then).unwrap()).unwrap();
+        assert!((same.0 - r).abs() < 1e-9 && (same.1 - p).abs() < 1e-9);
+        let q = quaternion_from_euler(0.0, deg(-85.0), deg(90.0));
+        let (_, p3, _) = servo_joints(servo_relevelled(q, (0.0, 0.0), (deg(-10.0), 0.0)).unwrap()).unwrap();
+        assert!((p3 - deg(-95.0)).abs() < 1e-9, "{}", p3.to_degrees());
+        assert!(servo_relevelled([0.0; 4], then, now).is_none());
     }
 
     /// A mount under GIMBAL_MANAGER_SET_PITCHYAW rates, stepped at

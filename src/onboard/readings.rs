@@ -31,6 +31,9 @@ pub struct Readings {
     pub(super) global_origin: Option<(f64, f64)>,
     pub(super) global_xy: Option<(f64, f64)>,
     pub(super) gimbal: Option<([f64; 4], u16)>, // GIMBAL_DEVICE_ATTITUDE_STATUS q, flags
+    /// The aircraft's `(roll, pitch)` when that report came: what a servo
+    /// mount had levelled it with ([`mount::servo_relevelled`]).
+    pub(super) gimbal_lean: Option<(f64, f64)>,
 }
 
 /// Heartbeats older than this mean the autopilot is gone: no setpoints.
@@ -115,12 +118,28 @@ impl Readings {
             }
             Telemetry::Wind { north, east } => self.wind = Some((north, east)),
             Telemetry::LocalPosition { north, east, down } => self.local = Some((north, east, down)),
-            Telemetry::Gimbal { q, flags } => self.gimbal = Some((q, flags)),
+            Telemetry::Gimbal { q, flags } => {
+                self.gimbal = Some((q, flags));
+                self.gimbal_lean = self.attitude.map(|(_, roll, pitch, _)| (roll, pitch));
+            }
             Telemetry::GimbalManager { .. }
             | Telemetry::Ack { .. }
             | Telemetry::Timesync { .. }
             | Telemetry::TimesyncRequest { .. }
             | Telemetry::CameraTracking { .. } => {}
+        }
+    }
+
+    /// The latest gimbal report as the mount would give it with the latest
+    /// attitude: a servo mount's levelled with it
+    /// ([`mount::servo_relevelled`]), any other as it came.
+    fn gimbal_now(&self, mount: MountReport) -> Option<([f64; 4], u16)> {
+        let (q, flags) = self.gimbal?;
+        match (mount, self.gimbal_lean, self.attitude) {
+            (MountReport::ServoJoints, Some(then), Some((_, roll, pitch, _))) => {
+                Some((mount::servo_relevelled(q, then, (roll, pitch))?, flags))
+            }
+            _ => Some((q, flags)),
         }
     }
 
@@ -131,7 +150,7 @@ impl Readings {
     /// steady lean). Not clipped.
     pub fn mount_rates(&self, mount: MountReport, body: (f64, f64)) -> Option<(f64, f64)> {
         let (_, roll, pitch, yaw) = self.attitude?;
-        let (q, flags) = self.gimbal?;
+        let (q, flags) = self.gimbal_now(mount)?;
         let (roll_rate, pitch_rate) = self.lean_rates.unwrap_or((0.0, 0.0));
         let lean = mount::Lean {
             roll,
@@ -150,7 +169,8 @@ impl Readings {
     }
 
     /// The `state` message, if every field is known and valid; the gimbal
-    /// report is read as `mount` says ([`mount::body_direction`]), the
+    /// report is read as `mount` says ([`mount::body_direction`]; a servo
+    /// mount's levelled with this attitude first), the
     /// ground velocity and the wind (NED) become ENU, and a wind or
     /// velocity beyond the contract is left out rather than the whole state.
     pub fn state(
@@ -161,7 +181,7 @@ impl Readings {
         mount: MountReport,
     ) -> Option<State> {
         let (t, roll, pitch, yaw_ned) = self.attitude?;
-        let (q, flags) = self.gimbal?;
+        let (q, flags) = self.gimbal_now(mount)?;
         let (gyaw_body, gpitch) = mount::body_direction(mount, q, flags, (roll, pitch, yaw_ned))?;
         let (pan, tilt) = frames::pan_tilt_from_gimbal(gyaw_body, gpitch);
         let xy = self
@@ -334,5 +354,39 @@ mod tests {
         v.wind = Some((90.0, 0.0));
         let s = v.state(0.0, false, None, BODY).unwrap();
         assert_eq!((s.wind_x, s.wind_y), (None, None));
+    }
+
+    #[test]
+    fn a_servo_report_is_read_levelled_with_the_latest_attitude() {
+        // The report came under a 0.2 rad bank (vehicle()); the aircraft
+        // has rolled on to 0.3 rad since. The servo mount out of the right
+        // wing (joint pan 90 deg) levels its tilt joint by the bank: the
+        // state reads the tilt joint 0.1 rad higher than reported.
+        let mut v = vehicle(FRAC_PI_2, 44, 16.0);
+        let at = Instant::now();
+        let att = |roll: f64| Telemetry::Attitude {
+            time_boot_s: 12.6,
+            roll,
+            pitch: 0.05,
+            yaw: 0.3,
+            rates: Some((0.5, 0.0, 0.0)),
+        };
+        let servo = MountReport::ServoJoints;
+        let before = v.state(0.0, false, None, servo).unwrap();
+        v.apply(att(0.3), at);
+        let after = v.state(0.0, false, None, servo).unwrap();
+        assert!(
+            (after.tilt - before.tilt - 0.1).abs() < 1e-9,
+            "{} -> {}",
+            before.tilt,
+            after.tilt
+        );
+        // A body report is not levelled: read as it came.
+        let body = v.state(0.0, false, None, BODY).unwrap();
+        assert!((body.tilt + 0.6).abs() < 1e-12);
+        // The Euler rates of ATTITUDE's body rates: level pitch-ish, a roll
+        // rate of 0.5 rad/s.
+        let (roll_rate, pitch_rate) = v.lean_rates.unwrap();
+        assert!((roll_rate - 0.5).abs() < 1e-12 && pitch_rate.abs() < 1e-12);
     }
 }
