@@ -14,8 +14,10 @@
 //! printed (`--nocapture`) for `docs/REPRODUCTION.md`.
 //!
 //! Each flight is one SITL; all but the manoeuvring goal flight are
-//! `#[ignore]`d (the mechanics flight still fails two checks, the other
-//! goal flights do not fit CI's 6 minutes at speed-up 1): run them with
+//! `#[ignore]`d (the mechanics flight's pan-rate check still fails when
+//! the camera passes the body's down axis in the turn-in's roll-out, one
+//! flight in three in docs/REPRODUCTION.md; the other goal flights do not
+//! fit CI's 6 minutes at speed-up 1): run them with
 //! `cargo test --features nlopt --test it arduplane:: -- --ignored --nocapture --test-threads=1`.
 
 use crate::util::flight::{Airframe, Checks, fly, num};
