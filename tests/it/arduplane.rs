@@ -14,10 +14,8 @@
 //! printed (`--nocapture`) for `docs/REPRODUCTION.md`.
 //!
 //! Each flight is one SITL; all but the manoeuvring goal flight are
-//! `#[ignore]`d (the mechanics flight's pan-rate check still fails when
-//! the camera passes the body's down axis in the turn-in's roll-out, one
-//! flight in three in docs/REPRODUCTION.md; the other goal flights do not
-//! fit CI's 6 minutes at speed-up 1): run them with
+//! `#[ignore]`d (they do not fit CI's 6 minutes at speed-up 1 beside it):
+//! run them with
 //! `cargo test --features nlopt --test it arduplane:: -- --ignored --nocapture --test-threads=1`.
 
 use crate::util::flight::{Airframe, Checks, fly, num};
@@ -73,7 +71,8 @@ fn goals(c: &mut Checks, s: &serde_json::Value) {
 ///   yaw lock (flags 60) and `state`'s pan/tilt give the true camera
 ///   direction within 2 degrees;
 /// - after the handshake (GIMBAL_MANAGER_STATUS names the bridge) the
-///   mount follows the station's pan rates (correlation 0.8 or more);
+///   mount follows the station's pan rates (correlation 0.8 or more off the
+///   body's down axis, where the pan is singular: `Checks::gimbal_follows`);
 /// - while banked more than 10 degrees, `state` gives the true camera
 ///   direction within 2 degrees (95 % of the samples);
 /// - no SET_ATTITUDE_TARGET ever forces the throttle (THROTTLE_IGNORE set

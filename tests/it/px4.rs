@@ -58,7 +58,8 @@ const TARGET_STARTS_S: f64 = 60.0;
 /// modes after its pre-flight); through both tracking phases, banked, the
 /// height stays within 10 m of the commanded one and the airspeed within
 /// FW_AIRSPD_MIN..MAX; after the handshake the gimbal follows the
-/// station's pan rates (correlation 0.8 or more) and, once the station is
+/// station's pan rates (correlation 0.8 or more off the body's down axis,
+/// `Checks::gimbal_follows`) and, once the station is
 /// killed, stops (pan within 5 degrees); the aircraft then orbits the
 /// target estimate (DO_ORBIT centred within 25 m, the flown circle's
 /// centre within 25 m and its radius within 20 % of R_d); when the station

@@ -349,19 +349,29 @@ impl Checks {
 
     /// After the handshake (GIMBAL_MANAGER_STATUS names the bridge) the
     /// camera's true pan rate follows the station's: correlation 0.8 or
-    /// more over at least 100 samples of tracking phase `phase`.
+    /// more over at least 100 samples of tracking phase `phase` with the
+    /// camera within 60 degrees of the body's horizontal plane. Nearer the
+    /// body's down axis the pan is singular: its rate grows without bound
+    /// as the ray nears the axis while the direction hardly moves (on
+    /// ArduPlane a roll-out from a 54 degree bank swung the true pan 190
+    /// degrees in half a second, 2-18 rad/s against a 1.5 rad/s limit,
+    /// and 5 such samples of 739 set the correlation over all of them).
+    /// The figure over all samples is printed beside it
+    /// (`tests/py/sitl_metrics.py`, `gimbal_follow`).
     pub fn gimbal_follows_in(&mut self, s: &serde_json::Value, phase: &str) {
         let t = &s[phase];
         self.check(
             !t["handshake_s"].is_null(),
             "the gimbal manager never named the bridge its primary controller",
         );
-        let corr = t["pan_rate_corr"].as_f64().unwrap_or(f64::NAN);
-        let samples = t["rate_samples"].as_f64().unwrap_or(0.0);
+        let corr = t["pan_rate_corr_off_nadir"].as_f64().unwrap_or(f64::NAN);
+        let samples = t["rate_samples_off_nadir"].as_f64().unwrap_or(0.0);
+        let all = t["pan_rate_corr"].as_f64().unwrap_or(f64::NAN);
+        let n = t["rate_samples"].as_f64().unwrap_or(0.0);
         self.check(
             samples >= 100.0 && corr >= 0.8,
             format!(
-                "the camera's pan rate against the station's: correlation {corr:.2} over {samples} samples (0.8 needed)"
+                "the camera's pan rate against the station's, off the body's down axis: correlation {corr:.2} over {samples} samples (0.8 needed; {all:.2} over all {n})"
             ),
         );
     }
