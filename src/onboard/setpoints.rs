@@ -305,6 +305,8 @@ impl PathSetpoint {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::onboard::frames::quaternion_from_euler;
+    use crate::onboard::mount::{Lean, MountReport, mount_rates};
 
     #[test]
     fn a_right_turn_banks_right() {
@@ -481,5 +483,51 @@ mod tests {
             "2 m high: sink at 0.5 m/s"
         );
         assert_eq!(s.path(0.0, north_at_13(), Curvature::Ned).unwrap().vz, 0.0);
+    }
+
+    #[test]
+    fn at_the_singular_joints_the_rates_stay_finite_and_within_the_limits() {
+        // The camera on the body's down axis (tilt joint -90, roll 0), the
+        // tilt joint at +-90 with a rolled joint, beyond -90, the aircraft
+        // swinging at 0.5 rad/s: every answer finite, and within the limits
+        // once the shaper has clipped it (each clip counted).
+        let limits = Limits::default();
+        let mut shaper = Shaper::new(limits.clone(), 0.5, 0.02);
+        let (mut n, mut clipped) = (0, 0);
+        for roll_s in [0.0, 1e-9, 0.2, -0.5] {
+            for tilt_s in [-90.0, -89.999, -90.001, 90.0, -135.0, -45.0] {
+                for pan in [0.0, 90.0, -90.0, 180.0] {
+                    for (roll, pitch) in [(0.0, 0.0), (0.6, 0.1), (-0.6, -0.2)] {
+                        let q = quaternion_from_euler(roll_s, f64::to_radians(tilt_s), f64::to_radians(pan));
+                        let lean = Lean {
+                            roll,
+                            pitch,
+                            roll_rate: 0.5,
+                            pitch_rate: -0.5,
+                        };
+                        for report in [MountReport::ServoJoints, MountReport::Horizon] {
+                            let att = (roll, pitch, 0.0);
+                            let (y, p) = mount_rates(report, q, 32, att, lean, (1.5, -1.5)).unwrap();
+                            assert!(y.is_finite() && p.is_finite(), "{report:?} {y} {p}");
+                            let before = shaper.clips().mount_rate;
+                            let g = shaper.mount_gimbal((y, p));
+                            assert!(
+                                g.yaw_rate.abs() <= limits.pan_rate_max && g.pitch_rate.abs() <= limits.tilt_rate_max
+                            );
+                            let over =
+                                u64::from(y.abs() > limits.pan_rate_max) + u64::from(p.abs() > limits.tilt_rate_max);
+                            assert_eq!(shaper.clips().mount_rate - before, over);
+                            clipped += over;
+                            n += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert_eq!(n, 4 * 6 * 4 * 3 * 2);
+        assert!(clipped > 0, "the singular cases ask more than the limits");
+        // Not finite is clipped to zero and counted.
+        let g = shaper.mount_gimbal((f64::NAN, 0.1));
+        assert_eq!((g.yaw_rate, g.pitch_rate), (0.0, 0.1));
     }
 }
