@@ -27,6 +27,7 @@ use crate::wire::{self, Pixels};
 use px4::Px4Side;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
+mod gimbal_setpoints;
 mod px4;
 
 /// Zero-rate gimbal setpoints sent when streaming stops (one at once, the
@@ -587,18 +588,6 @@ impl Bridge {
         }
     }
 
-    /// One zero-rate gimbal setpoint of the few sent when streaming stops
-    /// (not while another controller holds the gimbal: it is theirs).
-    fn zero_gimbal(&mut self, target: Target) {
-        self.zero_gimbal_left = self.zero_gimbal_left.saturating_sub(1);
-        if self.arbiter.may_stream() {
-            let kind = self.config.gimbal_setpoint();
-            self.link
-                .gimbal_rates(target, GimbalRates::default(), kind, self.config.gimbal.device_id);
-            self.report.gimbal_zeroed += 1;
-        }
-    }
-
     /// HEARTBEAT at 1 Hz, TIMESYNC at its rate, and the stream requests.
     fn chores(&mut self, now: Instant) {
         let since = |t: Option<Instant>, d: Duration| t.is_none_or(|t| now.duration_since(t) >= d);
@@ -694,33 +683,7 @@ impl Bridge {
     /// The setpoints of the command in force, and the gimbal handshake.
     fn stream(&mut self, target: Target, yaw_ned: f64, now: Instant) {
         self.steer(target, yaw_ned, now);
-        if self.arbiter.request_due(self.secs(now)) {
-            let us = (self.config.system_id, self.config.component_id);
-            self.link.gimbal_configure(target, us, self.config.gimbal.device_id);
-            self.report.gimbal_requests = self.arbiter.requests();
-        }
-        if self.arbiter.may_stream() {
-            let kind = self.config.gimbal_setpoint();
-            let rates = self.mount_gimbal_rates();
-            self.link
-                .gimbal_rates(target, rates, kind, self.config.gimbal.device_id);
-            self.report.gimbal_setpoints += 1;
-            self.gimbal_streaming = true;
-            self.zero_gimbal_left = 0;
-        }
-    }
-
-    /// The gimbal rates of the command in force in the mount's frame, from
-    /// the latest attitude and gimbal report (`mount::mount_rates`: the
-    /// servo mount's pitch rate is earth-frame, its levelling moves the
-    /// camera as the aircraft banks), clipped to the pan and tilt limits;
-    /// the body rates as they are before a report and an attitude.
-    fn mount_gimbal_rates(&mut self) -> GimbalRates {
-        let body = (self.gimbal_sp.yaw_rate, self.gimbal_sp.pitch_rate);
-        match self.readings.mount_rates(self.mount, body) {
-            Some(rates) => self.shaper.mount_gimbal(rates),
-            None => self.gimbal_sp,
-        }
+        self.stream_gimbal(target, now);
     }
 
     /// ArduPlane's attitude target of the command in force, with TECS's

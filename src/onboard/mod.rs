@@ -49,6 +49,7 @@ pub mod offboard;
 pub mod readings;
 pub mod setpoints;
 pub mod streams;
+pub mod telemetry;
 pub mod turn;
 
 pub use args::OnboardArgs;
