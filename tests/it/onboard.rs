@@ -572,7 +572,17 @@ async fn the_gimbal_moves_only_after_the_gimbal_manager_handshake() {
     let wind = ["--strict", "--wind", "3.0", "-1.0"];
     kids.0.push(spawn_fake(&shaking, 8.0, &wind));
     kids.0.push(spawn_fake(&blind, 8.0, &wind));
-    tokio::time::sleep(Duration::from_millis(1500)).await;
+    // Command once the autopilot streams (the bridge's first `state`), not
+    // after a fixed wait: on a loaded machine the autopilot's start takes a
+    // second or two longer, and a fixed wait left the gimbal fewer
+    // commanded seconds than the counts below (25 setpoints applied of the
+    // 30 asked, at load average 3.6).
+    let mut seen = drain_states(&states);
+    let until = Instant::now() + Duration::from_secs(15);
+    while seen.is_empty() && Instant::now() < until {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        seen.extend(drain_states(&states));
+    }
     command_for(&session, &keys, &["shake", "blind"], 4.0, -0.2, 0.3).await;
     let fakes = [
         json_output(&mut kids.0[2], Duration::from_secs(30)).await,
@@ -610,7 +620,8 @@ async fn the_gimbal_moves_only_after_the_gimbal_manager_handshake() {
     // pymavlink float round trip; the ground velocity is the air velocity
     // (16 m/s along the heading) plus the wind, within the 1 cm/s of
     // GLOBAL_POSITION_INT's integers.
-    let all = drain_states(&states);
+    let mut all = seen;
+    all.extend(drain_states(&states));
     assert!(all.len() > 200, "{} states", all.len());
     assert!(all.iter().any(|s| s.gimbal_control.as_deref() == Some("requested")));
     let last = all.last().unwrap();
