@@ -23,8 +23,8 @@
 //! This is the seam a per-autopilot adapter fills (`gimbal.report`, by
 //! autopilot when `auto`). Pure arithmetic: no I/O, no MAVLink types.
 
-use crate::geometry::wrap_pi;
-use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+use crate::geometry::{rot_x as rx, rot_y as ry, rot_z as rz, wrap_pi};
+use nalgebra::{Matrix2, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_2, PI};
 
@@ -59,21 +59,6 @@ pub const YAW_IN_EARTH_FRAME: u16 = 64;
 /// reading; only [`MountReport::Horizon`] uses it).
 pub fn yaw_in_earth_frame(flags: u16) -> bool {
     flags & YAW_IN_EARTH_FRAME != 0 || (flags & YAW_LOCK != 0 && flags & YAW_IN_VEHICLE_FRAME == 0)
-}
-
-fn rx(a: f64) -> Matrix3<f64> {
-    let (s, c) = a.sin_cos();
-    Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c)
-}
-
-fn ry(a: f64) -> Matrix3<f64> {
-    let (s, c) = a.sin_cos();
-    Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c)
-}
-
-fn rz(a: f64) -> Matrix3<f64> {
-    let (s, c) = a.sin_cos();
-    Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
 }
 
 /// The servo joints `(roll, tilt, pan)`, radians, that ArduPilot's servo
