@@ -90,21 +90,64 @@ fn servo_lean(pan: f64, (roll, pitch): (f64, f64)) -> (f64, f64) {
     (roll * c + pitch * s, -roll * s + pitch * c)
 }
 
-/// A servo mount's report `q` (joints levelled with the aircraft at
-/// `then`, its `(roll, pitch)`, rad) as the same mount reports it levelled
-/// with `now`: the roll and earth-frame pitch targets kept, the lean taken
-/// off again. The joints change with the lean at the mount's own rate
-/// (50 Hz), and a report is up to a stream period older than the attitude
-/// it is read with. `None` for a degenerate quaternion.
-pub fn servo_relevelled(q: [f64; 4], then: (f64, f64), now: (f64, f64)) -> Option<[f64; 4]> {
-    let (roll_s, tilt_s, pan) = servo_joints(q)?;
-    let (x0, y0) = servo_lean(pan, then);
-    let (x1, y1) = servo_lean(pan, now);
-    Some(super::frames::quaternion_from_euler(
-        roll_s + x0 - x1,
-        tilt_s + y0 - y1,
-        pan,
-    ))
+/// One servo mount report: its quaternion, the aircraft's `(roll, pitch)`
+/// it was levelled with, and its time (autopilot boot time, s).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ServoReport {
+    /// GIMBAL_DEVICE_ATTITUDE_STATUS's quaternion (w, x, y, z).
+    pub q: [f64; 4],
+    /// The aircraft's `(roll, pitch)` when it came, rad.
+    pub lean: (f64, f64),
+    /// Its `time_boot_ms`, s.
+    pub t: f64,
+}
+
+/// The longest gap between two reports whose difference gives the mount's
+/// motion, and the furthest a report is carried forward, s: a stream at
+/// 10 Hz or faster (ArduPlane grants 40) stays within them.
+const MOTION_GAP_S: f64 = 0.2;
+const ADVANCE_MAX_S: f64 = 0.1;
+
+/// Targets that moved faster than this between two reports, rad/s, did
+/// not move: the quaternion's pan and roll trade places near the nadir,
+/// where one report's Euler angles can differ from the last by tens of
+/// degrees for a small turn of the camera.
+const MOTION_MAX_RAD_S: f64 = 4.0;
+
+/// The servo mount's earth-frame targets of a report: the roll and tilt
+/// joints with the lean added back, and the body-frame pan.
+fn servo_targets(r: &ServoReport) -> Option<[f64; 3]> {
+    let (roll_s, tilt_s, pan) = servo_joints(r.q)?;
+    let (x, y) = servo_lean(pan, r.lean);
+    Some([roll_s + x, tilt_s + y, pan])
+}
+
+/// A servo mount's latest report `now_report` as the mount reports it at
+/// `t`, levelled with the aircraft's `lean` there: the earth-frame targets
+/// carried forward at the rate they moved since the report `before` (the
+/// mount integrates rate setpoints into them, and its report reaches the
+/// bridge a mount cycle after the attitude of the same instant), then the
+/// lean taken off again. The joints follow the lean at the mount's own
+/// rate (50 Hz), so a report read with a later attitude is levelled anew.
+/// Without a usable `before` (none, out of order, more than 0.2 s apart,
+/// or a motion faster than 4 rad/s) the targets are kept as reported. `None` for a degenerate
+/// quaternion.
+pub fn servo_at(now_report: ServoReport, before: Option<ServoReport>, lean: (f64, f64), t: f64) -> Option<[f64; 4]> {
+    let mut e = servo_targets(&now_report)?;
+    let age = (t - now_report.t).clamp(0.0, ADVANCE_MAX_S);
+    let motion = before.and_then(|b| {
+        let dt = now_report.t - b.t;
+        let was = servo_targets(&b)?;
+        let rate = [0, 1, 2].map(|i| wrap_pi(e[i] - was[i]) / dt);
+        (dt > 0.0 && dt <= MOTION_GAP_S && rate.iter().all(|r| r.abs() <= MOTION_MAX_RAD_S)).then_some(rate)
+    });
+    if let Some(rate) = motion {
+        for (target, rate) in e.iter_mut().zip(rate) {
+            *target += rate * age;
+        }
+    }
+    let (x, y) = servo_lean(e[2], lean);
+    Some(super::frames::quaternion_from_euler(e[0] - x, e[1] - y, wrap_pi(e[2])))
 }
 
 /// The FRD direction `(cos p cos y, cos p sin y, -sin p)` as `(yaw, pitch)`.
@@ -346,6 +389,52 @@ mod tests {
         assert!(wrong.angle(&servo_axis(r, p, y)).to_degrees() > 90.0);
     }
 
+    fn report(q: [f64; 4], lean: (f64, f64)) -> ServoReport {
+        ServoReport { q, lean, t: 0.0 }
+    }
+
+    #[test]
+    fn a_servo_report_is_carried_forward_at_the_rate_its_targets_move() {
+        // The mount's earth-frame targets: pan slewing at 0.5 rad/s, the
+        // pitch target at -0.2 rad/s, the roll target 0; the aircraft
+        // rolling at 45 deg/s. Reports at 1.00 and 1.02 s, read at 1.04.
+        let targets = |t: f64| (0.6 + 0.5 * t, -0.7 - 0.2 * t);
+        let lean = |t: f64| (deg(20.0) + deg(45.0) * t, deg(2.0));
+        let at = |t: f64| {
+            let (pan, pitch) = targets(t);
+            let (x, y) = servo_lean(pan, lean(t));
+            ServoReport {
+                q: quaternion_from_euler(-x, pitch - y, pan),
+                lean: lean(t),
+                t,
+            }
+        };
+        let truth = servo_joints(at(1.04).q).unwrap();
+        let axis = |j: (f64, f64, f64)| servo_axis(j.0, j.1, j.2);
+        let read = servo_joints(servo_at(at(1.02), Some(at(1.00)), lean(1.04), 1.04).unwrap()).unwrap();
+        let err = axis(read).angle(&axis(truth)).to_degrees();
+        assert!(err < 1e-3, "carried forward: off by {err} deg");
+        // Levelled anew only, the pan's 20 ms of slew is left: about 0.6 deg.
+        let kept = servo_joints(servo_at(at(1.02), None, lean(1.04), 1.04).unwrap()).unwrap();
+        let off = axis(kept).angle(&axis(truth)).to_degrees();
+        assert!(off > 0.4, "levelled only: {off} deg");
+        // Reports out of order or far apart give no motion; an old report
+        // is carried at most 0.1 s.
+        for before in [at(1.03), at(0.5)] {
+            let j = servo_joints(servo_at(at(1.02), Some(before), lean(1.04), 1.04).unwrap()).unwrap();
+            assert!((axis(j).angle(&axis(kept))).to_degrees() < 1e-9);
+        }
+        // Near the nadir a small turn of the camera moves the extracted pan
+        // by tens of degrees: such a jump is no motion.
+        let mut jumped = at(1.00);
+        jumped.q = quaternion_from_euler(0.0, deg(-89.0), deg(-40.0));
+        let j = servo_joints(servo_at(at(1.02), Some(jumped), lean(1.04), 1.04).unwrap()).unwrap();
+        assert!((axis(j).angle(&axis(kept))).to_degrees() < 1e-9);
+        let far = servo_joints(servo_at(at(1.02), Some(at(1.00)), lean(1.5), 1.5).unwrap()).unwrap();
+        let capped = servo_joints(servo_at(at(1.02), Some(at(1.00)), lean(1.5), 1.12).unwrap()).unwrap();
+        assert!((axis(far).angle(&axis(capped))).to_degrees() < 1e-9);
+    }
+
     #[test]
     fn a_servo_report_is_relevelled_with_the_attitude_it_is_read_with() {
         // Pan 80 deg right, the earth-frame pitch target -40, roll target 0;
@@ -359,7 +448,7 @@ mod tests {
         let (then, now) = ((deg(20.0), deg(1.0)), (deg(26.0), deg(3.0)));
         let (r, p, y) = joints(then.0, then.1);
         let q = quaternion_from_euler(r, p, y);
-        let moved = servo_relevelled(q, then, now).unwrap();
+        let moved = servo_at(report(q, then), None, now, 0.0).unwrap();
         let (r2, p2, y2) = servo_joints(moved).unwrap();
         let (r1, p1, y1) = joints(now.0, now.1);
         assert!((r2 - r1).abs() < 1e-9 && (p2 - p1).abs() < 1e-9 && wrap_pi(y2 - y1).abs() < 1e-9);
@@ -367,12 +456,12 @@ mod tests {
         let stale = servo_axis(r, p, y).angle(&servo_axis(r1, p1, y1)).to_degrees();
         assert!(stale > 5.0, "{stale}");
         // The same lean: the same report; a target past -90: still the servos'.
-        let same = servo_joints(servo_relevelled(q, then, then).unwrap()).unwrap();
+        let same = servo_joints(servo_at(report(q, then), None, then, 0.0).unwrap()).unwrap();
         assert!((same.0 - r).abs() < 1e-9 && (same.1 - p).abs() < 1e-9);
         let q = quaternion_from_euler(0.0, deg(-85.0), deg(90.0));
-        let (_, p3, _) = servo_joints(servo_relevelled(q, (0.0, 0.0), (deg(-10.0), 0.0)).unwrap()).unwrap();
+        let (_, p3, _) = servo_joints(servo_at(report(q, (0.0, 0.0)), None, (deg(-10.0), 0.0), 0.0).unwrap()).unwrap();
         assert!((p3 - deg(-95.0)).abs() < 1e-9, "{}", p3.to_degrees());
-        assert!(servo_relevelled([0.0; 4], then, now).is_none());
+        assert!(servo_at(report([0.0; 4], then), None, now, 0.0).is_none());
     }
 
     /// A mount under GIMBAL_MANAGER_SET_PITCHYAW rates, stepped at

@@ -31,9 +31,10 @@ pub struct Readings {
     pub(super) global_origin: Option<(f64, f64)>,
     pub(super) global_xy: Option<(f64, f64)>,
     pub(super) gimbal: Option<([f64; 4], u16)>, // GIMBAL_DEVICE_ATTITUDE_STATUS q, flags
-    /// The aircraft's `(roll, pitch)` when that report came: what a servo
-    /// mount had levelled it with ([`mount::servo_relevelled`]).
-    pub(super) gimbal_lean: Option<(f64, f64)>,
+    /// That report and the one before it with their times and the
+    /// aircraft's `(roll, pitch)` when each came: what a servo mount had
+    /// levelled it with, and how it was moving ([`mount::servo_at`]).
+    pub(super) servo_reports: (Option<mount::ServoReport>, Option<mount::ServoReport>),
 }
 
 /// Heartbeats older than this mean the autopilot is gone: no setpoints.
@@ -118,9 +119,19 @@ impl Readings {
             }
             Telemetry::Wind { north, east } => self.wind = Some((north, east)),
             Telemetry::LocalPosition { north, east, down } => self.local = Some((north, east, down)),
-            Telemetry::Gimbal { q, flags } => {
+            Telemetry::Gimbal { q, flags, time_boot_s } => {
                 self.gimbal = Some((q, flags));
-                self.gimbal_lean = self.attitude.map(|(_, roll, pitch, _)| (roll, pitch));
+                // Without its own time, a report counts as of the latest
+                // attitude's: levelled anew, never carried forward.
+                let latest = self.servo_reports.0;
+                self.servo_reports = (
+                    self.attitude.map(|(t, roll, pitch, _)| mount::ServoReport {
+                        q,
+                        lean: (roll, pitch),
+                        t: time_boot_s.unwrap_or(t),
+                    }),
+                    latest.filter(|_| time_boot_s.is_some()),
+                );
             }
             Telemetry::GimbalManager { .. }
             | Telemetry::Ack { .. }
@@ -130,14 +141,14 @@ impl Readings {
         }
     }
 
-    /// The latest gimbal report as the mount would give it with the latest
-    /// attitude: a servo mount's levelled with it
-    /// ([`mount::servo_relevelled`]), any other as it came.
+    /// The latest gimbal report as the mount would give it at the latest
+    /// attitude's time: a servo mount's carried forward to it and levelled
+    /// with it ([`mount::servo_at`]), any other as it came.
     fn gimbal_now(&self, mount: MountReport) -> Option<([f64; 4], u16)> {
         let (q, flags) = self.gimbal?;
-        match (mount, self.gimbal_lean, self.attitude) {
-            (MountReport::ServoJoints, Some(then), Some((_, roll, pitch, _))) => {
-                Some((mount::servo_relevelled(q, then, (roll, pitch))?, flags))
+        match (mount, self.servo_reports, self.attitude) {
+            (MountReport::ServoJoints, (Some(latest), before), Some((t, roll, pitch, _))) => {
+                Some((mount::servo_at(latest, before, (roll, pitch), t)?, flags))
             }
             _ => Some((q, flags)),
         }
@@ -257,6 +268,7 @@ mod tests {
             Telemetry::Gimbal {
                 q: frames::quaternion_from_euler(0.0, -0.6, gimbal_yaw),
                 flags,
+                time_boot_s: Some(12.5),
             },
         ] {
             v.apply(t, at);
@@ -300,6 +312,7 @@ mod tests {
         let gimbal = Telemetry::Gimbal {
             q: [1.0, 0.0, 0.0, 0.0],
             flags: 0,
+            time_boot_s: None,
         };
         assert!(lock.admit((1, 154), &gimbal) && !lock.admit((2, 154), &gimbal));
         let camera = Telemetry::CameraTracking {

@@ -70,6 +70,9 @@ pub enum Telemetry {
         q: [f64; 4],
         /// GIMBAL_DEVICE_FLAGS.
         flags: u16,
+        /// The report's `time_boot_ms`, s (autopilot boot time); `None`
+        /// when it is 0 (not sent).
+        time_boot_s: Option<f64>,
     },
     /// GIMBAL_MANAGER_STATUS: who holds primary control of the gimbal.
     GimbalManager {
@@ -212,6 +215,7 @@ pub fn decode(header: &MavHeader, msg: &MavMessage) -> Option<Telemetry> {
             Some(Telemetry::Gimbal {
                 q,
                 flags: g.flags.bits(),
+                time_boot_s: (g.time_boot_ms != 0).then(|| f64::from(g.time_boot_ms) / 1000.0),
             })
         }
         _ => None,
