@@ -10,7 +10,7 @@
 //! its own: the MAVLink link is passed in, Zenoh stays outside.
 
 use super::autopilot::{self, AutopilotKind};
-use super::clock::{self, AutopilotClock};
+use super::clock::{self, AutopilotClock, Pace};
 use super::config::{DetectorClock, Longitudinal, OnboardConfig, PixelSource};
 use super::detector::{FrameRefusal, capture_time};
 use super::link::{self, AttitudeUse, Link, Target, Telemetry};
@@ -89,6 +89,8 @@ pub struct Bridge {
     source: SourceLock,
     streams: Streams,
     clock: AutopilotClock,
+    /// The control clock: bridge seconds at the autopilot's pace.
+    pace: Pace,
     tracker: detector::Tracker,
     shaper: Shaper,
     turn: TurnEfficiency,
@@ -106,7 +108,7 @@ pub struct Bridge {
     /// The loiter decided at a lapse, asked after `loiter.grace_s` unless a
     /// command comes first.
     grace: loiter::Grace,
-    /// When the last command was applied, bridge clock, s.
+    /// When the last command was applied, control clock, s.
     last_applied: Option<f64>,
     guide: Guide,
     px4: Option<Px4Side>,
@@ -164,7 +166,7 @@ impl Bridge {
             mount: config.mount_report(),
             period: Duration::from_secs_f64(1.0 / config.setpoint_rate_hz),
             // Who may command this vehicle, and its failsafe, on the
-            // bridge's clock; no failsafe before a first command.
+            // control clock; no failsafe before a first command.
             core: VehicleCore::new(CoreConfig {
                 // A command beyond the `[limits]` it announces is refused whole.
                 gate: GateConfig {
@@ -185,6 +187,7 @@ impl Bridge {
             source: SourceLock::default(),
             streams: Streams::default(),
             clock: AutopilotClock::default(),
+            pace: Pace::default(),
             tracker,
             shaper,
             turn: TurnEfficiency::default(),
@@ -212,6 +215,13 @@ impl Bridge {
         at.saturating_duration_since(self.start).as_secs_f64()
     }
 
+    /// The control clock at `at`, s: the bridge's clock at the autopilot's
+    /// pace ([`Pace`]). Commands' validity, the loss-of-command grace and
+    /// PX4's OFFBOARD timing run on it.
+    fn control_secs(&self, at: Instant) -> f64 {
+        self.pace.at(self.secs(at))
+    }
+
     /// When the bridge must wake next: the setpoint tick, or the vehicle
     /// core's deadline (a command lapses: streaming stops and the loiter
     /// request leaves at once, not at the next tick) if sooner.
@@ -219,7 +229,7 @@ impl Bridge {
         let due = self
             .core
             .next_deadline()
-            .map(|d| self.start + Duration::from_secs_f64(d.clamp(0.0, 1e9) + 1e-6));
+            .map(|d| self.start + Duration::from_secs_f64(self.pace.local_of(d).clamp(0.0, 1e9) + 1e-6));
         due.filter(|d| *d < self.next_tick).unwrap_or(self.next_tick)
     }
 
@@ -350,6 +360,7 @@ impl Bridge {
     fn on_attitude(&mut self, time_boot_s: f64, at: Instant, out: &mut Vec<Publish>) {
         let resets = self.clock.resets();
         self.clock.observe(time_boot_s, self.secs(at));
+        self.pace.follow(self.secs(at), self.clock.rate());
         if self.clock.resets() != resets {
             self.last_state_t = None;
             self.last_frame_t = None;
@@ -357,7 +368,7 @@ impl Bridge {
         self.report.clock_resets = self.clock.resets();
         self.report.clock_jumps = self.clock.jumps();
         self.report.clock_rate = self.clock.rate();
-        let now = self.secs(Instant::now());
+        let now = self.control_secs(Instant::now());
         let control = self.arbiter.control().label();
         if let Some(mut s) = self
             .readings
@@ -401,7 +412,7 @@ impl Bridge {
             return Err(FrameRefusal::Malformed);
         }
         self.last_frame_t = Some(t);
-        msg.seq = self.core.frame_sent(t, now_local, now_local);
+        msg.seq = self.core.frame_sent(t, self.pace.at(now_local), now_local);
         self.report.frames += 1;
         self.report.detections += u64::from(msg.detected);
         if let Some(p) = pick {
@@ -484,9 +495,9 @@ impl Bridge {
 
     /// A station `cmd` payload, arrived at `at`.
     pub fn on_cmd(&mut self, bytes: &[u8], at: Instant) {
-        let now = self.secs(at);
+        let now = self.control_secs(at);
         let id = &self.config.id;
-        match self.core.on_cmd(bytes, now, now) {
+        match self.core.on_cmd(bytes, now, self.secs(at)) {
             Outcome::Rejected(e) => {
                 self.report.rejected_cmds += 1;
                 if !self.logged.1 {
@@ -519,9 +530,11 @@ impl Bridge {
     pub fn on_wake(&mut self, now: Instant) {
         let periodic = now >= self.next_tick;
         if periodic {
-            self.next_tick += self.period;
+            // The configured rate of the autopilot's seconds.
+            let period = self.period.div_f64(self.pace.rate());
+            self.next_tick += period;
             if self.next_tick < now {
-                self.next_tick = now + self.period; // late: skip, never burst
+                self.next_tick = now + period; // late: skip, never burst
             }
         }
         self.chores(now);
@@ -538,7 +551,7 @@ impl Bridge {
         let (Some(target), Some(att)) = (self.readings.target, self.readings.attitude) else {
             return;
         };
-        let decision = self.core.poll(self.secs(now), in_control);
+        let decision = self.core.poll(self.control_secs(now), in_control);
         if decision != Decision::Stream && self.gimbal_streaming {
             // Neither autopilot expires a gimbal rate (SITL-FINDINGS 2):
             // stop the camera before anything else.
@@ -548,7 +561,7 @@ impl Bridge {
         } else if periodic && self.zero_gimbal_left > 0 {
             self.zero_gimbal(target);
         }
-        let now_s = self.secs(now);
+        let now_s = self.control_secs(now);
         match decision {
             Decision::Stream => {
                 self.grace.cancel();
@@ -572,7 +585,7 @@ impl Bridge {
     /// command came and the bridge is still in control; otherwise PX4's
     /// keep-alive stream, or nothing.
     fn hold(&mut self, target: Target, (yaw_ned, in_control): (f64, bool), now: Instant, periodic: bool) {
-        let now_s = self.secs(now);
+        let now_s = self.control_secs(now);
         match self.grace.step(now_s, in_control, self.core.commanded(now_s)) {
             loiter::GraceStep::Steer => {
                 if periodic {

@@ -282,5 +282,76 @@ pub fn local_from_unix(capture_unix_s: f64, now_unix_s: f64, now_local_s: f64) -
     now_local_s - (now_unix_s - capture_unix_s)
 }
 
+/// Rates this close to 1 are a real autopilot's crystal and the clock
+/// model's noise: the control clock is then the bridge's own.
+pub const PACE_SNAP: f64 = 0.05;
+
+/// A change of the autopilot's rate smaller than this share leaves the
+/// control clock's pace as it is.
+pub const PACE_HYSTERESIS: f64 = 0.02;
+
+/// The bridge's control clock: seconds that pass at the autopilot's pace.
+///
+/// A station command's validity, the loss-of-command grace and the
+/// setpoint stream's period are about the aircraft's flight, so they run on
+/// the autopilot's time, not the companion computer's: a simulator at
+/// speed-up 3 flies a 0.5 s validity in 0.5 of its seconds (1/6 s of wall
+/// time) and gets its setpoints at the configured rate of its own seconds.
+/// The pace is [`AutopilotClock::rate`], snapped to exactly 1 within
+/// [`PACE_SNAP`] (a real autopilot), and changed only when the rate moves
+/// by more than [`PACE_HYSTERESIS`]; every change starts a new segment
+/// from the current reading, so the clock is continuous and never goes
+/// back. Pure arithmetic over bridge seconds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pace {
+    /// Where the current segment starts: bridge seconds and control seconds.
+    from_local: f64,
+    from: f64,
+    /// Control seconds per bridge second.
+    rate: f64,
+}
+
+impl Default for Pace {
+    fn default() -> Self {
+        Self {
+            from_local: 0.0,
+            from: 0.0,
+            rate: 1.0,
+        }
+    }
+}
+
+impl Pace {
+    /// Control seconds at bridge second `local_s`.
+    pub fn at(&self, local_s: f64) -> f64 {
+        self.from + (local_s - self.from_local) * self.rate
+    }
+
+    /// The bridge second at which the control clock reads `t`.
+    pub fn local_of(&self, t: f64) -> f64 {
+        self.from_local + (t - self.from) / self.rate
+    }
+
+    /// Control seconds per bridge second.
+    pub fn rate(&self) -> f64 {
+        self.rate
+    }
+
+    /// Follow the autopilot's `rate` (autopilot seconds per bridge second)
+    /// from bridge second `local_s` on. A rate that is not finite or not
+    /// positive is ignored.
+    pub fn follow(&mut self, local_s: f64, rate: f64) {
+        if !(rate.is_finite() && rate > 0.0) {
+            return;
+        }
+        let rate = if (rate - 1.0).abs() <= PACE_SNAP { 1.0 } else { rate };
+        if (rate - self.rate).abs() > PACE_HYSTERESIS * self.rate {
+            self.from = self.at(local_s);
+            self.from_local = local_s;
+            self.rate = rate;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests;

@@ -43,7 +43,7 @@ impl Bridge {
             armed: alive && self.readings.armed,
             offboard: is(self.wanted_mode),
             may_take: p.take_from.iter().any(|m| is(*m)),
-            commanded: self.engaged(self.secs(now)),
+            commanded: self.engaged(self.control_secs(now)),
         })
     }
 
@@ -82,7 +82,7 @@ impl Bridge {
     /// PX4: the answer to a DO_SET_MODE; false when it is not one of the
     /// bridge's OFFBOARD requests.
     pub(super) fn on_mode_ack(&mut self, result: u8, at: Instant) -> bool {
-        let now = self.secs(at);
+        let now = self.control_secs(at);
         let Some(p) = self.px4.as_mut() else { return false };
         if !p.offboard.on_ack(now, result) {
             return false;
@@ -119,7 +119,7 @@ impl Bridge {
     /// PX4: DO_SET_MODE OFFBOARD when [`Offboard`] says it is due.
     pub(super) fn px4_mode_request(&mut self, target: Target, now: Instant) {
         let Some(seen) = self.px4_observed(now) else { return };
-        let now_s = self.secs(now);
+        let now_s = self.control_secs(now);
         let Some(p) = self.px4.as_mut() else { return };
         if p.offboard.request_due(now_s, seen) {
             let flowed = p.offboard.flowed(now_s);
@@ -153,7 +153,7 @@ impl Bridge {
     pub(super) fn send_path(&mut self, target: Target, sp: &PathSetpoint, now: Instant) {
         self.link.position_target(target, sp);
         self.report.position_setpoints += 1;
-        let now_s = self.secs(now);
+        let now_s = self.control_secs(now);
         if let Some(p) = self.px4.as_mut() {
             p.offboard.streamed(now_s);
         }

@@ -167,3 +167,38 @@ fn unix_captures_map_onto_the_bridge_clock() {
     let l = local_from_unix(1_765_600_000.0, 1_765_600_000.08, 12.0);
     assert!((l - 11.92).abs() < 1e-6);
 }
+
+#[test]
+fn the_control_clock_keeps_the_autopilots_pace_continuously() {
+    let mut p = Pace::default();
+    // A real autopilot: the clock model's noise around 1 changes nothing.
+    for (l, r) in [(1.0, 1.004), (2.0, 0.97), (3.0, 1.049)] {
+        p.follow(l, r);
+        assert_eq!(p.rate(), 1.0);
+        assert!((p.at(l) - l).abs() < 1e-12);
+    }
+    // A SITL at speed-up 3 from bridge second 10: continuous there, then 3x.
+    p.follow(10.0, 3.006);
+    assert!((p.at(10.0) - 10.0).abs() < 1e-12 && (p.at(11.0) - 13.006).abs() < 1e-9);
+    // Small wobbles of the fitted rate keep the pace; a real change moves it.
+    p.follow(11.0, 2.98);
+    assert!((p.rate() - 3.006).abs() < 1e-12);
+    p.follow(12.0, 1.5);
+    let at12 = 10.0 + 2.0 * 3.006;
+    assert!((p.at(12.0) - at12).abs() < 1e-9 && (p.at(14.0) - (at12 + 3.0)).abs() < 1e-9);
+    assert!((p.local_of(p.at(13.7)) - 13.7).abs() < 1e-9);
+    // Nonsense is ignored.
+    for bad in [f64::NAN, f64::INFINITY, 0.0, -2.0] {
+        p.follow(15.0, bad);
+        assert_eq!(p.rate(), 1.5);
+    }
+    // Monotonic through every change.
+    let mut q = Pace::default();
+    let mut last = f64::NEG_INFINITY;
+    for k in 0..400 {
+        let l = f64::from(k) * 0.05;
+        q.follow(l, 1.0 + f64::from(k % 7));
+        assert!(q.at(l) > last);
+        last = q.at(l);
+    }
+}
