@@ -13,10 +13,10 @@
 //! and airspeed, and its GUIDED loiter. The figures of every flight are
 //! printed (`--nocapture`) for `docs/REPRODUCTION.md`.
 //!
-//! Each flight is one SITL; all but the manoeuvring goal flight are
-//! `#[ignore]`d (they do not fit CI's 6 minutes at speed-up 1 beside it):
-//! run them with
-//! `cargo test --features nlopt --test it arduplane:: -- --ignored --nocapture --test-threads=1`.
+//! Each flight is one SITL at speed-up 3 (`util::sitl::speedup`), about a
+//! minute of wall time each, one at a time: the five fit CI's six minutes.
+//! Each skips where no SITL is found (`util::sitl`). Run them alone with
+//! `cargo test --features nlopt,onboard --test it arduplane:: -- --nocapture --test-threads=1`.
 
 use crate::util::flight::{Airframe, Checks, fly, num};
 use crate::util::sitl::Autopilot;
@@ -82,7 +82,6 @@ fn goals(c: &mut Checks, s: &serde_json::Value) {
 ///   target, a loiter flown around it (centre within 25 m, radius within
 ///   20 % of R_d), still GUIDED, and the camera's pan no longer slewing.
 #[test]
-#[ignore = "issue 25: fails until the bridge flies a real ArduPlane (run with --ignored)"]
 fn arduplane_sitl_reads_and_drives_its_mount_never_forces_throttle_and_loiters_on_the_target() {
     let test = "arduplane::arduplane_sitl_reads_and_drives_its_mount_never_forces_throttle_and_loiters_on_the_target";
     let Some(sitl) = PLANE.ready(test) else {
@@ -114,12 +113,22 @@ fn arduplane_sitl_reads_and_drives_its_mount_never_forces_throttle_and_loiters_o
         format!("yaw-locked mount: camera direction off by {p95:.1} deg (95th percentile of {n} states; 2 allowed)"),
     );
     c.gimbal_follows(s);
-    let nb = s["track"]["dir_err_banked_deg_n"].as_f64().unwrap_or(0.0);
-    let banked = s["track"]["dir_err_banked_deg_p95"].as_f64().unwrap_or(f64::INFINITY);
-    c.check(
-        nb >= 100.0 && banked <= 2.0,
-        format!("banked: camera direction off by {banked:.1} deg (95th percentile of {nb} states; 2 allowed)"),
-    );
+    // The camera's direction in `state` against the truth while banked,
+    // twice: its pan and tilt against the servos' true axis in the body
+    // (what the bridge reads), and the whole direction with its attitude
+    // (which adds the autopilot's own attitude estimate's error, about
+    // 0.5 deg on this SITL, no bridge's to mend).
+    for (key, what) in [
+        ("mount_err_banked_deg", "pan and tilt against the servos"),
+        ("dir_err_banked_deg", "camera direction"),
+    ] {
+        let nb = s["track"][format!("{key}_n")].as_f64().unwrap_or(0.0);
+        let banked = s["track"][format!("{key}_p95")].as_f64().unwrap_or(f64::INFINITY);
+        c.check(
+            nb >= 100.0 && banked <= 2.0,
+            format!("banked: {what} off by {banked:.1} deg (95th percentile of {nb} states; 2 allowed)"),
+        );
+    }
     let forced = num(s, &["track", "throttle_forced"]) + s["loiter"]["throttle_forced"].as_f64().unwrap_or(0.0);
     c.check(
         forced == 0.0,
@@ -134,6 +143,14 @@ fn arduplane_sitl_reads_and_drives_its_mount_never_forces_throttle_and_loiters_o
     );
     goals(&mut c, s);
     c.loiter_on_target(s, 192, PLANE.r_d);
+    // The loiter is asked when the last command's validity (the station's
+    // 500 ms) lapses on the autopilot's clock, not the bridge's: at a
+    // speed-up of 3 a wall-clock validity would last 1.5 autopilot seconds.
+    let first = s["loiter"]["requests"][0]["after_s"].as_f64().unwrap_or(f64::INFINITY);
+    c.check(
+        first <= 1.0,
+        format!("the loiter was asked {first:.2} autopilot seconds after the station died (1.0 allowed)"),
+    );
     let reqs = &s["loiter"]["requests"];
     let asked_mode = reqs.as_array().is_some_and(|r| r.iter().any(|r| r["command"] == 176));
     c.check(
@@ -161,7 +178,6 @@ fn goal(test: &str, target: &'static str, speed: f64, wind_mps: f64) {
 }
 
 #[test]
-#[ignore = "issue 25: fails until the bridge flies a real ArduPlane (run with --ignored)"]
 fn arduplane_sitl_goal_static_target_in_calm_air() {
     goal(
         "arduplane::arduplane_sitl_goal_static_target_in_calm_air",
@@ -171,8 +187,6 @@ fn arduplane_sitl_goal_static_target_in_calm_air() {
     );
 }
 
-/// Not ignored: one flight (3 minutes at speed-up 1) within CI's ArduPlane
-/// budget; it skips where no SITL is found (`util::sitl`).
 #[test]
 fn arduplane_sitl_goal_manoeuvring_target_in_calm_air() {
     goal(
@@ -184,7 +198,6 @@ fn arduplane_sitl_goal_manoeuvring_target_in_calm_air() {
 }
 
 #[test]
-#[ignore = "issue 25: fails until the bridge flies a real ArduPlane (run with --ignored)"]
 fn arduplane_sitl_goal_static_target_in_6_mps_wind() {
     goal(
         "arduplane::arduplane_sitl_goal_static_target_in_6_mps_wind",
@@ -195,7 +208,6 @@ fn arduplane_sitl_goal_static_target_in_6_mps_wind() {
 }
 
 #[test]
-#[ignore = "issue 25: fails until the bridge flies a real ArduPlane (run with --ignored)"]
 fn arduplane_sitl_goal_7_mps_target_in_6_mps_wind() {
     goal(
         "arduplane::arduplane_sitl_goal_7_mps_target_in_6_mps_wind",

@@ -139,7 +139,8 @@ class Truth:
     attitude (NED/FRD), the camera's attitude in the body, airspeed; and,
     to compare, the gimbal's reported quaternion as a matrix and its flags."""
 
-    __slots__ = ("t", "lat", "lon", "alt", "roll", "pitch", "yaw", "r_body_cam", "r_reported", "flags", "airspeed", "wall")
+    __slots__ = ("t", "lat", "lon", "alt", "roll", "pitch", "yaw", "r_body_cam", "r_reported", "flags", "airspeed", "wall",
+                 "ekf", "servo_t", "joints", "reported_t")
 
     def __init__(self, **kw):
         for k in self.__slots__:
@@ -323,7 +324,17 @@ class ArduPlane(Autopilot):
                 return
             hud = self.link.last.get("VFR_HUD")
             gdas = self.link.last.get("GIMBAL_DEVICE_ATTITUDE_STATUS")
+            att = self.link.last.get("ATTITUDE")
+            servo = self.link.last.get("SERVO_OUTPUT_RAW")
             self.truth = Truth(
+                # The autopilot's own estimate beside the truth, with its
+                # time, and the boot time of the servo outputs read: to split
+                # a direction error into the estimate's, the mount's and the
+                # sample pairing's parts.
+                ekf=(att.time_boot_ms / 1000.0, att.roll, att.pitch, att.yaw) if att else None,
+                servo_t=servo.time_usec / 1e6 if servo else None,
+                joints=self.servo_angles(),
+                reported_t=gdas.time_boot_ms / 1000.0 if gdas else None,
                 r_reported=quat_matrix(gdas.q) if gdas else None,
                 flags=gdas.flags if gdas else None,
                 t=self.clock.now(wall),

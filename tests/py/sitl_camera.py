@@ -254,6 +254,9 @@ def run(args):
         h = tr.alt - ap.home_alt
         row = {"t": tr.t, "axis": axis, "pan": pan, "tilt": tilt, "roll": tr.roll, "e": e, "n": n, "h": h,
                "airspeed": tr.airspeed, "phase": state["phase"], "flags": tr.flags,
+               "pitch": tr.pitch, "yaw": tr.yaw, "a_body": [tr.r_body_cam[i][0] for i in range(3)],
+               "ekf": tr.ekf, "servo_t": tr.servo_t, "joints": tr.joints, "reported_t": tr.reported_t,
+               "reported_zyx": sa.matrix_euler(tr.r_reported) if tr.r_reported else None,
                # The optical axis if the reported quaternion were the camera's attitude in the body.
                "reported_body_axis": reported_axis(tr)}
         with rec.lock:
@@ -304,6 +307,13 @@ def run(args):
         t_end += secs
         ap.wait_until(f"the end of phase {name}", lambda: ap.clock.now() >= t_end, secs + 10)
     tap.stop = True
+    if args.truth_path:
+        # Every state and truth sample beside the frames, to read a flight back.
+        with open(args.truth_path + ".samples.jsonl", "w") as f, rec.lock:
+            for s in rec.states:
+                f.write(json.dumps({"state": s}) + "\n")
+            for r in rec.truth:
+                f.write(json.dumps({"truth": r}) + "\n")
     summary = sitl_metrics.summary(rec, args, ap.home, ap.home_alt, state)
     emit({"summary": summary})
     if session is not None:

@@ -111,16 +111,38 @@ class Series:
         return [r for r in self.rows if t0 <= r["t"] < t1]
 
 
+def same_loop(truth):
+    """The truth samples whose every part the autopilot stamped in one
+    cycle, by that cycle's time in ms: the ATTITUDE beside the simulator's
+    state and the servo outputs within 1.5 ms of each other. The stamps
+    are ArduPilot's own, so a `state` (stamped with its ATTITUDE) pairs
+    with the truth of its very cycle, however late either reached us;
+    PX4's truth has no such stamps and this is empty."""
+    out = {}
+    for r in truth.rows:
+        ekf, servo_t = r.get("ekf"), r.get("servo_t")
+        if ekf is not None and servo_t is not None and abs(ekf[0] - servo_t) < 0.0015:
+            out.setdefault(round(ekf[0] * 1000), r)
+    return out
+
+
 def direction_errors(states, truth, t0, t1, flags_at=None, need_flags=None):
     """The angle between each `state`'s optical axis and the true one at
-    the state's time, split into all samples and banked ones (|roll| > 10)."""
+    the state's time, split into all samples and banked ones (|roll| > 10):
+    the truth of the state's own autopilot cycle where the autopilot stamps
+    it ([`same_loop`]), else the truth interpolated at the state's time."""
     out, banked = [], []
+    cycles = same_loop(truth)
     for s in states:
         if not (t0 <= s.get("t", -1) < t1):
             continue
         if need_flags is not None and not (flags_at(s["t"]) & need_flags):
             continue
-        at = truth.axis_at(s["t"])
+        if cycles:
+            r = cycles.get(round(s["t"] * 1000))
+            at = (r["axis"], r["roll"]) if r is not None else None
+        else:
+            at = truth.axis_at(s["t"])
         if at is None:
             continue
         axis, roll = at
@@ -129,6 +151,86 @@ def direction_errors(states, truth, t0, t1, flags_at=None, need_flags=None):
         if abs(roll) > math.radians(10):
             banked.append(e)
     return out, banked
+
+
+def frd_to_flu(v):
+    """A body vector from FRD (the simulator's) to keepsight's FLU."""
+    return (v[0], -v[1], -v[2])
+
+
+def state_body_axis(s):
+    """The optical axis in the body (FLU) of a `state`'s pan and tilt."""
+    ct = math.cos(s["tilt"])
+    return (ct * math.cos(s["pan"]), ct * math.sin(s["pan"]), math.sin(s["tilt"]))
+
+
+def ned_axis(att, a_body):
+    """The body (FRD) vector `a_body` in NED at attitude (roll, pitch, yaw)."""
+    r = sa.euler_zyx(*att)
+    return [sum(r[i][k] * a_body[k] for k in range(3)) for i in range(3)]
+
+
+def direction_parts(states, truth, t0, t1):
+    """A `state`'s direction error split into its parts, to say which part
+    a direction check measures:
+    - `mount`: the state's pan and tilt against the true camera axis in the
+      body (the servo outputs), at the state's time: the bridge's reading
+      of the mount alone;
+    - `attitude`: the autopilot's attitude estimate (ATTITUDE) against the
+      simulator's, both turning the same true body axis: what no bridge
+      can mend, the estimate's own error;
+    - `pairing`: how far apart in time the truth's parts are (the servo
+      outputs' boot time against the truth sample's estimated time), ms."""
+    # The true body axis on the servo outputs' own clock (their boot time
+    # stamps), interpolated to each state's time.
+    rows = sorted((r for r in truth.between(t0 - 1, t1 + 1) if r.get("servo_t") is not None and r.get("a_body")),
+                  key=lambda r: r["servo_t"])
+    ts = [r["servo_t"] for r in rows]
+
+    def body_at(t):
+        i = bisect.bisect_left(ts, t)
+        if i <= 0 or i >= len(rows) or ts[i] - ts[i - 1] > 0.1 or ts[i] <= ts[i - 1]:
+            return None
+        a, b = rows[i - 1], rows[i]
+        w = (t - ts[i - 1]) / (ts[i] - ts[i - 1])
+        return tuple(x + w * (y - x) for x, y in zip(a["a_body"], b["a_body"])), a["roll"]
+
+    def mount_errors(lag):
+        out, banked = [], []
+        for s in states:
+            if not (t0 <= s.get("t", -1) < t1):
+                continue
+            at = body_at(s["t"] - lag)
+            if at is None:
+                continue
+            e = angle_deg(state_body_axis(s), frd_to_flu(at[0]))
+            out.append(e)
+            if abs(at[1]) > math.radians(10):
+                banked.append(e)
+        return out, banked
+
+    mount, mount_banked = mount_errors(0.0)
+    # The lag of the state's pan and tilt behind the servos that fits best.
+    lags = [k / 1000.0 for k in range(-60, 61, 5)]
+    fit = min(lags, key=lambda lag: percentile(mount_errors(lag)[0], 50) or 1e9) if mount else None
+    att, pairing = [], []
+    for r in truth.between(t0, t1):
+        if r.get("ekf") is None or r.get("a_body") is None:
+            continue
+        t_ekf, roll, pitch, yaw = r["ekf"]
+        if abs(t_ekf - r["t"]) > 0.03:
+            continue
+        att.append(angle_deg(ned_axis((roll, pitch, yaw), r["a_body"]), ned_axis((r["roll"], r["pitch"], r["yaw"]), r["a_body"])))
+        if r.get("servo_t") is not None:
+            pairing.append(abs(r["t"] - r["servo_t"]) * 1000.0)
+    return {
+        "mount_lag_fit_ms": fit * 1000.0 if fit is not None else None,
+        "mount_err_at_fit_deg_p50": percentile(mount_errors(fit)[0], 50) if fit is not None else None,
+        **spread(mount, "mount_err_deg"),
+        **spread(mount_banked, "mount_err_banked_deg"),
+        **spread(att, "attitude_err_deg"),
+        **spread(pairing, "servo_pairing_ms"),
+    }
 
 
 def spread(values, name):
@@ -277,6 +379,7 @@ def phase_figures(rec, args, truth, t0, t1, turn_in, command_mode):
     }
     out.update(spread(errs, "dir_err_deg"))
     out.update(spread(banked, "dir_err_banked_deg"))
+    out.update(direction_parts(rec.states, truth, t0, t1))
     out["series"] = phase_series(rec, frames, t0)
     out.update(setpoints(rec, t0, t1))
     out.update(gimbal_follow(rec, truth, t0, t1))

@@ -199,7 +199,7 @@ static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 pub fn fly(test: &str, sitl_path: &Path, flight: &Flight) -> Flown {
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let root = super::root();
-    let k = speedup();
+    let k = speedup(flight.autopilot);
     let prefix = unique_prefix("sitl");
     let station_ep = free_loopback_endpoint().unwrap();
     let bridge_ep = free_loopback_endpoint().unwrap();

@@ -15,7 +15,8 @@
 //! Instances are picked so that parallel tests (and other users of the
 //! machine) do not collide: every port the instance would bind is tried
 //! first. `--speedup K` / `PX4_SIM_SPEED_FACTOR=K` is the fixture's
-//! parameter ([`speedup`], `KEEPSIGHT_SITL_SPEEDUP`, default 1).
+//! parameter ([`speedup`], `KEEPSIGHT_SITL_SPEEDUP`; by default 3 for
+//! ArduPlane, 1 for PX4).
 
 use std::collections::HashSet;
 use std::io::BufRead;
@@ -93,15 +94,23 @@ pub fn without_sitl(test: &str, autopilot: Autopilot) -> Option<PathBuf> {
     None
 }
 
-/// The SITL speed-up the tests use: `KEEPSIGHT_SITL_SPEEDUP` (default 1;
-/// the bridge maps capture times at any rate, but the validity of the
-/// station's commands is still wall time on the bridge).
-pub fn speedup() -> f64 {
+/// The SITL speed-up the tests use: `KEEPSIGHT_SITL_SPEEDUP`, or by
+/// default 3 for ArduPlane and 1 for PX4. The bridge follows the
+/// autopilot's pace (its capture times and its control clock: commands'
+/// validity, the loss-of-command grace, the setpoint rate), so the station
+/// and bridge hold at any rate the machine can run; ArduPlane's flights
+/// were measured at 1 and 3 alike (docs/REPRODUCTION.md). PX4's SIH runs
+/// lockstep and has lagged real time on a loaded machine (0.37 of it); its
+/// flight was not measured faster than real time and stays at 1.
+pub fn speedup(autopilot: Autopilot) -> f64 {
     std::env::var("KEEPSIGHT_SITL_SPEEDUP")
         .ok()
         .and_then(|s| s.parse::<f64>().ok())
         .filter(|k| k.is_finite() && *k >= 1.0 && *k <= 20.0)
-        .unwrap_or(1.0)
+        .unwrap_or(match autopilot {
+            Autopilot::ArduPlane => 3.0,
+            Autopilot::Px4 => 1.0,
+        })
 }
 
 static CLAIMED: Mutex<Option<HashSet<(bool, u32)>>> = Mutex::new(None);
