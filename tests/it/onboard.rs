@@ -43,12 +43,17 @@ pub fn bridge_config(dir: &Path, id: &str, prefix: &str, endpoint: &str, extra: 
 /// config `id` in `dir` connecting to it: the setup the ArduPlane-rule
 /// tests share.
 pub async fn ardupilot_setup(tag: &str, id: &str, dir: &Path) -> (Keys, zenoh::Session, Bridge) {
+    ardupilot_setup_with(tag, id, dir, "").await
+}
+
+/// [`ardupilot_setup`] with `extra` lines at the end of the bridge's config.
+pub async fn ardupilot_setup_with(tag: &str, id: &str, dir: &Path, extra: &str) -> (Keys, zenoh::Session, Bridge) {
     let prefix = unique_prefix(tag);
     let keys = Keys::new(&prefix).unwrap();
     let endpoint = free_loopback_endpoint().unwrap();
     let session = SessionParams::listening_on(&endpoint).open().await.unwrap();
-    let ardu = "autopilot = \"ardupilot\"\ncommand_mode = \"GUIDED\"\n";
-    let b = bridge_config(dir, id, &prefix, &endpoint, ardu);
+    let ardu = format!("autopilot = \"ardupilot\"\ncommand_mode = \"GUIDED\"\n{extra}");
+    let b = bridge_config(dir, id, &prefix, &endpoint, &ardu);
     (keys, session, b)
 }
 

@@ -8,7 +8,9 @@
 //! each refusal from the wire and answers it, and that it listens only to
 //! the autopilot it locked onto.
 
-use crate::onboard::{ardupilot_setup, command_for, json_output, report, spawn_bridge, spawn_fake};
+use crate::onboard::{
+    ardupilot_setup, ardupilot_setup_with, command_for, json_output, report, spawn_bridge, spawn_fake,
+};
 use crate::util::process::Children;
 use crate::util::skip;
 use std::time::Duration;
@@ -105,4 +107,55 @@ async fn arduplane_refusals_are_answered_and_only_its_autopilot_is_heard() {
     assert!(rep.foreign_messages >= 20, "{rep:?}");
     assert_eq!(fake["setpoints_when_not_allowed"], 0, "{fake}");
     session.close().await.unwrap();
+}
+
+/// MAVLink signing with the companion's clock a day behind the autopilot's
+/// (an autopilot whose signing time came from GPS, a companion computer
+/// without RTC or NTP). The double is pymavlink, whose signature check is
+/// the MAVLink C library's (`mavlink_signature_check`): a new stream more
+/// than a minute behind its own signing time is refused. The bridge signs
+/// from the newest signed time it has heard (rust-mavlink's
+/// `SigningData`, as the C library does), so once the autopilot's first
+/// signed message arrives its own messages carry the autopilot's time
+/// base and are taken: its setpoints fly. What a double of our own could
+/// not show: the real library's rule, and the crate's answer to it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_signing_bridge_a_day_behind_the_autopilots_clock_is_heard() {
+    if skip::without_python(
+        "onboard_rules::a_signing_bridge_a_day_behind_the_autopilots_clock_is_heard",
+        &["pymavlink"],
+    ) {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let key = "5a".repeat(32);
+    let signing = format!("[signing]\nkey_hex = \"{key}\"\nlink_id = 5\n");
+    let (keys, session, b) = ardupilot_setup_with("onbs", "stale", dir.path(), &signing).await;
+    let mut kids = Children(vec![spawn_bridge(&b, 10.0)]);
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let day = (24 * 3600).to_string();
+    let args = [
+        "--autopilot",
+        "ardupilot",
+        "--signing-key",
+        &key,
+        "--signing-ahead-s",
+        &day,
+    ];
+    kids.0.push(spawn_fake(&b, 7.0, &args));
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    command_for(&session, &keys, &["stale"], 3.0, -0.15, 0.2).await;
+    let fake = json_output(&mut kids.0[1], Duration::from_secs(30)).await;
+    let rep = report(json_output(&mut kids.0[0], Duration::from_secs(30)).await);
+    eprintln!("fake autopilot: {fake}\nbridge: {rep:?}");
+    assert!(rep.states > 50, "the bridge took the signed telemetry: {rep:?}");
+    assert!(rep.commands > 10 && rep.attitude_setpoints > 10, "{rep:?}");
+    assert!(fake["signed_ok"].as_u64().unwrap_or(0) > 40, "{fake}");
+    let ahead = fake["peer_stamp_ahead_s"].as_f64().unwrap_or(f64::NAN);
+    assert!(
+        (ahead - 86400.0).abs() < 60.0,
+        "the bridge's signed stamps were {ahead} s ahead of its own clock (a day expected): {fake}"
+    );
+    let flown = fake["attitude_setpoints"].as_u64().unwrap_or(0);
+    assert!(flown > 10, "the autopilot took the bridge's setpoints: {fake}");
 }

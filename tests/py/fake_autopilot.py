@@ -212,6 +212,10 @@ def main():
     p.add_argument("--duration", type=float, default=30.0)
     p.add_argument("--target-velocity", type=float, nargs=2, default=[0.0, 0.0])
     p.add_argument("--signing-key", default=None, help="64 hex digits: sign and accept only signed")
+    p.add_argument("--signing-ahead-s", type=float, default=0.0,
+                   help="the signing clock this far ahead of the host's (an autopilot whose time came from "
+                        "GPS beside a companion without RTC or NTP); pymavlink refuses a new stream more "
+                        "than a minute behind it, as mavlink_helpers.h does")
     p.add_argument("--no-distractor", action="store_true")
     p.add_argument("--camera", action="store_true",
                    help="frames as CAMERA_TRACKING_IMAGE_STATUS from component 100, no detector lines")
@@ -251,8 +255,10 @@ def main():
     conn = mavutil.mavlink_connection("udpout:" + a.bridge, source_system=1, source_component=1,
                                       dialect="ardupilotmega")
     if a.signing_key:
+        # pymavlink's signing time: 10 us units since 2015-01-01.
+        ahead = int((time.time() - 1420070400 + a.signing_ahead_s) * 1e5) if a.signing_ahead_s else None
         conn.setup_signing(bytes.fromhex(a.signing_key), sign_outgoing=True,
-                           allow_unsigned_callback=None, link_id=7)
+                           allow_unsigned_callback=None, initial_timestamp=ahead, link_id=7)
     det = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     dhost, dport = a.detector.rsplit(":", 1)
     det_addr = (dhost, int(dport))
@@ -750,6 +756,10 @@ def main():
     sig = getattr(conn.mav, "signing", None)
     s["signed_ok"] = getattr(sig, "goodsig_count", 0) if a.signing_key else 0
     s["signature_rejects"] = (getattr(sig, "badsig_count", 0) + getattr(sig, "reject_count", 0)) if a.signing_key else 0
+    # How far ahead of the host's clock the newest signed stamp the bridge
+    # sent was, s: a bridge that kept its own clock stays near 0.
+    streams = getattr(sig, "stream_timestamps", {}) if a.signing_key else {}
+    s["peer_stamp_ahead_s"] = max((ts / 1e5 + 1420070400 - time.time() for ts in streams.values()), default=None)
     json.dump(s, sys.stdout)
     print()
 
