@@ -24,6 +24,31 @@ fn intervals(fake: &serde_json::Value, id: u64) -> Vec<(f64, u64)> {
         .collect()
 }
 
+/// The camera's direction in the body while the bridge moved the gimbal
+/// (the double's truth, through the servo mount's clamped joints):
+/// `(seconds, azimuth, elevation)`, FLU radians, from its first to its last
+/// non-zero rate.
+fn camera_while_moving(fake: &serde_json::Value) -> Vec<(f64, f64, f64)> {
+    let moves = fake["gimbal_moves"].as_array().unwrap();
+    let (t0, t1) = (moves[0].as_f64().unwrap(), moves[1].as_f64().unwrap());
+    fake["camera"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| (c[0].as_f64().unwrap(), c[1].as_f64().unwrap(), c[2].as_f64().unwrap()))
+        .filter(|c| c.0 >= t0 && c.0 <= t1)
+        .collect()
+}
+
+/// Against the strict ArduPlane (I1, A3, G4, M1-M7 of the double) with a
+/// second vehicle on the link: the refusals answered, nothing heard from or
+/// sent to system 2, the turn flown at the rate asked, and the camera moved
+/// as the station asked in the body frame while the aircraft rolled into
+/// the turn: the servo mount levels its tilt in the earth frame and turns
+/// its pitch rate into an earth-frame target, so the bridge's converted
+/// rates (`onboard::mount::mount_rates`) hold the body elevation; the body
+/// rates sent unconverted (`mount_gimbal_rates` bypassed) fail here, the
+/// levelling taking the roll-in's bank off the camera's body elevation.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn arduplane_refusals_are_answered_and_only_its_autopilot_is_heard() {
     if skip::without_python(
@@ -81,6 +106,24 @@ async fn arduplane_refusals_are_answered_and_only_its_autopilot_is_heard() {
     assert_eq!(fake["final_gimbal_rates"], serde_json::json!([0.0, 0.0]), "{fake}");
     let drift = (fake["pan_final"].as_f64().unwrap() - fake["pan_at_loiter"].as_f64().unwrap()).abs();
     assert!(drift < 0.05, "the camera slewed {drift} rad in the loiter: {fake}");
+
+    // M1-M5: asked a pan of 0.2 rad/s and no tilt through a roll-in to
+    // about 19 deg, the camera's body elevation stayed put and its azimuth
+    // turned at 0.2 rad/s (the double's truth, not the bridge's reading).
+    let cam = camera_while_moving(&fake);
+    let (first, last) = (cam[0], cam[cam.len() - 1]);
+    let off = cam
+        .iter()
+        .map(|c| (c.2 - first.2).abs())
+        .fold(0.0, f64::max)
+        .to_degrees();
+    let rate = (last.1 - first.1) / (last.0 - first.0);
+    eprintln!("camera: elevation within {off:.2} deg, azimuth at {rate:.4} rad/s");
+    assert!(
+        cam.len() >= 40 && off < 3.0,
+        "the body elevation moved {off:.1} deg: {cam:?}"
+    );
+    assert!((rate - 0.2).abs() < 0.02, "the azimuth turned at {rate} rad/s: {cam:?}");
 
     // The yaw rate asked is the one flown: the plane turns at 0.7 of the
     // coordinated rate, the bridge measures it and banks more (the last

@@ -27,9 +27,11 @@ R_GC = [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]
 
 
 def project(uav, target, f):
-    """The target's pixel (u, v) from the image centre, or None."""
+    """The target's pixel (u, v) from the image centre, or None. The camera
+    hangs on pan, then (ArduPilot's servo mount) a roll joint, then tilt."""
     r = R_GC
-    for m in (ry(-uav["tilt"]), rz(uav["pan"]), rx(uav["roll"]), ry(-uav["pitch"]), rz(uav["yaw"])):
+    for m in (ry(-uav["tilt"]), rx(uav.get("cam_roll", 0.0)), rz(uav["pan"]), rx(uav["roll"]), ry(-uav["pitch"]),
+              rz(uav["yaw"])):
         r = mul(m, r)
     d = [target[0] - uav["x"], target[1] - uav["y"], -uav["h"]]
     c = [sum(r[k][i] * d[k] for k in range(3)) for i in range(3)]  # R^T d

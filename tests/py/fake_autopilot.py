@@ -127,6 +127,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from ardupilot_mount import SITL_LIMITS_DEG, ServoMount  # noqa: E402
 from double_geometry import euler, project, quat, wrap  # noqa: E402
 
 os.environ["MAVLINK20"] = "1"
@@ -188,6 +189,11 @@ def main():
     p.add_argument("--foreign-system", action="store_true",
                    help="a second vehicle (system 2, disarmed, FBWA) on the same link, rolled 1 rad")
     p.add_argument("--settle-s", type=float, default=30.0, help="the summary's shares count after this, s")
+    p.add_argument("--mount-rate-timeout", type=float, default=None,
+                   help="ArduPilot: zero the mount's rates this long after the last (master's 3 s; 4.6: none)")
+    p.add_argument("--mount-limits", type=float, nargs=6, default=list(SITL_LIMITS_DEG),
+                   metavar=("ROLL_MIN", "ROLL_MAX", "PITCH_MIN", "PITCH_MAX", "YAW_MIN", "YAW_MAX"),
+                   help="ArduPilot: MNT1_*_MIN/MAX, degrees (the SITL's plane-mount.parm)")
     a = p.parse_args()
 
     cmd_mode = "OFFBOARD" if a.autopilot == PX4 else "GUIDED"
@@ -225,6 +231,9 @@ def main():
     pitch_sp, pitch_sp_at = 0.0, -1e9
     thrust_sp, thrust_sp_at = 0.5, -1e9
     gim_rates, gim_at = (0.0, 0.0), -1e9
+    # ArduPilot: the servo mount (ardupilot_mount.py), out of the right wing.
+    servo = None if px4 else ServoMount(-uav["pan"], uav["tilt"], a.mount_limits, a.mount_rate_timeout)
+    last_euler = None  # (roll, pitch, yaw NED) of the previous step: ATTITUDE's body rates
     primary = (0, 0)  # G1: no primary controller at start
     guided = {"alt": None, "airspeed": None}
     loiter = None  # {"x", "y", "r", "cw"}
@@ -242,7 +251,8 @@ def main():
          "hold_samples": 0, "loiter_range_sum": 0.0, "loiter_range_n": 0, "fdm": a.fdm,
          "frames_after": 0, "detections_after": 0, "samples_after": 0, "outside_after": 0,
          "intervals": [], "turns": [], "gimbal_zeroed_after_loiter": 0, "to_foreign_system": 0, "pan_at_loiter": None,
-         "range_max_after": 0.0, "max_abs_roll": 0.0, "max_alt_err": 0.0}
+         "range_max_after": 0.0, "max_abs_roll": 0.0, "max_alt_err": 0.0,
+         "gimbal_information_requests": 0, "camera": [], "gimbal_moves": []}
     gcs_took_at = None
     offboard_seen = -1e9  # O1: the last offboard setpoint
 
@@ -393,9 +403,12 @@ def main():
                     s["gimbal_ignored"] += 1
                 elif allowed:
                     gim_rates, gim_at = rates, now
+                    if servo is not None:
+                        servo.set_rates(rates[0], rates[1], now)  # M1
                     s["gimbal_applied"] += 1
-                    if s["first_gimbal_move_unix"] is None and any(abs(x) > 1e-6 for x in rates):
-                        s["first_gimbal_move_unix"] = now
+                    if any(abs(x) > 1e-6 for x in rates):
+                        s["first_gimbal_move_unix"] = s["first_gimbal_move_unix"] or now
+                        s["gimbal_moves"] = [s["gimbal_moves"][0] if s["gimbal_moves"] else rel, rel]
                 else:
                     s["setpoints_when_not_allowed"] += 1
             elif t == "TIMESYNC" and a.strict and m.tc1 == 0:  # T1
@@ -443,6 +456,18 @@ def main():
                         primary = new
                         s["primary_history"].append([rel, list(primary)])
                     ack(m, M.MAV_RESULT_ACCEPTED)
+                elif c == M.MAV_CMD_REQUEST_MESSAGE and int(m.param1) == 280 and servo is not None:
+                    # M6: GIMBAL_MANAGER_INFORMATION on request.
+                    s["gimbal_information_requests"] += 1
+                    ack(m, M.MAV_RESULT_ACCEPTED)
+                    caps = (M.GIMBAL_MANAGER_CAP_FLAGS_HAS_RETRACT | M.GIMBAL_MANAGER_CAP_FLAGS_HAS_NEUTRAL
+                            | M.GIMBAL_MANAGER_CAP_FLAGS_HAS_RC_INPUTS
+                            | M.GIMBAL_MANAGER_CAP_FLAGS_CAN_POINT_LOCATION_LOCAL
+                            | M.GIMBAL_MANAGER_CAP_FLAGS_CAN_POINT_LOCATION_GLOBAL)
+                    for axis in ("ROLL", "PITCH", "YAW"):
+                        for what in ("AXIS", "FOLLOW", "LOCK"):
+                            caps |= getattr(M, "GIMBAL_MANAGER_CAP_FLAGS_HAS_%s_%s" % (axis, what))
+                    conn.mav.gimbal_manager_information_send(int((now - boot) * 1000), caps, 1, *servo.information())
                 elif c == MAV_CMD_DO_ORBIT:
                     if a.strict and not px4:
                         ack(m, M.MAV_RESULT_UNSUPPORTED)  # L2
@@ -572,12 +597,25 @@ def main():
             gvy = V * math.sin(uav["yaw"]) + a.wind[1]
             uav["x"] += gvx * dt
             uav["y"] += gvy * dt
-        if gcs_took_at is not None and primary == GCS:
+        operator = gcs_took_at is not None and primary == GCS
+        if servo is not None:
+            if operator:
+                servo.set_rates(0.2, 0.0, now)  # the ground operator pans slowly right
+            elif not a.strict and now - gim_at >= 0.5:
+                servo.set_rates(0.0, 0.0, now)
+            servo.update(now, uav["roll"], uav["pitch"])
+            roll_s, tilt_s, pan_s = servo.joints()
+            uav.update(pan=-pan_s, tilt=tilt_s, cam_roll=roll_s)
+        elif operator:
             # The ground operator pans slowly right (GIMBAL_MANAGER_SET_MANUAL_CONTROL).
             uav["pan"] = wrap(uav["pan"] - 0.2 * dt)
         elif now - gim_at < 0.5 or a.strict:  # G4: with --strict they never expire
             uav["pan"] = wrap(uav["pan"] - gim_rates[0] * dt)
             uav["tilt"] = max(-1.55, min(0.17, uav["tilt"] + gim_rates[1] * dt))
+        if k % 10 == 0:
+            # The camera's optical axis in the body (FLU azimuth, elevation).
+            az, el = servo.camera_direction() if servo is not None else (uav["pan"], uav["tilt"])
+            s["camera"].append([round(rel, 3), round(az, 5), round(el, 5), round(uav["roll"], 5)])
         target[0] += a.target_velocity[0] * dt
         target[1] += a.target_velocity[1] * dt
         rng = math.hypot(target[0] - uav["x"], target[1] - uav["y"])
@@ -620,12 +658,23 @@ def main():
             conn.mav.srcSystem = 2
             conn.mav.attitude_send(int((now - boot) * 1000) + 5, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
             conn.mav.srcSystem = 1
+        # The body rates (p, q, r) of the truth's Euler rates, as ATTITUDE has them.
+        euler_now = (uav["roll"], uav["pitch"], yaw_ned)
+        dr, dp, dy = ((euler_now[i] - last_euler[i]) / dt for i in range(3)) if last_euler else (0.0, 0.0, 0.0)
+        dy = wrap(dy * dt) / dt
+        last_euler = euler_now
+        cr, sr, cp, sp = math.cos(uav["roll"]), math.sin(uav["roll"]), math.cos(uav["pitch"]), math.sin(uav["pitch"])
+        body_rates = (dr - dy * sp, dp * cr + dy * sr * cp, -dp * sr + dy * cr * cp)
         if k % 2 == 0:
-            conn.mav.attitude_send(tb, uav["roll"], uav["pitch"], yaw_ned, 0.0, 0.0, 0.0)
-            # Gimbal attitude relative to the vehicle (FRD): yaw right = -pan.
-            conn.mav.gimbal_device_attitude_status_send(
-                0, 0, tb, M.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME,
-                quat(0.0, uav["tilt"], -uav["pan"]), math.nan, math.nan, math.nan, 0)
+            conn.mav.attitude_send(tb, uav["roll"], uav["pitch"], yaw_ned, *body_rates)
+            if servo is not None:
+                # M5: the servo outputs before their clamp, body frame, flags 44.
+                q_gimbal, gflags = quat(*servo.outputs), servo.flags()
+            else:
+                # PX4 1.15's AUX gimbal: its outputs, body frame (FRD: yaw right
+                # = -pan), flags NEUTRAL | ROLL_LOCK | PITCH_LOCK | YAW_LOCK.
+                q_gimbal, gflags = quat(0.0, uav["tilt"], -uav["pan"]), 30
+            conn.mav.gimbal_device_attitude_status_send(0, 0, tb, gflags, q_gimbal, math.nan, math.nan, math.nan, 0)
         if k % 10 == 0:
             north, east = uav["y"], uav["x"]
             lat = lat0 + math.degrees(north / EARTH_R)
