@@ -112,6 +112,7 @@ pub struct Bridge {
     px4: Option<Px4Side>,
     mount: MountReport,
     arbiter: gimbal::Arbiter,
+    limits_requests: gimbal::LimitsRequests,
     target_fix: Option<loiter::TargetFix>,
     wind_id: u16,
     last_state_t: Option<f64>,
@@ -197,6 +198,7 @@ impl Bridge {
             grace: loiter::Grace::default(),
             last_applied: None,
             arbiter,
+            limits_requests: gimbal::LimitsRequests::default(),
             target_fix: None,
             wind_id,
             last_state_t: None,
@@ -259,6 +261,7 @@ impl Bridge {
                 }
                 self.report.gimbal_yields = self.arbiter.yields();
             }
+            Telemetry::GimbalLimits { device, limits } => self.on_gimbal_limits(device, limits),
             Telemetry::Timesync { autopilot_s, request_s } => {
                 self.clock.observe_timesync(request_s, autopilot_s, self.secs(at));
                 self.report.timesync_answers += 1;
@@ -632,6 +635,7 @@ impl Bridge {
             }
         }
         self.next_interval_request(target, now);
+        self.request_gimbal_limits(target, now);
     }
 
     /// The next message interval request, if one is due ([`Streams`]).

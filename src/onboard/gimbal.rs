@@ -13,7 +13,11 @@
 //!   nobody holds it again it asks again (`reclaim`), or stays `released`.
 //!
 //! Without the handshake (`gimbal.handshake = false`) the bridge streams
-//! unconditionally (`unmanaged`). Pure logic: no clock, no I/O.
+//! unconditionally (`unmanaged`).
+//!
+//! The mount's joint limits ([`LimitsRequests`]): the bridge asks for
+//! GIMBAL_MANAGER_INFORMATION (ArduPilot sends it only when asked) until it
+//! comes. Pure logic: no clock, no I/O.
 
 /// Who holds the gimbal, as the bridge reports it in `state.gimbal_control`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -142,9 +146,72 @@ impl Arbiter {
     }
 }
 
+/// Seconds between GIMBAL_MANAGER_INFORMATION requests, the first few.
+const LIMITS_PERIOD_S: f64 = 2.0;
+/// Requests at [`LIMITS_PERIOD_S`] before they slow down.
+const LIMITS_FAST_REQUESTS: u64 = 5;
+/// Seconds between requests after those.
+const LIMITS_SLOW_PERIOD_S: f64 = 10.0;
+
+/// When to ask for the mount's GIMBAL_MANAGER_INFORMATION (its joint
+/// limits): at once, every 2 s for five requests, then every 10 s, until
+/// one arrives (a lost request or answer on a lossy link is asked again; a
+/// mount that never answers costs a command every 10 s).
+#[derive(Debug, Clone, Default)]
+pub struct LimitsRequests {
+    last: Option<f64>,
+    requests: u64,
+    received: bool,
+}
+
+impl LimitsRequests {
+    /// Whether to ask now (`now_s`, seconds); counts the request when it
+    /// says yes.
+    pub fn due(&mut self, now_s: f64) -> bool {
+        let period = if self.requests < LIMITS_FAST_REQUESTS {
+            LIMITS_PERIOD_S
+        } else {
+            LIMITS_SLOW_PERIOD_S
+        };
+        if self.received || self.last.is_some_and(|t| now_s - t < period) {
+            return false;
+        }
+        self.last = Some(now_s);
+        self.requests += 1;
+        true
+    }
+
+    /// The limits arrived: no more requests.
+    pub fn received(&mut self) {
+        self.received = true;
+    }
+
+    /// Requests sent.
+    pub fn requests(&self) -> u64 {
+        self.requests
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_limits_are_asked_for_until_they_come() {
+        let mut r = LimitsRequests::default();
+        assert!(r.due(0.0), "at once");
+        assert!(!r.due(1.9) && r.due(2.0), "every 2 s");
+        let asked: Vec<f64> = (1..=400).map(|k| f64::from(k) / 10.0).filter(|&t| r.due(t)).collect();
+        // 0 and 2 above, then 4, 6 and 8; every 10 s after the fifth.
+        assert_eq!(r.requests(), 8, "{asked:?}");
+        assert!(
+            (asked[2] - 8.0).abs() < 1e-9 && (asked[3] - 18.0).abs() < 1e-9,
+            "{asked:?}"
+        );
+        r.received();
+        assert!(!r.due(100.0), "not once they came");
+        assert_eq!(r.requests(), 8);
+    }
 
     #[test]
     fn streams_only_once_the_manager_names_the_bridge() {

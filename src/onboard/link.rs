@@ -249,6 +249,16 @@ impl Link {
         );
     }
 
+    /// MAV_CMD_REQUEST_MESSAGE: message `id` once (ArduPilot answers 280,
+    /// GIMBAL_MANAGER_INFORMATION, only when asked).
+    pub fn request_message(&self, target: Target, id: u16) {
+        self.command_long(
+            target,
+            mav::MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [f32::from(id), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
+    }
+
     /// TIMESYNC request to `target`: `tc1 = 0`, `ts1` our time, ns.
     pub fn timesync_request(&self, target: Target, ts1_ns: i64) {
         self.send(&MavMessage::TIMESYNC(mav::TIMESYNC_DATA {

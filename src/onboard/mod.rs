@@ -147,6 +147,14 @@ pub struct OnboardReport {
     /// Times another controller took the gimbal (the bridge yielded).
     #[serde(default)]
     pub gimbal_yields: u64,
+    /// MAV_CMD_REQUEST_MESSAGE requests for GIMBAL_MANAGER_INFORMATION
+    /// sent (a servo mount's joint limits, `gimbal::LimitsRequests`).
+    #[serde(default)]
+    pub gimbal_limits_requests: u64,
+    /// The mount's joint limits as GIMBAL_MANAGER_INFORMATION gave them,
+    /// rad, if it did.
+    #[serde(default)]
+    pub gimbal_limits: Option<mount::JointLimits>,
     /// MAV_CMD_GUIDED_CHANGE_ALTITUDE and _SPEED commands sent.
     #[serde(default)]
     pub guided_changes: u64,

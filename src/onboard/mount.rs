@@ -46,6 +46,39 @@ pub enum MountReport {
     Horizon,
 }
 
+/// A mount's joint limits, rad, `(min, max)` per joint, as
+/// GIMBAL_MANAGER_INFORMATION gives them: ArduPilot sends its MNT1_ROLL,
+/// _PITCH and _YAW_MIN/MAX (`AP_Mount_Backend::send_gimbal_manager_information`).
+/// Its servo mount drives each servo only within them
+/// (`SRV_Channels::move_servo` constrains the output) and holds its pitch
+/// and yaw targets within them (`update_angle_target_from_rate`), but
+/// reports its outputs before that clamp (`_angle_bf_output_rad`): a
+/// levelled tilt of -95 deg is a servo at -90.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct JointLimits {
+    /// The roll joint's, rad.
+    pub roll: (f64, f64),
+    /// The tilt (pitch) joint's, rad.
+    pub pitch: (f64, f64),
+    /// The pan (yaw) joint's, body frame, rad.
+    pub yaw: (f64, f64),
+}
+
+impl JointLimits {
+    /// The limits if every one is finite and no minimum exceeds its maximum.
+    pub fn new(roll: (f64, f64), pitch: (f64, f64), yaw: (f64, f64)) -> Option<Self> {
+        let ok = |(lo, hi): (f64, f64)| lo.is_finite() && hi.is_finite() && lo <= hi;
+        (ok(roll) && ok(pitch) && ok(yaw)).then_some(Self { roll, pitch, yaw })
+    }
+
+    /// The joints `(roll, tilt, pan)` the servos take for the outputs
+    /// `(roll, tilt, pan)`: each held to its limits.
+    pub fn joints(&self, (roll, tilt, pan): (f64, f64, f64)) -> (f64, f64, f64) {
+        let within = |x: f64, (lo, hi): (f64, f64)| x.clamp(lo, hi);
+        (within(roll, self.roll), within(tilt, self.pitch), within(pan, self.yaw))
+    }
+}
+
 /// GIMBAL_DEVICE_FLAGS_YAW_LOCK.
 pub const YAW_LOCK: u16 = 16;
 /// GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME (common.xml `GIMBAL_DEVICE_FLAGS`;
@@ -121,14 +154,23 @@ fn direction(yaw: f64, pitch: f64) -> Vector3<f64> {
 /// The camera's optical axis in the body frame (FRD) as a MAVLink gimbal's
 /// `(yaw, pitch)`, radians (yaw positive right of the nose, pitch positive
 /// up), from the reported quaternion `q` (w, x, y, z), its `flags`, and the
-/// aircraft's NED attitude `(roll, pitch, yaw)`, radians. `None` for a
-/// degenerate quaternion or a `report` of `Auto` (resolve it first).
-pub fn body_direction(report: MountReport, q: [f64; 4], flags: u16, attitude: (f64, f64, f64)) -> Option<(f64, f64)> {
+/// aircraft's NED attitude `(roll, pitch, yaw)`, radians. A servo mount's
+/// joints are held to its `limits` when known (it reports them unclamped,
+/// [`JointLimits`]). `None` for a degenerate quaternion or a `report` of
+/// `Auto` (resolve it first).
+pub fn body_direction(
+    report: MountReport,
+    q: [f64; 4],
+    flags: u16,
+    attitude: (f64, f64, f64),
+    limits: Option<&JointLimits>,
+) -> Option<(f64, f64)> {
     let euler = || super::frames::euler_from_quaternion(q);
     let camera_in_body = match report {
         MountReport::Auto => return None,
         MountReport::ServoJoints => {
-            let (r, p, y) = servo_joints(q)?;
+            let joints = servo_joints(q)?;
+            let (r, p, y) = limits.map_or(joints, |l| l.joints(joints));
             rz(y) * rx(r) * ry(p)
         }
         MountReport::Body => {
@@ -199,9 +241,11 @@ const STEP: f64 = 1e-6;
 /// `J (Y', P') = body_rates - J_att (roll', pitch')`, damped
 /// ([`DAMPING`]) where `J` is singular: the camera on the body's down or up
 /// axis (where its body yaw is undefined), or the tilt joint at +-90 deg
-/// (pan and tilt then move it alike). The result is finite; the caller
-/// clips it to its limits. `None` for a degenerate quaternion, a `report`
-/// of `Auto`, or anything not finite.
+/// (pan and tilt then move it alike). With the servo mount's `limits`
+/// known, its joints are held to them and no rate drives a joint further
+/// into its stop (`servo::rates`). The result is finite; the caller clips
+/// it to its limits. `None` for a degenerate quaternion, a `report` of
+/// `Auto`, or anything not finite.
 pub fn mount_rates(
     report: MountReport,
     q: [f64; 4],
@@ -209,6 +253,7 @@ pub fn mount_rates(
     attitude: (f64, f64, f64),
     lean: Lean,
     body_rates: (f64, f64),
+    limits: Option<&JointLimits>,
 ) -> Option<(f64, f64)> {
     let all = [
         lean.roll,
@@ -225,20 +270,9 @@ pub fn mount_rates(
     match report {
         MountReport::Auto => None,
         MountReport::Body => Some(body_rates),
-        MountReport::ServoJoints => {
-            let (roll_s, tilt_s, pan) = servo_joints(q)?;
-            // The roll target and the earth-frame pitch target.
-            let (x, y) = servo_lean(pan, (lean.roll, lean.pitch));
-            let (roll_target, pitch_target) = (roll_s + x, tilt_s + y);
-            let f = |[y, p, roll, pitch]: [f64; 4]| {
-                let (lean_x, lean_y) = servo_lean(y, (roll, pitch));
-                let (r, t) = (roll_target - lean_x, p - lean_y);
-                yaw_pitch_of(&(rz(y) * rx(r) * ry(t) * Vector3::x()))
-            };
-            solve(f, [pan, pitch_target, lean.roll, lean.pitch], lean, body_rates)
-        }
+        MountReport::ServoJoints => servo::rates(q, lean, body_rates, limits),
         MountReport::Horizon => {
-            let (yaw_b, pitch_b) = body_direction(report, q, flags, attitude)?;
+            let (yaw_b, pitch_b) = body_direction(report, q, flags, attitude, None)?;
             let level = |roll: f64, pitch: f64| ry(pitch) * rx(roll);
             let (y, p) = yaw_pitch_of(&(level(lean.roll, lean.pitch) * direction(yaw_b, pitch_b)));
             let f = |[y, p, roll, pitch]: [f64; 4]| yaw_pitch_of(&(level(roll, pitch).transpose() * direction(y, p)));
@@ -247,10 +281,9 @@ pub fn mount_rates(
     }
 }
 
-/// The damped solve of [`mount_rates`] for the map `f` at `at` (Y, P,
-/// roll, pitch).
-fn solve(f: impl Fn([f64; 4]) -> (f64, f64), at: [f64; 4], lean: Lean, body_rates: (f64, f64)) -> Option<(f64, f64)> {
-    // Column k of df/dx at `at`, the yaw's difference wrapped.
+/// `J = df/d(Y, P)` and `J_att = df/d(roll, pitch)` of the map `f` at
+/// `at` (Y, P, roll, pitch), central differences, the yaw's wrapped.
+fn jacobians(f: impl Fn([f64; 4]) -> (f64, f64), at: [f64; 4]) -> (Matrix2<f64>, Matrix2<f64>) {
     let column = |k: usize| {
         let (mut plus, mut minus) = (at, at);
         plus[k] += STEP;
@@ -258,12 +291,42 @@ fn solve(f: impl Fn([f64; 4]) -> (f64, f64), at: [f64; 4], lean: Lean, body_rate
         let (a, b) = (f(plus), f(minus));
         Vector2::new(wrap_pi(a.0 - b.0), a.1 - b.1) / (2.0 * STEP)
     };
-    let j = Matrix2::from_columns(&[column(0), column(1)]);
-    let j_att = Matrix2::from_columns(&[column(2), column(3)]);
-    let b = Vector2::new(body_rates.0, body_rates.1) - j_att * Vector2::new(lean.roll_rate, lean.pitch_rate);
+    (
+        Matrix2::from_columns(&[column(0), column(1)]),
+        Matrix2::from_columns(&[column(2), column(3)]),
+    )
+}
+
+/// What the mount's own rates must do: `body_rates` less the lean's share.
+fn wanted(j_att: &Matrix2<f64>, lean: Lean, body_rates: (f64, f64)) -> Vector2<f64> {
+    Vector2::new(body_rates.0, body_rates.1) - j_att * Vector2::new(lean.roll_rate, lean.pitch_rate)
+}
+
+/// The damped solve of [`mount_rates`] for the map `f` at `at` (Y, P,
+/// roll, pitch).
+fn solve(f: impl Fn([f64; 4]) -> (f64, f64), at: [f64; 4], lean: Lean, body_rates: (f64, f64)) -> Option<(f64, f64)> {
+    let (j, j_att) = jacobians(f, at);
+    let b = wanted(&j_att, lean, body_rates);
     let x = j.transpose() * (j * j.transpose() + Matrix2::identity() * DAMPING.powi(2)).try_inverse()? * b;
     (x.x.is_finite() && x.y.is_finite()).then_some((x.x, x.y))
 }
 
+/// The damped solve for the mount rate `k` (0: Y', 1: P') alone, the other
+/// fixed at `other`: `x_k = J_k . b' / (|J_k|^2 + DAMPING^2)`.
+fn solve_one(
+    f: impl Fn([f64; 4]) -> (f64, f64),
+    at: [f64; 4],
+    (k, other): (usize, f64),
+    lean: Lean,
+    body_rates: (f64, f64),
+) -> Option<f64> {
+    let (j, j_att) = jacobians(f, at);
+    let b = wanted(&j_att, lean, body_rates) - j.column(1 - k) * other;
+    let col = j.column(k);
+    let x = col.dot(&b) / (col.norm_squared() + DAMPING.powi(2));
+    x.is_finite().then_some(x)
+}
+
+mod servo;
 #[cfg(test)]
 mod tests;

@@ -34,6 +34,9 @@ pub struct Readings {
     /// The aircraft's `(roll, pitch)` when that report came: what a servo
     /// mount had levelled it with ([`mount::servo_relevelled`]).
     pub(super) gimbal_lean: Option<(f64, f64)>,
+    /// The mount's joint limits (GIMBAL_MANAGER_INFORMATION), when it sent
+    /// them: a servo mount's joints are read and driven within them.
+    pub(super) mount_limits: Option<mount::JointLimits>,
 }
 
 /// Heartbeats older than this mean the autopilot is gone: no setpoints.
@@ -60,9 +63,10 @@ impl SourceLock {
         }
         let Some(locked) = self.locked else { return false };
         match t {
-            Telemetry::Gimbal { .. } | Telemetry::GimbalManager { .. } | Telemetry::CameraTracking { .. } => {
-                from.0 == locked.0
-            }
+            Telemetry::Gimbal { .. }
+            | Telemetry::GimbalManager { .. }
+            | Telemetry::GimbalLimits { .. }
+            | Telemetry::CameraTracking { .. } => from.0 == locked.0,
             _ => from == locked,
         }
     }
@@ -122,7 +126,9 @@ impl Readings {
                 self.gimbal = Some((q, flags));
                 self.gimbal_lean = self.attitude.map(|(_, roll, pitch, _)| (roll, pitch));
             }
+            // The bridge takes the limits of its own mount only (`bridge`).
             Telemetry::GimbalManager { .. }
+            | Telemetry::GimbalLimits { .. }
             | Telemetry::Ack { .. }
             | Telemetry::Timesync { .. }
             | Telemetry::TimesyncRequest { .. }
@@ -158,7 +164,15 @@ impl Readings {
             roll_rate,
             pitch_rate,
         };
-        mount::mount_rates(mount, q, flags, (roll, pitch, yaw), lean, body)
+        mount::mount_rates(
+            mount,
+            q,
+            flags,
+            (roll, pitch, yaw),
+            lean,
+            body,
+            self.mount_limits.as_ref(),
+        )
     }
 
     /// Altitude above the target's ground, m.
@@ -182,7 +196,8 @@ impl Readings {
     ) -> Option<State> {
         let (t, roll, pitch, yaw_ned) = self.attitude?;
         let (q, flags) = self.gimbal_now(mount)?;
-        let (gyaw_body, gpitch) = mount::body_direction(mount, q, flags, (roll, pitch, yaw_ned))?;
+        let (gyaw_body, gpitch) =
+            mount::body_direction(mount, q, flags, (roll, pitch, yaw_ned), self.mount_limits.as_ref())?;
         let (pan, tilt) = frames::pan_tilt_from_gimbal(gyaw_body, gpitch);
         let xy = self
             .local

@@ -507,7 +507,7 @@ mod tests {
                         };
                         for report in [MountReport::ServoJoints, MountReport::Horizon] {
                             let att = (roll, pitch, 0.0);
-                            let (y, p) = mount_rates(report, q, 32, att, lean, (1.5, -1.5)).unwrap();
+                            let (y, p) = mount_rates(report, q, 32, att, lean, (1.5, -1.5), None).unwrap();
                             assert!(y.is_finite() && p.is_finite(), "{report:?} {y} {p}");
                             let before = shaper.clips().mount_rate;
                             let g = shaper.mount_gimbal((y, p));

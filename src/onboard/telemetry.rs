@@ -3,6 +3,7 @@
 //! FRD, gimbal yaw positive right), every number finite or the message
 //! dropped. Pure: no connection, no I/O ([`super::link`] receives).
 
+use super::mount::JointLimits;
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{self as mav, MavMessage};
 
@@ -77,6 +78,13 @@ pub enum Telemetry {
         primary_system: u8,
         /// Primary control, component id (0: nobody).
         primary_component: u8,
+    },
+    /// GIMBAL_MANAGER_INFORMATION: a mount's joint limits.
+    GimbalLimits {
+        /// Its `gimbal_device_id` (ArduPilot: the mount's instance + 1).
+        device: u8,
+        /// Roll, pitch and yaw, min and max, rad.
+        limits: JointLimits,
     },
     /// The autopilot's wind estimate: the air mass's velocity (towards),
     /// NED, m/s (PX4 WIND_COV; ArduPilot WIND converted from its
@@ -161,6 +169,14 @@ pub fn decode(header: &MavHeader, msg: &MavMessage) -> Option<Telemetry> {
         MavMessage::GIMBAL_MANAGER_STATUS(g) => Some(Telemetry::GimbalManager {
             primary_system: g.primary_control_sysid,
             primary_component: g.primary_control_compid,
+        }),
+        MavMessage::GIMBAL_MANAGER_INFORMATION(g) => Some(Telemetry::GimbalLimits {
+            device: g.gimbal_device_id,
+            limits: JointLimits::new(
+                (f64::from(g.roll_min), f64::from(g.roll_max)),
+                (f64::from(g.pitch_min), f64::from(g.pitch_max)),
+                (f64::from(g.yaw_min), f64::from(g.yaw_max)),
+            )?,
         }),
         MavMessage::WIND_COV(w) => Some(Telemetry::Wind {
             north: finite(w.wind_x)?,

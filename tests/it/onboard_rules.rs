@@ -69,6 +69,8 @@ async fn arduplane_refusals_are_answered_and_only_its_autopilot_is_heard() {
         "--foreign-system",
         "--turn-efficiency",
         "0.7",
+        "--lose-gimbal-information",
+        "1",
     ];
     kids.0.push(spawn_fake(&b, 13.0, &args));
     tokio::time::sleep(Duration::from_millis(2000)).await;
@@ -97,6 +99,17 @@ async fn arduplane_refusals_are_answered_and_only_its_autopilot_is_heard() {
     assert!(rep.commands >= 30 && rep.attitude_setpoints >= 50, "{rep:?}");
     assert!(rep.guided_refused >= 1, "{rep:?}");
     assert_eq!(fake["forced_pitch_or_thrust"], 0, "{fake}");
+
+    // M6: the mount's limits asked for until they came (the first request
+    // lost), as the SITL's plane-mount.parm has them.
+    let limits = rep.gimbal_limits.expect("the mount's limits");
+    let deg = |(lo, hi): (f64, f64)| (lo.to_degrees().round(), hi.to_degrees().round());
+    assert_eq!(
+        (deg(limits.roll), deg(limits.pitch), deg(limits.yaw)),
+        ((-30.0, 30.0), (-90.0, 20.0), (-180.0, 180.0))
+    );
+    assert_eq!(rep.gimbal_limits_requests, 2, "{rep:?}");
+    assert_eq!(fake["gimbal_information_requests"], 2, "{fake}");
 
     // G4: the lapse stopped the camera: zero rates went out and the pan
     // stayed where it was during the loiter.

@@ -194,6 +194,8 @@ def main():
     p.add_argument("--mount-limits", type=float, nargs=6, default=list(SITL_LIMITS_DEG),
                    metavar=("ROLL_MIN", "ROLL_MAX", "PITCH_MIN", "PITCH_MAX", "YAW_MIN", "YAW_MAX"),
                    help="ArduPilot: MNT1_*_MIN/MAX, degrees (the SITL's plane-mount.parm)")
+    p.add_argument("--lose-gimbal-information", type=int, default=0,
+                   help="ArduPilot: the first N GIMBAL_MANAGER_INFORMATION requests go unanswered (a lossy link)")
     a = p.parse_args()
 
     cmd_mode = "OFFBOARD" if a.autopilot == PX4 else "GUIDED"
@@ -459,6 +461,8 @@ def main():
                 elif c == M.MAV_CMD_REQUEST_MESSAGE and int(m.param1) == 280 and servo is not None:
                     # M6: GIMBAL_MANAGER_INFORMATION on request.
                     s["gimbal_information_requests"] += 1
+                    if s["gimbal_information_requests"] <= a.lose_gimbal_information:
+                        continue  # lost on the way
                     ack(m, M.MAV_RESULT_ACCEPTED)
                     caps = (M.GIMBAL_MANAGER_CAP_FLAGS_HAS_RETRACT | M.GIMBAL_MANAGER_CAP_FLAGS_HAS_NEUTRAL
                             | M.GIMBAL_MANAGER_CAP_FLAGS_HAS_RC_INPUTS

@@ -1,13 +1,46 @@
-//! The bridge's gimbal: the gimbal manager's handshake, the rate setpoints
-//! of the command in force in the mount's frame, and the zero rates sent
-//! when streaming stops.
+//! The bridge's gimbal: the gimbal manager's handshake, the mount's joint
+//! limits, the rate setpoints of the command in force in the mount's
+//! frame, and the zero rates sent when streaming stops.
 
 use super::Bridge;
 use crate::onboard::link::Target;
+use crate::onboard::mount::{JointLimits, MountReport};
 use crate::onboard::setpoints::GimbalRates;
 use std::time::Instant;
 
+/// GIMBAL_MANAGER_INFORMATION's message id.
+const GIMBAL_MANAGER_INFORMATION: u16 = 280;
+
 impl Bridge {
+    /// A servo mount's GIMBAL_MANAGER_INFORMATION asked for when due
+    /// ([`crate::onboard::gimbal::LimitsRequests`]): ArduPilot sends it only
+    /// on request, and reports its joints before its servos stop at the
+    /// limits.
+    pub(super) fn request_gimbal_limits(&mut self, target: Target, now: Instant) {
+        if self.mount == MountReport::ServoJoints && self.limits_requests.due(self.secs(now)) {
+            self.link.request_message(target, GIMBAL_MANAGER_INFORMATION);
+            self.report.gimbal_limits_requests = self.limits_requests.requests();
+        }
+    }
+
+    /// GIMBAL_MANAGER_INFORMATION of gimbal `device`: the limits, if it is
+    /// the bridge's (`gimbal.device_id`; 0, the primary mount: ArduPilot's
+    /// first, device 1).
+    pub(super) fn on_gimbal_limits(&mut self, device: u8, limits: JointLimits) {
+        let ours = match self.config.gimbal.device_id {
+            0 => device <= 1,
+            id => device == id,
+        };
+        if ours {
+            if self.readings.mount_limits != Some(limits) {
+                tracing::info!(id = %self.config.id, "mount limits: {limits:?} rad");
+            }
+            self.readings.mount_limits = Some(limits);
+            self.report.gimbal_limits = Some(limits);
+            self.limits_requests.received();
+        }
+    }
+
     /// The handshake when due, and the rates of the command in force while
     /// the manager lets the bridge stream.
     pub(super) fn stream_gimbal(&mut self, target: Target, now: Instant) {

@@ -40,7 +40,7 @@ fn arduplanes_servo_joints_are_composed_in_the_mounts_order() {
         let truth = servo_axis(r, p, y);
         // Flags 44 and 60 alike: the report is the joints whatever they say.
         for flags in [44, 60] {
-            let (gy, gp) = body_direction(MountReport::ServoJoints, q, flags, (0.5, 0.1, 1.0)).unwrap();
+            let (gy, gp) = body_direction(MountReport::ServoJoints, q, flags, (0.5, 0.1, 1.0), None).unwrap();
             let err = axis_of(gy, gp).angle(&truth);
             assert!(err < 1e-6, "joints ({r}, {p}, {y}) flags {flags}: off by {err} rad");
         }
@@ -69,7 +69,7 @@ fn a_servo_tilt_beyond_minus_90_is_read_on_its_own_branch() {
         let q = quaternion_from_euler(r, p, y);
         let (r2, p2, y2) = servo_joints(q).unwrap();
         assert!((r2 - r).abs() < 1e-9 && (p2 - p).abs() < 1e-9 && wrap_pi(y2 - y).abs() < 1e-9);
-        let (gy, gp) = body_direction(MountReport::ServoJoints, q, 44, (0.0, 0.0, 0.0)).unwrap();
+        let (gy, gp) = body_direction(MountReport::ServoJoints, q, 44, (0.0, 0.0, 0.0), None).unwrap();
         let err = axis_of(gy, gp).angle(&servo_axis(r, p, y)).to_degrees();
         assert!(err < 1e-6, "joints ({r}, {p}, {y}): off by {err} deg");
     }
@@ -211,7 +211,7 @@ fn fly_every(mut sim: Sim, convert: bool, every: i32) -> f64 {
         worst = worst.max(truth.angle(&want).to_degrees());
         if k % every == 0 && convert {
             let att = (lean.roll, lean.pitch, 0.3);
-            sent = mount_rates(sim.report_kind(), q, flags, att, lean, body).unwrap();
+            sent = mount_rates(sim.report_kind(), q, flags, att, lean, body, None).unwrap();
         }
         sim.step(sent, dt);
     }
@@ -257,21 +257,24 @@ fn a_body_report_takes_the_body_rates_and_nothing_is_nan() {
     let q = quaternion_from_euler(0.1, -0.5, 1.0);
     let att = (lean.roll, lean.pitch, 0.0);
     assert_eq!(
-        mount_rates(MountReport::Body, q, 0, att, lean, (0.2, -0.1)),
+        mount_rates(MountReport::Body, q, 0, att, lean, (0.2, -0.1), None),
         Some((0.2, -0.1))
     );
-    assert_eq!(mount_rates(MountReport::Auto, q, 0, att, lean, (0.2, -0.1)), None);
+    assert_eq!(mount_rates(MountReport::Auto, q, 0, att, lean, (0.2, -0.1), None), None);
     assert_eq!(
-        mount_rates(MountReport::ServoJoints, [0.0; 4], 0, att, lean, (0.2, 0.1)),
+        mount_rates(MountReport::ServoJoints, [0.0; 4], 0, att, lean, (0.2, 0.1), None),
         None
     );
     let nan = Lean {
         roll_rate: f64::NAN,
         ..lean
     };
-    assert_eq!(mount_rates(MountReport::ServoJoints, q, 0, att, nan, (0.2, 0.1)), None);
     assert_eq!(
-        mount_rates(MountReport::ServoJoints, q, 0, att, lean, (f64::INFINITY, 0.1)),
+        mount_rates(MountReport::ServoJoints, q, 0, att, nan, (0.2, 0.1), None),
+        None
+    );
+    assert_eq!(
+        mount_rates(MountReport::ServoJoints, q, 0, att, lean, (f64::INFINITY, 0.1), None),
         None
     );
 }
@@ -286,15 +289,15 @@ fn a_horizon_report_is_turned_into_the_body_frame_with_the_attitude() {
     let vehicle = quaternion_from_euler(0.0, deg(-30.0), deg(90.0));
     let earth = quaternion_from_euler(0.0, deg(-30.0), deg(150.0));
     for (q, flags) in [(vehicle, 32 | 16), (vehicle, 0), (earth, 64), (earth, 16)] {
-        let (gy, gp) = body_direction(MountReport::Horizon, q, flags, att).unwrap();
+        let (gy, gp) = body_direction(MountReport::Horizon, q, flags, att, None).unwrap();
         let err = axis_of(gy, gp).angle(&body_truth);
         assert!(err < 1e-6, "flags {flags}: off by {err} rad");
     }
     // A body report ignores the attitude.
-    let (gy, gp) = body_direction(MountReport::Body, vehicle, 0, att).unwrap();
+    let (gy, gp) = body_direction(MountReport::Body, vehicle, 0, att, None).unwrap();
     assert!((gy - deg(90.0)).abs() < 1e-9 && (gp - deg(-30.0)).abs() < 1e-9);
-    assert!(body_direction(MountReport::Body, [0.0; 4], 0, att).is_none());
-    assert!(body_direction(MountReport::Auto, vehicle, 0, att).is_none());
+    assert!(body_direction(MountReport::Body, [0.0; 4], 0, att, None).is_none());
+    assert!(body_direction(MountReport::Auto, vehicle, 0, att, None).is_none());
 }
 
 #[test]
@@ -308,4 +311,120 @@ fn gimbal_yaw_frames_follow_the_device_flags_of_common_xml() {
     // AUX gimbal says 30): the specification's earth frame.
     assert!(yaw_in_earth_frame(64) && yaw_in_earth_frame(64 | 16) && yaw_in_earth_frame(30));
     assert!(!yaw_in_earth_frame(0) && !yaw_in_earth_frame(2048 | 16 | 32));
+}
+
+/// The SITL's MNT1 limits (`plane-mount.parm`): roll -30..30, pitch
+/// -90..20, yaw -180..180 deg.
+fn sitl_limits() -> JointLimits {
+    JointLimits::new(
+        (deg(-30.0), deg(30.0)),
+        (deg(-90.0), deg(20.0)),
+        (deg(-180.0), deg(180.0)),
+    )
+    .unwrap()
+}
+
+#[test]
+fn a_servo_report_beyond_its_limits_is_read_at_the_servos_stops() {
+    // ArduPilot reports its outputs before the servos' clamp: a camera
+    // forward in a 35 deg bank has a roll output of -35 deg, its servo
+    // stops at -30; a levelled tilt of -100 deg is a servo at -90.
+    let limits = sitl_limits();
+    for ((r, p, y), (rc, pc)) in [
+        ((-35.0, -30.0, 0.0), (-30.0, -30.0)),
+        ((3.0, -100.0, 80.0), (3.0, -90.0)),
+    ] {
+        let (r, p, y, rc, pc) = (deg(r), deg(p), deg(y), deg(rc), deg(pc));
+        let q = quaternion_from_euler(r, p, y);
+        let (gy, gp) = body_direction(MountReport::ServoJoints, q, 44, (0.0, 0.0, 0.0), Some(&limits)).unwrap();
+        let err = axis_of(gy, gp).angle(&servo_axis(rc, pc, y)).to_degrees();
+        assert!(err < 1e-6, "joints ({r}, {p}, {y}): off the stops by {err} deg");
+        // Read unclamped, the direction is the one the servos cannot reach.
+        let (gy, gp) = body_direction(MountReport::ServoJoints, q, 44, (0.0, 0.0, 0.0), None).unwrap();
+        assert!(axis_of(gy, gp).angle(&servo_axis(rc, pc, y)).to_degrees() > 2.0);
+    }
+    // Within the limits the clamp changes nothing.
+    let q = quaternion_from_euler(deg(4.4), deg(-2.8), deg(97.2));
+    let with = body_direction(MountReport::ServoJoints, q, 44, (0.0, 0.0, 0.0), Some(&limits)).unwrap();
+    assert_eq!(
+        with,
+        body_direction(MountReport::ServoJoints, q, 44, (0.0, 0.0, 0.0), None).unwrap()
+    );
+    // GIMBAL_MANAGER_INFORMATION's numbers are checked.
+    assert!(JointLimits::new((0.1, -0.1), (0.0, 0.0), (0.0, 0.0)).is_none());
+    assert!(JointLimits::new((0.0, 0.0), (f64::NAN, 0.0), (0.0, 0.0)).is_none());
+}
+
+/// The servo mount's report with its pan `y`, earth-frame pitch target
+/// `p` and roll target 0, levelled for the lean `(roll, pitch)`.
+fn servo_report(y: f64, p: f64, (roll, pitch): (f64, f64)) -> [f64; 4] {
+    let (lx, ly) = servo_lean(y, (roll, pitch));
+    quaternion_from_euler(-lx, p - ly, y)
+}
+
+#[test]
+fn at_a_stop_no_rate_drives_a_joint_further_into_it() {
+    let limits = sitl_limits();
+    let rates = |q, lean: Lean, body, limits| {
+        mount_rates(
+            MountReport::ServoJoints,
+            q,
+            44,
+            (lean.roll, lean.pitch, 0.0),
+            lean,
+            body,
+            limits,
+        )
+        .unwrap()
+    };
+    let level = Lean::default();
+    // The pitch target at its -90 deg limit, asked further down and to the
+    // right: no pitch rate (the mount would hold its target there), the
+    // yaw rate as asked.
+    let q = servo_report(deg(45.0), deg(-90.0) + 1e-4, (0.0, 0.0));
+    let free = rates(q, level, (0.1, -0.2), None);
+    let (yaw_rate, pitch_rate) = rates(q, level, (0.1, -0.2), Some(&limits));
+    assert!(free.1 < -0.1, "{free:?}");
+    assert!(pitch_rate == 0.0 && yaw_rate > 0.05, "({yaw_rate}, {pitch_rate})");
+    // The tilt servo levelled past its stop (a target of 15 deg, the
+    // aircraft banked 10 deg right, the camera out of the right wing: 25
+    // for a servo that stops at 20), the aircraft rolling back left at
+    // 0.1 rad/s. Asked further up, the rate holds the servo where it is
+    // (P' = L_y'), where it would have wound the target up with it.
+    let rolling = Lean {
+        roll: deg(10.0),
+        roll_rate: -0.1,
+        ..Lean::default()
+    };
+    let q = servo_report(deg(90.0), deg(15.0), (rolling.roll, 0.0));
+    let servo_rate = |(yaw_rate, pitch_rate): (f64, f64)| {
+        let (s, c) = deg(90.0_f64).sin_cos();
+        let lean_y_rate = (-rolling.roll * c) * yaw_rate - s * rolling.roll_rate;
+        pitch_rate - lean_y_rate
+    };
+    let free = rates(q, rolling, (0.0, 0.2), None);
+    let stopped = rates(q, rolling, (0.0, 0.2), Some(&limits));
+    assert!(servo_rate(free) > 0.1, "{free:?}");
+    assert!(servo_rate(stopped).abs() < 1e-9, "{stopped:?}");
+    // Asked down, out of the stop: the rates are the free ones.
+    let down = rates(q, rolling, (0.0, -0.2), Some(&limits));
+    assert_eq!(down, rates(q, rolling, (0.0, -0.2), None));
+    assert!(servo_rate(down) < -0.1, "{down:?}");
+    // The pan at a yaw limit of 120 deg, asked further right and up: no
+    // yaw rate, the pitch rate solved alone.
+    let narrow = JointLimits::new(limits.roll, limits.pitch, (deg(-120.0), deg(120.0))).unwrap();
+    let q = servo_report(deg(120.0), deg(-30.0), (0.0, 0.0));
+    let free = rates(q, level, (0.2, 0.1), None);
+    let (yaw_rate, pitch_rate) = rates(q, level, (0.2, 0.1), Some(&narrow));
+    assert!(free.0 > 0.1, "{free:?}");
+    assert!(
+        yaw_rate == 0.0 && (pitch_rate - 0.1).abs() < 0.01,
+        "({yaw_rate}, {pitch_rate})"
+    );
+    // A pan range of a whole turn has no stop: at 180 deg the rates are free.
+    let q = servo_report(deg(180.0), deg(-30.0), (0.0, 0.0));
+    assert_eq!(
+        rates(q, level, (0.2, 0.1), Some(&limits)),
+        rates(q, level, (0.2, 0.1), None)
+    );
 }
