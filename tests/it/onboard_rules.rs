@@ -112,13 +112,18 @@ async fn arduplane_refusals_are_answered_and_only_its_autopilot_is_heard() {
     assert_eq!(fake["gimbal_information_requests"], 2, "{fake}");
 
     // G4: the lapse stopped the camera: zero rates went out and the pan
-    // stayed where it was during the loiter.
+    // stayed where it was during the loiter. The stop is in the mount's
+    // frames (M2): its body-frame pan and its earth-frame pitch target held
+    // through the loiter's rolls.
     assert_eq!(fake["loiter_requests"].as_array().map(Vec::len), Some(1), "{fake}");
     assert!(rep.gimbal_zeroed >= 1, "{rep:?}");
     assert!(fake["gimbal_zeroed_after_loiter"].as_u64().unwrap() >= 1, "{fake}");
     assert_eq!(fake["final_gimbal_rates"], serde_json::json!([0.0, 0.0]), "{fake}");
     let drift = (fake["pan_final"].as_f64().unwrap() - fake["pan_at_loiter"].as_f64().unwrap()).abs();
     assert!(drift < 0.05, "the camera slewed {drift} rad in the loiter: {fake}");
+    let held =
+        |i: usize| (fake["mount_final"][i].as_f64().unwrap() - fake["mount_at_loiter"][i].as_f64().unwrap()).abs();
+    assert!(held(0) < 1e-3 && held(1) < 1e-3, "the mount's targets moved: {fake}");
 
     // M1-M5: asked a pan of 0.2 rad/s and no tilt through a roll-in to
     // about 19 deg, the camera's body elevation stayed put and its azimuth

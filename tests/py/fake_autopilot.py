@@ -302,6 +302,7 @@ def main():
         nonlocal loiter, mode
         loiter = {"x": x, "y": y, "r": r, "cw": cw}
         s["pan_at_loiter"] = uav["pan"]
+        s["mount_at_loiter"] = [servo.yaw_t, servo.pitch_t] if servo is not None else None
         err = math.hypot(x - target[0], y - target[1])
         s["loiters"].append({"command": cmd, "t": now, "x": x, "y": y, "radius": r, "clockwise": cw,
                              "centre_error_m": err, "mode": new_mode})
@@ -745,6 +746,7 @@ def main():
     s["final_mode"] = mode
     s["final_gimbal_rates"] = list(gim_rates)
     s["pan_final"] = uav["pan"]
+    s["mount_final"] = [servo.yaw_t, servo.pitch_t] if servo is not None else None  # Y, P (M2)
     s["final_h"] = uav["h"]
     s["final_v"] = uav["v"]
     s["target"] = target

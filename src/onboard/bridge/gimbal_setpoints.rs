@@ -75,6 +75,17 @@ impl Bridge {
 
     /// One zero-rate gimbal setpoint of the few sent when streaming stops
     /// (not while another controller holds the gimbal: it is theirs).
+    ///
+    /// Zero in the mount's own frame, not the body rates' conversion: the
+    /// mount integrates what it is sent into its own targets and keeps the
+    /// last rate until the next (Plane 4.6 for good, master for 3 s), so the
+    /// stop must be exactly zero. ArduPilot's servo mount then holds its
+    /// body-frame pan and its earth-frame pitch target, and goes on
+    /// levelling; no one message can hold a body-frame tilt there (angle
+    /// targets are earth-frame too, `set_angle_target`), and
+    /// [`crate::onboard::mount::mount_rates`] of zero body rates is the
+    /// lean's rate, which kept after the last message would wind the
+    /// camera off (`docs/ONBOARD.md`, "The stop").
     pub(super) fn zero_gimbal(&mut self, target: Target) {
         self.zero_gimbal_left = self.zero_gimbal_left.saturating_sub(1);
         if self.arbiter.may_stream() {

@@ -428,3 +428,25 @@ fn at_a_stop_no_rate_drives_a_joint_further_into_it() {
         rates(q, level, (0.2, 0.1), None)
     );
 }
+
+#[test]
+fn the_body_direction_held_is_the_leans_rate_not_a_stop() {
+    // Why the bridge stops a servo mount with zero rates: holding the body
+    // direction out of the right wing while the aircraft rolls at 0.2 rad/s
+    // takes a pitch rate of about the roll rate, and the mount keeps the
+    // last rate it was sent (Plane 4.6: for good): sent as a last message,
+    // it winds the earth-frame target a radian off in 5 s.
+    let rolling = Lean {
+        roll: deg(10.0),
+        roll_rate: 0.2,
+        ..Lean::default()
+    };
+    let q = servo_report(deg(90.0), deg(-30.0), (rolling.roll, 0.0));
+    let att = (rolling.roll, 0.0, 0.0);
+    let (yaw_rate, pitch_rate) = mount_rates(MountReport::ServoJoints, q, 44, att, rolling, (0.0, 0.0), None).unwrap();
+    assert!(
+        yaw_rate.abs() < 0.02 && (pitch_rate + 0.2).abs() < 0.02,
+        "({yaw_rate}, {pitch_rate})"
+    );
+    assert!((pitch_rate * 5.0).abs() > 0.9);
+}
