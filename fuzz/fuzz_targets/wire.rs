@@ -4,7 +4,8 @@
 //!
 //! A crash is a panic in a decoder or a broken invariant of what a decoder
 //! accepts: a `cmd` that passes must carry finite rates within
-//! `wire::MAX_CMD_RATE`, and every accepted message must pass its own
+//! `wire::MAX_CMD_RATE`, a `state`'s autopilot refusal must be bounded
+//! printable text with its count, and every accepted message must pass its own
 //! `validate` again and re-decode from its own encoding. It touches no
 //! network and no files.
 
@@ -36,6 +37,15 @@ fuzz_target!(|data: &[u8]| {
     if let Ok(m) = wire::decode_state(data) {
         assert!(m.validate().is_ok());
         assert!(m.altitude > 0.0 && m.airspeed > 0.0);
+        // A refusal record that passes is bounded, printable text (it is
+        // logged and shown on the dashboard) and comes with its count.
+        if let Some(r) = &m.autopilot_refusal {
+            for text in [&r.request, &r.answer] {
+                assert!(!text.is_empty() && text.len() <= wire::MAX_REFUSAL_TEXT, "{r:?}");
+                assert!(text.bytes().all(|b| (b' '..=b'~').contains(&b)), "{r:?}");
+            }
+            assert!(m.autopilot_refused.is_some_and(|n| n >= 1), "{m:?}");
+        }
         redecodes(wire::decode_state(&wire::encode(&m)), "state");
     }
     if let Ok(m) = wire::decode_cmd(data) {

@@ -8,7 +8,9 @@
 //! for the core. This module owns no sessions and no keys.
 
 use crate::limits;
+pub use crate::wire::error::WireError;
 pub use crate::wire::mode::Mode;
+use crate::wire::refusal::{self, AutopilotRefusal};
 use serde::{Deserialize, Serialize, de::DeserializeOwned};
 
 /// The schema version every message carries.
@@ -17,47 +19,6 @@ pub const SCHEMA: u32 = 1;
 /// The largest payload accepted, bytes. Real messages are under 400 bytes;
 /// a config change under 4 KiB.
 pub const MAX_PAYLOAD_BYTES: usize = 8192;
-
-/// Why a payload was refused.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum WireError {
-    /// The payload exceeds [`MAX_PAYLOAD_BYTES`].
-    #[error("payload of {len} bytes exceeds the {max}-byte cap")]
-    TooLarge {
-        /// Its length, bytes.
-        len: usize,
-        /// The cap, bytes.
-        max: usize,
-    },
-    /// Not JSON, or JSON of the wrong shape; serde's message names the field
-    /// (unknown, missing, duplicated or mistyped).
-    #[error("malformed {message_kind} message: {reason}")]
-    Malformed {
-        /// Which message was expected (`pixels`, `state`, `cmd`, ...).
-        message_kind: &'static str,
-        /// The parser's reason.
-        reason: String,
-    },
-    /// `schema` is not [`SCHEMA`].
-    #[error("unsupported schema {0} (expected 1)")]
-    Schema(u32),
-    /// A number is NaN or infinite.
-    #[error("`{0}` is not a finite number")]
-    NotFinite(&'static str),
-    /// A value lies outside its admissible range.
-    #[error("`{field}` = {value} is out of range: {reason}")]
-    OutOfRange {
-        /// The field.
-        field: &'static str,
-        /// Its value.
-        value: f64,
-        /// The admissible range.
-        reason: &'static str,
-    },
-    /// A field required in this combination is absent.
-    #[error("`{0}` is required: {1}")]
-    Missing(&'static str, &'static str),
-}
 
 /// `PREFIX/uav/<id>/pixels`: one camera frame, vehicle to station.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
@@ -168,6 +129,17 @@ pub struct State {
     /// within them. Optional.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rate_limits: Option<[f64; 3]>,
+    /// Requests the vehicle's autopilot refused so far (COMMAND_ACKs that
+    /// did not accept a command of the vehicle's: a message interval, a
+    /// mode, a loiter, a guidance change). Optional: sent by the onboard
+    /// bridge only; absent means none reported.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub autopilot_refused: Option<u64>,
+    /// The last of those refusals: what was asked, the autopilot's answer
+    /// and what the vehicle did instead. Optional; comes with
+    /// `autopilot_refused` of at least 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub autopilot_refusal: Option<AutopilotRefusal>,
 }
 
 /// The values `state.gimbal_control` may take (docs/PROTOCOL.md).
@@ -203,6 +175,8 @@ impl Default for State {
             cmd_refusal: None,
             gimbal_control: None,
             rate_limits: None,
+            autopilot_refused: None,
+            autopilot_refusal: None,
         }
     }
 }
@@ -508,7 +482,7 @@ impl State {
                 });
             }
         }
-        Ok(())
+        refusal::check(self.autopilot_refused, self.autopilot_refusal.as_ref())
     }
 }
 

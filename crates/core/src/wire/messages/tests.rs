@@ -1,6 +1,7 @@
 //! The wire messages' tests: decoding, validation, bounds and round trips.
 
 use super::*;
+use crate::wire::MAX_REFUSAL_TEXT;
 use proptest::prelude::*;
 
 fn pixels() -> Pixels {
@@ -44,6 +45,8 @@ fn state() -> State {
         cmd_refusal: None,
         gimbal_control: None,
         rate_limits: Some([0.5, 1.5, 1.5]),
+        autopilot_refused: None,
+        autopilot_refusal: None,
     }
 }
 
@@ -155,6 +158,61 @@ fn bad_payloads_are_refused_naming_the_field() {
     );
 }
 
+#[test]
+fn an_autopilot_refusal_round_trips_and_a_bad_one_is_refused_naming_its_field() {
+    // A `state` of today's contract has none: absent means none reported.
+    let today = decode_state(&encode(&state())).unwrap();
+    assert_eq!((today.autopilot_refused, today.autopilot_refusal), (None, None));
+    let mut s = state();
+    s.autopilot_refused = Some(3);
+    s.autopilot_refusal = Some(AutopilotRefusal::new(
+        "SET_MESSAGE_INTERVAL 30 at 50 Hz",
+        511,
+        2,
+        "asked again at 40 Hz, granted",
+    ));
+    let bytes = encode(&s);
+    let text = String::from_utf8(bytes.clone()).unwrap();
+    let wire = r#""autopilot_refusal":{"request":"SET_MESSAGE_INTERVAL 30 at 50 Hz","command":511,"result":2,"answer":"asked again at 40 Hz, granted"}"#;
+    assert!(text.contains(wire), "{text}");
+    assert_eq!(decode_state(&bytes).unwrap(), s);
+    let with = |field: &str, value: serde_json::Value| {
+        let mut v: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+        v["autopilot_refusal"][field] = value;
+        decode_state(&serde_json::to_vec(&v).unwrap()).unwrap_err().to_string()
+    };
+    let long = "x".repeat(MAX_REFUSAL_TEXT + 1);
+    for (field, value, needle) in [
+        ("request", serde_json::json!(long), "autopilot_refusal.request"),
+        ("request", serde_json::json!(""), "autopilot_refusal.request"),
+        (
+            "answer",
+            serde_json::json!("granted\nWARN forged"),
+            "autopilot_refusal.answer",
+        ),
+        ("answer", serde_json::json!("caf\u{e9}"), "autopilot_refusal.answer"),
+        ("result", serde_json::json!(0), "autopilot_refusal.result"),
+        ("result", serde_json::json!(256), "malformed"),
+        ("command", serde_json::json!(65536), "malformed"),
+        ("extra", serde_json::json!(1), "extra"),
+    ] {
+        let e = with(field, value.clone());
+        assert!(e.contains(needle), "{field} = {value}: {e}");
+        assert!(!e.contains('\n'), "{e:?}");
+    }
+    // A record without a count, or with a count of none, contradicts itself.
+    let mut s2 = s.clone();
+    for count in [Some(0), None] {
+        s2.autopilot_refused = count;
+        let e = decode_state(&encode(&s2)).unwrap_err().to_string();
+        assert!(e.contains("autopilot_refused"), "{e}");
+    }
+    // A count alone is fine (a vehicle that keeps no record).
+    s2.autopilot_refusal = None;
+    s2.autopilot_refused = Some(7);
+    assert_eq!(decode_state(&encode(&s2)).unwrap().autopilot_refused, Some(7));
+}
+
 /// serde_json's default float parser is within one ulp, not exact: compare
 /// two messages field by field with a relative tolerance of 1e-14.
 fn same<T: Serialize>(a: &T, b: &T) -> bool {
@@ -182,6 +240,19 @@ fn finite(lo: f64, hi: f64) -> impl Strategy<Value = f64> {
     lo..hi
 }
 
+/// Any valid refusal record: printable texts of every allowed length, any
+/// command, any result but the two that accept.
+fn autopilot_refusal() -> impl Strategy<Value = AutopilotRefusal> {
+    let text = "[ -~]{1,80}";
+    let result = any::<u8>().prop_filter("a refusal", |r| !matches!(r, 0 | 5));
+    (text, any::<u16>(), result, text).prop_map(|(request, command, result, answer)| AutopilotRefusal {
+        request,
+        command,
+        result,
+        answer,
+    })
+}
+
 proptest! {
     #[test]
     fn pixels_round_trip(t in finite(-1e6, 1e6), seq in any::<u64>(), det in any::<bool>(),
@@ -195,12 +266,14 @@ proptest! {
     #[test]
     fn state_round_trip(t in finite(-1e6, 1e6), roll in finite(-1.4, 1.4), yaw in finite(-100.0, 100.0),
                         tilt in finite(-1.6, 1.6), alt in finite(1.0, 5000.0), x in proptest::option::of(finite(-1e6, 1e6)),
-                        fs in proptest::option::of(any::<bool>())) {
+                        fs in proptest::option::of(any::<bool>()), refusal in proptest::option::of(autopilot_refusal())) {
         let m = State { schema: 1, t, roll, pitch: roll / 2.0, yaw, pan: -yaw, tilt, airspeed: 16.0,
                         altitude: alt, x, y: x, target_x: None, target_y: x, failsafe: fs,
                         ground_vx: x.map(|v| v / 1e5), ground_vy: x.map(|v| -v / 1e5), wind_x: None, wind_y: None,
                         cmd_seq: None, cmd_station: None, cmd_term: None, cmds_refused: fs.map(u64::from), cmd_refusal: None,
-                        gimbal_control: fs.map(|f| if f { "yielded" } else { "held" }.to_owned()), rate_limits: None };
+                        gimbal_control: fs.map(|f| if f { "yielded" } else { "held" }.to_owned()), rate_limits: None,
+                        autopilot_refused: refusal.as_ref().map(|r| u64::from(r.command) + 1),
+                        autopilot_refusal: refusal };
         let back = decode_state(&encode(&m)).unwrap();
         prop_assert!(same(&back, &m), "{:?} vs {:?}", back, m);
     }
