@@ -230,6 +230,13 @@ impl Collector for FleetCollector {
             &rows,
             |_, o| o.failsafes,
         )?;
+        counter(
+            e,
+            "keepsight_autopilot_refusals",
+            "Requests the vehicle's autopilot refused, as the vehicle reports them",
+            &rows,
+            |s, _| s.autopilot_refused,
+        )?;
         {
             let mut m = e.encode_descriptor(
                 "keepsight_rejections",

@@ -76,6 +76,7 @@ impl VehicleContext {
             FleetUpdate::Owner(owner) => fleet.set_owner(id, owner),
             FleetUpdate::Uncommanded(reason) => fleet.set_uncommanded(id, reason),
             FleetUpdate::VehicleRefused(n) => fleet.set_vehicle_refused(id, n),
+            FleetUpdate::AutopilotRefused { count, last } => fleet.set_autopilot_refused(id, count, last),
         }
     }
 

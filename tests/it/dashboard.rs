@@ -795,6 +795,9 @@ async fn metrics_are_derived_from_the_fleet() {
     for failsafe in [true, true, false, true] {
         fleet.set_failsafe("uav1", failsafe);
     }
+    // The count the vehicle reports of its autopilot's refusals (issue 25).
+    let refused = keepsight::wire::AutopilotRefusal::new("DO_SET_MODE OFFBOARD", 176, 1, "asked again in 0.5 s");
+    fleet.set_autopilot_refused("uav1", 4, Some(refused));
     // Three frames taken after 2 ms, 30 ms and 400 ms (the last beyond
     // every bucket: a late frame).
     for waited in [0.002, 0.03, 0.4] {
@@ -818,6 +821,8 @@ async fn metrics_are_derived_from_the_fleet() {
     assert_eq!(v(r#"keepsight_outside_range_seconds_total{vehicle="uav1"}"#), 0.0);
     assert_eq!(v(r#"keepsight_failsafes_total{vehicle="uav1"}"#), 2.0);
     assert_eq!(v(r#"keepsight_failsafes_total{vehicle="uav2"}"#), 0.0);
+    assert_eq!(v(r#"keepsight_autopilot_refusals_total{vehicle="uav1"}"#), 4.0);
+    assert_eq!(v(r#"keepsight_autopilot_refusals_total{vehicle="uav2"}"#), 0.0);
     // Solve time 120 us every step: all in the 250 us bucket, none in 100 us.
     assert_eq!(v(r#"keepsight_solve_time_seconds_count{vehicle="uav1"}"#), 20.0);
     assert_eq!(

@@ -95,6 +95,7 @@ def main():
 
     for name in ["keepsight_frames", "keepsight_commands", "keepsight_mode_switches",
                  "keepsight_rejections", "keepsight_fallbacks", "keepsight_failsafes",
+                 "keepsight_autopilot_refusals",
                  "keepsight_outside_range_seconds"]:
         check(types.get(name) == "counter", f"{name} is {types.get(name)}, not a counter")
     for name in ["keepsight_solve_time_seconds", "keepsight_frame_latency_seconds", "keepsight_frame_wait_seconds"]:

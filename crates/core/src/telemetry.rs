@@ -279,6 +279,8 @@ impl Fleet {
                 vehicle_refused_cmds: 0,
                 owner: None,
                 failsafe: false,
+                autopilot_refused: 0,
+                autopilot_refusal: None,
                 last: None,
             },
             history: VecDeque::new(),
@@ -447,6 +449,15 @@ impl Fleet {
     /// The vehicle's own count of refused commands.
     pub fn set_vehicle_refused(&self, id: &str, refused: u64) {
         self.update(id, |s| s.vehicle_refused_cmds = refused);
+    }
+
+    /// The vehicle's own count of requests its autopilot refused, and the
+    /// last of them.
+    pub fn set_autopilot_refused(&self, id: &str, count: u64, last: Option<crate::wire::AutopilotRefusal>) {
+        self.update(id, |s| {
+            s.autopilot_refused = count;
+            s.autopilot_refusal = last.map(Box::new);
+        });
     }
 
     /// Set the station that owns a vehicle.

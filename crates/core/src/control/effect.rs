@@ -5,7 +5,7 @@
 //! runner, replay) carry them out.
 
 use super::event::Event;
-use crate::wire::{Cmd, LinkState, Sample, Status};
+use crate::wire::{AutopilotRefusal, Cmd, LinkState, Sample, Status};
 
 /// What the loop asks its host to do, in order.
 #[derive(Debug, Clone, PartialEq)]
@@ -60,4 +60,11 @@ pub enum FleetUpdate {
     Uncommanded(Option<String>),
     /// Commands the vehicle says it refused.
     VehicleRefused(u64),
+    /// Requests the vehicle says its autopilot refused, and the last.
+    AutopilotRefused {
+        /// How many so far.
+        count: u64,
+        /// The last one.
+        last: Option<AutopilotRefusal>,
+    },
 }

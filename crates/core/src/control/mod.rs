@@ -28,6 +28,7 @@ pub mod ownership;
 mod publish;
 pub mod reject;
 pub mod replay;
+mod reported;
 mod settings;
 
 use crate::config::Params;
@@ -42,6 +43,7 @@ pub use ownership::{
     Applied, Evidence, FLAP_GUARD_S, Membership, Ownership, REHOME_HOLD_S, Slots, StandbyRule, Unlimited,
 };
 pub use reject::{RejectKind, Rejection, Source, Tally};
+use reported::Reported;
 pub use settings::LoopConfig;
 use std::collections::VecDeque;
 
@@ -49,18 +51,6 @@ use std::collections::VecDeque;
 /// asks for a tick, so a change a `state` reports (a failsafe, another
 /// station's command) shows in the uncommanded rule within that time.
 pub const RECHECK_S: f64 = 0.1;
-
-/// What a vehicle's `state` reports of its command acceptance.
-#[derive(Debug, Default, Clone, PartialEq)]
-struct Reported {
-    failsafe: bool,
-    cmd_station: Option<String>,
-    cmd_term: Option<u64>,
-    cmds_refused: u64,
-    cmd_refusal: Option<String>,
-    /// The yaw, pan and tilt rates the vehicle announces it applies.
-    rate_limits: Option<[f64; 3]>,
-}
 
 /// Why an alive vehicle is not under this station's control.
 #[derive(Debug, Clone, PartialEq)]
@@ -328,31 +318,6 @@ impl VehicleLoop {
         }
         self.report(&s, out);
         self.states.push_back(s);
-    }
-
-    /// Take what the vehicle's state says of its command acceptance.
-    fn report(&mut self, s: &State, out: &mut Vec<Effect>) {
-        self.applied.report(s.t, s.cmd_seq, s.cmd_station.as_deref());
-        let r = Reported {
-            failsafe: s.failsafe == Some(true),
-            cmd_station: s.cmd_station.clone(),
-            cmd_term: s.cmd_term,
-            cmds_refused: s.cmds_refused.unwrap_or(0),
-            cmd_refusal: s.cmd_refusal.clone(),
-            rate_limits: s.rate_limits,
-        };
-        if r.cmds_refused != self.reported.cmds_refused {
-            if r.cmds_refused > self.reported.cmds_refused {
-                tracing::warn!(
-                    id = %self.id,
-                    refused = r.cmds_refused,
-                    last = r.cmd_refusal.as_deref().unwrap_or("?"),
-                    "the vehicle refused commands"
-                );
-            }
-            out.push(Effect::Fleet(FleetUpdate::VehicleRefused(r.cmds_refused)));
-        }
-        self.reported = r;
     }
 
     /// Why the vehicle is alive but not under this station's control.

@@ -734,3 +734,58 @@ fn a_loop_config_recorded_in_seconds_still_reads() {
     let again: LoopConfig = serde_json::from_value(serde_json::to_value(&c).unwrap()).unwrap();
     assert_eq!(again, c);
 }
+
+/// Issue 25: the autopilot's refusals a vehicle reports reach the fleet
+/// view once per change, never on every `state`, and a vehicle that
+/// reports none (today's contract) changes nothing.
+#[test]
+fn the_autopilot_refusals_a_state_reports_reach_the_fleet_view_once_per_change() {
+    let mut lp = new_loop(LoopConfig::default());
+    let refusals = |out: &[Effect]| -> Vec<(u64, Option<String>)> {
+        out.iter()
+            .filter_map(|e| match e {
+                Effect::Fleet(FleetUpdate::AutopilotRefused { count, last }) => {
+                    Some((*count, last.as_ref().map(|l| l.answer.clone())))
+                }
+                _ => None,
+            })
+            .collect()
+    };
+    let mut out = Vec::new();
+    lp.on_state(0.1, state(0.1), &mut out);
+    assert!(refusals(&out).is_empty(), "{out:?}");
+    let refused = wire::AutopilotRefusal::new("SET_MESSAGE_INTERVAL 30 at 50 Hz", 511, 2, "asked again at 40 Hz");
+    let with = |t: f64, count: u64, last: &wire::AutopilotRefusal| State {
+        autopilot_refused: Some(count),
+        autopilot_refusal: Some(last.clone()),
+        ..state(t)
+    };
+    let mut seen = Vec::new();
+    for (k, (count, last)) in [
+        (1, refused.clone()),
+        (1, refused.clone()),
+        (1, refused.clone().answered("asked again at 40 Hz, granted")),
+        (1, refused.clone().answered("asked again at 40 Hz, granted")),
+        (2, refused.clone()),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let mut out = Vec::new();
+        lp.on_state(
+            0.2 + 0.05 * k as f64,
+            with(0.2 + 0.05 * k as f64, *count, last),
+            &mut out,
+        );
+        seen.extend(refusals(&out));
+    }
+    let answer = |a: &str| Some(a.to_owned());
+    assert_eq!(
+        seen,
+        [
+            (1, answer("asked again at 40 Hz")),
+            (1, answer("asked again at 40 Hz, granted")),
+            (2, answer("asked again at 40 Hz")),
+        ]
+    );
+}

@@ -5,6 +5,7 @@
 //! messages and their decoding are `messages`'.
 
 use super::messages::Status;
+use super::refusal::AutopilotRefusal;
 use serde::{Deserialize, Serialize};
 
 /// How the station hears a vehicle.
@@ -120,6 +121,16 @@ pub struct VehicleSummary {
     /// `failsafe` of its latest state paired with a frame).
     #[serde(default)]
     pub failsafe: bool,
+    /// Requests the vehicle's autopilot refused, as the vehicle reports
+    /// them (`state.autopilot_refused`; 0 when it reports none).
+    #[serde(default)]
+    pub autopilot_refused: u64,
+    /// The last of them, as the vehicle reports it
+    /// (`state.autopilot_refusal`).
+    // Boxed: most vehicles have none, and the summary travels in every
+    // live event.
+    #[serde(default)]
+    pub autopilot_refusal: Option<Box<AutopilotRefusal>>,
     /// The most recent sample.
     pub last: Option<Sample>,
 }
