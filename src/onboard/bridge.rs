@@ -17,8 +17,9 @@ use super::link::{self, AttitudeUse, Link, Target, Telemetry};
 use super::mount::MountReport;
 use super::offboard::Offboard;
 use super::readings::{HEARTBEAT_TIMEOUT, Readings, SourceLock};
+use super::refusals::Refusals;
 use super::setpoints::{GimbalRates, PathSetpoint, Shaper};
-use super::streams::{Answer, Streams};
+use super::streams::Streams;
 use super::turn::TurnEfficiency;
 use super::{OnboardReport, detector, gimbal, loiter};
 use crate::vehicle::gate::{GateConfig, RateLimits};
@@ -29,6 +30,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 mod gimbal_setpoints;
 mod px4;
+mod refusals;
 
 /// Zero-rate gimbal setpoints sent when streaming stops (one at once, the
 /// rest at the next setpoint ticks: a lost datagram must not leave the
@@ -88,6 +90,8 @@ pub struct Bridge {
     readings: Readings,
     source: SourceLock,
     streams: Streams,
+    /// The autopilot's refusals, for `state`.
+    refusals: Refusals,
     clock: AutopilotClock,
     tracker: detector::Tracker,
     shaper: Shaper,
@@ -184,6 +188,7 @@ impl Bridge {
             readings: Readings::default(),
             source: SourceLock::default(),
             streams: Streams::default(),
+            refusals: Refusals::default(),
             clock: AutopilotClock::default(),
             tracker,
             shaper,
@@ -228,6 +233,7 @@ impl Bridge {
         self.report.clips = self.shaper.clips();
         self.report.refused_cmds = self.core.gate().refused();
         self.report.decisions = self.core.trace_labels();
+        self.report.autopilot_refused = self.refusals.count();
         if let Some(p) = &self.px4 {
             self.report.offboard = p.offboard.counts();
         }
@@ -316,36 +322,6 @@ impl Bridge {
         }
     }
 
-    /// A refused command of the bridge's (COMMAND_ACK with a failure).
-    fn on_refusal(&mut self, command: u32, result: u8) {
-        let Some(target) = self.readings.target else { return };
-        let id = &self.config.id;
-        match command {
-            192 if self.config.autopilot == AutopilotKind::Ardupilot => {
-                // DO_REPOSITION refused: no mode change (the bridge could not
-                // come back to GUIDED); GUIDED loiters at its last point.
-                self.report.loiter_refused += 1;
-                tracing::warn!(%id, "centred loiter refused (MAV_RESULT {result}): GUIDED's own loiter continues");
-            }
-            34 | 192 => {
-                // DO_ORBIT (PX4) refused: loiter where it is.
-                self.link
-                    .set_mode(target, autopilot::loiter_request(self.config.autopilot));
-                self.report.loiter_refused += 1;
-                tracing::warn!(%id, "centred loiter refused (MAV_RESULT {result}): mode loiter requested");
-            }
-            43000 | 43001 if self.guide == Guide::RollTecs => {
-                // Never a fallback that forces pitch and throttle (on
-                // ArduPlane a full attitude target forces both, with an
-                // untuned hold): TECS keeps the height and speed it has,
-                // and the change is asked again at the next resend.
-                self.report.guided_refused += 1;
-                tracing::warn!(%id, "GUIDED_CHANGE_* refused (MAV_RESULT {result}): TECS keeps its own targets; asked again in {} s", self.config.guidance.resend_s);
-            }
-            _ => {}
-        }
-    }
-
     /// An ATTITUDE: the clock learns from it, and a `state` goes out.
     fn on_attitude(&mut self, time_boot_s: f64, at: Instant, out: &mut Vec<Publish>) {
         let resets = self.clock.resets();
@@ -364,6 +340,7 @@ impl Bridge {
             .state(self.config.ground_above_home_m, false, Some(control), self.mount)
         {
             self.core.report(&mut s, now);
+            self.refusals.report(&mut s);
             if self.last_state_t.is_none_or(|l| s.t > l) {
                 self.last_state_t = Some(s.t);
                 self.report.states += 1;
@@ -639,32 +616,6 @@ impl Bridge {
         if let Some((id, hz)) = self.streams.poll(self.secs(now)) {
             self.link.request_interval(target, id, hz);
             self.report.interval_requests += 1;
-        }
-    }
-
-    /// The answer to the message interval request in flight.
-    fn on_interval_ack(&mut self, result: u8, at: Instant) {
-        let msg = self.streams.awaiting();
-        if let Some(slower) = self.streams.on_ack(result) {
-            self.report.interval_refused += 1;
-            tracing::warn!(id = %self.config.id, "message {msg:?} interval refused (MAV_RESULT {result}): asked again at {slower} Hz");
-        } else if Answer::from_result(result) != Answer::Accepted {
-            self.report.interval_refused += 1;
-            let next = if Answer::from_result(result) == Answer::Busy {
-                "asked again"
-            } else {
-                "given up"
-            };
-            tracing::warn!(id = %self.config.id, "message {msg:?} interval refused (MAV_RESULT {result}): {next}");
-        }
-        self.report.granted_hz = self
-            .streams
-            .grants()
-            .iter()
-            .filter_map(|g| g.granted_hz.map(|hz| (g.id.to_string(), hz)))
-            .collect();
-        if let Some(target) = self.readings.target {
-            self.next_interval_request(target, at);
         }
     }
 

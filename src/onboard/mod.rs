@@ -19,6 +19,9 @@
 //!   first, and takes it back after its own loiter ([`offboard`]);
 //! - when commands stop it asks the autopilot to circle the last target
 //!   estimate at `R_d` ([`loiter`]);
+//! - every request the autopilot refuses is answered (asked again slower,
+//!   another way, or given up, by its handler) and reported in every
+//!   `state`: the count and the last refusal ([`refusals`]);
 //! - pixels come from the JSON-lines detector, a tracking camera's
 //!   CAMERA_TRACKING_IMAGE_STATUS, or both; TIMESYNC sets the clock offset
 //!   where the autopilot answers it; the ground velocity and the
@@ -47,6 +50,7 @@ pub mod loiter;
 pub mod mount;
 pub mod offboard;
 pub mod readings;
+pub mod refusals;
 pub mod setpoints;
 pub mod streams;
 pub mod telemetry;
@@ -187,6 +191,12 @@ pub struct OnboardReport {
     /// Of them refused (each asked again slower, or given up).
     #[serde(default)]
     pub interval_refused: u64,
+    /// Every request the autopilot refused (the intervals, OFFBOARD and
+    /// guidance refusals above, the loiters, and any other refused command
+    /// of the bridge's): the count every `state` reports
+    /// (`state.autopilot_refused`, `onboard::refusals`).
+    #[serde(default)]
+    pub autopilot_refused: u64,
     /// The rate each message id was granted, Hz.
     #[serde(default)]
     pub granted_hz: std::collections::BTreeMap<String, f64>,

@@ -159,6 +159,12 @@ impl Streams {
         self.in_flight.and_then(|f| self.grants.get(f.index)).map(|g| g.id)
     }
 
+    /// The request in flight: message id and the rate asked, Hz.
+    pub fn in_flight(&self) -> Option<(u16, f64)> {
+        let f = self.in_flight?;
+        Some((self.grants.get(f.index)?.id, f.hz))
+    }
+
     /// Each message's outcome so far.
     pub fn grants(&self) -> &[Grant] {
         &self.grants

@@ -9,7 +9,7 @@ use super::Bridge;
 use crate::onboard::autopilot::{self, AutopilotKind};
 use crate::onboard::config::Curvature;
 use crate::onboard::link::Target;
-use crate::onboard::offboard::{Observed, Offboard};
+use crate::onboard::offboard::{Observed, Offboard, RETRY_BUSY_S, RETRY_REFUSED_S};
 use crate::onboard::readings::HEARTBEAT_TIMEOUT;
 use crate::onboard::setpoints::{PathFrom, PathSetpoint};
 use crate::onboard::streams::Answer;
@@ -88,9 +88,14 @@ impl Bridge {
             return false;
         }
         self.report.offboard = p.offboard.counts();
-        if Answer::from_result(result) != Answer::Accepted {
-            tracing::warn!(id = %self.config.id, "OFFBOARD refused (MAV_RESULT {result}): asked again later");
-        }
+        let again = match Answer::from_result(result) {
+            Answer::Accepted => return true,
+            Answer::Busy => RETRY_BUSY_S,
+            _ => RETRY_REFUSED_S,
+        };
+        tracing::warn!(id = %self.config.id, "OFFBOARD refused (MAV_RESULT {result}): asked again in {again} s");
+        let answer = format!("asked again in {again} s while commanded");
+        self.refusals.refused("DO_SET_MODE OFFBOARD", 176, result, &answer);
         true
     }
 
