@@ -13,7 +13,7 @@ use crate::util::skip;
 use keepsight::dashboard::{self, AppState};
 use keepsight::record::{RecordConfig, Recorder};
 use keepsight::telemetry::{Fleet, LinkState, Sample};
-use keepsight::wire::Status;
+use keepsight::wire::{AutopilotRefusal, Status};
 use serde_json::json;
 use std::collections::HashMap;
 use std::net::SocketAddr;
@@ -39,7 +39,7 @@ const FED: [(&str, &str); 10] = [
 /// Realistic samples at 20 Hz: `uav1` switches modes and leaves `R_M` now
 /// and then, `uav2` flies outside `R_M`, `uav3` goes stale after 10 s,
 /// `uav4` is paused, `uav5` has lost the target, `uav6` runs out of solver
-/// time; the rest circle normally. `R_d`/`R_M` follow what the station
+/// time, `uav10`'s autopilot refuses two requests; the rest circle normally. `R_d`/`R_M` follow what the station
 /// stand-in accepted.
 fn spawn_feeder(fleet: Arc<Fleet>, ranges: Arc<Mutex<HashMap<String, (f64, f64)>>>) -> tokio::task::JoinHandle<()> {
     for (id, method) in FED {
@@ -116,6 +116,20 @@ fn spawn_feeder(fleet: Arc<Fleet>, ranges: Arc<Mutex<HashMap<String, (f64, f64)>
             }
             if step == 201 {
                 fleet.set_link("uav3", LinkState::Stale);
+            }
+            // uav10's autopilot refuses an interval at 3 s and OFFBOARD at 5 s.
+            if step == 60 {
+                let r = AutopilotRefusal::new(
+                    "SET_MESSAGE_INTERVAL 30 at 50 Hz",
+                    511,
+                    2,
+                    "asked again at 40 Hz, granted",
+                );
+                fleet.set_autopilot_refused("uav10", 1, Some(r));
+            }
+            if step == 100 {
+                let r = AutopilotRefusal::new("DO_SET_MODE OFFBOARD", 176, 1, "asked again in 0.5 s while commanded");
+                fleet.set_autopilot_refused("uav10", 2, Some(r));
             }
             if step % 40 == 0 && step > 0 {
                 fleet.reject("uav7", "pixel u1 = 9000 is outside the 1280 px image");
@@ -401,8 +415,10 @@ async fn browser_shows_the_demo() {
 /// The fleet view (`web/app/fleet.js`) on the fed ten-vehicle fleet at
 /// 1366x768: the map draws every vehicle with its target and `R_M`, the
 /// alarm list shows `uav3` stale (it stops after 10 s) before `uav2` out of
-/// range before `uav6`'s fallback, and a click on an alarm or on a UAV on
-/// the map selects that vehicle's detail. Real Chromium: the canvas, the
+/// range before `uav6`'s fallback before `uav10`'s REFUSED notice (its
+/// autopilot's refusals: the panel shows the count and the last one), and
+/// a click on an alarm or on a UAV on the map selects that vehicle's
+/// detail. Real Chromium: the canvas, the
 /// layout and the click handlers are the page's own.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn browser_shows_the_fleet_map_and_alarms() {
@@ -454,7 +470,28 @@ async fn browser_shows_the_fleet_map_and_alarms() {
             Duration::from_secs(5),
         )
         .await;
+        // uav10's autopilot refused twice: a notice (after uav6's
+        // fallback, the same severity) names the last refusal, and the
+        // vehicle's panel shows it with the autopilot's answer.
+        let refused = alarm("uav10", "autopilot_refused");
+        wait_js(&client, &format!("{refused} !== null && {refused}.textContent.includes('2 refused by the autopilot; last: DO_SET_MODE OFFBOARD')"), Duration::from_secs(20)).await;
+        let order: Vec<String> = serde_json::from_value(client
+            .execute("return Array.from(document.querySelectorAll('#alarms li')).map(li => li.dataset.id + ':' + li.dataset.kind);", vec![])
+            .await
+            .unwrap()).unwrap();
+        let at = |x: &str| order.iter().position(|o| o == x).unwrap_or_else(|| panic!("no alarm {x} in {order:?}"));
+        assert!(at("uav6:fallback") < at("uav10:autopilot_refused"), "{order:?}");
+        assert_eq!(order.iter().filter(|o| o.ends_with(":autopilot_refused")).count(), 1, "{order:?}");
+        click_css(&client, "#alarms li[data-id=\"uav10\"][data-kind=\"autopilot_refused\"]").await;
+        wait_js(
+            &client,
+            "document.getElementById('autopilot-refusals').textContent === 'Autopilot refused 2 requests · last: DO_SET_MODE OFFBOARD → TEMPORARILY_REJECTED (MAV_CMD 176, MAV_RESULT 1) · asked again in 0.5 s while commanded'",
+            Duration::from_secs(5),
+        )
+        .await;
+        // A vehicle whose autopilot refused nothing shows no such line.
         click_css(&client, "#alarms li[data-id=\"uav2\"]").await;
+        wait_js(&client, "document.getElementById('detail-title').textContent === 'uav2' && document.getElementById('autopilot-refusals').hidden", Duration::from_secs(5)).await;
         wait_js(&client, "document.getElementById('detail-title').textContent === 'uav2'", Duration::from_secs(5)).await;
         // A click on uav9's arrow on the map selects uav9.
         let clicked = client

@@ -462,6 +462,24 @@
       : ' · no orbit holds the target (it needs ' + fmt(lo, 0) + ' m, R_M − dR is ' + fmt(hi, 0) + ' m)';
   }
 
+  // MAV_RESULT's names (MAVLink common.xml), for the autopilot's refusals.
+  const MAV_RESULT = ['ACCEPTED', 'TEMPORARILY_REJECTED', 'DENIED', 'UNSUPPORTED', 'FAILED', 'IN_PROGRESS',
+    'CANCELLED', 'COMMAND_LONG_ONLY', 'COMMAND_INT_ONLY', 'COMMAND_UNSUPPORTED_MAV_FRAME'];
+
+  // The requests the vehicle's autopilot refused, as the vehicle reports
+  // them: the count and the last, with what the vehicle did instead.
+  function refusalText(v) {
+    const n = v.autopilot_refused || 0;
+    if (!n) return '';
+    const r = v.autopilot_refusal;
+    let out = 'Autopilot refused ' + n + (n === 1 ? ' request' : ' requests');
+    if (r) {
+      out += ' · last: ' + r.request + ' → ' + (MAV_RESULT[r.result] || 'MAV_RESULT ' + r.result) +
+        ' (MAV_CMD ' + r.command + ', MAV_RESULT ' + r.result + ') · ' + r.answer;
+    }
+    return out;
+  }
+
   function renderDetail() {
     const id = S.selected;
     const v = id ? S.vehicles.get(id) : null;
@@ -484,6 +502,9 @@
       tv.textContent = 'Estimated target velocity: east ' + fmt(ve, 2) + ' m/s, north ' + fmt(vn, 2) + ' m/s (speed ' +
         fmt(Math.hypot(ve, vn), 2) + ' m/s' + (s.target_velocity_std !== null && s.target_velocity_std !== undefined ? ', σ ' + fmt(s.target_velocity_std, 2) + ' m/s' : '') + ')';
     } else tv.hidden = true;
+    const refused = $('autopilot-refusals');
+    refused.textContent = refusalText(v);
+    refused.hidden = !refused.textContent;
     const all = S.buf.get(id) || [];
     const w = windowOf(all);
     renderPlots(w);

@@ -30,8 +30,30 @@
     { kind: 'fallback', label: 'FALLBACK', sev: 2,
       test: (v) => v.link !== 'stale' && v.last && (v.last.mode === 'fallback' || v.last.solver === 'out_of_time'),
       text: (v) => 'solver ' + v.last.solver },
+    { kind: 'autopilot_refused', label: 'REFUSED', sev: 2, test: (v) => refusalsRose(v),
+      text: (v) => v.autopilot_refused + ' refused by the autopilot; last: ' +
+        (v.autopilot_refusal ? v.autopilot_refusal.request + ': ' + v.autopilot_refusal.answer : '—') },
   ];
   const SEV_CLASS = ['sev-critical', 'sev-warning', 'sev-notice'];
+
+  // The autopilot's refusals a vehicle reports: a notice for
+  // REFUSAL_NOTICE_MS after its count last rose (or changed to another
+  // non-zero count: a restarted bridge), the first sight of a non-zero count
+  // included, since this page had not seen those refusals yet.
+  const REFUSAL_NOTICE_MS = 30000;
+  const refusals = new Map();   // id -> {count, rose: ms}
+  function noteRefusals(fleet) {
+    const now = Date.now();
+    for (const v of fleet.vehicles) {
+      const n = v.autopilot_refused || 0;
+      const was = refusals.get(v.id) || { count: 0, rose: -Infinity };
+      refusals.set(v.id, { count: n, rose: n > 0 && n !== was.count ? now : was.rose });
+    }
+  }
+  function refusalsRose(v) {
+    const r = refusals.get(v.id);
+    return !!r && r.count > 0 && Date.now() - r.rose < REFUSAL_NOTICE_MS;
+  }
 
   // The alarms of a fleet response, most severe first, then by vehicle id.
   function alarmsOf(fleet) {
@@ -209,6 +231,7 @@
       const r = await fetch('/api/fleet', { headers: { Accept: 'application/json' } });
       if (!r.ok) return;
       const fleet = await r.json();
+      noteRefusals(fleet);
       const alarms = alarmsOf(fleet);
       renderAlarms(alarms);
       renderMap(fleet, alarms);
