@@ -53,7 +53,7 @@ pub async fn ardupilot_setup(tag: &str, id: &str, dir: &Path) -> (Keys, zenoh::S
 }
 
 /// A bridge config connecting to every one of `endpoints`.
-fn bridge_config_to(dir: &Path, id: &str, prefix: &str, endpoints: &[&str], extra: &str) -> Bridge {
+pub fn bridge_config_to(dir: &Path, id: &str, prefix: &str, endpoints: &[&str], extra: &str) -> Bridge {
     let connect = endpoints
         .iter()
         .map(|e| format!("\"{e}\""))
@@ -104,7 +104,7 @@ pub fn spawn_fake(b: &Bridge, seconds: f64, args: &[&str]) -> Child {
 
 /// A `keepsight serve` station on `endpoint` with its dashboard on `http`
 /// (headless when `None`).
-fn spawn_station(dir: &Path, prefix: &str, endpoint: &str, http: Option<&str>) -> Child {
+pub fn spawn_station(dir: &Path, prefix: &str, endpoint: &str, http: Option<&str>) -> Child {
     let station = dir.join("station.toml");
     let dashboard = http.map_or(String::new(), |h| format!("[dashboard]\nbind = \"{h}\"\n"));
     std::fs::write(
@@ -515,7 +515,7 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
 }
 
 /// A bridge's `state` messages as they arrive: subscribe before the bridge starts.
-async fn state_sub(
+pub async fn state_sub(
     session: &zenoh::Session,
     keys: &Keys,
     id: &str,
@@ -527,7 +527,7 @@ async fn state_sub(
         .unwrap()
 }
 
-fn drain_states(
+pub fn drain_states(
     sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
 ) -> Vec<wire::State> {
     let mut out = Vec::new();

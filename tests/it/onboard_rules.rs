@@ -6,12 +6,21 @@
 //! so what the bridge sends is parsed as the autopilot parses it; what a
 //! double of the bridge's own code could not show is that the bridge reads
 //! each refusal from the wire and answers it, and that it listens only to
-//! the autopilot it locked onto.
+//! the autopilot it locked onto; and, through `keepsight serve` and its
+//! dashboard in Chromium, that each refusal reaches the ground as `state`
+//! reports it (issue 25).
 
-use crate::onboard::{ardupilot_setup, command_for, json_output, report, spawn_bridge, spawn_fake};
+use crate::onboard::{
+    ardupilot_setup, bridge_config_to, command_for, drain_states, json_output, report, spawn_bridge, spawn_fake,
+    spawn_station, state_sub,
+};
+use crate::util::browser::{wait_js, with_browser};
+use crate::util::net::{free_tcp_addr, http_get, unique_prefix};
 use crate::util::process::Children;
 use crate::util::skip;
-use std::time::Duration;
+use keepsight::session::{SessionParams, free_loopback_endpoint};
+use keepsight::wire::{self, keys::Keys};
+use std::time::{Duration, Instant};
 
 /// The intervals the double was asked for message `id`: `(Hz, MAV_RESULT)`.
 fn intervals(fake: &serde_json::Value, id: u64) -> Vec<(f64, u64)> {
@@ -105,4 +114,203 @@ async fn arduplane_refusals_are_answered_and_only_its_autopilot_is_heard() {
     assert!(rep.foreign_messages >= 20, "{rep:?}");
     assert_eq!(fake["setpoints_when_not_allowed"], 0, "{fake}");
     session.close().await.unwrap();
+}
+
+/// The refusal ACKs the double sent (every COMMAND_ACK whose MAV_RESULT is
+/// neither ACCEPTED nor IN_PROGRESS), by MAV_CMD.
+fn refusals_sent(fake: &serde_json::Value) -> Vec<(u64, u64)> {
+    let mut out = Vec::new();
+    for (command, results) in fake["acks"].as_object().unwrap() {
+        for r in results.as_array().unwrap() {
+            let r = r.as_u64().unwrap();
+            if r != 0 && r != 5 {
+                out.push((command.parse().unwrap(), r));
+            }
+        }
+    }
+    out
+}
+
+/// Issue 25: every refused request seen, reported in `state` and on the
+/// dashboard. The strict ArduPlane double refuses the shipped 50 Hz
+/// intervals of ATTITUDE and GIMBAL_DEVICE_ATTITUDE_STATUS (I1) and every
+/// GUIDED_CHANGE_SPEED (A3, `--deny-guided-speed`) while `keepsight serve`
+/// commands the bridge. The test hears the bridge's `state` on its own
+/// Zenoh session: the count grows with each refusal and ends at exactly the
+/// number of refusals the double sent, and the last refusal names the
+/// interval asked (`SET_MESSAGE_INTERVAL 285 at 50 Hz`, DENIED) and its
+/// grant at 40 Hz, then the refused speed and what the bridge did instead.
+/// Through the station, `/api/fleet` carries the very record the bridge
+/// published, `/metrics` its count, and in Chromium the vehicle's panel
+/// shows the text and the alarm list a REFUSED notice. What a double of
+/// the bridge could not show: the refusals are read from COMMAND_ACKs that
+/// pymavlink packed, and the record crosses a real Zenoh session, the
+/// station's strict decoder and the page's own script unchanged.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn arduplane_refusals_reach_state_the_station_and_the_dashboard() {
+    let name = "onboard_rules::arduplane_refusals_reach_state_the_station_and_the_dashboard";
+    if skip::without_python(name, &["pymavlink"]) || skip::without_browser(name) {
+        return;
+    }
+    let prefix = unique_prefix("onrf");
+    let keys = Keys::new(&prefix).unwrap();
+    let endpoint = free_loopback_endpoint().unwrap();
+    let http = free_tcp_addr();
+    let addr: std::net::SocketAddr = http.parse().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    // The test hears `state` on its own endpoint, which the bridge also
+    // connects to (peers do not forward for each other).
+    let watch = free_loopback_endpoint().unwrap();
+    let watcher = SessionParams::listening_on(&watch).open().await.unwrap();
+    let states = state_sub(&watcher, &keys, "refuse1").await;
+    let ardu = "autopilot = \"ardupilot\"\ncommand_mode = \"GUIDED\"\n";
+    let b = bridge_config_to(dir.path(), "refuse1", &prefix, &[&endpoint, &watch], ardu);
+    let mut kids = Children(vec![spawn_station(dir.path(), &prefix, &endpoint, Some(&http))]);
+    tokio::time::sleep(Duration::from_millis(1000)).await;
+    kids.0.push(spawn_bridge(&b, 20.0));
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let fake_args = ["--strict", "--autopilot", "ardupilot", "--deny-guided-speed"];
+    kids.0.push(spawn_fake(&b, 14.0, &fake_args));
+    // Chromium on the station's dashboard: the panel names the refused
+    // speed, and the alarm list has the vehicle's REFUSED notice.
+    let page = format!("http://{http}/#refuse1");
+    let panel_text = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+    let read = std::sync::Arc::clone(&panel_text);
+    let browser = with_browser(|client| async move {
+        client.goto(&page).await.unwrap();
+        let panel = "document.getElementById('autopilot-refusals')";
+        let speed = format!(
+            "!{panel}.hidden && {panel}.textContent.includes('GUIDED_CHANGE_SPEED') && \
+             {panel}.textContent.includes('DENIED (MAV_CMD 43000, MAV_RESULT 2)') && \
+             {panel}.textContent.includes('TECS keeps its own targets')"
+        );
+        wait_js(&client, &speed, Duration::from_secs(25)).await;
+        let notice = "document.querySelector('#alarms li[data-id=\"refuse1\"][data-kind=\"autopilot_refused\"]')";
+        wait_js(
+            &client,
+            &format!("{notice} !== null && {notice}.textContent.includes('refused by the autopilot')"),
+            Duration::from_secs(5),
+        )
+        .await;
+        let text = client
+            .execute(&format!("return {panel}.textContent"), vec![])
+            .await
+            .unwrap();
+        *read.lock().unwrap() = text.as_str().unwrap_or_default().to_owned();
+    });
+    let fleet_row = || async {
+        let (_, body) = http_get(addr, "/api/fleet").await?;
+        let v: serde_json::Value = serde_json::from_str(&body).ok()?;
+        v["vehicles"].as_array()?.iter().find(|r| r["id"] == "refuse1").cloned()
+    };
+    // Meanwhile the fleet API: each record it shows, in order.
+    let api = async {
+        let mut seen: Vec<(u64, wire::AutopilotRefusal)> = Vec::new();
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_secs(20) && kids.0[2].try_wait().unwrap().is_none() {
+            if let Some(row) = fleet_row().await {
+                let last = serde_json::from_value::<Option<wire::AutopilotRefusal>>(row["autopilot_refusal"].clone());
+                if let (Some(n), Ok(Some(last))) = (row["autopilot_refused"].as_u64(), last) {
+                    if seen.last() != Some(&(n, last.clone())) {
+                        seen.push((n, last));
+                    }
+                }
+            }
+            tokio::time::sleep(Duration::from_millis(150)).await;
+        }
+        seen
+    };
+    let ((), seen) = tokio::join!(browser, api);
+    let shown = panel_text.lock().unwrap().clone();
+    let fake = json_output(&mut kids.0[2], Duration::from_secs(30)).await;
+    let rep = report(json_output(&mut kids.0[1], Duration::from_secs(30)).await);
+    eprintln!("fake: {fake}\nbridge: {rep:?}\nthe API showed: {seen:?}\nthe panel read: {shown}");
+    let sent = refusals_sent(&fake);
+    assert!(rep.commands >= 50, "the station commanded the bridge: {rep:?}");
+
+    // What `state` said, in order: the count only grows, and each record
+    // comes with it.
+    let published: Vec<wire::State> = drain_states(&states);
+    let records: Vec<(u64, wire::AutopilotRefusal)> = published
+        .iter()
+        .filter_map(|s| Some((s.autopilot_refused?, s.autopilot_refusal.clone()?)))
+        .collect();
+    assert!(records.windows(2).all(|w| w[0].0 <= w[1].0), "{records:?}");
+    assert!(
+        published
+            .iter()
+            .all(|s| s.autopilot_refused.is_some() == s.autopilot_refusal.is_some())
+    );
+    let has = |request: &str, command: u16, answer: &str| {
+        records
+            .iter()
+            .any(|(_, r)| r.request.starts_with(request) && (r.command, r.result) == (command, 2) && r.answer == answer)
+    };
+    // I1: both 50 Hz intervals refused, each asked again at 40 Hz and
+    // granted. The grant completes the record; the second (285, asked after
+    // 30) stays the last refusal until the first GUIDED_CHANGE_SPEED, so a
+    // `state` carries it with the count at 2 (30's may be replaced before
+    // the next ATTITUDE).
+    assert!(sent.iter().filter(|r| **r == (511, 2)).count() == 2, "{sent:?}");
+    let granted = "SET_MESSAGE_INTERVAL 285 at 50 Hz";
+    assert!(
+        records
+            .iter()
+            .any(|(n, r)| *n == 2 && r.request == granted && r.answer == "asked again at 40 Hz, granted"),
+        "{granted}: {records:?}"
+    );
+    let thirty = "SET_MESSAGE_INTERVAL 30 at 50 Hz";
+    assert!(
+        records
+            .iter()
+            .filter(|(_, r)| r.request == thirty)
+            .all(|(n, r)| *n == 1 && r.answer.starts_with("asked again at 40 Hz")),
+        "{records:?}"
+    );
+    // A3: the refused speed, and what the bridge did instead.
+    let resend = "TECS keeps its own targets; asked again in 1 s";
+    assert!(has("GUIDED_CHANGE_SPEED ", 43000, resend), "{records:?}");
+    assert!(sent.iter().filter(|r| **r == (43000, 2)).count() >= 5, "{sent:?}");
+    // Every refusal the double sent is counted, none more: in the report,
+    // and in `state` up to the last ACK (the double may stop right after one).
+    assert_eq!(rep.autopilot_refused, sent.len() as u64, "{rep:?} {sent:?}");
+    assert_eq!(
+        rep.autopilot_refused,
+        rep.interval_refused + rep.guided_refused,
+        "{rep:?}"
+    );
+    let last = records.last().cloned().unwrap();
+    assert!(
+        sent.len() as u64 - last.0 <= 1,
+        "state ended at {last:?} of {}",
+        sent.len()
+    );
+
+    // The station: every record its fleet API showed is one the bridge
+    // published, unchanged; at the end it shows the last one, and
+    // `/metrics` the same count.
+    assert!(seen.len() >= 3, "{seen:?}");
+    for r in &seen {
+        assert!(records.contains(r), "the API showed {r:?}, never published");
+    }
+    let row = fleet_row().await.unwrap();
+    let end: wire::AutopilotRefusal = serde_json::from_value(row["autopilot_refusal"].clone()).unwrap();
+    assert_eq!(
+        (row["autopilot_refused"].as_u64(), &end),
+        (Some(last.0), &last.1),
+        "{row}"
+    );
+    let (_, metrics) = http_get(addr, "/metrics").await.unwrap();
+    let series = format!("keepsight_autopilot_refusals_total{{vehicle=\"refuse1\"}} {}", last.0);
+    assert!(metrics.lines().any(|l| l == series), "no `{series}` in:\n{metrics}");
+    // The page rendered a record the bridge published.
+    assert!(
+        records
+            .iter()
+            .any(|(_, r)| shown.contains(&r.request) && shown.contains(&r.answer)),
+        "{shown}"
+    );
+    if let Err(e) = watcher.close().await {
+        eprintln!("closing the test's session: {e}");
+    }
 }
