@@ -412,6 +412,24 @@ async fn browser_shows_the_demo() {
     terminate(&mut demo, "keepsight demo", Duration::from_secs(20));
 }
 
+/// Click the element at `css`, then wait (5 s at most) until `js` holds.
+async fn click_then(client: &fantoccini::Client, css: &str, js: &str) {
+    click_css(client, css).await;
+    wait_js(client, js, Duration::from_secs(5)).await;
+}
+
+/// The alarm list as `id:kind`, top first.
+async fn alarm_order(client: &fantoccini::Client) -> Vec<String> {
+    let order = client
+        .execute(
+            "return Array.from(document.querySelectorAll('#alarms li')).map(li => li.dataset.id + ':' + li.dataset.kind);",
+            vec![],
+        )
+        .await
+        .unwrap();
+    serde_json::from_value(order).unwrap()
+}
+
 /// The fleet view (`web/app/fleet.js`) on the fed ten-vehicle fleet at
 /// 1366x768: the map draws every vehicle with its target and `R_M`, the
 /// alarm list shows `uav3` stale (it stops after 10 s) before `uav2` out of
@@ -433,14 +451,7 @@ async fn browser_shows_the_fleet_map_and_alarms() {
         wait_js(&client, "document.getElementById('fleet-map').dataset.vehicles === '10'", Duration::from_secs(20)).await;
         let alarm = |id: &str, kind: &str| format!("document.querySelector('#alarms li[data-id=\"{id}\"][data-kind=\"{kind}\"]')");
         wait_js(&client, &format!("{} !== null && {} !== null", alarm("uav3", "stale"), alarm("uav2", "out_of_range")), Duration::from_secs(30)).await;
-        let order = client
-            .execute(
-                "return Array.from(document.querySelectorAll('#alarms li')).map(li => li.dataset.id + ':' + li.dataset.kind);",
-                vec![],
-            )
-            .await
-            .unwrap();
-        let order: Vec<String> = serde_json::from_value(order).unwrap();
+        let order = alarm_order(&client).await;
         let at = |x: &str| order.iter().position(|o| o == x).unwrap_or_else(|| panic!("no alarm {x} in {order:?}"));
         assert!(at("uav3:stale") < at("uav2:out_of_range"), "{order:?}");
         assert!(at("uav2:out_of_range") < at("uav6:fallback"), "{order:?}");
@@ -463,11 +474,10 @@ async fn browser_shows_the_fleet_map_and_alarms() {
         assert!(n("map_width") >= 300.0, "{layout}");
         std::fs::write(artifacts().join("dashboard-fleet-10.png"), client.screenshot().await.unwrap()).unwrap();
         // An alarm selects its vehicle; the detail says why.
-        click_css(&client, "#alarms li[data-id=\"uav8\"][data-kind=\"too_fast\"]").await;
-        wait_js(
+        click_then(
             &client,
+            "#alarms li[data-id=\"uav8\"][data-kind=\"too_fast\"]",
             "document.getElementById('detail-status').textContent.includes('no orbit holds the target')",
-            Duration::from_secs(5),
         )
         .await;
         // uav10's autopilot refused twice: a notice (after uav6's
@@ -475,24 +485,23 @@ async fn browser_shows_the_fleet_map_and_alarms() {
         // vehicle's panel shows it with the autopilot's answer.
         let refused = alarm("uav10", "autopilot_refused");
         wait_js(&client, &format!("{refused} !== null && {refused}.textContent.includes('2 refused by the autopilot; last: DO_SET_MODE OFFBOARD')"), Duration::from_secs(20)).await;
-        let order: Vec<String> = serde_json::from_value(client
-            .execute("return Array.from(document.querySelectorAll('#alarms li')).map(li => li.dataset.id + ':' + li.dataset.kind);", vec![])
-            .await
-            .unwrap()).unwrap();
+        let order = alarm_order(&client).await;
         let at = |x: &str| order.iter().position(|o| o == x).unwrap_or_else(|| panic!("no alarm {x} in {order:?}"));
         assert!(at("uav6:fallback") < at("uav10:autopilot_refused"), "{order:?}");
         assert_eq!(order.iter().filter(|o| o.ends_with(":autopilot_refused")).count(), 1, "{order:?}");
-        click_css(&client, "#alarms li[data-id=\"uav10\"][data-kind=\"autopilot_refused\"]").await;
-        wait_js(
+        click_then(
             &client,
+            "#alarms li[data-id=\"uav10\"][data-kind=\"autopilot_refused\"]",
             "document.getElementById('autopilot-refusals').textContent === 'Autopilot refused 2 requests · last: DO_SET_MODE OFFBOARD → TEMPORARILY_REJECTED (MAV_CMD 176, MAV_RESULT 1) · asked again in 0.5 s while commanded'",
-            Duration::from_secs(5),
         )
         .await;
         // A vehicle whose autopilot refused nothing shows no such line.
-        click_css(&client, "#alarms li[data-id=\"uav2\"]").await;
-        wait_js(&client, "document.getElementById('detail-title').textContent === 'uav2' && document.getElementById('autopilot-refusals').hidden", Duration::from_secs(5)).await;
-        wait_js(&client, "document.getElementById('detail-title').textContent === 'uav2'", Duration::from_secs(5)).await;
+        click_then(
+            &client,
+            "#alarms li[data-id=\"uav2\"]",
+            "document.getElementById('detail-title').textContent === 'uav2' && document.getElementById('autopilot-refusals').hidden",
+        )
+        .await;
         // A click on uav9's arrow on the map selects uav9.
         let clicked = client
             .execute(

@@ -148,38 +148,19 @@ mod tests {
     #[test]
     fn a_bad_record_is_refused_naming_its_field() {
         let ok = AutopilotRefusal::new("DO_SET_MODE OFFBOARD", 176, 1, "asked again in 0.5 s");
-        let mut r = ok.clone();
-        r.request = "a".repeat(MAX_REFUSAL_TEXT + 1);
-        assert!(
-            r.validate()
-                .unwrap_err()
-                .to_string()
-                .contains("autopilot_refusal.request")
-        );
-        let mut r = ok.clone();
-        r.answer = "tab\there".into();
-        assert!(
-            r.validate()
-                .unwrap_err()
-                .to_string()
-                .contains("autopilot_refusal.answer")
-        );
-        let mut r = ok.clone();
-        r.answer = String::new();
-        assert!(
-            r.validate()
-                .unwrap_err()
-                .to_string()
-                .contains("autopilot_refusal.answer")
-        );
-        let mut r = ok.clone();
-        r.result = 0;
-        assert!(
-            r.validate()
-                .unwrap_err()
-                .to_string()
-                .contains("autopilot_refusal.result")
-        );
+        let long = "a".repeat(MAX_REFUSAL_TEXT + 1);
+        let cases: [(fn(&mut AutopilotRefusal, &str), &str); 4] = [
+            (|r, long| r.request = long.to_owned(), "autopilot_refusal.request"),
+            (|r, _| r.answer = "tab\there".into(), "autopilot_refusal.answer"),
+            (|r, _| r.answer = String::new(), "autopilot_refusal.answer"),
+            (|r, _| r.result = 0, "autopilot_refusal.result"),
+        ];
+        for (spoil, field) in cases {
+            let mut r = ok.clone();
+            spoil(&mut r, &long);
+            let e = r.validate().unwrap_err().to_string();
+            assert!(e.contains(field), "{e}");
+        }
         assert!(check(Some(1), Some(&ok)).is_ok());
         assert!(check(None, None).is_ok() && check(Some(4), None).is_ok());
         for count in [None, Some(0)] {
