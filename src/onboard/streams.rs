@@ -154,11 +154,6 @@ impl Streams {
         }
     }
 
-    /// Whether the request in flight is for message `id`.
-    pub fn awaiting(&self) -> Option<u16> {
-        self.in_flight.and_then(|f| self.grants.get(f.index)).map(|g| g.id)
-    }
-
     /// The request in flight: message id and the rate asked, Hz.
     pub fn in_flight(&self) -> Option<(u16, f64)> {
         let f = self.in_flight?;
@@ -186,6 +181,7 @@ mod tests {
         s.restart(&[(30, 50.0), (285, 50.0), (74, 10.0), (231, 10.0)]);
         // One request at a time: nothing more until the first is answered.
         assert_eq!(s.poll(0.0), Some((30, 50.0)));
+        assert_eq!(s.in_flight(), Some((30, 50.0)), "what the answer will be about");
         assert_eq!(s.poll(0.1), None);
         // ArduPlane: DENIED above 40 Hz (SITL-FINDINGS 4).
         assert_eq!(s.on_ack(2), Some(40.0));

@@ -54,25 +54,28 @@ impl VehicleLoop {
     }
 
     /// What the vehicle's state says of its autopilot's refusals, into the
-    /// fleet view when it changed; a rise is logged with the last one.
+    /// fleet view when it changed. A rise is logged with the last refusal,
+    /// as a warning when it is another request or answer than the one
+    /// before (a request refused again at every resend warns once).
     fn autopilot_refusals(&self, r: &Reported, out: &mut Vec<Effect>) {
         let before = &self.reported;
         if (r.autopilot_refused, &r.autopilot_refusal) == (before.autopilot_refused, &before.autopilot_refusal) {
             return;
         }
         if r.autopilot_refused > before.autopilot_refused {
+            let key = |l: &wire::AutopilotRefusal| (l.request.clone(), l.command, l.result);
+            let again = r.autopilot_refusal.as_ref().map(key) == before.autopilot_refusal.as_ref().map(key);
             // Validated texts: printable ASCII, bounded.
             let (request, answer) = r
                 .autopilot_refusal
                 .as_ref()
                 .map_or(("?", "?"), |l| (l.request.as_str(), l.answer.as_str()));
-            tracing::warn!(
-                id = %self.id,
-                refused = r.autopilot_refused,
-                request,
-                answer,
-                "the vehicle's autopilot refused a request"
-            );
+            let refused = r.autopilot_refused;
+            if again {
+                tracing::debug!(id = %self.id, refused, request, answer, "the vehicle's autopilot refused a request again");
+            } else {
+                tracing::warn!(id = %self.id, refused, request, answer, "the vehicle's autopilot refused a request");
+            }
         }
         out.push(Effect::Fleet(FleetUpdate::AutopilotRefused {
             count: r.autopilot_refused,
