@@ -24,6 +24,7 @@ mod jsbsim;
 mod layering;
 #[cfg(feature = "onboard")]
 mod onboard;
+mod onboard_gimbal;
 #[cfg(feature = "onboard")]
 mod onboard_rules;
 #[cfg(feature = "onboard")]
