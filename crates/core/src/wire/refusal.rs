@@ -145,11 +145,15 @@ mod tests {
         assert_eq!(granted.answer, "asked again at 40 Hz, granted");
     }
 
+    /// A way to spoil a good record (given a text too long), and the field
+    /// its refusal must name.
+    type Spoil = (fn(&mut AutopilotRefusal, &str), &'static str);
+
     #[test]
     fn a_bad_record_is_refused_naming_its_field() {
         let ok = AutopilotRefusal::new("DO_SET_MODE OFFBOARD", 176, 1, "asked again in 0.5 s");
         let long = "a".repeat(MAX_REFUSAL_TEXT + 1);
-        let cases: [(fn(&mut AutopilotRefusal, &str), &str); 4] = [
+        let cases: [Spoil; 4] = [
             (|r, long| r.request = long.to_owned(), "autopilot_refusal.request"),
             (|r, _| r.answer = "tab\there".into(), "autopilot_refusal.answer"),
             (|r, _| r.answer = String::new(), "autopilot_refusal.answer"),
