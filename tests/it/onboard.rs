@@ -38,6 +38,29 @@ pub fn bridge_config(dir: &Path, id: &str, prefix: &str, endpoint: &str, extra: 
     bridge_config_to(dir, id, prefix, &[endpoint], extra)
 }
 
+/// A test's own corner of Zenoh: a fresh prefix and its keys, a free
+/// loopback endpoint and a session listening on it (the station's side).
+pub struct Loopback {
+    pub prefix: String,
+    pub keys: Keys,
+    pub endpoint: String,
+    pub session: zenoh::Session,
+}
+
+/// [`Loopback`] for prefix tag `tag`.
+pub async fn loopback(tag: &str) -> Loopback {
+    let prefix = unique_prefix(tag);
+    let keys = Keys::new(&prefix).unwrap();
+    let endpoint = free_loopback_endpoint().unwrap();
+    let session = SessionParams::listening_on(&endpoint).open().await.unwrap();
+    Loopback {
+        prefix,
+        keys,
+        endpoint,
+        session,
+    }
+}
+
 /// A fresh prefix and loopback session, and an ArduPilot (GUIDED) bridge
 /// config `id` in `dir` connecting to it: the setup the ArduPlane-rule
 /// tests share.
@@ -47,10 +70,12 @@ pub async fn ardupilot_setup(tag: &str, id: &str, dir: &Path) -> (Keys, zenoh::S
 
 /// [`ardupilot_setup`] with `extra` lines at the end of the bridge's config.
 pub async fn ardupilot_setup_with(tag: &str, id: &str, dir: &Path, extra: &str) -> (Keys, zenoh::Session, Bridge) {
-    let prefix = unique_prefix(tag);
-    let keys = Keys::new(&prefix).unwrap();
-    let endpoint = free_loopback_endpoint().unwrap();
-    let session = SessionParams::listening_on(&endpoint).open().await.unwrap();
+    let Loopback {
+        prefix,
+        keys,
+        endpoint,
+        session,
+    } = loopback(tag).await;
     let ardu = format!("autopilot = \"ardupilot\"\ncommand_mode = \"GUIDED\"\n{extra}");
     let b = bridge_config(dir, id, &prefix, &endpoint, &ardu);
     (keys, session, b)
@@ -290,10 +315,12 @@ async fn setpoints_flow_only_armed_in_mode_and_a_loiter_follows_lost_commands() 
     ) {
         return;
     }
-    let prefix = unique_prefix("onbs");
-    let keys = Keys::new(&prefix).unwrap();
-    let endpoint = free_loopback_endpoint().unwrap();
-    let session = SessionParams::listening_on(&endpoint).open().await.unwrap();
+    let Loopback {
+        prefix,
+        keys,
+        endpoint,
+        session,
+    } = loopback("onbs").await;
     let dir = tempfile::tempdir().unwrap();
     let key = "5a".repeat(32);
     // 10 Hz setpoints: one period (100 ms) is the slack the loiter rule allows.
@@ -557,10 +584,12 @@ async fn the_lost_command_loiter_circles_the_target_estimate_at_r_d() {
     ) {
         return;
     }
-    let prefix = unique_prefix("onbl");
-    let keys = Keys::new(&prefix).unwrap();
-    let endpoint = free_loopback_endpoint().unwrap();
-    let session = SessionParams::listening_on(&endpoint).open().await.unwrap();
+    let Loopback {
+        prefix,
+        keys,
+        endpoint,
+        session,
+    } = loopback("onbl").await;
     let dir = tempfile::tempdir().unwrap();
     let px4 = bridge_config(dir.path(), "lpx4", &prefix, &endpoint, "");
     let ardu = bridge_config(
@@ -639,10 +668,12 @@ async fn arduplane_holds_altitude_and_airspeed_through_its_own_controller() {
     ) {
         return;
     }
-    let prefix = unique_prefix("onbt");
-    let keys = Keys::new(&prefix).unwrap();
-    let endpoint = free_loopback_endpoint().unwrap();
-    let session = SessionParams::listening_on(&endpoint).open().await.unwrap();
+    let Loopback {
+        prefix,
+        keys,
+        endpoint,
+        session,
+    } = loopback("onbt").await;
     let dir = tempfile::tempdir().unwrap();
     let ardu = "autopilot = \"ardupilot\"\ncommand_mode = \"GUIDED\"\n";
     let tecs = bridge_config(dir.path(), "tecs", &prefix, &endpoint, ardu);

@@ -9,8 +9,8 @@
 //! bounded.
 
 use crate::onboard::{
-    bridge_config, bridge_config_to, command_for, drain_states, json_output, report, spawn_bridge, spawn_fake,
-    spawn_station, state_sub,
+    Loopback, bridge_config, bridge_config_to, command_for, drain_states, json_output, loopback, report, spawn_bridge,
+    spawn_fake, spawn_station, state_sub,
 };
 use crate::util::browser::{wait_js, with_browser};
 use crate::util::net::{free_tcp_addr, http_get, unique_prefix};
@@ -34,10 +34,12 @@ async fn the_gimbal_moves_only_after_the_gimbal_manager_handshake() {
     ) {
         return;
     }
-    let prefix = unique_prefix("onbg");
-    let keys = Keys::new(&prefix).unwrap();
-    let endpoint = free_loopback_endpoint().unwrap();
-    let session = SessionParams::listening_on(&endpoint).open().await.unwrap();
+    let Loopback {
+        prefix,
+        keys,
+        endpoint,
+        session,
+    } = loopback("onbg").await;
     let dir = tempfile::tempdir().unwrap();
     let rate = "setpoint_rate_hz = 10.0\n";
     let shaking = bridge_config(dir.path(), "shake", &prefix, &endpoint, rate);
